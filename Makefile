@@ -1,0 +1,32 @@
+VENV ?= .venv
+PY := $(VENV)/bin/python
+RIG := $(VENV)/bin/rig
+
+.PHONY: demo test venv bench paper-cases clean
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+demo: venv
+	mkdir -p runs
+	$(RIG) replay config/scenarios/sine_25deg.toml --out runs/demo.mcap
+	$(RIG) inspect runs/demo.mcap
+	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm -o runs/demo.png
+	@echo "plot written to runs/demo.png"
+
+test: venv
+	$(PY) -m pytest
+
+bench: venv
+	$(PY) benchmarks/replay_speed.py
+
+paper-cases: venv
+	$(PY) tools/paper_cases.py --out-dir docs
+
+clean:
+	rm -rf runs

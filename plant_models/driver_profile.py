@@ -1,0 +1,52 @@
+"""Steering-wheel angle profiles the simulated driver follows: sine, ramp, step, table.
+
+Pure functions of a time vector; angles in rad, rates in rad/s. A rate limit, where given,
+is applied after the shape (the paper's "no faster than 150 deg/s").
+"""
+import math
+
+import numpy as np
+
+
+def rate_limited(theta, dt_s, max_rate_rad_s):
+    """Sequential rate limiter: each sample moves at most max_rate*dt towards the shape."""
+    if max_rate_rad_s is None or max_rate_rad_s <= 0.0:
+        return np.asarray(theta, dtype=float)
+    out = np.empty(len(theta))
+    step = max_rate_rad_s * dt_s
+    prev = float(theta[0])
+    for i, target in enumerate(theta):
+        d = target - prev
+        if d > step:
+            d = step
+        elif d < -step:
+            d = -step
+        prev += d
+        out[i] = prev
+    return out
+
+
+def profile(kind, t_s, *, amplitude_rad=0.0, frequency_hz=0.0, rate_rad_s=0.0, final_rad=0.0,
+            start_s=0.0, table_t_s=None, table_rad=None):
+    """Shape of the profile before any rate limit."""
+    t = np.asarray(t_s, dtype=float)
+    tau = np.maximum(t - start_s, 0.0)
+    if kind == "sine":
+        return amplitude_rad * np.sin(2.0 * math.pi * frequency_hz * tau)
+    if kind == "step":
+        return np.where(t >= start_s, amplitude_rad, 0.0)
+    if kind == "ramp":
+        return np.sign(final_rad) * np.minimum(rate_rad_s * tau, abs(final_rad))
+    if kind == "table":
+        return np.interp(t, table_t_s, table_rad)
+    raise ValueError(f"unknown profile kind {kind!r}")
+
+
+def reference_trajectory(theta, dt_s):
+    """(theta, omega) with omega the backward difference, so that the pair is consistent
+    with a zero-order hold at the sample rate."""
+    theta = np.asarray(theta, dtype=float)
+    omega = np.empty_like(theta)
+    omega[0] = 0.0
+    omega[1:] = np.diff(theta) / dt_s
+    return theta, omega

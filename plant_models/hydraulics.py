@@ -1,0 +1,58 @@
+"""Hydraulic component laws shared by the plant and by controllers that model the plant.
+
+Every function is pure and compiled with numba so that the plant's fixed-step kernel can
+call it; they are ordinary callables from Python too. SI units throughout: Pa, m^2, m^3/s.
+"""
+import math
+
+from numba import njit
+
+
+@njit(cache=True)
+def orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
+    """Turbulent orifice q = Cq*A*sqrt(2|dp|/rho)*sign(dp), laminar below p_transition.
+
+    The laminar segment (q linear in dp, continuous with the turbulent law at
+    |dp| = p_transition) keeps dq/ddp finite at dp = 0, which the linearly implicit
+    volume update needs. Returns (q, dq/ddp).
+    """
+    k = cq * area_m2 * math.sqrt(2.0 / rho)
+    adp = abs(dp_pa)
+    if adp >= p_transition_pa:
+        root = math.sqrt(adp)
+        q = k * root
+        if dp_pa < 0.0:
+            q = -q
+        return q, 0.5 * k / root
+    g = k / math.sqrt(p_transition_pa)
+    return g * dp_pa, g
+
+
+@njit(cache=True)
+def open_centre_area(torque_nm, area_centre_m2, area_min_m2, area_max_m2, closing_torque_nm,
+                     softness_m2):
+    """Opening area A[T] of one open-centre valve edge against torsion-bar torque.
+
+    Positive torque closes the edge: A = A_min + (A_0 - A_min)*exp(-T/T_c), so the area
+    approaches the leakage area A_min as the torsion bar twists (the valve's control edges
+    closing with a chamfer). Negative torque opens it, bounded by A_max through a smooth
+    (softplus) corner so that the boost gain dp/dT has no kink. In the bridge,
+    A2 = A[T] and A1 = A[-T] (eq 5).
+    """
+    a = area_min_m2 + (area_centre_m2 - area_min_m2) * math.exp(-torque_nm / closing_torque_nm)
+    z = (area_max_m2 - a) / softness_m2
+    if z > 30.0:
+        return a
+    return area_max_m2 - softness_m2 * math.log1p(math.exp(z))
+
+
+@njit(cache=True)
+def open_centre_area_gradient(torque_nm, area_centre_m2, area_min_m2, area_max_m2,
+                              closing_torque_nm, softness_m2):
+    """dA[T]/dT of open_centre_area, analytically."""
+    e = (area_centre_m2 - area_min_m2) * math.exp(-torque_nm / closing_torque_nm)
+    da = -e / closing_torque_nm
+    z = (area_max_m2 - (area_min_m2 + e)) / softness_m2
+    if z > 30.0:
+        return da
+    return da / (1.0 + math.exp(-z))

@@ -1,0 +1,183 @@
+"""DBC codec with a precomputed fast path, alive counters, CRC-8 and the bus-load budget.
+
+`config/rig.dbc` is the single source of every frame. cantools parses it once; from its
+signal definitions each frame gets a `FrameCodec` that packs and unpacks the frame with
+integer shifts and masks (about 1 us per frame instead of cantools' 2-7 us), converting to
+and from SI units: DBC units (bar, deg, mm, %) stay at the edge, names inside carry the SI
+unit (`supply_pressure_pa`). Every rig frame ends with a 4-bit alive counter and a CRC-8
+(SAE J1850: poly 0x1D, init 0xFF, final xor 0xFF) over the 11-bit frame id (2 bytes, little
+endian) and the data bytes before it, as in AUTOSAR E2E profile 1 with the id as data id.
+"""
+import math
+from pathlib import Path
+
+import cantools
+
+# DBC unit -> (suffix of the SI name, factor from DBC unit to SI)
+UNIT_TO_SI = {
+    "Nm": ("nm", 1.0),
+    "N": ("n", 1.0),
+    "deg": ("rad", math.pi / 180.0),
+    "mm": ("m", 1.0e-3),
+    "bar": ("pa", 1.0e5),
+    "%": ("frac", 0.01),
+    "": ("", 1.0),
+}
+COUNTER = "alive_counter"
+CRC = "crc8"
+
+
+def _crc8_table():
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc8_table()
+
+
+def crc8_sae_j1850(data, crc=0xFF):
+    """CRC-8/SAE-J1850 of a bytes-like object (check value of b'123456789' is 0x4B)."""
+    t = _CRC_TABLE
+    for b in data:
+        crc = t[crc ^ b]
+    return crc ^ 0xFF
+
+
+def frame_bits_worst_case(data_bytes):
+    """Classic CAN 11-bit-id frame length in bits with worst-case stuffing, plus the 3-bit
+    interframe space: 8n + 47 + floor((34 + 8n - 1)/4) (111..135 bits for 8 bytes)."""
+    n = 8 * data_bytes
+    return n + 47 + (34 + n - 1) // 4
+
+
+class FrameCodec:
+    """Fast encoder/decoder of one rig frame, built from its cantools definition."""
+
+    def __init__(self, message, source):
+        self.name = message.name
+        self.frame_id = message.frame_id
+        self.length = message.length
+        self.senders = tuple(message.senders)
+        attrs = message.dbc.attributes if message.dbc else {}
+        self.every_cycle = bool(attrs["RigEveryCycle"].value) if "RigEveryCycle" in attrs else False
+        self.cycle_time_s = (message.cycle_time or 0) / 1000.0
+        if not self.every_cycle and self.cycle_time_s <= 0.0:
+            raise ValueError(f"frame {self.name} is neither RigEveryCycle nor has GenMsgCycleTime")
+        if message.is_extended_frame:
+            raise ValueError(f"frame {self.name}: extended ids are not used on the rig bus")
+        by_name = {s.name: s for s in message.signals}
+        for required in (COUNTER, CRC):
+            if required not in by_name:
+                raise ValueError(f"frame {self.name} has no {required} signal")
+        ctr, crc = by_name[COUNTER], by_name[CRC]
+        if crc.start != 8 * (self.length - 1) or crc.length != 8:
+            raise ValueError(f"frame {self.name}: {CRC} must be the last byte")
+        if ctr.length != 4 or ctr.start + 4 > 8 * (self.length - 1):
+            raise ValueError(f"frame {self.name}: {COUNTER} must be 4 bits before the CRC byte")
+        self.counter_shift = ctr.start
+        self.id_bytes = self.frame_id.to_bytes(2, "little")
+        self.signals = []
+        for s in message.signals:
+            if s.name in (COUNTER, CRC):
+                continue
+            if s.byte_order != "little_endian":
+                raise ValueError(f"signal {self.name}.{s.name}: only little-endian (@1) signals")
+            unit = s.unit or ""
+            if unit not in UNIT_TO_SI:
+                raise ValueError(f"signal {self.name}.{s.name}: unit {unit!r} is not one of "
+                                 f"{sorted(u for u in UNIT_TO_SI if u)}")
+            if s.minimum is None or s.maximum is None:
+                raise ValueError(f"signal {self.name}.{s.name}: needs a [min|max] range")
+            suffix, factor = UNIT_TO_SI[unit]
+            key = f"{s.name}_{suffix}" if suffix else s.name
+            mask = (1 << s.length) - 1
+            raw_min = -(1 << (s.length - 1)) if s.is_signed else 0
+            raw_max = (1 << (s.length - 1)) - 1 if s.is_signed else mask
+            self.signals.append((
+                key, s.start, s.length, mask, s.is_signed, s.scale * factor, s.offset * factor,
+                s.minimum * factor, s.maximum * factor, raw_min, raw_max, s.name, unit, factor))
+        self.keys = tuple(sig[0] for sig in self.signals)
+        self._source = source
+
+    def signal_info(self):
+        """(SI key, DBC signal name, DBC unit, SI-per-DBC-unit factor, min SI, max SI)."""
+        return [(s[0], s[11], s[12], s[13], s[7], s[8]) for s in self.signals]
+
+    def encode(self, values, counter):
+        """Pack SI values (dict by key) with the given alive counter; returns 8 or fewer bytes.
+        Values beyond the signal's representable range saturate (never wrap)."""
+        raw = (counter & 0xF) << self.counter_shift
+        for key, start, _, mask, _, scale, offset, _, _, rmin, rmax, *_ in self.signals:
+            r = round((values[key] - offset) / scale)
+            if r < rmin:
+                r = rmin
+            elif r > rmax:
+                r = rmax
+            raw |= (r & mask) << start
+        body = raw.to_bytes(self.length - 1, "little")
+        return body + bytes((crc8_sae_j1850(self.id_bytes + body),))
+
+    def decode(self, data):
+        """Unpack a frame: (values dict in SI, alive counter, crc_ok, out-of-range keys)."""
+        body = data[:-1]
+        crc_ok = len(data) == self.length and crc8_sae_j1850(self.id_bytes + bytes(body)) == data[-1]
+        raw = int.from_bytes(body, "little")
+        values = {}
+        bad = ()
+        for key, start, length, mask, signed, scale, offset, vmin, vmax, *_ in self.signals:
+            r = (raw >> start) & mask
+            if signed and r >> (length - 1):
+                r -= 1 << length
+            v = r * scale + offset
+            values[key] = v
+            if v < vmin - 1e-9 * abs(vmin) or v > vmax + 1e-9 * abs(vmax):
+                bad = bad + (key,)
+        return values, (raw >> self.counter_shift) & 0xF, crc_ok, bad
+
+
+class RigCodec:
+    """All rig frames of a DBC file, by id and by name."""
+
+    def __init__(self, dbc_path):
+        self.path = Path(dbc_path)
+        from rig.errors import RigInputError
+        if not self.path.is_file():
+            raise RigInputError(self.path, "DBC file not found")
+        try:
+            db = cantools.database.load_file(str(self.path), database_format="dbc", strict=True)
+        except Exception as exc:  # cantools raises several parser error types
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise RigInputError(self.path, f"cannot parse DBC: {msg}") from None
+        try:
+            self.frames = [FrameCodec(m, self.path) for m in db.messages]
+        except ValueError as exc:
+            raise RigInputError(self.path, str(exc)) from None
+        if not self.frames:
+            raise RigInputError(self.path, "DBC defines no frames")
+        self.by_id = {f.frame_id: f for f in self.frames}
+        self.by_name = {f.name: f for f in self.frames}
+
+    def frame(self, name):
+        try:
+            return self.by_name[name]
+        except KeyError:
+            from rig.errors import RigInputError
+            raise RigInputError(self.path, f"DBC has no frame {name}") from None
+
+    def sent_by(self, node):
+        return [f for f in self.frames if node in f.senders]
+
+    def bus_load(self, loop_rate_hz, bitrate_bps):
+        """Worst-case bus load fraction of all frames at the loop rate and bitrate, and the
+        per-frame contributions (name, frames/s, bits, load)."""
+        rows = []
+        for f in self.frames:
+            rate = loop_rate_hz if f.every_cycle else 1.0 / f.cycle_time_s
+            bits = frame_bits_worst_case(f.length)
+            rows.append((f.name, rate, bits, rate * bits / bitrate_bps))
+        return sum(r[3] for r in rows), rows
