@@ -104,40 +104,74 @@ class FrameCodec:
         self.keys = tuple(sig[0] for sig in self.signals)
         self._source = source
 
+        self._compile()
+
+    def _compile(self):
+        """Generate straight-line encode/decode functions for this frame's layout.
+
+        Byte-unrolled CRC with the register seeded by the frame id, one shift-and-mask per
+        signal, range checks only evaluated in full when a value is out of range. About
+        twice as fast as a loop over the signal table; tests compare it with cantools.
+        """
+        n_body = self.length - 1
+        seed = 0xFF
+        for b in self.id_bytes:
+            seed = _CRC_TABLE[seed ^ b]
+        crc_expr = f"{seed}"
+        for i in range(n_body):
+            crc_expr = f"T[{crc_expr} ^ b[{i}]]"
+        names = [f"v{i}" for i in range(len(self.signals))]
+        env = {"T": _CRC_TABLE}
+        dec = [f"def decode(data):",
+               f"    if len(data) != {self.length}:",
+               f"        return None, 0, False, ('length',)",
+               f"    b = data",
+               f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]",
+               f"    raw = int.from_bytes(b[:{n_body}], 'little')"]
+        enc = [f"def encode_values(values, counter):",
+               f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values",
+               f"    raw = (counter & 15) << {self.counter_shift}"]
+        checks = []
+        for i, (key, start, length, mask, signed, scale, offset, vmin, vmax, rmin, rmax,
+                *_rest) in enumerate(self.signals):
+            v = names[i]
+            dec.append(f"    r = (raw >> {start}) & {mask}")
+            if signed:
+                dec.append(f"    if r & {1 << (length - 1)}: r -= {1 << length}")
+            dec.append(f"    {v} = r * {scale!r} + {offset!r}")
+            lo = vmin - 1e-9 * abs(vmin)
+            hi = vmax + 1e-9 * abs(vmax)
+            checks.append((v, key, lo, hi))
+            enc.append(f"    r = round(({v} - {offset!r}) / {scale!r})")
+            enc.append(f"    r = {rmin} if r < {rmin} else ({rmax} if r > {rmax} else r)")
+            enc.append(f"    raw |= (r & {mask}) << {start}")
+        cond = " or ".join(f"{v} < {lo!r} or {v} > {hi!r}" for v, _, lo, hi in checks) or "False"
+        dec.append(f"    bad = ()")
+        dec.append(f"    if {cond}:")
+        dec.append("        bad = tuple(k for v, k, lo, hi in (" +
+                   "".join(f"({v}, {key!r}, {lo!r}, {hi!r}), " for v, key, lo, hi in checks) +
+                   ") if v < lo or v > hi)")
+        dec.append("    return {" + ", ".join(f"{key!r}: {v}" for v, key, _, _ in checks) +
+                   f"}}, (raw >> {self.counter_shift}) & 15, crc_ok, bad")
+        enc.append(f"    b = raw.to_bytes({n_body}, 'little')")
+        enc.append(f"    return b + bytes((({crc_expr}) ^ 0xFF,))")
+        code = "\n".join(dec) + "\n\n" + "\n".join(enc) + "\n"
+        exec(compile(code, f"<codec {self.name}>", "exec"), env)
+        self.decode = env["decode"]
+        self.encode_values = env["encode_values"]
+        self.source = code
+
     def signal_info(self):
         """(SI key, DBC signal name, DBC unit, SI-per-DBC-unit factor, min SI, max SI)."""
         return [(s[0], s[11], s[12], s[13], s[7], s[8]) for s in self.signals]
 
     def encode(self, values, counter):
-        """Pack SI values (dict by key) with the given alive counter; returns 8 or fewer bytes.
-        Values beyond the signal's representable range saturate (never wrap)."""
-        raw = (counter & 0xF) << self.counter_shift
-        for key, start, _, mask, _, scale, offset, _, _, rmin, rmax, *_ in self.signals:
-            r = round((values[key] - offset) / scale)
-            if r < rmin:
-                r = rmin
-            elif r > rmax:
-                r = rmax
-            raw |= (r & mask) << start
-        body = raw.to_bytes(self.length - 1, "little")
-        return body + bytes((crc8_sae_j1850(self.id_bytes + body),))
-
-    def decode(self, data):
-        """Unpack a frame: (values dict in SI, alive counter, crc_ok, out-of-range keys)."""
-        body = data[:-1]
-        crc_ok = len(data) == self.length and crc8_sae_j1850(self.id_bytes + bytes(body)) == data[-1]
-        raw = int.from_bytes(body, "little")
-        values = {}
-        bad = ()
-        for key, start, length, mask, signed, scale, offset, vmin, vmax, *_ in self.signals:
-            r = (raw >> start) & mask
-            if signed and r >> (length - 1):
-                r -= 1 << length
-            v = r * scale + offset
-            values[key] = v
-            if v < vmin - 1e-9 * abs(vmin) or v > vmax + 1e-9 * abs(vmax):
-                bad = bad + (key,)
-        return values, (raw >> self.counter_shift) & 0xF, crc_ok, bad
+        """Pack SI values (dict by key) with the given alive counter; returns the frame data.
+        Values beyond the signal's representable range saturate (never wrap).
+        `encode_values(seq, counter)` takes the values in the order of `keys` (fast path);
+        `decode(data)` returns (values dict in SI, alive counter, crc_ok, out-of-range keys).
+        """
+        return self.encode_values([values[k] for k in self.keys], counter)
 
 
 class RigCodec:

@@ -1,0 +1,53 @@
+"""Replay speed and controller compute time for the default scenario with full logging.
+
+Prints simulated seconds per wall second (median of --repeats replays, each including the
+MCAP writer's start and finish) and the controller side's compute time per cycle (receive,
+decode, checks, control, encode, send, log hand-off) p50 / p99 / max over all cycles.
+
+    .venv/bin/python benchmarks/replay_speed.py [--repeats 3] [--set key=value ...]
+"""
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.config import RigSetup, parse_overrides  # noqa: E402
+from rig.replay import replay  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bench", default=str(ROOT / "config/bench.toml"))
+    ap.add_argument("--scenario", default=str(ROOT / "config/scenarios/sine_25deg.toml"))
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    args = ap.parse_args(argv)
+    setup = RigSetup(args.bench, args.scenario, parse_overrides(args.overrides))
+    sim_s = setup.scenario.duration_s
+    speeds, computes = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        replay(setup, Path(tmp) / "warmup.mcap")           # numba cache load, imports
+        for i in range(args.repeats):
+            t0 = time.perf_counter()
+            r = replay(setup, Path(tmp) / f"run{i}.mcap", keep_compute_times=True)
+            wall = time.perf_counter() - t0
+            speeds.append(sim_s / wall)
+            computes.extend(r.compute_s)
+    c = np.array(computes) * 1e6
+    print(f"scenario {setup.scenario.name}: {sim_s:g} s simulated at "
+          f"{setup.bench.loop.rate_hz:g} Hz, {args.repeats} replays with full MCAP logging")
+    print(f"replay speed: median {statistics.median(speeds):.1f}x real time "
+          f"(runs: {', '.join(f'{s:.1f}' for s in speeds)})")
+    print(f"controller compute per cycle: p50 {np.percentile(c, 50):.1f} us, "
+          f"p99 {np.percentile(c, 99):.1f} us, max {c.max():.0f} us over {len(c)} cycles")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""MCAP log writer, kept off the loop's hot path in a process of its own.
+
+The loop hands each record over as a plain tuple (channel index, log time in ns, values)
+appended to a list; every `batch_records` records the list goes, pickled, through a pipe to
+the writer process, which turns values into JSON, writes MCAP chunks (zstd) and flushes the
+open chunk at least every `flush_interval_s` of wall time, so that a killed run loses
+little (what was in the pipe and the open chunk).
+Compression and JSON encoding therefore run on another core and never stall the loop.
+If the parent dies, the writer sees the pipe close and finishes the file.
+
+Every channel has a JSON schema (PlotJuggler skips channels without one); payloads are
+JSON objects with the field names of the channel and SI units in the names.
+"""
+from dataclasses import astuple, dataclass
+import json
+import math
+import pickle
+import subprocess
+import sys
+import time
+
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One MCAP topic. Values are handed over as a tuple in the order of `fields`.
+
+    With `item_fields`, the channel has the single field `items`: a list of tuples, each
+    written as an object with those fields (all CAN frames of one cycle in one message).
+    """
+    topic: str
+    fields: tuple          # field names, in the order of the values handed over
+    types: tuple = ()      # JSON types per field; "number" where not given
+    description: str = ""
+    item_fields: tuple = ()
+    item_types: tuple = ()
+
+    def schema(self):
+        if self.item_fields:
+            props = {"items": {"type": "array", "items": {
+                "type": "object",
+                "properties": {f: {"type": t} for f, t in zip(self.item_fields, self.item_types)},
+                "required": list(self.item_fields)}}}
+        else:
+            types = self.types or ("number",) * len(self.fields)
+            props = {f: {"type": t} for f, t in zip(self.fields, types)}
+        return {
+            "title": self.topic.strip("/").replace("/", "."),
+            "description": self.description,
+            "type": "object",
+            "properties": props,
+            "required": list(props),
+        }
+
+    def encoder(self):
+        """A function values -> JSON bytes for this channel.
+
+        All-number channels use a precomputed %-template (about half the cost of
+        json.dumps); a non-finite value falls back to json.dumps with null in its place,
+        so the payload is always strict JSON.
+        """
+        dumps = json.JSONEncoder(separators=(",", ":")).encode
+        if self.item_fields:
+            item_fields = self.item_fields
+
+            def encode_items(values):
+                return dumps({"items": [dict(zip(item_fields, it)) for it in values[0]]}).encode()
+            return encode_items
+        fields = self.fields
+        if self.types and any(t != "number" for t in self.types):
+            return lambda values: dumps(dict(zip(fields, values))).encode()
+        template = "{" + ",".join(f'"{f}":%r' for f in fields) + "}"
+        isfinite = math.isfinite
+
+        def encode_numbers(values):
+            if isfinite(sum(values)):
+                return (template % values).encode()
+            return dumps({f: (v if isfinite(v) else None)
+                          for f, v in zip(fields, values)}).encode()
+        return encode_numbers
+
+
+def _writer_main(stream, path):
+    """Writer process: read pickled batches from `stream` until None or end of stream."""
+    from mcap.writer import CompressionType, Writer
+
+    setup = pickle.load(stream)
+    channels = [Channel(*c) for c in setup["channels"]]
+    flush_interval_s = setup["flush_interval_s"]
+    with open(path, "wb") as fh:
+        writer = Writer(fh, chunk_size=setup["chunk_size"], compression=CompressionType.ZSTD)
+        writer.start(profile="", library="ehps-rig")
+        ids = []
+        for ch in channels:
+            sid = writer.register_schema(name=ch.topic.strip("/").replace("/", "."),
+                                         encoding=SCHEMA_ENCODING,
+                                         data=json.dumps(ch.schema()).encode())
+            ids.append(writer.register_channel(topic=ch.topic, message_encoding=MESSAGE_ENCODING,
+                                               schema_id=sid))
+        for name, data in setup["metadata"].items():
+            writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+        writer.flush()
+        seq = [0] * len(channels)
+        encoders = [ch.encoder() for ch in channels]
+        last_flush = time.monotonic()
+        while True:
+            try:
+                batch = pickle.load(stream)
+            except EOFError:
+                break          # the parent is gone: finish what we have
+            if batch is None:
+                break
+            for idx, t_ns, values in batch:
+                seq[idx] += 1
+                writer.add_message(channel_id=ids[idx], log_time=t_ns, publish_time=t_ns,
+                                   sequence=seq[idx],
+                                   data=encoders[idx](values))
+            now = time.monotonic()
+            if now - last_flush >= flush_interval_s:
+                writer.flush()
+                last_flush = now
+        writer.finish()
+
+
+class McapLog:
+    """Hand-off side of the log. `record(idx, t_ns, values)` is the whole hot-path cost.
+
+    The writer is a child process (`python -m rig.log PATH`) fed pickled batches on its
+    standard input; a batch goes when `batch_records` records are waiting or, with
+    `poll(now)`, when the oldest waiting record is older than `flush_interval_s`.
+    """
+
+    def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
+                 chunk_size=1 << 20):
+        self.path = str(path)
+        self.channels = tuple(channels)
+        self.index = {ch.topic: i for i, ch in enumerate(self.channels)}
+        self._batch = []
+        self._batch_records = batch_records
+        self._flush_interval_s = flush_interval_s
+        self._last_send = None
+        self._proc = subprocess.Popen([sys.executable, "-m", "rig.log", self.path],
+                                      stdin=subprocess.PIPE)
+        self._pipe = self._proc.stdin
+        pickle.dump({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
+                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size},
+                    self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
+        self._pipe.flush()
+        self.records = 0
+
+    def record(self, idx, t_ns, values):
+        b = self._batch
+        b.append((idx, t_ns, values))
+        if len(b) >= self._batch_records:
+            self.flush()
+
+    def poll(self, now_s):
+        """Send the waiting records if the last hand-off is older than the flush interval."""
+        if self._last_send is None:
+            self._last_send = now_s
+        elif now_s - self._last_send >= self._flush_interval_s:
+            self.flush()
+            self._last_send = now_s
+
+    def flush(self):
+        if self._batch:
+            pickle.dump(self._batch, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
+            self._pipe.flush()
+            self.records += len(self._batch)
+            self._batch = []
+
+    def close(self):
+        """Send what is left, finish the file and wait for the writer. Raises if it failed."""
+        if self._proc is None:
+            return
+        try:
+            self.flush()
+            pickle.dump(None, self._pipe)
+            self._pipe.close()
+        except BrokenPipeError:
+            pass
+        code = self._proc.wait()
+        self._proc = None
+        if code != 0:
+            raise RuntimeError(f"MCAP writer for {self.path} exited with status {code}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+if __name__ == "__main__":
+    _writer_main(sys.stdin.buffer, sys.argv[1])

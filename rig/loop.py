@@ -1,0 +1,147 @@
+"""The controller side of the rig: one fixed-rate cycle, clock and bus injected.
+
+    rx frames -> receive checks (decode, CRC, counter, range) -> supervisor -> controller
+    -> command limits -> encode -> tx frames -> log hand-off
+
+`ControlLoop.cycle(now_s)` is one period; whoever owns time calls it: the lockstep replay
+with virtual time, the bench daemon on a real clock. The loop never reads a clock itself
+except perf_counter for its own compute-time figure.
+"""
+from operator import itemgetter
+from time import perf_counter_ns
+
+from rig.canio import data_frame
+
+from controllers.steering import COMMANDS, MEASUREMENTS
+from rig import channels as ch
+from rig.errors import RigInputError
+from rig.safety import (FAULT_PRESSURE, FAULT_TIMEOUT, FAULT_UNKNOWN_ID, INIT, RUNNING, SAFE,
+                        SAFE_COMMANDS, STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
+
+MODE_CODES = {"closed_centre": 0, "open_centre": 1}
+
+
+def check_dbc_covers(codec, sender, names, what):
+    keys = {k for f in codec.sent_by(sender) for k in f.keys}
+    missing = [n for n in names if n not in keys]
+    if missing:
+        raise RigInputError(codec.path, f"no {what} signal for {missing[0]} in frames sent "
+                                        f"by {sender}")
+
+
+class ControlLoop:
+    def __init__(self, setup, bus, controller, log):
+        self.setup = setup
+        self.bus = bus
+        self.controller = controller
+        self.log = log
+        codec = setup.codec
+        check_dbc_covers(codec, "PLANT", MEASUREMENTS, "sensor")
+        check_dbc_covers(codec, "RIG", COMMANDS, "command")
+        self.checker = ReceiveChecker(codec.sent_by("PLANT"), setup.bench.limits.sensor_timeout_s)
+        self.supervisor = Supervisor()
+        self.command_frames = []
+        index = {name: i for i, name in enumerate(COMMANDS)}
+        for f in codec.sent_by("RIG"):
+            if f.every_cycle:
+                self.command_frames.append((f, itemgetter(*(index[k] for k in f.keys))))
+        self.status_frame = codec.frame("RIG_STATUS")
+        self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
+        self.counters = {f.frame_id: 0 for f in codec.sent_by("RIG")}
+        self.latest = {name: 0.0 for name in MEASUREMENTS}
+        self.max_chamber_pa = setup.bench.limits.max_chamber_pressure_bar * 1e5
+        self.mode_code = MODE_CODES[setup.bench.controller.mode]
+        self.cycle_index = 0
+        self.fault_count = 0
+        self.overruns = 0
+        self.sent = {f.frame_id: 0 for f in codec.sent_by("RIG")}
+        self._unknown_reported = set()
+        self._measurements = itemgetter(*MEASUREMENTS)
+
+    def event(self, t_ns, kind, detail):
+        self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state]))
+
+    def _trip(self, t_ns, reason):
+        if self.supervisor.trip(reason):
+            self.event(t_ns, "state", f"safe: {reason}")
+
+    def cycle(self, now_s, lateness_s=0.0, period_s=None):
+        t_start = perf_counter_ns()
+        t_ns = int(round(now_s * 1e9))
+        record = self.log.record
+        bus = self.bus
+        check = self.checker.check
+        latest = self.latest
+        k = self.cycle_index
+        rx_log = []
+        while True:
+            msg = bus.recv(0.0)
+            if msg is None:
+                break
+            fid = msg.arbitration_id
+            data = bytes(msg.data)
+            values, fault = check(fid, data, now_s)
+            rx_log.append((fid, data.hex(), values is not None, fault))
+            if values is not None:
+                latest.update(values)
+            if fault:
+                self.fault_count += 1
+                if fault != FAULT_UNKNOWN_ID or fid not in self._unknown_reported:
+                    if fault == FAULT_UNKNOWN_ID:
+                        self._unknown_reported.add(fid)
+                    self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
+        if rx_log:
+            record(ch.I_RX, t_ns, (rx_log,))
+        for fid in self.checker.newly_timed_out(now_s):
+            self.fault_count += 1
+            self.event(t_ns, "rx_fault", f"{FAULT_TIMEOUT} id=0x{fid:03x}")
+            self._trip(t_ns, f"{FAULT_TIMEOUT} id=0x{fid:03x}")
+        sup = self.supervisor
+        if sup.state == INIT and self.checker.all_seen():
+            sup.arm()
+            self.controller.reset()
+            self.event(t_ns, "state", "running: all sensor frames received")
+        if sup.state == RUNNING:
+            if (latest["right_chamber_pressure_pa"] > self.max_chamber_pa
+                    or latest["left_chamber_pressure_pa"] > self.max_chamber_pa):
+                self.fault_count += 1
+                self._trip(t_ns, FAULT_PRESSURE)
+        if sup.state == RUNNING:
+            cmd, fault = limit_commands(self.controller.step(latest), 1.0)
+            if fault:
+                self.fault_count += 1
+                self._trip(t_ns, fault)
+        else:
+            cmd = SAFE_COMMANDS
+        counters = self.counters
+        tx_log = []
+        for frame, keys in self.command_frames:
+            fid = frame.frame_id
+            picked = keys(cmd)
+            data = frame.encode_values(picked if isinstance(picked, tuple) else (picked,),
+                                       counters[fid])
+            counters[fid] = (counters[fid] + 1) & 0xF
+            bus.send(data_frame(fid, data, now_s))
+            self.sent[fid] += 1
+            tx_log.append((fid, data.hex()))
+        if k % self.status_every == 0:
+            f = self.status_frame
+            data = f.encode({"rig_state": sup.state, "mode": self.mode_code,
+                             "fault_count": min(self.fault_count, 65535),
+                             "overrun_count": min(self.overruns, 65535)},
+                            counters[f.frame_id])
+            counters[f.frame_id] = (counters[f.frame_id] + 1) & 0xF
+            bus.send(data_frame(f.frame_id, data, now_s))
+            self.sent[f.frame_id] += 1
+            tx_log.append((f.frame_id, data.hex()))
+        record(ch.I_TX, t_ns, (tx_log,))
+        record(ch.I_SENSORS, t_ns, (k,) + self._measurements(latest)
+               + (latest["right_chamber_pressure_pa"] - latest["left_chamber_pressure_pa"],))
+        record(ch.I_COMMAND, t_ns, (k,) + tuple(cmd) + (sup.state,))
+        record(ch.I_CONTROLLER, t_ns, (k,) + tuple(self.controller.internals))
+        compute_s = (perf_counter_ns() - t_start) * 1e-9
+        record(ch.I_TIMING, t_ns, (k, compute_s, lateness_s,
+                                   period_s if period_s is not None else self.setup.period_s,
+                                   self.overruns))
+        self.cycle_index = k + 1
+        return compute_s

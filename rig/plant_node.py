@@ -1,0 +1,68 @@
+"""The simulated plant behind a CAN node: decode commands, step the plant, encode sensors.
+
+It speaks the same frames as the rig hardware, on its own python-can bus object and with
+its own codec instance: plant and controller share no Python objects. Like real valve
+amplifiers, it puts every valve to its safe position (assistance vented, load valve at null)
+when command frames stop or fail their checks for longer than `command_timeout_s`.
+"""
+from rig.canio import data_frame
+
+from plant_models.steering_rig import SENSOR_NAMES, SteeringRigPlant
+from rig.codec import RigCodec
+from rig.safety import SAFE_COMMANDS, ReceiveChecker
+
+VALVE_ORDER = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
+               "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac")
+
+
+class PlantNode:
+    def __init__(self, setup, bus, command_timeout_s=0.02):
+        self.bus = bus
+        self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
+        self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
+        self.sensor_frames = [(f, tuple(SENSOR_NAMES.index(k) for k in f.keys))
+                              for f in self.codec.sent_by("PLANT")]
+        commands = [f for f in self.codec.sent_by("RIG") if f.every_cycle]
+        self.checker = ReceiveChecker(self.codec.sent_by("RIG"), command_timeout_s)
+        self.command_ids = {f.frame_id for f in commands}
+        self.command_timeout_s = command_timeout_s
+        self.valves = list(SAFE_COMMANDS)
+        self.counters = {f.frame_id: 0 for f, _ in self.sensor_frames}
+        self.sent = {f.frame_id: 0 for f, _ in self.sensor_frames}
+        self.commands_safe = True
+        self._last_cmd_s = None
+        self._valve_index = {k: i for i, k in enumerate(VALVE_ORDER)}
+
+    def publish(self, now_s):
+        """Send the sensor frames of the plant's present outputs, stamped now_s."""
+        y = self.plant.outputs().tolist()
+        for frame, idx in self.sensor_frames:
+            fid = frame.frame_id
+            data = frame.encode_values([y[i] for i in idx], self.counters[fid])
+            self.counters[fid] = (self.counters[fid] + 1) & 0xF
+            self.bus.send(data_frame(fid, data, now_s))
+            self.sent[fid] += 1
+
+    def receive(self, now_s):
+        """Take every pending command frame; go safe if commands are stale."""
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            values, _ = self.checker.check(msg.arbitration_id, bytes(msg.data), now_s)
+            if values is None or msg.arbitration_id not in self.command_ids:
+                continue
+            for k, v in values.items():
+                i = self._valve_index.get(k)
+                if i is not None:
+                    self.valves[i] = v
+            self._last_cmd_s = now_s
+            self.commands_safe = False
+        if self._last_cmd_s is None or now_s - self._last_cmd_s > self.command_timeout_s:
+            if not self.commands_safe:
+                self.valves[:] = SAFE_COMMANDS
+                self.commands_safe = True
+
+    def advance(self, theta_ref_rad, omega_ref_rad_s):
+        """Integrate one control period with the present valve commands."""
+        return self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s)

@@ -1,0 +1,101 @@
+"""Lockstep replay: the control loop and the plant node on python-can's virtual bus in
+virtual time. Each period k (t = k*T):
+
+    plant publishes sensors(t) -> loop.cycle(t) -> plant takes commands -> plant advances to t+T
+
+The same ControlLoop runs on the bench against SocketCAN; here only the clock (virtual)
+and the interface (virtual) differ. Deterministic: the same inputs give the same payloads.
+"""
+from dataclasses import dataclass, field
+import gc
+import itertools
+import platform
+
+import can
+
+from rig import channels as ch
+from rig.log import McapLog
+from rig.loop import ControlLoop
+from rig.plant_node import PlantNode
+
+_replay_ids = itertools.count()
+
+
+def versions():
+    import cantools
+    import mcap
+    import numba
+    import numpy
+    import scipy
+    from importlib.metadata import version
+    return {"ehps-rig": version("ehps-rig"), "python": platform.python_version(),
+            "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "python-can": can.__version__, "cantools": cantools.__version__,
+            "mcap": version("mcap"), "numba": numba.__version__}
+
+
+@dataclass
+class ReplayResult:
+    path: str
+    cycles: int
+    plant_sent: dict
+    loop_accepted: dict
+    loop_rejected: dict
+    loop_unknown: int
+    loop_sent: dict
+    final_state: str
+    fault_count: int
+    compute_s: list = field(repr=False, default_factory=list)
+
+
+def replay(setup, out_path, progress=False, keep_compute_times=False):
+    from rig.safety import STATE_NAMES
+    if setup.scenario is None:
+        raise ValueError("a replay needs a scenario")
+    channel = f"replay-{next(_replay_ids)}"
+    ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    meta = {"rig.config": setup.documents(), "rig.versions": versions(),
+            "rig.run": {"kind": "replay", "scenario": setup.scenario.name,
+                        "rate_hz": setup.bench.loop.rate_hz,
+                        "bus_load_percent": f"{100 * setup.bus_load:.1f}"}}
+    theta, omega = setup.driver_reference()
+    theta, omega = theta.tolist(), omega.tolist()
+    n = len(theta)
+    dt = setup.period_s
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
+                   mininterval=0.5)
+    times = [] if keep_compute_times else None
+    try:
+        with McapLog(out_path, ch.ALL, meta) as log:
+            loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
+            node = PlantNode(setup, plant_bus)
+            record = log.record
+            gc.collect()
+            gc.freeze()     # set-up objects out of the collector's way: no long gen-2 scans
+            for k in range(n):
+                t = k * dt
+                node.publish(t)
+                c = loop.cycle(t)
+                if times is not None:
+                    times.append(c)
+                node.receive(t)
+                y = node.advance(theta[k], omega[k])
+                record(ch.I_PLANT, int(round((t + dt) * 1e9)), tuple(y.tolist()) + (theta[k],))
+                if bar is not None and k % 250 == 0:
+                    bar.update(250 if k else 1)
+    finally:
+        gc.unfreeze()
+        if bar is not None:
+            bar.close()
+        ctrl_bus.shutdown()
+        plant_bus.shutdown()
+    return ReplayResult(
+        path=str(out_path), cycles=n, plant_sent=dict(node.sent),
+        loop_accepted=dict(loop.checker.accepted), loop_rejected=dict(loop.checker.rejected),
+        loop_unknown=loop.checker.unknown, loop_sent=dict(loop.sent),
+        final_state=STATE_NAMES[loop.supervisor.state], fault_count=loop.fault_count,
+        compute_s=times or [])
