@@ -16,7 +16,7 @@ demo: venv
 	mkdir -p runs
 	$(RIG) replay config/scenarios/sine_25deg.toml --out runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap
-	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm -o runs/demo.png
+	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm sensors.steering_wheel_angle_deg -o runs/demo.png
 	@echo "plot written to runs/demo.png"
 
 test: venv

@@ -1,0 +1,104 @@
+"""The `rig` command line: replay, inspect (and analyze, run, plant as they land).
+
+Bad input (a missing or malformed file, an unknown key, a value out of range, a log that is
+not MCAP) ends with one line `rig: SOURCE: problem` on stderr and exit status 2.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from rig.errors import RigInputError
+
+DEFAULT_BENCH = "config/bench.toml"
+
+
+def _add_config_args(p):
+    p.add_argument("--bench", default=DEFAULT_BENCH, help="bench setup TOML (default: %(default)s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. controller.prefilter=lowpass, "
+                        "plant.mechanics.column_friction_nm=0, scenario.duration_s=2")
+
+
+def cmd_replay(args):
+    from rig.config import RigSetup, parse_overrides
+    from rig.replay import replay
+    setup = RigSetup(args.bench, args.scenario, parse_overrides(args.overrides))
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise RigInputError(out, "output folder does not exist")
+    t0 = time.perf_counter()
+    r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty())
+    wall = time.perf_counter() - t0
+    sim = r.cycles * setup.period_s
+    lost = sum(r.plant_sent.values()) - sum(r.loop_accepted.values()) - sum(r.loop_rejected.values())
+    print(f"replayed {setup.scenario.name}: {sim:g} s simulated in {wall:.2f} s "
+          f"({sim / wall:.1f}x real time), {r.cycles} cycles, bus load "
+          f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} sensor frames "
+          f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
+          f"final state {r.final_state}; log {out}")
+    return 0
+
+
+def cmd_inspect(args):
+    from tools import inspect as ins
+    log = ins.load_for(args.log, args.csv, args.plot)
+    if args.csv:
+        if args.output:
+            with open(args.output, "w", newline="") as fh:
+                ins.write_csv(log, args.csv, fh)
+        else:
+            ins.write_csv(log, args.csv, sys.stdout)
+        return 0
+    if args.plot:
+        out = args.output or "plot.png"
+        ins.plot(log, args.plot, out)
+        print(f"plot written to {out}")
+        return 0
+    summary = ins.summarize(log)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        ins.print_summary(summary)
+    return 0
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="rig", description="Closed-centre EHPS test rig software")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("replay", help="replay a scenario against the simulated plant on a "
+                                      "virtual CAN bus, in lockstep virtual time")
+    p.add_argument("scenario", help="scenario TOML, e.g. config/scenarios/sine_25deg.toml")
+    p.add_argument("--out", required=True, help="MCAP log to write")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("inspect", help="summarise, export or plot a rig MCAP log")
+    p.add_argument("log", help="MCAP log")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--json", action="store_true", help="summary as JSON")
+    g.add_argument("--csv", metavar="TOPIC", help="write TOPIC as CSV (stdout or -o)")
+    g.add_argument("--plot", nargs="+", metavar="SIGNAL",
+                   help="plot TOPIC.FIELD signals, e.g. sensors.load_pressure_bar")
+    p.add_argument("-o", "--output", help="output file for --csv / --plot")
+    p.set_defaults(func=cmd_inspect)
+    return ap
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except RigInputError as exc:
+        print(f"rig: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

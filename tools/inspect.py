@@ -1,0 +1,170 @@
+"""`rig inspect`: what is in a rig log: topics, counts, duration, rates, faults, loop timing;
+CSV export of a topic; plots of signals."""
+import csv
+import json
+import sys
+from collections import Counter
+
+import numpy as np
+
+from rig.errors import RigInputError
+from tools.mcap_log import read_log
+from tools.signals import resolve_field
+
+SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
+
+
+def _pct(values, q):
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def summarize(log):
+    duration_s = (log.end_ns - log.start_ns) * 1e-9
+    topics = []
+    for topic, ch in log.channels.items():
+        span = ((ch.last_ns or 0) - (ch.first_ns or 0)) * 1e-9
+        rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
+        topics.append({"topic": topic, "count": ch.count, "rate_hz": round(rate, 3)})
+    events = log.channels.get("/rig/events")
+    faults = Counter()
+    transitions = []
+    if events:
+        for t, e in zip(events.times_ns, events.payloads):
+            if e.get("kind") == "rx_fault":
+                faults[e.get("detail", "").split(" ")[0]] += 1
+            elif e.get("kind") == "state":
+                transitions.append({"t_s": round(t * 1e-9, 6), "detail": e.get("detail")})
+    rx = log.channels.get("/can/rx")
+    frames = Counter()
+    rejected = Counter()
+    if rx:
+        for p in rx.payloads:
+            for it in p.get("items", ()):
+                frames[it["id"]] += 1
+                if not it["accepted"]:
+                    rejected[it["fault"]] += 1
+    timing = {}
+    tch = log.channels.get("/rig/loop_timing")
+    if tch and tch.payloads:
+        comp = np.array([p["compute_s"] for p in tch.payloads]) * 1e6
+        late = np.array([p["lateness_s"] for p in tch.payloads]) * 1e6
+        timing = {"cycles": len(comp),
+                  "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99),
+                                 "max": float(comp.max())},
+                  "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
+                                  "max": float(late.max())},
+                  "overruns": int(tch.payloads[-1]["overruns"])}
+    run = log.metadata.get("rig.run", {})
+    return {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
+            "duration_s": round(duration_s, 6), "messages": log.message_count,
+            "run": run, "topics": topics,
+            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
+            "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
+            "state_transitions": transitions, "loop_timing": timing,
+            "versions": log.metadata.get("rig.versions", {})}
+
+
+def print_summary(s, out=sys.stdout):
+    w = out.write
+    w(f"{s['file']}\n")
+    if not s["finished"]:
+        w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
+    run = s["run"]
+    if run:
+        w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
+    w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
+    w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
+    for t in s["topics"]:
+        w(f"  {t['topic']:<20} {t['count']:>9} {t['rate_hz']:>10.1f}\n")
+    if s["rx_frames_by_id"]:
+        w("  frames received: " + ", ".join(f"{k}: {v}" for k, v in s["rx_frames_by_id"].items())
+          + "\n")
+    rej = s["rx_rejected_by_fault"]
+    w("  frames rejected: " + (", ".join(f"{k}: {v}" for k, v in rej.items()) if rej else "none")
+      + "\n")
+    fe = s["fault_events"]
+    w("  faults: " + (", ".join(f"{k}: {v}" for k, v in fe.items()) if fe else "none") + "\n")
+    for tr in s["state_transitions"]:
+        w(f"  state at {tr['t_s']:.3f} s: {tr['detail']}\n")
+    lt = s["loop_timing"]
+    if lt:
+        c, l = lt["compute_us"], lt["lateness_us"]
+        w(f"  loop: {lt['cycles']} cycles, compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, "
+          f"max {c['max']:.0f} us; lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, "
+          f"max {l['max']:.0f} us; overruns {lt['overruns']}\n")
+
+
+def write_csv(log, topic, out):
+    ch = log.topic(topic)
+    times, rows = ch.times_ns, ch.payloads
+    writer = csv.writer(out)
+    fields = [f for f in ch.fields]
+    writer.writerow(["log_time_s"] + fields)
+    for t, p in zip(times, rows):
+        writer.writerow([f"{t * 1e-9:.9f}"] + [json.dumps(p[f]) if isinstance(p.get(f), (list, dict))
+                                               else p.get(f) for f in fields])
+
+
+def signal(log, spec):
+    """'topic.field' -> (t_s array, values in display units, label)."""
+    if "." not in spec:
+        raise RigInputError(log.path, f"signal {spec!r} is not TOPIC.FIELD "
+                                      f"(e.g. sensors.load_pressure_bar)")
+    topic, name = spec.rsplit(".", 1)
+    ch = log.topic(topic)
+    found = resolve_field(ch.fields, name)
+    if found is None:
+        raise RigInputError(log.path, f"topic {ch.topic} has no field {name!r}; fields: "
+                                      f"{', '.join(ch.fields)}")
+    field, factor, unit = found
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    v = np.array([p[field] if p[field] is not None else np.nan for p in ch.payloads],
+                 dtype=float) * factor
+    label = f"{field.rsplit('_', 1)[0] if unit else field} [{unit}]" if unit else field
+    return t, v, label
+
+
+def case_title(log):
+    cfg = log.metadata.get("rig.config", {})
+    try:
+        ctrl = json.loads(cfg.get("bench.toml", "{}")).get("controller", {})
+    except ValueError:
+        ctrl = {}
+    run = log.metadata.get("rig.run", {})
+    parts = [run.get("scenario", "")]
+    if ctrl:
+        if ctrl.get("mode") == "open_centre":
+            parts.append("open-centre system")
+        else:
+            pf = ctrl.get("prefilter")
+            pf_text = {"lowpass": f"{ctrl.get('prefilter_break_hz'):g} Hz low-pass pre-filter",
+                       "open_centre": "open-centre pre-filter",
+                       "none": "no pre-filter"}.get(pf, str(pf))
+            parts.append(f"closed-centre, {pf_text}, {ctrl.get('boost_curve')} boost curve")
+    return " — ".join(p for p in parts if p)
+
+
+def plot(log, specs, out_png, title=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    series = [signal(log, s) for s in specs]
+    fig, axes = plt.subplots(len(series), 1, sharex=True, figsize=(10, 2.4 * len(series) + 0.8),
+                             squeeze=False)
+    for ax, spec, (t, v, label) in zip(axes[:, 0], specs, series):
+        ax.plot(t, v, lw=0.8, label=spec)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def load_for(path, csv_topic=None, plot_specs=()):
+    decode = set(SUMMARY_TOPICS)
+    if csv_topic or plot_specs:
+        decode = None      # decode everything: the topic names are resolved after reading
+    return read_log(path, decode=decode)
