@@ -127,6 +127,21 @@ P_OCMODE = _P["open_centre_mode"]
 P_DKP, P_DKI, P_DKD = _P["driver_kp_nm_per_rad"], _P["driver_ki_nm_per_rad_s"], \
     _P["driver_kd_nms_per_rad"]
 P_DT = _P["substep_s"]
+# derived: exact ZOH transition of the spool's second-order stage, appended to the array
+P_PHI11, P_PHI12, P_PHI21, P_PHI22, P_GAM1, P_GAM2 = range(len(_P), len(_P) + 6)
+
+
+def spool_transition(natural_hz, damping, dt_s):
+    """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held (matrix exponential)."""
+    from scipy.linalg import expm
+    w = 2.0 * math.pi * natural_hz
+    m = np.zeros((3, 3))
+    m[0, 1] = 1.0
+    m[1, 0] = -w * w
+    m[1, 1] = -2.0 * damping * w
+    m[1, 2] = w * w
+    e = expm(m * dt_s)
+    return e[:2, :2], e[:2, 2]
 
 
 @njit(cache=True)
@@ -137,20 +152,19 @@ def _volume_step(p, q_sum, g_sum, h):
 
 
 @njit(cache=True)
-def _valve_step(x, p, n_sub, base, cmd, dt):
-    """Advance one servo valve's spool (position, velocity, integral) by dt."""
-    wv = 2.0 * math.pi * p[P_WV]
+def _valve_step(x, p, base, cmd, dt):
+    """Advance one servo valve's spool (position, velocity, integral) by dt.
+
+    The second-order stage of eq 12 is linear: it is advanced by its exact zero-order-hold
+    transition (Phi, Gamma precomputed from the matrix exponential, P_PHI*), the input
+    u = reference + integral trim + null bias held over the substep.
+    """
     pos = x[base]
     vel = x[base + 1]
-    integ = x[base + 2]
-    err = cmd - pos
-    integ += p[P_KI_SPOOL] * err * dt
+    integ = x[base + 2] + p[P_KI_SPOOL] * (cmd - pos) * dt
     u = cmd + integ + p[P_NULL]
-    acc = wv * wv * (u - pos) - 2.0 * p[P_DV] * wv * vel
-    vel += acc * dt
-    pos += vel * dt
-    x[base] = pos
-    x[base + 1] = vel
+    x[base] = p[P_PHI11] * pos + p[P_PHI12] * vel + p[P_GAM1] * u
+    x[base + 1] = p[P_PHI21] * pos + p[P_PHI22] * vel + p[P_GAM2] * u
     x[base + 2] = integ
 
 
@@ -215,7 +229,7 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         xr_new = x[S_X_RW]
         # servo valve spools
         for k in range(N_VALVES):
-            _valve_step(x, p, n_sub, S_VALVE0 + 3 * k, valve_cmd[k], dt)
+            _valve_step(x, p, S_VALVE0 + 3 * k, valve_cmd[k], dt)
         # assistance chambers (right chamber grows with +x_rw)
         v_right = p[P_VP] + ap * xr_new
         v_left = p[P_VP] - ap * xr_new
@@ -303,7 +317,9 @@ class SteeringRigPlant:
                 f"({params.substep_s} s)")
         self.params = params
         self.n_substeps = int(round(n_sub))
-        self._p = params.as_array()
+        phi, gam = spool_transition(params.valve_natural_frequency_hz, params.valve_damping,
+                                    params.substep_s)
+        self._p = np.concatenate([params.as_array(), phi.ravel(), gam])
         self.state = np.zeros(N_STATE)
         self._y = np.zeros(N_OUT)
         self._cmd = np.zeros(N_VALVES)

@@ -16,7 +16,7 @@ VALVE_ORDER = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
 
 
 class PlantNode:
-    def __init__(self, setup, bus, command_timeout_s=0.02):
+    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None):
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
         self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
@@ -32,6 +32,9 @@ class PlantNode:
         self.commands_safe = True
         self._last_cmd_s = None
         self._valve_index = {k: i for i, k in enumerate(VALVE_ORDER)}
+        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
+        self.tamper = tamper
+        self.dropped = {f.frame_id: 0 for f, _ in self.sensor_frames}
 
     def publish(self, now_s):
         """Send the sensor frames of the plant's present outputs, stamped now_s."""
@@ -40,6 +43,11 @@ class PlantNode:
             fid = frame.frame_id
             data = frame.encode_values([y[i] for i in idx], self.counters[fid])
             self.counters[fid] = (self.counters[fid] + 1) & 0xF
+            if self.tamper is not None:
+                data = self.tamper(fid, data, now_s)
+                if data is None:
+                    self.dropped[fid] += 1
+                    continue
             self.bus.send(data_frame(fid, data, now_s))
             self.sent[fid] += 1
 

@@ -39,6 +39,7 @@ class ReplayResult:
     path: str
     cycles: int
     plant_sent: dict
+    plant_dropped: dict
     loop_accepted: dict
     loop_rejected: dict
     loop_unknown: int
@@ -48,7 +49,9 @@ class ReplayResult:
     compute_s: list = field(repr=False, default_factory=list)
 
 
-def replay(setup, out_path, progress=False, keep_compute_times=False):
+def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None):
+    """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
+    fault injection on the plant's outgoing frames (see PlantNode)."""
     from rig.safety import STATE_NAMES
     if setup.scenario is None:
         raise ValueError("a replay needs a scenario")
@@ -72,7 +75,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False):
     try:
         with McapLog(out_path, ch.ALL, meta) as log:
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
-            node = PlantNode(setup, plant_bus)
+            node = PlantNode(setup, plant_bus, tamper=tamper)
             record = log.record
             gc.collect()
             gc.freeze()     # set-up objects out of the collector's way: no long gen-2 scans
@@ -95,6 +98,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False):
         plant_bus.shutdown()
     return ReplayResult(
         path=str(out_path), cycles=n, plant_sent=dict(node.sent),
+        plant_dropped=dict(node.dropped),
         loop_accepted=dict(loop.checker.accepted), loop_rejected=dict(loop.checker.rejected),
         loop_unknown=loop.checker.unknown, loop_sent=dict(loop.sent),
         final_state=STATE_NAMES[loop.supervisor.state], fault_count=loop.fault_count,

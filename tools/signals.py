@@ -75,3 +75,16 @@ def dominant_frequency(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ):
     spec = np.abs(np.fft.rfft(hp))
     freqs = np.fft.rfftfreq(len(x), 1.0 / sample_rate_hz)
     return float(freqs[int(np.argmax(spec[1:])) + 1])
+
+
+def load_pressure_oscillation(log):
+    """Oscillation envelope of the logged load pressure: (t_s of each window, envelope in
+    bar, mean |p_L| in bar over each window)."""
+    sensors = log.topic("/rig/sensors")
+    t = (np.array(sensors.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    p = np.array([row["load_pressure_pa"] for row in sensors.payloads]) * 1e-5
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    starts, env = oscillation_envelope(p, rate)
+    n = max(1, int(round(OSCILLATION_WINDOW_S * rate)))
+    level = np.array([float(np.mean(np.abs(p[i:i + n]))) for i in starts])
+    return t[starts], env, level

@@ -1,0 +1,33 @@
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+BENCH = CONFIG / "bench.toml"
+SINE = CONFIG / "scenarios" / "sine_25deg.toml"
+STEP = CONFIG / "scenarios" / "step_10deg.toml"
+
+
+def make_setup(scenario=SINE, **overrides):
+    from rig.config import RigSetup
+    return RigSetup(BENCH, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})
+
+
+@pytest.fixture(scope="session")
+def default_replay(tmp_path_factory):
+    """One replay of the default scenario, shared by the tests that only read it."""
+    from rig.replay import replay
+    from tools.mcap_log import read_log
+    out = tmp_path_factory.mktemp("replay") / "default.mcap"
+    result = replay(make_setup(), out)
+    return result, read_log(out)
+
+
+@pytest.fixture
+def config_copy(tmp_path):
+    """A writable copy of config/ to break in tests."""
+    dst = tmp_path / "config"
+    shutil.copytree(CONFIG, dst)
+    return dst

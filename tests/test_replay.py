@@ -1,0 +1,189 @@
+"""End to end: controller loop and plant node exchanging CAN frames on the virtual bus in
+lockstep, logged to MCAP and read back."""
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from rig import channels as ch
+from rig.replay import replay
+from tests.conftest import STEP, make_setup
+from tools.mcap_log import read_log
+from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+
+PAPER_CASES = {
+    "open_centre_prefilter": {"controller.prefilter": "open_centre"},
+    "lowpass_50hz": {"controller.prefilter": "lowpass", "controller.prefilter_break_hz": 50.0},
+    "lowpass_50hz_flat": {"controller.prefilter": "lowpass", "controller.prefilter_break_hz": 50.0,
+                          "controller.boost_curve": "flat"},
+    "open_centre_system": {"controller.mode": "open_centre"},
+}
+
+
+@pytest.fixture(scope="module")
+def paper_cases(tmp_path_factory):
+    out = {}
+    d = tmp_path_factory.mktemp("cases")
+    for name, over in PAPER_CASES.items():
+        path = d / f"{name}.mcap"
+        replay(make_setup(**over), path)
+        out[name] = load_pressure_oscillation(read_log(path, decode={"/rig/sensors"}))
+    return out
+
+
+@pytest.mark.parametrize("case", ["open_centre_prefilter", "lowpass_50hz_flat",
+                                  "open_centre_system"])
+def test_paper_cases_that_stay_stable(paper_cases, case):
+    t, env, level = paper_cases[case]
+    after_start = t > 0.3
+    assert env[after_start].max() < OSCILLATION_THRESHOLD_BAR
+    assert level.max() > 60.0            # and the manoeuvre did reach high pressure
+
+
+def test_50hz_prefilter_oscillates_at_high_pressure_and_settles_as_it_falls(paper_cases):
+    t, env, level = paper_cases["lowpass_50hz"]
+    high = (level > 70.0) & (t > 0.3)
+    low = (level < 30.0) & (t > 0.3)
+    # every high-pressure phase after the first (one per half period of the 1 Hz sine)
+    # shows the oscillation
+    phases = np.split(np.flatnonzero(high), np.flatnonzero(np.diff(np.flatnonzero(high)) > 1) + 1)
+    assert len(phases) >= 8
+    assert all(env[ph].max() > OSCILLATION_THRESHOLD_BAR for ph in phases[1:])
+    # and it dies out whenever the pressure falls
+    assert np.median(env[low]) < 0.5 * OSCILLATION_THRESHOLD_BAR
+    # the flat boost curve with the same filter oscillates far less
+    assert paper_cases["lowpass_50hz_flat"][1].max() < 0.5 * env[high].max()
+
+
+def test_constant_torque_settles_on_boost_curve_and_statics_match_eq1_2(tmp_path):
+    """Hold 10 deg against the spring with friction removed: the closed-centre loop brings
+    the load pressure onto the boost curve at the measured torque (integral action), and the
+    resting rig is the solution of eq 1-2 with the load cylinder as the spring C_rw."""
+    over = {"plant.mechanics.column_friction_nm": 0.0, "plant.mechanics.rack_friction_base_n": 0.0,
+            "plant.mechanics.rack_friction_per_pa": 0.0}
+    setup = make_setup(STEP, **over)
+    path = tmp_path / "hold.mcap"
+    replay(setup, path)
+    log = read_log(path, decode={"/rig/sensors", "/plant/truth"})
+    last = log.topic("sensors").payloads[-1]
+    valve = setup.valve("original")
+    torque = last["torsion_bar_torque_nm"]
+    assert last["load_pressure_pa"] == pytest.approx(valve.load_pressure(torque), abs=0.3e5)
+    # eq 1-2 at rest, solved by hand: T = K_t (theta - R_t x); p_L(T) A_p + T R_t = C_rw x
+    m, h = setup.plant.mechanics, setup.plant.hydraulics
+    kt, rt, ap = m.torsion_bar_stiffness_nm_per_rad, m.gear_ratio_rad_per_m, h.piston_area_m2
+    crw = setup.plant.tyre.stiffness_n_per_m
+    theta = math.radians(setup.scenario.profile.amplitude_deg)
+
+    def residual(x):
+        t = kt * (theta - rt * x)
+        return valve.load_pressure(t) * ap + t * rt - crw * x
+    x_eq = brentq(residual, 0.0, theta / rt)
+    t_eq = kt * (theta - rt * x_eq)
+    assert last["rack_position_m"] == pytest.approx(x_eq, rel=0.01)
+    assert torque == pytest.approx(t_eq, rel=0.01)
+    assert last["load_cylinder_force_n"] == pytest.approx(-crw * x_eq, rel=0.01)
+    # at rest: over the last 0.5 s the rack dithers by less than one rack-sensor step
+    # (2.5 um; the quantised pressure and position signals leave a sub-micron limit cycle)
+    xs = [p["rack_position_m"] for p in log.topic("plant/truth").payloads[-500:]]
+    assert np.std(xs) < 2.5e-6
+
+
+def _payloads_without_wall_clock(log):
+    out = {}
+    for topic, c in log.channels.items():
+        drop = ch.WALL_CLOCK_FIELDS.get(topic, ())
+        out[topic] = [(t, {k: v for k, v in p.items() if k not in drop})
+                      for t, p in zip(c.times_ns, c.payloads)]
+    return out
+
+
+def test_two_replays_give_identical_payloads(tmp_path, default_replay):
+    path = tmp_path / "again.mcap"
+    replay(make_setup(), path)
+    a = _payloads_without_wall_clock(default_replay[1])
+    b = _payloads_without_wall_clock(read_log(path))
+    assert a.keys() == b.keys()
+    for topic in a:
+        assert a[topic] == b[topic], topic
+    assert default_replay[1].metadata["rig.config"] == read_log(path).metadata["rig.config"]
+
+
+def test_nothing_lost_every_plant_frame_is_in_the_log(default_replay):
+    result, log = default_replay
+    logged = {}
+    for p in log.topic("/can/rx").payloads:
+        for it in p["items"]:
+            logged[it["id"]] = logged.get(it["id"], 0) + 1
+    assert logged == result.plant_sent
+    for fid, n in result.plant_sent.items():
+        assert result.loop_accepted[fid] + result.loop_rejected[fid] == n
+    sent = {}
+    for p in log.topic("/can/tx").payloads:
+        for it in p["items"]:
+            sent[it["id"]] = sent.get(it["id"], 0) + 1
+    assert sent == result.loop_sent
+    assert result.final_state == "running"
+
+
+def test_every_channel_has_a_schema_and_the_run_is_described(default_replay):
+    _, log = default_replay
+    assert set(log.channels) == {c.topic for c in ch.ALL}
+    for c in log.channels.values():
+        assert c.fields, c.topic
+    assert log.finished
+    cfg = log.metadata["rig.config"]
+    assert json.loads(cfg["bench.toml"])["controller"]["prefilter"] == "open_centre"
+    assert "VERSION" in cfg["dbc"]
+    assert {"python-can", "cantools", "mcap", "ehps-rig"} <= set(log.metadata["rig.versions"])
+
+
+def test_corrupted_and_dropped_frames_are_rejected_counted_and_logged(tmp_path):
+    def tamper(fid, data, now):
+        k = int(round(now * 1000))
+        if fid == 0x111 and k % 97 == 50:
+            return bytes([data[0] ^ 0x01]) + data[1:]      # bit flip: CRC fails
+        if fid == 0x110 and k % 89 == 40:
+            return None                                     # lost frame: counter jumps
+        return data
+    setup = make_setup(**{"scenario.duration_s": 1.0})
+    path = tmp_path / "faults.mcap"
+    result = replay(setup, path, tamper=tamper)
+    log = read_log(path)
+    n_crc = sum(1 for k in range(1000) if k % 97 == 50)
+    n_drop = sum(1 for k in range(1000) if k % 89 == 40)
+    assert result.loop_rejected[0x111] == n_crc
+    assert result.plant_dropped[0x110] == n_drop
+    rx = [it for p in log.topic("/can/rx").payloads for it in p["items"]]
+    assert sum(1 for it in rx if it["fault"] == "crc" and not it["accepted"]) == n_crc
+    # a lost frame shows as a counter jump on the next one; so does the frame after a
+    # rejected one (a rejected frame's counter is not trusted)
+    jumps = {fid: sum(1 for it in rx if it["id"] == fid and it["fault"] == "counter_jump"
+                      and it["accepted"]) for fid in (0x110, 0x111)}
+    assert jumps == {0x110: n_drop, 0x111: n_crc}
+    events = [e["detail"] for e in log.topic("/rig/events").payloads]
+    assert sum(1 for e in events if e.startswith("crc id=0x111")) == n_crc
+    assert result.final_state == "running"     # isolated faults are tolerated
+
+
+def test_sensor_dropout_trips_the_safe_state(tmp_path):
+    def tamper(fid, data, now):
+        return None if fid == 0x111 and now >= 0.5 else data
+    setup = make_setup(**{"scenario.duration_s": 0.8})
+    path = tmp_path / "dropout.mcap"
+    result = replay(setup, path, tamper=tamper)
+    log = read_log(path)
+    assert result.final_state == "safe"
+    events = log.topic("/rig/events")
+    trip = [(t, e) for t, e in zip(events.times_ns, events.payloads)
+            if e["detail"].startswith("safe: sensor_timeout id=0x111")]
+    assert len(trip) == 1
+    t_trip = trip[0][0] * 1e-9
+    timeout = setup.bench.limits.sensor_timeout_s
+    assert 0.5 + timeout - 0.002 <= t_trip <= 0.5 + timeout + 0.002
+    cmds = log.topic("/rig/commands")
+    after = [p for t, p in zip(cmds.times_ns, cmds.payloads) if t * 1e-9 >= t_trip]
+    assert all(p["right_meter_in_valve_frac"] == 0.0 and p["right_meter_out_valve_frac"] == 1.0
+               and p["load_valve_frac"] == 0.0 for p in after)
