@@ -64,8 +64,8 @@ def summarize(log):
             "versions": log.metadata.get("rig.versions", {})}
 
 
-def print_summary(s, out=sys.stdout):
-    w = out.write
+def print_summary(s, out=None):
+    w = (out or sys.stdout).write
     w(f"{s['file']}\n")
     if not s["finished"]:
         w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")

@@ -79,6 +79,7 @@ def read_log(path, decode=None):
     metadata = {}
     finished = False
     stop_reason = ""
+    size = path.stat().st_size
     with path.open("rb") as fh:
         reader = StreamReader(fh, validate_crcs=True)
         try:
@@ -121,8 +122,12 @@ def read_log(path, decode=None):
             stop_reason = "file ends before the writer finished it"
         except (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError) as exc:
             where = fh.tell()
-            raise RigInputError(path, f"corrupt MCAP data near byte {where}: "
-                                      f"{type(exc).__name__}: {exc}") from None
+            if where >= size:
+                # the reader ran out of bytes inside a record: cut short, not damaged
+                stop_reason = "file ends inside a record (writer did not finish it)"
+            else:
+                raise RigInputError(path, f"corrupt MCAP data near byte {where}: "
+                                          f"{type(exc).__name__}: {exc}") from None
         except Exception as exc:   # zstd decompression errors have their own types
             if type(exc).__module__.startswith(("zstandard", "lz4")):
                 raise RigInputError(path, f"corrupt MCAP chunk near byte {fh.tell()}: "

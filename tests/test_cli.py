@@ -1,0 +1,202 @@
+"""The CLI: replay and inspect, and bad input refused with one line and exit status 2."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rig.cli import main
+from tests.conftest import CONFIG, ROOT, SINE
+
+
+def run_cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_refused(code, err, *needles):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_replay_then_inspect(tmp_path, capsys):
+    out = tmp_path / "r.mcap"
+    code, text, _ = run_cli(capsys, "replay", SINE, "--out", out, "--set", "scenario.duration_s=0.5",
+                            "--bench", CONFIG / "bench.toml")
+    assert code == 0 and "500 cycles" in text and "0 unaccounted" in text
+    code, text, _ = run_cli(capsys, "inspect", out)
+    assert code == 0
+    assert "/rig/sensors" in text and "500" in text and "faults: none" in text
+    code, text, _ = run_cli(capsys, "inspect", out, "--json")
+    summary = json.loads(text)
+    assert summary["finished"] is True
+    assert {t["topic"]: t["count"] for t in summary["topics"]}["/can/rx"] == 500
+    assert summary["rx_frames_by_id"] == {"0x110": 500, "0x111": 500, "0x112": 500}
+    assert summary["loop_timing"]["cycles"] == 500
+    csv_path = tmp_path / "s.csv"
+    code, _, _ = run_cli(capsys, "inspect", out, "--csv", "sensors", "-o", csv_path)
+    lines = csv_path.read_text().splitlines()
+    assert code == 0 and lines[0].startswith("log_time_s,cycle,torsion_bar_torque_nm")
+    assert len(lines) == 501
+    png = tmp_path / "p.png"
+    code, _, _ = run_cli(capsys, "inspect", out, "--plot", "sensors.load_pressure_bar",
+                         "controller.reference_load_pressure_bar", "-o", png)
+    assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_unknown_plot_signal_is_refused(default_replay, capsys):
+    code, _, err = run_cli(capsys, "inspect", default_replay[0].path, "--plot", "sensors.nope",
+                           "-o", "x.png")
+    assert_refused(code, err, "has no field 'nope'")
+
+
+def _bench(config_copy, old, new):
+    p = config_copy / "bench.toml"
+    text = p.read_text()
+    assert old in text
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+def test_broken_dbc(config_copy, tmp_path, capsys):
+    (config_copy / "rig.dbc").write_text("BO_ 272 SENSOR_STEERING: 8 PLANT\n SG_ broken :: x\n")
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
+                           "--bench", config_copy / "bench.toml")
+    assert_refused(code, err, "rig.dbc", "cannot parse DBC")
+
+
+def test_unknown_config_key(config_copy, tmp_path, capsys):
+    bench = _bench(config_copy, "[controller]\n", "[controller]\nprefiltre = \"none\"\n")
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap", "--bench", bench)
+    assert_refused(code, err, "bench.toml", "unknown key 'controller.prefiltre'")
+
+
+def test_unknown_key_from_set(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
+                           "--set", "loop.rate=2000")
+    assert_refused(code, err, "--set loop.rate", "unknown key 'loop.rate'")
+
+
+def test_wrong_type(config_copy, tmp_path, capsys):
+    bench = _bench(config_copy, "bitrate = 1000000", 'bitrate = "1M"')
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap", "--bench", bench)
+    assert_refused(code, err, "bench.toml", "can.bitrate", "valid integer")
+
+
+def test_wrong_type_from_set(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
+                           "--set", "controller.prefilter_break_hz=fast")
+    assert_refused(code, err, "--set controller.prefilter_break_hz", "valid number")
+
+
+def test_out_of_range_value(config_copy, tmp_path, capsys):
+    bench = _bench(config_copy, "mean_pressure_offset_bar = 50.0", "mean_pressure_offset_bar = -5")
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap", "--bench", bench)
+    assert_refused(code, err, "bench.toml", "controller.mean_pressure_offset_bar",
+                   "greater than or equal to 0")
+
+
+def test_unknown_choice(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
+                           "--set", "controller.prefilter=butterworth")
+    assert_refused(code, err, "--set controller.prefilter", "'none', 'lowpass' or 'open_centre'")
+
+
+def test_bus_load_over_80_percent_is_refused_with_the_figure(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
+                           "--set", "can.bitrate=500000")
+    assert_refused(code, err, "bench.toml", "bus load 119.3 %", "exceeds 80 %")
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "replay", tmp_path / "nope.toml", "--out", tmp_path / "x.mcap")
+    assert_refused(code, err, "nope.toml", "file not found")
+
+
+def test_bad_scenario_table(tmp_path, capsys):
+    sc = tmp_path / "t.toml"
+    sc.write_text((CONFIG / "scenarios/table_example.toml").read_text())
+    (tmp_path / "table_example.csv").write_text("time_s,angle_deg\n0,0\n1,abc\n")
+    code, _, err = run_cli(capsys, "replay", sc, "--out", tmp_path / "x.mcap")
+    assert_refused(code, err, "table_example.csv", "line 3: not a number")
+
+
+def test_not_an_mcap_file(tmp_path, capsys):
+    p = tmp_path / "junk.mcap"
+    p.write_bytes(os.urandom(4096))
+    code, _, err = run_cli(capsys, "inspect", p)
+    assert_refused(code, err, "junk.mcap", "not an MCAP file")
+
+
+def test_corrupt_mcap_chunk(default_replay, tmp_path, capsys):
+    from mcap.reader import make_reader
+    with open(default_replay[0].path, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+        fh.seek(0)
+        data = bytearray(fh.read())
+    chunk = chunks[len(chunks) // 2]
+    mid = chunk.chunk_start_offset + chunk.chunk_length // 2     # inside compressed records
+    data[mid:mid + 64] = bytes(64)
+    p = tmp_path / "corrupt.mcap"
+    p.write_bytes(bytes(data))
+    code, _, err = run_cli(capsys, "inspect", p)
+    assert_refused(code, err, "corrupt.mcap", "corrupt MCAP")
+
+
+def test_truncated_mcap_before_any_data(default_replay, tmp_path, capsys):
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(open(default_replay[0].path, "rb").read()[:40])
+    code, _, err = run_cli(capsys, "inspect", p)
+    assert_refused(code, err, "cut.mcap")
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.5, 0.77, 0.95, 0.999])
+def test_truncated_log_is_read_as_far_as_complete(default_replay, tmp_path, capsys, fraction):
+    full = open(default_replay[0].path, "rb").read()
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(full[: int(len(full) * fraction)])
+    code, text, err = run_cli(capsys, "inspect", p, "--json")
+    assert code == 0, err
+    s = json.loads(text)
+    assert code == 0 and s["finished"] is False
+    n = {t["topic"]: t["count"] for t in s["topics"]}["/rig/sensors"]
+    assert 0 < n <= 6000
+
+
+def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
+    """SIGKILL the writer process while a run is logging: what it flushed stays readable."""
+    from rig.log import Channel, McapLog
+    from tools.mcap_log import read_log
+    chan = Channel("/x", ("i", "v"))
+    log = McapLog(tmp_path / "k.mcap", [chan], {}, batch_records=100, flush_interval_s=0.0)
+    for i in range(5000):
+        log.record(0, i * 1000, (i, 0.5 * i))
+    log.flush()
+    # await (bounded, no fixed sleep) the writer's first flushed chunks on disk
+    deadline = time.monotonic() + 30
+    while (tmp_path / "k.mcap").stat().st_size < 20000 and time.monotonic() < deadline:
+        os.sched_yield()
+    log._proc.send_signal(signal.SIGKILL)
+    log._proc.wait()
+    log._proc = None
+    rl = read_log(tmp_path / "k.mcap")
+    assert not rl.finished
+    assert rl.channels["/x"].count > 0
+    rows = rl.channels["/x"].payloads
+    assert [r["i"] for r in rows] == list(range(len(rows)))     # a prefix, in order
+
+
+def test_console_script_prints_one_line_no_traceback(tmp_path):
+    exe = os.path.join(os.path.dirname(sys.executable), "rig")
+    r = subprocess.run([exe, "inspect", str(tmp_path / "missing.mcap")], capture_output=True,
+                       text=True, cwd=ROOT)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "log file not found" in r.stderr
