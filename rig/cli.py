@@ -42,7 +42,7 @@ def cmd_replay(args):
 
 
 def cmd_inspect(args):
-    from tools import inspect as ins
+    from tools import log_inspect as ins
     log = ins.load_for(args.log, args.csv, args.plot)
     if args.csv:
         if args.output:
