@@ -76,7 +76,7 @@ class Channel:
 
         def encode_numbers(values):
             if isfinite(sum(values)):
-                return (template % values).encode()
+                return (template % tuple(values)).encode()
             return dumps({f: (v if isfinite(v) else None)
                           for f, v in zip(fields, values)}).encode()
         return encode_numbers

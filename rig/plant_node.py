@@ -31,14 +31,16 @@ class PlantNode:
         self.sent = {f.frame_id: 0 for f, _ in self.sensor_frames}
         self.commands_safe = True
         self._last_cmd_s = None
-        self._valve_index = {k: i for i, k in enumerate(VALVE_ORDER)}
+        self._valve_keys = {f.frame_id: tuple((k, VALVE_ORDER.index(k)) for k in f.keys
+                                              if k in VALVE_ORDER) for f in commands}
+        self.outputs = self.plant.outputs().tolist()
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
         self.tamper = tamper
         self.dropped = {f.frame_id: 0 for f, _ in self.sensor_frames}
 
     def publish(self, now_s):
         """Send the sensor frames of the plant's present outputs, stamped now_s."""
-        y = self.plant.outputs().tolist()
+        y = self.outputs
         for frame, idx in self.sensor_frames:
             fid = frame.frame_id
             data = frame.encode_values([y[i] for i in idx], self.counters[fid])
@@ -60,10 +62,8 @@ class PlantNode:
             values, _ = self.checker.check(msg.arbitration_id, bytes(msg.data), now_s)
             if values is None or msg.arbitration_id not in self.command_ids:
                 continue
-            for k, v in values.items():
-                i = self._valve_index.get(k)
-                if i is not None:
-                    self.valves[i] = v
+            for k, i in self._valve_keys[msg.arbitration_id]:
+                self.valves[i] = values[k]
             self._last_cmd_s = now_s
             self.commands_safe = False
         if self._last_cmd_s is None or now_s - self._last_cmd_s > self.command_timeout_s:
@@ -72,5 +72,7 @@ class PlantNode:
                 self.commands_safe = True
 
     def advance(self, theta_ref_rad, omega_ref_rad_s):
-        """Integrate one control period with the present valve commands."""
-        return self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s)
+        """Integrate one control period with the present valve commands; returns the plant's
+        outputs (sensors and truth) at its end as a list."""
+        self.outputs = self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s).tolist()
+        return self.outputs

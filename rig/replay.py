@@ -87,7 +87,8 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
                     times.append(c)
                 node.receive(t)
                 y = node.advance(theta[k], omega[k])
-                record(ch.I_PLANT, int(round((t + dt) * 1e9)), tuple(y.tolist()) + (theta[k],))
+                y.append(theta[k])
+                record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
                 if bar is not None and k % 250 == 0:
                     bar.update(250 if k else 1)
     finally:
