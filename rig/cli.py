@@ -65,6 +65,30 @@ def cmd_inspect(args):
     return 0
 
 
+def cmd_analyze(args):
+    from rig.config import RigSetup, parse_overrides
+    from tools import analyze
+    setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
+    if args.compare_replays:
+        from tools.prediction import agreement, predict_and_replay
+        scenario = args.scenario
+        rows = predict_and_replay(args.bench, scenario, args.compare_replays,
+                                  extra=args.overrides,
+                                  progress=lambda m: print(m, file=sys.stderr, flush=True))
+        if args.json:
+            json.dump(rows, sys.stdout, indent=1, default=float)
+            sys.stdout.write("\n")
+            return 0
+        print(f"{'case':<46} {'T/Nm':>6} {'p_L/bar':>8} {'linear':>9} {'replay env/bar':>15}  ")
+        for r in rows:
+            env = r["replay_envelope_bar"]
+            print(f"{r['case']:<46} {r['torque_nm']:6.2f} {r['load_pressure_bar']:8.1f} "
+                  f"{'stable' if r['linear_stable'] else 'UNSTABLE':>9} "
+                  f"{('%.2f' % env) if env == env else '-':>15}  {agreement(r)}")
+        return 0
+    return analyze.run(setup, args)
+
+
 def build_parser():
     ap = argparse.ArgumentParser(prog="rig", description="Closed-centre EHPS test rig software")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -86,6 +110,26 @@ def build_parser():
                    help="plot TOPIC.FIELD signals, e.g. sensors.load_pressure_bar")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
     p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("analyze", help="linear analysis: steering-loop margins against torque "
+                                       "for the paper's four configurations, Bode plots, "
+                                       "pre-filter design, prediction against replay")
+    p.add_argument("--json", action="store_true", help="table as JSON")
+    p.add_argument("--plot-dir", help="write margins.png and bode_top_torque.png here")
+    p.add_argument("--ideal-spring", action="store_true",
+                   help="load as the ideal spring C_rw (the paper's analysis) instead of the "
+                        "rig's force-controlled load cylinder")
+    p.add_argument("--design-prefilter", action="store_true",
+                   help="find the fastest first-order pre-filter keeping --min-margin-db")
+    p.add_argument("--boost-curve", default="original", help="for --design-prefilter")
+    p.add_argument("--min-margin-db", type=float, default=3.0, help="for --design-prefilter")
+    p.add_argument("--compare-replays", metavar="DIR",
+                   help="replay each configuration (logs in DIR) and put the linear verdict "
+                        "beside the replay's at each torque level")
+    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
+                   help="scenario for --compare-replays (default: %(default)s)")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_analyze)
     return ap
 
 

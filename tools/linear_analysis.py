@@ -296,6 +296,11 @@ def margins_from_response(w, resp, open_loop_rhp_poles=0):
             "closed_loop_rhp_poles": z, "stable": z == 0}
 
 
+def torque_at_pressure(model, case, pressure_pa):
+    valve = model.valve_of(case)
+    return brentq(lambda t: valve.load_pressure(t) - pressure_pa, 0.0, 30.0)
+
+
 def margin_table(model, cases=PAPER_CASES, torques=None):
     rows = []
     for case in cases:
@@ -317,8 +322,9 @@ def design_prefilter(model, boost_curve="original", min_margin_db=6.0, lo_hz=1.0
     def worst(f):
         case = LoopCase("design", prefilter="lowpass", break_hz=f, boost_curve=boost_curve)
         ms = [model.margins(case, t) for t in model.torque_levels(case, n=12)]
-        w = min(ms, key=lambda m: m["amplitude_margin_db"])
-        return w["amplitude_margin_db"], w["torque_nm"]
+        # an unstable loop counts as no margin at all, whatever its phase crossings say
+        w = min(ms, key=lambda m: m["amplitude_margin_db"] if m["stable"] else -math.inf)
+        return (w["amplitude_margin_db"] if w["stable"] else -math.inf), w["torque_nm"]
     m_lo, t_lo = worst(lo_hz)
     if m_lo < min_margin_db:
         return None, m_lo, t_lo
@@ -351,7 +357,10 @@ def bode_plot(model, cases, torque_by_case, out_png, title):
         if ph[0] > 90:
             ph -= 360
         m = model.margins(case, t)
-        label = f"{case.name} (T = {t:.1f} Nm, AM {m['amplitude_margin_db']:.1f} dB)"
+        am = ("open loop unstable" if m["open_loop_rhp_poles"] else
+              f"AM {m['amplitude_margin_db']:+.1f} dB")
+        verdict = "stable" if m["stable"] else "unstable"
+        label = f"{case.name} (T = {t:.2f} Nm, {am}, {verdict})"
         ax_m.semilogx(w / (2 * math.pi), 20 * np.log10(mag), label=label)
         ax_p.semilogx(w / (2 * math.pi), ph, label=label)
     ax_m.axhline(0, color="k", lw=0.6)
@@ -377,6 +386,11 @@ def margin_plot(rows, out_png, title):
         rr = [r for r in rows if r["case"] == name]
         ax.plot([r["torque_nm"] for r in rr], [r["amplitude_margin_db"] for r in rr], "o-",
                 label=name)
+    for r in rows:
+        if not r["stable"]:
+            ax.plot(r["torque_nm"], min(r["amplitude_margin_db"], 0.0)
+                    if math.isfinite(r["amplitude_margin_db"]) else 0.0, "kx", ms=9)
+    ax.plot([], [], "kx", label="closed loop unstable")
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xlabel("torsion-bar torque [Nm]")
     ax.set_ylabel("amplitude margin of the steering loop [dB]")

@@ -1,0 +1,151 @@
+"""Linear analysis against independent computations, the paper's qualitative result, and
+prediction against replay."""
+import math
+
+import control
+import numpy as np
+import pytest
+from scipy import signal
+
+from tests.conftest import make_setup
+from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, default_frequencies,
+                                   design_prefilter, margins_from_response)
+
+OC_SYSTEM, OC_PREFILTER, LOWPASS, LOWPASS_FLAT = PAPER_CASES
+
+
+@pytest.fixture(scope="module")
+def model():
+    return SteeringLoopModel(make_setup())
+
+
+def test_open_centre_pressure_response_is_eq8(model):
+    """H_T, H_Q from the state-space form of eq 21-24 against eq 8 written out with the
+    appendix coefficients (omega_0 with beta squared) as plain polynomials in scipy."""
+    valve = model.setup.valve("original")
+    t = 3.0
+    lin = valve.linearisation(t)
+    kc1, kc2, kq1, kq2 = lin["kc1"], lin["kc2"], lin["kq1"], lin["kq2"]
+    beta, v0, vs = model.beta, 0.5 * model.v, model.vs
+    w0 = math.sqrt((kc1 ** 2 - kc2 ** 2) / (v0 * vs)) * beta
+    d0 = 0.5 * kc1 / math.sqrt(kc1 ** 2 - kc2 ** 2) * (v0 + vs) / math.sqrt(v0 * vs)
+    den = [1 / w0 ** 2, 2 * d0 / w0, 1.0]
+    gain = kc1 / (kc1 ** 2 - kc2 ** 2)
+    kq = kq1 * (1 + kq2 * kc2 / (kq1 * kc1))
+    num_t = np.polymul([gain * kq], [vs / ((kc1 + kq2 * kc2 / kq1) * beta), 1.0])
+    num_q = np.polymul([gain], [vs / (kc1 * beta), 1.0])
+    w = np.logspace(0, 4, 200)
+    _, ref_t = signal.freqs(num_t, den, worN=w)
+    _, ref_q = signal.freqs(num_q, den, worN=w)
+    h_t, h_q = model.open_centre_pressure(valve, t)
+    got_t = np.ravel(control.frequency_response(h_t, w).complex)
+    got_q = np.ravel(control.frequency_response(h_q, w).complex)
+    np.testing.assert_allclose(got_t, ref_t, rtol=1e-6)
+    np.testing.assert_allclose(got_q, ref_q, rtol=1e-6)
+
+
+def test_pressure_loop_closed_loop_is_eq16(model):
+    """G_c and G_q against the loop closed by hand on polynomials (numpy/scipy)."""
+    kc = model.chamber_kc(80e5)
+    cs = model.v / model.beta
+    path = model.pressure_controller_path(kc)
+    num, den = control.tfdata(path)
+    num, den = np.ravel(num[0][0]), np.ravel(den[0][0])
+    # G_o = path/(kc + cs s); G_c = G_o/(1+G_o) = path/(kc + cs s + path)
+    den_cl = np.polyadd(np.polymul(den, [cs, kc]), num)
+    w = np.logspace(0, 4, 200)
+    _, ref_c = signal.freqs(num, den_cl, worN=w)
+    _, ref_q = signal.freqs(den, den_cl, worN=w)
+    gc, gq = model.pressure_closed_loop(kc)
+    np.testing.assert_allclose(np.ravel(control.frequency_response(gc, w).complex), ref_c,
+                               rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(control.frequency_response(gq, w).complex), ref_q,
+                               rtol=1e-6)
+    assert abs(ref_c[0]) == pytest.approx(1.0, abs=1e-3)      # integral action: G_c(0) = 1
+
+
+def test_margins_match_python_control(model):
+    """Our frequency-response margins against control.stability_margins on the loop as one
+    transfer function (open-centre system, ideal spring: well conditioned)."""
+    spring = SteeringLoopModel(make_setup(), load="spring")
+    for t in (1.0, 2.5, 4.0):
+        loop = spring.steering_open_loop(OC_SYSTEM, t)
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(loop)
+        ours = spring.margins(OC_SYSTEM, t)
+        assert ours["amplitude_margin_db"] == pytest.approx(20 * math.log10(gm), abs=0.05)
+        assert ours["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
+        assert ours["phase_crossover_hz"] == pytest.approx(wpc / (2 * math.pi), rel=0.01)
+        closed = control.feedback(loop, 1)
+        assert ours["stable"] == bool(np.all(np.real(control.poles(closed)) < 0))
+
+
+def test_nyquist_count_on_a_known_unstable_loop():
+    """A loop with a right-half-plane pole that the feedback stabilises, and one it does not."""
+    w = np.logspace(-3, 4, 20000)
+    s = 1j * w
+    stabilised = 2.0 / (s - 1.0)          # 1 + L = 0 at s = -1
+    not_stabilised = 0.5 / (s - 1.0)      # at s = +0.5
+    assert margins_from_response(w, stabilised, open_loop_rhp_poles=1)["stable"]
+    assert not margins_from_response(w, not_stabilised, open_loop_rhp_poles=1)["stable"]
+
+
+def test_the_papers_qualitative_result(model):
+    """The 50 Hz pre-filter loses its amplitude margin as the boost gain rises with torque;
+    the open-centre pre-filter and the open-centre system keep it; the flatter curve keeps
+    it to a higher pressure than the original with the same filter."""
+    def rows(case):
+        return [model.margins(case, t) for t in model.torque_levels(case)]
+    for case in (OC_SYSTEM, OC_PREFILTER):
+        assert all(r["stable"] and r["amplitude_margin_db"] > 1.0 for r in rows(case))
+    lp = rows(LOWPASS)
+    assert lp[0]["stable"] and not lp[-1]["stable"] and not lp[-2]["stable"]
+    valve, flat = model.setup.valve("original"), model.setup.valve("flat")
+
+    def onset_bar(case, v):
+        return min(v.load_pressure(r["torque_nm"]) for r in rows(case) if not r["stable"]) / 1e5
+    assert onset_bar(LOWPASS_FLAT, flat) > 1.3 * onset_bar(LOWPASS, valve)
+    # and a slower first-order pre-filter is what buys the margin back (Fig. 10)
+    slow = LoopCase("5 Hz", prefilter="lowpass", break_hz=5.0)
+    assert all(r["stable"] for r in rows(slow))
+
+
+def test_designed_prefilter_keeps_the_margin_and_its_replay_is_stable(model, tmp_path):
+    from rig.replay import replay
+    from tools.mcap_log import read_log
+    from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+    f, worst_db, _ = design_prefilter(model, min_margin_db=3.0)
+    assert f is not None and worst_db >= 3.0 - 1e-6
+    faster = LoopCase("faster", prefilter="lowpass", break_hz=1.5 * f)
+    assert min(model.margins(faster, t)["amplitude_margin_db"] if model.margins(faster, t)["stable"]
+               else -math.inf for t in model.torque_levels(faster, n=12)) < 3.0
+    setup = make_setup(**{"controller.prefilter": "lowpass", "controller.prefilter_break_hz": f})
+    replay(setup, tmp_path / "designed.mcap")
+    t, env, level = load_pressure_oscillation(read_log(tmp_path / "designed.mcap",
+                                                       decode={"/rig/sensors"}))
+    assert env[t > 0.3].max() < OSCILLATION_THRESHOLD_BAR and level.max() > 60
+
+
+def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
+    from tests.conftest import BENCH, SINE
+    from tools.prediction import agreement, predict_and_replay
+    rows = predict_and_replay(BENCH, SINE, tmp_path)
+    by_case = {}
+    for r in rows:
+        by_case.setdefault(r["case"], []).append(r)
+    for case in (OC_SYSTEM, OC_PREFILTER, LOWPASS):
+        reached = [r for r in by_case[case.name] if r["replay_stable"] is not None]
+        assert len(reached) >= 4
+        assert all(agreement(r) == "agree" for r in reached), case.name
+    # the 50 Hz case is predicted and replayed unstable at its highest reached torques
+    assert any(not r["linear_stable"] and r["replay_stable"] is False
+               for r in by_case[LOWPASS.name])
+    # flat curve: agreement up to the predicted onset; beyond it the replay shows the
+    # oscillation growing (several times its low-torque level) but bounded below the
+    # 1 bar threshold: the documented disagreement
+    flat = [r for r in by_case[LOWPASS_FLAT.name] if r["replay_stable"] is not None]
+    stable_part = [r for r in flat if r["linear_stable"]]
+    unstable_part = [r for r in flat if not r["linear_stable"]]
+    assert stable_part and all(r["replay_stable"] for r in stable_part)
+    assert unstable_part
+    base = max(r["replay_envelope_bar"] for r in stable_part[:2])
+    assert all(r["replay_envelope_bar"] > 3 * base for r in unstable_part)

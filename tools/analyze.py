@@ -1,0 +1,64 @@
+"""`rig analyze`: margins table, Bode and margin plots, prediction vs replay, pre-filter
+design. Parameters from the same config files as the plant and controllers."""
+import json
+import math
+import sys
+from pathlib import Path
+
+from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, bode_plot,
+                                   design_prefilter, margin_plot, margin_table,
+                                   torque_at_pressure)
+
+
+def fmt_am(r):
+    if r.get("open_loop_rhp_poles"):
+        return "open loop unstable"
+    am = r["amplitude_margin_db"]
+    return "no crossing" if math.isinf(am) else f"{am:+.1f} dB"
+
+
+def print_margins(rows, out=None):
+    w = (out or sys.stdout).write
+    w(f"{'case':<46} {'T/Nm':>6} {'p_L/bar':>8} {'amplitude margin':>18} {'phase margin':>13}"
+      f" {'f180/Hz':>8}  verdict\n")
+    for r in rows:
+        pm = r["phase_margin_deg"]
+        w(f"{r['case']:<46} {r['torque_nm']:6.2f} {r['load_pressure_bar']:8.1f} {fmt_am(r):>18}"
+          f" {('%+.0f deg' % pm) if math.isfinite(pm) else 'none':>13} "
+          f"{r['phase_crossover_hz']:8.1f}  {'stable' if r['stable'] else 'UNSTABLE'}\n")
+
+
+def run(setup, args):
+    model = SteeringLoopModel(setup, load="spring" if args.ideal_spring else "cylinder")
+    if args.design_prefilter:
+        f, m, t = design_prefilter(model, boost_curve=args.boost_curve,
+                                   min_margin_db=args.min_margin_db)
+        if f is None:
+            print(f"no first-order pre-filter keeps {args.min_margin_db:g} dB on the "
+                  f"{args.boost_curve} boost curve (worst {m:.1f} dB at {t:.2f} Nm even at 1 Hz)")
+            return 1
+        print(f"fastest first-order pre-filter for the {args.boost_curve} boost curve with an "
+              f"amplitude margin of at least {args.min_margin_db:g} dB: {f:.1f} Hz "
+              f"(worst margin {m:.1f} dB at {t:.2f} Nm)")
+        print(f"replay it with: rig replay SCENARIO --out F.mcap --set controller.prefilter=lowpass "
+              f"--set controller.prefilter_break_hz={f:.1f} --set controller.boost_curve="
+              f"{args.boost_curve}")
+        return 0
+    rows = margin_table(model)
+    if args.json:
+        json.dump(rows, sys.stdout, indent=1, default=float)
+        sys.stdout.write("\n")
+    else:
+        print_margins(rows)
+    if args.plot_dir:
+        d = Path(args.plot_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        load = "ideal spring load" if args.ideal_spring else "load cylinder under force control"
+        margin_plot(rows, d / "margins.png", f"Steering-loop amplitude margin against torque "
+                                             f"({load})")
+        level = {c.name: torque_at_pressure(model, c, 60e5) for c in PAPER_CASES}
+        bode_plot(model, PAPER_CASES, level, d / "bode_60bar.png",
+                  f"Open loop of the steering system at 60 bar load pressure ({load}); "
+                  f"cf. Fig. 9, 10")
+        print(f"plots written to {d}/margins.png, {d}/bode_60bar.png", file=sys.stderr)
+    return 0
