@@ -43,7 +43,46 @@ def cmd_replay(args):
 
 def cmd_inspect(args):
     from tools import log_inspect as ins
-    log = ins.load_for(args.log, args.csv, args.plot)
+    detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
+        or args.compare
+    log = ins.load_for(args.log, detailed, detailed)
+    if args.compare:
+        other = ins.load_for(args.compare, True, True)
+        if args.plot:
+            out = args.output or "compare.png"
+            ins.plot_compare(log, other, args.plot, out)
+            print(f"plot written to {out}")
+        else:
+            ins.compare(log, other)
+        return 0
+    if args.oscillation:
+        rep = ins.oscillation_report(log, args.oscillation, args.threshold)
+        if args.json:
+            json.dump(rep, sys.stdout, indent=1)
+            sys.stdout.write("\n")
+            return 0
+        print(f"{rep['signal']}: oscillation episodes (envelope RMS above {rep['threshold']:.4g}"
+              f"; high-pass 15 Hz, 0.1 s windows): {len(rep['events'])}")
+        for e in rep["events"]:
+            print(f"  {e['onset_s']:8.3f} - {e['end_s']:8.3f} s  {e['frequency_hz']:6.1f} Hz  "
+                  f"amplitude {e['amplitude']:.4g}  envelope {e['envelope_rms']:.4g} "
+                  f"[{rep['label']}]")
+        return 0
+    if args.step:
+        rep = ins.step_report(log, args.step, args.step_start)
+        if args.json:
+            json.dump(rep, sys.stdout, indent=1)
+            sys.stdout.write("\n")
+            return 0
+        print(f"{rep['signal']} [{rep['label']}]: step at {rep['step_start_s']:.3f} s from "
+              f"{rep['initial']:.4g} to {rep['final']:.4g}: rise time (10-90 %) "
+              f"{1e3 * rep['rise_time_s']:.1f} ms, overshoot {rep['overshoot_percent']:.1f} %, "
+              f"settling (2 %) {1e3 * rep['settling_time_s']:.1f} ms")
+        return 0
+    if args.boost_curve:
+        ins.plot_boost_curve(log, args.boost_curve)
+        print(f"boost-curve plot written to {args.boost_curve}")
+        return 0
     if args.csv:
         if args.output:
             with open(args.output, "w", newline="") as fh:
@@ -103,11 +142,25 @@ def build_parser():
 
     p = sub.add_parser("inspect", help="summarise, export or plot a rig MCAP log")
     p.add_argument("log", help="MCAP log")
+    p.add_argument("--json", action="store_true",
+                   help="summary (or --oscillation / --step figures) as JSON")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--json", action="store_true", help="summary as JSON")
     g.add_argument("--csv", metavar="TOPIC", help="write TOPIC as CSV (stdout or -o)")
     g.add_argument("--plot", nargs="+", metavar="SIGNAL",
                    help="plot TOPIC.FIELD signals, e.g. sensors.load_pressure_bar")
+    g.add_argument("--oscillation", metavar="SIGNAL",
+                   help="oscillation episodes of a signal: onset, end, frequency, amplitude")
+    g.add_argument("--step", metavar="SIGNAL", help="step-response figures of a signal: rise "
+                                                    "time, overshoot, settling time")
+    g.add_argument("--boost-curve", metavar="PNG", help="plot load pressure against torsion-bar "
+                                                        "torque over the configured boost curve")
+    p.add_argument("--compare", metavar="B.mcap", help="a second log side by side (with --plot: "
+                                                        "overlaid)")
+    p.add_argument("--threshold", type=float, help="envelope threshold for --oscillation, in "
+                                                   "the signal's display unit (default: 1 %% "
+                                                   "of its range)")
+    p.add_argument("--step-start", type=float, help="time of the step for --step (default: "
+                                                    "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
     p.set_defaults(func=cmd_inspect)
 

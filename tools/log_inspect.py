@@ -168,3 +168,121 @@ def load_for(path, csv_topic=None, plot_specs=()):
     if csv_topic or plot_specs:
         decode = None      # decode everything: the topic names are resolved after reading
     return read_log(path, decode=decode)
+
+
+def valve_from_log(log, curve=None):
+    """The boost curve a log's run used, rebuilt from the configuration in its metadata."""
+    from controllers.boost import OpenCentreValve
+    cfg = log.metadata.get("rig.config", {})
+    try:
+        bench = json.loads(cfg["bench.toml"])
+        plant = json.loads(cfg["plant.toml"])
+        curves = json.loads(cfg["boost_curves.toml"])
+    except (KeyError, ValueError):
+        raise RigInputError(log.path, "log has no rig configuration in its metadata") from None
+    name = curve or bench["controller"]["boost_curve"]
+    if name not in curves:
+        raise RigInputError(log.path, f"boost curve {name!r} not in the log's configuration")
+    c = curves[name]
+    return name, OpenCentreValve(
+        area_centre_m2=c["area_centre_m2"], area_min_m2=c["area_min_m2"],
+        area_max_m2=c["area_max_m2"], closing_torque_nm=c["closing_torque_nm"],
+        softness_m2=c["softness_m2"], pump_flow_m3_s=plant["open_centre"]["pump_flow_m3_s"],
+        oil_density_kg_m3=plant["hydraulics"]["oil_density_kg_m3"],
+        flow_coefficient=plant["hydraulics"]["flow_coefficient"])
+
+
+def plot_boost_curve(log, out_png):
+    """Load pressure against torsion-bar torque as logged, over the configured boost curve."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    _, tq, _ = signal(log, "sensors.torsion_bar_torque_nm")
+    _, pl, _ = signal(log, "sensors.load_pressure_bar")
+    name, valve = valve_from_log(log)
+    tt = np.linspace(min(tq.min(), -1.0), max(tq.max(), 1.0), 400)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(tq, pl, ".", ms=1.5, alpha=0.4, label="logged (p_R - p_L against torsion-bar torque)")
+    ax.plot(tt, [valve.load_pressure(x) / 1e5 for x in tt], "k-", lw=1.2,
+            label=f"configured boost curve '{name}' (eq 5, zero load flow)")
+    ax.set_xlabel("torsion-bar torque [Nm]")
+    ax.set_ylabel("load pressure [bar]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Boost curve seen in {log.path.name}\n{case_title(log)}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def oscillation_report(log, spec, threshold=None):
+    t, v, label = signal(log, spec)
+    rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
+    if rate <= 0 or len(t) < 32:
+        raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
+    if threshold is None:
+        threshold = 0.01 * float(np.ptp(v)) if np.ptp(v) > 0 else 1e-12
+    from tools.signals import oscillation_events
+    return {"signal": spec, "label": label, "threshold": threshold,
+            "events": oscillation_events(t, v, rate, threshold)}
+
+
+def step_report(log, spec, t_step=None):
+    from tools.signals import step_response
+    t, v, label = signal(log, spec)
+    try:
+        r = step_response(t, v, t_step)
+    except ValueError as exc:
+        raise RigInputError(log.path, f"{spec}: {exc}") from None
+    return dict(r, signal=spec, label=label)
+
+
+def compare(a, b, out=None):
+    """Two runs side by side: run description, loop timing, faults, and the oscillation and
+    range of the main signals."""
+    w = (out or sys.stdout).write
+    sa, sb = summarize(a), summarize(b)
+    w(f"{'':<34} {a.path.name:>24} {b.path.name:>24}\n")
+    w(f"{'case':<34} {case_title(a)[:60]}\n{'':<34} {case_title(b)[:60]}\n")
+    rows = [("duration [s]", sa["duration_s"], sb["duration_s"]),
+            ("finished", sa["finished"], sb["finished"]),
+            ("messages", sa["messages"], sb["messages"]),
+            ("fault events", sum(sa["fault_events"].values()), sum(sb["fault_events"].values())),
+            ("frames rejected", sum(sa["rx_rejected_by_fault"].values()),
+             sum(sb["rx_rejected_by_fault"].values()))]
+    for key in ("p50", "p99"):
+        rows.append((f"compute {key} [us]", sa["loop_timing"].get("compute_us", {}).get(key),
+                     sb["loop_timing"].get("compute_us", {}).get(key)))
+    for spec in ("sensors.load_pressure_bar", "sensors.torsion_bar_torque_nm",
+                 "sensors.rack_position_mm"):
+        va, vb = signal(a, spec)[1], signal(b, spec)[1]
+        rows.append((f"{spec} max |x|", float(np.abs(va).max()), float(np.abs(vb).max())))
+    for spec, thr in (("sensors.load_pressure_bar", 1.0),):
+        oa, ob = oscillation_report(a, spec, thr), oscillation_report(b, spec, thr)
+        rows.append((f"{spec} oscillation episodes", len(oa["events"]), len(ob["events"])))
+        rows.append((f"{spec} peak envelope", max([e["envelope_rms"] for e in oa["events"]] or [0]),
+                     max([e["envelope_rms"] for e in ob["events"]] or [0])))
+    for name, x, y in rows:
+        fx = f"{x:.3f}" if isinstance(x, float) else str(x)
+        fy = f"{y:.3f}" if isinstance(y, float) else str(y)
+        w(f"{name:<34} {fx:>24} {fy:>24}\n")
+
+
+def plot_compare(a, b, specs, out_png):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(specs), 1, sharex=True, figsize=(10, 2.4 * len(specs) + 0.8),
+                             squeeze=False)
+    for ax, spec in zip(axes[:, 0], specs):
+        for log, style in ((a, "-"), (b, "--")):
+            t, v, label = signal(log, spec)
+            ax.plot(t, v, style, lw=0.8, label=f"{log.path.name}")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{a.path.name} ({case_title(a)}) vs {b.path.name} ({case_title(b)})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)

@@ -88,3 +88,64 @@ def load_pressure_oscillation(log):
     n = max(1, int(round(OSCILLATION_WINDOW_S * rate)))
     level = np.array([float(np.mean(np.abs(p[i:i + n]))) for i in starts])
     return t[starts], env, level
+
+
+def oscillation_events(t, x, sample_rate_hz, threshold, highpass_hz=OSCILLATION_HIGHPASS_HZ,
+                       window_s=OSCILLATION_WINDOW_S):
+    """Episodes where the oscillation envelope of x exceeds threshold: a list of dicts with
+    onset and end time (s), peak envelope (RMS), amplitude (peak of the high-passed signal)
+    and the dominant frequency within the episode."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    starts, env = oscillation_envelope(x, sample_rate_hz, highpass_hz, window_s)
+    n = max(1, int(round(window_s * sample_rate_hz)))
+    sos = butter(4, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
+    hp = sosfiltfilt(sos, x)
+    events = []
+    above = env > threshold
+    i = 0
+    while i < len(above):
+        if not above[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(above) and above[j + 1]:
+            j += 1
+        a, b = starts[i], min(len(x), starts[j] + n)
+        seg = x[a:b]
+        events.append({"onset_s": float(t[a]), "end_s": float(t[b - 1]),
+                       "envelope_rms": float(env[i:j + 1].max()),
+                       "amplitude": float(np.abs(hp[a:b]).max()),
+                       "frequency_hz": dominant_frequency(seg, sample_rate_hz, highpass_hz)
+                       if len(seg) >= 16 else float("nan")})
+        i = j + 1
+    return events
+
+
+def step_response(t, y, t_step=None):
+    """Rise time (10-90 %), overshoot (% of the step) and 2 % settling time of y after a
+    step at t_step (default: where y first leaves its initial value by 2 % of the step).
+    Initial value: y at t_step; final value: mean of the last 10 % of the record."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    final = float(np.mean(y[int(0.9 * len(y)):]))
+    if t_step is None:
+        idx = np.flatnonzero(np.abs(y - y[0]) > 0.02 * abs(final - y[0]))
+        k0 = max(int(idx[0]) - 1, 0) if len(idx) else 0
+    else:
+        k0 = int(np.searchsorted(t, t_step))
+    y0 = float(y[k0])
+    step = final - y0
+    if step == 0.0:
+        raise ValueError("the signal does not step")
+    rel = (y[k0:] - y0) / step
+    tt = t[k0:]
+    i10 = np.flatnonzero(rel >= 0.1)
+    i90 = np.flatnonzero(rel >= 0.9)
+    rise = float(tt[i90[0]] - tt[i10[0]]) if len(i10) and len(i90) else float("nan")
+    overshoot = float(max(0.0, rel.max() - 1.0) * 100.0)
+    outside = np.flatnonzero(np.abs(rel - 1.0) > 0.02)
+    settle = float(tt[outside[-1] + 1] - tt[0]) if len(outside) and outside[-1] + 1 < len(tt) \
+        else (0.0 if not len(outside) else float("nan"))
+    return {"step_start_s": float(t[k0]), "initial": y0, "final": final,
+            "rise_time_s": rise, "overshoot_percent": overshoot, "settling_time_s": settle}

@@ -1,0 +1,92 @@
+"""Log analysis: oscillation episodes, step-response figures, boost curve from a log,
+comparison of two runs."""
+import math
+
+import numpy as np
+import pytest
+
+from rig.cli import main
+from tests.conftest import make_setup
+from tools.signals import oscillation_events, step_response
+
+FS = 1000.0
+
+
+def test_oscillation_episode_found_with_its_onset_end_frequency_and_amplitude():
+    t = np.arange(0, 3.0, 1 / FS)
+    x = 50 * np.sin(2 * math.pi * 1.0 * t)
+    burst = (t >= 1.0) & (t < 1.5)
+    x = x + np.where(burst, 3.0 * np.sin(2 * math.pi * 70.0 * t), 0.0)
+    ev = oscillation_events(t, x, FS, threshold=1.0)
+    assert len(ev) == 1
+    e = ev[0]
+    assert e["onset_s"] == pytest.approx(1.0, abs=0.1)
+    assert e["end_s"] == pytest.approx(1.5, abs=0.1)
+    assert e["frequency_hz"] == pytest.approx(70.0, abs=2.0)
+    assert e["amplitude"] == pytest.approx(3.0, rel=0.1)
+    assert e["envelope_rms"] == pytest.approx(3.0 / math.sqrt(2), rel=0.1)
+
+
+def test_no_episode_in_a_clean_manoeuvre():
+    t = np.arange(0, 3.0, 1 / FS)
+    assert oscillation_events(t, 50 * np.sin(2 * math.pi * t), FS, threshold=0.5) == []
+
+
+def test_step_figures_of_a_first_order_response():
+    tau = 0.05
+    t = np.arange(0, 1.0, 1e-4)
+    y = np.where(t >= 0.1, 1 - np.exp(-(t - 0.1) / tau), 0.0)
+    r = step_response(t, y, t_step=0.1)
+    assert r["rise_time_s"] == pytest.approx(tau * math.log(9), rel=0.01)
+    assert r["overshoot_percent"] == pytest.approx(0.0, abs=1e-3)
+    assert r["settling_time_s"] == pytest.approx(tau * math.log(50), rel=0.01)
+
+
+def test_step_overshoot_of_a_second_order_response():
+    from scipy import signal
+    zeta, wn = 0.3, 2 * math.pi * 5
+    t = np.linspace(0, 3, 30001)
+    _, y = signal.step(([wn ** 2], [1, 2 * zeta * wn, wn ** 2]), T=t)
+    r = step_response(t, y, t_step=0.0)
+    assert r["overshoot_percent"] == pytest.approx(
+        100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2)), rel=0.01)
+
+
+@pytest.fixture(scope="module")
+def lowpass_log(tmp_path_factory):
+    from rig.replay import replay
+    p = tmp_path_factory.mktemp("lp") / "lp.mcap"
+    replay(make_setup(**{"controller.prefilter": "lowpass"}), p)
+    return p
+
+
+def test_inspect_finds_the_50hz_oscillation(lowpass_log, capsys):
+    import json
+    assert main(["inspect", str(lowpass_log), "--oscillation", "sensors.load_pressure_bar",
+                 "--threshold", "1", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert len(rep["events"]) >= 10                       # one per high-pressure phase
+    assert all(60 <= e["frequency_hz"] <= 80 for e in rep["events"][:-1])
+
+
+def test_boost_curve_from_the_log_is_the_configured_one(default_replay):
+    from tools.log_inspect import valve_from_log
+    name, valve = valve_from_log(default_replay[1])
+    ref = make_setup().valve("original")
+    assert name == "original"
+    for torque in (-4.0, 0.5, 2.0, 4.4):
+        assert valve.load_pressure(torque, 0.1) == pytest.approx(ref.load_pressure(torque, 0.1))
+
+
+def test_boost_curve_plot_and_compare(default_replay, lowpass_log, tmp_path, capsys):
+    png = tmp_path / "bc.png"
+    assert main(["inspect", default_replay[0].path, "--boost-curve", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert main(["inspect", default_replay[0].path, "--compare", str(lowpass_log)]) == 0
+    out = capsys.readouterr().out
+    line = [ln for ln in out.splitlines() if "oscillation episodes" in ln][0]
+    assert line.split()[-2:] == ["0", "12"]
+    png2 = tmp_path / "cmp.png"
+    assert main(["inspect", default_replay[0].path, "--compare", str(lowpass_log), "--plot",
+                 "sensors.load_pressure_bar", "-o", str(png2)]) == 0
+    assert png2.stat().st_size > 1000
