@@ -36,3 +36,32 @@ def data_frame(frame_id, data, timestamp_s):
     """A classic 11-bit data frame."""
     return RigFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
                     timestamp=timestamp_s)
+
+
+def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
+    """Open the python-can bus the config names. receive_ids: frame ids to let through
+    (kernel filters, SocketCAN only); None: everything.
+    Bad interface names and missing channels become a RigInputError naming `source`."""
+    from rig.errors import RigInputError
+    kwargs = dict(interface=can_cfg.interface, channel=can_cfg.channel, **extra)
+    if can_cfg.interface not in ("virtual", "udp_multicast"):
+        kwargs["bitrate"] = can_cfg.bitrate
+    if can_cfg.fd:
+        kwargs["fd"] = True
+        if can_cfg.interface not in ("virtual", "udp_multicast", "socketcan"):
+            kwargs["data_bitrate"] = can_cfg.data_bitrate
+    if can_cfg.interface == "virtual":
+        kwargs["preserve_timestamps"] = True
+    if receive_ids is not None and can_cfg.interface == "socketcan":
+        # in the kernel: unknown ids never wake the loop; error frames come through the
+        # socket's error mask, not these filters. Elsewhere python-can would filter in Python,
+        # which costs as much as the loop's own unknown-id check and would hide error frames.
+        kwargs["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                 for i in sorted(receive_ids)]
+    try:
+        return can.Bus(**kwargs)
+    except can.CanInterfaceNotImplementedError as exc:
+        raise RigInputError(source, f"can.interface {can_cfg.interface!r}: {exc}") from None
+    except (can.CanInitializationError, can.CanOperationError, OSError, ValueError) as exc:
+        raise RigInputError(source, f"cannot open CAN {can_cfg.interface} channel "
+                                    f"{can_cfg.channel!r}: {exc}") from None

@@ -104,6 +104,74 @@ def cmd_inspect(args):
     return 0
 
 
+def _bench_overrides(args):
+    over = list(args.overrides)
+    if getattr(args, "interface", None):
+        over.append(f"can.interface={args.interface!r}".replace("'", '"'))
+    if getattr(args, "channel", None):
+        over.append(f"can.channel={args.channel!r}".replace("'", '"'))
+    return over
+
+
+def cmd_run(args):
+    import threading
+    from rig.config import RigSetup, parse_overrides
+    from rig.daemon import BenchDaemon, log_file_name
+    setup = RigSetup(args.bench, args.scenario if args.sim_plant else None,
+                     parse_overrides(_bench_overrides(args)))
+    log_dir = Path(args.log_dir or setup.bench.log.directory)
+    if not log_dir.is_dir():
+        try:
+            log_dir.mkdir(parents=True)
+        except OSError as exc:
+            raise RigInputError(log_dir, f"cannot create the log folder: {exc.strerror}") from None
+    daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration)
+    plant_thread = None
+    if args.sim_plant:
+        if setup.bench.can.interface != "virtual":
+            raise RigInputError("--sim-plant", "the in-process plant needs can.interface = virtual")
+        from rig.canio import open_bus
+        from rig.plant_runner import PlantRunner
+        runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
+        plant_thread = threading.Thread(target=runner.run, name="sim-plant", daemon=True)
+        plant_thread.start()
+    try:
+        summary = daemon.run()
+    finally:
+        if plant_thread is not None:
+            runner.stop_requested = True
+            plant_thread.join(timeout=2)
+            runner.node.bus.shutdown()
+    print(summary.text())
+    return 0
+
+
+def cmd_plant(args):
+    import signal
+    from rig.canio import open_bus
+    from rig.config import RigSetup, parse_overrides
+    from rig.plant_runner import PlantRunner
+    setup = RigSetup(args.bench, args.scenario, parse_overrides(_bench_overrides(args)))
+    bus = open_bus(setup.bench.can, {f.frame_id for f in setup.codec.sent_by("RIG")},
+                   source=setup.bench_path)
+    runner = PlantRunner(setup, bus, command_timeout_s=args.command_timeout_s)
+
+    def stop(*_):
+        runner.stop_requested = True
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    try:
+        sched = runner.run(args.duration)
+    finally:
+        bus.shutdown()
+    node = runner.node
+    print(f"rig plant: {sched.cycles} periods, {sched.overruns} overruns, "
+          f"{sum(node.sent.values())} sensor frames sent, {sum(node.checker.accepted.values())} "
+          f"command frames accepted, valves {'safe' if node.commands_safe else 'commanded'} "
+          f"at exit")
+    return 0
+
+
 def cmd_analyze(args):
     from rig.config import RigSetup, parse_overrides
     from tools import analyze
@@ -163,6 +231,34 @@ def build_parser():
                                                     "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
     p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("run", help="the bench daemon: control loop on a real clock against "
+                                   "the configured CAN bus, logging to MCAP")
+    p.add_argument("--config", dest="bench", default=DEFAULT_BENCH,
+                   help="bench setup TOML (default: %(default)s)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--log-dir", help="folder for rig-YYYYmmdd-HHMMSS.mcap (default: log.directory)")
+    p.add_argument("--interface", help="override can.interface")
+    p.add_argument("--channel", help="override can.channel")
+    p.add_argument("--sim-plant", action="store_true",
+                   help="run the simulated plant in this process on the virtual bus (no rig)")
+    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
+                   help="driver profile for --sim-plant (default: %(default)s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plant", help="the simulated plant as a CAN node on a real clock")
+    p.add_argument("--config", dest="bench", default=DEFAULT_BENCH,
+                   help="bench setup TOML (default: %(default)s)")
+    p.add_argument("--interface", help="override can.interface")
+    p.add_argument("--channel", help="override can.channel")
+    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
+                   help="steering-wheel profile the simulated driver follows, repeated")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--command-timeout-s", type=float, default=0.02,
+                   help="valves go safe when commands are older than this (default: %(default)s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_plant)
 
     p = sub.add_parser("analyze", help="linear analysis: steering-loop margins against torque "
                                        "for the paper's four configurations, Bode plots, "

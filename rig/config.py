@@ -35,6 +35,9 @@ class CanSection(_Strict):
     interface: str = "virtual"
     channel: str = "rig0"
     bitrate: int = Field(1_000_000, gt=0, le=1_000_000)
+    fd: bool = False
+    data_bitrate: int = Field(5_000_000, gt=0, le=8_000_000)
+    reconnect_max_s: float = Field(5.0, gt=0)
 
 
 class LoopSection(_Strict):
@@ -68,6 +71,21 @@ class LoadForceSection(_Strict):
 class LimitsSection(_Strict):
     max_chamber_pressure_bar: float = Field(190.0, gt=0)
     sensor_timeout_s: float = Field(0.005, gt=0)
+    rack_end_stop_mm: float = Field(60.0, gt=0)
+    max_consecutive_rejects: int = Field(3, ge=1)
+    watchdog_s: float = Field(0.02, gt=0)
+    arm_cycles: int = Field(10, ge=0)
+
+
+class RealtimeSection(_Strict):
+    priority: int = Field(0, ge=0, le=99)       # SCHED_FIFO priority; 0 = normal scheduling
+    cpu: int = Field(-1, ge=-1)                 # pin to this CPU; -1 = no affinity
+    lock_memory: bool = False                   # mlockall(MCL_CURRENT | MCL_FUTURE)
+
+
+class LogSection(_Strict):
+    directory: str = "runs"
+    flush_interval_s: float = Field(0.5, gt=0, le=1.0)
 
 
 class BenchConfig(_Strict):
@@ -80,6 +98,8 @@ class BenchConfig(_Strict):
     pressure_loop: PressureLoopSection = PressureLoopSection()
     load_force: LoadForceSection = LoadForceSection()
     limits: LimitsSection = LimitsSection()
+    realtime: RealtimeSection = RealtimeSection()
+    log: LogSection = LogSection()
 
 
 # --- plant -------------------------------------------------------------------------------

@@ -15,8 +15,9 @@ from rig.canio import data_frame
 from controllers.steering import COMMANDS, MEASUREMENTS
 from rig import channels as ch
 from rig.errors import RigInputError
-from rig.safety import (FAULT_PRESSURE, FAULT_TIMEOUT, FAULT_UNKNOWN_ID, INIT, RUNNING, SAFE,
-                        SAFE_COMMANDS, STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
+from rig.safety import (FAULT_END_STOP, FAULT_ERROR_FRAME, FAULT_PRESSURE, FAULT_REJECTS,
+                        FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, SAFE_COMMANDS,
+                        STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
 
 MODE_CODES = {"closed_centre": 0, "open_centre": 1}
 
@@ -39,7 +40,12 @@ class ControlLoop:
         check_dbc_covers(codec, "PLANT", MEASUREMENTS, "sensor")
         check_dbc_covers(codec, "RIG", COMMANDS, "command")
         self.checker = ReceiveChecker(codec.sent_by("PLANT"), setup.bench.limits.sensor_timeout_s)
-        self.supervisor = Supervisor()
+        lim = setup.bench.limits
+        self.supervisor = Supervisor(lim.arm_cycles)
+        self.max_rejects = lim.max_consecutive_rejects
+        self.end_stop_m = lim.rack_end_stop_mm * 1e-3
+        self.watchdog_s = lim.watchdog_s
+        self.error_frames = 0
         self.command_frames = []
         index = {name: i for i, name in enumerate(COMMANDS)}
         for f in codec.sent_by("RIG"):
@@ -65,6 +71,26 @@ class ControlLoop:
         if self.supervisor.trip(reason):
             self.event(t_ns, "state", f"safe: {reason}")
 
+    def trip(self, now_s, reason):
+        """Put the rig in its safe state from outside the cycle (bus error, signal)."""
+        self.fault_count += 1
+        self._trip(int(round(now_s * 1e9)), reason)
+
+    def shutdown(self, now_s):
+        """End of a run: safe state, not counted as a fault."""
+        if self.supervisor.trip("shutdown"):
+            self.event(int(round(now_s * 1e9)), "state", "safe: shutdown")
+
+    def reset(self, now_s):
+        """Operator reset of a latched safe state: back to init; every sensor must be seen
+        again before the rig arms."""
+        if self.supervisor.reset():
+            self.checker.reset()
+            self.controller.reset()
+            self.event(int(round(now_s * 1e9)), "state", "init: reset by operator")
+            return True
+        return False
+
     def cycle(self, now_s, lateness_s=0.0, period_s=None):
         t_start = perf_counter_ns()
         t_ns = int(round(now_s * 1e9))
@@ -74,11 +100,22 @@ class ControlLoop:
         latest = self.latest
         k = self.cycle_index
         rx_log = []
+        sup = self.supervisor
+        if lateness_s > self.watchdog_s:
+            self.fault_count += 1
+            self._trip(t_ns, f"{FAULT_STALL} {1e3 * lateness_s:.1f} ms")
         while True:
             msg = bus.recv(0.0)
             if msg is None:
                 break
             fid = msg.arbitration_id
+            if msg.is_error_frame:
+                self.error_frames += 1
+                self.fault_count += 1
+                rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
+                self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
+                self._trip(t_ns, FAULT_ERROR_FRAME)
+                continue
             data = bytes(msg.data)
             values, fault = check(fid, data, now_s)
             rx_log.append((fid, data.hex(), values is not None, fault))
@@ -90,27 +127,36 @@ class ControlLoop:
                     if fault == FAULT_UNKNOWN_ID:
                         self._unknown_reported.add(fid)
                     self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
+                if values is None and fault != FAULT_UNKNOWN_ID and \
+                        self.checker.consecutive_rejects[fid] >= self.max_rejects:
+                    self._trip(t_ns, f"{FAULT_REJECTS} ({fault}) id=0x{fid:03x}")
         if rx_log:
             record(ch.I_RX, t_ns, (rx_log,))
         for fid in self.checker.newly_timed_out(now_s):
             self.fault_count += 1
             self.event(t_ns, "rx_fault", f"{FAULT_TIMEOUT} id=0x{fid:03x}")
             self._trip(t_ns, f"{FAULT_TIMEOUT} id=0x{fid:03x}")
-        sup = self.supervisor
-        if sup.state == INIT and self.checker.all_seen():
-            sup.arm()
-            self.controller.reset()
-            self.event(t_ns, "state", "running: all sensor frames received")
-        if sup.state == RUNNING:
-            if (latest["right_chamber_pressure_pa"] > self.max_chamber_pa
-                    or latest["left_chamber_pressure_pa"] > self.max_chamber_pa):
-                self.fault_count += 1
-                self._trip(t_ns, FAULT_PRESSURE)
+        # plausibility of the accepted values, in every state
+        if (latest["right_chamber_pressure_pa"] > self.max_chamber_pa
+                or latest["left_chamber_pressure_pa"] > self.max_chamber_pa):
+            self.fault_count += 1
+            self._trip(t_ns, FAULT_PRESSURE)
+        if abs(latest["rack_position_m"]) > self.end_stop_m:
+            self.fault_count += 1
+            self._trip(t_ns, FAULT_END_STOP)
+        became = sup.step(self.checker.all_seen())
+        if became:
+            if became == "armed":
+                self.controller.reset()
+                self.event(t_ns, "state", "armed: all sensor frames received")
+            else:
+                self.event(t_ns, "state", "running")
         if sup.state == RUNNING:
             cmd, fault = limit_commands(self.controller.step(latest), 1.0)
             if fault:
                 self.fault_count += 1
                 self._trip(t_ns, fault)
+                cmd = SAFE_COMMANDS
         else:
             cmd = SAFE_COMMANDS
         counters = self.counters

@@ -16,7 +16,7 @@ VALVE_ORDER = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
 
 
 class PlantNode:
-    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None):
+    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None):
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
         self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
@@ -30,12 +30,15 @@ class PlantNode:
         self.counters = {f.frame_id: 0 for f, _ in self.sensor_frames}
         self.sent = {f.frame_id: 0 for f, _ in self.sensor_frames}
         self.commands_safe = True
+        self.went_safe_at_s = None
         self._last_cmd_s = None
         self._valve_keys = {f.frame_id: tuple((k, VALVE_ORDER.index(k)) for k in f.keys
                                               if k in VALVE_ORDER) for f in commands}
         self.outputs = self.plant.outputs().tolist()
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
         self.tamper = tamper
+        # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
+        self.tamper_rx = tamper_rx
         self.dropped = {f.frame_id: 0 for f, _ in self.sensor_frames}
 
     def publish(self, now_s):
@@ -59,7 +62,12 @@ class PlantNode:
             msg = self.bus.recv(0.0)
             if msg is None:
                 break
-            values, _ = self.checker.check(msg.arbitration_id, bytes(msg.data), now_s)
+            data = bytes(msg.data)
+            if self.tamper_rx is not None:
+                data = self.tamper_rx(msg.arbitration_id, data, now_s)
+                if data is None:
+                    continue
+            values, _ = self.checker.check(msg.arbitration_id, data, now_s)
             if values is None or msg.arbitration_id not in self.command_ids:
                 continue
             for k, i in self._valve_keys[msg.arbitration_id]:
@@ -70,6 +78,7 @@ class PlantNode:
             if not self.commands_safe:
                 self.valves[:] = SAFE_COMMANDS
                 self.commands_safe = True
+                self.went_safe_at_s = now_s
 
     def advance(self, theta_ref_rad, omega_ref_rad_s):
         """Integrate one control period with the present valve commands; returns the plant's

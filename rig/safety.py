@@ -5,10 +5,14 @@ signal ranges) and every expected frame id for timeout. A frame that fails CRC, 
 counter repetition or range is rejected: its values are not used and the last good values
 stay. A counter jump (frames lost on the way) is accepted and reported.
 
-Supervisor: init -> running -> safe. The rig leaves init when every sensor frame has
-arrived once; a timeout or a rejected-frame fault latches safe until `reset()`. In safe the
-assistance chambers are vented (meter-in closed, meter-out open: the driver steers
-manually) and the load valve is at null (zero force rate).
+Supervisor: init -> armed -> running, and safe from any state, latched until `reset()`
+(back to init). init -> armed when every sensor frame has arrived; armed -> running after
+`arm_cycles` clean cycles. Trips: a sensor timeout, `max_consecutive_rejects` rejected
+frames in a row of one id (CRC, length, stuck counter, out of range), a chamber pressure
+above its limit, the rack beyond its end stops, a stall longer than the watchdog, a CAN
+error frame or bus error, a non-finite command. In safe, and until running, the assistance
+chambers are vented (meter-in closed, meter-out open: the driver steers manually) and the
+load valve is at null (no force build-up).
 """
 import math
 
@@ -25,6 +29,11 @@ FAULT_UNKNOWN_ID = "unknown_id"
 FAULT_TIMEOUT = "sensor_timeout"
 FAULT_COMMAND = "command_not_finite"
 FAULT_PRESSURE = "pressure_limit"
+FAULT_END_STOP = "rack_end_stop"
+FAULT_STALL = "stall"
+FAULT_ERROR_FRAME = "can_error_frame"
+FAULT_BUS = "can_bus_error"
+FAULT_REJECTS = "consecutive_rejects"
 
 
 class ReceiveChecker:
@@ -37,6 +46,7 @@ class ReceiveChecker:
         self.last_ok_s = {fid: None for fid in self.frames}
         self.accepted = {fid: 0 for fid in self.frames}
         self.rejected = {fid: 0 for fid in self.frames}
+        self.consecutive_rejects = {fid: 0 for fid in self.frames}
         self.unknown = 0
         self.timed_out = set()
 
@@ -47,28 +57,38 @@ class ReceiveChecker:
             self.unknown += 1
             return None, FAULT_UNKNOWN_ID
         if len(data) != f.length:
-            self.rejected[frame_id] += 1
-            return None, FAULT_LENGTH
+            return self._reject(frame_id, FAULT_LENGTH)
         values, counter, crc_ok, out_of_range = f.decode(data)
         if not crc_ok:
-            self.rejected[frame_id] += 1
-            return None, FAULT_CRC
+            return self._reject(frame_id, FAULT_CRC)
         last = self.last_counter[frame_id]
         fault = OK
         if last is not None:
             if counter == last:
-                self.rejected[frame_id] += 1
-                return None, FAULT_COUNTER_REPEAT
+                return self._reject(frame_id, FAULT_COUNTER_REPEAT)
             if counter != (last + 1) & 0xF:
                 fault = FAULT_COUNTER_JUMP
         self.last_counter[frame_id] = counter
         if out_of_range:
-            self.rejected[frame_id] += 1
-            return None, FAULT_RANGE
+            return self._reject(frame_id, FAULT_RANGE)
+        self.consecutive_rejects[frame_id] = 0
         self.accepted[frame_id] += 1
         self.last_ok_s[frame_id] = now_s
         self.timed_out.discard(frame_id)
         return values, fault
+
+    def _reject(self, frame_id, fault):
+        self.rejected[frame_id] += 1
+        self.consecutive_rejects[frame_id] += 1
+        return None, fault
+
+    def reset(self):
+        """Forget what was seen (after a supervisor reset: every sensor must come again)."""
+        for fid in self.frames:
+            self.last_ok_s[fid] = None
+            self.last_counter[fid] = None
+            self.consecutive_rejects[fid] = 0
+        self.timed_out.clear()
 
     def all_seen(self):
         return all(t is not None for t in self.last_ok_s.values())
@@ -84,16 +104,25 @@ class ReceiveChecker:
 
 
 class Supervisor:
-    def __init__(self):
+    def __init__(self, arm_cycles=10):
         self.state = INIT
         self.latched_reason = ""
+        self.arm_cycles = arm_cycles
+        self._clean = 0
 
-    def arm(self):
-        """init -> running once every sensor has been seen. Returns True on a transition."""
-        if self.state == INIT:
-            self.state = RUNNING
-            return True
-        return False
+    def step(self, all_sensors_seen):
+        """Advance init -> armed -> running on a clean cycle. Returns the new state's name
+        on a transition, else None."""
+        if self.state == INIT and all_sensors_seen:
+            self.state = ARMED
+            self._clean = 0
+            return "armed"
+        if self.state == ARMED:
+            self._clean += 1
+            if self._clean >= self.arm_cycles:
+                self.state = RUNNING
+                return "running"
+        return None
 
     def trip(self, reason):
         """Latch the safe state. Returns True on a transition."""
@@ -104,6 +133,7 @@ class Supervisor:
         return False
 
     def reset(self):
+        """Operator reset: safe -> init. Returns True on a transition."""
         if self.state == SAFE:
             self.state = INIT
             self.latched_reason = ""

@@ -33,7 +33,8 @@ def summarize(log):
             if e.get("kind") == "rx_fault":
                 faults[e.get("detail", "").split(" ")[0]] += 1
             elif e.get("kind") == "state":
-                transitions.append({"t_s": round(t * 1e-9, 6), "detail": e.get("detail")})
+                transitions.append({"t_s": round((t - log.start_ns) * 1e-9, 6),
+                                    "detail": e.get("detail")})
     rx = log.channels.get("/can/rx")
     frames = Counter()
     rejected = Counter()

@@ -1,0 +1,185 @@
+"""The bench daemon: the control loop on a real clock against a real bus, for hours.
+
+    clock.sleep_until(deadline) -> scheduler.wake(now) (lateness, skipped overruns)
+    -> loop.cycle(now, lateness) -> log.poll(now) -> watchdog notify
+
+Everything the loop does is the replay's ControlLoop; only the clock (monotonic) and the
+bus (from config) differ. SIGINT/SIGTERM end the run: the safe commands go out, the log is
+finished, exit 0. SIGUSR1 resets a latched safe state. A bus error (bus-off, interface
+gone) trips the safe state and the bus is reopened with exponential back-off.
+"""
+from dataclasses import dataclass, field
+import datetime
+import signal
+import sys
+from pathlib import Path
+
+import can
+
+from rig import channels as ch
+from rig.canio import open_bus
+from rig.clock import CycleScheduler, MonotonicClock
+from rig.log import McapLog
+from rig.loop import ControlLoop
+from rig.realtime import SystemdNotifier, apply_realtime
+from rig.replay import versions
+from rig.safety import FAULT_BUS, STATE_NAMES
+from rig.stats import Histogram
+
+DAEMON_CHANNELS = tuple(c for c in ch.ALL if c is not ch.PLANT)
+
+
+def log_file_name(now=None):
+    now = now or datetime.datetime.now()
+    return f"rig-{now:%Y%m%d-%H%M%S}.mcap"
+
+
+@dataclass
+class RunSummary:
+    path: str
+    cycles: int
+    overruns: int
+    lateness: Histogram
+    compute: Histogram
+    final_state: str
+    fault_count: int
+    reconnects: int
+    warnings: list = field(default_factory=list)
+
+    def text(self):
+        L, C = self.lateness, self.compute
+        return (f"rig run: {self.cycles} cycles, {self.overruns} overruns (skipped), "
+                f"lateness p50 {1e6 * L.percentile(50):.0f} us p99 {1e6 * L.percentile(99):.0f} "
+                f"us max {1e6 * L.max:.0f} us, compute p50 {1e6 * C.percentile(50):.0f} us "
+                f"p99 {1e6 * C.percentile(99):.0f} us, faults {self.fault_count}, reconnects "
+                f"{self.reconnects}, final state {self.final_state}; log {self.path}")
+
+
+class BenchDaemon:
+    def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
+                 duration_s=None, install_signals=True, realtime=True):
+        self.setup = setup
+        self.clock = clock or MonotonicClock()
+        self.log_path = Path(log_path)
+        self.duration_s = duration_s
+        self.notifier = notifier or SystemdNotifier()
+        sensor_ids = {f.frame_id for f in setup.codec.sent_by("PLANT")}
+        self.bus_factory = bus_factory or (lambda: open_bus(setup.bench.can, sensor_ids,
+                                                            source=setup.bench_path))
+        self.stop_requested = False
+        self.reset_requested = False
+        self.install_signals = install_signals
+        self.realtime = realtime
+        self.reconnects = 0
+
+    # -- signals ---------------------------------------------------------------------
+    def request_stop(self, *_):
+        self.stop_requested = True
+
+    def request_reset(self, *_):
+        self.reset_requested = True
+
+    def _reconnect(self, loop, now):
+        """Close the bus and reopen it with exponential back-off until it opens or a stop
+        is requested. Returns the new bus or None."""
+        try:
+            loop.bus.shutdown()
+        except Exception:   # the bus is already broken; closing is best effort
+            pass
+        delay = 0.1
+        t = now
+        while not self.stop_requested:
+            t = self.clock.now() + delay
+            self.clock.sleep_until(t)
+            try:
+                bus = self.bus_factory()
+            except Exception as exc:   # any interface's failure to open: try again later
+                loop.event(int(self.clock.now() * 1e9), "bus", f"reconnect failed: {exc}")
+                delay = min(2 * delay, self.setup.bench.can.reconnect_max_s)
+                continue
+            self.reconnects += 1
+            loop.event(int(self.clock.now() * 1e9), "bus", "reconnected")
+            return bus
+        return None
+
+    def run(self):
+        setup = self.setup
+        applied, warnings = (apply_realtime(setup.bench.realtime) if self.realtime else ([], []))
+        for w in warnings:
+            print(f"rig run: warning: {w}", file=sys.stderr)
+        bus = self.bus_factory()
+        meta = {"rig.config": setup.documents(), "rig.versions": versions(),
+                "rig.run": {"kind": "bench", "interface": setup.bench.can.interface,
+                            "channel": setup.bench.can.channel,
+                            "rate_hz": setup.bench.loop.rate_hz,
+                            "bus_load_percent": f"{100 * setup.bus_load:.1f}",
+                            "realtime": "; ".join(applied) or "none",
+                            "realtime_warnings": "; ".join(warnings) or "none"}}
+        old = {}
+        if self.install_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, self.request_stop)
+            old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, self.request_reset)
+        period = setup.period_s
+        lateness_h, compute_h = Histogram(), Histogram()
+        clock = self.clock
+        try:
+            log = McapLog(self.log_path, DAEMON_CHANNELS, meta,
+                          flush_interval_s=setup.bench.log.flush_interval_s)
+            try:
+                loop = ControlLoop(setup, bus, setup.make_controller(), log)
+                for w in warnings:
+                    loop.event(0, "realtime", w)
+                start = clock.now()
+                sched = CycleScheduler(period, start)
+                self.notifier.notify("READY=1")
+                watchdog_every = max(1, int(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \
+                    if self.notifier.watchdog_usec else 0
+                while not self.stop_requested:
+                    clock.sleep_until(sched.deadline_s)
+                    now = clock.now()
+                    if self.duration_s is not None and now - start >= self.duration_s:
+                        break
+                    lateness, _ = sched.wake(now)
+                    loop.overruns = sched.overruns
+                    try:
+                        compute = loop.cycle(now, lateness, period)
+                    except (can.CanError, OSError) as exc:
+                        loop.trip(now, f"{FAULT_BUS}: {exc}")
+                        bus = self._reconnect(loop, now)
+                        if bus is None:
+                            break
+                        loop.bus = bus
+                        sched = CycleScheduler(period, clock.now())
+                        continue
+                    lateness_h.add(lateness)
+                    compute_h.add(compute)
+                    log.poll(now)
+                    if self.reset_requested:
+                        self.reset_requested = False
+                        loop.reset(now)
+                    if watchdog_every and sched.cycles % watchdog_every == 0:
+                        self.notifier.notify("WATCHDOG=1")
+                # leave the rig safe: a few cycles of safe commands, then finish the log
+                self.notifier.notify("STOPPING=1")
+                loop.shutdown(clock.now())
+                for _ in range(3):
+                    try:
+                        loop.cycle(clock.now(), 0.0, period)
+                    except (can.CanError, OSError):
+                        break
+                final_state = STATE_NAMES[loop.supervisor.state]
+                summary = RunSummary(str(self.log_path), sched.cycles, sched.overruns,
+                                     lateness_h, compute_h, final_state, loop.fault_count,
+                                     self.reconnects, warnings)
+                loop.event(int(clock.now() * 1e9), "summary", summary.text())
+            finally:
+                log.close()
+        finally:
+            try:
+                bus.shutdown()
+            except Exception:   # best effort on the way out
+                pass
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+        return summary
