@@ -62,6 +62,9 @@ class ControlLoop:
         self.overruns = 0
         self.sent = {f.frame_id: 0 for f in codec.sent_by("RIG")}
         self._unknown_reported = set()
+        # frames with our own ids coming back (udp_multicast loops them back): not a fault
+        self.own_ids = {f.frame_id for f in codec.sent_by("RIG")}
+        self.echoes = 0
         self._measurements = itemgetter(*MEASUREMENTS)
 
     def event(self, t_ns, kind, detail):
@@ -115,6 +118,9 @@ class ControlLoop:
                 rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
                 self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
                 self._trip(t_ns, FAULT_ERROR_FRAME)
+                continue
+            if fid in self.own_ids:
+                self.echoes += 1
                 continue
             data = bytes(msg.data)
             values, fault = check(fid, data, now_s)

@@ -64,8 +64,9 @@ class SystemdNotifier:
         return self.sock is not None
 
     def notify(self, text):
+        """Never blocks the loop: if the manager's queue is full the message is dropped."""
         if self.sock is not None:
             try:
-                self.sock.sendto(text.encode(), self.addr)
+                self.sock.sendto(text.encode(), socket.MSG_DONTWAIT, self.addr)
             except OSError:
                 pass

@@ -49,7 +49,8 @@ class ReplayResult:
     compute_s: list = field(repr=False, default_factory=list)
 
 
-def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None):
+def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
+           every_1000_cycles=None):
     """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
     fault injection on the plant's outgoing frames (see PlantNode)."""
     from rig.safety import STATE_NAMES
@@ -91,6 +92,8 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
                 record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
                 if bar is not None and k % 250 == 0:
                     bar.update(250 if k else 1)
+                if every_1000_cycles is not None and k % 1000 == 999:
+                    every_1000_cycles(k + 1)
     finally:
         gc.unfreeze()
         if bar is not None:

@@ -18,7 +18,7 @@ T_FAULT = 0.5
 
 
 def bench_run(tmp_path, duration=1.0, tamper=None, tamper_rx=None, hooks=(), bus_wrap=None,
-              **overrides):
+              notifier=None, **overrides):
     channel = f"faults-{next(_ids)}"
     setup = make_setup(**{"can.channel": channel, "scenario.duration_s": 2.0, **overrides})
     plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
@@ -31,7 +31,7 @@ def bench_run(tmp_path, duration=1.0, tamper=None, tamper_rx=None, hooks=(), bus
         return bus_wrap(bus) if bus_wrap else bus
     path = tmp_path / "bench.mcap"
     daemon = BenchDaemon(setup, path, clock=clock, bus_factory=factory, duration_s=duration,
-                         install_signals=False, realtime=False)
+                         install_signals=False, realtime=False, notifier=notifier)
     for h in hooks:
         clock.hooks.append(lambda t, h=h: h(t, clock, daemon))
     try:
@@ -240,3 +240,32 @@ def test_operator_reset_rearms_after_the_fault_clears(tmp_path):
     assert states == ["armed: all sensor frames received", "running",
                       "safe: sensor_timeout id=0x111", "init: reset by operator",
                       "armed: all sensor frames received", "running", "safe: shutdown"]
+
+
+def test_systemd_readiness_and_watchdog_notifications(tmp_path):
+    import socket
+    from rig.realtime import SystemdNotifier
+    addr = str(tmp_path / "notify.sock")
+    import threading
+    server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    server.bind(addr)
+    got = []
+
+    def manager():                      # reads as systemd does, while the daemon runs
+        while True:
+            msg = server.recv(64).decode()
+            if msg == "END":
+                return
+            got.append(msg)
+    reader = threading.Thread(target=manager)
+    reader.start()
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": addr, "WATCHDOG_USEC": "200000"})
+    try:
+        summary, _, _ = bench_run(tmp_path, notifier=notifier)
+    finally:
+        socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM).sendto(b"END", addr)
+        reader.join(timeout=10)
+        server.close()
+    assert got[0] == "READY=1" and got[-1] == "STOPPING=1"
+    # every half watchdog period (100 ms): every 100 cycles
+    assert got.count("WATCHDOG=1") == summary.cycles // 100 >= 9

@@ -1,0 +1,149 @@
+"""The daemon as a process: signals, a killed run's log, bad input; and daemon and plant
+node as two processes over udp_multicast inside a network namespace of our own."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+from tools.mcap_log import read_log
+
+RIG = str(Path(sys.executable).with_name("rig"))
+RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0"]
+
+
+def start_daemon(tmp_path, *extra):
+    return subprocess.Popen([RIG, "run", "--sim-plant", "--log-dir", str(tmp_path), *RELAXED,
+                             *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def await_log_progress(tmp_path, min_bytes, proc, timeout_s=60):
+    """Wait (bounded, polling the file, no fixed sleep) until the daemon's log has grown."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        logs = list(tmp_path.glob("rig-*.mcap"))
+        if logs and logs[0].stat().st_size >= min_bytes:
+            return logs[0]
+        os.sched_yield()
+    raise AssertionError("the daemon's log did not grow: " + (proc.stderr.read() if proc.poll()
+                                                              is not None else ""))
+
+
+def test_sigterm_sends_safe_commands_finishes_the_log_and_exits_0(tmp_path):
+    proc = start_daemon(tmp_path)
+    path = await_log_progress(tmp_path, 200_000, proc)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "final state safe" in out and "cycles" in out
+    log = read_log(path)
+    assert log.finished
+    states = [e["detail"] for e in log.topic("/rig/events").payloads if e["kind"] == "state"]
+    assert states[-1] == "safe: shutdown"
+    last = log.topic("/rig/commands").payloads[-1]
+    assert (last["right_meter_in_valve_frac"], last["right_meter_out_valve_frac"],
+            last["load_valve_frac"]) == (0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("who", ["daemon", "daemon_and_writer"])
+def test_sigkill_loses_at_most_one_second(tmp_path, who):
+    proc = start_daemon(tmp_path)
+    path = await_log_progress(tmp_path, 400_000, proc)
+    t_kill = time.monotonic()
+    if who == "daemon":
+        proc.send_signal(signal.SIGKILL)            # the writer child finishes the file
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)         # power-cut: writer killed too
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 30                # await the orphaned writer's exit
+    while who == "daemon" and time.monotonic() < deadline:
+        if not any(p for p in _children_writing(path)):
+            break
+        os.sched_yield()
+    log = read_log(path)
+    last_s = log.end_ns * 1e-9                      # CLOCK_MONOTONIC, shared by processes
+    assert t_kill - last_s <= 1.0, (t_kill, last_s)
+    assert log.topic("/rig/sensors").count > 100
+    if who == "daemon_and_writer":
+        assert not log.finished
+
+
+def _children_writing(path):
+    """PIDs of processes that still have the log open for writing."""
+    pids = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                if os.path.realpath(f"/proc/{pid}/fd/{fd}") == str(path.resolve()):
+                    pids.append(int(pid))
+        except OSError:
+            continue
+    return pids
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "--interface", "nosuchbus", "--duration", "1"], "can.interface 'nosuchbus'"),
+    (["plant", "--interface", "nosuchbus", "--duration", "1"], "can.interface 'nosuchbus'"),
+    (["run", "--interface", "socketcan", "--channel", "can9", "--duration", "1"],
+     "cannot open CAN socketcan channel 'can9'"),
+    (["plant", "--interface", "socketcan", "--channel", "vcan7", "--duration", "1"],
+     "cannot open CAN socketcan channel 'vcan7'"),
+    (["run", "--config", "config/nope.toml"], "file not found"),
+    (["run", "--set", "loop.rate_hz=-5"], "loop.rate_hz"),
+])
+def test_bad_input_to_run_and_plant(argv, needle, tmp_path):
+    r = subprocess.run([RIG, *argv, "--log-dir", str(tmp_path)] if argv[0] == "run"
+                       else [RIG, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr and needle in lines[0], r.stderr
+
+
+def _netns_available():
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "unshare or ip not installed"
+    r = subprocess.run(["unshare", "-n", "sh", "-c",
+                        "ip link set lo up && ip route add 224.0.0.0/4 dev lo"],
+                       capture_output=True, text=True)
+    return None if r.returncode == 0 else f"cannot make a network namespace: {r.stderr.strip()}"
+
+
+def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
+    """Both processes inside one network namespace with loopback alone, so the multicast
+    frames never leave this machine. 60 s at 1 kHz, closed-centre."""
+    why = _netns_available()
+    if why:
+        pytest.skip(why)
+    duration = float(os.environ.get("RIG_TWO_PROCESS_S", "60"))
+    common = ["--interface", "udp_multicast", "--channel", "239.74.163.2", *RELAXED]
+    script = (
+        "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
+        f"{RIG} plant {' '.join(common)} --duration {duration + 5} > {tmp_path}/plant.txt 2>&1 & "
+        f"{RIG} run {' '.join(common)} --duration {duration} --log-dir {tmp_path} "
+        f"> {tmp_path}/run.txt 2>&1; wait")
+    r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
+                       text=True, timeout=duration + 120)
+    run_out = (tmp_path / "run.txt").read_text()
+    plant_out = (tmp_path / "plant.txt").read_text()
+    assert r.returncode == 0, run_out + plant_out + r.stderr
+    log_path = next(tmp_path.glob("rig-*.mcap"))
+    insp = subprocess.run([RIG, "inspect", str(log_path), "--json"], capture_output=True,
+                          text=True, cwd=ROOT)
+    assert insp.returncode == 0, insp.stderr
+    s = json.loads(insp.stdout)
+    assert s["finished"] and s["duration_s"] >= duration - 1
+    counts = {t["topic"]: t["count"] for t in s["topics"]}
+    assert counts["/rig/loop_timing"] >= 0.5 * duration * 1000     # cycles run (overruns skip)
+    assert sum(s["rx_frames_by_id"].values()) > duration * 1000    # sensor frames came through
+    states = [tr["detail"] for tr in s["state_transitions"]]
+    assert "running" in states
+    (tmp_path / "summary.json").write_text(json.dumps(s))
