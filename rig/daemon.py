@@ -133,7 +133,7 @@ class BenchDaemon:
                 start = clock.now()
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
-                watchdog_every = max(1, int(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \
+                watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \
                     if self.notifier.watchdog_usec else 0
                 while not self.stop_requested:
                     clock.sleep_until(sched.deadline_s)
