@@ -59,8 +59,15 @@ def main(argv=None):
     setup = RigSetup(args.bench, args.scenario, parse_overrides(args.overrides))
     sim_s = setup.scenario.duration_s
     speeds, computes, bare = [], [], []
+    startup = []
+    tiny = RigSetup(args.bench, args.scenario,
+                    parse_overrides(args.overrides + ["scenario.duration_s=0.01"]))
     with tempfile.TemporaryDirectory() as tmp:
         replay(setup, Path(tmp) / "warmup.mcap")           # numba cache load, imports
+        for i in range(args.repeats):
+            t0 = time.perf_counter()
+            replay(tiny, Path(tmp) / f"tiny{i}.mcap")
+            startup.append(time.perf_counter() - t0)
         for i in range(args.repeats):
             t0 = time.perf_counter()
             r = replay(setup, Path(tmp) / f"run{i}.mcap", keep_compute_times=True)
@@ -73,6 +80,10 @@ def main(argv=None):
           f"{setup.bench.loop.rate_hz:g} Hz, {args.repeats} replays with full MCAP logging")
     print(f"replay speed: median {statistics.median(speeds):.1f}x real time "
           f"(runs: {', '.join(f'{s:.1f}' for s in speeds)})")
+    st = statistics.median(startup)
+    walls = [sim_s / v for v in speeds]
+    print(f"of which start-up and finish (log writer process, set-up): median {st:.2f} s per "
+          f"replay; without it {sim_s / (statistics.median(walls) - st):.1f}x real time")
     print(f"bare virtual-bus traffic of the same frames (no codec, control, plant or log): "
           f"median {statistics.median(bare):.1f}x real time; the replay runs at "
           f"{statistics.median(speeds) / statistics.median(bare):.2f} of it")

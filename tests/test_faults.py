@@ -269,3 +269,14 @@ def test_systemd_readiness_and_watchdog_notifications(tmp_path):
     assert got[0] == "READY=1" and got[-1] == "STOPPING=1"
     # every half watchdog period (100 ms): every 100 cycles
     assert got.count("WATCHDOG=1") == summary.cycles // 100 >= 9
+
+
+def test_chamber_pressure_above_limit(tmp_path):
+    _, log, _ = bench_run(tmp_path, **{"limits.max_chamber_pressure_bar": 80.0})
+    (t_trip, detail), = trips(log)[:1]
+    assert detail == "safe: pressure_limit"
+    sens = log.topic("/rig/sensors")
+    first_over = next(t * 1e-9 for t, p in zip(sens.times_ns, sens.payloads)
+                      if max(p["right_chamber_pressure_pa"], p["left_chamber_pressure_pa"]) > 80e5)
+    assert t_trip == pytest.approx(first_over, abs=1e-9)
+    assert_safe_commands(log, t_trip)
