@@ -14,6 +14,11 @@ from rig.errors import RigInputError
 DEFAULT_BENCH = "config/bench.toml"
 
 
+def _print_json(obj):
+    json.dump(obj, sys.stdout, indent=1, default=float)
+    sys.stdout.write("\n")
+
+
 def _add_config_args(p):
     p.add_argument("--bench", default=DEFAULT_BENCH, help="bench setup TOML (default: %(default)s)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -58,8 +63,7 @@ def cmd_inspect(args):
     if args.oscillation:
         rep = ins.oscillation_report(log, args.oscillation, args.threshold)
         if args.json:
-            json.dump(rep, sys.stdout, indent=1)
-            sys.stdout.write("\n")
+            _print_json(rep)
             return 0
         print(f"{rep['signal']}: oscillation episodes (envelope RMS above {rep['threshold']:.4g}"
               f"; high-pass 15 Hz, 0.1 s windows): {len(rep['events'])}")
@@ -71,8 +75,7 @@ def cmd_inspect(args):
     if args.step:
         rep = ins.step_report(log, args.step, args.step_start)
         if args.json:
-            json.dump(rep, sys.stdout, indent=1)
-            sys.stdout.write("\n")
+            _print_json(rep)
             return 0
         print(f"{rep['signal']} [{rep['label']}]: step at {rep['step_start_s']:.3f} s from "
               f"{rep['initial']:.4g} to {rep['final']:.4g}: rise time (10-90 %) "
@@ -97,8 +100,7 @@ def cmd_inspect(args):
         return 0
     summary = ins.summarize(log)
     if args.json:
-        json.dump(summary, sys.stdout, indent=1)
-        sys.stdout.write("\n")
+        _print_json(summary)
     else:
         ins.print_summary(summary)
     return 0
@@ -183,8 +185,7 @@ def cmd_analyze(args):
                                   extra=args.overrides,
                                   progress=lambda m: print(m, file=sys.stderr, flush=True))
         if args.json:
-            json.dump(rows, sys.stdout, indent=1, default=float)
-            sys.stdout.write("\n")
+            _print_json(rows)
             return 0
         print(f"{'case':<46} {'T/Nm':>6} {'p_L/bar':>8} {'linear':>9} {'replay env/bar':>15}  ")
         for r in rows:
