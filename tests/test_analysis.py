@@ -149,3 +149,15 @@ def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
     assert unstable_part
     base = max(r["replay_envelope_bar"] for r in stable_part[:2])
     assert all(r["replay_envelope_bar"] > 3 * base for r in unstable_part)
+
+
+def test_analyze_cli_table_json_and_plots(tmp_path, capsys):
+    import json
+    from rig.cli import main
+    assert main(["analyze", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["case"] for r in rows} == {c.name for c in PAPER_CASES}
+    assert main(["analyze", "--plot-dir", str(tmp_path)]) == 0
+    for name in ("margins.png", "bode_60bar.png", "fig8_open_centre_pressure.png",
+                 "fig9_open_centre_open_loop.png", "closed_centre_pressure_loop.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG", name

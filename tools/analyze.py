@@ -60,5 +60,7 @@ def run(setup, args):
         bode_plot(model, PAPER_CASES, level, d / "bode_60bar.png",
                   f"Open loop of the steering system at 60 bar load pressure ({load}); "
                   f"cf. Fig. 9, 10")
-        print(f"plots written to {d}/margins.png, {d}/bode_60bar.png", file=sys.stderr)
+        from tools.linear_analysis import paper_figures
+        names = ["margins.png", "bode_60bar.png"] + paper_figures(model, d)
+        print(f"plots written to {d}: {', '.join(names)}", file=sys.stderr)
     return 0

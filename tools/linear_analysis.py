@@ -400,3 +400,60 @@ def margin_plot(rows, out_png, title):
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
+
+
+def bode_responses(curves, out_png, title, ylabel="|G| [dB]"):
+    """Bode plot of several frequency responses: curves = [(label, w, complex response)]."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
+    for label, w, resp in curves:
+        f = np.asarray(w) / (2 * math.pi)
+        ph = np.degrees(np.unwrap(np.angle(resp)))
+        if ph[0] > 90:
+            ph -= 360
+        ax_m.semilogx(f, 20 * np.log10(np.abs(resp)), label=label)
+        ax_p.semilogx(f, ph, label=label)
+    ax_m.set_ylabel(ylabel)
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_m.legend(fontsize=7)
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def paper_figures(model, out_dir, torques=(1.0, 2.0, 3.0, 4.0, 4.8)):
+    """Fig. 8 (open-centre pressure response per torque), Fig. 9 (open-centre steering open
+    loop per torque) and the closed-centre pressure loop G_c (eq 16) as PNG files."""
+    from pathlib import Path
+    out = Path(out_dir)
+    w = np.logspace(0, math.log10(2 * math.pi * 1000), 800)
+    valve = model.setup.valve("original")
+    fr = lambda g: np.ravel(control.frequency_response(g, w).complex)  # noqa: E731
+    curves = []
+    for t in torques:
+        h_t, _ = model.open_centre_pressure(valve, t)
+        curves.append((f"T = {t:g} Nm ({valve.load_pressure(t) / BAR:.0f} bar)", w,
+                       fr(h_t) / BAR))
+    bode_responses(curves, out / "fig8_open_centre_pressure.png",
+                   "Open-centre pressure response P_L/T_sw (eq 8) at several torque levels "
+                   "(cf. Fig. 8)", "|P_L / T_sw| [dB re 1 bar/Nm]")
+    curves = [(f"T = {t:g} Nm", w, model.steering_open_loop_response(PAPER_CASES[0], t, w))
+              for t in torques]
+    bode_responses(curves, out / "fig9_open_centre_open_loop.png",
+                   "Open loop of the open-centre power-steering system at several torque "
+                   "levels (cf. Fig. 9)", "|L| [dB]")
+    curves = []
+    for p_bar in (50, 100, 150):
+        gc, _ = model.pressure_closed_loop(model.chamber_kc(p_bar * BAR))
+        curves.append((f"chamber at {p_bar} bar", w, fr(gc)))
+    bode_responses(curves, out / "closed_centre_pressure_loop.png",
+                   "Closed-centre chamber pressure loop G_c = G_o/(1+G_o) (eq 15-16): the same "
+                   "at every operating point (adaptive K^q, K^c)", "|P / P_ref| [dB]")
+    return ["fig8_open_centre_pressure.png", "fig9_open_centre_open_loop.png",
+            "closed_centre_pressure_loop.png"]
