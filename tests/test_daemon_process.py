@@ -123,15 +123,15 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     why = _netns_available()
     if why:
         pytest.skip(why)
-    duration = float(os.environ.get("RIG_TWO_PROCESS_S", "60"))
+    run_s = float(os.environ.get("RIG_TWO_PROCESS_S", "60"))
     common = ["--interface", "udp_multicast", "--channel", "239.74.163.2", *RELAXED]
     script = (
         "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
-        f"{RIG} plant {' '.join(common)} --duration {duration + 5} > {tmp_path}/plant.txt 2>&1 & "
-        f"{RIG} run {' '.join(common)} --duration {duration} --log-dir {tmp_path} "
+        f"{RIG} plant {' '.join(common)} --duration {run_s + 5} > {tmp_path}/plant.txt 2>&1 & "
+        f"{RIG} run {' '.join(common)} --duration {run_s} --log-dir {tmp_path} "
         f"> {tmp_path}/run.txt 2>&1; wait")
     r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
-                       text=True, timeout=duration + 120)
+                       text=True, timeout=run_s + 120)
     run_out = (tmp_path / "run.txt").read_text()
     plant_out = (tmp_path / "plant.txt").read_text()
     assert r.returncode == 0, run_out + plant_out + r.stderr
@@ -140,10 +140,11 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
                           text=True, cwd=ROOT)
     assert insp.returncode == 0, insp.stderr
     s = json.loads(insp.stdout)
-    assert s["finished"] and s["duration_s"] >= duration - 1
+    logged_s = s["duration_s"]                     # span of the log's timestamps
+    assert s["finished"] and logged_s >= run_s - 1
     counts = {t["topic"]: t["count"] for t in s["topics"]}
-    assert counts["/rig/loop_timing"] >= 0.5 * duration * 1000     # cycles run (overruns skip)
-    assert sum(s["rx_frames_by_id"].values()) > duration * 1000    # sensor frames came through
+    assert counts["/rig/loop_timing"] >= 0.5 * run_s * 1000     # cycles run (overruns skip)
+    assert sum(s["rx_frames_by_id"].values()) > run_s * 1000    # sensor frames came through
     states = [tr["detail"] for tr in s["state_transitions"]]
     assert "running" in states
     (tmp_path / "summary.json").write_text(json.dumps(s))
