@@ -12,7 +12,6 @@ Lateness is measured against the grid; overruns are grid deadlines skipped. No p
 these machines stall at random.
 """
 import argparse
-import os
 import shutil
 import subprocess
 import sys

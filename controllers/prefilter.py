@@ -4,8 +4,6 @@ open-centre dynamics.
 All take the static boost-curve reference p_L(T, q) and the torsion-bar torque and return
 the filtered load-pressure reference, one sample at a time.
 """
-import math
-
 from controllers.discrete import first_order_lowpass
 
 

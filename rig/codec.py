@@ -122,13 +122,13 @@ class FrameCodec:
             crc_expr = f"T[{crc_expr} ^ b[{i}]]"
         names = [f"v{i}" for i in range(len(self.signals))]
         env = {"T": _CRC_TABLE}
-        dec = [f"def decode(data):",
+        dec = ["def decode(data):",
                f"    if len(data) != {self.length}:",
-               f"        return None, 0, False, ('length',)",
-               f"    b = data",
+               "        return None, 0, False, ('length',)",
+               "    b = data",
                f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]",
                f"    raw = int.from_bytes(b[:{n_body}], 'little')"]
-        enc = [f"def encode_values(values, counter):",
+        enc = ["def encode_values(values, counter):",
                f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values",
                f"    raw = (counter & 15) << {self.counter_shift}"]
         checks = []
@@ -146,7 +146,7 @@ class FrameCodec:
             enc.append(f"    r = {rmin} if r < {rmin} else ({rmax} if r > {rmax} else r)")
             enc.append(f"    raw |= (r & {mask}) << {start}")
         cond = " or ".join(f"{v} < {lo!r} or {v} > {hi!r}" for v, _, lo, hi in checks) or "False"
-        dec.append(f"    bad = ()")
+        dec.append("    bad = ()")
         dec.append(f"    if {cond}:")
         dec.append("        bad = tuple(k for v, k, lo, hi in (" +
                    "".join(f"({v}, {key!r}, {lo!r}, {hi!r}), " for v, key, lo, hi in checks) +

@@ -73,6 +73,13 @@ class ControlLoop:
     def _trip(self, t_ns, reason):
         if self.supervisor.trip(reason):
             self.event(t_ns, "state", f"safe: {reason}")
+            return True
+        return False
+
+    def _trip_on(self, t_ns, reason):
+        """A condition that persists while it lasts: a fault once, when it trips."""
+        if self._trip(t_ns, reason):
+            self.fault_count += 1
 
     def trip(self, now_s, reason):
         """Put the rig in its safe state from outside the cycle (bus error, signal)."""
@@ -105,7 +112,7 @@ class ControlLoop:
         rx_log = []
         sup = self.supervisor
         if lateness_s > self.watchdog_s:
-            self.fault_count += 1
+            self.fault_count += 1          # each stall is a fault, tripped or not
             self._trip(t_ns, f"{FAULT_STALL} {1e3 * lateness_s:.1f} ms")
         while True:
             msg = bus.recv(0.0)
@@ -145,11 +152,9 @@ class ControlLoop:
         # plausibility of the accepted values, in every state
         if (latest["right_chamber_pressure_pa"] > self.max_chamber_pa
                 or latest["left_chamber_pressure_pa"] > self.max_chamber_pa):
-            self.fault_count += 1
-            self._trip(t_ns, FAULT_PRESSURE)
+            self._trip_on(t_ns, FAULT_PRESSURE)
         if abs(latest["rack_position_m"]) > self.end_stop_m:
-            self.fault_count += 1
-            self._trip(t_ns, FAULT_END_STOP)
+            self._trip_on(t_ns, FAULT_END_STOP)
         became = sup.step(self.checker.all_seen())
         if became:
             if became == "armed":

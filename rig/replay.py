@@ -23,7 +23,6 @@ _replay_ids = itertools.count()
 
 def versions():
     import cantools
-    import mcap
     import numba
     import numpy
     import scipy

@@ -8,8 +8,8 @@ import pytest
 from scipy import signal
 
 from tests.conftest import make_setup
-from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, default_frequencies,
-                                   design_prefilter, margins_from_response)
+from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, design_prefilter,
+                                   margins_from_response)
 
 OC_SYSTEM, OC_PREFILTER, LOWPASS, LOWPASS_FLAT = PAPER_CASES
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controllers.discrete import (DiscreteFilter, filtered_derivative, first_order_lowpass,
+from controllers.discrete import (filtered_derivative, first_order_lowpass,
                                   lead_lag, pi_controller, second_order_lowpass, tustin,
                                   tustin_first_order)
 

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from plant_models.steering_rig import (S_P_RIGHT, S_VALVE0, SteeringRigPlant, VALVE_RIGHT_IN,
+from plant_models.steering_rig import (S_VALVE0, SteeringRigPlant, VALVE_RIGHT_IN,
                                        Y_DRIVER_TORQUE, Y_LEFT_PRESSURE, Y_LOAD_FORCE,
-                                       Y_RACK_POSITION, Y_RIGHT_PRESSURE, Y_STEERING_WHEEL_ANGLE,
-                                       Y_TORSION_BAR_TORQUE)
+                                       Y_RIGHT_PRESSURE, Y_TORSION_BAR_TORQUE)
 from tests.conftest import make_setup
 
 DT = 1e-3
@@ -71,7 +70,7 @@ def _hold(params, theta_deg, seconds, valves):
     n = int(seconds / DT)
     for i in range(n):
         ramp = theta * min(1.0, i * DT / 0.5)
-        y = plant.step(valves(plant.outputs()), ramp, 0.0)
+        plant.step(valves(plant.outputs()), ramp, 0.0)
     return plant.outputs().copy()
 
 

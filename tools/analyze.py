@@ -5,7 +5,7 @@ import math
 import sys
 from pathlib import Path
 
-from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, bode_plot,
+from tools.linear_analysis import (PAPER_CASES, SteeringLoopModel, bode_plot,
                                    design_prefilter, margin_plot, margin_table,
                                    torque_at_pressure)
 

@@ -5,7 +5,6 @@ non-seeking reader returns every record up to the last complete chunk and the lo
 unfinished. A file that is not MCAP, or whose data is damaged (not merely cut short), is
 refused with a RigInputError naming the file and the byte offset.
 """
-from collections import defaultdict
 from dataclasses import dataclass, field
 import json
 from pathlib import Path

@@ -2,7 +2,6 @@
 verdict (closed-loop right-half-plane poles of the steering loop) beside what the replay of
 the 25 deg sine did at that torque level (oscillation envelope of the load pressure in the
 0.1 s windows whose mean |torsion-bar torque| is within +-0.5 Nm of the level)."""
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
