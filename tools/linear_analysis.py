@@ -344,37 +344,18 @@ def design_prefilter(model, boost_curve="original", min_margin_db=6.0, lo_hz=1.0
 
 
 def bode_plot(model, cases, torque_by_case, out_png, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Steering open loop of each case at its torque level, with its margin and verdict."""
     w = np.logspace(0, np.log10(2 * math.pi * 400), 600)
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
+    curves = []
     for case in cases:
         t = torque_by_case[case.name]
-        resp = model.steering_open_loop_response(case, t, w)
-        mag = np.abs(resp)
-        ph = np.degrees(np.unwrap(np.angle(resp)))
-        if ph[0] > 90:
-            ph -= 360
         m = model.margins(case, t)
         am = ("open loop unstable" if m["open_loop_rhp_poles"] else
               f"AM {m['amplitude_margin_db']:+.1f} dB")
         verdict = "stable" if m["stable"] else "unstable"
-        label = f"{case.name} (T = {t:.2f} Nm, {am}, {verdict})"
-        ax_m.semilogx(w / (2 * math.pi), 20 * np.log10(mag), label=label)
-        ax_p.semilogx(w / (2 * math.pi), ph, label=label)
-    ax_m.axhline(0, color="k", lw=0.6)
-    ax_p.axhline(-180, color="k", lw=0.6)
-    ax_m.set_ylabel("|L| [dB]")
-    ax_p.set_ylabel("phase [deg]")
-    ax_p.set_xlabel("frequency [Hz]")
-    ax_m.legend(fontsize=7)
-    for ax in (ax_m, ax_p):
-        ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
+        curves.append((f"{case.name} (T = {t:.2f} Nm, {am}, {verdict})", w,
+                       model.steering_open_loop_response(case, t, w)))
+    bode_responses(curves, out_png, title, "|L| [dB]")
 
 
 def margin_plot(rows, out_png, title):
@@ -415,6 +396,8 @@ def bode_responses(curves, out_png, title, ylabel="|G| [dB]"):
             ph -= 360
         ax_m.semilogx(f, 20 * np.log10(np.abs(resp)), label=label)
         ax_p.semilogx(f, ph, label=label)
+    ax_m.axhline(0, color="k", lw=0.6)
+    ax_p.axhline(-180, color="k", lw=0.6)
     ax_m.set_ylabel(ylabel)
     ax_p.set_ylabel("phase [deg]")
     ax_p.set_xlabel("frequency [Hz]")
