@@ -2,9 +2,10 @@
 
 Continuous designs are turned into difference equations once, at construction, with the
 bilinear transform (scipy.signal.cont2discrete, method "bilinear"), as the paper does.
-Where a coefficient changes every sample (the adaptive pressure controller), the closed-form
-bilinear transform of a first-order section, `tustin_first_order`, is used instead; the two
-agree (tests/test_discrete.py).
+Where a coefficient changes every sample (the adaptive pressure controller, the open-centre
+pre-filter) or an integrator must stop winding up, `FirstOrderSection` applies the
+closed-form bilinear transform of a first-order section, `tustin_first_order`, each sample;
+the two agree (tests/test_discrete.py).
 """
 import math
 
@@ -34,6 +35,48 @@ def tustin_first_order(b1, b0, a1, a0, dt_s):
     k = 2.0 / dt_s
     d0 = a1 * k + a0
     return (b1 * k + b0) / d0, (b0 - b1 * k) / d0, (a0 - a1 * k) / d0
+
+
+class FirstOrderSection:
+    """(b1 s + b0)/(a1 s + a0), bilinear, with the coefficients given at every sample.
+
+    Direct form I (last input and output kept), so the coefficients may change from one
+    sample to the next. `peek` computes the output, `commit` stores the sample: between the
+    two an integrator can be held against wind-up (`clamp_holding_integral`).
+    """
+
+    __slots__ = ("dt_s", "u", "y")
+
+    def __init__(self, dt_s):
+        self.dt_s = dt_s
+        self.reset()
+
+    def reset(self, u0=0.0, y0=0.0):
+        self.u = u0
+        self.y = y0
+
+    def peek(self, u, b1, b0, a1, a0):
+        nb0, nb1, na1 = tustin_first_order(b1, b0, a1, a0, self.dt_s)
+        return nb0 * u + nb1 * self.u - na1 * self.y
+
+    def commit(self, u, y):
+        self.u = u
+        self.y = y
+
+    def step(self, u, b1, b0, a1, a0):
+        y = self.peek(u, b1, b0, a1, a0)
+        self.commit(u, y)
+        return y
+
+
+def clamp_holding_integral(u, limit, i_new, i_old):
+    """Clamp u to +-limit; while clamped, an integral moving further into the saturation is
+    held at its old value (conditional integration). Returns (u, integral to keep)."""
+    if u > limit or u < -limit:
+        u = limit if u > 0.0 else -limit
+        if (u > 0.0) == (i_new > i_old):
+            i_new = i_old
+    return u, i_new
 
 
 class DiscreteFilter:

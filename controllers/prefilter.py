@@ -4,7 +4,7 @@ open-centre dynamics.
 All take the static boost-curve reference p_L(T, q) and the torsion-bar torque and return
 the filtered load-pressure reference, one sample at a time.
 """
-from controllers.discrete import first_order_lowpass
+from controllers.discrete import FirstOrderSection, first_order_lowpass
 
 
 class NoPrefilter:
@@ -46,7 +46,6 @@ class OpenCentrePrefilter:
 
     def __init__(self, valve, load_volume_m3, pump_volume_m3, bulk_modulus_pa, dt_s,
                  torque_span_nm=20.0, n_points=801):
-        self.dt_s = dt_s
         self._t0 = -torque_span_nm
         self._dT = 2.0 * torque_span_nm / (n_points - 1)
         self._n = n_points
@@ -54,8 +53,7 @@ class OpenCentrePrefilter:
             valve.pressure_time_constant(self._t0 + i * self._dT, load_volume_m3,
                                          pump_volume_m3, bulk_modulus_pa)
             for i in range(n_points)]
-        self._y = 0.0
-        self._u = 0.0
+        self._section = FirstOrderSection(dt_s)
 
     def time_constant(self, torque_nm):
         f = (torque_nm - self._t0) / self._dT
@@ -69,15 +67,10 @@ class OpenCentrePrefilter:
         return tab[i] + r * (tab[i + 1] - tab[i])
 
     def reset(self, p0=0.0):
-        self._y = p0
-        self._u = p0
+        self._section.reset(p0, p0)
 
     def step(self, p_static_pa, torque_nm):
-        k = 2.0 * self.time_constant(torque_nm) / self.dt_s
-        y = ((k - 1.0) * self._y + p_static_pa + self._u) / (k + 1.0)
-        self._y = y
-        self._u = p_static_pa
-        return y
+        return self._section.step(p_static_pa, 0.0, 1.0, self.time_constant(torque_nm), 1.0)
 
 
 def make_prefilter(kind, *, break_hz, valve, load_volume_m3, pump_volume_m3,

@@ -8,11 +8,12 @@ and the present meter-in/meter-out openings, so the first section cancels the ch
 (K_c + C_s s) of eq 29 wherever the operating point is, and the loop gain
 K_p0*beta/(V s) is independent of it. K_p0 is set from a crossover frequency:
 K_p0 = 2*pi*f_c*V/beta. Meter-in and meter-out valves move together (eq 28) about a small
-bias opening. The first section is integrated with conditional anti-windup.
+bias opening. The first section is a FirstOrderSection, held against wind-up while the
+valves saturate.
 """
 import math
 
-from controllers.discrete import lead_lag
+from controllers.discrete import FirstOrderSection, clamp_holding_integral, lead_lag
 
 
 class ChamberPressureController:
@@ -23,7 +24,6 @@ class ChamberPressureController:
             raise ValueError("gamma must be in [0, 1)")
         if not 0.0 < alpha <= 1.0:
             raise ValueError("alpha must be in (0, 1]")
-        self.dt_s = dt_s
         self.kp0 = 2.0 * math.pi * crossover_hz * chamber_volume_m3 / bulk_modulus_pa
         self.gamma = gamma
         self.cap_m3_per_pa = chamber_volume_m3 / bulk_modulus_pa
@@ -33,13 +33,13 @@ class ChamberPressureController:
         self.x_limit = 1.0 - valve_bias
         wv = 2.0 * math.pi * valve_natural_hz
         self._lead = lead_lag(1.0 / wv, alpha / wv, dt_s)
+        self._section = FirstOrderSection(dt_s)
         self._p_floor = 1.0e4
         self.reset()
 
     def reset(self):
         self._lead.reset(0.0)
-        self._i = 0.0
-        self._e_prev = 0.0
+        self._section.reset()
         self.x_in = self.bias
         self.x_out = self.bias
         self.kq_hat = 0.0
@@ -60,15 +60,13 @@ class ChamberPressureController:
         self.kq_hat, self.kc_hat = kq, kc
         e = p_ref_pa - p_meas_pa
         g = self.gamma
-        k = 2.0 * (self.cap_m3_per_pa / max(kc, 1e-16)) / self.dt_s       # 2*tau_c/dt
-        i_new = ((k - g) * self._i + (1.0 - g) * (e + self._e_prev)) / (k + g)
-        u = self.kp0 / kq * self._lead.step(e + i_new)
-        if u > self.x_limit or u < -self.x_limit:
-            u = self.x_limit if u > 0.0 else -self.x_limit
-            if (u > 0.0) == (i_new > self._i):    # integrating further into saturation
-                i_new = self._i
-        self._i = i_new
-        self._e_prev = e
+        tau_c = self.cap_m3_per_pa / max(kc, 1e-16)
+        # (tau_c s + 1)/(tau_c s + gamma) = 1 + (1 - gamma)/(tau_c s + gamma)
+        sec = self._section
+        i_new = sec.peek(e, 0.0, 1.0 - g, tau_c, g)
+        u, i_new = clamp_holding_integral(self.kp0 / kq * self._lead.step(e + i_new),
+                                          self.x_limit, i_new, sec.y)
+        sec.commit(e, i_new)
         self.x_in = max(self.bias + u, 0.0)
         self.x_out = max(self.bias - u, 0.0)
         return self.x_in, self.x_out

@@ -59,3 +59,20 @@ def test_reset_sets_steady_state():
 def test_improper_transfer_function_refused():
     with pytest.raises(ValueError, match="improper"):
         tustin([1.0, 0.0, 0.0], [1.0, 1.0], DT)
+
+
+def test_first_order_section_matches_scipy_with_fixed_coefficients():
+    from controllers.discrete import FirstOrderSection
+    u = np.random.default_rng(3).normal(size=200)
+    bd, ad = signal.bilinear([0.0, 0.7], [0.02, 0.05], fs=1 / DT)
+    sec = FirstOrderSection(DT)
+    got = [sec.step(float(x), 0.0, 0.7, 0.02, 0.05) for x in u]
+    np.testing.assert_allclose(got, signal.lfilter(bd, ad, u), rtol=1e-9, atol=1e-12)
+
+
+def test_clamp_holds_the_integral_only_when_winding_into_the_limit():
+    from controllers.discrete import clamp_holding_integral
+    assert clamp_holding_integral(0.5, 1.0, 2.0, 1.0) == (0.5, 2.0)      # not saturated
+    assert clamp_holding_integral(3.0, 1.0, 2.0, 1.0) == (1.0, 1.0)      # winding up: held
+    assert clamp_holding_integral(3.0, 1.0, 0.5, 1.0) == (1.0, 0.5)      # unwinding: free
+    assert clamp_holding_integral(-3.0, 1.0, -2.0, -1.0) == (-1.0, -1.0)
