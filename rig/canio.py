@@ -38,6 +38,35 @@ def data_frame(frame_id, data, timestamp_s):
                     timestamp=timestamp_s)
 
 
+class FrameSender:
+    """Encodes rig frames with each id's alive counter and sends them; counts what went.
+
+    tamper(frame_id, data, now_s) -> data, or None to drop the frame (fault injection): a
+    dropped frame still uses up its counter value, as a frame lost on the wire does.
+    """
+
+    def __init__(self, frames, tamper=None):
+        self.counters = {f.frame_id: 0 for f in frames}
+        self.sent = dict.fromkeys(self.counters, 0)
+        self.dropped = dict.fromkeys(self.counters, 0)
+        self.tamper = tamper
+
+    def send(self, bus, frame, values, now_s):
+        """values in the order of frame.keys. Returns the data sent, or None if dropped."""
+        fid = frame.frame_id
+        counter = self.counters[fid]
+        self.counters[fid] = (counter + 1) & 0xF
+        data = frame.encode_values(values, counter)
+        if self.tamper is not None:
+            data = self.tamper(fid, data, now_s)
+            if data is None:
+                self.dropped[fid] += 1
+                return None
+        bus.send(data_frame(fid, data, now_s))
+        self.sent[fid] += 1
+        return data
+
+
 def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
     """Open the python-can bus the config names. receive_ids: frame ids to let through
     (kernel filters, SocketCAN only); None: everything.

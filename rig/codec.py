@@ -9,6 +9,7 @@ unit (`supply_pressure_pa`). Every rig frame ends with a 4-bit alive counter and
 endian) and the data bytes before it, as in AUTOSAR E2E profile 1 with the id as data id.
 """
 import math
+from operator import itemgetter
 from pathlib import Path
 
 import cantools
@@ -160,6 +161,15 @@ class FrameCodec:
         self.decode = env["decode"]
         self.encode_values = env["encode_values"]
         self.source = code
+
+    def picker(self, names):
+        """A function seq -> tuple that picks this frame's values, in the order of `keys`,
+        out of a sequence ordered as `names` (for encode_values)."""
+        idx = [list(names).index(k) for k in self.keys]
+        if len(idx) == 1:
+            i = idx[0]
+            return lambda seq: (seq[i],)
+        return itemgetter(*idx)
 
     def signal_info(self):
         """(SI key, DBC signal name, DBC unit, SI-per-DBC-unit factor, min SI, max SI)."""

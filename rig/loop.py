@@ -10,7 +10,7 @@ except perf_counter for its own compute-time figure.
 from operator import itemgetter
 from time import perf_counter_ns
 
-from rig.canio import data_frame
+from rig.canio import FrameSender
 
 from controllers.steering import COMMANDS, MEASUREMENTS
 from rig import channels as ch
@@ -45,26 +45,21 @@ class ControlLoop:
         self.max_rejects = lim.max_consecutive_rejects
         self.end_stop_m = lim.rack_end_stop_mm * 1e-3
         self.watchdog_s = lim.watchdog_s
-        self.error_frames = 0
-        self.command_frames = []
-        index = {name: i for i, name in enumerate(COMMANDS)}
-        for f in codec.sent_by("RIG"):
-            if f.every_cycle:
-                self.command_frames.append((f, itemgetter(*(index[k] for k in f.keys))))
+        own = codec.sent_by("RIG")
+        self.command_frames = [(f, f.picker(COMMANDS)) for f in own if f.every_cycle]
         self.status_frame = codec.frame("RIG_STATUS")
         self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
-        self.counters = {f.frame_id: 0 for f in codec.sent_by("RIG")}
+        self.sender = FrameSender(own)
+        self.sent = self.sender.sent
         self.latest = {name: 0.0 for name in MEASUREMENTS}
         self.max_chamber_pa = setup.bench.limits.max_chamber_pressure_bar * 1e5
         self.mode_code = MODE_CODES[setup.bench.controller.mode]
         self.cycle_index = 0
         self.fault_count = 0
         self.overruns = 0
-        self.sent = {f.frame_id: 0 for f in codec.sent_by("RIG")}
         self._unknown_reported = set()
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
-        self.own_ids = {f.frame_id for f in codec.sent_by("RIG")}
-        self.echoes = 0
+        self.own_ids = set(self.sent)
         self._measurements = itemgetter(*MEASUREMENTS)
 
     def event(self, t_ns, kind, detail):
@@ -120,14 +115,12 @@ class ControlLoop:
                 break
             fid = msg.arbitration_id
             if msg.is_error_frame:
-                self.error_frames += 1
                 self.fault_count += 1
                 rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
                 self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
                 self._trip(t_ns, FAULT_ERROR_FRAME)
                 continue
             if fid in self.own_ids:
-                self.echoes += 1
                 continue
             data = bytes(msg.data)
             values, fault = check(fid, data, now_s)
@@ -170,27 +163,17 @@ class ControlLoop:
                 cmd = SAFE_COMMANDS
         else:
             cmd = SAFE_COMMANDS
-        counters = self.counters
+        send = self.sender.send
         tx_log = []
-        for frame, keys in self.command_frames:
-            fid = frame.frame_id
-            picked = keys(cmd)
-            data = frame.encode_values(picked if isinstance(picked, tuple) else (picked,),
-                                       counters[fid])
-            counters[fid] = (counters[fid] + 1) & 0xF
-            bus.send(data_frame(fid, data, now_s))
-            self.sent[fid] += 1
-            tx_log.append((fid, data.hex()))
+        for frame, pick in self.command_frames:
+            tx_log.append((frame.frame_id, send(bus, frame, pick(cmd), now_s).hex()))
         if k % self.status_every == 0:
             f = self.status_frame
-            data = f.encode({"rig_state": sup.state, "mode": self.mode_code,
-                             "fault_count": min(self.fault_count, 65535),
-                             "overrun_count": min(self.overruns, 65535)},
-                            counters[f.frame_id])
-            counters[f.frame_id] = (counters[f.frame_id] + 1) & 0xF
-            bus.send(data_frame(f.frame_id, data, now_s))
-            self.sent[f.frame_id] += 1
-            tx_log.append((f.frame_id, data.hex()))
+            status = {"rig_state": sup.state, "mode": self.mode_code,
+                      "fault_count": min(self.fault_count, 65535),
+                      "overrun_count": min(self.overruns, 65535)}
+            tx_log.append((f.frame_id, send(bus, f, [status[key] for key in f.keys],
+                                            now_s).hex()))
         record(ch.I_TX, t_ns, (tx_log,))
         record(ch.I_SENSORS, t_ns, (k,) + self._measurements(latest)
                + (latest["right_chamber_pressure_pa"] - latest["left_chamber_pressure_pa"],))

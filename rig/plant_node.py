@@ -5,7 +5,7 @@ its own codec instance: plant and controller share no Python objects. Like real 
 amplifiers, it puts every valve to its safe position (assistance vented, load valve at null)
 when command frames stop or fail their checks for longer than `command_timeout_s`.
 """
-from rig.canio import data_frame
+from rig.canio import FrameSender
 
 from plant_models.steering_rig import SENSOR_NAMES, SteeringRigPlant
 from rig.codec import RigCodec
@@ -20,41 +20,31 @@ class PlantNode:
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
         self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
-        self.sensor_frames = [(f, tuple(SENSOR_NAMES.index(k) for k in f.keys))
+        self.sensor_frames = [(f, f.picker(SENSOR_NAMES))
                               for f in self.codec.sent_by("PLANT")]
         commands = [f for f in self.codec.sent_by("RIG") if f.every_cycle]
         self.checker = ReceiveChecker(self.codec.sent_by("RIG"), command_timeout_s)
         self.command_ids = {f.frame_id for f in commands}
         self.command_timeout_s = command_timeout_s
         self.valves = list(SAFE_COMMANDS)
-        self.counters = {f.frame_id: 0 for f, _ in self.sensor_frames}
-        self.sent = {f.frame_id: 0 for f, _ in self.sensor_frames}
+        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
+        self.sender = FrameSender([f for f, _ in self.sensor_frames], tamper)
+        self.sent = self.sender.sent
+        self.dropped = self.sender.dropped
         self.commands_safe = True
         self.went_safe_at_s = None
         self._last_cmd_s = None
         self._valve_keys = {f.frame_id: tuple((k, VALVE_ORDER.index(k)) for k in f.keys
                                               if k in VALVE_ORDER) for f in commands}
         self.outputs = self.plant.outputs().tolist()
-        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
-        self.tamper = tamper
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
         self.tamper_rx = tamper_rx
-        self.dropped = {f.frame_id: 0 for f, _ in self.sensor_frames}
 
     def publish(self, now_s):
         """Send the sensor frames of the plant's present outputs, stamped now_s."""
         y = self.outputs
-        for frame, idx in self.sensor_frames:
-            fid = frame.frame_id
-            data = frame.encode_values([y[i] for i in idx], self.counters[fid])
-            self.counters[fid] = (self.counters[fid] + 1) & 0xF
-            if self.tamper is not None:
-                data = self.tamper(fid, data, now_s)
-                if data is None:
-                    self.dropped[fid] += 1
-                    continue
-            self.bus.send(data_frame(fid, data, now_s))
-            self.sent[fid] += 1
+        for frame, pick in self.sensor_frames:
+            self.sender.send(self.bus, frame, pick(y), now_s)
 
     def receive(self, now_s):
         """Take every pending command frame; go safe if commands are stale."""
