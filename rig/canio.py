@@ -1,6 +1,8 @@
 """CAN I/O helpers shared by the rig loop and the plant node."""
 import can
 
+from rig.errors import RigInputError
+
 
 class RigFrame(can.Message):
     """A can.Message with a cheap copy.
@@ -71,7 +73,6 @@ def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
     """Open the python-can bus the config names. receive_ids: frame ids to let through
     (kernel filters, SocketCAN only); None: everything.
     Bad interface names and missing channels become a RigInputError naming `source`."""
-    from rig.errors import RigInputError
     kwargs = dict(interface=can_cfg.interface, channel=can_cfg.channel, **extra)
     if can_cfg.interface not in ("virtual", "udp_multicast"):
         kwargs["bitrate"] = can_cfg.bitrate

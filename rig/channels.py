@@ -1,4 +1,6 @@
-"""The rig's MCAP channels: topic, fields (SI units in the names) and JSON types."""
+"""The rig's MCAP log layout: channels (topic, fields with SI units in the names, JSON
+types) and the run's metadata."""
+import platform
 from controllers.steering import COMMANDS, INTERNALS, MEASUREMENTS
 from plant_models.steering_rig import TRUTH_NAMES
 from rig.log import Channel
@@ -30,3 +32,23 @@ PLANT = Channel("/plant/truth", TRUTH_NAMES + ("steering_wheel_angle_reference_r
 ALL = (SENSORS, COMMAND, CONTROLLER, TIMING, EVENTS, CAN_RX, CAN_TX, PLANT)
 I_SENSORS, I_COMMAND, I_CONTROLLER, I_TIMING, I_EVENTS, I_RX, I_TX, I_PLANT = range(len(ALL))
 WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",)}   # not reproducible between runs
+
+
+def versions():
+    import can
+    import cantools
+    import numba
+    import numpy
+    import scipy
+    from importlib.metadata import version
+    return {"ehps-rig": version("ehps-rig"), "python": platform.python_version(),
+            "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "python-can": can.__version__, "cantools": cantools.__version__,
+            "mcap": version("mcap"), "numba": numba.__version__}
+
+
+def run_metadata(setup, kind, **run):
+    """Metadata records of a log: the full configuration, the versions, and the run."""
+    return {"rig.config": setup.documents(), "rig.versions": versions(),
+            "rig.run": {"kind": kind, **run, "rate_hz": setup.bench.loop.rate_hz,
+                        "bus_load_percent": f"{100 * setup.bus_load:.1f}"}}

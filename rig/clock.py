@@ -58,6 +58,12 @@ class CycleScheduler:
     def deadline_s(self):
         return self.start_s + self.index * self.period_s
 
+    def resume(self, now_s):
+        """Start the deadline grid afresh from now_s (after the loop was away on purpose, as
+        while reconnecting a bus), keeping the cycle and overrun counts."""
+        self.start_s = now_s
+        self.index = 1
+
     def wake(self, now_s):
         """Account for waking at now_s for the deadline slept to. Returns (lateness_s, missed):
         lateness from that deadline (a 50 ms stall reads 50 ms); the deadlines that passed

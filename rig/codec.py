@@ -14,6 +14,8 @@ from pathlib import Path
 
 import cantools
 
+from rig.errors import RigInputError
+
 # DBC unit -> (suffix of the SI name, factor from DBC unit to SI)
 UNIT_TO_SI = {
     "Nm": ("nm", 1.0),
@@ -59,7 +61,7 @@ def frame_bits_worst_case(data_bytes):
 class FrameCodec:
     """Fast encoder/decoder of one rig frame, built from its cantools definition."""
 
-    def __init__(self, message, source):
+    def __init__(self, message):
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
@@ -103,7 +105,6 @@ class FrameCodec:
                 key, s.start, s.length, mask, s.is_signed, s.scale * factor, s.offset * factor,
                 s.minimum * factor, s.maximum * factor, raw_min, raw_max, s.name, unit, factor))
         self.keys = tuple(sig[0] for sig in self.signals)
-        self._source = source
 
         self._compile()
 
@@ -189,7 +190,6 @@ class RigCodec:
 
     def __init__(self, dbc_path):
         self.path = Path(dbc_path)
-        from rig.errors import RigInputError
         if not self.path.is_file():
             raise RigInputError(self.path, "DBC file not found")
         try:
@@ -198,7 +198,7 @@ class RigCodec:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise RigInputError(self.path, f"cannot parse DBC: {msg}") from None
         try:
-            self.frames = [FrameCodec(m, self.path) for m in db.messages]
+            self.frames = [FrameCodec(m) for m in db.messages]
         except ValueError as exc:
             raise RigInputError(self.path, str(exc)) from None
         if not self.frames:
@@ -210,8 +210,7 @@ class RigCodec:
         try:
             return self.by_name[name]
         except KeyError:
-            from rig.errors import RigInputError
-            raise RigInputError(self.path, f"DBC has no frame {name}") from None
+                raise RigInputError(self.path, f"DBC has no frame {name}") from None
 
     def sent_by(self, node):
         return [f for f in self.frames if node in f.senders]

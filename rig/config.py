@@ -12,10 +12,13 @@ import csv
 import math
 import tomllib
 from pathlib import Path
+
+import numpy as np
 from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from rig.codec import RigCodec
 from rig.errors import RigInputError
 
 BAR = 1.0e5
@@ -281,7 +284,6 @@ class RigSetup:
         overrides = dict(overrides or {})
         self.bench_path = Path(bench_path)
         bench_doc = _read_toml(self.bench_path)
-        plant_applied_keys = ("plant",)
         bench_over = {k: v for k, v in overrides.items()
                       if k[0] not in ("plant", "boost_curves", "scenario")}
         applied = _apply(bench_doc, bench_over, ())
@@ -291,7 +293,7 @@ class RigSetup:
         self.plant_path = (base / self.bench.plant).resolve()
         self.boost_path = (base / self.bench.boost_curves).resolve()
         plant_doc = _read_toml(self.plant_path)
-        applied = _apply(plant_doc, overrides, plant_applied_keys)
+        applied = _apply(plant_doc, overrides, ("plant",))
         self.plant = _validate(PlantConfig, plant_doc, self.plant_path, applied)
         boost_doc = _read_toml(self.boost_path)
         applied = _apply(boost_doc, overrides, ("boost_curves",))
@@ -335,7 +337,6 @@ class RigSetup:
         if b.limits.max_chamber_pressure_bar * BAR > p.hydraulics.supply_pressure_pa:
             raise RigInputError(self.bench_path, "limits.max_chamber_pressure_bar is above the "
                                 "supply pressure of the plant")
-        from rig.codec import RigCodec
         self.codec = RigCodec(self.dbc_path)
         load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate)
         self.bus_load = load
@@ -461,7 +462,6 @@ class RigSetup:
         sc = self.scenario
         dt = self.period_s
         n = int(round(sc.duration_s / dt))
-        import numpy as np
         t = np.arange(n) * dt
         pr = sc.profile
         table_t = table_a = None

@@ -22,7 +22,6 @@ from rig.clock import CycleScheduler, MonotonicClock
 from rig.log import McapLog
 from rig.loop import ControlLoop
 from rig.realtime import SystemdNotifier, apply_realtime
-from rig.replay import versions
 from rig.safety import FAULT_BUS, STATE_NAMES
 from rig.stats import Histogram
 
@@ -79,7 +78,7 @@ class BenchDaemon:
     def request_reset(self, *_):
         self.reset_requested = True
 
-    def _reconnect(self, loop, now):
+    def _reconnect(self, loop):
         """Close the bus and reopen it with exponential back-off until it opens or a stop
         is requested. Returns the new bus or None."""
         try:
@@ -87,10 +86,8 @@ class BenchDaemon:
         except Exception:   # the bus is already broken; closing is best effort
             pass
         delay = 0.1
-        t = now
         while not self.stop_requested:
-            t = self.clock.now() + delay
-            self.clock.sleep_until(t)
+            self.clock.sleep_until(self.clock.now() + delay)
             try:
                 bus = self.bus_factory()
             except Exception as exc:   # any interface's failure to open: try again later
@@ -108,13 +105,10 @@ class BenchDaemon:
         for w in warnings:
             print(f"rig run: warning: {w}", file=sys.stderr)
         bus = self.bus_factory()
-        meta = {"rig.config": setup.documents(), "rig.versions": versions(),
-                "rig.run": {"kind": "bench", "interface": setup.bench.can.interface,
-                            "channel": setup.bench.can.channel,
-                            "rate_hz": setup.bench.loop.rate_hz,
-                            "bus_load_percent": f"{100 * setup.bus_load:.1f}",
-                            "realtime": "; ".join(applied) or "none",
-                            "realtime_warnings": "; ".join(warnings) or "none"}}
+        meta = ch.run_metadata(setup, "bench", interface=setup.bench.can.interface,
+                               channel=setup.bench.can.channel,
+                               realtime="; ".join(applied) or "none",
+                               realtime_warnings="; ".join(warnings) or "none")
         old = {}
         if self.install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -128,9 +122,9 @@ class BenchDaemon:
                           flush_interval_s=setup.bench.log.flush_interval_s)
             try:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log)
-                for w in warnings:
-                    loop.event(0, "realtime", w)
                 start = clock.now()
+                for w in warnings:
+                    loop.event(int(start * 1e9), "realtime", w)
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \
@@ -146,11 +140,11 @@ class BenchDaemon:
                         compute = loop.cycle(now, lateness, period)
                     except (can.CanError, OSError) as exc:
                         loop.trip(now, f"{FAULT_BUS}: {exc}")
-                        bus = self._reconnect(loop, now)
+                        bus = self._reconnect(loop)
                         if bus is None:
                             break
                         loop.bus = bus
-                        sched = CycleScheduler(period, clock.now())
+                        sched.resume(clock.now())
                         continue
                     lateness_h.add(lateness)
                     compute_h.add(compute)

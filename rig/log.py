@@ -136,7 +136,6 @@ class McapLog:
                  chunk_size=1 << 20):
         self.path = str(path)
         self.channels = tuple(channels)
-        self.index = {ch.topic: i for i, ch in enumerate(self.channels)}
         self._batch = []
         self._batch_records = batch_records
         self._flush_interval_s = flush_interval_s
@@ -148,7 +147,6 @@ class McapLog:
                      "flush_interval_s": flush_interval_s, "chunk_size": chunk_size},
                     self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
         self._pipe.flush()
-        self.records = 0
 
     def record(self, idx, t_ns, values):
         b = self._batch
@@ -168,7 +166,6 @@ class McapLog:
         if self._batch:
             pickle.dump(self._batch, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
             self._pipe.flush()
-            self.records += len(self._batch)
             self._batch = []
 
     def close(self):

@@ -156,7 +156,7 @@ class ControlLoop:
             else:
                 self.event(t_ns, "state", "running")
         if sup.state == RUNNING:
-            cmd, fault = limit_commands(self.controller.step(latest), 1.0)
+            cmd, fault = limit_commands(self.controller.step(latest))
             if fault:
                 self.fault_count += 1
                 self._trip(t_ns, fault)

@@ -4,7 +4,7 @@
 daemon and plant are two processes as on a bench. The driver follows the scenario's
 steering-wheel profile, repeated. Its valves go safe when commands stop (PlantNode).
 """
-from rig.clock import CycleScheduler, MonotonicClock
+from rig.clock import CycleScheduler, MonotonicClock, VirtualClock
 from rig.plant_node import PlantNode
 
 
@@ -43,25 +43,18 @@ class PlantRunner:
         return sched
 
 
-class LockstepClock:
+class LockstepClock(VirtualClock):
     """A virtual clock that runs the plant for every plant period it passes: the daemon's
     sleep_until(deadline) first steps the plant up to the deadline, so daemon and plant run
     in lockstep in virtual time. stall(s) delays the daemon's next wake-up while the plant
     goes on (a frozen rig computer)."""
 
     def __init__(self, runner, period_s, start_s=0.0):
+        super().__init__(start_s)
         self.runner = runner
         self.period_s = period_s
-        self.t = start_s
         self.next_plant = start_s + period_s
-        self._stall = 0.0
         self.hooks = []           # callables(now_s) run after each plant period (fault injection)
-
-    def now(self):
-        return self.t
-
-    def stall(self, seconds):
-        self._stall += seconds
 
     def sleep_until(self, deadline_s):
         target = max(self.t, deadline_s) + self._stall

@@ -36,12 +36,17 @@ def apply_realtime(rt):
             warnings.append(f"mlockall not permitted ({os.strerror(err)}); pages may fault")
         else:
             applied.append("memory locked")
-    # the collector never runs inside the loop: everything allocated at start-up is frozen
-    # out of its reach, and collections happen only at the log hand-off points
-    gc.collect()
-    gc.freeze()
+    freeze_startup_objects()
     applied.append("gc frozen after start-up")
     return applied, warnings
+
+
+def freeze_startup_objects():
+    """Collect once, then move every object alive now out of the collector's reach: the
+    set-up's large heap (numba, scipy, the configs) is never rescanned by a gen-2 collection
+    inside the loop."""
+    gc.collect()
+    gc.freeze()
 
 
 class SystemdNotifier:

@@ -9,7 +9,6 @@ and the interface (virtual) differ. Deterministic: the same inputs give the same
 from dataclasses import dataclass, field
 import gc
 import itertools
-import platform
 
 import can
 
@@ -17,20 +16,9 @@ from rig import channels as ch
 from rig.log import McapLog
 from rig.loop import ControlLoop
 from rig.plant_node import PlantNode
+from rig.realtime import freeze_startup_objects
 
 _replay_ids = itertools.count()
-
-
-def versions():
-    import cantools
-    import numba
-    import numpy
-    import scipy
-    from importlib.metadata import version
-    return {"ehps-rig": version("ehps-rig"), "python": platform.python_version(),
-            "numpy": numpy.__version__, "scipy": scipy.__version__,
-            "python-can": can.__version__, "cantools": cantools.__version__,
-            "mcap": version("mcap"), "numba": numba.__version__}
 
 
 @dataclass
@@ -58,10 +46,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
     channel = f"replay-{next(_replay_ids)}"
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    meta = {"rig.config": setup.documents(), "rig.versions": versions(),
-            "rig.run": {"kind": "replay", "scenario": setup.scenario.name,
-                        "rate_hz": setup.bench.loop.rate_hz,
-                        "bus_load_percent": f"{100 * setup.bus_load:.1f}"}}
+    meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name)
     theta, omega = setup.driver_reference()
     theta, omega = theta.tolist(), omega.tolist()
     n = len(theta)
@@ -77,8 +62,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
             node = PlantNode(setup, plant_bus, tamper=tamper)
             record = log.record
-            gc.collect()
-            gc.freeze()     # set-up objects out of the collector's way: no long gen-2 scans
+            freeze_startup_objects()
             for k in range(n):
                 t = k * dt
                 node.publish(t)

@@ -106,7 +106,6 @@ class ReceiveChecker:
 class Supervisor:
     def __init__(self, arm_cycles=10):
         self.state = INIT
-        self.latched_reason = ""
         self.arm_cycles = arm_cycles
         self._clean = 0
 
@@ -125,10 +124,10 @@ class Supervisor:
         return None
 
     def trip(self, reason):
-        """Latch the safe state. Returns True on a transition."""
+        """Latch the safe state (the reason goes to the log with the event). Returns True on
+        a transition."""
         if self.state != SAFE:
             self.state = SAFE
-            self.latched_reason = reason
             return True
         return False
 
@@ -136,26 +135,20 @@ class Supervisor:
         """Operator reset: safe -> init. Returns True on a transition."""
         if self.state == SAFE:
             self.state = INIT
-            self.latched_reason = ""
             return True
         return False
-
-    @property
-    def active(self):
-        return self.state == RUNNING
-
 
 SAFE_COMMANDS = (0.0, 1.0, 0.0, 1.0, 0.0)   # vent both chambers, load valve at null
 
 
-def limit_commands(cmd, assist_max):
-    """Clamp valve commands to their ranges. Returns (commands, fault) with fault set and
-    the safe commands returned if any command is not finite."""
+def limit_commands(cmd):
+    """Clamp valve commands to their ranges (assistance [0, 1], load [-1, 1]). Returns
+    (commands, fault) with fault set and the safe commands returned if any is not finite."""
     ri, ro, li, lo, ld = cmd
     if not math.isfinite(ri + ro + li + lo + ld):     # a NaN or inf anywhere propagates
         return SAFE_COMMANDS, FAULT_COMMAND
 
     def c01(v):
-        return 0.0 if v < 0.0 else (assist_max if v > assist_max else v)
+        return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
 
     return (c01(ri), c01(ro), c01(li), c01(lo), -1.0 if ld < -1.0 else (1.0 if ld > 1.0 else ld)), OK

@@ -32,3 +32,13 @@ def test_overrun_skips_and_counts_missed_cycles_without_burst():
     assert s.deadline_s == pytest.approx(0.053)
     clock.sleep_until(s.deadline_s)
     assert s.wake(clock.now()) == (pytest.approx(0.0, abs=1e-12), 0)
+
+
+def test_resume_restarts_the_grid_and_keeps_the_counts():
+    s = CycleScheduler(0.001, 0.0)
+    for k in range(1, 11):
+        s.wake(k * 0.001)
+    s.wake(0.0155)                           # 4 deadlines missed
+    s.resume(2.0)                            # back after a reconnect
+    assert s.deadline_s == pytest.approx(2.001)
+    assert (s.cycles, s.overruns) == (11, 4)
