@@ -50,9 +50,9 @@ def cmd_inspect(args):
     from tools import log_inspect as ins
     detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
         or args.compare
-    log = ins.load_for(args.log, detailed, detailed)
+    log = ins.load_for(args.log, bool(detailed))
     if args.compare:
-        other = ins.load_for(args.compare, True, True)
+        other = ins.load_for(args.compare, everything=True)
         if args.plot:
             out = args.output or "compare.png"
             ins.plot_compare(log, other, args.plot, out)

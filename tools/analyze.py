@@ -6,15 +6,8 @@ import sys
 from pathlib import Path
 
 from tools.linear_analysis import (PAPER_CASES, SteeringLoopModel, bode_plot,
-                                   design_prefilter, margin_plot, margin_table,
+                                   design_prefilter, margin_plot, margin_table, margin_text,
                                    torque_at_pressure)
-
-
-def fmt_am(r):
-    if r.get("open_loop_rhp_poles"):
-        return "open loop unstable"
-    am = r["amplitude_margin_db"]
-    return "no crossing" if math.isinf(am) else f"{am:+.1f} dB"
 
 
 def print_margins(rows, out=None):
@@ -23,7 +16,7 @@ def print_margins(rows, out=None):
       f" {'f180/Hz':>8}  verdict\n")
     for r in rows:
         pm = r["phase_margin_deg"]
-        w(f"{r['case']:<46} {r['torque_nm']:6.2f} {r['load_pressure_bar']:8.1f} {fmt_am(r):>18}"
+        w(f"{r['case']:<46} {r['torque_nm']:6.2f} {r['load_pressure_bar']:8.1f} {margin_text(r):>18}"
           f" {('%+.0f deg' % pm) if math.isfinite(pm) else 'none':>13} "
           f"{r['phase_crossover_hz']:8.1f}  {'stable' if r['stable'] else 'UNSTABLE'}\n")
 

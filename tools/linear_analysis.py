@@ -343,6 +343,14 @@ def design_prefilter(model, boost_curve="original", min_margin_db=6.0, lo_hz=1.0
     return lo_hz, m, t
 
 
+def margin_text(m):
+    """The amplitude margin as a person reads it."""
+    if m.get("open_loop_rhp_poles"):
+        return "open loop unstable"
+    am = m["amplitude_margin_db"]
+    return "no crossing" if math.isinf(am) else f"{am:+.1f} dB"
+
+
 def bode_plot(model, cases, torque_by_case, out_png, title):
     """Steering open loop of each case at its torque level, with its margin and verdict."""
     w = np.logspace(0, np.log10(2 * math.pi * 400), 600)
@@ -350,9 +358,8 @@ def bode_plot(model, cases, torque_by_case, out_png, title):
     for case in cases:
         t = torque_by_case[case.name]
         m = model.margins(case, t)
-        am = ("open loop unstable" if m["open_loop_rhp_poles"] else
-              f"AM {m['amplitude_margin_db']:+.1f} dB")
         verdict = "stable" if m["stable"] else "unstable"
+        am = margin_text(m) if m["open_loop_rhp_poles"] else f"AM {margin_text(m)}"
         curves.append((f"{case.name} (T = {t:.2f} Nm, {am}, {verdict})", w,
                        model.steering_open_loop_response(case, t, w)))
     bode_responses(curves, out_png, title, "|L| [dB]")

@@ -164,11 +164,10 @@ def plot(log, specs, out_png, title=None):
     plt.close(fig)
 
 
-def load_for(path, csv_topic=None, plot_specs=()):
-    decode = set(SUMMARY_TOPICS)
-    if csv_topic or plot_specs:
-        decode = None      # decode everything: the topic names are resolved after reading
-    return read_log(path, decode=decode)
+def load_for(path, everything=False):
+    """Read a log, decoding only what the summary needs unless `everything` (export, plots,
+    analyses resolve their topic names after reading)."""
+    return read_log(path, decode=None if everything else set(SUMMARY_TOPICS))
 
 
 def valve_from_log(log, curve=None):

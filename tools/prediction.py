@@ -10,7 +10,7 @@ from rig.config import RigSetup, parse_overrides
 from rig.replay import replay
 from tools.linear_analysis import PAPER_CASES, SteeringLoopModel
 from tools.mcap_log import read_log
-from tools.signals import OSCILLATION_THRESHOLD_BAR, oscillation_envelope
+from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 
 TORQUE_BAND_NM = 0.5
 
@@ -24,14 +24,10 @@ def case_overrides(case):
 
 
 def replay_envelope_by_torque(log):
-    """(mean |T| per window, envelope per window in bar) from a replay log."""
-    sens = log.topic("/rig/sensors").payloads
-    p = np.array([r["load_pressure_pa"] for r in sens]) * 1e-5
-    tq = np.abs(np.array([r["torsion_bar_torque_nm"] for r in sens]))
-    starts, env = oscillation_envelope(p, 1000.0)
-    n = int(round(0.1 * 1000.0))
-    level = np.array([tq[i:i + n].mean() for i in starts])
-    keep = starts >= 300          # after the manoeuvre's start
+    """(mean |T| per window, envelope per window in bar) from a replay log, after the
+    manoeuvre's start."""
+    t, env, level = load_pressure_oscillation(log, "torsion_bar_torque_nm", 1.0)
+    keep = t >= 0.3
     return level[keep], env[keep]
 
 

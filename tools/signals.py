@@ -53,40 +53,51 @@ def resolve_field(fields, name):
     return None
 
 
+def highpass(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ):
+    """4th-order Butterworth high-pass, zero phase."""
+    sos = butter(4, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
+    return sosfiltfilt(sos, np.asarray(x, dtype=float))
+
+
+def window_starts(length, sample_rate_hz, window_s=OSCILLATION_WINDOW_S):
+    """(start indices, window length) of consecutive whole windows."""
+    n = max(1, int(round(window_s * sample_rate_hz)))
+    return np.arange(0, length - n + 1, n), n
+
+
+def _window_rms(hp, starts, n):
+    return np.array([math.sqrt(float(np.mean(hp[i:i + n] ** 2))) for i in starts])
+
+
 def oscillation_envelope(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ,
                          window_s=OSCILLATION_WINDOW_S):
     """RMS of the high-passed signal over consecutive windows: (window start index, rms)."""
-    x = np.asarray(x, dtype=float)
-    sos = butter(4, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
-    hp = sosfiltfilt(sos, x)
-    n = max(1, int(round(window_s * sample_rate_hz)))
-    starts = np.arange(0, len(hp) - n + 1, n)
-    rms = np.array([math.sqrt(float(np.mean(hp[i:i + n] ** 2))) for i in starts])
-    return starts, rms
+    hp = highpass(x, sample_rate_hz, highpass_hz)
+    starts, n = window_starts(len(hp), sample_rate_hz, window_s)
+    return starts, _window_rms(hp, starts, n)
 
 
 def dominant_frequency(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ):
     """Frequency of the largest spectral peak of the high-passed signal, Hz."""
-    x = np.asarray(x, dtype=float)
     if len(x) < 16:
         return float("nan")
-    sos = butter(4, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
-    hp = sosfiltfilt(sos, x) * np.hanning(len(x))
+    hp = highpass(x, sample_rate_hz, highpass_hz) * np.hanning(len(x))
     spec = np.abs(np.fft.rfft(hp))
     freqs = np.fft.rfftfreq(len(x), 1.0 / sample_rate_hz)
     return float(freqs[int(np.argmax(spec[1:])) + 1])
 
 
-def load_pressure_oscillation(log):
+def load_pressure_oscillation(log, level_field="load_pressure_pa", level_factor=1e-5):
     """Oscillation envelope of the logged load pressure: (t_s of each window, envelope in
-    bar, mean |p_L| in bar over each window)."""
+    bar, mean |level_field| * level_factor over each window: by default |p_L| in bar)."""
     sensors = log.topic("/rig/sensors")
     t = (np.array(sensors.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
     p = np.array([row["load_pressure_pa"] for row in sensors.payloads]) * 1e-5
+    lv = np.abs([row[level_field] for row in sensors.payloads]) * level_factor
     rate = (len(t) - 1) / (t[-1] - t[0])
     starts, env = oscillation_envelope(p, rate)
-    n = max(1, int(round(OSCILLATION_WINDOW_S * rate)))
-    level = np.array([float(np.mean(np.abs(p[i:i + n]))) for i in starts])
+    _, n = window_starts(len(p), rate)
+    level = np.array([float(np.mean(lv[i:i + n])) for i in starts])
     return t[starts], env, level
 
 
@@ -97,10 +108,9 @@ def oscillation_events(t, x, sample_rate_hz, threshold, highpass_hz=OSCILLATION_
     and the dominant frequency within the episode."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
-    starts, env = oscillation_envelope(x, sample_rate_hz, highpass_hz, window_s)
-    n = max(1, int(round(window_s * sample_rate_hz)))
-    sos = butter(4, highpass_hz, "highpass", fs=sample_rate_hz, output="sos")
-    hp = sosfiltfilt(sos, x)
+    hp = highpass(x, sample_rate_hz, highpass_hz)
+    starts, n = window_starts(len(hp), sample_rate_hz, window_s)
+    env = _window_rms(hp, starts, n)
     events = []
     above = env > threshold
     i = 0
