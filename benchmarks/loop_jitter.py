@@ -79,7 +79,7 @@ def run_inside(args):
         plant.terminate()
         plant.wait()
     if thread_runner:
-        thread_runner.stop_requested = True
+        thread_runner.stop.set()
     print(f"{args.seconds:g} s at {setup.bench.loop.rate_hz:g} Hz each, plant over {iface}"
           f"{' in its own process' if plant else ' in-process (no network namespace)'}")
     print(f"{'loop':<30} {'cycles':>7} {'overruns':>9} {'lateness p50':>13} {'p99':>9} "

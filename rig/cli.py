@@ -4,19 +4,58 @@ Bad input (a missing or malformed file, an unknown key, a value out of range, a 
 not MCAP) ends with one line `rig: SOURCE: problem` on stderr and exit status 2.
 """
 import argparse
-import json
+import math
+import os
+import re
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 from rig.errors import RigInputError
+from rig.strict_json import dumps as strict_dumps
 
 DEFAULT_BENCH = "config/bench.toml"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _print_json(obj):
-    json.dump(obj, sys.stdout, indent=1, default=float)
+    """Machine output: strict RFC 8259 JSON (a value that is not a finite number is null)."""
+    sys.stdout.write(strict_dumps(obj, indent=1))
     sys.stdout.write("\n")
+
+
+class RigArgumentParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line `rig: OPTION: problem` and exit 2, as for
+    every other bad input."""
+
+    def error(self, message):
+        m = re.match(r"argument ([^:]+): (.*)", message)
+        if m:
+            raise RigInputError(m.group(1).split("/")[-1], m.group(2))
+        raise RigInputError("command line", message)
+
+
+def number(kind, *, lo=None, hi=None, lo_open=False):
+    """An argparse type: a finite float within [lo, hi] ((lo, hi] with lo_open)."""
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if lo is not None and (value <= lo if lo_open else value < lo):
+            raise argparse.ArgumentTypeError(f"{text} must be {'>' if lo_open else '>='} {lo:g}")
+        if hi is not None and value > hi:
+            raise argparse.ArgumentTypeError(f"{text} must be <= {hi:g}")
+        return value
+    parse.__name__ = kind          # argparse names the type in its message
+    return parse
+
+
+SECONDS = number("seconds", lo=0.0, hi=1.0e7, lo_open=True)
 
 
 def _add_config_args(p):
@@ -29,10 +68,9 @@ def _add_config_args(p):
 def cmd_replay(args):
     from rig.config import RigSetup, parse_overrides
     from rig.replay import replay
+    from rig.outputs import check_output_path
+    out = check_output_path(args.out, "--out")
     setup = RigSetup(args.bench, args.scenario, parse_overrides(args.overrides))
-    out = Path(args.out)
-    if not out.parent.is_dir():
-        raise RigInputError(out, "output folder does not exist")
     t0 = time.perf_counter()
     r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty())
     wall = time.perf_counter() - t0
@@ -47,16 +85,26 @@ def cmd_replay(args):
 
 
 def cmd_inspect(args):
+    from rig.outputs import check_output_path, write_text_output
     from tools import log_inspect as ins
     detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
         or args.compare
+    if args.output and not (args.csv or args.plot):
+        raise RigInputError("-o", "goes with --csv or --plot")
+    plot_out = None
+    if args.plot:
+        plot_out = check_output_path(args.output or ("compare.png" if args.compare
+                                                     else "plot.png"), "-o")
+    elif args.csv and args.output:
+        check_output_path(args.output, "-o")
+    if args.boost_curve:
+        check_output_path(args.boost_curve, "--boost-curve")
     log = ins.load_for(args.log, bool(detailed))
     if args.compare:
         other = ins.load_for(args.compare, everything=True)
         if args.plot:
-            out = args.output or "compare.png"
-            ins.plot_compare(log, other, args.plot, out)
-            print(f"plot written to {out}")
+            ins.plot_compare(log, other, args.plot, plot_out)
+            print(f"plot written to {plot_out}")
         else:
             ins.compare(log, other)
         return 0
@@ -79,24 +127,23 @@ def cmd_inspect(args):
             return 0
         print(f"{rep['signal']} [{rep['label']}]: step at {rep['step_start_s']:.3f} s from "
               f"{rep['initial']:.4g} to {rep['final']:.4g}: rise time (10-90 %) "
-              f"{1e3 * rep['rise_time_s']:.1f} ms, overshoot {rep['overshoot_percent']:.1f} %, "
-              f"settling (2 %) {1e3 * rep['settling_time_s']:.1f} ms")
+              f"{_ms(rep['rise_time_s'])}, overshoot {rep['overshoot_percent']:.1f} %, "
+              f"settling (2 %) {_ms(rep['settling_time_s'])}")
         return 0
     if args.boost_curve:
         ins.plot_boost_curve(log, args.boost_curve)
         print(f"boost-curve plot written to {args.boost_curve}")
         return 0
     if args.csv:
+        topic = log.topic(args.csv)          # refused here, before any output is opened
         if args.output:
-            with open(args.output, "w", newline="") as fh:
-                ins.write_csv(log, args.csv, fh)
+            write_text_output(args.output, "-o", lambda fh: ins.write_csv(log, topic.topic, fh))
         else:
-            ins.write_csv(log, args.csv, sys.stdout)
+            ins.write_csv(log, topic.topic, sys.stdout)
         return 0
     if args.plot:
-        out = args.output or "plot.png"
-        ins.plot(log, args.plot, out)
-        print(f"plot written to {out}")
+        ins.plot(log, args.plot, plot_out)
+        print(f"plot written to {plot_out}")
         return 0
     summary = ins.summarize(log)
     if args.json:
@@ -104,6 +151,11 @@ def cmd_inspect(args):
     else:
         ins.print_summary(summary)
     return 0
+
+
+def _ms(seconds):
+    return f"{1e3 * seconds:.1f} ms" if seconds is not None and math.isfinite(seconds) \
+        else "undefined"
 
 
 def _bench_overrides(args):
@@ -116,7 +168,6 @@ def _bench_overrides(args):
 
 
 def cmd_run(args):
-    import threading
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import BenchDaemon, log_file_name
     setup = RigSetup(args.bench, args.scenario if args.sim_plant else None,
@@ -127,41 +178,39 @@ def cmd_run(args):
             log_dir.mkdir(parents=True)
         except OSError as exc:
             raise RigInputError(log_dir, f"cannot create the log folder: {exc.strerror}") from None
-    daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration)
-    plant_thread = None
+    if not os.access(log_dir, os.W_OK | os.X_OK):
+        raise RigInputError(log_dir, "the log folder is not writable")
+    clock = None
     if args.sim_plant:
         if setup.bench.can.interface != "virtual":
             raise RigInputError("--sim-plant", "the in-process plant needs can.interface = virtual")
         from rig.canio import open_bus
-        from rig.plant_runner import PlantRunner
+        from rig.plant_runner import PacedPlantClock, PlantRunner
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
-        plant_thread = threading.Thread(target=runner.run, name="sim-plant", daemon=True)
-        plant_thread.start()
+        clock = PacedPlantClock(runner, setup.period_s)
+    daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration,
+                         clock=clock, stop=STOP, install_signals=False)
     try:
         summary = daemon.run()
     finally:
-        if plant_thread is not None:
-            runner.stop_requested = True
-            plant_thread.join(timeout=2)
+        if args.sim_plant:
             runner.node.bus.shutdown()
     print(summary.text())
+    if daemon.log_error:
+        raise RigInputError(daemon.log_path, f"the log could not be written "
+                            f"({daemon.log_error.split(': cannot write the log: ')[-1]}); the "
+                            f"rig was put safe and what was written is kept")
     return 0
 
 
 def cmd_plant(args):
-    import signal
     from rig.canio import open_bus
     from rig.config import RigSetup, parse_overrides
     from rig.plant_runner import PlantRunner
     setup = RigSetup(args.bench, args.scenario, parse_overrides(_bench_overrides(args)))
     bus = open_bus(setup.bench.can, {f.frame_id for f in setup.codec.sent_by("RIG")},
                    source=setup.bench_path)
-    runner = PlantRunner(setup, bus, command_timeout_s=args.command_timeout_s)
-
-    def stop(*_):
-        runner.stop_requested = True
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    runner = PlantRunner(setup, bus, command_timeout_s=args.command_timeout_s, stop=STOP)
     try:
         sched = runner.run(args.duration)
     finally:
@@ -177,6 +226,14 @@ def cmd_plant(args):
 def cmd_analyze(args):
     from rig.config import RigSetup, parse_overrides
     from tools import analyze
+    for option, folder in (("--plot-dir", args.plot_dir), ("--compare-replays",
+                                                           args.compare_replays)):
+        if folder is not None:
+            d = Path(folder)
+            if not d.is_dir():
+                raise RigInputError(option, f"{d} is not an existing folder")
+            if not os.access(d, os.W_OK | os.X_OK):
+                raise RigInputError(option, f"folder {d} is not writable")
     setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
     if args.compare_replays:
         from tools.prediction import agreement, predict_and_replay
@@ -198,8 +255,8 @@ def cmd_analyze(args):
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="rig", description="Closed-centre EHPS test rig software")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = RigArgumentParser(prog="rig", description="Closed-centre EHPS test rig software")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=RigArgumentParser)
 
     p = sub.add_parser("replay", help="replay a scenario against the simulated plant on a "
                                       "virtual CAN bus, in lockstep virtual time")
@@ -225,10 +282,10 @@ def build_parser():
                                                         "torque over the configured boost curve")
     p.add_argument("--compare", metavar="B.mcap", help="a second log side by side (with --plot: "
                                                         "overlaid)")
-    p.add_argument("--threshold", type=float, help="envelope threshold for --oscillation, in "
+    p.add_argument("--threshold", type=number("threshold", lo=0.0, lo_open=True), help="envelope threshold for --oscillation, in "
                                                    "the signal's display unit (default: 1 %% "
                                                    "of its range)")
-    p.add_argument("--step-start", type=float, help="time of the step for --step (default: "
+    p.add_argument("--step-start", type=number("time", lo=0.0, hi=1.0e7), help="time of the step for --step (default: "
                                                     "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
     p.set_defaults(func=cmd_inspect)
@@ -237,7 +294,7 @@ def build_parser():
                                    "the configured CAN bus, logging to MCAP")
     p.add_argument("--config", dest="bench", default=DEFAULT_BENCH,
                    help="bench setup TOML (default: %(default)s)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=SECONDS, help="stop after this many seconds")
     p.add_argument("--log-dir", help="folder for rig-YYYYmmdd-HHMMSS.mcap (default: log.directory)")
     p.add_argument("--interface", help="override can.interface")
     p.add_argument("--channel", help="override can.channel")
@@ -255,8 +312,9 @@ def build_parser():
     p.add_argument("--channel", help="override can.channel")
     p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
                    help="steering-wheel profile the simulated driver follows, repeated")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
-    p.add_argument("--command-timeout-s", type=float, default=0.02,
+    p.add_argument("--duration", type=SECONDS, help="stop after this many seconds")
+    p.add_argument("--command-timeout-s", type=number("seconds", lo=0.0, hi=10.0, lo_open=True),
+                   default=0.02,
                    help="valves go safe when commands are older than this (default: %(default)s)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_plant)
@@ -272,7 +330,7 @@ def build_parser():
     p.add_argument("--design-prefilter", action="store_true",
                    help="find the fastest first-order pre-filter keeping --min-margin-db")
     p.add_argument("--boost-curve", default="original", help="for --design-prefilter")
-    p.add_argument("--min-margin-db", type=float, default=3.0, help="for --design-prefilter")
+    p.add_argument("--min-margin-db", type=number("dB", lo=-60.0, hi=60.0), default=3.0, help="for --design-prefilter")
     p.add_argument("--compare-replays", metavar="DIR",
                    help="replay each configuration (logs in DIR) and put the linear verdict "
                         "beside the replay's at each torque level")
@@ -283,15 +341,51 @@ def build_parser():
     return ap
 
 
-def main(argv=None):
-    args = build_parser().parse_args(argv)
+STOP = threading.Event()      # set by SIGINT/SIGTERM in `rig run` and `rig plant`
+
+
+def _stop_on_signals(argv):
+    """`rig run` and `rig plant` catch the stop signals before anything slow starts: from
+    here on a SIGINT or SIGTERM (once or many times, to the process or its group) only asks
+    for a clean stop, which the run honours as soon as it can (a finished log, exit 0)."""
+    words = [a for a in argv if not a.startswith("-")]
+    if words[:1] in (["run"], ["plant"]):
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, lambda *_: STOP.set())
+
+
+def _quiet_stdout():
+    """stdout cannot be written (full disk, closed pipe): send the rest to /dev/null so the
+    interpreter's own flush at exit does not print a second error."""
     try:
-        return args.func(args)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    _stop_on_signals(argv)
+    try:
+        args = build_parser().parse_args(argv)
+        code = args.func(args)
+        sys.stdout.flush()
+        return code
     except RigInputError as exc:
         print(f"rig: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
+        _quiet_stdout()
         return 0
+    except OSError as exc:
+        # an output the checks could not foresee: a disk that fills, stdout on /dev/full
+        where = exc.filename or "stdout"
+        if where == "stdout":
+            _quiet_stdout()
+        print(f"rig: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -88,22 +88,47 @@ class FrameCodec:
         for s in message.signals:
             if s.name in (COUNTER, CRC):
                 continue
+            where = f"signal {self.name}.{s.name}"
             if s.byte_order != "little_endian":
-                raise ValueError(f"signal {self.name}.{s.name}: only little-endian (@1) signals")
+                raise ValueError(f"{where}: only little-endian (@1) signals")
+            if s.is_float:
+                raise ValueError(f"{where}: float signals (SIG_VALTYPE_) are not used on the "
+                                 f"rig bus; scale an integer signal instead")
+            if s.is_multiplexer or s.multiplexer_ids:
+                raise ValueError(f"{where}: multiplexed signals are not used on the rig bus")
             unit = s.unit or ""
             if unit not in UNIT_TO_SI:
-                raise ValueError(f"signal {self.name}.{s.name}: unit {unit!r} is not one of "
+                raise ValueError(f"{where}: unit {unit!r} is not one of "
                                  f"{sorted(u for u in UNIT_TO_SI if u)}")
             if s.minimum is None or s.maximum is None:
-                raise ValueError(f"signal {self.name}.{s.name}: needs a [min|max] range")
+                raise ValueError(f"{where}: needs a [min|max] range")
+            numbers = (s.scale, s.offset, s.minimum, s.maximum)
+            if not all(math.isfinite(v) for v in numbers):
+                raise ValueError(f"{where}: scale, offset and range must be finite numbers")
+            if s.scale <= 0:
+                raise ValueError(f"{where}: scale must be positive (got {s.scale:g})")
+            if not s.minimum < s.maximum:
+                raise ValueError(f"{where}: range [{s.minimum:g}|{s.maximum:g}] is empty")
+            if not 1 <= s.length <= 64:
+                raise ValueError(f"{where}: length {s.length} bits is not 1..64")
             suffix, factor = UNIT_TO_SI[unit]
             key = f"{s.name}_{suffix}" if suffix else s.name
             mask = (1 << s.length) - 1
             raw_min = -(1 << (s.length - 1)) if s.is_signed else 0
             raw_max = (1 << (s.length - 1)) - 1 if s.is_signed else mask
+            lo_phys, hi_phys = raw_min * s.scale + s.offset, raw_max * s.scale + s.offset
+            step = s.scale
+            if s.minimum < lo_phys - 0.5 * step or s.maximum > hi_phys + 0.5 * step:
+                raise ValueError(f"{where}: range [{s.minimum:g}|{s.maximum:g}] {unit} cannot "
+                                 f"be held by {s.length} bits at scale {s.scale:g} "
+                                 f"(they hold [{lo_phys:g}|{hi_phys:g}])")
             self.signals.append((
                 key, s.start, s.length, mask, s.is_signed, s.scale * factor, s.offset * factor,
                 s.minimum * factor, s.maximum * factor, raw_min, raw_max, s.name, unit, factor))
+        keys = [sig[0] for sig in self.signals]
+        dup = {k for k in keys if keys.count(k) > 1}
+        if dup:
+            raise ValueError(f"frame {self.name}: signals {sorted(dup)} map to the same name")
         self.keys = tuple(sig[0] for sig in self.signals)
 
         self._compile()
@@ -166,7 +191,12 @@ class FrameCodec:
     def picker(self, names):
         """A function seq -> tuple that picks this frame's values, in the order of `keys`,
         out of a sequence ordered as `names` (for encode_values)."""
-        idx = [list(names).index(k) for k in self.keys]
+        names = list(names)
+        extra = [k for k in self.keys if k not in names]
+        if extra:
+            raise ValueError(f"frame {self.name}: signal {extra[0]} is not one this side of "
+                             f"the rig writes (it writes {', '.join(names)})")
+        idx = [names.index(k) for k in self.keys]
         if len(idx) == 1:
             i = idx[0]
             return lambda seq: (seq[i],)
@@ -203,6 +233,14 @@ class RigCodec:
             raise RigInputError(self.path, str(exc)) from None
         if not self.frames:
             raise RigInputError(self.path, "DBC defines no frames")
+        ids = [f.frame_id for f in self.frames]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise RigInputError(self.path, f"frame id 0x{dup[0]:03x} is defined more than once")
+        names = [f.name for f in self.frames]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise RigInputError(self.path, f"frame name {dup[0]} is defined more than once")
         self.by_id = {f.frame_id: f for f in self.frames}
         self.by_name = {f.name: f for f in self.frames}
 
@@ -214,6 +252,19 @@ class RigCodec:
 
     def sent_by(self, node):
         return [f for f in self.frames if node in f.senders]
+
+    def pickers(self, node, names, every_cycle_only=False):
+        """[(frame, picker)] for the frames `node` sends, each picking its values out of a
+        sequence ordered as `names`; a frame signal that is not among `names` is refused."""
+        out = []
+        for f in self.sent_by(node):
+            if every_cycle_only and not f.every_cycle:
+                continue
+            try:
+                out.append((f, f.picker(names)))
+            except ValueError as exc:
+                raise RigInputError(self.path, str(exc)) from None
+        return out
 
     def bus_load(self, loop_rate_hz, bitrate_bps):
         """Worst-case bus load fraction of all frames at the loop rate and bitrate, and the

@@ -27,74 +27,114 @@ MAX_BUS_LOAD = 0.80
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Every config table: unknown keys refused, types strict (no "yes" for true, no true
+    for 1, no 2.5 for an integer), numbers finite (TOML's nan and inf are refused: no key
+    of the rig gives infinity a meaning)."""
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
-Pos = Field(gt=0)
+def span(lo, hi, default=..., *, lo_open=True):
+    """A number in (lo, hi] (or [lo, hi] with lo_open=False). Each upper bound below is far
+    beyond any steering rig's value and only there to refuse typing errors and absurdities
+    (1e12 for 1e2) before they reach the plant's integrator or the codec."""
+    if lo_open:
+        return Field(default, gt=lo, le=hi)
+    return Field(default, ge=lo, le=hi)
+
+
+def span0(hi, default=...):
+    """A number in [0, hi]."""
+    return span(0, hi, default, lo_open=False)
 
 
 # --- bench -------------------------------------------------------------------------------
 class CanSection(_Strict):
-    interface: str = "virtual"
-    channel: str = "rig0"
-    bitrate: int = Field(1_000_000, gt=0, le=1_000_000)
+    interface: str = Field("virtual", min_length=1)
+    channel: str = Field("rig0", min_length=1)
+    bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)        # ISO 11898-2 classic range
     fd: bool = False
-    data_bitrate: int = Field(5_000_000, gt=0, le=8_000_000)
-    reconnect_max_s: float = Field(5.0, gt=0)
+    data_bitrate: int = Field(5_000_000, ge=1_000_000, le=8_000_000)  # CAN FD data phase
+    reconnect_max_s: float = span(0, 60.0, 5.0)
 
 
 class LoopSection(_Strict):
-    rate_hz: float = Field(1000.0, gt=0, le=20000)
+    rate_hz: float = span(10.0, 20000.0, 1000.0, lo_open=False)
 
 
 class ControllerSection(_Strict):
     mode: Literal["closed_centre", "open_centre"] = "closed_centre"
     prefilter: Literal["none", "lowpass", "open_centre"] = "open_centre"
-    prefilter_break_hz: float = Field(50.0, gt=0)
+    prefilter_break_hz: float = span(0, 10000.0, 50.0)          # below Nyquist: checked
     boost_curve: str = "original"
-    mean_pressure_offset_bar: float = Field(50.0, ge=0)
-    max_load_pressure_bar: float = Field(135.0, gt=0)
-    rack_velocity_filter_hz: float = Field(100.0, gt=0)
+    mean_pressure_offset_bar: float = span0(300.0, 50.0)
+    max_load_pressure_bar: float = span(0, 500.0, 135.0)
+    rack_velocity_filter_hz: float = span(0, 10000.0, 100.0)     # below Nyquist: checked
 
 
 class PressureLoopSection(_Strict):
-    crossover_hz: float = Field(60.0, gt=0)
+    crossover_hz: float = span(0, 10000.0, 60.0)                 # below Nyquist: checked
     gamma: float = Field(0.0, ge=0, lt=1)
     alpha: float = Field(0.3, gt=0, le=1)
     valve_bias_percent: float = Field(0.5, ge=0, lt=50)
 
 
 class LoadForceSection(_Strict):
-    gain_per_n: float = Field(1.0e-4, gt=0)
-    integral_time_s: float = Field(0.05, gt=0)
-    lead_zero_hz: float = Field(40.0, gt=0)
-    lead_pole_hz: float = Field(160.0, gt=0)
+    gain_per_n: float = span(0, 1.0, 1.0e-4)
+    integral_time_s: float = span(0, 1000.0, 0.05)
+    lead_zero_hz: float = span(0, 10000.0, 40.0)                 # below Nyquist: checked
+    lead_pole_hz: float = span(0, 10000.0, 160.0)                # below Nyquist: checked
+
+
+class PlausibilityCheck(_Strict):
+    """A sensor whose value stays bit-identical (frozen) for `frozen_s` while the signal it
+    must move with changes by more than `min_change` (SI units) is implausible: a sensor
+    stuck on a live frame (its alive counter runs, its CRC is right). It trips safe."""
+    signal: str = Field(min_length=1)
+    moves_with: str = Field(min_length=1)
+    min_change: float = span(0, 1.0e9)
+    frozen_s: float = span(0, 60.0)
+
+
+DEFAULT_PLAUSIBILITY = (
+    # the rack follows the steering wheel through the torsion bar and pinion: 5 deg of wheel
+    # (1.3 Nm of torsion-bar twist at most before the rack must move) with the rack still
+    PlausibilityCheck(signal="rack_position_m", moves_with="steering_wheel_angle_rad",
+                      min_change=5.0 * math.pi / 180.0, frozen_s=0.2),
+    # the wheel angle sensor frozen while the rack travels 2 mm (0.3 rad at the pinion)
+    PlausibilityCheck(signal="steering_wheel_angle_rad", moves_with="rack_position_m",
+                      min_change=2.0e-3, frozen_s=0.2),
+    # the torsion bar carries the force that moves the rack: frozen torque while the wheel
+    # turns 10 deg is a dead strain-gauge amplifier
+    PlausibilityCheck(signal="torsion_bar_torque_nm", moves_with="steering_wheel_angle_rad",
+                      min_change=10.0 * math.pi / 180.0, frozen_s=0.2),
+)
 
 
 class LimitsSection(_Strict):
-    max_chamber_pressure_bar: float = Field(190.0, gt=0)
-    sensor_timeout_s: float = Field(0.005, gt=0)
-    rack_end_stop_mm: float = Field(60.0, gt=0)
-    max_consecutive_rejects: int = Field(3, ge=1)
-    watchdog_s: float = Field(0.02, gt=0)
-    arm_cycles: int = Field(10, ge=0)
+    max_chamber_pressure_bar: float = span(0, 500.0, 190.0)
+    sensor_timeout_s: float = span(0, 1.0, 0.005)                # at least one period: checked
+    rack_end_stop_mm: float = span(0, 1000.0, 60.0)
+    max_consecutive_rejects: int = Field(3, ge=1, le=10000)
+    watchdog_s: float = span(0, 10.0, 0.02)                      # at least one period: checked
+    arm_cycles: int = Field(10, ge=0, le=1_000_000)
+    plausibility: list[PlausibilityCheck] = Field(default_factory=lambda: list(DEFAULT_PLAUSIBILITY))
 
 
 class RealtimeSection(_Strict):
     priority: int = Field(0, ge=0, le=99)       # SCHED_FIFO priority; 0 = normal scheduling
-    cpu: int = Field(-1, ge=-1)                 # pin to this CPU; -1 = no affinity
+    cpu: int = Field(-1, ge=-1, le=4095)        # pin to this CPU; -1 = no affinity
     lock_memory: bool = False                   # mlockall(MCL_CURRENT | MCL_FUTURE)
 
 
 class LogSection(_Strict):
-    directory: str = "runs"
-    flush_interval_s: float = Field(0.5, gt=0, le=1.0)
+    directory: str = Field("runs", min_length=1)
+    flush_interval_s: float = span(0, 1.0, 0.5)
 
 
 class BenchConfig(_Strict):
-    dbc: str = "rig.dbc"
-    plant: str = "plant.toml"
-    boost_curves: str = "boost_curves.toml"
+    dbc: str = Field("rig.dbc", min_length=1)
+    plant: str = Field("plant.toml", min_length=1)
+    boost_curves: str = Field("boost_curves.toml", min_length=1)
     can: CanSection = CanSection()
     loop: LoopSection = LoopSection()
     controller: ControllerSection = ControllerSection()
@@ -107,58 +147,58 @@ class BenchConfig(_Strict):
 
 # --- plant -------------------------------------------------------------------------------
 class MechanicsSection(_Strict):
-    steering_wheel_inertia_kgm2: float = Pos
-    steering_wheel_damping_nms: float = Field(ge=0)
-    torsion_bar_stiffness_nm_per_rad: float = Pos
-    gear_ratio_rad_per_m: float = Pos
-    column_friction_nm: float = Field(ge=0)
-    column_friction_velocity_rad_s: float = Pos
-    rack_mass_kg: float = Pos
-    rack_damping_ns_per_m: float = Field(ge=0)
-    rack_friction_base_n: float = Field(ge=0)
-    rack_friction_per_pa: float = Field(ge=0)
-    rack_friction_stiffness_n_per_m: float = Pos
+    steering_wheel_inertia_kgm2: float = span(0, 10.0)
+    steering_wheel_damping_nms: float = span0(100.0)
+    torsion_bar_stiffness_nm_per_rad: float = span(0, 1.0e5)
+    gear_ratio_rad_per_m: float = span(0, 1.0e4)
+    column_friction_nm: float = span0(100.0)
+    column_friction_velocity_rad_s: float = span(0, 10.0)
+    rack_mass_kg: float = span(0, 1.0e4)
+    rack_damping_ns_per_m: float = span0(1.0e7)
+    rack_friction_base_n: float = span0(1.0e5)
+    rack_friction_per_pa: float = span0(1.0e-2)
+    rack_friction_stiffness_n_per_m: float = span(0, 1.0e10)
 
 
 class TyreSection(_Strict):
-    stiffness_n_per_m: float = Field(ge=0)
+    stiffness_n_per_m: float = span0(1.0e9)
 
 
 class HydraulicsSection(_Strict):
-    piston_area_m2: float = Pos
-    chamber_volume_m3: float = Pos
-    bulk_modulus_pa: float = Pos
-    oil_density_kg_m3: float = Pos
+    piston_area_m2: float = span(0, 0.1)
+    chamber_volume_m3: float = span(0, 0.1)
+    bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)  # aerated oil .. stiffest oil
+    oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
     flow_coefficient: float = Field(gt=0, le=1)
-    laminar_transition_pa: float = Pos
-    supply_pressure_pa: float = Pos
-    tank_pressure_pa: float = Field(ge=0)
+    laminar_transition_pa: float = span(0, 1.0e7)
+    supply_pressure_pa: float = span(0, 5.0e7)                     # 500 bar
+    tank_pressure_pa: float = span0(1.0e6)
 
 
 class ServoValveSection(_Strict):
-    area_gradient_m2: float = Pos
-    rated_stroke: float = Pos
-    natural_frequency_hz: float = Pos
-    damping: float = Pos
-    spool_loop_integral_gain_per_s: float = Field(ge=0)
+    area_gradient_m2: float = span(0, 1.0e-2)
+    rated_stroke: float = span(0, 1.0)
+    natural_frequency_hz: float = span(0, 2000.0)
+    damping: float = span(0, 10.0)
+    spool_loop_integral_gain_per_s: float = span0(1.0e4)
     spool_null_bias: float = Field(ge=-0.1, le=0.1)
 
 
 class OpenCentreSection(_Strict):
-    pump_flow_m3_s: float = Pos
-    pump_volume_m3: float = Pos
-    relief_pressure_pa: float = Pos
+    pump_flow_m3_s: float = span(0, 1.0e-2)
+    pump_volume_m3: float = span(0, 0.1)
+    relief_pressure_pa: float = span(0, 5.0e7)
 
 
 class LoadCylinderSection(_Strict):
-    piston_area_m2: float = Pos
-    chamber_volume_m3: float = Pos
-    valve_area_m2: float = Pos
-    valve_leak_area_m2: float = Field(ge=0)
+    piston_area_m2: float = span(0, 0.1)
+    chamber_volume_m3: float = span(0, 0.1)
+    valve_area_m2: float = span(0, 1.0e-3)
+    valve_leak_area_m2: float = span0(1.0e-4)
 
 
 class SimulationSection(_Strict):
-    substep_s: float = Field(gt=0, le=0.01)
+    substep_s: float = span(1.0e-7, 0.01, lo_open=False)
 
 
 class PlantConfig(_Strict):
@@ -172,34 +212,39 @@ class PlantConfig(_Strict):
 
 
 class BoostCurveConfig(_Strict):
-    area_centre_m2: float = Pos
-    area_min_m2: float = Pos
-    area_max_m2: float = Pos
-    closing_torque_nm: float = Pos
-    softness_m2: float = Pos
+    area_centre_m2: float = span(0, 1.0e-3)
+    area_min_m2: float = span(0, 1.0e-3)
+    area_max_m2: float = span(0, 1.0e-3)
+    closing_torque_nm: float = span(0, 100.0)
+    softness_m2: float = span(0, 1.0e-3)
 
 
 # --- scenario ----------------------------------------------------------------------------
+MAX_WHEEL_DEG = 1080.0      # three turns each way: beyond any steering gear's lock
+
+
 class ProfileSection(_Strict):
     kind: Literal["sine", "ramp", "step", "table"]
-    amplitude_deg: float = 0.0
-    frequency_hz: float = Field(0.0, ge=0)
-    rate_limit_deg_s: Optional[float] = Field(None, gt=0)
-    rate_deg_s: float = Field(0.0, ge=0)
-    final_deg: float = 0.0
-    start_s: float = Field(0.0, ge=0)
-    file: Optional[str] = None
+    amplitude_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
+    frequency_hz: float = span0(100.0, 0.0)
+    rate_limit_deg_s: Optional[float] = span(0, 1.0e5, None)
+    rate_deg_s: float = span0(1.0e5, 0.0)
+    final_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
+    start_s: float = span0(86400.0, 0.0)
+    file: Optional[str] = Field(None, min_length=1)
 
 
 class DriverSection(_Strict):
-    kp_nm_per_rad: float = Field(ge=0)
-    ki_nm_per_rad_s: float = Field(ge=0)
-    kd_nms_per_rad: float = Field(ge=0)
+    # a human arm holding a wheel is 10-100 Nm/rad; the bounds keep the PID driver's own
+    # dynamics well inside what the plant's substep integrates stably
+    kp_nm_per_rad: float = span0(1.0e4)
+    ki_nm_per_rad_s: float = span0(1.0e6)
+    kd_nms_per_rad: float = span0(100.0)
 
 
 class ScenarioConfig(_Strict):
-    name: str
-    duration_s: float = Field(gt=0, le=86400)
+    name: str = Field(min_length=1)
+    duration_s: float = Field(gt=0, le=86400)      # at least one loop period: checked
     profile: ProfileSection
     driver: DriverSection
 
@@ -223,17 +268,23 @@ def parse_overrides(items):
     return out
 
 
-def _read_toml(path):
+def _read_toml(path, source=None):
+    """A TOML file as a dict; source names who asked for it (a --set option) in errors."""
     path = Path(path)
+    where = f"{source}: {path}" if source else path
+    if not path.exists():
+        raise RigInputError(where, "file not found")
     if not path.is_file():
-        raise RigInputError(path, "file not found")
+        raise RigInputError(where, "not a regular file")
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise RigInputError(path, f"not valid TOML: {exc}") from None
+        raise RigInputError(where, f"not valid TOML: {exc}") from None
     except UnicodeDecodeError:
-        raise RigInputError(path, "not valid TOML: not UTF-8 text") from None
+        raise RigInputError(where, "not valid TOML: not UTF-8 text") from None
+    except OSError as exc:
+        raise RigInputError(where, f"cannot read: {exc.strerror}") from None
 
 
 def _apply(doc, overrides, prefix):
@@ -268,7 +319,8 @@ def _validate(model, doc, path, applied):
         elif err["type"] == "missing":
             problem = f"missing key {key!r}"
         else:
-            problem = f"{key}: {err['msg']} (got {err.get('input')!r})"
+            got = repr(err.get("input"))
+            problem = f"{key}: {err['msg']} (got {got if len(got) <= 60 else got[:57] + '...'})"
         source = path
         for k, name in applied.items():
             if loc[:len(k)] == k:
@@ -277,25 +329,35 @@ def _validate(model, doc, path, applied):
         raise RigInputError(source, problem + (f" (and {more} more)" if more else "")) from None
 
 
+OWN_FILES = ("plant", "boost_curves", "scenario")  # --set prefixes addressing those files
+
+
 class RigSetup:
-    """Everything a run needs, validated: bench, plant, boost curves, optional scenario."""
+    """Everything a run needs, validated: bench, plant, boost curves, optional scenario.
+
+    Each `--set` key lands in the file its first part names (`plant.`, `boost_curves.`,
+    `scenario.`; anything else is the bench file); `--set plant=FILE` (likewise `dbc=`,
+    `boost_curves=`) names another file, relative to the working directory. An error caused
+    by an override names the `--set` option, otherwise the file.
+    """
 
     def __init__(self, bench_path, scenario_path=None, overrides=None):
         overrides = dict(overrides or {})
+        self._overridden = {k: ".".join(k) for k in overrides}
         self.bench_path = Path(bench_path)
         bench_doc = _read_toml(self.bench_path)
         bench_over = {k: v for k, v in overrides.items()
-                      if k[0] not in ("plant", "boost_curves", "scenario")}
+                      if k[0] not in OWN_FILES or len(k) == 1}
         applied = _apply(bench_doc, bench_over, ())
         self.bench = _validate(BenchConfig, bench_doc, self.bench_path, applied)
         base = self.bench_path.parent
-        self.dbc_path = (base / self.bench.dbc).resolve()
-        self.plant_path = (base / self.bench.plant).resolve()
-        self.boost_path = (base / self.bench.boost_curves).resolve()
-        plant_doc = _read_toml(self.plant_path)
+        self.dbc_path = self._file_ref("dbc", base)
+        self.plant_path = self._file_ref("plant", base)
+        self.boost_path = self._file_ref("boost_curves", base)
+        plant_doc = _read_toml(self.plant_path, self._set_name(("plant",)))
         applied = _apply(plant_doc, overrides, ("plant",))
         self.plant = _validate(PlantConfig, plant_doc, self.plant_path, applied)
-        boost_doc = _read_toml(self.boost_path)
+        boost_doc = _read_toml(self.boost_path, self._set_name(("boost_curves",)))
         applied = _apply(boost_doc, overrides, ("boost_curves",))
         self.boost_curves = {}
         for name, table in boost_doc.items():
@@ -305,11 +367,17 @@ class RigSetup:
             self.boost_curves[name] = _validate(BoostCurveConfig, table, self.boost_path,
                                                 {(name,) + k: v for k, v in sub.items()})
         if self.bench.controller.boost_curve not in self.boost_curves:
-            raise RigInputError(self.bench_path, f"controller.boost_curve: "
-                                f"{self.bench.controller.boost_curve!r} is not one of "
-                                f"{sorted(self.boost_curves)} in {self.boost_path.name}")
+            self._refuse(("controller", "boost_curve"),
+                         f"controller.boost_curve: {self.bench.controller.boost_curve!r} is not "
+                         f"one of {sorted(self.boost_curves)} in {self.boost_path.name}")
         if "original" not in self.boost_curves:
             raise RigInputError(self.boost_path, "needs the rig valve's own curve 'original'")
+        for name, c in self.boost_curves.items():
+            if not c.area_min_m2 < c.area_centre_m2 < c.area_max_m2:
+                self._refuse(("boost_curves", name, "area_centre_m2"),
+                             f"{name}: needs area_min_m2 < area_centre_m2 < area_max_m2 "
+                             f"(got {c.area_min_m2:g}, {c.area_centre_m2:g}, {c.area_max_m2:g})",
+                             self.boost_path)
         self.scenario = None
         self.scenario_path = None
         self.scenario_table = None
@@ -326,26 +394,137 @@ class RigSetup:
         self.overrides = {".".join(k): v for k, v in overrides.items()}
         self._check_consistency()
 
+    # -- where a value came from -----------------------------------------------------
+    def _set_name(self, key):
+        name = self._overridden.get(key)
+        return f"--set {name}" if name else None
+
+    def _file_ref(self, key, base):
+        """The path a bench file key names: relative to the bench file, or to the working
+        directory when it comes from --set."""
+        value = getattr(self.bench, key)
+        path = Path(value) if self._set_name((key,)) else base / value
+        return path.resolve()
+
+    def _refuse(self, keys, problem, path=None):
+        """Raise for a problem involving these keys (tuples as --set spells them; bench keys
+        without prefix): the --set option if one of them was overridden, else the file."""
+        if keys and isinstance(keys[0], str):
+            keys = (keys,)
+        for k in keys:
+            name = self._set_name(tuple(k))
+            if name:
+                raise RigInputError(name, problem)
+        raise RigInputError(path or self.bench_path, problem)
+
     # -- checks ----------------------------------------------------------------------
     def _check_consistency(self):
         b, p = self.bench, self.plant
         period = 1.0 / b.loop.rate_hz
+        nyquist = 0.5 * b.loop.rate_hz
+        rate = ("loop", "rate_hz")
         n_sub = period / p.simulation.substep_s
         if abs(n_sub - round(n_sub)) > 1e-6:
-            raise RigInputError(self.bench_path, f"loop.rate_hz: period {period} s is not a whole "
-                                f"number of plant substeps ({p.simulation.substep_s} s)")
+            self._refuse((rate, ("plant", "simulation", "substep_s")),
+                         f"loop.rate_hz: period {period} s is not a whole number of plant "
+                         f"substeps ({p.simulation.substep_s} s)")
         if b.limits.max_chamber_pressure_bar * BAR > p.hydraulics.supply_pressure_pa:
-            raise RigInputError(self.bench_path, "limits.max_chamber_pressure_bar is above the "
-                                "supply pressure of the plant")
-        self.codec = RigCodec(self.dbc_path)
+            self._refuse((("limits", "max_chamber_pressure_bar"),
+                          ("plant", "hydraulics", "supply_pressure_pa")),
+                         "limits.max_chamber_pressure_bar is above the supply pressure of "
+                         "the plant")
+        for section, key in (("controller", "prefilter_break_hz"),
+                             ("controller", "rack_velocity_filter_hz"),
+                             ("pressure_loop", "crossover_hz"),
+                             ("load_force", "lead_zero_hz"), ("load_force", "lead_pole_hz")):
+            value = getattr(getattr(b, section), key)
+            if value >= nyquist:
+                self._refuse(((section, key), rate),
+                             f"{section}.{key} = {value:g} Hz is not below the loop's Nyquist "
+                             f"frequency {nyquist:g} Hz (loop.rate_hz = {b.loop.rate_hz:g})")
+        for key in ("sensor_timeout_s", "watchdog_s"):
+            value = getattr(b.limits, key)
+            if value < period:
+                self._refuse((("limits", key), rate),
+                             f"limits.{key} = {value:g} s is shorter than one loop period "
+                             f"({period:g} s): it would trip on every cycle")
+        for i, chk in enumerate(b.limits.plausibility):
+            if chk.frozen_s < 2 * period:
+                self._refuse((("limits", "plausibility"), rate),
+                             f"limits.plausibility[{i}].frozen_s = {chk.frozen_s:g} s is shorter "
+                             f"than two loop periods")
+        if b.can.fd and b.can.data_bitrate < b.can.bitrate:
+            self._refuse((("can", "data_bitrate"), ("can", "bitrate")),
+                         "can.data_bitrate is below can.bitrate")
+        sv = p.servo_valve
+        if 2 * math.pi * sv.natural_frequency_hz * p.simulation.substep_s > 0.5:
+            self._refuse((("plant", "servo_valve", "natural_frequency_hz"),
+                          ("plant", "simulation", "substep_s")),
+                         f"servo_valve.natural_frequency_hz = {sv.natural_frequency_hz:g} Hz is "
+                         f"too fast for simulation.substep_s = {p.simulation.substep_s:g} s "
+                         f"(needs 2*pi*f*substep <= 0.5)", self.plant_path)
+        if self.scenario is not None and self.scenario.duration_s < period:
+            self._refuse(("scenario", "duration_s"),
+                         f"duration_s = {self.scenario.duration_s:g} s is shorter than one loop "
+                         f"period ({period:g} s)", self.scenario_path)
+        try:
+            self.codec = RigCodec(self.dbc_path)
+        except RigInputError as exc:
+            name = self._set_name(("dbc",))
+            if name:
+                raise RigInputError(name, f"{exc.source}: {exc.problem}") from None
+            raise
+        self._check_dbc_against_config()
         load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate)
         self.bus_load = load
         self.bus_load_rows = rows
         if load > MAX_BUS_LOAD:
-            raise RigInputError(self.bench_path, f"bus load {100 * load:.1f} % at "
-                                f"{b.loop.rate_hz:g} Hz and {b.can.bitrate} bit/s exceeds "
-                                f"{100 * MAX_BUS_LOAD:.0f} % (worst-case stuffing, from "
-                                f"{self.dbc_path.name})")
+            self._refuse((rate, ("can", "bitrate"), ("dbc",)),
+                         f"bus load {100 * load:.1f} % at {b.loop.rate_hz:g} Hz and "
+                         f"{b.can.bitrate} bit/s exceeds {100 * MAX_BUS_LOAD:.0f} % "
+                         f"(worst-case stuffing, from {self.dbc_path.name})")
+
+    def _check_dbc_against_config(self):
+        """The DBC must carry what the limits check and what the plant can produce: a limit
+        outside its signal's range never trips (the value saturates first), and a plant value
+        outside the range would be clipped in the frame and read out of range."""
+        b, p = self.bench, self.plant
+        sensors = {info[0]: info for f in self.codec.sent_by("PLANT") for info in f.signal_info()}
+        if not b.can.fd:
+            for f in self.codec.frames:
+                if f.length > 8:
+                    self._refuse((("can", "fd"), ("dbc",)),
+                                 f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
+                                 f"(set can.fd = true for CAN FD)", self.dbc_path)
+        needs = [("right_chamber_pressure_pa", b.limits.max_chamber_pressure_bar * BAR,
+                  ("limits", "max_chamber_pressure_bar"), "limits.max_chamber_pressure_bar"),
+                 ("left_chamber_pressure_pa", b.limits.max_chamber_pressure_bar * BAR,
+                  ("limits", "max_chamber_pressure_bar"), "limits.max_chamber_pressure_bar"),
+                 ("right_chamber_pressure_pa", p.hydraulics.supply_pressure_pa,
+                  ("plant", "hydraulics", "supply_pressure_pa"), "the plant's supply pressure"),
+                 ("supply_pressure_pa", p.hydraulics.supply_pressure_pa,
+                  ("plant", "hydraulics", "supply_pressure_pa"), "the plant's supply pressure"),
+                 ("rack_position_m", b.limits.rack_end_stop_mm * 1e-3,
+                  ("limits", "rack_end_stop_mm"), "limits.rack_end_stop_mm"),
+                 ("rack_position_m", -b.limits.rack_end_stop_mm * 1e-3,
+                  ("limits", "rack_end_stop_mm"), "-limits.rack_end_stop_mm")]
+        for key, value, cfg_key, what in needs:
+            info = sensors.get(key)
+            if info is None:
+                continue        # a missing sensor is refused by the loop, naming the DBC
+            _, name, unit, factor, lo, hi = info
+            if not lo <= value <= hi:
+                self._refuse((cfg_key, ("dbc",)),
+                             f"{what} ({value / factor:g} {unit}) lies outside the DBC range "
+                             f"[{lo / factor:g}|{hi / factor:g}] of signal {name} in "
+                             f"{self.dbc_path.name}")
+        known = {info[0] for f in self.codec.sent_by("PLANT") for info in f.signal_info()}
+        for i, chk in enumerate(b.limits.plausibility):
+            for name in (chk.signal, chk.moves_with):
+                if name not in known:
+                    self._refuse(("limits", "plausibility"),
+                                 f"limits.plausibility[{i}]: {name!r} is not a sensor signal "
+                                 f"of {self.dbc_path.name} (one of {sorted(known)})")
 
     def _read_table(self):
         prof = self.scenario.profile
@@ -353,7 +532,7 @@ class RigSetup:
             raise RigInputError(self.scenario_path, "profile.file: a table profile needs a CSV file")
         path = (self.scenario_path.parent / prof.file).resolve()
         if not path.is_file():
-            raise RigInputError(path, "scenario table file not found")
+            raise RigInputError(path, "scenario table file not found (or not a regular file)")
         ts, angles = [], []
         try:
             with path.open(newline="") as fh:
@@ -362,12 +541,22 @@ class RigSetup:
                     raise RigInputError(path, "needs the columns time_s and angle_deg")
                 for line, row in enumerate(reader, start=2):
                     try:
-                        ts.append(float(row["time_s"]))
-                        angles.append(float(row["angle_deg"]) * DEG)
+                        t, a = float(row["time_s"]), float(row["angle_deg"])
                     except (TypeError, ValueError):
                         raise RigInputError(path, f"line {line}: not a number") from None
+                    if not (math.isfinite(t) and math.isfinite(a)):
+                        raise RigInputError(path, f"line {line}: not a finite number")
+                    if not (0.0 <= t <= 86400.0 and abs(a) <= MAX_WHEEL_DEG):
+                        raise RigInputError(path, f"line {line}: time_s must lie in [0, 86400] "
+                                                  f"and |angle_deg| <= {MAX_WHEEL_DEG:g}")
+                    ts.append(t)
+                    angles.append(a * DEG)
         except UnicodeDecodeError:
             raise RigInputError(path, "not a text CSV file") from None
+        except csv.Error as exc:
+            raise RigInputError(path, f"not a CSV table: {exc}") from None
+        except OSError as exc:
+            raise RigInputError(path, f"cannot read: {exc.strerror}") from None
         if len(ts) < 2 or any(b <= a for a, b in zip(ts, ts[1:])):
             raise RigInputError(path, "needs at least two rows with increasing time_s")
         return ts, angles

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import datetime
 import signal
 import sys
+import threading
 from pathlib import Path
 
 import can
@@ -19,10 +20,10 @@ import can
 from rig import channels as ch
 from rig.canio import open_bus
 from rig.clock import CycleScheduler, MonotonicClock
-from rig.log import McapLog
+from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
 from rig.realtime import SystemdNotifier, apply_realtime
-from rig.safety import FAULT_BUS, STATE_NAMES
+from rig.safety import FAULT_BUS, FAULT_LOG, STATE_NAMES
 from rig.stats import Histogram
 
 DAEMON_CHANNELS = tuple(c for c in ch.ALL if c is not ch.PLANT)
@@ -56,7 +57,7 @@ class RunSummary:
 
 class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
-                 duration_s=None, install_signals=True, realtime=True):
+                 duration_s=None, install_signals=True, realtime=True, stop=None):
         self.setup = setup
         self.clock = clock or MonotonicClock()
         self.log_path = Path(log_path)
@@ -65,15 +66,22 @@ class BenchDaemon:
         sensor_ids = {f.frame_id for f in setup.codec.sent_by("PLANT")}
         self.bus_factory = bus_factory or (lambda: open_bus(setup.bench.can, sensor_ids,
                                                             source=setup.bench_path))
-        self.stop_requested = False
+        # stop: a threading.Event that ends the run; the CLI sets it from its own signal
+        # handlers, installed before anything slow starts (install_signals=False then)
+        self.stop = stop if stop is not None else threading.Event()
         self.reset_requested = False
         self.install_signals = install_signals
         self.realtime = realtime
         self.reconnects = 0
+        self.log_error = None     # why the log could not be written, if it could not
 
     # -- signals ---------------------------------------------------------------------
     def request_stop(self, *_):
-        self.stop_requested = True
+        self.stop.set()
+
+    @property
+    def stop_requested(self):
+        return self.stop.is_set()
 
     def request_reset(self, *_):
         self.reset_requested = True
@@ -129,7 +137,8 @@ class BenchDaemon:
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \
                     if self.notifier.watchdog_usec else 0
-                while not self.stop_requested:
+                stop = self.stop
+                while not stop.is_set():
                     clock.sleep_until(sched.deadline_s)
                     now = clock.now()
                     if self.duration_s is not None and now - start >= self.duration_s:
@@ -138,6 +147,10 @@ class BenchDaemon:
                     loop.overruns = sched.overruns
                     try:
                         compute = loop.cycle(now, lateness, period)
+                    except LogWriteError as exc:
+                        self.log_error = str(exc)
+                        loop.trip(now, f"{FAULT_LOG}: {exc}")
+                        break
                     except (can.CanError, OSError) as exc:
                         loop.trip(now, f"{FAULT_BUS}: {exc}")
                         bus = self._reconnect(loop)
@@ -148,7 +161,12 @@ class BenchDaemon:
                         continue
                     lateness_h.add(lateness)
                     compute_h.add(compute)
-                    log.poll(now)
+                    try:
+                        log.poll(now)
+                    except LogWriteError as exc:
+                        self.log_error = str(exc)
+                        loop.trip(now, f"{FAULT_LOG}: {exc}")
+                        break
                     if self.reset_requested:
                         self.reset_requested = False
                         loop.reset(now)
@@ -160,6 +178,8 @@ class BenchDaemon:
                 for _ in range(3):
                     try:
                         loop.cycle(clock.now(), 0.0, period)
+                    except LogWriteError:
+                        pass          # the log is gone; the safe commands still went out
                     except (can.CanError, OSError):
                         break
                 final_state = STATE_NAMES[loop.supervisor.state]
@@ -168,7 +188,10 @@ class BenchDaemon:
                                      self.reconnects, warnings)
                 loop.event(int(clock.now() * 1e9), "summary", summary.text())
             finally:
-                log.close()
+                try:
+                    log.close()
+                except LogWriteError as exc:
+                    self.log_error = self.log_error or str(exc)
         finally:
             try:
                 bus.shutdown()

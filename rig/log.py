@@ -14,7 +14,9 @@ JSON objects with the field names of the channel and SI units in the names.
 from dataclasses import astuple, dataclass
 import json
 import math
+import os
 import pickle
+import signal
 import subprocess
 import sys
 import time
@@ -82,14 +84,41 @@ class Channel:
         return encode_numbers
 
 
-def _writer_main(stream, path):
-    """Writer process: read pickled batches from `stream` until None or end of stream."""
+class LogWriteError(Exception):
+    """The writer could not write the log (a full disk, an I/O error); the message says why."""
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+WRITE_FAILED = 3          # the writer's exit status when the file could not be written
+
+
+def _writer_main(stream, path, status):
+    """Writer process: read pickled batches from `stream` until None or end of stream.
+
+    It ignores the stop signals: a Ctrl-C or `systemctl stop` reaches the whole process
+    group (or control group), and the log must be finished by the parent's word (None) or
+    when its pipe closes, never cut short by the signal meant for the daemon. A write that
+    fails (full disk) ends it with WRITE_FAILED and one line on `status`; what it had
+    written stays readable up to the last complete chunk.
+    """
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    try:
+        _write_log(stream, path)
+    except OSError as exc:
+        status.write(f"{exc.strerror or exc}\n")
+        status.flush()
+        sys.exit(WRITE_FAILED)
+
+
+def _write_log(stream, path):
     from mcap.writer import CompressionType, Writer
 
     setup = pickle.load(stream)
     channels = [Channel(*c) for c in setup["channels"]]
     flush_interval_s = setup["flush_interval_s"]
-    with open(path, "wb") as fh:
+    with open(path, "xb") as fh:      # never replaces a file: callers pick a new name
         writer = Writer(fh, chunk_size=setup["chunk_size"], compression=CompressionType.ZSTD)
         writer.start(profile="", library="ehps-rig")
         ids = []
@@ -122,6 +151,8 @@ def _writer_main(stream, path):
                 writer.flush()
                 last_flush = now
         writer.finish()
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 class McapLog:
@@ -140,13 +171,34 @@ class McapLog:
         self._batch_records = batch_records
         self._flush_interval_s = flush_interval_s
         self._last_send = None
-        self._proc = subprocess.Popen([sys.executable, "-m", "rig.log", self.path],
-                                      stdin=subprocess.PIPE)
+        # the child starts with the stop signals blocked and ignores them before unblocking:
+        # no window in which a process-group SIGINT/SIGTERM could kill it
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            self._proc = subprocess.Popen([sys.executable, "-m", "rig.log", self.path],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         self._pipe = self._proc.stdin
-        pickle.dump({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
-                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size},
-                    self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
-        self._pipe.flush()
+        self.failed = None          # the writer's reason, once it has failed
+        self._send({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
+                    "flush_interval_s": flush_interval_s, "chunk_size": chunk_size})
+
+    def _send(self, obj):
+        if self.failed is not None:
+            return
+        try:
+            pickle.dump(obj, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
+            self._pipe.flush()
+        except OSError:             # BrokenPipeError: the writer has ended
+            self._fail()
+
+    def _fail(self):
+        """The writer is gone: from now on records are dropped; raises LogWriteError once."""
+        code = self._proc.wait()
+        reason = self._proc.stdout.read().decode(errors="replace").strip()
+        self.failed = reason or f"the log writer exited with status {code}"
+        raise LogWriteError(f"{self.path}: cannot write the log: {self.failed}")
 
     def record(self, idx, t_ns, values):
         b = self._batch
@@ -164,24 +216,31 @@ class McapLog:
 
     def flush(self):
         if self._batch:
-            pickle.dump(self._batch, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
-            self._pipe.flush()
-            self._batch = []
+            batch, self._batch = self._batch, []
+            self._send(batch)
 
     def close(self):
-        """Send what is left, finish the file and wait for the writer. Raises if it failed."""
+        """Send what is left, finish the file and wait for the writer. Raises LogWriteError
+        if it failed (and had not said so already)."""
         if self._proc is None:
             return
+        proc = self._proc
         try:
-            self.flush()
-            pickle.dump(None, self._pipe)
-            self._pipe.close()
-        except BrokenPipeError:
-            pass
-        code = self._proc.wait()
-        self._proc = None
-        if code != 0:
-            raise RuntimeError(f"MCAP writer for {self.path} exited with status {code}")
+            if self.failed is None:
+                self.flush()
+                self._send(None)
+        finally:
+            try:
+                self._pipe.close()
+            except OSError:
+                pass
+            code = proc.wait()
+            self._proc = None
+            status = proc.stdout.read().decode(errors="replace").strip()
+            proc.stdout.close()
+        if self.failed is None and code != 0:
+            self.failed = status or f"the log writer exited with status {code}"
+            raise LogWriteError(f"{self.path}: cannot write the log: {self.failed}")
 
     def __enter__(self):
         return self
@@ -191,4 +250,4 @@ class McapLog:
 
 
 if __name__ == "__main__":
-    _writer_main(sys.stdin.buffer, sys.argv[1])
+    _writer_main(sys.stdin.buffer, sys.argv[1], sys.stdout)

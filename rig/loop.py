@@ -20,6 +20,7 @@ from rig.safety import (FAULT_END_STOP, FAULT_ERROR_FRAME, FAULT_PRESSURE, FAULT
                         STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
 
 MODE_CODES = {"closed_centre": 0, "open_centre": 1}
+STATUS_FIELDS = ("rig_state", "mode", "fault_count", "overrun_count")
 
 
 def check_dbc_covers(codec, sender, names, what):
@@ -46,8 +47,12 @@ class ControlLoop:
         self.end_stop_m = lim.rack_end_stop_mm * 1e-3
         self.watchdog_s = lim.watchdog_s
         own = codec.sent_by("RIG")
-        self.command_frames = [(f, f.picker(COMMANDS)) for f in own if f.every_cycle]
+        self.command_frames = codec.pickers("RIG", COMMANDS, every_cycle_only=True)
         self.status_frame = codec.frame("RIG_STATUS")
+        extra = [k for k in self.status_frame.keys if k not in STATUS_FIELDS]
+        if extra:
+            raise RigInputError(codec.path, f"frame RIG_STATUS: signal {extra[0]} is not one "
+                                            f"the rig writes ({', '.join(STATUS_FIELDS)})")
         self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
         self.sender = FrameSender(own)
         self.sent = self.sender.sent

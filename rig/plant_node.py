@@ -7,7 +7,9 @@ when command frames stop or fail their checks for longer than `command_timeout_s
 """
 from rig.canio import FrameSender
 
-from plant_models.steering_rig import SENSOR_NAMES, SteeringRigPlant
+import math
+
+from plant_models.steering_rig import SENSOR_NAMES, TRUTH_NAMES, SteeringRigPlant
 from rig.codec import RigCodec
 from rig.safety import SAFE_COMMANDS, ReceiveChecker
 
@@ -15,13 +17,17 @@ VALVE_ORDER = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
                "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac")
 
 
+class PlantDiverged(Exception):
+    """The plant's state became non-finite: what it was given cannot be simulated."""
+
+
 class PlantNode:
     def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None):
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
         self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
-        self.sensor_frames = [(f, f.picker(SENSOR_NAMES))
-                              for f in self.codec.sent_by("PLANT")]
+        self.substep_s = setup.plant.simulation.substep_s
+        self.sensor_frames = self.codec.pickers("PLANT", SENSOR_NAMES)
         commands = [f for f in self.codec.sent_by("RIG") if f.every_cycle]
         self.checker = ReceiveChecker(self.codec.sent_by("RIG"), command_timeout_s)
         self.command_ids = {f.frame_id for f in commands}
@@ -73,5 +79,11 @@ class PlantNode:
     def advance(self, theta_ref_rad, omega_ref_rad_s):
         """Integrate one control period with the present valve commands; returns the plant's
         outputs (sensors and truth) at its end as a list."""
-        self.outputs = self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s).tolist()
+        y = self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s)
+        if not math.isfinite(y.sum()):
+            bad = [n for n, v in zip(TRUTH_NAMES, y.tolist()) if not math.isfinite(v)]
+            raise PlantDiverged(f"the simulated plant diverged (non-finite {', '.join(bad)}): "
+                                f"its parameters or overrides make it unstable at the "
+                                f"substep {self.substep_s:g} s")
+        self.outputs = y.tolist()
         return self.outputs

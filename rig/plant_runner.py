@@ -4,20 +4,22 @@
 daemon and plant are two processes as on a bench. The driver follows the scenario's
 steering-wheel profile, repeated. Its valves go safe when commands stop (PlantNode).
 """
+import threading
+
 from rig.clock import CycleScheduler, MonotonicClock, VirtualClock
 from rig.plant_node import PlantNode
 
 
 class PlantRunner:
     def __init__(self, setup, bus, clock=None, command_timeout_s=0.02, tamper=None,
-                 tamper_rx=None):
+                 tamper_rx=None, stop=None):
         self.setup = setup
         self.clock = clock or MonotonicClock()
         self.node = PlantNode(setup, bus, command_timeout_s, tamper=tamper, tamper_rx=tamper_rx)
         theta, omega = setup.driver_reference()
         self.theta, self.omega = theta.tolist(), omega.tolist()
         self.k = 0
-        self.stop_requested = False
+        self.stop = stop if stop is not None else threading.Event()
 
     def step(self, now_s):
         """One plant period ending at now_s: take commands, advance, publish sensors."""
@@ -33,7 +35,7 @@ class PlantRunner:
         start = clock.now()
         sched = CycleScheduler(self.setup.period_s, start)
         self.node.publish(start)
-        while not self.stop_requested:
+        while not self.stop.is_set():
             clock.sleep_until(sched.deadline_s)
             now = clock.now()
             if duration_s is not None and now - start >= duration_s:
@@ -66,3 +68,26 @@ class LockstepClock(VirtualClock):
                 hook(self.t)
             self.next_plant += self.period_s
         self.t = target
+
+
+class PacedPlantClock(MonotonicClock):
+    """The real clock, with the simulated plant run in the daemon's own thread (`rig run
+    --sim-plant`): after each sleep, every plant period that has passed is stepped (commands
+    in, integrate, sensors out) before the loop wakes. Plant and loop never wait for each
+    other's share of the interpreter, as a plant thread beside the loop did; a stall of the
+    process delays both, and the plant catches up period by period."""
+
+    def __init__(self, runner, period_s):
+        self.runner = runner
+        self.period_s = period_s
+        self.next_plant = None
+
+    def sleep_until(self, deadline_s):
+        if self.next_plant is None:                  # the loop's start: first sensors out
+            self.runner.node.publish(self.now())
+            self.next_plant = deadline_s
+        super().sleep_until(deadline_s)
+        now = self.now()
+        while self.next_plant <= now:
+            self.runner.step(self.next_plant)
+            self.next_plant += self.period_s

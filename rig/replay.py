@@ -13,10 +13,13 @@ import itertools
 import can
 
 from rig import channels as ch
-from rig.log import McapLog
+from rig.errors import RigInputError
+from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
-from rig.plant_node import PlantNode
+from rig.outputs import OutputFile
+from rig.plant_node import PlantDiverged, PlantNode
 from rig.realtime import freeze_startup_objects
+from rig.safety import STATE_NAMES
 
 _replay_ids = itertools.count()
 
@@ -37,12 +40,31 @@ class ReplayResult:
 
 
 def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
-           every_1000_cycles=None):
+           every_1000_cycles=None, source="--out"):
     """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
-    fault injection on the plant's outgoing frames (see PlantNode)."""
-    from rig.safety import STATE_NAMES
+    fault injection on the plant's outgoing frames (see PlantNode).
+
+    The log is written under a temporary name and takes out_path only when complete: an
+    existing file there is never replaced by a failed run's log. A run that fails (a plant
+    that diverges, a disk that fills) raises RigInputError naming where the partial log is.
+    """
     if setup.scenario is None:
         raise ValueError("a replay needs a scenario")
+    with OutputFile(out_path, source) as out:
+        try:
+            result = _run(setup, out.temp, progress, keep_compute_times, tamper,
+                          every_1000_cycles)
+        except (PlantDiverged, LogWriteError) as exc:
+            kept = out.abort(keep=True)
+            where = f"; what was logged is in {kept}" if kept else ""
+            source = setup.plant_path if isinstance(exc, PlantDiverged) else out_path
+            raise RigInputError(source, f"{exc}{where} ({out_path} left as it was)") from None
+        out.commit()
+    result.path = str(out_path)
+    return result
+
+
+def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles):
     channel = f"replay-{next(_replay_ids)}"
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
@@ -57,26 +79,31 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
         bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
                    mininterval=0.5)
     times = [] if keep_compute_times else None
+    t = 0.0
     try:
-        with McapLog(out_path, ch.ALL, meta) as log:
+        with McapLog(log_path, ch.ALL, meta) as log:
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
             node = PlantNode(setup, plant_bus, tamper=tamper)
             record = log.record
             freeze_startup_objects()
-            for k in range(n):
-                t = k * dt
-                node.publish(t)
-                c = loop.cycle(t)
-                if times is not None:
-                    times.append(c)
-                node.receive(t)
-                y = node.advance(theta[k], omega[k])
-                y.append(theta[k])
-                record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
-                if bar is not None and k % 250 == 0:
-                    bar.update(250 if k else 1)
-                if every_1000_cycles is not None and k % 1000 == 999:
-                    every_1000_cycles(k + 1)
+            try:
+                for k in range(n):
+                    t = k * dt
+                    node.publish(t)
+                    c = loop.cycle(t)
+                    if times is not None:
+                        times.append(c)
+                    node.receive(t)
+                    y = node.advance(theta[k], omega[k])
+                    y.append(theta[k])
+                    record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
+                    if bar is not None and k % 250 == 0:
+                        bar.update(250 if k else 1)
+                    if every_1000_cycles is not None and k % 1000 == 999:
+                        every_1000_cycles(k + 1)
+            except PlantDiverged as exc:
+                loop.event(int(round(t * 1e9)), "plant", f"diverged: {exc}")
+                raise PlantDiverged(f"at t = {t:.4f} s {exc}") from None
     finally:
         gc.unfreeze()
         if bar is not None:
@@ -84,7 +111,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
         ctrl_bus.shutdown()
         plant_bus.shutdown()
     return ReplayResult(
-        path=str(out_path), cycles=n, plant_sent=dict(node.sent),
+        path=str(log_path), cycles=n, plant_sent=dict(node.sent),
         plant_dropped=dict(node.dropped),
         loop_accepted=dict(loop.checker.accepted), loop_rejected=dict(loop.checker.rejected),
         loop_unknown=loop.checker.unknown, loop_sent=dict(loop.sent),

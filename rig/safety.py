@@ -34,6 +34,8 @@ FAULT_STALL = "stall"
 FAULT_ERROR_FRAME = "can_error_frame"
 FAULT_BUS = "can_bus_error"
 FAULT_REJECTS = "consecutive_rejects"
+FAULT_LOG = "log_write_failed"
+FAULT_FROZEN = "frozen_sensor"
 
 
 class ReceiveChecker:

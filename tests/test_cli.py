@@ -113,7 +113,7 @@ def test_unknown_choice(tmp_path, capsys):
 def test_bus_load_over_80_percent_is_refused_with_the_figure(tmp_path, capsys):
     code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
                            "--set", "can.bitrate=500000")
-    assert_refused(code, err, "bench.toml", "bus load 119.3 %", "exceeds 80 %")
+    assert_refused(code, err, "--set can.bitrate", "bus load 119.3 %", "exceeds 80 %")
 
 
 def test_missing_scenario_file(tmp_path, capsys):

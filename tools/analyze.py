@@ -1,10 +1,10 @@
 """`rig analyze`: margins table, Bode and margin plots, prediction vs replay, pre-filter
 design. Parameters from the same config files as the plant and controllers."""
-import json
 import math
 import sys
 from pathlib import Path
 
+from rig.strict_json import dumps as strict_dumps
 from tools.linear_analysis import (PAPER_CASES, SteeringLoopModel, bode_plot,
                                    design_prefilter, margin_plot, margin_table, margin_text,
                                    torque_at_pressure)
@@ -39,13 +39,11 @@ def run(setup, args):
         return 0
     rows = margin_table(model)
     if args.json:
-        json.dump(rows, sys.stdout, indent=1, default=float)
-        sys.stdout.write("\n")
+        sys.stdout.write(strict_dumps(rows, indent=1) + "\n")
     else:
         print_margins(rows)
     if args.plot_dir:
         d = Path(args.plot_dir)
-        d.mkdir(parents=True, exist_ok=True)
         load = "ideal spring load" if args.ideal_spring else "load cylinder under force control"
         margin_plot(rows, d / "margins.png", f"Steering-loop amplitude margin against torque "
                                              f"({load})")

@@ -23,6 +23,7 @@ import math
 import control
 import numpy as np
 from scipy.optimize import brentq
+from rig.outputs import save_figure
 
 BAR = 1e5
 
@@ -386,7 +387,7 @@ def margin_plot(rows, out_png, title):
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, "--plot-dir", dpi=110)
     plt.close(fig)
 
 
@@ -413,7 +414,7 @@ def bode_responses(curves, out_png, title, ylabel="|G| [dB]"):
         ax.grid(True, which="both", alpha=0.3)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, "--plot-dir", dpi=110)
     plt.close(fig)
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from rig.errors import RigInputError
 from tools.mcap_log import read_log
 from tools.signals import resolve_field
+from rig.outputs import save_figure
 
 SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
 
@@ -160,7 +161,7 @@ def plot(log, specs, out_png, title=None):
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, "-o", dpi=110)
     plt.close(fig)
 
 
@@ -211,7 +212,7 @@ def plot_boost_curve(log, out_png):
     ax.legend(fontsize=8)
     ax.set_title(f"Boost curve seen in {log.path.name}\n{case_title(log)}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, "-o", dpi=110)
     plt.close(fig)
 
 
@@ -284,5 +285,5 @@ def plot_compare(a, b, specs, out_png):
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(f"{a.path.name} ({case_title(a)}) vs {b.path.name} ({case_title(b)})", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    save_figure(fig, out_png, "-o", dpi=110)
     plt.close(fig)

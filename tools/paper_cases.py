@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rig.config import RigSetup, parse_overrides  # noqa: E402
+from rig.outputs import save_figure  # noqa: E402
 from rig.replay import replay  # noqa: E402
 from tools.log_inspect import signal  # noqa: E402
 from tools.mcap_log import read_log  # noqa: E402
@@ -83,7 +84,7 @@ def plot_cases(rows, out_png):
     fig.suptitle("Paper's four cases (cf. Fig. 12), 25 deg steering-wheel sine <= 150 deg/s, "
                  "spring load", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=100)
+    save_figure(fig, out_png, "--out-dir", dpi=100)
     plt.close(fig)
 
 

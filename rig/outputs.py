@@ -1,0 +1,160 @@
+"""Output files: checked before any work starts, written under a temporary name beside the
+final one, renamed only when complete, and locked while being written.
+
+    with OutputFile(path, "--out") as out:     # checks the path, takes the lock
+        write(out.temp)                        # <stem>.partial<suffix> in the same folder
+        out.commit()                           # rename over the final name (atomic)
+
+An existing file is therefore never replaced by a worse one: a run that fails leaves the
+old file as it was, and what it had written stays readable under the temporary name (see
+`abort`). A second process writing the same output is refused while the first holds the
+lock (`.<name>.lock`, flock, removed when done).
+"""
+import errno
+import fcntl
+import os
+import stat
+from pathlib import Path
+
+from rig.errors import RigInputError
+
+
+def partial_name(path):
+    path = Path(path)
+    return path.with_name(f"{path.stem}.partial{path.suffix}")
+
+
+def check_output_path(path, source):
+    """Refuse an output path that cannot become a regular file we may write. Returns the
+    path. source: the option that named it ("--out", "-o")."""
+    path = Path(path)
+    if not str(path) or path.name in ("", ".", ".."):
+        raise RigInputError(source, f"{str(path)!r} is not a file name")
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise RigInputError(source, f"{path}: {exc.strerror}") from None
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise RigInputError(source, f"{path} is a directory, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise RigInputError(source, f"{path} exists and is not a regular file")
+    parent = path.parent
+    if not parent.exists():
+        raise RigInputError(source, f"{path}: folder {parent} does not exist")
+    if not parent.is_dir():
+        raise RigInputError(source, f"{path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RigInputError(source, f"{path}: folder {parent} is not writable")
+    return path
+
+
+class OutputFile:
+    """One output being written; see the module docstring."""
+
+    def __init__(self, path, source):
+        self.path = check_output_path(path, source)
+        self.source = source
+        self.temp = partial_name(self.path)
+        self.lock_path = self.path.with_name(f".{self.path.name}.lock")
+        self._lock_fd = None
+        self.committed = False
+
+    # -- the lock --------------------------------------------------------------------
+    def acquire(self):
+        for _ in range(3):
+            try:
+                fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            except OSError as exc:
+                raise RigInputError(self.source, f"{self.path}: cannot write in its folder: "
+                                                 f"{exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                os.close(fd)
+                if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                    raise RigInputError(self.source, f"{self.path} is being written by another "
+                                                     f"process (lock {self.lock_path.name})") from None
+                raise RigInputError(self.source, f"{self.path}: cannot lock: "
+                                                 f"{exc.strerror}") from None
+            try:   # the holder before us may have removed the lock file we opened
+                same = os.fstat(fd).st_ino == os.stat(self.lock_path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._lock_fd = fd
+                try:
+                    self.temp.unlink()      # a stale partial of an earlier, killed run
+                except FileNotFoundError:
+                    pass
+                except OSError as exc:
+                    self.release()
+                    raise RigInputError(self.source, f"{self.temp}: {exc.strerror}") from None
+                return self
+            os.close(fd)
+        raise RigInputError(self.source, f"{self.path}: lock {self.lock_path.name} keeps changing")
+
+    def release(self):
+        if self._lock_fd is not None:
+            try:
+                os.unlink(self.lock_path)
+            except OSError:
+                pass
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- the outcome -----------------------------------------------------------------
+    def commit(self):
+        """The temporary file is complete: it takes the final name."""
+        os.replace(self.temp, self.path)
+        self.committed = True
+
+    def abort(self, keep=True):
+        """The output is not complete: the final name stays as it was. keep: leave what was
+        written under the temporary name (returns that path, or None if nothing is there)."""
+        if not self.temp.exists():
+            return None
+        if keep and self.temp.stat().st_size > 0:
+            return self.temp
+        self.temp.unlink()
+        return None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, exc_type, *_):
+        try:
+            if exc_type is not None and not self.committed:
+                self.abort(keep=False)
+        finally:
+            self.release()
+
+
+def write_text_output(path, source, write):
+    """Write a text output (CSV, JSON) completely or not at all: write(fh) fills it."""
+    with OutputFile(path, source) as out:
+        try:
+            with open(out.temp, "x", newline="") as fh:
+                write(fh)
+        except OSError as exc:
+            raise RigInputError(source, f"{path}: {exc.strerror or exc}") from None
+        out.commit()
+
+
+def save_figure(fig, path, source, **kwargs):
+    """matplotlib savefig through the temporary name (format from the final suffix)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    import matplotlib.figure   # noqa: F401  (the caller has matplotlib loaded)
+    supported = fig.canvas.get_supported_filetypes()
+    if fmt not in supported:
+        raise RigInputError(source, f"{path}: plot format {fmt!r} is not one of "
+                                    f"{', '.join(sorted(supported))}")
+    with OutputFile(path, source) as out:
+        try:
+            fig.savefig(out.temp, format=fmt, **kwargs)
+        except OSError as exc:
+            raise RigInputError(source, f"{path}: {exc.strerror or exc}") from None
+        out.commit()
