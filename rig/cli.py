@@ -100,8 +100,10 @@ def cmd_inspect(args):
     if args.boost_curve:
         check_output_path(args.boost_curve, "--boost-curve")
     log = ins.load_for(args.log, bool(detailed))
+    _warn_damage(log)
     if args.compare:
         other = ins.load_for(args.compare, everything=True)
+        _warn_damage(other)
         if args.plot:
             ins.plot_compare(log, other, args.plot, plot_out)
             print(f"plot written to {plot_out}")
@@ -151,6 +153,12 @@ def cmd_inspect(args):
     else:
         ins.print_summary(summary)
     return 0
+
+
+def _warn_damage(log):
+    for d in log.damage:
+        print(f"rig: {log.path}: warning: {d['problem']} at byte {d['offset']}; {d['bytes']} "
+              f"bytes skipped", file=sys.stderr)
 
 
 def _ms(seconds):

@@ -147,8 +147,27 @@ def test_corrupt_mcap_chunk(default_replay, tmp_path, capsys):
     data[mid:mid + 64] = bytes(64)
     p = tmp_path / "corrupt.mcap"
     p.write_bytes(bytes(data))
-    code, _, err = run_cli(capsys, "inspect", p)
-    assert_refused(code, err, "corrupt.mcap", "corrupt MCAP")
+    # what that chunk held, counted by the mcap library on the undamaged file
+    from io import BytesIO
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+    original = open(default_replay[0].path, "rb").read()
+    body = original[chunk.chunk_start_offset + 9:chunk.chunk_start_offset + chunk.chunk_length]
+    held = sum(isinstance(r, Message)
+               for r in breakup_chunk(Chunk.read(ReadDataStream(BytesIO(body)))))
+    with open(default_replay[0].path, "rb") as fh:
+        total = sum(1 for _ in make_reader(fh).iter_messages())
+    code, text, err = run_cli(capsys, "inspect", p, "--json")
+    assert code == 0
+    warning = err.strip().splitlines()
+    assert len(warning) == 1 and f"byte {chunk.chunk_start_offset}" in warning[0], err
+    summary = json.loads(text)
+    assert summary["finished"] is False
+    assert summary["damage"] == [{"offset": chunk.chunk_start_offset,
+                                  "bytes": chunk.chunk_length,
+                                  "problem": summary["damage"][0]["problem"]}]
+    assert held > 0 and summary["messages"] == total - held
 
 
 def test_truncated_mcap_before_any_data(default_replay, tmp_path, capsys):

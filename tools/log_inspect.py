@@ -2,6 +2,7 @@
 CSV export of a topic; plots of signals."""
 import csv
 import json
+import math
 import sys
 from collections import Counter
 
@@ -19,51 +20,82 @@ def _pct(values, q):
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
+def _dicts(payloads):
+    return [p for p in payloads if isinstance(p, dict)]
+
+
 def summarize(log):
     duration_s = (log.end_ns - log.start_ns) * 1e-9
     topics = []
     for topic, ch in log.channels.items():
         span = ((ch.last_ns or 0) - (ch.first_ns or 0)) * 1e-9
         rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
-        topics.append({"topic": topic, "count": ch.count, "rate_hz": round(rate, 3)})
+        row = {"topic": topic, "count": ch.count, "rate_hz": round(rate, 3),
+               "encoding": ch.encoding}
+        if not ch.decodable:
+            row["not_decoded"] = f"{ch.encoding!r} encoding is not one the rig decodes"
+        if ch.malformed:
+            row["malformed"] = ch.malformed
+        topics.append(row)
     events = log.channels.get("/rig/events")
     faults = Counter()
     transitions = []
-    if events:
+    if events and events.decodable:
         for t, e in zip(events.times_ns, events.payloads):
-            if e.get("kind") == "rx_fault":
-                faults[e.get("detail", "").split(" ")[0]] += 1
-            elif e.get("kind") == "state":
+            kind, detail = e.get("kind"), e.get("detail")
+            if not isinstance(detail, str):
+                continue
+            if kind == "rx_fault":
+                faults[detail.split(" ")[0]] += 1
+            elif kind == "state":
                 transitions.append({"t_s": round((t - log.start_ns) * 1e-9, 6),
-                                    "detail": e.get("detail")})
+                                    "detail": detail})
     rx = log.channels.get("/can/rx")
     frames = Counter()
     rejected = Counter()
-    if rx:
+    malformed_items = 0
+    if rx and rx.decodable:
         for p in rx.payloads:
-            for it in p.get("items", ()):
+            items = p.get("items", ())
+            for it in items if isinstance(items, list) else ():
+                if not (isinstance(it, dict) and isinstance(it.get("id"), int)
+                        and isinstance(it.get("accepted"), bool)):
+                    malformed_items += 1
+                    continue
                 frames[it["id"]] += 1
                 if not it["accepted"]:
-                    rejected[it["fault"]] += 1
+                    rejected[str(it.get("fault"))] += 1
     timing = {}
     tch = log.channels.get("/rig/loop_timing")
-    if tch and tch.payloads:
-        comp = np.array([p["compute_s"] for p in tch.payloads]) * 1e6
-        late = np.array([p["lateness_s"] for p in tch.payloads]) * 1e6
+    rows = [p for p in _dicts(tch.payloads) if _numbers(p, ("compute_s", "lateness_s"))] \
+        if tch and tch.decodable else []
+    if rows:
+        comp = np.array([p["compute_s"] for p in rows]) * 1e6
+        late = np.array([p["lateness_s"] for p in rows]) * 1e6
+        overruns = rows[-1].get("overruns")
         timing = {"cycles": len(comp),
                   "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99),
                                  "max": float(comp.max())},
                   "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
                                   "max": float(late.max())},
-                  "overruns": int(tch.payloads[-1]["overruns"])}
+                  "overruns": overruns if isinstance(overruns, int) else None}
     run = log.metadata.get("rig.run", {})
-    return {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
-            "duration_s": round(duration_s, 6), "messages": log.message_count,
-            "run": run, "topics": topics,
-            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
-            "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
-            "state_transitions": transitions, "loop_timing": timing,
-            "versions": log.metadata.get("rig.versions", {})}
+    out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
+           "damage": log.damage,
+           "duration_s": round(duration_s, 6), "messages": log.message_count,
+           "run": run, "topics": topics,
+           "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
+           "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
+           "state_transitions": transitions, "loop_timing": timing,
+           "versions": log.metadata.get("rig.versions", {})}
+    if malformed_items:
+        out["rx_malformed_items"] = malformed_items
+    return out
+
+
+def _numbers(payload, keys):
+    return all(isinstance(payload.get(k), (int, float)) and not isinstance(payload.get(k), bool)
+               for k in keys)
 
 
 def print_summary(s, out=None):
@@ -71,13 +103,17 @@ def print_summary(s, out=None):
     w(f"{s['file']}\n")
     if not s["finished"]:
         w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
+    for d in s["damage"]:
+        w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
     run = s["run"]
     if run:
         w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
     w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
     w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
     for t in s["topics"]:
-        w(f"  {t['topic']:<20} {t['count']:>9} {t['rate_hz']:>10.1f}\n")
+        note = f"  (not decoded: {t['encoding']})" if "not_decoded" in t else ""
+        note += f"  ({t['malformed']} malformed)" if t.get("malformed") else ""
+        w(f"  {t['topic']:<20} {t['count']:>9} {t['rate_hz']:>10.1f}{note}\n")
     if s["rx_frames_by_id"]:
         w("  frames received: " + ", ".join(f"{k}: {v}" for k, v in s["rx_frames_by_id"].items())
           + "\n")
@@ -119,9 +155,20 @@ def signal(log, spec):
         raise RigInputError(log.path, f"topic {ch.topic} has no field {name!r}; fields: "
                                       f"{', '.join(ch.fields)}")
     field, factor, unit = found
+    values = []
+    for p in ch.payloads:
+        v = p.get(field)
+        if v is None:
+            values.append(math.nan)          # a non-finite value logged as null
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            values.append(v)
+        else:
+            raise RigInputError(log.path, f"{spec}: field {field} holds {type(v).__name__} "
+                                          f"values, not numbers")
+    if not values:
+        raise RigInputError(log.path, f"{spec}: topic {ch.topic} has no messages")
     t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    v = np.array([p[field] if p[field] is not None else np.nan for p in ch.payloads],
-                 dtype=float) * factor
+    v = np.array(values, dtype=float) * factor
     label = f"{field.rsplit('_', 1)[0] if unit else field} [{unit}]" if unit else field
     return t, v, label
 
@@ -221,6 +268,12 @@ def oscillation_report(log, spec, threshold=None):
     rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
     if rate <= 0 or len(t) < 32:
         raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
+    from tools.signals import OSCILLATION_HIGHPASS_HZ
+    if rate <= 4 * OSCILLATION_HIGHPASS_HZ:
+        raise RigInputError(log.path, f"{spec}: sampled at {rate:.3g} Hz, too slowly for the "
+                                      f"{OSCILLATION_HIGHPASS_HZ:g} Hz high-pass of the measure")
+    if not np.isfinite(v).all():
+        raise RigInputError(log.path, f"{spec}: the signal has undefined (null) samples")
     if threshold is None:
         threshold = 0.01 * float(np.ptp(v)) if np.ptp(v) > 0 else 1e-12
     from tools.signals import oscillation_events

@@ -1,31 +1,59 @@
-"""Read a rig MCAP log sequentially, as far as it is complete.
+"""Read any MCAP log sequentially, as far as it is readable, and say what was not.
 
-A log whose writer was killed has no summary or footer and may end inside a chunk: the
-non-seeking reader returns every record up to the last complete chunk and the log is marked
-unfinished. A file that is not MCAP, or whose data is damaged (not merely cut short), is
-refused with a RigInputError naming the file and the byte offset.
+The reader walks the file record by record itself (each record states its length), so
+that one damaged chunk costs that chunk only: it is reported (where, how many bytes, why)
+and reading goes on with the next record. A log whose writer was killed has no footer and
+may end inside a record: everything before is read and the log is marked unfinished. A
+file that is not MCAP (bad magic), or whose damage leaves nothing to read, is refused with a
+RigInputError naming the file.
+
+Logs of other tools read too: JSON channels without a schema get their fields from the
+payloads; channels in other encodings (protobuf, ROS, CDR, ...) are listed with their
+message counts and marked not decodable; a JSON payload that is not an object is counted
+as malformed, not used.
 """
 from dataclasses import dataclass, field
 import json
+from io import BytesIO
 from pathlib import Path
+import stat
 import struct
+import zlib
 
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 
 from rig.errors import RigInputError
+
+MAGIC = b"\x89MCAP0\r\n"
+JSON_ENCODINGS = ("json",)
+RECORD_HEADER = struct.Struct("<BQ")
+KNOWN_OPCODES = {int(o) for o in Opcode}
+MAX_RECORD_BYTES = 1 << 31
+
+
+class _Damaged(Exception):
+    pass
 
 
 @dataclass
 class ChannelLog:
     topic: str
     fields: tuple
+    encoding: str = "json"
     count: int = 0
     first_ns: int = None
     last_ns: int = None
+    malformed: int = 0            # payloads that are not a JSON object
     times_ns: list = field(default_factory=list, repr=False)
     payloads: list = field(default_factory=list, repr=False)
+    schemaless: bool = False
+
+    @property
+    def decodable(self):
+        return self.encoding in JSON_ENCODINGS
 
 
 @dataclass
@@ -35,6 +63,7 @@ class RigLog:
     channels: dict            # topic -> ChannelLog
     metadata: dict            # name -> dict
     stop_reason: str = ""
+    damage: list = field(default_factory=list)   # {"offset", "bytes", "problem"}
 
     @property
     def message_count(self):
@@ -52,12 +81,19 @@ class RigLog:
 
     def topic(self, name):
         """Find a topic by full name ('/rig/sensors') or short name ('sensors')."""
+        ch = None
         if name in self.channels:
-            return self.channels[name]
+            ch = self.channels[name]
         for cand in (f"/{name}", f"/rig/{name}", f"/can/{name}", f"/plant/{name}"):
-            if cand in self.channels:
-                return self.channels[cand]
-        raise RigInputError(self.path, f"no topic {name!r}; topics: {', '.join(self.channels)}")
+            if ch is None and cand in self.channels:
+                ch = self.channels[cand]
+        if ch is None:
+            raise RigInputError(self.path, f"no topic {name!r}; topics: "
+                                           f"{', '.join(self.channels) or 'none'}")
+        if not ch.decodable:
+            raise RigInputError(self.path, f"topic {ch.topic} is in {ch.encoding!r} encoding, "
+                                           f"which the rig does not decode")
+        return ch
 
     def rows(self, topic):
         """Decoded payloads of a topic (only if it was loaded with decode)."""
@@ -65,74 +101,198 @@ class RigLog:
         return ch.times_ns, ch.payloads
 
 
+class _Reader:
+    """State of one pass over a file."""
+
+    def __init__(self, path, decode):
+        self.path = path
+        self.decode = decode
+        self.by_id = {}
+        self.channels = {}
+        self.schemas = {}
+        self.metadata = {}
+        self.finished = False
+        self.damage = []
+
+    def record(self, opcode, body):
+        """One record's body (any level). Raises _Damaged for a body that does not parse."""
+        stream = ReadDataStream(BytesIO(body))
+        try:
+            if opcode == Opcode.SCHEMA:
+                rec = Schema.read(stream)
+                self.schemas[rec.id] = rec
+            elif opcode == Opcode.CHANNEL:
+                self.channel(Channel.read(stream))
+            elif opcode == Opcode.MESSAGE:
+                self.message(Message.read(stream, len(body)))
+            elif opcode == Opcode.CHUNK:
+                self.chunk(Chunk.read(stream))
+            elif opcode == Opcode.METADATA:
+                rec = Metadata.read(stream)
+                if rec.name not in self.metadata:
+                    self.metadata[rec.name] = dict(rec.metadata)
+            elif opcode == Opcode.FOOTER:
+                Footer.read(stream)
+                self.finished = True
+        except _Damaged:
+            raise
+        except (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError,
+                IndexError, OverflowError, MemoryError) as exc:
+            raise _Damaged(f"{Opcode(opcode).name.lower()} record does not parse "
+                           f"({type(exc).__name__})") from None
+
+    def channel(self, rec):
+        if rec.id in self.by_id:          # repeated in the summary section
+            return
+        fields = ()
+        sch = self.schemas.get(rec.schema_id)
+        schemaless = sch is None or sch.encoding != "jsonschema"
+        if not schemaless:
+            try:
+                props = json.loads(sch.data).get("properties", {})
+                fields = tuple(props) if isinstance(props, dict) else ()
+            except (ValueError, AttributeError, UnicodeDecodeError):
+                schemaless = True
+        cl = ChannelLog(rec.topic, fields, encoding=rec.message_encoding, schemaless=schemaless)
+        self.by_id[rec.id] = cl
+        if rec.topic in self.channels:      # two channels, one topic: keep both apart
+            cl.topic = f"{rec.topic}#{rec.id}"
+        self.channels[cl.topic] = cl
+
+    def message(self, rec):
+        cl = self.by_id.get(rec.channel_id)
+        if cl is None:
+            return
+        cl.count += 1
+        if cl.first_ns is None:
+            cl.first_ns = rec.log_time
+        cl.last_ns = rec.log_time
+        if not cl.decodable or (self.decode is not None and cl.topic not in self.decode):
+            return
+        try:
+            payload = json.loads(rec.data)
+        except (ValueError, UnicodeDecodeError):
+            payload = None
+        if not isinstance(payload, dict):
+            cl.malformed += 1
+            return
+        if cl.schemaless:
+            new = [k for k in payload if k not in cl.fields]
+            if new:
+                cl.fields = cl.fields + tuple(new)
+        cl.times_ns.append(rec.log_time)
+        cl.payloads.append(payload)
+
+    def chunk(self, rec):
+        try:
+            if rec.compression == "zstd":
+                import zstandard
+                data = zstandard.ZstdDecompressor().decompress(
+                    rec.data, max_output_size=rec.uncompressed_size)
+            elif rec.compression == "lz4":
+                import lz4.frame
+                data = lz4.frame.decompress(rec.data)
+            elif rec.compression == "":
+                data = rec.data
+            else:
+                raise _Damaged(f"chunk compression {rec.compression!r} is not supported")
+        except _Damaged:
+            raise
+        except Exception as exc:   # zstandard.ZstdError, lz4's RuntimeError: bad bytes
+            raise _Damaged(f"chunk does not decompress ({type(exc).__name__})") from None
+        if len(data) != rec.uncompressed_size:
+            raise _Damaged("chunk decompresses to the wrong size")
+        if rec.uncompressed_crc != 0 and zlib.crc32(data) != rec.uncompressed_crc:
+            raise _Damaged("chunk CRC does not match its data")
+        pos = 0
+        while pos < len(data):
+            if pos + 9 > len(data):
+                raise _Damaged("chunk ends inside a record")
+            opcode, length = RECORD_HEADER.unpack_from(data, pos)
+            end = pos + 9 + length
+            if end > len(data):
+                raise _Damaged("chunk record runs past the chunk")
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                self.record(opcode, data[pos + 9:end])
+            pos = end
+
+
 def read_log(path, decode=None):
     """Read the log at path. decode: topics whose payloads are decoded (None: all)."""
     path = Path(path)
-    if not path.is_file():
-        raise RigInputError(path, "log file not found")
-    if path.stat().st_size == 0:
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise RigInputError(path, "log file not found") from None
+    except OSError as exc:
+        raise RigInputError(path, f"cannot read: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise RigInputError(path, "is a directory, not an MCAP log")
+    if not stat.S_ISREG(st.st_mode):
+        raise RigInputError(path, "is not a regular file (a FIFO or device), not an MCAP log")
+    size = st.st_size
+    if size == 0:
         raise RigInputError(path, "empty file, not an MCAP log")
-    by_id = {}
-    channels = {}
-    schemas = {}
-    metadata = {}
-    finished = False
+    r = _Reader(path, decode)
     stop_reason = ""
-    size = path.stat().st_size
-    with path.open("rb") as fh:
-        reader = StreamReader(fh, validate_crcs=True)
-        try:
-            for rec in reader.records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    if rec.id in by_id:          # repeated in the summary section
-                        continue
-                    fields = ()
-                    sch = schemas.get(rec.schema_id)
-                    if sch is not None:
-                        try:
-                            fields = tuple(json.loads(sch.data).get("properties", {}))
-                        except (ValueError, AttributeError):
-                            fields = ()
-                    cl = ChannelLog(rec.topic, fields)
-                    by_id[rec.id] = cl
-                    channels[rec.topic] = cl
-                elif isinstance(rec, Message):
-                    cl = by_id.get(rec.channel_id)
-                    if cl is None:
-                        continue
-                    cl.count += 1
-                    if cl.first_ns is None:
-                        cl.first_ns = rec.log_time
-                    cl.last_ns = rec.log_time
-                    if decode is None or cl.topic in decode:
-                        cl.times_ns.append(rec.log_time)
-                        cl.payloads.append(json.loads(rec.data))
-                elif isinstance(rec, Metadata) and rec.name not in metadata:
-                    metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, (DataEnd, Footer)):
-                    finished = True
-        except InvalidMagic:
-            if not channels:
-                raise RigInputError(path, "not an MCAP file (bad magic bytes)") from None
+    try:
+        fh = path.open("rb")
+    except OSError as exc:
+        raise RigInputError(path, f"cannot read: {exc.strerror}") from None
+    with fh:
+        magic = fh.read(8)
+        if magic != MAGIC:
+            if MAGIC.startswith(magic):
+                raise RigInputError(path, "file ends inside the MCAP magic: nothing written")
+            raise RigInputError(path, "not an MCAP file (bad magic bytes at the start)")
+        pos = 8
+        while not r.finished:
+            head = fh.read(9)
+            if len(head) < 9:
+                stop_reason = ("file ends before the writer finished it" if not head
+                               else "file ends inside a record (writer did not finish it)")
+                break
+            opcode, length = RECORD_HEADER.unpack(head)
+            end = pos + 9 + length
+            if opcode not in KNOWN_OPCODES and opcode < 0x80:
+                r.damage.append({"offset": pos, "bytes": size - pos,
+                                 "problem": f"unknown record type 0x{opcode:02x}: the rest of "
+                                            f"the file cannot be followed"})
+                break
+            if end > size or length > MAX_RECORD_BYTES:
+                tail_ok = _ends_with_magic(fh, size)
+                if tail_ok:       # a finished file whose record length is wrong: damage
+                    r.damage.append({"offset": pos, "bytes": size - pos,
+                                     "problem": "record length runs past the end of the file; "
+                                                "the rest cannot be followed"})
+                else:
+                    stop_reason = "file ends inside a record (writer did not finish it)"
+                break
+            fh.seek(pos + 9)
+            body = fh.read(length)
+            try:
+                r.record(opcode, body)
+            except _Damaged as exc:
+                r.damage.append({"offset": pos, "bytes": 9 + length, "problem": str(exc)})
+            pos = end
+        if r.finished and fh.read(8) != MAGIC:
             stop_reason = "end magic missing"
-        except EndOfFile:
-            stop_reason = "file ends before the writer finished it"
-        except (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError) as exc:
-            where = fh.tell()
-            if where >= size:
-                # the reader ran out of bytes inside a record: cut short, not damaged
-                stop_reason = "file ends inside a record (writer did not finish it)"
-            else:
-                raise RigInputError(path, f"corrupt MCAP data near byte {where}: "
-                                          f"{type(exc).__name__}: {exc}") from None
-        except Exception as exc:   # zstd decompression errors have their own types
-            if type(exc).__module__.startswith(("zstandard", "lz4")):
-                raise RigInputError(path, f"corrupt MCAP chunk near byte {fh.tell()}: "
-                                          f"{exc}") from None
-            raise
-    if not channels:
+    if not r.channels:
+        if r.damage:
+            d = r.damage[0]
+            raise RigInputError(path, f"corrupt MCAP data at byte {d['offset']}: "
+                                      f"{d['problem']}; no channel could be read")
         raise RigInputError(path, "no readable channels (truncated before the first chunk)")
-    return RigLog(path=path, finished=finished and not stop_reason, channels=channels,
-                  metadata=metadata, stop_reason=stop_reason)
+    return RigLog(path=path, finished=r.finished and not stop_reason and not r.damage,
+                  channels=r.channels, metadata=r.metadata, stop_reason=stop_reason,
+                  damage=r.damage)
+
+
+def _ends_with_magic(fh, size):
+    if size < 16:
+        return False
+    here = fh.tell()
+    fh.seek(size - 8)
+    tail = fh.read(8)
+    fh.seek(here)
+    return tail == MAGIC

@@ -138,6 +138,13 @@ def step_response(t, y, t_step=None):
     Initial value: y at t_step; final value: mean of the last 10 % of the record."""
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
+    if len(y) < 10:
+        raise ValueError(f"{len(y)} samples are too few for step-response figures")
+    if not np.isfinite(y).all():
+        raise ValueError("the signal has undefined (null) samples")
+    if t_step is not None and not t[0] <= t_step < t[int(0.9 * len(t))]:
+        raise ValueError(f"step time {t_step:g} s is not inside the record before its last "
+                         f"10 % ({t[0]:g} .. {t[int(0.9 * len(t))]:g} s)")
     final = float(np.mean(y[int(0.9 * len(y)):]))
     if t_step is None:
         idx = np.flatnonzero(np.abs(y - y[0]) > 0.02 * abs(final - y[0]))
@@ -152,10 +159,15 @@ def step_response(t, y, t_step=None):
     tt = t[k0:]
     i10 = np.flatnonzero(rel >= 0.1)
     i90 = np.flatnonzero(rel >= 0.9)
-    rise = float(tt[i90[0]] - tt[i10[0]]) if len(i10) and len(i90) else float("nan")
+    rise = float(tt[i90[0]] - tt[i10[0]]) if len(i10) and len(i90) else None
     overshoot = float(max(0.0, rel.max() - 1.0) * 100.0)
     outside = np.flatnonzero(np.abs(rel - 1.0) > 0.02)
     settle = float(tt[outside[-1] + 1] - tt[0]) if len(outside) and outside[-1] + 1 < len(tt) \
-        else (0.0 if not len(outside) else float("nan"))
-    return {"step_start_s": float(t[k0]), "initial": y0, "final": final,
-            "rise_time_s": rise, "overshoot_percent": overshoot, "settling_time_s": settle}
+        else (0.0 if not len(outside) else None)
+    out = {"step_start_s": float(t[k0]), "initial": y0, "final": final,
+           "rise_time_s": rise, "overshoot_percent": overshoot, "settling_time_s": settle}
+    if rise is None:
+        out["rise_time_reason"] = "the signal never crosses both 10 % and 90 % of the step"
+    if settle is None:
+        out["settling_time_reason"] = "the signal has not settled within 2 % by the record's end"
+    return out
