@@ -27,6 +27,7 @@ UNIT_TO_SI = {
     "": ("", 1.0),
 }
 COUNTER = "alive_counter"
+DBC_ENCODING = "cp1252"        # what DBC editors write (and cantools reads by default)
 CRC = "crc8"
 
 
@@ -221,9 +222,16 @@ class RigCodec:
     def __init__(self, dbc_path):
         self.path = Path(dbc_path)
         if not self.path.is_file():
-            raise RigInputError(self.path, "DBC file not found")
+            raise RigInputError(self.path, "DBC file not found (or not a regular file)")
         try:
-            db = cantools.database.load_file(str(self.path), database_format="dbc", strict=True)
+            self.text = self.path.read_bytes().decode(DBC_ENCODING)
+        except UnicodeDecodeError as exc:
+            raise RigInputError(self.path, f"not a text DBC file: byte {exc.start} is not "
+                                           f"{DBC_ENCODING} text") from None
+        except OSError as exc:
+            raise RigInputError(self.path, f"cannot read: {exc.strerror}") from None
+        try:
+            db = cantools.database.load_string(self.text, database_format="dbc", strict=True)
         except Exception as exc:  # cantools raises several parser error types
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise RigInputError(self.path, f"cannot parse DBC: {msg}") from None

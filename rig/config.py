@@ -307,13 +307,15 @@ def _apply(doc, overrides, prefix):
     return applied
 
 
-def _validate(model, doc, path, applied):
+def _validate(model, doc, path, applied, prefix=()):
+    """Validate doc; applied: {key within doc: --set name} of the overrides in it; prefix:
+    where doc sits in its file (for the message)."""
     try:
         return model.model_validate(doc)
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(str(p) for p in err["loc"])
-        key = ".".join(loc) or "(top level)"
+        key = ".".join(prefix + loc) or "(top level)"
         if err["type"] == "extra_forbidden":
             problem = f"unknown key {key!r}"
         elif err["type"] == "missing":
@@ -323,7 +325,8 @@ def _validate(model, doc, path, applied):
             problem = f"{key}: {err['msg']} (got {got if len(got) <= 60 else got[:57] + '...'})"
         source = path
         for k, name in applied.items():
-            if loc[:len(k)] == k:
+            n = min(len(k), len(loc))
+            if n and loc[:n] == k[:n]:
                 source = f"--set {name}"
         more = len(exc.errors()) - 1
         raise RigInputError(source, problem + (f" (and {more} more)" if more else "")) from None
@@ -364,8 +367,8 @@ class RigSetup:
             if not isinstance(table, dict):
                 raise RigInputError(self.boost_path, f"{name!r} must be a table of valve geometry")
             sub = {k[1:]: v for k, v in applied.items() if k[0] == name}
-            self.boost_curves[name] = _validate(BoostCurveConfig, table, self.boost_path,
-                                                {(name,) + k: v for k, v in sub.items()})
+            self.boost_curves[name] = _validate(BoostCurveConfig, table, self.boost_path, sub,
+                                                prefix=(name,))
         if self.bench.controller.boost_curve not in self.boost_curves:
             self._refuse(("controller", "boost_curve"),
                          f"controller.boost_curve: {self.bench.controller.boost_curve!r} is not "
@@ -374,7 +377,8 @@ class RigSetup:
             raise RigInputError(self.boost_path, "needs the rig valve's own curve 'original'")
         for name, c in self.boost_curves.items():
             if not c.area_min_m2 < c.area_centre_m2 < c.area_max_m2:
-                self._refuse(("boost_curves", name, "area_centre_m2"),
+                self._refuse([("boost_curves", name, k) for k in
+                              ("area_min_m2", "area_centre_m2", "area_max_m2")],
                              f"{name}: needs area_min_m2 < area_centre_m2 < area_max_m2 "
                              f"(got {c.area_min_m2:g}, {c.area_centre_m2:g}, {c.area_max_m2:g})",
                              self.boost_path)
@@ -670,7 +674,7 @@ class RigSetup:
                 "boost_curves.toml": "{" + ",".join(
                     f'"{k}":{v.model_dump_json()}' for k, v in self.boost_curves.items()) + "}",
                 "overrides": repr(self.overrides),
-                "dbc": self.dbc_path.read_text()}
+                "dbc": self.codec.text}
         if self.scenario:
             docs["scenario.toml"] = self.scenario.model_dump_json()
         return docs

@@ -126,7 +126,9 @@ class BenchDaemon:
         lateness_h, compute_h = Histogram(), Histogram()
         clock = self.clock
         try:
-            log = McapLog(self.log_path, DAEMON_CHANNELS, meta,
+            # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
+            # a replay's 2000 records would cost a bench cycle over a millisecond
+            log = McapLog(self.log_path, DAEMON_CHANNELS, meta, batch_records=250,
                           flush_interval_s=setup.bench.log.flush_interval_s)
             try:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log)

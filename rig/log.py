@@ -14,6 +14,8 @@ JSON objects with the field names of the channel and SI units in the names.
 from dataclasses import astuple, dataclass
 import json
 import math
+import collections
+import fcntl
 import os
 import pickle
 import signal
@@ -90,6 +92,8 @@ class LogWriteError(Exception):
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 WRITE_FAILED = 3          # the writer's exit status when the file could not be written
+F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+MAX_PENDING_BYTES = 256 << 20   # a writer this far behind is not coming back
 
 
 def _writer_main(stream, path, status):
@@ -180,25 +184,61 @@ class McapLog:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         self._pipe = self._proc.stdin
+        self._fd = self._pipe.fileno()
+        os.set_blocking(self._fd, False)
+        try:   # room for about a second of records, so the queue in memory rarely grows
+            fcntl.fcntl(self._fd, F_SETPIPE_SZ, 1 << 20)
+        except OSError:
+            pass
+        self._pending = collections.deque()
+        self._pending_bytes = 0
         self.failed = None          # the writer's reason, once it has failed
         self._send({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size})
 
     def _send(self, obj):
+        """Queue obj for the writer and push what the pipe takes now, never waiting: a
+        writer that is busy (compressing a chunk, or starved of CPU) must not stall the
+        loop. What the pipe does not take waits in memory until the next record or poll."""
         if self.failed is not None:
             return
+        self._pending.append(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+        self._pending_bytes += len(self._pending[-1])
+        self._drain()
+        if self._pending_bytes > MAX_PENDING_BYTES:
+            self._fail(f"the log writer fell {self._pending_bytes >> 20} MiB behind")
+
+    def _drain(self):
+        pending = self._pending
         try:
-            pickle.dump(obj, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
-            self._pipe.flush()
+            while pending:
+                head = pending[0]
+                n = os.write(self._fd, head)
+                self._pending_bytes -= n
+                if n == len(head):
+                    pending.popleft()
+                else:
+                    pending[0] = head[n:]
+        except BlockingIOError:
+            pass
         except OSError:             # BrokenPipeError: the writer has ended
             self._fail()
 
-    def _fail(self):
-        """The writer is gone: from now on records are dropped; raises LogWriteError once."""
+    def _drain_all(self):
+        """Block until everything queued is in the pipe (at close)."""
+        os.set_blocking(self._fd, True)
+        self._drain()
+
+    def _fail(self, why=None):
+        """The writer is gone (or hopelessly behind): from now on records are dropped;
+        raises LogWriteError once."""
+        self._pending.clear()
+        if why is not None:
+            self._proc.kill()
         code = self._proc.wait()
-        reason = self._proc.stdout.read().decode(errors="replace").strip()
+        reason = why or self._proc.stdout.read().decode(errors="replace").strip()
         self.failed = reason or f"the log writer exited with status {code}"
-        raise LogWriteError(f"{self.path}: cannot write the log: {self.failed}")
+        raise LogWriteError(f"cannot write the log: {self.failed}")
 
     def record(self, idx, t_ns, values):
         b = self._batch
@@ -208,6 +248,8 @@ class McapLog:
 
     def poll(self, now_s):
         """Send the waiting records if the last hand-off is older than the flush interval."""
+        if self._pending:
+            self._drain()
         if self._last_send is None:
             self._last_send = now_s
         elif now_s - self._last_send >= self._flush_interval_s:
@@ -229,6 +271,8 @@ class McapLog:
             if self.failed is None:
                 self.flush()
                 self._send(None)
+                if self.failed is None:
+                    self._drain_all()
         finally:
             try:
                 self._pipe.close()
@@ -240,7 +284,7 @@ class McapLog:
             proc.stdout.close()
         if self.failed is None and code != 0:
             self.failed = status or f"the log writer exited with status {code}"
-            raise LogWriteError(f"{self.path}: cannot write the log: {self.failed}")
+            raise LogWriteError(f"cannot write the log: {self.failed}")
 
     def __enter__(self):
         return self

@@ -15,7 +15,8 @@ from rig.canio import FrameSender
 from controllers.steering import COMMANDS, MEASUREMENTS
 from rig import channels as ch
 from rig.errors import RigInputError
-from rig.safety import (FAULT_END_STOP, FAULT_ERROR_FRAME, FAULT_PRESSURE, FAULT_REJECTS,
+from rig.safety import (FAULT_END_STOP, FAULT_ERROR_FRAME, FAULT_FROZEN, FAULT_PRESSURE,
+                        FAULT_REJECTS, FrozenSensorCheck,
                         FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, SAFE_COMMANDS,
                         STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
 
@@ -66,6 +67,7 @@ class ControlLoop:
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
         self.own_ids = set(self.sent)
         self._measurements = itemgetter(*MEASUREMENTS)
+        self.frozen = FrozenSensorCheck(lim.plausibility)
 
     def event(self, t_ns, kind, detail):
         self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state]))
@@ -96,6 +98,7 @@ class ControlLoop:
         again before the rig arms."""
         if self.supervisor.reset():
             self.checker.reset()
+            self.frozen.reset()
             self.controller.reset()
             self.event(int(round(now_s * 1e9)), "state", "init: reset by operator")
             return True
@@ -153,6 +156,10 @@ class ControlLoop:
             self._trip_on(t_ns, FAULT_PRESSURE)
         if abs(latest["rack_position_m"]) > self.end_stop_m:
             self._trip_on(t_ns, FAULT_END_STOP)
+        if self.checker.all_seen():
+            frozen = self.frozen.check(latest, now_s)
+            if frozen:
+                self._trip_on(t_ns, f"{FAULT_FROZEN} {frozen}")
         became = sup.step(self.checker.all_seen())
         if became:
             if became == "armed":

@@ -61,6 +61,7 @@ class OutputFile:
         self.lock_path = self.path.with_name(f".{self.path.name}.lock")
         self._lock_fd = None
         self.committed = False
+        self.aborted = False
 
     # -- the lock --------------------------------------------------------------------
     def acquire(self):
@@ -114,6 +115,7 @@ class OutputFile:
     def abort(self, keep=True):
         """The output is not complete: the final name stays as it was. keep: leave what was
         written under the temporary name (returns that path, or None if nothing is there)."""
+        self.aborted = True
         if not self.temp.exists():
             return None
         if keep and self.temp.stat().st_size > 0:
@@ -126,7 +128,7 @@ class OutputFile:
 
     def __exit__(self, exc_type, *_):
         try:
-            if exc_type is not None and not self.committed:
+            if exc_type is not None and not (self.committed or self.aborted):
                 self.abort(keep=False)
         finally:
             self.release()

@@ -57,8 +57,13 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
-            source = setup.plant_path if isinstance(exc, PlantDiverged) else out_path
-            raise RigInputError(source, f"{exc}{where} ({out_path} left as it was)") from None
+            source, given = out_path, ""
+            if isinstance(exc, PlantDiverged):
+                source = setup.plant_path
+                sets = [k for k in setup.overrides if k.split(".")[0] in ("plant", "scenario")]
+                given = f" (with --set {', '.join(sets)})" if sets else ""
+            raise RigInputError(source, f"{exc}{given}{where}; {out_path} was left as it "
+                                        f"was") from None
         out.commit()
     result.path = str(out_path)
     return result

@@ -10,7 +10,8 @@ Supervisor: init -> armed -> running, and safe from any state, latched until `re
 `arm_cycles` clean cycles. Trips: a sensor timeout, `max_consecutive_rejects` rejected
 frames in a row of one id (CRC, length, stuck counter, out of range), a chamber pressure
 above its limit, the rack beyond its end stops, a stall longer than the watchdog, a CAN
-error frame or bus error, a non-finite command. In safe, and until running, the assistance
+error frame or bus error, a non-finite command, a sensor frozen while the signal it must
+move with moves (FrozenSensorCheck), a log that cannot be written. In safe, and until running, the assistance
 chambers are vented (meter-in closed, meter-out open: the driver steers manually) and the
 load valve is at null (no force build-up).
 """
@@ -139,6 +140,33 @@ class Supervisor:
             self.state = INIT
             return True
         return False
+
+class FrozenSensorCheck:
+    """Plausibility of live sensors: a value that stays bit-identical for `frozen_s` while
+    the signal it must move with changes by more than `min_change` is a stuck sensor behind
+    a healthy frame (its alive counter runs, its CRC is right), which no receive check sees.
+    checks: PlausibilityCheck-like objects (signal, moves_with, min_change, frozen_s)."""
+
+    def __init__(self, checks):
+        self.checks = tuple((c.signal, c.moves_with, c.min_change, c.frozen_s) for c in checks)
+        self.reset()
+
+    def reset(self):
+        # per check: (value, time it took that value, moves_with's value then)
+        self._since = [None] * len(self.checks)
+
+    def check(self, values, now_s):
+        """Returns the name of a frozen signal (first found), or "" if all are plausible."""
+        since = self._since
+        for i, (name, other, min_change, frozen_s) in enumerate(self.checks):
+            v = values[name]
+            s = since[i]
+            if s is None or v != s[0]:
+                since[i] = (v, now_s, values[other])
+            elif now_s - s[1] >= frozen_s and abs(values[other] - s[2]) > min_change:
+                return name
+        return ""
+
 
 SAFE_COMMANDS = (0.0, 1.0, 0.0, 1.0, 0.0)   # vent both chambers, load valve at null
 

@@ -201,7 +201,8 @@ def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     log.flush()
     # await (bounded, no fixed sleep) the writer's first flushed chunks on disk
     deadline = time.monotonic() + 30
-    while (tmp_path / "k.mcap").stat().st_size < 20000 and time.monotonic() < deadline:
+    path = tmp_path / "k.mcap"
+    while (not path.exists() or path.stat().st_size < 20000) and time.monotonic() < deadline:
         os.sched_yield()
     log._proc.send_signal(signal.SIGKILL)
     log._proc.wait()

@@ -280,3 +280,49 @@ def test_chamber_pressure_above_limit(tmp_path):
                       if max(p["right_chamber_pressure_pa"], p["left_chamber_pressure_pa"]) > 80e5)
     assert t_trip == pytest.approx(first_over, abs=1e-9)
     assert_safe_commands(log, t_trip)
+
+
+def test_frozen_sensor_behind_a_healthy_frame_trips_safe(tmp_path):
+    """The rack-position value frozen to the bit from T_FAULT on, in frames whose alive
+    counter runs and whose CRC is right, while the wheel turns: a plausibility trip after
+    the configured frozen time, and not before."""
+    codec = RigCodec(CONFIG / "rig.dbc")
+    frame = codec.by_id[0x110]
+    held = {}
+
+    def freeze(fid, data, t):
+        if fid != 0x110 or t < T_FAULT:
+            return data
+        values, counter, _, _ = frame.decode(data)
+        values["rack_position_m"] = held.setdefault("rack", values["rack_position_m"])
+        return frame.encode_values([values[k] for k in frame.keys], counter)
+    setup = make_setup()
+    check = next(c for c in setup.bench.limits.plausibility if c.signal == "rack_position_m")
+    _, log, _ = bench_run(tmp_path, tamper=freeze)
+    (t_trip, detail), = trips(log)[:1]
+    assert detail == "safe: frozen_sensor rack_position_m"
+    # the value last changed at the cycle before T_FAULT or at it; the wheel turns at up to
+    # 150 deg/s there, so it has moved by more than min_change long before frozen_s is up
+    assert T_FAULT + check.frozen_s - 0.0015 <= t_trip <= T_FAULT + check.frozen_s + 0.0015
+    assert_safe_commands(log, t_trip)
+    rejected = [d for _, k, d in events(log) if k == "rx_fault" and "0x110" in d]
+    assert rejected == []          # no receive check saw anything wrong with the frames
+
+
+def test_frozen_sensor_check_needs_the_other_signal_to_move():
+    from rig.config import PlausibilityCheck
+    from rig.safety import FrozenSensorCheck
+    chk = FrozenSensorCheck([PlausibilityCheck(signal="a", moves_with="b", min_change=1.0,
+                                               frozen_s=0.1)])
+    # a frozen, b still: plausible (a steady state) however long it lasts
+    assert all(chk.check({"a": 3.0, "b": 7.0}, k * 0.001) == "" for k in range(1000))
+    chk.reset()
+    # a frozen, b ramps at 20 per second: b has moved > 1 after 0.05 s; the trip waits for
+    # the 0.1 s of frozen time, and comes at the first cycle that completes it
+    out = [chk.check({"a": 3.0, "b": 20.0 * k * 0.001}, k * 0.001) for k in range(200)]
+    assert out.index("a") == 100 and out[:100] == [""] * 100
+    chk.reset()
+    # a changes by one bit every 50 ms: never frozen for 0.1 s
+    out = [chk.check({"a": float(k // 50), "b": 20.0 * k * 0.001}, k * 0.001)
+           for k in range(1000)]
+    assert set(out) == {""}

@@ -259,7 +259,7 @@ def plot_boost_curve(log, out_png):
     ax.legend(fontsize=8)
     ax.set_title(f"Boost curve seen in {log.path.name}\n{case_title(log)}", fontsize=9)
     fig.tight_layout()
-    save_figure(fig, out_png, "-o", dpi=110)
+    save_figure(fig, out_png, "--boost-curve", dpi=110)
     plt.close(fig)
 
 

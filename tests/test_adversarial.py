@@ -1,0 +1,565 @@
+"""Adversarial suite: every family of bad input, misuse and damage, by construction.
+
+Each case asserts the promise of the README: exit 2, one stderr line `rig: SOURCE: problem`
+naming where the problem is, no traceback, no pre-existing file changed. Generated cases
+(hypothesis, derandomized: the same cases every run) cover every numeric config key and
+the bytes of DBC, CSV and MCAP inputs. The signals family runs processes in
+test_daemon_process.py.
+"""
+import json
+import math
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pydantic import BaseModel
+
+from rig.config import BenchConfig, BoostCurveConfig, PlantConfig, ScenarioConfig
+from rig.outputs import OutputFile
+from tests.adversarial import existing_file, refused, refused_or_accepted, run
+from tests.conftest import BENCH, CONFIG, ROOT, SINE
+
+GENERATED = settings(max_examples=40, derandomize=True, deadline=None, database=None,
+                     suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                            HealthCheck.too_slow])
+
+
+def numeric_keys(model, prefix=()):
+    """Every int/float key of a config model, as the --set key that addresses it."""
+    for name, f in model.model_fields.items():
+        ann = f.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            yield from numeric_keys(ann, prefix + (name,))
+        elif ann in (int, float) or str(ann) == "typing.Optional[float]":
+            yield ".".join(prefix + (name,))
+
+
+BENCH_KEYS = list(numeric_keys(BenchConfig))
+PLANT_KEYS = ["plant." + k for k in numeric_keys(PlantConfig)]
+BOOST_KEYS = ["boost_curves.original." + k for k in numeric_keys(BoostCurveConfig)]
+SCENARIO_KEYS = ["scenario." + k for k in numeric_keys(ScenarioConfig)]
+ALL_NUMERIC_KEYS = BENCH_KEYS + PLANT_KEYS + BOOST_KEYS + SCENARIO_KEYS
+
+
+@pytest.fixture
+def precious(tmp_path):
+    """An existing output file that a failed run must leave exactly as it was."""
+    return existing_file(tmp_path / "precious.mcap")
+
+
+def replay_argv(out, *sets, scenario=SINE, bench=BENCH):
+    argv = ["replay", scenario, "--out", out, "--bench", bench, "--no-progress"]
+    for s in sets:
+        argv += ["--set", s]
+    return argv
+
+
+# --- 2. non-finite and absurd numbers -------------------------------------------------------
+def toml_numbers(doc, prefix=""):
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            yield from toml_numbers(v, f"{prefix}{k}.")
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            yield prefix + k
+
+
+def test_the_key_list_covers_every_number_in_the_shipped_configs():
+    files = {"": CONFIG / "bench.toml", "plant.": CONFIG / "plant.toml",
+             "scenario.": SINE}
+    for prefix, path in files.items():
+        keys = {prefix + k for k in toml_numbers(tomllib.loads(path.read_text()))}
+        assert keys and keys <= set(ALL_NUMERIC_KEYS), keys - set(ALL_NUMERIC_KEYS)
+    boost = tomllib.loads((CONFIG / "boost_curves.toml").read_text())["original"]
+    assert {"boost_curves.original." + k for k in boost} == set(BOOST_KEYS)
+
+
+@pytest.mark.parametrize("key", ALL_NUMERIC_KEYS)
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf", "1e300", "-1e300", '"12"', "true"])
+def test_every_numeric_key_refuses_non_finite_absurd_and_mistyped_values(key, bad, capsys,
+                                                                          precious):
+    refused(capsys, replay_argv(precious, f"{key}={bad}"), key, keep=[precious],
+            source=f"--set {key}")
+
+
+@GENERATED
+@given(key=st.sampled_from(ALL_NUMERIC_KEYS),
+       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                       st.integers(min_value=-10**30, max_value=10**30)))
+def test_generated_values_are_run_or_refused_cleanly(key, value, capsys, tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen") / "precious.mcap"
+    existing_file(out)
+    text = repr(float(value)) if isinstance(value, float) else str(value)
+    text = {"nan": "nan", "inf": "inf", "-inf": "-inf"}.get(text, text)
+    code, _ = refused_or_accepted(capsys, replay_argv(out, f"{key}={text}",
+                                                   "scenario.duration_s=0.02")
+                               if key != "scenario.duration_s" else
+                               replay_argv(out, f"{key}={text}"), keep=[out])
+    if code == 0:
+        assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"      # replaced only when complete
+
+
+@pytest.mark.parametrize("literal", ["nan", "inf", "-inf", "+inf", "1e999"])
+def test_non_finite_numbers_in_the_toml_file_are_refused_naming_the_file(literal, config_copy,
+                                                                       capsys, precious):
+    plant = config_copy / "plant.toml"
+    text = plant.read_text().replace("bulk_modulus_pa = 8.7e8", f"bulk_modulus_pa = {literal}")
+    plant.write_text(text)
+    refused(capsys, replay_argv(precious, bench=config_copy / "bench.toml"),
+            "hydraulics.bulk_modulus_pa", keep=[precious, plant], source=str(plant))
+
+
+def test_a_duration_shorter_than_one_period_is_refused(capsys, precious):
+    refused(capsys, replay_argv(precious, "scenario.duration_s=1e-6"), "one loop period",
+            keep=[precious], source="--set scenario.duration_s")
+
+
+@pytest.mark.parametrize("duration", ["nan", "inf", "-1", "0", "1e300", "x"])
+def test_run_duration_must_be_a_finite_positive_number(duration, capsys, tmp_path):
+    refused(capsys, ["run", "--sim-plant", "--log-dir", tmp_path, "--duration", duration],
+            source="--duration")
+    assert list(tmp_path.iterdir()) == []          # refused before a log was started
+
+
+def test_infinite_watchdog_is_refused_not_a_disabled_check(capsys, precious):
+    refused(capsys, replay_argv(precious, "limits.watchdog_s=inf"), "finite",
+            keep=[precious], source="--set limits.watchdog_s")
+
+
+def test_a_plant_that_diverges_ends_with_one_line_and_keeps_the_old_log(capsys, precious,
+                                                                       tmp_path):
+    # within every bound, but a 10 g rack on a 1e9 N/m tyre: a 50 kHz mode that no 0.1 ms
+    # fixed step integrates
+    line = refused(capsys, replay_argv(precious, "plant.tyre.stiffness_n_per_m=1e9",
+                                       "plant.mechanics.rack_mass_kg=1e-2",
+                                       "scenario.duration_s=0.5"),
+                   "the simulated plant diverged", "plant.tyre.stiffness_n_per_m",
+                   keep=[precious], source=str(CONFIG / "plant.toml"))
+    from rig.outputs import partial_name
+    from tools.mcap_log import read_log
+    assert f"what was logged is in {partial_name(precious)}" in line
+    events = read_log(partial_name(precious)).topic("/rig/events").payloads
+    assert events[-1]["kind"] == "plant" and "diverged" in events[-1]["detail"]
+
+
+# --- 3. values that contradict each other -------------------------------------------------
+@pytest.mark.parametrize("sets,needle,source", [
+    (["controller.prefilter=lowpass", "controller.prefilter_break_hz=600"], "Nyquist",
+     "--set controller.prefilter_break_hz"),
+    (["pressure_loop.crossover_hz=500"], "Nyquist", "--set pressure_loop.crossover_hz"),
+    (["loop.rate_hz=250"], "Nyquist", "--set loop.rate_hz"),
+    (["limits.sensor_timeout_s=0.0005"], "shorter than one loop period",
+     "--set limits.sensor_timeout_s"),
+    (["limits.watchdog_s=0.0001"], "shorter than one loop period", "--set limits.watchdog_s"),
+    (["limits.max_chamber_pressure_bar=400", "plant.hydraulics.supply_pressure_pa=4.5e7"],
+     "outside the DBC range", "--set limits.max_chamber_pressure_bar"),
+    (["limits.rack_end_stop_mm=90"], "outside the DBC range", "--set limits.rack_end_stop_mm"),
+    (["plant.hydraulics.supply_pressure_pa=4e7"], "outside the DBC range",
+     "--set plant.hydraulics.supply_pressure_pa"),
+    (["boost_curves.original.area_min_m2=7e-6"], "area_min_m2 < area_centre_m2",
+     "--set boost_curves.original.area_min_m2"),
+    (["plant.servo_valve.natural_frequency_hz=1000"], "too fast",
+     "--set plant.servo_valve.natural_frequency_hz"),
+])
+def test_contradicting_values_are_refused_naming_the_option(sets, needle, source, capsys,
+                                                           precious):
+    refused(capsys, replay_argv(precious, *sets), needle, keep=[precious], source=source)
+
+
+def dbc_with(config_copy, old, new):
+    dbc = config_copy / "rig.dbc"
+    text = dbc.read_text()
+    assert old in text
+    dbc.write_text(text.replace(old, new))
+    return dbc
+
+
+def test_a_dbc_scale_too_fine_for_its_range_is_refused(config_copy, capsys, precious):
+    # 16 bits at 0.0001 Nm hold +-3.28 Nm: the plant's 11.7 Nm would saturate in the frame
+    dbc = dbc_with(config_copy, "torsion_bar_torque : 0|16@1- (0.001,0) [-30|30]",
+                   "torsion_bar_torque : 0|16@1- (0.0001,0) [-30|30]")
+    refused(capsys, replay_argv(precious, bench=config_copy / "bench.toml"),
+            "cannot be held by 16 bits", keep=[precious], source=str(dbc))
+
+
+# --- 4. types coerced instead of refused; --set for every key --------------------------------
+@pytest.mark.parametrize("setting,needle", [
+    ('can.fd="yes"', "valid boolean"), ("loop.rate_hz=true", "valid number"),
+    ("limits.arm_cycles=2.5", "valid integer"), ("can.bitrate=1e6", "valid integer"),
+    ('controller.prefilter="fast"', "prefilter"), ("controller=1", "controller"),
+    ("plant.mechanics=3", "mechanics"), ("nonsense.key=1", "unknown key"),
+])
+def test_types_are_strict_and_errors_name_the_set_option(setting, needle, capsys, precious):
+    key = setting.split("=")[0]
+    refused(capsys, replay_argv(precious, setting), needle, keep=[precious],
+            source=f"--set {key}")
+
+
+def test_set_plant_and_dbc_name_other_files(config_copy, tmp_path, capsys):
+    plant = config_copy / "plant.toml"
+    plant.write_text(plant.read_text().replace("column_friction_nm = 0.3", "column_friction_nm = 0.7"))
+    dbc = config_copy / "rig.dbc"
+    out = tmp_path / "r.mcap"
+    code, _, err = run(capsys, *replay_argv(out, f"plant={plant}", f"dbc={dbc}",
+                                            "scenario.duration_s=0.05"))
+    assert code == 0, err
+    from tools.mcap_log import read_log
+    cfg = read_log(out).metadata["rig.config"]
+    assert json.loads(cfg["plant.toml"])["mechanics"]["column_friction_nm"] == 0.7
+    # a missing file named by --set is blamed on the option
+    refused(capsys, replay_argv(out, f"plant={tmp_path / 'nope.toml'}"), "file not found",
+            source="--set plant", keep=[out])
+    refused(capsys, replay_argv(out, f"dbc={tmp_path / 'nope.dbc'}"), "not found",
+            source="--set dbc", keep=[out])
+
+
+# --- 5. DBC semantics ----------------------------------------------------------------------
+@pytest.mark.parametrize("old,new,needle", [
+    (' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT',
+     ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT\n'
+     ' SG_ spare : 20|4@1+ (1,0) [0|15] "" PLANT', "signal spare is not one"),
+    (' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG',
+     ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG\n'
+     ' SG_ spare_temp : 20|4@1+ (1,0) [0|15] "" RIG', "signal spare_temp is not one"),
+    ('(0.005,0) [-100|100] "%" PLANT', '(0,0) [-100|100] "%" PLANT', "scale"),
+    ("BO_ 513 COMMAND_LOAD: 4 RIG", "BO_ 512 COMMAND_LOAD: 4 RIG", "0x200"),
+    ('BA_ "GenMsgCycleTime" BO_ 1280 100;',
+     'BA_ "GenMsgCycleTime" BO_ 1280 100;\nSIG_VALTYPE_ 274 load_cylinder_force : 1;',
+     "float signals"),
+    (' SG_ rig_state : 0|4@1+ (1,0) [0|15] "" PLANT',
+     ' SG_ rig_state : 0|4@1+ (1,0) [0|15] "" PLANT\n SG_ spare : 40|8@1+ (1,0) [0|255] "" PLANT',
+     "RIG_STATUS"),
+    ("(0.025,0) [0|100]", "(0.025,0) [100|0]", "range"),
+])
+def test_dbc_semantics_are_checked_at_load(old, new, needle, config_copy, capsys, precious):
+    dbc = dbc_with(config_copy, old, new)
+    refused(capsys, replay_argv(precious, bench=config_copy / "bench.toml"), needle,
+            keep=[precious, dbc])
+
+
+def dbc_mutations():
+    """Byte-level damage of the DBC: a flipped, dropped or inserted byte somewhere."""
+    text = (CONFIG / "rig.dbc").read_bytes()
+    return st.tuples(st.integers(0, len(text) - 1), st.sampled_from(["flip", "drop", "insert"]),
+                     st.integers(0, 255))
+
+
+@GENERATED
+@given(m=dbc_mutations())
+def test_damaged_dbc_bytes_are_run_or_refused_cleanly(m, capsys, tmp_path_factory):
+    cfg = tmp_path_factory.mktemp("dbc") / "config"
+    shutil.copytree(CONFIG, cfg)
+    data = bytearray((cfg / "rig.dbc").read_bytes())
+    pos, kind, byte = m
+    if kind == "flip":
+        data[pos] ^= byte or 0x20
+    elif kind == "drop":
+        del data[pos]
+    else:
+        data.insert(pos, byte)
+    (cfg / "rig.dbc").write_bytes(bytes(data))
+    out = existing_file(cfg / "precious.mcap")
+    refused_or_accepted(capsys, replay_argv(out, "scenario.duration_s=0.01",
+                                            bench=cfg / "bench.toml"), keep=[out])
+
+
+# --- CSV tables ----------------------------------------------------------------------------
+def table_scenario(tmp_path, csv_bytes):
+    (tmp_path / "t.csv").write_bytes(csv_bytes)
+    sc = tmp_path / "t.toml"
+    sc.write_text('name = "t"\nduration_s = 0.02\n[profile]\nkind = "table"\nfile = "t.csv"\n'
+                  '[driver]\nkp_nm_per_rad = 300.0\nki_nm_per_rad_s = 1500.0\n'
+                  'kd_nms_per_rad = 4.0\n')
+    return sc
+
+
+@pytest.mark.parametrize("row,needle", [("0.5,nan", "finite"), ("inf,3", "finite"),
+                                        ("0.5,1e9", "angle_deg"), ("0.5,", "not a number"),
+                                        ("-1,3", "time_s"), ("0.0,3", "increasing")])
+def test_bad_csv_rows_are_refused_naming_the_line(row, needle, tmp_path, capsys, precious):
+    sc = table_scenario(tmp_path, f"time_s,angle_deg\n0.0,0.0\n{row}\n2.0,1.0\n".encode())
+    refused(capsys, replay_argv(precious, scenario=sc), needle, keep=[precious],
+            source=str(tmp_path / "t.csv"))
+
+
+@GENERATED
+@given(data=st.binary(max_size=200) | st.text(alphabet="0123456789.,-+einfa\n\r \"",
+                                               max_size=120).map(str.encode))
+def test_generated_csv_bytes_are_run_or_refused_cleanly(data, capsys, tmp_path_factory):
+    d = tmp_path_factory.mktemp("csv")
+    sc = table_scenario(d, b"time_s,angle_deg\n" + data)
+    out = existing_file(d / "precious.mcap")
+    refused_or_accepted(capsys, replay_argv(out, scenario=sc), keep=[out])
+
+
+# --- 6. output paths and disks ---------------------------------------------------------------
+def bad_outputs(tmp_path):
+    (tmp_path / "adir").mkdir(exist_ok=True)
+    return [(tmp_path / "adir", "is a directory"),
+            (tmp_path / "missing" / "x.mcap", "does not exist"),
+            ("/dev/full", "not a regular file"), ("/proc/version", ""),
+            ("/proc/rig.mcap", "")]
+
+
+def test_bad_output_paths_are_refused_before_any_work(tmp_path, capsys, default_replay):
+    log = default_replay[0].path
+    for path, needle in bad_outputs(tmp_path):
+        refused(capsys, replay_argv(path), needle, source="--out")
+        refused(capsys, ["inspect", log, "--csv", "sensors", "-o", path], needle, source="-o")
+        refused(capsys, ["inspect", log, "--plot", "sensors.load_pressure_bar", "-o", path],
+                needle, source="-o")
+        refused(capsys, ["inspect", log, "--boost-curve", path], needle, source="--boost-curve")
+    refused(capsys, ["analyze", "--plot-dir", tmp_path / "missing"], "not an existing folder",
+            source="--plot-dir")
+    refused(capsys, ["inspect", log, "--plot", "sensors.load_pressure_bar", "-o",
+                     tmp_path / "p.xyz"], "plot format", source="-o")
+
+
+def test_stdout_on_a_full_disk_is_one_line_exit_2(default_replay):
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "rig.cli", "inspect", default_replay[0].path,
+                            "--json"], stdout=full, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0].startswith("rig: stdout:") and "No space left" in lines[0]
+
+
+def _limit_file_size():
+    import resource
+    resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+
+
+def test_a_disk_that_fills_mid_replay_keeps_what_was_written(tmp_path, precious):
+    """RLIMIT_FSIZE stands in for a full disk (EFBIG instead of ENOSPC, the same write
+    failure) without a filesystem of our own."""
+    p = subprocess.run([sys.executable, "-m", "rig.cli", *map(str, replay_argv(precious)),
+                        "--set", "scenario.duration_s=3"], capture_output=True, text=True,
+                       cwd=ROOT, preexec_fn=_limit_file_size)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert "cannot write the log" in lines[0] and "left as it was" in lines[0], lines[0]
+    assert precious.read_bytes() == b"precious results of an earlier run\n"
+    from rig.outputs import partial_name
+    from tools.mcap_log import read_log
+    partial = read_log(partial_name(precious))
+    assert not partial.finished and partial.channels["/rig/sensors"].count > 100
+
+
+def test_a_disk_that_fills_mid_run_puts_the_rig_safe_and_exits_2(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--sim-plant", "--log-dir",
+                        str(tmp_path), "--duration", "20", "--set", "limits.watchdog_s=1.0"],
+                       capture_output=True, text=True, cwd=ROOT, preexec_fn=_limit_file_size)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2, p.stderr
+    assert len(lines) == 1 and "could not be written" in lines[0], p.stderr
+    assert "final state safe" in p.stdout
+    from tools.mcap_log import read_log
+    log = read_log(next(tmp_path.glob("rig-*.mcap")))
+    assert log.channels["/rig/sensors"].count > 100
+
+
+# --- 7. clobbering -------------------------------------------------------------------------
+def test_a_failed_replay_leaves_an_existing_log_as_it_was(default_replay, config_copy, tmp_path,
+                                                           capsys):
+    out = tmp_path / "big.mcap"
+    shutil.copy(default_replay[0].path, out)
+    dbc_with(config_copy, "BO_ 513 COMMAND_LOAD: 4 RIG", "BO_ 512 COMMAND_LOAD: 4 RIG")
+    refused(capsys, replay_argv(out, bench=config_copy / "bench.toml"), keep=[out])
+    code, text, _ = run(capsys, "inspect", out, "--json")
+    assert code == 0 and json.loads(text)["finished"] is True
+
+
+def test_a_wrong_csv_topic_leaves_the_output_as_it_was(default_replay, tmp_path, capsys):
+    out = existing_file(tmp_path / "s.csv", b"t,x\n1,2\n")
+    refused(capsys, ["inspect", default_replay[0].path, "--csv", "nope", "-o", out], "no topic",
+            keep=[out])
+
+
+def test_a_second_writer_of_the_same_output_is_refused(tmp_path, capsys):
+    out = existing_file(tmp_path / "r.mcap")
+    with OutputFile(out, "--out"):           # another process writing it now
+        refused(capsys, replay_argv(out, "scenario.duration_s=0.05"),
+                "being written by another process", keep=[out], source="--out")
+    code, _, err = run(capsys, *replay_argv(out, "scenario.duration_s=0.05"))
+    assert code == 0, err                   # once released, the replay writes it
+    assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"
+    assert not any(p.name.startswith(".r.mcap") for p in tmp_path.iterdir())
+
+
+def test_two_replays_at_once_one_wins_one_is_refused(tmp_path):
+    out = tmp_path / "r.mcap"
+    argv = [sys.executable, "-m", "rig.cli", *map(str, replay_argv(out)),
+            "--set", "scenario.duration_s=1"]
+    procs = [subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
+    for p in procs:
+        p.stdout.close()
+        p.stderr.close()
+    codes = sorted(c for c, _ in results)
+    # both may succeed one after the other (each complete); never a corrupt file, and a
+    # refusal is the one-line lock message
+    assert codes in ([0, 0], [0, 2]), results
+    for c, err in results:
+        if c == 2:
+            assert "being written by another process" in err and len(err.splitlines()) == 1
+    from tools.mcap_log import read_log
+    log = read_log(out)
+    assert log.finished and log.channels["/rig/sensors"].count == 1000
+
+
+# --- 8. logs not ours -----------------------------------------------------------------------
+def foreign_mcap(path, channels):
+    """Write an MCAP with the mcap library: channels = [(topic, encoding, schema, payloads)]."""
+    from mcap.writer import Writer
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        for topic, encoding, schema, payloads in channels:
+            sid = 0
+            if schema is not None:
+                sid = w.register_schema(name=topic, encoding=schema[0], data=schema[1])
+            cid = w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
+            for i, p in enumerate(payloads):
+                w.add_message(channel_id=cid, log_time=i * 1_000_000, publish_time=i,
+                              data=p)
+        w.finish()
+    return path
+
+
+def test_logs_of_other_tools_are_read_not_crashed_on(tmp_path, capsys):
+    rows = [json.dumps({"t": i, "pressure_pa": 1e5 * i}).encode() for i in range(100)]
+    log = foreign_mcap(tmp_path / "other.mcap", [
+        ("/schemaless", "json", None, rows),
+        ("/proto", "protobuf", ("protobuf", b"\x0a\x03abc"), [b"\x08\x01"] * 5),
+        ("/rig/events", "json", None, [b"[1, 2]", b'{"kind": 3}', b'"text"']),
+        ("/can/rx", "json", None, [b'{"items": [{"id": "x"}, 5]}', b'{"items": 7}']),
+        ("/rig/loop_timing", "json", None, [b'{"compute_s": "slow"}']),
+    ])
+    code, text, err = run(capsys, "inspect", log, "--json")
+    assert code == 0, err
+    s = json.loads(text)
+    topics = {t["topic"]: t for t in s["topics"]}
+    assert topics["/proto"]["count"] == 5 and "not_decoded" in topics["/proto"]
+    assert topics["/rig/events"]["malformed"] == 2
+    assert s["rx_malformed_items"] == 2 and s["loop_timing"] == {}
+    code, text, err = run(capsys, "inspect", log, "--csv", "/schemaless")
+    assert code == 0 and text.splitlines()[0] == "log_time_s,t,pressure_pa"
+    code, text, err = run(capsys, "inspect", log, "--step", "schemaless.pressure_bar", "--json")
+    assert code == 0 and json.loads(text)["final"] > 80
+    refused(capsys, ["inspect", log, "--csv", "/proto"], "protobuf", source=str(log))
+    refused(capsys, ["inspect", log, "--step", "rig.events.kind"], source=str(log))
+
+
+def test_inputs_that_are_not_files(tmp_path, capsys):
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "dir").mkdir()
+    refused(capsys, ["inspect", tmp_path / "fifo"], "not a regular file")
+    refused(capsys, ["inspect", tmp_path / "dir"], "directory")
+    refused(capsys, ["inspect", "/dev/null"], "not a regular file")
+    refused(capsys, replay_argv(tmp_path / "o.mcap", bench=tmp_path / "dir"), "not a regular file")
+    refused(capsys, replay_argv(tmp_path / "o.mcap", scenario=tmp_path / "fifo"),
+            "not a regular file")
+
+
+def test_a_damaged_header_is_not_called_truncated(default_replay, tmp_path, capsys):
+    data = bytearray(open(default_replay[0].path, "rb").read())
+    data[1:5] = b"XXXX"
+    p = tmp_path / "h.mcap"
+    p.write_bytes(bytes(data))
+    refused(capsys, ["inspect", p], "not an MCAP file")
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    from tests.conftest import make_setup
+    from rig.replay import replay
+    out = tmp_path_factory.mktemp("small") / "small.mcap"
+    replay(make_setup(**{"scenario.duration_s": 0.3}), out)
+    return out.read_bytes()
+
+
+@GENERATED
+@given(m=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 64), st.integers(0, 255)),
+                  min_size=1, max_size=3), cut=st.one_of(st.none(), st.floats(0, 1)))
+def test_damaged_mcap_bytes_are_read_or_refused_cleanly(m, cut, small_log, capsys,
+                                                        tmp_path_factory):
+    data = bytearray(small_log)
+    for where, n, byte in m:
+        i = int(where * (len(data) - 1))
+        data[i:i + n] = bytes([byte]) * len(data[i:i + n])
+    if cut is not None:
+        data = data[:max(1, int(cut * len(data)))]
+    p = tmp_path_factory.mktemp("mcap") / "d.mcap"
+    p.write_bytes(bytes(data))
+    for argv in (["inspect", p], ["inspect", p, "--json"],
+                 ["inspect", p, "--oscillation", "sensors.load_pressure_bar", "--json"]):
+        code, out = refused_or_accepted(capsys, argv)
+        if code == 0 and "--json" in argv:
+            strict_loads(out)
+
+
+# --- 9. CLI numbers --------------------------------------------------------------------------
+@pytest.mark.parametrize("argv,source", [
+    (["--step", "sensors.load_pressure_bar", "--step-start", "1e9"], "--step-start"),
+    (["--step", "sensors.load_pressure_bar", "--step-start", "nan"], "--step-start"),
+    (["--oscillation", "sensors.load_pressure_bar", "--threshold", "-1"], "--threshold"),
+    (["--oscillation", "sensors.load_pressure_bar", "--threshold", "inf"], "--threshold"),
+    (["--step", "events.kind"], None),
+    (["--oscillation", "events.detail"], None),
+    (["--step", "sensors.load_pressure_bar", "--step-start", "5.9"], None),
+    (["-o", "x.png"], "-o"),
+])
+def test_cli_numbers_are_checked(argv, source, default_replay, capsys):
+    log = default_replay[0].path
+    refused(capsys, ["inspect", log, *argv], source=source or str(log))
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e9", "x"])
+def test_analyze_numbers_are_checked(value, capsys):
+    refused(capsys, ["analyze", "--design-prefilter", "--min-margin-db", value],
+            source="--min-margin-db")
+
+
+def test_usage_errors_are_one_line(capsys):
+    refused(capsys, ["replay"], source="command line")
+    refused(capsys, ["frobnicate"], "invalid choice", source="command")
+    refused(capsys, ["inspect", "x.mcap", "--csv", "a", "--plot", "b"], source="--plot")
+
+
+# --- 10. machine output is strict JSON ----------------------------------------------------------
+def strict_loads(text):
+    def no(const):
+        raise ValueError(f"{const} is not JSON")
+    return json.loads(text, parse_constant=no)
+
+
+def test_json_output_is_strict_where_values_are_undefined(tmp_path, capsys):
+    # a log whose loop timing and pressure hold a non-finite value (logged as null) and a
+    # signal that never settles
+    ramp = [json.dumps({"cycle": i, "compute_s": 1e-5, "lateness_s": 0.0, "period_s": 0.001,
+                        "overruns": 0}).encode() for i in range(200)]
+    sig = [json.dumps({"x_pa": (None if i == 150 else float(i))}).encode() for i in range(200)]
+    log = foreign_mcap(tmp_path / "u.mcap", [("/rig/loop_timing", "json", None, ramp),
+                                             ("/s", "json", None, sig)])
+    code, text, _ = run(capsys, "inspect", log, "--json")
+    assert code == 0 and strict_loads(text)["loop_timing"]["cycles"] == 200
+    refused(capsys, ["inspect", log, "--step", "s.x_bar"], "undefined")
+    ramp_only = [json.dumps({"x_pa": float(i)}).encode() for i in range(200)]
+    log2 = foreign_mcap(tmp_path / "r.mcap", [("/s", "json", None, ramp_only)])
+    code, text, _ = run(capsys, "inspect", log2, "--step", "s.x_bar", "--json")
+    rep = strict_loads(text)
+    assert code == 0 and rep["settling_time_s"] is None and "settling_time_reason" in rep
+
+
+def test_strict_json_writer_replaces_non_finite_values():
+    from rig.strict_json import dumps
+    import numpy as np
+    text = dumps({"a": math.nan, "b": [math.inf, 1.5, np.float64("nan")], "c": np.int64(3)})
+    assert strict_loads(text) == {"a": None, "b": [None, 1.5, None], "c": 3}
