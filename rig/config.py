@@ -95,21 +95,6 @@ class PlausibilityCheck(_Strict):
     frozen_s: float = span(0, 60.0)
 
 
-DEFAULT_PLAUSIBILITY = (
-    # the rack follows the steering wheel through the torsion bar and pinion: 5 deg of wheel
-    # (1.3 Nm of torsion-bar twist at most before the rack must move) with the rack still
-    PlausibilityCheck(signal="rack_position_m", moves_with="steering_wheel_angle_rad",
-                      min_change=5.0 * math.pi / 180.0, frozen_s=0.2),
-    # the wheel angle sensor frozen while the rack travels 2 mm (0.3 rad at the pinion)
-    PlausibilityCheck(signal="steering_wheel_angle_rad", moves_with="rack_position_m",
-                      min_change=2.0e-3, frozen_s=0.2),
-    # the torsion bar carries the force that moves the rack: frozen torque while the wheel
-    # turns 10 deg is a dead strain-gauge amplifier
-    PlausibilityCheck(signal="torsion_bar_torque_nm", moves_with="steering_wheel_angle_rad",
-                      min_change=10.0 * math.pi / 180.0, frozen_s=0.2),
-)
-
-
 class LimitsSection(_Strict):
     max_chamber_pressure_bar: float = span(0, 500.0, 190.0)
     sensor_timeout_s: float = span(0, 1.0, 0.005)                # at least one period: checked
@@ -117,7 +102,7 @@ class LimitsSection(_Strict):
     max_consecutive_rejects: int = Field(3, ge=1, le=10000)
     watchdog_s: float = span(0, 10.0, 0.02)                      # at least one period: checked
     arm_cycles: int = Field(10, ge=0, le=1_000_000)
-    plausibility: list[PlausibilityCheck] = Field(default_factory=lambda: list(DEFAULT_PLAUSIBILITY))
+    plausibility: list[PlausibilityCheck] = Field(default_factory=list)   # [[limits.plausibility]]
 
 
 class RealtimeSection(_Strict):

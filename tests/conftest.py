@@ -31,3 +31,15 @@ def config_copy(tmp_path):
     dst = tmp_path / "config"
     shutil.copytree(CONFIG, dst)
     return dst
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The adversarial suite's figure: hostile inputs tried, and how many were refused
+    cleanly (exit 2, one line naming the source, no traceback, no file changed) or run."""
+    from tests.adversarial import TRIED
+    if TRIED["cases"]:
+        broke = TRIED["cases"] - TRIED["refused_cleanly"] - TRIED["accepted"]
+        terminalreporter.write_line(
+            f"adversarial inputs: {TRIED['cases']} tried, {TRIED['refused_cleanly']} refused "
+            f"cleanly, {TRIED['accepted']} generated ones harmless and run, {broke} broke the "
+            f"promise")

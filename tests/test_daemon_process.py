@@ -148,3 +148,71 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     states = [tr["detail"] for tr in s["state_transitions"]]
     assert "running" in states
     (tmp_path / "summary.json").write_text(json.dumps(s))
+
+
+# --- stopping the way systemd and terminals do: signals to the whole process group --------
+def _catches_stop_signals(pid):
+    """True once the process has installed handlers for SIGINT and SIGTERM (SigCgt)."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = int(next(ln.split()[1] for ln in text.splitlines() if ln.startswith("SigCgt")), 16)
+    return all(caught & (1 << (s - 1)) for s in (signal.SIGINT, signal.SIGTERM))
+
+
+def await_handlers(proc, timeout_s=60):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if _catches_stop_signals(proc.pid):
+            return
+        os.sched_yield()
+    raise AssertionError("the daemon never installed its signal handlers")
+
+
+def assert_clean_stop(proc, tmp_path):
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "rig run:" in out and "final state safe" in out, (out, err)
+    path, = tmp_path.glob("rig-*.mcap")
+    log = read_log(path)
+    assert log.finished, log.stop_reason
+    events = log.topic("/rig/events").payloads
+    states = [e["detail"] for e in events if e["kind"] == "state"]
+    assert states[-1] == "safe: shutdown"
+    assert events[-1]["kind"] == "summary" and "cycles" in events[-1]["detail"]
+    return log
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_group_signal_during_start_up_finishes_an_empty_run_cleanly(tmp_path, sig):
+    proc = start_daemon(tmp_path)
+    await_handlers(proc)              # the very first thing `rig run` does
+    os.killpg(proc.pid, sig)          # configs, imports, bus and log still to come
+    assert_clean_stop(proc, tmp_path)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_group_signal_mid_run_reaches_the_writer_too_and_the_log_is_finished(tmp_path, sig):
+    proc = start_daemon(tmp_path)
+    await_log_progress(tmp_path, 200_000, proc)
+    os.killpg(proc.pid, sig)          # as systemctl stop (control group) or Ctrl-C does
+    log = assert_clean_stop(proc, tmp_path)
+    assert log.topic("/rig/sensors").count > 100
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signals_again_during_shutdown_do_not_abort_it(tmp_path, sig):
+    proc = start_daemon(tmp_path)
+    await_log_progress(tmp_path, 200_000, proc)
+    os.killpg(proc.pid, sig)
+    os.killpg(proc.pid, sig)          # an impatient second Ctrl-C, at once
+    sent = 2
+    while proc.poll() is None and sent < 200:   # and more, for as long as it is stopping
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        sent += 1
+        os.sched_yield()
+    assert_clean_stop(proc, tmp_path)
