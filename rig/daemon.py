@@ -48,11 +48,15 @@ class RunSummary:
 
     def text(self):
         L, C = self.lateness, self.compute
-        return (f"rig run: {self.cycles} cycles, {self.overruns} overruns (skipped), "
-                f"lateness p50 {1e6 * L.percentile(50):.0f} us p99 {1e6 * L.percentile(99):.0f} "
-                f"us max {1e6 * L.max:.0f} us, compute p50 {1e6 * C.percentile(50):.0f} us "
-                f"p99 {1e6 * C.percentile(99):.0f} us, faults {self.fault_count}, reconnects "
-                f"{self.reconnects}, final state {self.final_state}; log {self.path}")
+        if not L.n:
+            timing = "no timing (no cycle ran)"
+        else:
+            timing = (f"lateness p50 {1e6 * L.percentile(50):.0f} us p99 "
+                      f"{1e6 * L.percentile(99):.0f} us max {1e6 * L.max:.0f} us, compute p50 "
+                      f"{1e6 * C.percentile(50):.0f} us p99 {1e6 * C.percentile(99):.0f} us")
+        return (f"rig run: {self.cycles} cycles, {self.overruns} overruns (skipped), {timing}, "
+                f"faults {self.fault_count}, reconnects {self.reconnects}, final state "
+                f"{self.final_state}; log {self.path}")
 
 
 class BenchDaemon:

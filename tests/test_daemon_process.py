@@ -189,7 +189,8 @@ def test_group_signal_during_start_up_finishes_an_empty_run_cleanly(tmp_path, si
     proc = start_daemon(tmp_path)
     await_handlers(proc)              # the very first thing `rig run` does
     os.killpg(proc.pid, sig)          # configs, imports, bus and log still to come
-    assert_clean_stop(proc, tmp_path)
+    out = assert_clean_stop(proc, tmp_path)
+    assert out.topic("/rig/events").payloads[-1]["detail"].count("nan") == 0
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
