@@ -14,7 +14,7 @@ venv: $(VENV)/.installed
 
 demo: venv
 	mkdir -p runs
-	$(RIG) replay config/scenarios/sine_25deg.toml --out runs/demo.mcap
+	$(RIG) replay config/closed_centre_ehps/scenarios/sine_25deg.toml --out runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm sensors.steering_wheel_angle_deg -o runs/demo.png
 	@echo "plot written to runs/demo.png"

@@ -18,6 +18,7 @@ sys.path.insert(0, str(ROOT))
 from rig.config import RigSetup  # noqa: E402
 import plant_models.steering_rig as sr  # noqa: E402
 import plant_models.hydraulics as hy  # noqa: E402
+from plant_models.closed_centre_ehps import parameters as cc_parameters  # noqa: E402
 
 
 def per_call_us(fn, n):
@@ -31,8 +32,8 @@ def per_call_us(fn, n):
 
 
 def main():
-    setup = RigSetup(ROOT / "config/bench.toml", ROOT / "config/scenarios/sine_25deg.toml")
-    plant = sr.SteeringRigPlant(setup.plant_parameters(), setup.period_s)
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
+    plant = sr.SteeringRigPlant(cc_parameters(setup), setup.period_s)
     cmd = [0.01, 0.005, 0.005, 0.01, 0.0]
     compiled = per_call_us(lambda: plant.step(cmd, 0.1, 0.0), 20000)
     # interpreted: swap every jitted function for its Python source

@@ -51,8 +51,8 @@ def bare_bus_speed(cycles, sensor_frames=3, command_frames=2):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bench", default=str(ROOT / "config/bench.toml"))
-    ap.add_argument("--scenario", default=str(ROOT / "config/scenarios/sine_25deg.toml"))
+    ap.add_argument("--bench", default=str(ROOT / "config/closed_centre_ehps/bench.toml"))
+    ap.add_argument("--scenario", default=str(ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml"))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     args = ap.parse_args(argv)

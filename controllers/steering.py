@@ -49,6 +49,8 @@ class LoadForceSettings:
 
 
 class RigController:
+    INTERNALS = INTERNALS
+
     def __init__(self, *, mode, prefilter, prefilter_break_hz, valve, mean_pressure_offset_pa,
                  max_load_pressure_pa, rack_velocity_cutoff_hz, dt_s, pressure_loop,
                  load_force, piston_area_m2, chamber_volume_m3, pump_volume_m3,
@@ -58,6 +60,7 @@ class RigController:
             raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
         self.mode = mode
         self.closed_centre = mode == "closed_centre"
+        self.mode_code = MODES.index(mode)          # as the status frame's VAL_ table
         self.valve = valve
         self.offset = mean_pressure_offset_pa
         self.max_load_pressure = max_load_pressure_pa

@@ -1,18 +1,29 @@
 """The rig's MCAP log layout: channels (topic, fields with SI units in the names, JSON
 types) and the run's metadata."""
 import platform
-from controllers.steering import COMMANDS, INTERNALS, MEASUREMENTS
-from plant_models.steering_rig import TRUTH_NAMES
+
 from rig.log import Channel
 
-SENSORS = Channel("/rig/sensors", ("cycle",) + MEASUREMENTS + ("load_pressure_pa",),
-                  description="Accepted sensor values at each cycle (last good value held); "
-                              "load_pressure_pa = right - left chamber pressure")
-COMMAND = Channel("/rig/commands", ("cycle",) + COMMANDS + ("rig_state",),
-                  description="Valve spool references sent (fractions of rated stroke)")
-CONTROLLER = Channel("/rig/controller", ("cycle",) + INTERNALS,
-                     description="Controller internals: boost reference, pre-filtered "
-                                 "reference, chamber references, adaptive K_q/K_c estimates")
+
+def _sensors(setup):
+    a = setup.bench.article
+    derived = "".join(f"; {d.name} = {d.plus} - {d.minus}" for d in a.derived)
+    return Channel("/rig/sensors", ("cycle",) + tuple(a.measurements)
+                   + tuple(d.name for d in a.derived),
+                   description="Accepted sensor values at each cycle (last good value held)"
+                               + derived)
+
+
+def _commands(setup):
+    return Channel("/rig/commands", ("cycle",) + setup.command_names + ("rig_state",),
+                   description=setup.bench.article.commands_description)
+
+
+def _controller(setup):
+    return Channel("/rig/controller", ("cycle",) + tuple(setup.bench.article.internals),
+                   description=f"Controller internals of {setup.article_name}")
+
+
 TIMING = Channel("/rig/loop_timing",
                  ("cycle", "compute_s", "lateness_s", "period_s", "overruns"),
                  description="Per-cycle compute time (wall clock), lateness and period")
@@ -26,11 +37,19 @@ CAN_RX = Channel("/can/rx", ("items",), ("array",),
 CAN_TX = Channel("/can/tx", ("items",), ("array",), item_fields=("id", "data"),
                  item_types=("integer", "string"),
                  description="Every frame sent in the cycle: id, hex data")
-PLANT = Channel("/plant/truth", TRUTH_NAMES + ("steering_wheel_angle_reference_rad",),
-                description="Simulated plant's own state (replays only)")
 
-ALL = (SENSORS, COMMAND, CONTROLLER, TIMING, EVENTS, CAN_RX, CAN_TX, PLANT)
-I_SENSORS, I_COMMAND, I_CONTROLLER, I_TIMING, I_EVENTS, I_RX, I_TX, I_PLANT = range(len(ALL))
+
+def channels_for(setup, plant_truth=None):
+    """The log's channels for this setup, in the order of the I_* indices; /plant/truth
+    (the simulated plant's own state, replays only) where plant_truth names are given."""
+    out = (_sensors(setup), _commands(setup), _controller(setup), TIMING, EVENTS, CAN_RX, CAN_TX)
+    if plant_truth is not None:
+        out += (Channel("/plant/truth", tuple(plant_truth),
+                        description="Simulated plant's own state (replays only)"),)
+    return out
+
+
+I_SENSORS, I_COMMAND, I_CONTROLLER, I_TIMING, I_EVENTS, I_RX, I_TX, I_PLANT = range(8)
 WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",)}   # not reproducible between runs
 
 
@@ -50,5 +69,6 @@ def versions():
 def run_metadata(setup, kind, **run):
     """Metadata records of a log: the full configuration, the versions, and the run."""
     return {"rig.config": setup.documents(), "rig.versions": versions(),
-            "rig.run": {"kind": kind, **run, "rate_hz": setup.bench.loop.rate_hz,
+            "rig.run": {"kind": kind, "article": setup.article_name, **run,
+                        "rate_hz": setup.bench.loop.rate_hz,
                         "bus_load_percent": f"{100 * setup.bus_load:.1f}"}}

@@ -9,14 +9,14 @@ import os
 import re
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 from rig.errors import RigInputError
+from rig.stop import StopRequest
 from rig.strict_json import dumps as strict_dumps
 
-DEFAULT_BENCH = "config/bench.toml"
+DEFAULT_BENCH = "config/closed_centre_ehps/bench.toml"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -59,7 +59,8 @@ SECONDS = number("seconds", lo=0.0, hi=1.0e7, lo_open=True)
 
 
 def _add_config_args(p):
-    p.add_argument("--bench", default=DEFAULT_BENCH, help="bench setup TOML (default: %(default)s)")
+    p.add_argument("--bench", help="bench setup TOML (default: the bench.toml of the scenario's "
+                                    "article folder, else " + DEFAULT_BENCH + ")")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. controller.prefilter=lowpass, "
                         "plant.mechanics.column_friction_nm=0, scenario.duration_s=2")
@@ -70,7 +71,7 @@ def cmd_replay(args):
     from rig.replay import replay
     from rig.outputs import check_output_path
     out = check_output_path(args.out, "--out")
-    setup = RigSetup(args.bench, args.scenario, parse_overrides(args.overrides))
+    setup = RigSetup(_bench_for(args), args.scenario, parse_overrides(args.overrides))
     t0 = time.perf_counter()
     r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty())
     wall = time.perf_counter() - t0
@@ -166,6 +167,43 @@ def _ms(seconds):
         else "undefined"
 
 
+def _bench_for(args):
+    """--bench if given, else the bench of the scenario's article folder, else the default."""
+    from rig.config import article_of_scenario
+    if args.bench:
+        return args.bench
+    return article_of_scenario(args.scenario) or DEFAULT_BENCH
+
+
+def _scenario_for(args, setup_bench):
+    """--scenario if given, else the article's default scenario (article.default_scenario)."""
+    if args.scenario:
+        return args.scenario
+    from rig.config import default_scenario
+    return default_scenario(setup_bench)
+
+
+def cmd_articles(args):
+    from rig.config import CONFIG_ROOT, RigSetup
+    rows = []
+    for bench in sorted(CONFIG_ROOT.glob("*/bench.toml")):
+        setup = RigSetup(bench)
+        scenarios = sorted(p.stem for p in (bench.parent / "scenarios").glob("*.toml"))
+        a = setup.bench.article
+        rows.append({"article": a.name, "description": a.description,
+                     "bench": str(bench.relative_to(CONFIG_ROOT.parent)),
+                     "frames": [f.name for f in setup.codec.frames],
+                     "bus_load_percent": round(100 * setup.bus_load, 1),
+                     "rate_hz": setup.bench.loop.rate_hz, "scenarios": scenarios})
+    if args.json:
+        _print_json(rows)
+        return 0
+    for r in rows:
+        print(f"{r['article']:<24} {r['description']} [{r['bench']}; {r['rate_hz']:g} Hz, "
+              f"bus load {r['bus_load_percent']:.1f} %; scenarios: {', '.join(r['scenarios'])}]")
+    return 0
+
+
 def _bench_overrides(args):
     over = list(args.overrides)
     if getattr(args, "interface", None):
@@ -178,7 +216,7 @@ def _bench_overrides(args):
 def cmd_run(args):
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import BenchDaemon, log_file_name
-    setup = RigSetup(args.bench, args.scenario if args.sim_plant else None,
+    setup = RigSetup(args.bench, _scenario_for(args, args.bench) if args.sim_plant else None,
                      parse_overrides(_bench_overrides(args)))
     log_dir = Path(args.log_dir or setup.bench.log.directory)
     if not log_dir.is_dir():
@@ -215,7 +253,8 @@ def cmd_plant(args):
     from rig.canio import open_bus
     from rig.config import RigSetup, parse_overrides
     from rig.plant_runner import PlantRunner
-    setup = RigSetup(args.bench, args.scenario, parse_overrides(_bench_overrides(args)))
+    setup = RigSetup(args.bench, _scenario_for(args, args.bench),
+                     parse_overrides(_bench_overrides(args)))
     bus = open_bus(setup.bench.can, {f.frame_id for f in setup.codec.sent_by("RIG")},
                    source=setup.bench_path)
     runner = PlantRunner(setup, bus, command_timeout_s=args.command_timeout_s, stop=STOP)
@@ -242,10 +281,15 @@ def cmd_analyze(args):
                 raise RigInputError(option, f"{d} is not an existing folder")
             if not os.access(d, os.W_OK | os.X_OK):
                 raise RigInputError(option, f"folder {d} is not writable")
+    args.bench = args.bench or DEFAULT_BENCH
     setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
+    if setup.article_name != "closed_centre_ehps":
+        raise RigInputError(args.bench, f"rig analyze is the linear analysis of the "
+                            f"closed-centre rig (eq 15-35); article {setup.article_name} has "
+                            f"none")
     if args.compare_replays:
         from tools.prediction import agreement, predict_and_replay
-        scenario = args.scenario
+        scenario = _scenario_for(args, args.bench)
         rows = predict_and_replay(args.bench, scenario, args.compare_replays,
                                   extra=args.overrides,
                                   progress=lambda m: print(m, file=sys.stderr, flush=True))
@@ -263,12 +307,17 @@ def cmd_analyze(args):
 
 
 def build_parser():
-    ap = RigArgumentParser(prog="rig", description="Closed-centre EHPS test rig software")
+    ap = RigArgumentParser(prog="rig", description="Hydraulic power-steering test rig software")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=RigArgumentParser)
+
+    p = sub.add_parser("articles", help="the test articles the rig hosts, one line each")
+    p.add_argument("--json", action="store_true", help="as JSON")
+    p.set_defaults(func=cmd_articles)
 
     p = sub.add_parser("replay", help="replay a scenario against the simulated plant on a "
                                       "virtual CAN bus, in lockstep virtual time")
-    p.add_argument("scenario", help="scenario TOML, e.g. config/scenarios/sine_25deg.toml")
+    p.add_argument("scenario", help="scenario TOML, e.g. "
+                                    "config/closed_centre_ehps/scenarios/sine_25deg.toml")
     p.add_argument("--out", required=True, help="MCAP log to write")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_args(p)
@@ -308,8 +357,8 @@ def build_parser():
     p.add_argument("--channel", help="override can.channel")
     p.add_argument("--sim-plant", action="store_true",
                    help="run the simulated plant in this process on the virtual bus (no rig)")
-    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
-                   help="driver profile for --sim-plant (default: %(default)s)")
+    p.add_argument("--scenario", help="driver profile for --sim-plant (default: the "
+                                      "article's default scenario)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_run)
 
@@ -318,8 +367,8 @@ def build_parser():
                    help="bench setup TOML (default: %(default)s)")
     p.add_argument("--interface", help="override can.interface")
     p.add_argument("--channel", help="override can.channel")
-    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
-                   help="steering-wheel profile the simulated driver follows, repeated")
+    p.add_argument("--scenario", help="profile the simulated driver follows, repeated "
+                                      "(default: the article's default scenario)")
     p.add_argument("--duration", type=SECONDS, help="stop after this many seconds")
     p.add_argument("--command-timeout-s", type=number("seconds", lo=0.0, hi=10.0, lo_open=True),
                    default=0.02,
@@ -342,14 +391,14 @@ def build_parser():
     p.add_argument("--compare-replays", metavar="DIR",
                    help="replay each configuration (logs in DIR) and put the linear verdict "
                         "beside the replay's at each torque level")
-    p.add_argument("--scenario", default="config/scenarios/sine_25deg.toml",
-                   help="scenario for --compare-replays (default: %(default)s)")
+    p.add_argument("--scenario", help="scenario for --compare-replays (default: the "
+                                      "article's default scenario)")
     _add_config_args(p)
     p.set_defaults(func=cmd_analyze)
     return ap
 
 
-STOP = threading.Event()      # set by SIGINT/SIGTERM in `rig run` and `rig plant`
+STOP = StopRequest()      # set by SIGINT/SIGTERM in `rig run` and `rig plant`
 
 
 def _stop_on_signals(argv):
@@ -359,7 +408,7 @@ def _stop_on_signals(argv):
     words = [a for a in argv if not a.startswith("-")]
     if words[:1] in (["run"], ["plant"]):
         for sig in STOP_SIGNALS:
-            signal.signal(sig, lambda *_: STOP.set())
+            signal.signal(sig, STOP.set)
 
 
 def _quiet_stdout():

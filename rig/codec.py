@@ -1,6 +1,6 @@
 """DBC codec with a precomputed fast path, alive counters, CRC-8 and the bus-load budget.
 
-`config/rig.dbc` is the single source of every frame. cantools parses it once; from its
+`config/<article>/<article>.dbc` is the single source of every frame. cantools parses it once; from its
 signal definitions each frame gets a `FrameCodec` that packs and unpacks the frame with
 integer shifts and masks (about 1 us per frame instead of cantools' 2-7 us), converting to
 and from SI units: DBC units (bar, deg, mm, %) stay at the edge, names inside carry the SI

@@ -1,54 +1,45 @@
-"""Configuration: TOML files validated on load, `--set key=value` overrides, and the
-construction of the controller, plant and codec from them.
+"""Configuration: TOML files validated on load, `--set key=value` overrides, and the test
+article they describe.
 
-Files: the bench setup (config/bench.toml) names the DBC, the plant parameters and the boost
-curves; a scenario (config/scenarios/*.toml) gives the steering-wheel profile, duration and
-driver gains. A bad file is refused with one message naming the file, the key and what was
-expected. `--set` addresses keys as `can.bitrate=500000`, `controller.prefilter=lowpass`,
-`plant.mechanics.column_friction_nm=0`, `boost_curves.flat.closing_torque_nm=3`,
-`scenario.duration_s=2`.
+A bench file (config/<article>/bench.toml) names its article in `[article]`: the plant
+module `plant_models.<name>` and the controller module `controllers.<name>`, chosen by that
+string as python-can chooses an interface, and the article's interface in data: the
+measurements it reads, the commands it writes (range and safe value), the internals it
+logs, derived signals. The rig's own tables (can, loop, limits, realtime, log) are the same
+for every article; the article's modules add their own tables (BENCH_SECTIONS, PLANT_CONFIG,
+TABLE_FILES, SCENARIO_SECTIONS) and checks. Files: the bench file names the DBC, the plant
+parameters and the article's table files (paths relative to it); a scenario gives the
+driver's or steering robot's profile and duration.
+
+A bad file is refused with one message naming the file (or the `--set` option), the key and
+what was expected. `--set` addresses keys as `can.bitrate=500000`,
+`controller.prefilter=lowpass`, `plant.mechanics.column_friction_nm=0`,
+`boost_curves.flat.closing_torque_nm=3`, `scenario.duration_s=2`.
 """
 import csv
+import importlib
 import math
+import re
 import tomllib
 from pathlib import Path
+from typing import Optional
 
-import numpy as np
-from typing import Literal, Optional
-
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError, create_model
 
 from rig.codec import RigCodec
 from rig.errors import RigInputError
+from rig.schema import MAX_WHEEL_DEG, Strict, span
 
 BAR = 1.0e5
 DEG = math.pi / 180.0
 MAX_BUS_LOAD = 0.80
+CONFIG_ROOT = Path(__file__).resolve().parents[1] / "config"
+DEFAULT_ARTICLE = "closed_centre_ehps"
+IDENTIFIER = r"^[a-z][a-z0-9_]*$"
 
 
-class _Strict(BaseModel):
-    """Every config table: unknown keys refused, types strict (no "yes" for true, no true
-    for 1, no 2.5 for an integer), numbers finite (TOML's nan and inf are refused: no key
-    of the rig gives infinity a meaning)."""
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
-
-
-def span(lo, hi, default=..., *, lo_open=True):
-    """A number in (lo, hi] (or [lo, hi] with lo_open=False). Each upper bound below is far
-    beyond any steering rig's value and only there to refuse typing errors and absurdities
-    (1e12 for 1e2) before they reach the plant's integrator or the codec."""
-    if lo_open:
-        return Field(default, gt=lo, le=hi)
-    return Field(default, ge=lo, le=hi)
-
-
-def span0(hi, default=...):
-    """A number in [0, hi]."""
-    return span(0, hi, default, lo_open=False)
-
-
-# --- bench -------------------------------------------------------------------------------
-class CanSection(_Strict):
+# --- the rig's own tables --------------------------------------------------------------------
+class CanSection(Strict):
     interface: str = Field("virtual", min_length=1)
     channel: str = Field("rig0", min_length=1)
     bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)        # ISO 11898-2 classic range
@@ -57,35 +48,11 @@ class CanSection(_Strict):
     reconnect_max_s: float = span(0, 60.0, 5.0)
 
 
-class LoopSection(_Strict):
+class LoopSection(Strict):
     rate_hz: float = span(10.0, 20000.0, 1000.0, lo_open=False)
 
 
-class ControllerSection(_Strict):
-    mode: Literal["closed_centre", "open_centre"] = "closed_centre"
-    prefilter: Literal["none", "lowpass", "open_centre"] = "open_centre"
-    prefilter_break_hz: float = span(0, 10000.0, 50.0)          # below Nyquist: checked
-    boost_curve: str = "original"
-    mean_pressure_offset_bar: float = span0(300.0, 50.0)
-    max_load_pressure_bar: float = span(0, 500.0, 135.0)
-    rack_velocity_filter_hz: float = span(0, 10000.0, 100.0)     # below Nyquist: checked
-
-
-class PressureLoopSection(_Strict):
-    crossover_hz: float = span(0, 10000.0, 60.0)                 # below Nyquist: checked
-    gamma: float = Field(0.0, ge=0, lt=1)
-    alpha: float = Field(0.3, gt=0, le=1)
-    valve_bias_percent: float = Field(0.5, ge=0, lt=50)
-
-
-class LoadForceSection(_Strict):
-    gain_per_n: float = span(0, 1.0, 1.0e-4)
-    integral_time_s: float = span(0, 1000.0, 0.05)
-    lead_zero_hz: float = span(0, 10000.0, 40.0)                 # below Nyquist: checked
-    lead_pole_hz: float = span(0, 10000.0, 160.0)                # below Nyquist: checked
-
-
-class PlausibilityCheck(_Strict):
+class PlausibilityCheck(Strict):
     """A sensor whose value stays bit-identical (frozen) for `frozen_s` while the signal it
     must move with changes by more than `min_change` (SI units) is implausible: a sensor
     stuck on a live frame (its alive counter runs, its CRC is right). It trips safe."""
@@ -95,146 +62,132 @@ class PlausibilityCheck(_Strict):
     frozen_s: float = span(0, 60.0)
 
 
-class LimitsSection(_Strict):
-    max_chamber_pressure_bar: float = span(0, 500.0, 190.0)
+class SignalLimit(Strict):
+    """A measurement outside [min, max] (SI units, either may be left out) trips safe with
+    the fault named `fault`."""
+    min: Optional[float] = Field(None, ge=-1.0e12, le=1.0e12)
+    max: Optional[float] = Field(None, ge=-1.0e12, le=1.0e12)
+    fault: str = Field(pattern=IDENTIFIER)
+
+
+class LimitsSection(Strict):
     sensor_timeout_s: float = span(0, 1.0, 0.005)                # at least one period: checked
-    rack_end_stop_mm: float = span(0, 1000.0, 60.0)
     max_consecutive_rejects: int = Field(3, ge=1, le=10000)
     watchdog_s: float = span(0, 10.0, 0.02)                      # at least one period: checked
     arm_cycles: int = Field(10, ge=0, le=1_000_000)
     plausibility: list[PlausibilityCheck] = Field(default_factory=list)   # [[limits.plausibility]]
+    signal: dict[str, SignalLimit] = Field(default_factory=dict)          # [limits.signal.NAME]
 
 
-class RealtimeSection(_Strict):
+class RealtimeSection(Strict):
     priority: int = Field(0, ge=0, le=99)       # SCHED_FIFO priority; 0 = normal scheduling
     cpu: int = Field(-1, ge=-1, le=4095)        # pin to this CPU; -1 = no affinity
     lock_memory: bool = False                   # mlockall(MCL_CURRENT | MCL_FUTURE)
 
 
-class LogSection(_Strict):
+class LogSection(Strict):
     directory: str = Field("runs", min_length=1)
     flush_interval_s: float = span(0, 1.0, 0.5)
 
 
-class BenchConfig(_Strict):
-    dbc: str = Field("rig.dbc", min_length=1)
+class CommandDecl(Strict):
+    """One command interface of the article: its range (the loop clamps to it) and the value
+    it takes in init and safe."""
+    name: str = Field(pattern=IDENTIFIER)
+    min: float = Field(ge=-1.0e12, le=1.0e12)
+    max: float = Field(ge=-1.0e12, le=1.0e12)
+    safe: float = Field(ge=-1.0e12, le=1.0e12)
+
+
+class DerivedDecl(Strict):
+    """A logged sensor value computed from two measurements: plus - minus."""
+    name: str = Field(pattern=IDENTIFIER)
+    plus: str
+    minus: str
+
+
+class ArticleSection(Strict):
+    name: str = Field(pattern=IDENTIFIER)
+    description: str = ""
+    measurements: list[str] = Field(min_length=1)
+    commands: list[CommandDecl] = Field(min_length=1)
+    internals: list[str] = Field(default_factory=list)
+    derived: list[DerivedDecl] = Field(default_factory=list)
+    commands_description: str = "Commands sent"
+    default_scenario: Optional[str] = Field(None, min_length=1)   # relative to bench.toml
+
+
+class RigBench(Strict):
+    """The part of bench.toml every article has; an article's model adds its tables."""
+    article: ArticleSection
+    dbc: str = Field(min_length=1)
     plant: str = Field("plant.toml", min_length=1)
-    boost_curves: str = Field("boost_curves.toml", min_length=1)
     can: CanSection = CanSection()
     loop: LoopSection = LoopSection()
-    controller: ControllerSection = ControllerSection()
-    pressure_loop: PressureLoopSection = PressureLoopSection()
-    load_force: LoadForceSection = LoadForceSection()
     limits: LimitsSection = LimitsSection()
     realtime: RealtimeSection = RealtimeSection()
     log: LogSection = LogSection()
 
 
-# --- plant -------------------------------------------------------------------------------
-class MechanicsSection(_Strict):
-    steering_wheel_inertia_kgm2: float = span(0, 10.0)
-    steering_wheel_damping_nms: float = span0(100.0)
-    torsion_bar_stiffness_nm_per_rad: float = span(0, 1.0e5)
-    gear_ratio_rad_per_m: float = span(0, 1.0e4)
-    column_friction_nm: float = span0(100.0)
-    column_friction_velocity_rad_s: float = span(0, 10.0)
-    rack_mass_kg: float = span(0, 1.0e4)
-    rack_damping_ns_per_m: float = span0(1.0e7)
-    rack_friction_base_n: float = span0(1.0e5)
-    rack_friction_per_pa: float = span0(1.0e-2)
-    rack_friction_stiffness_n_per_m: float = span(0, 1.0e10)
-
-
-class TyreSection(_Strict):
-    stiffness_n_per_m: float = span0(1.0e9)
-
-
-class HydraulicsSection(_Strict):
-    piston_area_m2: float = span(0, 0.1)
-    chamber_volume_m3: float = span(0, 0.1)
-    bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)  # aerated oil .. stiffest oil
-    oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
-    flow_coefficient: float = Field(gt=0, le=1)
-    laminar_transition_pa: float = span(0, 1.0e7)
-    supply_pressure_pa: float = span(0, 5.0e7)                     # 500 bar
-    tank_pressure_pa: float = span0(1.0e6)
-
-
-class ServoValveSection(_Strict):
-    area_gradient_m2: float = span(0, 1.0e-2)
-    rated_stroke: float = span(0, 1.0)
-    natural_frequency_hz: float = span(0, 2000.0)
-    damping: float = span(0, 10.0)
-    spool_loop_integral_gain_per_s: float = span0(1.0e4)
-    spool_null_bias: float = Field(ge=-0.1, le=0.1)
-
-
-class OpenCentreSection(_Strict):
-    pump_flow_m3_s: float = span(0, 1.0e-2)
-    pump_volume_m3: float = span(0, 0.1)
-    relief_pressure_pa: float = span(0, 5.0e7)
-
-
-class LoadCylinderSection(_Strict):
-    piston_area_m2: float = span(0, 0.1)
-    chamber_volume_m3: float = span(0, 0.1)
-    valve_area_m2: float = span(0, 1.0e-3)
-    valve_leak_area_m2: float = span0(1.0e-4)
-
-
-class SimulationSection(_Strict):
-    substep_s: float = span(1.0e-7, 0.01, lo_open=False)
-
-
-class PlantConfig(_Strict):
-    mechanics: MechanicsSection
-    tyre: TyreSection
-    hydraulics: HydraulicsSection
-    servo_valve: ServoValveSection
-    open_centre: OpenCentreSection
-    load_cylinder: LoadCylinderSection
-    simulation: SimulationSection
-
-
-class BoostCurveConfig(_Strict):
-    area_centre_m2: float = span(0, 1.0e-3)
-    area_min_m2: float = span(0, 1.0e-3)
-    area_max_m2: float = span(0, 1.0e-3)
-    closing_torque_nm: float = span(0, 100.0)
-    softness_m2: float = span(0, 1.0e-3)
-
-
-# --- scenario ----------------------------------------------------------------------------
-MAX_WHEEL_DEG = 1080.0      # three turns each way: beyond any steering gear's lock
-
-
-class ProfileSection(_Strict):
-    kind: Literal["sine", "ramp", "step", "table"]
-    amplitude_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
-    frequency_hz: float = span0(100.0, 0.0)
-    rate_limit_deg_s: Optional[float] = span(0, 1.0e5, None)
-    rate_deg_s: float = span0(1.0e5, 0.0)
-    final_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
-    start_s: float = span0(86400.0, 0.0)
-    file: Optional[str] = Field(None, min_length=1)
-
-
-class DriverSection(_Strict):
-    # a human arm holding a wheel is 10-100 Nm/rad; the bounds keep the PID driver's own
-    # dynamics well inside what the plant's substep integrates stably
-    kp_nm_per_rad: float = span0(1.0e4)
-    ki_nm_per_rad_s: float = span0(1.0e6)
-    kd_nms_per_rad: float = span0(100.0)
-
-
-class ScenarioConfig(_Strict):
+class ScenarioBase(Strict):
     name: str = Field(min_length=1)
     duration_s: float = Field(gt=0, le=86400)      # at least one loop period: checked
-    profile: ProfileSection
-    driver: DriverSection
 
 
-# --- loading -----------------------------------------------------------------------------
+# --- articles ------------------------------------------------------------------------------
+class Article:
+    """A test article's two modules, found by name (plant_models.<name>, controllers.<name>),
+    and the schemas they add."""
+
+    def __init__(self, name, source):
+        self.name = name
+        try:
+            self.plant = importlib.import_module(f"plant_models.{name}")
+            self.controller = importlib.import_module(f"controllers.{name}")
+        except ModuleNotFoundError as exc:
+            raise RigInputError(source, f"article.name: no test article {name!r} (no module "
+                                        f"{exc.name}); known: {', '.join(known_articles())}") from None
+        sections = {k: (m, m()) for k, m in self.controller.BENCH_SECTIONS.items()}
+        files = {k: (str, Field(default, min_length=1))
+                 for k, (default, _) in getattr(self.plant, "TABLE_FILES", {}).items()}
+        self.bench_model = create_model(f"{name}_bench", __base__=RigBench, **sections, **files)
+        self.scenario_model = create_model(
+            f"{name}_scenario", __base__=ScenarioBase,
+            **{k: (m, ...) for k, m in self.plant.SCENARIO_SECTIONS.items()})
+        self.table_files = getattr(self.plant, "TABLE_FILES", {})
+
+
+def known_articles():
+    """Names of the articles that have a module pair (plant_models/ and controllers/)."""
+    root = CONFIG_ROOT.parent
+    return sorted(p.stem for p in (root / "plant_models").glob("*.py")
+                  if (root / "controllers" / p.name).is_file() and p.stem != "__init__")
+
+
+def article_of_scenario(scenario_path):
+    """The bench file of the article folder a scenario lies in (config/<article>/scenarios/),
+    or None."""
+    p = Path(scenario_path).resolve()
+    bench = p.parent.parent / "bench.toml"
+    return bench if p.parent.name == "scenarios" and bench.is_file() else None
+
+
+def default_bench(article=DEFAULT_ARTICLE):
+    return CONFIG_ROOT / article / "bench.toml"
+
+
+def default_scenario(bench_path):
+    """The scenario a bench file names as its article's default (article.default_scenario)."""
+    doc = _read_toml(bench_path)
+    rel = doc.get("article", {}).get("default_scenario") if isinstance(doc.get("article"),
+                                                                       dict) else None
+    if not isinstance(rel, str):
+        raise RigInputError(bench_path, "article.default_scenario: needed when no --scenario "
+                                        "is given")
+    return Path(bench_path).parent / rel
+
+
+# --- loading -------------------------------------------------------------------------------
 def parse_overrides(items):
     """['a.b=1', ...] -> {('a', 'b'): 1}; values are TOML literals, bare words are strings."""
     out = {}
@@ -317,16 +270,14 @@ def _validate(model, doc, path, applied, prefix=()):
         raise RigInputError(source, problem + (f" (and {more} more)" if more else "")) from None
 
 
-OWN_FILES = ("plant", "boost_curves", "scenario")  # --set prefixes addressing those files
-
-
 class RigSetup:
-    """Everything a run needs, validated: bench, plant, boost curves, optional scenario.
+    """Everything a run needs, validated: the article, bench, plant, the article's table
+    files, an optional scenario, the DBC codec.
 
-    Each `--set` key lands in the file its first part names (`plant.`, `boost_curves.`,
-    `scenario.`; anything else is the bench file); `--set plant=FILE` (likewise `dbc=`,
-    `boost_curves=`) names another file, relative to the working directory. An error caused
-    by an override names the `--set` option, otherwise the file.
+    Each `--set` key lands in the file its first part names (`plant.`, `scenario.`, a table
+    file's key such as `boost_curves.`; anything else is the bench file); `--set plant=FILE`
+    (likewise `dbc=` and the table-file keys) names another file, relative to the working
+    directory. An error caused by an override names the `--set` option, otherwise the file.
     """
 
     def __init__(self, bench_path, scenario_path=None, overrides=None):
@@ -334,39 +285,27 @@ class RigSetup:
         self._overridden = {k: ".".join(k) for k in overrides}
         self.bench_path = Path(bench_path)
         bench_doc = _read_toml(self.bench_path)
-        bench_over = {k: v for k, v in overrides.items()
-                      if k[0] not in OWN_FILES or len(k) == 1}
+        name = bench_doc.get("article", {}).get("name") if isinstance(
+            bench_doc.get("article"), dict) else None
+        if ("article", "name") in overrides:
+            name = overrides[("article", "name")]
+        if not isinstance(name, str) or not re.match(IDENTIFIER, name):
+            self.refuse(("article", "name"), "article.name: the bench file must name its test "
+                        f"article (one of {', '.join(known_articles())})")
+        self.article = Article(name, self._set_name(("article", "name")) or self.bench_path)
+        own_files = ("plant", "scenario") + tuple(self.article.table_files)
+        bench_over = {k: v for k, v in overrides.items() if k[0] not in own_files or len(k) == 1}
         applied = _apply(bench_doc, bench_over, ())
-        self.bench = _validate(BenchConfig, bench_doc, self.bench_path, applied)
+        self.bench = _validate(self.article.bench_model, bench_doc, self.bench_path, applied)
         base = self.bench_path.parent
         self.dbc_path = self._file_ref("dbc", base)
         self.plant_path = self._file_ref("plant", base)
-        self.boost_path = self._file_ref("boost_curves", base)
         plant_doc = _read_toml(self.plant_path, self._set_name(("plant",)))
         applied = _apply(plant_doc, overrides, ("plant",))
-        self.plant = _validate(PlantConfig, plant_doc, self.plant_path, applied)
-        boost_doc = _read_toml(self.boost_path, self._set_name(("boost_curves",)))
-        applied = _apply(boost_doc, overrides, ("boost_curves",))
-        self.boost_curves = {}
-        for name, table in boost_doc.items():
-            if not isinstance(table, dict):
-                raise RigInputError(self.boost_path, f"{name!r} must be a table of valve geometry")
-            sub = {k[1:]: v for k, v in applied.items() if k[0] == name}
-            self.boost_curves[name] = _validate(BoostCurveConfig, table, self.boost_path, sub,
-                                                prefix=(name,))
-        if self.bench.controller.boost_curve not in self.boost_curves:
-            self._refuse(("controller", "boost_curve"),
-                         f"controller.boost_curve: {self.bench.controller.boost_curve!r} is not "
-                         f"one of {sorted(self.boost_curves)} in {self.boost_path.name}")
-        if "original" not in self.boost_curves:
-            raise RigInputError(self.boost_path, "needs the rig valve's own curve 'original'")
-        for name, c in self.boost_curves.items():
-            if not c.area_min_m2 < c.area_centre_m2 < c.area_max_m2:
-                self._refuse([("boost_curves", name, k) for k in
-                              ("area_min_m2", "area_centre_m2", "area_max_m2")],
-                             f"{name}: needs area_min_m2 < area_centre_m2 < area_max_m2 "
-                             f"(got {c.area_min_m2:g}, {c.area_centre_m2:g}, {c.area_max_m2:g})",
-                             self.boost_path)
+        self.plant = _validate(self.article.plant.PLANT_CONFIG, plant_doc, self.plant_path, applied)
+        self.tables, self.table_paths = {}, {}
+        for key, (_, model) in self.article.table_files.items():
+            self.tables[key], self.table_paths[key] = self._read_tables(key, model, base, overrides)
         self.scenario = None
         self.scenario_path = None
         self.scenario_table = None
@@ -374,14 +313,28 @@ class RigSetup:
             self.scenario_path = Path(scenario_path)
             doc = _read_toml(self.scenario_path)
             applied = _apply(doc, overrides, ("scenario",))
-            self.scenario = _validate(ScenarioConfig, doc, self.scenario_path, applied)
-            if self.scenario.profile.kind == "table":
+            self.scenario = _validate(self.article.scenario_model, doc, self.scenario_path, applied)
+            prof = getattr(self.scenario, "profile", None)
+            if getattr(prof, "kind", None) == "table":
                 self.scenario_table = self._read_table()
         unknown = [".".join(k) for k in overrides if k[0] in ("scenario",) and scenario_path is None]
         if unknown:
             raise RigInputError("--set", f"{unknown[0]}: no scenario in this run")
         self.overrides = {".".join(k): v for k, v in overrides.items()}
         self._check_consistency()
+
+    def _read_tables(self, key, model, base, overrides):
+        """A table file of the article: every top-level table validated by `model`."""
+        path = self._file_ref(key, base)
+        doc = _read_toml(path, self._set_name((key,)))
+        applied = _apply(doc, overrides, (key,))
+        out = {}
+        for name, table in doc.items():
+            if not isinstance(table, dict):
+                raise RigInputError(path, f"{name!r} must be a table")
+            sub = {k[1:]: v for k, v in applied.items() if k[0] == name}
+            out[name] = _validate(model, table, path, sub, prefix=(name,))
+        return out, path
 
     # -- where a value came from -----------------------------------------------------
     def _set_name(self, key):
@@ -395,67 +348,77 @@ class RigSetup:
         path = Path(value) if self._set_name((key,)) else base / value
         return path.resolve()
 
-    def _refuse(self, keys, problem, path=None):
+    def refuse(self, keys, problem, path=None):
         """Raise for a problem involving these keys (tuples as --set spells them; bench keys
         without prefix): the --set option if one of them was overridden, else the file."""
         if keys and isinstance(keys[0], str):
             keys = (keys,)
         for k in keys:
-            name = self._set_name(tuple(k))
-            if name:
-                raise RigInputError(name, problem)
+            k = tuple(k)
+            for over, name in self._overridden.items():   # the key, a table above or below it
+                n = min(len(k), len(over))
+                if k[:n] == over[:n]:
+                    raise RigInputError(f"--set {name}", problem)
         raise RigInputError(path or self.bench_path, problem)
 
-    # -- checks ----------------------------------------------------------------------
-    def _check_consistency(self):
-        b, p = self.bench, self.plant
-        period = 1.0 / b.loop.rate_hz
-        nyquist = 0.5 * b.loop.rate_hz
-        rate = ("loop", "rate_hz")
-        n_sub = period / p.simulation.substep_s
-        if abs(n_sub - round(n_sub)) > 1e-6:
-            self._refuse((rate, ("plant", "simulation", "substep_s")),
-                         f"loop.rate_hz: period {period} s is not a whole number of plant "
-                         f"substeps ({p.simulation.substep_s} s)")
-        if b.limits.max_chamber_pressure_bar * BAR > p.hydraulics.supply_pressure_pa:
-            self._refuse((("limits", "max_chamber_pressure_bar"),
-                          ("plant", "hydraulics", "supply_pressure_pa")),
-                         "limits.max_chamber_pressure_bar is above the supply pressure of "
-                         "the plant")
-        for section, key in (("controller", "prefilter_break_hz"),
-                             ("controller", "rack_velocity_filter_hz"),
-                             ("pressure_loop", "crossover_hz"),
-                             ("load_force", "lead_zero_hz"), ("load_force", "lead_pole_hz")):
-            value = getattr(getattr(b, section), key)
+    # -- checks every article gets -----------------------------------------------------
+    def require_below_nyquist(self, keys):
+        """Each (section, key) of the bench, a frequency in Hz, below the loop's Nyquist."""
+        nyquist = 0.5 * self.bench.loop.rate_hz
+        for section, key in keys:
+            value = getattr(getattr(self.bench, section), key)
             if value >= nyquist:
-                self._refuse(((section, key), rate),
-                             f"{section}.{key} = {value:g} Hz is not below the loop's Nyquist "
-                             f"frequency {nyquist:g} Hz (loop.rate_hz = {b.loop.rate_hz:g})")
+                self.refuse(((section, key), ("loop", "rate_hz")),
+                            f"{section}.{key} = {value:g} Hz is not below the loop's Nyquist "
+                            f"frequency {nyquist:g} Hz (loop.rate_hz = {self.bench.loop.rate_hz:g})")
+
+    def signal_info(self, name):
+        """(SI key, DBC signal name, DBC unit, SI per DBC unit, min SI, max SI) of a signal,
+        or None."""
+        return self._signals.get(name)
+
+    def require_in_signal_range(self, name, value, cfg_key, what):
+        """value (SI) of signal `name` must lie within its DBC range: a limit outside it
+        never trips (the value saturates first); a plant value outside it is clipped."""
+        info = self.signal_info(name)
+        if info is None:
+            return
+        _, sig, unit, factor, lo, hi = info
+        if not lo <= value <= hi:
+            self.refuse((cfg_key, ("dbc",)),
+                        f"{what} ({value / factor:g} {unit}) lies outside the DBC range "
+                        f"[{lo / factor:g}|{hi / factor:g}] of signal {sig} in "
+                        f"{self.dbc_path.name}")
+
+    def _check_consistency(self):
+        b = self.bench
+        period = 1.0 / b.loop.rate_hz
+        rate = ("loop", "rate_hz")
+        substep = self.article.plant.substep_s(self)
+        n_sub = period / substep
+        if abs(n_sub - round(n_sub)) > 1e-6:
+            self.refuse((rate, ("plant", "simulation", "substep_s")),
+                        f"loop.rate_hz: period {period} s is not a whole number of plant "
+                        f"substeps ({substep} s)")
         for key in ("sensor_timeout_s", "watchdog_s"):
             value = getattr(b.limits, key)
             if value < period:
-                self._refuse((("limits", key), rate),
-                             f"limits.{key} = {value:g} s is shorter than one loop period "
-                             f"({period:g} s): it would trip on every cycle")
+                self.refuse((("limits", key), rate),
+                            f"limits.{key} = {value:g} s is shorter than one loop period "
+                            f"({period:g} s): it would trip on every cycle")
         for i, chk in enumerate(b.limits.plausibility):
             if chk.frozen_s < 2 * period:
-                self._refuse((("limits", "plausibility"), rate),
-                             f"limits.plausibility[{i}].frozen_s = {chk.frozen_s:g} s is shorter "
-                             f"than two loop periods")
+                self.refuse((("limits", "plausibility"), rate),
+                            f"limits.plausibility[{i}].frozen_s = {chk.frozen_s:g} s is shorter "
+                            f"than two loop periods")
         if b.can.fd and b.can.data_bitrate < b.can.bitrate:
-            self._refuse((("can", "data_bitrate"), ("can", "bitrate")),
-                         "can.data_bitrate is below can.bitrate")
-        sv = p.servo_valve
-        if 2 * math.pi * sv.natural_frequency_hz * p.simulation.substep_s > 0.5:
-            self._refuse((("plant", "servo_valve", "natural_frequency_hz"),
-                          ("plant", "simulation", "substep_s")),
-                         f"servo_valve.natural_frequency_hz = {sv.natural_frequency_hz:g} Hz is "
-                         f"too fast for simulation.substep_s = {p.simulation.substep_s:g} s "
-                         f"(needs 2*pi*f*substep <= 0.5)", self.plant_path)
+            self.refuse((("can", "data_bitrate"), ("can", "bitrate")),
+                        "can.data_bitrate is below can.bitrate")
         if self.scenario is not None and self.scenario.duration_s < period:
-            self._refuse(("scenario", "duration_s"),
-                         f"duration_s = {self.scenario.duration_s:g} s is shorter than one loop "
-                         f"period ({period:g} s)", self.scenario_path)
+            self.refuse(("scenario", "duration_s"),
+                        f"duration_s = {self.scenario.duration_s:g} s is shorter than one loop "
+                        f"period ({period:g} s)", self.scenario_path)
+        self._check_declaration()
         try:
             self.codec = RigCodec(self.dbc_path)
         except RigInputError as exc:
@@ -463,57 +426,76 @@ class RigSetup:
             if name:
                 raise RigInputError(name, f"{exc.source}: {exc.problem}") from None
             raise
+        self._signals = {info[0]: info for f in self.codec.sent_by("PLANT")
+                         for info in f.signal_info()}
         self._check_dbc_against_config()
+        self.article.plant.check(self)
+        self.article.controller.check(self)
         load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate)
         self.bus_load = load
         self.bus_load_rows = rows
         if load > MAX_BUS_LOAD:
-            self._refuse((rate, ("can", "bitrate"), ("dbc",)),
-                         f"bus load {100 * load:.1f} % at {b.loop.rate_hz:g} Hz and "
-                         f"{b.can.bitrate} bit/s exceeds {100 * MAX_BUS_LOAD:.0f} % "
-                         f"(worst-case stuffing, from {self.dbc_path.name})")
+            self.refuse((rate, ("can", "bitrate"), ("dbc",)),
+                        f"bus load {100 * load:.1f} % at {b.loop.rate_hz:g} Hz and "
+                        f"{b.can.bitrate} bit/s exceeds {100 * MAX_BUS_LOAD:.0f} % "
+                        f"(worst-case stuffing, from {self.dbc_path.name})")
+
+    def _check_declaration(self):
+        """The article's interface in bench.toml against its modules: what the plant
+        produces and takes, what the controller logs."""
+        a = self.bench.article
+        for i, c in enumerate(a.commands):
+            if not c.min <= c.safe <= c.max:
+                self.refuse(("article", "commands"),
+                            f"article.commands[{i}] {c.name}: needs min <= safe <= max")
+        names = a.measurements + [c.name for c in a.commands] + [d.name for d in a.derived]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            self.refuse(("article",), f"article: {dup[0]} is declared twice")
+        for d in a.derived:
+            for n in (d.plus, d.minus):
+                if n not in a.measurements:
+                    self.refuse(("article", "derived"),
+                                f"article.derived {d.name}: {n!r} is not a measurement")
+        for name, lim in self.bench.limits.signal.items():
+            if name not in a.measurements:
+                self.refuse(("limits", "signal", name),
+                            f"limits.signal.{name}: not one of the article's measurements")
+            if lim.min is None and lim.max is None:
+                self.refuse(("limits", "signal", name), f"limits.signal.{name}: needs min or max")
+            if lim.min is not None and lim.max is not None and not lim.min < lim.max:
+                self.refuse(("limits", "signal", name), f"limits.signal.{name}: needs min < max")
+        for i, chk in enumerate(self.bench.limits.plausibility):
+            for n in (chk.signal, chk.moves_with):
+                if n not in a.measurements:
+                    self.refuse(("limits", "plausibility"),
+                                f"limits.plausibility[{i}]: {n!r} is not one of the article's "
+                                f"measurements")
 
     def _check_dbc_against_config(self):
-        """The DBC must carry what the limits check and what the plant can produce: a limit
-        outside its signal's range never trips (the value saturates first), and a plant value
-        outside the range would be clipped in the frame and read out of range."""
-        b, p = self.bench, self.plant
-        sensors = {info[0]: info for f in self.codec.sent_by("PLANT") for info in f.signal_info()}
+        b = self.bench
+        a = b.article
         if not b.can.fd:
             for f in self.codec.frames:
                 if f.length > 8:
-                    self._refuse((("can", "fd"), ("dbc",)),
-                                 f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
-                                 f"(set can.fd = true for CAN FD)", self.dbc_path)
-        needs = [("right_chamber_pressure_pa", b.limits.max_chamber_pressure_bar * BAR,
-                  ("limits", "max_chamber_pressure_bar"), "limits.max_chamber_pressure_bar"),
-                 ("left_chamber_pressure_pa", b.limits.max_chamber_pressure_bar * BAR,
-                  ("limits", "max_chamber_pressure_bar"), "limits.max_chamber_pressure_bar"),
-                 ("right_chamber_pressure_pa", p.hydraulics.supply_pressure_pa,
-                  ("plant", "hydraulics", "supply_pressure_pa"), "the plant's supply pressure"),
-                 ("supply_pressure_pa", p.hydraulics.supply_pressure_pa,
-                  ("plant", "hydraulics", "supply_pressure_pa"), "the plant's supply pressure"),
-                 ("rack_position_m", b.limits.rack_end_stop_mm * 1e-3,
-                  ("limits", "rack_end_stop_mm"), "limits.rack_end_stop_mm"),
-                 ("rack_position_m", -b.limits.rack_end_stop_mm * 1e-3,
-                  ("limits", "rack_end_stop_mm"), "-limits.rack_end_stop_mm")]
-        for key, value, cfg_key, what in needs:
-            info = sensors.get(key)
-            if info is None:
-                continue        # a missing sensor is refused by the loop, naming the DBC
-            _, name, unit, factor, lo, hi = info
-            if not lo <= value <= hi:
-                self._refuse((cfg_key, ("dbc",)),
-                             f"{what} ({value / factor:g} {unit}) lies outside the DBC range "
-                             f"[{lo / factor:g}|{hi / factor:g}] of signal {name} in "
-                             f"{self.dbc_path.name}")
-        known = {info[0] for f in self.codec.sent_by("PLANT") for info in f.signal_info()}
-        for i, chk in enumerate(b.limits.plausibility):
-            for name in (chk.signal, chk.moves_with):
-                if name not in known:
-                    self._refuse(("limits", "plausibility"),
-                                 f"limits.plausibility[{i}]: {name!r} is not a sensor signal "
-                                 f"of {self.dbc_path.name} (one of {sorted(known)})")
+                    self.refuse((("can", "fd"), ("dbc",)),
+                                f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
+                                f"(set can.fd = true for CAN FD)", self.dbc_path)
+        sensor_keys = set(self._signals)
+        missing = [n for n in a.measurements if n not in sensor_keys]
+        if missing:
+            raise RigInputError(self.dbc_path, f"no sensor signal for {missing[0]} in frames "
+                                               f"sent by PLANT")
+        command_keys = {k for f in self.codec.sent_by("RIG") for k in f.keys}
+        missing = [c.name for c in a.commands if c.name not in command_keys]
+        if missing:
+            raise RigInputError(self.dbc_path, f"no command signal for {missing[0]} in frames "
+                                               f"sent by RIG")
+        for name, lim in b.limits.signal.items():
+            for bound, value in (("min", lim.min), ("max", lim.max)):
+                if value is not None:
+                    self.require_in_signal_range(name, value, ("limits", "signal", name, bound),
+                                                 f"limits.signal.{name}.{bound}")
 
     def _read_table(self):
         prof = self.scenario.profile
@@ -555,111 +537,52 @@ class RigSetup:
     def period_s(self):
         return 1.0 / self.bench.loop.rate_hz
 
-    def valve(self, curve_name):
-        from controllers.boost import OpenCentreValve
-        c = self.boost_curves[curve_name]
-        p = self.plant
-        return OpenCentreValve(
-            area_centre_m2=c.area_centre_m2, area_min_m2=c.area_min_m2,
-            area_max_m2=c.area_max_m2, closing_torque_nm=c.closing_torque_nm,
-            softness_m2=c.softness_m2, pump_flow_m3_s=p.open_centre.pump_flow_m3_s,
-            oil_density_kg_m3=p.hydraulics.oil_density_kg_m3,
-            flow_coefficient=p.hydraulics.flow_coefficient)
+    @property
+    def article_name(self):
+        return self.article.name
+
+    @property
+    def measurements(self):
+        return tuple(self.bench.article.measurements)
+
+    @property
+    def command_names(self):
+        return tuple(c.name for c in self.bench.article.commands)
+
+    @property
+    def safe_commands(self):
+        return tuple(float(c.safe) for c in self.bench.article.commands)
 
     def make_controller(self):
-        from controllers.steering import LoadForceSettings, PressureLoopSettings, RigController
-        b, p = self.bench, self.plant
-        lf = b.load_force
-        return RigController(
-            mode=b.controller.mode, prefilter=b.controller.prefilter,
-            prefilter_break_hz=b.controller.prefilter_break_hz,
-            valve=self.valve(b.controller.boost_curve),
-            mean_pressure_offset_pa=b.controller.mean_pressure_offset_bar * BAR,
-            max_load_pressure_pa=b.controller.max_load_pressure_bar * BAR,
-            rack_velocity_cutoff_hz=b.controller.rack_velocity_filter_hz,
-            dt_s=self.period_s,
-            pressure_loop=PressureLoopSettings(
-                crossover_hz=b.pressure_loop.crossover_hz, gamma=b.pressure_loop.gamma,
-                alpha=b.pressure_loop.alpha, valve_bias=b.pressure_loop.valve_bias_percent / 100),
-            load_force=LoadForceSettings(
-                gain_per_n=lf.gain_per_n, integral_time_s=lf.integral_time_s,
-                lead_zero_time_s=1.0 / (2 * math.pi * lf.lead_zero_hz),
-                lead_pole_time_s=1.0 / (2 * math.pi * lf.lead_pole_hz)),
-            piston_area_m2=p.hydraulics.piston_area_m2,
-            chamber_volume_m3=p.hydraulics.chamber_volume_m3,
-            pump_volume_m3=p.open_centre.pump_volume_m3,
-            bulk_modulus_pa=p.hydraulics.bulk_modulus_pa,
-            supply_pressure_pa=p.hydraulics.supply_pressure_pa,
-            flow_coefficient=p.hydraulics.flow_coefficient,
-            oil_density_kg_m3=p.hydraulics.oil_density_kg_m3,
-            servo_valve_area_m2=p.servo_valve.area_gradient_m2 * p.servo_valve.rated_stroke,
-            valve_natural_hz=p.servo_valve.natural_frequency_hz,
-            tyre_stiffness_n_per_m=p.tyre.stiffness_n_per_m)
+        ctrl = self.article.controller.make_controller(self)
+        declared = tuple(self.bench.article.internals)
+        if tuple(ctrl.INTERNALS) != declared:
+            self.refuse(("article", "internals"),
+                        f"article.internals must list the controller's internals in its order: "
+                        f"{', '.join(ctrl.INTERNALS)}")
+        return ctrl
 
-    def plant_parameters(self):
-        from plant_models.steering_rig import RigParameters
-        p = self.plant
-        m, h, sv, oc, lc = p.mechanics, p.hydraulics, p.servo_valve, p.open_centre, p.load_cylinder
-        rig_valve = self.boost_curves["original"]
-        drv = self.scenario.driver if self.scenario else DriverSection(
-            kp_nm_per_rad=0.0, ki_nm_per_rad_s=0.0, kd_nms_per_rad=0.0)
-        return RigParameters(
-            steering_wheel_inertia_kgm2=m.steering_wheel_inertia_kgm2,
-            steering_wheel_damping_nms=m.steering_wheel_damping_nms,
-            torsion_bar_stiffness_nm_per_rad=m.torsion_bar_stiffness_nm_per_rad,
-            gear_ratio_rad_per_m=m.gear_ratio_rad_per_m,
-            column_friction_nm=m.column_friction_nm,
-            column_friction_velocity_rad_s=m.column_friction_velocity_rad_s,
-            rack_mass_kg=m.rack_mass_kg, rack_damping_ns_per_m=m.rack_damping_ns_per_m,
-            rack_friction_base_n=m.rack_friction_base_n,
-            rack_friction_per_pa=m.rack_friction_per_pa,
-            rack_friction_stiffness_n_per_m=m.rack_friction_stiffness_n_per_m,
-            piston_area_m2=h.piston_area_m2, chamber_volume_m3=h.chamber_volume_m3,
-            bulk_modulus_pa=h.bulk_modulus_pa, oil_density_kg_m3=h.oil_density_kg_m3,
-            flow_coefficient=h.flow_coefficient, laminar_transition_pa=h.laminar_transition_pa,
-            supply_pressure_pa=h.supply_pressure_pa, tank_pressure_pa=h.tank_pressure_pa,
-            servo_area_gradient_m2=sv.area_gradient_m2, servo_rated_stroke=sv.rated_stroke,
-            valve_natural_frequency_hz=sv.natural_frequency_hz, valve_damping=sv.damping,
-            spool_loop_integral_gain=sv.spool_loop_integral_gain_per_s,
-            spool_null_bias=sv.spool_null_bias,
-            pump_flow_m3_s=oc.pump_flow_m3_s, pump_volume_m3=oc.pump_volume_m3,
-            relief_pressure_pa=oc.relief_pressure_pa,
-            oc_area_centre_m2=rig_valve.area_centre_m2, oc_area_min_m2=rig_valve.area_min_m2,
-            oc_area_max_m2=rig_valve.area_max_m2,
-            oc_closing_torque_nm=rig_valve.closing_torque_nm,
-            oc_area_softness_m2=rig_valve.softness_m2,
-            load_piston_area_m2=lc.piston_area_m2, load_chamber_volume_m3=lc.chamber_volume_m3,
-            load_valve_area_m2=lc.valve_area_m2, load_valve_leak_area_m2=lc.valve_leak_area_m2,
-            open_centre_mode=1.0 if self.bench.controller.mode == "open_centre" else 0.0,
-            driver_kp_nm_per_rad=drv.kp_nm_per_rad, driver_ki_nm_per_rad_s=drv.ki_nm_per_rad_s,
-            driver_kd_nms_per_rad=drv.kd_nms_per_rad, substep_s=p.simulation.substep_s)
-
-    def driver_reference(self):
-        """(theta_ref, omega_ref) arrays, one sample per control period of the scenario."""
-        from plant_models.driver_profile import profile, rate_limited, reference_trajectory
-        sc = self.scenario
-        dt = self.period_s
-        n = int(round(sc.duration_s / dt))
-        t = np.arange(n) * dt
-        pr = sc.profile
-        table_t = table_a = None
-        if self.scenario_table:
-            table_t, table_a = self.scenario_table
-        shape = profile(pr.kind, t, amplitude_rad=pr.amplitude_deg * DEG,
-                        frequency_hz=pr.frequency_hz, rate_rad_s=pr.rate_deg_s * DEG,
-                        final_rad=pr.final_deg * DEG, start_s=pr.start_s,
-                        table_t_s=table_t, table_rad=table_a)
-        limit = pr.rate_limit_deg_s * DEG if pr.rate_limit_deg_s else None
-        return reference_trajectory(rate_limited(shape, dt, limit), dt)
+    def make_plant(self):
+        plant = self.article.plant.make_plant(self)
+        missing = [n for n in self.bench.article.measurements if n not in plant.SENSORS]
+        if missing:
+            self.refuse(("article", "measurements"), f"article.measurements: the plant does "
+                        f"not produce {missing[0]} (it produces {', '.join(plant.SENSORS)})")
+        unknown = [c for c in self.command_names if c not in plant.COMMANDS]
+        if unknown:
+            self.refuse(("article", "commands"), f"article.commands: the plant takes no "
+                        f"{unknown[0]} (it takes {', '.join(plant.COMMANDS)})")
+        return plant
 
     def documents(self):
         """The run's full configuration as text, for the log's metadata."""
         docs = {"bench.toml": self.bench.model_dump_json(),
-                "plant.toml": self.plant.model_dump_json(),
-                "boost_curves.toml": "{" + ",".join(
-                    f'"{k}":{v.model_dump_json()}' for k, v in self.boost_curves.items()) + "}",
-                "overrides": repr(self.overrides),
-                "dbc": self.codec.text}
+                "plant.toml": self.plant.model_dump_json()}
+        for key, (default, _) in self.article.table_files.items():
+            docs[default] = "{" + ",".join(f'"{k}":{v.model_dump_json()}'
+                                           for k, v in self.tables[key].items()) + "}"
+        docs["overrides"] = repr(self.overrides)
+        docs["dbc"] = self.codec.text
         if self.scenario:
             docs["scenario.toml"] = self.scenario.model_dump_json()
         return docs

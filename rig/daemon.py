@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import datetime
 import signal
 import sys
-import threading
 from pathlib import Path
 
 import can
@@ -25,8 +24,8 @@ from rig.loop import ControlLoop
 from rig.realtime import SystemdNotifier, apply_realtime
 from rig.safety import FAULT_BUS, FAULT_LOG, STATE_NAMES
 from rig.stats import Histogram
+from rig.stop import StopRequest
 
-DAEMON_CHANNELS = tuple(c for c in ch.ALL if c is not ch.PLANT)
 
 
 def log_file_name(now=None):
@@ -70,9 +69,9 @@ class BenchDaemon:
         sensor_ids = {f.frame_id for f in setup.codec.sent_by("PLANT")}
         self.bus_factory = bus_factory or (lambda: open_bus(setup.bench.can, sensor_ids,
                                                             source=setup.bench_path))
-        # stop: a threading.Event that ends the run; the CLI sets it from its own signal
+        # stop: a StopRequest that ends the run; the CLI sets it from its own signal
         # handlers, installed before anything slow starts (install_signals=False then)
-        self.stop = stop if stop is not None else threading.Event()
+        self.stop = stop if stop is not None else StopRequest()
         self.reset_requested = False
         self.install_signals = install_signals
         self.realtime = realtime
@@ -132,7 +131,7 @@ class BenchDaemon:
         try:
             # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
             # a replay's 2000 records would cost a bench cycle over a millisecond
-            log = McapLog(self.log_path, DAEMON_CHANNELS, meta, batch_records=250,
+            log = McapLog(self.log_path, ch.channels_for(setup), meta, batch_records=250,
                           flush_interval_s=setup.bench.log.flush_interval_s)
             try:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log)

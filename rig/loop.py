@@ -12,24 +12,13 @@ from time import perf_counter_ns
 
 from rig.canio import FrameSender
 
-from controllers.steering import COMMANDS, MEASUREMENTS
 from rig import channels as ch
 from rig.errors import RigInputError
-from rig.safety import (FAULT_END_STOP, FAULT_ERROR_FRAME, FAULT_FROZEN, FAULT_PRESSURE,
-                        FAULT_REJECTS, FrozenSensorCheck,
-                        FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, SAFE_COMMANDS,
-                        STATE_NAMES, ReceiveChecker, Supervisor, limit_commands)
+from rig.safety import (FAULT_ERROR_FRAME, FAULT_FROZEN, FAULT_REJECTS, FAULT_STALL,
+                        FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, STATE_NAMES, CommandLimits,
+                        FrozenSensorCheck, ReceiveChecker, Supervisor)
 
-MODE_CODES = {"closed_centre": 0, "open_centre": 1}
 STATUS_FIELDS = ("rig_state", "mode", "fault_count", "overrun_count")
-
-
-def check_dbc_covers(codec, sender, names, what):
-    keys = {k for f in codec.sent_by(sender) for k in f.keys}
-    missing = [n for n in names if n not in keys]
-    if missing:
-        raise RigInputError(codec.path, f"no {what} signal for {missing[0]} in frames sent "
-                                        f"by {sender}")
 
 
 class ControlLoop:
@@ -39,16 +28,14 @@ class ControlLoop:
         self.controller = controller
         self.log = log
         codec = setup.codec
-        check_dbc_covers(codec, "PLANT", MEASUREMENTS, "sensor")
-        check_dbc_covers(codec, "RIG", COMMANDS, "command")
+        measurements = setup.measurements
         self.checker = ReceiveChecker(codec.sent_by("PLANT"), setup.bench.limits.sensor_timeout_s)
         lim = setup.bench.limits
         self.supervisor = Supervisor(lim.arm_cycles)
         self.max_rejects = lim.max_consecutive_rejects
-        self.end_stop_m = lim.rack_end_stop_mm * 1e-3
         self.watchdog_s = lim.watchdog_s
         own = codec.sent_by("RIG")
-        self.command_frames = codec.pickers("RIG", COMMANDS, every_cycle_only=True)
+        self.command_frames = codec.pickers("RIG", setup.command_names, every_cycle_only=True)
         self.status_frame = codec.frame("RIG_STATUS")
         extra = [k for k in self.status_frame.keys if k not in STATUS_FIELDS]
         if extra:
@@ -57,16 +44,24 @@ class ControlLoop:
         self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
         self.sender = FrameSender(own)
         self.sent = self.sender.sent
-        self.latest = {name: 0.0 for name in MEASUREMENTS}
-        self.max_chamber_pa = setup.bench.limits.max_chamber_pressure_bar * 1e5
-        self.mode_code = MODE_CODES[setup.bench.controller.mode]
+        self.latest = {name: 0.0 for name in measurements}
+        # per-signal limits in the article's bench.toml: (name, min, max, fault)
+        inf = float("inf")
+        self.signal_limits = tuple(
+            (name, -inf if l.min is None else l.min, inf if l.max is None else l.max, l.fault)
+            for name, l in lim.signal.items())
+        self.command_limits = CommandLimits(setup.bench.article.commands)
+        self.safe_commands = self.command_limits.safe
+        self.derived = tuple((d.plus, d.minus) for d in setup.bench.article.derived)
+        self.mode_code = getattr(controller, "mode_code", 0)
         self.cycle_index = 0
         self.fault_count = 0
         self.overruns = 0
         self._unknown_reported = set()
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
         self.own_ids = set(self.sent)
-        self._measurements = itemgetter(*MEASUREMENTS)
+        self._measurements = itemgetter(*measurements) if len(measurements) > 1 else \
+            (lambda d, n=measurements[0]: (d[n],))
         self.frozen = FrozenSensorCheck(lim.plausibility)
 
     def event(self, t_ns, kind, detail):
@@ -151,11 +146,10 @@ class ControlLoop:
             self.event(t_ns, "rx_fault", f"{FAULT_TIMEOUT} id=0x{fid:03x}")
             self._trip(t_ns, f"{FAULT_TIMEOUT} id=0x{fid:03x}")
         # plausibility of the accepted values, in every state
-        if (latest["right_chamber_pressure_pa"] > self.max_chamber_pa
-                or latest["left_chamber_pressure_pa"] > self.max_chamber_pa):
-            self._trip_on(t_ns, FAULT_PRESSURE)
-        if abs(latest["rack_position_m"]) > self.end_stop_m:
-            self._trip_on(t_ns, FAULT_END_STOP)
+        for name, lo, hi, fault in self.signal_limits:
+            v = latest[name]
+            if v < lo or v > hi:
+                self._trip_on(t_ns, fault)
         if self.checker.all_seen():
             frozen = self.frozen.check(latest, now_s)
             if frozen:
@@ -168,13 +162,12 @@ class ControlLoop:
             else:
                 self.event(t_ns, "state", "running")
         if sup.state == RUNNING:
-            cmd, fault = limit_commands(self.controller.step(latest))
+            cmd, fault = self.command_limits.apply(self.controller.step(latest))
             if fault:
                 self.fault_count += 1
                 self._trip(t_ns, fault)
-                cmd = SAFE_COMMANDS
         else:
-            cmd = SAFE_COMMANDS
+            cmd = self.safe_commands
         send = self.sender.send
         tx_log = []
         for frame, pick in self.command_frames:
@@ -188,7 +181,7 @@ class ControlLoop:
                                             now_s).hex()))
         record(ch.I_TX, t_ns, (tx_log,))
         record(ch.I_SENSORS, t_ns, (k,) + self._measurements(latest)
-               + (latest["right_chamber_pressure_pa"] - latest["left_chamber_pressure_pa"],))
+               + tuple(latest[a] - latest[b] for a, b in self.derived))
         record(ch.I_COMMAND, t_ns, (k,) + tuple(cmd) + (sup.state,))
         record(ch.I_CONTROLLER, t_ns, (k,) + tuple(self.controller.internals))
         compute_s = (perf_counter_ns() - t_start) * 1e-9

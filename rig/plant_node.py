@@ -2,19 +2,13 @@
 
 It speaks the same frames as the rig hardware, on its own python-can bus object and with
 its own codec instance: plant and controller share no Python objects. Like real valve
-amplifiers, it puts every valve to its safe position (assistance vented, load valve at null)
-when command frames stop or fail their checks for longer than `command_timeout_s`.
+amplifiers, it puts every command to the article's safe value when command frames stop or fail their checks for longer than `command_timeout_s`.
 """
-from rig.canio import FrameSender
-
 import math
 
-from plant_models.steering_rig import SENSOR_NAMES, TRUTH_NAMES, SteeringRigPlant
+from rig.canio import FrameSender
 from rig.codec import RigCodec
-from rig.safety import SAFE_COMMANDS, ReceiveChecker
-
-VALVE_ORDER = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
-               "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac")
+from rig.safety import ReceiveChecker
 
 
 class PlantDiverged(Exception):
@@ -25,14 +19,21 @@ class PlantNode:
     def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None):
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
-        self.plant = SteeringRigPlant(setup.plant_parameters(), setup.period_s)
-        self.substep_s = setup.plant.simulation.substep_s
-        self.sensor_frames = self.codec.pickers("PLANT", SENSOR_NAMES)
+        self.plant = setup.make_plant()
+        self.truth_names = self.plant.TRUTH
+        self.sensor_frames = self.codec.pickers("PLANT", self.truth_names)
         commands = [f for f in self.codec.sent_by("RIG") if f.every_cycle]
         self.checker = ReceiveChecker(self.codec.sent_by("RIG"), command_timeout_s)
         self.command_ids = {f.frame_id for f in commands}
         self.command_timeout_s = command_timeout_s
-        self.valves = list(SAFE_COMMANDS)
+        order = self.plant.COMMANDS
+        safe = dict(zip(setup.command_names, setup.safe_commands))
+        missing = [n for n in order if n not in safe]
+        if missing:
+            setup.refuse(("article", "commands"), f"article.commands: the plant takes "
+                         f"{missing[0]}, which the article does not declare")
+        self.safe_commands = [safe[n] for n in order]
+        self.valves = list(self.safe_commands)
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
         self.sender = FrameSender([f for f, _ in self.sensor_frames], tamper)
         self.sent = self.sender.sent
@@ -40,9 +41,10 @@ class PlantNode:
         self.commands_safe = True
         self.went_safe_at_s = None
         self._last_cmd_s = None
-        self._valve_keys = {f.frame_id: tuple((k, VALVE_ORDER.index(k)) for k in f.keys
-                                              if k in VALVE_ORDER) for f in commands}
-        self.outputs = self.plant.outputs().tolist()
+        self._valve_keys = {f.frame_id: tuple((k, order.index(k)) for k in f.keys
+                                              if k in order) for f in commands}
+        self.outputs = list(self.plant.outputs())
+        self.substep_s = setup.article.plant.substep_s(setup)
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
         self.tamper_rx = tamper_rx
 
@@ -72,18 +74,18 @@ class PlantNode:
             self.commands_safe = False
         if self._last_cmd_s is None or now_s - self._last_cmd_s > self.command_timeout_s:
             if not self.commands_safe:
-                self.valves[:] = SAFE_COMMANDS
+                self.valves[:] = self.safe_commands
                 self.commands_safe = True
                 self.went_safe_at_s = now_s
 
-    def advance(self, theta_ref_rad, omega_ref_rad_s):
-        """Integrate one control period with the present valve commands; returns the plant's
-        outputs (sensors and truth) at its end as a list."""
-        y = self.plant.step(self.valves, theta_ref_rad, omega_ref_rad_s)
-        if not math.isfinite(y.sum()):
-            bad = [n for n, v in zip(TRUTH_NAMES, y.tolist()) if not math.isfinite(v)]
+    def advance(self, k):
+        """Integrate control period k with the present commands; returns the plant's
+        outputs (its TRUTH, sensors first) at its end as a list."""
+        y = self.plant.step(self.valves, k)
+        if not math.isfinite(sum(y)):
+            bad = [n for n, v in zip(self.truth_names, y) if not math.isfinite(v)]
             raise PlantDiverged(f"the simulated plant diverged (non-finite {', '.join(bad)}): "
                                 f"its parameters or overrides make it unstable at the "
                                 f"substep {self.substep_s:g} s")
-        self.outputs = y.tolist()
-        return self.outputs
+        self.outputs = y
+        return y

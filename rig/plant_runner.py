@@ -2,12 +2,12 @@
 
 `rig plant` runs it against SocketCAN (vcan0), or udp_multicast between processes, so that
 daemon and plant are two processes as on a bench. The driver follows the scenario's
-steering-wheel profile, repeated. Its valves go safe when commands stop (PlantNode).
+profile, repeated. Its valves go safe when commands stop (PlantNode).
 """
-import threading
 
 from rig.clock import CycleScheduler, MonotonicClock, VirtualClock
 from rig.plant_node import PlantNode
+from rig.stop import StopRequest
 
 
 class PlantRunner:
@@ -16,17 +16,13 @@ class PlantRunner:
         self.setup = setup
         self.clock = clock or MonotonicClock()
         self.node = PlantNode(setup, bus, command_timeout_s, tamper=tamper, tamper_rx=tamper_rx)
-        theta, omega = setup.driver_reference()
-        self.theta, self.omega = theta.tolist(), omega.tolist()
         self.k = 0
-        self.stop = stop if stop is not None else threading.Event()
+        self.stop = stop if stop is not None else StopRequest()
 
     def step(self, now_s):
         """One plant period ending at now_s: take commands, advance, publish sensors."""
-        n = len(self.theta)
-        i = self.k % n
         self.node.receive(now_s)
-        self.node.advance(self.theta[i], self.omega[i])
+        self.node.advance(self.k)          # the plant repeats the scenario's profile
         self.node.publish(now_s)
         self.k += 1
 

@@ -74,21 +74,19 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
     ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name)
-    theta, omega = setup.driver_reference()
-    theta, omega = theta.tolist(), omega.tolist()
-    n = len(theta)
     dt = setup.period_s
     bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
-                   mininterval=0.5)
     times = [] if keep_compute_times else None
     t = 0.0
     try:
-        with McapLog(log_path, ch.ALL, meta) as log:
+        node = PlantNode(setup, plant_bus, tamper=tamper)
+        n = node.plant.cycles
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
+                       mininterval=0.5)
+        with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta) as log:
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
-            node = PlantNode(setup, plant_bus, tamper=tamper)
             record = log.record
             freeze_startup_objects()
             try:
@@ -99,9 +97,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                     if times is not None:
                         times.append(c)
                     node.receive(t)
-                    y = node.advance(theta[k], omega[k])
-                    y.append(theta[k])
-                    record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
+                    record(ch.I_PLANT, int(round((t + dt) * 1e9)), node.advance(k))
                     if bar is not None and k % 250 == 0:
                         bar.update(250 if k else 1)
                     if every_1000_cycles is not None and k % 1000 == 999:

@@ -29,8 +29,6 @@ FAULT_RANGE = "range"
 FAULT_UNKNOWN_ID = "unknown_id"
 FAULT_TIMEOUT = "sensor_timeout"
 FAULT_COMMAND = "command_not_finite"
-FAULT_PRESSURE = "pressure_limit"
-FAULT_END_STOP = "rack_end_stop"
 FAULT_STALL = "stall"
 FAULT_ERROR_FRAME = "can_error_frame"
 FAULT_BUS = "can_bus_error"
@@ -168,17 +166,20 @@ class FrozenSensorCheck:
         return ""
 
 
-SAFE_COMMANDS = (0.0, 1.0, 0.0, 1.0, 0.0)   # vent both chambers, load valve at null
+class CommandLimits:
+    """The article's command interfaces: clamp each command to [min, max]; a command that is
+    not finite sends every command to its safe value (and is a fault)."""
 
+    def __init__(self, decls):
+        self.lo = tuple(float(c.min) for c in decls)
+        self.hi = tuple(float(c.max) for c in decls)
+        self.safe = tuple(float(c.safe) for c in decls)
+        self._bounds = tuple(zip(self.lo, self.hi))
 
-def limit_commands(cmd):
-    """Clamp valve commands to their ranges (assistance [0, 1], load [-1, 1]). Returns
-    (commands, fault) with fault set and the safe commands returned if any is not finite."""
-    ri, ro, li, lo, ld = cmd
-    if not math.isfinite(ri + ro + li + lo + ld):     # a NaN or inf anywhere propagates
-        return SAFE_COMMANDS, FAULT_COMMAND
-
-    def c01(v):
-        return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-
-    return (c01(ri), c01(ro), c01(li), c01(lo), -1.0 if ld < -1.0 else (1.0 if ld > 1.0 else ld)), OK
+    def apply(self, cmd):
+        """Returns (commands, fault): fault is FAULT_COMMAND with the safe commands if any
+        value is not finite, else OK with the clamped values."""
+        if len(cmd) != len(self.lo) or not math.isfinite(sum(cmd)):
+            return self.safe, FAULT_COMMAND
+        return tuple(lo if v < lo else (hi if v > hi else v)
+                     for v, (lo, hi) in zip(cmd, self._bounds)), OK

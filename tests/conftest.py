@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "config"
+CONFIG = ROOT / "config" / "closed_centre_ehps"
 BENCH = CONFIG / "bench.toml"
 SINE = CONFIG / "scenarios" / "sine_25deg.toml"
 STEP = CONFIG / "scenarios" / "step_10deg.toml"

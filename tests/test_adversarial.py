@@ -21,7 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from rig.config import BenchConfig, BoostCurveConfig, PlantConfig, ScenarioConfig
+from plant_models.closed_centre_ehps import BoostCurveConfig, PlantConfig
+from rig.config import Article
 from rig.outputs import OutputFile
 from tests.adversarial import existing_file, refused, refused_or_accepted, run
 from tests.conftest import BENCH, CONFIG, ROOT, SINE
@@ -41,10 +42,14 @@ def numeric_keys(model, prefix=()):
             yield ".".join(prefix + (name,))
 
 
-BENCH_KEYS = list(numeric_keys(BenchConfig))
+ARTICLE = Article("closed_centre_ehps", "test")
+LIMIT_KEYS = [f"limits.signal.{name}.{bound}" for name, bound in (
+    ("right_chamber_pressure_pa", "max"), ("left_chamber_pressure_pa", "max"),
+    ("rack_position_m", "min"), ("rack_position_m", "max"))]
+BENCH_KEYS = list(numeric_keys(ARTICLE.bench_model)) + LIMIT_KEYS
 PLANT_KEYS = ["plant." + k for k in numeric_keys(PlantConfig)]
 BOOST_KEYS = ["boost_curves.original." + k for k in numeric_keys(BoostCurveConfig)]
-SCENARIO_KEYS = ["scenario." + k for k in numeric_keys(ScenarioConfig)]
+SCENARIO_KEYS = ["scenario." + k for k in numeric_keys(ARTICLE.scenario_model)]
 ALL_NUMERIC_KEYS = BENCH_KEYS + PLANT_KEYS + BOOST_KEYS + SCENARIO_KEYS
 
 
@@ -157,9 +162,17 @@ def test_a_plant_that_diverges_ends_with_one_line_and_keeps_the_old_log(capsys, 
     (["limits.sensor_timeout_s=0.0005"], "shorter than one loop period",
      "--set limits.sensor_timeout_s"),
     (["limits.watchdog_s=0.0001"], "shorter than one loop period", "--set limits.watchdog_s"),
-    (["limits.max_chamber_pressure_bar=400", "plant.hydraulics.supply_pressure_pa=4.5e7"],
-     "outside the DBC range", "--set limits.max_chamber_pressure_bar"),
-    (["limits.rack_end_stop_mm=90"], "outside the DBC range", "--set limits.rack_end_stop_mm"),
+    (["limits.signal.right_chamber_pressure_pa.max=4e7", "plant.hydraulics.supply_pressure_pa=4.5e7"],
+     "outside the DBC range", "--set limits.signal.right_chamber_pressure_pa.max"),
+    (["limits.signal.rack_position_m.max=0.09"], "outside the DBC range",
+     "--set limits.signal.rack_position_m.max"),
+    (["limits.signal.right_chamber_pressure_pa.max=2.5e7"], "above the supply pressure",
+     "--set limits.signal.right_chamber_pressure_pa.max"),
+    (["limits.signal.rack_position_m.min=0.07"], "needs min < max",
+     "--set limits.signal.rack_position_m.min"),
+    (['limits.signal.nonsense_m={max=1.0, fault="x"}'], "not one of the article's measurements",
+     "--set limits.signal.nonsense_m"),
+    (['article.name="wheelbarrow"'], "no test article", "--set article.name"),
     (["plant.hydraulics.supply_pressure_pa=4e7"], "outside the DBC range",
      "--set plant.hydraulics.supply_pressure_pa"),
     (["boost_curves.original.area_min_m2=7e-6"], "area_min_m2 < area_centre_m2",
@@ -173,7 +186,7 @@ def test_contradicting_values_are_refused_naming_the_option(sets, needle, source
 
 
 def dbc_with(config_copy, old, new):
-    dbc = config_copy / "rig.dbc"
+    dbc = config_copy / "closed_centre_ehps.dbc"
     text = dbc.read_text()
     assert old in text
     dbc.write_text(text.replace(old, new))
@@ -204,7 +217,7 @@ def test_types_are_strict_and_errors_name_the_set_option(setting, needle, capsys
 def test_set_plant_and_dbc_name_other_files(config_copy, tmp_path, capsys):
     plant = config_copy / "plant.toml"
     plant.write_text(plant.read_text().replace("column_friction_nm = 0.3", "column_friction_nm = 0.7"))
-    dbc = config_copy / "rig.dbc"
+    dbc = config_copy / "closed_centre_ehps.dbc"
     out = tmp_path / "r.mcap"
     code, _, err = run(capsys, *replay_argv(out, f"plant={plant}", f"dbc={dbc}",
                                             "scenario.duration_s=0.05"))
@@ -245,7 +258,7 @@ def test_dbc_semantics_are_checked_at_load(old, new, needle, config_copy, capsys
 
 def dbc_mutations():
     """Byte-level damage of the DBC: a flipped, dropped or inserted byte somewhere."""
-    text = (CONFIG / "rig.dbc").read_bytes()
+    text = (CONFIG / "closed_centre_ehps.dbc").read_bytes()
     return st.tuples(st.integers(0, len(text) - 1), st.sampled_from(["flip", "drop", "insert"]),
                      st.integers(0, 255))
 
@@ -255,7 +268,7 @@ def dbc_mutations():
 def test_damaged_dbc_bytes_are_run_or_refused_cleanly(m, capsys, tmp_path_factory):
     cfg = tmp_path_factory.mktemp("dbc") / "config"
     shutil.copytree(CONFIG, cfg)
-    data = bytearray((cfg / "rig.dbc").read_bytes())
+    data = bytearray((cfg / "closed_centre_ehps.dbc").read_bytes())
     pos, kind, byte = m
     if kind == "flip":
         data[pos] ^= byte or 0x20
@@ -263,7 +276,7 @@ def test_damaged_dbc_bytes_are_run_or_refused_cleanly(m, capsys, tmp_path_factor
         del data[pos]
     else:
         data.insert(pos, byte)
-    (cfg / "rig.dbc").write_bytes(bytes(data))
+    (cfg / "closed_centre_ehps.dbc").write_bytes(bytes(data))
     out = existing_file(cfg / "precious.mcap")
     refused_or_accepted(capsys, replay_argv(out, "scenario.duration_s=0.01",
                                             bench=cfg / "bench.toml"), keep=[out])

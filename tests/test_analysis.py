@@ -10,6 +10,7 @@ from scipy import signal
 from tests.conftest import make_setup
 from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, design_prefilter,
                                    margins_from_response)
+from controllers.closed_centre_ehps import valve as cc_valve
 
 OC_SYSTEM, OC_PREFILTER, LOWPASS, LOWPASS_FLAT = PAPER_CASES
 
@@ -22,7 +23,7 @@ def model():
 def test_open_centre_pressure_response_is_eq8(model):
     """H_T, H_Q from the state-space form of eq 21-24 against eq 8 written out with the
     appendix coefficients (omega_0 with beta squared) as plain polynomials in scipy."""
-    valve = model.setup.valve("original")
+    valve = cc_valve(model.setup, "original")
     t = 3.0
     lin = valve.linearisation(t)
     kc1, kc2, kq1, kq2 = lin["kc1"], lin["kc2"], lin["kq1"], lin["kq2"]
@@ -99,7 +100,7 @@ def test_the_papers_qualitative_result(model):
         assert all(r["stable"] and r["amplitude_margin_db"] > 1.0 for r in rows(case))
     lp = rows(LOWPASS)
     assert lp[0]["stable"] and not lp[-1]["stable"] and not lp[-2]["stable"]
-    valve, flat = model.setup.valve("original"), model.setup.valve("flat")
+    valve, flat = cc_valve(model.setup, "original"), cc_valve(model.setup, "flat")
 
     def onset_bar(case, v):
         return min(v.load_pressure(r["torque_nm"]) for r in rows(case) if not r["stable"]) / 1e5

@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+
+from controllers.closed_centre_ehps import valve as cc_valve
 from scipy.optimize import fsolve
 
 from tests.conftest import make_setup
@@ -13,7 +15,7 @@ from tests.conftest import make_setup
 @pytest.fixture(scope="module")
 def valves():
     s = make_setup()
-    return s, s.valve("original"), s.valve("flat")
+    return s, cc_valve(s, "original"), cc_valve(s, "flat")
 
 
 def _bridge_static(valve, torque, load_flow):

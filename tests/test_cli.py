@@ -67,10 +67,10 @@ def _bench(config_copy, old, new):
 
 
 def test_broken_dbc(config_copy, tmp_path, capsys):
-    (config_copy / "rig.dbc").write_text("BO_ 272 SENSOR_STEERING: 8 PLANT\n SG_ broken :: x\n")
+    (config_copy / "closed_centre_ehps.dbc").write_text("BO_ 272 SENSOR_STEERING: 8 PLANT\n SG_ broken :: x\n")
     code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
                            "--bench", config_copy / "bench.toml")
-    assert_refused(code, err, "rig.dbc", "cannot parse DBC")
+    assert_refused(code, err, "closed_centre_ehps.dbc", "cannot parse DBC")
 
 
 def test_unknown_config_key(config_copy, tmp_path, capsys):
@@ -220,3 +220,24 @@ def test_console_script_prints_one_line_no_traceback(tmp_path):
                        text=True, cwd=ROOT)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "log file not found" in r.stderr
+
+
+def test_articles_lists_every_article_folder(capsys):
+    from rig.config import CONFIG_ROOT
+    code, out, _ = run_cli(capsys, "articles", "--json")
+    rows = json.loads(out)
+    folders = sorted(p.parent.name for p in CONFIG_ROOT.glob("*/bench.toml"))
+    assert code == 0 and [r["article"] for r in rows] == folders
+    cc = next(r for r in rows if r["article"] == "closed_centre_ehps")
+    assert "sine_25deg" in cc["scenarios"] and cc["bus_load_percent"] == 59.6
+    code, out, _ = run_cli(capsys, "articles")
+    assert code == 0 and len(out.strip().splitlines()) == len(folders)
+
+
+def test_replay_takes_the_article_of_the_scenario_folder(tmp_path, capsys):
+    out = tmp_path / "r.mcap"
+    code, text, err = run_cli(capsys, "replay", SINE, "--out", out, "--set",
+                              "scenario.duration_s=0.05")
+    assert code == 0, err
+    from tools.mcap_log import read_log
+    assert read_log(out).metadata["rig.run"]["article"] == "closed_centre_ehps"

@@ -11,12 +11,12 @@ from tests.conftest import CONFIG
 
 @pytest.fixture(scope="module")
 def codec():
-    return RigCodec(CONFIG / "rig.dbc")
+    return RigCodec(CONFIG / "closed_centre_ehps.dbc")
 
 
 @pytest.fixture(scope="module")
 def db():
-    return cantools.database.load_file(str(CONFIG / "rig.dbc"))
+    return cantools.database.load_file(str(CONFIG / "closed_centre_ehps.dbc"))
 
 
 def test_crc8_sae_j1850_check_value():
@@ -103,7 +103,7 @@ def test_bus_load_from_the_dbc(codec):
 
 
 def test_dbc_without_crc_is_refused(tmp_path):
-    text = (CONFIG / "rig.dbc").read_text().replace(
+    text = (CONFIG / "closed_centre_ehps.dbc").read_text().replace(
         ' SG_ crc8 : 24|8@1+ (1,0) [0|255] "" RIG\n', "", 1)
     p = tmp_path / "nocrc.dbc"
     p.write_text(text)

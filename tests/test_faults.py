@@ -9,8 +9,9 @@ from rig.canio import open_bus
 from rig.codec import RigCodec
 from rig.daemon import BenchDaemon
 from rig.plant_runner import LockstepClock, PlantRunner
-from rig.safety import SAFE_COMMANDS
 from tests.conftest import CONFIG, make_setup
+
+SAFE_COMMANDS = make_setup().safe_commands   # as the article declares them in bench.toml
 from tools.mcap_log import read_log
 
 _ids = itertools.count()
@@ -127,7 +128,7 @@ def test_counter_jumps_are_reported_not_tripped(tmp_path):
 
 
 def test_out_of_range_value(tmp_path):
-    codec = RigCodec(CONFIG / "rig.dbc")
+    codec = RigCodec(CONFIG / "closed_centre_ehps.dbc")
     f = codec.by_id[0x110]
 
     def out_of_range(fid, data, t):
@@ -143,7 +144,8 @@ def test_out_of_range_value(tmp_path):
 
 
 def test_rack_beyond_end_stop(tmp_path):
-    _, log, _ = bench_run(tmp_path, **{"limits.rack_end_stop_mm": 1.5})
+    _, log, _ = bench_run(tmp_path, **{"limits.signal.rack_position_m.min": -1.5e-3,
+                                              "limits.signal.rack_position_m.max": 1.5e-3})
     (t_trip, detail), = trips(log)[:1]
     assert detail == "safe: rack_end_stop"
     sens = log.topic("/rig/sensors")
@@ -272,7 +274,8 @@ def test_systemd_readiness_and_watchdog_notifications(tmp_path):
 
 
 def test_chamber_pressure_above_limit(tmp_path):
-    _, log, _ = bench_run(tmp_path, **{"limits.max_chamber_pressure_bar": 80.0})
+    _, log, _ = bench_run(tmp_path, **{"limits.signal.right_chamber_pressure_pa.max": 80.0e5,
+                                              "limits.signal.left_chamber_pressure_pa.max": 80.0e5})
     (t_trip, detail), = trips(log)[:1]
     assert detail == "safe: pressure_limit"
     sens = log.topic("/rig/sensors")
@@ -286,7 +289,7 @@ def test_frozen_sensor_behind_a_healthy_frame_trips_safe(tmp_path):
     """The rack-position value frozen to the bit from T_FAULT on, in frames whose alive
     counter runs and whose CRC is right, while the wheel turns: a plausibility trip after
     the configured frozen time, and not before."""
-    codec = RigCodec(CONFIG / "rig.dbc")
+    codec = RigCodec(CONFIG / "closed_centre_ehps.dbc")
     frame = codec.by_id[0x110]
     held = {}
 

@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from controllers.closed_centre_ehps import valve as cc_valve
+
 from rig.cli import main
 from tests.conftest import make_setup
 from tools.signals import oscillation_events, step_response
@@ -72,7 +74,7 @@ def test_inspect_finds_the_50hz_oscillation(lowpass_log, capsys):
 def test_boost_curve_from_the_log_is_the_configured_one(default_replay):
     from tools.log_inspect import valve_from_log
     name, valve = valve_from_log(default_replay[1])
-    ref = make_setup().valve("original")
+    ref = cc_valve(make_setup(), "original")
     assert name == "original"
     for torque in (-4.0, 0.5, 2.0, 4.4):
         assert valve.load_pressure(torque, 0.1) == pytest.approx(ref.load_pressure(torque, 0.1))

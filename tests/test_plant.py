@@ -12,12 +12,14 @@ from plant_models.steering_rig import (S_VALVE0, SteeringRigPlant, VALVE_RIGHT_I
                                        Y_DRIVER_TORQUE, Y_LEFT_PRESSURE, Y_LOAD_FORCE,
                                        Y_RIGHT_PRESSURE, Y_TORSION_BAR_TORQUE)
 from tests.conftest import make_setup
+from controllers.closed_centre_ehps import valve as cc_valve
+from plant_models.closed_centre_ehps import parameters as cc_parameters
 
 DT = 1e-3
 
 
 def _params(**changes):
-    return dataclasses.replace(make_setup().plant_parameters(), **changes)
+    return dataclasses.replace(cc_parameters(make_setup()), **changes)
 
 
 def test_chamber_fills_through_meter_in_as_the_orifice_equation_says():
@@ -79,13 +81,13 @@ def test_open_centre_statics_follow_eq5_and_eq1_2():
     boost curve at the torsion-bar torque (eq 5), the driver torque equals the torsion-bar
     torque (eq 1) and the rack forces balance (eq 2)."""
     setup = make_setup(**{"controller.mode": "open_centre"})
-    p = dataclasses.replace(setup.plant_parameters(), column_friction_nm=0.0,
+    p = dataclasses.replace(cc_parameters(setup), column_friction_nm=0.0,
                             rack_friction_base_n=0.0, rack_friction_per_pa=0.0)
     y = _hold(p, 10.0, 2.0, lambda y: [0, 0, 0, 0, 0])
     torque = y[Y_TORSION_BAR_TORQUE]
     p_load = y[Y_RIGHT_PRESSURE] - y[Y_LEFT_PRESSURE]
     assert torque > 1.0
-    assert p_load == pytest.approx(setup.valve("original").load_pressure(torque), rel=0.01)
+    assert p_load == pytest.approx(cc_valve(setup, "original").load_pressure(torque), rel=0.01)
     assert y[Y_DRIVER_TORQUE] == pytest.approx(torque, abs=1e-3)
     rack_force = p_load * p.piston_area_m2 + torque * p.gear_ratio_rad_per_m + y[Y_LOAD_FORCE]
     assert abs(rack_force) < 1e-3 * abs(y[Y_LOAD_FORCE])

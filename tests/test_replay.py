@@ -12,6 +12,7 @@ from rig.replay import replay
 from tests.conftest import STEP, make_setup
 from tools.mcap_log import read_log
 from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+from controllers.closed_centre_ehps import valve as cc_valve
 
 PAPER_CASES = {
     "open_centre_prefilter": {"controller.prefilter": "open_centre"},
@@ -68,7 +69,7 @@ def test_constant_torque_settles_on_boost_curve_and_statics_match_eq1_2(tmp_path
     replay(setup, path)
     log = read_log(path, decode={"/rig/sensors", "/plant/truth"})
     last = log.topic("sensors").payloads[-1]
-    valve = setup.valve("original")
+    valve = cc_valve(setup, "original")
     torque = last["torsion_bar_torque_nm"]
     assert last["load_pressure_pa"] == pytest.approx(valve.load_pressure(torque), abs=0.3e5)
     # eq 1-2 at rest, solved by hand: T = K_t (theta - R_t x); p_L(T) A_p + T R_t = C_rw x
@@ -130,7 +131,7 @@ def test_nothing_lost_every_plant_frame_is_in_the_log(default_replay):
 
 def test_every_channel_has_a_schema_and_the_run_is_described(default_replay):
     _, log = default_replay
-    assert set(log.channels) == {c.topic for c in ch.ALL}
+    assert set(log.channels) == {c.topic for c in ch.channels_for(make_setup(), ())}
     for c in log.channels.values():
         assert c.fields, c.topic
     assert log.finished

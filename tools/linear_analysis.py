@@ -24,6 +24,7 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 from rig.outputs import save_figure
+from controllers.closed_centre_ehps import valve as cc_valve
 
 BAR = 1e5
 
@@ -180,7 +181,7 @@ class SteeringLoopModel:
         return (2 * al * kq * k * self.c_rw + 2 * al ** 2 * s) / (cl * s + kc + 2 * al * kq * k)
 
     def valve_of(self, case):
-        return self.setup.valve(case.boost_curve if case.mode == "closed_centre" else "original")
+        return cc_valve(self.setup, case.boost_curve if case.mode == "closed_centre" else "original")
 
     def steering_loop_terms(self, case, torque, w):
         """(N(jw), D(jw)) with L = N/D: N = K_t R_t (R_t + A_p H_T), D the rack's dynamic
@@ -424,7 +425,7 @@ def paper_figures(model, out_dir, torques=(1.0, 2.0, 3.0, 4.0, 4.8)):
     from pathlib import Path
     out = Path(out_dir)
     w = np.logspace(0, math.log10(2 * math.pi * 1000), 800)
-    valve = model.setup.valve("original")
+    valve = cc_valve(model.setup, "original")
     fr = lambda g: np.ravel(control.frequency_response(g, w).complex)  # noqa: E731
     curves = []
     for t in torques:

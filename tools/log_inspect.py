@@ -227,7 +227,8 @@ def valve_from_log(log, curve=None):
         plant = json.loads(cfg["plant.toml"])
         curves = json.loads(cfg["boost_curves.toml"])
     except (KeyError, ValueError):
-        raise RigInputError(log.path, "log has no rig configuration in its metadata") from None
+        raise RigInputError(log.path, "the boost-curve plot is for closed_centre_ehps logs; this "
+                                      "log has no boost curves in its configuration") from None
     name = curve or bench["controller"]["boost_curve"]
     if name not in curves:
         raise RigInputError(log.path, f"boost curve {name!r} not in the log's configuration")

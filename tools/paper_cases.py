@@ -37,8 +37,8 @@ CASES = [
 ]
 
 
-def run_cases(out_dir, extra=(), bench=ROOT / "config/bench.toml",
-              scenario=ROOT / "config/scenarios/sine_25deg.toml"):
+def run_cases(out_dir, extra=(), bench=ROOT / "config/closed_centre_ehps/bench.toml",
+              scenario=ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml"):
     rows = []
     for i, (key, title, over) in enumerate(CASES, 1):
         print(f"[{i}/{len(CASES)}] {title} ...", file=sys.stderr, flush=True)
