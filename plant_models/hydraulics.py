@@ -5,7 +5,45 @@ call it; they are ordinary callables from Python too. SI units throughout: Pa, m
 """
 import math
 
+import numpy as np
 from numba import njit
+
+
+@njit(cache=True)
+def volume_step(p, q_sum, g_sum, h):
+    """Linearly implicit Euler for one hydraulic volume; h = dt*beta/V, q_sum the net inflow,
+    g_sum = -d(q_sum)/dp >= 0. Unconditionally stable for the volume's own flow-pressure
+    coefficient. Clamped at 0 (cavitation)."""
+    p_new = p + h * q_sum / (1.0 + h * g_sum)
+    return p_new if p_new > 0.0 else 0.0
+
+
+def spool_transition(natural_hz, damping, dt_s):
+    """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held (matrix exponential):
+    the exact zero-order-hold step of a valve spool's second-order stage."""
+    from scipy.linalg import expm
+    w = 2.0 * math.pi * natural_hz
+    m = np.zeros((3, 3))
+    m[0, 1] = 1.0
+    m[1, 0] = -w * w
+    m[1, 1] = -2.0 * damping * w
+    m[1, 2] = w * w
+    e = expm(m * dt_s)
+    return e[:2, :2], e[:2, 2]
+
+
+@njit(cache=True)
+def check_valve_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
+    """A check valve: the orifice law for dp > 0, no flow back. Returns (q, dq/ddp)."""
+    if dp_pa <= 0.0:
+        return 0.0, 0.0
+    return orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa)
+
+
+@njit(cache=True)
+def smooth_coulomb(force_n, velocity, velocity_scale):
+    """Coulomb friction F*tanh(v/v_s): continuous through v = 0 (no stick logic)."""
+    return force_n * math.tanh(velocity / velocity_scale)
 
 
 @njit(cache=True)

@@ -26,7 +26,8 @@ import math
 import numpy as np
 from numba import njit
 
-from plant_models.hydraulics import open_centre_area, orifice_flow
+from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
+from plant_models.hydraulics import volume_step as _volume_step
 
 # --- state indices -------------------------------------------------------------------------
 S_THETA_SW, S_OMEGA_SW, S_X_RW, S_V_RW = 0, 1, 2, 3
@@ -129,26 +130,6 @@ P_DKP, P_DKI, P_DKD = _P["driver_kp_nm_per_rad"], _P["driver_ki_nm_per_rad_s"], 
 P_DT = _P["substep_s"]
 # derived: exact ZOH transition of the spool's second-order stage, appended to the array
 P_PHI11, P_PHI12, P_PHI21, P_PHI22, P_GAM1, P_GAM2 = range(len(_P), len(_P) + 6)
-
-
-def spool_transition(natural_hz, damping, dt_s):
-    """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held (matrix exponential)."""
-    from scipy.linalg import expm
-    w = 2.0 * math.pi * natural_hz
-    m = np.zeros((3, 3))
-    m[0, 1] = 1.0
-    m[1, 0] = -w * w
-    m[1, 1] = -2.0 * damping * w
-    m[1, 2] = w * w
-    e = expm(m * dt_s)
-    return e[:2, :2], e[:2, 2]
-
-
-@njit(cache=True)
-def _volume_step(p, q_sum, g_sum, h):
-    """Linearly implicit Euler for one hydraulic volume; h = dt*beta/V. Clamped at 0."""
-    p_new = p + h * q_sum / (1.0 + h * g_sum)
-    return p_new if p_new > 0.0 else 0.0
 
 
 @njit(cache=True)
