@@ -1,7 +1,9 @@
 """Tustin-discretised linear primitives: first order, second order, lead-lag, PI.
 
 Continuous designs are turned into difference equations once, at construction, with the
-bilinear transform (scipy.signal.cont2discrete, method "bilinear"), as the paper does.
+bilinear transform, as the paper does: s = (2/T)(z - 1)/(z + 1) substituted into the
+polynomials here (numpy only; the replay does not pay scipy.signal's 0.6 s import), tested
+against scipy.signal.cont2discrete(method="bilinear").
 Where a coefficient changes every sample (the adaptive pressure controller, the open-centre
 pre-filter) or an integrator must stop winding up, `FirstOrderSection` applies the
 closed-form bilinear transform of a first-order section, `tustin_first_order`, each sample;
@@ -10,7 +12,21 @@ the two agree (tests/test_discrete.py).
 import math
 
 import numpy as np
-from scipy.signal import cont2discrete
+
+
+def _bilinear_poly(coeffs, order, k):
+    """sum_i c_i s^(order-i) with s = k (z-1)/(z+1), times (z+1)^order: coefficients in z,
+    highest power first."""
+    out = np.zeros(order + 1)
+    for i, c in enumerate(coeffs):
+        p = order - i                       # power of s
+        term = np.array([c * k ** p])
+        for _ in range(p):
+            term = np.convolve(term, [1.0, -1.0])    # convolve keeps leading zeros
+        for _ in range(order - p):
+            term = np.convolve(term, [1.0, 1.0])
+        out += term
+    return out
 
 
 def tustin(num, den, dt_s):
@@ -21,9 +37,11 @@ def tustin(num, den, dt_s):
         raise ValueError("leading denominator coefficient must be non-zero")
     if len(num) > len(den):
         raise ValueError("improper transfer function: numerator order above denominator")
-    b, a, _ = cont2discrete((num, den), dt_s, method="bilinear")
-    b = np.ravel(b)
-    a = np.ravel(a)
+    order = len(den) - 1
+    num = np.concatenate((np.zeros(len(den) - len(num)), num))
+    k = 2.0 / dt_s
+    b = _bilinear_poly(num, order, k)
+    a = _bilinear_poly(den, order, k)
     return b / a[0], a / a[0]
 
 

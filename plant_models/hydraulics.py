@@ -19,17 +19,29 @@ def volume_step(p, q_sum, g_sum, h):
 
 
 def spool_transition(natural_hz, damping, dt_s):
-    """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held (matrix exponential):
-    the exact zero-order-hold step of a valve spool's second-order stage."""
-    from scipy.linalg import expm
+    """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held: the exact
+    zero-order-hold step of a valve spool's second-order stage, Phi = exp(A dt) in closed
+    form (under-, critically and over-damped), Gamma = (I - Phi) [1, 0]^T since x = u,
+    x' = 0 is the steady state. Tested against scipy.linalg.expm."""
     w = 2.0 * math.pi * natural_hz
-    m = np.zeros((3, 3))
-    m[0, 1] = 1.0
-    m[1, 0] = -w * w
-    m[1, 1] = -2.0 * damping * w
-    m[1, 2] = w * w
-    e = expm(m * dt_s)
-    return e[:2, :2], e[:2, 2]
+    d = damping
+    t = dt_s
+    if abs(d - 1.0) < 1e-9:                       # repeated root -w
+        e = math.exp(-w * t)
+        phi = np.array([[e * (1.0 + w * t), e * t],
+                        [-w * w * t * e, e * (1.0 - w * t)]])
+    else:
+        if d < 1.0:                               # roots -d w +- j wd
+            wd = w * math.sqrt(1.0 - d * d)
+            c, s = math.cos(wd * t), math.sin(wd * t) / wd
+        else:                                     # two real roots
+            wd = w * math.sqrt(d * d - 1.0)
+            c, s = math.cosh(wd * t), math.sinh(wd * t) / wd
+        e = math.exp(-d * w * t)
+        phi = np.array([[e * (c + d * w * s), e * s],
+                        [-w * w * e * s, e * (c - d * w * s)]])
+    gamma = np.array([1.0 - phi[0, 0], -phi[1, 0]])
+    return phi, gamma
 
 
 @njit(cache=True)

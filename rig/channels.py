@@ -54,16 +54,15 @@ WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",)}   # not reproducible between 
 
 
 def versions():
-    import can
-    import cantools
-    import numba
-    import numpy
-    import scipy
-    from importlib.metadata import version
-    return {"ehps-rig": version("ehps-rig"), "python": platform.python_version(),
-            "numpy": numpy.__version__, "scipy": scipy.__version__,
-            "python-can": can.__version__, "cantools": cantools.__version__,
-            "mcap": version("mcap"), "numba": numba.__version__}
+    """The versions a run used, from the installed packages' metadata (no imports)."""
+    from importlib.metadata import PackageNotFoundError, version
+    out = {"python": platform.python_version()}
+    for dist in ("ehps-rig", "numpy", "scipy", "python-can", "cantools", "mcap", "numba"):
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = "not installed"
+    return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 
 def run_metadata(setup, kind, **run):

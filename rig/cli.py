@@ -445,5 +445,17 @@ def main(argv=None):
         return 2
 
 
+def entry():
+    """The console script: main, then a prompt exit once its files are closed (the
+    interpreter's teardown of numba and numpy costs a replay a quarter of a second)."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:
+        pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -67,10 +67,12 @@ class Channel:
         """
         dumps = json.JSONEncoder(separators=(",", ":")).encode
         if self.item_fields:
+            import orjson        # the same bytes as json's compact form for ints, str, bools
             item_fields = self.item_fields
+            odumps = orjson.dumps
 
             def encode_items(values):
-                return dumps({"items": [dict(zip(item_fields, it)) for it in values[0]]}).encode()
+                return odumps({"items": [dict(zip(item_fields, it)) for it in values[0]]})
             return encode_items
         fields = self.fields
         if self.types and any(t != "number" for t in self.types):

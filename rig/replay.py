@@ -4,7 +4,7 @@ virtual time. Each period k (t = k*T):
     plant publishes sensors(t) -> loop.cycle(t) -> plant takes commands -> plant advances to t+T
 
 The same ControlLoop runs on the bench against SocketCAN; here only the clock (virtual)
-and the interface (virtual) differ. Deterministic: the same inputs give the same payloads.
+and the interface (lockstep, a python-can bus for one thread taking turns) differ. Deterministic: the same inputs give the same payloads.
 """
 from dataclasses import dataclass, field
 import gc
@@ -18,7 +18,6 @@ from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
 from rig.outputs import OutputFile
 from rig.plant_node import PlantDiverged, PlantNode
-from rig.realtime import freeze_startup_objects
 from rig.safety import STATE_NAMES
 
 _replay_ids = itertools.count()
@@ -71,8 +70,8 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
 
 def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles):
     channel = f"replay-{next(_replay_ids)}"
-    ctrl_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    ctrl_bus = can.Bus(interface="lockstep", channel=channel)
+    plant_bus = can.Bus(interface="lockstep", channel=channel)
     meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name)
     dt = setup.period_s
     bar = None
@@ -88,7 +87,10 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
         with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta) as log:
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
             record = log.record
-            freeze_startup_objects()
+            # the replay's objects are few and free of cycles: the collector only costs time
+            # (a collection at start-up, scans in the loop); it is back on when it ends
+            gc.freeze()
+            gc.disable()
             try:
                 for k in range(n):
                     t = k * dt
@@ -106,6 +108,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                 loop.event(int(round(t * 1e9)), "plant", f"diverged: {exc}")
                 raise PlantDiverged(f"at t = {t:.4f} s {exc}") from None
     finally:
+        gc.enable()
         gc.unfreeze()
         if bar is not None:
             bar.close()

@@ -188,3 +188,34 @@ def test_sensor_dropout_trips_the_safe_state(tmp_path):
     after = [p for t, p in zip(cmds.times_ns, cmds.payloads) if t * 1e-9 >= t_trip]
     assert all(p["right_meter_in_valve_frac"] == 0.0 and p["right_meter_out_valve_frac"] == 1.0
                and p["load_valve_frac"] == 0.0 for p in after)
+
+
+def test_lockstep_bus_is_chosen_by_its_interface_string_and_keeps_frames_apart():
+    """The replay's bus: python-can finds it by name (entry point); every other bus on the
+    channel gets its own copy of each frame, in order, with the sender's timestamp."""
+    import can
+    from rig.canio import data_frame
+    a = can.Bus(interface="lockstep", channel="lockstep-test")
+    b = can.Bus(interface="lockstep", channel="lockstep-test")
+    c = can.Bus(interface="lockstep", channel="lockstep-test")
+    try:
+        assert isinstance(a, can.BusABC) and type(a).__name__ == "LockstepBus"
+        sent = [data_frame(0x110 + i, bytes([i] * 8), 0.001 * i) for i in range(3)]
+        for m in sent:
+            a.send(m)
+        assert a.recv(0.0) is None                       # not its own frames
+        for bus in (b, c):
+            got = [bus.recv(0.0) for _ in range(3)]
+            assert [(m.arbitration_id, bytes(m.data), m.timestamp) for m in got] == \
+                [(m.arbitration_id, bytes(m.data), m.timestamp) for m in sent]
+            assert all(g is not s and g.data is not s.data for g, s in zip(got, sent))
+            assert bus.recv(0.0) is None
+        got_b = b.recv(0.0)
+        assert got_b is None
+        b.send(sent[0])
+        assert a.recv(0.0).arbitration_id == 0x110 and c.recv(0.0).arbitration_id == 0x110
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+    with pytest.raises(can.CanOperationError):
+        a.send(sent[0])

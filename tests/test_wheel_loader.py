@@ -96,7 +96,44 @@ def test_gradient_filter_matches_its_continuous_form(form):
     u[0] = 1.0
     ours = np.array([filt.step(v) for v in u])
     _, ref = control.forced_response(disc, T=np.arange(400) * dt, U=u)
-    assert np.allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    # python-control discretises through state space, which carries 3e-8 (first order) to
+    # 1e-4 (second order, the tail) relative rounding here; the transform is the same
+    assert np.allclose(ours, ref, rtol=1e-3, atol=1e-4 * np.abs(ref).max())
+    # the coefficients against the transform in exact rational arithmetic
+    num, den = {"eq9": ([k * w, 0.0], [1.0, w]), "highpass": ([k, 0.0], [1 / w, 1.0]),
+                "bandpass": ([k, 0.0], [1 / w ** 2, 2 / w, 1.0])}[form]
+    b_exact, a_exact = exact_bilinear(num, den, dt)
+    assert np.allclose(filt.b[:len(b_exact)], b_exact, rtol=1e-12, atol=0)
+    assert np.allclose(filt.a[:len(a_exact)], a_exact, rtol=1e-12, atol=1e-15)
+
+
+def exact_bilinear(num, den, dt):
+    """num(s)/den(s) with s = (2/dt)(z-1)/(z+1), in fractions.Fraction: (b, a), a[0] = 1."""
+    from fractions import Fraction
+    n = len(den) - 1
+    k = Fraction(2) / Fraction(dt)
+    num = [0.0] * (len(den) - len(num)) + list(num)
+
+    def mul(p, q):
+        out = [Fraction(0)] * (len(p) + len(q) - 1)
+        for i, x in enumerate(p):
+            for j, y in enumerate(q):
+                out[i + j] += x * y
+        return out
+
+    def poly(c):
+        out = [Fraction(0)] * (n + 1)
+        for i, ci in enumerate(c):
+            p = n - i
+            term = [Fraction(ci) * k ** p]
+            for _ in range(p):
+                term = mul(term, [Fraction(1), Fraction(-1)])
+            for _ in range(n - p):
+                term = mul(term, [Fraction(1), Fraction(1)])
+            out = [x + y for x, y in zip(out, term)]
+        return out
+    b, a = poly(num), poly(den)
+    return [float(x / a[0]) for x in b], [float(x / a[0]) for x in a]
     # and its frequency response near the continuous one well below Nyquist
     for f in (0.5, 3.0, 10.0):
         z = np.exp(2j * np.pi * f * dt)

@@ -1,0 +1,59 @@
+"""A python-can bus for lockstep replays: interface "lockstep".
+
+python-can's `virtual` bus serves threads: each send takes a lock, copies the frame for each
+receiver into a thread-safe queue, and every receive goes through `logging`. A lockstep
+replay runs the loop and the plant node in one thread, taking turns, so none of that is
+needed: here a send appends one copy per receiver to a deque, a receive pops it. Frames,
+their order, their timestamps (always preserved, as `virtual` with preserve_timestamps) and
+the copy semantics (no object shared between sender and receiver) are the same, so the
+loop's code path and the log are too. It registers under python-can's `can.interface` entry
+point (pyproject.toml): `can.Bus(interface="lockstep", channel=...)`, and the loop sees a
+BusABC like any other. Not thread-safe, and in-process only: for replays, not benches.
+"""
+import collections
+
+import can
+
+_CHANNELS = {}
+
+
+class LockstepBus(can.BusABC):
+    def __init__(self, channel="lockstep", receive_own_messages=False, preserve_timestamps=True,
+                 **kwargs):
+        super().__init__(channel=channel, **kwargs)
+        self.channel_info = f"lockstep channel {channel}"
+        self._channel = channel
+        self._queue = collections.deque()
+        self._own = receive_own_messages
+        self._peers = _CHANNELS.setdefault(channel, [])
+        self._peers.append(self)
+
+    def send(self, msg, timeout=None):
+        self._check_open()
+        dup = msg.__deepcopy__      # can.Message's own copy (RigFrame's is cheaper still)
+        for bus in self._peers:
+            if bus is not self or self._own:
+                bus._queue.append(dup({}))
+
+    def _check_open(self):
+        if self._is_shutdown:
+            raise can.CanOperationError("the lockstep bus is shut down")
+
+    def _recv_internal(self, timeout):
+        if self._queue:
+            return self._queue.popleft(), False
+        return None, False
+
+    def recv(self, timeout=None):
+        """Never waits: in lockstep, what was sent is there."""
+        if self._filters is None:
+            q = self._queue
+            return q.popleft() if q else None
+        return super().recv(0.0)
+
+    def shutdown(self):
+        if not self._is_shutdown:
+            self._peers.remove(self)
+            if not self._peers:
+                _CHANNELS.pop(self._channel, None)
+        super().shutdown()
