@@ -118,8 +118,49 @@ def _writer_main(stream, path, status):
         sys.exit(WRITE_FAILED)
 
 
+def fast_writer_class():
+    """mcap's Writer with `add_message_fast`: the same records as `add_message` (message,
+    message index entry, chunk and file statistics), built with one struct.pack instead of
+    a Message object and five. It reaches into the Writer's private state, so a test writes
+    the same messages both ways and compares the files byte for byte."""
+    import struct
+
+    from mcap.records import MessageIndex
+    from mcap.writer import Writer
+
+    head = struct.Struct("<BQHIQQ").pack
+
+    class FastWriter(Writer):
+        def add_message_fast(self, channel_id, log_time, data, sequence):
+            st = self._Writer__statistics
+            cb = self._Writer__chunk_builder
+            if st.message_count == 0 or log_time < st.message_start_time:
+                st.message_start_time = log_time
+            if log_time > st.message_end_time:
+                st.message_end_time = log_time
+            st.channel_message_counts[channel_id] += 1
+            st.message_count += 1
+            if cb.num_messages == 0 or log_time < cb.message_start_time:
+                cb.message_start_time = log_time
+            if log_time > cb.message_end_time:
+                cb.message_end_time = log_time
+            index = cb.message_indices.get(channel_id)
+            if index is None:
+                index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                      records=[])
+            buf = cb.record_writer._buffer
+            index.records.append((log_time, buf.tell()))
+            cb.num_messages += 1
+            buf.write(head(0x05, 22 + len(data), channel_id, sequence, log_time, log_time))
+            buf.write(data)
+            self._Writer__maybe_finalize_chunk()
+
+    return FastWriter
+
+
 def _write_log(stream, path):
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
+    Writer = fast_writer_class()
 
     setup = pickle.load(stream)
     channels = [Channel(*c) for c in setup["channels"]]
@@ -147,11 +188,10 @@ def _write_log(stream, path):
                 break          # the parent is gone: finish what we have
             if batch is None:
                 break
+            add = writer.add_message_fast
             for idx, t_ns, values in batch:
                 seq[idx] += 1
-                writer.add_message(channel_id=ids[idx], log_time=t_ns, publish_time=t_ns,
-                                   sequence=seq[idx],
-                                   data=encoders[idx](values))
+                add(ids[idx], t_ns, encoders[idx](values), seq[idx])
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 writer.flush()

@@ -219,3 +219,33 @@ def test_lockstep_bus_is_chosen_by_its_interface_string_and_keeps_frames_apart()
             bus.shutdown()
     with pytest.raises(can.CanOperationError):
         a.send(sent[0])
+
+
+def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
+    """The log writer's add_message_fast reaches into mcap's Writer: the same messages
+    written with mcap's add_message and with it give byte-identical files."""
+    from mcap.writer import CompressionType
+    from rig.log import fast_writer_class
+    Writer = fast_writer_class()
+    rng = np.random.default_rng(5)
+    msgs = [(int(rng.integers(0, 3)), 1_000_000 * k + int(rng.integers(0, 999)),
+             bytes(rng.integers(0, 256, int(rng.integers(0, 300))).astype(np.uint8)), k)
+            for k in range(20000)]
+    paths = []
+    for fast in (False, True):
+        path = tmp_path / f"{fast}.mcap"
+        with open(path, "wb") as fh:
+            w = Writer(fh, chunk_size=1 << 16, compression=CompressionType.ZSTD)
+            w.start(profile="", library="test")
+            sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
+            ids = [w.register_channel(topic=f"/t{i}", message_encoding="json", schema_id=sid)
+                   for i in range(3)]
+            for c, t, data, seq in msgs:
+                if fast:
+                    w.add_message_fast(ids[c], t, data, seq)
+                else:
+                    w.add_message(channel_id=ids[c], log_time=t, publish_time=t, data=data,
+                                  sequence=seq)
+            w.finish()
+        paths.append(path)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
