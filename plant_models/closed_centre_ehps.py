@@ -14,7 +14,8 @@ from typing import Literal, Optional
 import numpy as np
 from pydantic import Field
 
-from plant_models.driver_profile import profile, rate_limited, reference_trajectory
+from plant_models.driver_profile import (ProfileDrivenPlant, profile, rate_limited,
+                                         reference_trajectory)
 from plant_models.steering_rig import SENSOR_NAMES, TRUTH_NAMES, RigParameters, SteeringRigPlant
 from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
 
@@ -223,7 +224,7 @@ def driver_reference(setup):
     return reference_trajectory(rate_limited(shape, dt, limit), dt)
 
 
-class ClosedCentreRigPlant:
+class ClosedCentreRigPlant(ProfileDrivenPlant):
     """The rig plant with the scenario's driver: step(valve commands, period index)."""
 
     COMMANDS = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
@@ -234,20 +235,8 @@ class ClosedCentreRigPlant:
     def __init__(self, setup):
         self.plant = SteeringRigPlant(parameters(setup), setup.period_s)
         theta, omega = driver_reference(setup)
-        self.theta, self.omega = theta.tolist(), omega.tolist()
-        self.cycles = len(self.theta)
-        self._out = self.plant.outputs().tolist() + [0.0]
-
-    def outputs(self):
-        return self._out
-
-    def step(self, commands, k):
-        i = k % self.cycles
-        theta = self.theta[i]
-        out = self.plant.step(commands, theta, self.omega[i]).tolist()
-        out.append(theta)
-        self._out = out
-        return out
+        super().__init__(self.plant.step, self.plant.outputs().tolist(), theta.tolist(),
+                         omega.tolist(), theta.tolist())
 
 
 def make_plant(setup):

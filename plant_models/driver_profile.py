@@ -50,3 +50,29 @@ def reference_trajectory(theta, dt_s):
     omega[0] = 0.0
     omega[1:] = np.diff(theta) / dt_s
     return theta, omega
+
+
+class ProfileDrivenPlant:
+    """An article's plant as the rig's plant node drives it: `step(commands, k)` advances
+    period k (the driver's reference repeated past its end) and returns the outputs with
+    the period's logged reference value appended (the last name of the article's TRUTH).
+
+    advance(commands, angle_ref, speed_ref) -> outputs array: the plant kernel's own step.
+    """
+
+    def __init__(self, advance, initial_outputs, angle_ref, speed_ref, logged_ref):
+        self._advance = advance
+        self.theta, self.omega = list(angle_ref), list(speed_ref)
+        self._logged = list(logged_ref)
+        self.cycles = len(self.theta)
+        self._out = list(initial_outputs) + [0.0]
+
+    def outputs(self):
+        return self._out
+
+    def step(self, commands, k):
+        i = k % self.cycles
+        out = self._advance(commands, self.theta[i], self.omega[i]).tolist()
+        out.append(self._logged[i])
+        self._out = out
+        return out

@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from plant_models.driver_profile import ProfileDrivenPlant
 from plant_models.wheel_loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
 from rig.schema import Strict, span, span0
 
@@ -252,7 +253,7 @@ def robot_reference(segments, start_s, period_s, duration_s):
     return angle, speed
 
 
-class WheelLoaderArticlePlant:
+class WheelLoaderArticlePlant(ProfileDrivenPlant):
     COMMANDS = ("ehi_valve_frac",)
     SENSORS = SENSORS
     TRUTH = TRUTH + ("steering_wheel_speed_reference_rad_s",)
@@ -264,19 +265,9 @@ class WheelLoaderArticlePlant:
         prof = setup.scenario.profile
         theta, omega = robot_reference(prof.segments, prof.start_s, setup.period_s,
                                        setup.scenario.duration_s)
-        self.theta, self.omega = theta.tolist(), omega.tolist()
-        self.cycles = len(self.theta)
-        self._out = self.plant.outputs().tolist() + [0.0]
-
-    def outputs(self):
-        return self._out
-
-    def step(self, commands, k):
-        i = k % self.cycles
-        out = self.plant.step(commands[0], self.theta[i], self.omega[i]).tolist()
-        out.append(self.omega[i])
-        self._out = out
-        return out
+        super().__init__(lambda cmd, th, om: self.plant.step(cmd[0], th, om),
+                         self.plant.outputs().tolist(), theta.tolist(), omega.tolist(),
+                         omega.tolist())
 
 
 def make_plant(setup):
