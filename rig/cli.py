@@ -100,6 +100,21 @@ def cmd_inspect(args):
         check_output_path(args.output, "-o")
     if args.boost_curve:
         check_output_path(args.boost_curve, "--boost-curve")
+    if Path(args.log).is_dir():
+        if detailed:
+            raise RigInputError(args.log, "a folder of logs is summarised; analyses take one log")
+        from tools.sweep import inspect_folder
+        rows = inspect_folder(args.log, scheduler=args.scheduler, workers=args.workers)
+        if args.json:
+            _print_json(rows)
+        else:
+            print(f"{'log':<40} {'finished':>8} {'duration/s':>10} {'messages':>9} "
+                  f"{'faults':>6}  final state / problem")
+            for r in rows:
+                print(f"{r['file'][-40:]:<40} {str(r.get('finished', '-')):>8} "
+                      f"{r.get('duration_s', 0):10.3f} {r.get('messages', 0):9d} "
+                      f"{r.get('faults', 0):6d}  {r.get('final', r.get('problem', ''))}")
+        return 0
     log = ins.load_for(args.log, bool(detailed))
     _warn_damage(log)
     if args.compare:
@@ -201,6 +216,24 @@ def cmd_articles(args):
     for r in rows:
         print(f"{r['article']:<24} {r['description']} [{r['bench']}; {r['rate_hz']:g} Hz, "
               f"bus load {r['bus_load_percent']:.1f} %; scenarios: {', '.join(r['scenarios'])}]")
+    return 0
+
+
+def cmd_sweep(args):
+    from tools.sweep import run_sweep, MEASURES
+    if args.workers is not None and args.scheduler:
+        raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
+    out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))
+    sw, plan, rows = run_sweep(args.sweep, out, scheduler=args.scheduler, workers=args.workers,
+                               resume=args.resume,
+                               progress=not args.no_progress and sys.stderr.isatty())
+    counts = {k: sum(r["status"] == k for r in rows) for k in ("passed", "failed", "error")}
+    print(f"sweep {sw.name}: {len(rows)} runs, {counts['passed']} passed, {counts['failed']} "
+          f"failed, {counts['error']} errors; results in {out} (results.csv, results.json, "
+          f"junit.xml)")
+    for r in rows:
+        if r["status"] != "passed":
+            print(f"  {r['index']:4d} {r['status']}: {r['reason'][:160]}")
     return 0
 
 
@@ -324,7 +357,7 @@ def build_parser():
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("inspect", help="summarise, export or plot a rig MCAP log")
-    p.add_argument("log", help="MCAP log")
+    p.add_argument("log", help="MCAP log, or a folder of logs (one summary row each)")
     p.add_argument("--json", action="store_true",
                    help="summary (or --oscillation / --step figures) as JSON")
     g = p.add_mutually_exclusive_group()
@@ -345,7 +378,20 @@ def build_parser():
     p.add_argument("--step-start", type=number("time", lo=0.0, hi=1.0e7), help="time of the step for --step (default: "
                                                     "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
+    p.add_argument("--scheduler", help="for a folder of logs: an existing Dask cluster")
+    p.add_argument("--workers", type=int, help="for a folder of logs: local worker processes")
     p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("sweep", help="many replays on a Dask cluster (local by default): a grid "
+                                     "or list of overrides, measures and limits per run")
+    p.add_argument("sweep", help="sweep TOML, e.g. config/sweeps/smoke.toml")
+    p.add_argument("--out", help="results folder (default: runs/sweep-NAME)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--workers", type=int, help="local worker processes (default: cores, at most 4)")
+    p.add_argument("--resume", action="store_true", help="finish a sweep in --out: run only "
+                                                         "what has no row yet")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("run", help="the bench daemon: control loop on a real clock against "
                                    "the configured CAN bus, logging to MCAP")

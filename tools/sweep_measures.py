@@ -1,0 +1,115 @@
+"""The measures a sweep computes on each run's log (and the replay's own counts). Each says
+which logs it serves: a measure whose signals a log lacks is None with the run's reason,
+not a crash.
+
+Oscillation measures are the ones of tools/signals.py (load pressure high-passed at 15 Hz,
+RMS in 0.1 s windows: the measure of the paper's four cases); comfort measures are those of
+tools/comfort.py (ISO 2631-1 W_d, the wheel loader's seat).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Measure:
+    fn: object
+    numeric: bool = True
+    doc: str = ""
+
+
+def _sensor(log, field):
+    ch = log.channels.get("/rig/sensors")
+    if ch is None or field not in ch.fields:
+        raise LookupError(f"the log has no sensors.{field}")
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    return t, np.array([p[field] for p in ch.payloads], dtype=float)
+
+
+def _truth(log, field):
+    ch = log.channels.get("/plant/truth")
+    if ch is None or field not in ch.fields:
+        raise LookupError(f"the log has no plant truth {field}")
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    return t, np.array([p[field] for p in ch.payloads], dtype=float)
+
+
+def _rate(t):
+    return (len(t) - 1) / (t[-1] - t[0])
+
+
+def oscillation_envelope_bar(log, result):
+    from tools.signals import oscillation_envelope
+    t, p = _sensor(log, "load_pressure_pa")
+    return float(np.max(oscillation_envelope(p * 1e-5, _rate(t))[1]))
+
+
+def oscillation_frequency_hz(log, result):
+    from tools.signals import dominant_frequency
+    t, p = _sensor(log, "load_pressure_pa")
+    return dominant_frequency(p * 1e-5, _rate(t))
+
+
+def peak_load_pressure_bar(log, result):
+    _, p = _sensor(log, "load_pressure_pa")
+    return float(np.max(np.abs(p)) * 1e-5)
+
+
+def weighted_lateral_rms_m_s2(log, result):
+    from tools.comfort import comfort
+    t, a = _truth(log, "seat_lateral_acceleration_m_s2")
+    return comfort(a, _rate(t))["weighted_rms_m_s2"]
+
+
+def max_running_rms_m_s2(log, result):
+    from tools.comfort import comfort
+    t, a = _truth(log, "seat_lateral_acceleration_m_s2")
+    return comfort(a, _rate(t))["max_running_rms_m_s2"]
+
+
+def _linear(setup):
+    """The closed-centre linear analysis of the run's configuration (eq 15-35): stable at
+    every torque level, and the smallest amplitude margin (dB)."""
+    if setup.article_name != "closed_centre_ehps":
+        raise LookupError("the linear analysis is of the closed-centre rig")
+    from tools.linear_analysis import LoopCase, SteeringLoopModel
+    c = setup.bench.controller
+    case = LoopCase("run", mode=c.mode, prefilter=c.prefilter, break_hz=c.prefilter_break_hz,
+                    boost_curve=c.boost_curve)
+    model = SteeringLoopModel(setup)
+    rows = [model.margins(case, t) for t in model.torque_levels(case)]
+    margins = [r["amplitude_margin_db"] for r in rows if r.get("amplitude_margin_db") is not None]
+    return all(r["stable"] for r in rows), (min(margins) if margins else None)
+
+
+MEASURES = {
+    "oscillation_envelope_bar": Measure(oscillation_envelope_bar,
+                                        doc="largest 0.1 s envelope of the load pressure"),
+    "oscillation_frequency_hz": Measure(oscillation_frequency_hz,
+                                        doc="dominant frequency of the high-passed load pressure"),
+    "peak_load_pressure_bar": Measure(peak_load_pressure_bar, doc="max |load pressure|"),
+    "fault_events": Measure(lambda log, r: r.fault_count, doc="faults the loop counted"),
+    "final_state": Measure(lambda log, r: r.final_state, numeric=False,
+                           doc="supervisor state at the end"),
+    "weighted_lateral_rms_m_s2": Measure(weighted_lateral_rms_m_s2,
+                                         doc="ISO 2631-1 W_d RMS at the seat (wheel loader)"),
+    "max_running_rms_m_s2": Measure(max_running_rms_m_s2,
+                                    doc="ISO 2631-1 maximum running RMS, 1 s (wheel loader)"),
+    "linear_verdict": Measure(lambda log, r, setup: "stable" if _linear(setup)[0] else "unstable",
+                              numeric=False, doc="closed-centre linear analysis at the run's "
+                                                 "settings, every torque level"),
+    "linear_min_margin_db": Measure(lambda log, r, setup: _linear(setup)[1],
+                                    doc="smallest amplitude margin of that analysis"),
+}
+
+
+def compute(names, log, result, setup):
+    out = {}
+    for name in names:
+        fn = MEASURES[name].fn
+        try:
+            out[name] = fn(log, result, setup) if fn.__code__.co_argcount == 3 else fn(log, result)
+        except LookupError as exc:
+            out[name] = None
+            out[f"{name}_reason"] = str(exc)
+    return out
