@@ -474,7 +474,7 @@ def test_inputs_that_are_not_files(tmp_path, capsys):
     os.mkfifo(tmp_path / "fifo")
     (tmp_path / "dir").mkdir()
     refused(capsys, ["inspect", tmp_path / "fifo"], "not a regular file")
-    refused(capsys, ["inspect", tmp_path / "dir"], "directory")
+    refused(capsys, ["inspect", tmp_path / "dir"], "no .mcap logs")   # a folder of logs
     refused(capsys, ["inspect", "/dev/null"], "not a regular file")
     refused(capsys, replay_argv(tmp_path / "o.mcap", bench=tmp_path / "dir"), "not a regular file")
     refused(capsys, replay_argv(tmp_path / "o.mcap", scenario=tmp_path / "fifo"),

@@ -55,6 +55,23 @@ def peak_load_pressure_bar(log, result):
     return float(np.max(np.abs(p)) * 1e-5)
 
 
+def _step(log):
+    from tools.signals import step_response
+    t, p = _sensor(log, "load_pressure_pa")
+    try:
+        return step_response(t, p)
+    except ValueError as exc:
+        raise LookupError(f"no step response: {exc}") from None
+
+
+def step_rise_time_s(log, result):
+    return _step(log)["rise_time_s"]
+
+
+def step_overshoot_percent(log, result):
+    return _step(log)["overshoot_percent"]
+
+
 def weighted_lateral_rms_m_s2(log, result):
     from tools.comfort import comfort
     t, a = _truth(log, "seat_lateral_acceleration_m_s2")
@@ -88,6 +105,10 @@ MEASURES = {
     "oscillation_frequency_hz": Measure(oscillation_frequency_hz,
                                         doc="dominant frequency of the high-passed load pressure"),
     "peak_load_pressure_bar": Measure(peak_load_pressure_bar, doc="max |load pressure|"),
+    "step_rise_time_s": Measure(step_rise_time_s, doc="10-90 % rise of the load pressure "
+                                                       "after its step (step scenarios)"),
+    "step_overshoot_percent": Measure(step_overshoot_percent,
+                                      doc="overshoot of the load pressure after its step"),
     "fault_events": Measure(lambda log, r: r.fault_count, doc="faults the loop counted"),
     "final_state": Measure(lambda log, r: r.final_state, numeric=False,
                            doc="supervisor state at the end"),
