@@ -18,20 +18,21 @@ class Measure:
     doc: str = ""
 
 
-def _sensor(log, field):
-    ch = log.channels.get("/rig/sensors")
+def _series(log, topic, field):
+    """(t_s, SI values) of one field of a topic, or LookupError naming what is missing."""
+    ch = log.channels.get(topic)
     if ch is None or field not in ch.fields:
-        raise LookupError(f"the log has no sensors.{field}")
+        raise LookupError(f"the log has no {topic} {field}")
     t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
     return t, np.array([p[field] for p in ch.payloads], dtype=float)
+
+
+def _sensor(log, field):
+    return _series(log, "/rig/sensors", field)
 
 
 def _truth(log, field):
-    ch = log.channels.get("/plant/truth")
-    if ch is None or field not in ch.fields:
-        raise LookupError(f"the log has no plant truth {field}")
-    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    return t, np.array([p[field] for p in ch.payloads], dtype=float)
+    return _series(log, "/plant/truth", field)
 
 
 def _rate(t):
