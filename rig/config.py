@@ -17,6 +17,7 @@ what was expected. `--set` addresses keys as `can.bitrate=500000`,
 `boost_curves.flat.closing_torque_nm=3`, `scenario.duration_s=2`.
 """
 import csv
+import functools
 import importlib
 import math
 import re
@@ -157,6 +158,12 @@ class Article:
         self.table_files = getattr(self.plant, "TABLE_FILES", {})
 
 
+@functools.lru_cache(maxsize=None)
+def _article(name, source):
+    """An Article per name (its schemas are built once per process)."""
+    return Article(name, source)
+
+
 def known_articles():
     """Names of the articles that have a module pair (plant_models/ and controllers/)."""
     root = CONFIG_ROOT.parent
@@ -292,7 +299,7 @@ class RigSetup:
         if not isinstance(name, str) or not re.match(IDENTIFIER, name):
             self.refuse(("article", "name"), "article.name: the bench file must name its test "
                         f"article (one of {', '.join(known_articles())})")
-        self.article = Article(name, self._set_name(("article", "name")) or self.bench_path)
+        self.article = _article(name, str(self._set_name(("article", "name")) or self.bench_path))
         own_files = ("plant", "scenario") + tuple(self.article.table_files)
         bench_over = {k: v for k, v in overrides.items() if k[0] not in own_files or len(k) == 1}
         applied = _apply(bench_doc, bench_over, ())

@@ -491,10 +491,37 @@ def test_a_damaged_header_is_not_called_truncated(default_replay, tmp_path, caps
 
 @pytest.fixture(scope="module")
 def small_log(tmp_path_factory):
+    """A short replay's log rewritten byte-deterministically (wall-clock compute times set
+    to 0, chunks cut by size alone), so the generated damage hits the same bytes every run."""
+    import json as _json
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
     from tests.conftest import make_setup
     from rig.replay import replay
-    out = tmp_path_factory.mktemp("small") / "small.mcap"
-    replay(make_setup(**{"scenario.duration_s": 0.3}), out)
+    d = tmp_path_factory.mktemp("small")
+    replay(make_setup(**{"scenario.duration_s": 0.3}), d / "small.mcap")
+    out = d / "fixed.mcap"
+    with open(d / "small.mcap", "rb") as src, open(out, "wb") as dst:
+        w = Writer(dst, chunk_size=16384)
+        w.start(profile="", library="test")
+        for meta in make_reader(src).iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        src.seek(0)
+        ids = {}
+        for schema, channel, msg in make_reader(src).iter_messages(log_time_order=False):
+            if channel.topic not in ids:
+                sid = w.register_schema(name=schema.name, encoding=schema.encoding,
+                                        data=schema.data)
+                ids[channel.topic] = w.register_channel(topic=channel.topic, schema_id=sid,
+                                                        message_encoding=channel.message_encoding)
+            data = msg.data
+            if channel.topic == "/rig/loop_timing":
+                row = _json.loads(data)
+                row["compute_s"] = 0.0
+                data = _json.dumps(row).encode()
+            w.add_message(channel_id=ids[channel.topic], log_time=msg.log_time,
+                          publish_time=msg.publish_time, sequence=msg.sequence, data=data)
+        w.finish()
     return out.read_bytes()
 
 
