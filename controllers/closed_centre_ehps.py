@@ -100,4 +100,3 @@ def make_controller(setup):
         servo_valve_area_m2=p.servo_valve.area_gradient_m2 * p.servo_valve.rated_stroke,
         valve_natural_hz=p.servo_valve.natural_frequency_hz,
         tyre_stiffness_n_per_m=p.tyre.stiffness_n_per_m)
-    return ctrl

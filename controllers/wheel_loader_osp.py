@@ -3,8 +3,6 @@ damping on the EHi valve (controllers/active_damping.py), with the paper's Table
 settings as named presets. See controllers/closed_centre_ehps.py for the interface."""
 from typing import Literal
 
-from pydantic import Field
-
 from controllers.active_damping import ActiveDampingController
 from rig.schema import Strict, span
 

@@ -220,7 +220,7 @@ def cmd_articles(args):
 
 
 def cmd_sweep(args):
-    from tools.sweep import run_sweep, MEASURES
+    from tools.sweep import run_sweep
     if args.workers is not None and args.scheduler:
         raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
     out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))

@@ -149,7 +149,6 @@ def save_figure(fig, path, source, **kwargs):
     """matplotlib savefig through the temporary name (format from the final suffix)."""
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower() or "png"
-    import matplotlib.figure   # noqa: F401  (the caller has matplotlib loaded)
     supported = fig.canvas.get_supported_filetypes()
     if fmt not in supported:
         raise RigInputError(source, f"{path}: plot format {fmt!r} is not one of "

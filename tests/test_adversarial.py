@@ -10,11 +10,9 @@ import json
 import math
 import os
 import shutil
-import stat
 import subprocess
 import sys
 import tomllib
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings

@@ -105,6 +105,12 @@ def test_gradient_filter_matches_its_continuous_form(form):
     b_exact, a_exact = exact_bilinear(num, den, dt)
     assert np.allclose(filt.b[:len(b_exact)], b_exact, rtol=1e-12, atol=0)
     assert np.allclose(filt.a[:len(a_exact)], a_exact, rtol=1e-12, atol=1e-15)
+    # and its frequency response near the continuous one well below Nyquist
+    for f in (0.5, 3.0, 10.0):
+        z = np.exp(2j * np.pi * f * dt)
+        hd = np.polyval(filt.b[::-1], 1 / z) / np.polyval(filt.a[::-1], 1 / z)
+        hc = cont(2j * np.pi * f)
+        assert abs(hd) == pytest.approx(abs(hc), rel=0.02)
 
 
 def exact_bilinear(num, den, dt):
@@ -134,12 +140,6 @@ def exact_bilinear(num, den, dt):
         return out
     b, a = poly(num), poly(den)
     return [float(x / a[0]) for x in b], [float(x / a[0]) for x in a]
-    # and its frequency response near the continuous one well below Nyquist
-    for f in (0.5, 3.0, 10.0):
-        z = np.exp(2j * np.pi * f * dt)
-        hd = np.polyval(filt.b[::-1], 1 / z) / np.polyval(filt.a[::-1], 1 / z)
-        hc = cont(2j * np.pi * f)
-        assert abs(hd) == pytest.approx(abs(hc), rel=0.02)
 
 
 def test_damping_controller_has_no_static_gain_and_bleeds_the_rising_side():

@@ -34,7 +34,6 @@ import json
 import math
 import os
 import time
-import tomllib
 from pathlib import Path
 from typing import Literal, Optional
 

@@ -8,7 +8,6 @@ with and without damping. Prints a table (or JSON) and writes a plot.
     python tools/wheel_loader_study.py [--out-dir docs] [--json]
 """
 import argparse
-import json
 import math
 import sys
 import tempfile
