@@ -92,6 +92,32 @@ def _ramp(phi, opening, full, area):
 
 
 @njit(cache=True)
+def _osp_edges(a_in, a_out, a_ret, a_ls, p_cf, p_in, p_out, p_feed, p_ret, p_ls, pt, cq, rho,
+               ptr):
+    """The OSP's open edges for one turning direction: P -> the gerotor's inlet side, its
+    outlet side -> the fed cylinder port, the other port -> tank, the LS signal from the
+    inlet side (through a check). Returns net inflow and conductance of (P, inlet side,
+    outlet side, fed port, return port, LS line), pairwise."""
+    q1, g1 = orifice_flow(a_in, p_cf - p_in, cq, rho, ptr)
+    q2, g2 = orifice_flow(a_out, p_out - p_feed, cq, rho, ptr)
+    q3, g3 = orifice_flow(a_ret, p_ret - pt, cq, rho, ptr)
+    q4, g4 = check_valve_flow(a_ls, p_in - p_ls, cq, rho, ptr)
+    return -q1, g1, q1 - q4, g1, -q2, g2, q2, g2, -q3, g3, q4, g4
+
+
+@njit(cache=True)
+def _ehi_edges(a_e, a_ls, p_cf, p_feed, p_drain, p_ls, pt, cq, rho, ptr):
+    """The EHi valve's open edges for one direction: P -> the fed port through its load
+    check (no flow back into the supply), the other port -> tank, its LS port asking the
+    pump for the fed port's pressure. Returns the changes of net inflow and conductance of
+    (P, fed port, drained port, LS line), pairwise."""
+    q1, g1 = check_valve_flow(a_e, p_cf - p_feed, cq, rho, ptr)
+    q2, g2 = orifice_flow(a_e, p_drain - pt, cq, rho, ptr)
+    q3, g3 = check_valve_flow(a_ls, p_feed - p_ls, cq, rho, ptr)
+    return -q1, g1, q1, g1, -q2, g2, q3, g3
+
+
+@njit(cache=True)
 def cylinder_kinematics(alpha, lever_front, lever_rear, angle0):
     """Lumped cylinder length and its lever dL/dalpha: the cylinder joins a point on the
     front frame (lever_front from the articulation joint) to one on the rear frame
@@ -165,26 +191,12 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         a_ret = _ramp(phi, p[P_RET_OPEN], p[P_RET_FULL], p[P_RET_AREA])
         # the LS signal opens over the first degree of the inlet's travel
         a_ls = _ramp(phi, p[P_IN_OPEN], p[P_IN_OPEN] + 0.01745, p[P_LS_AREA])
-        q_cf = g_cf = q_g1 = g_g1 = q_g2 = g_g2 = 0.0
-        q_r = g_r = q_l = g_l = q_ls = g_ls = 0.0
         if phi >= 0.0:
-            q, g = orifice_flow(a_in, pcf - pg1, cq, rho, ptr)      # P -> G1
-            q_cf -= q; g_cf += g; q_g1 += q; g_g1 += g
-            q, g = orifice_flow(a_out, pg2 - pr, cq, rho, ptr)      # G2 -> R
-            q_g2 -= q; g_g2 += g; q_r += q; g_r += g
-            q, g = orifice_flow(a_ret, pl - pt, cq, rho, ptr)       # L -> T
-            q_l -= q; g_l += g
-            q, g = check_valve_flow(a_ls, pg1 - pls, cq, rho, ptr)  # LS signal from G1
-            q_g1 -= q; q_ls += q; g_ls += g
+            (q_cf, g_cf, q_g1, g_g1, q_g2, g_g2, q_r, g_r, q_l, g_l, q_ls, g_ls) = _osp_edges(
+                a_in, a_out, a_ret, a_ls, pcf, pg1, pg2, pr, pl, pls, pt, cq, rho, ptr)
         else:
-            q, g = orifice_flow(a_in, pcf - pg2, cq, rho, ptr)      # P -> G2
-            q_cf -= q; g_cf += g; q_g2 += q; g_g2 += g
-            q, g = orifice_flow(a_out, pg1 - pl, cq, rho, ptr)      # G1 -> L
-            q_g1 -= q; g_g1 += g; q_l += q; g_l += g
-            q, g = orifice_flow(a_ret, pr - pt, cq, rho, ptr)       # R -> T
-            q_r -= q; g_r += g
-            q, g = check_valve_flow(a_ls, pg2 - pls, cq, rho, ptr)  # LS signal from G2
-            q_g2 -= q; q_ls += q; g_ls += g
+            (q_cf, g_cf, q_g2, g_g2, q_g1, g_g1, q_l, g_l, q_r, g_r, q_ls, g_ls) = _osp_edges(
+                a_in, a_out, a_ret, a_ls, pcf, pg2, pg1, pl, pr, pls, pt, cq, rho, ptr)
         q, g = orifice_flow(p[P_LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
         q_ls -= q; g_ls += g
         # gerotor: meters G1 -> G2 at D*omega1, leaks laminar between its sides
@@ -206,22 +218,14 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         if open_frac > 0.0:
             a_e = p[P_EHI_AREA] * open_frac / (1.0 - p[P_EHI_OVERLAP])
             a_els = p[P_EHI_LS_AREA] * (1.0 if open_frac > 0.05 else open_frac / 0.05)
-            # its P edge has a load check (no flow back into the supply); its LS port asks
-            # the pump for the pressure of the port it feeds
             if xe > 0.0:       # P -> R, L -> T
-                q, g = check_valve_flow(a_e, pcf - pr, cq, rho, ptr)
-                q_cf -= q; g_cf += g; q_r += q; g_r += g
-                q, g = orifice_flow(a_e, pl - pt, cq, rho, ptr)
-                q_l -= q; g_l += g
-                q, g = check_valve_flow(a_els, pr - pls, cq, rho, ptr)
-                q_ls += q; g_ls += g
+                dq_cf, dg_cf, dq_r, dg_r, dq_l, dg_l, dq_ls, dg_ls = _ehi_edges(
+                    a_e, a_els, pcf, pr, pl, pls, pt, cq, rho, ptr)
             else:              # P -> L, R -> T
-                q, g = check_valve_flow(a_e, pcf - pl, cq, rho, ptr)
-                q_cf -= q; g_cf += g; q_l += q; g_l += g
-                q, g = orifice_flow(a_e, pr - pt, cq, rho, ptr)
-                q_r -= q; g_r += g
-                q, g = check_valve_flow(a_els, pl - pls, cq, rho, ptr)
-                q_ls += q; g_ls += g
+                dq_cf, dg_cf, dq_l, dg_l, dq_r, dg_r, dq_ls, dg_ls = _ehi_edges(
+                    a_e, a_els, pcf, pl, pr, pls, pt, cq, rho, ptr)
+            q_cf += dq_cf; g_cf += dg_cf; q_r += dq_r; g_r += dg_r
+            q_l += dq_l; g_l += dg_l; q_ls += dq_ls; g_ls += dg_ls
 
         # --- LS pump: a pressure-compensated flow source at LS + margin --------------------
         setpoint = pls + p[P_PUMP_MARGIN]

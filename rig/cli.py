@@ -277,7 +277,7 @@ def cmd_run(args):
     print(summary.text())
     if daemon.log_error:
         raise RigInputError(daemon.log_path, f"the log could not be written "
-                            f"({daemon.log_error.split('cannot write the log: ')[-1]}); the "
+                            f"({daemon.log_error}); the "
                             f"rig was put safe and what was written is kept")
     return 0
 

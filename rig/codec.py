@@ -27,6 +27,8 @@ UNIT_TO_SI = {
     "": ("", 1.0),
 }
 COUNTER = "alive_counter"
+STATUS_FRAME = "RIG_STATUS"
+STATUS_FIELDS = ("rig_state", "mode", "fault_count", "overrun_count")   # what the rig reports
 DBC_ENCODING = "cp1252"        # what DBC editors write (and cantools reads by default)
 CRC = "crc8"
 

@@ -27,7 +27,7 @@ from typing import Optional
 
 from pydantic import Field, ValidationError, create_model
 
-from rig.codec import RigCodec
+from rig.codec import STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.errors import RigInputError
 from rig.schema import MAX_WHEEL_DEG, Strict, span
 
@@ -493,6 +493,11 @@ class RigSetup:
         if missing:
             raise RigInputError(self.dbc_path, f"no sensor signal for {missing[0]} in frames "
                                                f"sent by PLANT")
+        status = self.codec.frame(STATUS_FRAME)
+        extra = [k for k in status.keys if k not in STATUS_FIELDS]
+        if extra:
+            raise RigInputError(self.dbc_path, f"frame {STATUS_FRAME}: signal {extra[0]} is not "
+                                               f"one the rig writes ({', '.join(STATUS_FIELDS)})")
         command_keys = {k for f in self.codec.sent_by("RIG") for k in f.keys}
         missing = [c.name for c in a.commands if c.name not in command_keys]
         if missing:

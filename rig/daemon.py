@@ -152,9 +152,11 @@ class BenchDaemon:
                     loop.overruns = sched.overruns
                     try:
                         compute = loop.cycle(now, lateness, period)
-                    except LogWriteError as exc:
-                        self.log_error = str(exc)
-                        loop.trip(now, f"{FAULT_LOG}: {exc}")
+                        lateness_h.add(lateness)
+                        compute_h.add(compute)
+                        log.poll(now)
+                    except LogWriteError:
+                        loop.trip(now, f"{FAULT_LOG}: {log.failed}")
                         break
                     except (can.CanError, OSError) as exc:
                         loop.trip(now, f"{FAULT_BUS}: {exc}")
@@ -164,14 +166,6 @@ class BenchDaemon:
                         loop.bus = bus
                         sched.resume(clock.now())
                         continue
-                    lateness_h.add(lateness)
-                    compute_h.add(compute)
-                    try:
-                        log.poll(now)
-                    except LogWriteError as exc:
-                        self.log_error = str(exc)
-                        loop.trip(now, f"{FAULT_LOG}: {exc}")
-                        break
                     if self.reset_requested:
                         self.reset_requested = False
                         loop.reset(now)
@@ -195,8 +189,9 @@ class BenchDaemon:
             finally:
                 try:
                     log.close()
-                except LogWriteError as exc:
-                    self.log_error = self.log_error or str(exc)
+                except LogWriteError:
+                    pass                  # its reason is log.failed, kept below
+                self.log_error = log.failed
         finally:
             try:
                 bus.shutdown()

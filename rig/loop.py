@@ -11,14 +11,12 @@ from operator import itemgetter
 from time import perf_counter_ns
 
 from rig.canio import FrameSender
+from rig.codec import STATUS_FRAME
 
 from rig import channels as ch
-from rig.errors import RigInputError
 from rig.safety import (FAULT_ERROR_FRAME, FAULT_FROZEN, FAULT_REJECTS, FAULT_STALL,
                         FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, STATE_NAMES, CommandLimits,
                         FrozenSensorCheck, ReceiveChecker, Supervisor)
-
-STATUS_FIELDS = ("rig_state", "mode", "fault_count", "overrun_count")
 
 
 class ControlLoop:
@@ -36,11 +34,7 @@ class ControlLoop:
         self.watchdog_s = lim.watchdog_s
         own = codec.sent_by("RIG")
         self.command_frames = codec.pickers("RIG", setup.command_names, every_cycle_only=True)
-        self.status_frame = codec.frame("RIG_STATUS")
-        extra = [k for k in self.status_frame.keys if k not in STATUS_FIELDS]
-        if extra:
-            raise RigInputError(codec.path, f"frame RIG_STATUS: signal {extra[0]} is not one "
-                                            f"the rig writes ({', '.join(STATUS_FIELDS)})")
+        self.status_frame = codec.frame(STATUS_FRAME)      # its signals: checked at set-up
         self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
         self.sender = FrameSender(own)
         self.sent = self.sender.sent
@@ -150,11 +144,12 @@ class ControlLoop:
             v = latest[name]
             if v < lo or v > hi:
                 self._trip_on(t_ns, fault)
-        if self.checker.all_seen():
+        all_seen = self.checker.all_seen()
+        if all_seen:
             frozen = self.frozen.check(latest, now_s)
             if frozen:
                 self._trip_on(t_ns, f"{FAULT_FROZEN} {frozen}")
-        became = sup.step(self.checker.all_seen())
+        became = sup.step(all_seen)
         if became:
             if became == "armed":
                 self.controller.reset()

@@ -8,12 +8,13 @@ stay. A counter jump (frames lost on the way) is accepted and reported.
 Supervisor: init -> armed -> running, and safe from any state, latched until `reset()`
 (back to init). init -> armed when every sensor frame has arrived; armed -> running after
 `arm_cycles` clean cycles. Trips: a sensor timeout, `max_consecutive_rejects` rejected
-frames in a row of one id (CRC, length, stuck counter, out of range), a chamber pressure
-above its limit, the rack beyond its end stops, a stall longer than the watchdog, a CAN
-error frame or bus error, a non-finite command, a sensor frozen while the signal it must
-move with moves (FrozenSensorCheck), a log that cannot be written. In safe, and until running, the assistance
-chambers are vented (meter-in closed, meter-out open: the driver steers manually) and the
-load valve is at null (no force build-up).
+frames in a row of one id (CRC, length, stuck counter, out of range), a measurement outside
+its per-signal limits (the article's `[limits.signal.NAME]`, e.g. a chamber pressure or the
+rack's travel), a stall longer than the watchdog, a CAN error frame or bus error, a
+non-finite command, a sensor frozen while the signal it must move with moves
+(FrozenSensorCheck), a log that cannot be written. In safe, and until running, every
+command holds the safe value the article declares (for the closed-centre rig: chambers
+vented, the driver steers manually; load valve at null).
 """
 import math
 
