@@ -316,10 +316,7 @@ def cmd_analyze(args):
                 raise RigInputError(option, f"folder {d} is not writable")
     args.bench = args.bench or DEFAULT_BENCH
     setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
-    if setup.article_name != "closed_centre_ehps":
-        raise RigInputError(args.bench, f"rig analyze is the linear analysis of the "
-                            f"closed-centre rig (eq 15-35); article {setup.article_name} has "
-                            f"none")
+    analyze.require_article(setup)
     if args.compare_replays:
         from tools.prediction import agreement, predict_and_replay
         scenario = _scenario_for(args, args.bench)

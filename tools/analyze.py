@@ -4,6 +4,7 @@ import math
 import sys
 from pathlib import Path
 
+from rig.errors import RigInputError
 from rig.strict_json import dumps as strict_dumps
 from tools.linear_analysis import (PAPER_CASES, SteeringLoopModel, bode_plot,
                                    design_prefilter, margin_plot, margin_table, margin_text,
@@ -19,6 +20,17 @@ def print_margins(rows, out=None):
         w(f"{r['case']:<46} {r['torque_nm']:6.2f} {r['load_pressure_bar']:8.1f} {margin_text(r):>18}"
           f" {('%+.0f deg' % pm) if math.isfinite(pm) else 'none':>13} "
           f"{r['phase_crossover_hz']:8.1f}  {'stable' if r['stable'] else 'UNSTABLE'}\n")
+
+
+ARTICLE = "closed_centre_ehps"      # the article whose linear analysis this is (eq 15-35)
+
+
+def require_article(setup):
+    """Refuse a setup of another article: its system has no such analysis here."""
+    if setup.article_name != ARTICLE:
+        raise RigInputError(setup.bench_path, f"rig analyze is the linear analysis of the "
+                                              f"closed-centre rig (eq 15-35); article "
+                                              f"{setup.article_name} has none")
 
 
 def run(setup, args):
