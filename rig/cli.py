@@ -58,6 +58,17 @@ def number(kind, *, lo=None, hi=None, lo_open=False):
 SECONDS = number("seconds", lo=0.0, hi=1.0e7, lo_open=True)
 
 
+def PORT(text):
+    """An argparse type: a TCP port, 0 (any free port) to 65535."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text} is not a port (0-65535)")
+    return value
+
+
 def _add_config_args(p):
     p.add_argument("--bench", help="bench setup TOML (default: the bench.toml of the scenario's "
                                     "article folder, else " + DEFAULT_BENCH + ")")
@@ -66,14 +77,45 @@ def _add_config_args(p):
                         "plant.mechanics.column_friction_nm=0, scenario.duration_s=2")
 
 
+def _add_live_args(p):
+    p.add_argument("--live", action="store_true",
+                   help="serve the run to Foxglove (WebSocket) while it runs; the URL is printed")
+    p.add_argument("--live-host", default=None, metavar="ADDRESS",
+                   help="address to listen on (default: 127.0.0.1, this machine only)")
+    p.add_argument("--live-port", type=PORT, default=None,
+                   help="port to listen on (default: 8765; 0: any free port)")
+
+
+def _live_spec(args):
+    from rig.live import DEFAULT_HOST, DEFAULT_PORT, LiveSpec
+    if not args.live:
+        for opt in ("live_host", "live_port"):
+            if getattr(args, opt) is not None:
+                raise RigInputError("--" + opt.replace("_", "-"), "needs --live")
+        return None
+    return LiveSpec(args.live_host if args.live_host is not None else DEFAULT_HOST,
+                    args.live_port if args.live_port is not None else DEFAULT_PORT)
+
+
+def _print_live_url(url):
+    print(f"live view: {url} (Foxglove: open connection, Foxglove WebSocket)", flush=True)
+
+
 def cmd_replay(args):
     from rig.config import RigSetup, parse_overrides
     from rig.replay import replay
     from rig.outputs import check_output_path
     out = check_output_path(args.out, "--out")
+    if args.can_log is not None:
+        return _open_loop(args, out)
+    if args.scenario is None:
+        raise RigInputError("scenario", "give a scenario TOML (or --can-log TRACE for an "
+                                        "open-loop replay of a recorded trace)")
+    live = _live_spec(args)
     setup = RigSetup(_bench_for(args), args.scenario, parse_overrides(args.overrides))
     t0 = time.perf_counter()
-    r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty())
+    r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty(),
+               live=live, on_live=_print_live_url, pace=args.pace)
     wall = time.perf_counter() - t0
     sim = r.cycles * setup.period_s
     lost = sum(r.plant_sent.values()) - sum(r.loop_accepted.values()) - sum(r.loop_rejected.values())
@@ -82,6 +124,38 @@ def cmd_replay(args):
           f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} sensor frames "
           f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
           f"final state {r.final_state}; log {out}")
+    return 0
+
+
+def _open_loop(args, out):
+    from rig.config import RigSetup, parse_overrides
+    from rig.open_loop import open_loop_replay
+    if args.scenario is not None:
+        raise RigInputError("--can-log", "a trace replaces the scenario: give one or the other")
+    for opt in ("live", "pace"):
+        if getattr(args, opt):
+            raise RigInputError("--" + opt, "not with --can-log (the trace has its own timing)")
+    setup = RigSetup(args.bench or DEFAULT_BENCH, None, parse_overrides(args.overrides))
+    t0 = time.perf_counter()
+    r = open_loop_replay(setup, args.can_log, out,
+                         progress=not args.no_progress and sys.stderr.isatty())
+    wall = time.perf_counter() - t0
+    summary = {"trace": args.can_log, "log": str(out), "cycles": r.cycles,
+               "sensor_frames": r.sensor_frames, "recorded_commands": r.recorded_commands,
+               "compared": r.compared, "identical": r.identical,
+               "first_difference_s": r.first_difference_s, "max_difference": r.max_difference,
+               "wall_s": round(wall, 3)}
+    if args.json:
+        _print_json(summary)
+        return 0
+    verdict = ("identical to the recorded commands" if r.compared and r.identical == r.compared
+               else f"{r.compared - r.identical} of {r.compared} command frames differ from "
+                    f"the recorded ones, first at {r.first_difference_s:.4f} s; largest "
+                    f"differences: " + ", ".join(f"{k} {v:.4g}" for k, v in
+                                                  sorted(r.max_difference.items()))
+               if r.compared else "no recorded command frames to compare with")
+    print(f"open-loop replay of {args.can_log}: {r.cycles} cycles, {r.sensor_frames} frames "
+          f"fed, {r.compared} command frames compared: {verdict}; log {out}")
     return 0
 
 
@@ -198,6 +272,20 @@ def _scenario_for(args, setup_bench):
     return default_scenario(setup_bench)
 
 
+def cmd_export(args):
+    from tools.export import export
+    summary = export(args.log, args.out, topics=args.topics or (),
+                     progress=not args.no_progress and sys.stderr.isatty())
+    if args.json:
+        _print_json(summary)
+    elif "frames" in summary:
+        print(f"exported {summary['frames']} CAN frames ({summary['received']} received, "
+              f"{summary['sent']} sent) to {summary['path']}")
+    else:
+        print(f"exported {', '.join(summary['topics'])} to {summary['path']}")
+    return 0
+
+
 def cmd_articles(args):
     from rig.config import CONFIG_ROOT, RigSetup
     rows = []
@@ -268,9 +356,13 @@ def cmd_run(args):
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
         clock = PacedPlantClock(runner, setup.period_s)
     daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration,
-                         clock=clock, stop=STOP, install_signals=False)
+                         clock=clock, stop=STOP, install_signals=False,
+                         live=_live_spec(args), on_live=_print_live_url)
+    from rig.live import LiveViewError
     try:
         summary = daemon.run()
+    except LiveViewError as exc:
+        raise RigInputError("--live-port", str(exc)) from None
     finally:
         if args.sim_plant:
             runner.node.bus.shutdown()
@@ -346,10 +438,18 @@ def build_parser():
 
     p = sub.add_parser("replay", help="replay a scenario against the simulated plant on a "
                                       "virtual CAN bus, in lockstep virtual time")
-    p.add_argument("scenario", help="scenario TOML, e.g. "
+    p.add_argument("scenario", nargs="?", help="scenario TOML, e.g. "
                                     "config/closed_centre_ehps/scenarios/sine_25deg.toml")
     p.add_argument("--out", required=True, help="MCAP log to write")
+    p.add_argument("--can-log", metavar="TRACE", help="open loop: feed the sensor frames of a "
+                   "recorded trace (.blf .asc .log .trc .mf4) to the controller with their "
+                   "recorded timing, and log its commands beside the recorded ones")
+    p.add_argument("--json", action="store_true", help="with --can-log: the comparison as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--pace", type=number("pace", lo=0.0, hi=1000.0, lo_open=True),
+                   help="simulated seconds per wall second (1: real time, to watch it live); "
+                        "default: as fast as it runs")
+    _add_live_args(p)
     _add_config_args(p)
     p.set_defaults(func=cmd_replay)
 
@@ -379,6 +479,17 @@ def build_parser():
     p.add_argument("--workers", type=int, help="for a folder of logs: local worker processes")
     p.set_defaults(func=cmd_inspect)
 
+    p = sub.add_parser("export", help="a log's CAN frames as BLF, ASC, candump or TRC; decoded "
+                                      "signals and raw frames as MF4; topics as CSV")
+    p.add_argument("log", help="rig MCAP log")
+    p.add_argument("out", help="output file; its suffix picks the format: .blf .asc .log .trc "
+                               ".mf4 .csv")
+    p.add_argument("--topic", dest="topics", action="append", metavar="TOPIC",
+                   help="for .csv: a topic to include (repeatable; default sensors and commands)")
+    p.add_argument("--json", action="store_true", help="summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_export)
+
     p = sub.add_parser("sweep", help="many replays on a Dask cluster (local by default): a grid "
                                      "or list of overrides, measures and limits per run")
     p.add_argument("sweep", help="sweep TOML, e.g. config/sweeps/smoke.toml")
@@ -403,6 +514,7 @@ def build_parser():
     p.add_argument("--scenario", help="driver profile for --sim-plant (default: the "
                                       "article's default scenario)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    _add_live_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plant", help="the simulated plant as a CAN node on a real clock")

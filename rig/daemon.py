@@ -60,8 +60,11 @@ class RunSummary:
 
 class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
-                 duration_s=None, install_signals=True, realtime=True, stop=None):
+                 duration_s=None, install_signals=True, realtime=True, stop=None, live=None,
+                 on_live=None):
         self.setup = setup
+        self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
+        self.on_live = on_live        # called with the live view's URL once it listens
         self.clock = clock or MonotonicClock()
         self.log_path = Path(log_path)
         self.duration_s = duration_s
@@ -132,7 +135,9 @@ class BenchDaemon:
             # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
             # a replay's 2000 records would cost a bench cycle over a millisecond
             log = McapLog(self.log_path, ch.channels_for(setup), meta, batch_records=250,
-                          flush_interval_s=setup.bench.log.flush_interval_s)
+                          flush_interval_s=setup.bench.log.flush_interval_s, live=self.live)
+            if self.on_live is not None and log.live_url is not None:
+                self.on_live(log.live_url)
             try:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log)
                 start = clock.now()

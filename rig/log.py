@@ -94,6 +94,7 @@ class LogWriteError(Exception):
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 WRITE_FAILED = 3          # the writer's exit status when the file could not be written
+LIVE_FAILED = 4           # ... when the live view could not be served (nothing written)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 MAX_PENDING_BYTES = 256 << 20   # a writer this far behind is not coming back
 
@@ -111,7 +112,7 @@ def _writer_main(stream, path, status):
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     try:
-        _write_log(stream, path)
+        _write_log(stream, path, status)
     except OSError as exc:
         status.write(f"{exc.strerror or exc}\n")
         status.flush()
@@ -158,13 +159,32 @@ def fast_writer_class():
     return FastWriter
 
 
-def _write_log(stream, path):
-    from mcap.writer import CompressionType
-    Writer = fast_writer_class()
-
+def _write_log(stream, path, status):
     setup = pickle.load(stream)
     channels = [Channel(*c) for c in setup["channels"]]
     flush_interval_s = setup["flush_interval_s"]
+    publish = live = None
+    if setup.get("live") is not None:
+        from rig.live import LiveServer, LiveSpec, LiveViewError
+        try:
+            live = LiveServer(LiveSpec(*setup["live"]), channels)
+        except LiveViewError as exc:
+            status.write(f"{exc}\n")
+            status.flush()
+            sys.exit(LIVE_FAILED)
+        publish = live.publisher()
+        status.write(f"live {live.url}\n")     # the parent waits for this line
+        status.flush()
+    try:
+        _write_records(stream, path, channels, setup, flush_interval_s, publish)
+    finally:
+        if live is not None:
+            live.stop()
+
+
+def _write_records(stream, path, channels, setup, flush_interval_s, publish):
+    from mcap.writer import CompressionType
+    Writer = fast_writer_class()
     with open(path, "xb") as fh:      # never replaces a file: callers pick a new name
         writer = Writer(fh, chunk_size=setup["chunk_size"], compression=CompressionType.ZSTD)
         writer.start(profile="", library="ehps-rig")
@@ -189,9 +209,16 @@ def _write_log(stream, path):
             if batch is None:
                 break
             add = writer.add_message_fast
-            for idx, t_ns, values in batch:
-                seq[idx] += 1
-                add(ids[idx], t_ns, encoders[idx](values), seq[idx])
+            if publish is None:
+                for idx, t_ns, values in batch:
+                    seq[idx] += 1
+                    add(ids[idx], t_ns, encoders[idx](values), seq[idx])
+            else:       # the same bytes to the live view
+                for idx, t_ns, values in batch:
+                    seq[idx] += 1
+                    data = encoders[idx](values)
+                    add(ids[idx], t_ns, data, seq[idx])
+                    publish(idx, data, t_ns)
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 writer.flush()
@@ -210,7 +237,7 @@ class McapLog:
     """
 
     def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
-                 chunk_size=1 << 20):
+                 chunk_size=1 << 20, live=None):
         self.path = str(path)
         self.channels = tuple(channels)
         self._batch = []
@@ -235,8 +262,28 @@ class McapLog:
         self._pending = collections.deque()
         self._pending_bytes = 0
         self.failed = None          # the writer's reason, once it has failed
+        self.live_url = None
         self._send({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
-                    "flush_interval_s": flush_interval_s, "chunk_size": chunk_size})
+                    "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
+                    "live": None if live is None else (live.host, live.port)})
+        if live is not None:
+            self._await_live()
+
+    def _await_live(self):
+        """The writer says `live URL` once its server listens, or why it could not."""
+        from rig.live import LiveViewError
+        line = self._proc.stdout.readline().decode(errors="replace").strip()
+        if line.startswith("live "):
+            self.live_url = line[5:]
+            return
+        try:
+            self._pipe.close()
+        except OSError:
+            pass
+        self._proc.wait()
+        self._proc.stdout.close()
+        self._proc = None
+        raise LiveViewError(line or "the log writer ended before serving the live view")
 
     def _send(self, obj):
         """Queue obj for the writer and push what the pipe takes now, never waiting: a

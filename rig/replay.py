@@ -13,7 +13,9 @@ import itertools
 import can
 
 from rig import channels as ch
+from rig.clock import MonotonicClock
 from rig.errors import RigInputError
+from rig.live import LiveViewError
 from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
 from rig.outputs import OutputFile
@@ -39,9 +41,15 @@ class ReplayResult:
 
 
 def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
-           every_1000_cycles=None, source="--out"):
+           every_1000_cycles=None, source="--out", live=None, on_live=None, pace=None,
+           clock=None):
     """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
     fault injection on the plant's outgoing frames (see PlantNode).
+
+    live: a LiveSpec to serve the run to Foxglove as it is logged; on_live(url) is called
+    once the server listens, before the first cycle. pace: simulated seconds per wall
+    second (1: real time, so that a person can watch), on `clock` (MonotonicClock by
+    default); None runs as fast as it can.
 
     The log is written under a temporary name and takes out_path only when complete: an
     existing file there is never replaced by a failed run's log. A run that fails (a plant
@@ -52,7 +60,10 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
     with OutputFile(out_path, source) as out:
         try:
             result = _run(setup, out.temp, progress, keep_compute_times, tamper,
-                          every_1000_cycles)
+                          every_1000_cycles, live, on_live, pace, clock)
+        except LiveViewError as exc:
+            out.abort(keep=False)
+            raise RigInputError("--live-port", str(exc)) from None
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
@@ -68,7 +79,14 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
     return result
 
 
-def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles):
+# with a live view, records go to the writer in small batches (about 30 cycles, 30 ms at
+# real time) so that the viewer's plots move smoothly
+LIVE_BATCH_RECORDS = 250
+PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with the clock
+
+
+def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles,
+         live=None, on_live=None, pace=None, clock=None):
     channel = f"replay-{next(_replay_ids)}"
     ctrl_bus = can.Bus(interface="lockstep", channel=channel)
     plant_bus = can.Bus(interface="lockstep", channel=channel)
@@ -84,8 +102,15 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             from tqdm import tqdm
             bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
                        mininterval=0.5)
-        with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta) as log:
+        batch = {} if live is None else {"batch_records": LIVE_BATCH_RECORDS}
+        with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta, live=live,
+                     **batch) as log:
+            if on_live is not None and log.live_url is not None:
+                on_live(log.live_url)
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
+            if pace is not None:
+                clock = clock or MonotonicClock()
+                wall0, per_cycle = clock.now(), dt / pace
             record = log.record
             # the replay's objects are few and free of cycles: the collector only costs time
             # (a collection at start-up, scans in the loop); it is back on when it ends
@@ -104,6 +129,10 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                         bar.update(250 if k else 1)
                     if every_1000_cycles is not None and k % 1000 == 999:
                         every_1000_cycles(k + 1)
+                    if pace is not None and k % PACE_EVERY_CYCLES == 0:
+                        clock.sleep_until(wall0 + k * per_cycle)
+                        if live is not None:
+                            log.flush()
             except PlantDiverged as exc:
                 loop.event(int(round(t * 1e9)), "plant", f"diverged: {exc}")
                 raise PlantDiverged(f"at t = {t:.4f} s {exc}") from None
