@@ -21,6 +21,7 @@ UNIT_TO_SI = {
     "Nm": ("nm", 1.0),
     "N": ("n", 1.0),
     "deg": ("rad", math.pi / 180.0),
+    "deg/s": ("rad_s", math.pi / 180.0),
     "mm": ("m", 1.0e-3),
     "bar": ("pa", 1.0e5),
     "%": ("frac", 0.01),

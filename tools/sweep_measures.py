@@ -85,6 +85,11 @@ def max_running_rms_m_s2(log, result):
     return comfort(a, _rate(t))["max_running_rms_m_s2"]
 
 
+def _end_stop(log):
+    from tools.end_stop import hold_measures
+    return hold_measures(log)
+
+
 def _linear(setup):
     """The closed-centre linear analysis of the run's configuration (eq 15-35): stable at
     every torque level, and the smallest amplitude margin (dB)."""
@@ -117,6 +122,14 @@ MEASURES = {
                                          doc="ISO 2631-1 W_d RMS at the seat (wheel loader)"),
     "max_running_rms_m_s2": Measure(max_running_rms_m_s2,
                                     doc="ISO 2631-1 maximum running RMS, 1 s (wheel loader)"),
+    "wheel_oscillation_rad_s": Measure(lambda log, r: _end_stop(log)["amplitude_rad_s"],
+                                       doc="peak-to-peak of the 2 Hz high-passed steering-"
+                                           "wheel speed over the last second (end-stop unit)"),
+    "wheel_oscillation_hz": Measure(lambda log, r: _end_stop(log)["frequency_hz"],
+                                    doc="its dominant frequency, where it oscillates"),
+    "wheel_mean_speed_rad_s": Measure(lambda log, r: _end_stop(log)["mean_speed_rad_s"],
+                                      doc="mean steering-wheel speed over the last second "
+                                          "(about 0: the end stop holds the wheel)"),
     "linear_verdict": Measure(lambda log, r, setup: "stable" if _linear(setup)[0] else "unstable",
                               numeric=False, doc="closed-centre linear analysis at the run's "
                                                  "settings, every torque level"),
