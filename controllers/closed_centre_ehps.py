@@ -61,13 +61,16 @@ def check(setup):
 
 
 def valve(setup, curve_name):
-    """The open-centre valve of a boost curve, with the plant's pump and oil."""
+    """The open-centre valve of a boost curve, with its design flow (else the plant's pump
+    flow) and the plant's oil."""
     c = setup.tables["boost_curves"][curve_name]
     p = setup.plant
     return OpenCentreValve(
         area_centre_m2=c.area_centre_m2, area_min_m2=c.area_min_m2,
         area_max_m2=c.area_max_m2, closing_torque_nm=c.closing_torque_nm,
-        softness_m2=c.softness_m2, pump_flow_m3_s=p.open_centre.pump_flow_m3_s,
+        softness_m2=c.softness_m2,
+        pump_flow_m3_s=c.pump_flow_m3_s if c.pump_flow_m3_s is not None
+        else p.open_centre.pump_flow_m3_s,
         oil_density_kg_m3=p.hydraulics.oil_density_kg_m3,
         flow_coefficient=p.hydraulics.flow_coefficient)
 

@@ -99,6 +99,8 @@ class BoostCurveConfig(Strict):
     area_max_m2: float = span(0, 1.0e-3)
     closing_torque_nm: float = span(0, 100.0)
     softness_m2: float = span(0, 1.0e-3)
+    # the flow the emulated valve is designed for (eq 5's q_p); None: the plant's pump flow
+    pump_flow_m3_s: Optional[float] = span(0, 1.0e-2, None)
 
 
 TABLE_FILES = {"boost_curves": ("boost_curves.toml", BoostCurveConfig)}
@@ -236,7 +238,7 @@ class ClosedCentreRigPlant(ProfileDrivenPlant):
         self.plant = SteeringRigPlant(parameters(setup), setup.period_s)
         theta, omega = driver_reference(setup)
         super().__init__(self.plant.step, self.plant.outputs().tolist(), theta.tolist(),
-                         omega.tolist(), theta.tolist())
+                         omega.tolist(), theta.tolist(), self.plant.n_substeps)
 
 
 def make_plant(setup):

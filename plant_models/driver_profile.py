@@ -57,11 +57,14 @@ class ProfileDrivenPlant:
     period k (the driver's reference repeated past its end) and returns the outputs with
     the period's logged reference value appended (the last name of the article's TRUTH).
 
-    advance(commands, angle_ref, speed_ref) -> outputs array: the plant kernel's own step.
+    advance(commands, angle_ref, speed_ref, n_substeps=None) -> outputs array: the plant
+    kernel's own step (a whole period of n_substeps_per_period, or n_substeps of it).
     """
 
-    def __init__(self, advance, initial_outputs, angle_ref, speed_ref, logged_ref):
+    def __init__(self, advance, initial_outputs, angle_ref, speed_ref, logged_ref,
+                 n_substeps_per_period):
         self._advance = advance
+        self.n_substeps = n_substeps_per_period
         self.theta, self.omega = list(angle_ref), list(speed_ref)
         self._logged = list(logged_ref)
         self.cycles = len(self.theta)
@@ -70,9 +73,16 @@ class ProfileDrivenPlant:
     def outputs(self):
         return self._out
 
-    def step(self, commands, k):
+    def step(self, commands, k, split=None):
+        """Period k; split = (earlier commands, n): its first n substeps still under the
+        earlier commands (the bench's transport delay), the driver's reference held."""
         i = k % self.cycles
-        out = self._advance(commands, self.theta[i], self.omega[i]).tolist()
+        if split is not None and split[1] > 0:
+            self._advance(split[0], self.theta[i], self.omega[i], split[1])
+            out = self._advance(commands, self.theta[i], self.omega[i],
+                                self.n_substeps - split[1]).tolist()
+        else:
+            out = self._advance(commands, self.theta[i], self.omega[i]).tolist()
         out.append(self._logged[i])
         self._out = out
         return out

@@ -236,8 +236,9 @@ class EndStopPlant:
         for i in range(5, 10):
             self._y[i] = p[P_TANK_PRESSURE]
 
-    def step(self, tau_ext_nm):
-        end_stop_advance(self.state, self._p, float(tau_ext_nm), self.n_substeps, self._y)
+    def step(self, tau_ext_nm, n_substeps=None):
+        end_stop_advance(self.state, self._p, float(tau_ext_nm),
+                         self.n_substeps if n_substeps is None else n_substeps, self._y)
         return self._y
 
     def outputs(self):

@@ -317,12 +317,14 @@ class SteeringRigPlant:
         self._y[Y_SUPPLY_PRESSURE] = self.state[S_P_PUMP]
         self._y[Y_LOAD_FORCE] = 0.0
 
-    def step(self, valve_cmd, theta_ref_rad: float, omega_ref_rad_s: float) -> np.ndarray:
-        """Hold valve_cmd (5 spool references) over one period; return the outputs at its end
-        (indices Y_*; names TRUTH_NAMES). The returned array is reused: copy to keep it."""
+    def step(self, valve_cmd, theta_ref_rad: float, omega_ref_rad_s: float,
+             n_substeps=None) -> np.ndarray:
+        """Hold valve_cmd (5 spool references) over one period (or n_substeps of it); return
+        the outputs at its end (indices Y_*; names TRUTH_NAMES). The returned array is
+        reused: copy to keep it."""
         self._cmd[:] = valve_cmd
         rig_advance(self.state, self._p, self._cmd, theta_ref_rad, omega_ref_rad_s,
-                    self.n_substeps, self._y)
+                    self.n_substeps if n_substeps is None else n_substeps, self._y)
         return self._y
 
     def outputs(self) -> np.ndarray:

@@ -211,9 +211,15 @@ class EndStopArticlePlant:
     def outputs(self):
         return self._out
 
-    def step(self, commands, k):
-        tau = commands[0]
-        self._out = self._outputs(tau, self.plant.step(tau))
+    def step(self, commands, k, split=None):
+        """One period with commands; split = (earlier commands, n): the first n substeps
+        still under the earlier commands (the bench's transport delay)."""
+        if split is not None and split[1] > 0:
+            self.plant.step(split[0][0], split[1])
+            y = self.plant.step(commands[0], self.plant.n_substeps - split[1])
+        else:
+            y = self.plant.step(commands[0])
+        self._out = self._outputs(commands[0], y)
         return self._out
 
 

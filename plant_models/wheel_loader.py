@@ -353,9 +353,9 @@ class LoaderPlant:
         self._y[0] = self._y[1] = 10.0e5
         self._y[2] = p[P_PUMP_MARGIN]
 
-    def step(self, ehi_cmd, theta_ref_rad, omega_ref_rad_s):
+    def step(self, ehi_cmd, theta_ref_rad, omega_ref_rad_s, n_substeps=None):
         loader_advance(self.state, self._p, float(ehi_cmd), theta_ref_rad, omega_ref_rad_s,
-                       self.n_substeps, self._y)
+                       self.n_substeps if n_substeps is None else n_substeps, self._y)
         return self._y
 
     def outputs(self):

@@ -265,9 +265,9 @@ class WheelLoaderArticlePlant(ProfileDrivenPlant):
         prof = setup.scenario.profile
         theta, omega = robot_reference(prof.segments, prof.start_s, setup.period_s,
                                        setup.scenario.duration_s)
-        super().__init__(lambda cmd, th, om: self.plant.step(cmd[0], th, om),
+        super().__init__(lambda cmd, th, om, n=None: self.plant.step(cmd[0], th, om, n),
                          self.plant.outputs().tolist(), theta.tolist(), omega.tolist(),
-                         omega.tolist())
+                         omega.tolist(), self.plant.n_substeps)
 
 
 def make_plant(setup):

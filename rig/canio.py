@@ -35,7 +35,11 @@ class RigFrame(can.Message):
 
 
 def data_frame(frame_id, data, timestamp_s):
-    """A classic 11-bit data frame."""
+    """An 11-bit data frame: classic up to 8 bytes, CAN FD with the bit-rate switch above
+    (the rig's FD frames; config refuses them unless can.fd)."""
+    if len(data) > 8:
+        return RigFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
+                        timestamp=timestamp_s, is_fd=True, bitrate_switch=True)
     return RigFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
                     timestamp=timestamp_s)
 

@@ -70,4 +70,5 @@ def run_metadata(setup, kind, **run):
     return {"rig.config": setup.documents(), "rig.versions": versions(),
             "rig.run": {"kind": kind, "article": setup.article_name, **run,
                         "rate_hz": setup.bench.loop.rate_hz,
-                        "bus_load_percent": f"{100 * setup.bus_load:.1f}"}}
+                        "bus_load_percent": f"{100 * setup.bus_load:.1f}",
+                        "transport_delay_s": f"{setup.transport_delay_s:.6g}"}}

@@ -577,8 +577,22 @@ def _quiet_stdout():
         pass
 
 
+def _keep_out_mdf(argv):
+    """python-can imports asammdf (a third of a second) when it is imported, for its MF4
+    reader and writer. Only `rig export` and an open-loop replay of a trace may need MF4:
+    for every other command the rig hides asammdf from python-can (which then leaves MF4
+    out, as it does where asammdf is not installed)."""
+    if "asammdf" in sys.modules or "can" in sys.modules:
+        return
+    if argv[:1] == ["export"] or "--can-log" in argv or any(a.startswith("--can-log=")
+                                                            for a in argv):
+        return
+    sys.modules["asammdf"] = None
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
+    _keep_out_mdf(argv)
     _stop_on_signals(argv)
     try:
         args = build_parser().parse_args(argv)

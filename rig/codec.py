@@ -62,6 +62,36 @@ def frame_bits_worst_case(data_bytes):
     return n + 47 + (34 + n - 1) // 4
 
 
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+def fd_frame_bits_worst_case(data_bytes):
+    """A CAN FD frame (ISO 11898-1:2015, 11-bit id, bit-rate switch) with worst-case
+    stuffing, as (bits at the nominal rate, bits at the data rate).
+
+    Nominal phase: SOF, id (11), RRS, IDE, FDF, res, BRS = 17 bits, stuffed worst case
+    (+ floor(16/4)), and CRC delimiter, ACK, ACK delimiter, EOF (7), interframe space (3)
+    = 13 bits. Data phase: ESI, DLC (4) and the data, stuffed worst case, then the stuff
+    count (4) and the CRC (17 bits up to 16 bytes, 21 above) with their fixed stuff bits
+    (one every 4 bits, one before the first)."""
+    n = 8 * data_bytes
+    nominal = 17 + 16 // 4 + 13
+    crc = 17 if data_bytes <= 16 else 21
+    dynamic = 5 + n
+    data = dynamic + (dynamic - 1) // 4 + 4 + crc + (4 + crc + 3) // 4
+    return nominal, data
+
+
+def frame_time_s(data_bytes, bitrate_bps, fd=False, data_bitrate_bps=None):
+    """Worst-case time one frame occupies the bus: classic frames up to 8 bytes at the
+    nominal bitrate; with fd, frames over 8 bytes as CAN FD with the bit-rate switch (the
+    rig sends frames of 8 bytes or less as classic frames either way)."""
+    if fd and data_bytes > 8:
+        nominal, data = fd_frame_bits_worst_case(data_bytes)
+        return nominal / bitrate_bps + data / data_bitrate_bps
+    return frame_bits_worst_case(data_bytes) / bitrate_bps
+
+
 class FrameCodec:
     """Fast encoder/decoder of one rig frame, built from its cantools definition."""
 
@@ -277,12 +307,22 @@ class RigCodec:
                 raise RigInputError(self.path, str(exc)) from None
         return out
 
-    def bus_load(self, loop_rate_hz, bitrate_bps):
-        """Worst-case bus load fraction of all frames at the loop rate and bitrate, and the
-        per-frame contributions (name, frames/s, bits, load)."""
+    def transport_delay_s(self, bitrate_bps, compute_s, fd=False, data_bitrate_bps=None):
+        """Sensor sampling to command application on the bench: the PLANT's every-cycle
+        frames in one burst, the loop's compute, the RIG's every-cycle frames (worst-case
+        stuffing)."""
+        def bus_time(node):
+            return sum(frame_time_s(f.length, bitrate_bps, fd, data_bitrate_bps)
+                       for f in self.sent_by(node) if f.every_cycle)
+        return bus_time("PLANT") + compute_s + bus_time("RIG")
+
+    def bus_load(self, loop_rate_hz, bitrate_bps, fd=False, data_bitrate_bps=None):
+        """Worst-case bus load fraction of all frames at the loop rate and bitrate(s), and
+        the per-frame contributions (name, frames/s, bits at the nominal rate equivalent,
+        load)."""
         rows = []
         for f in self.frames:
             rate = loop_rate_hz if f.every_cycle else 1.0 / f.cycle_time_s
-            bits = frame_bits_worst_case(f.length)
-            rows.append((f.name, rate, bits, rate * bits / bitrate_bps))
+            t = frame_time_s(f.length, bitrate_bps, fd, data_bitrate_bps)
+            rows.append((f.name, rate, t * bitrate_bps, rate * t))
         return sum(r[3] for r in rows), rows

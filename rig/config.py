@@ -23,13 +23,13 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 from pydantic import Field, ValidationError, create_model
 
 from rig.codec import STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.errors import RigInputError
-from rig.schema import MAX_WHEEL_DEG, Strict, span
+from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
 
 BAR = 1.0e5
 DEG = math.pi / 180.0
@@ -51,6 +51,14 @@ class CanSection(Strict):
 
 class LoopSection(Strict):
     rate_hz: float = span(10.0, 20000.0, 1000.0, lo_open=False)
+    # what a replay models of the bench's timing: "bench" = the commands computed from the
+    # sensors sampled at t act on the plant from t + the sensor frames' bus time + the
+    # loop's compute + the command frames' bus time (worst-case stuffing, at the configured
+    # bitrates); "none" = from t (zero delay, the lockstep ideal)
+    transport_delay: Literal["bench", "none"] = "bench"
+    # the loop's compute per cycle on the bench: 100 us, about the daemon's median here
+    # (benchmarks/loop_jitter.py); a bench PC with a core to itself is faster
+    compute_s: float = span0(0.01, 1.0e-4)
 
 
 class PlausibilityCheck(Strict):
@@ -438,14 +446,25 @@ class RigSetup:
         self._check_dbc_against_config()
         self.article.plant.check(self)
         self.article.controller.check(self)
-        load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate)
+        load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate, b.can.fd,
+                                         b.can.data_bitrate)
         self.bus_load = load
         self.bus_load_rows = rows
+        self.transport_delay_s = self._transport_delay()
         if load > MAX_BUS_LOAD:
             self.refuse((rate, ("can", "bitrate"), ("dbc",)),
                         f"bus load {100 * load:.1f} % at {b.loop.rate_hz:g} Hz and "
                         f"{b.can.bitrate} bit/s exceeds {100 * MAX_BUS_LOAD:.0f} % "
                         f"(worst-case stuffing, from {self.dbc_path.name})")
+
+    def _transport_delay(self):
+        """Sensor sampling to command application on the bench (loop.transport_delay): the
+        plant's frames in one burst, the loop's compute, the rig's every-cycle frames."""
+        b = self.bench
+        if b.loop.transport_delay == "none":
+            return 0.0
+        return self.codec.transport_delay_s(b.can.bitrate, b.loop.compute_s, b.can.fd,
+                                            b.can.data_bitrate)
 
     def _check_declaration(self):
         """The article's interface in bench.toml against its modules: what the plant

@@ -4,6 +4,7 @@ It speaks the same frames as the rig hardware, on its own python-can bus object 
 its own codec instance: plant and controller share no Python objects. Like real valve
 amplifiers, it puts every command to the article's safe value when command frames stop or fail their checks for longer than `command_timeout_s`.
 """
+import collections
 import math
 
 from rig.canio import FrameSender
@@ -16,7 +17,8 @@ class PlantDiverged(Exception):
 
 
 class PlantNode:
-    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None):
+    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None,
+                 transport_delay_s=0.0):
         self.bus = bus
         self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
         self.plant = setup.make_plant()
@@ -47,6 +49,14 @@ class PlantNode:
         self.substep_s = setup.article.plant.substep_s(setup)
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
         self.tamper_rx = tamper_rx
+        # the bench's transport delay (lockstep replays): the commands taken at t act from
+        # t + delay, in whole plant substeps: `periods` whole periods and `substeps` more
+        n_sub = max(1, round(setup.period_s / self.substep_s))
+        delay = round(transport_delay_s / self.substep_s)
+        self.delay_periods, self.delay_substeps = divmod(delay, n_sub)
+        self.transport_delay_s = delay * self.substep_s
+        self._history = collections.deque([list(self.safe_commands)] * (self.delay_periods + 2),
+                                          maxlen=self.delay_periods + 2)
 
     def publish(self, now_s):
         """Send the sensor frames of the plant's present outputs, stamped now_s."""
@@ -79,9 +89,16 @@ class PlantNode:
                 self.went_safe_at_s = now_s
 
     def advance(self, k):
-        """Integrate control period k with the present commands; returns the plant's
-        outputs (its TRUTH, sensors first) at its end as a list."""
-        y = self.plant.step(self.valves, k)
+        """Integrate control period k with the commands in effect (the present ones, or
+        with a transport delay those taken `delay` earlier); returns the plant's outputs
+        (its TRUTH, sensors first) at its end as a list."""
+        if self.transport_delay_s == 0.0:
+            y = self.plant.step(self.valves, k)
+        else:
+            h = self._history
+            h.append(list(self.valves))
+            now, earlier = h[-1 - self.delay_periods], h[-2 - self.delay_periods]
+            y = self.plant.step(now, k, (earlier, self.delay_substeps))
         if not math.isfinite(sum(y)):
             bad = [n for n, v in zip(self.truth_names, y) if not math.isfinite(v)]
             raise PlantDiverged(f"the simulated plant diverged (non-finite {', '.join(bad)}): "

@@ -96,7 +96,8 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
     times = [] if keep_compute_times else None
     t = 0.0
     try:
-        node = PlantNode(setup, plant_bus, tamper=tamper)
+        node = PlantNode(setup, plant_bus, tamper=tamper,
+                         transport_delay_s=setup.transport_delay_s)
         n = node.plant.cycles
         if progress:
             from tqdm import tqdm

@@ -80,7 +80,11 @@ def test_the_key_list_covers_every_number_in_the_shipped_configs():
         keys = {prefix + k for k in toml_numbers(tomllib.loads(path.read_text()))}
         assert keys and keys <= set(ALL_NUMERIC_KEYS), keys - set(ALL_NUMERIC_KEYS)
     boost = tomllib.loads((CONFIG / "boost_curves.toml").read_text())["original"]
-    assert {"boost_curves.original." + k for k in boost} == set(BOOST_KEYS)
+    # every number of every curve is a key the adversarial suite mutates (the original
+    # curve's; pump_flow_m3_s is optional, set by the flat curve)
+    curves = tomllib.loads((CONFIG / "boost_curves.toml").read_text())
+    assert {"boost_curves.original." + k for c in curves.values() for k in c} == set(BOOST_KEYS)
+    assert set(boost) < set(curves["flat"])
 
 
 @pytest.mark.parametrize("key", ALL_NUMERIC_KEYS)

@@ -90,14 +90,24 @@ def test_nyquist_count_on_a_known_unstable_loop():
     assert not margins_from_response(w, not_stabilised, open_loop_rhp_poles=1)["stable"]
 
 
-def test_the_papers_qualitative_result(model):
+@pytest.fixture(scope="module")
+def ideal_model():
+    """The lockstep ideal: no transport delay, the controller's hold alone."""
+    return SteeringLoopModel(make_setup(**{"loop.transport_delay": "none"}))
+
+
+def test_the_papers_qualitative_result(model, ideal_model):
     """The 50 Hz pre-filter loses its amplitude margin as the boost gain rises with torque;
-    the open-centre pre-filter and the open-centre system keep it; the flatter curve keeps
-    it to a higher pressure than the original with the same filter."""
-    def rows(case):
-        return [model.margins(case, t) for t in model.torque_levels(case)]
+    the open-centre pre-filter and the open-centre system keep it (above 1 dB without the
+    bench's transport delay; the delay thins it to some 0.4 dB at 3-4 Nm, still stable);
+    the flatter curve keeps it to a higher pressure than the original with the same
+    filter."""
+    def rows(case, m=model):
+        return [m.margins(case, t) for t in m.torque_levels(case)]
     for case in (OC_SYSTEM, OC_PREFILTER):
-        assert all(r["stable"] and r["amplitude_margin_db"] > 1.0 for r in rows(case))
+        assert all(r["stable"] and r["amplitude_margin_db"] > 1.0
+                   for r in rows(case, ideal_model))
+        assert all(r["stable"] and r["amplitude_margin_db"] > 0.0 for r in rows(case))
     lp = rows(LOWPASS)
     assert lp[0]["stable"] and not lp[-1]["stable"] and not lp[-2]["stable"]
     valve, flat = cc_valve(model.setup, "original"), cc_valve(model.setup, "flat")
@@ -127,9 +137,12 @@ def test_designed_prefilter_keeps_the_margin_and_its_replay_is_stable(model, tmp
 
 
 def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
+    """The lockstep ideal (no transport delay), where the linear analysis and the replay
+    agree torque by torque. With the bench's delay the 50 Hz case's replay also oscillates
+    at 10-19 bar, where the linear model is stable (README, fidelity)."""
     from tests.conftest import BENCH, SINE
     from tools.prediction import agreement, predict_and_replay
-    rows = predict_and_replay(BENCH, SINE, tmp_path)
+    rows = predict_and_replay(BENCH, SINE, tmp_path, extra=['loop.transport_delay="none"'])
     by_case = {}
     for r in rows:
         by_case.setdefault(r["case"], []).append(r)

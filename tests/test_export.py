@@ -180,3 +180,18 @@ def test_bad_exports_and_traces_are_one_line(run, tmp_path):
     with pytest.raises(RigInputError, match="cannot read the trace|no frames"):
         open_loop_replay(setup, bad, tmp_path / "o.mcap")
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_commands_without_mdf_keep_asammdf_out_of_python_can():
+    """`rig replay` and the others start a third of a second faster without asammdf, which
+    python-can imports for MF4; `rig export` and an open-loop replay keep it."""
+    import subprocess
+    import sys
+    code = ("import sys; from rig.cli import _keep_out_mdf; _keep_out_mdf(sys.argv[1:]); "
+            "import can.io.mf4 as m; print(m.asammdf is not None)")
+    for argv, has in ((["replay", "x.toml", "--out", "y.mcap"], "False"),
+                      (["export", "a.mcap", "b.mf4"], "True"),
+                      (["replay", "--can-log", "t.mf4", "--out", "y.mcap"], "True")):
+        out = subprocess.run([sys.executable, "-c", code] + argv, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        assert out == has, argv

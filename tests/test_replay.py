@@ -43,8 +43,19 @@ def test_paper_cases_that_stay_stable(paper_cases, case):
     assert level.max() > 60.0            # and the manoeuvre did reach high pressure
 
 
-def test_50hz_prefilter_oscillates_at_high_pressure_and_settles_as_it_falls(paper_cases):
-    t, env, level = paper_cases["lowpass_50hz"]
+@pytest.mark.parametrize("delay", ["bench", "none"])
+def test_50hz_prefilter_oscillates_at_high_pressure_and_settles_as_it_falls(paper_cases,
+                                                                             tmp_path, delay):
+    """In the lockstep ideal (no transport delay) the oscillation dies out whenever the
+    pressure falls; with the bench's delay it still oscillates at every high-pressure phase,
+    and decays slower: the settling check is for the ideal (README, fidelity)."""
+    if delay == "bench":
+        t, env, level = paper_cases["lowpass_50hz"]
+    else:
+        path = tmp_path / "ideal.mcap"
+        replay(make_setup(**PAPER_CASES["lowpass_50hz"], **{"loop.transport_delay": "none"}),
+               path)
+        t, env, level = load_pressure_oscillation(read_log(path, decode={"/rig/sensors"}))
     high = (level > 70.0) & (t > 0.3)
     low = (level < 30.0) & (t > 0.3)
     # every high-pressure phase after the first (one per half period of the 1 Hz sine)
@@ -52,10 +63,12 @@ def test_50hz_prefilter_oscillates_at_high_pressure_and_settles_as_it_falls(pape
     phases = np.split(np.flatnonzero(high), np.flatnonzero(np.diff(np.flatnonzero(high)) > 1) + 1)
     assert len(phases) >= 8
     assert all(env[ph].max() > OSCILLATION_THRESHOLD_BAR for ph in phases[1:])
+    if delay == "bench":
+        # the flat boost curve with the same filter oscillates far less
+        assert paper_cases["lowpass_50hz_flat"][1].max() < 0.5 * env[high].max()
+        return
     # and it dies out whenever the pressure falls
     assert np.median(env[low]) < 0.5 * OSCILLATION_THRESHOLD_BAR
-    # the flat boost curve with the same filter oscillates far less
-    assert paper_cases["lowpass_50hz_flat"][1].max() < 0.5 * env[high].max()
 
 
 def test_constant_torque_settles_on_boost_curve_and_statics_match_eq1_2(tmp_path):

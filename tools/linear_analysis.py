@@ -15,7 +15,8 @@ to load flow (hydraulic damping). Open-centre system: both from the linearised v
 volumes, eq 21-24 (eq 8). Closed-centre system: the reference of eq 14 through the pre-filter
 and the closed pressure loop G_c of eq 15-16, the load-flow term of the reference through
 the rack-velocity filter, plus each chamber's own stiffness G_q (eq 16). The controller's
-sample-and-hold is a half-period delay (Pade) in the pressure loop.
+sample-and-hold is a half-period delay in the pressure loop, and the bench's transport
+delay (loop.transport_delay: frames and compute) adds to it (Pade).
 """
 from dataclasses import dataclass
 import math
@@ -76,6 +77,7 @@ class SteeringLoopModel:
         self.dv = p.servo_valve.damping
         self.valve_area = p.servo_valve.area_gradient_m2 * p.servo_valve.rated_stroke
         self.period = setup.period_s
+        self.transport_delay = setup.transport_delay_s
         self.offset = b.controller.mean_pressure_offset_bar * BAR
         self.velocity_hz = b.controller.rack_velocity_filter_hz
         pl = b.pressure_loop
@@ -86,8 +88,10 @@ class SteeringLoopModel:
 
     # -- building blocks ----------------------------------------------------------------
     def delay(self):
-        """Half a control period (zero-order hold), first-order Pade."""
-        num, den = control.pade(0.5 * self.period, 1)
+        """Half a control period (zero-order hold) plus the bench's transport delay
+        (sensor frames, compute, command frames: setup.transport_delay_s), second-order
+        Pade (accurate in phase to about 1/(2 delay) rad/s, 700 Hz at 1 kHz classic)."""
+        num, den = control.pade(0.5 * self.period + self.transport_delay, 2)
         return control.tf(num, den)
 
     def valve(self):

@@ -236,7 +236,8 @@ def valve_from_log(log, curve=None):
     return name, OpenCentreValve(
         area_centre_m2=c["area_centre_m2"], area_min_m2=c["area_min_m2"],
         area_max_m2=c["area_max_m2"], closing_torque_nm=c["closing_torque_nm"],
-        softness_m2=c["softness_m2"], pump_flow_m3_s=plant["open_centre"]["pump_flow_m3_s"],
+        softness_m2=c["softness_m2"],
+        pump_flow_m3_s=c.get("pump_flow_m3_s") or plant["open_centre"]["pump_flow_m3_s"],
         oil_density_kg_m3=plant["hydraulics"]["oil_density_kg_m3"],
         flow_coefficient=plant["hydraulics"]["flow_coefficient"])
 

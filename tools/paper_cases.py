@@ -51,12 +51,12 @@ def run_cases(out_dir, extra=(), bench=ROOT / "config/closed_centre_ehps/bench.t
         low = (level < 30.0) & (t > 0.3)
         _, p, _ = signal(log, "sensors.load_pressure_bar")
         tail = p[int(0.3 * len(p)):]
-        rows.append({"key": key, "title": title, "path": path, "log": log,
+        rows.append({"key": key, "title": title, "path": path, "log": log, "setup": setup,
                      "max_env_bar": float(env[t > 0.3].max()),
                      "high_env_bar": float(np.median(env[high])) if high.any() else float("nan"),
                      "low_env_bar": float(np.median(env[low])) if low.any() else float("nan"),
                      "peak_bar": float(np.abs(tail).max()),
-                     "osc_hz": dominant_frequency(tail, 1000.0),
+                     "osc_hz": dominant_frequency(tail, 1.0 / setup.period_s),
                      "oscillates": bool(env[t > 0.3].max() > OSCILLATION_THRESHOLD_BAR)})
     return rows
 
