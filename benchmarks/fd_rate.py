@@ -20,19 +20,11 @@ CONFIG = ROOT / "config/closed_centre_ehps"
 
 
 def one_run(bench, path, seconds, channel):
-    from rig.canio import open_bus
+    from benchmarks.sim_daemon import run_daemon
     from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon
-    from rig.plant_runner import PacedPlantClock, PlantRunner
     setup = RigSetup(bench, CONFIG / "scenarios/sine_25deg.toml",
                      parse_overrides([f'can.channel="{channel}"']))
-    runner = PlantRunner(setup, open_bus(setup.bench.can))
-    clock = PacedPlantClock(runner, setup.period_s)
-    d = BenchDaemon(setup, path, clock=clock, duration_s=seconds, install_signals=False)
-    try:
-        s = d.run()
-    finally:
-        runner.node.bus.shutdown()
+    s = run_daemon(setup, path, seconds)
     return {"rate": setup.bench.loop.rate_hz, "cycles": s.cycles, "overruns": s.overruns,
             "c50": s.compute.percentile(50), "c99": s.compute.percentile(99),
             "l50": s.lateness.percentile(50), "l99": s.lateness.percentile(99),
@@ -44,15 +36,12 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
-    configs = (("1 kHz classic (bench.toml)", CONFIG / "bench.toml"),
-               ("5 kHz CAN FD (bench_fd.toml)", CONFIG / "bench_fd.toml"))
-    res = {name: [] for name, _ in configs}
+    from benchmarks.sim_daemon import alternate
+    configs = {"1 kHz classic (bench.toml)": CONFIG / "bench.toml",
+               "5 kHz CAN FD (bench_fd.toml)": CONFIG / "bench_fd.toml"}
     with tempfile.TemporaryDirectory() as tmp:
-        for r in range(args.rounds):
-            for i, (name, bench) in enumerate(configs):
-                res[name].append(one_run(bench, Path(tmp) / f"{r}-{i}.mcap", args.seconds,
-                                         f"fd-rate-{r}-{i}"))
-                print(f"round {r + 1}/{args.rounds}: {name} done", file=sys.stderr)
+        res = alternate(list(configs), args.rounds, lambda name, r, i: one_run(
+            configs[name], Path(tmp) / f"{r}-{i}.mcap", args.seconds, f"fd-rate-{r}-{i}"))
     print(f"daemon against the simulated plant, {args.seconds:g} s x {args.rounds} rounds "
           f"per configuration (medians)")
     print(f"{'configuration':<30} {'bus load':>8} {'cycles':>7} {'overruns':>9} "

@@ -47,12 +47,8 @@ asyncio.run(main(sys.argv[1]))
 
 
 def one_run(setup, path, seconds, live, viewer):
-    from rig.canio import open_bus
-    from rig.daemon import BenchDaemon
+    from benchmarks.sim_daemon import run_daemon
     from rig.live import LiveSpec
-    from rig.plant_runner import PacedPlantClock, PlantRunner
-    runner = PlantRunner(setup, open_bus(setup.bench.can))
-    clock = PacedPlantClock(runner, setup.period_s)
     client = []
 
     def on_live(url):
@@ -63,12 +59,8 @@ def one_run(setup, path, seconds, live, viewer):
             client.append(p)
 
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    d = BenchDaemon(setup, path, clock=clock, duration_s=seconds, install_signals=False,
-                    live=LiveSpec("127.0.0.1", 0) if live else None, on_live=on_live)
-    try:
-        s = d.run()
-    finally:
-        runner.node.bus.shutdown()
+    s = run_daemon(setup, path, seconds, live=LiveSpec("127.0.0.1", 0) if live else None,
+                   on_live=on_live)
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)    # the writer only: the viewer still runs
     received = None
     if client:
@@ -91,15 +83,12 @@ def main(argv=None):
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
                      ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
                      parse_overrides(['can.channel="live-cost"']))
-    configs = (("no live view", False, False), ("--live, no viewer", True, False),
-               ("--live, viewer on every topic", True, True))
-    results = {name: [] for name, _, _ in configs}
+    from benchmarks.sim_daemon import alternate
+    configs = {"no live view": (False, False), "--live, no viewer": (True, False),
+               "--live, viewer on every topic": (True, True)}
     with tempfile.TemporaryDirectory() as tmp:
-        for r in range(args.rounds):
-            for i, (name, live, viewer) in enumerate(configs):
-                results[name].append(one_run(setup, Path(tmp) / f"{r}-{i}.mcap", args.seconds,
-                                             live, viewer))
-                print(f"round {r + 1}/{args.rounds}: {name} done", file=sys.stderr)
+        results = alternate(list(configs), args.rounds, lambda name, r, i: one_run(
+            setup, Path(tmp) / f"{r}-{i}.mcap", args.seconds, *configs[name]))
     print(f"daemon at {setup.bench.loop.rate_hz:g} Hz against the simulated plant, "
           f"{args.seconds:g} s x {args.rounds} rounds per configuration (medians)")
     print(f"{'configuration':<32} {'compute p50':>12} {'p99':>9} {'overruns':>9} "

@@ -38,7 +38,8 @@ import math
 import numpy as np
 from numba import njit
 
-from plant_models.hydraulics import orifice_flow, volume_step
+from plant_models.hydraulics import orifice_flow, ramp_area, volume_step
+from plant_models.kernel import parameter_array, substeps_per_period
 
 PARAMETERS = (
     # mechanics (eq 8-14)
@@ -99,17 +100,6 @@ def edge_area(a, sign, a_under, a_full, under_angle, full_angle):
 
 
 @njit(cache=True)
-def bleed_area(a, a1314, open_angle, full_angle):
-    """A1314: closed below |a| = open_angle, linear to a1314 at full_angle (both sides)."""
-    x = abs(a)
-    if x <= open_angle:
-        return 0.0
-    if x >= full_angle:
-        return a1314
-    return a1314 * (x - open_angle) / (full_angle - open_angle)
-
-
-@njit(cache=True)
 def check_flow(p_tank, p_port, a1, a2):
     """Eq 3-4: flow from tank into a port below tank pressure; (q, dq/dp_port)."""
     d = p_tank - p_port
@@ -134,7 +124,7 @@ def end_stop_advance(x, p, tau_ext, n_sub, y):
         a4l = edge_area(a, 1.0, au, af, ua, fa)
         a2l = edge_area(a, -1.0, au, af, ua, fa)
         a3r = edge_area(a, -1.0, au, af, ua, fa)
-        a1314 = bleed_area(a, p[P_A1314], p[P_A1314_OPEN], p[P_A1314_FULL_ANGLE])
+        a1314 = ramp_area(a, p[P_A1314_OPEN], p[P_A1314_FULL_ANGLE], p[P_A1314])
         q2r, g2r = orifice_flow(a2r, p1 - p2r, cd, rho, ptr)
         q2l, g2l = orifice_flow(a2l, p1 - pl, cd, rho, ptr)
         q3r, g3r = orifice_flow(a3r, p2r - p2, cd, rho, ptr)
@@ -212,16 +202,8 @@ class EndStopPlant:
     """The unit at its end stop as a pure discrete-time object: `step(tau_ext)`."""
 
     def __init__(self, values, period_s, substep_s):
-        n_sub = period_s / substep_s
-        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
-            raise ValueError(f"control period {period_s} s is not a whole number of plant "
-                             f"substeps ({substep_s} s)")
-        self.n_substeps = int(round(n_sub))
-        values = dict(values, dt=substep_s)
-        missing = [n for n in PARAMETERS if n not in values]
-        if missing:
-            raise ValueError(f"end-stop unit parameters missing: {missing}")
-        self._p = np.array([float(values[n]) for n in PARAMETERS])
+        self.n_substeps = substeps_per_period(period_s, substep_s)
+        self._p = parameter_array(PARAMETERS, dict(values, dt=substep_s), "end-stop unit")
         self.state = np.zeros(len(STATE))
         self._y = np.zeros(N_OUT)
         self.reset()

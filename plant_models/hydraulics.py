@@ -53,6 +53,18 @@ def check_valve_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
 
 
 @njit(cache=True)
+def ramp_area(angle, opening, full, area):
+    """A metering edge against |angle| (both directions alike): closed up to `opening`,
+    linear to `area` at `full`, constant beyond."""
+    a = abs(angle)
+    if a <= opening:
+        return 0.0
+    if a >= full:
+        return area
+    return area * (a - opening) / (full - opening)
+
+
+@njit(cache=True)
 def smooth_coulomb(force_n, velocity, velocity_scale):
     """Coulomb friction F*tanh(v/v_s): continuous through v = 0 (no stick logic)."""
     return force_n * math.tanh(velocity / velocity_scale)

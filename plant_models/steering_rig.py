@@ -28,6 +28,7 @@ from numba import njit
 
 from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
 from plant_models.hydraulics import volume_step as _volume_step
+from plant_models.kernel import substeps_per_period
 
 # --- state indices -------------------------------------------------------------------------
 S_THETA_SW, S_OMEGA_SW, S_X_RW, S_V_RW = 0, 1, 2, 3
@@ -291,13 +292,8 @@ class SteeringRigPlant:
     """The rig as a pure discrete-time object: one `step` per control period."""
 
     def __init__(self, params: RigParameters, period_s: float):
-        n_sub = period_s / params.substep_s
-        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
-            raise ValueError(
-                f"control period {period_s} s is not a whole number of plant substeps "
-                f"({params.substep_s} s)")
         self.params = params
-        self.n_substeps = int(round(n_sub))
+        self.n_substeps = substeps_per_period(period_s, params.substep_s)
         phi, gam = spool_transition(params.valve_natural_frequency_hz, params.valve_damping,
                                     params.substep_s)
         self._p = np.concatenate([params.as_array(), phi.ravel(), gam])

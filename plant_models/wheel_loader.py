@@ -23,8 +23,9 @@ import math
 import numpy as np
 from numba import njit
 
-from plant_models.hydraulics import (check_valve_flow, orifice_flow, smooth_coulomb,
-                                     spool_transition, volume_step)
+from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
+                                     smooth_coulomb, spool_transition, volume_step)
+from plant_models.kernel import parameter_array, substeps_per_period
 
 # --- parameters ------------------------------------------------------------------------------
 PARAMETERS = (
@@ -78,17 +79,6 @@ TRUTH = SENSORS + ("steering_wheel_speed_rad_s", "osp_deflection_rad", "articula
                    "tyre_torque_nm", "ehi_spool_frac", "priority_valve_position_m",
                    "cylinder_position_m")
 N_OUT = len(TRUTH)
-
-
-@njit(cache=True)
-def _ramp(phi, opening, full, area):
-    """Orifice area against |phi|: closed below `opening`, linear to `area` at `full`."""
-    a = abs(phi)
-    if a <= opening:
-        return 0.0
-    if a >= full:
-        return area
-    return area * (a - opening) / (full - opening)
 
 
 @njit(cache=True)
@@ -186,11 +176,11 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         th1 = th1 + dt * om1
 
         # --- OSP orifices: right turn (phi > 0) P -> G1, G2 -> R, L -> T; left mirrored ------
-        a_in = _ramp(phi, p[P_IN_OPEN], p[P_IN_FULL], p[P_IN_AREA])
-        a_out = _ramp(phi, p[P_OUT_OPEN], p[P_OUT_FULL], p[P_OUT_AREA])
-        a_ret = _ramp(phi, p[P_RET_OPEN], p[P_RET_FULL], p[P_RET_AREA])
+        a_in = ramp_area(phi, p[P_IN_OPEN], p[P_IN_FULL], p[P_IN_AREA])
+        a_out = ramp_area(phi, p[P_OUT_OPEN], p[P_OUT_FULL], p[P_OUT_AREA])
+        a_ret = ramp_area(phi, p[P_RET_OPEN], p[P_RET_FULL], p[P_RET_AREA])
         # the LS signal opens over the first degree of the inlet's travel
-        a_ls = _ramp(phi, p[P_IN_OPEN], p[P_IN_OPEN] + 0.01745, p[P_LS_AREA])
+        a_ls = ramp_area(phi, p[P_IN_OPEN], p[P_IN_OPEN] + 0.01745, p[P_LS_AREA])
         if phi >= 0.0:
             (q_cf, g_cf, q_g1, g_g1, q_g2, g_g2, q_r, g_r, q_l, g_l, q_ls, g_ls) = _osp_edges(
                 a_in, a_out, a_ret, a_ls, pcf, pg1, pg2, pr, pl, pls, pt, cq, rho, ptr)
@@ -325,18 +315,11 @@ class LoaderPlant:
     def __init__(self, values, period_s, substep_s, ehi_natural_hz, ehi_damping):
         """values: {parameter name: SI value} for every PARAMETERS entry but the EHi
         transition and dt, which come from the last three arguments."""
-        n_sub = period_s / substep_s
-        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
-            raise ValueError(f"control period {period_s} s is not a whole number of plant "
-                             f"substeps ({substep_s} s)")
-        self.n_substeps = int(round(n_sub))
+        self.n_substeps = substeps_per_period(period_s, substep_s)
         phi, gam = spool_transition(ehi_natural_hz, ehi_damping, substep_s)
         values = dict(values, ehi_phi11=phi[0, 0], ehi_phi12=phi[0, 1], ehi_phi21=phi[1, 0],
                       ehi_phi22=phi[1, 1], ehi_gam1=gam[0], ehi_gam2=gam[1], dt=substep_s)
-        missing = [n for n in PARAMETERS if n not in values]
-        if missing:
-            raise ValueError(f"loader parameters missing: {missing}")
-        self._p = np.array([float(values[n]) for n in PARAMETERS])
+        self._p = parameter_array(PARAMETERS, values, "loader")
         self.state = np.zeros(len(STATE))
         self._y = np.zeros(N_OUT)
         self.reset()

@@ -54,7 +54,8 @@ def test_orifice_areas_at_their_breakpoints():
     assert edge(-ua, 1.0) == 0.0 and edge(ua, -1.0) == 0.0       # closed 2 deg the other way
     assert edge(fa, 1.0) == pytest.approx(af) and edge(-fa, -1.0) == pytest.approx(af)
     assert edge(7.5 * DEG, 1.0) == pytest.approx(au + 0.5 * (af - au))
-    bleed = lambda a: esu.bleed_area(a, 0.4e-6, 13 * DEG, 15 * DEG)
+    from plant_models.hydraulics import ramp_area
+    bleed = lambda a: ramp_area(a, 13 * DEG, 15 * DEG, 0.4e-6)         # A1314
     assert bleed(12.9 * DEG) == 0.0 and bleed(-12.9 * DEG) == 0.0
     assert bleed(14 * DEG) == pytest.approx(0.2e-6) == bleed(-14 * DEG)
     assert bleed(16 * DEG) == pytest.approx(0.4e-6)
