@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from plant_models.hydraulics import orifice_flow, ramp_area, volume_step
-from plant_models.kernel import parameter_array, substeps_per_period
+from plant_models.kernel import load_kernel, parameter_array, substeps_per_period
 
 PARAMETERS = (
     # mechanics (eq 8-14)
@@ -207,6 +207,7 @@ class EndStopPlant:
         self.state = np.zeros(len(STATE))
         self._y = np.zeros(N_OUT)
         self.reset()
+        load_kernel(end_stop_advance, self.state, self._p, 0.0, 1, self._y)
 
     def reset(self):
         """At rest in neutral, every volume at tank pressure; the supply fills P1 from t = 0."""

@@ -18,3 +18,14 @@ def parameter_array(names, values, what):
     if missing:
         raise ValueError(f"{what} parameters missing: {missing}")
     return np.array([float(values[n]) for n in names])
+
+
+def load_kernel(advance, state, *args):
+    """Call a compiled kernel once for one substep on scratch copies of its state and
+    outputs, so that loading it (a third of a second from numba's cache) happens when the
+    plant is built, not in the first period of a run on a real clock. args: the kernel's
+    arguments after the state, the outputs array last; the substep count is passed as 1
+    where the kernel's argument list has `n_sub` (the second to last)."""
+    scratch = [a.copy() if hasattr(a, "copy") else a for a in args]
+    scratch[-2] = 1
+    advance(state.copy(), *scratch)

@@ -28,7 +28,7 @@ from numba import njit
 
 from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
 from plant_models.hydraulics import volume_step as _volume_step
-from plant_models.kernel import substeps_per_period
+from plant_models.kernel import load_kernel, substeps_per_period
 
 # --- state indices -------------------------------------------------------------------------
 S_THETA_SW, S_OMEGA_SW, S_X_RW, S_V_RW = 0, 1, 2, 3
@@ -301,6 +301,7 @@ class SteeringRigPlant:
         self._y = np.zeros(N_OUT)
         self._cmd = np.zeros(N_VALVES)
         self.reset()
+        load_kernel(rig_advance, self.state, self._p, self._cmd, 0.0, 0.0, 1, self._y)
 
     def reset(self):
         """Rig at rest, centred, chambers and load cylinder at half supply / tank."""

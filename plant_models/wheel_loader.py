@@ -25,7 +25,7 @@ from numba import njit
 
 from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
                                      smooth_coulomb, spool_transition, volume_step)
-from plant_models.kernel import parameter_array, substeps_per_period
+from plant_models.kernel import load_kernel, parameter_array, substeps_per_period
 
 # --- parameters ------------------------------------------------------------------------------
 PARAMETERS = (
@@ -323,6 +323,7 @@ class LoaderPlant:
         self.state = np.zeros(len(STATE))
         self._y = np.zeros(N_OUT)
         self.reset()
+        load_kernel(loader_advance, self.state, self._p, 0.0, 0.0, 0.0, 1, self._y)
 
     def reset(self):
         """At rest, straight ahead; the pump at stand-by, the cylinder at a holding pressure."""
