@@ -146,3 +146,30 @@ def test_fd_rate_paper_cases(tmp_path, over, oscillates):
     t, env, level = load_pressure_oscillation(read_log(out, decode={"/rig/sensors"}))
     assert level.max() > 60.0
     assert (env[t > 0.3].max() > OSCILLATION_THRESHOLD_BAR) == oscillates
+
+
+def test_the_daemon_runs_the_fd_bench(tmp_path):
+    """The bench daemon at 5 kHz on CAN FD frames against the plant node (virtual bus,
+    lockstep clock): it arms, runs, sends and receives FD frames, no faults."""
+    import can
+    from rig.canio import open_bus
+    from rig.daemon import BenchDaemon
+    from rig.plant_runner import LockstepClock, PlantRunner
+    setup = fd_setup(**{"can.channel": "fd-daemon", "scenario.duration_s": 1.0})
+    plant_bus = can.Bus(interface="virtual", channel="fd-daemon", preserve_timestamps=True)
+    runner = PlantRunner(setup, plant_bus)
+    clock = LockstepClock(runner, setup.period_s)
+    runner.node.publish(0.0)
+    path = tmp_path / "fd_bench.mcap"
+    daemon = BenchDaemon(setup, path, clock=clock, bus_factory=lambda: open_bus(
+        setup.bench.can, {f.frame_id for f in setup.codec.sent_by("PLANT")}),
+        duration_s=0.2, install_signals=False, realtime=False)
+    try:
+        summary = daemon.run()
+    finally:
+        plant_bus.shutdown()
+    assert summary.cycles >= 990 and summary.fault_count == 0
+    log = read_log(path, decode={"/can/rx", "/rig/events"})
+    assert any(e["detail"] == "running" for e in log.channels["/rig/events"].payloads)
+    sizes = {len(i["data"]) // 2 for p in log.channels["/can/rx"].payloads for i in p["items"]}
+    assert sizes == {16}
