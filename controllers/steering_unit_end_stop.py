@@ -7,6 +7,7 @@ The profile's time starts when the rig arms (every sensor seen), so that each ru
 from the same state. Without a scenario (a bench run with no profile given) the robot holds
 zero torque.
 """
+from controllers.robot import ProfileRobot
 from rig.schema import Strict, span
 
 DIRECTION = {"left": -1.0, "right": 1.0}      # counter-clockwise (left) is negative
@@ -40,26 +41,18 @@ def torque_at(profile, t_s, end_stop="left"):
     return 0.0
 
 
-class SteeringRobot:
+class SteeringRobot(ProfileRobot):
     INTERNALS = ("torque_reference_nm", "profile_time_s")
 
     def __init__(self, profile, end_stop, dt_s, max_torque_nm):
+        super().__init__(dt_s, max_torque_nm, len(self.INTERNALS))
         self.profile = profile
         self.end_stop = end_stop
-        self.dt = dt_s
-        self.max_torque = max_torque_nm
-        self.mode_code = 0
-        self.internals = [0.0, 0.0]
-        self._k = 0
-
-    def reset(self):
-        self._k = 0
 
     def step(self, m):
-        t = self._k * self.dt
-        self._k += 1
+        t = self.tick()
         tau = 0.0 if self.profile is None else torque_at(self.profile, t, self.end_stop)
-        tau = max(-self.max_torque, min(self.max_torque, tau))
+        tau = self.limit(tau)
         self.internals[0] = tau
         self.internals[1] = t
         return (tau,)

@@ -29,3 +29,13 @@ def load_kernel(advance, state, *args):
     scratch = [a.copy() if hasattr(a, "copy") else a for a in args]
     scratch[-2] = 1
     advance(state.copy(), *scratch)
+
+
+def split_step(step, commands, split, n_substeps):
+    """A single-command plant's period: step(command, n=None) over the whole period, or with
+    split = (earlier commands, n) its first n substeps under the earlier command (the bench's
+    transport delay, rig.plant_node) and the rest under the present one."""
+    if split is not None and split[1] > 0:
+        step(split[0][0], split[1])
+        return step(commands[0], n_substeps - split[1])
+    return step(commands[0])

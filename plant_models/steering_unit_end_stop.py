@@ -15,6 +15,7 @@ from typing import Literal
 from pydantic import Field
 
 from plant_models.end_stop_unit import PARAMETERS, SENSORS, TRUTH, EndStopPlant
+from plant_models.kernel import split_step
 from rig.schema import Strict, span, span0
 
 DEG = math.pi / 180.0
@@ -214,11 +215,7 @@ class EndStopArticlePlant:
     def step(self, commands, k, split=None):
         """One period with commands; split = (earlier commands, n): the first n substeps
         still under the earlier commands (the bench's transport delay)."""
-        if split is not None and split[1] > 0:
-            self.plant.step(split[0][0], split[1])
-            y = self.plant.step(commands[0], self.plant.n_substeps - split[1])
-        else:
-            y = self.plant.step(commands[0])
+        y = split_step(self.plant.step, commands, split, self.plant.n_substeps)
         self._out = self._outputs(commands[0], y)
         return self._out
 

@@ -408,6 +408,15 @@ def cmd_analyze(args):
                 raise RigInputError(option, f"folder {d} is not writable")
     args.bench = args.bench or DEFAULT_BENCH
     setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
+    from tools import hps_modal
+    if setup.article_name == hps_modal.ARTICLE:
+        if args.compare_replays or args.design_prefilter or args.ideal_spring:
+            raise RigInputError("rig analyze", "for hps_variable_ratio: the modal analysis "
+                                "(--json, --plot-dir, --patches); the other options are the "
+                                "closed-centre rig's")
+        return hps_modal.run(setup, args, held=args.patches == "held")
+    if args.patches != "free":
+        raise RigInputError("--patches", "only for the hps_variable_ratio modal analysis")
     analyze.require_article(setup)
     if args.compare_replays:
         from tools.prediction import agreement, predict_and_replay
@@ -543,6 +552,9 @@ def build_parser():
                    help="find the fastest first-order pre-filter keeping --min-margin-db")
     p.add_argument("--boost-curve", default="original", help="for --design-prefilter")
     p.add_argument("--min-margin-db", type=number("dB", lo=-60.0, hi=60.0), default=3.0, help="for --design-prefilter")
+    p.add_argument("--patches", choices=("free", "held"), default="free",
+                   help="hps_variable_ratio modal analysis: contact patches free (the "
+                        "paper's K) or held by static friction")
     p.add_argument("--compare-replays", metavar="DIR",
                    help="replay each configuration (logs in DIR) and put the linear verdict "
                         "beside the replay's at each torque level")
