@@ -17,7 +17,6 @@ demo: venv
 	$(RIG) replay config/closed_centre_ehps/scenarios/sine_25deg.toml --out runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm sensors.steering_wheel_angle_deg -o runs/demo.png
-	@echo "plot written to runs/demo.png"
 
 test: venv
 	$(PY) -m pytest
