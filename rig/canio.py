@@ -36,12 +36,28 @@ class RigFrame(can.Message):
 
 def data_frame(frame_id, data, timestamp_s):
     """An 11-bit data frame: classic up to 8 bytes, CAN FD with the bit-rate switch above
-    (the rig's FD frames; config refuses them unless can.fd)."""
-    if len(data) > 8:
-        return RigFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
-                        timestamp=timestamp_s, is_fd=True, bitrate_switch=True)
-    return RigFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
-                    timestamp=timestamp_s)
+    (the rig's FD frames; config refuses them unless can.fd). Built slot by slot, as
+    can.Message's constructor would build it from these arguments (its checks are the
+    codec's business here: the frame came from a DBC frame's encoder), at a fraction of the
+    cost; tests/test_codec.py compares the two."""
+    m = _new_frame(RigFrame)
+    m.timestamp = timestamp_s
+    m.arbitration_id = frame_id
+    m.is_extended_id = False
+    m.is_remote_frame = False
+    m.is_error_frame = False
+    m.channel = None
+    m.data = bytearray(data)
+    m.dlc = len(m.data)
+    fd = m.dlc > 8
+    m.is_fd = fd
+    m.is_rx = True
+    m.bitrate_switch = fd
+    m.error_state_indicator = False
+    return m
+
+
+_new_frame = object.__new__
 
 
 class FrameSender:

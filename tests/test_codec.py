@@ -109,3 +109,18 @@ def test_dbc_without_crc_is_refused(tmp_path):
     p.write_text(text)
     with pytest.raises(RigInputError, match="SENSOR_LOAD has no crc8"):
         RigCodec(p)
+
+
+@pytest.mark.parametrize("n", [4, 8, 16])
+def test_rig_frames_are_the_messages_python_can_builds(n):
+    """data_frame builds its frames slot by slot: the same as can.Message's constructor."""
+    import can
+    from rig.canio import data_frame
+    data = bytes(range(n))
+    fast = data_frame(0x123, data, 1.5)
+    ref = can.Message(arbitration_id=0x123, data=data, is_extended_id=False, timestamp=1.5,
+                      is_fd=n > 8, bitrate_switch=n > 8)
+    for slot in can.Message.__slots__:
+        if slot != "__weakref__":
+            assert getattr(fast, slot) == getattr(ref, slot), slot
+    assert fast.equals(ref) and isinstance(fast, can.Message)
