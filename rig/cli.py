@@ -408,17 +408,9 @@ def cmd_analyze(args):
                 raise RigInputError(option, f"folder {d} is not writable")
     args.bench = args.bench or DEFAULT_BENCH
     setup = RigSetup(args.bench, None, parse_overrides(args.overrides))
-    from tools import hps_modal
-    if setup.article_name == hps_modal.ARTICLE:
-        if args.compare_replays or args.design_prefilter or args.ideal_spring:
-            raise RigInputError("rig analyze", "for hps_variable_ratio: the modal analysis "
-                                "(--json, --plot-dir, --patches); the other options are the "
-                                "closed-centre rig's")
-        return hps_modal.run(setup, args, held=args.patches == "held")
-    if args.patches != "free":
-        raise RigInputError("--patches", "only for the hps_variable_ratio modal analysis")
-    analyze.require_article(setup)
+    analysis = analyze.analysis_for(setup)
     if args.compare_replays:
+        analyze.require_article(setup)
         from tools.prediction import agreement, predict_and_replay
         scenario = _scenario_for(args, args.bench)
         rows = predict_and_replay(args.bench, scenario, args.compare_replays,
@@ -434,7 +426,7 @@ def cmd_analyze(args):
                   f"{'stable' if r['linear_stable'] else 'UNSTABLE':>9} "
                   f"{('%.2f' % env) if env == env else '-':>15}  {agreement(r)}")
         return 0
-    return analyze.run(setup, args)
+    return analysis(setup, args)
 
 
 def build_parser():

@@ -25,15 +25,31 @@ def print_margins(rows, out=None):
 ARTICLE = "closed_centre_ehps"      # the article whose linear analysis this is (eq 15-35)
 
 
+def analysis_for(setup):
+    """The analysis `rig analyze` runs for the setup's article: run(setup, args) -> exit
+    status. The closed-centre rig's linear analysis (this module), the power steering's
+    modal analysis (tools/hps_modal.py); other articles have none."""
+    from tools import hps_modal
+    analyses = {ARTICLE: run, hps_modal.ARTICLE: hps_modal.run_analyze}
+    if setup.article_name not in analyses:
+        raise RigInputError(setup.bench_path, f"rig analyze has analyses for "
+                                              f"{', '.join(sorted(analyses))}; article "
+                                              f"{setup.article_name} has none")
+    return analyses[setup.article_name]
+
+
 def require_article(setup):
-    """Refuse a setup of another article: its system has no such analysis here."""
+    """Refuse a setup of another article than the closed-centre rig (its linear analysis
+    and the prediction against replays, eq 15-35)."""
     if setup.article_name != ARTICLE:
-        raise RigInputError(setup.bench_path, f"rig analyze is the linear analysis of the "
+        raise RigInputError(setup.bench_path, f"this is the linear analysis of the "
                                               f"closed-centre rig (eq 15-35); article "
                                               f"{setup.article_name} has none")
 
 
 def run(setup, args):
+    if getattr(args, "patches", "free") != "free":
+        raise RigInputError("--patches", "only for the hps_variable_ratio modal analysis")
     model = SteeringLoopModel(setup, load="spring" if args.ideal_spring else "cylinder")
     if args.design_prefilter:
         f, m, t = design_prefilter(model, boost_curve=args.boost_curve,

@@ -167,6 +167,17 @@ def run(setup, args, held=False):
     return 0
 
 
+def run_analyze(setup, args):
+    """`rig analyze` for this article: the modal analysis; the closed-centre options refused."""
+    from rig.errors import RigInputError
+    for opt in ("compare_replays", "design_prefilter", "ideal_spring"):
+        if getattr(args, opt, None):
+            raise RigInputError("--" + opt.replace("_", "-"), "the closed-centre rig's; for "
+                                f"{ARTICLE} rig analyze is the modal analysis (--json, "
+                                f"--plot-dir, --patches)")
+    return run(setup, args, held=args.patches == "held")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bench", default=str(ROOT / "config/hps_variable_ratio/bench.toml"))
