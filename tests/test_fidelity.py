@@ -12,7 +12,7 @@ from rig.codec import (FD_LENGTHS, RigCodec, fd_frame_bits_worst_case, frame_bit
                        frame_time_s)
 from rig.config import RigSetup
 from rig.replay import replay
-from tests.conftest import BENCH, CONFIG, SINE, STEP, make_setup
+from tests.conftest import CONFIG, SINE, STEP, make_setup
 from tools.mcap_log import read_log
 from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 

@@ -10,7 +10,7 @@ import pytest
 
 from plant_models import hps_mechanics as hm
 from plant_models.hps_plant import closing_area, ladder_step, P_VALVE_RADIUS, PARAMETERS
-from plant_models.hps_supply import LineElement, ladder, line_matrix
+from plant_models.hps_supply import ladder, line_matrix
 from rig.config import RigSetup
 from tests.conftest import ROOT
 
