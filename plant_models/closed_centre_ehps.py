@@ -5,8 +5,11 @@ plant.toml, TABLE_FILES for further files the bench names, SCENARIO_SECTIONS for
 scenario's own tables), cross-field checks (`check`), and `make_plant(setup)`, an object
 with COMMANDS (the command names it takes, in order), SENSORS (the measurement names it
 produces, a prefix of TRUTH), TRUTH (everything logged on /plant/truth), `cycles` (length
-of the scenario's driver profile) and `step(commands, k) -> list` (period k, the profile
-repeated past its end). The physics is in plant_models/steering_rig.py.
+of the scenario's driver profile) and `step(commands, k, split=None) -> list` (period k, the
+profile repeated past its end; split = (earlier commands, n): the period's first n substeps
+still under the earlier commands, the bench's transport delay in replays). Its
+integration substep is plant.toml's [simulation] substep_s (rig.config.Article.substep_s,
+unless the module defines substep_s(setup)). The physics is in plant_models/steering_rig.py.
 """
 import math
 from typing import Literal, Optional
@@ -163,10 +166,6 @@ def check(setup):
     for name in ("supply_pressure_pa", "right_chamber_pressure_pa", "left_chamber_pressure_pa"):
         setup.require_in_signal_range(name, supply, ("plant", "hydraulics", "supply_pressure_pa"),
                                       "the plant's supply pressure")
-
-
-def substep_s(setup):
-    return setup.plant.simulation.substep_s
 
 
 def parameters(setup):

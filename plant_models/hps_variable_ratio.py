@@ -133,10 +133,6 @@ def check(setup):
                      setup.plant_path)
 
 
-def substep_s(setup):
-    return setup.plant.simulation.substep_s
-
-
 def parameters(setup):
     """{kernel parameter: SI value} of the setup's plant (dt aside)."""
     p = setup.plant

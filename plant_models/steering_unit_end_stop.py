@@ -150,10 +150,6 @@ def check(setup):
                          setup.scenario_path)
 
 
-def substep_s(setup):
-    return setup.plant.simulation.substep_s
-
-
 def parameters(setup):
     """{PARAMETERS name: SI value} (absolute pressures) of the setup's plant, dt aside."""
     p = setup.plant

@@ -186,10 +186,6 @@ def cylinder_extension(setup, sign):
     return l1 - l0
 
 
-def substep_s(setup):
-    return setup.plant.simulation.substep_s
-
-
 def parameters(setup):
     """{PARAMETERS name: SI value} of the setup's plant (the selected load case)."""
     p = setup.plant

@@ -97,6 +97,11 @@ def _live_spec(args):
                     args.live_port if args.live_port is not None else DEFAULT_PORT)
 
 
+def _progress_wanted(args):
+    """A progress bar on a terminal, unless --no-progress."""
+    return not args.no_progress and sys.stderr.isatty()
+
+
 def _print_live_url(url):
     print(f"live view: {url} (Foxglove: open connection, Foxglove WebSocket)", flush=True)
 
@@ -111,10 +116,12 @@ def cmd_replay(args):
     if args.scenario is None:
         raise RigInputError("scenario", "give a scenario TOML (or --can-log TRACE for an "
                                         "open-loop replay of a recorded trace)")
+    if args.json:
+        raise RigInputError("--json", "only with --can-log (the comparison with the trace)")
     live = _live_spec(args)
     setup = RigSetup(_bench_for(args), args.scenario, parse_overrides(args.overrides))
     t0 = time.perf_counter()
-    r = replay(setup, out, progress=not args.no_progress and sys.stderr.isatty(),
+    r = replay(setup, out, progress=_progress_wanted(args),
                live=live, on_live=_print_live_url, pace=args.pace)
     wall = time.perf_counter() - t0
     sim = r.cycles * setup.period_s
@@ -138,7 +145,7 @@ def _open_loop(args, out):
     setup = RigSetup(args.bench or DEFAULT_BENCH, None, parse_overrides(args.overrides))
     t0 = time.perf_counter()
     r = open_loop_replay(setup, args.can_log, out,
-                         progress=not args.no_progress and sys.stderr.isatty())
+                         progress=_progress_wanted(args))
     wall = time.perf_counter() - t0
     summary = {"trace": args.can_log, "log": str(out), "cycles": r.cycles,
                "sensor_frames": r.sensor_frames, "recorded_commands": r.recorded_commands,
@@ -275,7 +282,7 @@ def _scenario_for(args, setup_bench):
 def cmd_export(args):
     from tools.export import export
     summary = export(args.log, args.out, topics=args.topics or (),
-                     progress=not args.no_progress and sys.stderr.isatty())
+                     progress=_progress_wanted(args))
     if args.json:
         _print_json(summary)
     elif "frames" in summary:
@@ -314,7 +321,7 @@ def cmd_sweep(args):
     out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))
     sw, plan, rows = run_sweep(args.sweep, out, scheduler=args.scheduler, workers=args.workers,
                                resume=args.resume,
-                               progress=not args.no_progress and sys.stderr.isatty())
+                               progress=_progress_wanted(args))
     counts = {k: sum(r["status"] == k for r in rows) for k in ("passed", "failed", "error")}
     print(f"sweep {sw.name}: {len(rows)} runs, {counts['passed']} passed, {counts['failed']} "
           f"failed, {counts['error']} errors; results in {out} (results.csv, results.json, "
@@ -358,11 +365,8 @@ def cmd_run(args):
     daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration,
                          clock=clock, stop=STOP, install_signals=False,
                          live=_live_spec(args), on_live=_print_live_url)
-    from rig.live import LiveViewError
     try:
         summary = daemon.run()
-    except LiveViewError as exc:
-        raise RigInputError("--live-port", str(exc)) from None
     finally:
         if args.sim_plant:
             runner.node.bus.shutdown()

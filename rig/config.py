@@ -27,7 +27,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, ValidationError, create_model
 
-from rig.codec import STATUS_FIELDS, STATUS_FRAME, RigCodec
+from rig.codec import FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.errors import RigInputError
 from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
 
@@ -164,6 +164,13 @@ class Article:
             f"{name}_scenario", __base__=ScenarioBase,
             **{k: (m, ...) for k, m in self.plant.SCENARIO_SECTIONS.items()})
         self.table_files = getattr(self.plant, "TABLE_FILES", {})
+        # the plant's integration substep: plant.toml's [simulation] substep_s, unless the
+        # plant module says otherwise (substep_s(setup))
+        self.substep_s = getattr(self.plant, "substep_s", _simulation_substep)
+
+
+def _simulation_substep(setup):
+    return setup.plant.simulation.substep_s
 
 
 @functools.lru_cache(maxsize=None)
@@ -409,7 +416,7 @@ class RigSetup:
         b = self.bench
         period = 1.0 / b.loop.rate_hz
         rate = ("loop", "rate_hz")
-        substep = self.article.plant.substep_s(self)
+        substep = self.article.substep_s(self)
         n_sub = period / substep
         if abs(n_sub - round(n_sub)) > 1e-6:
             self.refuse((rate, ("plant", "simulation", "substep_s")),
@@ -501,12 +508,15 @@ class RigSetup:
     def _check_dbc_against_config(self):
         b = self.bench
         a = b.article
-        if not b.can.fd:
-            for f in self.codec.frames:
-                if f.length > 8:
-                    self.refuse((("can", "fd"), ("dbc",)),
-                                f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
-                                f"(set can.fd = true for CAN FD)", self.dbc_path)
+        for f in self.codec.frames:
+            if f.length > 8 and not b.can.fd:
+                self.refuse((("can", "fd"), ("dbc",)),
+                            f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
+                            f"(set can.fd = true for CAN FD)", self.dbc_path)
+            if f.length not in FD_LENGTHS:
+                self.refuse(("dbc",), f"frame {f.name} has {f.length} bytes: a CAN FD frame "
+                            f"carries one of {', '.join(map(str, FD_LENGTHS[9:]))}",
+                            self.dbc_path)
         sensor_keys = set(self._signals)
         missing = [n for n in a.measurements if n not in sensor_keys]
         if missing:

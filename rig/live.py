@@ -25,7 +25,8 @@ class LiveSpec:
 
 class LiveViewError(Exception):
     """The live view could not be served (the port is taken, the host is not this
-    machine's); the message says why."""
+    machine's); the message says why. Raised in the writer process, which reports it to
+    McapLog, which raises it as the rig's one-line input error."""
 
 
 class LiveServer:

@@ -270,8 +270,9 @@ class McapLog:
             self._await_live()
 
     def _await_live(self):
-        """The writer says `live URL` once its server listens, or why it could not."""
-        from rig.live import LiveViewError
+        """The writer says `live URL` once its server listens, or why it could not (then
+        one line naming --live-port, as for any bad input; nothing was written)."""
+        from rig.errors import RigInputError
         line = self._proc.stdout.readline().decode(errors="replace").strip()
         if line.startswith("live "):
             self.live_url = line[5:]
@@ -283,7 +284,8 @@ class McapLog:
         self._proc.wait()
         self._proc.stdout.close()
         self._proc = None
-        raise LiveViewError(line or "the log writer ended before serving the live view")
+        raise RigInputError("--live-port", line or "the log writer ended before serving the "
+                                               "live view")
 
     def _send(self, obj):
         """Queue obj for the writer and push what the pipe takes now, never waiting: a

@@ -27,7 +27,7 @@ from rig import channels as ch
 from rig.errors import RigInputError
 from rig.log import Channel, McapLog
 from rig.loop import ControlLoop
-from rig.outputs import OutputFile
+from rig.outputs import OutputFile, progress_bar
 
 TRACE_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4")
 I_TRACE_TX = ch.I_PLANT          # the channel after the loop's own ones
@@ -111,9 +111,7 @@ def _run(setup, trace_path, log_path, feed, then, n, progress):
                          identical=0)
     bar = None
     if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n, unit="cycle", desc=f"open loop {Path(trace_path).name}",
-                   leave=False, mininterval=0.5)
+        bar = progress_bar(f"open loop {Path(trace_path).name}", n)
     channels = ch.channels_for(setup) + (TRACE_TX,)
     try:
         with McapLog(log_path, channels, meta) as log:

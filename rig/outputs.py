@@ -159,3 +159,9 @@ def save_figure(fig, path, source, **kwargs):
         except OSError as exc:
             raise RigInputError(source, f"{path}: {exc.strerror or exc}") from None
         out.commit()
+
+
+def progress_bar(desc, total, unit="cycle", iterable=None):
+    """The rig's progress bar on a terminal (tqdm): what long work shows, gone when done."""
+    from tqdm import tqdm
+    return tqdm(iterable, total=total, unit=unit, desc=desc, leave=False, mininterval=0.5)

@@ -46,12 +46,12 @@ class PlantNode:
         self._valve_keys = {f.frame_id: tuple((k, order.index(k)) for k in f.keys
                                               if k in order) for f in commands}
         self.outputs = list(self.plant.outputs())
-        self.substep_s = setup.article.plant.substep_s(setup)
+        self.substep_s = setup.article.substep_s(setup)
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
         self.tamper_rx = tamper_rx
         # the bench's transport delay (lockstep replays): the commands taken at t act from
         # t + delay, in whole plant substeps: `periods` whole periods and `substeps` more
-        n_sub = max(1, round(setup.period_s / self.substep_s))
+        n_sub = round(setup.period_s / self.substep_s)    # whole: RigSetup checks it
         delay = round(transport_delay_s / self.substep_s)
         self.delay_periods, self.delay_substeps = divmod(delay, n_sub)
         self.transport_delay_s = delay * self.substep_s

@@ -15,10 +15,9 @@ import can
 from rig import channels as ch
 from rig.clock import MonotonicClock
 from rig.errors import RigInputError
-from rig.live import LiveViewError
 from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
-from rig.outputs import OutputFile
+from rig.outputs import OutputFile, progress_bar
 from rig.plant_node import PlantDiverged, PlantNode
 from rig.safety import STATE_NAMES
 
@@ -61,9 +60,6 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
         try:
             result = _run(setup, out.temp, progress, keep_compute_times, tamper,
                           every_1000_cycles, live, on_live, pace, clock)
-        except LiveViewError as exc:
-            out.abort(keep=False)
-            raise RigInputError("--live-port", str(exc)) from None
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
@@ -100,9 +96,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                          transport_delay_s=setup.transport_delay_s)
         n = node.plant.cycles
         if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=n, unit="cycle", desc=f"replay {setup.scenario.name}", leave=False,
-                       mininterval=0.5)
+            bar = progress_bar(f"replay {setup.scenario.name}", n)
         batch = {} if live is None else {"batch_records": LIVE_BATCH_RECORDS}
         with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta, live=live,
                      **batch) as log:

@@ -173,3 +173,16 @@ def test_the_daemon_runs_the_fd_bench(tmp_path):
     assert any(e["detail"] == "running" for e in log.channels["/rig/events"].payloads)
     sizes = {len(i["data"]) // 2 for p in log.channels["/can/rx"].payloads for i in p["items"]}
     assert sizes == {16}
+
+
+def test_an_fd_frame_of_no_fd_length_is_refused(tmp_path):
+    """CAN FD frames carry 12, 16, 20, 24, 32, 48 or 64 bytes above 8: a DBC frame of 10
+    bytes is one line naming the DBC."""
+    from rig.errors import RigInputError
+    text = (CONFIG / "closed_centre_ehps_fd.dbc").read_text(encoding="cp1252")
+    text = text.replace("BO_ 512 COMMAND_ALL: 12 RIG", "BO_ 512 COMMAND_ALL: 10 RIG").replace(
+        ' SG_ crc8 : 88|8@1+ (1,0) [0|255] "" PLANT', ' SG_ crc8 : 72|8@1+ (1,0) [0|255] "" PLANT')
+    dbc = tmp_path / "bad_fd.dbc"
+    dbc.write_text(text, encoding="cp1252")
+    with pytest.raises(RigInputError, match="COMMAND_ALL has 10 bytes: a CAN FD frame carries"):
+        fd_setup(dbc=str(dbc))

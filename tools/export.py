@@ -24,7 +24,7 @@ import json
 from pathlib import Path
 
 from rig.errors import RigInputError
-from rig.outputs import OutputFile, check_output_path
+from rig.outputs import OutputFile, check_output_path, progress_bar
 from tools.mcap_log import read_log
 
 FRAME_SUFFIXES = (".blf", ".asc", ".log", ".trc")
@@ -74,10 +74,7 @@ def frames(log, db):
 
 
 def _progress(iterable, total, desc, progress):
-    if not progress:
-        return iterable
-    from tqdm import tqdm
-    return tqdm(iterable, total=total, unit="frame", desc=desc, leave=False, mininterval=0.5)
+    return progress_bar(desc, total, "frame", iterable) if progress else iterable
 
 
 def write_frames(msgs, path, progress=False):
