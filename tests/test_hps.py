@@ -161,7 +161,7 @@ def test_closing_area_is_eq14():
 
 def test_a_replay_steers_the_car_along_the_rack_kinematics(tmp_path):
     from rig.replay import replay
-    from tools.end_stop import series
+    from tools.mcap_log import series
     from tools.mcap_log import read_log
     out = tmp_path / "rate.mcap"
     r = replay(setup(**{"scenario.duration_s": 2.0}), out)

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from tools.mcap_log import series
 from tools.signals import dominant_frequency, highpass
 
 WHEEL_HIGHPASS_HZ = 2.0
@@ -37,15 +38,6 @@ def wheel_oscillation(speed, sample_rate_hz, window_s=WINDOW_S):
     hp = highpass(speed, sample_rate_hz, WHEEL_HIGHPASS_HZ)[-n:]
     freq = dominant_frequency(speed[-n:], sample_rate_hz, WHEEL_HIGHPASS_HZ)
     return float(np.ptp(hp)), freq, float(np.mean(speed[-n:]))
-
-
-def series(log, topic, fields):
-    ch = log.channels.get(topic)
-    missing = [f for f in fields if ch is None or f not in ch.fields]
-    if missing:
-        raise LookupError(f"the log has no {topic} {missing[0]}")
-    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    return t, {f: np.array([p[f] for p in ch.payloads], dtype=float) for f in fields}
 
 
 def hold_measures(log):

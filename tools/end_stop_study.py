@@ -132,7 +132,8 @@ def plot_mechanism(log, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from rig.outputs import save_figure
-    from tools.end_stop import PAPER_ORDER, TRUTH_FIELDS, mechanism, series
+    from tools.end_stop import PAPER_ORDER, TRUTH_FIELDS, mechanism
+    from tools.mcap_log import series
     ev = mechanism(log)[2]
     t, x = series(log, "/plant/truth", TRUTH_FIELDS + ("pr_pa",))
     sel = (t >= ev["a_reaches_open"] - 0.03) & (t <= ev["a_reaches_open"] + 0.08)
@@ -169,7 +170,7 @@ def plot_ramp(with_bleed, without, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from rig.outputs import save_figure
-    from tools.end_stop import series
+    from tools.mcap_log import series
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for log, label in ((with_bleed, "with A1314"), (without, "A1314 closed")):
         t, s = series(log, "/rig/sensors", ("steering_wheel_torque_nm",

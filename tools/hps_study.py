@@ -31,7 +31,7 @@ BREAKAWAY_RAD = 1e-3
 
 
 def measures(log):
-    from tools.end_stop import series
+    from tools.mcap_log import series
     from tools.signals import dominant_frequency, highpass
     t, x = series(log, "/plant/truth", ("boost_force_n", "q_theta_cp_l", "rack_position_m",
                                         "road_wheel_angle_rad"))

@@ -217,6 +217,18 @@ class _Reader:
             pos = end
 
 
+def series(log, topic, fields):
+    """(t_s from the log's start, {field: float array}) of fields of a topic, or LookupError
+    naming the first one the log lacks."""
+    import numpy as np
+    ch = log.channels.get(topic)
+    missing = [f for f in fields if ch is None or f not in ch.fields]
+    if missing:
+        raise LookupError(f"the log has no {topic} {missing[0]}")
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    return t, {f: np.array([p[f] for p in ch.payloads], dtype=float) for f in fields}
+
+
 def read_log(path, decode=None):
     """Read the log at path. decode: topics whose payloads are decoded (None: all)."""
     path = Path(path)

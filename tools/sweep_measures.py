@@ -20,11 +20,9 @@ class Measure:
 
 def _series(log, topic, field):
     """(t_s, SI values) of one field of a topic, or LookupError naming what is missing."""
-    ch = log.channels.get(topic)
-    if ch is None or field not in ch.fields:
-        raise LookupError(f"the log has no {topic} {field}")
-    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    return t, np.array([p[field] for p in ch.payloads], dtype=float)
+    from tools.mcap_log import series
+    t, x = series(log, topic, (field,))
+    return t, x[field]
 
 
 def _sensor(log, field):
