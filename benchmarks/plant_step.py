@@ -5,6 +5,7 @@
 The interpreted figure runs the same kernel source through CPython (numba's .py_func,
 with its helpers interpreted too), which is what the plant would cost without numba.
 """
+import os
 import statistics
 import sys
 import time
@@ -12,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+# the interpreted figure needs numba's dispatchers and their .py_func: the JIT, not the
+# library compiled ahead of time (the same machine code, tests/test_kernels.py)
+os.environ["RIG_KERNELS"] = "jit"
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 

@@ -36,10 +36,9 @@ than `stick_velocity` with the sum of torques below the break-away torque is hel
 import math
 
 import numpy as np
-from numba import njit
 
 from plant_models.hydraulics import orifice_flow, ramp_area, volume_step
-from plant_models.kernel import load_kernel, parameter_array, substeps_per_period
+from plant_models.kernel import compiled, load_kernel, parameter_array, substeps_per_period
 
 PARAMETERS = (
     # mechanics (eq 8-14)
@@ -74,7 +73,7 @@ TRUTH = ("spool_angle_rad", "spool_speed_rad_s", "sleeve_angle_rad", "sleeve_spe
 N_OUT = len(TRUTH)
 
 
-@njit(cache=True)
+@compiled
 def beta_eff(p_abs, beta0, a, n, p0):
     """Eq 7: effective bulk modulus of oil with a volume fraction a of air at p0."""
     p = p_abs if p_abs > 1.0e3 else 1.0e3
@@ -85,7 +84,7 @@ def beta_eff(p_abs, beta0, a, n, p0):
     return num / den
 
 
-@njit(cache=True)
+@compiled
 def edge_area(a, sign, a_under, a_full, under_angle, full_angle):
     """An underlapped metering edge: open by a_under at a = 0, closed at a = -sign*under_angle,
     a_full at a = sign*full_angle (linear between, constant beyond)."""
@@ -99,7 +98,7 @@ def edge_area(a, sign, a_under, a_full, under_angle, full_angle):
     return a_under + (a_full - a_under) * x / full_angle
 
 
-@njit(cache=True)
+@compiled
 def check_flow(p_tank, p_port, a1, a2):
     """Eq 3-4: flow from tank into a port below tank pressure; (q, dq/dp_port)."""
     d = p_tank - p_port
@@ -108,7 +107,7 @@ def check_flow(p_tank, p_port, a1, a2):
     return a1 * d * d + a2 * d, 2.0 * a1 * d + a2
 
 
-@njit(cache=True)
+@compiled("void(f8[:], f8[:], f8, i8, f8[:])")
 def end_stop_advance(x, p, tau_ext, n_sub, y):
     """n_sub substeps with the external (robot) torque tau_ext held; outputs into y."""
     h = p[P_DT]

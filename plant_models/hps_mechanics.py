@@ -30,7 +30,8 @@ housing), kingpins, and the tyres' scrub at the contact patches.
 import math
 
 import numpy as np
-from numba import njit
+
+from plant_models.kernel import compiled
 
 N_DOF = 12
 COORDINATES = ("theta_sw", "theta_c", "theta_p", "x_h", "x_r", "theta_fw_l", "theta_fw_r",
@@ -48,7 +49,7 @@ for _i, _n in enumerate(MECH_PARAMETERS):
     globals()["M_" + _n.upper()] = _i
 
 
-@njit(cache=True)
+@compiled
 def rack_gain(x, gc, ge, x1, x2):
     """G(x) = dtheta_P/dx_R (rad/m): gc for |x| <= x1, ge for |x| >= x2, a smoothstep
     (3u^2 - 2u^3) between."""
@@ -61,7 +62,7 @@ def rack_gain(x, gc, ge, x1, x2):
     return gc + (ge - gc) * u * u * (3.0 - 2.0 * u)
 
 
-@njit(cache=True)
+@compiled
 def pinion_of_rack(x, gc, ge, x1, x2):
     """g(x) = integral of G from 0 to x (odd in x), in closed form."""
     ax = abs(x)
@@ -77,7 +78,7 @@ def pinion_of_rack(x, gc, ge, x1, x2):
     return v if x >= 0.0 else -v
 
 
-@njit(cache=True)
+@compiled
 def mass_diagonal(p):
     m = np.empty(N_DOF)
     m[Q_SW], m[Q_C], m[Q_P], m[Q_H], m[Q_R] = p[M_J_SW], p[M_J_C], p[M_J_P], p[M_M_H], p[M_M_R]
@@ -88,7 +89,7 @@ def mass_diagonal(p):
     return m
 
 
-@njit(cache=True)
+@compiled
 def elastic_forces(q, qd, p, out):
     """Generalised spring and damper forces (on each coordinate, into out). The springs'
     potential is mesh + quadratic springs; the dampers have the springs' form."""
@@ -132,7 +133,7 @@ def elastic_forces(q, qd, p, out):
         out[xw] -= p[M_K_T] * q[xw] + p[M_C_T] * qd[xw]
 
 
-@njit(cache=True)
+@compiled
 def potential_energy(q, p):
     gc, ge, x1, x2 = p[M_GAIN_CENTRE], p[M_GAIN_END], p[M_GAIN_X1], p[M_GAIN_X2]
     e = 0.5 * p[M_K_C] * (q[Q_SW] - q[Q_C]) ** 2 + 0.5 * p[M_K_B] * (q[Q_C] - q[Q_P]) ** 2
@@ -146,7 +147,7 @@ def potential_energy(q, p):
     return e
 
 
-@njit(cache=True)
+@compiled
 def friction_forces(qd, p, out):
     """tanh-smoothed friction (added into out)."""
     v = p[M_FRICTION_VELOCITY]

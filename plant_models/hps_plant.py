@@ -19,12 +19,11 @@ linearly implicit step (the valve's orifices make them stiff).
 import math
 
 import numpy as np
-from numba import njit
 
 from plant_models.hps_mechanics import (COORDINATES, MECH_PARAMETERS, N_DOF, Q_C, Q_FWL, Q_H,
                                         Q_P, Q_R, Q_SW, elastic_forces, friction_forces,
                                         mass_diagonal, rack_gain)
-from plant_models.kernel import load_kernel, parameter_array, substeps_per_period
+from plant_models.kernel import compiled, load_kernel, parameter_array, substeps_per_period
 
 HYD_PARAMETERS = ("valve_radius", "short_gap", "long_gap", "short_width", "long_width",
                   "leak_area", "open_limit", "cd", "rho", "beta", "v_half", "piston_area",
@@ -43,7 +42,7 @@ TRUTH = ("boost_force_n", "torsion_bar_twist_rad", "pump_pressure_pa", "valve_fl
 N_OUT = len(SENSORS) + len(TRUTH)
 
 
-@njit(cache=True)
+@compiled
 def closing_area(phi, p):
     """Eq 14 for the closing side (phi > 0 closes); the opening side is closing_area(-phi)."""
     r, a, a2 = p[P_VALVE_RADIUS], p[P_SHORT_GAP], p[P_LONG_GAP]
@@ -57,12 +56,12 @@ def closing_area(phi, p):
     return area if area > p[P_LEAK_AREA] else p[P_LEAK_AREA]
 
 
-@njit(cache=True)
+@compiled
 def _root(x):
     return math.sqrt(x) if x > 0.0 else 0.0
 
 
-@njit(cache=True)
+@compiled
 def valve_flows(phi, ps, pl, p):
     """Eq 11-12: (Q_s, Q_L, dQ_s/dP_s, dQ_L/dP_L) of the open-centre bridge."""
     a1, a2 = closing_area(-phi, p), closing_area(phi, p)
@@ -75,7 +74,7 @@ def valve_flows(phi, ps, pl, p):
     return q1 + q2, q1 - q2, d1 + d2, -d1 - d2
 
 
-@njit(cache=True)
+@compiled
 def ladder_step(nodes, flows, caps, rs, ls, q_in, g_in, q_out, g_out, h):
     """One substep of the supply line's ladder: branch flows by semi-implicit Euler (their
     resistance implicit), then every node by the linearly implicit step. q_in/g_in: the flow
@@ -95,7 +94,7 @@ def ladder_step(nodes, flows, caps, rs, ls, q_in, g_in, q_out, g_out, h):
             nodes[i] = 0.0
 
 
-@njit(cache=True)
+@compiled("void(f8[:], f8[:], f8[:], f8[:], f8[:], f8, i8, f8[:])")
 def hps_advance(x, p, caps, rs, ls, t_sw, n_sub, y):
     """n_sub substeps with the steering-wheel torque t_sw held; outputs into y."""
     h = p[P_DT]

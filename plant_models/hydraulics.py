@@ -6,10 +6,11 @@ call it; they are ordinary callables from Python too. SI units throughout: Pa, m
 import math
 
 import numpy as np
-from numba import njit
+
+from plant_models.kernel import compiled
 
 
-@njit(cache=True)
+@compiled
 def volume_step(p, q_sum, g_sum, h):
     """Linearly implicit Euler for one hydraulic volume; h = dt*beta/V, q_sum the net inflow,
     g_sum = -d(q_sum)/dp >= 0. Unconditionally stable for the volume's own flow-pressure
@@ -44,7 +45,7 @@ def spool_transition(natural_hz, damping, dt_s):
     return phi, gamma
 
 
-@njit(cache=True)
+@compiled
 def check_valve_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
     """A check valve: the orifice law for dp > 0, no flow back. Returns (q, dq/ddp)."""
     if dp_pa <= 0.0:
@@ -52,7 +53,7 @@ def check_valve_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
     return orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa)
 
 
-@njit(cache=True)
+@compiled
 def ramp_area(angle, opening, full, area):
     """A metering edge against |angle| (both directions alike): closed up to `opening`,
     linear to `area` at `full`, constant beyond."""
@@ -64,13 +65,13 @@ def ramp_area(angle, opening, full, area):
     return area * (a - opening) / (full - opening)
 
 
-@njit(cache=True)
+@compiled
 def smooth_coulomb(force_n, velocity, velocity_scale):
     """Coulomb friction F*tanh(v/v_s): continuous through v = 0 (no stick logic)."""
     return force_n * math.tanh(velocity / velocity_scale)
 
 
-@njit(cache=True)
+@compiled
 def orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
     """Turbulent orifice q = Cq*A*sqrt(2|dp|/rho)*sign(dp), laminar below p_transition.
 
@@ -90,7 +91,7 @@ def orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
     return g * dp_pa, g
 
 
-@njit(cache=True)
+@compiled("f8(f8, f8, f8, f8, f8, f8)")
 def open_centre_area(torque_nm, area_centre_m2, area_min_m2, area_max_m2, closing_torque_nm,
                      softness_m2):
     """Opening area A[T] of one open-centre valve edge against torsion-bar torque.
@@ -108,7 +109,7 @@ def open_centre_area(torque_nm, area_centre_m2, area_min_m2, area_max_m2, closin
     return area_max_m2 - softness_m2 * math.log1p(math.exp(z))
 
 
-@njit(cache=True)
+@compiled("f8(f8, f8, f8, f8, f8, f8)")
 def open_centre_area_gradient(torque_nm, area_centre_m2, area_min_m2, area_max_m2,
                               closing_torque_nm, softness_m2):
     """dA[T]/dT of open_centre_area, analytically."""

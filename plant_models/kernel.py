@@ -1,6 +1,180 @@
-"""What every compiled plant kernel's Python wrapper does alike: the substeps of a control
-period, and the parameter array the kernel reads by named index."""
+"""What every compiled plant kernel shares: how it is compiled and loaded, the substeps of
+a control period, and the parameter array the kernel reads by named index.
+
+Kernels are written once, in numba's subset of Python, and decorated with `compiled`.
+A kernel that Python calls names its numba signature (`@compiled("void(f8[:], ...)")`);
+the helpers that only kernels call name none. They run in one of two ways, the same source
+either way:
+
+- `RIG_KERNELS=compiled` (the default): every plant kernel of the package is compiled ahead
+  of time, once, into one extension module by numba's `pycc` (generic x86-64/aarch64 code,
+  so that a library built on one machine runs on any of its kind). A process then loads it
+  in about a millisecond and never imports numba: that is two thirds of a second of every
+  replay's start-up (numba's import and its cache loading). The library's name carries a
+  hash of the kernel sources, NumPy's version and the interpreter: an edited kernel is
+  rebuilt (about half a minute, with a line on stderr) the first time it is used, under a
+  lock so that parallel processes (Dask workers, several replays) build it once.
+  `python -m plant_models.kernel build` builds it ahead (the Makefile does). If it cannot
+  be built (no C compiler, an unwritable directory), one line on stderr says why and the
+  kernels run under numba's JIT as below. In a process that uses the library, a helper
+  with no signature is its plain Python function (tests and tools may call it).
+- `RIG_KERNELS=jit`: numba's JIT with its cache (`@njit(cache=True)`), for work on the
+  kernels themselves. tests/test_kernels.py checks that both give the same log.
+
+The library lives beside the sources in `plant_models/__pycache__/` (`RIG_KERNEL_DIR`
+elsewhere).
+"""
+import fcntl
+import hashlib
+import importlib.util
+import os
+import platform
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
 import numpy as np
+
+MODE_ENV = "RIG_KERNELS"
+DIR_ENV = "RIG_KERNEL_DIR"
+MODES = ("compiled", "jit")
+_PACKAGE = Path(__file__).resolve().parent
+_DECORATOR = "@compiled"
+LIBRARY_PREFIX = "_plant_kernels_"
+
+_EXPORTS = []          # (export name, function, signature) of every signed kernel (jit mode)
+_state = {"mode": None, "library": None}
+
+
+def kernel_sources(package=_PACKAGE):
+    """The package's modules that define compiled kernels (their text names the decorator)."""
+    return [p for p in sorted(package.glob("*.py"))
+            if p.name != "kernel.py" and _DECORATOR in p.read_text(encoding="utf-8")]
+
+
+def library_key(sources):
+    """Hash of what the compiled library depends on: the kernel sources, NumPy (its C API),
+    the interpreter and the machine."""
+    h = hashlib.sha256()
+    for p in sources:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    h.update(f"{np.__version__}\0{sys.version}\0{platform.machine()}".encode())
+    return h.hexdigest()[:20]
+
+
+def kernel_dir():
+    return Path(os.environ.get(DIR_ENV) or _PACKAGE / "__pycache__")
+
+
+def library_path(directory=None, sources=None):
+    name = LIBRARY_PREFIX + library_key(kernel_sources() if sources is None else sources)
+    return (directory or kernel_dir()) / (name + sysconfig.get_config_var("EXT_SUFFIX")), name
+
+
+def _load(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _library():
+    """The compiled library, built first if it is missing; None in jit mode or when it
+    cannot be built (then said once on stderr)."""
+    if _state["mode"] is not None:
+        return _state["library"]
+    mode = os.environ.get(MODE_ENV, "compiled")
+    if mode not in MODES:
+        raise ValueError(f"{MODE_ENV}={mode!r}: expected one of {', '.join(MODES)}")
+    library = None
+    if mode == "compiled":
+        path, name = library_path()
+        try:
+            if not path.is_file():
+                _build_locked(path)
+            library = _load(path, name)
+        except (OSError, ImportError, subprocess.CalledProcessError) as exc:
+            why = getattr(exc, "stderr", None) or str(exc)
+            why = why.strip().splitlines()[-1] if why.strip() else type(exc).__name__
+            print(f"rig: plant kernels: cannot build the compiled library in {path.parent} "
+                  f"({why}); running them under numba's JIT", file=sys.stderr)
+            mode = "jit"
+    _state["mode"], _state["library"] = mode, library
+    return library
+
+
+def kernel_mode():
+    """'compiled' or 'jit': how this process runs the plant kernels."""
+    _library()
+    return _state["mode"]
+
+
+def _build_locked(path):
+    """Build the library into path's directory, once across processes (a file lock); the
+    build runs in a child process with RIG_KERNELS=jit, which imports the kernel modules
+    under numba."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.parent / ".plant_kernels.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.is_file():
+            return             # built by another process while this one waited
+        print(f"rig: compiling the plant kernels into {path.parent} (once, about half a "
+              f"minute)", file=sys.stderr)
+        env = dict(os.environ, **{MODE_ENV: "jit"})
+        subprocess.run([sys.executable, "-m", "plant_models.kernel", "build", "--dir",
+                        str(path.parent)], env=env, check=True, capture_output=True,
+                       text=True, cwd=_PACKAGE.parent)
+
+
+def compiled(signature=None):
+    """Decorator of a plant kernel or helper (see the module's docstring). signature: the
+    numba signature of a kernel that Python calls; None for a helper only kernels call."""
+    if callable(signature):            # bare @compiled
+        return compiled()(signature)
+
+    def decorate(func):
+        library = _library()
+        export = f"{func.__module__.rsplit('.', 1)[-1]}__{func.__name__}"
+        if library is not None:
+            return getattr(library, export) if signature else func
+        from numba import njit
+        jitted = njit(cache=True)(func)
+        if signature:
+            _EXPORTS.append((export, jitted, signature))
+        return jitted
+    return decorate
+
+
+def build(directory):
+    """Compile every signed kernel of the package into the library in `directory`; returns
+    its path. Runs in jit mode (the kernels must be numba dispatchers to be compiled)."""
+    import importlib
+    import tempfile
+    import warnings
+    if os.environ.get(MODE_ENV) != "jit":
+        raise RuntimeError(f"build with {MODE_ENV}=jit")
+    directory = Path(directory)
+    sources = kernel_sources()
+    for p in sources:
+        importlib.import_module(f"{_PACKAGE.name}.{p.stem}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")      # pycc's pending deprecation
+        from numba.pycc import CC
+    path, name = library_path(directory, sources)
+    directory.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=directory) as tmp:
+        cc = CC(name)
+        cc.output_dir = tmp
+        cc.verbose = False
+        for export, jitted, signature in _EXPORTS:
+            cc.export(export, signature)(jitted.py_func)
+        cc.compile()
+        os.replace(Path(tmp) / path.name, path)        # complete, then in place
+    for old in directory.glob(LIBRARY_PREFIX + "*"):
+        if old != path:
+            old.unlink(missing_ok=True)
+    return path
 
 
 def substeps_per_period(period_s, substep_s):
@@ -39,3 +213,25 @@ def split_step(step, commands, split, n_substeps):
         step(split[0][0], split[1])
         return step(commands[0], n_substeps - split[1])
     return step(commands[0])
+
+
+def main(argv=None):
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m plant_models.kernel",
+                                 description="Compile the plant kernels ahead of time.")
+    ap.add_argument("command", choices=["build"])
+    ap.add_argument("--dir", type=Path, default=None, help="where (default: RIG_KERNEL_DIR "
+                    "or plant_models/__pycache__)")
+    args = ap.parse_args(argv)
+    directory = args.dir or kernel_dir()
+    if os.environ.get(MODE_ENV) != "jit":       # the build itself runs under the JIT
+        env = dict(os.environ, **{MODE_ENV: "jit"})
+        return subprocess.run([sys.executable, "-m", "plant_models.kernel", "build", "--dir",
+                               str(directory)], env=env, cwd=_PACKAGE.parent).returncode
+    from plant_models import kernel       # the module the kernels registered with
+    print(kernel.build(directory))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -24,11 +24,10 @@ from dataclasses import dataclass, fields
 import math
 
 import numpy as np
-from numba import njit
 
 from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
 from plant_models.hydraulics import volume_step as _volume_step
-from plant_models.kernel import load_kernel, substeps_per_period
+from plant_models.kernel import compiled, load_kernel, substeps_per_period
 
 # --- state indices -------------------------------------------------------------------------
 S_THETA_SW, S_OMEGA_SW, S_X_RW, S_V_RW = 0, 1, 2, 3
@@ -133,7 +132,7 @@ P_DT = _P["substep_s"]
 P_PHI11, P_PHI12, P_PHI21, P_PHI22, P_GAM1, P_GAM2 = range(len(_P), len(_P) + 6)
 
 
-@njit(cache=True)
+@compiled
 def _valve_step(x, p, base, cmd, dt):
     """Advance one servo valve's spool (position, velocity, integral) by dt.
 
@@ -150,7 +149,7 @@ def _valve_step(x, p, base, cmd, dt):
     x[base + 2] = integ
 
 
-@njit(cache=True)
+@compiled("void(f8[:], f8[:], f8[:], f8, f8, i8, f8[:])")
 def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
     """Advance the rig state x by n_sub substeps holding valve_cmd and the driver reference.
 

@@ -21,11 +21,10 @@ constants below.
 import math
 
 import numpy as np
-from numba import njit
 
 from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
                                      smooth_coulomb, spool_transition, volume_step)
-from plant_models.kernel import load_kernel, parameter_array, substeps_per_period
+from plant_models.kernel import compiled, load_kernel, parameter_array, substeps_per_period
 
 # --- parameters ------------------------------------------------------------------------------
 PARAMETERS = (
@@ -81,7 +80,7 @@ TRUTH = SENSORS + ("steering_wheel_speed_rad_s", "osp_deflection_rad", "articula
 N_OUT = len(TRUTH)
 
 
-@njit(cache=True)
+@compiled
 def _osp_edges(a_in, a_out, a_ret, a_ls, p_cf, p_in, p_out, p_feed, p_ret, p_ls, pt, cq, rho,
                ptr):
     """The OSP's open edges for one turning direction: P -> the gerotor's inlet side, its
@@ -95,7 +94,7 @@ def _osp_edges(a_in, a_out, a_ret, a_ls, p_cf, p_in, p_out, p_feed, p_ret, p_ls,
     return -q1, g1, q1 - q4, g1, -q2, g2, q2, g2, -q3, g3, q4, g4
 
 
-@njit(cache=True)
+@compiled
 def _ehi_edges(a_e, a_ls, p_cf, p_feed, p_drain, p_ls, pt, cq, rho, ptr):
     """The EHi valve's open edges for one direction: P -> the fed port through its load
     check (no flow back into the supply), the other port -> tank, its LS port asking the
@@ -107,7 +106,7 @@ def _ehi_edges(a_e, a_ls, p_cf, p_feed, p_drain, p_ls, pt, cq, rho, ptr):
     return -q1, g1, q1, g1, -q2, g2, q3, g3
 
 
-@njit(cache=True)
+@compiled
 def cylinder_kinematics(alpha, lever_front, lever_rear, angle0):
     """Lumped cylinder length and its lever dL/dalpha: the cylinder joins a point on the
     front frame (lever_front from the articulation joint) to one on the rear frame
@@ -118,7 +117,7 @@ def cylinder_kinematics(alpha, lever_front, lever_rear, angle0):
     return length, lever_front * lever_rear * math.sin(g) / length
 
 
-@njit(cache=True)
+@compiled
 def tyre_hysteresis(z, dalpha, stiffness, slide_torque):
     """Elastic tyre deflection z (rad of articulation) after a change dalpha: elastic while
     |k z| < slide torque, then sliding (z held at the limit). Returns (z, torque)."""
@@ -131,7 +130,7 @@ def tyre_hysteresis(z, dalpha, stiffness, slide_torque):
     return z, stiffness * z
 
 
-@njit(cache=True)
+@compiled("void(f8[:], f8[:], f8, f8, f8, i8, f8[:])")
 def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     """Advance the loader by n_sub substeps holding the EHi command (spool reference in
     [-1, 1]) and the steering robot's reference (angle, speed). Outputs into y."""

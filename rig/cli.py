@@ -598,11 +598,21 @@ def _keep_out_mdf(argv):
     sys.modules["asammdf"] = None
 
 
+def _check_environment():
+    """The environment the rig reads, checked like any other input."""
+    mode = os.environ.get("RIG_KERNELS")
+    if mode is not None:
+        from plant_models.kernel import MODE_ENV, MODES
+        if mode not in MODES:
+            raise RigInputError(MODE_ENV, f"{mode!r} is not one of {', '.join(MODES)}")
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     _keep_out_mdf(argv)
     _stop_on_signals(argv)
     try:
+        _check_environment()
         args = build_parser().parse_args(argv)
         code = args.func(args)
         sys.stdout.flush()

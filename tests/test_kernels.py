@@ -1,0 +1,95 @@
+"""The plant kernels' two ways of running (plant_models/kernel.py): the library compiled
+ahead of time and numba's JIT give the same log, a replay through the library never
+imports numba, a stale library is never used, and a library that cannot be built costs a
+line on stderr, not the run."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+from plant_models import kernel
+from tools.compare_logs import compare
+
+SCENARIOS = [
+    "config/closed_centre_ehps/scenarios/step_10deg.toml",
+    "config/wheel_loader_osp/scenarios/step_20rpm.toml",
+    "config/steering_unit_end_stop/scenarios/hold_3nm.toml",
+    "config/hps_variable_ratio/scenarios/torque_ramp_0p2s.toml",
+]
+
+
+def replay_cli(scenario, out, mode, duration_s=0.5, **env):
+    return subprocess.run(
+        [sys.executable, "-m", "rig.cli", "replay", scenario, "--out", str(out),
+         "--no-progress", "--set", f"scenario.duration_s={duration_s}"],
+        cwd=ROOT, env=dict(os.environ, RIG_KERNELS=mode, **env), capture_output=True,
+        text=True)
+
+
+def test_this_process_runs_the_compiled_library():
+    """The Makefile builds the library; a suite that fell back to the JIT says so here."""
+    assert kernel.kernel_mode() == "compiled"
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.split("/")[1])
+def test_compiled_library_and_jit_give_the_same_log(scenario, tmp_path):
+    runs = {}
+    for mode in kernel.MODES:
+        out = tmp_path / f"{mode}.mcap"
+        r = replay_cli(scenario, out, mode)
+        assert r.returncode == 0, r.stderr
+        assert "plant kernels" not in r.stderr          # neither built nor fell back
+        runs[mode] = out
+    rows = compare(runs["compiled"], runs["jit"])
+    assert rows and all(diff == 0 for _, diff, _ in rows.values()), rows
+    assert rows["/plant/truth"][0] >= 250            # 0.5 s at 500 Hz or more
+
+
+def test_a_replay_through_the_library_never_imports_numba(tmp_path):
+    code = ("import sys, runpy; sys.argv = ['rig', 'replay', sys.argv[1], '--out', sys.argv[2],"
+            " '--no-progress', '--set', 'scenario.duration_s=0.05'];\n"
+            "from rig.cli import main\n"
+            "assert main(sys.argv[1:]) == 0\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite',"
+            " 'scipy')))")
+    r = subprocess.run([sys.executable, "-c", code, SCENARIOS[0], str(tmp_path / "a.mcap")],
+                       cwd=ROOT, env=dict(os.environ, RIG_KERNELS="compiled"),
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_the_library_key_follows_every_kernel_source(tmp_path):
+    (tmp_path / "a.py").write_text("@compiled\ndef f(x):\n    return x\n")
+    (tmp_path / "b.py").write_text("def g(x):\n    return x\n")      # no kernel
+    sources = kernel.kernel_sources(tmp_path)
+    assert [p.name for p in sources] == ["a.py"]
+    key = kernel.library_key(sources)
+    (tmp_path / "b.py").write_text("def g(x):\n    return 2 * x\n")
+    assert kernel.library_key(kernel.kernel_sources(tmp_path)) == key
+    (tmp_path / "a.py").write_text("@compiled\ndef f(x):\n    return 2 * x\n")
+    assert kernel.library_key(kernel.kernel_sources(tmp_path)) != key
+    # the installed library is the one of today's sources
+    path, name = kernel.library_path()
+    assert path.is_file() and name.endswith(kernel.library_key(kernel.kernel_sources()))
+
+
+def test_a_library_that_cannot_be_built_falls_back_to_the_jit(tmp_path):
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("")
+    out = tmp_path / "run.mcap"
+    r = replay_cli(SCENARIOS[0], out, "compiled", duration_s=0.05,
+                   RIG_KERNEL_DIR=str(blocker / "kernels"))
+    assert r.returncode == 0, r.stderr
+    lines = [line for line in r.stderr.splitlines() if "plant kernels" in line]
+    assert len(lines) == 1 and "numba's JIT" in lines[0] and str(blocker) in lines[0]
+    assert out.is_file()
+
+
+def test_an_unknown_kernel_mode_is_refused(tmp_path):
+    r = replay_cli(SCENARIOS[0], tmp_path / "x.mcap", "fast", duration_s=0.05)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == ["rig: RIG_KERNELS: 'fast' is not one of compiled, jit"]
+    assert not (tmp_path / "x.mcap").exists()
