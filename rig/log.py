@@ -13,7 +13,6 @@ JSON objects with the field names of the channel and SI units in the names.
 """
 from dataclasses import astuple, dataclass
 import json
-import math
 import collections
 import fcntl
 import os
@@ -59,33 +58,22 @@ class Channel:
         }
 
     def encoder(self):
-        """A function values -> JSON bytes for this channel.
-
-        All-number channels use a precomputed %-template (about half the cost of
-        json.dumps); a non-finite value falls back to json.dumps with null in its place,
-        so the payload is always strict JSON.
-        """
-        dumps = json.JSONEncoder(separators=(",", ":")).encode
+        """A function values -> JSON bytes for this channel: orjson, compact, strict JSON
+        (a non-finite number is written as null; NumPy scalars as numbers). Its floats are
+        the shortest that read back to the same double, as Python's repr, but a small
+        exponent is not padded (9e-6, not 9e-06) and numbers from 1e-5 up to 1e-4 are
+        written in full (0.000036027, not 3.6027e-05): the same values to any JSON reader."""
+        import orjson
+        dumps, option = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
         if self.item_fields:
-            import orjson        # the same bytes as json's compact form for ints, str, bools
             item_fields = self.item_fields
-            odumps = orjson.dumps
 
             def encode_items(values):
-                return odumps({"items": [dict(zip(item_fields, it)) for it in values[0]]})
+                return dumps({"items": [dict(zip(item_fields, it)) for it in values[0]]},
+                             option=option)
             return encode_items
         fields = self.fields
-        if self.types and any(t != "number" for t in self.types):
-            return lambda values: dumps(dict(zip(fields, values))).encode()
-        template = "{" + ",".join(f'"{f}":%r' for f in fields) + "}"
-        isfinite = math.isfinite
-
-        def encode_numbers(values):
-            if isfinite(sum(values)):
-                return (template % tuple(values)).encode()
-            return dumps({f: (v if isfinite(v) else None)
-                          for f, v in zip(fields, values)}).encode()
-        return encode_numbers
+        return lambda values: dumps(dict(zip(fields, values)), option=option, default=float)
 
 
 class LogWriteError(Exception):
@@ -120,41 +108,78 @@ def _writer_main(stream, path, status):
 
 
 def fast_writer_class():
-    """mcap's Writer with `add_message_fast`: the same records as `add_message` (message,
-    message index entry, chunk and file statistics), built with one struct.pack instead of
-    a Message object and five. It reaches into the Writer's private state, so a test writes
-    the same messages both ways and compares the files byte for byte."""
+    """mcap's Writer with `add_batch`: a batch of records written as `add_message` writes
+    them one by one (message record, message index entry, chunk and file statistics), at a
+    fraction of the cost: one struct.pack per message and nothing else per message; the
+    chunk's time range and the file's statistics are taken from the chunk's message index
+    when the chunk is finished, and each message index is packed in one call. It reaches
+    into the Writer's private state, so a test writes the same messages both ways and
+    compares the files byte for byte."""
     import struct
+    from itertools import chain
 
     from mcap.records import MessageIndex
+    from mcap.opcode import Opcode
     from mcap.writer import Writer
 
     head = struct.Struct("<BQHIQQ").pack
 
+    class PackedMessageIndex(MessageIndex):
+        def write(self, stream):
+            stream.start_record(Opcode.MESSAGE_INDEX)
+            stream.write2(self.channel_id)
+            n = len(self.records)
+            stream.write4(16 * n)
+            stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
+            stream.finish_record()
+
     class FastWriter(Writer):
-        def add_message_fast(self, channel_id, log_time, data, sequence):
-            st = self._Writer__statistics
+        def add_batch(self, batch, channel_ids, encoders, sequences, publish=None):
+            """batch: (channel index, log time in ns, values) records; channel_ids[i] and
+            encoders[i] (values -> bytes) of channel index i; sequences[i]: the last
+            sequence number used on it (advanced here). publish(i, data, t_ns), if given,
+            gets every message as it is written (the live view)."""
             cb = self._Writer__chunk_builder
-            if st.message_count == 0 or log_time < st.message_start_time:
-                st.message_start_time = log_time
-            if log_time > st.message_end_time:
-                st.message_end_time = log_time
-            st.channel_message_counts[channel_id] += 1
-            st.message_count += 1
-            if cb.num_messages == 0 or log_time < cb.message_start_time:
-                cb.message_start_time = log_time
-            if log_time > cb.message_end_time:
-                cb.message_end_time = log_time
-            index = cb.message_indices.get(channel_id)
-            if index is None:
-                index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
-                                                                      records=[])
+            limit = self._Writer__chunk_size
+            indices = cb.message_indices
             buf = cb.record_writer._buffer
-            index.records.append((log_time, buf.tell()))
-            cb.num_messages += 1
-            buf.write(head(0x05, 22 + len(data), channel_id, sequence, log_time, log_time))
-            buf.write(data)
-            self._Writer__maybe_finalize_chunk()
+            tell, write = buf.tell, buf.write
+            for idx, t_ns, values in batch:
+                data = encoders[idx](values)
+                seq = sequences[idx] + 1
+                sequences[idx] = seq
+                cid = channel_ids[idx]
+                index = indices.get(cid)
+                if index is None:
+                    index = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
+                index.records.append((t_ns, tell()))
+                write(head(0x05, 22 + len(data), cid, seq, t_ns, t_ns))
+                write(data)
+                if publish is not None:
+                    publish(idx, data, t_ns)
+                if tell() > limit:
+                    self._Writer__finalize_chunk()
+                    buf = cb.record_writer._buffer       # a new buffer per chunk
+                    tell, write = buf.tell, buf.write
+
+        def _Writer__finalize_chunk(self):
+            cb = self._Writer__chunk_builder
+            if cb is not None and cb.message_indices and cb.num_messages == 0:
+                st = self._Writer__statistics
+                lo = min(min(i.records)[0] for i in cb.message_indices.values())
+                hi = max(max(i.records)[0] for i in cb.message_indices.values())
+                n = 0
+                for cid, index in cb.message_indices.items():
+                    st.channel_message_counts[cid] += len(index.records)
+                    n += len(index.records)
+                if st.message_count == 0 or lo < st.message_start_time:
+                    st.message_start_time = lo
+                if hi > st.message_end_time:
+                    st.message_end_time = hi
+                st.message_count += n
+                cb.num_messages = n
+                cb.message_start_time, cb.message_end_time = lo, hi
+            Writer._Writer__finalize_chunk(self)
 
     return FastWriter
 
@@ -208,17 +233,7 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
                 break          # the parent is gone: finish what we have
             if batch is None:
                 break
-            add = writer.add_message_fast
-            if publish is None:
-                for idx, t_ns, values in batch:
-                    seq[idx] += 1
-                    add(ids[idx], t_ns, encoders[idx](values), seq[idx])
-            else:       # the same bytes to the live view
-                for idx, t_ns, values in batch:
-                    seq[idx] += 1
-                    data = encoders[idx](values)
-                    add(ids[idx], t_ns, data, seq[idx])
-                    publish(idx, data, t_ns)
+            writer.add_batch(batch, ids, encoders, seq, publish)   # the same bytes live
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 writer.flush()

@@ -235,14 +235,14 @@ def test_lockstep_bus_is_chosen_by_its_interface_string_and_keeps_frames_apart()
 
 
 def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
-    """The log writer's add_message_fast reaches into mcap's Writer: the same messages
-    written with mcap's add_message and with it give byte-identical files."""
+    """The log writer's add_batch reaches into mcap's Writer: the same messages written
+    with mcap's add_message and with it give byte-identical files."""
     from mcap.writer import CompressionType
     from rig.log import fast_writer_class
     Writer = fast_writer_class()
     rng = np.random.default_rng(5)
     msgs = [(int(rng.integers(0, 3)), 1_000_000 * k + int(rng.integers(0, 999)),
-             bytes(rng.integers(0, 256, int(rng.integers(0, 300))).astype(np.uint8)), k)
+             bytes(rng.integers(0, 256, int(rng.integers(0, 300))).astype(np.uint8)))
             for k in range(20000)]
     paths = []
     for fast in (False, True):
@@ -253,12 +253,23 @@ def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
             sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
             ids = [w.register_channel(topic=f"/t{i}", message_encoding="json", schema_id=sid)
                    for i in range(3)]
-            for c, t, data, seq in msgs:
-                if fast:
-                    w.add_message_fast(ids[c], t, data, seq)
-                else:
+            if fast:
+                seq = [0, 0, 0]
+                for start in range(0, len(msgs), 777):      # batches across chunk ends
+                    w.add_batch([(c, t, data) for c, t, data in msgs[start:start + 777]],
+                                ids, [bytes] * 3, seq)
+                w.flush()                                   # a chunk ended by flush too
+                w.add_batch([(1, 5, b"late")], ids, [bytes] * 3, seq)
+                assert seq == [sum(c == i for c, _, _ in msgs) + (i == 1) for i in range(3)]
+            else:
+                seq = [0, 0, 0]
+                for c, t, data in msgs:
+                    seq[c] += 1
                     w.add_message(channel_id=ids[c], log_time=t, publish_time=t, data=data,
-                                  sequence=seq)
+                                  sequence=seq[c])
+                w.flush()
+                w.add_message(channel_id=ids[1], log_time=5, publish_time=5, data=b"late",
+                              sequence=seq[1] + 1)
             w.finish()
         paths.append(path)
     assert paths[0].read_bytes() == paths[1].read_bytes()
