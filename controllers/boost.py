@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import math
 
 from plant_models.hydraulics import open_centre_area, open_centre_area_gradient
+from plant_models.kernel import compiled
 
 
 @dataclass(frozen=True)
@@ -40,9 +41,12 @@ class OpenCentreValve:
 
     def load_pressure(self, torque_nm, flow_ratio=0.0):
         """Eq 5: static load pressure p_L(T, q) in Pa, q = q_l/q_p."""
-        a2 = self.area(torque_nm)
-        a1 = self.area(-torque_nm)
-        return self._k * (((1.0 - flow_ratio) / a2) ** 2 - ((1.0 + flow_ratio) / a1) ** 2)
+        return open_centre_load_pressure(torque_nm, flow_ratio, *self.load_pressure_constants())
+
+    def load_pressure_constants(self):
+        """The constants of `open_centre_load_pressure` after its torque and flow ratio."""
+        return (self._k, self.area_centre_m2, self.area_min_m2, self.area_max_m2,
+                self.closing_torque_nm, self.softness_m2)
 
     def operating_point(self, torque_nm):
         """Static (p_s0, p_L0) at zero load flow: from eq 3-4 with q_s = q_p, q_l = 0."""
@@ -86,3 +90,18 @@ class OpenCentreValve:
         lin = self.linearisation(torque_nm)
         ratio = lin["kc2"] / lin["kc1"]
         return (load_volume_m3 + pump_volume_m3 * ratio ** 2) / (bulk_modulus_pa * lin["kc"])
+
+
+@compiled
+def open_centre_load_pressure(torque_nm, flow_ratio, k, area_centre_m2, area_min_m2,
+                              area_max_m2, closing_torque_nm, softness_m2):
+    """Eq 5: p_L(T, q) = k ((1 - q)/A[T])^2 - k ((1 + q)/A[-T])^2, k = rho q_p^2/(8 Cq^2)."""
+    a2 = open_centre_area(torque_nm, area_centre_m2, area_min_m2, area_max_m2,
+                          closing_torque_nm, softness_m2)
+    a1 = open_centre_area(-torque_nm, area_centre_m2, area_min_m2, area_max_m2,
+                          closing_torque_nm, softness_m2)
+    # the squares as products: exactly rounded, where pow(x, 2) is one unit in the last
+    # place off for about 1 in 1200 values, and compiled code would square by product
+    r2 = (1.0 - flow_ratio) / a2
+    r1 = (1.0 + flow_ratio) / a1
+    return k * (r2 * r2 - r1 * r1)

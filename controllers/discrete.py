@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from plant_models.kernel import compiled
+
 
 def _bilinear_poly(coeffs, order, k):
     """sum_i c_i s^(order-i) with s = k (z-1)/(z+1), times (z+1)^order: coefficients in z,
@@ -45,6 +47,7 @@ def tustin(num, den, dt_s):
     return b / a[0], a / a[0]
 
 
+@compiled
 def tustin_first_order(b1, b0, a1, a0, dt_s):
     """Bilinear transform of (b1*s + b0)/(a1*s + a0) in closed form: (nb0, nb1, na1), a0 = 1.
 
@@ -74,8 +77,7 @@ class FirstOrderSection:
         self.y = y0
 
     def peek(self, u, b1, b0, a1, a0):
-        nb0, nb1, na1 = tustin_first_order(b1, b0, a1, a0, self.dt_s)
-        return nb0 * u + nb1 * self.u - na1 * self.y
+        return first_order_section(u, self.u, self.y, b1, b0, a1, a0, self.dt_s)
 
     def commit(self, u, y):
         self.u = u
@@ -87,6 +89,23 @@ class FirstOrderSection:
         return y
 
 
+@compiled
+def first_order_section(u, u_last, y_last, b1, b0, a1, a0, dt_s):
+    """FirstOrderSection's output for input u after (u_last, y_last): the compiled
+    controllers' form of it."""
+    nb0, nb1, na1 = tustin_first_order(b1, b0, a1, a0, dt_s)
+    return nb0 * u + nb1 * u_last - na1 * y_last
+
+
+@compiled
+def first_order_df2t(b0, b1, a1, z, u):
+    """One sample of a first-order DiscreteFilter (direct form II transposed) in state z:
+    returns (output, next state)."""
+    y = b0 * u + z
+    return y, b1 * u - a1 * y
+
+
+@compiled
 def clamp_holding_integral(u, limit, i_new, i_old):
     """Clamp u to +-limit; while clamped, an integral moving further into the saturation is
     held at its old value (conditional integration). Returns (u, integral to keep)."""
@@ -126,6 +145,9 @@ class DiscreteFilter:
 
     def step(self, u):
         b, a, z = self.b, self.a, self.z
+        if self.order == 1:
+            y, z[0] = first_order_df2t(b[0], b[1], a[1], z[0], u)
+            return y
         if self.order == 0:
             return b[0] * u
         y = b[0] * u + z[0]

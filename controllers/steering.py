@@ -7,13 +7,24 @@ v from a filtered derivative of rack position), shaped by the pre-filter, split 
 two chambers on top of the mean-pressure offset and tracked by one eq 13 loop per chamber.
 In `open_centre` mode the hydromechanical valve does the work: the assistance servo valves
 stay closed (the shut-off valves isolate them) and only the load cylinder is controlled.
+
+`RigController` builds the design from its components (each module's class: constants,
+checks, state at reset) and runs each period as one compiled kernel,
+`rig_controller_step`, made of the components' own per-sample laws (`chamber_pressure_step`,
+`load_force_step`, `prefilter_step`, the boost curve's `open_centre_load_pressure`) on one
+state and one parameter array: 2 µs a period instead of 7-13 µs interpreted.
 """
 from dataclasses import dataclass
 
-from controllers.discrete import filtered_derivative
-from controllers.load_force import LoadForceController
-from controllers.prefilter import make_prefilter
-from controllers.pressure import ChamberPressureController
+import numpy as np
+
+from controllers.boost import open_centre_load_pressure
+from controllers.discrete import filtered_derivative, first_order_df2t
+from controllers.load_force import N_LOAD_STATE, L_FORCE_REF, LoadForceController, load_force_step
+from controllers.prefilter import N_PREFILTER_STATE, make_prefilter, prefilter_step
+from controllers.pressure import (C_KC, C_KQ, N_CHAMBER_STATE, ChamberPressureController,
+                                  chamber_pressure_step)
+from plant_models.kernel import compiled
 
 MEASUREMENTS = (
     "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",
@@ -30,6 +41,20 @@ INTERNALS = (
     "kq_hat_left_m3_s", "kc_hat_left_m3_s_pa", "rack_velocity_m_s", "load_force_reference_n",
 )
 MODES = ("closed_centre", "open_centre")
+
+# the kernel's state array: the rack-velocity filter's, then each component's from its offset
+S_VELOCITY_Z = 0
+S_LOAD = 1
+S_PREFILTER = S_LOAD + N_LOAD_STATE
+S_RIGHT = S_PREFILTER + N_PREFILTER_STATE
+S_LEFT = S_RIGHT + N_CHAMBER_STATE
+N_STATE = S_LEFT + N_CHAMBER_STATE
+# its parameter array: the controller's own, then the load loop's, the pre-filter's and the
+# chamber loops' (one set for both)
+(K_CLOSED_CENTRE, K_FLOW_PER_VELOCITY, K_MAX_LOAD_PRESSURE, K_OFFSET, K_VELOCITY_B0,
+ K_VELOCITY_B1, K_VELOCITY_A1, K_VALVE) = range(8)
+N_VALVE_CONSTANTS = 6                   # OpenCentreValve.load_pressure_constants()
+K_LOAD = K_VALVE + N_VALVE_CONSTANTS
 
 
 @dataclass(frozen=True)
@@ -85,52 +110,89 @@ class RigController:
             lead_zero_time_s=load_force.lead_zero_time_s,
             lead_pole_time_s=load_force.lead_pole_time_s)
         self.internals = [0.0] * len(INTERNALS)
-        self._first = True
+        v = self._velocity
+        own = [1.0 if self.closed_centre else 0.0, self.flow_per_velocity,
+               self.max_load_pressure, self.offset, v.b[0], v.b[1], v.a[1],
+               *valve.load_pressure_constants()]
+        load = self.load.parameters()
+        pre = self.prefilter.parameters()
+        self._k_prefilter = K_LOAD + len(load)
+        self._k_chamber = self._k_prefilter + len(pre)
+        self._params = np.array(own + load + pre + self.right.parameters())
+        self._table = np.asarray(self.prefilter.table, dtype=float)
+        self._state = np.zeros(N_STATE)
+        self._out = np.zeros(len(COMMANDS) + len(INTERNALS))
+        self.reset()
 
     def reset(self):
-        self.prefilter.reset(0.0)
+        s = self._state
         self._velocity.reset(0.0)
-        self.right.reset()
-        self.left.reset()
-        self.load.reset()
+        s[S_VELOCITY_Z] = self._velocity.z[0]
+        s[S_LOAD:S_LOAD + N_LOAD_STATE] = self.load.initial_state()
+        s[S_PREFILTER:S_PREFILTER + N_PREFILTER_STATE] = self.prefilter.initial_state(0.0)
+        s[S_RIGHT:S_RIGHT + N_CHAMBER_STATE] = self.right.initial_state()
+        s[S_LEFT:S_LEFT + N_CHAMBER_STATE] = self.left.initial_state()
         self._first = True
-
-    def boost_reference(self, torque_nm, rack_velocity_m_s):
-        """Static reference p_L(T, q) of eq 5, limited to the configured maximum."""
-        q = self.flow_per_velocity * rack_velocity_m_s
-        q = 0.8 if q > 0.8 else (-0.8 if q < -0.8 else q)
-        p = self.valve.load_pressure(torque_nm, q)
-        m = self.max_load_pressure
-        return m if p > m else (-m if p < -m else p)
 
     def step(self, m):
         """One control period. m: dict of MEASUREMENTS. Returns the COMMANDS as a tuple."""
-        torque = m["torsion_bar_torque_nm"]
         x_rack = m["rack_position_m"]
         if self._first:
             self._velocity.reset(x_rack)     # start from rest wherever the rack is
+            self._state[S_VELOCITY_Z] = self._velocity.z[0]
             self._first = False
-        v = self._velocity.step(x_rack)
-        p_static = self.boost_reference(torque, v)
-        load_cmd = self.load.step(x_rack, m["load_cylinder_force_n"])
-        it = self.internals
-        if self.closed_centre:
-            p_ref = self.prefilter.step(p_static, torque)
-            pr_ref = self.offset + (p_ref if p_ref > 0.0 else 0.0)
-            pl_ref = self.offset + (-p_ref if p_ref < 0.0 else 0.0)
-            ri, ro = self.right.step(pr_ref, m["right_chamber_pressure_pa"])
-            li, lo = self.left.step(pl_ref, m["left_chamber_pressure_pa"])
-        else:
-            p_ref = pr_ref = pl_ref = 0.0
-            ri = ro = li = lo = 0.0
-        it[0] = p_static
-        it[1] = p_ref
-        it[2] = pr_ref
-        it[3] = pl_ref
-        it[4] = self.right.kq_hat
-        it[5] = self.right.kc_hat
-        it[6] = self.left.kq_hat
-        it[7] = self.left.kc_hat
-        it[8] = v
-        it[9] = self.load.force_ref_n
-        return (ri, ro, li, lo, load_cmd)
+        rig_controller_step(self._state, self._params, self._table, self._k_prefilter,
+                            self._k_chamber, m["torsion_bar_torque_nm"], x_rack,
+                            m["load_cylinder_force_n"], m["right_chamber_pressure_pa"],
+                            m["left_chamber_pressure_pa"], self._out)
+        out = self._out.tolist()
+        self.internals = out[5:]
+        return tuple(out[:5])
+
+
+@compiled
+def boost_reference(torque_nm, rack_velocity_m_s, c):
+    """Static reference p_L(T, q) of eq 5 with the load-flow term of eq 14, limited to the
+    configured maximum (parameters c, K_*)."""
+    q = c[K_FLOW_PER_VELOCITY] * rack_velocity_m_s
+    q = 0.8 if q > 0.8 else (-0.8 if q < -0.8 else q)
+    p = open_centre_load_pressure(torque_nm, q, c[K_VALVE], c[K_VALVE + 1], c[K_VALVE + 2],
+                                  c[K_VALVE + 3], c[K_VALVE + 4], c[K_VALVE + 5])
+    m = c[K_MAX_LOAD_PRESSURE]
+    return m if p > m else (-m if p < -m else p)
+
+
+@compiled("void(f8[:], f8[:], f8[:], i8, i8, f8, f8, f8, f8, f8, f8[:])")
+def rig_controller_step(s, c, table, k_prefilter, k_chamber, torque, x_rack, load_force,
+                        p_right, p_left, out):
+    """One control period of the rig controller with state s and parameters c: writes the
+    COMMANDS, then the INTERNALS, into out."""
+    v, z = first_order_df2t(c[K_VELOCITY_B0], c[K_VELOCITY_B1], c[K_VELOCITY_A1],
+                            s[S_VELOCITY_Z], x_rack)
+    s[S_VELOCITY_Z] = z
+    p_static = boost_reference(torque, v, c)
+    load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, x_rack, load_force)
+    if c[K_CLOSED_CENTRE] > 0.5:
+        p_ref = prefilter_step(s, S_PREFILTER, c, k_prefilter, table, p_static, torque)
+        pr_ref = c[K_OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
+        pl_ref = c[K_OFFSET] + (-p_ref if p_ref < 0.0 else 0.0)
+        ri, ro = chamber_pressure_step(s, S_RIGHT, c, k_chamber, pr_ref, p_right)
+        li, lo = chamber_pressure_step(s, S_LEFT, c, k_chamber, pl_ref, p_left)
+    else:       # the hydromechanical valve works; the assistance servo valves stay shut
+        p_ref = pr_ref = pl_ref = 0.0
+        ri = ro = li = lo = 0.0
+    out[0] = ri
+    out[1] = ro
+    out[2] = li
+    out[3] = lo
+    out[4] = load_cmd
+    out[5] = p_static
+    out[6] = p_ref
+    out[7] = pr_ref
+    out[8] = pl_ref
+    out[9] = s[S_RIGHT + C_KQ]
+    out[10] = s[S_RIGHT + C_KC]
+    out[11] = s[S_LEFT + C_KQ]
+    out[12] = s[S_LEFT + C_KC]
+    out[13] = v
+    out[14] = s[S_LOAD + L_FORCE_REF]

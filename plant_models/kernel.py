@@ -1,12 +1,13 @@
-"""What every compiled plant kernel shares: how it is compiled and loaded, the substeps of
-a control period, and the parameter array the kernel reads by named index.
+"""What every compiled kernel shares (the plants' of plant_models/, the controllers' of
+controllers/): how it is compiled and loaded, the substeps of a control period, and the
+parameter array a plant kernel reads by named index.
 
 Kernels are written once, in numba's subset of Python, and decorated with `compiled`.
 A kernel that Python calls names its numba signature (`@compiled("void(f8[:], ...)")`);
 the helpers that only kernels call name none. They run in one of two ways, the same source
 either way:
 
-- `RIG_KERNELS=compiled` (the default): every plant kernel of the package is compiled ahead
+- `RIG_KERNELS=compiled` (the default): every kernel of both packages is compiled ahead
   of time, once, into one extension module by numba's `pycc` (generic x86-64/aarch64 code,
   so that a library built on one machine runs on any of its kind). A process then loads it
   in about a millisecond and never imports numba: that is two thirds of a second of every
@@ -21,8 +22,7 @@ either way:
 - `RIG_KERNELS=jit`: numba's JIT with its cache (`@njit(cache=True)`), for work on the
   kernels themselves. tests/test_kernels.py checks that both give the same log.
 
-The library lives beside the sources in `plant_models/__pycache__/` (`RIG_KERNEL_DIR`
-elsewhere).
+The library lives in `plant_models/__pycache__/` (`RIG_KERNEL_DIR` elsewhere).
 """
 import fcntl
 import hashlib
@@ -40,6 +40,7 @@ MODE_ENV = "RIG_KERNELS"
 DIR_ENV = "RIG_KERNEL_DIR"
 MODES = ("compiled", "jit")
 _PACKAGE = Path(__file__).resolve().parent
+_PACKAGES = (_PACKAGE, _PACKAGE.parent / "controllers")     # where kernels are written
 _DECORATOR = "@compiled"
 LIBRARY_PREFIX = "_plant_kernels_"
 
@@ -47,9 +48,11 @@ _EXPORTS = []          # (export name, function, signature) of every signed kern
 _state = {"mode": None, "library": None}
 
 
-def kernel_sources(package=_PACKAGE):
-    """The package's modules that define compiled kernels (their text names the decorator)."""
-    return [p for p in sorted(package.glob("*.py"))
+def kernel_sources(*packages):
+    """The modules that define compiled kernels (their text names the decorator), in the
+    given package folders (default: plant_models and controllers)."""
+    packages = packages or _PACKAGES
+    return [p for package in packages for p in sorted(Path(package).glob("*.py"))
             if p.name != "kernel.py" and _DECORATOR in p.read_text(encoding="utf-8")]
 
 
@@ -135,7 +138,7 @@ def compiled(signature=None):
 
     def decorate(func):
         library = _library()
-        export = f"{func.__module__.rsplit('.', 1)[-1]}__{func.__name__}"
+        export = f"{func.__module__.replace('.', '_')}__{func.__name__}"
         if library is not None:
             return getattr(library, export) if signature else func
         from numba import njit
@@ -157,7 +160,7 @@ def build(directory):
     directory = Path(directory)
     sources = kernel_sources()
     for p in sources:
-        importlib.import_module(f"{_PACKAGE.name}.{p.stem}")
+        importlib.import_module(f"{p.parent.name}.{p.stem}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")      # pycc's pending deprecation
         from numba.pycc import CC
