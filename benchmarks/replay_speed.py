@@ -11,6 +11,10 @@ For this tree and (with --baseline COMMIT) a checkout of that commit, it prints:
   log hand-off): p50 and p99.
 
     .venv/bin/python benchmarks/replay_speed.py [--repeats 5] [--baseline COMMIT]
+
+The processes it starts write and use Python's bytecode cache, as a user's do, even where
+PYTHONDONTWRITEBYTECODE is set (compiling every module from source each time costs about
+0.07 s of start-up); the warm-up run fills it.
 """
 import argparse
 import json
@@ -52,13 +56,19 @@ print(json.dumps({"in_process_x": float(np.median(rates)),
 """
 
 
+def child_env(tree):
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
 def whole_process(tree, scenario, out, sets, repeats):
     """Median wall time (s) of the CLI replay of `scenario` in `tree`."""
     argv = [sys.executable, "-m", "rig.cli", "replay", scenario, "--out", str(out),
             "--no-progress"]
     for s in sets:
         argv += ["--set", s]
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = child_env(tree)
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -82,7 +92,7 @@ def measure(tree, tmp, repeats, label):
     print(f"[{label}] in-process replays", file=sys.stderr)
     r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
                         str(tmp / f"{label}-in"), str(repeats)], cwd=tree,
-                       env=dict(os.environ, PYTHONPATH=str(tree)), check=True,
+                       env=child_env(tree), check=True,
                        capture_output=True, text=True)
     figures = json.loads(r.stdout.strip().splitlines()[-1])
     return {"whole_6s_x": 6.0 / w6, "whole_30s_x": 30.0 / w30, "startup_finish_s": fixed,

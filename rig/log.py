@@ -1,8 +1,9 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
 The loop hands each record over as a plain tuple (channel index, log time in ns, values)
-appended to a list; every `batch_records` records the list goes, pickled, through a pipe to
-the writer process, which turns values into JSON, writes MCAP chunks (zstd) and flushes the
+appended to a list; every `batch_records` records the list goes through a pipe to the writer
+process (`frame`: marshal, a third of pickle's cost for these plain values, or pickle for
+anything marshal cannot hold, behind a tag and a length), which turns values into JSON, writes MCAP chunks (zstd) and flushes the
 open chunk at least every `flush_interval_s` of wall time, so that a killed run loses
 little (what was in the pipe and the open chunk).
 Compression and JSON encoding therefore run on another core and never stall the loop.
@@ -13,11 +14,14 @@ JSON objects with the field names of the channel and SI units in the names.
 """
 from dataclasses import astuple, dataclass
 import json
+import atexit
 import collections
 import fcntl
+import marshal
 import os
 import pickle
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -87,8 +91,10 @@ F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 MAX_PENDING_BYTES = 256 << 20   # a writer this far behind is not coming back
 
 
-def _writer_main(stream, path, status):
-    """Writer process: read pickled batches from `stream` until None or end of stream.
+def _writer_main(stream, status):
+    """Writer process: read the set-up (where to write, the channels), then batches
+    from `stream` until None or end of stream. A stream that ends before the set-up (a
+    writer started ahead that no log took) ends it quietly.
 
     It ignores the stop signals: a Ctrl-C or `systemctl stop` reaches the whole process
     group (or control group), and the log must be finished by the parent's word (None) or
@@ -99,8 +105,14 @@ def _writer_main(stream, path, status):
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    import mcap.writer  # noqa: F401  (imported while the parent is still setting up)
+    import orjson  # noqa: F401
     try:
-        _write_log(stream, path, status)
+        setup = read_frame(stream)
+    except EOFError:
+        return
+    try:
+        _write_log(stream, setup, status)
     except OSError as exc:
         status.write(f"{exc.strerror or exc}\n")
         status.flush()
@@ -184,8 +196,8 @@ def fast_writer_class():
     return FastWriter
 
 
-def _write_log(stream, path, status):
-    setup = pickle.load(stream)
+def _write_log(stream, setup, status):
+    path = setup["path"]
     channels = [Channel(*c) for c in setup["channels"]]
     flush_interval_s = setup["flush_interval_s"]
     publish = live = None
@@ -228,7 +240,7 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
         last_flush = time.monotonic()
         while True:
             try:
-                batch = pickle.load(stream)
+                batch = read_frame(stream)
             except EOFError:
                 break          # the parent is gone: finish what we have
             if batch is None:
@@ -243,11 +255,69 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
         os.fsync(fh.fileno())
 
 
+_FRAME_HEAD = struct.Struct("<cI")
+
+
+def frame(obj):
+    """obj as the writer reads it: (head, body); the head is a tag (b"M" marshal, b"P"
+    pickle) and the body's length."""
+    try:
+        body, tag = marshal.dumps(obj), b"M"
+    except ValueError:          # a value marshal does not know (a NumPy scalar, say)
+        body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
+    return _FRAME_HEAD.pack(tag, len(body)), body
+
+
+def read_frame(stream):
+    """The next object `frame` wrote to stream; EOFError at its end or in a cut frame."""
+    head = stream.read(_FRAME_HEAD.size)
+    if len(head) < _FRAME_HEAD.size:
+        raise EOFError
+    tag, n = _FRAME_HEAD.unpack(head)
+    body = stream.read(n)
+    if len(body) < n or tag not in (b"M", b"P"):
+        raise EOFError
+    return marshal.loads(body) if tag == b"M" else pickle.loads(body)
+
+
+_SPARE = []          # a writer started ahead by start_writer(), for the next McapLog
+
+
+def _spawn_writer():
+    """A writer process (`python -m rig.log`) waiting for its set-up on stdin. It starts
+    with the stop signals blocked and ignores them before unblocking: no window in which a
+    process-group SIGINT/SIGTERM could kill it."""
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        return subprocess.Popen([sys.executable, "-m", "rig.log"], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def start_writer():
+    """Start the next McapLog's writer process now, so that its interpreter start and
+    imports (about a tenth of a second) overlap the caller's own set-up instead of
+    following it. One at most; one that no log takes ends when this process does."""
+    if not _SPARE:
+        _SPARE.append(_spawn_writer())
+        atexit.register(_end_spare)
+
+
+def _end_spare():
+    while _SPARE:
+        proc = _SPARE.pop()
+        proc.stdin.close()          # end of stream before a set-up: it ends quietly
+        proc.wait()
+        proc.stdout.close()
+
+
 class McapLog:
     """Hand-off side of the log. `record(idx, t_ns, values)` is the whole hot-path cost.
 
-    The writer is a child process (`python -m rig.log PATH`) fed pickled batches on its
-    standard input; a batch goes when `batch_records` records are waiting or, with
+    The writer is a child process (`python -m rig.log`, started here or ahead by
+    `start_writer`) fed the set-up and then batches of records on its standard input; a
+    batch goes when `batch_records` records are waiting or, with
     `poll(now)`, when the oldest waiting record is older than `flush_interval_s`.
     """
 
@@ -259,14 +329,7 @@ class McapLog:
         self._batch_records = batch_records
         self._flush_interval_s = flush_interval_s
         self._last_send = None
-        # the child starts with the stop signals blocked and ignores them before unblocking:
-        # no window in which a process-group SIGINT/SIGTERM could kill it
-        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-        try:
-            self._proc = subprocess.Popen([sys.executable, "-m", "rig.log", self.path],
-                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        self._proc = _SPARE.pop() if _SPARE else _spawn_writer()
         self._pipe = self._proc.stdin
         self._fd = self._pipe.fileno()
         os.set_blocking(self._fd, False)
@@ -278,7 +341,8 @@ class McapLog:
         self._pending_bytes = 0
         self.failed = None          # the writer's reason, once it has failed
         self.live_url = None
-        self._send({"channels": [astuple(c) for c in self.channels], "metadata": metadata,
+        self._send({"path": self.path,
+                    "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
                     "live": None if live is None else (live.host, live.port)})
         if live is not None:
@@ -308,8 +372,9 @@ class McapLog:
         loop. What the pipe does not take waits in memory until the next record or poll."""
         if self.failed is not None:
             return
-        self._pending.append(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
-        self._pending_bytes += len(self._pending[-1])
+        for part in frame(obj):
+            self._pending.append(part)
+            self._pending_bytes += len(part)
         self._drain()
         if self._pending_bytes > MAX_PENDING_BYTES:
             self._fail(f"the log writer fell {self._pending_bytes >> 20} MiB behind")
@@ -400,4 +465,4 @@ class McapLog:
 
 
 if __name__ == "__main__":
-    _writer_main(sys.stdin.buffer, sys.argv[1], sys.stdout)
+    _writer_main(sys.stdin.buffer, sys.stdout)

@@ -176,7 +176,7 @@ class ControlLoop:
                                             now_s).hex()))
         record(ch.I_TX, t_ns, (tx_log,))
         record(ch.I_SENSORS, t_ns, (k,) + self._measurements(latest)
-               + tuple(latest[a] - latest[b] for a, b in self.derived))
+               + tuple([latest[a] - latest[b] for a, b in self.derived]))
         record(ch.I_COMMAND, t_ns, (k,) + tuple(cmd) + (sup.state,))
         record(ch.I_CONTROLLER, t_ns, (k,) + tuple(self.controller.internals))
         compute_s = (perf_counter_ns() - t_start) * 1e-9

@@ -51,6 +51,7 @@ class ReceiveChecker:
         self.consecutive_rejects = {fid: 0 for fid in self.frames}
         self.unknown = 0
         self.timed_out = set()
+        self._all_seen = False
 
     def check(self, frame_id, data, now_s):
         """Returns (values or None, fault name or OK). values is None when rejected."""
@@ -91,9 +92,14 @@ class ReceiveChecker:
             self.last_counter[fid] = None
             self.consecutive_rejects[fid] = 0
         self.timed_out.clear()
+        self._all_seen = False
 
     def all_seen(self):
-        return all(t is not None for t in self.last_ok_s.values())
+        """Every expected frame accepted at least once since the start or the last reset
+        (a time once set is never unset but by reset, so a yes is kept)."""
+        if not self._all_seen:
+            self._all_seen = all(t is not None for t in self.last_ok_s.values())
+        return self._all_seen
 
     def newly_timed_out(self, now_s):
         """Ids whose last accepted frame is older than the timeout (each reported once)."""
@@ -182,5 +188,5 @@ class CommandLimits:
         value is not finite, else OK with the clamped values."""
         if len(cmd) != len(self.lo) or not math.isfinite(sum(cmd)):
             return self.safe, FAULT_COMMAND
-        return tuple(lo if v < lo else (hi if v > hi else v)
-                     for v, (lo, hi) in zip(cmd, self._bounds)), OK
+        return tuple([lo if v < lo else (hi if v > hi else v)
+                      for v, (lo, hi) in zip(cmd, self._bounds)]), OK
