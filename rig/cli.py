@@ -107,8 +107,9 @@ def _print_live_url(url):
 
 
 def cmd_replay(args):
-    from rig.config import RigSetup, parse_overrides
     from rig.log import start_writer
+    start_writer()          # its interpreter start overlaps this one's imports and set-up
+    from rig.config import RigSetup, parse_overrides
     from rig.replay import replay
     from rig.outputs import check_output_path
     out = check_output_path(args.out, "--out")
@@ -120,7 +121,6 @@ def cmd_replay(args):
     if args.json:
         raise RigInputError("--json", "only with --can-log (the comparison with the trace)")
     live = _live_spec(args)
-    start_writer()              # its start overlaps the set-up
     setup = RigSetup(_bench_for(args), args.scenario, parse_overrides(args.overrides))
     t0 = time.perf_counter()
     r = replay(setup, out, progress=_progress_wanted(args),

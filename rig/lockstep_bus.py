@@ -27,17 +27,14 @@ class LockstepBus(can.BusABC):
         self._own = receive_own_messages
         self._peers = _CHANNELS.setdefault(channel, [])
         self._peers.append(self)
+        _rewire(self._peers)
 
     def send(self, msg, timeout=None):
-        self._check_open()
-        dup = msg.__deepcopy__      # can.Message's own copy (RigFrame's is cheaper still)
-        for bus in self._peers:
-            if bus is not self or self._own:
-                bus._queue.append(dup({}))
-
-    def _check_open(self):
         if self._is_shutdown:
             raise can.CanOperationError("the lockstep bus is shut down")
+        dup = msg.__deepcopy__      # can.Message's own copy (RigFrame's is cheaper still)
+        for queue in self._receivers:
+            queue.append(dup({}))
 
     def _recv_internal(self, timeout):
         if self._queue:
@@ -54,6 +51,14 @@ class LockstepBus(can.BusABC):
     def shutdown(self):
         if not self._is_shutdown:
             self._peers.remove(self)
+            _rewire(self._peers)
             if not self._peers:
                 _CHANNELS.pop(self._channel, None)
         super().shutdown()
+
+
+def _rewire(peers):
+    """Each bus's receivers on its channel (the others, and itself with
+    receive_own_messages), worked out when a bus joins or leaves rather than per frame."""
+    for bus in peers:
+        bus._receivers = tuple(p._queue for p in peers if p is not bus or bus._own)

@@ -1,9 +1,8 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
 The loop hands each record over as a plain tuple (channel index, log time in ns, values)
-appended to a list; every `batch_records` records the list goes through a pipe to the writer
-process (`frame`: marshal, a third of pickle's cost for these plain values, or pickle for
-anything marshal cannot hold, behind a tag and a length), which turns values into JSON, writes MCAP chunks (zstd) and flushes the
+appended to a list; every `batch_records` records the list goes, pickled behind its length
+(`frame`), through a pipe to the writer process, which turns values into JSON, writes MCAP chunks (zstd) and flushes the
 open chunk at least every `flush_interval_s` of wall time, so that a killed run loses
 little (what was in the pipe and the open chunk).
 Compression and JSON encoding therefore run on another core and never stall the loop.
@@ -17,7 +16,6 @@ import json
 import atexit
 import collections
 import fcntl
-import marshal
 import os
 import pickle
 import signal
@@ -255,17 +253,15 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
         os.fsync(fh.fileno())
 
 
-_FRAME_HEAD = struct.Struct("<cI")
+_FRAME_HEAD = struct.Struct("<I")
 
 
 def frame(obj):
-    """obj as the writer reads it: (head, body); the head is a tag (b"M" marshal, b"P"
-    pickle) and the body's length."""
-    try:
-        body, tag = marshal.dumps(obj), b"M"
-    except ValueError:          # a value marshal does not know (a NumPy scalar, say)
-        body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
-    return _FRAME_HEAD.pack(tag, len(body)), body
+    """obj as the writer reads it: (head, body), the body pickled, the head its length.
+    (marshal would cost a third as much, but it writes any object with a buffer, a NumPy
+    scalar among them, as bytes, silently.)"""
+    body = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    return _FRAME_HEAD.pack(len(body)), body
 
 
 def read_frame(stream):
@@ -273,11 +269,11 @@ def read_frame(stream):
     head = stream.read(_FRAME_HEAD.size)
     if len(head) < _FRAME_HEAD.size:
         raise EOFError
-    tag, n = _FRAME_HEAD.unpack(head)
+    (n,) = _FRAME_HEAD.unpack(head)
     body = stream.read(n)
-    if len(body) < n or tag not in (b"M", b"P"):
+    if len(body) < n:
         raise EOFError
-    return marshal.loads(body) if tag == b"M" else pickle.loads(body)
+    return pickle.loads(body)
 
 
 _SPARE = []          # a writer started ahead by start_writer(), for the next McapLog
@@ -317,8 +313,8 @@ class McapLog:
 
     The writer is a child process (`python -m rig.log`, started here or ahead by
     `start_writer`) fed the set-up and then batches of records on its standard input; a
-    batch goes when `batch_records` records are waiting or, with
-    `poll(now)`, when the oldest waiting record is older than `flush_interval_s`.
+    batch goes at a `poll()` when `batch_records` records are waiting or, with
+    `poll(now)`, when the last hand-off is older than `flush_interval_s`.
     """
 
     def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
@@ -327,6 +323,7 @@ class McapLog:
         self.channels = tuple(channels)
         self._batch = []
         self._batch_records = batch_records
+        self._batch_limit = 4 * batch_records
         self._flush_interval_s = flush_interval_s
         self._last_send = None
         self._proc = _SPARE.pop() if _SPARE else _spawn_writer()
@@ -341,7 +338,7 @@ class McapLog:
         self._pending_bytes = 0
         self.failed = None          # the writer's reason, once it has failed
         self.live_url = None
-        self._send({"path": self.path,
+        self._send({"path": os.path.abspath(self.path),     # the writer may be older than a chdir
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
                     "live": None if live is None else (live.host, live.port)})
@@ -412,15 +409,24 @@ class McapLog:
         raise LogWriteError(f"cannot write the log: {self.failed}")
 
     def record(self, idx, t_ns, values):
+        """Append a record: the loop's whole cost. The owner of time sends full batches
+        between cycles (`poll`), so that serialising them is no part of a cycle; a batch
+        that grows to four times the size, with nobody polling, goes from here."""
         b = self._batch
         b.append((idx, t_ns, values))
-        if len(b) >= self._batch_records:
+        if len(b) >= self._batch_limit:
             self.flush()
 
-    def poll(self, now_s):
-        """Send the waiting records if the last hand-off is older than the flush interval."""
+    def poll(self, now_s=None):
+        """Between cycles: send the waiting records if they fill a batch or (given the time
+        now_s) the last hand-off is older than the flush interval; push what waits for the
+        pipe."""
+        if len(self._batch) >= self._batch_records:
+            self.flush()
         if self._pending:
             self._drain()
+        if now_s is None:
+            return
         if self._last_send is None:
             self._last_send = now_s
         elif now_s - self._last_send >= self._flush_interval_s:

@@ -145,6 +145,7 @@ def _run(setup, trace_path, log_path, feed, then, n, progress):
                         d = abs(a[key] - b[key])
                         if d > res.max_difference.get(key, 0.0):
                             res.max_difference[key] = d
+                log.poll()                  # a full batch goes between cycles
                 if bar is not None and k % 250 == 0:
                     bar.update(250 if k else 1)
     finally:

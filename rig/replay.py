@@ -106,7 +106,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             if pace is not None:
                 clock = clock or MonotonicClock()
                 wall0, per_cycle = clock.now(), dt / pace
-            record = log.record
+            record, poll = log.record, log.poll
             # the replay's objects are few and free of cycles: the collector only costs time
             # (a collection at start-up, scans in the loop); it is back on when it ends
             gc.freeze()
@@ -120,6 +120,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                         times.append(c)
                     node.receive(t)
                     record(ch.I_PLANT, int(round((t + dt) * 1e9)), node.advance(k))
+                    poll()                  # a full batch goes between periods
                     if bar is not None and k % 250 == 0:
                         bar.update(250 if k else 1)
                     if every_1000_cycles is not None and k % 1000 == 999:

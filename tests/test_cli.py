@@ -214,6 +214,49 @@ def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     assert [r["i"] for r in rows] == list(range(len(rows)))     # a prefix, in order
 
 
+def test_a_writer_started_ahead_writes_where_the_log_was_opened(tmp_path, monkeypatch):
+    """`rig replay` starts its writer before its imports; that writer may be older than a
+    change of directory, and must still write where the log was opened."""
+    from rig import log as rl
+    from tools.mcap_log import read_log
+    rl.start_writer()
+    assert len(rl._SPARE) == 1
+    monkeypatch.chdir(tmp_path)
+    with rl.McapLog("rel.mcap", [rl.Channel("/x", ("i",))], {}) as log:
+        assert not rl._SPARE            # the log took the writer started ahead
+        for i in range(10):
+            log.record(0, i, (i,))
+    assert [r["i"] for r in read_log(tmp_path / "rel.mcap").channels["/x"].payloads] == \
+        list(range(10))
+
+
+def test_a_writer_started_ahead_that_no_log_takes_ends_quietly():
+    from rig.log import _spawn_writer
+    proc = _spawn_writer()
+    proc.stdin.close()
+    assert proc.wait(timeout=60) == 0
+    assert proc.stdout.read() == b""
+    proc.stdout.close()
+
+
+def test_batches_keep_their_values_and_a_cut_one_is_the_end():
+    import io
+    import numpy as np
+    from rig.log import frame, read_frame
+    plain = [(0, 5, (1, 0.25, "x", True, None)), (1, 6, ([(0x101, "ab", True, "")],))]
+    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25)))]
+    stream = io.BytesIO(b"".join(frame(plain) + frame(odd) + frame(None)))
+    assert read_frame(stream) == plain
+    got = read_frame(stream)
+    assert got == odd and [type(v) for v in got[0][2]] == [type(v) for v in odd[0][2]]
+    assert read_frame(stream) is None
+    with pytest.raises(EOFError):
+        read_frame(stream)
+    cut = b"".join(frame(plain))[:-3]                  # a parent killed mid-write
+    with pytest.raises(EOFError):
+        read_frame(io.BytesIO(cut))
+
+
 def test_console_script_prints_one_line_no_traceback(tmp_path):
     exe = os.path.join(os.path.dirname(sys.executable), "rig")
     r = subprocess.run([exe, "inspect", str(tmp_path / "missing.mcap")], capture_output=True,
