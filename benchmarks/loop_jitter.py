@@ -83,12 +83,12 @@ def run_inside(args):
     print(f"{args.seconds:g} s at {setup.bench.loop.rate_hz:g} Hz each, plant over {iface}"
           f"{' in its own process' if plant else ' in-process (no network namespace)'}")
     print(f"{'loop':<30} {'cycles':>7} {'overruns':>9} {'lateness p50':>13} {'p99':>9} "
-          f"{'max':>9} {'compute p99':>12}")
+          f"{'max':>9} {'compute p50':>12} {'p99':>9}")
     for name, s in results:
         L, C = s.lateness, s.compute
         print(f"{name:<30} {s.cycles:>7} {s.overruns:>9} {1e6 * L.percentile(50):>10.0f} us "
               f"{1e6 * L.percentile(99):>6.0f} us {1e6 * L.max:>6.0f} us "
-              f"{1e6 * C.percentile(99):>9.0f} us")
+              f"{1e6 * C.percentile(50):>9.0f} us {1e6 * C.percentile(99):>6.0f} us")
 
 
 def main(argv=None):

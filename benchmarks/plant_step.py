@@ -1,9 +1,10 @@
-"""Cost of one plant control period (10 substeps of the rig model), compiled vs interpreted.
+"""Cost of one plant control period (10 substeps of the rig model) and of one period of the
+rig controller, compiled vs interpreted.
 
     .venv/bin/python benchmarks/plant_step.py
 
-The interpreted figure runs the same kernel source through CPython (numba's .py_func,
-with its helpers interpreted too), which is what the plant would cost without numba.
+The interpreted figures run the same kernel source through CPython (numba's .py_func,
+with its helpers interpreted too), which is what each would cost without numba.
 """
 import os
 import statistics
@@ -35,27 +36,61 @@ def per_call_us(fn, n):
     return statistics.median(times)
 
 
-def main():
-    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
-    plant = sr.SteeringRigPlant(cc_parameters(setup), setup.period_s)
-    cmd = [0.01, 0.005, 0.005, 0.01, 0.0]
-    compiled = per_call_us(lambda: plant.step(cmd, 0.1, 0.0), 20000)
-    # interpreted: swap every jitted function for its Python source
+def interpreted(modules):
+    """Swap every jitted function of `modules` for its Python source; returns the undo."""
     saved = {}
-    for mod in (sr, hy):
+    for mod in modules:
         for name in dir(mod):
             obj = getattr(mod, name)
             if hasattr(obj, "py_func"):
                 saved[(mod, name)] = obj
                 setattr(mod, name, obj.py_func)
+    return lambda: [setattr(mod, name, obj) for (mod, name), obj in saved.items()]
+
+
+def controller_period():
+    """(compiled, interpreted) us of one closed-centre controller period on logged-like
+    measurements (a sine of torque and rack travel)."""
+    import math
+    import controllers.boost as cb
+    import controllers.discrete as cd
+    import controllers.load_force as cl
+    import controllers.prefilter as cp
+    import controllers.pressure as cpr
+    import controllers.steering as cs
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
+    ctrl = setup.make_controller()
+    ms = [{"torsion_bar_torque_nm": 3 * math.sin(k / 50), "steering_wheel_angle_rad": 0.0,
+           "rack_position_m": 0.01 * math.sin(k / 50), "supply_pressure_pa": 2e7,
+           "right_chamber_pressure_pa": 1e6 + 5e5 * math.sin(k / 50),
+           "left_chamber_pressure_pa": 1e6, "load_cylinder_force_n": 100.0 * math.cos(k / 50)}
+          for k in range(1000)]
+    it = iter(range(10 ** 9))
+    step = (lambda: ctrl.step(ms[next(it) % 1000]))
+    compiled = per_call_us(step, 20000)
+    undo = interpreted((cs, cpr, cl, cp, cd, cb, hy))
+    interp = per_call_us(step, 2000)
+    undo()
+    return compiled, interp
+
+
+def main():
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
+    plant = sr.SteeringRigPlant(cc_parameters(setup), setup.period_s)
+    cmd = [0.01, 0.005, 0.005, 0.01, 0.0]
+    compiled = per_call_us(lambda: plant.step(cmd, 0.1, 0.0), 20000)
+    undo = interpreted((sr, hy))
     x, p = plant.state.copy(), plant._p
     y = np.zeros(sr.N_OUT)
     c = np.array(cmd)
     interp = per_call_us(lambda: sr.rig_advance(x, p, c, 0.1, 0.0, plant.n_substeps, y), 200)
-    for (mod, name), obj in saved.items():
-        setattr(mod, name, obj)
+    undo()
     print(f"plant step ({plant.n_substeps} substeps): numba {compiled:.1f} us, "
           f"interpreted {interp:.0f} us, ratio {interp / compiled:.0f}x")
+    c, i = controller_period()
+    print(f"rig controller period (its Python wrapper included): numba {c:.1f} us, "
+          f"interpreted {i:.0f} us, ratio {i / c:.0f}x")
 
 
 if __name__ == "__main__":
