@@ -13,7 +13,7 @@ either way:
   in about a millisecond and never imports numba: that is two thirds of a second of every
   replay's start-up (numba's import and its cache loading). The library's name carries a
   hash of the kernel sources, NumPy's version and the interpreter: an edited kernel is
-  rebuilt (about half a minute, with a line on stderr) the first time it is used, under a
+  rebuilt (about ten seconds, with a line on stderr) the first time it is used, under a
   lock so that parallel processes (Dask workers, several replays) build it once.
   `python -m plant_models.kernel build` builds it ahead (the Makefile does). If it cannot
   be built (no C compiler, an unwritable directory), one line on stderr says why and the
@@ -42,7 +42,7 @@ MODES = ("compiled", "jit")
 _PACKAGE = Path(__file__).resolve().parent
 _PACKAGES = (_PACKAGE, _PACKAGE.parent / "controllers")     # where kernels are written
 _DECORATOR = "@compiled"
-LIBRARY_PREFIX = "_plant_kernels_"
+LIBRARY_PREFIX = "_rig_kernels_"
 
 _EXPORTS = []          # (export name, function, signature) of every signed kernel (jit mode)
 _state = {"mode": None, "library": None}
@@ -100,7 +100,7 @@ def _library():
         except (OSError, ImportError, subprocess.CalledProcessError) as exc:
             why = getattr(exc, "stderr", None) or str(exc)
             why = why.strip().splitlines()[-1] if why.strip() else type(exc).__name__
-            print(f"rig: plant kernels: cannot build the compiled library in {path.parent} "
+            print(f"rig: compiled kernels: cannot build their library in {path.parent} "
                   f"({why}); running them under numba's JIT", file=sys.stderr)
             mode = "jit"
     _state["mode"], _state["library"] = mode, library
@@ -108,7 +108,7 @@ def _library():
 
 
 def kernel_mode():
-    """'compiled' or 'jit': how this process runs the plant kernels."""
+    """'compiled' or 'jit': how this process runs the kernels."""
     _library()
     return _state["mode"]
 
@@ -118,12 +118,12 @@ def _build_locked(path):
     build runs in a child process with RIG_KERNELS=jit, which imports the kernel modules
     under numba."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.parent / ".plant_kernels.lock", "w") as lock:
+    with open(path.parent / ".rig_kernels.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if path.is_file():
             return             # built by another process while this one waited
-        print(f"rig: compiling the plant kernels into {path.parent} (once, about half a "
-              f"minute)", file=sys.stderr)
+        print(f"rig: compiled kernels: building their library in {path.parent} (once per "
+              f"change of a kernel, about ten seconds)", file=sys.stderr)
         env = dict(os.environ, **{MODE_ENV: "jit"})
         subprocess.run([sys.executable, "-m", "plant_models.kernel", "build", "--dir",
                         str(path.parent)], env=env, check=True, capture_output=True,
@@ -131,7 +131,7 @@ def _build_locked(path):
 
 
 def compiled(signature=None):
-    """Decorator of a plant kernel or helper (see the module's docstring). signature: the
+    """Decorator of a kernel or helper (see the module's docstring). signature: the
     numba signature of a kernel that Python calls; None for a helper only kernels call."""
     if callable(signature):            # bare @compiled
         return compiled()(signature)
@@ -150,7 +150,7 @@ def compiled(signature=None):
 
 
 def build(directory):
-    """Compile every signed kernel of the package into the library in `directory`; returns
+    """Compile every signed kernel of plant_models and controllers into the library in `directory`; returns
     its path. Runs in jit mode (the kernels must be numba dispatchers to be compiled)."""
     import importlib
     import tempfile
@@ -221,7 +221,7 @@ def split_step(step, commands, split, n_substeps):
 def main(argv=None):
     import argparse
     ap = argparse.ArgumentParser(prog="python -m plant_models.kernel",
-                                 description="Compile the plant kernels ahead of time.")
+                                 description="Compile the plant and controller kernels ahead of time.")
     ap.add_argument("command", choices=["build"])
     ap.add_argument("--dir", type=Path, default=None, help="where (default: RIG_KERNEL_DIR "
                     "or plant_models/__pycache__)")

@@ -1,10 +1,10 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
 The loop hands each record over as a plain tuple (channel index, log time in ns, values)
-appended to a list; every `batch_records` records the list goes, pickled behind its length
-(`frame`), through a pipe to the writer process, which turns values into JSON, writes MCAP chunks (zstd) and flushes the
-open chunk at least every `flush_interval_s` of wall time, so that a killed run loses
-little (what was in the pipe and the open chunk).
+appended to a list; between cycles, a full batch goes, pickled behind its length (`frame`),
+through a pipe to the writer process, which turns values into JSON, writes MCAP chunks
+(zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so that a
+killed run loses little (what was in the pipe and the open chunk).
 Compression and JSON encoding therefore run on another core and never stall the loop.
 If the parent dies, the writer sees the pipe close and finishes the file.
 
@@ -12,10 +12,10 @@ Every channel has a JSON schema (PlotJuggler skips channels without one); payloa
 JSON objects with the field names of the channel and SI units in the names.
 """
 from dataclasses import astuple, dataclass
-import json
 import atexit
 import collections
 import fcntl
+import json
 import os
 import pickle
 import signal
@@ -125,7 +125,6 @@ def fast_writer_class():
     when the chunk is finished, and each message index is packed in one call. It reaches
     into the Writer's private state, so a test writes the same messages both ways and
     compares the files byte for byte."""
-    import struct
     from itertools import chain
 
     from mcap.records import MessageIndex

@@ -1,4 +1,4 @@
-"""The plant kernels' two ways of running (plant_models/kernel.py): the library compiled
+"""The compiled kernels' two ways of running (plant_models/kernel.py): the library compiled
 ahead of time and numba's JIT give the same log, a replay through the library never
 imports numba, a stale library is never used, and a library that cannot be built costs a
 line on stderr, not the run."""
@@ -40,7 +40,7 @@ def test_compiled_library_and_jit_give_the_same_log(scenario, tmp_path):
         out = tmp_path / f"{mode}.mcap"
         r = replay_cli(scenario, out, mode)
         assert r.returncode == 0, r.stderr
-        assert "plant kernels" not in r.stderr          # neither built nor fell back
+        assert "compiled kernels" not in r.stderr       # neither built nor fell back
         runs[mode] = out
     rows = compare(runs["compiled"], runs["jit"])
     assert rows and all(diff == 0 for _, diff, _ in rows.values()), rows
@@ -83,7 +83,7 @@ def test_a_library_that_cannot_be_built_falls_back_to_the_jit(tmp_path):
     r = replay_cli(SCENARIOS[0], out, "compiled", duration_s=0.05,
                    RIG_KERNEL_DIR=str(blocker / "kernels"))
     assert r.returncode == 0, r.stderr
-    lines = [line for line in r.stderr.splitlines() if "plant kernels" in line]
+    lines = [line for line in r.stderr.splitlines() if "compiled kernels" in line]
     assert len(lines) == 1 and "numba's JIT" in lines[0] and str(blocker) in lines[0]
     assert out.is_file()
 
