@@ -470,4 +470,12 @@ class McapLog:
 
 
 if __name__ == "__main__":
-    _writer_main(sys.stdin.buffer, sys.stdout)
+    # once the log is closed (and synced), exit at once: the interpreter's teardown of
+    # mcap, zstandard and the rest is time the parent would wait for
+    try:
+        _writer_main(sys.stdin.buffer, sys.stdout)
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    sys.stdout.flush()
+    os._exit(code)
