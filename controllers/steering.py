@@ -12,7 +12,7 @@ stay closed (the shut-off valves isolate them) and only the load cylinder is con
 checks, state at reset) and runs each period as one compiled kernel,
 `rig_controller_step`, made of the components' own per-sample laws (`chamber_pressure_step`,
 `load_force_step`, `prefilter_step`, the boost curve's `open_centre_load_pressure`) on one
-state and one parameter array: 2 µs a period instead of 7-13 µs interpreted.
+state and one parameter array: about 1.3 µs a period (benchmarks/plant_step.py).
 """
 from dataclasses import dataclass
 

@@ -1,8 +1,8 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
 The loop hands each record over as a plain tuple (channel index, log time in ns, values)
-appended to a list; between cycles, a full batch goes, pickled behind its length (`frame`),
-through a pipe to the writer process, which turns values into JSON, writes MCAP chunks
+appended to a list; between cycles, a full batch goes, as JSON behind a tag and its length
+(`frame`), through a pipe to the writer process, which turns values into JSON, writes MCAP chunks
 (zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so that a
 killed run loses little (what was in the pipe and the open chunk).
 Compression and JSON encoding therefore run on another core and never stall the loop.
@@ -24,6 +24,9 @@ import subprocess
 import sys
 import time
 
+import orjson
+
+_json_dumps, _JSON_OPTION = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 
@@ -65,8 +68,7 @@ class Channel:
         the shortest that read back to the same double, as Python's repr, but a small
         exponent is not padded (9e-6, not 9e-06) and numbers from 1e-5 up to 1e-4 are
         written in full (0.000036027, not 3.6027e-05): the same values to any JSON reader."""
-        import orjson
-        dumps, option = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
+        dumps, option = _json_dumps, _JSON_OPTION
         if self.item_fields:
             item_fields = self.item_fields
 
@@ -104,7 +106,6 @@ def _writer_main(stream, status):
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     import mcap.writer  # noqa: F401  (imported while the parent is still setting up)
-    import orjson  # noqa: F401
     try:
         setup = read_frame(stream)
     except EOFError:
@@ -252,15 +253,24 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
         os.fsync(fh.fileno())
 
 
-_FRAME_HEAD = struct.Struct("<I")
+_FRAME_HEAD = struct.Struct("<cI")
 
 
 def frame(obj):
-    """obj as the writer reads it: (head, body), the body pickled, the head its length.
-    (marshal would cost a third as much, but it writes any object with a buffer, a NumPy
-    scalar among them, as bytes, silently.)"""
-    body = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    return _FRAME_HEAD.pack(len(body)), body
+    """obj as the writer reads it: (head, body), the head a tag and the body's length.
+    A batch of records goes as JSON (orjson: half pickle's cost here; its floats read back
+    to the same doubles, tuples as lists, a non-finite number as null, which is how the log
+    writes it anyway); anything else, or a batch with a value JSON cannot hold, pickled.
+    (marshal would cost a third of pickle's time, but it writes any object with a buffer,
+    a NumPy scalar among them, as bytes, silently.)"""
+    if type(obj) is list:
+        try:
+            body, tag = _json_dumps(obj, option=_JSON_OPTION), b"J"
+        except TypeError:          # orjson.JSONEncodeError is one
+            body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
+    else:
+        body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
+    return _FRAME_HEAD.pack(tag, len(body)), body
 
 
 def read_frame(stream):
@@ -268,11 +278,11 @@ def read_frame(stream):
     head = stream.read(_FRAME_HEAD.size)
     if len(head) < _FRAME_HEAD.size:
         raise EOFError
-    (n,) = _FRAME_HEAD.unpack(head)
+    tag, n = _FRAME_HEAD.unpack(head)
     body = stream.read(n)
-    if len(body) < n:
+    if len(body) < n or tag not in (b"J", b"P"):
         raise EOFError
-    return pickle.loads(body)
+    return orjson.loads(body) if tag == b"J" else pickle.loads(body)
 
 
 _SPARE = []          # a writer started ahead by start_writer(), for the next McapLog

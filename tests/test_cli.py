@@ -241,14 +241,29 @@ def test_a_writer_started_ahead_that_no_log_takes_ends_quietly():
 
 def test_batches_keep_their_values_and_a_cut_one_is_the_end():
     import io
+    import math
+    import struct
     import numpy as np
     from rig.log import frame, read_frame
-    plain = [(0, 5, (1, 0.25, "x", True, None)), (1, 6, ([(0x101, "ab", True, "")],))]
-    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25)))]
-    stream = io.BytesIO(b"".join(frame(plain) + frame(odd) + frame(None)))
-    assert read_frame(stream) == plain
+    rng = np.random.default_rng(3)
+    floats = [float(v) for v in rng.standard_normal(200) * 10.0 ** rng.integers(-12, 12, 200)]
+    plain = [(0, 5, tuple(floats) + (1, -0.0, 1e-300, "x", True, None)),
+             (1, 6, ([(0x101, "ab", True, "")],))]
+    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25), float("nan")))]
+    unjsonable = [(0, 8, (b"\x01", {1, 2}))]
+    heads = [frame(x)[0][:1] for x in (plain, odd, unjsonable, None)]
+    assert heads == [b"J", b"J", b"P", b"P"]
+    stream = io.BytesIO(b"".join(frame(plain) + frame(odd) + frame(unjsonable) + frame(None)))
     got = read_frame(stream)
-    assert got == odd and [type(v) for v in got[0][2]] == [type(v) for v in odd[0][2]]
+    # JSON gives tuples back as lists; every double comes back bit for bit, -0.0 included
+    assert [(i, t, list(v)) for i, t, v in got[:1]] == [(0, 5, list(plain[0][2]))]
+    assert struct.pack(f"<{len(floats)}d", *got[0][2][:len(floats)]) == \
+        struct.pack(f"<{len(floats)}d", *floats)
+    assert math.copysign(1.0, got[0][2][len(floats) + 1]) == -1.0
+    assert got[1] == [1, 6, [[[0x101, "ab", True, ""]]]]
+    got = read_frame(stream)
+    assert got[0][2][:3] == [3, 0.5, 0.25] and got[0][2][3] is None    # NaN: null, as logged
+    assert read_frame(stream) == unjsonable
     assert read_frame(stream) is None
     with pytest.raises(EOFError):
         read_frame(stream)
