@@ -394,8 +394,8 @@ class McapLog:
                 self._pending_bytes -= n
                 if n == len(head):
                     pending.popleft()
-                else:
-                    pending[0] = head[n:]
+                else:       # the rest, without copying it (a batch is some 200 kB)
+                    pending[0] = memoryview(head)[n:]
         except BlockingIOError:
             pass
         except OSError:             # BrokenPipeError: the writer has ended
