@@ -17,6 +17,7 @@ from plant_models.kernel import compiled
 L_LEAD_Z, L_INTEGRAL_U, L_INTEGRAL_Y, L_FORCE_REF = range(4)
 N_LOAD_STATE = 4
 L_STIFFNESS, L_GAIN, L_INTEGRAL_TIME, L_LEAD_B0, L_LEAD_B1, L_LEAD_A1, L_DT = range(7)
+N_LOAD_PARAMETERS = 7
 
 
 class LoadForceController:

@@ -14,6 +14,7 @@ from plant_models.kernel import compiled
 KIND_NONE, KIND_LOWPASS, KIND_OPEN_CENTRE = 0.0, 1.0, 2.0
 # parameters, from their offset in the controller's parameter array
 F_KIND, F_B0, F_B1, F_A1, F_TORQUE0, F_TORQUE_STEP, F_DT = range(7)
+N_PREFILTER_PARAMETERS = 7
 # state: the low-pass filter's, or the open-centre section's last input and output
 F_Z, F_U, F_Y = range(3)
 N_PREFILTER_STATE = 3

@@ -20,8 +20,10 @@ import numpy as np
 
 from controllers.boost import open_centre_load_pressure
 from controllers.discrete import filtered_derivative, first_order_df2t
-from controllers.load_force import N_LOAD_STATE, L_FORCE_REF, LoadForceController, load_force_step
-from controllers.prefilter import N_PREFILTER_STATE, make_prefilter, prefilter_step
+from controllers.load_force import (L_FORCE_REF, N_LOAD_PARAMETERS, N_LOAD_STATE,
+                                    LoadForceController, load_force_step)
+from controllers.prefilter import (N_PREFILTER_PARAMETERS, N_PREFILTER_STATE, make_prefilter,
+                                   prefilter_step)
 from controllers.pressure import (C_KC, C_KQ, N_CHAMBER_STATE, ChamberPressureController,
                                   chamber_pressure_step)
 from plant_models.kernel import compiled
@@ -55,6 +57,8 @@ N_STATE = S_LEFT + N_CHAMBER_STATE
  K_VELOCITY_B1, K_VELOCITY_A1, K_VALVE) = range(8)
 N_VALVE_CONSTANTS = 6                   # OpenCentreValve.load_pressure_constants()
 K_LOAD = K_VALVE + N_VALVE_CONSTANTS
+K_PREFILTER = K_LOAD + N_LOAD_PARAMETERS
+K_CHAMBER = K_PREFILTER + N_PREFILTER_PARAMETERS
 
 
 @dataclass(frozen=True)
@@ -114,11 +118,8 @@ class RigController:
         own = [1.0 if self.closed_centre else 0.0, self.flow_per_velocity,
                self.max_load_pressure, self.offset, v.b[0], v.b[1], v.a[1],
                *valve.load_pressure_constants()]
-        load = self.load.parameters()
-        pre = self.prefilter.parameters()
-        self._k_prefilter = K_LOAD + len(load)
-        self._k_chamber = self._k_prefilter + len(pre)
-        self._params = np.array(own + load + pre + self.right.parameters())
+        self._params = np.array(own + self.load.parameters() + self.prefilter.parameters()
+                                + self.right.parameters())
         self._table = np.asarray(self.prefilter.table, dtype=float)
         self._state = np.zeros(N_STATE)
         self._out = np.zeros(len(COMMANDS) + len(INTERNALS))
@@ -141,8 +142,8 @@ class RigController:
             self._velocity.reset(x_rack)     # start from rest wherever the rack is
             self._state[S_VELOCITY_Z] = self._velocity.z[0]
             self._first = False
-        rig_controller_step(self._state, self._params, self._table, self._k_prefilter,
-                            self._k_chamber, m["torsion_bar_torque_nm"], x_rack,
+        rig_controller_step(self._state, self._params, self._table,
+                            m["torsion_bar_torque_nm"], x_rack,
                             m["load_cylinder_force_n"], m["right_chamber_pressure_pa"],
                             m["left_chamber_pressure_pa"], self._out)
         out = self._out.tolist()
@@ -162,9 +163,8 @@ def boost_reference(torque_nm, rack_velocity_m_s, c):
     return m if p > m else (-m if p < -m else p)
 
 
-@compiled("void(f8[:], f8[:], f8[:], i8, i8, f8, f8, f8, f8, f8, f8[:])")
-def rig_controller_step(s, c, table, k_prefilter, k_chamber, torque, x_rack, load_force,
-                        p_right, p_left, out):
+@compiled("void(f8[:], f8[:], f8[:], f8, f8, f8, f8, f8, f8[:])")
+def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left, out):
     """One control period of the rig controller with state s and parameters c: writes the
     COMMANDS, then the INTERNALS, into out."""
     v, z = first_order_df2t(c[K_VELOCITY_B0], c[K_VELOCITY_B1], c[K_VELOCITY_A1],
@@ -173,11 +173,11 @@ def rig_controller_step(s, c, table, k_prefilter, k_chamber, torque, x_rack, loa
     p_static = boost_reference(torque, v, c)
     load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, x_rack, load_force)
     if c[K_CLOSED_CENTRE] > 0.5:
-        p_ref = prefilter_step(s, S_PREFILTER, c, k_prefilter, table, p_static, torque)
+        p_ref = prefilter_step(s, S_PREFILTER, c, K_PREFILTER, table, p_static, torque)
         pr_ref = c[K_OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
         pl_ref = c[K_OFFSET] + (-p_ref if p_ref < 0.0 else 0.0)
-        ri, ro = chamber_pressure_step(s, S_RIGHT, c, k_chamber, pr_ref, p_right)
-        li, lo = chamber_pressure_step(s, S_LEFT, c, k_chamber, pl_ref, p_left)
+        ri, ro = chamber_pressure_step(s, S_RIGHT, c, K_CHAMBER, pr_ref, p_right)
+        li, lo = chamber_pressure_step(s, S_LEFT, c, K_CHAMBER, pl_ref, p_left)
     else:       # the hydromechanical valve works; the assistance servo valves stay shut
         p_ref = pr_ref = pl_ref = 0.0
         ri = ro = li = lo = 0.0

@@ -93,3 +93,20 @@ def test_an_unknown_kernel_mode_is_refused(tmp_path):
     assert r.returncode == 2
     assert r.stderr.splitlines() == ["rig: RIG_KERNELS: 'fast' is not one of compiled, jit"]
     assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("prefilter", ["none", "lowpass", "open_centre"])
+def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
+    """The rig controller's kernel reads each component's parameters and state at fixed
+    offsets: every component gives exactly the lengths its module declares."""
+    from controllers import load_force, prefilter as pf, pressure, steering
+    from tests.conftest import make_setup
+    ctrl = make_setup(**{"controller.prefilter": prefilter}).make_controller()
+    assert len(ctrl.load.parameters()) == load_force.N_LOAD_PARAMETERS
+    assert len(ctrl.load.initial_state()) == load_force.N_LOAD_STATE
+    assert len(ctrl.prefilter.parameters()) == pf.N_PREFILTER_PARAMETERS
+    assert len(ctrl.prefilter.initial_state(0.0)) == pf.N_PREFILTER_STATE
+    assert len(ctrl.right.initial_state()) == pressure.N_CHAMBER_STATE
+    assert ctrl.right.parameters() == ctrl.left.parameters()      # one set for both
+    assert len(ctrl._params) == steering.K_CHAMBER + len(ctrl.right.parameters())
+    assert len(ctrl._state) == steering.N_STATE
