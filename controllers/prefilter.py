@@ -67,11 +67,10 @@ class OpenCentrePrefilter:
         self._t0 = -torque_span_nm
         self._dT = 2.0 * torque_span_nm / (n_points - 1)
         self.dt_s = dt_s
-        self.tau_table_s = [
+        self.table = np.array([          # tau(T) in s at T = t0, t0 + dT, ...
             valve.pressure_time_constant(self._t0 + i * self._dT, load_volume_m3,
                                          pump_volume_m3, bulk_modulus_pa)
-            for i in range(n_points)]
-        self.table = np.array(self.tau_table_s)
+            for i in range(n_points)])
 
     def time_constant(self, torque_nm):
         return table_lookup(self.table, self._t0, self._dT, torque_nm)

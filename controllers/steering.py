@@ -120,7 +120,7 @@ class RigController:
                *valve.load_pressure_constants()]
         self._params = np.array(own + self.load.parameters() + self.prefilter.parameters()
                                 + self.right.parameters())
-        self._table = np.asarray(self.prefilter.table, dtype=float)
+        self._table = self.prefilter.table
         self._state = np.zeros(N_STATE)
         self._out = np.zeros(len(COMMANDS) + len(INTERNALS))
         self.reset()

@@ -306,9 +306,9 @@ def start_writer():
     following it. One at most; one that no log takes ends when this process does."""
     if not _SPARE:
         _SPARE.append(_spawn_writer())
-        atexit.register(_end_spare)
 
 
+@atexit.register
 def _end_spare():
     while _SPARE:
         proc = _SPARE.pop()
