@@ -26,7 +26,7 @@ bench: venv
 	$(PY) benchmarks/replay_speed.py
 
 paper-cases: venv
-	$(PY) tools/paper_cases.py --out-dir docs
+	$(PY) tools/studies/closed_centre_ehps.py --out-dir docs
 
 clean:
 	rm -rf runs

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rig.config import RigSetup  # noqa: E402
-import plant_models.steering_rig as sr  # noqa: E402
+import plant_models.closed_centre_ehps.steering_rig as sr  # noqa: E402
 import plant_models.hydraulics as hy  # noqa: E402
 from plant_models.closed_centre_ehps import parameters as cc_parameters  # noqa: E402
 
@@ -52,12 +52,12 @@ def controller_period():
     """(compiled, interpreted) us of one closed-centre controller period on logged-like
     measurements (a sine of torque and rack travel)."""
     import math
-    import controllers.boost as cb
+    import controllers.closed_centre_ehps.boost as cb
     import controllers.discrete as cd
-    import controllers.load_force as cl
-    import controllers.prefilter as cp
-    import controllers.pressure as cpr
-    import controllers.steering as cs
+    import controllers.closed_centre_ehps.load_force as cl
+    import controllers.closed_centre_ehps.prefilter as cp
+    import controllers.closed_centre_ehps.pressure as cpr
+    import controllers.closed_centre_ehps.rig_controller as cs
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
                      ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
     ctrl = setup.make_controller()

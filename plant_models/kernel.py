@@ -24,6 +24,7 @@ either way:
 
 The library lives in `plant_models/__pycache__/` (`RIG_KERNEL_DIR` elsewhere).
 """
+import enum
 import fcntl
 import hashlib
 import importlib.util
@@ -52,8 +53,17 @@ def kernel_sources(*packages):
     """The modules that define compiled kernels (their text names the decorator), in the
     given package folders (default: plant_models and controllers)."""
     packages = packages or _PACKAGES
-    return [p for package in packages for p in sorted(Path(package).glob("*.py"))
-            if p.name != "kernel.py" and _DECORATOR in p.read_text(encoding="utf-8")]
+    return [p for package in packages for p in sorted(Path(package).rglob("*.py"))
+            if p != _PACKAGE / "kernel.py" and "__pycache__" not in p.parts
+            and _DECORATOR in p.read_text(encoding="utf-8")]
+
+
+def module_name(path):
+    """The dotted module name of a kernel source (plant_models/wheel_loader_osp/loader.py:
+    plant_models.wheel_loader_osp.loader)."""
+    rel = Path(path).resolve().relative_to(_PACKAGE.parent).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
 
 
 def library_key(sources):
@@ -61,7 +71,7 @@ def library_key(sources):
     the interpreter and the machine."""
     h = hashlib.sha256()
     for p in sources:
-        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+        h.update(module_name(p).encode() + b"\0" + p.read_bytes() + b"\0")
     h.update(f"{np.__version__}\0{sys.version}\0{platform.machine()}".encode())
     return h.hexdigest()[:20]
 
@@ -160,7 +170,7 @@ def build(directory):
     directory = Path(directory)
     sources = kernel_sources()
     for p in sources:
-        importlib.import_module(f"{p.parent.name}.{p.stem}")
+        importlib.import_module(module_name(p))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")      # pycc's pending deprecation
         from numba.pycc import CC
@@ -187,6 +197,33 @@ def substeps_per_period(period_s, substep_s):
         raise ValueError(f"control period {period_s} s is not a whole number of plant "
                          f"substeps ({substep_s} s)")
     return int(round(n_sub))
+
+
+class Layout(enum.IntEnum):
+    """The layout of a kernel's state, parameter or output array: one member per slot, in
+    the array's order, each declared by name where a grep finds it (`J_SPOOL = auto()`),
+    numbered from 0 (or from an explicit first value, for a layout that continues
+    another's). Numba compiles a member as the integer constant it is (`p[P.J_SPOOL]`).
+
+        class P(Layout):
+            J_SPOOL = auto()
+            J_SLEEVE = auto()
+
+    `P.names()` gives the slots' names in lower case (the keys of the parameter values);
+    `len(P)` the array's length (for a layout that starts at 0)."""
+
+    @staticmethod
+    def _generate_next_value_(name, start, count, last_values):
+        return last_values[-1] + 1 if last_values else 0
+
+    @classmethod
+    def names(cls):
+        return tuple(m.name.lower() for m in cls)
+
+    @classmethod
+    def end(cls):
+        """One past the last slot: where a layout that continues this one starts."""
+        return max(cls) + 1
 
 
 def parameter_array(names, values, what):

@@ -170,7 +170,7 @@ def _open_loop(args, out):
 
 def cmd_inspect(args):
     from rig.outputs import check_output_path, write_text_output
-    from tools import log_inspect as ins
+    from tools.logs import log_inspect as ins
     detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
         or args.compare
     if args.output and not (args.csv or args.plot):
@@ -186,7 +186,7 @@ def cmd_inspect(args):
     if Path(args.log).is_dir():
         if detailed:
             raise RigInputError(args.log, "a folder of logs is summarised; analyses take one log")
-        from tools.sweep import inspect_folder
+        from tools.sweeps.engine import inspect_folder
         rows = inspect_folder(args.log, scheduler=args.scheduler, workers=args.workers)
         if args.json:
             _print_json(rows)
@@ -282,7 +282,7 @@ def _scenario_for(args, setup_bench):
 
 
 def cmd_export(args):
-    from tools.export import export
+    from tools.logs.export import export
     summary = export(args.log, args.out, topics=args.topics or (),
                      progress=_progress_wanted(args))
     if args.json:
@@ -296,7 +296,15 @@ def cmd_export(args):
 
 
 def cmd_articles(args):
-    from rig.config import CONFIG_ROOT, RigSetup
+    from rig.config import CONFIG_ROOT, RigSetup, known_articles
+    if args.new is not None:
+        from rig.new_article import create_article
+        written = create_article(args.new, CONFIG_ROOT.parent, known_articles())
+        for folder in written:
+            print(f"wrote {folder.relative_to(CONFIG_ROOT.parent)}/")
+        print(f"replay it: rig replay config/{args.new}/scenarios/step.toml --out "
+              f"runs/{args.new}.mcap")
+        return 0
     rows = []
     for bench in sorted(CONFIG_ROOT.glob("*/bench.toml")):
         setup = RigSetup(bench)
@@ -317,7 +325,7 @@ def cmd_articles(args):
 
 
 def cmd_sweep(args):
-    from tools.sweep import run_sweep
+    from tools.sweeps.engine import run_sweep
     if args.workers is not None and args.scheduler:
         raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
     out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))
@@ -403,7 +411,7 @@ def cmd_plant(args):
 
 def cmd_analyze(args):
     from rig.config import RigSetup, parse_overrides
-    from tools import analyze
+    from tools.analysis import analyze
     for option, folder in (("--plot-dir", args.plot_dir), ("--compare-replays",
                                                            args.compare_replays)):
         if folder is not None:
@@ -417,7 +425,7 @@ def cmd_analyze(args):
     analysis = analyze.analysis_for(setup)
     if args.compare_replays:
         analyze.require_article(setup)
-        from tools.prediction import agreement, predict_and_replay
+        from tools.analysis.prediction import agreement, predict_and_replay
         scenario = _scenario_for(args, args.bench)
         rows = predict_and_replay(args.bench, scenario, args.compare_replays,
                                   extra=args.overrides,
@@ -441,6 +449,9 @@ def build_parser():
 
     p = sub.add_parser("articles", help="the test articles the rig hosts, one line each")
     p.add_argument("--json", action="store_true", help="as JSON")
+    p.add_argument("--new", metavar="NAME", help="write a new article's skeleton (a "
+                   "first-order plant, a PI loop, one measurement, one command) under "
+                   "plant_models/NAME/, controllers/NAME/ and config/NAME/")
     p.set_defaults(func=cmd_articles)
 
     p = sub.add_parser("replay", help="replay a scenario against the simulated plant on a "

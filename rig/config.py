@@ -27,6 +27,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, ValidationError, create_model
 
+from rig.article import Controller, ControllerModule, Plant, PlantModule, missing_parts
 from rig.codec import FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.errors import RigInputError
 from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
@@ -145,17 +146,31 @@ class ScenarioBase(Strict):
 
 # --- articles ------------------------------------------------------------------------------
 class Article:
-    """A test article's two modules, found by name (plant_models.<name>, controllers.<name>),
-    and the schemas they add."""
+    """A test article's two packages, found by name (plant_models.<name>,
+    controllers.<name>), checked against the article protocol (rig.article), and the
+    schemas they add."""
 
     def __init__(self, name, source):
         self.name = name
-        try:
-            self.plant = importlib.import_module(f"plant_models.{name}")
-            self.controller = importlib.import_module(f"controllers.{name}")
-        except ModuleNotFoundError as exc:
-            raise RigInputError(source, f"article.name: no test article {name!r} (no module "
-                                        f"{exc.name}); known: {', '.join(known_articles())}") from None
+        modules = []
+        for package, protocol in (("plant_models", PlantModule),
+                                  ("controllers", ControllerModule)):
+            module_name = f"{package}.{name}"
+            try:
+                module = importlib.import_module(module_name)
+            except ModuleNotFoundError as exc:
+                if exc.name not in (package, module_name):
+                    raise              # the article's own import failed: a bug, not input
+                raise RigInputError(source, f"article.name: no test article {name!r} (no "
+                                            f"module {exc.name}); known: "
+                                            f"{', '.join(known_articles())}") from None
+            missing = missing_parts(module, protocol)
+            if missing:
+                raise RigInputError(source, f"article.name: {module_name} is not a test "
+                                            f"article's entry point: it lacks {missing[0]} "
+                                            f"(rig.article.{protocol.__name__})")
+            modules.append(module)
+        self.plant, self.controller = modules
         sections = {k: (m, m()) for k, m in self.controller.BENCH_SECTIONS.items()}
         files = {k: (str, Field(default, min_length=1))
                  for k, (default, _) in getattr(self.plant, "TABLE_FILES", {}).items()}
@@ -180,10 +195,11 @@ def _article(name, source):
 
 
 def known_articles():
-    """Names of the articles that have a module pair (plant_models/ and controllers/)."""
+    """Names of the articles that have a package pair (plant_models/<name>/ and
+    controllers/<name>/)."""
     root = CONFIG_ROOT.parent
-    return sorted(p.stem for p in (root / "plant_models").glob("*.py")
-                  if (root / "controllers" / p.name).is_file() and p.stem != "__init__")
+    return sorted(p.parent.name for p in (root / "plant_models").glob("*/__init__.py")
+                  if (root / "controllers" / p.parent.name / "__init__.py").is_file())
 
 
 def article_of_scenario(scenario_path):
@@ -596,6 +612,11 @@ class RigSetup:
 
     def make_controller(self):
         ctrl = self.article.controller.make_controller(self)
+        missing = missing_parts(ctrl, Controller)
+        if missing:
+            self.refuse(("article", "name"), f"article.name: controllers.{self.article.name}"
+                        f".make_controller gives an object without {missing[0]} "
+                        f"(rig.article.Controller)")
         declared = tuple(self.bench.article.internals)
         if tuple(ctrl.INTERNALS) != declared:
             self.refuse(("article", "internals"),
@@ -605,6 +626,11 @@ class RigSetup:
 
     def make_plant(self):
         plant = self.article.plant.make_plant(self)
+        missing = missing_parts(plant, Plant)
+        if missing:
+            self.refuse(("article", "name"), f"article.name: plant_models.{self.article.name}"
+                        f".make_plant gives an object without {missing[0]} "
+                        f"(rig.article.Plant)")
         missing = [n for n in self.bench.article.measurements if n not in plant.SENSORS]
         if missing:
             self.refuse(("article", "measurements"), f"article.measurements: the plant does "

@@ -19,7 +19,7 @@ def make_setup(scenario=SINE, **overrides):
 def default_replay(tmp_path_factory):
     """One replay of the default scenario, shared by the tests that only read it."""
     from rig.replay import replay
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     out = tmp_path_factory.mktemp("replay") / "default.mcap"
     result = replay(make_setup(), out)
     return result, read_log(out)

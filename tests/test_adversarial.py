@@ -149,7 +149,7 @@ def test_a_plant_that_diverges_ends_with_one_line_and_keeps_the_old_log(capsys, 
                    "the simulated plant diverged", "plant.tyre.stiffness_n_per_m",
                    keep=[precious], source=str(CONFIG / "plant.toml"))
     from rig.outputs import partial_name
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     assert f"what was logged is in {partial_name(precious)}" in line
     events = read_log(partial_name(precious)).topic("/rig/events").payloads
     assert events[-1]["kind"] == "plant" and "diverged" in events[-1]["detail"]
@@ -224,7 +224,7 @@ def test_set_plant_and_dbc_name_other_files(config_copy, tmp_path, capsys):
     code, _, err = run(capsys, *replay_argv(out, f"plant={plant}", f"dbc={dbc}",
                                             "scenario.duration_s=0.05"))
     assert code == 0, err
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     cfg = read_log(out).metadata["rig.config"]
     assert json.loads(cfg["plant.toml"])["mechanics"]["column_friction_nm"] == 0.7
     # a missing file named by --set is blamed on the option
@@ -361,7 +361,7 @@ def test_a_disk_that_fills_mid_replay_keeps_what_was_written(tmp_path, precious)
     assert "cannot write the log" in lines[0] and "left as it was" in lines[0], lines[0]
     assert precious.read_bytes() == b"precious results of an earlier run\n"
     from rig.outputs import partial_name
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     partial = read_log(partial_name(precious))
     assert not partial.finished and partial.channels["/rig/sensors"].count > 100
 
@@ -374,7 +374,7 @@ def test_a_disk_that_fills_mid_run_puts_the_rig_safe_and_exits_2(tmp_path):
     assert p.returncode == 2, p.stderr
     assert len(lines) == 1 and "could not be written" in lines[0], p.stderr
     assert "final state safe" in p.stdout
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     log = read_log(next(tmp_path.glob("rig-*.mcap")))
     assert log.channels["/rig/sensors"].count > 100
 
@@ -424,7 +424,7 @@ def test_two_replays_at_once_one_wins_one_is_refused(tmp_path):
     for c, err in results:
         if c == 2:
             assert "being written by another process" in err and len(err.splitlines()) == 1
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     log = read_log(out)
     assert log.finished and log.channels["/rig/sensors"].count == 1000
 

@@ -8,7 +8,7 @@ import pytest
 from scipy import signal
 
 from tests.conftest import make_setup
-from tools.linear_analysis import (PAPER_CASES, LoopCase, SteeringLoopModel, design_prefilter,
+from tools.analysis.linear import (PAPER_CASES, LoopCase, SteeringLoopModel, design_prefilter,
                                    margins_from_response)
 from controllers.closed_centre_ehps import valve as cc_valve
 
@@ -122,8 +122,8 @@ def test_the_papers_qualitative_result(model, ideal_model):
 
 def test_designed_prefilter_keeps_the_margin_and_its_replay_is_stable(model, tmp_path):
     from rig.replay import replay
-    from tools.mcap_log import read_log
-    from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+    from tools.logs.mcap_log import read_log
+    from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
     f, worst_db, _ = design_prefilter(model, min_margin_db=3.0)
     assert f is not None and worst_db >= 3.0 - 1e-6
     faster = LoopCase("faster", prefilter="lowpass", break_hz=1.5 * f)
@@ -141,7 +141,7 @@ def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
     agree torque by torque. With the bench's delay the 50 Hz case's replay also oscillates
     at 10-19 bar, where the linear model is stable (README, fidelity)."""
     from tests.conftest import BENCH, SINE
-    from tools.prediction import agreement, predict_and_replay
+    from tools.analysis.prediction import agreement, predict_and_replay
     rows = predict_and_replay(BENCH, SINE, tmp_path, extra=['loop.transport_delay="none"'])
     by_case = {}
     for r in rows:

@@ -193,7 +193,7 @@ def test_truncated_log_is_read_as_far_as_complete(default_replay, tmp_path, caps
 def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     """SIGKILL the writer process while a run is logging: what it flushed stays readable."""
     from rig.log import Channel, McapLog
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     chan = Channel("/x", ("i", "v"))
     log = McapLog(tmp_path / "k.mcap", [chan], {}, batch_records=100, flush_interval_s=0.0)
     for i in range(5000):
@@ -218,7 +218,7 @@ def test_a_writer_started_ahead_writes_where_the_log_was_opened(tmp_path, monkey
     """`rig replay` starts its writer before its imports; that writer may be older than a
     change of directory, and must still write where the log was opened."""
     from rig import log as rl
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     rl.start_writer()
     assert len(rl._SPARE) == 1
     monkeypatch.chdir(tmp_path)
@@ -297,5 +297,5 @@ def test_replay_takes_the_article_of_the_scenario_folder(tmp_path, capsys):
     code, text, err = run_cli(capsys, "replay", SINE, "--out", out, "--set",
                               "scenario.duration_s=0.05")
     assert code == 0, err
-    from tools.mcap_log import read_log
+    from tools.logs.mcap_log import read_log
     assert read_log(out).metadata["rig.run"]["article"] == "closed_centre_ehps"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import ROOT
-from tools.mcap_log import read_log
+from tools.logs.mcap_log import read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
 RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0"]

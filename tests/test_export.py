@@ -14,8 +14,8 @@ from rig.errors import RigInputError
 from rig.open_loop import open_loop_replay
 from rig.replay import replay
 from tests.conftest import make_setup
-from tools.export import export
-from tools.mcap_log import read_log
+from tools.logs.export import export
+from tools.logs.mcap_log import read_log
 
 FRAME_FORMATS = {            # suffix: timestamp resolution of the format (s)
     "blf": 1e-9,             # python-can writes BLF objects with 1 ns time stamps

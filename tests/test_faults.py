@@ -12,7 +12,7 @@ from rig.plant_runner import LockstepClock, PlantRunner
 from tests.conftest import CONFIG, make_setup
 
 SAFE_COMMANDS = make_setup().safe_commands   # as the article declares them in bench.toml
-from tools.mcap_log import read_log
+from tools.logs.mcap_log import read_log
 
 _ids = itertools.count()
 T_FAULT = 0.5

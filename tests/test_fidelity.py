@@ -13,8 +13,8 @@ from rig.codec import (FD_LENGTHS, RigCodec, fd_frame_bits_worst_case, frame_bit
 from rig.config import RigSetup
 from rig.replay import replay
 from tests.conftest import CONFIG, SINE, STEP, make_setup
-from tools.mcap_log import read_log
-from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+from tools.logs.mcap_log import read_log
+from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 
 BENCH_FD = CONFIG / "bench_fd.toml"
 
@@ -94,7 +94,7 @@ def test_the_delay_holds_the_earlier_commands_for_the_delay():
 
 
 def test_the_linear_model_carries_the_delay():
-    from tools.linear_analysis import SteeringLoopModel
+    from tools.analysis.linear import SteeringLoopModel
     s = make_setup()
     m = SteeringLoopModel(s)
     w = 2 * math.pi * 50.0

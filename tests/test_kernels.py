@@ -10,7 +10,7 @@ import pytest
 
 from tests.conftest import ROOT
 from plant_models import kernel
-from tools.compare_logs import compare
+from tools.logs.compare_logs import compare
 
 SCENARIOS = [
     "config/closed_centre_ehps/scenarios/step_10deg.toml",
@@ -99,7 +99,7 @@ def test_an_unknown_kernel_mode_is_refused(tmp_path):
 def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     """The rig controller's kernel reads each component's parameters and state at fixed
     offsets: every component gives exactly the lengths its module declares."""
-    from controllers import load_force, prefilter as pf, pressure, steering
+    from controllers.closed_centre_ehps import load_force, prefilter as pf, pressure, rig_controller as steering
     from tests.conftest import make_setup
     ctrl = make_setup(**{"controller.prefilter": prefilter}).make_controller()
     assert len(ctrl.load.parameters()) == load_force.N_LOAD_PARAMETERS

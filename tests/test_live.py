@@ -11,7 +11,7 @@ from rig.errors import RigInputError
 from rig.live import LiveSpec
 from rig.replay import replay
 from tests.conftest import STEP, make_setup
-from tools.mcap_log import read_log
+from tools.logs.mcap_log import read_log
 
 websockets = pytest.importorskip("websockets")
 

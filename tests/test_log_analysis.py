@@ -9,7 +9,7 @@ from controllers.closed_centre_ehps import valve as cc_valve
 
 from rig.cli import main
 from tests.conftest import make_setup
-from tools.signals import oscillation_events, step_response
+from tools.logs.signals import oscillation_events, step_response
 
 FS = 1000.0
 
@@ -72,7 +72,7 @@ def test_inspect_finds_the_50hz_oscillation(lowpass_log, capsys):
 
 
 def test_boost_curve_from_the_log_is_the_configured_one(default_replay):
-    from tools.log_inspect import valve_from_log
+    from tools.logs.log_inspect import valve_from_log
     name, valve = valve_from_log(default_replay[1])
     ref = cc_valve(make_setup(), "original")
     assert name == "original"

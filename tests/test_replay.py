@@ -10,8 +10,8 @@ from scipy.optimize import brentq
 from rig import channels as ch
 from rig.replay import replay
 from tests.conftest import STEP, make_setup
-from tools.mcap_log import read_log
-from tools.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+from tools.logs.mcap_log import read_log
+from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 from controllers.closed_centre_ehps import valve as cc_valve
 
 PAPER_CASES = {

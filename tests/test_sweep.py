@@ -25,7 +25,7 @@ def rig(*argv, **kw):
 
 
 def table(out):
-    from tools.sweep import table_rows
+    from tools.sweeps.engine import table_rows
     rows = json.loads((Path(out) / "results.json").read_text())["rows"]
     return [{k: v for k, v in r.items() if k != "log"} for r in table_rows(rows)]
 
@@ -39,7 +39,7 @@ def local_smoke(tmp_path_factory):
 
 
 def test_local_sweep_equals_each_run_done_directly(local_smoke, tmp_path):
-    from tools.sweep import load_sweep, run_case, table_rows
+    from tools.sweeps.engine import load_sweep, run_case, table_rows
     _, plan = load_sweep(SMOKE)
     direct = [run_case(s, str(tmp_path)) for s in plan]
     ours = table(local_smoke)

@@ -1,0 +1,198 @@
+"""The rig controller: boost-curve reference, pre-filter, chamber pressure loops, load force.
+
+Inputs are the rig's sensors in SI units (names as the DBC codec produces them); outputs
+are the five servo-valve spool references. In `closed_centre` mode the reference pressure
+is the boost curve p_L(T, q) of eq 5, including the load-flow term of eq 14 (q = A_p*v/q_p,
+v from a filtered derivative of rack position), shaped by the pre-filter, split into the
+two chambers on top of the mean-pressure offset and tracked by one eq 13 loop per chamber.
+In `open_centre` mode the hydromechanical valve does the work: the assistance servo valves
+stay closed (the shut-off valves isolate them) and only the load cylinder is controlled.
+
+`RigController` builds the design from its components (each module's class: constants,
+checks, state at reset) and runs each period as one compiled kernel,
+`rig_controller_step`, made of the components' own per-sample laws (`chamber_pressure_step`,
+`load_force_step`, `prefilter_step`, the boost curve's `open_centre_load_pressure`) on one
+state and one parameter array: about 1.3 µs a period (benchmarks/plant_step.py).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.closed_centre_ehps.boost import open_centre_load_pressure
+from controllers.discrete import filtered_derivative, first_order_df2t
+from controllers.closed_centre_ehps.load_force import (L_FORCE_REF, N_LOAD_PARAMETERS, N_LOAD_STATE,
+                                    LoadForceController, load_force_step)
+from controllers.closed_centre_ehps.prefilter import (N_PREFILTER_PARAMETERS, N_PREFILTER_STATE, make_prefilter,
+                                   prefilter_step)
+from controllers.closed_centre_ehps.pressure import (C_KC, C_KQ, N_CHAMBER_STATE, ChamberPressureController,
+                                  chamber_pressure_step)
+from plant_models.kernel import compiled
+
+MEASUREMENTS = (
+    "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",
+    "supply_pressure_pa", "right_chamber_pressure_pa", "left_chamber_pressure_pa",
+    "load_cylinder_force_n",
+)
+COMMANDS = (
+    "right_meter_in_valve_frac", "right_meter_out_valve_frac",
+    "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac",
+)
+INTERNALS = (
+    "boost_pressure_pa", "reference_load_pressure_pa", "reference_right_pressure_pa",
+    "reference_left_pressure_pa", "kq_hat_right_m3_s", "kc_hat_right_m3_s_pa",
+    "kq_hat_left_m3_s", "kc_hat_left_m3_s_pa", "rack_velocity_m_s", "load_force_reference_n",
+)
+MODES = ("closed_centre", "open_centre")
+
+# the kernel's state array: the rack-velocity filter's, then each component's from its offset
+S_VELOCITY_Z = 0
+S_LOAD = 1
+S_PREFILTER = S_LOAD + N_LOAD_STATE
+S_RIGHT = S_PREFILTER + N_PREFILTER_STATE
+S_LEFT = S_RIGHT + N_CHAMBER_STATE
+N_STATE = S_LEFT + N_CHAMBER_STATE
+# its parameter array: the controller's own, then the load loop's, the pre-filter's and the
+# chamber loops' (one set for both)
+(K_CLOSED_CENTRE, K_FLOW_PER_VELOCITY, K_MAX_LOAD_PRESSURE, K_OFFSET, K_VELOCITY_B0,
+ K_VELOCITY_B1, K_VELOCITY_A1, K_VALVE) = range(8)
+N_VALVE_CONSTANTS = 6                   # OpenCentreValve.load_pressure_constants()
+K_LOAD = K_VALVE + N_VALVE_CONSTANTS
+K_PREFILTER = K_LOAD + N_LOAD_PARAMETERS
+K_CHAMBER = K_PREFILTER + N_PREFILTER_PARAMETERS
+
+
+@dataclass(frozen=True)
+class PressureLoopSettings:
+    crossover_hz: float
+    gamma: float
+    alpha: float
+    valve_bias: float
+
+
+@dataclass(frozen=True)
+class LoadForceSettings:
+    gain_per_n: float
+    integral_time_s: float
+    lead_zero_time_s: float
+    lead_pole_time_s: float
+
+
+class RigController:
+    INTERNALS = INTERNALS
+
+    def __init__(self, *, mode, prefilter, prefilter_break_hz, valve, mean_pressure_offset_pa,
+                 max_load_pressure_pa, rack_velocity_cutoff_hz, dt_s, pressure_loop,
+                 load_force, piston_area_m2, chamber_volume_m3, pump_volume_m3,
+                 bulk_modulus_pa, supply_pressure_pa, flow_coefficient, oil_density_kg_m3,
+                 servo_valve_area_m2, valve_natural_hz, tyre_stiffness_n_per_m):
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
+        self.mode = mode
+        self.closed_centre = mode == "closed_centre"
+        self.mode_code = MODES.index(mode)          # as the status frame's VAL_ table
+        self.valve = valve
+        self.offset = mean_pressure_offset_pa
+        self.max_load_pressure = max_load_pressure_pa
+        self.flow_per_velocity = piston_area_m2 / valve.pump_flow_m3_s
+        # eq 8 load volume of the open-centre valve: the two chambers in series, V_p/2
+        self.prefilter = make_prefilter(
+            prefilter, break_hz=prefilter_break_hz, valve=valve,
+            load_volume_m3=0.5 * chamber_volume_m3, pump_volume_m3=pump_volume_m3,
+            bulk_modulus_pa=bulk_modulus_pa, dt_s=dt_s)
+        self._velocity = filtered_derivative(rack_velocity_cutoff_hz, dt_s)
+        chamber = dict(dt_s=dt_s, crossover_hz=pressure_loop.crossover_hz,
+                       gamma=pressure_loop.gamma, alpha=pressure_loop.alpha,
+                       valve_natural_hz=valve_natural_hz, chamber_volume_m3=chamber_volume_m3,
+                       bulk_modulus_pa=bulk_modulus_pa, supply_pressure_pa=supply_pressure_pa,
+                       flow_coefficient=flow_coefficient, oil_density_kg_m3=oil_density_kg_m3,
+                       valve_area_m2=servo_valve_area_m2, valve_bias=pressure_loop.valve_bias)
+        self.right = ChamberPressureController(**chamber)
+        self.left = ChamberPressureController(**chamber)
+        self.load = LoadForceController(
+            dt_s=dt_s, tyre_stiffness_n_per_m=tyre_stiffness_n_per_m,
+            gain_per_n=load_force.gain_per_n, integral_time_s=load_force.integral_time_s,
+            lead_zero_time_s=load_force.lead_zero_time_s,
+            lead_pole_time_s=load_force.lead_pole_time_s)
+        self.internals = [0.0] * len(INTERNALS)
+        v = self._velocity
+        own = [1.0 if self.closed_centre else 0.0, self.flow_per_velocity,
+               self.max_load_pressure, self.offset, v.b[0], v.b[1], v.a[1],
+               *valve.load_pressure_constants()]
+        self._params = np.array(own + self.load.parameters() + self.prefilter.parameters()
+                                + self.right.parameters())
+        self._table = self.prefilter.table
+        self._state = np.zeros(N_STATE)
+        self._out = np.zeros(len(COMMANDS) + len(INTERNALS))
+        self.reset()
+
+    def reset(self):
+        s = self._state
+        self._velocity.reset(0.0)
+        s[S_VELOCITY_Z] = self._velocity.z[0]
+        s[S_LOAD:S_LOAD + N_LOAD_STATE] = self.load.initial_state()
+        s[S_PREFILTER:S_PREFILTER + N_PREFILTER_STATE] = self.prefilter.initial_state(0.0)
+        s[S_RIGHT:S_RIGHT + N_CHAMBER_STATE] = self.right.initial_state()
+        s[S_LEFT:S_LEFT + N_CHAMBER_STATE] = self.left.initial_state()
+        self._first = True
+
+    def step(self, m):
+        """One control period. m: dict of MEASUREMENTS. Returns the COMMANDS as a tuple."""
+        x_rack = m["rack_position_m"]
+        if self._first:
+            self._velocity.reset(x_rack)     # start from rest wherever the rack is
+            self._state[S_VELOCITY_Z] = self._velocity.z[0]
+            self._first = False
+        rig_controller_step(self._state, self._params, self._table,
+                            m["torsion_bar_torque_nm"], x_rack,
+                            m["load_cylinder_force_n"], m["right_chamber_pressure_pa"],
+                            m["left_chamber_pressure_pa"], self._out)
+        out = self._out.tolist()
+        self.internals = out[5:]
+        return tuple(out[:5])
+
+
+@compiled
+def boost_reference(torque_nm, rack_velocity_m_s, c):
+    """Static reference p_L(T, q) of eq 5 with the load-flow term of eq 14, limited to the
+    configured maximum (parameters c, K_*)."""
+    q = c[K_FLOW_PER_VELOCITY] * rack_velocity_m_s
+    q = 0.8 if q > 0.8 else (-0.8 if q < -0.8 else q)
+    p = open_centre_load_pressure(torque_nm, q, c[K_VALVE], c[K_VALVE + 1], c[K_VALVE + 2],
+                                  c[K_VALVE + 3], c[K_VALVE + 4], c[K_VALVE + 5])
+    m = c[K_MAX_LOAD_PRESSURE]
+    return m if p > m else (-m if p < -m else p)
+
+
+@compiled("void(f8[:], f8[:], f8[:], f8, f8, f8, f8, f8, f8[:])")
+def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left, out):
+    """One control period of the rig controller with state s and parameters c: writes the
+    COMMANDS, then the INTERNALS, into out."""
+    v, z = first_order_df2t(c[K_VELOCITY_B0], c[K_VELOCITY_B1], c[K_VELOCITY_A1],
+                            s[S_VELOCITY_Z], x_rack)
+    s[S_VELOCITY_Z] = z
+    p_static = boost_reference(torque, v, c)
+    load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, x_rack, load_force)
+    if c[K_CLOSED_CENTRE] > 0.5:
+        p_ref = prefilter_step(s, S_PREFILTER, c, K_PREFILTER, table, p_static, torque)
+        pr_ref = c[K_OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
+        pl_ref = c[K_OFFSET] + (-p_ref if p_ref < 0.0 else 0.0)
+        ri, ro = chamber_pressure_step(s, S_RIGHT, c, K_CHAMBER, pr_ref, p_right)
+        li, lo = chamber_pressure_step(s, S_LEFT, c, K_CHAMBER, pl_ref, p_left)
+    else:       # the hydromechanical valve works; the assistance servo valves stay shut
+        p_ref = pr_ref = pl_ref = 0.0
+        ri = ro = li = lo = 0.0
+    out[0] = ri
+    out[1] = ro
+    out[2] = li
+    out[3] = lo
+    out[4] = load_cmd
+    out[5] = p_static
+    out[6] = p_ref
+    out[7] = pr_ref
+    out[8] = pl_ref
+    out[9] = s[S_RIGHT + C_KQ]
+    out[10] = s[S_RIGHT + C_KC]
+    out[11] = s[S_LEFT + C_KQ]
+    out[12] = s[S_LEFT + C_KC]
+    out[13] = v
+    out[14] = s[S_LOAD + L_FORCE_REF]

@@ -1,0 +1,60 @@
+"""Test article `wheel_loader_osp`, the controller (paper: osp-active-damping-wheel-loader):
+active damping on the EHi valve by pressure-gradient feedback (eq 9,
+controllers/wheel_loader_osp/active_damping.py), with the paper's Table 1 settings as
+named presets.
+
+The article's controller entry point (rig.article.ControllerModule); its other files are
+listed in plant_models/wheel_loader_osp/.
+"""
+from typing import Literal
+
+from controllers.wheel_loader_osp.active_damping import ActiveDampingController
+from rig.schema import Strict, span
+
+# Table 1 of the paper: field-test settings (K in m^3/Pa, omega as a break frequency in Hz)
+# and the average damping each achieved on the loaded machine.
+TABLE1 = {
+    "test3": (5.0e-11, 3.0, 44.51), "test9": (5.0e-11, 3.0, 52.75),
+    "test13": (7.5e-11, 3.0, 50.27), "test14": (7.5e-11, 5.0, 49.16),
+    "test16": (5.0e-11, 5.0, 39.70), "test19": (5.0e-10, 5.0, 53.9),
+    "test20": (5.0e-11, 1.5, 56.22),
+}
+
+
+class DampingSection(Strict):
+    enabled: bool = False                      # off: the EHi valve held at null
+    preset: Literal[("none",) + tuple(TABLE1)] = "none"   # a Table 1 setting (K, omega)
+    form: Literal["eq9", "highpass", "bandpass"] = "eq9"
+    gain_m3_per_pa: float = span(0, 1.0e-6, 5.0e-11)
+    break_hz: float = span(0, 1000.0, 3.0)     # below Nyquist: checked
+    # the EHi valve's rated flow, which a command of 1 opens: 20 l/min (an EHi of this
+    # size at its nominal 35 bar edge drop); the plant's EHi area gives the same flow there
+    rated_flow_m3_s: float = span(0, 0.1, 3.3e-4)
+
+
+BENCH_SECTIONS = {"damping": DampingSection}
+
+
+def settings(bench):
+    """(gain, break_hz) of the damping section: its preset's, else its own."""
+    d = bench.damping
+    if d.preset != "none":
+        k, f, _ = TABLE1[d.preset]
+        return k, f
+    return d.gain_m3_per_pa, d.break_hz
+
+
+def check(setup):
+    setup.require_below_nyquist((("damping", "break_hz"),))
+    _, f = settings(setup.bench)
+    if f >= 0.5 * setup.bench.loop.rate_hz:
+        setup.refuse(("damping", "preset"), f"damping.preset {setup.bench.damping.preset}: its "
+                     f"{f:g} Hz is not below the loop's Nyquist frequency")
+
+
+def make_controller(setup):
+    d = setup.bench.damping
+    k, f = settings(setup.bench)
+    return ActiveDampingController(enabled=d.enabled, form=d.form, gain_m3_per_pa=k,
+                                   break_hz=f, rated_flow_m3_s=d.rated_flow_m3_s,
+                                   dt_s=setup.period_s)

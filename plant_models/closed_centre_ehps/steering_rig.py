@@ -1,0 +1,388 @@
+"""The closed-centre EHPS test rig as a fixed-step plant (paper: Dell'Amico & Krus).
+
+Mechanics (eq 1-2): steering wheel/column inertia J_sw on the torsion bar K_t, rack mass
+M_rw through the gear ratio R_t, static column friction F_f and a pressure-dependent rack
+friction (spring/hysteresis element). Hydraulics: two assistance chambers fed either by the
+open-centre valve bridge from a 9 l/min pump (eq 3-7) or by four closed-centre servo valves
+(meter-in and meter-out per chamber, eq 9-11) from a constant supply; the load cylinder with
+its own four-way servo valve pushes on the rack. Every servo valve has second-order spool
+dynamics (eq 12, 150 Hz, 0.7) inside a spool-position loop with integral trim. The driver
+is a PID on steering-wheel angle.
+
+Integration: fixed substep. Mechanics by semi-implicit (symplectic) Euler; every hydraulic
+volume by a linearly implicit Euler step,
+    p+ = p + h*sum(q) / (1 + h*G),  h = dt*beta/V,  G = -d(sum q)/dp,
+which is unconditionally stable for the volume's own flow-pressure coefficient; for two
+volumes joined by an orifice the pressure difference decays by (1-hG)/(1+hG) per step, so
+the coupled network stays bounded at any step. Cavitation clamps p at 0.
+
+The kernel is numba-compiled: state and parameters are float arrays indexed by the named
+constants below. `SteeringRigPlant` wraps them as a pure object: parameters in,
+`step(commands, driver_reference) -> sensors`, explicit state, no I/O, no clock.
+"""
+from dataclasses import dataclass, fields
+from enum import auto
+import math
+
+import numpy as np
+
+from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
+from plant_models.hydraulics import volume_step as _volume_step
+from plant_models.kernel import Layout, compiled, load_kernel, substeps_per_period
+
+# --- state and output layouts -----------------------------------------------------------------
+
+
+class S(Layout):
+    """The state array; the servo valves' states follow from VALVE0: 5 valves x (spool
+    position, spool velocity, spool-loop integral), valve k's from VALVE0 + 3 k."""
+    THETA_SW = auto()
+    OMEGA_SW = auto()
+    X_RW = auto()
+    V_RW = auto()
+    P_RIGHT = auto()
+    P_LEFT = auto()
+    P_PUMP = auto()
+    Z_FRICTION = auto()
+    P_LOAD_A = auto()
+    P_LOAD_B = auto()
+    DRIVER_INTEGRAL = auto()
+    VALVE0 = auto()
+
+
+# the servo valves, in the command order
+VALVE_RIGHT_IN, VALVE_RIGHT_OUT, VALVE_LEFT_IN, VALVE_LEFT_OUT, VALVE_LOAD = 0, 1, 2, 3, 4
+N_VALVES = 5
+N_STATE = S.VALVE0 + 3 * N_VALVES
+
+
+class Y(Layout):
+    """The output array: the sensors (SENSOR_NAMES), then the truth logged beside them."""
+    TORSION_BAR_TORQUE = auto()
+    STEERING_WHEEL_ANGLE = auto()
+    RACK_POSITION = auto()
+    SUPPLY_PRESSURE = auto()
+    RIGHT_PRESSURE = auto()
+    LEFT_PRESSURE = auto()
+    LOAD_FORCE = auto()
+    DRIVER_TORQUE = auto()
+    RACK_VELOCITY = auto()
+    RACK_FRICTION = auto()
+
+
+N_OUT = len(Y)
+
+SENSOR_NAMES = (
+    "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",
+    "supply_pressure_pa", "right_chamber_pressure_pa", "left_chamber_pressure_pa",
+    "load_cylinder_force_n",
+)
+TRUTH_NAMES = SENSOR_NAMES + ("driver_torque_nm", "rack_velocity_m_s", "rack_friction_n")
+
+
+@dataclass(frozen=True)
+
+
+class RigParameters:
+    """Physical parameters of the rig, SI units. Values and reasons live in config/plant.toml."""
+    steering_wheel_inertia_kgm2: float
+    steering_wheel_damping_nms: float
+    torsion_bar_stiffness_nm_per_rad: float
+    gear_ratio_rad_per_m: float
+    column_friction_nm: float
+    column_friction_velocity_rad_s: float
+    rack_mass_kg: float
+    rack_damping_ns_per_m: float
+    rack_friction_base_n: float
+    rack_friction_per_pa: float
+    rack_friction_stiffness_n_per_m: float
+    piston_area_m2: float
+    chamber_volume_m3: float
+    bulk_modulus_pa: float
+    oil_density_kg_m3: float
+    flow_coefficient: float
+    laminar_transition_pa: float
+    supply_pressure_pa: float
+    tank_pressure_pa: float
+    servo_area_gradient_m2: float
+    servo_rated_stroke: float
+    valve_natural_frequency_hz: float
+    valve_damping: float
+    spool_loop_integral_gain: float
+    spool_null_bias: float
+    pump_flow_m3_s: float
+    pump_volume_m3: float
+    relief_pressure_pa: float
+    oc_area_centre_m2: float
+    oc_area_min_m2: float
+    oc_area_max_m2: float
+    oc_closing_torque_nm: float
+    oc_area_softness_m2: float
+    load_piston_area_m2: float
+    load_chamber_volume_m3: float
+    load_valve_area_m2: float
+    load_valve_leak_area_m2: float
+    open_centre_mode: float
+    driver_kp_nm_per_rad: float
+    driver_ki_nm_per_rad_s: float
+    driver_kd_nms_per_rad: float
+    substep_s: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+
+
+class P(Layout):
+    """The parameter array: RigParameters' fields in their order (checked below), then the
+    exact ZOH transition of the servo valves' second-order spool stage, derived from them."""
+    STEERING_WHEEL_INERTIA_KGM2 = auto()
+    STEERING_WHEEL_DAMPING_NMS = auto()
+    TORSION_BAR_STIFFNESS_NM_PER_RAD = auto()
+    GEAR_RATIO_RAD_PER_M = auto()
+    COLUMN_FRICTION_NM = auto()
+    COLUMN_FRICTION_VELOCITY_RAD_S = auto()
+    RACK_MASS_KG = auto()
+    RACK_DAMPING_NS_PER_M = auto()
+    RACK_FRICTION_BASE_N = auto()
+    RACK_FRICTION_PER_PA = auto()
+    RACK_FRICTION_STIFFNESS_N_PER_M = auto()
+    PISTON_AREA_M2 = auto()
+    CHAMBER_VOLUME_M3 = auto()
+    BULK_MODULUS_PA = auto()
+    OIL_DENSITY_KG_M3 = auto()
+    FLOW_COEFFICIENT = auto()
+    LAMINAR_TRANSITION_PA = auto()
+    SUPPLY_PRESSURE_PA = auto()
+    TANK_PRESSURE_PA = auto()
+    SERVO_AREA_GRADIENT_M2 = auto()
+    SERVO_RATED_STROKE = auto()
+    VALVE_NATURAL_FREQUENCY_HZ = auto()
+    VALVE_DAMPING = auto()
+    SPOOL_LOOP_INTEGRAL_GAIN = auto()
+    SPOOL_NULL_BIAS = auto()
+    PUMP_FLOW_M3_S = auto()
+    PUMP_VOLUME_M3 = auto()
+    RELIEF_PRESSURE_PA = auto()
+    OC_AREA_CENTRE_M2 = auto()
+    OC_AREA_MIN_M2 = auto()
+    OC_AREA_MAX_M2 = auto()
+    OC_CLOSING_TORQUE_NM = auto()
+    OC_AREA_SOFTNESS_M2 = auto()
+    LOAD_PISTON_AREA_M2 = auto()
+    LOAD_CHAMBER_VOLUME_M3 = auto()
+    LOAD_VALVE_AREA_M2 = auto()
+    LOAD_VALVE_LEAK_AREA_M2 = auto()
+    OPEN_CENTRE_MODE = auto()
+    DRIVER_KP_NM_PER_RAD = auto()
+    DRIVER_KI_NM_PER_RAD_S = auto()
+    DRIVER_KD_NMS_PER_RAD = auto()
+    SUBSTEP_S = auto()
+    SPOOL_PHI11 = auto()
+    SPOOL_PHI12 = auto()
+    SPOOL_PHI21 = auto()
+    SPOOL_PHI22 = auto()
+    SPOOL_GAM1 = auto()
+    SPOOL_GAM2 = auto()
+
+
+if P.names()[:P.SPOOL_PHI11] != tuple(f.name for f in fields(RigParameters)):
+    raise RuntimeError("steering_rig: layout P out of step with RigParameters")
+
+
+@compiled
+
+
+def _valve_step(x, p, base, cmd, dt):
+    """Advance one servo valve's spool (position, velocity, integral) by dt.
+
+    The second-order stage of eq 12 is linear: it is advanced by its exact zero-order-hold
+    transition (Phi, Gamma precomputed from the matrix exponential, P.SPOOL_PHI*), the input
+    u = reference + integral trim + null bias held over the substep.
+    """
+    pos = x[base]
+    vel = x[base + 1]
+    integ = x[base + 2] + p[P.SPOOL_LOOP_INTEGRAL_GAIN] * (cmd - pos) * dt
+    u = cmd + integ + p[P.SPOOL_NULL_BIAS]
+    x[base] = p[P.SPOOL_PHI11] * pos + p[P.SPOOL_PHI12] * vel + p[P.SPOOL_GAM1] * u
+    x[base + 1] = p[P.SPOOL_PHI21] * pos + p[P.SPOOL_PHI22] * vel + p[P.SPOOL_GAM2] * u
+    x[base + 2] = integ
+
+
+@compiled("void(f8[:], f8[:], f8[:], f8, f8, i8, f8[:])")
+
+
+def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
+    """Advance the rig state x by n_sub substeps holding valve_cmd and the driver reference.
+
+    valve_cmd: spool position references, fractions of rated stroke: right meter-in,
+    right meter-out, left meter-in, left meter-out in [0, 1]; load valve in [-1, 1].
+    Writes the sensor and truth outputs at the end of the interval into y.
+    """
+    dt = p[P.SUBSTEP_S]
+    kt = p[P.TORSION_BAR_STIFFNESS_NM_PER_RAD]
+    rt = p[P.GEAR_RATIO_RAD_PER_M]
+    ap = p[P.PISTON_AREA_M2]
+    beta = p[P.BULK_MODULUS_PA]
+    rho = p[P.OIL_DENSITY_KG_M3]
+    cq = p[P.FLOW_COEFFICIENT]
+    ptr = p[P.LAMINAR_TRANSITION_PA]
+    ps = p[P.SUPPLY_PRESSURE_PA]
+    pt = p[P.TANK_PRESSURE_PA]
+    w_full = p[P.SERVO_AREA_GRADIENT_M2] * p[P.SERVO_RATED_STROKE]
+    oc_mode = p[P.OPEN_CENTRE_MODE] > 0.5
+    friction = 0.0
+    driver_torque = 0.0
+    for _ in range(n_sub):
+        theta = x[S.THETA_SW]
+        omega = x[S.OMEGA_SW]
+        xr = x[S.X_RW]
+        vr = x[S.V_RW]
+        pr = x[S.P_RIGHT]
+        pl = x[S.P_LEFT]
+        # driver: PID on steering-wheel angle
+        err = theta_ref - theta
+        x[S.DRIVER_INTEGRAL] += err * dt
+        driver_torque = (p[P.DRIVER_KP_NM_PER_RAD] * err + p[P.DRIVER_KI_NM_PER_RAD_S] * x[S.DRIVER_INTEGRAL]
+                         + p[P.DRIVER_KD_NMS_PER_RAD] * (omega_ref - omega))
+        twist_torque = kt * (theta - rt * xr)
+        # eq 1: column with static (smoothed Coulomb) friction
+        col_fric = p[P.COLUMN_FRICTION_NM] * math.tanh(omega / p[P.COLUMN_FRICTION_VELOCITY_RAD_S])
+        acc_sw = (driver_torque - twist_torque - p[P.STEERING_WHEEL_DAMPING_NMS] * omega - col_fric) / p[P.STEERING_WHEEL_INERTIA_KGM2]
+        # rack friction: spring/hysteresis element, break-out force rising with pressure
+        f_break = p[P.RACK_FRICTION_BASE_N] + p[P.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
+        z = x[S.Z_FRICTION] + vr * dt
+        zmax = f_break / p[P.RACK_FRICTION_STIFFNESS_N_PER_M]
+        if z > zmax:
+            z = zmax
+        elif z < -zmax:
+            z = -zmax
+        x[S.Z_FRICTION] = z
+        friction = p[P.RACK_FRICTION_STIFFNESS_N_PER_M] * z
+        load_force = p[P.LOAD_PISTON_AREA_M2] * (x[S.P_LOAD_A] - x[S.P_LOAD_B])
+        # eq 2 with the spring C_rw*x_rw supplied by the load cylinder
+        acc_rw = ((pr - pl) * ap + twist_torque * rt - p[P.RACK_DAMPING_NS_PER_M] * vr + load_force
+                  - friction) / p[P.RACK_MASS_KG]
+        omega += acc_sw * dt
+        vr += acc_rw * dt
+        x[S.OMEGA_SW] = omega
+        x[S.V_RW] = vr
+        x[S.THETA_SW] = theta + omega * dt
+        x[S.X_RW] = xr + vr * dt
+        xr_new = x[S.X_RW]
+        # servo valve spools
+        for k in range(N_VALVES):
+            _valve_step(x, p, S.VALVE0 + 3 * k, valve_cmd[k], dt)
+        # assistance chambers (right chamber grows with +x_rw)
+        v_right = p[P.CHAMBER_VOLUME_M3] + ap * xr_new
+        v_left = p[P.CHAMBER_VOLUME_M3] - ap * xr_new
+        q_r = -ap * vr
+        q_l = ap * vr
+        g_r = 0.0
+        g_l = 0.0
+        if oc_mode:
+            # eq 3-4 bridge: supply->right and left->tank open with A[-T]; supply->left and
+            # right->tank close with A[T]; pump volume V_s fed by the constant-flow pump (eq 6)
+            a_close = open_centre_area(twist_torque, p[P.OC_AREA_CENTRE_M2], p[P.OC_AREA_MIN_M2], p[P.OC_AREA_MAX_M2],
+                                       p[P.OC_CLOSING_TORQUE_NM], p[P.OC_AREA_SOFTNESS_M2])
+            a_open = open_centre_area(-twist_torque, p[P.OC_AREA_CENTRE_M2], p[P.OC_AREA_MIN_M2], p[P.OC_AREA_MAX_M2],
+                                      p[P.OC_CLOSING_TORQUE_NM], p[P.OC_AREA_SOFTNESS_M2])
+            pp = x[S.P_PUMP]
+            q1, g1 = orifice_flow(a_open, pp - pr, cq, rho, ptr)    # pump -> right
+            q2, g2 = orifice_flow(a_close, pr - pt, cq, rho, ptr)   # right -> tank
+            q3, g3 = orifice_flow(a_close, pp - pl, cq, rho, ptr)   # pump -> left
+            q4, g4 = orifice_flow(a_open, pl - pt, cq, rho, ptr)    # left -> tank
+            q_r += q1 - q2
+            g_r += g1 + g2
+            q_l += q3 - q4
+            g_l += g3 + g4
+            q_pump = p[P.PUMP_FLOW_M3_S] - q1 - q3
+            g_pump = g1 + g3
+            if pp > p[P.RELIEF_PRESSURE_PA]:
+                # relief valve: stiff laminar characteristic above its cracking pressure
+                g_rel = p[P.PUMP_FLOW_M3_S] / 1.0e5
+                q_pump -= g_rel * (pp - p[P.RELIEF_PRESSURE_PA])
+                g_pump += g_rel
+            x[S.P_PUMP] = _volume_step(pp, q_pump, g_pump, dt * beta / p[P.PUMP_VOLUME_M3])
+        else:
+            # eq 9-10: meter-in from supply, meter-out to tank, per chamber
+            a_ri = w_full * max(x[S.VALVE0 + 3 * VALVE_RIGHT_IN], 0.0)
+            a_ro = w_full * max(x[S.VALVE0 + 3 * VALVE_RIGHT_OUT], 0.0)
+            a_li = w_full * max(x[S.VALVE0 + 3 * VALVE_LEFT_IN], 0.0)
+            a_lo = w_full * max(x[S.VALVE0 + 3 * VALVE_LEFT_OUT], 0.0)
+            q1, g1 = orifice_flow(a_ri, ps - pr, cq, rho, ptr)
+            q2, g2 = orifice_flow(a_ro, pr - pt, cq, rho, ptr)
+            q3, g3 = orifice_flow(a_li, ps - pl, cq, rho, ptr)
+            q4, g4 = orifice_flow(a_lo, pl - pt, cq, rho, ptr)
+            q_r += q1 - q2
+            g_r += g1 + g2
+            q_l += q3 - q4
+            g_l += g3 + g4
+            x[S.P_PUMP] = ps
+        # eq 11 / eq 7 per chamber
+        x[S.P_RIGHT] = _volume_step(pr, q_r, g_r, dt * beta / v_right)
+        x[S.P_LEFT] = _volume_step(pl, q_l, g_l, dt * beta / v_left)
+        # load cylinder: chamber A grows with +x_rw; four-way valve with leakage at null
+        pa = x[S.P_LOAD_A]
+        pb = x[S.P_LOAD_B]
+        u = x[S.VALVE0 + 3 * VALVE_LOAD]
+        a_pos = p[P.LOAD_VALVE_LEAK_AREA_M2] + p[P.LOAD_VALVE_AREA_M2] * max(u, 0.0)
+        a_neg = p[P.LOAD_VALVE_LEAK_AREA_M2] + p[P.LOAD_VALVE_AREA_M2] * max(-u, 0.0)
+        qa1, ga1 = orifice_flow(a_pos, ps - pa, cq, rho, ptr)   # supply -> A
+        qa2, ga2 = orifice_flow(a_neg, pa - pt, cq, rho, ptr)   # A -> tank
+        qb1, gb1 = orifice_flow(a_neg, ps - pb, cq, rho, ptr)   # supply -> B
+        qb2, gb2 = orifice_flow(a_pos, pb - pt, cq, rho, ptr)   # B -> tank
+        al = p[P.LOAD_PISTON_AREA_M2]
+        x[S.P_LOAD_A] = _volume_step(pa, qa1 - qa2 - al * vr, ga1 + ga2,
+                                     dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
+        x[S.P_LOAD_B] = _volume_step(pb, qb1 - qb2 + al * vr, gb1 + gb2,
+                                     dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
+    y[Y.TORSION_BAR_TORQUE] = kt * (x[S.THETA_SW] - rt * x[S.X_RW])
+    y[Y.STEERING_WHEEL_ANGLE] = x[S.THETA_SW]
+    y[Y.RACK_POSITION] = x[S.X_RW]
+    y[Y.SUPPLY_PRESSURE] = x[S.P_PUMP]
+    y[Y.RIGHT_PRESSURE] = x[S.P_RIGHT]
+    y[Y.LEFT_PRESSURE] = x[S.P_LEFT]
+    y[Y.LOAD_FORCE] = p[P.LOAD_PISTON_AREA_M2] * (x[S.P_LOAD_A] - x[S.P_LOAD_B])
+    y[Y.DRIVER_TORQUE] = driver_torque
+    y[Y.RACK_VELOCITY] = x[S.V_RW]
+    y[Y.RACK_FRICTION] = friction
+
+
+class SteeringRigPlant:
+    """The rig as a pure discrete-time object: one `step` per control period."""
+
+    def __init__(self, params: RigParameters, period_s: float):
+        self.params = params
+        self.n_substeps = substeps_per_period(period_s, params.substep_s)
+        phi, gam = spool_transition(params.valve_natural_frequency_hz, params.valve_damping,
+                                    params.substep_s)
+        self._p = np.concatenate([params.as_array(), phi.ravel(), gam])
+        self.state = np.zeros(N_STATE)
+        self._y = np.zeros(N_OUT)
+        self._cmd = np.zeros(N_VALVES)
+        self.reset()
+        load_kernel(rig_advance, self.state, self._p, self._cmd, 0.0, 0.0, 1, self._y)
+
+    def reset(self):
+        """Rig at rest, centred, chambers and load cylinder at half supply / tank."""
+        p = self.params
+        self.state[:] = 0.0
+        self.state[S.P_PUMP] = p.supply_pressure_pa if not p.open_centre_mode else 0.0
+        self.state[S.P_LOAD_A] = 0.5 * p.supply_pressure_pa
+        self.state[S.P_LOAD_B] = 0.5 * p.supply_pressure_pa
+        self._y[:] = 0.0
+        self._y[Y.SUPPLY_PRESSURE] = self.state[S.P_PUMP]
+        self._y[Y.LOAD_FORCE] = 0.0
+
+    def step(self, valve_cmd, theta_ref_rad: float, omega_ref_rad_s: float,
+             n_substeps=None) -> np.ndarray:
+        """Hold valve_cmd (5 spool references) over one period (or n_substeps of it); return
+        the outputs at its end (indices Y_*; names TRUTH_NAMES). The returned array is
+        reused: copy to keep it."""
+        self._cmd[:] = valve_cmd
+        rig_advance(self.state, self._p, self._cmd, theta_ref_rad, omega_ref_rad_s,
+                    self.n_substeps if n_substeps is None else n_substeps, self._y)
+        return self._y
+
+    def outputs(self) -> np.ndarray:
+        return self._y

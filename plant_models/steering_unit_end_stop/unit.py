@@ -1,0 +1,285 @@
+"""An asymmetric, underlapped hydrostatic steering unit held against its cylinder's end
+stop (paper: asymmetric-steering-unit-end-stop, eq 1-14).
+
+Circuit (the control volumes of the paper's Fig. 4, as this model reads them):
+
+    supply Q_in --> P1 --A2R(a)--> P2R ==gear set== PR --(cylinder, right port)
+                    P1 --A2L(a)--> PL --(cylinder, left port)
+                    P2R --A3R(a)--> P2 --A10--> T          (return through the gear set)
+                    PL --A4L(a)--> T                        (return of a right turn)
+                    P1 --A1314(a)--> P2                     (the end-stop bleed row, |a| >= 13 deg)
+                    P1 --relief (eq 5)--> T;  T --check FR--> PR;  T --check FL--> PL
+
+a = theta_SP - theta_SL is the spool-sleeve angle; positive a steers right. Right turn: oil
+through the spool and sleeve, metered by the gear set into the right port; the left port
+returns to tank through the spool and sleeve. Left turn: oil straight to the left port;
+the return from the right port is metered by the gear set and goes to tank through A3R,
+P2 and the bleed A10, which holds a back pressure on the gear set. Every edge is open at
+a = 0 (underlapped: a small flow at all times, the ports pressure-balanced).
+
+The gear set: Q_GS = D*dtheta_SL/dt + C_le*(P2R - PR) (eq 2) from P2R to PR, and the torque
+D*(P2R - PR) on the sleeve (eq 9). Spool (with the steering wheel) and sleeve: eq 8-9, with
+the centring spring, the cross pin's hard stop at +-15 deg (a stiff, damped contact), the
+viscous spool/sleeve film (eq 10) and Stribeck friction with stiction on the sleeve and
+gear set (eq 11-14). One term is added to eq 8: viscous damping of the spool body (steering
+wheel, column, robot drive) to the housing, b_column; without it the steering wheel rings
+on the centring spring for seconds whenever the sleeve is held, which the paper's model
+does not show either (plant.toml gives the value and its reason). The pressure-dependent effective bulk modulus of eq 7 (dissolved air)
+acts in every volume. The cylinder is blocked: its ports are fixed volumes (the full
+chamber on the side it stopped against, the emptied one and the hoses on the other).
+
+Pressures are absolute inside (eq 7 needs them). Integration: fixed substep; mechanics by
+semi-implicit Euler, each volume by the linearly implicit step of
+plant_models.hydraulics.volume_step; the stick of eq 13 by Karnopp's rule (a sleeve slower
+than `stick_velocity` with the sum of torques below the break-away torque is held).
+"""
+import math
+from enum import auto
+
+import numpy as np
+
+from plant_models.hydraulics import orifice_flow, ramp_area, volume_step
+from plant_models.kernel import (Layout, compiled, load_kernel, parameter_array,
+                                 substeps_per_period)
+
+
+class P(Layout):
+    """The parameter array (SI values by name: PARAMETERS)."""
+    # mechanics (eq 8-14)
+    J_SPOOL = auto()
+    J_SLEEVE = auto()
+    SPRING_STIFFNESS = auto()
+    STOP_ANGLE = auto()
+    STOP_STIFFNESS = auto()
+    STOP_DAMPING = auto()
+    B_SPOOL = auto()
+    B_COLUMN = auto()
+    B_SLEEVE = auto()
+    TAU_COULOMB = auto()
+    TAU_STICTION = auto()
+    STRIBECK_VELOCITY = auto()
+    STICK_VELOCITY = auto()
+    # gear set (eq 2)
+    DISPLACEMENT = auto()
+    LEAKAGE = auto()
+    # orifices: A(a) = piecewise linear in a (rad), breakpoints below; A10 constant
+    A_UNDER = auto()
+    A_FULL = auto()
+    UNDER_ANGLE = auto()
+    FULL_ANGLE = auto()
+    A10 = auto()
+    A1314 = auto()
+    A1314_OPEN = auto()
+    A1314_FULL_ANGLE = auto()
+    # supply, relief (eq 5), check valves (eq 3-4)
+    SUPPLY_FLOW = auto()
+    RELIEF_PRESSURE = auto()
+    RELIEF_GAIN = auto()
+    CHECK_A1 = auto()
+    CHECK_A2 = auto()
+    # volumes and fluid (eq 6-7)
+    V1 = auto()
+    V2 = auto()
+    V2R = auto()
+    VR = auto()
+    VL = auto()
+    BETA0 = auto()
+    AIR_FRACTION = auto()
+    AIR_EXPONENT = auto()
+    P_ATM = auto()
+    RHO = auto()
+    CD = auto()
+    P_TRANSITION = auto()
+    TANK_PRESSURE = auto()
+    DT = auto()
+
+
+PARAMETERS = P.names()
+
+
+class S(Layout):
+    """The state array: spool and sleeve angles and speeds, the five pressures."""
+    THETA_SP = auto()
+    OMEGA_SP = auto()
+    THETA_SL = auto()
+    OMEGA_SL = auto()
+    P1 = auto()
+    P2 = auto()
+    P2R = auto()
+    PR = auto()
+    PL = auto()
+
+
+STATE = S.names()
+
+SENSORS = ("steering_wheel_torque_nm", "steering_wheel_angle_rad", "steering_wheel_speed_rad_s",
+           "inlet_pressure_pa", "p2_pressure_pa", "p2r_pressure_pa", "right_port_pressure_pa",
+           "left_port_pressure_pa")
+TRUTH = ("spool_angle_rad", "spool_speed_rad_s", "sleeve_angle_rad", "sleeve_speed_rad_s",
+         "relative_angle_rad", "p1_pa", "p2_pa", "p2r_pa", "pr_pa", "pl_pa",
+         "a1314_area_m2", "gear_set_torque_nm", "spring_torque_nm", "stop_torque_nm",
+         "sleeve_friction_nm", "q_a1314_m3_s", "q_a10_m3_s", "q_gear_set_m3_s",
+         "q_relief_m3_s", "q_check_r_m3_s", "sleeve_stuck")
+N_OUT = len(TRUTH)
+
+
+@compiled
+
+
+def beta_eff(p_abs, beta0, a, n, p0):
+    """Eq 7: effective bulk modulus of oil with a volume fraction a of air at p0."""
+    p = p_abs if p_abs > 1.0e3 else 1.0e3
+    e = math.exp((p0 - p) / beta0)
+    r = (p0 / p) ** (1.0 / n)
+    num = (1.0 - a) * e + a * r
+    den = (1.0 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1.0) / n)
+    return num / den
+
+
+@compiled
+
+
+def edge_area(a, sign, a_under, a_full, under_angle, full_angle):
+    """An underlapped metering edge: open by a_under at a = 0, closed at a = -sign*under_angle,
+    a_full at a = sign*full_angle (linear between, constant beyond)."""
+    x = sign * a
+    if x <= -under_angle:
+        return 0.0
+    if x <= 0.0:
+        return a_under * (x + under_angle) / under_angle
+    if x >= full_angle:
+        return a_full
+    return a_under + (a_full - a_under) * x / full_angle
+
+
+@compiled
+
+
+def check_flow(p_tank, p_port, a1, a2):
+    """Eq 3-4: flow from tank into a port below tank pressure; (q, dq/dp_port)."""
+    d = p_tank - p_port
+    if d <= 0.0:
+        return 0.0, 0.0
+    return a1 * d * d + a2 * d, 2.0 * a1 * d + a2
+
+
+@compiled("void(f8[:], f8[:], f8, i8, f8[:])")
+
+
+def end_stop_advance(x, p, tau_ext, n_sub, y):
+    """n_sub substeps with the external (robot) torque tau_ext held; outputs into y."""
+    h = p[P.DT]
+    cd, rho, pt = p[P.CD], p[P.RHO], p[P.TANK_PRESSURE]
+    ptr = p[P.P_TRANSITION]
+    for _ in range(n_sub):
+        th_sp, w_sp, th_sl, w_sl = x[S.THETA_SP], x[S.OMEGA_SP], x[S.THETA_SL], x[S.OMEGA_SL]
+        p1, p2, p2r, pr, pl = x[S.P1], x[S.P2], x[S.P2R], x[S.PR], x[S.PL]
+        a = th_sp - th_sl
+        # orifices (eq 1)
+        au, af, ua, fa = p[P.A_UNDER], p[P.A_FULL], p[P.UNDER_ANGLE], p[P.FULL_ANGLE]
+        a2r = edge_area(a, 1.0, au, af, ua, fa)
+        a4l = edge_area(a, 1.0, au, af, ua, fa)
+        a2l = edge_area(a, -1.0, au, af, ua, fa)
+        a3r = edge_area(a, -1.0, au, af, ua, fa)
+        a1314 = ramp_area(a, p[P.A1314_OPEN], p[P.A1314_FULL_ANGLE], p[P.A1314])
+        q2r, g2r = orifice_flow(a2r, p1 - p2r, cd, rho, ptr)
+        q2l, g2l = orifice_flow(a2l, p1 - pl, cd, rho, ptr)
+        q3r, g3r = orifice_flow(a3r, p2r - p2, cd, rho, ptr)
+        q4l, g4l = orifice_flow(a4l, pl - pt, cd, rho, ptr)
+        q13, g13 = orifice_flow(a1314, p1 - p2, cd, rho, ptr)
+        q10, g10 = orifice_flow(p[P.A10], p2 - pt, cd, rho, ptr)
+        # relief (eq 5) and check valves (eq 3-4)
+        qrf, grf = 0.0, 0.0
+        if p1 - pt >= p[P.RELIEF_PRESSURE]:
+            qrf = p[P.RELIEF_GAIN] * (p1 - pt - p[P.RELIEF_PRESSURE])
+            grf = p[P.RELIEF_GAIN]
+        qfr, gfr = check_flow(pt, pr, p[P.CHECK_A1], p[P.CHECK_A2])
+        qfl, gfl = check_flow(pt, pl, p[P.CHECK_A1], p[P.CHECK_A2])
+        # gear set (eq 2): P2R -> PR
+        qgs = p[P.DISPLACEMENT] * w_sl + p[P.LEAKAGE] * (p2r - pr)
+        tau_gs = p[P.DISPLACEMENT] * (p2r - pr)
+        # continuity (eq 6) with eq 7 in each volume
+        b0, air, nx, p0 = p[P.BETA0], p[P.AIR_FRACTION], p[P.AIR_EXPONENT], p[P.P_ATM]
+        gl = p[P.LEAKAGE]
+        x[S.P1] = volume_step(p1, p[P.SUPPLY_FLOW] - q2r - q2l - q13 - qrf,
+                              g2r + g2l + g13 + grf, h * beta_eff(p1, b0, air, nx, p0) / p[P.V1])
+        x[S.P2] = volume_step(p2, q3r + q13 - q10, g3r + g13 + g10,
+                              h * beta_eff(p2, b0, air, nx, p0) / p[P.V2])
+        x[S.P2R] = volume_step(p2r, q2r - q3r - qgs, g2r + g3r + gl,
+                               h * beta_eff(p2r, b0, air, nx, p0) / p[P.V2R])
+        x[S.PR] = volume_step(pr, qgs + qfr, gl + gfr, h * beta_eff(pr, b0, air, nx, p0) / p[P.VR])
+        x[S.PL] = volume_step(pl, q2l - q4l + qfl, g2l + g4l + gfl,
+                              h * beta_eff(pl, b0, air, nx, p0) / p[P.VL])
+        # spring, cross-pin stop, spool/sleeve film (eq 8, 10)
+        w_rel = w_sp - w_sl
+        tau_spring = p[P.SPRING_STIFFNESS] * a
+        tau_stop = 0.0
+        over = abs(a) - p[P.STOP_ANGLE]
+        if over > 0.0:
+            s = 1.0 if a > 0.0 else -1.0
+            tau_stop = s * p[P.STOP_STIFFNESS] * over + p[P.STOP_DAMPING] * w_rel
+        tau_film = p[P.B_SPOOL] * w_rel
+        coupling = tau_spring + tau_stop + tau_film       # spool -> sleeve
+        # sleeve friction (eq 11-14), stick by Karnopp's rule
+        tau_sum = coupling + tau_gs
+        brk = p[P.TAU_COULOMB] + p[P.TAU_STICTION]
+        stuck = 0.0
+        if abs(w_sl) < p[P.STICK_VELOCITY] and abs(tau_sum) < brk:
+            tau_f = tau_sum                               # eq 13, |tau_sum| < tau_c + tau_s
+            stuck = 1.0
+        else:
+            ts = p[P.TAU_STICTION] * math.exp(-abs(w_sl) / p[P.STRIBECK_VELOCITY])   # eq 12
+            sgn = 1.0 if w_sl > 0.0 else (-1.0 if w_sl < 0.0 else (1.0 if tau_sum > 0 else -1.0))
+            mag = math.tanh(abs(w_sl) * 10.0) if w_sl != 0.0 else 1.0
+            tau_f = p[P.B_SLEEVE] * w_sl + mag * sgn * (p[P.TAU_COULOMB] + ts)     # eq 11
+        # eq 8-9, semi-implicit Euler
+        w_sp = w_sp + h * (tau_ext - coupling - p[P.B_COLUMN] * w_sp) / p[P.J_SPOOL]
+        if stuck > 0.0:
+            w_sl = 0.0
+        else:
+            w_sl_new = w_sl + h * (tau_sum - tau_f) / p[P.J_SLEEVE]
+            # friction never reverses the sleeve within a step (it stops it, eq 13 holds it)
+            if w_sl != 0.0 and w_sl_new * w_sl < 0.0 and abs(tau_sum) < brk:
+                w_sl_new = 0.0
+            w_sl = w_sl_new
+        x[S.OMEGA_SP] = w_sp
+        x[S.OMEGA_SL] = w_sl
+        x[S.THETA_SP] = th_sp + h * w_sp
+        x[S.THETA_SL] = th_sl + h * w_sl
+    y[0], y[1], y[2], y[3] = x[S.THETA_SP], x[S.OMEGA_SP], x[S.THETA_SL], x[S.OMEGA_SL]
+    y[4] = x[S.THETA_SP] - x[S.THETA_SL]
+    y[5], y[6], y[7], y[8], y[9] = x[S.P1], x[S.P2], x[S.P2R], x[S.PR], x[S.PL]
+    y[10] = a1314
+    y[11], y[12], y[13], y[14] = tau_gs, tau_spring, tau_stop, tau_f
+    y[15], y[16], y[17], y[18], y[19] = q13, q10, qgs, qrf, qfr
+    y[20] = stuck
+
+
+class EndStopPlant:
+    """The unit at its end stop as a pure discrete-time object: `step(tau_ext)`."""
+
+    def __init__(self, values, period_s, substep_s):
+        self.n_substeps = substeps_per_period(period_s, substep_s)
+        self._p = parameter_array(PARAMETERS, dict(values, dt=substep_s), "end-stop unit")
+        self.state = np.zeros(len(STATE))
+        self._y = np.zeros(N_OUT)
+        self.reset()
+        load_kernel(end_stop_advance, self.state, self._p, 0.0, 1, self._y)
+
+    def reset(self):
+        """At rest in neutral, every volume at tank pressure; the supply fills P1 from t = 0."""
+        p = self._p
+        self.state[:] = 0.0
+        for i in (S.P1, S.P2, S.P2R, S.PR, S.PL):
+            self.state[i] = p[P.TANK_PRESSURE]
+        self._y[:] = 0.0
+        for i in range(5, 10):
+            self._y[i] = p[P.TANK_PRESSURE]
+
+    def step(self, tau_ext_nm, n_substeps=None):
+        end_stop_advance(self.state, self._p, float(tau_ext_nm),
+                         self.n_substeps if n_substeps is None else n_substeps, self._y)
+        return self._y
+
+    def outputs(self):
+        return self._y

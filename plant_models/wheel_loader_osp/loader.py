@@ -1,0 +1,439 @@
+"""An articulated wheel loader steered through an orbital steering unit (OSP), with an
+electrohydraulic (EHi) 4/3 valve beside it (paper: osp-active-damping-wheel-loader).
+
+Circuit (Fig. 5 of the paper): a load-sensing pump feeds a static priority valve; its CF
+port supplies the OSP, its EF port the working hydraulics. In the OSP the spool turns with
+the steering wheel (eq 6), the sleeve with the gerotor (eq 7); their relative angle
+phi = theta - theta_1, held by the spring package, opens the metering orifices:
+P -> gerotor inlet, gerotor outlet -> cylinder port, other cylinder port -> tank, and the
+LS signal. The gerotor meters the flow (q = D * dtheta_1/dt) and feels the pressure drop
+across it as torque on the sleeve (tau_M = D * (p_G1 - p_G2)). The two steering cylinders
+are lumped into one symmetric cylinder (as the paper does) acting on the articulation
+angle alpha through the frames' kinematics (eq 8, one generalised coordinate); the tyres
+resist with a hysteresis torque (elastic, then sliding: Fig. 11). The EHi valve, driven by
+the rig computer, trims the flow between the steering supply, the cylinder ports and tank.
+
+Integration: fixed substep; mechanics by semi-implicit Euler, every volume by the linearly
+implicit step of plant_models.hydraulics.volume_step, the EHi spool by its exact ZOH
+transition. Numba-compiled: parameters and state are float arrays indexed by the layouts P
+and S below (plant_models.kernel.Layout).
+"""
+import math
+from enum import auto
+
+import numpy as np
+
+from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
+                                     smooth_coulomb, spool_transition, volume_step)
+from plant_models.kernel import (Layout, compiled, load_kernel, parameter_array,
+                                 substeps_per_period)
+
+# --- parameters ------------------------------------------------------------------------------
+
+
+class P(Layout):
+    """The parameter array (SI values by name: PARAMETERS)."""
+    # driver: the steering robot (position servo with a torque limit)
+    ROBOT_KP = auto()
+    ROBOT_KD = auto()
+    ROBOT_TORQUE_LIMIT = auto()
+    # OSP mechanics (eq 6-7)
+    J_SPOOL = auto()
+    J_SLEEVE = auto()
+    SPRING_STIFFNESS = auto()
+    SPRING_PRELOAD = auto()
+    STOP_ANGLE = auto()
+    STOP_STIFFNESS = auto()
+    STOP_DAMPING = auto()
+    SPOOL_DAMPING = auto()
+    SLEEVE_DAMPING = auto()
+    SLEEVE_COULOMB = auto()
+    COULOMB_VELOCITY = auto()
+    # OSP orifices against phi (rad): opening angle, full-open angle, full area
+    IN_OPEN = auto()
+    IN_FULL = auto()
+    IN_AREA = auto()
+    OUT_OPEN = auto()
+    OUT_FULL = auto()
+    OUT_AREA = auto()
+    RET_OPEN = auto()
+    RET_FULL = auto()
+    RET_AREA = auto()
+    LS_AREA = auto()
+    LS_DRAIN_AREA = auto()
+    # gerotor
+    DISPLACEMENT = auto()
+    GEROTOR_LEAK = auto()
+    # pump and priority valve
+    PUMP_FLOW_MAX = auto()
+    PUMP_MARGIN = auto()
+    PUMP_BAND = auto()
+    PUMP_MAX_PRESSURE = auto()
+    STANDBY_FLOW = auto()
+    PV_MASS = auto()
+    PV_AREA = auto()
+    PV_STIFFNESS = auto()
+    PV_PRELOAD = auto()
+    PV_DAMPING = auto()
+    PV_STROKE = auto()
+    PV_CF_AREA = auto()
+    PV_EF_AREA = auto()
+    EF_PRESSURE = auto()
+    # volumes
+    V_PUMP = auto()
+    V_CF = auto()
+    V_LS = auto()
+    V_GEROTOR = auto()
+    V_CYLINDER_CENTRE = auto()
+    BULK_MODULUS = auto()
+    RHO = auto()
+    CQ = auto()
+    P_TRANSITION = auto()
+    TANK_PRESSURE = auto()
+    # cylinder and kinematics
+    CYL_AREA = auto()
+    CYL_FRICTION = auto()
+    CYL_FRICTION_VELOCITY = auto()
+    LEVER_FRONT = auto()
+    LEVER_REAR = auto()
+    CYL_ANGLE0 = auto()
+    ALPHA_MAX = auto()
+    END_STIFFNESS = auto()
+    # vehicle
+    J_ARTICULATION = auto()
+    ARTICULATION_DAMPING = auto()
+    TYRE_STIFFNESS = auto()
+    TYRE_SLIDE_TORQUE = auto()
+    # seat (lateral acceleration)
+    SEAT_X = auto()
+    SEAT_Y = auto()
+    REAR_SHARE = auto()
+    # EHi valve
+    EHI_AREA = auto()
+    EHI_OVERLAP = auto()
+    EHI_LS_AREA = auto()
+    # ZOH transition of the EHi spool (filled in from its frequency and damping)
+    EHI_PHI11 = auto()
+    EHI_PHI12 = auto()
+    EHI_PHI21 = auto()
+    EHI_PHI22 = auto()
+    EHI_GAM1 = auto()
+    EHI_GAM2 = auto()
+    DT = auto()
+
+
+PARAMETERS = P.names()
+
+# --- state -----------------------------------------------------------------------------------
+
+
+class S(Layout):
+    """The state array."""
+    THETA = auto()
+    OMEGA = auto()
+    THETA1 = auto()
+    OMEGA1 = auto()
+    ALPHA = auto()
+    ALPHA_DOT = auto()
+    TYRE_Z = auto()
+    PV_X = auto()
+    PV_V = auto()
+    EHI_X = auto()
+    EHI_V = auto()
+    P_PUMP = auto()
+    P_CF = auto()
+    P_LS = auto()
+    P_G1 = auto()
+    P_G2 = auto()
+    P_RIGHT = auto()
+    P_LEFT = auto()
+    ALPHA_DDOT = auto()
+    ROBOT_TORQUE = auto()
+
+
+STATE = S.names()
+
+# --- outputs ---------------------------------------------------------------------------------
+SENSORS = ("right_cylinder_pressure_pa", "left_cylinder_pressure_pa", "pump_pressure_pa",
+           "load_sensing_pressure_pa", "articulation_angle_rad", "steering_wheel_angle_rad",
+           "steering_wheel_torque_nm")
+TRUTH = SENSORS + ("steering_wheel_speed_rad_s", "osp_deflection_rad", "articulation_rate_rad_s",
+                   "articulation_acceleration_rad_s2", "seat_lateral_acceleration_m_s2",
+                   "tyre_torque_nm", "ehi_spool_frac", "priority_valve_position_m",
+                   "cylinder_position_m")
+N_OUT = len(TRUTH)
+
+
+@compiled
+
+
+def _osp_edges(a_in, a_out, a_ret, a_ls, p_cf, p_in, p_out, p_feed, p_ret, p_ls, pt, cq, rho,
+               ptr):
+    """The OSP's open edges for one turning direction: P -> the gerotor's inlet side, its
+    outlet side -> the fed cylinder port, the other port -> tank, the LS signal from the
+    inlet side (through a check). Returns net inflow and conductance of (P, inlet side,
+    outlet side, fed port, return port, LS line), pairwise."""
+    q1, g1 = orifice_flow(a_in, p_cf - p_in, cq, rho, ptr)
+    q2, g2 = orifice_flow(a_out, p_out - p_feed, cq, rho, ptr)
+    q3, g3 = orifice_flow(a_ret, p_ret - pt, cq, rho, ptr)
+    q4, g4 = check_valve_flow(a_ls, p_in - p_ls, cq, rho, ptr)
+    return -q1, g1, q1 - q4, g1, -q2, g2, q2, g2, -q3, g3, q4, g4
+
+
+@compiled
+
+
+def _ehi_edges(a_e, a_ls, p_cf, p_feed, p_drain, p_ls, pt, cq, rho, ptr):
+    """The EHi valve's open edges for one direction: P -> the fed port through its load
+    check (no flow back into the supply), the other port -> tank, its LS port asking the
+    pump for the fed port's pressure. Returns the changes of net inflow and conductance of
+    (P, fed port, drained port, LS line), pairwise."""
+    q1, g1 = check_valve_flow(a_e, p_cf - p_feed, cq, rho, ptr)
+    q2, g2 = orifice_flow(a_e, p_drain - pt, cq, rho, ptr)
+    q3, g3 = check_valve_flow(a_ls, p_feed - p_ls, cq, rho, ptr)
+    return -q1, g1, q1, g1, -q2, g2, q3, g3
+
+
+@compiled
+
+
+def cylinder_kinematics(alpha, lever_front, lever_rear, angle0):
+    """Lumped cylinder length and its lever dL/dalpha: the cylinder joins a point on the
+    front frame (lever_front from the articulation joint) to one on the rear frame
+    (lever_rear), the frames' lines at angle0 + alpha (law of cosines)."""
+    g = angle0 + alpha
+    length = math.sqrt(lever_front ** 2 + lever_rear ** 2
+                       - 2.0 * lever_front * lever_rear * math.cos(g))
+    return length, lever_front * lever_rear * math.sin(g) / length
+
+
+@compiled
+
+
+def tyre_hysteresis(z, dalpha, stiffness, slide_torque):
+    """Elastic tyre deflection z (rad of articulation) after a change dalpha: elastic while
+    |k z| < slide torque, then sliding (z held at the limit). Returns (z, torque)."""
+    z = z + dalpha
+    z_max = slide_torque / stiffness
+    if z > z_max:
+        z = z_max
+    elif z < -z_max:
+        z = -z_max
+    return z, stiffness * z
+
+
+@compiled("void(f8[:], f8[:], f8, f8, f8, i8, f8[:])")
+
+
+def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
+    """Advance the loader by n_sub substeps holding the EHi command (spool reference in
+    [-1, 1]) and the steering robot's reference (angle, speed). Outputs into y."""
+    dt = p[P.DT]
+    beta = p[P.BULK_MODULUS]
+    rho = p[P.RHO]
+    cq = p[P.CQ]
+    ptr = p[P.P_TRANSITION]
+    pt = p[P.TANK_PRESSURE]
+    disp = p[P.DISPLACEMENT]
+    area = p[P.CYL_AREA]
+    tyre_torque = 0.0
+    for _ in range(n_sub):
+        th, om = x[S.THETA], x[S.OMEGA]
+        th1, om1 = x[S.THETA1], x[S.OMEGA1]
+        al, ald = x[S.ALPHA], x[S.ALPHA_DOT]
+        pp, pcf, pls = x[S.P_PUMP], x[S.P_CF], x[S.P_LS]
+        pg1, pg2, pr, pl = x[S.P_G1], x[S.P_G2], x[S.P_RIGHT], x[S.P_LEFT]
+
+        # --- steering robot: position servo on the wheel with a torque limit ---------------
+        tau = p[P.ROBOT_KP] * (theta_ref - th) + p[P.ROBOT_KD] * (omega_ref - om)
+        lim = p[P.ROBOT_TORQUE_LIMIT]
+        tau = lim if tau > lim else (-lim if tau < -lim else tau)
+
+        # --- OSP spring package and its cross-pin stop (eq 6-7) ------------------------------
+        phi = th - th1
+        spring = p[P.SPRING_STIFFNESS] * phi
+        if phi > 0.0:
+            spring += p[P.SPRING_PRELOAD]
+        elif phi < 0.0:
+            spring -= p[P.SPRING_PRELOAD]
+        over = abs(phi) - p[P.STOP_ANGLE]
+        if over > 0.0:
+            sgn = 1.0 if phi > 0.0 else -1.0
+            spring += sgn * p[P.STOP_STIFFNESS] * over + p[P.STOP_DAMPING] * (om - om1)
+        tau_motor = disp * (pg1 - pg2)
+        tau_mu = p[P.SLEEVE_DAMPING] * om1 + smooth_coulomb(p[P.SLEEVE_COULOMB], om1,
+                                                            p[P.COULOMB_VELOCITY])
+        om = om + dt * (tau - spring - p[P.SPOOL_DAMPING] * om) / p[P.J_SPOOL]
+        om1 = om1 + dt * (tau_motor - tau_mu + spring) / p[P.J_SLEEVE]
+        th = th + dt * om
+        th1 = th1 + dt * om1
+
+        # --- OSP orifices: right turn (phi > 0) P -> G1, G2 -> R, L -> T; left mirrored ------
+        a_in = ramp_area(phi, p[P.IN_OPEN], p[P.IN_FULL], p[P.IN_AREA])
+        a_out = ramp_area(phi, p[P.OUT_OPEN], p[P.OUT_FULL], p[P.OUT_AREA])
+        a_ret = ramp_area(phi, p[P.RET_OPEN], p[P.RET_FULL], p[P.RET_AREA])
+        # the LS signal opens over the first degree of the inlet's travel
+        a_ls = ramp_area(phi, p[P.IN_OPEN], p[P.IN_OPEN] + 0.01745, p[P.LS_AREA])
+        if phi >= 0.0:
+            (q_cf, g_cf, q_g1, g_g1, q_g2, g_g2, q_r, g_r, q_l, g_l, q_ls, g_ls) = _osp_edges(
+                a_in, a_out, a_ret, a_ls, pcf, pg1, pg2, pr, pl, pls, pt, cq, rho, ptr)
+        else:
+            (q_cf, g_cf, q_g2, g_g2, q_g1, g_g1, q_l, g_l, q_r, g_r, q_ls, g_ls) = _osp_edges(
+                a_in, a_out, a_ret, a_ls, pcf, pg2, pg1, pl, pr, pls, pt, cq, rho, ptr)
+        q, g = orifice_flow(p[P.LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
+        q_ls -= q; g_ls += g
+        # gerotor: meters G1 -> G2 at D*omega1, leaks laminar between its sides
+        q_gear = disp * om1
+        leak = p[P.GEROTOR_LEAK]
+        q_g1 -= q_gear + leak * (pg1 - pg2)
+        q_g2 += q_gear + leak * (pg1 - pg2)
+        g_g1 += leak
+        g_g2 += leak
+
+        # --- EHi 4/3 valve between the steering supply, the cylinder ports and tank ---------
+        xe = x[S.EHI_X]
+        ve = x[S.EHI_V]
+        u = ehi_cmd
+        x[S.EHI_X] = p[P.EHI_PHI11] * xe + p[P.EHI_PHI12] * ve + p[P.EHI_GAM1] * u
+        x[S.EHI_V] = p[P.EHI_PHI21] * xe + p[P.EHI_PHI22] * ve + p[P.EHI_GAM2] * u
+        xe = x[S.EHI_X]
+        open_frac = abs(xe) - p[P.EHI_OVERLAP]
+        if open_frac > 0.0:
+            a_e = p[P.EHI_AREA] * open_frac / (1.0 - p[P.EHI_OVERLAP])
+            a_els = p[P.EHI_LS_AREA] * (1.0 if open_frac > 0.05 else open_frac / 0.05)
+            if xe > 0.0:       # P -> R, L -> T
+                dq_cf, dg_cf, dq_r, dg_r, dq_l, dg_l, dq_ls, dg_ls = _ehi_edges(
+                    a_e, a_els, pcf, pr, pl, pls, pt, cq, rho, ptr)
+            else:              # P -> L, R -> T
+                dq_cf, dg_cf, dq_l, dg_l, dq_r, dg_r, dq_ls, dg_ls = _ehi_edges(
+                    a_e, a_els, pcf, pl, pr, pls, pt, cq, rho, ptr)
+            q_cf += dq_cf; g_cf += dg_cf; q_r += dq_r; g_r += dg_r
+            q_l += dq_l; g_l += dg_l; q_ls += dq_ls; g_ls += dg_ls
+
+        # --- LS pump: a pressure-compensated flow source at LS + margin --------------------
+        setpoint = pls + p[P.PUMP_MARGIN]
+        if setpoint > p[P.PUMP_MAX_PRESSURE]:
+            setpoint = p[P.PUMP_MAX_PRESSURE]
+        frac = (setpoint - pp) / p[P.PUMP_BAND]
+        frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
+        q_pump = p[P.STANDBY_FLOW] + (p[P.PUMP_FLOW_MAX] - p[P.STANDBY_FLOW]) * frac
+        g_pump = (p[P.PUMP_FLOW_MAX] - p[P.STANDBY_FLOW]) / p[P.PUMP_BAND] \
+            if 0.0 < frac < 1.0 else 0.0
+
+        # --- priority valve (eq 5): spool between CF pressure and LS + margin spring --------
+        xv, vv = x[S.PV_X], x[S.PV_V]
+        force = p[P.PV_AREA] * (pcf - pls) - p[P.PV_PRELOAD] - p[P.PV_STIFFNESS] * xv \
+            - p[P.PV_DAMPING] * vv
+        vv = vv + dt * force / p[P.PV_MASS]
+        xv = xv + dt * vv
+        stroke = p[P.PV_STROKE]
+        if xv < 0.0:
+            xv, vv = 0.0, 0.0
+        elif xv > stroke:
+            xv, vv = stroke, 0.0
+        x[S.PV_X], x[S.PV_V] = xv, vv
+        s_frac = xv / stroke
+        q, g = orifice_flow(p[P.PV_CF_AREA] * (1.0 - s_frac), pp - pcf, cq, rho, ptr)  # P -> CF
+        q_pp = q_pump - q
+        g_pp = g_pump + g
+        q_cf += q
+        g_cf += g
+        q, g = orifice_flow(p[P.PV_EF_AREA] * s_frac, pp - p[P.EF_PRESSURE], cq, rho, ptr)
+        q_pp -= q
+        g_pp += g
+
+        # --- cylinder, kinematics, vehicle (eq 8) -----------------------------------------
+        length, lever = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR],
+                                            p[P.CYL_ANGLE0])
+        length0, _ = cylinder_kinematics(0.0, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
+        xc = length - length0                         # extension: steers right (alpha > 0)
+        vc = lever * ald
+        force = area * (pr - pl) - smooth_coulomb(p[P.CYL_FRICTION], vc,
+                                                  p[P.CYL_FRICTION_VELOCITY])
+        x[S.TYRE_Z], tyre_torque = tyre_hysteresis(x[S.TYRE_Z], ald * dt, p[P.TYRE_STIFFNESS],
+                                                   p[P.TYRE_SLIDE_TORQUE])
+        end = 0.0
+        if abs(al) > p[P.ALPHA_MAX]:      # the frames' end stops: stiff, critically damped
+            end = -p[P.END_STIFFNESS] * (al - math.copysign(p[P.ALPHA_MAX], al)) \
+                - 2.0 * math.sqrt(p[P.END_STIFFNESS] * p[P.J_ARTICULATION]) * ald
+        acc = (force * lever - tyre_torque - p[P.ARTICULATION_DAMPING] * ald + end) \
+            / p[P.J_ARTICULATION]
+        ald = ald + dt * acc
+        al = al + dt * ald
+        q_r -= area * vc                              # the right chamber grows as it extends
+        q_l += area * vc
+        v_r = p[P.V_CYLINDER_CENTRE] + area * xc
+        v_l = p[P.V_CYLINDER_CENTRE] - area * xc
+
+        # --- volumes ----------------------------------------------------------------------
+        x[S.P_PUMP] = volume_step(pp, q_pp, g_pp, dt * beta / p[P.V_PUMP])
+        x[S.P_CF] = volume_step(pcf, q_cf, g_cf, dt * beta / p[P.V_CF])
+        x[S.P_LS] = volume_step(pls, q_ls, g_ls, dt * beta / p[P.V_LS])
+        x[S.P_G1] = volume_step(pg1, q_g1, g_g1, dt * beta / p[P.V_GEROTOR])
+        x[S.P_G2] = volume_step(pg2, q_g2, g_g2, dt * beta / p[P.V_GEROTOR])
+        x[S.P_RIGHT] = volume_step(pr, q_r, g_r, dt * beta / v_r)
+        x[S.P_LEFT] = volume_step(pl, q_l, g_l, dt * beta / v_l)
+        x[S.THETA], x[S.OMEGA], x[S.THETA1], x[S.OMEGA1] = th, om, th1, om1
+        x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT] = al, ald, acc
+        x[S.ROBOT_TORQUE] = tau
+
+    # --- outputs ---------------------------------------------------------------------------
+    al, ald, acc = x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT]
+    share = p[P.REAR_SHARE]          # the rear frame's part of the articulation (its yaw)
+    length, _ = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
+    length0, _ = cylinder_kinematics(0.0, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
+    y[0] = x[S.P_RIGHT]
+    y[1] = x[S.P_LEFT]
+    y[2] = x[S.P_PUMP]
+    y[3] = x[S.P_LS]
+    y[4] = al
+    y[5] = x[S.THETA]
+    y[6] = x[S.ROBOT_TORQUE]
+    y[7] = x[S.OMEGA]
+    y[8] = x[S.THETA] - x[S.THETA1]
+    y[9] = ald
+    y[10] = acc
+    # seat at (seat_x, seat_y) from the rear frame's centre of rotation: lateral component
+    # of psi'' x r - psi'^2 r, psi = share * alpha
+    y[11] = share * acc * p[P.SEAT_X] - (share * ald) ** 2 * p[P.SEAT_Y]
+    y[12] = tyre_torque
+    y[13] = x[S.EHI_X]
+    y[14] = x[S.PV_X]
+    y[15] = length - length0
+
+
+class LoaderPlant:
+    """The loader as a pure discrete-time object: `step(ehi_cmd, theta_ref, omega_ref)`."""
+
+    def __init__(self, values, period_s, substep_s, ehi_natural_hz, ehi_damping):
+        """values: {parameter name: SI value} for every PARAMETERS entry but the EHi
+        transition and dt, which come from the last three arguments."""
+        self.n_substeps = substeps_per_period(period_s, substep_s)
+        phi, gam = spool_transition(ehi_natural_hz, ehi_damping, substep_s)
+        values = dict(values, ehi_phi11=phi[0, 0], ehi_phi12=phi[0, 1], ehi_phi21=phi[1, 0],
+                      ehi_phi22=phi[1, 1], ehi_gam1=gam[0], ehi_gam2=gam[1], dt=substep_s)
+        self._p = parameter_array(PARAMETERS, values, "loader")
+        self.state = np.zeros(len(STATE))
+        self._y = np.zeros(N_OUT)
+        self.reset()
+        load_kernel(loader_advance, self.state, self._p, 0.0, 0.0, 0.0, 1, self._y)
+
+    def reset(self):
+        """At rest, straight ahead; the pump at stand-by, the cylinder at a holding pressure."""
+        p = self._p
+        self.state[:] = 0.0
+        self.state[S.P_PUMP] = p[P.PUMP_MARGIN]
+        self.state[S.P_CF] = p[P.PUMP_MARGIN]
+        self.state[S.P_G1] = self.state[S.P_G2] = p[P.TANK_PRESSURE]
+        self.state[S.P_RIGHT] = self.state[S.P_LEFT] = 10.0e5
+        self._y[:] = 0.0
+        self._y[0] = self._y[1] = 10.0e5
+        self._y[2] = p[P.PUMP_MARGIN]
+
+    def step(self, ehi_cmd, theta_ref_rad, omega_ref_rad_s, n_substeps=None):
+        loader_advance(self.state, self._p, float(ehi_cmd), theta_ref_rad, omega_ref_rad_s,
+                       self.n_substeps if n_substeps is None else n_substeps, self._y)
+        return self._y
+
+    def outputs(self):
+        return self._y

@@ -1,0 +1,101 @@
+"""A new test article's skeleton (`rig articles --new NAME`) and the article protocol
+(rig.article): the skeleton loads and replays in a copy of the project, its plant follows
+the first-order law evaluated independently (scipy's zero-order-hold discretisation of
+p_max / (tau s + 1)), its PI loop settles on the reference; an entry point that lacks a
+part of the protocol is refused with one line naming it."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+from tests.conftest import ROOT
+from tools.logs.mcap_log import read_log
+
+NAME = "test_valve"
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    """A copy of the project's code and configs (never the repository itself), with the
+    skeleton written into it by the CLI."""
+    root = tmp_path_factory.mktemp("project")
+    for d in ("rig", "controllers", "plant_models", "config", "tools"):
+        shutil.copytree(ROOT / d, root / d, ignore=shutil.ignore_patterns("__pycache__"))
+    out = _rig(root, "articles", "--new", NAME)
+    assert out.returncode == 0, out.stderr
+    return root
+
+
+def _rig(root, *args):
+    env = dict(os.environ, PYTHONPATH=str(root),
+               RIG_KERNEL_DIR=str(ROOT / "plant_models" / "__pycache__"))
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_skeleton_is_listed_and_replays_as_its_law_says(project):
+    listed = json.loads(_rig(project, "articles", "--json").stdout)
+    assert NAME in [r["article"] for r in listed]
+    log_path = project / "step.mcap"
+    out = _rig(project, "replay", f"config/{NAME}/scenarios/step.toml", "--out", str(log_path))
+    assert out.returncode == 0, out.stderr
+    log = read_log(log_path)
+    truth = log.channels["/plant/truth"]
+    p = np.array([m["pressure_pa"] for m in truth.payloads])
+    u = np.array([m["valve_frac"] for m in truth.payloads])
+    # the plant, independently: p_max / (tau s + 1) held over each 1 ms period
+    p_max, tau, dt = 200.0e5, 0.1, 1.0e-3
+    ad, bd, _, _, _ = cont2discrete((np.array([[-1.0 / tau]]), np.array([[p_max / tau]]),
+                                     np.eye(1), np.zeros((1, 1))), dt,
+                                    method="zoh")
+    expected = np.empty_like(p)
+    prev = 0.0
+    for k in range(len(p)):
+        prev = ad[0, 0] * prev + bd[0, 0] * u[k]
+        expected[k] = prev
+    assert np.max(np.abs(p - expected)) < 1e-6 * p_max
+    assert u.max() > 0.5                          # the loop did drive the valve
+    # the PI loop holds the 100 bar step: the measured pressure within one DBC step
+    # (0.005 bar) of the reference at the end
+    sensors = log.channels["/rig/sensors"].payloads
+    assert abs(sensors[-1]["pressure_pa"] - 100.0e5) <= 0.005e5
+    assert log.channels["/rig/controller"].payloads[-1]["reference_pressure_pa"] == 100.0e5
+
+
+def test_skeleton_refuses_bad_names_and_existing_articles(project):
+    for bad in ("Bad-Name", "x", "1abc", "closed_centre_ehps", NAME):
+        out = _rig(project, "articles", "--new", bad)
+        assert out.returncode == 2
+        line = out.stderr.strip()
+        assert line.startswith("rig: --new: ") and "\n" not in line, line
+    assert not (project / "config" / "Bad-Name").exists()
+
+
+def test_an_entry_point_without_a_protocol_part_is_refused(project, tmp_path):
+    module = project / "plant_models" / NAME / "__init__.py"
+    text = module.read_text()
+    try:
+        module.write_text(text.replace("def make_plant(setup):", "def make_the_plant(setup):"))
+        out = _rig(project, "replay", f"config/{NAME}/scenarios/step.toml", "--out",
+                   str(tmp_path / "x.mcap"))
+    finally:
+        module.write_text(text)
+    assert out.returncode == 2
+    assert out.stderr.strip() == (f"rig: {project}/config/{NAME}/bench.toml: article.name: "
+                                  f"plant_models.{NAME} is not a test article's entry point: "
+                                  f"it lacks make_plant (rig.article.PlantModule)")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_missing_article_names_the_known_ones(project, tmp_path):
+    out = _rig(project, "replay", f"config/{NAME}/scenarios/step.toml", "--set",
+               "article.name=no_such_article", "--out", str(tmp_path / "x.mcap"))
+    assert out.returncode == 2
+    assert "no test article 'no_such_article'" in out.stderr
+    assert f"known: closed_centre_ehps, hps_variable_ratio, steering_unit_end_stop, {NAME}, " \
+           f"wheel_loader_osp" in out.stderr

@@ -1,0 +1,91 @@
+"""Plant model against analytic solutions: chamber filling through one orifice, the servo
+valve's second-order spool response (eq 12), open-centre statics (eq 5) and the static
+force balance of eq 1-2."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from plant_models.closed_centre_ehps.steering_rig import S, VALVE_RIGHT_IN, Y, SteeringRigPlant
+from tests.conftest import make_setup
+from controllers.closed_centre_ehps import valve as cc_valve
+from plant_models.closed_centre_ehps import parameters as cc_parameters
+
+DT = 1e-3
+
+
+def _params(**changes):
+    return dataclasses.replace(cc_parameters(make_setup()), **changes)
+
+
+def test_chamber_fills_through_meter_in_as_the_orifice_equation_says():
+    """Rack held (negligible piston area), meter-out shut, meter-in at a fixed opening:
+    dp/dt = beta/V * Cq*A*sqrt(2(ps-p)/rho) has the closed-form solution
+    sqrt(ps - p) = sqrt(ps) - k t/2, k = beta/V * Cq*A*sqrt(2/rho)."""
+    p = _params(piston_area_m2=1e-12, spool_null_bias=0.0, spool_loop_integral_gain=0.0,
+                valve_natural_frequency_hz=5000.0, laminar_transition_pa=1.0)
+    plant = SteeringRigPlant(p, DT)
+    plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN] = 0.05       # spool already there
+    area = p.servo_area_gradient_m2 * p.servo_rated_stroke * 0.05
+    k = p.bulk_modulus_pa / p.chamber_volume_m3 * p.flow_coefficient * area * math.sqrt(
+        2 / p.oil_density_kg_m3)
+    ps = p.supply_pressure_pa
+    t_fill = 2 * math.sqrt(ps) / k
+    times, sim = [], []
+    for i in range(1, int(0.8 * t_fill / DT)):
+        y = plant.step([0.05, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
+        times.append(i * DT)
+        sim.append(y[Y.RIGHT_PRESSURE])
+    times = np.array(times)
+    exact = ps - (math.sqrt(ps) - k * times / 2) ** 2
+    assert np.max(np.abs(np.array(sim) - exact)) < 0.01 * ps
+
+
+def test_servo_valve_spool_is_the_second_order_of_eq12():
+    p = _params(spool_null_bias=0.0, spool_loop_integral_gain=0.0)
+    plant = SteeringRigPlant(p, DT)
+    pos = []
+    for _ in range(30):
+        plant.step([0.2, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
+        pos.append(plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN])
+    w = 2 * math.pi * p.valve_natural_frequency_hz
+    t = np.arange(0, 31) * DT
+    _, ref = signal.step(([w * w], [1.0, 2 * p.valve_damping * w, w * w]), T=t)
+    np.testing.assert_allclose(np.array(pos) / 0.2, ref[1:], atol=1e-6)
+
+
+def test_spool_loop_integral_removes_null_bias():
+    p = _params(spool_null_bias=0.004)
+    plant = SteeringRigPlant(p, DT)
+    for _ in range(600):
+        plant.step([0.1, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
+    assert plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN] == pytest.approx(0.1, abs=2e-4)
+
+
+def _hold(params, theta_deg, seconds, valves):
+    plant = SteeringRigPlant(params, DT)
+    theta = math.radians(theta_deg)
+    n = int(seconds / DT)
+    for i in range(n):
+        ramp = theta * min(1.0, i * DT / 0.5)
+        plant.step(valves(plant.outputs()), ramp, 0.0)
+    return plant.outputs().copy()
+
+
+def test_open_centre_statics_follow_eq5_and_eq1_2():
+    """Open-centre mode, no friction, load valve shut: at rest the load pressure is the
+    boost curve at the torsion-bar torque (eq 5), the driver torque equals the torsion-bar
+    torque (eq 1) and the rack forces balance (eq 2)."""
+    setup = make_setup(**{"controller.mode": "open_centre"})
+    p = dataclasses.replace(cc_parameters(setup), column_friction_nm=0.0,
+                            rack_friction_base_n=0.0, rack_friction_per_pa=0.0)
+    y = _hold(p, 10.0, 2.0, lambda y: [0, 0, 0, 0, 0])
+    torque = y[Y.TORSION_BAR_TORQUE]
+    p_load = y[Y.RIGHT_PRESSURE] - y[Y.LEFT_PRESSURE]
+    assert torque > 1.0
+    assert p_load == pytest.approx(cc_valve(setup, "original").load_pressure(torque), rel=0.01)
+    assert y[Y.DRIVER_TORQUE] == pytest.approx(torque, abs=1e-3)
+    rack_force = p_load * p.piston_area_m2 + torque * p.gear_ratio_rad_per_m + y[Y.LOAD_FORCE]
+    assert abs(rack_force) < 1e-3 * abs(y[Y.LOAD_FORCE])

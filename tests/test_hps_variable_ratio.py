@@ -1,0 +1,202 @@
+"""The power steering with a variable-ratio rack (article hps_variable_ratio): the
+mechanism conserves energy with damping and friction off (and a spring re-evaluated with the
+current ratio would not), its linearisation is the Jacobian of its forces, the supply
+line's time-domain model has the frequency response of the transfer matrices of eq 6-9,
+the valve's closing area is eq 14, and a replay steers the car."""
+import math
+
+import numpy as np
+import pytest
+
+from plant_models.hps_variable_ratio import mechanics as hm
+from plant_models.hps_variable_ratio.plant import H, PARAMETERS, closing_area, ladder_step
+from plant_models.hps_variable_ratio.supply_line import ladder, line_matrix
+from rig.config import RigSetup
+from tests.conftest import ROOT
+
+CONFIG = ROOT / "config" / "hps_variable_ratio"
+DEG = math.pi / 180.0
+
+
+def setup(scenario="rate_1rad_s.toml", **over):
+    return RigSetup(CONFIG / "bench.toml", CONFIG / "scenarios" / scenario if scenario else None,
+                    {tuple(k.split(".")): v for k, v in over.items()})
+
+
+def mech(**over):
+    from plant_models.hps_variable_ratio import parameters
+    v = parameters(setup(None))
+    v.update(over)
+    return np.array([v[n] for n in hm.MECH_PARAMETERS])
+
+
+CONSERVATIVE = {k: 0.0 for k in ("c_c", "c_b", "c_p", "c_tr", "c_tro", "c_v", "c_s", "c_t",
+                                 "f_column", "f_rack", "f_kingpin", "f_scrub")}
+
+
+def simulate(p, q, qd, forces, h=2e-6, steps=100_000):
+    """Semi-implicit Euler (the kernel's scheme); returns the energy every 100 steps."""
+    m = hm.mass_diagonal(p)
+    f = np.zeros(12)
+    energy = []
+    for k in range(steps):
+        forces(q, qd, p, f)
+        qd += h * f / m
+        q += h * qd
+        if k % 100 == 0:
+            energy.append(0.5 * float(np.sum(m * qd * qd)) + hm.potential_energy(q, p))
+    return np.array(energy)
+
+
+def naive_forces(q, qd, p, out):
+    """The mesh as a linear spring re-evaluated with the current ratio: deflection
+    theta_P - G(x_R) x_R. Not the gradient of any potential."""
+    hm.elastic_forces(q, qd, p, out)
+    gc, ge, x1, x2 = (p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    g = hm.rack_gain(q[hm.Q_R], gc, ge, x1, x2)
+    proper = p[hm.M.K_P] * (q[hm.Q_P] - hm.pinion_of_rack(q[hm.Q_R], gc, ge, x1, x2))
+    naive = p[hm.M.K_P] * (q[hm.Q_P] - g * q[hm.Q_R])
+    out[hm.Q_P] += proper - naive
+    out[hm.Q_R] += (naive - proper) * g
+
+
+def test_the_mechanism_conserves_energy_and_a_re_evaluated_spring_does_not():
+    p = mech(**CONSERVATIVE)
+    rng = np.random.default_rng(3)
+    q0 = np.zeros(12)
+    q0[hm.Q_R] = 0.025                                      # in the ratio's transition
+    q0[hm.Q_P] = hm.pinion_of_rack(0.025, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END],
+                                   p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    q0[hm.Q_SW] = q0[hm.Q_C] = q0[hm.Q_P]
+    q0[hm.Q_FWL] = q0[hm.Q_FWR] = q0[hm.Q_CPL] = q0[hm.Q_CPR] = 0.025 / p[hm.M.ARM]
+    qd0 = rng.normal(0.0, 1.0, 12) * np.array([2, 2, 2, 0.01, 0.02, 0.2, 0.2, 0.2, 0.2, 0.01,
+                                                0.01, 0.005])
+    qd0[hm.Q_R] = 0.05                                      # the rack sweeps the transition
+    e = simulate(p, q0.copy(), qd0.copy(), hm.elastic_forces)
+    assert np.max(np.abs(e - e[0])) / e[0] < 1e-3
+    drift = abs(np.mean(e[-100:]) - np.mean(e[:100])) / e[0]
+    assert drift < 1e-4
+    e_naive = simulate(p, q0.copy(), qd0.copy(), naive_forces)
+    assert abs(np.mean(e_naive[-100:]) - np.mean(e_naive[:100])) / e[0] > 10 * drift + 1e-3
+
+
+@pytest.mark.parametrize("x_rack", [0.0, 0.02, 0.06])
+def test_the_linearised_stiffness_is_the_jacobian_of_the_forces(x_rack):
+    p = mech()
+    q = np.zeros(12)
+    q[hm.Q_R] = x_rack
+    q[hm.Q_P] = hm.pinion_of_rack(x_rack, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END],
+                                  p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    K = hm.stiffness_matrix(p, x_rack)
+    jac = np.zeros((12, 12))
+    zero = np.zeros(12)
+    for j in range(12):
+        d = 1e-7 if j != hm.Q_R else 1e-9
+        fp, fm = np.zeros(12), np.zeros(12)
+        qp, qm = q.copy(), q.copy()
+        qp[j] += d
+        qm[j] -= d
+        hm.elastic_forces(qp, zero, p, fp)
+        hm.elastic_forces(qm, zero, p, fm)
+        jac[:, j] = -(fp - fm) / (2 * d)
+    np.testing.assert_allclose(jac, K, rtol=1e-5, atol=1e-6 * np.abs(K).max())
+    assert np.allclose(K, K.T)
+
+
+def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
+    """The ladder (tube, hose, tube) driven by a sinusoidal pump flow into a resistive
+    valve: its simulated pressure at the valve against eq 6-9's transfer matrices, up to
+    200 Hz, within 3 % in magnitude and 3 deg in phase."""
+    s = setup(None)
+    h = s.plant.hydraulics
+    from plant_models.hps_variable_ratio import line_elements
+    elements = line_elements(s)
+    mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
+    caps, rs, ls = ladder(elements, mu, rho)
+    r_valve = 3.0e9                                  # the open-centre valve, linearised
+    dt = 2e-6
+    for f_hz in (10.0, 50.0, 100.0, 150.0, 200.0):
+        w = 2 * math.pi * f_hz
+        nodes = np.zeros(len(caps))
+        flows = np.zeros(len(caps) - 1)
+        q_mean, q0 = 1.333e-4, 1e-5          # the pump's flow, and a ripple on it
+        nodes[:] = q_mean * r_valve
+        flows[:] = q_mean
+        n = int(round((0.3 + 10 / f_hz) / dt))
+        t_keep, p_keep = [], []
+        for k in range(n):
+            t = k * dt
+            ladder_step(nodes, flows, caps, rs, ls, q_mean + q0 * math.sin(w * t), 0.0,
+                        nodes[-1] / r_valve, 1.0 / r_valve, dt)
+            if t > n * dt - 5 / f_hz and k % 5 == 0:
+                t_keep.append(t)
+                p_keep.append(nodes[-1])
+        t_keep, p_keep = np.array(t_keep), np.array(p_keep)
+        basis = np.column_stack([np.sin(w * t_keep), np.cos(w * t_keep), np.ones_like(t_keep)])
+        a, b, _ = np.linalg.lstsq(basis, p_keep, rcond=None)[0]
+        sim = complex(a, b) / q0                     # P = Im(H e^{jwt}) q0: H = a + j b
+        T = line_matrix(elements, w, mu, rho)
+        p0 = (T[0, 1] / r_valve - T[1, 1]) / (T[1, 0] - T[0, 0] / r_valve)
+        model = T[0, 0] * p0 + T[0, 1]
+        assert abs(sim) == pytest.approx(abs(model), rel=0.03), f_hz
+        assert abs(np.angle(sim / model, deg=True)) < 3.0, f_hz
+
+
+def test_closing_area_is_eq14():
+    s = setup(None)
+    from plant_models.hps_variable_ratio import parameters
+    v = parameters(s)
+    p = np.array([v.get(n, 1e-5) for n in PARAMETERS])
+    r, a, a2, w, w2 = (v["valve_radius"], v["short_gap"], v["long_gap"], v["short_width"],
+                       v["long_width"])
+    assert p[H.VALVE_RADIUS] == r
+    assert closing_area(0.0, p) == pytest.approx(a * w + a2 * w2)
+    key = a2 / r
+    assert closing_area(0.5 * key, p) == pytest.approx(a * w + 0.5 * a2 * w2)
+    assert closing_area(key, p) == pytest.approx(a * w)
+    assert closing_area(key + 0.5 * a / r, p) == pytest.approx(0.5 * a * w)
+    assert closing_area(1.0, p) == pytest.approx(v["leak_area"])        # shut: the leak
+    assert closing_area(-0.5 * key, p) == pytest.approx(a * w + 1.5 * a2 * w2)   # opening
+
+
+def test_a_replay_steers_the_car_along_the_rack_kinematics(tmp_path):
+    from rig.replay import replay
+    from tools.logs.mcap_log import series
+    from tools.logs.mcap_log import read_log
+    out = tmp_path / "rate.mcap"
+    r = replay(setup(**{"scenario.duration_s": 2.0}), out)
+    assert r.final_state == "running"
+    t, x = series(read_log(out), "/plant/truth", ("pinion_angle_rad", "rack_position_m",
+                                                  "steering_wheel_angle_rad",
+                                                  "boost_force_n", "road_wheel_angle_rad"))
+    p = mech()
+    g = [hm.pinion_of_rack(xr, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1],
+                           p[hm.M.GAIN_X2]) for xr in x["rack_position_m"]]
+    # the pinion follows the rack through the integrated ratio (the mesh deflects < 0.5 deg)
+    assert np.max(np.abs(np.array(g) - x["pinion_angle_rad"])) < 0.5 * DEG
+    # 2 rad of steering wheel at 1 rad/s: the wheels turn, the boost carries the load
+    assert x["steering_wheel_angle_rad"][-1] == pytest.approx(2.0, abs=0.1)
+    assert x["road_wheel_angle_rad"][-1] > 5 * DEG
+    assert x["boost_force_n"].max() > 1000.0
+
+
+def test_modal_analysis_against_numpy_and_the_cli(capsys):
+    import json
+    from rig.cli import main
+    from tools.analysis.modal import mac, modes
+    p = mech()
+    for x_rack in (0.0, 0.075):
+        f, shapes, energy, m = modes(p, x_rack)
+        K = hm.stiffness_matrix(p, x_rack)
+        w2 = np.sort(np.linalg.eigvals(np.diag(1.0 / m) @ K).real)
+        np.testing.assert_allclose(f, np.sqrt(np.clip(w2, 0, None)) / (2 * math.pi),
+                                   rtol=1e-6, atol=1e-3)          # the rigid-body mode: ~0
+        np.testing.assert_allclose(energy.sum(axis=0), 1.0)
+        assert mac(shapes[:, 8], shapes[:, 8], m) == pytest.approx(1.0)
+        assert mac(shapes[:, 8], shapes[:, 9], m) == pytest.approx(0.0, abs=1e-9)  # M-orthogonal
+    assert main(["analyze", "--bench", str(CONFIG / "bench.toml"), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    vr, cr = r["variable"]["named"]["mode 2"], r["constant"]["named"]["mode 2"]
+    assert vr["centre_hz"] == pytest.approx(87.07, abs=0.01)       # the calibrated value
+    assert cr["change_percent"] == 0.0 and vr["change_percent"] != 0.0
+    assert 0.9 < vr["mac_centre_end"] <= 1.0

@@ -1,0 +1,176 @@
+"""The steering unit at its end stop (article steering_unit_end_stop): the plant's parts
+against independent solutions, the convergence of its results in the substep, and the
+paper's statements that the model reproduces (the band, the right stop, A1314, the
+mechanism, the friction and V2R sensitivity). The A10 results that do not reproduce are
+reported in the README, not asserted here."""
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import fsolve
+
+from controllers.steering_unit_end_stop import torque_at
+from plant_models.steering_unit_end_stop import unit as esu
+from rig.config import RigSetup
+from rig.errors import RigInputError
+from rig.replay import replay
+from tests.conftest import ROOT
+from tools.analysis.end_stop import OSCILLATION_THRESHOLD_RAD_S, hold_measures, in_paper_order, mechanism
+from tools.logs.mcap_log import read_log
+
+CONFIG = ROOT / "config" / "steering_unit_end_stop"
+HOLD = CONFIG / "scenarios" / "hold_3nm.toml"
+DEG = math.pi / 180.0
+
+
+def setup(scenario=HOLD, **over):
+    return RigSetup(CONFIG / "bench.toml", scenario,
+                    {tuple(k.split(".")): v for k, v in over.items()})
+
+
+def hold(tmp_path, torque, **over):
+    out = tmp_path / f"hold_{torque}_{len(list(tmp_path.iterdir()))}.mcap"
+    replay(setup(**{"scenario.profile.torque_nm": torque, **over}), out)
+    return read_log(out)
+
+
+def test_bulk_modulus_of_eq7():
+    b0, a, n, p0 = 1.6e9, 0.005, 1.4, 1.0e5
+    # without air: the oil's own modulus at every pressure
+    assert esu.beta_eff(50e5, b0, 0.0, n, p0) == pytest.approx(b0, rel=1e-12)
+    # at p0: oil and air compliances in series, 1/beta = (1-a)/b0 + a/(n p0)
+    assert esu.beta_eff(p0, b0, a, n, p0) == pytest.approx(1.0 / ((1 - a) / b0 + a / (n * p0)),
+                                                           rel=1e-12)
+    # the air dissolves into stiffness as the pressure rises: monotone, towards b0
+    p = np.linspace(1e5, 100e5, 50)
+    beta = np.array([esu.beta_eff(x, b0, a, n, p0) for x in p])
+    assert np.all(np.diff(beta) > 0) and beta[-1] > 0.5 * b0 and beta[0] < 0.02 * b0
+
+
+def test_orifice_areas_at_their_breakpoints():
+    au, af, ua, fa = 0.5e-6, 8e-6, 2 * DEG, 15 * DEG
+    edge = lambda a, s: esu.edge_area(a, s, au, af, ua, fa)
+    assert edge(0.0, 1.0) == edge(0.0, -1.0) == au               # underlapped: open in neutral
+    assert edge(-ua, 1.0) == 0.0 and edge(ua, -1.0) == 0.0       # closed 2 deg the other way
+    assert edge(fa, 1.0) == pytest.approx(af) and edge(-fa, -1.0) == pytest.approx(af)
+    assert edge(7.5 * DEG, 1.0) == pytest.approx(au + 0.5 * (af - au))
+    from plant_models.hydraulics import ramp_area
+    bleed = lambda a: ramp_area(a, 13 * DEG, 15 * DEG, 0.4e-6)         # A1314
+    assert bleed(12.9 * DEG) == 0.0 and bleed(-12.9 * DEG) == 0.0
+    assert bleed(14 * DEG) == pytest.approx(0.2e-6) == bleed(-14 * DEG)
+    assert bleed(16 * DEG) == pytest.approx(0.4e-6)
+
+
+def test_neutral_pressures_solve_the_orifice_network():
+    """At rest with no torque, the plant's pressures are the steady state of the underlapped
+    bridge (supply -> A2R -> P2R -> A3R -> P2 -> A10 -> T and supply -> A2L -> PL -> A4L -> T),
+    solved here by fsolve from the orifice law at the plant's final relative angle. The gear
+    set's friction is raised so that the sleeve holds (an underlapped unit with a blocked
+    cylinder otherwise creeps, and there is no steady state to compare with), and the
+    cylinder's port volumes made small so that the steady state comes within 2 s (it does
+    not depend on them)."""
+    from plant_models.steering_unit_end_stop import parameters
+    s = setup(**{"scenario.profile.torque_nm": 0.0, "scenario.duration_s": 2.0,
+                 "plant.mechanics.coulomb_friction_nm": 5.0,
+                 "plant.volumes.full_chamber_m3": 5.0e-6, "plant.volumes.emptied_port_m3": 5.0e-6})
+    v = parameters(s)
+    plant = esu.EndStopPlant(v, s.period_s, s.plant.simulation.substep_s)
+    for _ in range(2000):
+        y = plant.step(0.0)
+    a = y[4]
+    k = v["cd"] * math.sqrt(2.0 / v["rho"])
+    q = lambda area, dp: k * area * math.copysign(math.sqrt(abs(dp)), dp)
+    areas = [esu.edge_area(a, sgn, v["a_under"], v["a_full"], v["under_angle"], v["full_angle"])
+             for sgn in (1.0, 1.0, -1.0, -1.0)]                       # A2R, A4L, A2L, A3R
+    pt = v["tank_pressure"]
+
+    def residual(x):
+        p1, p2r, p2, pl = x * 1e5
+        return [v["supply_flow"] - q(areas[0], p1 - p2r) - q(areas[2], p1 - pl),
+                q(areas[0], p1 - p2r) - q(areas[3], p2r - p2),
+                q(areas[3], p2r - p2) - q(v["a10"], p2 - pt),
+                q(areas[2], p1 - pl) - q(areas[1], pl - pt)]
+    sol = fsolve(residual, [5.0, 3.0, 2.0, 2.0], xtol=1e-12) * 1e5
+    got = np.array([y[5], y[7], y[6], y[9]])                        # p1, p2r, p2, pl
+    assert v["a10"] > 0 and sol[0] > pt
+    np.testing.assert_allclose(got, sol, rtol=1e-3)
+    assert y[8] == pytest.approx(y[7], rel=1e-3)      # PR = P2R: no flow through the gear set
+
+
+def test_torque_profiles():
+    from plant_models.steering_unit_end_stop import TorqueProfile
+    h = TorqueProfile(kind="hold", start_s=0.3, torque_nm=3.0, rise_s=0.2)
+    assert torque_at(h, 0.2) == 0.0 and torque_at(h, 0.4, "left") == pytest.approx(-1.5)
+    assert torque_at(h, 2.0, "left") == -3.0 and torque_at(h, 2.0, "right") == 3.0
+    r = TorqueProfile(kind="ramp", start_s=0.3, rate_nm_s=-1.0, final_nm=-6.0)
+    assert torque_at(r, 2.3) == pytest.approx(-2.0) and torque_at(r, 9.0) == -6.0
+    u = TorqueProfile(kind="up_down", start_s=0.3, rate_nm_s=-1.0, peak_nm=-6.0)
+    assert torque_at(u, 3.3) == pytest.approx(-3.0)
+    assert torque_at(u, 6.3) == pytest.approx(-6.0)
+    assert torque_at(u, 9.3) == pytest.approx(-3.0)
+    assert torque_at(u, 13.0) == 0.0
+
+
+def test_bad_profiles_and_geometry_are_refused():
+    with pytest.raises(RigInputError, match="one sign"):
+        setup(**{"scenario.profile.kind": "ramp", "scenario.profile.rate_nm_s": 1.0,
+                 "scenario.profile.final_nm": -6.0})
+    with pytest.raises(RigInputError, match="a1314_open_deg < a1314_full_deg"):
+        setup(**{"plant.orifices.a1314_open_deg": 15.5})
+    with pytest.raises(RigInputError, match="max_torque_nm"):
+        setup(**{"scenario.profile.torque_nm": 25.0})
+
+
+@pytest.fixture(scope="module")
+def band(tmp_path_factory):
+    """Holds at the left stop below, in and above the band, and at the right stop."""
+    d = tmp_path_factory.mktemp("band")
+    out = {}
+    for name, torque, over in (("left_1", 1.0, {}), ("left_3", 3.0, {}), ("left_6", 6.0, {}),
+                               ("right_3", 3.0, {"plant.cylinder.end_stop": "right"})):
+        path = d / f"{name}.mcap"
+        replay(setup(**{"scenario.profile.torque_nm": torque, **over}), path)
+        out[name] = read_log(path)
+    return out
+
+
+def test_oscillation_only_inside_the_band_and_not_at_the_right_stop(band):
+    m = {k: hold_measures(v) for k, v in band.items()}
+    assert m["left_3"]["oscillates"] and m["left_3"]["amplitude_rad_s"] > 3.0
+    assert 2.0 <= m["left_3"]["frequency_hz"] <= 20.0
+    for outside in ("left_1", "left_6", "right_3"):
+        assert m[outside]["amplitude_rad_s"] < 0.2 * OSCILLATION_THRESHOLD_RAD_S, outside
+    # above the band the stop holds the wheel; below it the wheel turns (low end-stop torque)
+    assert m["left_6"]["held"] and not m["left_1"]["held"]
+
+
+def test_the_mechanism_in_the_log_in_the_papers_order(band):
+    cycles = mechanism(band["left_3"])
+    assert len(cycles) >= 8
+    assert all(in_paper_order(c) for c in cycles)
+
+
+def test_results_converge_when_the_substep_is_halved(band, tmp_path):
+    """Halving the 2 us substep changes the measured amplitude by less than 5 %."""
+    nominal = hold_measures(band["left_3"])["amplitude_rad_s"]
+    fine = hold_measures(hold(tmp_path, 3.0, **{"plant.simulation.substep_s": 1.0e-6}))
+    assert fine["amplitude_rad_s"] == pytest.approx(nominal, rel=0.05)
+    edge = hold_measures(hold(tmp_path, 2.0))["amplitude_rad_s"]
+    edge_fine = hold_measures(hold(tmp_path, 2.0, **{"plant.simulation.substep_s": 1.0e-6}))
+    assert edge_fine["amplitude_rad_s"] == pytest.approx(edge, rel=0.05)
+
+
+def test_without_a1314_no_oscillation_but_the_wheel_keeps_turning(tmp_path):
+    m = hold_measures(hold(tmp_path, 3.0, **{"plant.orifices.a1314_area_m2": 0.0}))
+    assert m["amplitude_rad_s"] < OSCILLATION_THRESHOLD_RAD_S
+    assert m["mean_speed_rad_s"] < -1.0                    # turning on to the left
+
+
+def test_sensitivity_friction_and_v2r(band, tmp_path):
+    nominal = hold_measures(band["left_3"])["amplitude_rad_s"]
+    # Coulomb friction x100: the gear set cannot turn, no oscillation
+    m = hold_measures(hold(tmp_path, 3.0, **{"plant.mechanics.coulomb_friction_nm": 5.0}))
+    assert m["amplitude_rad_s"] < OSCILLATION_THRESHOLD_RAD_S and m["held"]
+    # V2R x5: no significant change (within 10 %)
+    m = hold_measures(hold(tmp_path, 3.0, **{"plant.volumes.v2r_m3": 10.0e-6}))
+    assert m["amplitude_rad_s"] == pytest.approx(nominal, rel=0.10)

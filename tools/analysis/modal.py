@@ -1,0 +1,193 @@
+"""Modal analysis of the power steering's 12-DOF mechanism (article hps_variable_ratio,
+paper Sec. 5, Fig. 7-10): M and K linearised about a rack position (the mesh undeflected,
+so that K is the paper's appendix with N = 1/G(x_R)), eigenvalues and mode shapes, swept
+over the rack's travel, for the variable ratio and the constant (centre) ratio.
+
+    rig analyze --bench config/hps_variable_ratio/bench.toml [--json] [--plot-dir DIR]
+    .venv/bin/python tools/analysis/modal.py [--patches free|held] [--json] [--plot-dir DIR]
+
+The paper's K leaves the contact patches free (no ground term), so the mechanism has a
+rigid-body mode; `--patches held` fixes them instead, as static friction does at parking
+before breakaway. Mode shapes are normalised to a largest coefficient of 1 (radians and
+metres as they come, like the paper's Fig. 7 and 9); the dominant coordinates are named by
+their share of the mode's kinetic energy (unit-independent). The modal assurance criterion
+MAC = |phi_a^T M phi_b|^2 / ((phi_a^T M phi_a)(phi_b^T M phi_b)) compares a mode at the
+centre with its counterpart at the end (the end's mode of highest MAC).
+"""
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import eigh
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from plant_models.hps_variable_ratio.mechanics import (COORDINATES, MECH_PARAMETERS, Q_C, Q_CPL, Q_CPR,  # noqa: E402
+                                        Q_P, Q_SW, mass_diagonal, stiffness_matrix)
+
+ARTICLE = "hps_variable_ratio"
+DOMINANT_SHARE = 0.10
+RIGID_HZ = 0.05
+PAPER = {"mode 1": (7.18, 7.34, "steering wheel and column, pinion considerable"),
+         "mode 2": (87.07, 82.31, "column and pinion, steering wheel small")}
+
+
+def mechanism(setup, variable_ratio=True):
+    """The kernel's mechanical parameter array of the setup (constant ratio: the centre
+    gain everywhere)."""
+    from plant_models.hps_variable_ratio import parameters
+    v = parameters(setup)
+    if not variable_ratio:
+        v["gain_end"] = v["gain_centre"]
+    return np.array([v[n] for n in MECH_PARAMETERS])
+
+
+def modes(p, x_rack, held=False):
+    """(frequencies Hz, mode shapes (12 x n, max |coefficient| = 1), kinetic-energy shares,
+    M) at one rack position; held: the contact patches fixed (their rows zero)."""
+    keep = [i for i in range(12) if not (held and i in (Q_CPL, Q_CPR))]
+    K = stiffness_matrix(p, x_rack)[np.ix_(keep, keep)]
+    m = mass_diagonal(p)
+    w2, V = eigh(K, np.diag(m[keep]))
+    shapes = np.zeros((12, len(keep)))
+    shapes[keep] = V
+    shapes /= np.abs(shapes).max(axis=0)
+    energy = m[:, None] * shapes ** 2
+    energy /= energy.sum(axis=0)
+    return np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi), shapes, energy, m
+
+
+def mac(a, b, m):
+    return float((a @ (m * b)) ** 2 / ((a @ (m * a)) * (b @ (m * b))))
+
+
+def dominant(energy_col):
+    order = np.argsort(energy_col)[::-1]
+    return [(COORDINATES[i], float(energy_col[i])) for i in order
+            if energy_col[i] >= DOMINANT_SHARE]
+
+
+def named_modes(freqs, energy):
+    """Indices of the paper's two modes by their dominant coordinates: mode 1, the flexible
+    mode with the largest steering-wheel + column share below 30 Hz; mode 2, the flexible
+    mode with the largest column + pinion share above 30 Hz."""
+    flexible = freqs > RIGID_HZ
+    sw_c = (energy[Q_SW] + energy[Q_C]) * flexible * (freqs < 30.0)
+    c_p = (energy[Q_C] + energy[Q_P]) * flexible * (freqs >= 30.0)
+    return {"mode 1": int(np.argmax(sw_c)), "mode 2": int(np.argmax(c_p))}
+
+
+def analysis(setup, held=False, n_positions=16):
+    """Per ratio (variable, constant): the rack sweep of every mode's frequency, the paper's
+    two modes at centre and end with their shapes, dominant coordinates and MAC."""
+    travel = setup.plant.rack.travel_m
+    xs = np.linspace(0.0, travel, n_positions)
+    out = {"rack_positions_m": xs.tolist(), "patches": "held" if held else "free"}
+    for label, vr in (("variable", True), ("constant", False)):
+        p = mechanism(setup, vr)
+        sweep = [modes(p, x, held)[0] for x in xs]
+        f0, s0, e0, m = modes(p, 0.0, held)
+        f1, s1, e1, _ = modes(p, travel, held)
+        named = {}
+        for name, i in named_modes(f0, e0).items():
+            macs = [mac(s0[:, i], s1[:, j], m) for j in range(s1.shape[1])]
+            j = int(np.argmax(macs))
+            named[name] = {"centre_hz": float(f0[i]), "end_hz": float(f1[j]),
+                           "change_percent": float(100 * (f1[j] / f0[i] - 1)),
+                           "mac_centre_end": macs[j],
+                           "dominant_centre": dominant(e0[:, i]),
+                           "shape_centre": s0[:, i].tolist(),
+                           "sweep_hz": [float(f[np.argmin(abs(f - f0[i]))]) for f in sweep]}
+        out[label] = {"centre_hz": f0.tolist(), "end_hz": f1.tolist(), "named": named,
+                      "sweep_hz": [f.tolist() for f in sweep]}
+    return out
+
+
+def text(result):
+    lines = [f"contact patches {result['patches']}; frequencies at the rack's centre and end"]
+    for label in ("variable", "constant"):
+        r = result[label]
+        lines.append(f"{label} ratio: centre " + " ".join(f"{f:.2f}" for f in r["centre_hz"])
+                     + " Hz")
+        lines.append(f"{'':>{len(label)}}        end    " + " ".join(
+            f"{f:.2f}" for f in r["end_hz"]) + " Hz")
+        for name, m in r["named"].items():
+            pc, pe, pdom = PAPER[name]
+            dom = ", ".join(f"{c} {100 * s:.0f} %" for c, s in m["dominant_centre"])
+            lines.append(f"  {name}: {m['centre_hz']:.2f} -> {m['end_hz']:.2f} Hz "
+                         f"({m['change_percent']:+.1f} %), MAC centre-end "
+                         f"{m['mac_centre_end']:.3f}; dominant: {dom}  [paper: {pc} -> {pe} "
+                         f"Hz ({100 * (pe / pc - 1):+.1f} %), {pdom}]")
+    return "\n".join(lines)
+
+
+def plot(result, out_dir):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rig.outputs import save_figure
+    xs = np.array(result["rack_positions_m"]) * 1e3
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, name in zip(axes, ("mode 1", "mode 2")):
+        for label, style in (("variable", "o-"), ("constant", "s--")):
+            m = result[label]["named"][name]
+            ax.plot(xs, m["sweep_hz"], style, label=f"{label} ratio")
+        ax.set_title(f"{name} (paper: {PAPER[name][0]} -> {PAPER[name][1]} Hz)", fontsize=9)
+        ax.set_xlabel("rack position from centre [mm]")
+        ax.set_ylabel("natural frequency [Hz]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Power steering mechanism, contact patches {result['patches']}", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, Path(out_dir) / "hps_modes.png", "--plot-dir", dpi=100)
+    plt.close(fig)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for ax, name in zip(axes, ("mode 1", "mode 2")):
+        m = result["variable"]["named"][name]
+        ax.bar(range(12), m["shape_centre"])
+        ax.set_title(f"{name} at the centre, {m['centre_hz']:.2f} Hz (normalised)", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xticks(range(12), COORDINATES, rotation=45, fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, Path(out_dir) / "hps_mode_shapes.png", "--plot-dir", dpi=100)
+    plt.close(fig)
+
+
+def run(setup, args, held=False):
+    from rig.strict_json import dumps
+    result = analysis(setup, held=held)
+    if args.plot_dir:
+        plot(result, args.plot_dir)
+    if args.json:
+        sys.stdout.write(dumps(result, indent=1) + "\n")
+    else:
+        print(text(result))
+    return 0
+
+
+def run_analyze(setup, args):
+    """`rig analyze` for this article: the modal analysis; the closed-centre options refused."""
+    from rig.errors import RigInputError
+    for opt in ("compare_replays", "design_prefilter", "ideal_spring"):
+        if getattr(args, opt, None):
+            raise RigInputError("--" + opt.replace("_", "-"), "the closed-centre rig's; for "
+                                f"{ARTICLE} rig analyze is the modal analysis (--json, "
+                                f"--plot-dir, --patches)")
+    return run(setup, args, held=args.patches == "held")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bench", default=str(ROOT / "config/hps_variable_ratio/bench.toml"))
+    ap.add_argument("--patches", choices=("free", "held"), default="free")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--plot-dir")
+    args = ap.parse_args(argv)
+    from rig.config import RigSetup
+    return run(RigSetup(args.bench, None, {}), args, held=args.patches == "held")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,344 @@
+"""`rig inspect`: what is in a rig log: topics, counts, duration, rates, faults, loop timing;
+CSV export of a topic; plots of signals."""
+import csv
+import json
+import math
+import sys
+from collections import Counter
+
+import numpy as np
+
+from rig.errors import RigInputError
+from tools.logs.mcap_log import read_log
+from tools.logs.signals import resolve_field
+from rig.outputs import save_figure
+
+SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
+
+
+def _pct(values, q):
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def _dicts(payloads):
+    return [p for p in payloads if isinstance(p, dict)]
+
+
+def summarize(log):
+    duration_s = (log.end_ns - log.start_ns) * 1e-9
+    topics = []
+    for topic, ch in log.channels.items():
+        span = ((ch.last_ns or 0) - (ch.first_ns or 0)) * 1e-9
+        rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
+        row = {"topic": topic, "count": ch.count, "rate_hz": round(rate, 3),
+               "encoding": ch.encoding}
+        if not ch.decodable:
+            row["not_decoded"] = f"{ch.encoding!r} encoding is not one the rig decodes"
+        if ch.malformed:
+            row["malformed"] = ch.malformed
+        topics.append(row)
+    events = log.channels.get("/rig/events")
+    faults = Counter()
+    transitions = []
+    if events and events.decodable:
+        for t, e in zip(events.times_ns, events.payloads):
+            kind, detail = e.get("kind"), e.get("detail")
+            if not isinstance(detail, str):
+                continue
+            if kind == "rx_fault":
+                faults[detail.split(" ")[0]] += 1
+            elif kind == "state":
+                transitions.append({"t_s": round((t - log.start_ns) * 1e-9, 6),
+                                    "detail": detail})
+    rx = log.channels.get("/can/rx")
+    frames = Counter()
+    rejected = Counter()
+    malformed_items = 0
+    if rx and rx.decodable:
+        for p in rx.payloads:
+            items = p.get("items", ())
+            for it in items if isinstance(items, list) else ():
+                if not (isinstance(it, dict) and isinstance(it.get("id"), int)
+                        and isinstance(it.get("accepted"), bool)):
+                    malformed_items += 1
+                    continue
+                frames[it["id"]] += 1
+                if not it["accepted"]:
+                    rejected[str(it.get("fault"))] += 1
+    timing = {}
+    tch = log.channels.get("/rig/loop_timing")
+    rows = [p for p in _dicts(tch.payloads) if _numbers(p, ("compute_s", "lateness_s"))] \
+        if tch and tch.decodable else []
+    if rows:
+        comp = np.array([p["compute_s"] for p in rows]) * 1e6
+        late = np.array([p["lateness_s"] for p in rows]) * 1e6
+        overruns = rows[-1].get("overruns")
+        timing = {"cycles": len(comp),
+                  "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99),
+                                 "max": float(comp.max())},
+                  "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
+                                  "max": float(late.max())},
+                  "overruns": overruns if isinstance(overruns, int) else None}
+    run = log.metadata.get("rig.run", {})
+    out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
+           "damage": log.damage,
+           "duration_s": round(duration_s, 6), "messages": log.message_count,
+           "run": run, "topics": topics,
+           "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
+           "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
+           "state_transitions": transitions, "loop_timing": timing,
+           "versions": log.metadata.get("rig.versions", {})}
+    if malformed_items:
+        out["rx_malformed_items"] = malformed_items
+    return out
+
+
+def _numbers(payload, keys):
+    return all(isinstance(payload.get(k), (int, float)) and not isinstance(payload.get(k), bool)
+               for k in keys)
+
+
+def print_summary(s, out=None):
+    w = (out or sys.stdout).write
+    w(f"{s['file']}\n")
+    if not s["finished"]:
+        w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
+    for d in s["damage"]:
+        w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
+    run = s["run"]
+    if run:
+        w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
+    w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
+    w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
+    for t in s["topics"]:
+        note = f"  (not decoded: {t['encoding']})" if "not_decoded" in t else ""
+        note += f"  ({t['malformed']} malformed)" if t.get("malformed") else ""
+        w(f"  {t['topic']:<20} {t['count']:>9} {t['rate_hz']:>10.1f}{note}\n")
+    if s["rx_frames_by_id"]:
+        w("  frames received: " + ", ".join(f"{k}: {v}" for k, v in s["rx_frames_by_id"].items())
+          + "\n")
+    rej = s["rx_rejected_by_fault"]
+    w("  frames rejected: " + (", ".join(f"{k}: {v}" for k, v in rej.items()) if rej else "none")
+      + "\n")
+    fe = s["fault_events"]
+    w("  faults: " + (", ".join(f"{k}: {v}" for k, v in fe.items()) if fe else "none") + "\n")
+    for tr in s["state_transitions"]:
+        w(f"  state at {tr['t_s']:.3f} s: {tr['detail']}\n")
+    lt = s["loop_timing"]
+    if lt:
+        c, l = lt["compute_us"], lt["lateness_us"]
+        w(f"  loop: {lt['cycles']} cycles, compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, "
+          f"max {c['max']:.0f} us; lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, "
+          f"max {l['max']:.0f} us; overruns {lt['overruns']}\n")
+
+
+def write_csv(log, topic, out):
+    ch = log.topic(topic)
+    times, rows = ch.times_ns, ch.payloads
+    writer = csv.writer(out)
+    fields = [f for f in ch.fields]
+    writer.writerow(["log_time_s"] + fields)
+    for t, p in zip(times, rows):
+        writer.writerow([f"{t * 1e-9:.9f}"] + [json.dumps(p[f]) if isinstance(p.get(f), (list, dict))
+                                               else p.get(f) for f in fields])
+
+
+def signal(log, spec):
+    """'topic.field' -> (t_s array, values in display units, label)."""
+    if "." not in spec:
+        raise RigInputError(log.path, f"signal {spec!r} is not TOPIC.FIELD "
+                                      f"(e.g. sensors.load_pressure_bar)")
+    topic, name = spec.rsplit(".", 1)
+    ch = log.topic(topic)
+    found = resolve_field(ch.fields, name)
+    if found is None:
+        raise RigInputError(log.path, f"topic {ch.topic} has no field {name!r}; fields: "
+                                      f"{', '.join(ch.fields)}")
+    field, factor, unit = found
+    values = []
+    for p in ch.payloads:
+        v = p.get(field)
+        if v is None:
+            values.append(math.nan)          # a non-finite value logged as null
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            values.append(v)
+        else:
+            raise RigInputError(log.path, f"{spec}: field {field} holds {type(v).__name__} "
+                                          f"values, not numbers")
+    if not values:
+        raise RigInputError(log.path, f"{spec}: topic {ch.topic} has no messages")
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    v = np.array(values, dtype=float) * factor
+    label = f"{field.rsplit('_', 1)[0] if unit else field} [{unit}]" if unit else field
+    return t, v, label
+
+
+def case_title(log):
+    cfg = log.metadata.get("rig.config", {})
+    try:
+        ctrl = json.loads(cfg.get("bench.toml", "{}")).get("controller", {})
+    except ValueError:
+        ctrl = {}
+    run = log.metadata.get("rig.run", {})
+    parts = [run.get("scenario", "")]
+    if ctrl:
+        if ctrl.get("mode") == "open_centre":
+            parts.append("open-centre system")
+        else:
+            pf = ctrl.get("prefilter")
+            pf_text = {"lowpass": f"{ctrl.get('prefilter_break_hz'):g} Hz low-pass pre-filter",
+                       "open_centre": "open-centre pre-filter",
+                       "none": "no pre-filter"}.get(pf, str(pf))
+            parts.append(f"closed-centre, {pf_text}, {ctrl.get('boost_curve')} boost curve")
+    return " — ".join(p for p in parts if p)
+
+
+def plot(log, specs, out_png, title=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    series = [signal(log, s) for s in specs]
+    fig, axes = plt.subplots(len(series), 1, sharex=True, figsize=(10, 2.4 * len(series) + 0.8),
+                             squeeze=False)
+    for ax, spec, (t, v, label) in zip(axes[:, 0], specs, series):
+        ax.plot(t, v, lw=0.8, label=spec)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, out_png, "-o", dpi=110)
+    plt.close(fig)
+
+
+def load_for(path, everything=False):
+    """Read a log, decoding only what the summary needs unless `everything` (export, plots,
+    analyses resolve their topic names after reading)."""
+    return read_log(path, decode=None if everything else set(SUMMARY_TOPICS))
+
+
+def valve_from_log(log, curve=None):
+    """The boost curve a log's run used, rebuilt from the configuration in its metadata."""
+    from controllers.closed_centre_ehps.boost import OpenCentreValve
+    cfg = log.metadata.get("rig.config", {})
+    try:
+        bench = json.loads(cfg["bench.toml"])
+        plant = json.loads(cfg["plant.toml"])
+        curves = json.loads(cfg["boost_curves.toml"])
+    except (KeyError, ValueError):
+        raise RigInputError(log.path, "the boost-curve plot is for closed_centre_ehps logs; this "
+                                      "log has no boost curves in its configuration") from None
+    name = curve or bench["controller"]["boost_curve"]
+    if name not in curves:
+        raise RigInputError(log.path, f"boost curve {name!r} not in the log's configuration")
+    c = curves[name]
+    return name, OpenCentreValve(
+        area_centre_m2=c["area_centre_m2"], area_min_m2=c["area_min_m2"],
+        area_max_m2=c["area_max_m2"], closing_torque_nm=c["closing_torque_nm"],
+        softness_m2=c["softness_m2"],
+        pump_flow_m3_s=c.get("pump_flow_m3_s") or plant["open_centre"]["pump_flow_m3_s"],
+        oil_density_kg_m3=plant["hydraulics"]["oil_density_kg_m3"],
+        flow_coefficient=plant["hydraulics"]["flow_coefficient"])
+
+
+def plot_boost_curve(log, out_png):
+    """Load pressure against torsion-bar torque as logged, over the configured boost curve."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    _, tq, _ = signal(log, "sensors.torsion_bar_torque_nm")
+    _, pl, _ = signal(log, "sensors.load_pressure_bar")
+    name, valve = valve_from_log(log)
+    tt = np.linspace(min(tq.min(), -1.0), max(tq.max(), 1.0), 400)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(tq, pl, ".", ms=1.5, alpha=0.4, label="logged (p_R - p_L against torsion-bar torque)")
+    ax.plot(tt, [valve.load_pressure(x) / 1e5 for x in tt], "k-", lw=1.2,
+            label=f"configured boost curve '{name}' (eq 5, zero load flow)")
+    ax.set_xlabel("torsion-bar torque [Nm]")
+    ax.set_ylabel("load pressure [bar]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Boost curve seen in {log.path.name}\n{case_title(log)}", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, out_png, "--boost-curve", dpi=110)
+    plt.close(fig)
+
+
+def oscillation_report(log, spec, threshold=None):
+    t, v, label = signal(log, spec)
+    rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
+    if rate <= 0 or len(t) < 32:
+        raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
+    from tools.logs.signals import OSCILLATION_HIGHPASS_HZ
+    if rate <= 4 * OSCILLATION_HIGHPASS_HZ:
+        raise RigInputError(log.path, f"{spec}: sampled at {rate:.3g} Hz, too slowly for the "
+                                      f"{OSCILLATION_HIGHPASS_HZ:g} Hz high-pass of the measure")
+    if not np.isfinite(v).all():
+        raise RigInputError(log.path, f"{spec}: the signal has undefined (null) samples")
+    if threshold is None:
+        threshold = 0.01 * float(np.ptp(v)) if np.ptp(v) > 0 else 1e-12
+    from tools.logs.signals import oscillation_events
+    return {"signal": spec, "label": label, "threshold": threshold,
+            "events": oscillation_events(t, v, rate, threshold)}
+
+
+def step_report(log, spec, t_step=None):
+    from tools.logs.signals import step_response
+    t, v, label = signal(log, spec)
+    try:
+        r = step_response(t, v, t_step)
+    except ValueError as exc:
+        raise RigInputError(log.path, f"{spec}: {exc}") from None
+    return dict(r, signal=spec, label=label)
+
+
+def compare(a, b, out=None):
+    """Two runs side by side: run description, loop timing, faults, and the oscillation and
+    range of the main signals."""
+    w = (out or sys.stdout).write
+    sa, sb = summarize(a), summarize(b)
+    w(f"{'':<34} {a.path.name:>24} {b.path.name:>24}\n")
+    w(f"{'case':<34} {case_title(a)[:60]}\n{'':<34} {case_title(b)[:60]}\n")
+    rows = [("duration [s]", sa["duration_s"], sb["duration_s"]),
+            ("finished", sa["finished"], sb["finished"]),
+            ("messages", sa["messages"], sb["messages"]),
+            ("fault events", sum(sa["fault_events"].values()), sum(sb["fault_events"].values())),
+            ("frames rejected", sum(sa["rx_rejected_by_fault"].values()),
+             sum(sb["rx_rejected_by_fault"].values()))]
+    for key in ("p50", "p99"):
+        rows.append((f"compute {key} [us]", sa["loop_timing"].get("compute_us", {}).get(key),
+                     sb["loop_timing"].get("compute_us", {}).get(key)))
+    for spec in ("sensors.load_pressure_bar", "sensors.torsion_bar_torque_nm",
+                 "sensors.rack_position_mm"):
+        va, vb = signal(a, spec)[1], signal(b, spec)[1]
+        rows.append((f"{spec} max |x|", float(np.abs(va).max()), float(np.abs(vb).max())))
+    for spec, thr in (("sensors.load_pressure_bar", 1.0),):
+        oa, ob = oscillation_report(a, spec, thr), oscillation_report(b, spec, thr)
+        rows.append((f"{spec} oscillation episodes", len(oa["events"]), len(ob["events"])))
+        rows.append((f"{spec} peak envelope", max([e["envelope_rms"] for e in oa["events"]] or [0]),
+                     max([e["envelope_rms"] for e in ob["events"]] or [0])))
+    for name, x, y in rows:
+        fx = f"{x:.3f}" if isinstance(x, float) else str(x)
+        fy = f"{y:.3f}" if isinstance(y, float) else str(y)
+        w(f"{name:<34} {fx:>24} {fy:>24}\n")
+
+
+def plot_compare(a, b, specs, out_png):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(specs), 1, sharex=True, figsize=(10, 2.4 * len(specs) + 0.8),
+                             squeeze=False)
+    for ax, spec in zip(axes[:, 0], specs):
+        for log, style in ((a, "-"), (b, "--")):
+            t, v, label = signal(log, spec)
+            ax.plot(t, v, style, lw=0.8, label=f"{log.path.name}")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{a.path.name} ({case_title(a)}) vs {b.path.name} ({case_title(b)})", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, out_png, "-o", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,200 @@
+"""The wheel loader's active-damping study (article `wheel_loader_osp`): the paper's Table 1
+settings replayed on the quarter-turn-and-stop manoeuvre with the loaded bucket, the
+weighted lateral acceleration at the seat (ISO 2631-1 W_d, RMS and maximum running RMS)
+with and without damping; the oscillation after the stop (frequency, damping ratio) empty
+and loaded; the static gain (final articulation of the slip test and the velocity steps)
+with and without damping. Prints a table (or JSON) and writes a plot.
+
+    python tools/studies/wheel_loader_osp.py [--out-dir docs] [--json]
+"""
+import argparse
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from controllers.wheel_loader_osp import TABLE1  # noqa: E402
+from rig.config import RigSetup, parse_overrides  # noqa: E402
+from rig.outputs import save_figure  # noqa: E402
+from rig.replay import replay  # noqa: E402
+from rig.strict_json import dumps  # noqa: E402
+from tools.analysis.comfort import comfort, damped_sine_fit  # noqa: E402
+from tools.logs.mcap_log import read_log  # noqa: E402
+
+ARTICLE = ROOT / "config" / "wheel_loader_osp"
+DEG = 180.0 / math.pi
+
+
+def run(scenario, overrides, out):
+    setup = RigSetup(ARTICLE / "bench.toml", ARTICLE / "scenarios" / f"{scenario}.toml",
+                     parse_overrides(overrides))
+    replay(setup, out)
+    log = read_log(out, decode={"/plant/truth"})
+    tr = log.topic("/plant/truth")
+    t = (np.array(tr.times_ns) - log.start_ns) * 1e-9
+    cols = {f: np.array([p[f] for p in tr.payloads]) for f in tr.fields}
+    return setup, t, cols
+
+
+def stop_time(setup):
+    prof = setup.scenario.profile
+    return prof.start_s + sum(d for d, _ in prof.segments)
+
+
+GAIN_SWEEP = (5.0e-13, 1.0e-12, 2.0e-12, 5.0e-12, 5.0e-11)   # K at 3 Hz, m^3/Pa
+
+
+def damping_overrides(preset):
+    """preset: a Table 1 name, a gain (float, at 3 Hz), or None (no damping)."""
+    if preset is None:
+        return ["damping.enabled=false"]
+    if isinstance(preset, float):
+        return ["damping.enabled=true", "damping.break_hz=3.0", f"damping.gain_m3_per_pa={preset!r}"]
+    return ["damping.enabled=true", f'damping.preset="{preset}"']
+
+
+def quarter_turn(load, preset, work):
+    over = [f"plant.vehicle.load_case={load}"] + damping_overrides(preset)
+    setup, t, c = run("quarter_turn_stop", over, work / f"qt_{load}_{preset or 'off'}.mcap")
+    rate = setup.bench.loop.rate_hz
+    m = comfort(c["seat_lateral_acceleration_m_s2"], rate)
+    dp = c["right_cylinder_pressure_pa"] - c["left_cylinder_pressure_pa"]
+    try:
+        fit = damped_sine_fit(t, dp, stop_time(setup) + 0.05, 3.0)
+    except ValueError:
+        fit = {"frequency_hz": None, "damping_ratio": None}
+    return {"load": load, "preset": preset, **m, "oscillation_hz": fit["frequency_hz"],
+            "damping_ratio": fit["damping_ratio"],
+            "final_articulation_deg": float(c["articulation_angle_rad"][-1] * DEG),
+            "ehi_saturated_percent": float(100 * np.mean(np.abs(c["ehi_spool_frac"]) > 0.98)),
+            "t": t, "accel": c["seat_lateral_acceleration_m_s2"], "dp": dp}
+
+
+def static_gain(scenario, preset, work):
+    over = ["plant.vehicle.load_case=loaded"] + damping_overrides(preset)
+    setup, t, c = run(scenario, over, work / f"sg_{scenario}_{preset or 'off'}.mcap")
+    prof = setup.scenario.profile
+    # the end of the first turn and its pause (the articulation once it has settled)
+    first_end = prof.start_s + sum(d for d, _ in prof.segments[:2])
+    i = min(int(np.searchsorted(t, first_end)) - 1, len(t) - 1)
+    return {"scenario": scenario, "preset": preset,
+            "articulation_after_first_segment_deg": float(c["articulation_angle_rad"][i] * DEG),
+            "final_articulation_deg": float(c["articulation_angle_rad"][-1] * DEG)}
+
+
+def study(work, progress=print):
+    rows = []
+    base = {}
+    for load in ("empty", "loaded"):
+        progress(f"quarter turn, {load}, no damping")
+        base[load] = quarter_turn(load, None, work)
+    for preset in TABLE1:
+        progress(f"quarter turn, loaded, {preset}")
+        r = quarter_turn("loaded", preset, work)
+        b = base["loaded"]
+        r["rms_reduction_percent"] = 100 * (1 - r["weighted_rms_m_s2"] / b["weighted_rms_m_s2"])
+        r["mtvv_reduction_percent"] = 100 * (1 - r["max_running_rms_m_s2"]
+                                             / b["max_running_rms_m_s2"])
+        r["paper_average_damping_percent"] = TABLE1[preset][2]
+        rows.append(r)
+    gains = []
+    for scenario in ("slip_test", "step_20rpm", "step_40rpm"):
+        for preset in (None, "test3"):
+            progress(f"static gain, {scenario}, {preset or 'no damping'}")
+            gains.append(static_gain(scenario, preset, work))
+    sweep = []
+    for k in GAIN_SWEEP:
+        progress(f"gain sweep, K = {k:g}")
+        q = quarter_turn("loaded", k, work)
+        g = static_gain("slip_test", k, work)
+        sweep.append({"gain_m3_per_pa": k, "rms_reduction_percent":
+                      100 * (1 - q["weighted_rms_m_s2"] / base["loaded"]["weighted_rms_m_s2"]),
+                      "slip_test_articulation_deg": g["articulation_after_first_segment_deg"]})
+    return base, rows, gains, sweep
+
+
+def plot(base, rows, out_png):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(10, 9))
+    b = base["loaded"]
+    best = max(rows, key=lambda r: r["rms_reduction_percent"])
+    test3 = next(r for r in rows if r["preset"] == "test3")
+    for r, style, label in ((b, "-", "no damping"), (test3, "--", "damping, Table 1 test 3"),
+                            (best, ":", f"damping, {best['preset']} (best here)")):
+        axes[0].plot(r["t"], r["dp"] / 1e5, style, lw=0.9, label=label)
+        axes[1].plot(r["t"], r["accel"], style, lw=0.9, label=label)
+    axes[0].set_ylabel("p_R - p_L [bar]")
+    axes[1].set_ylabel("seat lateral accel. [m/s²]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes[:2]:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    names = [r["preset"] for r in rows]
+    x = np.arange(len(rows))
+    axes[2].bar(x - 0.2, [r["paper_average_damping_percent"] for r in rows], 0.4,
+                label="paper, Table 1 (field test, average damping)")
+    axes[2].bar(x + 0.2, [r["rms_reduction_percent"] for r in rows], 0.4,
+                label="this rig's replay (W_d-weighted RMS reduction)")
+    axes[2].set_xticks(x, names)
+    axes[2].set_ylabel("reduction [%]")
+    axes[2].axhspan(40, 56, color="0.9", zorder=0)
+    axes[2].grid(True, axis="y", alpha=0.3)
+    axes[2].legend(fontsize=8)
+    fig.suptitle("wheel_loader_osp: quarter turn at 55 RPM and abrupt stop, loaded bucket",
+                 fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, out_png, "--out-dir", dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out-dir", default="docs", help="folder for wheel_loader_damping.png")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        base, rows, gains, sweep = study(Path(tmp), progress=lambda m: print(m, file=sys.stderr))
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("t", "accel", "dp")}  # noqa: E731
+    if args.json:
+        print(dumps({"undamped": {k: strip(v) for k, v in base.items()},
+                     "table1": [strip(r) for r in rows], "static_gain": gains,
+                     "gain_sweep": sweep}, indent=1))
+    else:
+        print("oscillation after the stop, no damping:")
+        for load, r in base.items():
+            print(f"  {load:<7} {r['oscillation_hz']:.2f} Hz, damping ratio "
+                  f"{r['damping_ratio']:.3f}, weighted RMS {r['weighted_rms_m_s2']:.3f} m/s², "
+                  f"MTVV {r['max_running_rms_m_s2']:.3f} m/s²")
+        print(f"{'setting':<8} {'K m^3/Pa':>9} {'f Hz':>5} {'paper %':>8} {'RMS -%':>7} "
+              f"{'MTVV -%':>8} {'EHi sat %':>9} {'final deg':>9}")
+        print(f"{'off':<8} {'':>9} {'':>5} {'':>8} {'':>7} {'':>8} {'':>9} "
+              f"{base['loaded']['final_articulation_deg']:9.2f}")
+        for r in rows:
+            k, f, paper = TABLE1[r["preset"]]
+            print(f"{r['preset']:<8} {k:9.2g} {f:5.1f} {paper:8.2f} "
+                  f"{r['rms_reduction_percent']:7.1f} {r['mtvv_reduction_percent']:8.1f} "
+                  f"{r['ehi_saturated_percent']:9.1f} {r['final_articulation_deg']:9.2f}")
+        print("static gain (loaded): articulation after the first segment and at the end [deg]")
+        for g in gains:
+            print(f"  {g['scenario']:<11} {g['preset'] or 'off':<6} "
+                  f"{g['articulation_after_first_segment_deg']:8.2f} "
+                  f"{g['final_articulation_deg']:8.2f}")
+        print("gain sweep at 3 Hz (loaded): K, RMS reduction, slip-test articulation after "
+              "one turn")
+        for w in sweep:
+            print(f"  {w['gain_m3_per_pa']:9.2g} {w['rms_reduction_percent']:7.1f} % "
+                  f"{w['slip_test_articulation_deg']:8.2f} deg")
+    out_dir = Path(args.out_dir)
+    plot(base, rows, out_dir / "wheel_loader_damping.png")
+    print(f"plot written to {out_dir / 'wheel_loader_damping.png'}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
