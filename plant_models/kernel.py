@@ -71,7 +71,11 @@ def library_key(sources):
     the interpreter and the machine."""
     h = hashlib.sha256()
     for p in sources:
-        h.update(module_name(p).encode() + b"\0" + p.read_bytes() + b"\0")
+        try:
+            name = module_name(p)
+        except ValueError:             # a source outside the project (a test's own)
+            name = Path(p).name
+        h.update(name.encode() + b"\0" + Path(p).read_bytes() + b"\0")
     h.update(f"{np.__version__}\0{sys.version}\0{platform.machine()}".encode())
     return h.hexdigest()[:20]
 
