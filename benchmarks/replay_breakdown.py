@@ -87,7 +87,7 @@ def periods(seconds, tmp, rnd):
     node = PlantNode(setup, plant_bus, transport_delay_s=setup.transport_delay_s)
     log = McapLog(Path(tmp) / f"p{rnd}.mcap", ch.channels_for(setup, node.truth_names),
                   ch.run_metadata(setup, "replay", scenario=setup.scenario.name))
-    loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
+    loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True)
     dt, n = setup.period_s, node.plant.cycles
     pc = time.perf_counter_ns
     parts = [[], [], [], [], []]

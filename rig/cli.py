@@ -122,15 +122,20 @@ def cmd_replay(args):
         raise RigInputError("--json", "only with --can-log (the comparison with the trace)")
     live = _live_spec(args)
     setup = RigSetup(_bench_for(args), args.scenario, parse_overrides(args.overrides))
+    calibration = None
+    if args.calibration is not None:
+        from rig.calibration import calibration_for
+        calibration = calibration_for(setup, args.calibration, allow_stale=True,
+                                      source="--calibration")
     t0 = time.perf_counter()
     r = replay(setup, out, progress=_progress_wanted(args),
-               live=live, on_live=_print_live_url, pace=args.pace)
+               live=live, on_live=_print_live_url, pace=args.pace, calibration=calibration)
     wall = time.perf_counter() - t0
     sim = r.cycles * setup.period_s
     lost = sum(r.plant_sent.values()) - sum(r.loop_accepted.values()) - sum(r.loop_rejected.values())
     print(f"replayed {setup.scenario.name}: {sim:g} s simulated in {wall:.2f} s "
           f"({sim / wall:.1f}x real time), {r.cycles} cycles, bus load "
-          f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} sensor frames "
+          f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} frames to the rig "
           f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
           f"final state {r.final_state}; log {out}")
     return 0
@@ -351,12 +356,9 @@ def _bench_overrides(args):
     return over
 
 
-def cmd_run(args):
-    from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon, log_file_name
-    setup = RigSetup(args.bench, _scenario_for(args, args.bench) if args.sim_plant else None,
-                     parse_overrides(_bench_overrides(args)))
-    log_dir = Path(args.log_dir or setup.bench.log.directory)
+def _log_folder(folder):
+    """The run folder of `rig run` and `rig calibrate`: made if missing, writable."""
+    log_dir = Path(folder)
     if not log_dir.is_dir():
         try:
             log_dir.mkdir(parents=True)
@@ -364,7 +366,14 @@ def cmd_run(args):
             raise RigInputError(log_dir, f"cannot create the log folder: {exc.strerror}") from None
     if not os.access(log_dir, os.W_OK | os.X_OK):
         raise RigInputError(log_dir, "the log folder is not writable")
-    clock = None
+    return log_dir
+
+
+def _bench_daemon(args, setup, log_path, **kwargs):
+    """A BenchDaemon on the configured bus, or on the in-process simulated plant with
+    --sim-plant; returns (daemon, what to close after it ran)."""
+    from rig.daemon import BenchDaemon
+    clock, runner = None, None
     if args.sim_plant:
         if setup.bench.can.interface != "virtual":
             raise RigInputError("--sim-plant", "the in-process plant needs can.interface = virtual")
@@ -372,19 +381,106 @@ def cmd_run(args):
         from rig.plant_runner import PacedPlantClock, PlantRunner
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
         clock = PacedPlantClock(runner, setup.period_s)
-    daemon = BenchDaemon(setup, log_dir / log_file_name(), duration_s=args.duration,
-                         clock=clock, stop=STOP, install_signals=False,
-                         live=_live_spec(args), on_live=_print_live_url)
+    daemon = BenchDaemon(setup, log_path, clock=clock, stop=STOP, install_signals=False,
+                         reset=RESET, **kwargs)
+    return daemon, (runner.node.bus.shutdown if runner is not None else (lambda: None))
+
+
+def cmd_run(args):
+    from rig.calibration import calibration_for
+    from rig.config import RigSetup, parse_overrides
+    from rig.daemon import log_file_name
+    from rig.operator import SOCKET_NAME, StatusConsole
+    setup = RigSetup(args.bench, _scenario_for(args, args.bench) if args.sim_plant else None,
+                     parse_overrides(_bench_overrides(args)))
+    if args.enable and not setup.bench.operator.auto_enable:
+        raise RigInputError("--enable", f"this bench does not allow running without an "
+                            f"operator's request (operator.auto_enable = false in "
+                            f"{setup.bench_path.name})")
+    calibration = calibration_for(setup, args.calibration, args.allow_stale_calibration,
+                                  source="--calibration")
+    log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
+    log_path = log_dir / log_file_name()
+    daemon, close = _bench_daemon(args, setup, log_path, duration_s=args.duration,
+                                  live=_live_spec(args), on_live=_print_live_url,
+                                  auto_enable=args.enable, control_dir=log_dir,
+                                  console=StatusConsole(), calibration=calibration)
+    def started():
+        print(f"rig run: log {log_path}; control socket {log_dir / SOCKET_NAME} "
+              f"(rig ctl enable|disable|reset|status --dir {log_dir})", flush=True)
+    daemon.on_start = started
     try:
         summary = daemon.run()
     finally:
-        if args.sim_plant:
-            runner.node.bus.shutdown()
+        close()
     print(summary.text())
     if daemon.log_error:
         raise RigInputError(daemon.log_path, f"the log could not be written "
                             f"({daemon.log_error}); the "
                             f"rig was put safe and what was written is kept")
+    print(summary.verdict())
+    return summary.exit_status
+
+
+def cmd_ctl(args):
+    from rig.operator import SOCKET_NAME, send_request
+    path = Path(args.socket) if args.socket else Path(args.dir) / SOCKET_NAME
+    reply = send_request(path, args.request)
+    if args.json:
+        _print_json(reply)
+    else:
+        if reply.get("ok"):
+            line = f"{args.request}: done"
+        elif "refused" in reply:
+            line = f"{args.request}: refused: {reply['refused']}"
+        else:
+            line = f"{args.request}: {reply.get('error', 'failed')}"
+        extra = f" ({reply['safe_reason']})" if reply.get("safe_reason") else ""
+        state = f"; state {reply['state']}{extra}" if "state" in reply else ""
+        print(line + state + (f", faults {reply['faults']}" if "faults" in reply else ""))
+    return 0 if reply.get("ok") else 1
+
+
+def cmd_calibrate(args):
+    from rig.calibration import RestSampler, calibration_for, tare_offsets, write_calibration
+    from rig.config import RigSetup, parse_overrides
+    from rig.daemon import log_file_name
+    scenario = None
+    if args.sim_plant:
+        scenario = Path(args.scenario) if args.scenario else \
+            Path(args.bench).parent / "scenarios" / "at_rest.toml"
+        if not scenario.is_file():
+            raise RigInputError("--scenario", f"{scenario}: the simulated plant needs a "
+                                f"scenario that holds the unit at rest")
+    elif args.scenario:
+        raise RigInputError("--scenario", "a scenario is for --sim-plant (on the bench the "
+                            "unit is at rest as it stands)")
+    setup = RigSetup(args.bench, scenario, parse_overrides(_bench_overrides(args)))
+    unknown = [s for s in args.signals if s not in setup.measurements]
+    if unknown:
+        raise RigInputError("rig calibrate tare", f"{unknown[0]}: not one of the article's "
+                            f"measurements ({', '.join(setup.measurements)})")
+    out = Path(args.calibration) if args.calibration else \
+        setup.bench_path.parent / setup.bench.calibration.file
+    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK | os.X_OK):
+        raise RigInputError(out, "the calibration file's folder is missing or not writable")
+    old = calibration_for(setup, out if out.exists() else None, allow_stale=True)
+    log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
+    sampler = RestSampler(args.signals, args.settle)
+    daemon, close = _bench_daemon(args, setup, log_dir / ("tare-" + log_file_name()),
+                                  duration_s=args.settle + args.seconds, sampler=sampler)
+    try:
+        summary = daemon.run()
+    finally:
+        close()
+    if summary.ended_on or not summary.armed:
+        raise RigInputError("rig calibrate tare", "the rig did not stay armed during the "
+                            f"tare ({summary.verdict().split(': ', 1)[1]}): nothing written")
+    offsets = tare_offsets(sampler.samples, setup.bench.calibration.tare_max_std)
+    kept = write_calibration(out, old, offsets, args.by, args.valid_days)
+    for name, offset in offsets.items():
+        print(f"tared {name}: offset {offset:.6g} ({len(sampler.samples[name])} samples at rest)")
+    print(f"wrote {out}" + (f"; the previous one kept as {kept.name}" if kept else ""))
     return 0
 
 
@@ -463,6 +559,8 @@ def build_parser():
                    "recorded trace (.blf .asc .log .trc .mf4) to the controller with their "
                    "recorded timing, and log its commands beside the recorded ones")
     p.add_argument("--json", action="store_true", help="with --can-log: the comparison as JSON")
+    p.add_argument("--calibration", help="apply a bench calibration file in the loop, as the "
+                                         "daemon does (the study of a calibration's effect)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--pace", type=number("pace", lo=0.0, hi=1000.0, lo_open=True),
                    help="simulated seconds per wall second (1: real time, to watch it live); "
@@ -532,8 +630,51 @@ def build_parser():
     p.add_argument("--scenario", help="driver profile for --sim-plant (default: the "
                                       "article's default scenario)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--enable", action="store_true",
+                   help="run without an operator's request, once at start (an unattended "
+                        "bench; needs operator.auto_enable = true)")
+    p.add_argument("--calibration", help="calibration file (default: calibration.file "
+                                         "beside bench.toml, where it exists)")
+    p.add_argument("--allow-stale-calibration", action="store_true",
+                   help="run with a calibration past its validity (the log records it)")
     _add_live_args(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("ctl", help="an operator's request to the running daemon: enable, "
+                                   "disable, reset, status")
+    p.add_argument("request", help="enable | disable | reset | status")
+    p.add_argument("--dir", default="runs", help="the daemon's log folder, where its "
+                                                 "rig.sock is (default: %(default)s)")
+    p.add_argument("--socket", help="the control socket itself (instead of --dir)")
+    p.add_argument("--json", action="store_true", help="the daemon's answer as JSON")
+    p.set_defaults(func=cmd_ctl)
+
+    p = sub.add_parser("calibrate", help="sensor calibration: tare zero offsets at rest")
+    p.add_argument("action", choices=["tare"])
+    p.add_argument("signals", nargs="+", metavar="SIGNAL", help="measurements to zero, e.g. "
+                                                                "torsion_bar_torque_nm")
+    p.add_argument("--seconds", type=number("seconds", lo=0.05, hi=600.0), default=2.0,
+                   help="how long to measure at rest (default: %(default)s)")
+    p.add_argument("--settle", type=number("seconds", lo=0.0, hi=600.0), default=1.0,
+                   help="wait this long after the rig arms before measuring (default: "
+                        "%(default)s)")
+    p.add_argument("--by", default=os.environ.get("USER") or "operator",
+                   help="who tares (recorded in the file; default: the user)")
+    p.add_argument("--valid-days", type=number("days", lo=0.0, hi=3650.0, lo_open=True),
+                   default=90.0, help="how long the tare holds (default: %(default)s)")
+    p.add_argument("--config", dest="bench", default=DEFAULT_BENCH,
+                   help="bench setup TOML (default: %(default)s)")
+    p.add_argument("--calibration", help="the file to write (default: calibration.file "
+                                         "beside bench.toml)")
+    p.add_argument("--log-dir", help="folder for the tare's log (default: log.directory)")
+    p.add_argument("--interface", help="override can.interface")
+    p.add_argument("--channel", help="override can.channel")
+    p.add_argument("--sim-plant", action="store_true",
+                   help="tare against the simulated plant in this process (no rig)")
+    p.add_argument("--scenario", help="the simulated plant's scenario (default: the "
+                                      "article's scenarios/at_rest.toml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("plant", help="the simulated plant as a CAN node on a real clock")
     p.add_argument("--config", dest="bench", default=DEFAULT_BENCH,
@@ -575,16 +716,20 @@ def build_parser():
 
 
 STOP = StopRequest()      # set by SIGINT/SIGTERM in `rig run` and `rig plant`
+RESET = StopRequest()     # set by SIGUSR1 in `rig run`: a reset request
 
 
 def _stop_on_signals(argv):
-    """`rig run` and `rig plant` catch the stop signals before anything slow starts: from
-    here on a SIGINT or SIGTERM (once or many times, to the process or its group) only asks
-    for a clean stop, which the run honours as soon as it can (a finished log, exit 0)."""
+    """`rig run`, `rig plant` and `rig calibrate` catch the stop signals before anything
+    slow starts: from here on a SIGINT or SIGTERM (once or many times, to the process or its
+    group) only asks for a clean stop, which the run honours as soon as it can (the safe
+    commands, a finished log). In `rig run`, SIGUSR1 is a reset request."""
     words = [a for a in argv if not a.startswith("-")]
-    if words[:1] in (["run"], ["plant"]):
+    if words[:1] in (["run"], ["plant"], ["calibrate"]):
         for sig in STOP_SIGNALS:
             signal.signal(sig, STOP.set)
+    if words[:1] == ["run"]:
+        signal.signal(signal.SIGUSR1, RESET.set)
 
 
 def _quiet_stdout():

@@ -23,7 +23,7 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from pydantic import Field, ValidationError, create_model
 
@@ -100,6 +100,35 @@ class LogSection(Strict):
     flush_interval_s: float = span(0, 1.0, 0.5)
 
 
+class BenchIoSection(Strict):
+    """The bench's safety controller as an input frame (sent by the DBC node BENCH, with
+    alive counter and CRC like every sensor frame): the E-stop chain, the enable switch and
+    interlocks such as the door, each a 1-bit signal that reads 1 when closed (healthy). An
+    open E-stop chain trips safe in any state, an open enable switch or interlock while
+    running; the rig enables only with all of them closed. A frame missing for longer than
+    timeout_s trips safe (default: 1.5 periods, the second frame missed)."""
+    frame: str = Field(min_length=1)
+    estop: str = Field("estop_chain_closed", pattern=IDENTIFIER)
+    enable: str = Field("enable_switch_closed", pattern=IDENTIFIER)
+    interlocks: list[str] = Field(default_factory=list)
+    timeout_s: Optional[float] = Field(None, gt=0, le=1.0)       # >= one period: checked
+
+
+class OperatorSection(Strict):
+    # `rig run --enable` (an unattended bench: running without an operator's request, once
+    # at start) is refused unless the bench allows it here
+    auto_enable: bool = False
+
+
+class CalibrationSection(Strict):
+    """The bench's calibration file (relative to bench.toml; used when it exists) and the
+    tare's bounds: the largest standard deviation (SI) a signal may show at rest, per
+    measurement; a signal without a bound cannot be tared."""
+    file: str = Field("calibration.toml", min_length=1)
+    tare_max_std: dict[str, Annotated[float, Field(gt=0, le=1.0e9)]] = \
+        Field(default_factory=dict)
+
+
 class CommandDecl(Strict):
     """One command interface of the article: its range (the loop clamps to it) and the value
     it takes in init and safe."""
@@ -137,11 +166,26 @@ class RigBench(Strict):
     limits: LimitsSection = LimitsSection()
     realtime: RealtimeSection = RealtimeSection()
     log: LogSection = LogSection()
+    bench_io: Optional[BenchIoSection] = None
+    operator: OperatorSection = OperatorSection()
+    calibration: CalibrationSection = CalibrationSection()
+
+
+class BenchEvents(Strict):
+    """What the simulated bench's safety controller does during a scenario (times from the
+    plant's start, s): the E-stop pressed (and released), the enable switch or the door
+    opened, the safety frame no longer sent. Left out: never."""
+    estop_at_s: Optional[float] = Field(None, ge=0, le=86400)
+    estop_released_at_s: Optional[float] = Field(None, ge=0, le=86400)
+    enable_open_at_s: Optional[float] = Field(None, ge=0, le=86400)
+    door_open_at_s: Optional[float] = Field(None, ge=0, le=86400)
+    frame_lost_at_s: Optional[float] = Field(None, ge=0, le=86400)
 
 
 class ScenarioBase(Strict):
     name: str = Field(min_length=1)
     duration_s: float = Field(gt=0, le=86400)      # at least one loop period: checked
+    bench: Optional[BenchEvents] = None
 
 
 # --- articles ------------------------------------------------------------------------------
@@ -178,6 +222,12 @@ class Article:
         self.scenario_model = create_model(
             f"{name}_scenario", __base__=ScenarioBase,
             **{k: (m, ...) for k, m in self.plant.SCENARIO_SECTIONS.items()})
+        # plant.toml: the article's tables, and the rig's own [sensor_offsets] (SI, by
+        # measurement: what the simulated bench's sensors add to the truth before their
+        # frames go out; the tare's test object)
+        self.plant_model = create_model(
+            f"{name}_plant", __base__=self.plant.PLANT_CONFIG,
+            sensor_offsets=(dict[str, float], Field(default_factory=dict)))
         self.table_files = getattr(self.plant, "TABLE_FILES", {})
         # the plant's integration substep: plant.toml's [simulation] substep_s, unless the
         # plant module says otherwise (substep_s(setup))
@@ -340,7 +390,7 @@ class RigSetup:
         self.plant_path = self._file_ref("plant", base)
         plant_doc = _read_toml(self.plant_path, self._set_name(("plant",)))
         applied = _apply(plant_doc, overrides, ("plant",))
-        self.plant = _validate(self.article.plant.PLANT_CONFIG, plant_doc, self.plant_path, applied)
+        self.plant = _validate(self.article.plant_model, plant_doc, self.plant_path, applied)
         self.tables, self.table_paths = {}, {}
         for key, (_, model) in self.article.table_files.items():
             self.tables[key], self.table_paths[key] = self._read_tables(key, model, base, overrides)
@@ -467,6 +517,17 @@ class RigSetup:
         self._signals = {info[0]: info for f in self.codec.sent_by("PLANT")
                          for info in f.signal_info()}
         self._check_dbc_against_config()
+        self._check_bench_io(period)
+        ev = self.scenario.bench if self.scenario is not None else None
+        if ev is not None:
+            if self.bench.bench_io is None:
+                self.refuse(("scenario", "bench"), "bench: this bench has no safety "
+                            "controller ([bench_io]) to press", self.scenario_path)
+            if ev.estop_released_at_s is not None and (
+                    ev.estop_at_s is None or ev.estop_released_at_s <= ev.estop_at_s):
+                self.refuse(("scenario", "bench", "estop_released_at_s"),
+                            "bench.estop_released_at_s: needs an earlier estop_at_s",
+                            self.scenario_path)
         self.article.plant.check(self)
         self.article.controller.check(self)
         load, rows = self.codec.bus_load(b.loop.rate_hz, b.can.bitrate, b.can.fd,
@@ -506,6 +567,20 @@ class RigSetup:
                 if n not in a.measurements:
                     self.refuse(("article", "derived"),
                                 f"article.derived {d.name}: {n!r} is not a measurement")
+        for name in self.bench.calibration.tare_max_std:
+            if name not in a.measurements:
+                self.refuse(("calibration", "tare_max_std", name),
+                            f"calibration.tare_max_std.{name}: not one of the article's "
+                            f"measurements")
+        for name, value in self.plant.sensor_offsets.items():
+            if name not in a.measurements:
+                self.refuse(("plant", "sensor_offsets", name),
+                            f"sensor_offsets.{name}: not one of the article's measurements",
+                            self.plant_path)
+            if abs(value) > 1.0e9:
+                self.refuse(("plant", "sensor_offsets", name),
+                            f"sensor_offsets.{name}: |{value:g}| is beyond any sensor",
+                            self.plant_path)
         for name, lim in self.bench.limits.signal.items():
             if name not in a.measurements:
                 self.refuse(("limits", "signal", name),
@@ -553,6 +628,54 @@ class RigSetup:
                 if value is not None:
                     self.require_in_signal_range(name, value, ("limits", "signal", name, bound),
                                                  f"limits.signal.{name}.{bound}")
+
+    def _check_bench_io(self, period):
+        """The bench's safety frame: declared in [bench_io] exactly when the DBC has a frame
+        sent by BENCH; its signals one bit each; its timeout at least its interval."""
+        io = self.bench.bench_io
+        bench_frames = self.codec.sent_by("BENCH")
+        self.bench_io_frame = None
+        self.bench_io_timeout_s = None
+        if io is None:
+            if bench_frames:
+                self.refuse(("bench_io",), f"bench_io: the DBC has the frame "
+                            f"{bench_frames[0].name} of the bench's safety controller (sender "
+                            f"BENCH): declare it in [bench_io]")
+            return
+        try:
+            f = self.codec.frame(io.frame)
+        except RigInputError:
+            self.refuse((("bench_io", "frame"), ("dbc",)),
+                        f"bench_io.frame: no frame {io.frame} in {self.dbc_path.name}")
+        if f.senders != ("BENCH",):
+            self.refuse((("bench_io", "frame"), ("dbc",)),
+                        f"bench_io.frame: {io.frame} must be sent by BENCH alone (it is sent "
+                        f"by {', '.join(f.senders) or 'nobody'})")
+        if len(bench_frames) > 1:
+            self.refuse(("dbc",), f"the DBC has {len(bench_frames)} frames sent by BENCH; "
+                        f"the bench's safety controller sends one", self.dbc_path)
+        by_key = {s[0]: s for s in f.signals}
+        for key, name in [("estop", io.estop), ("enable", io.enable)] + \
+                [(f"interlocks[{i}]", n) for i, n in enumerate(io.interlocks)]:
+            s = by_key.get(name)
+            if s is None:
+                self.refuse((("bench_io", key.split("[")[0]), ("dbc",)),
+                            f"bench_io.{key}: {io.frame} has no signal {name}")
+            if s[2] != 1 or s[4] or s[5] != 1.0 or s[6] != 0.0:
+                self.refuse((("bench_io", key.split("[")[0]), ("dbc",)),
+                            f"bench_io.{key}: {io.frame}.{name} must be one unsigned bit "
+                            f"(1 = closed)")
+        names = [io.estop, io.enable] + list(io.interlocks)
+        if len(set(names)) != len(names):
+            self.refuse(("bench_io",), "bench_io: a signal is named twice")
+        interval = period if f.every_cycle else f.cycle_time_s
+        timeout = io.timeout_s if io.timeout_s is not None else 1.5 * interval
+        if timeout < interval:
+            self.refuse((("bench_io", "timeout_s"), ("loop", "rate_hz")),
+                        f"bench_io.timeout_s = {timeout:g} s is shorter than the frame's "
+                        f"interval ({interval:g} s): it would trip between two frames")
+        self.bench_io_frame = f
+        self.bench_io_timeout_s = timeout
 
     def _read_table(self):
         prof = self.scenario.profile
@@ -605,6 +728,13 @@ class RigSetup:
     @property
     def command_names(self):
         return tuple(c.name for c in self.bench.article.commands)
+
+    @property
+    def rig_rx_frames(self):
+        """The frames the rig computer receives: the plant's (sensors) and the bench safety
+        controller's, if the bench has one."""
+        frames = self.codec.sent_by("PLANT")
+        return frames + [self.bench_io_frame] if self.bench_io_frame is not None else frames
 
     @property
     def safe_commands(self):

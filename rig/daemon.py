@@ -1,12 +1,16 @@
 """The bench daemon: the control loop on a real clock against a real bus, for hours.
 
     clock.sleep_until(deadline) -> scheduler.wake(now) (lateness, skipped overruns)
-    -> loop.cycle(now, lateness) -> log.poll(now) -> watchdog notify
+    -> loop.cycle(now, lateness) -> log.poll(now) -> operator requests -> watchdog notify
 
 Everything the loop does is the replay's ControlLoop; only the clock (monotonic) and the
-bus (from config) differ. SIGINT/SIGTERM end the run: the safe commands go out, the log is
-finished, exit 0. SIGUSR1 resets a latched safe state. A bus error (bus-off, interface
-gone) trips the safe state and the bus is reopened with exponential back-off.
+bus (from config) differ. The daemon starts in init and ends up armed: it drives the valves
+only when an operator asks (`rig ctl enable` over the control socket, rig.operator), or
+once at start with `rig run --enable` where the bench allows it; also after systemd's
+watchdog restarts it. SIGINT/SIGTERM end the run: the safe commands go out, the log is
+finished. SIGUSR1 is a reset request, as `rig ctl reset` is (refused while the cause
+persists). A bus error (bus-off, interface gone) trips the safe state and the bus is
+reopened with exponential back-off.
 """
 from dataclasses import dataclass, field
 import datetime
@@ -21,10 +25,12 @@ from rig.canio import open_bus
 from rig.clock import CycleScheduler, MonotonicClock
 from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
+from rig.operator import ControlServer, OperatorRequests
 from rig.realtime import SystemdNotifier, apply_realtime
-from rig.safety import FAULT_BUS, FAULT_LOG, STATE_NAMES
+from rig.safety import FAULT_BUS, FAULT_LOG, SAFE, STATE_NAMES
 from rig.stats import Histogram
 from rig.stop import StopRequest
+from rig.strict_json import dumps as strict_dumps
 
 
 
@@ -44,6 +50,24 @@ class RunSummary:
     fault_count: int
     reconnects: int
     warnings: list = field(default_factory=list)
+    ended_on: str = ""          # the fault the run ended safe on ("" for a clean run)
+    armed: bool = True          # whether the rig was ever armed
+    never_armed_why: str = ""   # which frames never came
+    stopped: bool = False       # ended by a stop request (a signal), not by its duration
+
+    @property
+    def exit_status(self):
+        """0 for a clean run (also one stopped by a signal before it armed), 3 for one that
+        ended safe on a fault or ran its course without ever arming."""
+        return 3 if self.ended_on or not (self.armed or self.stopped) else 0
+
+    def verdict(self):
+        """The run's last line: how it ended."""
+        if self.ended_on:
+            return f"rig run: ended safe on a fault: {self.ended_on}"
+        if not self.armed and not self.stopped:
+            return f"rig run: never armed: {self.never_armed_why}"
+        return "rig run: ended clean"
 
     def text(self):
         L, C = self.lateness, self.compute
@@ -61,15 +85,27 @@ class RunSummary:
 class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
                  duration_s=None, install_signals=True, realtime=True, stop=None, live=None,
-                 on_live=None):
+                 on_live=None, auto_enable=False, requests=None, control_dir=None,
+                 reset=None, console=None, calibration=None, sampler=None):
         self.setup = setup
+        self.auto_enable = auto_enable    # run once armed, without an operator (checked by
+        #                                   the CLI against [operator] auto_enable)
+        # operator requests: queued by the control socket (control_dir: the folder of its
+        # rig.sock) or by whoever holds `requests`; served between cycles
+        self.requests = requests if requests is not None else OperatorRequests()
+        self.control_dir = control_dir
+        self.reset_flag = reset           # a StopRequest-like flag that SIGUSR1 sets
+        self.console = console            # rig.operator.StatusConsole, or None
+        self.calibration = calibration    # rig.calibration.Calibration, or None
+        self.sampler = sampler            # called (loop, now) after every cycle (the tare)
+        self.on_start = None              # called once the bus, the log and the socket are up
         self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
         self.on_live = on_live        # called with the live view's URL once it listens
         self.clock = clock or MonotonicClock()
         self.log_path = Path(log_path)
         self.duration_s = duration_s
         self.notifier = notifier or SystemdNotifier()
-        sensor_ids = {f.frame_id for f in setup.codec.sent_by("PLANT")}
+        sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
         self.bus_factory = bus_factory or (lambda: open_bus(setup.bench.can, sensor_ids,
                                                             source=setup.bench_path))
         # stop: a StopRequest that ends the run; the CLI sets it from its own signal
@@ -91,6 +127,20 @@ class BenchDaemon:
 
     def request_reset(self, *_):
         self.reset_requested = True
+
+    def _status_line(self, loop, t_s, window):
+        """The console's line: state, faults, lateness p99 of the last interval,
+        overruns, log size."""
+        try:
+            size = self.log_path.stat().st_size
+        except OSError:
+            size = 0
+        state = STATE_NAMES[loop.supervisor.state]
+        if state == "safe" and loop.safe_reason:
+            state += f" ({loop.safe_reason})"
+        p99 = f"{1e6 * window.percentile(99):.0f} us" if window.n else "-"
+        return (f"rig run: t {t_s:8.1f} s  {state}  faults {loop.fault_count}  "
+                f"lateness p99 {p99}  overruns {loop.overruns}  log {size / 1e6:.1f} MB")
 
     def _reconnect(self, loop):
         """Close the bus and reopen it with exponential back-off until it opens or a stop
@@ -122,7 +172,10 @@ class BenchDaemon:
         meta = ch.run_metadata(setup, "bench", interface=setup.bench.can.interface,
                                channel=setup.bench.can.channel,
                                realtime="; ".join(applied) or "none",
-                               realtime_warnings="; ".join(warnings) or "none")
+                               realtime_warnings="; ".join(warnings) or "none",
+                               operator_auto_enable=str(self.auto_enable).lower(),
+                               calibration=strict_dumps(self.calibration.record())
+                               if self.calibration is not None else "none")
         old = {}
         if self.install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -138,8 +191,17 @@ class BenchDaemon:
                           flush_interval_s=setup.bench.log.flush_interval_s, live=self.live)
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)
+            server = None
             try:
-                loop = ControlLoop(setup, bus, setup.make_controller(), log)
+                loop = ControlLoop(setup, bus, setup.make_controller(), log,
+                                   auto_enable=self.auto_enable, calibration=self.calibration)
+                if self.control_dir is not None:
+                    server = ControlServer(self.control_dir, self.requests)
+                requests = self.requests
+                console = self.console
+                window = Histogram()
+                if self.on_start is not None:
+                    self.on_start()
                 start = clock.now()
                 for w in warnings:
                     loop.event(int(start * 1e9), "realtime", w)
@@ -171,13 +233,35 @@ class BenchDaemon:
                         loop.bus = bus
                         sched.resume(clock.now())
                         continue
-                    if self.reset_requested:
+                    if self.sampler is not None:
+                        self.sampler(loop, now)
+                    if requests.pending:
+                        requests.serve(loop, now)
+                    flag = self.reset_flag
+                    if self.reset_requested or (flag is not None and flag.requested):
                         self.reset_requested = False
-                        loop.reset(now)
+                        if flag is not None:
+                            flag.requested = False
+                        reply = loop.operator_request("reset", now)
+                        if console is not None:
+                            console.show(f"rig run: reset (SIGUSR1): "
+                                         f"{reply.get('refused', 'done')}")
+                    if console is not None:
+                        window.add(lateness)
+                        if console.due(now):
+                            console.show(self._status_line(loop, now - start, window))
+                            window = Histogram()
                     if watchdog_every and sched.cycles % watchdog_every == 0:
                         self.notifier.notify("WATCHDOG=1")
                 # leave the rig safe: a few cycles of safe commands, then finish the log
                 self.notifier.notify("STOPPING=1")
+                ended_on = loop.safe_reason if loop.supervisor.state == SAFE else ""
+                armed = loop.armed_ever
+                never_why = ""
+                if not armed:
+                    missing = [fid for fid, t in loop.checker.last_ok_s.items() if t is None]
+                    never_why = ("no frame " + ", ".join(f"0x{fid:03x}" for fid in
+                                                         sorted(missing)) + " received")
                 loop.shutdown(clock.now())
                 for _ in range(3):
                     try:
@@ -189,9 +273,14 @@ class BenchDaemon:
                 final_state = STATE_NAMES[loop.supervisor.state]
                 summary = RunSummary(str(self.log_path), sched.cycles, sched.overruns,
                                      lateness_h, compute_h, final_state, loop.fault_count,
-                                     self.reconnects, warnings)
+                                     self.reconnects, warnings, ended_on, armed, never_why,
+                                     self.stop_requested)
                 loop.event(int(clock.now() * 1e9), "summary", summary.text())
             finally:
+                if server is not None:
+                    server.close()
+                if self.console is not None:
+                    self.console.end()
                 try:
                     log.close()
                 except LogWriteError:

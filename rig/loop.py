@@ -14,22 +14,40 @@ from rig.canio import FrameSender
 from rig.codec import STATUS_FRAME
 
 from rig import channels as ch
-from rig.safety import (FAULT_ERROR_FRAME, FAULT_FROZEN, FAULT_REJECTS, FAULT_STALL,
-                        FAULT_TIMEOUT, FAULT_UNKNOWN_ID, RUNNING, STATE_NAMES, CommandLimits,
+from rig.safety import (ARMED, FAULT_BENCH_IO_LOST, FAULT_ERROR_FRAME, FAULT_FROZEN,
+                        FAULT_REJECTS, FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID,
+                        RUNNING, SAFE, STATE_NAMES, BenchSafety, CommandLimits,
                         FrozenSensorCheck, ReceiveChecker, Supervisor)
 
 
 class ControlLoop:
-    def __init__(self, setup, bus, controller, log):
+    """auto_enable: run without an operator's request, once, as soon as the rig is armed
+    for arm_cycles clean cycles (replays; `rig run --enable` where the bench allows it).
+    Otherwise the rig stays armed until `operator_request("enable", t)`."""
+
+    def __init__(self, setup, bus, controller, log, auto_enable=False, calibration=None):
         self.setup = setup
         self.bus = bus
         self.controller = controller
         self.log = log
         codec = setup.codec
         measurements = setup.measurements
-        self.checker = ReceiveChecker(codec.sent_by("PLANT"), setup.bench.limits.sensor_timeout_s)
         lim = setup.bench.limits
-        self.supervisor = Supervisor(lim.arm_cycles)
+        io = setup.bench.bench_io
+        self.bench_io_id = setup.bench_io_frame.frame_id if io is not None else None
+        self.bench_safety = BenchSafety(io.estop, io.enable, io.interlocks) \
+            if io is not None else None
+        self.checker = ReceiveChecker(
+            setup.rig_rx_frames, lim.sensor_timeout_s,
+            {self.bench_io_id: setup.bench_io_timeout_s} if io is not None else None)
+        self.bench_values = {}
+        # sensor calibration (rig.calibration.Calibration): applied to every accepted
+        # frame's values between decode and the checks
+        self.calibration = calibration if calibration is not None and calibration.gains \
+            else None
+        self.supervisor = Supervisor(lim.arm_cycles, auto_enable)
+        self.safe_reason = ""              # why the rig went safe last (not a shutdown)
+        self.armed_ever = False
         self.max_rejects = lim.max_consecutive_rejects
         self.watchdog_s = lim.watchdog_s
         own = codec.sent_by("RIG")
@@ -63,6 +81,7 @@ class ControlLoop:
 
     def _trip(self, t_ns, reason):
         if self.supervisor.trip(reason):
+            self.safe_reason = reason
             self.event(t_ns, "state", f"safe: {reason}")
             return True
         return False
@@ -83,15 +102,70 @@ class ControlLoop:
             self.event(int(round(now_s * 1e9)), "state", "safe: shutdown")
 
     def reset(self, now_s):
-        """Operator reset of a latched safe state: back to init; every sensor must be seen
-        again before the rig arms."""
-        if self.supervisor.reset():
-            self.checker.reset()
-            self.frozen.reset()
-            self.controller.reset()
-            self.event(int(round(now_s * 1e9)), "state", "init: reset by operator")
-            return True
-        return False
+        """Operator reset of a latched safe state, once its cause has cleared: back to init;
+        every sensor must be seen again before the rig arms. Returns "" when done, else
+        why not."""
+        sup = self.supervisor
+        if sup.state != SAFE:
+            return f"not safe (state {STATE_NAMES[sup.state]})"
+        cause = self.reset_blocker(now_s)
+        if cause:
+            return f"the cause persists: {cause}"
+        sup.reset()
+        self.checker.reset()
+        self.frozen.reset()
+        self.controller.reset()
+        self.bench_values = {}
+        self.safe_reason = ""
+        self.event(int(round(now_s * 1e9)), "state", "init: reset by operator")
+        return ""
+
+    def reset_blocker(self, now_s):
+        """What still holds the rig safe: a frame that stays missing, a measurement outside
+        its limits, the bench's safety inputs."""
+        checker = self.checker
+        lost = [fid for fid, t in checker.last_ok_s.items()
+                if t is None or now_s - t > checker.timeouts[fid]]
+        if lost:
+            return "no frame " + ", ".join(f"0x{fid:03x}" for fid in sorted(lost))
+        latest = self.latest
+        for name, lo, hi, fault in self.signal_limits:
+            if not lo <= latest[name] <= hi:
+                return f"{fault} ({name} = {latest[name]:.6g})"
+        if self.bench_safety is not None:
+            return self.bench_safety.blocker(self.bench_values)
+        return ""
+
+    def operator_request(self, word, now_s):
+        """An operator's request (enable, disable, reset, status), answered as a dict; the
+        event log keeps every request and its answer."""
+        sup = self.supervisor
+        t_ns = int(round(now_s * 1e9))
+        why = ""
+        if word == "enable":
+            why = self.bench_safety.blocker(self.bench_values) \
+                if self.bench_safety is not None and sup.state == ARMED else ""
+            why = why or sup.enable()
+            if not why:
+                self.controller.reset()
+                self.event(t_ns, "state", "running: enabled by operator")
+        elif word == "disable":
+            why = sup.disable()
+            if not why:
+                self.event(t_ns, "state", "armed: disabled by operator")
+        elif word == "reset":
+            why = self.reset(now_s)
+        elif word != "status":
+            why = "unknown request"
+        if word != "status":
+            self.event(t_ns, "operator", f"{word}: {why or 'done'}")
+        reply = {"ok": not why, "request": word, "state": STATE_NAMES[sup.state],
+                 "t_s": now_s, "faults": self.fault_count, "overruns": self.overruns}
+        if why:
+            reply["refused"] = why
+        if sup.state == SAFE:
+            reply["safe_reason"] = self.safe_reason
+        return reply
 
     def cycle(self, now_s, lateness_s=0.0, period_s=None):
         t_start = perf_counter_ns()
@@ -123,7 +197,12 @@ class ControlLoop:
             values, fault = check(fid, data, now_s)
             rx_log.append((fid, data.hex(), values is not None, fault))
             if values is not None:
-                latest.update(values)
+                if fid == self.bench_io_id:
+                    self.bench_values = values
+                else:
+                    if self.calibration is not None:
+                        values = self.calibration.apply(values)
+                    latest.update(values)
             if fault:
                 self.fault_count += 1
                 if fault != FAULT_UNKNOWN_ID or fid not in self._unknown_reported:
@@ -137,8 +216,9 @@ class ControlLoop:
             record(ch.I_RX, t_ns, (rx_log,))
         for fid in self.checker.newly_timed_out(now_s):
             self.fault_count += 1
-            self.event(t_ns, "rx_fault", f"{FAULT_TIMEOUT} id=0x{fid:03x}")
-            self._trip(t_ns, f"{FAULT_TIMEOUT} id=0x{fid:03x}")
+            fault = FAULT_BENCH_IO_LOST if fid == self.bench_io_id else FAULT_TIMEOUT
+            self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
+            self._trip(t_ns, f"{fault} id=0x{fid:03x}")
         # plausibility of the accepted values, in every state
         for name, lo, hi, fault in self.signal_limits:
             v = latest[name]
@@ -149,12 +229,20 @@ class ControlLoop:
             frozen = self.frozen.check(latest, now_s)
             if frozen:
                 self._trip_on(t_ns, f"{FAULT_FROZEN} {frozen}")
-        became = sup.step(all_seen)
+            if self.bench_safety is not None and self.bench_values:
+                fault = self.bench_safety.check(self.bench_values, sup.state)
+                if fault:
+                    self._trip_on(t_ns, fault)
+        # the automatic enable waits for the bench's safety inputs as an operator would
+        may_run = self.bench_safety is None or not self.bench_safety.blocker(self.bench_values)
+        became = sup.step(all_seen, may_run)
         if became:
             if became == "armed":
+                self.armed_ever = True
                 self.controller.reset()
                 self.event(t_ns, "state", "armed: all sensor frames received")
             else:
+                self.controller.reset()
                 self.event(t_ns, "state", "running")
         if sup.state == RUNNING:
             cmd, fault = self.command_limits.apply(self.controller.step(latest))

@@ -115,7 +115,7 @@ def _run(setup, trace_path, log_path, feed, then, n, progress):
     channels = ch.channels_for(setup) + (TRACE_TX,)
     try:
         with McapLog(log_path, channels, meta) as log:
-            loop = ControlLoop(setup, loop_bus, setup.make_controller(), log)
+            loop = ControlLoop(setup, loop_bus, setup.make_controller(), log, auto_enable=True)
             for k in range(n):
                 t = k * dt
                 for m in feed.get(k, ()):

@@ -36,8 +36,14 @@ class PlantNode:
                          f"{missing[0]}, which the article does not declare")
         self.safe_commands = [safe[n] for n in order]
         self.valves = list(self.safe_commands)
+        # the bench's safety controller's frame, where the bench has one (sent beside the
+        # sensor frames: the simulated bench is one node)
+        io = setup.bench.bench_io
+        self.bench_frame = None if io is None else \
+            next(f for f in self.codec.sent_by("BENCH") if f.name == io.frame)
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
-        self.sender = FrameSender([f for f, _ in self.sensor_frames], tamper)
+        self.sender = FrameSender([f for f, _ in self.sensor_frames]
+                                  + ([self.bench_frame] if self.bench_frame else []), tamper)
         self.sent = self.sender.sent
         self.dropped = self.sender.dropped
         self.commands_safe = True
@@ -57,10 +63,53 @@ class PlantNode:
         self.transport_delay_s = delay * self.substep_s
         self._history = collections.deque([list(self.safe_commands)] * (self.delay_periods + 2),
                                           maxlen=self.delay_periods + 2)
+        # the simulated sensors' offsets (plant.toml [sensor_offsets]): added to the truth
+        # in the frames only, the logged truth stays true
+        self.sensor_offsets = tuple((self.truth_names.index(n), v)
+                                    for n, v in setup.plant.sensor_offsets.items())
+        # the bench's safety controller, where the bench has one: its frame with every
+        # input closed, but for what the scenario's [bench] does
+        self._t0 = None                  # the node's first publish: the bench events' zero
+        if io is not None:
+            self.bench_events = setup.scenario.bench if setup.scenario is not None else None
+            self._bench_keys = (io.estop, io.enable, tuple(io.interlocks))
+
+    def bench_inputs(self, t_s):
+        """{signal: 0 or 1} of the bench's safety inputs t_s after the node's start, or None
+        when its frame is not sent (lost)."""
+        now_s = t_s
+        ev = self.bench_events
+        estop, enable, interlocks = self._bench_keys
+        values = {k: 1 for k in self.bench_frame.keys}
+
+        def after(t):
+            return t is not None and now_s >= t - 1e-12
+        if ev is not None:
+            if after(ev.frame_lost_at_s):
+                return None
+            if after(ev.estop_at_s) and not after(ev.estop_released_at_s):
+                values[estop] = 0
+            if after(ev.enable_open_at_s):
+                values[enable] = 0
+            if after(ev.door_open_at_s):
+                for name in interlocks:
+                    values[name] = 0
+        return values
 
     def publish(self, now_s):
         """Send the sensor frames of the plant's present outputs, stamped now_s."""
         y = self.outputs
+        if self.sensor_offsets:
+            y = list(y)
+            for i, v in self.sensor_offsets:
+                y[i] += v
+        if self._t0 is None:
+            self._t0 = now_s
+        if self.bench_frame is not None:
+            inputs = self.bench_inputs(now_s - self._t0)
+            if inputs is not None:
+                self.sender.send(self.bus, self.bench_frame,
+                                       [inputs[k] for k in self.bench_frame.keys], now_s)
         for frame, pick in self.sensor_frames:
             self.sender.send(self.bus, frame, pick(y), now_s)
 

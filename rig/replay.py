@@ -20,6 +20,7 @@ from rig.loop import ControlLoop
 from rig.outputs import OutputFile, progress_bar
 from rig.plant_node import PlantDiverged, PlantNode
 from rig.safety import STATE_NAMES
+from rig.strict_json import dumps as strict_dumps
 
 _replay_ids = itertools.count()
 
@@ -41,14 +42,15 @@ class ReplayResult:
 
 def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
            every_1000_cycles=None, source="--out", live=None, on_live=None, pace=None,
-           clock=None):
+           clock=None, calibration=None):
     """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
     fault injection on the plant's outgoing frames (see PlantNode).
 
     live: a LiveSpec to serve the run to Foxglove as it is logged; on_live(url) is called
     once the server listens, before the first cycle. pace: simulated seconds per wall
     second (1: real time, so that a person can watch), on `clock` (MonotonicClock by
-    default); None runs as fast as it can.
+    default); None runs as fast as it can. calibration: a rig.calibration.Calibration the
+    loop applies as the bench's daemon does (None: the sensors as they come).
 
     The log is written under a temporary name and takes out_path only when complete: an
     existing file there is never replaced by a failed run's log. A run that fails (a plant
@@ -59,7 +61,7 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
     with OutputFile(out_path, source) as out:
         try:
             result = _run(setup, out.temp, progress, keep_compute_times, tamper,
-                          every_1000_cycles, live, on_live, pace, clock)
+                          every_1000_cycles, live, on_live, pace, clock, calibration)
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
@@ -82,11 +84,13 @@ PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with
 
 
 def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles,
-         live=None, on_live=None, pace=None, clock=None):
+         live=None, on_live=None, pace=None, clock=None, calibration=None):
     channel = f"replay-{next(_replay_ids)}"
     ctrl_bus = can.Bus(interface="lockstep", channel=channel)
     plant_bus = can.Bus(interface="lockstep", channel=channel)
-    meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name)
+    meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name,
+                           calibration=strict_dumps(calibration.record())
+                           if calibration is not None else "none")
     dt = setup.period_s
     bar = None
     times = [] if keep_compute_times else None
@@ -102,7 +106,8 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                      **batch) as log:
             if on_live is not None and log.live_url is not None:
                 on_live(log.live_url)
-            loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log)
+            loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
+                               calibration=calibration)
             if pace is not None:
                 clock = clock or MonotonicClock()
                 wall0, per_cycle = clock.now(), dt / pace

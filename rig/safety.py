@@ -5,16 +5,19 @@ signal ranges) and every expected frame id for timeout. A frame that fails CRC, 
 counter repetition or range is rejected: its values are not used and the last good values
 stay. A counter jump (frames lost on the way) is accepted and reported.
 
-Supervisor: init -> armed -> running, and safe from any state, latched until `reset()`
-(back to init). init -> armed when every sensor frame has arrived; armed -> running after
-`arm_cycles` clean cycles. Trips: a sensor timeout, `max_consecutive_rejects` rejected
+Supervisor: init -> armed -> running, and safe from any state, latched until a reset (back
+to init). init -> armed when every sensor frame has arrived; armed -> running only on a
+request (an operator's enable, or the one automatic enable a replay or an unattended bench
+is configured for) once the rig has been armed for `arm_cycles` clean cycles; running ->
+armed on disable. Trips: a sensor timeout, `max_consecutive_rejects` rejected
 frames in a row of one id (CRC, length, stuck counter, out of range), a measurement outside
 its per-signal limits (the article's `[limits.signal.NAME]`, e.g. a chamber pressure or the
 rack's travel), a stall longer than the watchdog, a CAN error frame or bus error, a
 non-finite command, a sensor frozen while the signal it must move with moves
-(FrozenSensorCheck), a log that cannot be written. In safe, and until running, every
-command holds the safe value the article declares (for the closed-centre rig: chambers
-vented, the driver steers manually; load valve at null).
+(FrozenSensorCheck), a log that cannot be written, and the bench's safety inputs
+(BenchSafety: E-stop chain, enable switch, interlocks, their frame lost). In safe, and
+until running, every command holds the safe value the article declares (for the
+closed-centre rig: chambers vented, the driver steers manually; load valve at null).
 """
 import math
 
@@ -36,14 +39,20 @@ FAULT_BUS = "can_bus_error"
 FAULT_REJECTS = "consecutive_rejects"
 FAULT_LOG = "log_write_failed"
 FAULT_FROZEN = "frozen_sensor"
+FAULT_ESTOP = "estop"
+FAULT_ENABLE = "enable_switch_open"
+FAULT_INTERLOCK = "interlock_open"
+FAULT_BENCH_IO_LOST = "bench_io_lost"
 
 
 class ReceiveChecker:
     """Per-id receive state: last counter and time of the last accepted frame."""
 
-    def __init__(self, frames, timeout_s):
+    def __init__(self, frames, timeout_s, timeouts=None):
         self.frames = {f.frame_id: f for f in frames}
         self.timeout_s = timeout_s
+        # per id: its own timeout where given (the bench's safety frame), else timeout_s
+        self.timeouts = {fid: (timeouts or {}).get(fid, timeout_s) for fid in self.frames}
         self.last_counter = {fid: None for fid in self.frames}
         self.last_ok_s = {fid: None for fid in self.frames}
         self.accepted = {fid: 0 for fid in self.frames}
@@ -104,32 +113,58 @@ class ReceiveChecker:
     def newly_timed_out(self, now_s):
         """Ids whose last accepted frame is older than the timeout (each reported once)."""
         out = []
+        timeouts = self.timeouts
         for fid, t in self.last_ok_s.items():
-            if t is not None and now_s - t > self.timeout_s and fid not in self.timed_out:
+            if t is not None and now_s - t > timeouts[fid] and fid not in self.timed_out:
                 self.timed_out.add(fid)
                 out.append(fid)
         return out
 
 
 class Supervisor:
-    def __init__(self, arm_cycles=10):
+    """The rig's state machine (see the module's docstring). Requests (enable, disable,
+    reset) return "" when done, else why not; the loop decides whether a reset's cause has
+    cleared and whether the bench's inputs allow running."""
+
+    def __init__(self, arm_cycles=10, auto_enable=False):
         self.state = INIT
         self.arm_cycles = arm_cycles
+        self.auto_enable = auto_enable     # one automatic enable, the first time it is ready
         self._clean = 0
 
-    def step(self, all_sensors_seen):
-        """Advance init -> armed -> running on a clean cycle. Returns the new state's name
-        on a transition, else None."""
+    def step(self, all_sensors_seen, may_run=True):
+        """Advance on a clean cycle: init -> armed, and armed -> running for the one
+        automatic enable (when may_run: the bench's safety inputs allow it). Returns the new
+        state's name on a transition, else None."""
         if self.state == INIT and all_sensors_seen:
             self.state = ARMED
             self._clean = 0
             return "armed"
         if self.state == ARMED:
             self._clean += 1
-            if self._clean >= self.arm_cycles:
+            if self.auto_enable and may_run and self._clean >= self.arm_cycles:
+                self.auto_enable = False
                 self.state = RUNNING
                 return "running"
         return None
+
+    def enable(self):
+        """Operator's request: armed -> running once armed for arm_cycles clean cycles."""
+        if self.state == RUNNING:
+            return "already running"
+        if self.state != ARMED:
+            return f"not armed (state {STATE_NAMES[self.state]})"
+        if self._clean < self.arm_cycles:
+            return f"armed for {self._clean} of {self.arm_cycles} clean cycles"
+        self.state = RUNNING
+        return ""
+
+    def disable(self):
+        """Operator's request: running -> armed (commands safe, the rig stays ready)."""
+        if self.state != RUNNING:
+            return f"not running (state {STATE_NAMES[self.state]})"
+        self.state = ARMED
+        return ""
 
     def trip(self, reason):
         """Latch the safe state (the reason goes to the log with the event). Returns True on
@@ -145,6 +180,41 @@ class Supervisor:
             self.state = INIT
             return True
         return False
+
+
+class BenchSafety:
+    """The bench's safety inputs as the loop reads them from the safety controller's frame:
+    `check(values, state)` returns the fault a state cannot go on with ("" if none): an open
+    E-stop chain in any state but safe, an open enable switch or interlock while running.
+    `blocker(values)` says what keeps the rig from running (for enable and reset)."""
+
+    def __init__(self, estop, enable, interlocks):
+        self.estop, self.enable = estop, enable
+        self.interlocks = tuple(interlocks)
+
+    def check(self, values, state):
+        if state == SAFE:
+            return ""
+        if values.get(self.estop, 0.0) < 0.5:
+            return FAULT_ESTOP
+        if state == RUNNING:
+            if values.get(self.enable, 0.0) < 0.5:
+                return FAULT_ENABLE
+            for name in self.interlocks:
+                if values.get(name, 0.0) < 0.5:
+                    return f"{FAULT_INTERLOCK} {name}"
+        return ""
+
+    def blocker(self, values):
+        if values.get(self.estop, 0.0) < 0.5:
+            return "the E-stop chain is open"
+        if values.get(self.enable, 0.0) < 0.5:
+            return "the enable switch is open"
+        for name in self.interlocks:
+            if values.get(name, 0.0) < 0.5:
+                return f"interlock {name} is open"
+        return ""
+
 
 class FrozenSensorCheck:
     """Plausibility of live sensors: a value that stays bit-identical for `frozen_s` while

@@ -44,7 +44,10 @@ ARTICLE = Article("closed_centre_ehps", "test")
 LIMIT_KEYS = [f"limits.signal.{name}.{bound}" for name, bound in (
     ("right_chamber_pressure_pa", "max"), ("left_chamber_pressure_pa", "max"),
     ("rack_position_m", "min"), ("rack_position_m", "max"))]
-BENCH_KEYS = list(numeric_keys(ARTICLE.bench_model)) + LIMIT_KEYS
+TARE_KEYS = [f"calibration.tare_max_std.{name}" for name in (
+    "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",
+    "load_cylinder_force_n")]
+BENCH_KEYS = list(numeric_keys(ARTICLE.bench_model)) + LIMIT_KEYS + TARE_KEYS
 PLANT_KEYS = ["plant." + k for k in numeric_keys(PlantConfig)]
 BOOST_KEYS = ["boost_curves.original." + k for k in numeric_keys(BoostCurveConfig)]
 SCENARIO_KEYS = ["scenario." + k for k in numeric_keys(ARTICLE.scenario_model)]

@@ -39,7 +39,8 @@ def test_replay_then_inspect(tmp_path, capsys):
     summary = json.loads(text)
     assert summary["finished"] is True
     assert {t["topic"]: t["count"] for t in summary["topics"]}["/can/rx"] == 500
-    assert summary["rx_frames_by_id"] == {"0x110": 500, "0x111": 500, "0x112": 500}
+    assert summary["rx_frames_by_id"] == {"0x050": 500, "0x110": 500, "0x111": 500,
+                                          "0x112": 500}
     assert summary["loop_timing"]["cycles"] == 500
     csv_path = tmp_path / "s.csv"
     code, _, _ = run_cli(capsys, "inspect", out, "--csv", "sensors", "-o", csv_path)
@@ -113,7 +114,7 @@ def test_unknown_choice(tmp_path, capsys):
 def test_bus_load_over_80_percent_is_refused_with_the_figure(tmp_path, capsys):
     code, _, err = run_cli(capsys, "replay", SINE, "--out", tmp_path / "x.mcap",
                            "--set", "can.bitrate=500000")
-    assert_refused(code, err, "--set can.bitrate", "bus load 119.3 %", "exceeds 80 %")
+    assert_refused(code, err, "--set can.bitrate", "bus load 136.3 %", "exceeds 80 %")
 
 
 def test_missing_scenario_file(tmp_path, capsys):
@@ -287,7 +288,7 @@ def test_articles_lists_every_article_folder(capsys):
     folders = sorted(p.parent.name for p in CONFIG_ROOT.glob("*/bench.toml"))
     assert code == 0 and [r["article"] for r in rows] == folders
     cc = next(r for r in rows if r["article"] == "closed_centre_ehps")
-    assert "sine_25deg" in cc["scenarios"] and cc["bus_load_percent"] == 59.6
+    assert "sine_25deg" in cc["scenarios"] and cc["bus_load_percent"] == 68.1
     code, out, _ = run_cli(capsys, "articles")
     assert code == 0 and len(out.strip().splitlines()) == len(folders)
 

@@ -96,6 +96,7 @@ def test_frame_bits_match_the_known_bounds():
 def test_bus_load_from_the_dbc(codec):
     load, rows = codec.bus_load(1000.0, 1_000_000)
     expected = (1000 * (3 * 0 + 135 + 135 + frame_bits_worst_case(4))      # three sensor frames
+                + 1000 * frame_bits_worst_case(3)                          # the bench's safety
                 + 1000 * (135 + frame_bits_worst_case(4))                  # two command frames
                 + 10 * 135) / 1e6                                          # status at 10 Hz
     assert load == pytest.approx(expected)

@@ -15,7 +15,10 @@ from tests.conftest import ROOT
 from tools.logs.mcap_log import read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
-RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0"]
+# this machine stalls for milliseconds: on a real clock the timeouts are relaxed (the lockstep
+# tests hold them to the bench values)
+RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0",
+           "--set", "bench_io.timeout_s=0.5"]
 
 
 def start_daemon(tmp_path, *extra):
@@ -128,7 +131,8 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     script = (
         "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
         f"{RIG} plant {' '.join(common)} --duration {run_s + 5} > {tmp_path}/plant.txt 2>&1 & "
-        f"{RIG} run {' '.join(common)} --duration {run_s} --log-dir {tmp_path} "
+        f"{RIG} run {' '.join(common)} --set operator.auto_enable=true --enable "
+        f"--duration {run_s} --log-dir {tmp_path} "
         f"> {tmp_path}/run.txt 2>&1; wait")
     r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
                        text=True, timeout=run_s + 120)
@@ -148,6 +152,59 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     states = [tr["detail"] for tr in s["state_transitions"]]
     assert "running" in states
     (tmp_path / "summary.json").write_text(json.dumps(s))
+
+
+def test_operator_enables_over_the_socket_and_the_plant_estop_makes_the_run_exit_3(tmp_path):
+    """Daemon and plant as two processes over udp_multicast in a network namespace of our
+    own: the daemon arms and waits; `rig ctl enable` (over the Unix socket in its log
+    folder) starts it driving; the plant's safety controller opens the E-stop chain 4 s
+    after its start; the daemon goes safe, stays safe, and exits 3 naming the fault."""
+    why = _netns_available()
+    if why:
+        pytest.skip(why)
+    common = f"--interface udp_multicast --channel 239.74.163.3 {' '.join(RELAXED)}"
+    estop = ROOT / "config" / "closed_centre_ehps" / "scenarios" / "estop_during_sine.toml"
+    d = tmp_path
+    script = (
+        "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
+        f"{RIG} plant {common} --scenario {estop} --duration 12 > {d}/plant.txt 2>&1 & "
+        f"{RIG} run {common} --duration 7 --log-dir {d} > {d}/run.txt 2> {d}/run.err & "
+        "RUN=$!; "
+        # wait (bounded) until the daemon answers armed, then enable it
+        f"for i in $(seq 200); do {RIG} ctl status --dir {d} > {d}/status.txt 2>&1 && "
+        f"grep -q 'state armed' {d}/status.txt && break; sleep 0.05; done; "
+        f"{RIG} ctl enable --dir {d} > {d}/enable.txt 2>&1; "
+        "set +e; wait $RUN; echo $? > " f"{d}/run.rc; wait")
+    r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    run_out = (d / "run.txt").read_text()
+    diag = run_out + (d / "run.err").read_text() + (d / "plant.txt").read_text() + r.stderr
+    assert (d / "enable.txt").read_text().startswith("enable: done; state running"), diag
+    assert (d / "run.rc").read_text().strip() == "3", diag
+    assert run_out.strip().splitlines()[-1] == "rig run: ended safe on a fault: estop", diag
+    log = read_log(next(d.glob("rig-*.mcap")))
+    ev = [(t * 1e-9, e["detail"]) for t, e in zip(log.topic("/rig/events").times_ns,
+                                                    log.topic("/rig/events").payloads)
+          if e["kind"] == "state"]
+    details = [x for _, x in ev]
+    assert details[:3] == ["armed: all sensor frames received", "running: enabled by operator",
+                           "safe: estop"], details
+    t_safe = ev[2][0]
+    # from the E-stop on, every command the daemon sent is the safe one
+    safe = tuple(make_safe())
+    c = log.topic("/rig/commands")
+    after = [tuple(p[k] for k in SAFE_KEYS) for t, p in zip(c.times_ns, c.payloads)
+             if t * 1e-9 >= t_safe]
+    assert after and all(a == safe for a in after)
+
+
+SAFE_KEYS = ("right_meter_in_valve_frac", "right_meter_out_valve_frac",
+             "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac")
+
+
+def make_safe():
+    from tests.conftest import make_setup
+    return make_setup().safe_commands
 
 
 # --- stopping the way systemd and terminals do: signals to the whole process group --------

@@ -19,7 +19,7 @@ T_FAULT = 0.5
 
 
 def bench_run(tmp_path, duration=1.0, tamper=None, tamper_rx=None, hooks=(), bus_wrap=None,
-              notifier=None, **overrides):
+              notifier=None, auto_enable=True, **overrides):
     channel = f"faults-{next(_ids)}"
     setup = make_setup(**{"can.channel": channel, "scenario.duration_s": 2.0, **overrides})
     plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
@@ -28,11 +28,12 @@ def bench_run(tmp_path, duration=1.0, tamper=None, tamper_rx=None, hooks=(), bus
     runner.node.publish(0.0)
 
     def factory():
-        bus = open_bus(setup.bench.can, {f.frame_id for f in setup.codec.sent_by("PLANT")})
+        bus = open_bus(setup.bench.can, {f.frame_id for f in setup.rig_rx_frames})
         return bus_wrap(bus) if bus_wrap else bus
     path = tmp_path / "bench.mcap"
     daemon = BenchDaemon(setup, path, clock=clock, bus_factory=factory, duration_s=duration,
-                         install_signals=False, realtime=False, notifier=notifier)
+                         install_signals=False, realtime=False, notifier=notifier,
+                         auto_enable=auto_enable)
     for h in hooks:
         clock.hooks.append(lambda t, h=h: h(t, clock, daemon))
     try:
@@ -73,9 +74,10 @@ def test_clean_run_arms_runs_and_ends_safe_on_shutdown(tmp_path):
     assert summary.fault_count == 0 and summary.overruns == 0
     assert summary.cycles == 999
     rx = sum(len(p["items"]) for p in log.topic("/can/rx").payloads)
-    # every frame is in the log but the plant's first three, sent before the daemon opened
-    # its bus (a bus delivers only what is sent while it is open)
-    assert rx == sum(runner.node.sent.values()) - 3
+    # every frame is in the log but the plant's first four (three sensor frames and the
+    # bench's safety frame), sent before the daemon opened its bus (a bus delivers only
+    # what is sent while it is open)
+    assert rx == sum(runner.node.sent.values()) - 4
 
 
 def test_sensor_dropout(tmp_path):
@@ -171,7 +173,7 @@ def test_flood_of_unknown_ids(tmp_path):
     rx = [it for p in log.topic("/can/rx").payloads for it in p["items"]]
     assert sum(1 for it in rx if it["fault"] == "unknown_id") == 20 * 1000  # all, incl. the
     # last period's, read by the shutdown cycles
-    assert sum(1 for it in rx if it["accepted"]) == sum(runner.node.sent.values()) - 3
+    assert sum(1 for it in rx if it["accepted"]) == sum(runner.node.sent.values()) - 4
 
 
 def test_error_frame(tmp_path):
@@ -239,9 +241,10 @@ def test_operator_reset_rearms_after_the_fault_clears(tmp_path):
             daemon.request_reset()
     summary, log, _ = bench_run(tmp_path, tamper=drop, hooks=[reset])
     states = [d for _, k, d in events(log) if k == "state"]
+    # back to armed, never straight to running: the one automatic enable was at the start
     assert states == ["armed: all sensor frames received", "running",
                       "safe: sensor_timeout id=0x111", "init: reset by operator",
-                      "armed: all sensor frames received", "running", "safe: shutdown"]
+                      "armed: all sensor frames received", "safe: shutdown"]
 
 
 def test_systemd_readiness_and_watchdog_notifications(tmp_path):

@@ -162,8 +162,8 @@ def test_the_daemon_runs_the_fd_bench(tmp_path):
     runner.node.publish(0.0)
     path = tmp_path / "fd_bench.mcap"
     daemon = BenchDaemon(setup, path, clock=clock, bus_factory=lambda: open_bus(
-        setup.bench.can, {f.frame_id for f in setup.codec.sent_by("PLANT")}),
-        duration_s=0.2, install_signals=False, realtime=False)
+        setup.bench.can, {f.frame_id for f in setup.rig_rx_frames}),
+        duration_s=0.2, install_signals=False, realtime=False, auto_enable=True)
     try:
         summary = daemon.run()
     finally:
