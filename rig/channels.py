@@ -65,10 +65,19 @@ def versions():
     return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 
-def run_metadata(setup, kind, **run):
-    """Metadata records of a log: the full configuration, the versions, and the run."""
+def run_metadata(setup, kind, log_time_at_start_s=0.0, **run):
+    """Metadata records of a log: the full configuration, the versions, and the run.
+
+    Traceability: `start_utc` is the wall-clock (UTC) time of the run's start and
+    `log_time_at_start_s` the log's own time base (a replay's virtual time, a bench's
+    monotonic clock) at that moment, taken together, so that any log time t is the date
+    start_utc + (t - log_time_at_start_s)."""
+    import datetime
+    start = datetime.datetime.now(datetime.timezone.utc)
     return {"rig.config": setup.documents(), "rig.versions": versions(),
             "rig.run": {"kind": kind, "article": setup.article_name, **run,
+                        "start_utc": start.isoformat(timespec="microseconds"),
+                        "log_time_at_start_s": repr(float(log_time_at_start_s)),
                         "rate_hz": setup.bench.loop.rate_hz,
                         "bus_load_percent": f"{100 * setup.bus_load:.1f}",
                         "transport_delay_s": f"{setup.transport_delay_s:.6g}"}}

@@ -196,10 +196,14 @@ def cmd_inspect(args):
         if args.json:
             _print_json(rows)
         else:
-            print(f"{'log':<40} {'finished':>8} {'duration/s':>10} {'messages':>9} "
+            # the log's path within the folder, whole: the column as wide as the longest
+            names = [str(Path(r["file"]).relative_to(args.log)) if Path(r["file"]).is_relative_to(
+                args.log) else r["file"] for r in rows]
+            wn = max([3] + [len(n) for n in names])
+            print(f"{'log':<{wn}} {'finished':>8} {'duration/s':>10} {'messages':>9} "
                   f"{'faults':>6}  final state / problem")
-            for r in rows:
-                print(f"{r['file'][-40:]:<40} {str(r.get('finished', '-')):>8} "
+            for name, r in zip(names, rows):
+                print(f"{name:<{wn}} {str(r.get('finished', '-')):>8} "
                       f"{r.get('duration_s', 0):10.3f} {r.get('messages', 0):9d} "
                       f"{r.get('faults', 0):6d}  {r.get('final', r.get('problem', ''))}")
         return 0
@@ -211,6 +215,8 @@ def cmd_inspect(args):
         if args.plot:
             ins.plot_compare(log, other, args.plot, plot_out)
             print(f"plot written to {plot_out}")
+        elif args.json:
+            _print_json(ins.compare_table(log, other))
         else:
             ins.compare(log, other)
         return 0
@@ -399,9 +405,17 @@ def cmd_run(args):
                             f"{setup.bench_path.name})")
     calibration = calibration_for(setup, args.calibration, args.allow_stale_calibration,
                                   source="--calibration")
+    duration = args.duration
+    if args.sim_plant and (duration is None or duration > setup.scenario.duration_s):
+        # the simulated plant's profile is not repeated (a repeat would jump): the run
+        # ends with its scenario
+        if duration is not None:
+            print(f"rig run: --sim-plant: the run ends with its scenario "
+                  f"{setup.scenario.name} at {setup.scenario.duration_s:g} s")
+        duration = setup.scenario.duration_s
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
     log_path = log_dir / log_file_name()
-    daemon, close = _bench_daemon(args, setup, log_path, duration_s=args.duration,
+    daemon, close = _bench_daemon(args, setup, log_path, duration_s=duration,
                                   live=_live_spec(args), on_live=_print_live_url,
                                   auto_enable=args.enable, control_dir=log_dir,
                                   console=StatusConsole(), calibration=calibration)
@@ -508,6 +522,12 @@ def cmd_plant(args):
 def cmd_analyze(args):
     from rig.config import RigSetup, parse_overrides
     from tools.analysis import analyze
+    if args.plot_dir is not None and not Path(args.plot_dir).exists():
+        try:                              # made if missing, as `rig sweep --out` does
+            Path(args.plot_dir).mkdir(parents=True)
+        except OSError as exc:
+            raise RigInputError("--plot-dir", f"cannot create {args.plot_dir}: "
+                                              f"{exc.strerror}") from None
     for option, folder in (("--plot-dir", args.plot_dir), ("--compare-replays",
                                                            args.compare_replays)):
         if folder is not None:
@@ -539,8 +559,21 @@ def cmd_analyze(args):
     return analysis(setup, args)
 
 
+SET_HELP = ("override a config key before validation (repeatable): can.bitrate=500000, "
+            "plant.mechanics.column_friction_nm=0, scenario.duration_s=2, ...")
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("ehps-rig")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser():
     ap = RigArgumentParser(prog="rig", description="Hydraulic power-steering test rig software")
+    ap.add_argument("--version", action="version", version=f"rig (ehps-rig) {_version()}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=RigArgumentParser)
 
     p = sub.add_parser("articles", help="the test articles the rig hosts, one line each")
@@ -629,7 +662,8 @@ def build_parser():
                    help="run the simulated plant in this process on the virtual bus (no rig)")
     p.add_argument("--scenario", help="driver profile for --sim-plant (default: the "
                                       "article's default scenario)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help=SET_HELP)
     p.add_argument("--enable", action="store_true",
                    help="run without an operator's request, once at start (an unattended "
                         "bench; needs operator.auto_enable = true)")
@@ -673,7 +707,8 @@ def build_parser():
                    help="tare against the simulated plant in this process (no rig)")
     p.add_argument("--scenario", help="the simulated plant's scenario (default: the "
                                       "article's scenarios/at_rest.toml)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help=SET_HELP)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("plant", help="the simulated plant as a CAN node on a real clock")
@@ -687,14 +722,20 @@ def build_parser():
     p.add_argument("--command-timeout-s", type=number("seconds", lo=0.0, hi=10.0, lo_open=True),
                    default=0.02,
                    help="valves go safe when commands are older than this (default: %(default)s)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help=SET_HELP)
     p.set_defaults(func=cmd_plant)
 
     p = sub.add_parser("analyze", help="linear analysis: steering-loop margins against torque "
                                        "for the paper's four configurations, Bode plots, "
                                        "pre-filter design, prediction against replay")
     p.add_argument("--json", action="store_true", help="table as JSON")
-    p.add_argument("--plot-dir", help="write margins.png and bode_top_torque.png here")
+    p.add_argument("--plot-dir", help="write the plots here (made if missing): "
+                                      "margins.png, bode_60bar.png, "
+                                      "fig8_open_centre_pressure.png, "
+                                      "fig9_open_centre_open_loop.png, "
+                                      "closed_centre_pressure_loop.png; with --bench of "
+                                      "the power steering its modal plots")
     p.add_argument("--ideal-spring", action="store_true",
                    help="load as the ideal spring C_rw (the paper's analysis) instead of the "
                         "rig's force-controlled load cylinder")

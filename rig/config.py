@@ -401,7 +401,12 @@ class RigSetup:
             self.scenario_path = Path(scenario_path)
             doc = _read_toml(self.scenario_path)
             applied = _apply(doc, overrides, ("scenario",))
-            self.scenario = _validate(self.article.scenario_model, doc, self.scenario_path, applied)
+            try:
+                self.scenario = _validate(self.article.scenario_model, doc, self.scenario_path,
+                                          applied)
+            except RigInputError:
+                self._check_scenario_article(doc)      # another article's: say so
+                raise
             prof = getattr(self.scenario, "profile", None)
             if getattr(prof, "kind", None) == "table":
                 self.scenario_table = self._read_table()
@@ -435,6 +440,28 @@ class RigSetup:
         value = getattr(self.bench, key)
         path = Path(value) if self._set_name((key,)) else base / value
         return path.resolve()
+
+    def _check_scenario_article(self, doc):
+        """A scenario that this article's schema refuses and that was written for another
+        article (it lies in that article's folder, or its tables are that article's) is
+        refused as such, not by the schema's error."""
+        own = set(self.article.scenario_model.model_fields)
+        folder = self.scenario_path.resolve().parent
+        home = folder.parent.name if folder.name == "scenarios" else None
+        if home in known_articles() and home != self.article.name:
+            raise RigInputError(self.scenario_path, f"this scenario is for article {home}, "
+                                f"and the bench is for {self.article.name}")
+        if not set(doc) <= own:
+            for other in known_articles():
+                if other == self.article.name:
+                    continue
+                try:
+                    fields = set(_article(other, "scenario").scenario_model.model_fields)
+                except RigInputError:
+                    continue
+                if set(doc) <= fields:
+                    raise RigInputError(self.scenario_path, f"this scenario is for article "
+                                        f"{other}, and the bench is for {self.article.name}")
 
     def refuse(self, keys, problem, path=None):
         """Raise for a problem involving these keys (tuples as --set spells them; bench keys

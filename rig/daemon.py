@@ -169,7 +169,8 @@ class BenchDaemon:
         for w in warnings:
             print(f"rig run: warning: {w}", file=sys.stderr)
         bus = self.bus_factory()
-        meta = ch.run_metadata(setup, "bench", interface=setup.bench.can.interface,
+        meta = ch.run_metadata(setup, "bench", log_time_at_start_s=self.clock.now(),
+                               interface=setup.bench.can.interface,
                                channel=setup.bench.can.channel,
                                realtime="; ".join(applied) or "none",
                                realtime_warnings="; ".join(warnings) or "none",

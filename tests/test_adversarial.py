@@ -333,7 +333,9 @@ def test_bad_output_paths_are_refused_before_any_work(tmp_path, capsys, default_
         refused(capsys, ["inspect", log, "--plot", "sensors.load_pressure_bar", "-o", path],
                 needle, source="-o")
         refused(capsys, ["inspect", log, "--boost-curve", path], needle, source="--boost-curve")
-    refused(capsys, ["analyze", "--plot-dir", tmp_path / "missing"], "not an existing folder",
+    # a missing plot folder is made (as `rig sweep --out` is); one that cannot be is refused
+    (tmp_path / "a_file").write_text("")
+    refused(capsys, ["analyze", "--plot-dir", tmp_path / "a_file" / "plots"], "cannot create",
             source="--plot-dir")
     refused(capsys, ["inspect", log, "--plot", "sensors.load_pressure_bar", "-o",
                      tmp_path / "p.xyz"], "plot format", source="-o")

@@ -18,7 +18,8 @@ from tools.logs.export import export
 from tools.logs.mcap_log import read_log
 
 FRAME_FORMATS = {            # suffix: timestamp resolution of the format (s)
-    "blf": 1e-9,             # python-can writes BLF objects with 1 ns time stamps
+    "blf": 5e-7,             # 1 ns objects, but python-can's float time of a 2026 date
+    #                          holds 0.24 us: a frame's time is within half a microsecond
     "asc": 1e-6,             # "%.6f" s
     "log": 1e-6,             # candump: (seconds.microseconds)
     "trc": 1e-6,             # PCAN TRC 2.1: milliseconds with 3 decimals
@@ -80,43 +81,43 @@ def test_mf4_signals_units_and_bus_logging(run, tmp_path):
     out = d / "run.mf4"
     export(log_path, out)
     want = _decoded_by_message(db, expected)
-    mdf = MDF(str(out), process_bus_logging=False)
+    mdf = MDF(str(out))         # as a user opens it: the bus logging decoded with its DBC
     try:
-        # the rig's decoded groups: one per DBC message, named after it, DBC units
-        groups = {g.channel_group.acq_name: i for i, g in enumerate(mdf.groups)}
+        # every DBC signal once (by name alone), the values cantools decodes
         for name, (t, sigs) in want.items():
-            gi = groups[name]
+            message = db.get_message_by_name(name)
             for sname, values in sigs.items():
-                s = mdf.get(sname, group=gi)
-                unit = db.get_message_by_name(name).get_signal_by_name(sname).unit or ""
-                assert s.unit == unit
-                np.testing.assert_array_equal(s.samples, values)
-                np.testing.assert_allclose(s.timestamps, t, atol=1e-9)
-        comment = db.get_message_by_name("SENSOR_PRESSURE").get_signal_by_name(
-            "supply_pressure").comment
-        assert comment and mdf.get("supply_pressure", group=groups["SENSOR_PRESSURE"]).comment \
-            == comment
+                if sname in ("alive_counter", "crc8"):
+                    continue                 # in every frame: the group names them apart
+                s = mdf.get(sname, raw=bool(message.get_signal_by_name(sname).choices))
+                if message.get_signal_by_name(sname).choices:
+                    values = np.array([db.decode_message(fid, data, scaling=False,
+                                                         decode_choices=False)[sname]
+                                       for _, fid, data, _ in expected
+                                       if fid == message.frame_id], dtype=float)
+                np.testing.assert_array_equal(s.samples.astype(float), values)
+        # every numeric channel the rig logged, as TOPIC.FIELD with its SI unit
+        for topic in ("/rig/sensors", "/rig/commands", "/rig/controller", "/rig/loop_timing",
+                      "/plant/truth"):
+            ch = log.channels[topic]
+            short = topic.rsplit("/", 1)[1]
+            for f in ch.fields:
+                s = mdf.get(f"{short}.{f}", raw=True)
+                np.testing.assert_array_equal(
+                    s.samples, np.array([np.nan if p[f] is None else p[f] for p in ch.payloads],
+                                        dtype=float))
+        assert mdf.get("sensors.torsion_bar_torque_nm").unit == "N m"
+        assert mdf.get("controller.kc_hat_right_m3_s_pa").unit == "m^3/(s Pa)"
+        assert mdf.get("loop_timing.compute_s").unit == "s"
+        # the header's start: the run's wall-clock start (to the second the format keeps)
+        from datetime import datetime
+        start = datetime.fromisoformat(log.metadata["rig.run"]["start_utc"])
+        assert abs((mdf.header.start_time - start).total_seconds()) < 1.0
         # the run's metadata: the header comment and the configuration attached
         text = ET.fromstring(mdf.header.comment).find("TX").text      # MDF4's HDcomment
         assert json.loads(text)["rig.run"]["kind"] == "replay"
         names = [a.file_name for a in mdf.attachments]
         assert "rig_config.json" in [str(n) for n in names]
-        # the raw frames: asammdf decodes the bus logging with the DBC to the same signals
-        dbc = tmp_path / "rig.dbc"
-        dbc.write_text(log.metadata["rig.config"]["dbc"], encoding="cp1252")
-        decoded = mdf.extract_bus_logging({"CAN": [(str(dbc), 0)]})
-        for name, (t, sigs) in want.items():
-            message = db.get_message_by_name(name)
-            for sname, values in sigs.items():
-                if message.get_signal_by_name(sname).choices:    # asammdf gives the text:
-                    s = decoded.get(f"{name}.{sname}", raw=True)  # compare the raw value
-                    values = np.array([db.decode_message(fid, data, scaling=False,
-                                                         decode_choices=False)[sname]
-                                       for _, fid, data, _ in expected
-                                       if fid == message.frame_id], dtype=float)
-                else:
-                    s = decoded.get(f"{name}.{sname}")
-                np.testing.assert_array_equal(s.samples.astype(float), values)
     finally:
         mdf.close()
     # and python-can reads the bus logging back frame for frame
@@ -195,3 +196,72 @@ def test_commands_without_mdf_keep_asammdf_out_of_python_can():
         out = subprocess.run([sys.executable, "-c", code] + argv, capture_output=True,
                              text=True, check=True).stdout.strip()
         assert out == has, argv
+
+
+# --- CAN FD logs and real dates ----------------------------------------------------------
+@pytest.fixture(scope="module")
+def fd_run(tmp_path_factory):
+    from rig.config import RigSetup
+    from tests.conftest import CONFIG, SINE
+    d = tmp_path_factory.mktemp("export_fd")
+    setup = RigSetup(CONFIG / "bench_fd.toml", SINE, {("scenario", "duration_s"): 0.2})
+    log_path = d / "fd.mcap"
+    replay(setup, log_path)
+    log = read_log(log_path)
+    expected = sorted(((t, 0 if rx else 1, it["id"], bytes.fromhex(it["data"]), rx)
+                       for topic, rx in (("/can/rx", True), ("/can/tx", False))
+                       for t, p in zip(*log.rows(topic)) for it in p["items"]),
+                      key=lambda e: (e[0], e[1]))
+    return d, log_path, [(fid, data, rx) for _, _, fid, data, rx in expected]
+
+
+@pytest.mark.parametrize("suffix", ["blf", "asc", "log", "mf4"])
+def test_a_can_fd_log_exports_every_frame_to_the_formats_that_carry_fd(fd_run, suffix):
+    d, log_path, expected = fd_run
+    out = d / f"fd.{suffix}"
+    summary = export(log_path, out)
+    assert any(len(data) > 8 for _, data, _ in expected)
+    assert summary["frames"] == len(expected)
+    back = list(can.LogReader(str(out)))
+    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in back] == expected
+    assert all(m.is_fd == (len(m.data) > 8) or m.is_fd for m in back)
+
+
+def test_a_can_fd_log_is_refused_by_trc_before_anything_is_written(fd_run):
+    d, log_path, expected = fd_run
+    out = d / "fd.trc"
+    with pytest.raises(RigInputError, match="TRC cannot carry CAN FD"):
+        export(log_path, out)
+    assert not out.exists() and not list(d.glob("*partial*"))
+
+
+@pytest.mark.parametrize("suffix", ["asc", "blf", "trc"])
+def test_exports_carry_the_run_s_real_start_date(run, suffix):
+    from datetime import datetime, timezone
+    d, log_path, log, _, _ = run
+    start = datetime.fromisoformat(log.metadata["rig.run"]["start_utc"])
+    out = d / f"dated.{suffix}"
+    export(log_path, out)
+    reader = can.ASCReader(str(out), relative_timestamp=False) if suffix == "asc" \
+        else can.LogReader(str(out))
+    first = next(iter(reader)).timestamp
+    # the first frame is the plant's, at the run's start (ASC's header keeps milliseconds)
+    assert abs(first - start.timestamp()) < 0.002
+    if suffix == "asc":
+        line = out.read_text().splitlines()[0]
+        assert line.startswith("date ") and str(start.astimezone().year) in line
+    assert datetime.fromtimestamp(first, timezone.utc).year == start.year >= 2026
+
+
+def test_asc_header_keeps_the_milliseconds_of_its_start(tmp_path):
+    """python-can's own ASC writer writes 9 ms as ".9" (read back as 900 ms); the rig's
+    export pads it: a start 9 ms into a second reads back 9 ms into it."""
+    from tools.logs.export import write_frames
+    t0 = 1797480786.009
+    msgs = [can.Message(timestamp=t0 + 0.001 * k, arbitration_id=0x110, data=bytes(8),
+                        is_extended_id=False, is_rx=True, channel=0) for k in range(3)]
+    out = tmp_path / "t.asc"
+    write_frames(msgs, out)
+    assert ".009 " in out.read_text().splitlines()[3]           # Begin Triggerblock ...
+    back = list(can.ASCReader(str(out), relative_timestamp=False))
+    assert [round(m.timestamp - t0, 6) for m in back] == [0.0, 0.001, 0.002]

@@ -58,7 +58,8 @@ SENSORS = ("steering_wheel_angle_rad", "steering_wheel_speed_rad_s", "pinion_ang
            "rack_position_m", "road_wheel_angle_rad", "load_pressure_pa", "supply_pressure_pa",
            "steering_wheel_torque_nm")
 TRUTH = ("boost_force_n", "torsion_bar_twist_rad", "pump_pressure_pa", "valve_flow_m3_s",
-         "rack_gain_rad_per_m") + tuple(f"q_{c}" for c in COORDINATES)
+         "rack_gain_rad_per_m") + tuple(
+             f"q_{c}_{'rad' if c.startswith('theta') else 'm'}" for c in COORDINATES)
 N_OUT = len(SENSORS) + len(TRUTH)
 
 

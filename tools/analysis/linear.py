@@ -378,19 +378,26 @@ def margin_plot(rows, out_png, title):
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for name in dict.fromkeys(r["case"] for r in rows):
         rr = [r for r in rows if r["case"] == name]
-        ax.plot([r["torque_nm"] for r in rr], [r["amplitude_margin_db"] for r in rr], "o-",
-                label=name)
-    for r in rows:
-        if not r["stable"]:
-            ax.plot(r["torque_nm"], min(r["amplitude_margin_db"], 0.0)
-                    if math.isfinite(r["amplitude_margin_db"]) else 0.0, "kx", ms=9)
-    ax.plot([], [], "kx", label="closed loop unstable")
+        # a margin is a stability margin only where the open loop is stable: elsewhere the
+        # line breaks (NaN) and the level is marked unstable at 0 dB instead
+        ax.plot([r["torque_nm"] for r in rr],
+                [r["amplitude_margin_db"] if not r.get("open_loop_rhp_poles")
+                 and math.isfinite(r["amplitude_margin_db"]) else math.nan for r in rr],
+                "o-", label=name)
+    unstable = [r for r in rows if not r["stable"]]
+    for r in unstable:
+        m = r["amplitude_margin_db"]
+        ax.plot(r["torque_nm"], min(m, 0.0) if math.isfinite(m)
+                and not r.get("open_loop_rhp_poles") else 0.0, "kx", ms=9)
+    if unstable:
+        ax.plot([], [], "kx", label="closed loop unstable (open loop unstable: at 0 dB, "
+                                    "no margin)")
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xlabel("torsion-bar torque [Nm]")
     ax.set_ylabel("amplitude margin of the steering loop [dB]")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(title, fontsize=10, wrap=True)
     fig.tight_layout()
     save_figure(fig, out_png, "--plot-dir", dpi=110)
     plt.close(fig)

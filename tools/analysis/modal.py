@@ -147,7 +147,8 @@ def plot(result, out_dir):
     for ax, name in zip(axes, ("mode 1", "mode 2")):
         m = result["variable"]["named"][name]
         ax.bar(range(12), m["shape_centre"])
-        ax.set_title(f"{name} at the centre, {m['centre_hz']:.2f} Hz (normalised)", fontsize=9)
+        ax.set_title(f"{name} at the centre, {m['centre_hz']:.2f} Hz", fontsize=9)
+        ax.set_ylabel("mode shape\n(largest |q| = 1)")
         ax.grid(alpha=0.3)
     axes[-1].set_xticks(range(12), COORDINATES, rotation=45, fontsize=8)
     fig.tight_layout()

@@ -4,28 +4,36 @@ suffix.
 - `.blf` (CANalyzer/CANoe), `.asc` (Vector ASCII), `.log` (candump -l), `.trc` (PCAN):
   every CAN frame of the log, both directions (received: /can/rx, sent: /can/tx), with its
   logged time, through python-can's writers. A frame's id format (11/29 bit) and FD flag
-  come from the DBC the run used (kept in the log's metadata).
-- `.mf4` (ASAM MDF 4.10, asammdf): the decoded signals, one channel group per DBC message
-  with the DBC's units and comments, and the raw frames as MDF4 bus logging
-  (CAN_DataFrame, the layout python-can's MF4 reader and asammdf's bus decoding expect) with
-  the DBC attached; the run's metadata in the file's comment and attachments.
+  come from the DBC the run used (kept in the log's metadata). TRC cannot carry CAN FD:
+  a log with FD frames is refused before anything is written.
+- `.mf4` (ASAM MDF 4.10, asammdf): the raw frames as MDF4 bus logging (CAN_DataFrame, the
+  layout python-can's MF4 reader and asammdf's bus decoding expect) with the DBC attached,
+  which asammdf (and CANape) decode to one channel per DBC signal; and every numeric
+  channel the rig logged (sensors, commands, controller internals, loop timing, the plant's
+  truth) as a channel group per topic, its channels named TOPIC.FIELD
+  (`sensors.torsion_bar_torque_nm`) with the SI unit their names say; the run's metadata
+  in the file's comment and attachments.
 - `.csv`: chosen topics (--topic, repeatable), joined on log time.
 
-Times: the log's own (a replay starts at 0 s, a bench log on the daemon's monotonic clock).
-Formats with an absolute start date (BLF, ASC, MF4) get one only where the times are Unix
-times; the relative times are kept to the format's resolution either way.
+Times: a log that records its wall-clock start (`rig.run` start_utc beside the log time
+at that moment) is exported with real dates: each frame at start_utc + (t -
+log_time_at_start_s), so that ASC's trigger block, BLF's and TRC's start and MF4's header
+say when the run happened. An older log without them keeps its own times (a replay's from
+0 s), and the formats with an absolute start date then say 1970.
 
-The output is written under a temporary name beside OUT and takes OUT's name only when
-complete (rig.outputs).
+Every frame export is read back before it takes OUT's name: the count it reports is the
+count in the file, or the export is refused and OUT left as it was (rig.outputs).
 """
 from datetime import datetime, timezone
 from hashlib import md5
 import json
+import math
 from pathlib import Path
 
 from rig.errors import RigInputError
 from rig.outputs import OutputFile, check_output_path, progress_bar
 from tools.logs.mcap_log import read_log
+from tools.logs.units import si_unit
 
 FRAME_SUFFIXES = (".blf", ".asc", ".log", ".trc")
 SUFFIXES = FRAME_SUFFIXES + (".mf4", ".csv")
@@ -46,10 +54,66 @@ def _dbc(log):
             from None
 
 
+def value_tables(log):
+    """{logged field: {integer: text}} for the fields the DBC gives a value table (VAL_):
+    the rig's state and mode. Empty for a log without a loadable DBC."""
+    text = log.metadata.get("rig.config", {}).get("dbc")
+    if not text:
+        return {}
+    try:
+        import cantools
+        db = cantools.database.load_string(text, database_format="dbc", strict=False)
+    except Exception:         # a log's DBC that does not load names no states
+        return {}
+    out = {}
+    for m in db.messages:
+        for s in m.signals:
+            if s.choices and not s.unit:
+                out.setdefault(s.name, {int(k): str(v) for k, v in s.choices.items()})
+    return out
+
+
+def with_value_names(fields, tables):
+    """CSV columns: each field, and beside one with a value table its text (FIELD_name)."""
+    return [c for f in fields for c in ((f, f + "_name") if f in tables else (f,))]
+
+
+def named_values(payload, fields, tables):
+    """A row's values for with_value_names' columns."""
+    out = []
+    for f in fields:
+        v = payload.get(f) if payload is not None else None
+        out.append("" if v is None else json.dumps(v) if isinstance(v, (list, dict)) else v)
+        if f in tables:
+            out.append(tables[f].get(v, "") if isinstance(v, int) else "")
+    return out
+
+
+def date_offset_s(log):
+    """Seconds to add to a log time for its Unix time, from the log's `rig.run` start_utc
+    and log_time_at_start_s; None for a log that does not record them."""
+    run = log.metadata.get("rig.run", {})
+    start, base = run.get("start_utc"), run.get("log_time_at_start_s")
+    if start is None and base is None:
+        return None
+    try:
+        when = datetime.fromisoformat(start)
+        base = float(base)
+    except (TypeError, ValueError):
+        raise RigInputError(log.path, f"rig.run: start_utc {start!r} / log_time_at_start_s "
+                                      f"{base!r} are not a UTC time and a number") from None
+    if when.tzinfo is None or not math.isfinite(base) or abs(base) > 1.0e10:
+        raise RigInputError(log.path, "rig.run: start_utc needs its time zone and "
+                                      "log_time_at_start_s a finite time")
+    return when.timestamp() - base
+
+
 def frames(log, db):
     """The log's CAN frames as python-can Messages in time order (a cycle's received
-    frames before its sent ones), and how many items were malformed."""
+    frames before its sent ones), and how many items were malformed. Times are Unix times
+    where the log records its start (date_offset_s), else the log's own."""
     import can
+    offset_ns = round(date_offset_s(log) * 1e9) if date_offset_s(log) is not None else 0
     by_id = {m.frame_id: m for m in db.messages}
     out, malformed = [], 0
     for topic, is_rx in (("/can/rx", True), ("/can/tx", False)):
@@ -67,7 +131,8 @@ def frames(log, db):
                 ext = m.is_extended_frame if m is not None else fid > 0x7FF
                 fd = (m.is_fd if m is not None else False) or len(data) > 8
                 out.append((t_ns, 0 if is_rx else 1, can.Message(
-                    timestamp=t_ns * 1e-9, arbitration_id=fid, data=data, is_extended_id=ext,
+                    timestamp=(t_ns + offset_ns) * 1e-9, arbitration_id=fid, data=data,
+                    is_extended_id=ext,
                     is_fd=fd, bitrate_switch=fd, is_rx=is_rx, channel=0)))
     out.sort(key=lambda x: (x[0], x[1]))
     return [m for _, _, m in out], malformed
@@ -77,14 +142,41 @@ def _progress(iterable, total, desc, progress):
     return progress_bar(desc, total, "frame", iterable) if progress else iterable
 
 
+def _asc_writer(path):
+    """python-can's ASC writer, with the header's milliseconds zero-padded: its own writes
+    9 ms as ".9", which every ASC reader (python-can's included) takes for 900 ms."""
+    import can
+
+    class ASCWriter(can.ASCWriter):
+        def _format_header_datetime(self, dt):
+            return dt.strftime(self.FORMAT_DATE.format(f"{dt.microsecond // 1000:03d}"))
+    return ASCWriter(str(path))
+
+
 def write_frames(msgs, path, progress=False):
     import can
-    writer = can.Logger(str(path))
+    writer = _asc_writer(path) if Path(path).suffix.lower() == ".asc" else can.Logger(str(path))
     try:
         for m in _progress(msgs, len(msgs), f"export {Path(path).suffix}", progress):
             writer.on_message_received(m)
     finally:
         writer.stop()
+
+
+def read_back_count(path, suffix):
+    """How many CAN frames a written trace holds, read back with python-can's reader for
+    the format (MF4: its bus logging)."""
+    import can
+    import warnings
+    reader = {".blf": can.BLFReader, ".asc": can.ASCReader, ".log": can.CanutilsLogReader,
+              ".trc": can.TRCReader, ".mf4": can.MF4Reader}[suffix]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = reader(str(path))
+        try:
+            return sum(1 for _ in r)
+        finally:
+            r.stop()
 
 
 def _start_time(msgs):
@@ -103,6 +195,8 @@ def write_mf4(log, msgs, db, dbc_text, path, progress=False):
     from can.util import len2dlc
 
     start, start_dt = _start_time(msgs)
+    offset = date_offset_s(log)
+    tables = value_tables(log)
     mdf = MDF(version="4.10")
     mdf.header.start_time = start_dt
     run = log.metadata.get("rig.run", {})
@@ -113,26 +207,32 @@ def write_mf4(log, msgs, db, dbc_text, path, progress=False):
                comment="the run's full configuration (bench, plant, tables, scenario, DBC)",
                mime="application/json", embedded=True)
 
-    # decoded signals: one group per DBC message, in each direction it was seen
-    by_id = {}
-    for m in msgs:
-        by_id.setdefault(m.arbitration_id, []).append(m)
-    groups = [(db.get_message_by_frame_id(fid), ms) for fid, ms in sorted(by_id.items())
-              if fid in {x.frame_id for x in db.messages}]
-    for message, ms in _progress(groups, len(groups), "export .mf4 signals", progress):
-        t = np.array([x.timestamp for x in ms]) - start
-        decoded = [message.decode(bytes(x.data), decode_choices=False, scaling=True)
-                   for x in ms]
+    # every numeric channel the rig logged, a group per topic, named TOPIC.FIELD with the
+    # SI unit its name says (the DBC's signals come from the bus logging below, decoded by
+    # the reader: one occurrence each)
+    for topic, ch in log.channels.items():
+        names = [f for f in ch.fields if f not in ("items", "kind", "detail", "state")]
+        if not names or not ch.payloads:
+            continue
+        short = topic.rsplit("/", 1)[-1]
+        t_rel = np.array(ch.times_ns, dtype=np.int64) * 1e-9 + (offset or 0.0) - start
         sigs = []
-        for s in message.signals:
-            values = np.array([d[s.name] for d in decoded], dtype=float)
-            sigs.append(Signal(samples=values, timestamps=t, name=s.name,
-                               unit=s.unit or "",
-                               comment=s.comment or ""))
-        sender = ",".join(message.senders) or "unknown"
-        mdf.append(sigs, acq_name=message.name,
-                   comment=f"{message.name} (0x{message.frame_id:x}) from {sender}: "
-                           f"{message.comment or ''}".strip())
+        for f in names:
+            values = [p.get(f) for p in ch.payloads]
+            if not all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                       for v in values):
+                continue                                  # not a numeric field
+            conversion = None
+            if f in tables:
+                conversion = {**{f"val_{i}": k for i, k in enumerate(tables[f])},
+                              **{f"text_{i}": v.encode() for i, v in
+                                 enumerate(tables[f].values())}}
+            sigs.append(Signal(samples=np.array([math.nan if v is None else v
+                                                 for v in values], dtype=float),
+                               timestamps=t_rel, name=f"{short}.{f}", unit=si_unit(f),
+                               comment=f"{topic} {f}", conversion=conversion))
+        if sigs:
+            mdf.append(sigs, acq_name=short, comment=f"{topic}, the rig's log")
 
     # the raw frames: MDF4 bus logging with the DBC attached
     raw = np.zeros(len(msgs), dtype=STD_DTYPE)
@@ -166,16 +266,15 @@ def write_topics_csv(log, topics, path):
     for i, ch in enumerate(chans):
         for t, p in zip(ch.times_ns, ch.payloads):
             rows.setdefault(t, [None] * len(chans))[i] = p
+    tables = value_tables(log)
     with open(path, "x", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["log_time_s"] + [f"{ch.topic}.{f}" for ch in chans for f in ch.fields])
+        w.writerow(["log_time_s"] + [f"{ch.topic}.{c}" for ch in chans
+                                     for c in with_value_names(ch.fields, tables)])
         for t in sorted(rows):
             out = [f"{t * 1e-9:.9f}"]
             for ch, p in zip(chans, rows[t]):
-                for f in ch.fields:
-                    v = None if p is None else p.get(f)
-                    out.append("" if v is None else json.dumps(v) if isinstance(v, (list, dict))
-                               else v)
+                out += named_values(p, ch.fields, tables)
             w.writerow(out)
 
 
@@ -198,16 +297,25 @@ def export(log_path, out_path, topics=(), progress=False):
             write_topics_csv(log, topics, out.temp)
             out.commit()
         return {"format": "csv", "topics": topics, "rows": None, "path": str(out_path)}
-    log = read_log(log_path, decode=set(FRAME_TOPICS))
+    log = read_log(log_path, decode=None if suffix == ".mf4" else set(FRAME_TOPICS))
     if not any(t in log.channels for t in FRAME_TOPICS):
         raise RigInputError(log.path, "the log has no CAN frames (/can/rx, /can/tx)")
     dbc_text, db = _dbc(log)
     msgs, malformed = frames(log, db)
+    if suffix == ".trc":
+        fd = sum(1 for m in msgs if m.is_fd)
+        if fd:
+            raise RigInputError(out_path, f"TRC cannot carry CAN FD and the log has {fd} FD "
+                                          f"frames: export to .blf, .asc, .log or .mf4")
     with OutputFile(out_path, "OUT") as out:
         if suffix == ".mf4":
             write_mf4(log, msgs, db, dbc_text, out.temp, progress)
         else:
             write_frames(msgs, out.temp, progress)
+        back = read_back_count(out.temp, suffix)
+        if back != len(msgs):
+            raise RigInputError(out_path, f"the {suffix[1:].upper()} file holds {back} of the "
+                                          f"log's {len(msgs)} frames: not exported")
         out.commit()
     rx = sum(1 for m in msgs if m.is_rx)
     return {"format": suffix[1:], "frames": len(msgs), "received": rx, "sent": len(msgs) - rx,

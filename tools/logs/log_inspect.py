@@ -2,6 +2,7 @@
 CSV export of a topic; plots of signals."""
 import csv
 import json
+from pathlib import Path
 import math
 import sys
 from collections import Counter
@@ -10,7 +11,7 @@ import numpy as np
 
 from rig.errors import RigInputError
 from tools.logs.mcap_log import read_log
-from tools.logs.signals import resolve_field
+from tools.logs.units import axis_label, resolve_field
 from rig.outputs import save_figure
 
 SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
@@ -79,7 +80,7 @@ def summarize(log):
                   "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
                                   "max": float(late.max())},
                   "overruns": overruns if isinstance(overruns, int) else None}
-    run = log.metadata.get("rig.run", {})
+    run = typed_run_metadata(log.metadata.get("rig.run", {}))
     out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
            "damage": log.damage,
            "duration_s": round(duration_s, 6), "messages": log.message_count,
@@ -90,6 +91,29 @@ def summarize(log):
            "versions": log.metadata.get("rig.versions", {})}
     if malformed_items:
         out["rx_malformed_items"] = malformed_items
+    return out
+
+
+RUN_NUMBERS = ("rate_hz", "bus_load_percent", "transport_delay_s", "log_time_at_start_s")
+
+
+def typed_run_metadata(run):
+    """The run's metadata (MCAP keeps strings) with its numbers as numbers and its
+    calibration record as an object; a value that does not parse stays the string it is."""
+    out = {}
+    for k, v in run.items():
+        if k in RUN_NUMBERS and isinstance(v, str):
+            try:
+                x = float(v)
+                v = x if math.isfinite(x) else v
+            except ValueError:
+                pass
+        elif k == "calibration" and isinstance(v, str) and v.startswith("{"):
+            try:
+                v = json.loads(v)
+            except ValueError:
+                pass
+        out[k] = v
     return out
 
 
@@ -133,14 +157,15 @@ def print_summary(s, out=None):
 
 
 def write_csv(log, topic, out):
+    """One topic as CSV: log_time_s, its fields, and beside a state its name (the DBC's
+    value table: rig_state, rig_state_name)."""
+    from tools.logs.export import named_values, value_tables, with_value_names
     ch = log.topic(topic)
-    times, rows = ch.times_ns, ch.payloads
+    tables = value_tables(log)
     writer = csv.writer(out)
-    fields = [f for f in ch.fields]
-    writer.writerow(["log_time_s"] + fields)
-    for t, p in zip(times, rows):
-        writer.writerow([f"{t * 1e-9:.9f}"] + [json.dumps(p[f]) if isinstance(p.get(f), (list, dict))
-                                               else p.get(f) for f in fields])
+    writer.writerow(["log_time_s"] + with_value_names(ch.fields, tables))
+    for t, p in zip(ch.times_ns, ch.payloads):
+        writer.writerow([f"{t * 1e-9:.9f}"] + named_values(p, ch.fields, tables))
 
 
 def signal(log, spec):
@@ -169,8 +194,7 @@ def signal(log, spec):
         raise RigInputError(log.path, f"{spec}: topic {ch.topic} has no messages")
     t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
     v = np.array(values, dtype=float) * factor
-    label = f"{field.rsplit('_', 1)[0] if unit else field} [{unit}]" if unit else field
-    return t, v, label
+    return t, v, axis_label(field)
 
 
 def case_title(log):
@@ -204,9 +228,10 @@ def plot(log, specs, out_png, title=None):
         ax.plot(t, v, lw=0.8, label=spec)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        # the legend where the data leave room, never over the run's last peak
+        ax.legend(loc="best", fontsize=8, framealpha=0.8)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10)
+    fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10, wrap=True)
     fig.tight_layout()
     save_figure(fig, out_png, "-o", dpi=110)
     plt.close(fig)
@@ -293,13 +318,10 @@ def step_report(log, spec, t_step=None):
     return dict(r, signal=spec, label=label)
 
 
-def compare(a, b, out=None):
-    """Two runs side by side: run description, loop timing, faults, and the oscillation and
-    range of the main signals."""
-    w = (out or sys.stdout).write
+def compare_table(a, b):
+    """Two runs side by side, as data: each run's file and case, and rows (measure, a, b):
+    loop timing, faults, and the oscillation and range of the main signals."""
     sa, sb = summarize(a), summarize(b)
-    w(f"{'':<34} {a.path.name:>24} {b.path.name:>24}\n")
-    w(f"{'case':<34} {case_title(a)[:60]}\n{'':<34} {case_title(b)[:60]}\n")
     rows = [("duration [s]", sa["duration_s"], sb["duration_s"]),
             ("finished", sa["finished"], sb["finished"]),
             ("messages", sa["messages"], sb["messages"]),
@@ -318,10 +340,29 @@ def compare(a, b, out=None):
         rows.append((f"{spec} oscillation episodes", len(oa["events"]), len(ob["events"])))
         rows.append((f"{spec} peak envelope", max([e["envelope_rms"] for e in oa["events"]] or [0]),
                      max([e["envelope_rms"] for e in ob["events"]] or [0])))
-    for name, x, y in rows:
-        fx = f"{x:.3f}" if isinstance(x, float) else str(x)
-        fy = f"{y:.3f}" if isinstance(y, float) else str(y)
-        w(f"{name:<34} {fx:>24} {fy:>24}\n")
+    return {"a": {"file": str(a.path), "case": case_title(a)},
+            "b": {"file": str(b.path), "case": case_title(b)},
+            "rows": [{"measure": name, "a": x, "b": y} for name, x, y in rows]}
+
+
+def compare(a, b, out=None):
+    """compare_table as text: a column per run, wide enough for its file name and values;
+    each run's case on a line of its own, whole."""
+    w = (out or sys.stdout).write
+    table = compare_table(a, b)
+
+    def text(v):
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+    rows = [(r["measure"], text(r["a"]), text(r["b"])) for r in table["rows"]]
+    names = (Path(table["a"]["file"]).name, Path(table["b"]["file"]).name)
+    w0 = max(len(r[0]) for r in rows)
+    wa = max([len(names[0])] + [len(r[1]) for r in rows])
+    wb = max([len(names[1])] + [len(r[2]) for r in rows])
+    w(f"{'':<{w0}}  {names[0]:>{wa}}  {names[1]:>{wb}}\n")
+    for r in rows:
+        w(f"{r[0]:<{w0}}  {r[1]:>{wa}}  {r[2]:>{wb}}\n")
+    w(f"case of {names[0]}: {table['a']['case']}\n")
+    w(f"case of {names[1]}: {table['b']['case']}\n")
 
 
 def plot_compare(a, b, specs, out_png):
@@ -336,9 +377,11 @@ def plot_compare(a, b, specs, out_png):
             ax.plot(t, v, style, lw=0.8, label=f"{log.path.name}")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8, framealpha=0.8)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(f"{a.path.name} ({case_title(a)}) vs {b.path.name} ({case_title(b)})", fontsize=9)
+    # one line per run: the two cases side by side do not fit one line of a 10-inch figure
+    fig.suptitle(f"{a.path.name} (solid): {case_title(a)}\n"
+                 f"{b.path.name} (dashed): {case_title(b)}", fontsize=9)
     fig.tight_layout()
     save_figure(fig, out_png, "-o", dpi=110)
     plt.close(fig)

@@ -1,4 +1,4 @@
-"""Signal measures on logged data: display units and the oscillation measure.
+"""Signal measures on logged data: the oscillation and step-response measures.
 
 Oscillation measure (used for the paper's four cases): the load pressure is high-pass
 filtered at 15 Hz (4th-order Butterworth, zero phase), which removes the manoeuvre itself
@@ -17,40 +17,14 @@ OSCILLATION_HIGHPASS_HZ = 15.0
 OSCILLATION_WINDOW_S = 0.1
 OSCILLATION_THRESHOLD_BAR = 1.0
 
-# SI field suffix -> (display suffix, factor, unit label)
-DISPLAY_UNITS = {
-    "_pa": ("_bar", 1e-5, "bar"),
-    "_rad": ("_deg", 180.0 / math.pi, "deg"),
-    "_m": ("_mm", 1e3, "mm"),
-    "_rad_s": ("_deg_s", 180.0 / math.pi, "deg/s"),
-    "_m_s": ("_mm_s", 1e3, "mm/s"),
-    "_nm": ("_nm", 1.0, "Nm"),
-    "_n": ("_n", 1.0, "N"),
-    "_frac": ("_percent", 100.0, "%"),
-    "_s": ("_us", 1e6, "us"),
-}
+# display units: the one table of tools/logs/units.py
+from tools.logs.units import display_unit, resolve_field  # noqa: E402,F401
 
 
-def display_unit(field):
-    """(factor, unit label) to show an SI field at the rig's edge units."""
-    for suffix in sorted(DISPLAY_UNITS, key=len, reverse=True):
-        if field.endswith(suffix):
-            _, factor, unit = DISPLAY_UNITS[suffix]
-            return factor, unit
-    return 1.0, ""
-
-
-def resolve_field(fields, name):
-    """Find a field by SI name or by its display name (load_pressure_bar -> load_pressure_pa).
-    Returns (field, factor, unit) or None."""
-    if name in fields:
-        return (name,) + display_unit(name)
-    for si, (disp, factor, unit) in sorted(DISPLAY_UNITS.items(), key=lambda kv: -len(kv[0])):
-        if name.endswith(disp):
-            cand = name[: -len(disp)] + si
-            if cand in fields:
-                return cand, factor, unit
-    return None
+# a step response that overshoots its step by more than this (or runs the other way by as
+# much) is not one: a sine or a run that returns to where it started. Second-order loops
+# with damping ratios down to 0.1 overshoot 73 %; 100 % leaves room for those.
+MAX_STEP_SWING = 1.0
 
 
 def highpass(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ):
@@ -156,6 +130,11 @@ def step_response(t, y, t_step=None):
     if step == 0.0:
         raise ValueError("the signal does not step")
     rel = (y[k0:] - y0) / step
+    if rel.max() > 1.0 + MAX_STEP_SWING or rel.min() < -MAX_STEP_SWING:
+        raise ValueError(f"not a step response: after {t[k0]:g} s the signal swings "
+                         f"{100 * max(rel.max() - 1.0, -rel.min()):.0f} % of its step "
+                         f"({step:.4g}) beyond it (a step's overshoot or undershoot stays "
+                         f"within {100 * MAX_STEP_SWING:.0f} %)")
     tt = t[k0:]
     i10 = np.flatnonzero(rel >= 0.1)
     i90 = np.flatnonzero(rel >= 0.9)

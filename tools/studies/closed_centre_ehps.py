@@ -78,7 +78,9 @@ def plot_cases(rows, out_png):
         ax_t.set_ylabel("torque [Nm]")
         for ax in (ax_p, ax_t):
             ax.grid(True, alpha=0.3)
-            ax.legend(loc="upper right", fontsize=7)
+            # above the axes, right of the title: never over the run's last peak
+            ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), fontsize=7,
+                      frameon=False, borderaxespad=0.1)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     fig.suptitle("Paper's four cases (cf. Fig. 12), 25 deg steering-wheel sine <= 150 deg/s, "

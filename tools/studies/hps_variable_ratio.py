@@ -33,14 +33,14 @@ BREAKAWAY_RAD = 1e-3
 def measures(log):
     from tools.logs.mcap_log import series
     from tools.logs.signals import dominant_frequency, highpass
-    t, x = series(log, "/plant/truth", ("boost_force_n", "q_theta_cp_l", "rack_position_m",
+    t, x = series(log, "/plant/truth", ("boost_force_n", "q_theta_cp_l_rad", "rack_position_m",
                                         "road_wheel_angle_rad"))
     rate = (len(t) - 1) / (t[-1] - t[0])
     hp = highpass(x["boost_force_n"], rate, HIGHPASS_HZ)
     late = t >= RMS_FROM_S
     after = t > 0.05
     big = np.flatnonzero(after & (np.abs(hp) > ONSET_FRACTION * np.abs(hp[after]).max()))
-    moved = np.flatnonzero(np.abs(x["q_theta_cp_l"]) > BREAKAWAY_RAD)
+    moved = np.flatnonzero(np.abs(x["q_theta_cp_l_rad"]) > BREAKAWAY_RAD)
     return {"rms_n": float(np.sqrt(np.mean(hp[late] ** 2))),
             "onset_s": float(t[big[0]]) if len(big) else None,
             "breakaway_s": float(t[moved[0]]) if len(moved) else None,

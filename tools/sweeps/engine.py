@@ -206,9 +206,17 @@ def verdict(value, lim):
 
 
 def _limit_text(lim):
+    """A limit as a person reads it: "== x", "<= 1", ">= 0.5", "in [0.5, 1]"."""
     if lim.get("equals") is not None:
         return f"== {lim['equals']!r}"
-    return f"[{lim.get('min', '-inf')}, {lim.get('max', 'inf')}]"
+    lo, hi = lim.get("min"), lim.get("max")
+    if lo is not None and hi is not None:
+        return f"in [{lo:g}, {hi:g}]"
+    if hi is not None:
+        return f"<= {hi:g}"
+    if lo is not None:
+        return f">= {lo:g}"
+    return "none"
 
 
 def read_rows(out_dir):
@@ -375,25 +383,37 @@ def plot_measure(sw, rows, measure, out_png, marks=()):
                 v = r["measures"].get(measure)
                 if isinstance(v, (int, float)) and v is not None:
                     z[ys.index(r["grid"][ky]), xs.index(r["grid"][kx])] = v
+            finite = z[np.isfinite(z)]
+            flat = finite.size == 0 or float(finite.min()) == float(finite.max())
+            # a map of one value (all zero, say) is drawn as one colour with its value
+            # written in, not stretched over a colour scale it does not have
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis",
-                           extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))
+                           extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5),
+                           vmin=(float(finite.min()) - 1.0) if flat and finite.size else None,
+                           vmax=(float(finite.max()) + 1.0) if flat and finite.size else None)
             ax.set_xticks(range(len(xs)), [f"{x:g}" if isinstance(x, float) else str(x) for x in xs])
             ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, float) else str(y) for y in ys])
             ax.set_xlabel(kx)
             ax.set_ylabel(ky)
             ax.set_title(f"{scen}, {case}", fontsize=9)
             lim = sw.limits.get(measure)
+            small = len(xs) * len(ys) <= 64       # room to write each cell's value
             for r in rs:
                 ok = r["verdicts"].get(measure, True)
+                v = r["measures"].get(measure)
+                value = f"{v:.3g}" if small and isinstance(v, (int, float)) \
+                    and not isinstance(v, bool) else ""
                 ax.text(xs.index(r["grid"][kx]), ys.index(r["grid"][ky]),
-                        "" if ok else "✗", ha="center", va="center", color="w")
+                        value + ("" if ok else ("\n✗" if value else "✗")), ha="center",
+                        va="center", color="w", fontsize=7 if value else 10)
             for mx, my, label in marks:
                 if case == label[0]:
                     ax.plot(_pos(xs, mx), _pos(ys, my), "r*", ms=14)
                     ax.annotate(label[1], (_pos(xs, mx), _pos(ys, my)), color="r", fontsize=8,
                                 xytext=(4, 4), textcoords="offset points")
             fig.colorbar(im, ax=ax, label=measure + (f" (limit {_limit_text(lim.model_dump())})"
-                                                     if lim else ""))
+                                                     if lim else "")
+                         + (" (one value everywhere)" if flat and finite.size else ""))
     else:
         k = keys[0]
         fig, ax = plt.subplots(figsize=(7, 4.5))
