@@ -16,7 +16,7 @@ from rig.codec import STATUS_FRAME
 from rig import channels as ch
 from rig.safety import (ARMED, FAULT_BENCH_IO_LOST, FAULT_ERROR_FRAME, FAULT_FROZEN,
                         FAULT_REJECTS, FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID,
-                        RUNNING, SAFE, STATE_NAMES, BenchSafety, CommandLimits,
+                        RUNNING, SAFE, STATE_NAMES, TIME_EPS_S, BenchSafety, CommandLimits,
                         FrozenSensorCheck, ReceiveChecker, Supervisor)
 
 
@@ -125,7 +125,7 @@ class ControlLoop:
         its limits, the bench's safety inputs."""
         checker = self.checker
         lost = [fid for fid, t in checker.last_ok_s.items()
-                if t is None or now_s - t > checker.timeouts[fid]]
+                if t is None or now_s - t > checker.timeouts[fid] + TIME_EPS_S]
         if lost:
             return "no frame " + ", ".join(f"0x{fid:03x}" for fid in sorted(lost))
         latest = self.latest

@@ -22,6 +22,7 @@ closed-centre rig: chambers vented, the driver steers manually; load valve at nu
 import math
 
 INIT, ARMED, RUNNING, SAFE = 0, 1, 2, 3
+TIME_EPS_S = 1e-9            # times closer than this are the same cycle's
 STATE_NAMES = {INIT: "init", ARMED: "armed", RUNNING: "running", SAFE: "safe"}
 
 OK = ""
@@ -115,7 +116,10 @@ class ReceiveChecker:
         out = []
         timeouts = self.timeouts
         for fid, t in self.last_ok_s.items():
-            if t is not None and now_s - t > timeouts[fid] and fid not in self.timed_out:
+            # "older than": by more than a nanosecond, so that a float's rounding of two
+            # cycle times (0.105 - 0.100 = 0.0050000000000000044) does not trip a cycle early
+            if t is not None and now_s - t > timeouts[fid] + TIME_EPS_S \
+                    and fid not in self.timed_out:
                 self.timed_out.add(fid)
                 out.append(fid)
         return out

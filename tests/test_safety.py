@@ -1,0 +1,203 @@
+"""The safety components alone, at every boundary: the receive checks (the exact cycle a
+timeout trips: one before not, at it yes; counters; CRC; length; range), the supervisor's
+state machine (arm cycles counted exactly, enable and disable, latching, reset), and the
+command limits (both limits clamp, a NaN or infinite command forces every command safe).
+Frames are encoded with cantools from the article's DBC, independently of the rig's codec."""
+import math
+
+import cantools
+import pytest
+
+from rig.codec import RigCodec, crc8_sae_j1850
+from rig.safety import (ARMED, FAULT_COMMAND, FAULT_COUNTER_JUMP, FAULT_COUNTER_REPEAT,
+                        FAULT_CRC, FAULT_LENGTH, FAULT_RANGE, FAULT_UNKNOWN_ID, INIT, OK,
+                        RUNNING, SAFE, BenchSafety, CommandLimits, ReceiveChecker,
+                        Supervisor)
+from tests.conftest import CONFIG
+
+DBC = CONFIG / "closed_centre_ehps.dbc"
+PERIOD = 0.001
+
+
+@pytest.fixture(scope="module")
+def frames():
+    codec = RigCodec(DBC)
+    return {f.frame_id: f for f in codec.sent_by("PLANT")}
+
+
+@pytest.fixture(scope="module")
+def db():
+    return cantools.database.load_file(str(DBC))
+
+
+def frame_bytes(db, fid, counter, **values):
+    """A sensor frame as a DBC tool writes it: cantools for the signals, the alive counter,
+    then the CRC-8/SAE-J1850 over the id (2 bytes, little endian) and the data before it."""
+    m = db.get_message_by_frame_id(fid)
+    sig = {s.name: 0 for s in m.signals}
+    sig.update(values, alive_counter=counter & 0xF, crc8=0)
+    data = bytearray(m.encode(sig, strict=False))
+    data[-1] = crc8_sae_j1850(fid.to_bytes(2, "little") + bytes(data[:-1]))
+    return bytes(data)
+
+
+# --- receive checks ---------------------------------------------------------------------
+def test_a_good_frame_is_accepted_with_its_values(frames, db):
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    values, fault = rc.check(0x110, frame_bytes(db, 0x110, 0, torsion_bar_torque=1.5), 0.0)
+    assert fault == OK and values["torsion_bar_torque_nm"] == pytest.approx(1.5)
+    assert rc.accepted[0x110] == 1 and rc.rejected[0x110] == 0
+
+
+def test_crc_length_repeat_and_range_reject_and_a_jump_is_reported(frames, db):
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    good = frame_bytes(db, 0x110, 0)
+    assert rc.check(0x110, good, 0.0)[1] == OK
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0x01])
+    assert rc.check(0x110, bad_crc, 0.001) == (None, FAULT_CRC)
+    assert rc.check(0x110, good[:-1], 0.001) == (None, FAULT_LENGTH)
+    assert rc.check(0x110, good, 0.002) == (None, FAULT_COUNTER_REPEAT)   # counter 0 again
+    assert rc.consecutive_rejects[0x110] == 3
+    values, fault = rc.check(0x110, frame_bytes(db, 0x110, 1), 0.003)
+    assert fault == OK and rc.consecutive_rejects[0x110] == 0             # a good one resets
+    values, fault = rc.check(0x110, frame_bytes(db, 0x110, 3), 0.004)     # 2 lost
+    assert values is not None and fault == FAULT_COUNTER_JUMP
+    # counter wraps 15 -> 0 without a fault
+    rc.check(0x110, frame_bytes(db, 0x110, 15), 0.005)
+    assert rc.check(0x110, frame_bytes(db, 0x110, 0), 0.006)[1] == OK
+    # out of the DBC range: the raw value of 31 Nm fits the 16 bits, the range says 30
+    over = frame_bytes(db, 0x110, 1, torsion_bar_torque=31.0)
+    assert rc.check(0x110, over, 0.007) == (None, FAULT_RANGE)
+    assert rc.check(0x7FF, good, 0.008) == (None, FAULT_UNKNOWN_ID) and rc.unknown == 1
+
+
+def test_a_timeout_trips_at_its_cycle_not_one_before(frames, db):
+    timeout = 5 * PERIOD
+    rc = ReceiveChecker(frames.values(), timeout)
+    rc.check(0x111, frame_bytes(db, 0x111, 0), 0.100)
+    # last good at 0.100: 0.105 is exactly the timeout (not over it), 0.106 is over
+    assert rc.newly_timed_out(0.100 + timeout) == []
+    assert rc.newly_timed_out(0.100 + timeout + PERIOD) == [0x111]
+    assert rc.newly_timed_out(0.100 + timeout + 2 * PERIOD) == []        # reported once
+    rc.check(0x111, frame_bytes(db, 0x111, 1), 0.2)                      # back
+    assert 0x111 not in rc.timed_out
+    assert rc.newly_timed_out(0.2 + timeout + PERIOD) == [0x111]         # and again
+
+
+def test_an_id_of_its_own_timeout_trips_on_its_own_bound(frames, db):
+    rc = ReceiveChecker(frames.values(), 0.5, {0x112: 1.5 * PERIOD})
+    for fid in frames:
+        rc.check(fid, frame_bytes(db, fid, 0), 0.0)
+    assert rc.newly_timed_out(0.001) == []
+    assert rc.newly_timed_out(0.002) == [0x112]
+
+
+def test_all_seen_needs_every_id_and_reset_forgets(frames, db):
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    ids = sorted(frames)
+    for fid in ids[:-1]:
+        rc.check(fid, frame_bytes(db, fid, 0), 0.0)
+        assert not rc.all_seen()
+    rc.check(ids[-1], frame_bytes(db, ids[-1], 0), 0.0)
+    assert rc.all_seen()
+    rc.reset()
+    assert not rc.all_seen() and rc.newly_timed_out(1.0) == []
+
+
+# --- supervisor ----------------------------------------------------------------------------
+@pytest.mark.parametrize("arm_cycles", [0, 1, 10])
+def test_auto_enable_runs_after_exactly_arm_cycles_clean_cycles(arm_cycles):
+    sup = Supervisor(arm_cycles, auto_enable=True)
+    assert sup.step(False) is None and sup.state == INIT
+    assert sup.step(True) == "armed"
+    # the cycle that arms is not a clean armed cycle; running after arm_cycles of them
+    # (and at the first armed cycle for arm_cycles 0 or 1)
+    for _ in range(arm_cycles - 1):
+        assert sup.step(True) is None and sup.state == ARMED
+    assert sup.step(True) == "running" and sup.state == RUNNING
+
+
+def test_no_request_no_running_and_enable_waits_for_the_arm_cycles():
+    sup = Supervisor(3)
+    sup.step(True)                                      # armed
+    for k in range(3):
+        assert sup.enable() == f"armed for {k} of 3 clean cycles" and sup.state == ARMED
+        assert sup.step(True) is None
+    assert sup.enable() == "" and sup.state == RUNNING
+    assert sup.enable() == "already running"
+    for _ in range(100):
+        sup.step(True)
+    assert sup.state == RUNNING
+
+
+def test_the_automatic_enable_waits_for_the_bench_and_happens_once():
+    sup = Supervisor(2, auto_enable=True)
+    sup.step(True)
+    for _ in range(5):
+        assert sup.step(True, may_run=False) is None and sup.state == ARMED
+    assert sup.step(True, may_run=True) == "running"
+    sup.trip("x")
+    sup.reset()
+    sup.step(True)
+    for _ in range(10):
+        sup.step(True)
+    assert sup.state == ARMED                           # never again by itself
+
+
+def test_disable_trip_latch_and_reset():
+    sup = Supervisor(0)
+    assert sup.disable() == "not running (state init)"
+    sup.step(True)
+    assert sup.enable() == "" and sup.disable() == "" and sup.state == ARMED
+    assert sup.enable() == ""
+    assert sup.trip("estop") is True and sup.state == SAFE
+    assert sup.trip("again") is False
+    for _ in range(10):
+        sup.step(True)
+    assert sup.state == SAFE and sup.enable() == "not armed (state safe)"
+    assert sup.reset() is True and sup.state == INIT and sup.reset() is False
+
+
+# --- bench safety inputs ---------------------------------------------------------------------
+def test_bench_safety_by_state():
+    b = BenchSafety("estop", "enable", ["door"])
+    closed = {"estop": 1, "enable": 1, "door": 1}
+    for state in (INIT, ARMED, RUNNING):
+        assert b.check(closed, state) == ""
+        assert b.check(dict(closed, estop=0), state) == "estop"
+    assert b.check(dict(closed, estop=0), SAFE) == ""
+    assert b.check(dict(closed, enable=0), ARMED) == ""
+    assert b.check(dict(closed, enable=0), RUNNING) == "enable_switch_open"
+    assert b.check(dict(closed, door=0), ARMED) == ""
+    assert b.check(dict(closed, door=0), RUNNING) == "interlock_open door"
+    assert b.blocker(closed) == ""
+    assert b.blocker(dict(closed, door=0)) == "interlock door is open"
+    assert b.blocker({}) == "the E-stop chain is open"
+
+
+# --- command limits --------------------------------------------------------------------------
+class Decl:
+    def __init__(self, lo, hi, safe):
+        self.min, self.max, self.safe = lo, hi, safe
+
+
+def test_both_limits_clamp_and_values_inside_pass_unchanged():
+    lim = CommandLimits([Decl(0.0, 1.0, 0.0), Decl(-1.0, 1.0, 0.0)])
+    assert lim.apply((0.5, -0.25)) == ((0.5, -0.25), OK)
+    assert lim.apply((1.5, -3.0)) == ((1.0, -1.0), OK)
+    assert lim.apply((-0.1, 2.0)) == ((0.0, 1.0), OK)
+    assert lim.apply((1.0, -1.0)) == ((1.0, -1.0), OK)                   # at the limits
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("where", [0, 1])
+def test_a_non_finite_command_sends_every_command_safe(bad, where):
+    lim = CommandLimits([Decl(0.0, 1.0, 0.0), Decl(-1.0, 1.0, 0.25)])
+    cmd = [0.5, 0.5]
+    cmd[where] = bad
+    assert lim.apply(tuple(cmd)) == ((0.0, 0.25), FAULT_COMMAND)
+
+
+def test_a_command_of_the_wrong_length_is_safe_too():
+    lim = CommandLimits([Decl(0.0, 1.0, 0.0), Decl(-1.0, 1.0, 0.25)])
+    assert lim.apply((0.5,)) == ((0.0, 0.25), FAULT_COMMAND)
