@@ -23,7 +23,7 @@ def spool_transition(natural_hz, damping, dt_s):
     """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held: the exact
     zero-order-hold step of a valve spool's second-order stage, Phi = exp(A dt) in closed
     form (under-, critically and over-damped), Gamma = (I - Phi) [1, 0]^T since x = u,
-    x' = 0 is the steady state. Tested against scipy.linalg.expm."""
+    x' = 0 is the steady state. Tested against scipy.linalg.expm (tests/test_hydraulics.py)."""
     w = 2.0 * math.pi * natural_hz
     d = damping
     t = dt_s

@@ -1,0 +1,165 @@
+"""The shared hydraulic laws (plant_models/hydraulics.py) against analytic or independent
+solutions: the orifice in its laminar and turbulent regions and at the transition, the
+check valve, the linearly implicit volume step against the exact solution of a volume
+filled through a laminar restriction, and every branch of the spool's zero-order-hold
+transition against scipy.linalg.expm."""
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
+                                     spool_transition, volume_step)
+
+CQ, RHO, PTR = 0.67, 870.0, 2.0e5
+AREA = 1.0e-6
+
+
+def turbulent(dp):
+    return CQ * AREA * math.sqrt(2.0 * abs(dp) / RHO) * math.copysign(1.0, dp)
+
+
+@pytest.mark.parametrize("dp", [2.0e5, 5.0e5, 1.0e7, -3.0e6, -2.0e5])
+def test_turbulent_region_is_the_orifice_equation(dp):
+    q, g = orifice_flow(AREA, dp, CQ, RHO, PTR)
+    assert q == pytest.approx(turbulent(dp), rel=1e-12)
+    # dq/ddp of the square-root law, by a central difference of the law itself
+    h = 1.0
+    assert g == pytest.approx((turbulent(dp + h) - turbulent(dp - h)) / (2 * h), rel=1e-6)
+
+
+@pytest.mark.parametrize("dp", [0.0, 1.0, 5.0e4, -1.5e5, 1.999e5])
+def test_laminar_region_is_linear_and_meets_the_turbulent_law_at_the_transition(dp):
+    q, g = orifice_flow(AREA, dp, CQ, RHO, PTR)
+    slope = turbulent(PTR) / PTR                     # the line through 0 and the transition
+    assert q == pytest.approx(slope * dp, rel=1e-12, abs=1e-18)
+    assert g == pytest.approx(slope, rel=1e-12)
+    q_below, _ = orifice_flow(AREA, PTR * (1 - 1e-12), CQ, RHO, PTR)
+    q_at, _ = orifice_flow(AREA, PTR, CQ, RHO, PTR)
+    assert q_below == pytest.approx(q_at, rel=1e-9)  # continuous there
+
+
+def test_check_valve_passes_forward_flow_only():
+    assert check_valve_flow(AREA, -1.0e6, CQ, RHO, PTR) == (0.0, 0.0)
+    assert check_valve_flow(AREA, 0.0, CQ, RHO, PTR) == (0.0, 0.0)
+    q, g = check_valve_flow(AREA, 1.0e6, CQ, RHO, PTR)
+    assert (q, g) == orifice_flow(AREA, 1.0e6, CQ, RHO, PTR) and q > 0
+
+
+def test_ramp_area_closed_linear_full_and_symmetric():
+    assert ramp_area(0.1, 0.2, 0.5, 3.0) == 0.0
+    assert ramp_area(0.35, 0.2, 0.5, 3.0) == pytest.approx(1.5)
+    assert ramp_area(-0.35, 0.2, 0.5, 3.0) == pytest.approx(1.5)
+    assert ramp_area(0.9, 0.2, 0.5, 3.0) == 3.0
+
+
+def test_volume_step_converges_to_the_exact_filling_of_a_volume():
+    """A volume V filled from a supply p_s through a laminar restriction g:
+    dp/dt = beta/V * g (p_s - p), p(0) = 0, exactly p = p_s (1 - exp(-t/tau)),
+    tau = V/(beta g). The linearly implicit step is first order: the error falls by half
+    when the step halves; at 100 steps per tau it is within 0.5 % of p_s."""
+    beta, vol, g, ps = 1.0e9, 1.0e-4, 1.0e-11, 1.0e7
+    tau = vol / (beta * g)
+    t_end = 3 * tau
+    errors = []
+    for n in (300, 600, 1200):
+        dt = t_end / n
+        p = 0.0
+        worst = 0.0
+        for k in range(1, n + 1):
+            p = volume_step(p, g * (ps - p), g, dt * beta / vol)
+            worst = max(worst, abs(p - ps * (1 - math.exp(-k * dt / tau))))
+        errors.append(worst / ps)
+    assert errors[0] < 5e-3
+    assert errors[1] / errors[0] == pytest.approx(0.5, abs=0.05)
+    assert errors[2] / errors[1] == pytest.approx(0.5, abs=0.05)
+
+
+def test_volume_step_clamps_at_zero_absolute_pressure():
+    # a volume emptied faster than it can be: the step would go negative; it cavitates at 0
+    assert volume_step(1.0e5, -1.0e-3, 0.0, 1.0e9) == 0.0          # 1e5 - 1e6 Pa: clamped
+    assert volume_step(1.0e5, -1.0e-9, 0.0, 1.0e6) == pytest.approx(1.0e5 - 1.0e-3)
+
+
+@pytest.mark.parametrize("damping", [0.3, 0.7, 1.0, 1.0 + 1e-10, 1.5, 4.0])
+@pytest.mark.parametrize("natural_hz, dt", [(100.0, 1e-4), (500.0, 1e-5), (50.0, 1e-3)])
+def test_every_spool_branch_is_the_exact_zoh_step(damping, natural_hz, dt):
+    w = 2 * math.pi * natural_hz
+    a = np.array([[0.0, 1.0], [-w * w, -2 * damping * w]])
+    b = np.array([0.0, w * w])
+    phi, gamma = spool_transition(natural_hz, damping, dt)
+    # the exact zero-order hold: [[Phi, Gamma], [0, 1]] = expm([[A, b], [0, 0]] dt)
+    m = np.zeros((3, 3))
+    m[:2, :2], m[:2, 2] = a, b
+    e = expm(m * dt)
+    np.testing.assert_allclose(phi, e[:2, :2], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(gamma, e[:2, 2], rtol=1e-9, atol=1e-12)
+
+
+def test_the_spool_step_follows_the_ode_over_many_steps():
+    """Twenty steps of the transition against scipy's integrator of x'' = w^2 (u - x) -
+    2 d w x' with u = 1 held (an independent solution by another method)."""
+    natural_hz, d, dt = 80.0, 0.6, 2.5e-4
+    w = 2 * math.pi * natural_hz
+    phi, gamma = spool_transition(natural_hz, d, dt)
+    x = np.zeros(2)
+    for _ in range(20):
+        x = phi @ x + gamma * 1.0
+    sol = solve_ivp(lambda t, y: [y[1], w * w * (1.0 - y[0]) - 2 * d * w * y[1]],
+                    (0.0, 20 * dt), [0.0, 0.0], rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(x, sol.y[:, -1], rtol=1e-7, atol=1e-9)
+
+
+def test_volume_step_is_stable_at_steps_far_beyond_the_volume_s_time_constant():
+    """The linearly implicit step p1 = p0 + h q / (1 + h g) at h g = 50 (a step fifty
+    times the filling time constant): never past the supply pressure, monotonic, where
+    explicit Euler would jump to 50 p_s and diverge."""
+    beta, vol, g, ps = 1.0e9, 1.0e-4, 1.0e-11, 1.0e7
+    h = 50.0 / g                                   # dt beta / V with h g = 50
+    p, seen = 0.0, []
+    for _ in range(10):
+        p_new = volume_step(p, g * (ps - p), g, h)
+        assert p_new == pytest.approx(p + h * g * (ps - p) / (1 + h * g), rel=1e-12)
+        assert p <= p_new <= ps
+        p = p_new
+        seen.append(p)
+    assert seen[0] == pytest.approx(ps * 50 / 51, rel=1e-12)
+    assert seen[-1] == pytest.approx(ps, rel=1e-12)
+
+
+# --- invariants on every article's replay -----------------------------------------------------
+# the lowest pressure a fluid can hold is zero absolute (it cavitates): the plants log
+# absolute pressures but for the end-stop unit, which logs gauge pressures (its plant.toml's
+# atmosphere, 1 bar, below zero)
+LOWEST_PA = {"closed_centre_ehps": 0.0, "wheel_loader_osp": 0.0, "hps_variable_ratio": 0.0,
+             "steering_unit_end_stop": -1.0e5}
+
+
+@pytest.fixture(scope="module")
+def article_replays(tmp_path_factory):
+    from rig.config import CONFIG_ROOT, RigSetup, default_scenario
+    from rig.replay import replay
+    from tools.logs.mcap_log import read_log
+    d = tmp_path_factory.mktemp("invariants")
+    out = {}
+    for article in LOWEST_PA:
+        bench = CONFIG_ROOT / article / "bench.toml"
+        setup = RigSetup(bench, default_scenario(bench))
+        replay(setup, d / f"{article}.mcap")
+        out[article] = (setup, read_log(d / f"{article}.mcap"))
+    return out
+
+
+@pytest.mark.parametrize("article", sorted(LOWEST_PA))
+def test_no_pressure_below_zero_absolute_in_any_article(article_replays, article):
+    setup, log = article_replays[article]
+    if article == "steering_unit_end_stop":
+        assert setup.plant.fluid.atmospheric_pressure_pa == pytest.approx(-LOWEST_PA[article])
+    truth = log.channels["/plant/truth"]
+    fields = [f for f in truth.fields if f.endswith("_pa")]
+    assert fields
+    for f in fields:
+        lowest = min(p[f] for p in truth.payloads)
+        assert lowest >= LOWEST_PA[article] - 1e-6, f"{f}: {lowest / 1e5:.2f} bar"
