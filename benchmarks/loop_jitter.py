@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-RELAXED = ["limits.sensor_timeout_s=0.5", "limits.watchdog_s=1.0"]
+RELAXED = ["limits.sensor_timeout_s=0.5", "limits.watchdog_s=1.0", "bench_io.timeout_s=0.5"]
 
 
 class NaiveSleepClock:
@@ -72,7 +72,8 @@ def run_inside(args):
         for name, clock in (("daemon (absolute deadlines)", MonotonicClock()),
                             ("naive time.sleep(period)", NaiveSleepClock(setup.period_s))):
             d = BenchDaemon(setup, Path(tmp) / f"{len(results)}.mcap", clock=clock,
-                            duration_s=args.seconds, install_signals=False)
+                            duration_s=args.seconds, install_signals=False,
+                            auto_enable=True)       # the running loop is what is measured
             s = d.run()
             results.append((name, s))
     if plant:

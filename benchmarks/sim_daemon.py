@@ -11,8 +11,9 @@ def run_daemon(setup, path, seconds, **daemon_kwargs):
     from rig.plant_runner import PacedPlantClock, PlantRunner
     runner = PlantRunner(setup, open_bus(setup.bench.can))
     clock = PacedPlantClock(runner, setup.period_s)
+    # the daemon runs (a benchmark measures the running loop): enabled once at start
     d = BenchDaemon(setup, path, clock=clock, duration_s=seconds, install_signals=False,
-                    **daemon_kwargs)
+                    **{"auto_enable": True, **daemon_kwargs})
     try:
         return d.run()
     finally:

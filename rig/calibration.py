@@ -29,6 +29,7 @@ from pathlib import Path
 from pydantic import Field, ValidationError
 
 from rig.errors import RigInputError
+from rig.safety import ARMED
 from rig.schema import Strict
 
 UTC = datetime.timezone.utc
@@ -65,11 +66,13 @@ class Calibration:
     def apply(self, values):
         """values (a frame's decoded {name: SI}) with every calibrated measurement in it
         corrected; the others as they are."""
+        out = None
         for name, gain, offset in self.gains:
             if name in values:
-                values = dict(values)
-                values[name] = gain * (values[name] - offset)
-        return values
+                if out is None:
+                    out = dict(values)
+                out[name] = gain * (values[name] - offset)
+        return values if out is None else out
 
     def stale(self, now):
         """[(measurement, expiry)] of the entries past their validity at now (UTC)."""
@@ -215,7 +218,6 @@ class RestSampler:
         self._armed_at = None
 
     def __call__(self, loop, now_s):
-        from rig.safety import ARMED
         if loop.supervisor.state != ARMED:
             self._armed_at = None
             return

@@ -415,14 +415,14 @@ def cmd_run(args):
         duration = setup.scenario.duration_s
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
     log_path = log_dir / log_file_name()
-    daemon, close = _bench_daemon(args, setup, log_path, duration_s=duration,
-                                  live=_live_spec(args), on_live=_print_live_url,
-                                  auto_enable=args.enable, control_dir=log_dir,
-                                  console=StatusConsole(), calibration=calibration)
     def started():
         print(f"rig run: log {log_path}; control socket {log_dir / SOCKET_NAME} "
               f"(rig ctl enable|disable|reset|status --dir {log_dir})", flush=True)
-    daemon.on_start = started
+    daemon, close = _bench_daemon(args, setup, log_path, duration_s=duration,
+                                  live=_live_spec(args), on_live=_print_live_url,
+                                  auto_enable=args.enable, control_dir=log_dir,
+                                  console=StatusConsole(), calibration=calibration,
+                                  on_start=started)
     try:
         summary = daemon.run()
     finally:

@@ -86,7 +86,7 @@ class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
                  duration_s=None, install_signals=True, realtime=True, stop=None, live=None,
                  on_live=None, auto_enable=False, requests=None, control_dir=None,
-                 reset=None, console=None, calibration=None, sampler=None):
+                 reset=None, console=None, calibration=None, sampler=None, on_start=None):
         self.setup = setup
         self.auto_enable = auto_enable    # run once armed, without an operator (checked by
         #                                   the CLI against [operator] auto_enable)
@@ -94,11 +94,13 @@ class BenchDaemon:
         # rig.sock) or by whoever holds `requests`; served between cycles
         self.requests = requests if requests is not None else OperatorRequests()
         self.control_dir = control_dir
-        self.reset_flag = reset           # a StopRequest-like flag that SIGUSR1 sets
+        # a reset request: a StopRequest-like flag that SIGUSR1's handler (the CLI's, or
+        # ours with install_signals) and request_reset set
+        self.reset_flag = reset if reset is not None else StopRequest()
         self.console = console            # rig.operator.StatusConsole, or None
         self.calibration = calibration    # rig.calibration.Calibration, or None
         self.sampler = sampler            # called (loop, now) after every cycle (the tare)
-        self.on_start = None              # called once the bus, the log and the socket are up
+        self.on_start = on_start          # called once the bus, the log and the socket are up
         self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
         self.on_live = on_live        # called with the live view's URL once it listens
         self.clock = clock or MonotonicClock()
@@ -111,7 +113,6 @@ class BenchDaemon:
         # stop: a StopRequest that ends the run; the CLI sets it from its own signal
         # handlers, installed before anything slow starts (install_signals=False then)
         self.stop = stop if stop is not None else StopRequest()
-        self.reset_requested = False
         self.install_signals = install_signals
         self.realtime = realtime
         self.reconnects = 0
@@ -126,7 +127,7 @@ class BenchDaemon:
         return self.stop.is_set()
 
     def request_reset(self, *_):
-        self.reset_requested = True
+        self.reset_flag.set()
 
     def _status_line(self, loop, t_s, window):
         """The console's line: state, faults, lateness p99 of the last interval,
@@ -238,11 +239,8 @@ class BenchDaemon:
                         self.sampler(loop, now)
                     if requests.pending:
                         requests.serve(loop, now)
-                    flag = self.reset_flag
-                    if self.reset_requested or (flag is not None and flag.requested):
-                        self.reset_requested = False
-                        if flag is not None:
-                            flag.requested = False
+                    if self.reset_flag.requested:
+                        self.reset_flag.requested = False
                         reply = loop.operator_request("reset", now)
                         if console is not None:
                             console.show(f"rig run: reset (SIGUSR1): "

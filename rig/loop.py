@@ -234,7 +234,8 @@ class ControlLoop:
                 if fault:
                     self._trip_on(t_ns, fault)
         # the automatic enable waits for the bench's safety inputs as an operator would
-        may_run = self.bench_safety is None or not self.bench_safety.blocker(self.bench_values)
+        may_run = self.bench_safety is None or not sup.auto_enable or sup.state != ARMED \
+            or not self.bench_safety.blocker(self.bench_values)
         became = sup.step(all_seen, may_run)
         if became:
             if became == "armed":

@@ -77,13 +77,12 @@ class PlantNode:
     def bench_inputs(self, t_s):
         """{signal: 0 or 1} of the bench's safety inputs t_s after the node's start, or None
         when its frame is not sent (lost)."""
-        now_s = t_s
         ev = self.bench_events
         estop, enable, interlocks = self._bench_keys
         values = {k: 1 for k in self.bench_frame.keys}
 
         def after(t):
-            return t is not None and now_s >= t - 1e-12
+            return t is not None and t_s >= t - 1e-12
         if ev is not None:
             if after(ev.frame_lost_at_s):
                 return None

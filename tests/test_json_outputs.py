@@ -66,8 +66,7 @@ def test_every_json_option_prints_strict_json(logs, capsys, tmp_path):
                           CONFIG.parent / "hps_variable_ratio" / "bench.toml", "--json"),
     }
     assert [r["article"] for r in outputs["articles"]][0] == "closed_centre_ehps"
-    assert {r["measure"] for r in outputs["compare"]["rows"]} >= {"duration [s]",
-                                                                  "compute p99 [us]"}
+    assert {r["measure"] for r in outputs["compare"]["rows"]} >= {"messages", "fault events"}
     assert outputs["compare"]["a"]["file"] == str(a)
     assert isinstance(outputs["step"]["rise_time_s"], float)
     assert outputs["export"]["frames"] > 0

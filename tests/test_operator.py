@@ -37,7 +37,7 @@ _channels = iter(range(10 ** 6))
 
 
 def bench(tmp_path, duration=1.0, at=(), scenario=None, calibration=None, sampler=None,
-          reset=None, auto_enable=False, plant_out=None, **overrides):
+          reset=None, auto_enable=False, plant_out=None, hooks=(), **overrides):
     """The daemon against the plant node on the virtual bus in lockstep. at: [(t, request)]
     operator requests made at plant time t (served between the daemon's cycles). Returns
     (summary, log, replies {t: reply})."""
@@ -58,6 +58,7 @@ def bench(tmp_path, duration=1.0, at=(), scenario=None, calibration=None, sample
     if plant_out is not None:
         plant_out.append(runner.node.outputs)
         clock.hooks.append(lambda t: plant_out.__setitem__(0, runner.node.outputs))
+    clock.hooks.extend(hooks)
     pending = {round(t / PERIOD): word for t, word in at}
     made = {}
 
@@ -193,35 +194,15 @@ def test_sigusr1_is_a_reset_request(tmp_path):
             sent.append(t)
             os.kill(os.getpid(), signal.SIGUSR1)
     try:
-        channel_drop = {"scenario.bench.estop_at_s": 0.3,
-                        "scenario.bench.estop_released_at_s": 0.5}
-        summary, log = _bench_with_hook(tmp_path, flag, tamper_time, channel_drop)
+        summary, log, _ = bench(tmp_path, duration=0.8, reset=flag, hooks=[tamper_time],
+                                **{"scenario.bench.estop_at_s": 0.3,
+                                   "scenario.bench.estop_released_at_s": 0.5})
     finally:
         signal.signal(signal.SIGUSR1, old)
     assert sent
     d = [d for _, d in states(log)]
     assert d[:4] == ["armed: all sensor frames received", "safe: estop",
                      "init: reset by operator", "armed: all sensor frames received"]
-
-
-def _bench_with_hook(tmp_path, flag, hook, overrides):
-    channel = f"operator-{next(_channels)}"
-    setup = make_setup(**{"can.channel": channel, "scenario.duration_s": 2.0, **overrides})
-    plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    runner = PlantRunner(setup, plant_bus)
-    clock = LockstepClock(runner, setup.period_s)
-    clock.hooks.append(hook)
-    runner.node.publish(0.0)
-    path = tmp_path / "usr1.mcap"
-    daemon = BenchDaemon(setup, path, clock=clock, duration_s=0.8, install_signals=False,
-                         realtime=False, reset=flag,
-                         bus_factory=lambda: open_bus(setup.bench.can,
-                                                      {f.frame_id for f in setup.rig_rx_frames}))
-    try:
-        summary = daemon.run()
-    finally:
-        plant_bus.shutdown()
-    return summary, read_log(path)
 
 
 def test_a_run_with_no_plant_never_arms_and_says_so(tmp_path):

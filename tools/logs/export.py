@@ -113,7 +113,8 @@ def frames(log, db):
     frames before its sent ones), and how many items were malformed. Times are Unix times
     where the log records its start (date_offset_s), else the log's own."""
     import can
-    offset_ns = round(date_offset_s(log) * 1e9) if date_offset_s(log) is not None else 0
+    offset = date_offset_s(log)
+    offset_ns = round(offset * 1e9) if offset is not None else 0
     by_id = {m.frame_id: m for m in db.messages}
     out, malformed = [], 0
     for topic, is_rx in (("/can/rx", True), ("/can/tx", False)):

@@ -17,10 +17,6 @@ OSCILLATION_HIGHPASS_HZ = 15.0
 OSCILLATION_WINDOW_S = 0.1
 OSCILLATION_THRESHOLD_BAR = 1.0
 
-# display units: the one table of tools/logs/units.py
-from tools.logs.units import display_unit, resolve_field  # noqa: E402,F401
-
-
 # a step response that overshoots its step by more than this (or runs the other way by as
 # much) is not one: a sine or a run that returns to where it started. Second-order loops
 # with damping ratios down to 0.1 overshoot 73 %; 100 % leaves room for those.
