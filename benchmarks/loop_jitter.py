@@ -12,7 +12,6 @@ Lateness is measured against the grid; overruns are grid deadlines skipped. No p
 these machines stall at random.
 """
 import argparse
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -101,11 +100,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.inside:
         return run_inside(args)
-    if shutil.which("unshare") and subprocess.run(
-            ["unshare", "-n", "true"], capture_output=True).returncode == 0:
-        cmd = (f"ip link set lo up && ip route add 224.0.0.0/4 dev lo && "
-               f"{sys.executable} {Path(__file__).resolve()} --inside --seconds {args.seconds}")
-        sys.exit(subprocess.run(["unshare", "-n", "bash", "-c", cmd]).returncode)
+    from benchmarks.sim_daemon import reexec_in_network_namespace
+    code = reexec_in_network_namespace(Path(__file__).resolve(), ["--seconds", str(args.seconds)])
+    if code is not None:
+        sys.exit(code)
     print("no network namespace here: plant in-process on the virtual bus", file=sys.stderr)
     args.interface, args.channel = "virtual", "jitter"
     run_inside(args)

@@ -1,6 +1,8 @@
 """What the daemon benchmarks share: the bench daemon on a real clock against the simulated
 plant stepped in its own thread (as `rig run --sim-plant`), and configurations run in
 alternating rounds so that a slow spell of the machine hits each of them."""
+import shutil
+import subprocess
 import sys
 
 
@@ -28,3 +30,15 @@ def alternate(names, rounds, run):
             out[name].append(run(name, r, i))
             print(f"round {r + 1}/{rounds}: {name} done", file=sys.stderr)
     return out
+
+
+def reexec_in_network_namespace(script, argv):
+    """Run `script --inside ARGV` in a network namespace of its own with loopback alone
+    (unshare -n; multicast routed to lo), so that no frame leaves the machine. Returns its
+    exit status, or None where no namespace can be made here."""
+    if not shutil.which("unshare") or subprocess.run(
+            ["unshare", "-n", "true"], capture_output=True).returncode != 0:
+        return None
+    cmd = ("ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$@\"")
+    return subprocess.run(["unshare", "-n", "bash", "-c", cmd, "bash", sys.executable,
+                           str(script), "--inside", *argv]).returncode

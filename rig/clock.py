@@ -11,15 +11,26 @@ import time
 class MonotonicClock:
     """CLOCK_MONOTONIC. sleep_until sleeps to an absolute deadline; CPython's time.sleep
     already sleeps to an absolute monotonic deadline internally, so recomputing
-    deadline - now each cycle does not drift."""
+    deadline - now each cycle does not drift.
 
-    def now(self):
-        return time.monotonic()
+    With spin_s > 0 it sleeps to spin_s before the deadline and busy-waits the rest: the
+    wake-up's own latency (timer expiry, the scheduler) is then paid before the deadline
+    instead of after it ([realtime] spin_us). `now` and `sleep` are the time source and
+    the sleep (time.monotonic and time.sleep; injected in tests)."""
+
+    def __init__(self, spin_s=0.0, *, now=time.monotonic, sleep=time.sleep):
+        self.spin_s = spin_s
+        self.now = now
+        self._sleep = sleep
 
     def sleep_until(self, deadline_s):
-        delay = deadline_s - time.monotonic()
+        now = self.now
+        delay = deadline_s - self.spin_s - now()
         if delay > 0:
-            time.sleep(delay)
+            self._sleep(delay)
+        if self.spin_s > 0:
+            while now() < deadline_s:
+                pass
 
 
 class VirtualClock:

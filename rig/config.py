@@ -93,6 +93,12 @@ class RealtimeSection(Strict):
     priority: int = Field(0, ge=0, le=99)       # SCHED_FIFO priority; 0 = normal scheduling
     cpu: int = Field(-1, ge=-1, le=4095)        # pin to this CPU; -1 = no affinity
     lock_memory: bool = False                   # mlockall(MCL_CURRENT | MCL_FUTURE)
+    # the loop thread's timer slack, ns; 0 = leave as is (the kernel's 50 us for a normally
+    # scheduled thread; a SCHED_FIFO thread has none)
+    timer_slack_ns: int = Field(0, ge=0, le=50_000_000)
+    # busy-wait this long before each deadline instead of sleeping to it, us; 0 = sleep
+    # to the deadline. At most a quarter of the period: checked
+    spin_us: float = span0(10_000.0, 0.0)
 
 
 class LogSection(Strict):
@@ -526,6 +532,11 @@ class RigSetup:
                 self.refuse((("limits", "plausibility"), rate),
                             f"limits.plausibility[{i}].frozen_s = {chk.frozen_s:g} s is shorter "
                             f"than two loop periods")
+        if b.realtime.spin_us * 1e-6 > 0.25 * period:
+            self.refuse((("realtime", "spin_us"), rate),
+                        f"realtime.spin_us = {b.realtime.spin_us:g} us is more than a quarter "
+                        f"of the loop period ({1e6 * period:g} us): the loop would spin "
+                        f"most of its time")
         if b.can.fd and b.can.data_bitrate < b.can.bitrate:
             self.refuse((("can", "data_bitrate"), ("can", "bitrate")),
                         "can.data_bitrate is below can.bitrate")

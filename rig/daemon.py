@@ -103,7 +103,10 @@ class BenchDaemon:
         self.on_start = on_start          # called once the bus, the log and the socket are up
         self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
         self.on_live = on_live        # called with the live view's URL once it listens
-        self.clock = clock or MonotonicClock()
+        # the bench's clock, with the busy-wait tail of [realtime] spin_us where the
+        # real-time set-up is applied
+        self.clock = clock or MonotonicClock(setup.bench.realtime.spin_us * 1e-6
+                                             if realtime else 0.0)
         self.log_path = Path(log_path)
         self.duration_s = duration_s
         self.notifier = notifier or SystemdNotifier()

@@ -1,11 +1,13 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
-The loop hands each record over as a plain tuple (channel index, log time in ns, values)
-appended to a list; between cycles, a full batch goes, as JSON behind a tag and its length
-(`frame`), through a pipe to the writer process, which turns values into JSON, writes MCAP chunks
-(zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so that a
-killed run loses little (what was in the pipe and the open chunk).
-Compression and JSON encoding therefore run on another core and never stall the loop.
+The loop hands each record over as (channel index, log time in ns, values); between cycles
+(`poll`) the cycle's records are made JSON in one call (a few microseconds), and a full
+batch (those cycles' JSON joined, behind a tag and its length: `frame`) goes through a pipe to the writer process, at most
+WRITE_PER_CALL bytes a call, so that no cycle pays for a whole batch. The writer writes MCAP
+chunks (zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so
+that a killed run loses little (what was in the pipe and the open chunk). It runs at normal
+scheduling and off the loop's CPU whatever the loop's real-time settings (rig.realtime).
+Compression and the MCAP records therefore run on another core and never stall the loop.
 If the parent dies, the writer sees the pipe close and finishes the file.
 
 Every channel has a JSON schema (PlotJuggler skips channels without one); payloads are
@@ -25,6 +27,8 @@ import sys
 import time
 
 import orjson
+
+from rig.realtime import place_helper
 
 _json_dumps, _JSON_OPTION = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
 SCHEMA_ENCODING = "jsonschema"
@@ -89,6 +93,9 @@ WRITE_FAILED = 3          # the writer's exit status when the file could not be 
 LIVE_FAILED = 4           # ... when the live view could not be served (nothing written)
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 MAX_PENDING_BYTES = 256 << 20   # a writer this far behind is not coming back
+# what one record() or poll() writes to the pipe at most: a pipe write copies, 64 KiB about
+# 10 us here; the log's 0.1-1 MB/s at 1-5 kHz needs a few such writes a second
+WRITE_PER_CALL = 16 << 10
 
 
 def _writer_main(stream, status):
@@ -330,12 +337,15 @@ class McapLog:
                  chunk_size=1 << 20, live=None):
         self.path = str(path)
         self.channels = tuple(channels)
-        self._batch = []
+        self._cycle = []            # the records since the last poll
+        self._parts = []            # sealed records waiting for a batch: JSON, a cycle each
+        self._waiting = 0           # how many records _parts holds
         self._batch_records = batch_records
         self._batch_limit = 4 * batch_records
         self._flush_interval_s = flush_interval_s
         self._last_send = None
         self._proc = _SPARE.pop() if _SPARE else _spawn_writer()
+        place_helper(self._proc.pid)   # never at the loop's priority nor on its CPU
         self._pipe = self._proc.stdin
         self._fd = self._pipe.fileno()
         os.set_blocking(self._fd, False)
@@ -373,28 +383,39 @@ class McapLog:
                                                "live view")
 
     def _send(self, obj):
-        """Queue obj for the writer and push what the pipe takes now, never waiting: a
+        """Queue obj for the writer (see `_queue`)."""
+        self._queue(*frame(obj))
+
+    def _queue(self, head, body):
+        """Queue a frame for the writer and push what the pipe takes now, never waiting: a
         writer that is busy (compressing a chunk, or starved of CPU) must not stall the
         loop. What the pipe does not take waits in memory until the next record or poll."""
         if self.failed is not None:
             return
-        for part in frame(obj):
-            self._pending.append(part)
-            self._pending_bytes += len(part)
+        self._pending.append(head)
+        self._pending.append(body)
+        self._pending_bytes += len(head) + len(body)
         self._drain()
         if self._pending_bytes > MAX_PENDING_BYTES:
             self._fail(f"the log writer fell {self._pending_bytes >> 20} MiB behind")
 
-    def _drain(self):
+    def _drain(self, limit=WRITE_PER_CALL):
+        """Write at most `limit` bytes of what waits (None: all of it), never waiting for
+        the pipe."""
         pending = self._pending
+        budget = limit
         try:
-            while pending:
+            while pending and (budget is None or budget > 0):
                 head = pending[0]
-                n = os.write(self._fd, head)
+                part = head if budget is None or len(head) <= budget else \
+                    memoryview(head)[:budget]
+                n = os.write(self._fd, part)
                 self._pending_bytes -= n
+                if budget is not None:
+                    budget -= n
                 if n == len(head):
                     pending.popleft()
-                else:       # the rest, without copying it (a batch is some 200 kB)
+                else:       # the rest, without copying it (a batch is some 100 kB)
                     pending[0] = memoryview(head)[n:]
         except BlockingIOError:
             pass
@@ -404,7 +425,7 @@ class McapLog:
     def _drain_all(self):
         """Block until everything queued is in the pipe (at close)."""
         os.set_blocking(self._fd, True)
-        self._drain()
+        self._drain(None)
 
     def _fail(self, why=None):
         """The writer is gone (or hopelessly behind): from now on records are dropped;
@@ -419,33 +440,58 @@ class McapLog:
 
     def record(self, idx, t_ns, values):
         """Append a record: the loop's whole cost. The owner of time sends full batches
-        between cycles (`poll`), so that serialising them is no part of a cycle; a batch
-        that grows to four times the size, with nobody polling, goes from here."""
-        b = self._batch
-        b.append((idx, t_ns, values))
-        if len(b) >= self._batch_limit:
+        between cycles (`poll`); a batch that grows to four times the size, with nobody
+        polling, goes from here."""
+        c = self._cycle
+        c.append((idx, t_ns, values))
+        if len(c) >= self._batch_limit:
             self.flush()
 
+    def _seal(self):
+        """Make the records since the last poll JSON, in one call (a cycle's records cost a
+        few microseconds), and keep them for the next batch. Records JSON cannot hold go
+        pickled, alone, after those before them."""
+        cycle, self._cycle = self._cycle, []
+        try:
+            body = _json_dumps(cycle, option=_JSON_OPTION)
+        except TypeError:          # orjson.JSONEncodeError is one
+            self._queue_parts()
+            self._send(cycle)
+            return
+        self._parts.append(body[1:-1])
+        self._waiting += len(cycle)
+
+    def _queue_parts(self):
+        """Hand the sealed records over as one batch frame (their JSON joined)."""
+        if self._parts:
+            parts, self._parts, self._waiting = self._parts, [], 0
+            body = b"[" + b",".join(parts) + b"]"
+            self._queue(_FRAME_HEAD.pack(b"J", len(body)), body)
+
     def poll(self, now_s=None):
-        """Between cycles: send the waiting records if they fill a batch or (given the time
-        now_s) the last hand-off is older than the flush interval; push what waits for the
-        pipe."""
-        if len(self._batch) >= self._batch_records:
-            self.flush()
-        if self._pending:
+        """Between cycles: seal the cycle's records; hand the waiting ones over if they fill
+        a batch or (given the time now_s) the last hand-off is older than the flush
+        interval; push at most WRITE_PER_CALL bytes of what waits for the pipe. Its cost is
+        bounded: one JSON call over one cycle's records, a join, one bounded write."""
+        if self._cycle:
+            self._seal()
+        if self._waiting >= self._batch_records:
+            self._queue_parts()
+        elif self._pending:
             self._drain()
         if now_s is None:
             return
         if self._last_send is None:
             self._last_send = now_s
         elif now_s - self._last_send >= self._flush_interval_s:
-            self.flush()
+            self._queue_parts()
             self._last_send = now_s
 
     def flush(self):
-        if self._batch:
-            batch, self._batch = self._batch, []
-            self._send(batch)
+        """Hand every record recorded so far over to the writer."""
+        if self._cycle:
+            self._seal()
+        self._queue_parts()
 
     def close(self):
         """Send what is left, finish the file and wait for the writer. Raises LogWriteError

@@ -22,6 +22,7 @@ import threading
 from pathlib import Path
 
 from rig.errors import RigInputError
+from rig.realtime import release_helper_thread
 from rig.strict_json import dumps as strict_dumps
 
 WORDS = ("enable", "disable", "reset", "status")
@@ -104,6 +105,7 @@ class ControlServer:
         self._thread.start()
 
     def _serve(self):
+        release_helper_thread()       # not at the loop's priority, nor on its CPU
         while not self._closed:
             try:
                 conn, _ = self._sock.accept()

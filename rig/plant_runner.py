@@ -74,6 +74,7 @@ class PacedPlantClock(MonotonicClock):
     process delays both, and the plant catches up period by period."""
 
     def __init__(self, runner, period_s):
+        super().__init__()
         self.runner = runner
         self.period_s = period_s
         self.next_plant = None
