@@ -46,23 +46,38 @@ def test_open_centre_pressure_response_is_eq8(model):
 
 
 def test_pressure_loop_closed_loop_is_eq16(model):
-    """G_c and G_q against the loop closed by hand on polynomials (numpy/scipy)."""
+    """G_c and G_q of eq 16 against the loop built here from the paper's blocks, evaluated
+    at s = j w with numpy alone: eq 13's controller (perfect K^_q, K^_c: K^_q cancels the
+    valve's K_q), eq 12's valve, the hold and transport delay as a (2,2) Pade written out,
+    and the chamber 1/(K_c + C_s s) of eq 29; G_o their product (eq 15), G_c = G_o/(1 + G_o),
+    G_q = 1/((K_c + C_s s)(1 + G_o)). Rounding only: rtol 1e-6."""
     kc = model.chamber_kc(80e5)
     cs = model.v / model.beta
-    path = model.pressure_controller_path(kc)
-    num, den = control.tfdata(path)
-    num, den = np.ravel(num[0][0]), np.ravel(den[0][0])
-    # G_o = path/(kc + cs s); G_c = G_o/(1+G_o) = path/(kc + cs s + path)
-    den_cl = np.polyadd(np.polymul(den, [cs, kc]), num)
     w = np.logspace(0, 4, 200)
-    _, ref_c = signal.freqs(num, den_cl, worN=w)
-    _, ref_q = signal.freqs(den, den_cl, worN=w)
+    jw = 1j * w
+    tau_c = cs / kc
+    ctrl = model.kp0 * (tau_c * jw + 1) / (tau_c * jw + model.gamma) * \
+        (jw / model.wv + 1) / (model.alpha / model.wv * jw + 1)                   # eq 13
+    valve = 1 / (jw ** 2 / model.wv ** 2 + 2 * model.dv / model.wv * jw + 1)     # eq 12
+    T = 0.5 * model.period + model.transport_delay
+    delay = (1 - jw * T / 2 + (jw * T) ** 2 / 12) / (1 + jw * T / 2 + (jw * T) ** 2 / 12)
+    chamber = 1 / (kc + cs * jw)                                                 # eq 29
+    g_o = ctrl * valve * delay * chamber                                         # eq 15
+    ref_c, ref_q = g_o / (1 + g_o), chamber / (1 + g_o)                          # eq 16
     gc, gq = model.pressure_closed_loop(kc)
     np.testing.assert_allclose(np.ravel(control.frequency_response(gc, w).complex), ref_c,
                                rtol=1e-6)
     np.testing.assert_allclose(np.ravel(control.frequency_response(gq, w).complex), ref_q,
                                rtol=1e-6)
-    assert abs(ref_c[0]) == pytest.approx(1.0, abs=1e-3)      # integral action: G_c(0) = 1
+    # gamma = 0: integral action. As w -> 0, G_o -> K_p0/(C_s s) (the first section's
+    # integrator K_p0/(tau_c s) against the chamber), so 1 - G_c = 1/(1 + G_o) -> j w C_s/K_p0
+    # (G_c(0) = 1) and G_q -> j w C_s/(K_c K_p0) (no static pressure drop under a load
+    # flow); at 1e-3 rad/s the next terms are some 1e-5 relative: rtol 1e-3
+    assert model.gamma == 0.0
+    low_c = np.ravel(control.frequency_response(gc, [1e-3]).complex)[0]
+    low_q = np.ravel(control.frequency_response(gq, [1e-3]).complex)[0]
+    assert (1.0 - low_c) / 1e-3j == pytest.approx(cs / model.kp0, rel=1e-3)
+    assert low_q / 1e-3j == pytest.approx(cs / (kc * model.kp0), rel=1e-3)
 
 
 def test_margins_match_python_control(model):

@@ -2,6 +2,7 @@
 import random
 
 import cantools
+import numpy as np
 import pytest
 
 from rig.codec import RigCodec, UNIT_TO_SI, crc8_sae_j1850, frame_bits_worst_case
@@ -87,10 +88,41 @@ def test_corrupted_byte_fails_crc(codec):
             assert f.decode(bytes(bad))[2] is False
 
 
-def test_frame_bits_match_the_known_bounds():
-    # 8-byte classic frame: 111 bits unstuffed, 135 with worst-case stuffing (incl. IFS)
-    assert frame_bits_worst_case(8) == 135
-    assert 8 * 8 + 47 == 111
+def stuffed_length(bits):
+    """Bits after CAN's bit stuffing: after five equal bits a complement is inserted, and
+    it counts towards the next run (ISO 11898-1)."""
+    out, run, last = 0, 0, None
+    for b in bits:
+        out += 1
+        run = run + 1 if b == last else 1
+        last = b
+        if run == 5:
+            out += 1
+            last, run = 1 - b, 1
+    return out
+
+
+@pytest.mark.parametrize("n", range(9))
+def test_frame_bits_are_the_fields_and_the_worst_stuffing(n):
+    """Classic 11-bit frame, field by field: SOF 1, id 11, RTR 1, IDE 1, r0 1, DLC 4, data
+    8n, CRC 15 (the stuffed part: 34 + 8n bits), CRC delimiter 1, ACK 2, EOF 7, interframe
+    space 3. The worst stuffing is the stuffed part made of runs that each trip a stuff bit
+    as early as possible: a run of five, then runs of four (each stuff bit begins the next
+    run); no bit pattern stuffs more (random patterns, counted here)."""
+    stuffable = 1 + 11 + 1 + 1 + 1 + 4 + 8 * n + 15
+    fixed = 1 + 2 + 7 + 3
+    worst = [0] * 5
+    while len(worst) < stuffable:
+        worst += [1 - worst[-1]] * 4
+    worst = worst[:stuffable]
+    assert frame_bits_worst_case(n) == stuffed_length(worst) + fixed
+    rng = np.random.default_rng(n)
+    for _ in range(300):
+        bits = rng.integers(0, 2, stuffable)
+        bits[:rng.integers(0, stuffable)] = 0                 # long runs too
+        assert stuffed_length(bits) + fixed <= frame_bits_worst_case(n)
+    if n == 8:
+        assert frame_bits_worst_case(8) == 135                # the textbook figure
 
 
 def test_bus_load_from_the_dbc(codec):

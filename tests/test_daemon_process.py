@@ -2,6 +2,7 @@
 node as two processes over udp_multicast inside a network namespace of our own."""
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -56,10 +57,14 @@ def test_sigterm_sends_safe_commands_finishes_the_log_and_exits_0(tmp_path):
 
 
 @pytest.mark.parametrize("who", ["daemon", "daemon_and_writer"])
-def test_sigkill_loses_at_most_one_second(tmp_path, who):
+def test_a_killed_run_leaves_a_readable_gap_free_log(tmp_path, who):
+    """SIGKILL the daemon (its writer sees the pipe close and finishes the file) or the
+    whole process group (a power cut: the writer too). Either way the log reads, and what
+    it holds is every cycle from the first, with no hole: each cycle counter once, in order.
+    How much a kill loses in time is a figure of benchmarks/kill_loss.py, not a test: it
+    depends on how the machine schedules the writer."""
     proc = start_daemon(tmp_path)
     path = await_log_progress(tmp_path, 400_000, proc)
-    t_kill = time.monotonic()
     if who == "daemon":
         proc.send_signal(signal.SIGKILL)            # the writer child finishes the file
     else:
@@ -71,11 +76,10 @@ def test_sigkill_loses_at_most_one_second(tmp_path, who):
             break
         os.sched_yield()
     log = read_log(path)
-    last_s = log.end_ns * 1e-9                      # CLOCK_MONOTONIC, shared by processes
-    assert t_kill - last_s <= 1.0, (t_kill, last_s)
-    assert log.topic("/rig/sensors").count > 100
-    if who == "daemon_and_writer":
-        assert not log.finished
+    cycles = [p["cycle"] for p in log.topic("/rig/loop_timing").payloads]
+    assert len(cycles) > 100
+    assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))
+    assert log.finished == (who == "daemon")
 
 
 def _children_writing(path):
@@ -145,11 +149,17 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
                           text=True, cwd=ROOT)
     assert insp.returncode == 0, insp.stderr
     s = json.loads(insp.stdout)
-    logged_s = s["duration_s"]                     # span of the log's timestamps
-    assert s["finished"] and logged_s >= run_s - 1
+    assert s["finished"]
+    # every cycle the daemon ran is in the log, and every deadline of the 1 kHz grid over
+    # the run was either run or counted as skipped (whatever this machine's speed)
+    m = re.search(r"rig run: (\d+) cycles, (\d+) overruns", run_out)
+    assert m, run_out
+    cycles, overruns = int(m[1]), int(m[2])
     counts = {t["topic"]: t["count"] for t in s["topics"]}
-    assert counts["/rig/loop_timing"] >= 0.5 * run_s * 1000     # cycles run (overruns skip)
-    assert sum(s["rx_frames_by_id"].values()) > run_s * 1000    # sensor frames came through
+    assert counts["/rig/loop_timing"] == cycles + 3      # and the 3 safe cycles at the end
+    assert abs(cycles + overruns - s["duration_s"] * 1000) <= 2
+    # the sensor frames of every id came through, and the rig ran on them
+    assert set(s["rx_frames_by_id"]) >= {"0x110", "0x111", "0x112"}, s["rx_frames_by_id"]
     states = [tr["detail"] for tr in s["state_transitions"]]
     assert "running" in states
     (tmp_path / "summary.json").write_text(json.dumps(s))

@@ -198,5 +198,8 @@ def test_modal_analysis_against_numpy_and_the_cli(capsys):
     r = json.loads(capsys.readouterr().out)
     vr, cr = r["variable"]["named"]["mode 2"], r["constant"]["named"]["mode 2"]
     assert vr["centre_hz"] == pytest.approx(87.07, abs=0.01)       # the calibrated value
-    assert cr["change_percent"] == 0.0 and vr["change_percent"] != 0.0
+    # the change itself is checked against numpy in test_internal_laws; here the CLI's
+    # figure is the README's: +0.7 % (the paper's -5.5 % does not reproduce, README)
+    assert cr["change_percent"] == 0.0
+    assert vr["change_percent"] == pytest.approx(0.69, abs=0.05)
     assert 0.9 < vr["mac_centre_end"] <= 1.0

@@ -199,6 +199,9 @@ def test_sensor_dropout_trips_the_safe_state(tmp_path):
     assert 0.5 + timeout - 0.002 <= t_trip <= 0.5 + timeout + 0.002
     cmds = log.topic("/rig/commands")
     after = [p for t, p in zip(cmds.times_ns, cmds.payloads) if t * 1e-9 >= t_trip]
+    # the run goes on after the trip (the replay's whole scenario), every cycle logged
+    end = cmds.times_ns[-1] * 1e-9
+    assert len(after) >= round((end - t_trip) / setup.period_s)
     assert all(p["right_meter_in_valve_frac"] == 0.0 and p["right_meter_out_valve_frac"] == 1.0
                and p["load_valve_frac"] == 0.0 for p in after)
 

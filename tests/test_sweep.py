@@ -97,22 +97,51 @@ def _connect(sched_file, procs, n_workers):
     return address, procs
 
 
-def assert_loopback_only(procs):
-    """Nothing these processes (or their children) listen on is outside 127.0.0.1."""
-    import shutil
-    if shutil.which("ss") is None:
-        return
-    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout
-    pgids = {p.pid for p in procs}
-    for line in out.splitlines():
-        for pid in (int(x) for x in __import__("re").findall(r"pid=(\d+)", line)):
-            try:
-                mine = os.getpgid(pid) in pgids
-            except ProcessLookupError:
+def tcp_listeners(pgids):
+    """(pid, address, port) of every listening TCP socket that a process of these process
+    groups holds, read from /proc (the sockets' inodes in /proc/PID/fd, the addresses in
+    /proc/net/tcp and tcp6), so that no tool is needed."""
+    import ipaddress
+    owners = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            if os.getpgid(int(d.name)) not in pgids:
                 continue
-            if mine:
-                local = line.split()[3]
-                assert local.startswith("127.0.0.1:"), line
+            for fd in (d / "fd").iterdir():
+                link = os.readlink(fd)
+                if link.startswith("socket:["):
+                    owners[link[8:-1]] = int(d.name)
+        except OSError:               # gone, or not ours to read
+            continue
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if f[3] != "0A" or f[9] not in owners:          # 0A: LISTEN
+                continue
+            host, port = f[1].split(":")
+            raw = bytes.fromhex(host)
+            # the kernel prints each 32-bit word in host (little-endian) order
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            addr = ipaddress.ip_address(raw)
+            found.append((owners[f[9]], addr, int(port, 16)))
+    return found
+
+
+def assert_loopback_only(procs):
+    """Nothing these processes (or their children) listen on is outside the loopback
+    range; and they do listen (the scheduler and each worker), so the check saw them."""
+    listeners = tcp_listeners({p.pid for p in procs})
+    assert listeners, "no listening socket found for the cluster's processes"
+    for pid, addr, port in listeners:
+        mapped = getattr(addr, "ipv4_mapped", None)
+        assert (mapped or addr).is_loopback, f"pid {pid} listens on {addr}:{port}"
 
 
 def stop_cluster(procs):

@@ -96,22 +96,32 @@ def damped_sine_fit(t, x, t0, window_s=3.0):
     if not np.any(xm):
         raise ValueError("the signal does not move after the stop")
     rate = (len(tt) - 1) / (tt[-1] - tt[0])
-    spec = np.abs(np.fft.rfft(xm * np.hanning(len(xm)), n=8 * len(xm)))
+    f_lo, f_hi = 0.05, rate / 2
     freqs = np.fft.rfftfreq(8 * len(xm), 1.0 / rate)
-    f0 = float(freqs[1 + np.argmax(spec[1:])])
+    # first guesses of the frequency: the spectrum's peak with a Hann window (little
+    # leakage) and without one (a strongly damped oscillation is gone before the window's
+    # middle, and its unwindowed spectrum still peaks at the damped frequency); each kept
+    # inside the fit's bounds
+    guesses = []
+    for window in (np.hanning(len(xm)), np.ones(len(xm))):
+        spec = np.abs(np.fft.rfft(xm * window, n=8 * len(xm)))
+        f0 = float(freqs[1 + np.argmax(spec[1:])])
+        guesses.append(min(max(f0, 1.01 * f_lo), 0.99 * f_hi))
     amp0 = float(np.max(np.abs(xm)))
     best = None
-    for zeta0 in (0.05, 0.2, 0.5):
-        for phase0 in (0.0, math.pi / 2, math.pi, -math.pi / 2):
-            try:
-                p, _ = curve_fit(_damped_sine, tt, xx, p0=[amp0, zeta0, f0, phase0, np.mean(xx)],
-                                 bounds=([0, 0, 0.05, -10, -np.inf],
-                                         [np.inf, 0.99, rate / 2, 10, np.inf]), maxfev=5000)
-            except RuntimeError:
-                continue
-            err = float(np.sqrt(np.mean((_damped_sine(tt, *p) - xx) ** 2)))
-            if best is None or err < best[1]:
-                best = (p, err)
+    for f0 in dict.fromkeys(guesses):
+        for zeta0 in (0.05, 0.2, 0.5):
+            for phase0 in (0.0, math.pi / 2, math.pi, -math.pi / 2):
+                try:
+                    p, _ = curve_fit(_damped_sine, tt, xx,
+                                     p0=[amp0, zeta0, f0, phase0, np.mean(xx)],
+                                     bounds=([0, 0, f_lo, -10, -np.inf],
+                                             [np.inf, 0.99, f_hi, 10, np.inf]), maxfev=5000)
+                except RuntimeError:
+                    continue
+                err = float(np.sqrt(np.mean((_damped_sine(tt, *p) - xx) ** 2)))
+                if best is None or err < best[1]:
+                    best = (p, err)
     if best is None:
         raise ValueError("no damped sine fits the record")
     p, err = best
