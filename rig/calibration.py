@@ -28,7 +28,7 @@ from pathlib import Path
 
 from pydantic import Field, ValidationError
 
-from rig.errors import RigInputError
+from rig.errors import RigInputError, toml_problem
 from rig.safety import ARMED
 from rig.schema import Strict
 
@@ -101,6 +101,8 @@ def read_calibration(path, measurements):
         raise RigInputError(path, f"cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise RigInputError(path, f"not TOML: {exc}") from None
+    except (ValueError, RecursionError) as exc:     # an integer past 4300 digits; depth
+        raise RigInputError(path, f"not TOML: {toml_problem(exc)}") from None
     try:
         cal = CalibrationFile.model_validate(doc)
     except ValidationError as exc:

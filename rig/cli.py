@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from rig.errors import RigInputError
-from rig.stop import StopRequest
+from rig.stop import StopRequest, Stopped, raise_stopped
 from rig.strict_json import dumps as strict_dumps
 
 DEFAULT_BENCH = "config/closed_centre_ehps/bench.toml"
@@ -67,6 +67,27 @@ def PORT(text):
     if not 0 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"{text} is not a port (0-65535)")
     return value
+
+
+def WORKERS(text):
+    """An argparse type: a number of local worker processes, 1 to 64."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= 64:
+        raise argparse.ArgumentTypeError(f"{text} must be 1 to 64")
+    return value
+
+
+def SCHEDULER(text):
+    """An argparse type: a Dask scheduler's address, tcp://HOST:PORT (HOST a name or an
+    address, PORT 1-65535)."""
+    import re
+    m = re.fullmatch(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})", text)
+    if m is None or not 1 <= int(m[2]) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not tcp://HOST:PORT")
+    return text
 
 
 def _add_config_args(p):
@@ -624,8 +645,9 @@ def build_parser():
     p.add_argument("--step-start", type=number("time", lo=0.0, hi=1.0e7), help="time of the step for --step (default: "
                                                     "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
-    p.add_argument("--scheduler", help="for a folder of logs: an existing Dask cluster")
-    p.add_argument("--workers", type=int, help="for a folder of logs: local worker processes")
+    p.add_argument("--scheduler", type=SCHEDULER,
+                   help="for a folder of logs: an existing Dask cluster, tcp://HOST:PORT")
+    p.add_argument("--workers", type=WORKERS, help="for a folder of logs: local worker processes")
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("export", help="a log's CAN frames as BLF, ASC, candump or TRC; decoded "
@@ -643,8 +665,10 @@ def build_parser():
                                      "or list of overrides, measures and limits per run")
     p.add_argument("sweep", help="sweep TOML, e.g. config/sweeps/smoke.toml")
     p.add_argument("--out", help="results folder (default: runs/sweep-NAME)")
-    p.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
-    p.add_argument("--workers", type=int, help="local worker processes (default: cores, at most 4)")
+    p.add_argument("--scheduler", type=SCHEDULER,
+                   help="address of an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--workers", type=WORKERS,
+                   help="local worker processes, 1-64 (default: cores, at most 4)")
     p.add_argument("--resume", action="store_true", help="finish a sweep in --out: run only "
                                                          "what has no row yet")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -764,11 +788,17 @@ def _stop_on_signals(argv):
     """`rig run`, `rig plant` and `rig calibrate` catch the stop signals before anything
     slow starts: from here on a SIGINT or SIGTERM (once or many times, to the process or its
     group) only asks for a clean stop, which the run honours as soon as it can (the safe
-    commands, a finished log). In `rig run`, SIGUSR1 is a reset request."""
+    commands, a finished log). In `rig run`, SIGUSR1 is a reset request. Every other command
+    is stopped by the first of them where it is (rig.stop.Stopped)."""
     words = [a for a in argv if not a.startswith("-")]
     if words[:1] in (["run"], ["plant"], ["calibrate"]):
         for sig in STOP_SIGNALS:
             signal.signal(sig, STOP.set)
+    else:
+        # every other command stops where it is: rig.stop.Stopped aborts its outputs on the
+        # way out and main() exits 128 + the signal
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, raise_stopped)
     if words[:1] == ["run"]:
         signal.signal(signal.SIGUSR1, RESET.set)
 
@@ -819,6 +849,11 @@ def main(argv=None):
     except RigInputError as exc:
         print(f"rig: {exc}", file=sys.stderr)
         return 2
+    except Stopped as exc:
+        name = signal.Signals(exc.signum).name
+        print(f"rig: stopped by {name}: what was not finished was not written (no partial "
+              f"file, no lock left)", file=sys.stderr)
+        return 128 + exc.signum
     except BrokenPipeError:
         _quiet_stdout()
         return 0

@@ -29,7 +29,7 @@ from pydantic import Field, ValidationError, create_model
 
 from rig.article import Controller, ControllerModule, Plant, PlantModule, missing_parts
 from rig.codec import FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
-from rig.errors import RigInputError
+from rig.errors import RigInputError, toml_problem
 from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
 
 BAR = 1.0e5
@@ -296,6 +296,8 @@ def parse_overrides(items):
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw
+        except (ValueError, RecursionError) as exc:     # an integer past 4300 digits; depth
+            raise RigInputError("--set", f"{key}: {toml_problem(exc)}") from None
         out[tuple(key.split("."))] = value
     return out
 
@@ -313,6 +315,8 @@ def _read_toml(path, source=None):
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise RigInputError(where, f"not valid TOML: {exc}") from None
+    except (ValueError, RecursionError) as exc:     # an integer past 4300 digits; depth
+        raise RigInputError(where, f"not valid TOML: {toml_problem(exc)}") from None
     except UnicodeDecodeError:
         raise RigInputError(where, "not valid TOML: not UTF-8 text") from None
     except OSError as exc:

@@ -8,3 +8,12 @@ class RigInputError(Exception):
         super().__init__(f"{source}: {problem}")
         self.source = str(source)
         self.problem = problem
+
+
+def toml_problem(exc):
+    """What tomllib's errors other than TOMLDecodeError mean: an integer longer than
+    Python converts (4300 digits: ValueError) or nesting deeper than the interpreter's
+    recursion (RecursionError)."""
+    if isinstance(exc, RecursionError):
+        return "nested too deeply"
+    return "an integer with more digits than any quantity needs (over 4300)"

@@ -21,3 +21,24 @@ class StopRequest:
 
     def is_set(self):
         return self.requested
+
+
+class Stopped(BaseException):
+    """A stop signal (SIGINT, SIGTERM) to a command that is not a loop (`rig replay`,
+    `export`, `sweep`, `inspect`, ...): raised where the main thread is, so that every output
+    being written is aborted on the way out (its partial file removed, its lock released)
+    and the command exits 128 + the signal's number, with one line and no traceback. A
+    BaseException, as KeyboardInterrupt is, so that no `except Exception` swallows it."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def raise_stopped(signum, _frame):
+    """The handler: the first stop signal raises Stopped; any later one is ignored, so that
+    the clean-up it started runs to its end."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    raise Stopped(signum)

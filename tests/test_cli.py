@@ -300,3 +300,31 @@ def test_replay_takes_the_article_of_the_scenario_folder(tmp_path, capsys):
     assert code == 0, err
     from tools.logs.mcap_log import read_log
     assert read_log(out).metadata["rig.run"]["article"] == "closed_centre_ehps"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_ends_a_replay_cleanly(tmp_path, sig):
+    """Ctrl-C or a SIGTERM during a replay: exit 128 + the signal, one line and no
+    traceback, no partial file and no lock left, and the final name never written."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    scenario = tmp_path / "long.toml"
+    text = (CONFIG / "scenarios" / "sine_25deg.toml").read_text()
+    scenario.write_text("\n".join("duration_s = 600.0" if line.startswith("duration_s")
+                                  else line for line in text.splitlines()) + "\n")
+    out = tmp_path / "stopped.mcap"
+    proc = subprocess.Popen([str(Path(sys.executable).with_name("rig")), "replay", str(scenario),
+                             "--bench", str(CONFIG / "bench.toml"), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = tmp_path / "stopped.partial.mcap"
+    deadline = time.monotonic() + 120           # await (bounded) the replay under way
+    while not (partial.exists() and partial.stat().st_size > 100_000):
+        assert time.monotonic() < deadline and proc.poll() is None, proc.stderr.read()
+        os.sched_yield()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and f"stopped by {signal.Signals(sig).name}" in lines[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.toml"]

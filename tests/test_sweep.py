@@ -206,6 +206,26 @@ def test_a_killed_worker_is_replaced_and_every_row_arrives(tmp_path):
     assert len(rows) == 8 and {r["status"] for r in rows} == {"passed"}
 
 
+def test_a_stopped_sweep_keeps_its_rows_and_leaves_no_lock(tmp_path):
+    """SIGTERM (or Ctrl-C) in the middle of a sweep: exit 143, one line, no traceback; the
+    rows written so far are complete and --resume can finish them; no lock is left."""
+    sw = slow_sweep(tmp_path)
+    out = tmp_path / "out"
+    sweep = subprocess.Popen([PY, "-m", "rig.cli", "sweep", str(sw), "--out", str(out),
+                              "--workers", "2", "--no-progress"], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    await_rows(out / "results.jsonl", 1, sweep)
+    sweep.send_signal(signal.SIGTERM)
+    _, err = sweep.communicate(timeout=120)
+    assert sweep.returncode == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "stopped by SIGTERM" in lines[0], err
+    assert not (out / "sweep.lock").exists() and not (out / ".sweep.lock.lock").exists()
+    from tools.sweeps.engine import load_sweep, read_rows
+    s, plan = load_sweep(sw)
+    assert len(read_rows(out, plan, s.measures)) >= 1       # every line a complete row
+
+
 def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     sw = slow_sweep(tmp_path)
     out = tmp_path / "out"
@@ -227,6 +247,58 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     assert table(out) == table(tmp_path / "fresh")
     # the resumed sweep ran only what was missing
     assert len((out / "results.jsonl").read_text().splitlines()) == 8
+
+
+def _damage(lines, how):
+    """results.jsonl's lines, one of them damaged as a crash, a disk or a person might."""
+    row = json.loads(lines[1])
+    bad = {
+        "not utf-8": lambda: b"\xff\xfe" + lines[1].encode()[2:],
+        "not json": lambda: lines[1][:-5].encode(),
+        "nested": lambda: ("[" * 100_000 + "]" * 100_000).encode(),
+        "measures null": lambda: json.dumps({**row, "measures": None}).encode(),
+        "a field missing": lambda: json.dumps({k: v for k, v in row.items()
+                                               if k != "status"}).encode(),
+        "a list as id": lambda: json.dumps({**row, "id": [1, 2]}).encode(),
+        "another sweep's run": lambda: json.dumps({**row, "id": "0123456789ab"}).encode(),
+        "overrides forged": lambda: json.dumps({**row, "overrides": ["x=1"]}).encode(),
+        "an infinite measure": lambda: lines[1].replace(
+            json.dumps(row["measures"]["oscillation_envelope_bar"]), "1e999", 1).encode(),
+        "a huge line": lambda: json.dumps({**row, "reason": "x" * (2 << 20)}).encode(),
+    }[how]()
+    return b"\n".join([lines[0].encode(), bad] + [x.encode() for x in lines[2:]]) + b"\n"
+
+
+@pytest.mark.parametrize("how", ["not utf-8", "not json", "nested", "measures null",
+                                 "a field missing", "a list as id", "another sweep's run",
+                                 "overrides forged", "an infinite measure", "a huge line"])
+def test_resume_refuses_a_damaged_results_file_by_its_line_and_changes_nothing(
+        local_smoke, tmp_path, capsys, how):
+    import shutil
+    from rig.cli import main
+    out = tmp_path / "out"
+    shutil.copytree(local_smoke, out)
+    lines = (out / "results.jsonl").read_text().splitlines()
+    (out / "results.jsonl").write_bytes(_damage(lines, how))
+    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file()}
+    assert main(["sweep", str(SMOKE), "--out", str(out), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "results.jsonl:2: " in err[0] and "Traceback" not in err[0], err
+    after = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_resume_takes_a_torn_last_line_as_the_run_a_kill_cut(local_smoke, tmp_path, capsys):
+    """The line a killed sweep was writing (no newline yet) is dropped and that run done
+    again; every complete row is kept."""
+    import shutil
+    from tools.sweeps.engine import load_sweep, read_rows
+    out = tmp_path / "out"
+    shutil.copytree(local_smoke, out)
+    text = (out / "results.jsonl").read_text()
+    (out / "results.jsonl").write_text(text + text.splitlines()[0][:40])
+    sw, plan = load_sweep(SMOKE)
+    assert len(read_rows(out, plan, sw.measures)) == 4
 
 
 @pytest.mark.parametrize("edit,needle", [

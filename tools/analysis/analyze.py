@@ -52,6 +52,10 @@ def run(setup, args):
         raise RigInputError("--patches", "only for the hps_variable_ratio modal analysis")
     model = SteeringLoopModel(setup, load="spring" if args.ideal_spring else "cylinder")
     if args.design_prefilter:
+        curves = setup.tables["boost_curves"]
+        if args.boost_curve not in curves:
+            raise RigInputError("--boost-curve", f"no boost curve {args.boost_curve!r}; "
+                                                 f"known: {', '.join(sorted(curves))}")
         f, m, t = design_prefilter(model, boost_curve=args.boost_curve,
                                    min_margin_db=args.min_margin_db)
         if f is None:

@@ -219,20 +219,94 @@ def _limit_text(lim):
     return "none"
 
 
-def read_rows(out_dir):
-    """Rows already written (a resumed sweep): {id: row}. A torn last line is dropped."""
+MAX_ROW_BYTES = 1 << 20          # a row is some hundreds of bytes; a megabyte is not one
+ROW_STATUS = ("passed", "failed", "error")
+
+
+def _is_value(v):
+    """A measure's value as run_case writes it: a finite number, text, a truth value or
+    nothing."""
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return True
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _row_problem(row, spec, measures):
+    """Why a row read back from results.jsonl is not one that run_case wrote for `spec`
+    (None if it is)."""
+    if not isinstance(row, dict):
+        return "not a JSON object"
+    if spec is None:
+        return f"id {row.get('id')!r} is no run of this sweep"
+    for key in ("index", "case", "scenario", "grid", "overrides"):
+        want = spec["index"] if key == "index" else (
+            Path(spec["scenario"]).stem if key == "scenario" else spec[key])
+        if row.get(key) != json.loads(json.dumps(want)):       # as JSON writes it
+            return f"{key} is not this sweep's for run {spec['id']}"
+    if row.get("status") not in ROW_STATUS:
+        return f"status must be one of {', '.join(ROW_STATUS)}"
+    m, v = row.get("measures"), row.get("verdicts")
+    if not isinstance(m, dict) or not all(isinstance(k, str) and _is_value(x)
+                                          for k, x in m.items()):
+        return "measures must be an object of finite numbers, text, true/false or null"
+    if not isinstance(v, dict) or not all(isinstance(k, str) and isinstance(x, bool)
+                                          for k, x in v.items()):
+        return "verdicts must be an object of true/false"
+    if row["status"] != "error" and set(m) != set(measures):
+        return f"measures must be this sweep's: {', '.join(measures)}"
+    if not isinstance(row.get("reason"), str) or not (row.get("log") is None
+                                                      or isinstance(row["log"], str)):
+        return "reason must be text, log text or null"
+    w = row.get("wall_s")
+    if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w)
+                                                                       and w >= 0):
+        return "wall_s must be a finite number of seconds"
+    return None
+
+
+def read_rows(out_dir, plan=None, measures=()):
+    """Rows already written (a resumed sweep): {id: row}. A torn last line (no newline: the
+    line a killed sweep was writing) is dropped. With the sweep's plan, every other line
+    must be a row that run_case wrote for one of its runs: anything else (not UTF-8, not
+    JSON, nested past reason, a row without its fields or of another sweep) is refused,
+    naming the line, before anything is written."""
     path = Path(out_dir) / RESULTS
     rows = {}
     if not path.exists():
         return rows
-    with path.open() as fh:
-        for line in fh:
+    specs = {s["id"]: s for s in plan} if plan is not None else None
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RigInputError(path, f"cannot read: {exc.strerror}") from None
+    lines = data.split(b"\n")
+    lines.pop()                     # after the last newline: nothing, or a torn line
+    for n, raw in enumerate(lines, start=1):
+        where = f"{path}:{n}"
+        if specs is None:
             try:
-                row = json.loads(line)
-            except ValueError:
-                continue            # the line a killed sweep was writing
+                row = json.loads(raw)
+            except (ValueError, RecursionError):
+                continue
             if isinstance(row, dict) and "id" in row:
                 rows[row["id"]] = row
+            continue
+        if len(raw) > MAX_ROW_BYTES:
+            raise RigInputError(where, f"a line of {len(raw)} bytes is no row")
+        try:
+            row = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise RigInputError(where, "not UTF-8 text") from None
+        except RecursionError:
+            raise RigInputError(where, "nested too deeply") from None
+        except ValueError as exc:
+            raise RigInputError(where, f"not JSON: {exc}") from None
+        spec = specs.get(row.get("id")) if isinstance(row, dict) and isinstance(
+            row.get("id"), str) else None
+        why = _row_problem(row, spec, measures)
+        if why:
+            raise RigInputError(where, f"not a row of this sweep: {why}")
+        rows[row["id"]] = row
     return rows
 
 
@@ -246,7 +320,7 @@ def start_client(scheduler=None, workers=None):
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise RigInputError("--scheduler", f"cannot reach {scheduler}: {exc}") from None
     n = workers or min(os.cpu_count() or 1, 4)
     # everything on loopback: the scheduler's HTTP server (dashboard, health) too, which
@@ -269,8 +343,8 @@ def run_sweep(sweep_path, out_dir, *, scheduler=None, workers=None, resume=False
     if results.exists() and not resume:
         raise RigInputError("--out", f"{results} exists: --resume finishes that sweep, or "
                                      f"choose another --out")
+    done = read_rows(out_dir, plan, sw.measures) if resume else {}
     (out_dir / "logs").mkdir(parents=True, exist_ok=True)
-    done = read_rows(out_dir) if resume else {}
     todo = [s for s in plan if s["id"] not in done]
     lock = OutputFile(out_dir / "sweep.lock", "--out").acquire()   # one sweep per folder
     try:
