@@ -115,6 +115,63 @@ def test_generated_values_are_run_or_refused_cleanly(key, value, capsys, tmp_pat
         assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"      # replaced only when complete
 
 
+def article_keys(name):
+    """(bench, a scenario, every numeric --set key) of an article: its bench, plant and
+    scenario tables."""
+    art = Article(name, "test")
+    folder = ROOT / "config" / name
+    keys = (list(numeric_keys(art.bench_model)) + ["plant." + k for k in
+                                                    numeric_keys(art.plant_model)]
+            + ["scenario." + k for k in numeric_keys(art.scenario_model)])
+    bench = folder / "bench.toml"
+    scenario = ROOT / "config" / name / tomllib.loads(bench.read_text())["article"][
+        "default_scenario"]
+    return [(bench, scenario, k) for k in keys]
+
+
+EVERY_ARTICLE_KEY = [c for name in ("closed_centre_ehps", "wheel_loader_osp",
+                                    "steering_unit_end_stop", "hps_variable_ratio")
+                     for c in article_keys(name)]
+
+
+@GENERATED
+@given(case=st.sampled_from(EVERY_ARTICLE_KEY),
+       value=st.sampled_from(["1e-300", "5e-324", "1e-30", "1e-12", "-1e-300", "0.0", "0"]))
+def test_tiny_and_zero_values_of_every_article_s_keys_are_run_or_refused(case, value, capsys,
+                                                                        tmp_path_factory):
+    """A tiny positive value passes a range open at zero and then divides: every article's
+    every number, set to a tiny, zero or negative-tiny value, runs (a complete log) or is
+    refused in one line; never a ZeroDivisionError or an infinite command."""
+    bench, scenario, key = case
+    out = tmp_path_factory.mktemp("tiny") / "precious.mcap"
+    existing_file(out)
+    sets = [f"{key}={value}"] + ([] if key == "scenario.duration_s" else
+                                 ["scenario.duration_s=0.05"])
+    code, _ = refused_or_accepted(capsys, replay_argv(out, *sets, scenario=scenario,
+                                                      bench=bench), keep=[out])
+    if code == 0:
+        assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+@pytest.mark.parametrize("article, key", [
+    ("closed_centre_ehps", "plant.hydraulics.flow_coefficient"),
+    ("closed_centre_ehps", "plant.open_centre.pump_flow_m3_s"),
+    ("closed_centre_ehps", "boost_curves.flat.pump_flow_m3_s"),
+    ("wheel_loader_osp", "plant.hydraulics.flow_coefficient"),
+    ("wheel_loader_osp", "plant.mechanics.spool_inertia_kgm2"),
+    ("steering_unit_end_stop", "plant.hydraulics.flow_coefficient"),
+    ("steering_unit_end_stop", "plant.mechanics.sleeve_inertia_kgm2"),
+    ("hps_variable_ratio", "plant.supply_line.hose.diameter_m"),
+])
+def test_a_divisor_is_bounded_away_from_zero(article, key, capsys, precious):
+    """The divisors that a tiny positive value once took to a ZeroDivisionError: each has
+    a physical floor (its reason where it is declared) and 1e-300 is refused naming it."""
+    bench = ROOT / "config" / article / "bench.toml"
+    scenario = next((ROOT / "config" / article / "scenarios").glob("*.toml"))
+    refused(capsys, replay_argv(precious, f"{key}=1e-300", scenario=scenario, bench=bench),
+            key.split(".", 1)[1], keep=[precious], source=f"--set {key}")
+
+
 @pytest.mark.parametrize("literal", ["nan", "inf", "-inf", "+inf", "1e999"])
 def test_non_finite_numbers_in_the_toml_file_are_refused_naming_the_file(literal, config_copy,
                                                                        capsys, precious):

@@ -57,7 +57,8 @@ class HydraulicsSection(Strict):
     chamber_volume_m3: float = span(0, 0.1)
     bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)  # aerated oil .. stiffest oil
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
-    flow_coefficient: float = Field(gt=0, le=1)
+    # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
+    flow_coefficient: float = Field(ge=0.1, le=1)
     laminar_transition_pa: float = span(0, 1.0e7)
     supply_pressure_pa: float = span(0, 5.0e7)                     # 500 bar
     tank_pressure_pa: float = span0(1.0e6)
@@ -73,7 +74,8 @@ class ServoValveSection(Strict):
 
 
 class OpenCentreSection(Strict):
-    pump_flow_m3_s: float = span(0, 1.0e-2)
+    # a steering pump delivers 4-15 l/min; under 0.06 l/min (1e-6 m^3/s) no pump: a divisor
+    pump_flow_m3_s: float = span(1.0e-6, 1.0e-2, lo_open=False)
     pump_volume_m3: float = span(0, 0.1)
     relief_pressure_pa: float = span(0, 5.0e7)
 
@@ -110,7 +112,7 @@ class BoostCurveConfig(Strict):
     closing_torque_nm: float = span(0, 100.0)
     softness_m2: float = span(0, 1.0e-3)
     # the flow the emulated valve is designed for (eq 5's q_p); None: the plant's pump flow
-    pump_flow_m3_s: Optional[float] = span(0, 1.0e-2, None)
+    pump_flow_m3_s: Optional[float] = span(1.0e-6, 1.0e-2, None, lo_open=False)   # as above
 
 
 TABLE_FILES = {"boost_curves": ("boost_curves.toml", BoostCurveConfig)}

@@ -95,7 +95,8 @@ class RackSection(Strict):
 
 class LineElementSection(Strict):
     length_m: float = span(0, 20.0)
-    diameter_m: float = span(0, 0.1)
+    # a steering line's bore is 6-13 mm; under 1 mm no line (its area and impedance divide)
+    diameter_m: float = span(1.0e-3, 0.1, lo_open=False)
     bulk_modulus_pa: float = span(1.0e7, 3.0e9)
     sections: int = Field(ge=1, le=64)
 

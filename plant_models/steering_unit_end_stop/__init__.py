@@ -30,8 +30,9 @@ DEG = math.pi / 180.0
 
 
 class MechanicsSection(Strict):
-    spool_inertia_kgm2: float = span(0, 1.0)
-    sleeve_inertia_kgm2: float = span(0, 0.1)
+    # inertias divide the accelerations: at least 1e-7 kg m^2 (a bare OSP spool is ~1e-5)
+    spool_inertia_kgm2: float = span(1.0e-7, 1.0, lo_open=False)
+    sleeve_inertia_kgm2: float = span(1.0e-7, 0.1, lo_open=False)
     spring_stiffness_nm_per_rad: float = span(0, 1.0e3)
     stop_angle_deg: float = span(0, 45.0)
     stop_stiffness_nm_per_rad: float = span(0, 1.0e6)
@@ -83,7 +84,8 @@ class FluidSection(Strict):
     air_exponent: float = Field(ge=1.0, le=1.4)
     atmospheric_pressure_pa: float = span(5.0e4, 1.2e5, lo_open=False)
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
-    flow_coefficient: float = Field(gt=0, le=1)
+    # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
+    flow_coefficient: float = Field(ge=0.1, le=1)
     laminar_transition_pa: float = span(0, 1.0e7)
     tank_pressure_pa: float = span0(1.0e6)      # gauge
 

@@ -36,8 +36,9 @@ class RobotSection(Strict):
 
 
 class OspSection(Strict):
-    spool_inertia_kgm2: float = span(0, 10.0)
-    sleeve_inertia_kgm2: float = span(0, 1.0)
+    # inertias divide the accelerations: at least 1e-7 kg m^2 (a bare OSP spool is ~1e-5)
+    spool_inertia_kgm2: float = span(1.0e-7, 10.0, lo_open=False)
+    sleeve_inertia_kgm2: float = span(1.0e-7, 1.0, lo_open=False)
     spring_stiffness_nm_per_rad: float = span(0, 1.0e4)
     spring_preload_nm: float = span0(100.0)
     stop_angle_deg: float = span(0, 45.0)
@@ -85,7 +86,8 @@ class PriorityValveSection(Strict):
 class FluidSection(Strict):
     bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
-    flow_coefficient: float = Field(gt=0, le=1)
+    # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
+    flow_coefficient: float = Field(ge=0.1, le=1)
     laminar_transition_pa: float = span(0, 1.0e7)
     tank_pressure_pa: float = span0(1.0e6)
     pump_line_volume_m3: float = span(0, 0.1)
