@@ -69,6 +69,17 @@ def PORT(text):
     return value
 
 
+def ADDRESS(text):
+    """An argparse type: an IP address to listen on (or localhost)."""
+    import ipaddress
+    if text == "localhost":
+        return text
+    try:
+        return str(ipaddress.ip_address(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an IP address") from None
+
+
 def WORKERS(text):
     """An argparse type: a number of local worker processes, 1 to 64."""
     try:
@@ -101,7 +112,7 @@ def _add_config_args(p):
 def _add_live_args(p):
     p.add_argument("--live", action="store_true",
                    help="serve the run to Foxglove (WebSocket) while it runs; the URL is printed")
-    p.add_argument("--live-host", default=None, metavar="ADDRESS",
+    p.add_argument("--live-host", default=None, metavar="ADDRESS", type=ADDRESS,
                    help="address to listen on (default: 127.0.0.1, this machine only)")
     p.add_argument("--live-port", type=PORT, default=None,
                    help="port to listen on (default: 8765; 0: any free port)")
@@ -374,6 +385,16 @@ def cmd_sweep(args):
     return 0
 
 
+def _bus_source(args, setup):
+    """Who a bus that will not open is named after: the option that chose it, else the
+    bench file."""
+    if getattr(args, "interface", None):
+        return "--interface"
+    if getattr(args, "channel", None):
+        return "--channel"
+    return setup.bench_path
+
+
 def _bench_overrides(args):
     over = list(args.overrides)
     if getattr(args, "interface", None):
@@ -409,7 +430,7 @@ def _bench_daemon(args, setup, log_path, **kwargs):
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
         clock = PacedPlantClock(runner, setup.period_s)
     daemon = BenchDaemon(setup, log_path, clock=clock, stop=STOP, install_signals=False,
-                         reset=RESET, **kwargs)
+                         reset=RESET, bus_source=_bus_source(args, setup), **kwargs)
     return daemon, (runner.node.bus.shutdown if runner is not None else (lambda: None))
 
 
@@ -526,7 +547,7 @@ def cmd_plant(args):
     setup = RigSetup(args.bench, _scenario_for(args, args.bench),
                      parse_overrides(_bench_overrides(args)))
     bus = open_bus(setup.bench.can, {f.frame_id for f in setup.codec.sent_by("RIG")},
-                   source=setup.bench_path)
+                   source=_bus_source(args, setup))
     runner = PlantRunner(setup, bus, command_timeout_s=args.command_timeout_s, stop=STOP)
     try:
         sched = runner.run(args.duration)
@@ -836,7 +857,46 @@ def _check_environment():
             raise RigInputError(MODE_ENV, f"{mode!r} is not one of {', '.join(MODES)}")
 
 
+def _closed_stdio():
+    """A standard stream closed when the rig was started (`rig articles >&-`): Python has
+    None there; what would go to it goes nowhere instead, and the exit status still says
+    how the command ended."""
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w"))
+
+
+class _ThirdPartyLines:
+    """A logging handler for the libraries the rig uses (python-can, cantools, asammdf):
+    what they would print raw ("Kvaser canlib is unavailable.", "TRCReader: Failed to parse
+    message") becomes one line of the rig's, `rig: warning: LIBRARY: ...`."""
+    import logging as _logging
+
+    class Handler(_logging.Handler):
+        def emit(self, record):
+            from rig.errors import one_line
+            try:
+                print(one_line(f"rig: warning: {record.name.split('.')[0]}: "
+                               f"{record.getMessage()}"), file=sys.stderr)
+            except Exception:       # a message that cannot be formatted is not worth a crash
+                pass
+
+    @classmethod
+    def install(cls):
+        import logging
+        # cantools warns of what the rig's own DBC checks refuse with a better line (a
+        # frame id defined twice): only its errors are passed on
+        for name, level in (("can", logging.WARNING), ("cantools", logging.ERROR),
+                            ("asammdf", logging.WARNING)):
+            lg = logging.getLogger(name)
+            if not any(isinstance(h, cls.Handler) for h in lg.handlers):
+                lg.addHandler(cls.Handler(level))
+            lg.propagate = False
+
+
 def main(argv=None):
+    _closed_stdio()
+    _ThirdPartyLines.install()
     argv = sys.argv[1:] if argv is None else list(argv)
     _keep_out_mdf(argv)
     _stop_on_signals(argv)

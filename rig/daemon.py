@@ -86,7 +86,8 @@ class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
                  duration_s=None, install_signals=True, realtime=True, stop=None, live=None,
                  on_live=None, auto_enable=False, requests=None, control_dir=None,
-                 reset=None, console=None, calibration=None, sampler=None, on_start=None):
+                 reset=None, console=None, calibration=None, sampler=None, on_start=None,
+                 bus_source=None):
         self.setup = setup
         self.auto_enable = auto_enable    # run once armed, without an operator (checked by
         #                                   the CLI against [operator] auto_enable)
@@ -111,8 +112,9 @@ class BenchDaemon:
         self.duration_s = duration_s
         self.notifier = notifier or SystemdNotifier()
         sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
+        source = bus_source or setup.bench_path       # who a bus that will not open is named after
         self.bus_factory = bus_factory or (lambda: open_bus(setup.bench.can, sensor_ids,
-                                                            source=setup.bench_path))
+                                                            source=source))
         # stop: a StopRequest that ends the run; the CLI sets it from its own signal
         # handlers, installed before anything slow starts (install_signals=False then)
         self.stop = stop if stop is not None else StopRequest()

@@ -5,9 +5,18 @@ class RigInputError(Exception):
     """A file or value given to the rig is unusable. `source` names the file (or option)."""
 
     def __init__(self, source, problem):
-        super().__init__(f"{source}: {problem}")
+        super().__init__(one_line(f"{source}: {problem}"))
         self.source = str(source)
         self.problem = problem
+
+
+def one_line(text):
+    """text with its control characters escaped (a newline as \\n): a message about a file
+    or key whose name holds a newline stays one line."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
 
 
 def toml_problem(exc):

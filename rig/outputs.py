@@ -20,8 +20,10 @@ from rig.errors import RigInputError
 
 
 def partial_name(path):
+    """NAME.partial.EXT beside the output; EXT in lower case, as some writers force it
+    (asammdf writes UP.partial.mf4 when given UP.partial.MF4)."""
     path = Path(path)
-    return path.with_name(f"{path.stem}.partial{path.suffix}")
+    return path.with_name(f"{path.stem}.partial{path.suffix.lower()}")
 
 
 def check_output_path(path, source):
@@ -149,7 +151,8 @@ def save_figure(fig, path, source, **kwargs):
     """matplotlib savefig through the temporary name (format from the final suffix)."""
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower() or "png"
-    supported = fig.canvas.get_supported_filetypes()
+    # pgf needs a TeX installation, which no bench PC is assumed to have
+    supported = {k: v for k, v in fig.canvas.get_supported_filetypes().items() if k != "pgf"}
     if fmt not in supported:
         raise RigInputError(source, f"{path}: plot format {fmt!r} is not one of "
                                     f"{', '.join(sorted(supported))}")

@@ -667,3 +667,73 @@ def test_strict_json_writer_replaces_non_finite_values():
     import numpy as np
     text = dumps({"a": math.nan, "b": [math.inf, 1.5, np.float64("nan")], "c": np.int64(3)})
     assert strict_loads(text) == {"a": None, "b": [None, 1.5, None], "c": 3}
+
+
+# --- messages: one line, the right source, nothing of a library's raw -----------------------
+@pytest.mark.parametrize("name", ["step\nx.toml", "a\rb.toml", "tab\there.toml", "esc\x1b[2J.toml"])
+def test_a_name_with_control_characters_stays_one_line(name, capsys, tmp_path):
+    line = refused(capsys, ["replay", tmp_path / name, "--out", tmp_path / "o.mcap"],
+                   "file not found")
+    assert all(c.isprintable() for c in line), repr(line)
+
+
+@pytest.mark.parametrize("argv, source", [
+    (["run", "--interface", "nonsense", "--duration", "1"], "--interface"),
+    (["run", "--sim-plant", "--live", "--live-host", "not a host", "--duration", "1"],
+     "--live-host"),
+    (["sweep", "config/sweeps/smoke.toml", "--workers", "-1"], "--workers"),
+    (["sweep", "config/sweeps/smoke.toml", "--scheduler", "tcp://127.0.0.1:notaport"],
+     "--scheduler"),
+    (["analyze", "--design-prefilter", "--boost-curve", "nonexistent"], "--boost-curve"),
+])
+def test_the_option_that_was_wrong_is_named(argv, source, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    refused(capsys, argv + (["--log-dir", tmp_path] if argv[0] == "run" else []),
+            source=source)
+
+
+def test_a_plot_format_that_needs_tex_is_refused(capsys, tmp_path):
+    from tests.conftest import STEP
+    log = tmp_path / "l.mcap"
+    assert main_ok(["replay", STEP, "--out", log])
+    refused(capsys, ["inspect", log, "--plot", "sensors.load_pressure_bar", "-o",
+                     tmp_path / "p.pgf"], "'pgf'", source="-o")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.mcap"]
+
+
+def main_ok(argv):
+    from rig.cli import main
+    return main([str(a) for a in argv]) == 0
+
+
+def test_an_upper_case_mf4_export_leaves_no_stray_file(tmp_path, capsys):
+    from tests.conftest import STEP
+    log = tmp_path / "l.mcap"
+    assert main_ok(["replay", STEP, "--out", log])
+    assert main_ok(["export", log, tmp_path / "UP.MF4"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["UP.MF4", "l.mcap"]
+
+
+def test_a_library_s_warning_is_one_line_of_the_rig_s(tmp_path):
+    """python-can's "TRCReader: Failed to parse message" went to stderr raw; it is now a
+    rig warning line, beside the refusal."""
+    trc = tmp_path / "bad.trc"
+    trc.write_text("garbage line\n;$FILEVERSION=1.1\nnot a trc\n")
+    r = subprocess.run([sys.executable, "-m", "rig.cli", "replay", "--can-log", str(trc),
+                        "--out", str(tmp_path / "o.mcap")], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert all(ln.startswith("rig: ") for ln in lines), r.stderr
+    assert [ln for ln in lines if "warning:" not in ln][0].startswith("rig: --can-log: ")
+
+
+@pytest.mark.parametrize("closed, code", [("stdout", 0), ("stderr", 2)])
+def test_a_closed_standard_stream_is_no_crash(tmp_path, closed, code):
+    """`rig articles >&-` and a refusal with stderr closed: the exit status still says how
+    it ended."""
+    argv = ["articles"] if closed == "stdout" else ["replay", str(tmp_path / "nope.toml")]
+    fd = 1 if closed == "stdout" else 2
+    r = subprocess.run([sys.executable, "-m", "rig.cli", *argv], cwd=ROOT,
+                       pass_fds=(), preexec_fn=lambda: os.close(fd), capture_output=False)
+    assert r.returncode == code
