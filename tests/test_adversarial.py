@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -737,3 +738,100 @@ def test_a_closed_standard_stream_is_no_crash(tmp_path, closed, code):
     r = subprocess.run([sys.executable, "-m", "rig.cli", *argv], cwd=ROOT,
                        pass_fds=(), preexec_fn=lambda: os.close(fd), capture_output=False)
     assert r.returncode == code
+
+
+# --- forged and foreign logs: what the rig reads of a log it did not write --------------------
+HOSTILE_VALUES = [b"1" * 401, b"1e400", b"-1e400", b"NaN", b"[" * 5000 + b"]" * 5000,
+                  b'"text"', b"null", b"[1, 2]", b"{}", b"true"]
+HOSTILE_ITEMS = [b'"not a list"', b'[{"id": -1, "data": "00"}]',
+                 b'[{"id": 1099511627776, "data": "00"}]', b'[{"id": 272, "data": "00"}]',
+                 b'[{"id": 272, "data": "' + b"00" * 100 + b'"}]',
+                 b'[{"id": 272, "data": "zz"}]', b'[{"id": true, "data": "0011"}]', b"[[1, 2]]"]
+HOSTILE_CONFIG = ['[1, 2]', '{"controller": 5}', '{}', '"x"', "not json", "[" * 5000]
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    from rig.cli import main
+    from tests.conftest import STEP
+    out = tmp_path_factory.mktemp("base") / "base.mcap"
+    assert main(["replay", str(STEP), "--out", str(out), "--set", "scenario.duration_s=0.4",
+                 "--no-progress"]) == 0
+    return out
+
+
+def forge(base, path, *, field=None, value=None, items=None, config=None, one_time=False):
+    """A copy of the rig's log `base` with one thing forged: a numeric field of every
+    message replaced by `value` (raw JSON text), every frame channel's items by `items`, a
+    configuration document's text by `config`, or every message at one log time."""
+    import re
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    with open(base, "rb") as f_in, open(path, "wb") as f_out:
+        reader = make_reader(f_in)
+        summary = reader.get_summary()
+        w = Writer(f_out)
+        w.start()
+        ids = {}
+        for sid, sch in summary.schemas.items():
+            ids[("s", sid)] = w.register_schema(sch.name, sch.encoding, sch.data)
+        for cid, ch in summary.channels.items():
+            ids[("c", cid)] = w.register_channel(ch.topic, ch.message_encoding,
+                                                 ids[("s", ch.schema_id)])
+        for schema, channel, msg in reader.iter_messages():
+            data = msg.data
+            if field is not None and channel.topic == field[0]:
+                data = re.sub(rb'("%s": )[^,}]+' % field[1].encode(), lambda m: m[1] + value,
+                              data, count=1)
+            if items is not None and channel.topic in ("/can/rx", "/can/tx"):
+                data = b'{"items": ' + items + b"}"
+            t = 1000 if one_time else msg.log_time
+            w.add_message(ids[("c", channel.id)], log_time=t, publish_time=t, data=data)
+        for md in reader.iter_metadata():
+            meta = dict(md.metadata)
+            if config is not None and md.name == "rig.config":
+                meta[config[0]] = config[1]
+            w.add_metadata(md.name, meta)
+        w.finish()
+    return path
+
+
+HOSTILE_VALUES = HOSTILE_VALUES[:7]          # past a double, non-finite, deep, of other types
+FORGERIES = (
+    [(("field", ("/rig/loop_timing", "compute_s"), v), ["inspect", "{log}", "--json"])
+     for v in HOSTILE_VALUES]
+    + [(("field", ("/rig/sensors", "load_pressure_pa"), v),
+        ["inspect", "{log}", cmd, "sensors.load_pressure_bar"])
+       for v in HOSTILE_VALUES for cmd in ("--oscillation", "--step")]
+    + [(("items", i), ["export", "{log}", "{out}" + suffix])
+       for i in HOSTILE_ITEMS for suffix in (".blf", ".mf4")]
+    + [(("config", doc, c), ["inspect", "{log}", "--boost-curve", "{out}.png"])
+       for doc in ("bench.toml", "boost_curves.toml") for c in HOSTILE_CONFIG]
+    + [(("config", "plant.toml", '{"hydraulics": {}}'),
+        ["inspect", "{log}", "--boost-curve", "{out}.png"])]
+    + [(("one_time",), ["inspect", "{log}", cmd, "sensors.load_pressure_bar"])
+       for cmd in ("--oscillation", "--step")]
+    + [(("one_time",), ["inspect", "{log}", "--plot", "sensors.load_pressure_bar", "-o",
+                        "{out}.png"])])
+
+
+@pytest.mark.parametrize("forgery, command", FORGERIES,
+                         ids=[f"{f[0]}-{i}" for i, (f, _) in enumerate(FORGERIES)])
+def test_forged_logs_are_read_or_refused_cleanly(forgery, command, short_log, capsys,
+                                                tmp_path):
+    """Forged content of every kind the rig reads from a log (payload numbers past a
+    double, non-finite, nested 5000 deep, of another type; frame items that are no CAN
+    frames; configuration documents that are not the rig's; every message at one instant),
+    each against the command that reads it: a result or one line, never a traceback; an
+    existing output untouched on a refusal."""
+    kind = forgery[0]
+    kwargs = {"field": lambda: {"field": forgery[1], "value": forgery[2]},
+              "items": lambda: {"items": forgery[1]},
+              "config": lambda: {"config": (forgery[1], forgery[2])},
+              "one_time": lambda: {"one_time": True}}[kind]()
+    log = forge(short_log, tmp_path / "forged.mcap", **kwargs)
+    out = tmp_path / "out"
+    argv = [a.format(log=log, out=out) for a in command]
+    target = next((Path(a) for a in argv[2:] if a.startswith(str(out))), None)
+    keep = [existing_file(target)] if target is not None else []
+    refused_or_accepted(capsys, argv, keep=keep)

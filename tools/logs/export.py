@@ -30,6 +30,7 @@ import json
 import math
 from pathlib import Path
 
+from rig.codec import FD_LENGTHS
 from rig.errors import RigInputError
 from rig.outputs import OutputFile, check_output_path, progress_bar
 from tools.logs.mcap_log import read_log
@@ -108,6 +109,29 @@ def date_offset_s(log):
     return when.timestamp() - base
 
 
+def _frame_item(item, by_id):
+    """(id, data) of one logged frame item, or None where it is no CAN frame: an id that is
+    not a whole number in the 29-bit range, data that is not hex of a CAN or CAN FD length,
+    or a length other than its DBC frame's (a frame the DBC knows has one length)."""
+    if not isinstance(item, dict):
+        return None
+    fid, hexdata = item.get("id"), item.get("data")
+    if isinstance(fid, bool) or not isinstance(fid, int) or not 0 <= fid <= 0x1FFFFFFF:
+        return None
+    if not isinstance(hexdata, str) or len(hexdata) > 128:
+        return None
+    try:
+        data = bytes.fromhex(hexdata)
+    except ValueError:
+        return None
+    if len(data) not in FD_LENGTHS:
+        return None
+    m = by_id.get(fid)
+    if m is not None and len(data) != m.length:
+        return None
+    return fid, data
+
+
 def frames(log, db):
     """The log's CAN frames as python-can Messages in time order (a cycle's received
     frames before its sent ones), and how many items were malformed. Times are Unix times
@@ -122,12 +146,16 @@ def frames(log, db):
             continue
         ch = log.channels[topic]
         for t_ns, payload in zip(ch.times_ns, ch.payloads):
-            for item in payload.get("items", ()):
-                try:
-                    fid, data = int(item["id"]), bytes.fromhex(item["data"])
-                except (KeyError, TypeError, ValueError):
+            items = payload.get("items", ())
+            if not isinstance(items, list):
+                malformed += 1
+                continue
+            for item in items:
+                frame = _frame_item(item, by_id)
+                if frame is None:
                     malformed += 1
                     continue
+                fid, data = frame
                 m = by_id.get(fid)
                 ext = m.is_extended_frame if m is not None else fid > 0x7FF
                 fd = (m.is_fd if m is not None else False) or len(data) > 8

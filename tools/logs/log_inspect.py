@@ -198,19 +198,22 @@ def signal(log, spec):
 
 
 def case_title(log):
-    cfg = log.metadata.get("rig.config", {})
+    """A plot's title from the run's configuration: what it can say of it (a title never
+    fails a plot: a log without a readable configuration gets the scenario's name)."""
     try:
-        ctrl = json.loads(cfg.get("bench.toml", "{}")).get("controller", {})
-    except ValueError:
+        ctrl = (log.config("bench.toml") or {}).get("controller", {})
+    except RigInputError:
         ctrl = {}
     run = log.metadata.get("rig.run", {})
-    parts = [run.get("scenario", "")]
-    if ctrl:
+    parts = [str(run.get("scenario", ""))]
+    if isinstance(ctrl, dict) and ctrl:
         if ctrl.get("mode") == "open_centre":
             parts.append("open-centre system")
         else:
             pf = ctrl.get("prefilter")
-            pf_text = {"lowpass": f"{ctrl.get('prefilter_break_hz'):g} Hz low-pass pre-filter",
+            hz = ctrl.get("prefilter_break_hz")
+            hz = f"{hz:g} Hz" if isinstance(hz, (int, float)) else "a"
+            pf_text = {"lowpass": f"{hz} low-pass pre-filter",
                        "open_centre": "open-centre pre-filter",
                        "none": "no pre-filter"}.get(pf, str(pf))
             parts.append(f"closed-centre, {pf_text}, {ctrl.get('boost_curve')} boost curve")
@@ -244,27 +247,39 @@ def load_for(path, everything=False):
 
 
 def valve_from_log(log, curve=None):
-    """The boost curve a log's run used, rebuilt from the configuration in its metadata."""
+    """The boost curve a log's run used, rebuilt from the configuration in its metadata
+    and validated by the article's own schemas (a forged or partial one is refused)."""
+    from pydantic import ValidationError
     from controllers.closed_centre_ehps.boost import OpenCentreValve
-    cfg = log.metadata.get("rig.config", {})
-    try:
-        bench = json.loads(cfg["bench.toml"])
-        plant = json.loads(cfg["plant.toml"])
-        curves = json.loads(cfg["boost_curves.toml"])
-    except (KeyError, ValueError):
+    from plant_models.closed_centre_ehps import BoostCurveConfig
+    from rig.config import _article
+    plant_model = _article("closed_centre_ehps", str(log.path)).plant_model
+    bench, plant, curves = (log.config(n) for n in ("bench.toml", "plant.toml",
+                                                    "boost_curves.toml"))
+    if bench is None or plant is None or curves is None:
         raise RigInputError(log.path, "the boost-curve plot is for closed_centre_ehps logs; this "
-                                      "log has no boost curves in its configuration") from None
-    name = curve or bench["controller"]["boost_curve"]
+                                      "log has no boost curves in its configuration")
+    ctrl = bench.get("controller")
+    name = curve or (ctrl.get("boost_curve") if isinstance(ctrl, dict) else None)
+    if not isinstance(name, str):
+        raise RigInputError(log.path, "metadata rig.config bench.toml: no controller.boost_curve")
     if name not in curves:
         raise RigInputError(log.path, f"boost curve {name!r} not in the log's configuration")
-    c = curves[name]
+    try:
+        c = BoostCurveConfig.model_validate(curves[name])
+        p = plant_model.model_validate(plant)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise RigInputError(log.path, f"metadata rig.config: {where}: {err['msg']}") from None
     return name, OpenCentreValve(
-        area_centre_m2=c["area_centre_m2"], area_min_m2=c["area_min_m2"],
-        area_max_m2=c["area_max_m2"], closing_torque_nm=c["closing_torque_nm"],
-        softness_m2=c["softness_m2"],
-        pump_flow_m3_s=c.get("pump_flow_m3_s") or plant["open_centre"]["pump_flow_m3_s"],
-        oil_density_kg_m3=plant["hydraulics"]["oil_density_kg_m3"],
-        flow_coefficient=plant["hydraulics"]["flow_coefficient"])
+        area_centre_m2=c.area_centre_m2, area_min_m2=c.area_min_m2,
+        area_max_m2=c.area_max_m2, closing_torque_nm=c.closing_torque_nm,
+        softness_m2=c.softness_m2,
+        pump_flow_m3_s=c.pump_flow_m3_s if c.pump_flow_m3_s is not None
+        else p.open_centre.pump_flow_m3_s,
+        oil_density_kg_m3=p.hydraulics.oil_density_kg_m3,
+        flow_coefficient=p.hydraulics.flow_coefficient)
 
 
 def plot_boost_curve(log, out_png):
@@ -292,9 +307,12 @@ def plot_boost_curve(log, out_png):
 
 def oscillation_report(log, spec, threshold=None):
     t, v, label = signal(log, spec)
-    rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
-    if rate <= 0 or len(t) < 32:
+    if len(t) < 32:
         raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
+    if not t[-1] > t[0] or np.any(np.diff(t) < 0):
+        raise RigInputError(log.path, f"{spec}: its samples do not move forward in time (a "
+                                      f"log of one instant, or out of order): no sample rate")
+    rate = (len(t) - 1) / (t[-1] - t[0])
     from tools.logs.signals import OSCILLATION_HIGHPASS_HZ
     if rate <= 4 * OSCILLATION_HIGHPASS_HZ:
         raise RigInputError(log.path, f"{spec}: sampled at {rate:.3g} Hz, too slowly for the "

@@ -20,6 +20,7 @@ import stat
 import struct
 import zlib
 
+import orjson
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -32,6 +33,14 @@ JSON_ENCODINGS = ("json",)
 RECORD_HEADER = struct.Struct("<BQ")
 KNOWN_OPCODES = {int(o) for o in Opcode}
 MAX_RECORD_BYTES = 1 << 31
+
+
+def _loads(data):
+    """A JSON payload or schema of the log, read as hostile: orjson, which refuses nesting
+    past 1024 levels and a number past a double's range (a 401-digit integer, 1e400) and
+    NaN, so that nothing of the log reaches the analyses as an integer they cannot turn
+    into a float, or as an infinity. Raises ValueError (orjson.JSONDecodeError is one)."""
+    return orjson.loads(data)
 
 
 class _Damaged(Exception):
@@ -68,6 +77,24 @@ class RigLog:
     @property
     def message_count(self):
         return sum(c.count for c in self.channels.values())
+
+    def config(self, name):
+        """The configuration document `name` (bench.toml, plant.toml, ...) of the run, from
+        the log's rig.config metadata, as a dict; None where the log has none. Anything
+        else there (not JSON, nested past reason, not an object: a forged or foreign log)
+        is refused naming the log and the document."""
+        from rig.errors import RigInputError
+        text = self.metadata.get("rig.config", {}).get(name)
+        if text is None:
+            return None
+        try:
+            doc = _loads(text)
+        except ValueError as exc:
+            raise RigInputError(self.path, f"metadata rig.config {name}: not JSON ({exc})") \
+                from None
+        if not isinstance(doc, dict):
+            raise RigInputError(self.path, f"metadata rig.config {name}: not a JSON object")
+        return doc
 
     @property
     def start_ns(self):
@@ -149,7 +176,7 @@ class _Reader:
         schemaless = sch is None or sch.encoding != "jsonschema"
         if not schemaless:
             try:
-                props = json.loads(sch.data).get("properties", {})
+                props = _loads(sch.data).get("properties", {})
                 fields = tuple(props) if isinstance(props, dict) else ()
             except (ValueError, AttributeError, UnicodeDecodeError):
                 schemaless = True
@@ -170,7 +197,7 @@ class _Reader:
         if not cl.decodable or (self.decode is not None and cl.topic not in self.decode):
             return
         try:
-            payload = json.loads(rec.data)
+            payload = _loads(rec.data)
         except (ValueError, UnicodeDecodeError):
             payload = None
         if not isinstance(payload, dict):
