@@ -2,7 +2,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 RIG := $(VENV)/bin/rig
 
-.PHONY: demo test venv bench paper-cases clean
+.PHONY: demo test venv bench paper-cases mutate clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -24,6 +24,11 @@ test: venv
 
 bench: venv
 	$(PY) benchmarks/replay_speed.py
+
+# mutation testing of one module (not in CI: minutes to an hour a module on two cores)
+mutate: venv
+	$(PY) -m pip install -q cosmic-ray
+	$(PY) tools/mutate.py $(MODULE)
 
 paper-cases: venv
 	$(PY) tools/studies/closed_centre_ehps.py --out-dir docs

@@ -11,8 +11,8 @@ import pytest
 from rig.codec import RigCodec, crc8_sae_j1850
 from rig.safety import (ARMED, FAULT_COMMAND, FAULT_COUNTER_JUMP, FAULT_COUNTER_REPEAT,
                         FAULT_CRC, FAULT_LENGTH, FAULT_RANGE, FAULT_UNKNOWN_ID, INIT, OK,
-                        RUNNING, SAFE, BenchSafety, CommandLimits, ReceiveChecker,
-                        Supervisor)
+                        RUNNING, SAFE, BenchSafety, CommandLimits, FrozenSensorCheck,
+                        ReceiveChecker, Supervisor)
 from tests.conftest import CONFIG
 
 DBC = CONFIG / "closed_centre_ehps.dbc"
@@ -173,6 +173,80 @@ def test_bench_safety_by_state():
     assert b.blocker(closed) == ""
     assert b.blocker(dict(closed, door=0)) == "interlock door is open"
     assert b.blocker({}) == "the E-stop chain is open"
+
+
+def test_rejects_are_counted_from_the_first_frame_on_and_reset_forgets_them(frames, db):
+    """The consecutive rejects that trip the rig count from the very first frame (a sensor
+    that never sent a good one), each reject once, and a reset starts them afresh."""
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    good = frame_bytes(db, 0x110, 0)
+    for n in (1, 2, 3):
+        assert rc.check(0x110, good[:-1], 0.001 * n) == (None, FAULT_LENGTH)
+        assert rc.consecutive_rejects[0x110] == n and rc.rejected[0x110] == n
+    assert rc.check(0x110, good, 0.004)[1] == OK
+    assert (rc.consecutive_rejects[0x110], rc.rejected[0x110], rc.accepted[0x110]) == (0, 3, 1)
+    rc.check(0x110, good[:-1], 0.005)
+    rc.reset()
+    assert rc.consecutive_rejects[0x110] == 0 and rc.rejected[0x110] == 4
+    assert rc.check(0x110, good[:-1], 0.006) == (None, FAULT_LENGTH)
+    assert rc.consecutive_rejects[0x110] == 1
+
+
+def test_a_bench_input_that_is_missing_counts_as_open():
+    """A frame without the input's signal is an open chain, never a closed one."""
+    b = BenchSafety("estop", "enable", ["door"])
+    assert b.check({}, INIT) == "estop"
+    assert b.check({"estop": 1}, ARMED) == ""
+    assert b.check({"estop": 1}, RUNNING) == "enable_switch_open"
+    assert b.check({"estop": 1, "enable": 1}, RUNNING) == "interlock_open door"
+    assert b.blocker({"estop": 1}) == "the enable switch is open"
+    assert b.blocker({"estop": 1, "enable": 1}) == "interlock door is open"
+    assert b.blocker({"estop": 1, "enable": 0, "door": 1}) == "the enable switch is open"
+    assert b.blocker({"estop": 0, "enable": 1, "door": 1}) == "the E-stop chain is open"
+
+
+# --- the frozen-sensor plausibility check -----------------------------------------------------
+class Plaus:
+    def __init__(self, signal, moves_with, min_change, frozen_s):
+        self.signal, self.moves_with = signal, moves_with
+        self.min_change, self.frozen_s = min_change, frozen_s
+
+
+def feed(check, samples):
+    """[(t, a, b)] -> the check's answer at each sample."""
+    return [check.check({"a": a, "b": b}, t) for t, a, b in samples]
+
+
+def test_a_frozen_sensor_trips_at_frozen_s_not_one_sample_before():
+    """Times in eighths of a second: exact in binary, so the boundary is the law's own."""
+    c = FrozenSensorCheck([Plaus("a", "b", 0.1, 0.25)])
+    got = feed(c, [(0.0, 1.0, 5.0), (0.125, 1.0, 5.1), (0.25, 1.0, 5.2), (0.375, 1.0, 5.3)])
+    assert got == ["", "", "a", "a"]
+
+
+def test_the_partner_must_move_by_more_than_min_change():
+    c = FrozenSensorCheck([Plaus("a", "b", 0.25, 0.25)])
+    assert feed(c, [(0.0, 1.0, 5.0), (0.5, 1.0, 5.25), (1.0, 1.0, 5.0)]) == ["", "", ""]
+    assert feed(c, [(1.5, 1.0, 4.5)]) == ["a"]             # moved 0.5 down: by magnitude
+    c = FrozenSensorCheck([Plaus("a", "b", 0.25, 0.25)])
+    assert feed(c, [(0.0, 1.0, 5.0), (1.0, 1.0, 5.0), (2.0, 1.0, 5.0)]) == ["", "", ""]
+
+
+@pytest.mark.parametrize("step", [+0.5, -0.5])
+def test_a_value_that_changes_either_way_restarts_the_clock(step):
+    c = FrozenSensorCheck([Plaus("a", "b", 0.1, 0.25)])
+    got = feed(c, [(0.0, 1.0, 5.0), (0.125, 1.0 + step, 5.2), (0.25, 1.0 + step, 5.4),
+                   (0.375, 1.0 + step, 5.6)])
+    assert got == ["", "", "", "a"]                        # 0.25 s after its change
+
+
+def test_the_first_frozen_signal_is_named_and_reset_forgets():
+    c = FrozenSensorCheck([Plaus("a", "b", 0.1, 0.25), Plaus("b", "a", 0.1, 0.25)])
+    assert c.check({"a": 1.0, "b": 2.0}, 0.0) == ""
+    assert c.check({"a": 1.0, "b": 3.0}, 0.25) == "a"      # b moves, a frozen
+    c.reset()
+    assert c.check({"a": 1.0, "b": 3.0}, 0.5) == ""
+    assert c.check({"a": 2.0, "b": 3.0}, 0.75) == "b"      # now b frozen while a moves
 
 
 # --- command limits --------------------------------------------------------------------------

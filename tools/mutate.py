@@ -1,0 +1,184 @@
+"""Mutation testing of one module with cosmic-ray: every small, plausible mistake (a sign, an
+operator, a comparison, a constant off by one, a condition negated, a loop that never runs)
+made one at a time, and the module's tests run against each; a mutant the tests pass is a
+mistake they would not notice.
+
+    make mutate MODULE=rig/safety.py              # or: python tools/mutate.py rig/safety.py
+    python tools/mutate.py rig/safety.py --tests "tests/test_safety.py" [--out mutation]
+
+Runs in a copy of the project (the working tree is never touched); a kernel source's
+mutants run under numba's JIT (compiled as they are called instead of rebuilding the
+library for each). Prints progress, the score (killed / run) and each surviving mutant as a diff;
+writes them to OUT/<module>.json (strict JSON) and OUT/<module>.txt. Not part of the test
+suite: a module takes minutes to an hour on two cores.
+"""
+import argparse
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# the tests that guard each module: those that exercise it directly (a mutant's run is the
+# interpreter's start and these files, so each list is kept to what can notice the module)
+MODULE_TESTS = {
+    "rig/safety.py": "tests/test_safety.py",
+    "rig/loop.py": "tests/test_safety.py tests/test_operator.py",
+    "plant_models/hydraulics.py": "tests/test_hydraulics.py tests/test_internal_laws.py "
+                                  "-k 'not in_any_article'",
+    "rig/codec.py": "tests/test_codec.py",
+    "controllers/closed_centre_ehps/pressure.py": "tests/test_internal_laws.py "
+                                                  "tests/test_closed_centre_ehps.py",
+    "controllers/wheel_loader_osp/active_damping.py": "tests/test_internal_laws.py "
+                                                      "tests/test_wheel_loader_osp.py "
+                                                      "-k 'damping or gradient'",
+    "tools/analysis/comfort.py": "tests/test_internal_laws.py tests/test_wheel_loader_osp.py "
+                                 "-k 'comfort or fit or wd or rms'",
+    "tools/analysis/modal.py": "tests/test_internal_laws.py tests/test_hps_variable_ratio.py "
+                               "-k 'modal or mac or held or modes'",
+}
+
+# cosmic-ray's operators less those that make no plausible mistake in this code: bit
+# operators, %, //, ** and identity tests as replacements, a removed decorator (numba's or a
+# dataclass's: fails at import, or is equivalent), and the variable replacer and inserter
+EXCLUDE = [
+    r"core/ReplaceBinaryOperator_.*_(BitOr|BitAnd|BitXor|LShift|RShift|Mod|FloorDiv|Pow)$",
+    r"core/ReplaceBinaryOperator_(BitOr|BitAnd|BitXor|LShift|RShift)_",
+    r"core/ReplaceComparisonOperator_.*_(Is|IsNot)$",
+    r"core/ReplaceComparisonOperator_(Is|IsNot)_(Eq|NotEq|Lt|LtE|Gt|GtE)$",
+    r"core/ReplaceUnaryOperator_.*Invert",
+    r"core/ReplaceUnaryOperator_(UAdd|USub)_Not$",
+    r"core/RemoveDecorator",
+    r"core/Variable",
+]
+
+
+def project_copy(dest):
+    """The project's tracked and untracked (not ignored) files, copied to dest."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.split(b"\0")
+    for f in filter(None, files):
+        src = ROOT / f.decode()
+        if src.is_file():
+            (dest / f.decode()).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / f.decode())
+
+
+def config_text(module, tests, timeout_s):
+    test_command = f"{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"
+    return "\n".join([
+        "[cosmic-ray]",
+        f"module-path = {json.dumps(module)}",
+        f"timeout = {timeout_s:.1f}",
+        "excluded-modules = []",
+        f"test-command = {json.dumps(test_command)}",
+        "",
+        "[cosmic-ray.distributor]",
+        'name = "local"',
+        "",
+        "[cosmic-ray.filters.operators-filter]",
+        "exclude-operators = [" + ", ".join(json.dumps(e) for e in EXCLUDE) + "]",
+        ""])
+
+
+def results(db_path):
+    """[(job_id, operator, line, outcome, test_outcome, diff)] from the session database."""
+    con = sqlite3.connect(db_path)
+    try:
+        rows = con.execute(
+            "SELECT m.job_id, m.operator_name, m.start_pos_row, r.worker_outcome, "
+            "r.test_outcome, r.diff FROM mutation_specs m LEFT JOIN work_results r "
+            "ON m.job_id = r.job_id ORDER BY m.start_pos_row").fetchall()
+    finally:
+        con.close()
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("module", help="the module's path, e.g. rig/safety.py")
+    ap.add_argument("--tests", help="pytest arguments (default: the module's test files)")
+    ap.add_argument("--out", default=str(ROOT / "mutation"), help="folder for the report")
+    args = ap.parse_args(argv)
+    module = args.module
+    if not (ROOT / module).is_file():
+        print(f"rig: {module}: no such module in the project", file=sys.stderr)
+        return 2
+    tests = args.tests or MODULE_TESTS.get(module)
+    if not tests:
+        print(f"rig: {module}: no tests known for it; say which with --tests", file=sys.stderr)
+        return 2
+    if shutil.which("cosmic-ray", path=str(Path(sys.executable).parent)) is None:
+        print("rig: cosmic-ray is not installed: pip install cosmic-ray", file=sys.stderr)
+        return 2
+    bindir = Path(sys.executable).parent
+    sys.path.insert(0, str(ROOT))
+    from plant_models.kernel import kernel_sources
+    kernel_source = (ROOT / module).resolve() in {Path(p).resolve() for p in kernel_sources()}
+    # a kernel source runs under numba's JIT (each mutant compiled as it is called); any
+    # other module keeps the compiled library, built once in the copy by the first run
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1",
+               RIG_KERNELS="jit" if kernel_source else "compiled")
+    with tempfile.TemporaryDirectory(prefix="rig-mutate-") as tmp:
+        work = Path(tmp) / "project"
+        project_copy(work)
+        env["PYTHONPATH"] = str(work)
+        env["RIG_KERNEL_DIR"] = str(Path(tmp) / "kernels")
+        # the unmutated run: it must pass, and its time sets the mutants' timeout
+        import time
+        t0 = time.monotonic()
+        base = subprocess.run(f"{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}",
+                              shell=True, cwd=work, env=env, capture_output=True, text=True)
+        if base.returncode != 0:
+            print(f"rig: {module}: the tests fail before any mutation:\n{base.stdout[-2000:]}",
+                  file=sys.stderr)
+            return 2
+        timeout = max(30.0, 5 * (time.monotonic() - t0))
+        cfg = work / "mutate.toml"
+        cfg.write_text(config_text(module, tests, timeout))
+        db = work / "session.sqlite"
+        subprocess.run([bindir / "cosmic-ray", "init", cfg, db], cwd=work, env=env, check=True)
+        subprocess.run([bindir / "cr-filter-operators", db, cfg], cwd=work, env=env,
+                       check=True, capture_output=True)
+        pending = sum(1 for r in results(db) if r[3] is None)
+        print(f"{module}: {pending} mutants against {tests} (about {timeout / 5:.0f} s each)",
+              file=sys.stderr)
+        proc = subprocess.Popen([bindir / "cosmic-ray", "exec", cfg, db], cwd=work, env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        while proc.poll() is None:                    # progress from the session database
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                done = sum(1 for r in results(db) if r[3] not in (None, "SKIPPED"))
+                print(f"  {done}/{pending} mutants run", file=sys.stderr)
+        rows = results(db)
+    ran = [r for r in rows if r[4] is not None]
+    killed = [r for r in ran if r[4] in ("KILLED", "INCOMPETENT")]
+    survived = [r for r in ran if r[4] == "SURVIVED"]
+    score = len(killed) / len(ran) if ran else float("nan")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = module.replace("/", ".")
+    report = {"module": module, "tests": tests, "mutants": len(ran), "killed": len(killed),
+              "survived": len(survived), "score": round(score, 4),
+              "survivors": [{"operator": r[1], "line": r[2] + 1, "diff": r[5]}
+                            for r in survived]}
+    tmp_json = out / f".{stem}.json.partial"
+    tmp_json.write_text(json.dumps(report, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp_json, out / f"{stem}.json")
+    text = [f"{module}: {len(killed)} of {len(ran)} mutants killed ({100 * score:.1f} %)"]
+    text += [f"\n--- survived: {r[1]} at line {r[2] + 1}\n{r[5]}" for r in survived]
+    (out / f"{stem}.txt").write_text("\n".join(text) + "\n")
+    print(text[0])
+    for r in survived:
+        print(f"  survived: {r[1]} at line {r[2] + 1}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
