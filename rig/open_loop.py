@@ -19,6 +19,7 @@ period. A recorded gap stays a gap: the loop times the sensors out as the bench 
 """
 from dataclasses import dataclass, field
 import itertools
+import math
 from pathlib import Path
 
 import can
@@ -50,6 +51,9 @@ class OpenLoopResult:
     max_difference: dict = field(default_factory=dict)   # DBC signal -> max |now - then| (SI)
 
 
+MAX_TRACE_S = 86400.0    # a day: the longest scenario; a trace longer is no recording of a run
+
+
 def read_trace(path, source="--can-log"):
     """All frames of a trace file, in recorded order."""
     path = Path(path)
@@ -66,8 +70,12 @@ def read_trace(path, source="--can-log"):
     if not msgs:
         raise RigInputError(source, f"{path}: the trace has no frames")
     for m in msgs:
-        if m.timestamp is None or m.timestamp != m.timestamp:
-            raise RigInputError(source, f"{path}: a frame without a timestamp")
+        if m.timestamp is None or not math.isfinite(m.timestamp):
+            raise RigInputError(source, f"{path}: a frame without a finite timestamp")
+    span = max(m.timestamp for m in msgs) - min(m.timestamp for m in msgs)
+    if span > MAX_TRACE_S:
+        raise RigInputError(source, f"{path}: the trace spans {span:.3g} s, more than a "
+                                    f"day ({MAX_TRACE_S:g} s): its times are not a recording's")
     return msgs
 
 
@@ -132,6 +140,11 @@ def _run(setup, trace_path, log_path, feed, then, n, progress):
                 for m in recorded:
                     data = now.get(m.arbitration_id)
                     if data is None:
+                        continue
+                    if len(m.data) != len(data):       # recorded with another frame layout
+                        res.compared += 1
+                        if res.first_difference_s is None:
+                            res.first_difference_s = t
                         continue
                     res.compared += 1
                     if data == bytes(m.data):

@@ -835,3 +835,35 @@ def test_forged_logs_are_read_or_refused_cleanly(forgery, command, short_log, ca
     target = next((Path(a) for a in argv[2:] if a.startswith(str(out))), None)
     keep = [existing_file(target)] if target is not None else []
     refused_or_accepted(capsys, argv, keep=keep)
+
+
+# --- traces for the open-loop replay ----------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_trace(short_log, tmp_path_factory):
+    from rig.cli import main
+    out = tmp_path_factory.mktemp("trace") / "base.log"
+    assert main(["export", str(short_log), str(out)]) == 0
+    return out.read_text().splitlines()
+
+
+TRACE_EDITS = {
+    "a 2-byte COMMAND_ASSIST": lambda ln: ln.replace(" 200#", " 200#00F0 ", 1).split(" T")[0]
+    .rsplit(" ", 1)[0] + " T" if " 200#" in ln else ln,
+    "a 1-byte sensor frame": lambda ln: ln.split("#")[0] + "#00 R" if " 110#" in ln else ln,
+    "an infinite time": lambda ln: "(inf)" + ln.split(")", 1)[1] if " 111#" in ln else ln,
+    "a time of 1e300": lambda ln: "(1e300)" + ln.split(")", 1)[1] if " 112#" in ln else ln,
+    "an extended id": lambda ln: ln.replace(" 110#", " 1FFFFFFF#", 1),
+    "an id past 29 bits": lambda ln: ln.replace(" 111#", " 3FFFFFFFF#", 1),
+}
+
+
+@pytest.mark.parametrize("edit", list(TRACE_EDITS))
+def test_damaged_traces_are_replayed_or_refused_cleanly(edit, short_trace, capsys, tmp_path):
+    """The open-loop replay reads a trace it did not write: frames of another length (a
+    classic trace on the FD bench, a 2-byte command), non-finite or absurd times, odd ids.
+    A log and a comparison, or one line; never a traceback, never a run without end."""
+    trace = tmp_path / "t.log"
+    trace.write_text("\n".join(TRACE_EDITS[edit](ln) for ln in short_trace) + "\n")
+    out = existing_file(tmp_path / "o.mcap")
+    refused_or_accepted(capsys, ["replay", "--can-log", trace, "--bench", BENCH, "--out", out,
+                                 "--no-progress"], keep=[out])
