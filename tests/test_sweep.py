@@ -307,6 +307,9 @@ def test_resume_takes_a_torn_last_line_as_the_run_a_kill_cut(local_smoke, tmp_pa
     (lambda t: t.replace('"scenario.duration_s=0.5"', '"scenario.duration_s=nan"'), "run 0"),
     (lambda t: t.replace("[20.0, 50.0]", "[20.0, 20.0]"), "same"),
     (lambda t: t.replace("max = 1.0", "maximum = 1.0"), "unknown key"),
+    (lambda t: t.replace('"pressure_loop.crossover_hz" = [40.0, 60.0]',
+                         '"controller.prefilter" = ["lowpass", "none"]')
+     + '[[marks]]\nx = 20.0\ny = 1.0\ncase = "-"\nlabel = "here"\n', "not numeric"),
 ])
 def test_bad_sweep_files_are_one_line(edit, needle, tmp_path):
     sw = tmp_path / "bad.toml"

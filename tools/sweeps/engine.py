@@ -101,6 +101,16 @@ def load_sweep(path):
             if isinstance(v, (dict, list)) or (isinstance(v, float) and not math.isfinite(v)):
                 raise RigInputError(path, f"grid.{key}: {v!r} is not a finite number, a string "
                                           f"or a boolean")
+    if sw.marks:
+        # a mark is a point of the heat map over two numeric keys: checked now, not after
+        # every run has finished
+        if len(sw.grid) != 2:
+            raise RigInputError(path, "marks: a mark is a point of a heat map, which needs "
+                                      "a grid of two keys")
+        for key, values in sw.grid.items():
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+                raise RigInputError(path, f"marks: grid.{key} is not numeric: a mark has no "
+                                          f"place on it")
     base = path.parent
     bench = (base / sw.bench).resolve()
     scenarios = [(base / s).resolve() for s in sw.scenarios]
