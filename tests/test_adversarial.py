@@ -867,3 +867,38 @@ def test_damaged_traces_are_replayed_or_refused_cleanly(edit, short_trace, capsy
     out = existing_file(tmp_path / "o.mcap")
     refused_or_accepted(capsys, ["replay", "--can-log", trace, "--bench", BENCH, "--out", out,
                                  "--no-progress"], keep=[out])
+
+
+# --- every typed option of every command -------------------------------------------------------
+def typed_options():
+    """(command, option) for every option of every subcommand that takes a typed value
+    (a number, a port, a count, an address): argparse refuses a bad one before any work."""
+    import argparse
+    from rig.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    out = []
+    for name, p in sub.choices.items():
+        for a in p._actions:
+            if a.option_strings and a.type not in (None, str) and a.nargs in (None, "?"):
+                out.append((name, a.option_strings[-1]))
+    return out
+
+
+TYPED_OPTIONS = typed_options()
+
+
+def test_every_command_s_typed_options_were_found():
+    names = {o for _, o in TYPED_OPTIONS}
+    assert {"--duration", "--workers", "--scheduler", "--live-port", "--live-host", "--pace",
+            "--threshold", "--seconds"} <= names, names
+
+
+@pytest.mark.parametrize("command, option", TYPED_OPTIONS)
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf", "1e400", "-1e300", "", "x\ny",
+                                 "9" * 5000])
+def test_every_typed_option_refuses_hostile_values(command, option, bad, capsys, tmp_path):
+    """Non-finite, absurd, empty, two-line and 5000-digit values: one line naming the
+    option (argparse's refusal, through the rig's line), before any work."""
+    line = refused(capsys, [command, option, bad])
+    assert option in line, line
