@@ -205,6 +205,48 @@ def test_a_bench_input_that_is_missing_counts_as_open():
     assert b.blocker({"estop": 0, "enable": 1, "door": 1}) == "the E-stop chain is open"
 
 
+def test_a_frame_too_long_and_a_counter_that_goes_back_are_caught(frames, db):
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    assert rc.check(0x110, frame_bytes(db, 0x110, 5), 0.0)[1] == OK
+    assert rc.check(0x110, frame_bytes(db, 0x110, 6) + b"\x00", 0.001) == (None, FAULT_LENGTH)
+    values, fault = rc.check(0x110, frame_bytes(db, 0x110, 3), 0.002)     # back by two
+    assert values is not None and fault == FAULT_COUNTER_JUMP
+
+
+def test_a_tripped_supervisor_stays_safe_whatever_it_is_asked():
+    """The latch: neither the automatic enable still pending nor an operator's disable or
+    enable takes a tripped rig out of safe; only reset does, and then to init."""
+    sv = Supervisor(arm_cycles=3, auto_enable=True)
+    sv.step(True)                                   # armed, the automatic enable pending
+    sv.trip("estop")
+    for _ in range(10):
+        sv.step(True)
+    assert sv.state == SAFE
+    assert sv.disable().startswith("not running") and sv.state == SAFE
+    assert sv.enable().startswith("not armed") and sv.state == SAFE
+    assert sv.reset() and sv.state == INIT
+
+
+def test_enable_is_refused_before_armed_even_with_no_arm_cycles():
+    sv = Supervisor(arm_cycles=0)
+    assert sv.enable().startswith("not armed") and sv.state == INIT
+    sv.step(True)
+    assert sv.enable() == "" and sv.state == RUNNING
+
+
+def test_enable_is_granted_long_after_the_arm_cycles():
+    sv = Supervisor(arm_cycles=3)
+    sv.step(True)
+    for _ in range(20):                             # armed for far more than 3 cycles
+        sv.step(True)
+    assert sv.enable() == "" and sv.state == RUNNING
+
+
+def test_the_supervisor_s_default_is_the_configs():
+    from rig.config import LimitsSection
+    assert Supervisor().arm_cycles == LimitsSection().arm_cycles
+
+
 # --- the frozen-sensor plausibility check -----------------------------------------------------
 class Plaus:
     def __init__(self, signal, moves_with, min_change, frozen_s):
@@ -275,3 +317,4 @@ def test_a_non_finite_command_sends_every_command_safe(bad, where):
 def test_a_command_of_the_wrong_length_is_safe_too():
     lim = CommandLimits([Decl(0.0, 1.0, 0.0), Decl(-1.0, 1.0, 0.25)])
     assert lim.apply((0.5,)) == ((0.0, 0.25), FAULT_COMMAND)
+    assert lim.apply((0.5, 0.5, 0.5)) == ((0.0, 0.25), FAULT_COMMAND)
