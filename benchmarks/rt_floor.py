@@ -110,7 +110,7 @@ def daemon_child(args):
                      parse_overrides(over))
     with tempfile.TemporaryDirectory() as tmp:
         s = BenchDaemon(setup, Path(tmp) / "d.mcap", duration_s=args.seconds,
-                        install_signals=False, auto_enable=True).run()
+                        install_signals=False, auto_enable=True, realtime=True).run()
     print(json.dumps({"cycles": s.cycles, "skipped": s.overruns,
                       "l50": s.lateness.percentile(50), "l99": s.lateness.percentile(99),
                       "c99": s.compute.percentile(99), "warnings": s.warnings}))

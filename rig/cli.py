@@ -58,15 +58,23 @@ def number(kind, *, lo=None, hi=None, lo_open=False):
 SECONDS = number("seconds", lo=0.0, hi=1.0e7, lo_open=True)
 
 
-def PORT(text):
-    """An argparse type: a TCP port, 0 (any free port) to 65535."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"{text} is not a port (0-65535)")
-    return value
+def whole_number(kind, lo, hi, what=None):
+    """An argparse type: a whole number in [lo, hi] (decimal digits only)."""
+    def parse(text):
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is not {what or f'{lo} to {hi}'}")
+        return value
+    parse.__name__ = kind
+    return parse
+
+
+# a TCP port, 0 (any free port) to 65535; a number of local worker processes
+PORT = whole_number("port number", 0, 65535, "a port (0-65535)")
+WORKERS = whole_number("whole number", 1, 64)
 
 
 def ADDRESS(text):
@@ -78,17 +86,6 @@ def ADDRESS(text):
         return str(ipaddress.ip_address(text))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an IP address") from None
-
-
-def WORKERS(text):
-    """An argparse type: a number of local worker processes, 1 to 64."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 1 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"{text} must be 1 to 64")
-    return value
 
 
 def SCHEDULER(text):
@@ -429,8 +426,12 @@ def _bench_daemon(args, setup, log_path, **kwargs):
         from rig.plant_runner import PacedPlantClock, PlantRunner
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
         clock = PacedPlantClock(runner, setup.period_s)
+    # with the simulated plant in the loop's thread there is no bench to hold a deadline
+    # for: no real-time set-up, which would put the plant's integration at the loop's
+    # priority on its CPU (and starve everything else there)
     daemon = BenchDaemon(setup, log_path, clock=clock, stop=STOP, install_signals=False,
-                         reset=RESET, bus_source=_bus_source(args, setup), **kwargs)
+                         reset=RESET, bus_source=_bus_source(args, setup),
+                         realtime=not args.sim_plant, **kwargs)
     return daemon, (runner.node.bus.shutdown if runner is not None else (lambda: None))
 
 

@@ -434,7 +434,9 @@ class RigSetup:
         out = {}
         for name, table in doc.items():
             if not isinstance(table, dict):
-                raise RigInputError(path, f"{name!r} must be a table")
+                # a --set that replaced the table is named, not the file it was in
+                source = f"--set {applied[(name,)]}" if (name,) in applied else path
+                raise RigInputError(source, f"{name!r} must be a table")
             sub = {k[1:]: v for k, v in applied.items() if k[0] == name}
             out[name] = _validate(model, table, path, sub, prefix=(name,))
         return out, path

@@ -84,7 +84,7 @@ class RunSummary:
 
 class BenchDaemon:
     def __init__(self, setup, log_path, *, clock=None, bus_factory=None, notifier=None,
-                 duration_s=None, install_signals=True, realtime=True, stop=None, live=None,
+                 duration_s=None, install_signals=True, realtime=False, stop=None, live=None,
                  on_live=None, auto_enable=False, requests=None, control_dir=None,
                  reset=None, console=None, calibration=None, sampler=None, on_start=None,
                  bus_source=None):
@@ -119,6 +119,9 @@ class BenchDaemon:
         # handlers, installed before anything slow starts (install_signals=False then)
         self.stop = stop if stop is not None else StopRequest()
         self.install_signals = install_signals
+        # apply [realtime] to this process (FIFO, the pin, mlockall: process-wide and for
+        # good): `rig run` asks for it; a daemon made by a library caller or a test does
+        # not get it unless it asks
         self.realtime = realtime
         self.reconnects = 0
         self.log_error = None     # why the log could not be written, if it could not
@@ -171,10 +174,16 @@ class BenchDaemon:
 
     def run(self):
         setup = self.setup
-        applied, warnings = (apply_realtime(setup.bench.realtime) if self.realtime else ([], []))
+        bus = self.bus_factory()          # a bus that will not open is refused first
+        # then the process is changed for good (FIFO, the pin, mlockall)
+        try:
+            applied, warnings = (apply_realtime(setup.bench.realtime) if self.realtime
+                                 else ([], []))
+        except BaseException:
+            bus.shutdown()
+            raise
         for w in warnings:
             print(f"rig run: warning: {w}", file=sys.stderr)
-        bus = self.bus_factory()
         meta = ch.run_metadata(setup, "bench", log_time_at_start_s=self.clock.now(),
                                interface=setup.bench.can.interface,
                                channel=setup.bench.can.channel,

@@ -1,3 +1,4 @@
+import os
 import shutil
 from pathlib import Path
 
@@ -13,6 +14,16 @@ STEP = CONFIG / "scenarios" / "step_10deg.toml"
 def make_setup(scenario=SINE, **overrides):
     from rig.config import RigSetup
     return RigSetup(BENCH, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})
+
+
+@pytest.fixture(scope="session", autouse=True)
+def the_test_process_is_never_made_real_time():
+    """No test may leave the test process at a real-time policy or pinned (a daemon made
+    in-process applies [realtime] only when asked): the rest of the suite would run on one
+    CPU behind it."""
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    yield
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
 
 
 @pytest.fixture(scope="session")

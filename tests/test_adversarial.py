@@ -686,11 +686,13 @@ def test_a_name_with_control_characters_stays_one_line(name, capsys, tmp_path):
     (["sweep", "config/sweeps/smoke.toml", "--scheduler", "tcp://127.0.0.1:notaport"],
      "--scheduler"),
     (["analyze", "--design-prefilter", "--boost-curve", "nonexistent"], "--boost-curve"),
+    (["replay", "config/closed_centre_ehps/scenarios/step_10deg.toml", "--set",
+      "boost_curves.original=5"], "--set boost_curves.original"),
 ])
 def test_the_option_that_was_wrong_is_named(argv, source, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
-    refused(capsys, argv + (["--log-dir", tmp_path] if argv[0] == "run" else []),
-            source=source)
+    extra = {"run": ["--log-dir", tmp_path], "replay": ["--out", tmp_path / "o.mcap"]}
+    refused(capsys, argv + extra.get(argv[0], []), source=source)
 
 
 def test_a_plot_format_that_needs_tex_is_refused(capsys, tmp_path):

@@ -166,12 +166,14 @@ def test_the_clock_sleeps_to_the_spin_tail_and_busy_waits_the_rest(spin_s):
 
 
 def test_the_daemon_s_clock_takes_its_spin_from_the_bench():
+    """Only a daemon that applies the real-time set-up (`rig run`'s) spins."""
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import BenchDaemon
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None,
                      parse_overrides(["realtime.spin_us=40"]))
-    assert BenchDaemon(setup, "/nonexistent/x.mcap").clock.spin_s == pytest.approx(40e-6)
-    assert BenchDaemon(setup, "/nonexistent/x.mcap", realtime=False).clock.spin_s == 0.0
+    assert BenchDaemon(setup, "/nonexistent/x.mcap", realtime=True).clock.spin_s == \
+        pytest.approx(40e-6)
+    assert BenchDaemon(setup, "/nonexistent/x.mcap").clock.spin_s == 0.0     # not asked for
 
 
 @pytest.mark.parametrize("rate, spin, ok", [(1000.0, 250.0, True), (1000.0, 251.0, False),

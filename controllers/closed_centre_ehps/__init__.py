@@ -65,8 +65,12 @@ def check(setup):
 def valve(setup, curve_name):
     """The open-centre valve of a boost curve, with its design flow (else the plant's pump
     flow) and the plant's oil."""
-    c = setup.tables["boost_curves"][curve_name]
-    p = setup.plant
+    return valve_of(setup.tables["boost_curves"][curve_name], setup.plant)
+
+
+def valve_of(c, p):
+    """The open-centre valve of boost curve c (a BoostCurveConfig) in plant p (its
+    PlantConfig): the curve's design flow, else the plant's pump flow, and the plant's oil."""
     return OpenCentreValve(
         area_centre_m2=c.area_centre_m2, area_min_m2=c.area_min_m2,
         area_max_m2=c.area_max_m2, closing_torque_nm=c.closing_torque_nm,

@@ -250,7 +250,7 @@ def valve_from_log(log, curve=None):
     """The boost curve a log's run used, rebuilt from the configuration in its metadata
     and validated by the article's own schemas (a forged or partial one is refused)."""
     from pydantic import ValidationError
-    from controllers.closed_centre_ehps.boost import OpenCentreValve
+    from controllers.closed_centre_ehps import valve_of
     from plant_models.closed_centre_ehps import BoostCurveConfig
     from rig.config import _article
     plant_model = _article("closed_centre_ehps", str(log.path)).plant_model
@@ -272,14 +272,7 @@ def valve_from_log(log, curve=None):
         err = exc.errors()[0]
         where = ".".join(str(x) for x in err["loc"])
         raise RigInputError(log.path, f"metadata rig.config: {where}: {err['msg']}") from None
-    return name, OpenCentreValve(
-        area_centre_m2=c.area_centre_m2, area_min_m2=c.area_min_m2,
-        area_max_m2=c.area_max_m2, closing_torque_nm=c.closing_torque_nm,
-        softness_m2=c.softness_m2,
-        pump_flow_m3_s=c.pump_flow_m3_s if c.pump_flow_m3_s is not None
-        else p.open_centre.pump_flow_m3_s,
-        oil_density_kg_m3=p.hydraulics.oil_density_kg_m3,
-        flow_coefficient=p.hydraulics.flow_coefficient)
+    return name, valve_of(c, p)
 
 
 def plot_boost_curve(log, out_png):
