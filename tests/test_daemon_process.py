@@ -19,7 +19,13 @@ RIG = str(Path(sys.executable).with_name("rig"))
 # this machine stalls for milliseconds: on a real clock the timeouts are relaxed (the lockstep
 # tests hold them to the bench values)
 RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0",
-           "--set", "bench_io.timeout_s=0.5"]
+           "--set", "bench_io.timeout_s=0.5",
+           # and no real-time set-up: a SCHED_FIFO loop on one of this shared machine's two
+           # CPUs, beside the rest of the suite, stalled for a second (the stall fault);
+           # the set-up is measured by benchmarks/rt_floor.py, and its placement of the
+           # helpers tested in tests/test_realtime.py
+           "--set", "realtime.priority=0", "--set", "realtime.cpu=-1",
+           "--set", "realtime.lock_memory=false", "--set", "realtime.spin_us=0"]
 
 
 def start_daemon(tmp_path, *extra):
