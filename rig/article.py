@@ -59,6 +59,10 @@ class ControllerModule(Protocol):
     def make_controller(self, setup) -> "Controller":
         """The rig computer's controller for this setup."""
 
+    # optional: DRIVES_PROFILE = True where the controller drives the scenario's profile
+    # itself (a steering robot), so that a scenario runs on the bench unattended; without
+    # it the profile is the operator's part, shown as an instruction (rig.bench_test)
+
 
 class Controller(Protocol):
     """What make_controller returns: one step per control period."""

@@ -65,16 +65,27 @@ def versions():
     return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 
-def run_metadata(setup, kind, log_time_at_start_s=0.0, **run):
-    """Metadata records of a log: the full configuration, the versions, and the run.
+def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, **run):
+    """Metadata records of a log: the full configuration, the versions, the run and its
+    provenance (rig.provenance: commit, dirty tree, configuration files' SHA-256, and
+    unit = {"dut", "operator", "station"} where given).
 
     Traceability: `start_utc` is the wall-clock (UTC) time of the run's start and
     `log_time_at_start_s` the log's own time base (a replay's virtual time, a bench's
     monotonic clock) at that moment, taken together, so that any log time t is the date
     start_utc + (t - log_time_at_start_s)."""
     import datetime
+    from rig.provenance import provenance
+    from rig.strict_json import dumps
     start = datetime.datetime.now(datetime.timezone.utc)
+    prov = provenance(setup, **(unit or {}))
+    # MCAP metadata holds strings: the hashes as one JSON object, a dirty flag not known
+    # as "unknown", a unit, operator or station not given as "none"
+    prov = {k: (dumps(v) if isinstance(v, dict) else str(v).lower() if isinstance(v, bool)
+                else ("unknown" if k == "dirty" else "none") if v is None else str(v))
+            for k, v in prov.items()}
     return {"rig.config": setup.documents(), "rig.versions": versions(),
+            "rig.provenance": prov,
             "rig.run": {"kind": kind, "article": setup.article_name, **run,
                         "start_utc": start.isoformat(timespec="microseconds"),
                         "log_time_at_start_s": repr(float(log_time_at_start_s)),

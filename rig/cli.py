@@ -440,8 +440,11 @@ def cmd_run(args):
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import log_file_name
     from rig.operator import SOCKET_NAME, StatusConsole
-    setup = RigSetup(args.bench, _scenario_for(args, args.bench) if args.sim_plant else None,
-                     parse_overrides(_bench_overrides(args)))
+    # a scenario drives its profile on any interface: the steering robot of a robot-driven
+    # article follows it; on a bench where the profile is the operator's part, its
+    # instruction is shown and the run's clock starts when the operator confirms
+    scenario = _scenario_for(args, args.bench) if args.sim_plant or args.scenario else None
+    setup = RigSetup(args.bench, scenario, parse_overrides(_bench_overrides(args)))
     if args.enable and not setup.bench.operator.auto_enable:
         raise RigInputError("--enable", f"this bench does not allow running without an "
                             f"operator's request (operator.auto_enable = false in "
@@ -449,11 +452,19 @@ def cmd_run(args):
     calibration = calibration_for(setup, args.calibration, args.allow_stale_calibration,
                                   source="--calibration")
     duration = args.duration
-    if args.sim_plant and (duration is None or duration > setup.scenario.duration_s):
+    if setup.scenario is not None and not args.sim_plant and not setup.article.robot_driven:
+        from rig.bench_test import ConsoleOperator
+        text = setup.scenario.instruction or (f"drive scenario {setup.scenario.name} by hand "
+                                              f"for {setup.scenario.duration_s:g} s")
+        if not ConsoleOperator(STOP).confirm(setup.scenario.name, text):
+            print("rig run: not confirmed: nothing run")
+            return 1
+    if setup.scenario is not None and (duration is None
+                                       or duration > setup.scenario.duration_s):
         # the simulated plant's profile is not repeated (a repeat would jump): the run
         # ends with its scenario
         if duration is not None:
-            print(f"rig run: --sim-plant: the run ends with its scenario "
+            print(f"rig run: --scenario: the run ends with its scenario "
                   f"{setup.scenario.name} at {setup.scenario.duration_s:g} s")
         duration = setup.scenario.duration_s
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
@@ -477,6 +488,41 @@ def cmd_run(args):
                             f"rig was put safe and what was written is kept")
     print(summary.verdict())
     return summary.exit_status
+
+
+def cmd_test(args):
+    from rig.bench_test import (ConsoleOperator, PlanRunner, SimulatedOperator,
+                                check_identity, default_station, exit_status, load_plan,
+                                out_folder, write_outputs)
+    from rig.calibration import calibration_for
+    operator = args.operator or os.environ.get("USER") or "operator"
+    station = args.station or default_station()
+    check_identity(args.dut, operator, station)
+    if args.sim and (args.interface or args.channel):
+        raise RigInputError("--sim", "the simulated plant runs on a virtual bus of its own: "
+                            "no --interface or --channel")
+    plan = load_plan(args.plan, args.sim, _bench_overrides(args))
+    first = plan.steps[0].setup
+    calibration = calibration_for(first, args.calibration, args.allow_stale_calibration,
+                                  source="--calibration") if not args.sim or args.calibration \
+        else None
+    out = out_folder(args.out, plan, args.dut)
+    print(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
+          f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"
+          f", unit {args.dut}; results in {out}", flush=True)
+    runner = PlanRunner(plan, out, args.dut, operator, station, STOP,
+                        SimulatedOperator() if args.sim else ConsoleOperator(STOP),
+                        calibration=calibration, realtime=not args.sim,
+                        progress=(lambda line: print(f"rig test: {line}", flush=True))
+                        if not args.no_progress else None,
+                        control_dir=out)
+    record = runner.run()
+    write_outputs(plan, record, out)
+    for i, st in enumerate(record["steps"], 1):
+        print(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} {st['reason']}")
+    print(f"rig test: {record['verdict'].upper()}: unit {args.dut}, plan {plan.file.name}; "
+          f"{out / 'report.html'}")
+    return exit_status(record["verdict"])
 
 
 def cmd_ctl(args):
@@ -706,8 +752,10 @@ def build_parser():
     p.add_argument("--channel", help="override can.channel")
     p.add_argument("--sim-plant", action="store_true",
                    help="run the simulated plant in this process on the virtual bus (no rig)")
-    p.add_argument("--scenario", help="driver profile for --sim-plant (default: the "
-                                      "article's default scenario)")
+    p.add_argument("--scenario", help="the scenario to drive: its profile, for the steering "
+                   "robot or (shown as an instruction) the operator; the run ends with it "
+                   "(with --sim-plant: the simulated driver's; default there: the article's "
+                   "default scenario)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help=SET_HELP)
     p.add_argument("--enable", action="store_true",
@@ -719,6 +767,27 @@ def build_parser():
                    help="run with a calibration past its validity (the log records it)")
     _add_live_args(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("test", help="a test plan against one unit: a verdict per step, a "
+                       "record, JUnit and an HTML report (on the bench, or --sim)")
+    p.add_argument("plan", help="plan TOML, e.g. config/closed_centre_ehps/plans/conformity.toml")
+    p.add_argument("--dut", required=True, help="the unit's serial number")
+    p.add_argument("--operator", help="who runs the test (default: $USER)")
+    p.add_argument("--station", help="the test station (default: the host name)")
+    p.add_argument("--out", help="the run's folder, new or empty (default: "
+                                 "runs/test-PLAN-DUT-UTCTIME)")
+    p.add_argument("--sim", action="store_true", help="against the simulated plant in "
+                   "lockstep instead of the bench")
+    p.add_argument("--interface", help="override can.interface")
+    p.add_argument("--channel", help="override can.channel")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a bench override for every step (repeatable)")
+    p.add_argument("--calibration", help="calibration file (default: calibration.file "
+                   "beside the bench file, if present; none with --sim)")
+    p.add_argument("--allow-stale-calibration", action="store_true",
+                   help="run with an expired calibration (recorded)")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_test)
 
     p = sub.add_parser("ctl", help="an operator's request to the running daemon: enable, "
                                    "disable, reset, status")
@@ -813,7 +882,7 @@ def _stop_on_signals(argv):
     commands, a finished log). In `rig run`, SIGUSR1 is a reset request. Every other command
     is stopped by the first of them where it is (rig.stop.Stopped)."""
     words = [a for a in argv if not a.startswith("-")]
-    if words[:1] in (["run"], ["plant"], ["calibrate"]):
+    if words[:1] in (["run"], ["plant"], ["calibrate"], ["test"]):
         for sig in STOP_SIGNALS:
             signal.signal(sig, STOP.set)
     else:

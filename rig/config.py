@@ -18,6 +18,7 @@ what was expected. `--set` addresses keys as `can.bitrate=500000`,
 """
 import csv
 import functools
+import hashlib
 import importlib
 import math
 import re
@@ -28,7 +29,7 @@ from typing import Annotated, Literal, Optional
 from pydantic import Field, ValidationError, create_model
 
 from rig.article import Controller, ControllerModule, Plant, PlantModule, missing_parts
-from rig.codec import FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
+from rig.codec import DBC_ENCODING, FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.errors import RigInputError, toml_problem
 from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
 
@@ -191,6 +192,9 @@ class BenchEvents(Strict):
 class ScenarioBase(Strict):
     name: str = Field(min_length=1)
     duration_s: float = Field(gt=0, le=86400)      # at least one loop period: checked
+    # what the operator does on a bench where no robot drives the profile (shown before
+    # the run, whose clock starts when they confirm)
+    instruction: Optional[str] = Field(None, min_length=1, max_length=500)
     bench: Optional[BenchEvents] = None
 
 
@@ -238,6 +242,10 @@ class Article:
         # the plant's integration substep: plant.toml's [simulation] substep_s, unless the
         # plant module says otherwise (substep_s(setup))
         self.substep_s = getattr(self.plant, "substep_s", _simulation_substep)
+        # who drives the scenario's profile on a bench: the rig computer (a steering robot:
+        # the controller says DRIVES_PROFILE = True), or an operator by hand, to whom a
+        # step's instruction is shown (the simulated plant's driver stands in for them)
+        self.robot_driven = bool(getattr(self.controller, "DRIVES_PROFILE", False))
 
 
 def _simulation_substep(setup):
@@ -302,8 +310,9 @@ def parse_overrides(items):
     return out
 
 
-def _read_toml(path, source=None):
-    """A TOML file as a dict; source names who asked for it (a --set option) in errors."""
+def _read_toml(path, source=None, digests=None):
+    """A TOML file as a dict; source names who asked for it (a --set option) in errors;
+    digests (a dict), where given, gets the SHA-256 of the very bytes parsed, by path."""
     path = Path(path)
     where = f"{source}: {path}" if source else path
     if not path.exists():
@@ -312,7 +321,11 @@ def _read_toml(path, source=None):
         raise RigInputError(where, "not a regular file")
     try:
         with path.open("rb") as fh:
-            return tomllib.load(fh)
+            raw = fh.read()
+        doc = tomllib.loads(raw.decode())
+        if digests is not None:
+            digests[str(path.resolve())] = hashlib.sha256(raw).hexdigest()
+        return doc
     except tomllib.TOMLDecodeError as exc:
         raise RigInputError(where, f"not valid TOML: {exc}") from None
     except (ValueError, RecursionError) as exc:     # an integer past 4300 digits; depth
@@ -382,7 +395,10 @@ class RigSetup:
         overrides = dict(overrides or {})
         self._overridden = {k: ".".join(k) for k in overrides}
         self.bench_path = Path(bench_path)
-        bench_doc = _read_toml(self.bench_path)
+        # SHA-256 of every configuration file this setup was read from, by resolved path
+        # (traceability: a test record and every log name the exact files)
+        self.file_sha256 = {}
+        bench_doc = _read_toml(self.bench_path, digests=self.file_sha256)
         name = bench_doc.get("article", {}).get("name") if isinstance(
             bench_doc.get("article"), dict) else None
         if ("article", "name") in overrides:
@@ -398,7 +414,7 @@ class RigSetup:
         base = self.bench_path.parent
         self.dbc_path = self._file_ref("dbc", base)
         self.plant_path = self._file_ref("plant", base)
-        plant_doc = _read_toml(self.plant_path, self._set_name(("plant",)))
+        plant_doc = _read_toml(self.plant_path, self._set_name(("plant",)), self.file_sha256)
         applied = _apply(plant_doc, overrides, ("plant",))
         self.plant = _validate(self.article.plant_model, plant_doc, self.plant_path, applied)
         self.tables, self.table_paths = {}, {}
@@ -409,7 +425,7 @@ class RigSetup:
         self.scenario_table = None
         if scenario_path is not None:
             self.scenario_path = Path(scenario_path)
-            doc = _read_toml(self.scenario_path)
+            doc = _read_toml(self.scenario_path, digests=self.file_sha256)
             applied = _apply(doc, overrides, ("scenario",))
             try:
                 self.scenario = _validate(self.article.scenario_model, doc, self.scenario_path,
@@ -429,7 +445,7 @@ class RigSetup:
     def _read_tables(self, key, model, base, overrides):
         """A table file of the article: every top-level table validated by `model`."""
         path = self._file_ref(key, base)
-        doc = _read_toml(path, self._set_name((key,)))
+        doc = _read_toml(path, self._set_name((key,)), self.file_sha256)
         applied = _apply(doc, overrides, (key,))
         out = {}
         for name, table in doc.items():
@@ -553,6 +569,9 @@ class RigSetup:
         self._check_declaration()
         try:
             self.codec = RigCodec(self.dbc_path)
+            # the codec decoded the file's bytes whole: encoding them back gives those bytes
+            self.file_sha256[str(self.dbc_path)] = hashlib.sha256(
+                self.codec.text.encode(DBC_ENCODING)).hexdigest()
         except RigInputError as exc:
             name = self._set_name(("dbc",))
             if name:
@@ -730,6 +749,7 @@ class RigSetup:
             raise RigInputError(path, "scenario table file not found (or not a regular file)")
         ts, angles = [], []
         try:
+            self.file_sha256[str(path)] = hashlib.sha256(path.read_bytes()).hexdigest()
             with path.open(newline="") as fh:
                 reader = csv.DictReader(fh)
                 if reader.fieldnames is None or not {"time_s", "angle_deg"} <= set(reader.fieldnames):

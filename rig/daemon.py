@@ -54,6 +54,7 @@ class RunSummary:
     armed: bool = True          # whether the rig was ever armed
     never_armed_why: str = ""   # which frames never came
     stopped: bool = False       # ended by a stop request (a signal), not by its duration
+    state_at_end: str = ""      # the state when the run ended, before it was put safe
 
     @property
     def exit_status(self):
@@ -87,7 +88,7 @@ class BenchDaemon:
                  duration_s=None, install_signals=True, realtime=False, stop=None, live=None,
                  on_live=None, auto_enable=False, requests=None, control_dir=None,
                  reset=None, console=None, calibration=None, sampler=None, on_start=None,
-                 bus_source=None):
+                 bus_source=None, unit=None):
         self.setup = setup
         self.auto_enable = auto_enable    # run once armed, without an operator (checked by
         #                                   the CLI against [operator] auto_enable)
@@ -102,6 +103,8 @@ class BenchDaemon:
         self.calibration = calibration    # rig.calibration.Calibration, or None
         self.sampler = sampler            # called (loop, now) after every cycle (the tare)
         self.on_start = on_start          # called once the bus, the log and the socket are up
+        self.unit = unit                  # {"dut", "operator", "station"} for the log's
+        #                                   provenance (rig test), or None
         self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
         self.on_live = on_live        # called with the live view's URL once it listens
         # the bench's clock, with the busy-wait tail of [realtime] spin_us where the
@@ -185,6 +188,7 @@ class BenchDaemon:
         for w in warnings:
             print(f"rig run: warning: {w}", file=sys.stderr)
         meta = ch.run_metadata(setup, "bench", log_time_at_start_s=self.clock.now(),
+                               unit=self.unit,
                                interface=setup.bench.can.interface,
                                channel=setup.bench.can.channel,
                                realtime="; ".join(applied) or "none",
@@ -275,6 +279,7 @@ class BenchDaemon:
                     missing = [fid for fid, t in loop.checker.last_ok_s.items() if t is None]
                     never_why = ("no frame " + ", ".join(f"0x{fid:03x}" for fid in
                                                          sorted(missing)) + " received")
+                state_at_end = STATE_NAMES[loop.supervisor.state]
                 loop.shutdown(clock.now())
                 for _ in range(3):
                     try:
@@ -287,7 +292,7 @@ class BenchDaemon:
                 summary = RunSummary(str(self.log_path), sched.cycles, sched.overruns,
                                      lateness_h, compute_h, final_state, loop.fault_count,
                                      self.reconnects, warnings, ended_on, armed, never_why,
-                                     self.stop_requested)
+                                     self.stop_requested, state_at_end)
                 loop.event(int(clock.now() * 1e9), "summary", summary.text())
             finally:
                 if server is not None:

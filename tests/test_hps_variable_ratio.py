@@ -103,6 +103,36 @@ def test_the_linearised_stiffness_is_the_jacobian_of_the_forces(x_rack):
     assert np.allclose(K, K.T)
 
 
+def _drive_ladder(nodes, flows, caps, rs, ls, q_mean, q0, w, r_valve, dt, n, keep_from):
+    """The ladder's substeps (the plant's own ladder_step, compiled by numba as the plant's
+    kernels are: a million substeps in Python would take minutes), the valve's pressure
+    every fifth substep after keep_from."""
+    from numba import njit
+    global _DRIVE
+    if _DRIVE is None:
+        step = njit(getattr(ladder_step, "py_func", ladder_step))
+
+        @njit
+        def drive(nodes, flows, caps, rs, ls, q_mean, q0, w, r_valve, dt, n, keep_from):
+            t_keep = np.empty(n // 5 + 1)
+            p_keep = np.empty(n // 5 + 1)
+            m = 0
+            for k in range(n):
+                t = k * dt
+                step(nodes, flows, caps, rs, ls, q_mean + q0 * math.sin(w * t), 0.0,
+                     nodes[-1] / r_valve, 1.0 / r_valve, dt)
+                if t > keep_from and k % 5 == 0:
+                    t_keep[m] = t
+                    p_keep[m] = nodes[-1]
+                    m += 1
+            return t_keep[:m], p_keep[:m]
+        _DRIVE = drive
+    return _DRIVE(nodes, flows, caps, rs, ls, q_mean, q0, w, r_valve, dt, n, keep_from)
+
+
+_DRIVE = None
+
+
 def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
     """The ladder (tube, hose, tube) driven by a sinusoidal pump flow into a resistive
     valve: its simulated pressure at the valve against eq 6-9's transfer matrices, up to
@@ -123,15 +153,8 @@ def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
         nodes[:] = q_mean * r_valve
         flows[:] = q_mean
         n = int(round((0.3 + 10 / f_hz) / dt))
-        t_keep, p_keep = [], []
-        for k in range(n):
-            t = k * dt
-            ladder_step(nodes, flows, caps, rs, ls, q_mean + q0 * math.sin(w * t), 0.0,
-                        nodes[-1] / r_valve, 1.0 / r_valve, dt)
-            if t > n * dt - 5 / f_hz and k % 5 == 0:
-                t_keep.append(t)
-                p_keep.append(nodes[-1])
-        t_keep, p_keep = np.array(t_keep), np.array(p_keep)
+        t_keep, p_keep = _drive_ladder(nodes, flows, caps, rs, ls, q_mean, q0, w, r_valve, dt,
+                                       n, n * dt - 5 / f_hz)
         basis = np.column_stack([np.sin(w * t_keep), np.cos(w * t_keep), np.ones_like(t_keep)])
         a, b, _ = np.linalg.lstsq(basis, p_keep, rcond=None)[0]
         sim = complex(a, b) / q0                     # P = Im(H e^{jwt}) q0: H = a + j b

@@ -19,6 +19,9 @@ class DriverSection(Strict):
     max_torque_nm: float = span(0, 100.0, 20.0)
 
 
+# the steering robot drives the scenario's profile: on the bench it runs unattended
+DRIVES_PROFILE = True
+
 BENCH_SECTIONS = {"driver": DriverSection}
 
 

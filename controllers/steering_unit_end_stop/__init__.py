@@ -20,6 +20,9 @@ class RobotSection(Strict):
     max_torque_nm: float = span(0, 100.0, 20.0)
 
 
+# the steering robot drives the scenario's profile: on the bench it runs unattended
+DRIVES_PROFILE = True
+
 BENCH_SECTIONS = {"robot": RobotSection}
 
 

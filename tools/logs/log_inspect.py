@@ -88,7 +88,8 @@ def summarize(log):
            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
            "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
            "state_transitions": transitions, "loop_timing": timing,
-           "versions": log.metadata.get("rig.versions", {})}
+           "versions": log.metadata.get("rig.versions", {}),
+           "provenance": typed_provenance(log.metadata.get("rig.provenance", {}))}
     if malformed_items:
         out["rx_malformed_items"] = malformed_items
     return out
@@ -117,6 +118,26 @@ def typed_run_metadata(run):
     return out
 
 
+def typed_provenance(prov):
+    """rig.provenance as written (strings) back to its types: the dirty flag a truth
+    value (None where unknown), the configuration hashes an object; a value that does not
+    parse stays the string it is (a foreign log's metadata is read, never trusted)."""
+    out = {}
+    for k, v in prov.items():
+        if k == "dirty" and v in ("true", "false", "unknown"):
+            v = {"true": True, "false": False, "unknown": None}[v]
+        elif k == "config_sha256" and isinstance(v, str) and v.startswith("{"):
+            try:
+                parsed = json.loads(v)
+                v = parsed if isinstance(parsed, dict) else v
+            except (ValueError, RecursionError):
+                pass
+        elif k in ("dut", "operator", "station") and v == "none":
+            v = None
+        out[k] = v
+    return out
+
+
 def _numbers(payload, keys):
     return all(isinstance(payload.get(k), (int, float)) and not isinstance(payload.get(k), bool)
                for k in keys)
@@ -132,6 +153,18 @@ def print_summary(s, out=None):
     run = s["run"]
     if run:
         w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
+    prov = s.get("provenance") or {}
+    if prov:
+        dirty = {True: " (tree dirty)", False: "", None: " (tree state unknown)"}.get(
+            prov.get("dirty"), "")
+        unit = ", ".join(f"{k} {prov[k]}" for k in ("dut", "operator", "station")
+                         if prov.get(k))
+        w(f"  software {prov.get('commit', 'unknown')}{dirty}" + (f"; {unit}" if unit else "")
+          + "\n")
+        files = prov.get("config_sha256")
+        if isinstance(files, dict):
+            for name, digest in files.items():
+                w(f"  config {name} sha256 {digest}\n")
     w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
     w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
     for t in s["topics"]:

@@ -146,3 +146,33 @@ def step_response(t, y, t_step=None):
     if settle is None:
         out["settling_time_reason"] = "the signal has not settled within 2 % by the record's end"
     return out
+
+
+BRANCH_SMOOTH_S = 0.011     # the crossing signal's centred moving average: 11 ms, a few
+#                             noise periods of a bench sensor, far below a manoeuvre's
+
+
+def value_at_crossing(t, x, y, x0, branch, smooth_s=BRANCH_SMOOTH_S):
+    """y where x passes x0 on one branch (rising: x going up through x0; falling: down),
+    interpolated linearly between the two samples either side; the median over every such
+    pass (a manoeuvre that passes x0 several times, a noisy x that jitters across it). x
+    is smoothed first by a centred moving average of smooth_s. ValueError where x never
+    passes x0 on that branch."""
+    t, x, y = (np.asarray(a, dtype=float) for a in (t, x, y))
+    if len(t) < 3:
+        raise ValueError("fewer than three samples")
+    n = max(1, int(round(smooth_s / ((t[-1] - t[0]) / (len(t) - 1))))) if t[-1] > t[0] else 1
+    if n > 1:
+        n += (n + 1) % 2                                # odd: centred
+        pad = n // 2
+        xs = np.convolve(np.pad(x, pad, mode="edge"), np.ones(n) / n, mode="valid")
+    else:
+        xs = x
+    a, b = xs[:-1] - x0, xs[1:] - x0
+    idx = np.nonzero((a < 0.0) & (b >= 0.0))[0] if branch == "rising" else \
+        np.nonzero((a > 0.0) & (b <= 0.0))[0]
+    if not len(idx):
+        raise ValueError(f"never passes {x0:g} on its {branch} branch "
+                         f"(range {float(xs.min()):.4g} .. {float(xs.max()):.4g})")
+    w = -a[idx] / (b[idx] - a[idx])
+    return float(np.median(y[idx] + w * (y[idx + 1] - y[idx])))

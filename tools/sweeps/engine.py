@@ -89,6 +89,11 @@ def load_sweep(path):
     unknown = [m for m in sw.measures if m not in MEASURES]
     if unknown:
         raise RigInputError(path, f"measures: {unknown[0]!r} is not one of {sorted(MEASURES)}")
+    with_args = [m for m in sw.measures if MEASURES[m].params]
+    if with_args:
+        raise RigInputError(path, f"measures: {with_args[0]!r} takes arguments "
+                                  f"({', '.join(MEASURES[with_args[0]].params)}), which a "
+                                  f"sweep does not give: it is a test plan's measure")
     for m, lim in sw.limits.items():
         if m not in sw.measures:
             raise RigInputError(path, f"limits.{m}: not one of the sweep's measures")

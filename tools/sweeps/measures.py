@@ -16,6 +16,9 @@ class Measure:
     fn: object
     numeric: bool = True
     doc: str = ""
+    params: tuple = ()          # the arguments a test plan gives it (torque_nm, branch, ...)
+    bench: bool = True          # False: needs the simulated plant's truth (/plant/truth),
+    #                             which no bench log has
 
 
 def _series(log, topic, field):
@@ -83,6 +86,47 @@ def max_running_rms_m_s2(log, result):
     return comfort(a, _rate(t))["max_running_rms_m_s2"]
 
 
+def _torque(log):
+    """The driver's torque as the article measures it: the torsion bar's where the bench
+    has that sensor (the closed-centre rig), else the steering wheel's."""
+    ch = log.channels.get("/rig/sensors")
+    fields = ch.fields if ch is not None else ()
+    name = "torsion_bar_torque_nm" if "torsion_bar_torque_nm" in fields else \
+        "steering_wheel_torque_nm"
+    return _sensor(log, name)
+
+
+def _at(t, x, y, x0, branch, what):
+    from tools.logs.signals import value_at_crossing
+    try:
+        return value_at_crossing(t, x, y, x0, branch)
+    except ValueError as exc:
+        raise LookupError(f"{what} {exc}") from None
+
+
+def load_pressure_at_torque_bar(log, result, torque_nm, branch):
+    """A boost-curve point: load pressure where the driver's torque passes torque_nm on
+    the rising or falling branch."""
+    t, tau = _torque(log)
+    _, p = _sensor(log, "load_pressure_pa")
+    return _at(t, tau, p * 1e-5, torque_nm, branch, "the driver's torque")
+
+
+def boost_hysteresis_bar(log, result, torque_nm):
+    """The boost curve's hysteresis at torque_nm: load pressure on the rising branch less
+    that on the falling branch, in absolute value."""
+    return abs(load_pressure_at_torque_bar(log, result, torque_nm, "rising")
+               - load_pressure_at_torque_bar(log, result, torque_nm, "falling"))
+
+
+def wheel_torque_at_rack_force_nm(log, result, force_n, branch):
+    """The driver's torque where the rack force (the load cylinder's, as the bench measures
+    it) passes force_n on the rising or falling branch."""
+    t, f = _sensor(log, "load_cylinder_force_n")
+    _, tau = _torque(log)
+    return _at(t, f, tau, force_n, branch, "the rack force")
+
+
 def _end_stop(log):
     from tools.analysis.end_stop import hold_measures
     return hold_measures(log)
@@ -116,10 +160,21 @@ MEASURES = {
     "fault_events": Measure(lambda log, r: r.fault_count, doc="faults the loop counted"),
     "final_state": Measure(lambda log, r: r.final_state, numeric=False,
                            doc="supervisor state at the end"),
-    "weighted_lateral_rms_m_s2": Measure(weighted_lateral_rms_m_s2,
+    "weighted_lateral_rms_m_s2": Measure(weighted_lateral_rms_m_s2, bench=False,
                                          doc="ISO 2631-1 W_d RMS at the seat (wheel loader)"),
-    "max_running_rms_m_s2": Measure(max_running_rms_m_s2,
+    "max_running_rms_m_s2": Measure(max_running_rms_m_s2, bench=False,
                                     doc="ISO 2631-1 maximum running RMS, 1 s (wheel loader)"),
+    "load_pressure_at_torque_bar": Measure(load_pressure_at_torque_bar,
+                                           params=("torque_nm", "branch"),
+                                           doc="a boost-curve point: load pressure where the "
+                                               "driver's torque passes torque_nm, rising or "
+                                               "falling"),
+    "boost_hysteresis_bar": Measure(boost_hysteresis_bar, params=("torque_nm",),
+                                    doc="|rising - falling| load pressure at torque_nm"),
+    "wheel_torque_at_rack_force_nm": Measure(wheel_torque_at_rack_force_nm,
+                                             params=("force_n", "branch"),
+                                             doc="the driver's torque where the rack force "
+                                                 "passes force_n, rising or falling"),
     "wheel_oscillation_rad_s": Measure(lambda log, r: _end_stop(log)["amplitude_rad_s"],
                                        doc="peak-to-peak of the 2 Hz high-passed steering-"
                                            "wheel speed over the last second (end-stop unit)"),
@@ -136,13 +191,23 @@ MEASURES = {
 }
 
 
+def measure(name, log, result, setup, **args):
+    """One measure's value: (value, None), or (None, the reason the log cannot give it)."""
+    m = MEASURES[name]
+    fn = m.fn
+    try:
+        if m.params:
+            return fn(log, result, **args), None
+        return (fn(log, result, setup) if fn.__code__.co_argcount == 3
+                else fn(log, result)), None
+    except LookupError as exc:
+        return None, str(exc)
+
+
 def compute(names, log, result, setup):
     out = {}
     for name in names:
-        fn = MEASURES[name].fn
-        try:
-            out[name] = fn(log, result, setup) if fn.__code__.co_argcount == 3 else fn(log, result)
-        except LookupError as exc:
-            out[name] = None
-            out[f"{name}_reason"] = str(exc)
+        out[name], reason = measure(name, log, result, setup)
+        if reason is not None:
+            out[f"{name}_reason"] = reason
     return out

@@ -1,0 +1,706 @@
+"""`rig test PLAN.toml --dut SERIAL`: a test plan run against one unit, a verdict per step,
+and a record that traces it.
+
+A plan (TOML) names its article's bench and a list of steps:
+
+    name = "boost-curve conformity"
+    bench = "../bench.toml"                     # relative to the plan file
+    [[steps]]
+    name = "zero the torque sensor"
+    kind = "tare"                               # scenario (default) | manual | tare
+    signals = ["torsion_bar_torque_nm"]
+    [[steps]]
+    name = "boost curve, slow ramp"
+    scenario = "../scenarios/ramp.toml"
+    set = ["scenario.duration_s=3.0"]           # --set overrides for this step
+    on_fail = "stop"                            # continue (default) | stop: the rig safe
+    [[steps.measures]]
+    measure = "load_pressure_at_torque_bar"     # tools/sweeps/measures.py
+    torque_nm = 2.0
+    branch = "rising"
+    ref = 30.0                                  # within tol of ref; or min / max / equals
+    tol = 3.0
+
+Steps run one after the other on the bench (`BenchDaemon` on the real clock and the
+bench's bus) or, with --sim, against the simulated plant in lockstep (the same daemon on a
+virtual bus, its clock stepping the plant: no waiting) — the same plan, the same measures
+and the same verdict logic, which is OpenHTF's: each step is an OpenHTF phase, each
+measure an OpenHTF measurement with its validator, the unit's serial the test record's DUT
+id. From that record the run's folder is written: a log per step, `record.json`,
+`junit.xml` and a self-contained `report.html` (tools/reports/bench_report.py).
+
+- **scenario** step: the scenario's profile. Where a steering robot drives it
+  (the article's DRIVES_PROFILE) it runs unattended; otherwise it is the operator's part:
+  the step's instruction (or the scenario's) is shown and the step's clock starts when the
+  operator confirms (on the simulated plant its driver does it). Confirming is the
+  operator's enable request for that step.
+- **manual** step: an instruction and a duration, the rig enabled; on the simulated plant
+  the step's scenario (default: the article's `scenarios/at_rest.toml`) stands in for the
+  operator.
+- **tare** step: zero offsets at rest (rig.calibration), the rig armed and never enabled;
+  the new offsets are in force for every later step, written to the run's folder
+  (`calibration.toml`), and in the record.
+
+Everything is validated before a step runs (every step's configuration, scenario,
+measures, limits): a bad plan is one line, exit 2, nothing run.
+"""
+import datetime
+import re
+import select
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+from pydantic import Field
+
+from rig.errors import RigInputError
+from rig.schema import Strict
+
+UTC = datetime.timezone.utc
+NAME = r"^[a-z][a-z0-9_]*$"
+DUT = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
+VERDICTS = ("pass", "fail", "error", "aborted")
+
+
+class MeasureSpec(Strict):
+    measure: str = Field(min_length=1)
+    # the measurement's name in the record (default: the measure and its arguments)
+    name: Optional[str] = Field(None, pattern=NAME, max_length=80)
+    torque_nm: Optional[float] = Field(None, ge=-1.0e3, le=1.0e3)
+    force_n: Optional[float] = Field(None, ge=-1.0e7, le=1.0e7)
+    branch: Optional[Literal["rising", "falling"]] = None
+    min: Optional[float] = Field(None, ge=-1.0e12, le=1.0e12)
+    max: Optional[float] = Field(None, ge=-1.0e12, le=1.0e12)
+    equals: Optional[str] = Field(None, min_length=1, max_length=80)
+    ref: Optional[float] = Field(None, ge=-1.0e12, le=1.0e12)
+    tol: Optional[float] = Field(None, ge=0.0, le=1.0e12)
+
+    @property
+    def args(self):
+        return {k: getattr(self, k) for k in ("torque_nm", "force_n", "branch")
+                if getattr(self, k) is not None}
+
+    @property
+    def key(self):
+        if self.name:
+            return self.name
+        parts = [self.measure]
+        for k, v in self.args.items():
+            parts.append(v if isinstance(v, str) else f"{v:g}{k.rsplit('_', 1)[-1]}"
+                         .replace("-", "m").replace(".", "p"))
+        return "_".join(parts)
+
+    def bounds(self):
+        """(lo, hi) of a numeric limit: min/max, or ref -/+ tol."""
+        if self.ref is not None:
+            return self.ref - self.tol, self.ref + self.tol
+        return self.min, self.max
+
+    def limit(self):
+        out = {k: getattr(self, k) for k in ("min", "max", "equals", "ref", "tol")
+               if getattr(self, k) is not None}
+        return out
+
+    def limit_text(self):
+        if self.equals is not None:
+            return f"== {self.equals!r}"
+        if self.ref is not None:
+            return f"{self.ref:g} ± {self.tol:g}"
+        lo, hi = self.min, self.max
+        if lo is not None and hi is not None:
+            return f"in [{lo:g}, {hi:g}]"
+        return f"<= {hi:g}" if hi is not None else f">= {lo:g}"
+
+
+class StepSpec(Strict):
+    name: str = Field(min_length=1, max_length=80)
+    kind: Literal["scenario", "manual", "tare"] = "scenario"
+    scenario: Optional[str] = Field(None, min_length=1)
+    set: list[str] = Field(default_factory=list)
+    instruction: Optional[str] = Field(None, min_length=1, max_length=500)
+    duration_s: Optional[float] = Field(None, gt=0.0, le=86400.0)      # manual steps
+    signals: list[str] = Field(default_factory=list)                     # tare steps
+    seconds: float = Field(2.0, ge=0.05, le=600.0)                       # tare: sampling
+    settle_s: float = Field(1.0, ge=0.0, le=600.0)                       # tare: settling
+    on_fail: Literal["continue", "stop"] = "continue"
+    measures: list[MeasureSpec] = Field(default_factory=list)
+    # the report's figure of the step: TOPIC.FIELD signals as `rig inspect --plot` takes
+    # them (default: the article's derived signals, its first two measurements, its first
+    # command)
+    plot: list[str] = Field(default_factory=list, max_length=8)
+
+
+class PlanFile(Strict):
+    name: str = Field(min_length=1, max_length=80)
+    description: str = Field("", max_length=2000)
+    bench: str = Field(min_length=1)
+    steps: list[StepSpec] = Field(min_length=1, max_length=200)
+
+
+@dataclass
+class PlannedStep:
+    index: int
+    spec: StepSpec
+    setup: object                 # rig.config.RigSetup of the step (validated)
+    duration_s: float             # the step's run time (settle + sampling for a tare)
+    instruction: Optional[str]    # shown to the operator before it runs (None: unattended)
+    slug: str
+
+
+@dataclass
+class Plan:
+    path: Path
+    file: PlanFile
+    steps: list
+    sha256: str
+    sim: bool
+
+
+def _slug(text):
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40] or "step"
+
+
+def _check_measure(path, where, m, setup, sim):
+    from tools.sweeps.measures import MEASURES
+    if m.measure not in MEASURES:
+        raise RigInputError(path, f"{where}.measure: {m.measure!r} is not one of "
+                                  f"{', '.join(sorted(MEASURES))}")
+    spec = MEASURES[m.measure]
+    given, wanted = set(m.args), set(spec.params)
+    if given - wanted:
+        raise RigInputError(path, f"{where}: {m.measure} takes no {sorted(given - wanted)[0]}"
+                                  + (f" (its arguments: {', '.join(spec.params)})"
+                                     if spec.params else ""))
+    if wanted - given:
+        raise RigInputError(path, f"{where}: {m.measure} needs {sorted(wanted - given)[0]}")
+    if not spec.bench:
+        raise RigInputError(path, f"{where}: {m.measure} needs the simulated plant's truth, "
+                                  f"which no bench log has: a plan runs on the bench too")
+    kinds = [m.equals is not None, m.min is not None or m.max is not None,
+             m.ref is not None or m.tol is not None]
+    if sum(kinds) != 1:
+        raise RigInputError(path, f"{where}: needs one limit: min and/or max, equals, or "
+                                  f"ref with tol")
+    if (m.ref is None) != (m.tol is None):
+        raise RigInputError(path, f"{where}: ref and tol go together")
+    if m.equals is not None and spec.numeric:
+        raise RigInputError(path, f"{where}: {m.measure} is a number: give min/max or ref/tol")
+    if m.equals is None and not spec.numeric:
+        raise RigInputError(path, f"{where}: {m.measure} is a word: give equals")
+    if m.min is not None and m.max is not None and m.min > m.max:
+        raise RigInputError(path, f"{where}: min {m.min:g} is above max {m.max:g}")
+    if m.measure.startswith("linear_") and setup.article_name != "closed_centre_ehps":
+        raise RigInputError(path, f"{where}: {m.measure} is the closed-centre rig's analysis")
+
+
+def load_plan(path, sim, overrides=(), dut=None):
+    """The plan at path, validated with every step's configuration (the bench's overrides
+    `overrides` applied to each), or RigInputError: nothing runs on a bad plan."""
+    import hashlib
+    from rig.config import RigSetup, _read_toml, _validate, parse_overrides
+    path = Path(path)
+    digests = {}
+    doc = _read_toml(path, digests=digests)
+    plan = _validate(PlanFile, doc, path, {})
+    base = path.parent
+    bench = (base / plan.bench).resolve()
+    if not bench.is_file():
+        raise RigInputError(path, f"bench: {bench} not found")
+    names = set()
+    steps = []
+    for i, s in enumerate(plan.steps):
+        where = f"steps[{i}] ({s.name})"
+        if s.name in names:
+            raise RigInputError(path, f"{where}: two steps have this name")
+        names.add(s.name)
+        scenario = (base / s.scenario).resolve() if s.scenario else None
+        if s.kind == "scenario" and scenario is None:
+            raise RigInputError(path, f"{where}: a scenario step needs its scenario")
+        if s.kind == "manual":
+            if s.instruction is None or s.duration_s is None:
+                raise RigInputError(path, f"{where}: a manual step needs its instruction and "
+                                          f"duration_s")
+            if scenario is None:
+                scenario = (bench.parent / "scenarios" / "at_rest.toml").resolve()
+        if s.kind == "tare":
+            if not s.signals:
+                raise RigInputError(path, f"{where}: a tare step needs the signals to zero")
+            if s.measures:
+                raise RigInputError(path, f"{where}: a tare step's outcome is its offsets: no "
+                                          f"measures")
+            if scenario is None:
+                scenario = (bench.parent / "scenarios" / "at_rest.toml").resolve()
+        elif s.signals:
+            raise RigInputError(path, f"{where}: signals are for a tare step")
+        if s.kind != "manual" and s.duration_s is not None:
+            raise RigInputError(path, f"{where}: duration_s is for a manual step (a scenario "
+                                      f"step runs its scenario's; set scenario.duration_s)")
+        if scenario is not None and not scenario.is_file():
+            raise RigInputError(path, f"{where}: scenario {scenario} not found")
+        sets = list(s.set)
+        if s.kind == "manual":
+            sets.append(f"scenario.duration_s={s.duration_s!r}")
+        try:
+            setup = RigSetup(bench, scenario, parse_overrides(list(overrides) + sets))
+        except RigInputError as exc:
+            raise RigInputError(path, f"{where}: {exc}") from None
+        keys = set()
+        for j, m in enumerate(s.measures):
+            mwhere = f"{where}.measures[{j}]"
+            _check_measure(path, mwhere, m, setup, sim)
+            if m.key in keys:
+                raise RigInputError(path, f"{mwhere}: two measures are named {m.key} (give "
+                                          f"one a name)")
+            keys.add(m.key)
+        for name in s.signals:
+            if name not in setup.measurements:
+                raise RigInputError(path, f"{where}: {name} is not one of the article's "
+                                          f"measurements ({', '.join(setup.measurements)})")
+            if name not in setup.bench.calibration.tare_max_std:
+                raise RigInputError(path, f"{where}: {name} has no tare bound "
+                                          f"(calibration.tare_max_std in {bench.name})")
+        if s.kind == "tare":
+            duration = s.settle_s + s.seconds
+            instruction = s.instruction or (f"Let go of the steering wheel and keep the unit "
+                                            f"at rest for {duration:g} s (tare of "
+                                            f"{', '.join(s.signals)})")
+        else:
+            duration = setup.scenario.duration_s
+            instruction = s.instruction or (None if s.kind == "scenario" and
+                                            setup.article.robot_driven else
+                                            setup.scenario.instruction or
+                                            f"Drive scenario {setup.scenario.name} by hand for "
+                                            f"{duration:g} s")
+        steps.append(PlannedStep(i, s, setup, duration, instruction,
+                                 f"{i + 1:02d}-{_slug(s.name)}"))
+    articles = {st.setup.article_name for st in steps}
+    if len(articles) != 1:
+        raise RigInputError(path, "the steps are of more than one article")
+    return Plan(path, plan, steps, next(iter(digests.values())), sim)
+
+
+# -- the operator ---------------------------------------------------------------------------
+class ConsoleOperator:
+    """The operator at the bench's terminal: an instruction is shown, Enter confirms (the
+    step's clock starts then), `a` aborts the plan, as does the end of the input or a stop
+    signal while it waits."""
+
+    def __init__(self, stop, stdin=None, out=None):
+        self.stop = stop
+        self.stdin = stdin or sys.stdin
+        self.out = out or sys.stdout
+
+    def confirm(self, step, instruction):
+        self.out.write(f"  operator: {instruction}\n  press Enter to start the step "
+                       f"(its clock starts then), or a + Enter to abort the plan\n")
+        self.out.flush()
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self.stdin], [], [], 0.2)
+            except (OSError, ValueError):
+                return False
+            if not ready:
+                continue
+            line = self.stdin.readline()
+            if line == "":
+                self.out.write("  no operator at the console (end of input): aborted\n")
+                return False
+            return line.strip().lower() not in ("a", "abort")
+        return False
+
+
+class SimulatedOperator:
+    """--sim: the simulated plant's driver does the operator's part; nothing waits."""
+
+    def __init__(self, out=None):
+        self.out = out or sys.stdout
+
+    def confirm(self, step, instruction):
+        self.out.write(f"  operator (the simulated driver): {instruction}\n")
+        return True
+
+
+# -- running a step -------------------------------------------------------------------------
+_channels = iter(range(10 ** 9))
+
+
+@dataclass
+class StepRun:
+    log: Optional[Path] = None
+    start_utc: str = ""
+    end_utc: str = ""
+    final_state: str = ""
+    fault_count: int = 0
+    ended_on: str = ""
+    aborted: bool = False
+    values: dict = field(default_factory=dict)
+    reasons: dict = field(default_factory=dict)
+    offsets: dict = field(default_factory=dict)
+    error: str = ""
+
+
+def _now_utc():
+    return datetime.datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+class PlanRunner:
+    """Runs a validated Plan; see the module docstring. bench_bus: (interface, channel)
+    overrides are already in the steps' setups; realtime: apply [realtime] (the bench)."""
+
+    def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
+                 calibration=None, realtime=False, progress=None, control_dir=None):
+        self.plan = plan
+        self.out = Path(out_dir)
+        self.dut, self.operator_name, self.station = dut, operator_name, station
+        self.stop = stop
+        self.operator = operator
+        self.calibration = calibration
+        self.calibration_start = calibration
+        self.realtime = realtime
+        self.progress = progress or (lambda line: None)
+        self.control_dir = control_dir
+        self.runs = {}
+        self.aborted = False
+        self.start_utc = self.end_utc = ""
+
+    @property
+    def unit(self):
+        return {"dut": self.dut, "operator": self.operator_name, "station": self.station}
+
+    def _daemon(self, st, log_path, sampler=None, enable=True):
+        """The step's BenchDaemon: on the bench's bus and clock, or (--sim) against the
+        simulated plant on a virtual bus in lockstep."""
+        from rig.canio import open_bus
+        from rig.daemon import BenchDaemon
+        setup = st.setup
+        kw = dict(duration_s=st.duration_s, install_signals=False, stop=self.stop,
+                  auto_enable=enable, calibration=self.calibration, sampler=sampler,
+                  unit=self.unit)
+        if not self.plan.sim:
+            return BenchDaemon(setup, log_path, realtime=self.realtime,
+                               control_dir=self.control_dir, **kw), (lambda: None)
+        import can
+        from rig.plant_runner import LockstepClock, PlantRunner
+        channel = f"rig-test-{next(_channels)}"
+        plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        runner = PlantRunner(setup, plant_bus)
+        clock = LockstepClock(runner, setup.period_s)
+        runner.node.publish(0.0)
+        sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
+        can_cfg = setup.bench.can.model_copy(update={"interface": "virtual",
+                                                     "channel": channel})
+        daemon = BenchDaemon(setup, log_path, clock=clock, realtime=False,
+                             bus_factory=lambda: open_bus(can_cfg, sensor_ids), **kw)
+        return daemon, plant_bus.shutdown
+
+    def run_step(self, st):
+        """One step: the operator's confirmation where one is needed, the run, the measures.
+        Returns a StepRun (never raises for what the rig reports: an error is its reason)."""
+        from rig.calibration import RestSampler, read_calibration, tare_offsets, \
+            write_calibration
+        from tools.logs.mcap_log import read_log
+        from tools.sweeps.measures import measure
+        run = StepRun()
+        self.runs[st.index] = run
+        s = st.spec
+        if st.instruction is not None and not self.operator.confirm(s.name, st.instruction):
+            run.aborted = True
+            return run
+        if self.stop.is_set():
+            run.aborted = True
+            return run
+        log_path = self.out / f"{st.slug}.mcap"
+        sampler = RestSampler(s.signals, s.settle_s) if s.kind == "tare" else None
+        daemon, close = self._daemon(st, log_path, sampler, enable=s.kind != "tare")
+        run.start_utc = _now_utc()
+        t0 = time.monotonic()
+        self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: {s.kind}, "
+                      f"{st.duration_s:g} s")
+        try:
+            summary = daemon.run()
+        finally:
+            close()
+        run.end_utc = _now_utc()
+        run.log = log_path
+        run.final_state, run.fault_count = summary.state_at_end, summary.fault_count
+        run.ended_on = summary.ended_on
+        if daemon.log_error:
+            run.error = f"the log could not be written ({daemon.log_error})"
+            return run
+        if summary.stopped:
+            run.aborted = True
+            return run
+        if s.kind == "tare":
+            if summary.ended_on or not summary.armed:
+                run.error = f"the rig did not stay armed during the tare ({summary.verdict()})"
+                return run
+            try:
+                offsets = tare_offsets(sampler.samples, st.setup.bench.calibration.tare_max_std)
+            except RigInputError as exc:
+                run.error = exc.problem
+                return run
+            path = self.out / "calibration.toml"
+            from rig.calibration import Calibration
+            write_calibration(path, self.calibration or Calibration(), offsets,
+                              self.operator_name, 1.0)
+            self.calibration = read_calibration(path, st.setup.measurements)
+            run.offsets = offsets
+        log = read_log(log_path)
+        # the measures see the state the step ended in, before the rig was put safe
+        result = StepResult(run.final_state, run.fault_count)
+        for m in s.measures:
+            run.values[m.key], reason = measure(m.measure, log, result, st.setup, **m.args)
+            if reason is not None:
+                run.reasons[m.key] = reason
+        self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: done in "
+                      f"{time.monotonic() - t0:.1f} s")
+        return run
+
+    # -- OpenHTF ------------------------------------------------------------------------
+    def _phase(self, htf, st):
+        s = st.spec
+        measurements = []
+        for m in s.measures:
+            meas = htf.Measurement(m.key).doc(m.measure)
+            if m.equals is not None:
+                meas = meas.equals(m.equals)
+            else:
+                lo, hi = m.bounds()
+                meas = meas.in_range(minimum=lo, maximum=hi)
+            measurements.append(meas)
+
+        def phase(test):
+            run = self.run_step(st)
+            if run.aborted or self.stop.is_set():
+                self.aborted = True
+                return htf.PhaseResult.STOP
+            if run.error:
+                raise StepError(run.error)
+            for key, value in run.values.items():
+                if value is not None:
+                    test.measurements[key] = value
+            return htf.PhaseResult.CONTINUE
+
+        phase.__name__ = f"step_{st.index + 1:02d}"
+        phase = htf.measures(*measurements)(phase) if measurements else phase
+        return htf.PhaseOptions(name=s.name, stop_on_measurement_fail=s.on_fail == "stop")(
+            phase)
+
+    def run(self):
+        """Every step in order; returns the record (a strict-JSON dict)."""
+        htf = openhtf()
+        records = []
+        test = htf.Test(*[self._phase(htf, st) for st in self.plan.steps],
+                        test_name=self.plan.file.name,
+                        test_description=self.plan.file.description)
+        test.add_output_callbacks(records.append)
+        from openhtf.util import configuration
+        configuration.CONF.load(station_id=self.station)
+        self.start_utc = _now_utc()
+        test.execute(test_start=lambda: self.dut)
+        self.end_utc = _now_utc()
+        return self.record(records[0])
+
+    def record(self, tr):
+        from rig.provenance import provenance
+        from rig.strict_json import clean
+        by_name = {p.name: p for p in tr.phases}
+        steps = []
+        configs = {}
+        for st in self.plan.steps:
+            s = st.spec
+            run = self.runs.get(st.index)
+            phase = by_name.get(s.name)
+            configs.update(provenance(st.setup)["config_sha256"])
+            row = {"name": s.name, "kind": s.kind, "log": None, "start_utc": None,
+                   "end_utc": None, "final_state": None, "fault_count": None,
+                   "ended_on": None, "instruction": st.instruction, "set": list(s.set),
+                   "scenario": st.setup.scenario.name if st.setup.scenario else None,
+                   "measures": [], "outcome": "not run", "reason": ""}
+            if run is not None:
+                row.update(log=run.log.name if run.log else None, start_utc=run.start_utc or None,
+                           end_utc=run.end_utc or None, final_state=run.final_state or None,
+                           fault_count=run.fault_count if run.log else None,
+                           ended_on=run.ended_on or None)
+                if run.offsets:
+                    row["tare_offsets"] = run.offsets
+            for m in s.measures:
+                item = {"name": m.key, "measure": m.measure, "args": m.args, "limit": m.limit(),
+                        "limit_text": m.limit_text(), "value": None, "reason": None,
+                        "outcome": "not run"}
+                if run is not None and m.key in run.values:
+                    item["value"] = run.values[m.key]
+                    item["reason"] = run.reasons.get(m.key)
+                    pm = phase.measurements.get(m.key) if phase is not None else None
+                    item["outcome"] = pm.outcome.name.lower() if pm is not None else "not run"
+                row["measures"].append(item)
+            if phase is not None and run is not None:
+                # the step's outcome from its measurements' (OpenHTF's validators); an
+                # exception in the phase (OpenHTF's ERROR) is the step's error
+                failed = [f"{i['name']} = {_value_text(i)} outside {i['limit_text']}"
+                          for i in row["measures"] if i["outcome"] != "pass"]
+                if run.aborted:
+                    row["outcome"] = "aborted"
+                elif run.error or phase.outcome.name == "ERROR" and not run.log:
+                    row["outcome"], row["reason"] = "error", run.error or _error_text(tr)
+                elif phase.outcome.name == "ERROR" and not failed:
+                    row["outcome"], row["reason"] = "error", _error_text(tr)
+                else:
+                    row["outcome"] = "fail" if failed else "pass"
+                    row["reason"] = "; ".join(failed)
+            steps.append(row)
+        if self.aborted:
+            verdict = "aborted"
+        elif any(r["outcome"] == "error" for r in steps):
+            verdict = "error"
+        elif any(r["outcome"] == "fail" for r in steps):
+            verdict = "fail"
+        else:
+            verdict = {"PASS": "pass", "FAIL": "fail"}.get(tr.outcome.name, "error")
+        prov = provenance(self.plan.steps[0].setup, **self.unit)
+        from importlib.metadata import version
+        rec = {"record": "ehps-rig bench test", "plan": {"name": self.plan.file.name,
+                                                       "description": self.plan.file.description,
+                                                       "file": str(self.plan.path),
+                                                       "sha256": self.plan.sha256},
+               "mode": "sim" if self.plan.sim else "bench",
+               "article": self.plan.steps[0].setup.article_name,
+               "dut": self.dut, "operator": self.operator_name, "station": self.station,
+               "start_utc": self.start_utc, "end_utc": self.end_utc,
+               "software": {"commit": prov["commit"], "dirty": prov["dirty"],
+                            "ehps_rig": _version("ehps-rig"), "openhtf": version("openhtf")},
+               "config_sha256": dict(sorted(configs.items())),
+               "calibration": {"at_start": _cal(self.calibration_start),
+                               "at_end": _cal(self.calibration)},
+               "openhtf": {"outcome": tr.outcome.name, "dut_id": tr.dut_id,
+                           "station_id": tr.station_id,
+                           "start_time_millis": tr.start_time_millis,
+                           "end_time_millis": tr.end_time_millis},
+               "steps": steps, "verdict": verdict}
+        return clean(rec)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What a measure reads of a step's run besides its log (as of a replay's result)."""
+    final_state: str
+    fault_count: int
+
+
+class StepError(Exception):
+    """A step that could not give its measures (the log, the tare, the rig): the phase's
+    error, its text the record's reason."""
+
+
+def _error_text(tr):
+    for d in getattr(tr, "outcome_details", []) or []:
+        return str(getattr(d, "description", d))
+    return "error"
+
+
+def _value_text(item):
+    v = item["value"]
+    if v is None:
+        return f"none ({item['reason']})" if item.get("reason") else "none"
+    return f"{v:.4g}" if isinstance(v, float) else repr(v)
+
+
+def _cal(cal):
+    return cal.record() if cal is not None and cal.entries else None
+
+
+def _version(dist):
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def openhtf():
+    """OpenHTF, imported quietly: no banner on stdout, and the SIGINT handler it installs
+    when imported replaced by whatever was there (the rig's own stop)."""
+    previous = signal.getsignal(signal.SIGINT)
+    import logging
+    import openhtf as htf
+    from openhtf.util import console_output
+    signal.signal(signal.SIGINT, previous)
+    console_output.CLI_QUIET = True
+    logging.getLogger("openhtf").setLevel(logging.ERROR)
+    return htf
+
+
+def check_identity(dut, operator, station):
+    """The unit's serial (a folder name: letters, digits, . _ -), operator and station
+    (printable, at most 64 characters)."""
+    if not isinstance(dut, str) or not re.match(DUT, dut):
+        raise RigInputError("--dut", f"{dut!r}: a serial number of letters, digits, '.', "
+                                     f"'_' or '-', at most 64 characters")
+    for opt, v in (("--operator", operator), ("--station", station)):
+        if not v or len(v) > 64 or not v.isprintable():
+            raise RigInputError(opt, f"{v!r}: 1 to 64 printable characters")
+
+
+def default_station():
+    return socket.gethostname() or "station"
+
+
+def out_folder(out, plan, dut):
+    """The run's folder: given (empty or new), or runs/test-PLAN-DUT-UTCSTAMP."""
+    if out is None:
+        stamp = datetime.datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+        out = Path("runs") / f"test-{_slug(plan.file.name)}-{dut}-{stamp}"
+    out = Path(out)
+    if out.exists():
+        if not out.is_dir():
+            raise RigInputError("--out", f"{out} exists and is not a folder")
+        if any(out.iterdir()):
+            raise RigInputError("--out", f"{out} is not empty: a test run's folder is its own "
+                                         f"(nothing in it is replaced)")
+    else:
+        try:
+            out.mkdir(parents=True)
+        except OSError as exc:
+            raise RigInputError("--out", f"{out}: cannot create: {exc.strerror}") from None
+    return out
+
+
+def plot_specs(st):
+    if st.spec.plot:
+        return list(st.spec.plot)
+    a = st.setup.bench.article
+    return ([f"sensors.{d.name}" for d in a.derived] + [f"sensors.{m}" for m in
+                                                         a.measurements[:2]]
+            + [f"commands.{st.setup.command_names[0]}"])
+
+
+def write_outputs(plan, record, out):
+    """record.json, junit.xml and report.html in the run's folder, each complete or not
+    at all."""
+    from rig.outputs import write_text_output
+    from rig.strict_json import dumps
+    from tools.logs.mcap_log import read_log
+    from tools.reports.bench_report import junit, report_html, step_plot
+    write_text_output(out / "record.json", "--out",
+                      lambda fh: fh.write(dumps(record, indent=2) + "\n"))
+    write_text_output(out / "junit.xml", "--out", lambda fh: fh.write(junit(record)))
+    plots = {}
+    for st, row in zip(plan.steps, record["steps"]):
+        if row["log"]:
+            try:
+                log = read_log(out / row["log"])
+            except RigInputError:
+                continue           # an unreadable log has no figure; its step says why
+            plots[row["name"]] = step_plot(log, plot_specs(st), f"{st.index + 1}. "
+                                                                f"{row['name']}")
+    write_text_output(out / "report.html", "--out",
+                      lambda fh: fh.write(report_html(record, plots)))
+
+
+def exit_status(verdict):
+    """0 pass, 1 a step failed or could not run; aborted: the caller's signal status."""
+    return 0 if verdict == "pass" else 1
