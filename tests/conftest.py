@@ -26,6 +26,19 @@ def the_test_process_is_never_made_real_time():
     assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
 
 
+@pytest.fixture(autouse=True)
+def signal_handlers_restored():
+    """A CLI command run in-process (rig.cli.main) installs its stop handlers in the test
+    process: each test gets the handlers it started with back."""
+    import signal
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
+    before = {s: signal.getsignal(s) for s in sigs}
+    yield
+    for s, h in before.items():
+        if signal.getsignal(s) is not h:
+            signal.signal(s, h)
+
+
 @pytest.fixture(scope="session")
 def default_replay(tmp_path_factory):
     """One replay of the default scenario, shared by the tests that only read it."""
@@ -42,6 +55,20 @@ def config_copy(tmp_path):
     dst = tmp_path / "config"
     shutil.copytree(CONFIG, dst)
     return dst
+
+
+def pytest_sessionfinish(session):
+    """A pytest-xdist worker hands its adversarial counts to the controller."""
+    from tests.adversarial import TRIED
+    if hasattr(session.config, "workeroutput"):
+        session.config.workeroutput["adversarial"] = dict(TRIED)
+
+
+def pytest_testnodedown(node, error):
+    """The controller adds up each worker's adversarial counts (pytest-xdist)."""
+    from tests.adversarial import TRIED
+    for k, v in getattr(node, "workeroutput", {}).get("adversarial", {}).items():
+        TRIED[k] += v
 
 
 def pytest_terminal_summary(terminalreporter):

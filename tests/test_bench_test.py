@@ -235,12 +235,11 @@ BAD = [
 
 
 @pytest.mark.parametrize("edit,needle", BAD, ids=[n for _, n in BAD])
-def test_a_bad_plan_is_one_line_exit_2_and_nothing_runs(edit, needle, tmp_path):
+def test_a_bad_plan_is_one_line_exit_2_and_nothing_runs(edit, needle, tmp_path, capsys):
+    from tests.adversarial import refused
     plan = _plan_copy(tmp_path, WHEEL_LOADER, edit)
-    r = rig("test", str(plan), "--dut", "SN-1", "--sim", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2, r.stdout + r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"rig: {plan}") and needle in lines[0], lines
+    refused(capsys, ["test", plan, "--dut", "SN-1", "--sim", "--out", tmp_path / "o"],
+            needle, keep=[plan], source=plan)
     assert not (tmp_path / "o").exists()
 
 
@@ -249,18 +248,19 @@ def test_a_bad_plan_is_one_line_exit_2_and_nothing_runs(edit, needle, tmp_path):
     (["--dut", "SN1", "--operator", "a\nb"], "--operator"),
     (["--dut", "SN1", "--interface", "virtual"], "--sim"),
 ])
-def test_bad_identity_or_options_are_refused(argv, needle, tmp_path):
-    r = rig("test", str(WHEEL_LOADER), "--sim", "--out", str(tmp_path / "o"), *argv)
-    assert r.returncode == 2 and r.stderr.startswith(f"rig: {needle}"), r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+def test_bad_identity_or_options_are_refused(argv, needle, tmp_path, capsys):
+    from tests.adversarial import refused
+    refused(capsys, ["test", WHEEL_LOADER, "--sim", "--out", tmp_path / "o", *argv],
+            source=needle)
+    assert not (tmp_path / "o").exists()
 
 
-def test_an_existing_results_folder_is_never_written_into(tmp_path):
+def test_an_existing_results_folder_is_never_written_into(tmp_path, capsys):
+    from tests.adversarial import refused
     (tmp_path / "o").mkdir()
     (tmp_path / "o" / "record.json").write_text("keep")
-    r = rig("test", str(WHEEL_LOADER), "--dut", "SN1", "--sim", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2 and "not empty" in r.stderr
-    assert (tmp_path / "o" / "record.json").read_text() == "keep"
+    refused(capsys, ["test", WHEEL_LOADER, "--dut", "SN1", "--sim", "--out", tmp_path / "o"],
+            "not empty", keep=[tmp_path / "o" / "record.json"], source="--out")
 
 
 def test_a_stop_signal_ends_the_plan_aborted_and_keeps_what_was_measured(tmp_path):

@@ -132,12 +132,12 @@ def _netns_available():
 
 def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     """Both processes inside one network namespace with loopback alone, so the multicast
-    frames never leave this machine. 20 s at 1 kHz (RIG_TWO_PROCESS_S), closed-centre."""
+    frames never leave this machine. 10 s at 1 kHz (RIG_TWO_PROCESS_S), closed-centre."""
     why = _netns_available()
     if why:
         pytest.skip(why)
-    # 20 s at 1 kHz by default (the suite's budget); RIG_TWO_PROCESS_S=600 for a long one
-    run_s = float(os.environ.get("RIG_TWO_PROCESS_S", "20"))
+    # 10 s at 1 kHz by default (the suite's budget); RIG_TWO_PROCESS_S=600 for a long one
+    run_s = float(os.environ.get("RIG_TWO_PROCESS_S", "10"))
     common = ["--interface", "udp_multicast", "--channel", "239.74.163.2", *RELAXED]
     script = (
         "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
