@@ -341,6 +341,7 @@ class StepRun:
     reasons: dict = field(default_factory=dict)
     offsets: dict = field(default_factory=dict)
     error: str = ""
+    read: object = field(default=None, repr=False)     # the log as read for the measures
 
 
 def _now_utc():
@@ -449,7 +450,7 @@ class PlanRunner:
                               self.operator_name, 1.0)
             self.calibration = read_calibration(path, st.setup.measurements)
             run.offsets = offsets
-        log = read_log(log_path)
+        log = run.read = read_log(log_path)
         # the measures see the state the step ended in, before the rig was put safe
         result = StepResult(run.final_state, run.fault_count)
         for m in s.measures:
@@ -678,9 +679,9 @@ def plot_specs(st):
             + [f"commands.{st.setup.command_names[0]}"])
 
 
-def write_outputs(plan, record, out):
+def write_outputs(plan, record, out, runs=None):
     """record.json, junit.xml and report.html in the run's folder, each complete or not
-    at all."""
+    at all. runs: the PlanRunner's {step index: StepRun}, whose logs are read already."""
     from rig.outputs import write_text_output
     from rig.strict_json import dumps
     from tools.logs.mcap_log import read_log
@@ -691,8 +692,9 @@ def write_outputs(plan, record, out):
     plots = {}
     for st, row in zip(plan.steps, record["steps"]):
         if row["log"]:
+            log = getattr((runs or {}).get(st.index), "read", None)
             try:
-                log = read_log(out / row["log"])
+                log = log or read_log(out / row["log"])
             except RigInputError:
                 continue           # an unreadable log has no figure; its step says why
             plots[row["name"]] = step_plot(log, plot_specs(st), f"{st.index + 1}. "

@@ -8,24 +8,29 @@ from rig.log import Channel
 def _sensors(setup):
     a = setup.bench.article
     derived = "".join(f"; {d.name} = {d.plus} - {d.minus}" for d in a.derived)
-    return Channel("/rig/sensors", ("cycle",) + tuple(a.measurements)
-                   + tuple(d.name for d in a.derived),
+    names = tuple(a.measurements) + tuple(d.name for d in a.derived)
+    return Channel("/rig/sensors", ("cycle",) + names,
+                   ("integer",) + ("number",) * len(names),
                    description="Accepted sensor values at each cycle (last good value held)"
                                + derived)
 
 
 def _commands(setup):
     return Channel("/rig/commands", ("cycle",) + setup.command_names + ("rig_state",),
+                   ("integer",) + ("number",) * len(setup.command_names) + ("integer",),
                    description=setup.bench.article.commands_description)
 
 
 def _controller(setup):
-    return Channel("/rig/controller", ("cycle",) + tuple(setup.bench.article.internals),
+    internals = tuple(setup.bench.article.internals)
+    return Channel("/rig/controller", ("cycle",) + internals,
+                   ("integer",) + ("number",) * len(internals),
                    description=f"Controller internals of {setup.article_name}")
 
 
 TIMING = Channel("/rig/loop_timing",
                  ("cycle", "compute_s", "lateness_s", "period_s", "overruns"),
+                 ("integer", "number", "number", "number", "integer"),
                  description="Per-cycle compute time (wall clock), lateness and period")
 EVENTS = Channel("/rig/events", ("kind", "detail", "state"), ("string", "string", "string"),
                  description="State transitions, faults and notices")

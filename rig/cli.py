@@ -517,7 +517,7 @@ def cmd_test(args):
                         if not args.no_progress else None,
                         control_dir=out)
     record = runner.run()
-    write_outputs(plan, record, out)
+    write_outputs(plan, record, out, runner.runs)
     for i, st in enumerate(record["steps"], 1):
         print(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} {st['reason']}")
     print(f"rig test: {record['verdict'].upper()}: unit {args.dut}, plan {plan.file.name}; "

@@ -105,6 +105,10 @@ class RealtimeSection(Strict):
 class LogSection(Strict):
     directory: str = Field("runs", min_length=1)
     flush_interval_s: float = span(0, 1.0, 0.5)
+    # json: every channel a JSON object (any tool reads it); cdr: the numeric channels as
+    # flat ROS 2 messages (a fraction of the size and of the writer's cost: long runs),
+    # events and CAN frames still JSON. rig inspect, export, sweeps, the live view read both
+    encoding: Literal["json", "cdr"] = "json"
 
 
 class BenchIoSection(Strict):

@@ -208,6 +208,7 @@ class BenchDaemon:
             # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
             # a replay's 2000 records would cost a bench cycle over a millisecond
             log = McapLog(self.log_path, ch.channels_for(setup), meta, batch_records=250,
+                          encoding=setup.bench.log.encoding,
                           flush_interval_s=setup.bench.log.flush_interval_s, live=self.live)
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)

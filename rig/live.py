@@ -8,7 +8,6 @@ and drops the oldest message when a client falls behind: a slow or vanished view
 messages, never the writer's progress (and the writer never blocks the loop in any case).
 """
 from dataclasses import dataclass
-import json
 
 DEFAULT_HOST = "127.0.0.1"   # loopback unless asked: the rig's data is not for the whole network
 DEFAULT_PORT = 8765          # Foxglove's own default for a WebSocket connection
@@ -32,7 +31,7 @@ class LiveViewError(Exception):
 class LiveServer:
     """The Foxglove server and one channel per log channel (same index)."""
 
-    def __init__(self, spec, channels, name="ehps-rig"):
+    def __init__(self, spec, channels, name="ehps-rig", encoding="json"):
         import foxglove
         self._context = foxglove.Context()
         try:
@@ -47,11 +46,12 @@ class LiveServer:
         self.port = self._server.port
         self.channels = []
         for c in channels:
-            schema = foxglove.Schema(name=c.topic.strip("/").replace("/", "."),
-                                     encoding="jsonschema",
-                                     data=json.dumps(c.schema()).encode())
+            # the log's own schemas and encodings (JSON, or CDR for the numeric channels)
+            schema_encoding, data, message_encoding = c.encodings(encoding)
+            schema = foxglove.Schema(name=c.schema_name(encoding), encoding=schema_encoding,
+                                     data=data)
             self.channels.append(foxglove.Channel(c.topic, schema=schema,
-                                                  message_encoding="json",
+                                                  message_encoding=message_encoding,
                                                   context=self._context))
         self._bases = [c.base for c in self.channels]
 

@@ -10,8 +10,13 @@ scheduling and off the loop's CPU whatever the loop's real-time settings (rig.re
 Compression and the MCAP records therefore run on another core and never stall the loop.
 If the parent dies, the writer sees the pipe close and finishes the file.
 
-Every channel has a JSON schema (PlotJuggler skips channels without one); payloads are
-JSON objects with the field names of the channel and SI units in the names.
+Every channel has a schema (PlotJuggler skips channels without one). In the JSON encoding
+(the default) payloads are JSON objects with the field names of the channel and SI units
+in the names. In the CDR encoding (`[log] encoding = "cdr"`, for long runs) every numeric
+channel is a flat ROS 2 message (`ros2msg` schema: `float64 NAME` / `int64 NAME` a line,
+the same names), its payload the 4-byte CDR header and the values packed little-endian in
+one struct.pack: Foxglove, PlotJuggler and the ROS 2 tools decode it natively; the events
+and CAN frames (text and lists) stay JSON.
 """
 from dataclasses import astuple, dataclass
 import atexit
@@ -20,6 +25,7 @@ import fcntl
 import json
 import os
 import pickle
+import re
 import signal
 import struct
 import subprocess
@@ -33,6 +39,9 @@ from rig.realtime import place_helper
 _json_dumps, _JSON_OPTION = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
+ENCODINGS = ("json", "cdr")
+CDR_LE = b"\x00\x01\x00\x00"      # CDR encapsulation header: plain CDR, little-endian
+ROS2_TYPES = {"number": ("float64", "d"), "integer": ("int64", "q")}
 
 
 @dataclass(frozen=True)
@@ -66,12 +75,54 @@ class Channel:
             "required": list(props),
         }
 
-    def encoder(self):
-        """A function values -> JSON bytes for this channel: orjson, compact, strict JSON
+    @property
+    def binary(self):
+        """Whether the CDR encoding carries this channel: flat numbers and integers only."""
+        types = self.types or ("number",) * len(self.fields)
+        return not self.item_fields and all(t in ROS2_TYPES for t in types)
+
+    def schema_name(self, encoding="json"):
+        name = self.topic.strip("/").replace("/", ".")
+        if encoding == "cdr" and self.binary:
+            # a ROS 2 type name (package/msg/Type), as Foxglove and the ROS 2 tools expect
+            return "ehps_rig/msg/" + "".join(p.capitalize() for p in
+                                             re.split(r"[^A-Za-z0-9]+", name) if p)
+        return name
+
+    def ros2msg(self):
+        """The ROS 2 message definition of a binary channel: one `TYPE NAME` line a field."""
+        types = self.types or ("number",) * len(self.fields)
+        return "".join(f"{ROS2_TYPES[t][0]} {f}\n" for f, t in zip(self.fields, types))
+
+    def encodings(self, encoding="json"):
+        """(schema encoding, schema bytes, message encoding) of this channel in a log of
+        `encoding`."""
+        if encoding == "cdr" and self.binary:
+            return "ros2msg", self.ros2msg().encode(), "cdr"
+        return SCHEMA_ENCODING, json.dumps(self.schema()).encode(), MESSAGE_ENCODING
+
+    def encoder(self, encoding="json"):
+        """A function values -> message bytes for this channel in a log of `encoding`: CDR
+        (see the module docstring; an integer field takes the value as the int it is, a
+        NumPy scalar or a float; a non-finite float is packed as it is) where the channel is
+        binary, else JSON: orjson, compact, strict JSON
         (a non-finite number is written as null; NumPy scalars as numbers). Its floats are
         the shortest that read back to the same double, as Python's repr, but a small
         exponent is not padded (9e-6, not 9e-06) and numbers from 1e-5 up to 1e-4 are
         written in full (0.000036027, not 3.6027e-05): the same values to any JSON reader."""
+        if encoding == "cdr" and self.binary:
+            types = self.types or ("number",) * len(self.fields)
+            pack = struct.Struct("<4s" + "".join(ROS2_TYPES[t][1] for t in types)).pack
+            ints = [i for i, t in enumerate(types) if t == "integer"]
+            if not ints:
+                return lambda values: pack(CDR_LE, *values)
+
+            def encode_cdr(values):
+                values = list(values)
+                for i in ints:
+                    values[i] = int(values[i])
+                return pack(CDR_LE, *values)
+            return encode_cdr
         dumps, option = _json_dumps, _JSON_OPTION
         if self.item_fields:
             item_fields = self.item_fields
@@ -209,7 +260,8 @@ def _write_log(stream, setup, status):
     if setup.get("live") is not None:
         from rig.live import LiveServer, LiveSpec, LiveViewError
         try:
-            live = LiveServer(LiveSpec(*setup["live"]), channels)
+            live = LiveServer(LiveSpec(*setup["live"]), channels,
+                              encoding=setup.get("encoding", "json"))
         except LiveViewError as exc:
             status.write(f"{exc}\n")
             status.flush()
@@ -231,17 +283,18 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
         writer = Writer(fh, chunk_size=setup["chunk_size"], compression=CompressionType.ZSTD)
         writer.start(profile="", library="ehps-rig")
         ids = []
+        encoding = setup.get("encoding", "json")
         for ch in channels:
-            sid = writer.register_schema(name=ch.topic.strip("/").replace("/", "."),
-                                         encoding=SCHEMA_ENCODING,
-                                         data=json.dumps(ch.schema()).encode())
-            ids.append(writer.register_channel(topic=ch.topic, message_encoding=MESSAGE_ENCODING,
+            schema_encoding, schema, message_encoding = ch.encodings(encoding)
+            sid = writer.register_schema(name=ch.schema_name(encoding),
+                                         encoding=schema_encoding, data=schema)
+            ids.append(writer.register_channel(topic=ch.topic, message_encoding=message_encoding,
                                                schema_id=sid))
         for name, data in setup["metadata"].items():
             writer.add_metadata(name, {k: str(v) for k, v in data.items()})
         writer.flush()
         seq = [0] * len(channels)
-        encoders = [ch.encoder() for ch in channels]
+        encoders = [ch.encoder(encoding) for ch in channels]
         last_flush = time.monotonic()
         while True:
             try:
@@ -334,8 +387,11 @@ class McapLog:
     """
 
     def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
-                 chunk_size=1 << 20, live=None):
+                 chunk_size=1 << 20, live=None, encoding="json"):
+        if encoding not in ENCODINGS:
+            raise ValueError(f"log encoding {encoding!r} is not one of {ENCODINGS}")
         self.path = str(path)
+        self.encoding = encoding
         self.channels = tuple(channels)
         self._cycle = []            # the records since the last poll
         self._parts = []            # sealed records waiting for a batch: JSON, a cycle each
@@ -360,7 +416,8 @@ class McapLog:
         self._send({"path": os.path.abspath(self.path),     # the writer may be older than a chdir
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
-                    "live": None if live is None else (live.host, live.port)})
+                    "live": None if live is None else (live.host, live.port),
+                    "encoding": encoding})
         if live is not None:
             self._await_live()
 

@@ -66,7 +66,7 @@ def _watch_replay(out, pace, setup):
                     m = await asyncio.wait_for(ws.recv(), 30)
                     if isinstance(m, bytes) and m[0] == MESSAGE_DATA:
                         _, sub, t_ns = struct.unpack_from("<BIQ", m)
-                        got[subs[sub]["topic"]].append((t_ns, json.loads(m[13:])))
+                        got[subs[sub]["topic"]].append((t_ns, m[13:]))
             except websockets.ConnectionClosed:
                 pass                      # the run ended: the writer closed the server
         return channels, got
@@ -80,16 +80,39 @@ def _watch_replay(out, pace, setup):
             raise failure[0]
 
 
-def test_a_websocket_client_receives_the_logs_payloads(tmp_path):
+def _decoder(c):
+    """The advertised channel's own decoding: JSON, or CDR by its ros2msg definition
+    (mcap-ros2-support, independent of the rig's reader)."""
+    if c["encoding"] == "json":
+        return json.loads
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    dec = DecoderFactory().decoder_for("cdr", Schema(id=1, name=c["schemaName"],
+                                                     encoding="ros2msg",
+                                                     data=c["schema"].encode()))
+    names = [line.split()[1] for line in c["schema"].splitlines()]
+    return lambda data: {n: getattr(dec(data), n) for n in names}
+
+
+@pytest.mark.parametrize("encoding", ["json", "cdr"])
+def test_a_websocket_client_receives_the_logs_payloads(tmp_path, encoding):
     out = tmp_path / "live.mcap"
-    setup = make_setup(STEP, **{"scenario.duration_s": 0.6})
+    setup = make_setup(STEP, **{"scenario.duration_s": 0.6, "log.encoding": encoding})
     channels, got = _watch_replay(out, pace=2.0, setup=setup)
     log = read_log(out)
-    # the advertised channels are the log's: same topics, JSON, the log's JSON schemas
+    # the advertised channels are the log's: same topics, its encodings and schemas
+    decoders = {}
     for c in channels.values():
-        assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
         assert c["topic"] in log.channels
-        assert set(json.loads(c["schema"])["properties"]) == set(log.channels[c["topic"]].fields)
+        if encoding == "cdr" and c["topic"] not in ("/rig/events", "/can/rx", "/can/tx"):
+            assert c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg"
+            fields = [line.split()[1] for line in c["schema"].splitlines()]
+        else:
+            assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
+            fields = json.loads(c["schema"])["properties"]
+        assert list(fields) == list(log.channels[c["topic"]].fields)
+        decoders[c["topic"]] = _decoder(c)
+    got = {t: [(t_ns, decoders[t](m)) for t_ns, m in ms] for t, ms in got.items()}
     for topic in TOPICS:
         times, payloads = map(list, log.rows(topic))
         assert len(times) == 600

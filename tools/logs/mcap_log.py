@@ -8,9 +8,12 @@ file that is not MCAP (bad magic), or whose damage leaves nothing to read, is re
 RigInputError naming the file.
 
 Logs of other tools read too: JSON channels without a schema get their fields from the
-payloads; channels in other encodings (protobuf, ROS, CDR, ...) are listed with their
-message counts and marked not decodable; a JSON payload that is not an object is counted
-as malformed, not used.
+payloads; CDR channels with a flat `ros2msg` schema (a `TYPE NAME` line a field, of the
+fixed-size primitives: the rig's own CDR encoding) are decoded to the same objects as JSON
+ones (a non-finite value as None, as JSON logs write it); channels in other encodings
+(protobuf, nested ROS messages, ...) are listed with their message counts and marked not
+decodable; a payload that is not an object (or a CDR message of the wrong length or
+header) is counted as malformed, not used.
 """
 from dataclasses import dataclass, field
 import json
@@ -30,6 +33,49 @@ from rig.errors import RigInputError
 
 MAGIC = b"\x89MCAP0\r\n"
 JSON_ENCODINGS = ("json",)
+CDR_HEADERS = (b"\x00\x01\x00\x00",)      # plain CDR, little-endian (what ROS 2 writes)
+ROS2_PRIMITIVES = {"float64": "d", "float32": "f", "int64": "q", "uint64": "Q", "int32": "i",
+                   "uint32": "I", "int16": "h", "uint16": "H", "int8": "b", "uint8": "B",
+                   "bool": "?", "byte": "B", "char": "B"}
+FIELD_NAME = __import__("re").compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def cdr_decoder(definition):
+    """(fields, decode) of a flat ros2msg definition (text), decode(bytes) -> {field: value}
+    or None for a message of another length or header; None where the definition is not a
+    flat list of primitives (comments and blank lines allowed). CDR aligns each primitive
+    to its size from the end of the 4-byte header."""
+    import math
+    fields, codes, pos = [], "<", 0
+    for line in definition.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        if len(parts) != 2 or parts[0] not in ROS2_PRIMITIVES or not FIELD_NAME.match(parts[1]) \
+                or parts[1] in fields:
+            return None
+        code = ROS2_PRIMITIVES[parts[0]]
+        size = struct.calcsize("<" + code)
+        pad = -pos % size
+        codes += "x" * pad + code
+        pos += pad + size
+        fields.append(parts[1])
+    if not fields:
+        return None
+    body = struct.Struct(codes)
+    n, unpack, floats = 4 + body.size, body.unpack_from, "d" in codes or "f" in codes
+    names = tuple(fields)
+    isfinite = math.isfinite
+
+    def decode(data):
+        if len(data) != n or data[:4] not in CDR_HEADERS:
+            return None
+        values = unpack(data, 4)
+        if floats:
+            values = [v if not isinstance(v, float) or isfinite(v) else None for v in values]
+        return dict(zip(names, values))
+    return names, decode
 RECORD_HEADER = struct.Struct("<BQ")
 KNOWN_OPCODES = {int(o) for o in Opcode}
 MAX_RECORD_BYTES = 1 << 31
@@ -59,10 +105,11 @@ class ChannelLog:
     times_ns: list = field(default_factory=list, repr=False)
     payloads: list = field(default_factory=list, repr=False)
     schemaless: bool = False
+    cdr: object = field(default=None, repr=False)     # a CDR channel's decode, or None
 
     @property
     def decodable(self):
-        return self.encoding in JSON_ENCODINGS
+        return self.encoding in JSON_ENCODINGS or self.cdr is not None
 
 
 @dataclass
@@ -173,6 +220,15 @@ class _Reader:
             return
         fields = ()
         sch = self.schemas.get(rec.schema_id)
+        if rec.message_encoding == "cdr" and sch is not None and sch.encoding == "ros2msg":
+            try:
+                found = cdr_decoder(sch.data.decode())
+            except UnicodeDecodeError:
+                found = None
+            cl = ChannelLog(rec.topic, found[0] if found else (), encoding="cdr",
+                            cdr=found[1] if found else None)
+            self._add_channel(rec, cl)
+            return
         schemaless = sch is None or sch.encoding != "jsonschema"
         if not schemaless:
             try:
@@ -181,6 +237,9 @@ class _Reader:
             except (ValueError, AttributeError, UnicodeDecodeError):
                 schemaless = True
         cl = ChannelLog(rec.topic, fields, encoding=rec.message_encoding, schemaless=schemaless)
+        self._add_channel(rec, cl)
+
+    def _add_channel(self, rec, cl):
         self.by_id[rec.id] = cl
         if rec.topic in self.channels:      # two channels, one topic: keep both apart
             cl.topic = f"{rec.topic}#{rec.id}"
@@ -196,10 +255,13 @@ class _Reader:
         cl.last_ns = rec.log_time
         if not cl.decodable or (self.decode is not None and cl.topic not in self.decode):
             return
-        try:
-            payload = _loads(rec.data)
-        except (ValueError, UnicodeDecodeError):
-            payload = None
+        if cl.cdr is not None:
+            payload = cl.cdr(rec.data)
+        else:
+            try:
+                payload = _loads(rec.data)
+            except (ValueError, UnicodeDecodeError):
+                payload = None
         if not isinstance(payload, dict):
             cl.malformed += 1
             return

@@ -1,0 +1,107 @@
+"""The log's size and its writer's cost per cycle, JSON against CDR, in one run.
+
+    .venv/bin/python benchmarks/log_encoding.py [--seconds 6] [--rounds 3]
+
+Replays the closed-centre default scenario (the paper's sine) in both encodings, round
+after round alternating, and prints, as medians over the rounds:
+
+- the file size, and per hour at the loop's rate (the size scaled by 3600 s over the
+  run's length): the whole replay log, and the bench's topics alone (a bench log has no
+  /plant/truth), measured by writing those topics' messages again in the writer's way;
+- the writer's encoding cost per cycle: every record of the run through the channel's
+  encoder (what the writer process does before compression), timed in this process;
+- the ratio CDR / JSON of each.
+
+No pass/fail: sizes are exact, times as noisy as the machine.
+"""
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+BENCH_TOPICS = ("/rig/sensors", "/rig/commands", "/rig/controller", "/rig/loop_timing",
+                "/rig/events", "/can/rx", "/can/tx")
+
+
+def run(encoding, seconds, tmp):
+    import rig.log
+    from rig.config import RigSetup, parse_overrides
+    from rig.replay import replay
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
+                     parse_overrides([f"scenario.duration_s={seconds}",
+                                      f'log.encoding="{encoding}"']))
+    records, channels = [], []
+    real = rig.log.McapLog.record
+
+    def capture(self, idx, t_ns, values):
+        channels[:] = self.channels
+        records.append((idx, t_ns, values))
+        real(self, idx, t_ns, values)
+    rig.log.McapLog.record = capture
+    try:
+        out = Path(tmp) / f"{encoding}.mcap"
+        out.unlink(missing_ok=True)
+        replay(setup, out)
+    finally:
+        rig.log.McapLog.record = real
+    encoders = [c.encoder(encoding) for c in channels]
+    t0 = time.perf_counter()
+    for idx, _, values in records:
+        encoders[idx](values)
+    encode_s = time.perf_counter() - t0
+    bench = bench_size(out, Path(tmp) / f"{encoding}-bench.mcap")
+    return out.stat().st_size, bench, encode_s / (seconds * setup.bench.loop.rate_hz)
+
+
+def bench_size(path, out):
+    """The size of the log's bench topics alone, written again as the rig's writer does
+    (zstd chunks of 1 MiB, the same schemas and encodings)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+    with open(path, "rb") as fh, open(out, "wb") as oh:
+        r = make_reader(fh)
+        w = Writer(oh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        w.start()
+        ids = {}
+        for schema, channel, msg in r.iter_messages(topics=list(BENCH_TOPICS)):
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                     sid)
+            w.add_message(ids[channel.id], msg.log_time, msg.data, msg.publish_time,
+                          msg.sequence)
+        w.finish()
+    return out.stat().st_size
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+    rows = {"json": [], "cdr": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.rounds):
+            for enc in ("json", "cdr"):
+                rows[enc].append(run(enc, args.seconds, tmp))
+    med = {e: [statistics.median(r[i] for r in rows[e]) for i in range(3)] for e in rows}
+    per_hour = 3600.0 / args.seconds
+    print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")
+    print(f"{'':24} {'JSON':>12} {'CDR':>12} {'CDR/JSON':>9}")
+    for label, i, scale, unit in (("replay log, MB/hour", 0, per_hour / 1e6, ""),
+                                  ("bench topics, MB/hour", 1, per_hour / 1e6, ""),
+                                  ("encode, us/cycle", 2, 1e6, "")):
+        j, c = med["json"][i] * scale, med["cdr"][i] * scale
+        print(f"{label:24} {j:12.2f} {c:12.2f} {c / j:9.2f}")
+    j, c = med["json"][1] * per_hour * 24 / 1e9, med["cdr"][1] * per_hour * 24 / 1e9
+    print(f"{'bench topics, GB/day':24} {j:12.2f} {c:12.2f}")
+
+
+if __name__ == "__main__":
+    main()

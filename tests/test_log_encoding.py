@@ -1,0 +1,132 @@
+"""The CDR encoding of the log's numeric channels (`[log] encoding = "cdr"`): the same run
+logged in JSON and in CDR reads back to the same payloads, an independent CDR decoder
+(mcap-ros2-support, ROS 2's message definitions) reads the rig's messages to the same
+values, inspect and the CSV export give the same tables, and hostile CDR (a short message,
+a nested definition) is counted or listed, never a crash."""
+import math
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+from tools.logs.mcap_log import cdr_decoder, read_log
+
+RIG = str(Path(sys.executable).with_name("rig"))
+STEP = ROOT / "config/closed_centre_ehps/scenarios/step_10deg.toml"
+WALL_CLOCK = {"/rig/loop_timing": ("compute_s",)}
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    d = tmp_path_factory.mktemp("enc")
+    for enc in ("json", "cdr"):
+        r = subprocess.run([RIG, "replay", str(STEP), "--out", str(d / f"{enc}.mcap"),
+                            "--no-progress", "--set", "scenario.duration_s=0.5",
+                            "--set", f'log.encoding="{enc}"'], cwd=ROOT, capture_output=True,
+                           text=True)
+        assert r.returncode == 0, r.stderr
+    return d, read_log(d / "json.mcap"), read_log(d / "cdr.mcap")
+
+
+def _strip(payloads, topic):
+    drop = WALL_CLOCK.get(topic, ())
+    return [{k: v for k, v in p.items() if k not in drop} for p in payloads]
+
+
+def test_the_same_run_reads_back_the_same_in_both_encodings(pair):
+    _, j, c = pair
+    assert set(j.channels) == set(c.channels)
+    binary = {"/rig/sensors", "/rig/commands", "/rig/controller", "/rig/loop_timing",
+              "/plant/truth"}
+    for topic, cj in j.channels.items():
+        cc = c.channels[topic]
+        assert cc.encoding == ("cdr" if topic in binary else "json"), topic
+        assert cj.times_ns == cc.times_ns
+        assert len(cj.payloads) == (500 if topic != "/rig/events" else len(cc.payloads))
+        assert _strip(cj.payloads, topic) == _strip(cc.payloads, topic), topic
+        assert cc.fields == cj.fields and cc.malformed == 0
+        # the integers stay integers (cycle, state), the rest doubles bit for bit
+        if "cycle" in cc.fields:
+            assert type(cc.payloads[0]["cycle"]) is int
+    # the configuration, but for the encoding asked for (in bench.toml and the overrides)
+    same = lambda log: {k: v for k, v in log.metadata["rig.config"].items()
+                        if k not in ("bench.toml", "overrides")}
+    assert same(c) == same(j) and '"encoding":"cdr"' in c.metadata["rig.config"]["bench.toml"]
+
+
+def test_an_independent_cdr_decoder_reads_the_rigs_messages(pair):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    d, _, c = pair
+    factory = DecoderFactory()
+    checked = 0
+    with open(d / "cdr.mcap", "rb") as fh:
+        for schema, channel, msg in make_reader(fh).iter_messages():
+            if channel.message_encoding != "cdr":
+                continue
+            assert schema.encoding == "ros2msg" and schema.name.startswith("ehps_rig/msg/")
+            decoded = factory.decoder_for("cdr", schema)(msg.data)
+            ours = c.channels[channel.topic].payloads[msg.sequence - 1]
+            for k, v in ours.items():
+                theirs = getattr(decoded, k)
+                # a non-finite value reads as None in the rig, as it is in JSON logs
+                assert (not math.isfinite(theirs)) if v is None else theirs == v, \
+                    (channel.topic, k, v, theirs)
+            checked += 1
+    assert checked == 5 * 500
+
+
+def test_inspect_and_the_csv_export_are_the_same_for_both(pair):
+    d, _, _ = pair
+    out = {}
+    for enc in ("json", "cdr"):
+        r = subprocess.run([RIG, "inspect", str(d / f"{enc}.mcap"), "--csv", "sensors"],
+                           cwd=ROOT, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        out[enc] = r.stdout
+        r = subprocess.run([RIG, "export", str(d / f"{enc}.mcap"), str(d / f"{enc}.blf")],
+                           cwd=ROOT, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert out["json"] == out["cdr"] and out["json"].count("\n") == 501
+    assert (d / "json.blf").stat().st_size > 0
+
+
+def test_the_decoder_against_hand_packed_cdr():
+    """Alignment from the header's end (an int32 then a float64: 4 bytes of padding), the
+    header checked, the length exact, non-finite values as None (as JSON logs write them),
+    and definitions that are not flat primitives refused."""
+    names, dec = cdr_decoder("int32 a  # a comment\n\nfloat64 b\nuint8 c\n")
+    assert names == ("a", "b", "c")
+    data = b"\x00\x01\x00\x00" + struct.pack("<i4xdB", -7, 2.5, 200)
+    assert dec(data) == {"a": -7, "b": 2.5, "c": 200}
+    assert dec(data[:-1]) is None and dec(data + b"\x00") is None
+    assert dec(b"\x01\x00\x00\x00" + data[4:]) is None              # big-endian CDR
+    assert dec(b"\x00\x01\x00\x00" + struct.pack("<i4xdB", 1, math.inf, 0))["b"] is None
+    for bad in ("string s\n", "float64[] xs\n", "geometry_msgs/Point p\n", "float64 a\nint8 a\n",
+                "", "float64\n", "float64 1x\n"):
+        assert cdr_decoder(bad) is None, bad
+
+
+def test_hostile_cdr_in_a_log_is_counted_or_listed(tmp_path):
+    from mcap.writer import Writer
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        flat = w.register_schema("x/msg/Flat", "ros2msg", b"float64 v\n")
+        nested = w.register_schema("x/msg/Nested", "ros2msg", b"geometry_msgs/Point p\n")
+        a = w.register_channel("/flat", "cdr", flat)
+        b = w.register_channel("/nested", "cdr", nested)
+        w.add_message(a, 1, b"\x00\x01\x00\x00" + struct.pack("<d", 1.0), 1)
+        w.add_message(a, 2, b"\x00\x01\x00", 2)                          # cut short
+        w.add_message(b, 3, b"\x00\x01\x00\x00" + bytes(24), 3)
+        w.finish()
+    log = read_log(path)
+    assert log.channels["/flat"].payloads == [{"v": 1.0}]
+    assert log.channels["/flat"].malformed == 1
+    assert not log.channels["/nested"].decodable and log.channels["/nested"].count == 1
+    r = subprocess.run([RIG, "inspect", str(path)], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0 and "/nested" in r.stdout and "not decoded" in r.stdout, r.stderr
