@@ -469,8 +469,11 @@ def cmd_run(args):
         duration = setup.scenario.duration_s
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
     log_path = log_dir / log_file_name()
+    split = setup.bench.log.split_every_s or setup.bench.log.split_bytes
+    shown = f"{log_path} (split: {log_path.stem}-0000.mcap, -0001, ...)" if split else log_path
+
     def started():
-        print(f"rig run: log {log_path}; control socket {log_dir / SOCKET_NAME} "
+        print(f"rig run: log {shown}; control socket {log_dir / SOCKET_NAME} "
               f"(rig ctl enable|disable|reset|status --dir {log_dir})", flush=True)
     daemon, close = _bench_daemon(args, setup, log_path, duration_s=duration,
                                   live=_live_spec(args), on_live=_print_live_url,

@@ -109,6 +109,20 @@ class LogSection(Strict):
     # flat ROS 2 messages (a fraction of the size and of the writer's cost: long runs),
     # events and CAN frames still JSON. rig inspect, export, sweeps, the live view read both
     encoding: Literal["json", "cdr"] = "json"
+    # rotation of the bench daemon's log (rig run, rig test): a new file once the open one
+    # holds split_every_s of log time or split_bytes (0: never), each complete and readable
+    # alone, RUN-0000.mcap, RUN-0001.mcap, ..., read as one run by RUN.mcap. At least a
+    # second (many flush intervals) and a megabyte (the chunk): smaller is no log. A replay
+    # writes one file
+    split_every_s: float = Field(0.0, ge=0.0, le=7 * 86400.0)
+    split_bytes: int = Field(0, ge=0, le=1 << 44)
+    # disk space, for the bench daemon: it refuses to start where the free space lasts less
+    # than min_free_s at the log's estimated rate (an hour: time to notice and make room),
+    # and stops the run safe, every file complete, once the free space falls to
+    # stop_free_bytes (256 MiB: room to finish the open file, whose summary and last chunk
+    # are a few MB, and for the system's own writes)
+    min_free_s: float = Field(3600.0, ge=0.0, le=30 * 86400.0)
+    stop_free_bytes: int = Field(256 << 20, ge=1 << 20, le=1 << 44)
 
 
 class BenchIoSection(Strict):
@@ -540,6 +554,13 @@ class RigSetup:
     def _check_consistency(self):
         b = self.bench
         period = 1.0 / b.loop.rate_hz
+        if 0.0 < b.log.split_every_s < 1.0:
+            self.refuse(("log", "split_every_s"), f"log.split_every_s = "
+                        f"{b.log.split_every_s:g} s: a file of less than a second is no log "
+                        f"(0 for one file)")
+        if 0 < b.log.split_bytes < 1 << 20:
+            self.refuse(("log", "split_bytes"), f"log.split_bytes = {b.log.split_bytes}: a "
+                        f"file smaller than the 1 MiB chunk is no log (0 for one file)")
         rate = ("loop", "rate_hz")
         substep = self.article.substep_s(self)
         n_sub = period / substep

@@ -143,10 +143,15 @@ class BenchDaemon:
     def _status_line(self, loop, t_s, window):
         """The console's line: state, faults, lateness p99 of the last interval,
         overruns, log size."""
-        try:
-            size = self.log_path.stat().st_size
-        except OSError:
-            size = 0
+        size = 0
+        paths = [self.log_path] if not (self.setup.bench.log.split_every_s or
+                                        self.setup.bench.log.split_bytes) else \
+            self.log_path.parent.glob(f"{self.log_path.stem}-[0-9][0-9][0-9][0-9].mcap")
+        for p in paths:
+            try:
+                size += p.stat().st_size
+            except OSError:
+                pass
         state = STATE_NAMES[loop.supervisor.state]
         if state == "safe" and loop.safe_reason:
             state += f" ({loop.safe_reason})"
@@ -175,9 +180,30 @@ class BenchDaemon:
             return bus
         return None
 
+    def check_disk_space(self):
+        """Refuse to start where the log's file system has room for less than
+        [log] min_free_s at the log's estimated rate (above the stop margin)."""
+        from rig.errors import RigInputError
+        from rig.log import estimated_bytes_per_cycle, free_bytes
+        cfg = self.setup.bench.log
+        if cfg.min_free_s <= 0:
+            return
+        folder = self.log_path.parent
+        frames = len(self.setup.rig_rx_frames) + len(self.setup.codec.sent_by("RIG"))
+        rate = estimated_bytes_per_cycle(ch.channels_for(self.setup), frames) \
+            * self.setup.bench.loop.rate_hz
+        room = free_bytes(folder) - cfg.stop_free_bytes
+        if room < rate * cfg.min_free_s:
+            lasts = f"about {max(room, 0) / rate / 60:.0f} min" if room > 0 else "nothing"
+            raise RigInputError(folder, f"{max(room, 0) >> 20} MiB free above the stop margin "
+                                        f"(log.stop_free_bytes) last {lasts} at this log's "
+                                        f"estimated {rate * 3600 / 1e9:.2f} GB per hour; "
+                                        f"log.min_free_s asks for {cfg.min_free_s / 3600:g} h")
+
     def run(self):
         setup = self.setup
-        bus = self.bus_factory()          # a bus that will not open is refused first
+        self.check_disk_space()           # a disk too full for the run is refused first
+        bus = self.bus_factory()          # then a bus that will not open
         # then the process is changed for good (FIFO, the pin, mlockall)
         try:
             applied, warnings = (apply_realtime(setup.bench.realtime) if self.realtime
@@ -209,6 +235,9 @@ class BenchDaemon:
             # a replay's 2000 records would cost a bench cycle over a millisecond
             log = McapLog(self.log_path, ch.channels_for(setup), meta, batch_records=250,
                           encoding=setup.bench.log.encoding,
+                          split_every_s=setup.bench.log.split_every_s,
+                          split_bytes=setup.bench.log.split_bytes,
+                          stop_free_bytes=setup.bench.log.stop_free_bytes,
                           flush_interval_s=setup.bench.log.flush_interval_s, live=self.live)
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)

@@ -276,26 +276,86 @@ def _write_log(stream, setup, status):
             live.stop()
 
 
-def _write_records(stream, path, channels, setup, flush_interval_s, publish):
-    from mcap.writer import CompressionType
-    Writer = fast_writer_class()
-    with open(path, "xb") as fh:      # never replaces a file: callers pick a new name
-        writer = Writer(fh, chunk_size=setup["chunk_size"], compression=CompressionType.ZSTD)
-        writer.start(profile="", library="ehps-rig")
-        ids = []
+def free_bytes(folder):
+    """Bytes a process of this user may still write in folder's file system."""
+    st = os.statvfs(folder)
+    return st.f_bavail * st.f_frsize
+
+
+# the log's size per cycle, estimated from its layout for the start-up check: 6 B a numeric
+# value, 20 B a CAN frame, 40 B of MCAP record and index a message. For the closed-centre
+# bench log (35 values, 7 frames, 7 messages a cycle) that is 630 B, where
+# benchmarks/log_encoding.py measures 361 B in JSON and 308 B in CDR after zstd: the
+# estimate errs on the safe side, by less than the check's margin of an hour
+BYTES_PER_VALUE, BYTES_PER_FRAME, BYTES_PER_MESSAGE = 6, 20, 40
+
+
+def estimated_bytes_per_cycle(channels, frames_per_cycle):
+    values = sum(len(c.fields) for c in channels if not c.item_fields)
+    messages = len(channels)
+    return BYTES_PER_VALUE * values + BYTES_PER_FRAME * frames_per_cycle \
+        + BYTES_PER_MESSAGE * messages
+
+
+class DiskNearlyFull(OSError):
+    """The log's file system is down to the stop margin: the writer finished its file."""
+
+
+def segment_path(path, index):
+    """The index-th file of a split log: STEM-0000.mcap, STEM-0001.mcap, ... beside it
+    (they sort in time order)."""
+    path = str(path)
+    stem, dot, suffix = path.rpartition(".")
+    return f"{stem}-{index:04d}.{suffix}" if dot else f"{path}-{index:04d}"
+
+
+class _Segment:
+    """One MCAP file of the log, open: its writer, channel ids, and when it began."""
+
+    def __init__(self, path, channels, setup, index):
+        from mcap.writer import CompressionType
+        self.fh = open(path, "xb")        # never replaces a file: callers pick a new name
+        self.writer = fast_writer_class()(self.fh, chunk_size=setup["chunk_size"],
+                                          compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="ehps-rig")
         encoding = setup.get("encoding", "json")
+        self.ids = []
         for ch in channels:
             schema_encoding, schema, message_encoding = ch.encodings(encoding)
-            sid = writer.register_schema(name=ch.schema_name(encoding),
-                                         encoding=schema_encoding, data=schema)
-            ids.append(writer.register_channel(topic=ch.topic, message_encoding=message_encoding,
-                                               schema_id=sid))
+            sid = self.writer.register_schema(name=ch.schema_name(encoding),
+                                              encoding=schema_encoding, data=schema)
+            self.ids.append(self.writer.register_channel(
+                topic=ch.topic, message_encoding=message_encoding, schema_id=sid))
         for name, data in setup["metadata"].items():
-            writer.add_metadata(name, {k: str(v) for k, v in data.items()})
-        writer.flush()
-        seq = [0] * len(channels)
-        encoders = [ch.encoder(encoding) for ch in channels]
-        last_flush = time.monotonic()
+            self.writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+        if index is not None:
+            # a split log: every file says which run it belongs to and where it lies in it
+            self.writer.add_metadata("rig.segment", {"run": os.path.basename(setup["path"]),
+                                                     "index": str(index)})
+        self.writer.flush()
+        self.first_ns = None
+
+    def finish(self):
+        """The file complete: summary, footer, on disk."""
+        self.writer.finish()
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        self.fh.close()
+
+
+def _write_records(stream, path, channels, setup, flush_interval_s, publish):
+    split_ns = int(setup.get("split_every_s", 0.0) * 1e9)
+    split_bytes = setup.get("split_bytes", 0)
+    stop_free = setup.get("stop_free_bytes", 0)
+    folder = os.path.dirname(os.path.abspath(path))
+    split = bool(split_ns or split_bytes)
+    index = 0
+    seg = _Segment(segment_path(path, 0) if split else path, channels, setup,
+                   0 if split else None)
+    seq = [0] * len(channels)        # sequence numbers go on across the files of a run
+    encoders = [ch.encoder(setup.get("encoding", "json")) for ch in channels]
+    last_flush = time.monotonic()
+    try:
         while True:
             try:
                 batch = read_frame(stream)
@@ -303,14 +363,34 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
                 break          # the parent is gone: finish what we have
             if batch is None:
                 break
-            writer.add_batch(batch, ids, encoders, seq, publish)   # the same bytes live
+            if not batch:
+                continue
+            # a new file between two batches (a batch holds whole cycles, so a cycle is
+            # never split), once this one has run split_every_s of log time or holds
+            # split_bytes
+            if split and seg.first_ns is not None and (
+                    (split_ns and batch[0][1] - seg.first_ns >= split_ns)
+                    or (split_bytes and seg.fh.tell() >= split_bytes)):
+                seg.finish()
+                index += 1
+                seg = _Segment(segment_path(path, index), channels, setup, index)
+            if seg.first_ns is None:
+                seg.first_ns = batch[0][1]
+            seg.writer.add_batch(batch, seg.ids, encoders, seq, publish)   # the same bytes live
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
-                writer.flush()
+                seg.writer.flush()
                 last_flush = now
-        writer.finish()
-        fh.flush()
-        os.fsync(fh.fileno())
+                if stop_free and free_bytes(folder) <= stop_free:
+                    break          # finished below, complete; the parent is told why
+    except BaseException:
+        seg.fh.close()             # what was written stays readable to its last chunk
+        raise
+    seg.finish()
+    if stop_free and free_bytes(folder) <= stop_free:
+        raise DiskNearlyFull(f"disk nearly full: {free_bytes(folder) >> 20} MiB free in "
+                             f"{folder} (log.stop_free_bytes {stop_free >> 20} MiB); the log "
+                             f"is complete up to here")
 
 
 _FRAME_HEAD = struct.Struct("<cI")
@@ -387,7 +467,8 @@ class McapLog:
     """
 
     def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
-                 chunk_size=1 << 20, live=None, encoding="json"):
+                 chunk_size=1 << 20, live=None, encoding="json", split_every_s=0.0,
+                 split_bytes=0, stop_free_bytes=0):
         if encoding not in ENCODINGS:
             raise ValueError(f"log encoding {encoding!r} is not one of {ENCODINGS}")
         self.path = str(path)
@@ -417,7 +498,8 @@ class McapLog:
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
                     "live": None if live is None else (live.host, live.port),
-                    "encoding": encoding})
+                    "encoding": encoding, "split_every_s": float(split_every_s),
+                    "split_bytes": int(split_bytes), "stop_free_bytes": int(stop_free_bytes)})
         if live is not None:
             self._await_live()
 

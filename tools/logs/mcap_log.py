@@ -318,8 +318,68 @@ def series(log, topic, fields):
     return t, {f: np.array([p[f] for p in ch.payloads], dtype=float) for f in fields}
 
 
+def segments(path):
+    """The files of a split log named by its run's path (rig-DATE.mcap for
+    rig-DATE-0000.mcap, rig-DATE-0001.mcap, ...), in order; [] where there are none."""
+    import re
+    path = Path(path)
+    pattern = re.compile(re.escape(path.stem) + r"-(\d{4})" + re.escape(path.suffix) + "$")
+    try:
+        found = sorted((int(m[1]), p) for p in path.parent.iterdir()
+                       if (m := pattern.match(p.name)))
+    except OSError:
+        return []
+    return [p for _, p in found]
+
+
 def read_log(path, decode=None):
-    """Read the log at path. decode: topics whose payloads are decoded (None: all)."""
+    """Read the log at path. decode: topics whose payloads are decoded (None: all).
+
+    A split log (the bench daemon's `[log] split_every_s` / `split_bytes`) is read as one
+    run by its run's path, rig-DATE.mcap for its files rig-DATE-0000.mcap ...: the files in
+    order, their messages joined; a file missing from the sequence is refused, naming it."""
+    path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        parts = segments(path)
+        if parts:
+            return _read_run(path, parts, decode)
+    return _read_file(path, decode)
+
+
+def _read_run(path, parts, decode):
+    """One RigLog of a split log's files: each read as any log (its damage its own, named
+    by file), the channels joined in order. Finished when every file is."""
+    missing = [i for i, p in enumerate(parts) if not p.name.endswith(f"-{i:04d}{path.suffix}")]
+    if missing:
+        raise RigInputError(path, f"split log: file {missing[0]:04d} of the run is missing "
+                                  f"(found {', '.join(p.name for p in parts[:3])}...)")
+    logs = [_read_file(p, decode) for p in parts]
+    channels = {}
+    for log in logs:
+        for topic, c in log.channels.items():
+            m = channels.get(topic)
+            if m is None:
+                channels[topic] = m = ChannelLog(c.topic, c.fields, c.encoding,
+                                                 schemaless=c.schemaless, cdr=c.cdr)
+            m.count += c.count
+            m.malformed += c.malformed
+            if c.first_ns is not None:
+                m.first_ns = c.first_ns if m.first_ns is None else m.first_ns
+                m.last_ns = c.last_ns
+            m.times_ns.extend(c.times_ns)
+            m.payloads.extend(c.payloads)
+    damage = [{**d, "file": log.path.name} for log in logs for d in log.damage]
+    unfinished = [log for log in logs if not log.finished]
+    stop = "" if not unfinished else \
+        f"{unfinished[-1].path.name}: {unfinished[-1].stop_reason or 'damaged'}"
+    meta = dict(logs[0].metadata)
+    meta["rig.segments"] = {"files": str(len(logs)), "first": parts[0].name,
+                            "last": parts[-1].name}
+    return RigLog(path=path, finished=not unfinished, channels=channels, metadata=meta,
+                  stop_reason=stop, damage=damage)
+
+
+def _read_file(path, decode=None):
     path = Path(path)
     try:
         st = path.stat()

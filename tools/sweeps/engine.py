@@ -543,8 +543,16 @@ def summarize_log(path):
 
 
 def inspect_folder(folder, scheduler=None, workers=None):
-    """Summaries of every *.mcap in a folder, on the sweep's engine."""
-    paths = sorted(str(p) for p in Path(folder).glob("*.mcap"))
+    """Summaries of every *.mcap in a folder, on the sweep's engine; the files of a split
+    log (RUN-0000.mcap, RUN-0001.mcap, ...) are one run, summarised as RUN.mcap."""
+    import re
+    paths = set()
+    for p in Path(folder).glob("*.mcap"):
+        m = re.match(r"^(.*)-\d{4}\.mcap$", p.name)
+        run = p.with_name(m[1] + ".mcap") if m else None
+        paths.add(str(run if run is not None and not run.exists()
+                      and (Path(folder) / f"{m[1]}-0000.mcap").exists() else p))
+    paths = sorted(paths)
     if not paths:
         raise RigInputError(folder, "no .mcap logs in this folder")
     client, cluster = start_client(scheduler, workers)

@@ -1,0 +1,189 @@
+"""Endurance logs: the bench daemon's log split into a sequence of files (`[log]
+split_every_s`, `split_bytes`), each complete and readable alone (the mcap library and the
+rig's own reader), every cycle in exactly one of them, in order; read as one run by its
+run's path (inspect, export); and a run killed in the middle leaves every earlier file
+complete."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from tests.conftest import ROOT
+from tests.test_operator import bench
+from tools.logs.mcap_log import _read_file, read_log, segments
+
+RIG = str(Path(sys.executable).with_name("rig"))
+
+
+def cycles_of(path):
+    """The sensor cycles in one file, read by the mcap library (not the rig's reader)."""
+    out = []
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count > 0, path
+        for schema, channel, msg in reader.iter_messages(topics=["/rig/sensors"]):
+            out.append(json.loads(msg.data)["cycle"])
+    return out
+
+
+def check_sequence(base, n_min):
+    files = segments(base)
+    assert len(files) >= n_min, files
+    assert [f.name for f in files] == [f"{base.stem}-{i:04d}.mcap" for i in range(len(files))]
+    every = []
+    for i, f in enumerate(files):
+        log = _read_file(f)
+        assert log.finished, (f, log.stop_reason)
+        assert "bench.toml" in log.metadata["rig.config"]
+        assert log.metadata["rig.segment"] == {"run": base.name, "index": str(i)}
+        c = cycles_of(f)
+        assert c == sorted(c) and c, f
+        if every:
+            assert c[0] == every[-1] + 1, (f, c[0], every[-1])      # no gap, no duplicate
+        every += c
+    assert every == list(range(every[0], every[0] + len(every)))
+    return files, every
+
+
+def test_a_lockstep_run_split_by_time_has_every_cycle_once_and_reads_as_one(tmp_path):
+    summary, log, _ = bench(tmp_path, duration=3.3, auto_enable=True,
+                            **{"log.split_every_s": 1.0, "scenario.duration_s": 4.0})
+    base = Path(summary.path)
+    assert not base.exists()
+    files, every = check_sequence(base, 4)
+    assert len(files) == 4                  # 0-1, 1-2, 2-3, 3-3.3 s (and the safe cycles)
+    # read as one run by its run's path: the files joined
+    assert log.finished and log.metadata["rig.segments"]["files"] == "4"
+    assert [p["cycle"] for p in log.topic("/rig/sensors").payloads] == every
+    assert log.channels["/rig/sensors"].count == len(every)
+    # each file spans its second of log time
+    for i, f in enumerate(files[:-1]):
+        t = _read_file(f).channels["/rig/sensors"].times_ns
+        assert (t[-1] - t[0]) * 1e-9 == pytest.approx(1.0, abs=0.01)
+    r = subprocess.run([RIG, "inspect", str(base), "--json"], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["finished"] and {t["topic"]: t["count"] for t in s["topics"]}["/rig/sensors"] \
+        == len(every)
+    r = subprocess.run([RIG, "export", str(base), str(tmp_path / "run.blf"), "--json"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    frames = sum(len(p["items"]) for topic in ("/can/rx", "/can/tx")
+                 for p in log.topic(topic).payloads)
+    assert json.loads(r.stdout)["frames"] == frames
+    r = subprocess.run([RIG, "inspect", str(tmp_path)], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(base.name) == 1 and "-0001.mcap" not in r.stdout, r.stdout
+
+
+def test_a_run_split_by_size(tmp_path):
+    summary, _, _ = bench(tmp_path, duration=5.0, auto_enable=True,
+                          **{"log.split_bytes": 1 << 20, "scenario.duration_s": 6.0})
+    files, _ = check_sequence(Path(summary.path), 2)
+    for f in files[:-1]:
+        # a file closes at the first batch boundary past the size: over it by a batch
+        assert (1 << 20) <= f.stat().st_size < (1 << 20) + (512 << 10), f
+
+
+def test_too_small_a_split_is_refused(tmp_path):
+    for key, value, needle in (("log.split_every_s", "0.5", "less than a second"),
+                               ("log.split_bytes", "1000", "1 MiB")):
+        r = subprocess.run([RIG, "run", "--sim-plant", "--set", f"{key}={value}",
+                            "--log-dir", str(tmp_path)], capture_output=True, text=True,
+                           cwd=ROOT, timeout=60)
+        assert r.returncode == 2 and r.stderr.startswith(f"rig: --set {key}"), r.stderr
+        assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_killed_run_leaves_every_earlier_file_complete(tmp_path):
+    from tests.test_daemon_process import RELAXED
+    proc = subprocess.Popen([RIG, "run", "--sim-plant", "--log-dir", str(tmp_path), *RELAXED,
+                             "--set", "log.split_every_s=1.0", "--set",
+                             "log.flush_interval_s=0.1"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        third = list(tmp_path.glob("rig-*-0002.mcap"))
+        if third and third[0].stat().st_size > 50_000:
+            break
+        os.sched_yield()
+    else:
+        raise AssertionError("no third file: " + (proc.stderr.read() if proc.poll() else ""))
+    os.killpg(proc.pid, signal.SIGKILL)              # the daemon and its log writer
+    proc.communicate()
+    base = third[0].with_name(third[0].name.replace("-0002.mcap", ".mcap"))
+    files = segments(base)
+    assert len(files) == 3
+    every = []
+    for f in files[:2]:                              # finished before the kill: complete
+        assert _read_file(f).finished
+        every += cycles_of(f)
+    last = _read_file(files[2])                      # the open one: readable, unfinished
+    assert not last.finished and last.channels["/rig/sensors"].count > 0
+    run = read_log(base)
+    assert not run.finished and files[2].name in run.stop_reason
+    got = [p["cycle"] for p in run.topic("/rig/sensors").payloads]
+    assert got[:len(every)] == every and got == list(range(got[0], got[0] + len(got)))
+
+
+def _tmpfs(size):
+    import shutil
+    if os.geteuid() != 0 or not shutil.which("unshare"):
+        return None, "needs root and unshare for a small file system of its own"
+    r = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=1m tmpfs /mnt"],
+                       capture_output=True)
+    return (None, "unshare -m / mount is not permitted here") if r.returncode else (size, None)
+
+
+def test_too_little_disk_is_refused_and_a_filling_disk_stops_the_run_cleanly(tmp_path):
+    """A 24 MiB file system of the test's own (tmpfs in a mount namespace): asked for an
+    hour of room, the daemon refuses to start (one line, exit 2, nothing written); with a
+    stop margin of 23 MiB it runs until it has written about 1 MiB (some 5 s of its 6 s
+    scenario), then goes safe and stops, every file of the log complete and readable."""
+    from tests.test_daemon_process import RELAXED
+    size, why = _tmpfs("24m")
+    if why:
+        pytest.skip(why)
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    run = f"{RIG} run --sim-plant --log-dir {mnt} {' '.join(RELAXED)} --set log.split_every_s=1.0"
+    script = (f"set -e; mount -t tmpfs -o size={size} tmpfs {mnt}; "
+              f"{run} > {tmp_path}/refused.txt 2>&1 || echo $? > {tmp_path}/refused.rc; "
+              f"ls {mnt} > {tmp_path}/after_refusal.txt; "
+              f"{run} --set log.min_free_s=1 --set log.stop_free_bytes={23 << 20} "
+              f"--set log.flush_interval_s=0.1 > {tmp_path}/full.txt 2>&1 "
+              f"|| echo $? > {tmp_path}/full.rc; "
+              f"mkdir {tmp_path}/kept; cp {mnt}/*.mcap {tmp_path}/kept/")
+    r = subprocess.run(["unshare", "-m", "bash", "-c", script], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    refused = (tmp_path / "refused.txt").read_text().strip().splitlines()
+    assert (tmp_path / "refused.rc").read_text().strip() == "2"
+    assert len(refused) == 1 and refused[0].startswith(f"rig: {mnt}: "), refused
+    assert "log.min_free_s asks for 1 h" in refused[0]
+    assert (tmp_path / "after_refusal.txt").read_text().strip() == ""
+    full = (tmp_path / "full.txt").read_text()
+    assert (tmp_path / "full.rc").read_text().strip() == "2", full
+    assert "disk nearly full" in full and "the rig was put safe" in full, full
+    kept = sorted((tmp_path / "kept").glob("*.mcap"))
+    assert kept
+    for f in kept:
+        assert _read_file(f).finished, f                 # every file complete
+    base = kept[0].with_name(kept[0].name.replace("-0000.mcap", ".mcap"))
+    log = read_log(base)
+    written = sum(f.stat().st_size for f in kept)
+    assert 512 << 10 < written < 2 << 20, written
+    assert log.finished and log.channels["/rig/sensors"].count > 1000
+    # the rig was put safe (the daemon's summary; the cycles after the writer stopped, the
+    # trip among them, are not in the log: it ends at the writer's last flush)
+    assert "final state safe" in full, full
