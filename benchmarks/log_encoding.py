@@ -29,27 +29,15 @@ BENCH_TOPICS = ("/rig/sensors", "/rig/commands", "/rig/controller", "/rig/loop_t
 
 
 def run(encoding, seconds, tmp):
-    import rig.log
+    from benchmarks.log_handoff import replay_records
     from rig.config import RigSetup, parse_overrides
-    from rig.replay import replay
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
                      ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
                      parse_overrides([f"scenario.duration_s={seconds}",
                                       f'log.encoding="{encoding}"']))
-    records, channels = [], []
-    real = rig.log.McapLog.record
-
-    def capture(self, idx, t_ns, values):
-        channels[:] = self.channels
-        records.append((idx, t_ns, values))
-        real(self, idx, t_ns, values)
-    rig.log.McapLog.record = capture
-    try:
-        out = Path(tmp) / f"{encoding}.mcap"
-        out.unlink(missing_ok=True)
-        replay(setup, out)
-    finally:
-        rig.log.McapLog.record = real
+    out = Path(tmp) / f"{encoding}.mcap"
+    out.unlink(missing_ok=True)
+    channels, records = replay_records(setup, out)
     encoders = [c.encoder(encoding) for c in channels]
     t0 = time.perf_counter()
     for idx, _, values in records:

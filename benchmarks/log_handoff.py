@@ -21,14 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def captured_cycles(seconds=2.0):
-    """[[(idx, t_ns, values), ...] per cycle] of a replay of the default scenario."""
+def replay_records(setup, out):
+    """Replay setup to out, and return (the log's channels, every record the loop handed to
+    the log: (idx, t_ns, values)), captured as McapLog.record gets them."""
     import rig.log
     import rig.replay as rp
-    from rig.config import RigSetup, parse_overrides
-    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
-                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
-                     parse_overrides([f"scenario.duration_s={seconds}"]))
     records, channels = [], []
     real = rig.log.McapLog.record
 
@@ -38,10 +35,20 @@ def captured_cycles(seconds=2.0):
         real(self, idx, t_ns, values)
     rig.log.McapLog.record = capture
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            rp.replay(setup, Path(tmp) / "r.mcap")
+        rp.replay(setup, out)
     finally:
         rig.log.McapLog.record = real
+    return channels, records
+
+
+def captured_cycles(seconds=2.0):
+    """[[(idx, t_ns, values), ...] per cycle] of a replay of the default scenario."""
+    from rig.config import RigSetup, parse_overrides
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
+                     parse_overrides([f"scenario.duration_s={seconds}"]))
+    with tempfile.TemporaryDirectory() as tmp:
+        channels, records = replay_records(setup, Path(tmp) / "r.mcap")
     cycles, current, t = [], [], None
     for r in records:
         if r[1] != t and current:

@@ -256,6 +256,10 @@ def load_plan(path, sim, overrides=(), dut=None):
                 raise RigInputError(path, f"{mwhere}: two measures are named {m.key} (give "
                                           f"one a name)")
             keys.add(m.key)
+        for spec in s.plot:
+            problem = _plot_problem(spec, setup)
+            if problem:
+                raise RigInputError(path, f"{where}.plot: {spec!r}: {problem}")
         for name in s.signals:
             if name not in setup.measurements:
                 raise RigInputError(path, f"{where}: {name} is not one of the article's "
@@ -281,6 +285,25 @@ def load_plan(path, sim, overrides=(), dut=None):
     if len(articles) != 1:
         raise RigInputError(path, "the steps are of more than one article")
     return Plan(path, plan, steps, next(iter(digests.values())), sim)
+
+
+def _plot_problem(spec, setup):
+    """Why a plot signal (TOPIC.FIELD, as `rig inspect --plot` takes it) is none of the
+    bench log's, or None. A bench log has no /plant/truth."""
+    from rig import channels as ch
+    from tools.logs.units import resolve_field
+    if "." not in spec:
+        return "not TOPIC.FIELD (e.g. sensors.load_pressure_bar)"
+    topic, name = spec.rsplit(".", 1)
+    by_topic = {c.topic: c for c in ch.channels_for(setup)}
+    c = next((by_topic[t] for t in (topic, f"/{topic}", f"/rig/{topic}") if t in by_topic),
+             None)
+    if c is None or c.item_fields:
+        return f"no numeric topic {topic!r} in a bench log (sensors, commands, controller, " \
+               f"loop_timing)"
+    if resolve_field(c.fields, name) is None:
+        return f"{c.topic} has no field {name!r}"
+    return None
 
 
 # -- the operator ---------------------------------------------------------------------------

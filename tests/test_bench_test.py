@@ -223,6 +223,10 @@ BAD = [
     (lambda d: d.replace("max = 210.0", "max = inf", 1), "max"),
     (lambda d: d + "\n[[steps]]\nname = \"x\"\nkind = \"manual\"\n", "needs its instruction"),
     (lambda d: d + "\nsurprise = 1\n", "surprise"),
+    (lambda d: d.replace('"sensors.load_pressure_pa"]', '"sensors.nope_bar"]', 1),
+     "has no field 'nope_bar'"),
+    (lambda d: d.replace('"sensors.load_pressure_pa"]', '"truth.seat_lateral_acceleration_m_s2"]',
+                         1), "no numeric topic 'truth'"),
 ]
 
 

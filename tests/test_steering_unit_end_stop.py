@@ -174,3 +174,22 @@ def test_sensitivity_friction_and_v2r(band, tmp_path):
     # V2R x5: no significant change (within 10 %)
     m = hold_measures(hold(tmp_path, 3.0, **{"plant.volumes.v2r_m3": 10.0e-6}))
     assert m["amplitude_rad_s"] == pytest.approx(nominal, rel=0.10)
+
+
+def test_p2_is_the_divider_of_a1314_and_a10_with_p1_on_the_relief(tmp_path):
+    """Where the unit does not oscillate (A10 x2 at 3 Nm), with A1314 open: the relief valve
+    passes flow (P1 sits on it), and P2 is the divider of two turbulent orifices in series
+    passing the same flow, P2 = P1 / (1 + (A10/A1314)^2), evaluated here from the logged
+    areas and P1, to 1 %."""
+    from tools.logs.mcap_log import series
+    a10 = 2.0e-6
+    log = hold(tmp_path, 3.0, **{"plant.orifices.a10_area_m2": a10,
+                                 "scenario.duration_s": 2.5})
+    t, x = series(log, "/plant/truth", ("p1_pa", "p2_pa", "a1314_area_m2", "q_relief_m3_s"))
+    open_ = (x["a1314_area_m2"] > 1e-9) & (t > 1.5)
+    assert open_.sum() > 500
+    assert np.all(x["q_relief_m3_s"][open_] > 0.0)
+    p1, p2, a = x["p1_pa"][open_], x["p2_pa"][open_], x["a1314_area_m2"][open_]
+    divider = p1 / (1.0 + (a10 / a) ** 2)
+    assert np.median(np.abs(p2 - divider) / divider) < 0.01
+    assert 95e5 < np.median(p1) < 110e5              # the relief's 100 bar and its slope
