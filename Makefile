@@ -19,8 +19,11 @@ demo: venv
 	$(RIG) inspect runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm sensors.steering_wheel_angle_deg -o runs/demo.png
 
+# the suite on every CPU, then the real-clock tests alone (beside the rest, a 2-core
+# machine starves a daemon on a real clock of its deadlines)
 test: venv
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not real_clock"
+	$(PY) -m pytest -m real_clock -n 0
 
 bench: venv
 	$(PY) benchmarks/replay_speed.py

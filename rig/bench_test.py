@@ -405,8 +405,12 @@ class PlanRunner:
                   auto_enable=enable, calibration=self.calibration, sampler=sampler,
                   unit=self.unit)
         if not self.plan.sim:
+            # on the bench a step runs for as long as its profile (hours, for a durability
+            # test): the daemon's status line shows where it is
+            from rig.operator import StatusConsole
             return BenchDaemon(setup, log_path, realtime=self.realtime,
-                               control_dir=self.control_dir, **kw), (lambda: None)
+                               control_dir=self.control_dir, console=StatusConsole(),
+                               **kw), (lambda: None)
         import can
         from rig.plant_runner import LockstepClock, PlantRunner
         channel = f"rig-test-{next(_channels)}"

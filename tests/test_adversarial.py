@@ -429,6 +429,7 @@ def test_a_disk_that_fills_mid_replay_keeps_what_was_written(tmp_path, precious)
     assert not partial.finished and partial.channels["/rig/sensors"].count > 100
 
 
+@pytest.mark.real_clock
 def test_a_disk_that_fills_mid_run_puts_the_rig_safe_and_exits_2(tmp_path):
     p = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--sim-plant", "--log-dir",
                         str(tmp_path), "--duration", "20", "--set", "limits.watchdog_s=1.0"],

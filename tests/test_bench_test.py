@@ -314,6 +314,7 @@ def _netns():
     return None if r.returncode == 0 else "unshare -n is not permitted here"
 
 
+@pytest.mark.real_clock
 def test_the_same_plan_on_the_two_process_bench_gives_the_sim_verdicts(tmp_path):
     """One plan, two runs: --sim (lockstep) and the bench path (`rig test` on a real clock
     against `rig plant` over udp_multicast, both in a network namespace of the test's own);

@@ -16,6 +16,7 @@ from tests.conftest import ROOT
 from tools.logs.mcap_log import read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
+pytestmark = pytest.mark.real_clock         # daemons on a real clock: run alone (Makefile)
 # this machine stalls for milliseconds: on a real clock the timeouts are relaxed (the lockstep
 # tests hold them to the bench values)
 RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0",

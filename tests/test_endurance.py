@@ -104,6 +104,7 @@ def test_too_small_a_split_is_refused(tmp_path):
         assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.real_clock
 def test_a_killed_run_leaves_every_earlier_file_complete(tmp_path):
     from tests.test_daemon_process import RELAXED
     proc = subprocess.Popen([RIG, "run", "--sim-plant", "--log-dir", str(tmp_path), *RELAXED,
@@ -145,6 +146,7 @@ def _tmpfs(size):
     return (None, "unshare -m / mount is not permitted here") if r.returncode else (size, None)
 
 
+@pytest.mark.real_clock
 def test_too_little_disk_is_refused_and_a_filling_disk_stops_the_run_cleanly(tmp_path):
     """A 24 MiB file system of the test's own (tmpfs in a mount namespace): asked for an
     hour of room, the daemon refuses to start (one line, exit 2, nothing written); with a

@@ -384,6 +384,7 @@ def test_a_bad_calibration_file_is_refused_in_one_line(tmp_path, text, needle):
         read_calibration(path, make_setup().measurements)
 
 
+@pytest.mark.real_clock
 def test_rig_calibrate_tare_on_the_simulated_plant_writes_the_file(tmp_path):
     out = tmp_path / "cal.toml"
     r = subprocess.run(RIG + ["calibrate", "tare", "torsion_bar_torque_nm", "--sim-plant",
