@@ -189,3 +189,11 @@ def test_too_little_disk_is_refused_and_a_filling_disk_stops_the_run_cleanly(tmp
     # the rig was put safe (the daemon's summary; the cycles after the writer stopped, the
     # trip among them, are not in the log: it ends at the writer's last flush)
     assert "final state safe" in full, full
+
+
+def test_a_split_log_with_a_file_missing_is_refused_naming_it(tmp_path):
+    from rig.errors import RigInputError
+    for i in (0, 1, 3):
+        (tmp_path / f"rig-x-{i:04d}.mcap").write_bytes(b"not read: refused before")
+    with pytest.raises(RigInputError, match="file 0002 of the run is missing"):
+        read_log(tmp_path / "rig-x.mcap")
