@@ -469,8 +469,8 @@ def cmd_run(args):
         duration = setup.scenario.duration_s
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
     log_path = log_dir / log_file_name()
-    split = setup.bench.log.split_every_s or setup.bench.log.split_bytes
-    shown = f"{log_path} (split: {log_path.stem}-0000.mcap, -0001, ...)" if split else log_path
+    shown = f"{log_path} (split: {log_path.stem}-0000.mcap, -0001, ...)" \
+        if setup.bench.log.split else log_path
 
     def started():
         print(f"rig run: log {shown}; control socket {log_dir / SOCKET_NAME} "

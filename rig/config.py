@@ -124,6 +124,11 @@ class LogSection(Strict):
     min_free_s: float = Field(3600.0, ge=0.0, le=30 * 86400.0)
     stop_free_bytes: int = Field(256 << 20, ge=1 << 20, le=1 << 44)
 
+    @property
+    def split(self):
+        """Whether the daemon's log is split into a sequence of files."""
+        return bool(self.split_every_s or self.split_bytes)
+
 
 class BenchIoSection(Strict):
     """The bench's safety controller as an input frame (sent by the DBC node BENCH, with

@@ -140,18 +140,10 @@ class BenchDaemon:
     def request_reset(self, *_):
         self.reset_flag.set()
 
-    def _status_line(self, loop, t_s, window):
+    def _status_line(self, loop, log, t_s, window):
         """The console's line: state, faults, lateness p99 of the last interval,
         overruns, log size."""
-        size = 0
-        paths = [self.log_path] if not (self.setup.bench.log.split_every_s or
-                                        self.setup.bench.log.split_bytes) else \
-            self.log_path.parent.glob(f"{self.log_path.stem}-[0-9][0-9][0-9][0-9].mcap")
-        for p in paths:
-            try:
-                size += p.stat().st_size
-            except OSError:
-                pass
+        size = log.size_bytes()
         state = STATE_NAMES[loop.supervisor.state]
         if state == "safe" and loop.safe_reason:
             state += f" ({loop.safe_reason})"
@@ -296,7 +288,7 @@ class BenchDaemon:
                     if console is not None:
                         window.add(lateness)
                         if console.due(now):
-                            console.show(self._status_line(loop, now - start, window))
+                            console.show(self._status_line(loop, log, now - start, window))
                             window = Histogram()
                     if watchdog_every and sched.cycles % watchdog_every == 0:
                         self.notifier.notify("WATCHDOG=1")

@@ -65,8 +65,7 @@ class Channel:
                 "properties": {f: {"type": t} for f, t in zip(self.item_fields, self.item_types)},
                 "required": list(self.item_fields)}}}
         else:
-            types = self.types or ("number",) * len(self.fields)
-            props = {f: {"type": t} for f, t in zip(self.fields, types)}
+            props = {f: {"type": t} for f, t in zip(self.fields, self.field_types)}
         return {
             "title": self.topic.strip("/").replace("/", "."),
             "description": self.description,
@@ -76,10 +75,14 @@ class Channel:
         }
 
     @property
+    def field_types(self):
+        """The JSON type of each field: `types`, or "number" for all where not given."""
+        return self.types or ("number",) * len(self.fields)
+
+    @property
     def binary(self):
         """Whether the CDR encoding carries this channel: flat numbers and integers only."""
-        types = self.types or ("number",) * len(self.fields)
-        return not self.item_fields and all(t in ROS2_TYPES for t in types)
+        return not self.item_fields and all(t in ROS2_TYPES for t in self.field_types)
 
     def schema_name(self, encoding="json"):
         name = self.topic.strip("/").replace("/", ".")
@@ -91,8 +94,8 @@ class Channel:
 
     def ros2msg(self):
         """The ROS 2 message definition of a binary channel: one `TYPE NAME` line a field."""
-        types = self.types or ("number",) * len(self.fields)
-        return "".join(f"{ROS2_TYPES[t][0]} {f}\n" for f, t in zip(self.fields, types))
+        return "".join(f"{ROS2_TYPES[t][0]} {f}\n" for f, t in zip(self.fields,
+                                                                      self.field_types))
 
     def encodings(self, encoding="json"):
         """(schema encoding, schema bytes, message encoding) of this channel in a log of
@@ -111,7 +114,7 @@ class Channel:
         exponent is not padded (9e-6, not 9e-06) and numbers from 1e-5 up to 1e-4 are
         written in full (0.000036027, not 3.6027e-05): the same values to any JSON reader."""
         if encoding == "cdr" and self.binary:
-            types = self.types or ("number",) * len(self.fields)
+            types = self.field_types
             pack = struct.Struct("<4s" + "".join(ROS2_TYPES[t][1] for t in types)).pack
             ints = [i for i, t in enumerate(types) if t == "integer"]
             if not ints:
@@ -473,6 +476,8 @@ class McapLog:
             raise ValueError(f"log encoding {encoding!r} is not one of {ENCODINGS}")
         self.path = str(path)
         self.encoding = encoding
+        self.split = bool(split_every_s or split_bytes)
+        self._segment, self._done_bytes = 0, 0      # for size_bytes()
         self.channels = tuple(channels)
         self._cycle = []            # the records since the last poll
         self._parts = []            # sealed records waiting for a batch: JSON, a cycle each
@@ -520,6 +525,26 @@ class McapLog:
         self._proc = None
         raise RigInputError("--live-port", line or "the log writer ended before serving the "
                                                "live view")
+
+    def size_bytes(self):
+        """The log's size on disk so far, its split files summed: two stat calls (the open
+        file, and whether the writer has begun the next), never a listing of the folder,
+        which a day of split files makes long."""
+        if not self.split:
+            try:
+                return os.stat(self.path).st_size
+            except OSError:
+                return 0
+        while os.path.exists(segment_path(self.path, self._segment + 1)):
+            try:
+                self._done_bytes += os.stat(segment_path(self.path, self._segment)).st_size
+            except OSError:
+                pass
+            self._segment += 1
+        try:
+            return self._done_bytes + os.stat(segment_path(self.path, self._segment)).st_size
+        except OSError:
+            return self._done_bytes
 
     def _send(self, obj):
         """Queue obj for the writer (see `_queue`)."""

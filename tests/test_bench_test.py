@@ -352,7 +352,9 @@ equals = "running"
         f"{RIG} test {plan} --dut SN-9 --out {d}/bench {' '.join(common[2:])} "
         f"< /dev/null > {d}/bench.txt 2>&1 || echo $? > {d}/bench.rc; "
         f"{RIG} run {' '.join(common)} --scenario {END_STOP / 'scenarios/hold_3nm.toml'} "
-        f"--set operator.auto_enable=true --enable --log-dir {d}/run > {d}/run.txt 2>&1; "
+        # the robot's run logged as a long bench run is: CDR, a file every second
+        f"--set operator.auto_enable=true --enable --set 'log.encoding=\"cdr\"' "
+        f"--set log.split_every_s=1.0 --log-dir {d}/run > {d}/run.txt 2>&1; "
         "kill %1; wait || true")
     (d / "run").mkdir()
     r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
@@ -386,7 +388,10 @@ equals = "running"
     # scenario file (a hold: -T min(1, (t - start)/rise) against the left stop), its time
     # counted from the cycle the rig started running
     sc = tomllib.loads((END_STOP / "scenarios/hold_3nm.toml").read_text())["profile"]
-    log = read_log(next((d / "run").glob("rig-*.mcap")))
+    first = next((d / "run").glob("rig-*-0000.mcap"))
+    assert len(list((d / "run").glob("rig-*.mcap"))) >= 3, diag       # the 3.5 s run, split
+    log = read_log(first.with_name(first.name.replace("-0000.mcap", ".mcap")))
+    assert log.finished and log.channels["/rig/commands"].encoding == "cdr"
     ev = log.topic("/rig/events")
     start_ns = next(t for t, e in zip(ev.times_ns, ev.payloads)
                     if e["kind"] == "state" and e["detail"] == "running")
