@@ -63,7 +63,6 @@ from rig.schema import Strict
 UTC = datetime.timezone.utc
 NAME = r"^[a-z][a-z0-9_]*$"
 DUT = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
-VERDICTS = ("pass", "fail", "error", "aborted")
 
 
 class MeasureSpec(Strict):
@@ -164,7 +163,7 @@ def _slug(text):
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40] or "step"
 
 
-def _check_measure(path, where, m, setup, sim):
+def _check_measure(path, where, m, setup):
     from tools.sweeps.measures import MEASURES
     if m.measure not in MEASURES:
         raise RigInputError(path, f"{where}.measure: {m.measure!r} is not one of "
@@ -197,7 +196,7 @@ def _check_measure(path, where, m, setup, sim):
         raise RigInputError(path, f"{where}: {m.measure} is the closed-centre rig's analysis")
 
 
-def load_plan(path, sim, overrides=(), dut=None):
+def load_plan(path, sim, overrides=()):
     """The plan at path, validated with every step's configuration (the bench's overrides
     `overrides` applied to each), or RigInputError: nothing runs on a bad plan."""
     import hashlib
@@ -251,7 +250,7 @@ def load_plan(path, sim, overrides=(), dut=None):
         keys = set()
         for j, m in enumerate(s.measures):
             mwhere = f"{where}.measures[{j}]"
-            _check_measure(path, mwhere, m, setup, sim)
+            _check_measure(path, mwhere, m, setup)
             if m.key in keys:
                 raise RigInputError(path, f"{mwhere}: two measures are named {m.key} (give "
                                           f"one a name)")
@@ -372,8 +371,8 @@ def _now_utc():
 
 
 class PlanRunner:
-    """Runs a validated Plan; see the module docstring. bench_bus: (interface, channel)
-    overrides are already in the steps' setups; realtime: apply [realtime] (the bench)."""
+    """Runs a validated Plan; see the module docstring (the bench's --interface/--channel
+    overrides are already in the steps' setups). realtime: apply [realtime] (the bench)."""
 
     def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
                  calibration=None, realtime=False, progress=None, control_dir=None):
