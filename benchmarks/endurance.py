@@ -1,6 +1,7 @@
 """A soak: the bench daemon for a long run, as a durability test runs it, in two set-ups.
 
     .venv/bin/python benchmarks/endurance.py [--hours 1] [--encoding json|cdr] [--split-s 600]
+                                             [--only lockstep|two-process]
 
 1. **lockstep**: the daemon against the simulated plant in lockstep (rig test --sim's path:
    LockstepClock, the plant repeating the paper's sine) for H hours of simulated time, as
@@ -178,15 +179,20 @@ def main():
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--encoding", choices=("json", "cdr"), default="cdr")
     ap.add_argument("--split-s", type=float, default=600.0)
+    ap.add_argument("--only", choices=("lockstep", "two-process"),
+                    help="run one of the two set-ups (default: both, one after the other)")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true", help="the figures as JSON")
     args = ap.parse_args()
     from benchmarks.sim_daemon import reexec_in_network_namespace
     results = []
     if not args.inside:
-        with tempfile.TemporaryDirectory() as tmp:
-            results.append(lockstep(args.hours, args.encoding, args.split_s, tmp))
-        report(results[-1])
+        if args.only != "two-process":
+            with tempfile.TemporaryDirectory() as tmp:
+                results.append(lockstep(args.hours, args.encoding, args.split_s, tmp))
+            report(results[-1])
+        if args.only == "lockstep":
+            return
         argv = [a for a in sys.argv[1:]]
         code = reexec_in_network_namespace(Path(__file__), argv)
         if code is None:

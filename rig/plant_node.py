@@ -9,11 +9,20 @@ import math
 
 from rig.canio import FrameSender
 from rig.codec import RigCodec
+from rig.errors import RigInputError
 from rig.safety import ReceiveChecker
 
 
 class PlantDiverged(Exception):
     """The plant's state became non-finite: what it was given cannot be simulated."""
+
+
+def diverged_refusal(setup, exc, after=""):
+    """The one-line refusal of a plant that diverged, naming its plant file and the --set
+    overrides of the plant or scenario that were given (the likely cause)."""
+    sets = [k for k in setup.overrides if k.split(".")[0] in ("plant", "scenario")]
+    given = f" (with --set {', '.join(sets)})" if sets else ""
+    return RigInputError(setup.plant_path, f"{exc}{given}{after}")
 
 
 class PlantNode:

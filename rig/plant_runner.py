@@ -6,7 +6,7 @@ profile, repeated. Its valves go safe when commands stop (PlantNode).
 """
 
 from rig.clock import CycleScheduler, MonotonicClock, VirtualClock
-from rig.plant_node import PlantNode
+from rig.plant_node import PlantDiverged, PlantNode, diverged_refusal
 from rig.stop import StopRequest
 
 
@@ -22,7 +22,12 @@ class PlantRunner:
     def step(self, now_s):
         """One plant period ending at now_s: take commands, advance, publish sensors."""
         self.node.receive(now_s)
-        self.node.advance(self.k)          # the plant repeats the scenario's profile
+        try:
+            self.node.advance(self.k)      # the plant repeats the scenario's profile
+        except PlantDiverged as exc:
+            # the daemon beside it closes its log on the way out; the run is refused
+            raise diverged_refusal(self.setup, f"at t = {self.k * self.setup.period_s:.4f} s "
+                                               f"{exc}") from None
         self.node.publish(now_s)
         self.k += 1
 

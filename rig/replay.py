@@ -18,7 +18,7 @@ from rig.errors import RigInputError
 from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
 from rig.outputs import OutputFile, progress_bar
-from rig.plant_node import PlantDiverged, PlantNode
+from rig.plant_node import PlantDiverged, PlantNode, diverged_refusal
 from rig.safety import STATE_NAMES
 from rig.strict_json import dumps as strict_dumps
 
@@ -65,13 +65,10 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
-            source, given = out_path, ""
+            after = f"{where}; {out_path} was left as it was"
             if isinstance(exc, PlantDiverged):
-                source = setup.plant_path
-                sets = [k for k in setup.overrides if k.split(".")[0] in ("plant", "scenario")]
-                given = f" (with --set {', '.join(sets)})" if sets else ""
-            raise RigInputError(source, f"{exc}{given}{where}; {out_path} was left as it "
-                                        f"was") from None
+                raise diverged_refusal(setup, exc, after) from None
+            raise RigInputError(out_path, f"{exc}{after}") from None
         out.commit()
     result.path = str(out_path)
     return result

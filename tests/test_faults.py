@@ -1,6 +1,7 @@
 """Fault injection: the bench daemon and the plant node on the virtual bus, in lockstep
 through an injected clock. For each fault: detected, the defined reaction, logged."""
 import itertools
+import math
 
 import can
 import pytest
@@ -332,3 +333,25 @@ def test_frozen_sensor_check_needs_the_other_signal_to_move():
     out = [chk.check({"a": float(k // 50), "b": 20.0 * k * 0.001}, k * 0.001)
            for k in range(1000)]
     assert set(out) == {""}
+
+
+def test_a_plant_that_diverges_beside_the_daemon_is_refused_and_the_log_is_complete(tmp_path):
+    """The simulated plant beside the daemon (rig plant, --sim-plant, rig test --sim) goes
+    non-finite mid-run: one refusal naming the plant file and the time, never a traceback,
+    and the daemon's log closed complete on the way out."""
+    from rig.errors import RigInputError
+
+    def diverge(t, clock, daemon):
+        plant = clock.runner.node.plant
+        if t >= T_FAULT and not hasattr(plant, "_own_step"):
+            plant._own_step = plant.step
+            plant.step = lambda *a: [math.nan] * len(plant._own_step(*a))
+    with pytest.raises(RigInputError) as err:
+        bench_run(tmp_path, hooks=[diverge])
+    assert err.value.source.endswith("plant.toml")
+    assert "diverged" in err.value.problem
+    t = float(err.value.problem.split("at t = ")[1].split(" s ")[0])
+    assert T_FAULT <= t < T_FAULT + 0.002          # the period from the hook on, not later
+    log = read_log(tmp_path / "bench.mcap")
+    assert log.finished and not log.damage
+    assert log.topic("/rig/commands").count > 0.9 * T_FAULT * 1000
