@@ -226,3 +226,38 @@ def test_modal_analysis_against_numpy_and_the_cli(capsys):
     assert cr["change_percent"] == 0.0
     assert vr["change_percent"] == pytest.approx(0.69, abs=0.05)
     assert 0.9 < vr["mac_centre_end"] <= 1.0
+
+
+@pytest.mark.parametrize("held", [False, True], ids=["patches free", "patches held"])
+@pytest.mark.parametrize("x_rack", [0.0, 0.075])
+def test_the_energy_analysis_predicts_each_mode_s_shift_with_the_ratio(x_rack, held):
+    """d ln f / d ln(1/G^2) from the mode's energies (U_r - T_r) / (2T) against central
+    differences of the eigenfrequencies themselves, every flexible mode: the rack gain
+    scaled by exp(+-eps) (centre and end gains both, so G itself at any x), the mode
+    followed by its MAC. eps = 1e-4: the difference's truncation error is O(eps^2) ~ 1e-8
+    of the derivative, its rounding ~ 1e-12 / eps ~ 1e-8; 1e-6 covers both."""
+    from tools.analysis.modal import modes, ratio_sensitivity, mac
+    p = mech()
+    f, shapes, _, m = modes(p, x_rack, held)
+    eps = 1e-4
+    shifted = []
+    for sign in (+1, -1):
+        q = p.copy()
+        q[hm.M.GAIN_CENTRE] *= math.exp(sign * eps)
+        q[hm.M.GAIN_END] *= math.exp(sign * eps)
+        shifted.append(modes(q, x_rack, held)[:2])
+    flexible = [i for i in range(len(f)) if f[i] > 0.05]
+    assert len(flexible) == (10 if held else 11)     # free: one rigid-body mode
+    signs = set()
+    for i in flexible:
+        ln_f = []
+        for fs, ss in shifted:
+            j = int(np.argmax([mac(shapes[:, i], ss[:, k], m) for k in range(ss.shape[1])]))
+            ln_f.append(math.log(fs[j]))
+        # ln(1/G^2) moves by -2 eps and +2 eps: a span of -4 eps
+        fd = (ln_f[0] - ln_f[1]) / (-4 * eps)
+        e = ratio_sensitivity(p, x_rack, shapes[:, i], f[i])
+        assert e["d_ln_f_d_ln_inv_gain_squared"] == pytest.approx(fd, abs=1e-6), (i, f[i])
+        assert 0.0 <= e["rack_kinetic_share"] <= 1.0 + 1e-12
+        signs.add(e["towards_the_ends"])
+    assert signs == {"rises", "falls"}        # both kinds of mode are in the mechanism

@@ -13,6 +13,13 @@ metres as they come, like the paper's Fig. 7 and 9); the dominant coordinates ar
 their share of the mode's kinetic energy (unit-independent). The modal assurance criterion
 MAC = |phi_a^T M phi_b|^2 / ((phi_a^T M phi_a)(phi_b^T M phi_b)) compares a mode at the
 centre with its counterpart at the end (the end's mode of highest MAC).
+
+Why a mode moves with the ratio (the energy analysis): seen from the pinion, everything
+behind the mesh (rack, tie rods, road wheels, contact patches) enters M and K scaled by
+1/G^2, G the rack gain. By Rayleigh's quotient, d ln f / d ln(1/G^2) = (U_r - T_r) / (2 T):
+U_r and T_r the rack side's strain and kinetic energy in the mode, T the mode's kinetic
+energy (= its strain energy). A mode whose rack side is stiffness-controlled (U_r > T_r)
+rises towards the ends, where G is lower; one whose rack side is inertia-controlled falls.
 """
 import argparse
 import sys
@@ -25,7 +32,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from plant_models.hps_variable_ratio.mechanics import (COORDINATES, MECH_PARAMETERS, Q_C, Q_CPL, Q_CPR,  # noqa: E402
-                                        Q_P, Q_SW, mass_diagonal, stiffness_matrix)
+                                        Q_FWL, Q_FWR, Q_P, Q_R, Q_SW, M, mass_diagonal,
+                                        rack_gain, stiffness_matrix)
 
 ARTICLE = "hps_variable_ratio"
 DOMINANT_SHARE = 0.10
@@ -57,6 +65,33 @@ def modes(p, x_rack, held=False):
     energy = m[:, None] * shapes ** 2
     energy /= energy.sum(axis=0)
     return np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi), shapes, energy, m
+
+
+# the coordinates reached from the pinion only through the mesh: the rack side, which the
+# pinion sees scaled by 1/G^2
+RACK_SIDE = (Q_R, Q_FWL, Q_FWR, Q_CPL, Q_CPR)
+
+
+def ratio_sensitivity(p, x_rack, shape, freq_hz):
+    """The energy analysis of one mode (its shape as `modes` gives it): the rack side's
+    strain and kinetic energy as shares of the mode's energy, and d ln f / d ln(1/G^2) =
+    (U_r - T_r) / (2 T), the first-order change of the mode's frequency with the square of
+    the inverse rack gain."""
+    p = np.asarray(p, dtype=float)
+    no_mesh = p.copy()
+    no_mesh[M.K_P] = 0.0                 # the springs behind the mesh alone
+    side = list(RACK_SIDE)
+    phi = shape[side]
+    strain = 0.5 * phi @ stiffness_matrix(no_mesh, x_rack)[np.ix_(side, side)] @ phi
+    w2 = (2 * np.pi * freq_hz) ** 2
+    m = mass_diagonal(p)
+    kinetic_r = 0.5 * w2 * (m[side] * phi ** 2).sum()
+    kinetic = 0.5 * w2 * (m * shape ** 2).sum()
+    d = (strain - kinetic_r) / (2.0 * kinetic)
+    return {"rack_strain_share": float(strain / kinetic),
+            "rack_kinetic_share": float(kinetic_r / kinetic),
+            "d_ln_f_d_ln_inv_gain_squared": float(d),
+            "towards_the_ends": "rises" if d > 0 else "falls"}
 
 
 def mac(a, b, m):
@@ -91,6 +126,10 @@ def analysis(setup, held=False, n_positions=16):
         f0, s0, e0, m = modes(p, 0.0, held)
         f1, s1, e1, _ = modes(p, travel, held)
         named = {}
+        # ln(1/G^2) from centre to end: what the energy analysis multiplies
+        g = [rack_gain(x, p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
+             for x in (0.0, travel)]
+        d_ln_inv_g2 = 2.0 * np.log(g[0] / g[1])
         for name, i in named_modes(f0, e0).items():
             macs = [mac(s0[:, i], s1[:, j], m) for j in range(s1.shape[1])]
             j = int(np.argmax(macs))
@@ -100,6 +139,11 @@ def analysis(setup, held=False, n_positions=16):
                            "dominant_centre": dominant(e0[:, i]),
                            "shape_centre": s0[:, i].tolist(),
                            "sweep_hz": [float(f[np.argmin(abs(f - f0[i]))]) for f in sweep]}
+            if vr:                 # (with a constant ratio nothing moves the mode)
+                energy = ratio_sensitivity(p, 0.0, s0[:, i], f0[i])
+                energy["first_order_change_percent"] = float(
+                    100 * np.expm1(energy["d_ln_f_d_ln_inv_gain_squared"] * d_ln_inv_g2))
+                named[name]["energy_centre"] = energy
         out[label] = {"centre_hz": f0.tolist(), "end_hz": f1.tolist(), "named": named,
                       "sweep_hz": [f.tolist() for f in sweep]}
     return out
@@ -120,6 +164,14 @@ def text(result):
                          f"({m['change_percent']:+.1f} %), MAC centre-end "
                          f"{m['mac_centre_end']:.3f}; dominant: {dom}  [paper: {pc} -> {pe} "
                          f"Hz ({100 * (pe / pc - 1):+.1f} %), {pdom}]")
+            e = m.get("energy_centre")
+            if e is None:
+                continue
+            lines.append(f"    rack side at the centre: strain {100 * e['rack_strain_share']:.1f} "
+                         f"%, kinetic {100 * e['rack_kinetic_share']:.1f} % of the mode's energy; "
+                         f"d ln f / d ln(1/G^2) = {e['d_ln_f_d_ln_inv_gain_squared']:+.4f}: "
+                         f"{e['towards_the_ends']} towards the ends (first order "
+                         f"{e['first_order_change_percent']:+.1f} %)")
     return "\n".join(lines)
 
 
