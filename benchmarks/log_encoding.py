@@ -10,7 +10,10 @@ after round alternating, and prints, as medians over the rounds:
   /plant/truth), measured by writing those topics' messages again in the writer's way;
 - the writer's encoding cost per cycle: every record of the run through the channel's
   encoder (what the writer process does before compression), timed in this process;
-- the ratio CDR / JSON of each.
+- the ratio CDR / JSON of each;
+- an estimate of what fewer bytes per value would buy, which the rig does not write: the
+  CDR log's bench topics re-encoded with float32 for every float64 field and the CAN frames
+  as packed binary records (id, length, data, accepted flag), compressed the writer's way.
 
 No pass/fail: sizes are exact, times as noisy as the machine.
 """
@@ -68,6 +71,56 @@ def bench_size(path, out):
     return out.stat().st_size
 
 
+def narrower_size(path, out):
+    """The bench topics of a CDR log with float32 in place of every float64 (uint32 for the
+    integers) and the CAN frames' JSON as packed binary records: (bytes, max relative
+    error of a float32 value)."""
+    import struct
+
+    import orjson
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+    worst = 0.0
+    with open(path, "rb") as fh, open(out, "wb") as oh:
+        r = make_reader(fh)
+        w = Writer(oh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        w.start()
+        ids, fmts = {}, {}
+        for schema, channel, msg in r.iter_messages(topics=list(BENCH_TOPICS)):
+            if channel.id not in ids:
+                ids[channel.id] = w.register_channel(channel.topic, "cdr", 0)
+                if channel.message_encoding == "cdr":
+                    types = [ln.split()[0] for ln in schema.data.decode().splitlines()
+                             if ln.strip()]
+                    fmts[channel.id] = ("<" + "".join("d" if t == "float64" else "q"
+                                                      for t in types),
+                                        "<" + "".join("f" if t == "float64" else "I"
+                                                      for t in types))
+            data = msg.data
+            if channel.id in fmts:
+                wide, narrow = fmts[channel.id]
+                values = struct.unpack(wide, data[4:])
+                packed = struct.pack(narrow, *[v if isinstance(v, float) else v & 0xFFFFFFFF
+                                               for v in values])
+                for v, n in zip(values, struct.unpack(narrow, packed)):
+                    if isinstance(v, float) and v != 0.0:
+                        worst = max(worst, abs(n - v) / abs(v))
+                data = data[:4] + packed
+            elif channel.topic.startswith("/can/"):
+                items = orjson.loads(data)["items"]
+                body = [struct.pack("<I", len(items))]
+                for it in items:
+                    frame = bytes.fromhex(it["data"])
+                    body.append(struct.pack("<IB", it["id"], len(frame)) + frame)
+                    if "accepted" in it:
+                        body.append(bytes((it["accepted"],)) + it["fault"].encode())
+                data = b"\x00\x01\x00\x00" + b"".join(body)
+            w.add_message(ids[channel.id], msg.log_time, data, msg.publish_time,
+                          msg.sequence)
+        w.finish()
+    return out.stat().st_size, worst
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0)
@@ -78,6 +131,7 @@ def main():
         for _ in range(args.rounds):
             for enc in ("json", "cdr"):
                 rows[enc].append(run(enc, args.seconds, tmp))
+        narrower, worst = narrower_size(Path(tmp) / "cdr.mcap", Path(tmp) / "narrow.mcap")
     med = {e: [statistics.median(r[i] for r in rows[e]) for i in range(3)] for e in rows}
     per_hour = 3600.0 / args.seconds
     print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")
@@ -89,6 +143,10 @@ def main():
         print(f"{label:24} {j:12.2f} {c:12.2f} {c / j:9.2f}")
     j, c = med["json"][1] * per_hour * 24 / 1e9, med["cdr"][1] * per_hour * 24 / 1e9
     print(f"{'bench topics, GB/day':24} {j:12.2f} {c:12.2f}")
+    n = narrower * per_hour / 1e6
+    print(f"not written by the rig, an estimate: the bench topics with float32 values and "
+          f"binary CAN frames {n:.2f} MB/hour, {narrower / med['json'][1]:.2f} of JSON's "
+          f"(float32's largest relative error here {worst:.1e})")
 
 
 if __name__ == "__main__":
