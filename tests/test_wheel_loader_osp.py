@@ -159,13 +159,40 @@ def test_damping_controller_has_no_static_gain_and_bleeds_the_rising_side():
     assert off.step(m) == (0.0,) and off.step({**m, "right_cylinder_pressure_pa": 90e5}) == (0.0,)
 
 
-def test_table1_presets_are_the_papers_settings():
+def test_table1_presets_are_the_papers_settings_in_either_reading_of_k():
+    """settings() is (the derivative gain of eq 9 in m^3/Pa, omega in Hz). Read as the gain
+    above the break (the default), Table 1's K is K*omega of eq 9: the derivative gain is
+    K/omega; read as the derivative gain it is K itself."""
     from controllers.wheel_loader_osp import settings
     s = setup_for(QUARTER, 'damping.preset="test14"')
+    assert s.bench.damping.gain_reading == "above_break"
+    assert settings(s.bench) == (7.5e-11 / (2 * math.pi * 5.0), 5.0)
+    s = setup_for(QUARTER, 'damping.preset="test14"', 'damping.gain_reading="derivative"')
     assert settings(s.bench) == (7.5e-11, 5.0)
     s = setup_for(QUARTER, 'damping.preset="none"', "damping.gain_m3_per_pa=1e-12",
                   "damping.break_hz=2.0")
     assert settings(s.bench) == (1e-12, 2.0)
+    s = setup_for(QUARTER, "damping.gain_m3_per_s_pa=3e-11", "damping.break_hz=2.0")
+    assert settings(s.bench) == (3e-11 / (2 * math.pi * 2.0), 2.0)
+    # the filter's gain far above the break is the gain above the break
+    from controllers.wheel_loader_osp.active_damping import gradient_filter
+    k, f = settings(s.bench)
+    filt = gradient_filter("eq9", k, f, 0.002)
+    w = 2 * math.pi * 100.0
+    z = complex(math.cos(w * 0.002), math.sin(w * 0.002))
+    # H(z) = sum b_k z^-k / sum a_k z^-k; at 100 Hz, 33 times the break: |H| = K w / |jw +
+    # omega_b| within 0.05 %, and Tustin's warping at a fifth of Nyquist moves it < 0.1 %
+    h = np.polyval(filt.b, z) / np.polyval(filt.a, z)
+    assert abs(h) == pytest.approx(3e-11, rel=0.005)
+
+
+def test_a_gain_in_both_readings_at_once_is_refused(tmp_path, capsys):
+    from rig.cli import main
+    argv = ["replay", str(QUARTER), "--out", str(tmp_path / "x.mcap"), "--set",
+            "damping.gain_m3_per_pa=1e-12", "--set", "damping.gain_m3_per_s_pa=3e-11"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not both" in err[0], err
 
 
 # --- plant parts -----------------------------------------------------------------------------
@@ -279,19 +306,23 @@ def test_damping_lowers_the_weighted_lateral_acceleration(quarter_turns):
 
 def test_static_gain_kept_at_low_gain_and_what_table1_gains_cost():
     """Slip test, loaded: the articulation after the first full turn with damping against
-    without. The low gain keeps it within 0.5 deg; the paper's test-3 gain (read as m^3/Pa)
-    bleeds the steering flow while the load pressure ramps: recorded, not hidden."""
+    without. The low gain keeps it within 0.5 deg, and so does the paper's test-3 gain read
+    as the gain above the break (the default reading); read as the derivative gain (m^3/Pa)
+    it bleeds the steering flow while the load pressure ramps: recorded, not hidden."""
     angle = {}
     for name, sets in (("off", ["damping.enabled=false"]),
                        ("low_gain", ["damping.enabled=true", "damping.gain_m3_per_pa=1e-12"]),
-                       ("test3", ["damping.enabled=true", 'damping.preset="test3"'])):
+                       ("test3_above_break", ["damping.enabled=true", 'damping.preset="test3"']),
+                       ("test3", ["damping.enabled=true", 'damping.preset="test3"',
+                                  'damping.gain_reading="derivative"'])):
         s = setup_for(SLIP, "plant.vehicle.load_case=loaded", *sets)
         t, c = replay_columns(s)
         i = int(np.searchsorted(t, 0.5 + 2.0 + 4.0)) - 1      # end of the pause
         angle[name] = math.degrees(c["articulation_angle_rad"][i])
     assert angle["off"] > 5.0                                # one turn steers ~11 deg
     assert abs(angle["low_gain"] - angle["off"]) < 0.5
-    assert angle["test3"] < 0.5 * angle["off"]               # the cost of the paper's gain
+    assert abs(angle["test3_above_break"] - angle["off"]) < 0.5
+    assert angle["test3"] < 0.5 * angle["off"]               # the cost of the other reading
 
 
 def test_a_replay_of_every_scenario_is_a_valid_log_read_by_inspect(tmp_path, capsys):

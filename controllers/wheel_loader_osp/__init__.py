@@ -6,6 +6,7 @@ named presets.
 The article's controller entry point (rig.article.ControllerModule); its other files are
 listed in plant_models/wheel_loader_osp/.
 """
+import math
 from typing import Literal
 
 from controllers.wheel_loader_osp.active_damping import ActiveDampingController
@@ -24,8 +25,25 @@ TABLE1 = {
 class DampingSection(Strict):
     enabled: bool = False                      # off: the EHi valve held at null
     preset: Literal[("none",) + tuple(TABLE1)] = "none"   # a Table 1 setting (K, omega)
+    # How Table 1's K is read; the paper gives it no unit. Eq 9, K*omega*s/(s + omega), has
+    # the derivative gain K below omega and the gain K*omega above it.
+    # - "above_break" (the default): K is the gain above omega, in m^3/(s Pa), the filter
+    #   K*s/(s + omega) (derivative gain K/omega). Table 1's 5e-11..7.5e-11 are then 1.6-2.4
+    #   times the cross-port leakage that damps this circuit best (omega_n * C_L, about
+    #   3e-11 m^3/(s Pa)): a natural size for a damping orifice.
+    # - "derivative": K is the derivative gain in m^3/Pa, as eq 9 is written. The circuit's
+    #   own capacitance is V/2beta, about 1.8e-12 m^3/Pa, so 5e-11 is 28 times it: the
+    #   feedback swamps the circuit and bleeds the steering flow whenever the load pressure
+    #   ramps (the slip test turns 0.17 deg of 11.3).
+    # The default is the reading under which the paper's gains give a working machine
+    # (README, wheel_loader_osp); it applies to the presets only: a gain of one's own is
+    # given in the key of its reading, below.
+    gain_reading: Literal["above_break", "derivative"] = "above_break"
     form: Literal["eq9", "highpass", "bandpass"] = "eq9"
+    # without a preset: the derivative gain (m^3/Pa) or the gain above the break
+    # (m^3/(s Pa)); one of the two
     gain_m3_per_pa: float = span(0, 1.0e-6, 5.0e-11)
+    gain_m3_per_s_pa: float | None = span(0, 1.0e-5, None)
     break_hz: float = span(0, 1000.0, 3.0)     # below Nyquist: checked
     # the EHi valve's rated flow, which a command of 1 opens: 20 l/min (an EHi of this
     # size at its nominal 35 bar edge drop); the plant's EHi area gives the same flow there
@@ -36,16 +54,24 @@ BENCH_SECTIONS = {"damping": DampingSection}
 
 
 def settings(bench):
-    """(gain, break_hz) of the damping section: its preset's, else its own."""
+    """(derivative gain in m^3/Pa, break_hz) of the damping section: its preset's, read as
+    `gain_reading` says, else its own (a gain above the break divided by omega)."""
     d = bench.damping
     if d.preset != "none":
         k, f, _ = TABLE1[d.preset]
-        return k, f
+        return (k / (2.0 * math.pi * f) if d.gain_reading == "above_break" else k), f
+    if d.gain_m3_per_s_pa is not None:
+        return d.gain_m3_per_s_pa / (2.0 * math.pi * d.break_hz), d.break_hz
     return d.gain_m3_per_pa, d.break_hz
 
 
 def check(setup):
     setup.require_below_nyquist((("damping", "break_hz"),))
+    d = setup.bench.damping
+    if {"gain_m3_per_pa", "gain_m3_per_s_pa"} <= d.model_fields_set:
+        setup.refuse((("damping", "gain_m3_per_pa"), ("damping", "gain_m3_per_s_pa")),
+                     "damping: give the derivative gain gain_m3_per_pa or the gain above the "
+                     "break gain_m3_per_s_pa, not both")
     _, f = settings(setup.bench)
     if f >= 0.5 * setup.bench.loop.rate_hz:
         setup.refuse(("damping", "preset"), f"damping.preset {setup.bench.damping.preset}: its "

@@ -51,6 +51,42 @@ def hold_measures(log):
             "held": abs(mean) < HELD_SPEED_RAD_S}
 
 
+RAMP_WINDOW_S = 0.5     # 2-3 cycles of the 4-7 Hz oscillation, 0.5 Nm of a 1 Nm/s ramp
+
+
+def ramp_band(t, speed, torque, window_s=RAMP_WINDOW_S):
+    """The band along a torque ramp up and back down (the paper's sensitivity input): the
+    steering-wheel speed high-passed at 2 Hz over the whole record, its peak to peak in
+    windows of window_s every fifth of a window, each window placed at its mean |torque| and on the
+    branch it lies on (up before the ramp's peak, down after). Returns {amplitude_rad_s:
+    the largest window's peak to peak, onset_nm / end_nm: the |torque| of the first and
+    last oscillating window on the way up, down_onset_nm / down_end_nm: the same on the way
+    down, windows: [(time, |torque|, branch, peak to peak)]}; None where nothing
+    oscillates."""
+    t = np.asarray(t, dtype=float)
+    speed = np.asarray(speed, dtype=float)
+    mag = np.abs(np.asarray(torque, dtype=float))
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    hp = highpass(speed, rate, WHEEL_HIGHPASS_HZ)
+    n = int(round(window_s * rate))
+    if len(t) < 4 * n:
+        raise ValueError(f"needs at least {4 * window_s:g} s of a ramp")
+    t_peak = t[int(np.argmax(mag))]
+    windows = []
+    for i in range(0, len(t) - n + 1, max(1, n // 5)):   # hop a fifth: 0.1 Nm on the ramp
+        w = slice(i, i + n)
+        mid = 0.5 * (t[i] + t[i + n - 1])
+        windows.append((float(mid), float(mag[w].mean()), "up" if mid <= t_peak else "down",
+                        float(np.ptp(hp[w]))))
+    out = {"amplitude_rad_s": max(w[3] for w in windows), "windows": windows}
+    for branch, first, last in (("up", "onset_nm", "end_nm"),
+                                ("down", "down_onset_nm", "down_end_nm")):
+        hit = [w[1] for w in windows if w[2] == branch and w[3] >= OSCILLATION_THRESHOLD_RAD_S]
+        out[first] = hit[0] if hit else None
+        out[last] = hit[-1] if hit else None
+    return out
+
+
 TRUTH_FIELDS = ("relative_angle_rad", "a1314_area_m2", "p2_pa", "p2r_pa", "gear_set_torque_nm",
                 "sleeve_speed_rad_s", "stop_torque_nm", "spool_speed_rad_s")
 

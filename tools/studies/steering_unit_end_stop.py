@@ -1,6 +1,8 @@
 """The end-stop study of the asymmetric steering unit (article steering_unit_end_stop):
 the band map and sensitivity study from `rig sweep config/sweeps/end_stop_band.toml`, the
-mechanism of one oscillation cycle, and the -1 Nm/s ramp with and without A1314.
+same cases on the paper's own input (a ramp of 1 Nm/s up to 6 Nm and back,
+`up_down_6nm.toml`: amplitude, onset and end of the band along it), the mechanism of one
+oscillation cycle, and the -1 Nm/s ramp with and without A1314.
 
     .venv/bin/python tools/studies/steering_unit_end_stop.py [--sweep-dir DIR] [--out-dir docs]
 
@@ -117,6 +119,51 @@ def plot_band(table, path):
     plt.close(fig)
 
 
+def _ramp_case(case_sets, out):
+    """One case of the sweep on the up-down ramp: ramp_band of its log (the right stop's
+    case ramps the other way)."""
+    from rig.config import parse_overrides
+    from tools.analysis.end_stop import ramp_band
+    from tools.logs.mcap_log import series
+    sets = list(case_sets)
+    if 'plant.cylinder.end_stop="right"' in sets:
+        sets += ["scenario.profile.rate_nm_s=1.0", "scenario.profile.peak_nm=6.0"]
+    log = _replay("up_down_6nm.toml", out,
+                  **{".".join(k): v for k, v in parse_overrides(sets).items()})
+    t, x = series(log, "/rig/sensors", ("steering_wheel_speed_rad_s",
+                                        "steering_wheel_torque_nm"))
+    r = ramp_band(t, x["steering_wheel_speed_rad_s"], x["steering_wheel_torque_nm"])
+    r.pop("windows")
+    return r
+
+
+def ramp_table(work, workers=2):
+    """The sweep file's cases on the up-down ramp, `workers` replays at a time."""
+    import tomllib
+    from concurrent.futures import ProcessPoolExecutor
+    cases = tomllib.loads(SWEEP.read_text())["cases"]
+    with ProcessPoolExecutor(workers) as pool:
+        futures = {c["name"]: pool.submit(_ramp_case, c.get("set", []),
+                                          Path(work) / f"ramp-{i}.mcap")
+                   for i, c in enumerate(cases)}
+        return {name: f.result() for name, f in futures.items()}
+
+
+def ramp_markdown(ramp):
+    nominal = ramp[NOMINAL]["amplitude_rad_s"]
+    fmt = lambda v: "-" if v is None else f"{v:.1f}"   # noqa: E731
+    lines = ["| case | amplitude (rad/s p-p) / nominal | up: onset - end of the band (Nm) | "
+             "down: onset - end (Nm) | paper |", "|---|---|---|---|---|"]
+    for name, r in ramp.items():
+        up = (f"{fmt(r['onset_nm'])} - {fmt(r['end_nm'])}" if r["onset_nm"] is not None
+              else "none")
+        down = (f"{fmt(r['down_onset_nm'])} - {fmt(r['down_end_nm'])}"
+                if r["down_onset_nm"] is not None else "none")
+        lines.append(f"| {name} | {r['amplitude_rad_s']:.2f} / "
+                     f"{r['amplitude_rad_s'] / nominal:.2f} | {up} | {down} | {PAPER[name]} |")
+    return "\n".join(lines)
+
+
 def _replay(scenario, out, **over):
     from rig.config import RigSetup
     from rig.replay import replay
@@ -216,8 +263,10 @@ def main(argv=None):
         ramp0 = _replay("ramp_down_1nm_s.toml", Path(tmp) / "ramp0.mcap",
                         **{"plant.orifices.a1314_area_m2": 0.0})
         plot_ramp(ramp, ramp0, out / "end_stop_ramp.png")
+        ramp_cases = ramp_table(tmp)
         summary = {"table": {k: {kk: vv for kk, vv in v.items() if kk != "curve"}
                              for k, v in table.items()},
+                   "ramp": ramp_cases,
                    "hold_3nm": hold_measures(hold),
                    "mechanism_cycles": len(cycles),
                    "mechanism_cycles_in_paper_order": sum(in_paper_order(c) for c in cycles)}
@@ -225,6 +274,9 @@ def main(argv=None):
     write_text_output(out / "end_stop_study.json", "--out-dir",
                       lambda fh: fh.write(dumps(summary, indent=1)))
     print(markdown(table))
+    print("\non the paper's ramp, 1 Nm/s to 6 Nm and back (windows of 0.5 s; an oscillation "
+          "is 1 rad/s p-p or more):\n")
+    print(ramp_markdown(ramp_cases))
     print(f"\nmechanism at 3 Nm: {summary['mechanism_cycles_in_paper_order']} of "
           f"{summary['mechanism_cycles']} cycles in the paper's order")
 
