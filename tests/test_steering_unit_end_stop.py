@@ -177,14 +177,20 @@ def test_sensitivity_friction_and_v2r(band, tmp_path):
 
 
 def test_p2_is_the_divider_of_a1314_and_a10_with_p1_on_the_relief(tmp_path):
-    """Where the unit does not oscillate (A10 x2 at 3 Nm), with A1314 open: the relief valve
-    passes flow (P1 sits on it), and P2 is the divider of two turbulent orifices in series
-    passing the same flow, P2 = P1 / (1 + (A10/A1314)^2), evaluated here from the logged
-    areas and P1, to 1 %."""
+    """Where the unit does not oscillate and the wheel barely creeps, with A1314 open, the
+    relief valve passes flow (P1 sits on it) and P2 is the divider of two turbulent
+    orifices in series passing the same flow, P2 = P1 / (1 + (A10/A1314)^2), evaluated here
+    from the logged areas and P1, to 1 %. The state: A10 x2 at 3 Nm with a 10 Nm/rad
+    centring spring (0.05 rad/s). With the calibrated 11.5 Nm/rad, A10 x2 oscillates at
+    3 Nm, and above its band the wheel creeps faster and the gear set's flow joins P2's:
+    1 % off the divider at 3.2 Nm (0.08 rad/s), 9 % at 3.5 Nm (0.27 rad/s)."""
     from tools.logs.mcap_log import series
     a10 = 2.0e-6
     log = hold(tmp_path, 3.0, **{"plant.orifices.a10_area_m2": a10,
+                                 "plant.mechanics.spring_stiffness_nm_per_rad": 10.0,
                                  "scenario.duration_s": 2.5})
+    m = hold_measures(log)
+    assert not m["oscillates"] and abs(m["mean_speed_rad_s"]) < 0.1    # the premise
     t, x = series(log, "/plant/truth", ("p1_pa", "p2_pa", "a1314_area_m2", "q_relief_m3_s"))
     open_ = (x["a1314_area_m2"] > 1e-9) & (t > 1.5)
     assert open_.sum() > 500
@@ -193,3 +199,29 @@ def test_p2_is_the_divider_of_a1314_and_a10_with_p1_on_the_relief(tmp_path):
     divider = p1 / (1.0 + (a10 / a) ** 2)
     assert np.median(np.abs(p2 - divider) / divider) < 0.01
     assert 95e5 < np.median(p1) < 110e5              # the relief's 100 bar and its slope
+
+
+def test_ramp_band_finds_a_synthetic_burst_where_it_was_put():
+    """ramp_band on a record built by hand: a -1 Nm/s ramp to -6 Nm and back at 1 kHz, the
+    wheel's speed wandering at 0.2 Hz (0.19 rad/s p-p within a window; the 2 Hz high-pass
+    takes it out) with a 5 Hz, 4 rad/s p-p burst
+    while |torque| is in [2.5, 4.5] Nm on the way up and [3.0, 2.0] on the way down. A
+    window counts from the first one that holds enough of the burst to swing 1 rad/s: its
+    centre lies up to half a window (0.25 Nm) before the burst's start and after its end,
+    plus the 0.1 Nm hop."""
+    from tools.analysis.end_stop import ramp_band
+    t = np.arange(0.0, 12.0, 1e-3)
+    mag = np.where(t <= 6.0, t, 12.0 - t)
+    up = t <= 6.0
+    burst = (up & (mag >= 2.5) & (mag <= 4.5)) | (~up & (mag <= 3.0) & (mag >= 2.0))
+    slow = 0.3 * np.sin(2 * np.pi * 0.2 * t)
+    speed = slow + np.where(burst, 2.0 * np.sin(2 * np.pi * 5.0 * t), 0.0)
+    r = ramp_band(t, speed, -mag)
+    assert r["amplitude_rad_s"] == pytest.approx(4.0, rel=0.05)
+    assert 2.5 - 0.35 <= r["onset_nm"] <= 2.5
+    assert 4.5 <= r["end_nm"] <= 4.5 + 0.35
+    assert 3.0 <= r["down_onset_nm"] <= 3.0 + 0.35
+    assert 2.0 - 0.35 <= r["down_end_nm"] <= 2.0
+    quiet = ramp_band(t, slow, -mag)
+    assert quiet["onset_nm"] is None and quiet["down_onset_nm"] is None
+    assert quiet["amplitude_rad_s"] < 0.05
