@@ -261,3 +261,33 @@ def test_the_energy_analysis_predicts_each_mode_s_shift_with_the_ratio(x_rack, h
         assert 0.0 <= e["rack_kinetic_share"] <= 1.0 + 1e-12
         signs.add(e["towards_the_ends"])
     assert signs == {"rises", "falls"}        # both kinds of mode are in the mechanism
+
+
+def test_the_supply_line_s_resistance_is_hagen_poiseuille():
+    """The line's steady pressure drop against Hagen-Poiseuille evaluated here from the plant
+    file's lengths and bores (R = 128 mu L / (pi d^4) per element, in series): the ladder's
+    branch resistances summed, eq 7's chain matrix at near-zero frequency (-T12 -> R), and
+    the ladder integrated to a steady flow, pump-node minus valve-node pressure = Q R. The
+    frequency-response test above shares rlc() between its two sides, so it cannot see a
+    wrong resistance; at 10-200 Hz the inductance dominates it anyway."""
+    s = setup(None)
+    h, sl = s.plant.hydraulics, s.plant.supply_line
+    mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
+    r_expected = sum(128.0 * mu * e.length_m / (math.pi * e.diameter_m ** 4)
+                     for e in (sl.tube_pump, sl.hose, sl.tube_valve))
+    from plant_models.hps_variable_ratio import line_elements
+    elements = line_elements(s)
+    caps, rs, ls = ladder(elements, mu, rho)
+    assert rs.sum() == pytest.approx(r_expected, rel=1e-12)
+    T = line_matrix(elements, 1e-3, mu, rho)
+    # -T12 = Z_c sinh(gamma) = (R + jwL)(1 + gamma^2/6 + ...): R to 1e-6 at w = 1e-3 rad/s
+    assert -T[0, 1].real == pytest.approx(r_expected, rel=1e-6)
+    r_valve, q = 3.0e9, 1.333e-4
+    nodes = np.full(len(caps), q * r_valve)
+    flows = np.full(len(caps) - 1, q)
+    nodes[0] += q * r_expected * 0.5          # off the steady state: it must settle there
+    _drive_ladder(nodes, flows, caps, rs, ls, q, 0.0, 1.0, r_valve, 2e-6, 500_000, 1.0)
+    # after 1 s the start's offset has decayed to 5e-5 of the drop (1 % at 0.3 s: the hose's
+    # lightly damped modes), so the drop is Q R to 0.1 %
+    assert nodes[0] - nodes[-1] == pytest.approx(q * r_expected, rel=1e-3)
+    assert nodes[-1] == pytest.approx(q * r_valve, rel=1e-6)
