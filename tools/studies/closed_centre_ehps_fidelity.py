@@ -43,6 +43,35 @@ def linear_verdicts(setup):
     return out
 
 
+def reached_range(row, model):
+    """What the replay reaches: the largest |reference load pressure| the controller
+    commanded (Pa); the linear verdict over the torque levels up to it [(torque, load
+    pressure bar, stable)]; and, where that range holds an unstable level, the seconds the
+    measured |load pressure| spends at or above the boundary, in all and longest at a
+    stretch."""
+    import numpy as np
+    from tools.logs.mcap_log import read_log, series
+    log = read_log(row["path"], decode={"/rig/controller", "/rig/sensors"})
+    t, c = series(log, "/rig/controller", ("reference_load_pressure_pa",))
+    ts, sen = series(log, "/rig/sensors", ("load_pressure_pa",))
+    p_ref = float(np.abs(c["reference_load_pressure_pa"]).max())
+    case = next(k for k in PAPER_CASES if k.name == LINEAR_CASE[row["key"]])
+    levels = []
+    for r in margin_table(model, cases=[case],
+                          torques=model.torque_levels(case, max_pressure_pa=p_ref)):
+        levels.append((r["torque_nm"], r["load_pressure_bar"], bool(r["stable"])))
+    out = {"max_reference_bar": p_ref / 1e5, "linear": levels, "above_boundary_s": 0.0,
+           "longest_above_boundary_s": 0.0}
+    unstable = [p for _, p, ok in levels if not ok]
+    if unstable:
+        above = np.abs(sen["load_pressure_pa"]) >= unstable[0] * 1e5
+        dt = float(np.median(np.diff(ts)))
+        out["above_boundary_s"] = float(above.sum() * dt)
+        runs = np.diff(np.flatnonzero(np.diff(np.r_[0, above.astype(int), 0])))[::2]
+        out["longest_above_boundary_s"] = float(runs.max() * dt) if len(runs) else 0.0
+    return out
+
+
 def verdict_text(levels):
     unstable = [(t, p) for t, p, ok in levels if not ok]
     if not unstable:
@@ -57,7 +86,7 @@ def bus_load_rows(compute_s=1.0e-4):
     from rig.codec import RigCodec
     rows = []
     for label, dbc, fd, data, rates in (
-            ("classic, 5 frames (closed_centre_ehps.dbc)", "closed_centre_ehps.dbc", False,
+            ("classic, 5 rig frames and the bench's safety frame (closed_centre_ehps.dbc)", "closed_centre_ehps.dbc", False,
              None, (1000.0, 2000.0)),
             ("CAN FD, 2 frames (closed_centre_ehps_fd.dbc), 8 Mbit/s data",
              "closed_centre_ehps_fd.dbc", True, 8_000_000, (2000.0, 4000.0, 5000.0)),
@@ -84,12 +113,15 @@ def main(argv=None):
         rows = run_cases(logs, over, bench=bench, scenario=SCENARIO)
         setup = RigSetup(bench, SCENARIO, parse_overrides(over))
         lin = linear_verdicts(setup)
+        model = SteeringLoopModel(setup)
+        reach = {r["key"]: reached_range(r, model) for r in rows}
         results[label] = {"transport_delay_s": rows[0]["setup"].transport_delay_s,
                           "rate_hz": setup.bench.loop.rate_hz,
                           "bus_load_percent": 100 * setup.bus_load,
                           "cases": {r["key"]: {"max_envelope_bar": r["max_env_bar"],
                                                "oscillates": r["oscillates"],
-                                               "linear": lin[LINEAR_CASE[r["key"]]]}
+                                               "linear": lin[LINEAR_CASE[r["key"]]],
+                                               "reached": reach[r["key"]]}
                                     for r in rows}}
     loads = bus_load_rows()
     write_text_output(Path(args.out_dir) / "fidelity_cases.json", "--out-dir",
@@ -106,6 +138,18 @@ def main(argv=None):
             cells.append(f"{c['max_envelope_bar']:.2f} bar ({'oscillates' if c['oscillates'] else 'stable'}); "
                          f"linear: {verdict_text(c['linear'])}")
         print(f"| {title} | {PAPER[key]} | " + " | ".join(cells) + " |")
+    print("\nThe linear verdict over the range each replay reaches:\n")
+    print("| case | condition | largest reference reached | linear, full range | linear, "
+          "reached range | time at or above the boundary (longest stretch) |\n"
+          "|---|---|---|---|---|---|")
+    for key, title, _ in CASES:
+        for label in results:
+            c = results[label]["cases"][key]
+            r = c["reached"]
+            print(f"| {title} | {label} | {r['max_reference_bar']:.0f} bar | "
+                  f"{verdict_text(c['linear'])} | {verdict_text(r['linear'])} | "
+                  f"{r['above_boundary_s']:.2f} s ({1e3 * r['longest_above_boundary_s']:.0f} "
+                  f"ms) |")
     print("\n| condition | rate | bus load | transport delay (modelled) |\n|---|---|---|---|")
     for label, r in results.items():
         print(f"| {label} | {r['rate_hz']:g} Hz | {r['bus_load_percent']:.1f} % | "
