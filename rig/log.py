@@ -24,6 +24,7 @@ import collections
 import fcntl
 import json
 import os
+from pathlib import Path
 import pickle
 import re
 import signal
@@ -307,9 +308,18 @@ class DiskNearlyFull(OSError):
 def segment_path(path, index):
     """The index-th file of a split log: STEM-0000.mcap, STEM-0001.mcap, ... beside it
     (they sort in time order)."""
-    path = str(path)
-    stem, dot, suffix = path.rpartition(".")
-    return f"{stem}-{index:04d}.{suffix}" if dot else f"{path}-{index:04d}"
+    path = Path(path)
+    return str(path.with_name(f"{path.stem}-{index:04d}{path.suffix}"))
+
+
+def segment_of(path):
+    """segment_path's inverse: (the run's path, the index) of a file it names, None for any
+    other name."""
+    path = Path(path)
+    stem, dash, digits = path.stem.rpartition("-")
+    if not (dash and stem and len(digits) == 4 and digits.isascii() and digits.isdigit()):
+        return None
+    return path.with_name(stem + path.suffix), int(digits)
 
 
 class _Segment:

@@ -197,3 +197,19 @@ def test_a_split_log_with_a_file_missing_is_refused_naming_it(tmp_path):
         (tmp_path / f"rig-x-{i:04d}.mcap").write_bytes(b"not read: refused before")
     with pytest.raises(RigInputError, match="file 0002 of the run is missing"):
         read_log(tmp_path / "rig-x.mcap")
+
+
+def test_a_split_log_s_file_names_are_made_and_read_by_one_pair_of_functions(tmp_path):
+    """segment_path names the files (the writer), segment_of reads a name back (the reader,
+    rig inspect of a folder): inverse of each other, in a folder whose name has a dot, and
+    nothing else is taken for a file of a run."""
+    from rig.log import segment_of, segment_path
+    run = tmp_path / "bench.v2" / "rig-20261217-101500.mcap"
+    for i in (0, 7, 9999):
+        name = segment_path(run, i)
+        assert Path(name).parent == run.parent
+        assert Path(name).name == f"rig-20261217-101500-{i:04d}.mcap"
+        assert segment_of(name) == (run, i)
+    for other in ("rig-20261217-101500.mcap", "rig-x-123.mcap", "rig-x-12345.mcap",
+                  "-0001.mcap", "rig-x-00a1.mcap", "rig-x-\u0661\u0662\u0663\u0664.mcap"):
+        assert segment_of(tmp_path / other) is None, other

@@ -321,12 +321,11 @@ def series(log, topic, fields):
 def segments(path):
     """The files of a split log named by its run's path (rig-DATE.mcap for
     rig-DATE-0000.mcap, rig-DATE-0001.mcap, ...), in order; [] where there are none."""
-    import re
+    from rig.log import segment_of
     path = Path(path)
-    pattern = re.compile(re.escape(path.stem) + r"-(\d{4})" + re.escape(path.suffix) + "$")
     try:
-        found = sorted((int(m[1]), p) for p in path.parent.iterdir()
-                       if (m := pattern.match(p.name)))
+        found = sorted((seg[1], p) for p in path.parent.iterdir()
+                       if (seg := segment_of(p)) is not None and seg[0] == path)
     except OSError:
         return []
     return [p for _, p in found]

@@ -545,13 +545,13 @@ def summarize_log(path):
 def inspect_folder(folder, scheduler=None, workers=None):
     """Summaries of every *.mcap in a folder, on the sweep's engine; the files of a split
     log (RUN-0000.mcap, RUN-0001.mcap, ...) are one run, summarised as RUN.mcap."""
-    import re
+    from rig.log import segment_of, segment_path
     paths = set()
     for p in Path(folder).glob("*.mcap"):
-        m = re.match(r"^(.*)-\d{4}\.mcap$", p.name)
-        run = p.with_name(m[1] + ".mcap") if m else None
+        seg = segment_of(p)
+        run = seg[0] if seg is not None else None
         paths.add(str(run if run is not None and not run.exists()
-                      and (Path(folder) / f"{m[1]}-0000.mcap").exists() else p))
+                      and Path(segment_path(run, 0)).exists() else p))
     paths = sorted(paths)
     if not paths:
         raise RigInputError(folder, "no .mcap logs in this folder")
