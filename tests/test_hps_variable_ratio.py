@@ -291,3 +291,22 @@ def test_the_supply_line_s_resistance_is_hagen_poiseuille():
     # lightly damped modes), so the drop is Q R to 0.1 %
     assert nodes[0] - nodes[-1] == pytest.approx(q * r_expected, rel=1e-3)
     assert nodes[-1] == pytest.approx(q * r_valve, rel=1e-6)
+
+
+def test_the_modal_search_scores_the_shipped_set_by_its_frequencies_and_shapes():
+    """tools/studies/hps_modal_search.py's objective on the shipped parameters, against the
+    modal analysis's own figures: the squared log errors of the four frequencies against
+    the paper's, plus one penalty per mode-shape statement broken (the shipped mode 1 is
+    the road wheels' 17 Hz mode: steering wheel and column 16 %, pinion under a tenth, two
+    statements broken; mode 2, the column's, keeps both)."""
+    import math
+    from tools.analysis.modal import PAPER, analysis
+    from tools.studies.hps_modal_search import SHAPE_PENALTY, SEARCHED, objective
+    s = setup(None)
+    named = analysis(s, n_positions=2)["variable"]["named"]
+    err = sum(math.log(named[m][k] / PAPER[m][i]) ** 2
+              for m in ("mode 1", "mode 2") for i, k in ((0, "centre_hz"), (1, "end_hz")))
+    p = mech()
+    x = [math.log(p[hm.M[n.upper()]]) for n, *_ in SEARCHED]
+    got = objective(x, p, [n for n, *_ in SEARCHED], s.plant.rack.travel_m, False)
+    assert got == pytest.approx(err + 2 * SHAPE_PENALTY, rel=1e-9)
