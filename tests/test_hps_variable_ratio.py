@@ -295,18 +295,32 @@ def test_the_supply_line_s_resistance_is_hagen_poiseuille():
 
 def test_the_modal_search_scores_the_shipped_set_by_its_frequencies_and_shapes():
     """tools/studies/hps_modal_search.py's objective on the shipped parameters, against the
-    modal analysis's own figures: the squared log errors of the four frequencies against
-    the paper's, plus one penalty per mode-shape statement broken (the shipped mode 1 is
-    the road wheels' 17 Hz mode: steering wheel and column 16 %, pinion under a tenth, two
-    statements broken; mode 2, the column's, keeps both)."""
+    modal analysis's own figures and shapes evaluated here: the squared log errors of the
+    four frequencies against the paper's, plus one penalty per mode-shape statement broken,
+    each statement read off the normalised shape (largest coefficient 1) of the mode the
+    search picks."""
     import math
-    from tools.analysis.modal import PAPER, analysis
+    from tools.analysis.modal import PAPER, mac, modes
     from tools.studies.hps_modal_search import SHAPE_PENALTY, SEARCHED, objective
     s = setup(None)
-    named = analysis(s, n_positions=2)["variable"]["named"]
-    err = sum(math.log(named[m][k] / PAPER[m][i]) ** 2
-              for m in ("mode 1", "mode 2") for i, k in ((0, "centre_hz"), (1, "end_hz")))
     p = mech()
+    f0, s0, _, m = modes(p, 0.0)
+    f1, s1, _, _ = modes(p, s.plant.rack.travel_m)
+    a = np.abs(s0)
+    flex = f0 > 0.05
+    i1 = max((i for i in range(len(f0)) if flex[i] and f0[i] < 30),
+             key=lambda i: a[hm.Q_SW, i] + a[hm.Q_C, i])
+    i2 = max((i for i in range(len(f0)) if flex[i] and f0[i] >= 30),
+             key=lambda i: a[hm.Q_C, i] + a[hm.Q_P, i])
+    err = 0.0
+    for name, i in (("mode 1", i1), ("mode 2", i2)):
+        j = max(range(s1.shape[1]), key=lambda k: mac(s0[:, i], s1[:, k], m))
+        err += math.log(f0[i] / PAPER[name][0]) ** 2 + math.log(f1[j] / PAPER[name][1]) ** 2
+    broken = sum(int(c) for c in (min(a[hm.Q_SW, i1], a[hm.Q_C, i1]) < 0.5,
+                                  a[hm.Q_P, i1] < 0.2,
+                                  min(a[hm.Q_C, i2], a[hm.Q_P, i2]) < 0.3,
+                                  a[hm.Q_SW, i2] > 0.1))
     x = [math.log(p[hm.M[n.upper()]]) for n, *_ in SEARCHED]
     got = objective(x, p, [n for n, *_ in SEARCHED], s.plant.rack.travel_m, False)
-    assert got == pytest.approx(err + 2 * SHAPE_PENALTY, rel=1e-9)
+    assert got == pytest.approx(err + broken * SHAPE_PENALTY, rel=1e-9)
+    assert got > SHAPE_PENALTY            # the shipped set breaks a statement (README)

@@ -11,15 +11,17 @@ Differential evolution (scipy) over the logarithms of the inertias and stiffness
 the rest of the mechanism as config/hps_variable_ratio/plant.toml has it. The objective is
 the squared log errors of the four frequencies (a mode at the end is the centre's mode of
 highest MAC there), plus a penalty for each mode-shape statement the paper makes that the
-candidate breaks, by its kinetic-energy shares (tools/analysis/modal.py):
+candidate breaks. The statements are read off the mode shapes as the paper plots them
+(Fig. 7 and 9: coefficients in radians and metres, the largest 1):
 
-- mode 1: steering wheel and column at least half the mode's kinetic energy, the pinion
-  at least a tenth ("considerable");
-- mode 2: column and pinion at least half, the steering wheel at most a tenth ("small").
+- mode 1, the flexible mode below 30 Hz with the largest |steering wheel| + |column|:
+  steering wheel and column at least 0.5 each, the pinion at least 0.2 ("considerable");
+- mode 2, the flexible mode above 30 Hz with the largest |column| + |pinion|: column and
+  pinion at least 0.3 each, the steering wheel at most 0.1 ("small").
 
-Prints the best set of each search and its figures; --json for the machine. Nothing here
-changes the plant: the values a search finds are reported, and shipped only as their own,
-named parameter set (config/hps_variable_ratio/plant_paper_modes.toml).
+(The thresholds are our reading of the paper's words; the kinetic-energy shares of each
+mode are printed beside them.) Prints the best set of each search and its figures; --json
+for the machine. Nothing here changes the plant.
 """
 import argparse
 import math
@@ -57,14 +59,15 @@ SHAPE_PENALTY = 1.0     # per broken mode-shape statement: far above a good fit'
 
 
 def figures(p, travel, held):
-    """(f1 centre, f1 end, f2 centre, f2 end, mode 1's shares, mode 2's shares) or None."""
+    """(f1 centre, f1 end, f2 centre, f2 end, mode 1's shape, mode 2's shape) or None; a
+    shape: the steering wheel's, column's and pinion's coefficients (largest of the mode 1)
+    and kinetic-energy shares."""
     f0, s0, e0, m = modes(p, 0.0, held)
     f1, s1, _, _ = modes(p, travel, held)
     flexible = f0 > 0.05
-    if not flexible.any():
-        return None
-    sw_c = (e0[Q_SW] + e0[Q_C]) * flexible * (f0 < 30.0)
-    c_p = (e0[Q_C] + e0[Q_P]) * flexible * (f0 >= 30.0)
+    a = np.abs(s0)
+    sw_c = (a[Q_SW] + a[Q_C]) * flexible * (f0 < 30.0)
+    c_p = (a[Q_C] + a[Q_P]) * flexible * (f0 >= 30.0)
     if sw_c.max() <= 0 or c_p.max() <= 0:
         return None
     i1, i2 = int(np.argmax(sw_c)), int(np.argmax(c_p))
@@ -72,9 +75,18 @@ def figures(p, travel, held):
     for i in (i1, i2):
         j = int(np.argmax([mac(s0[:, i], s1[:, k], m) for k in range(s1.shape[1])]))
         out += [f0[i], f1[j]]
-    share = lambda i: {"steering_wheel": float(e0[Q_SW, i]), "column": float(e0[Q_C, i]),  # noqa: E731
-                       "pinion": float(e0[Q_P, i])}
-    return out + [share(i1), share(i2)]
+    shape = lambda i: {c: {"coefficient": float(a[q, i]), "energy_share": float(e0[q, i])}  # noqa: E731
+                       for c, q in (("steering_wheel", Q_SW), ("column", Q_C),
+                                    ("pinion", Q_P))}
+    return out + [shape(i1), shape(i2)]
+
+
+def broken_statements(s1, s2):
+    """How many of the paper's four mode-shape statements the two shapes break."""
+    c1 = {k: v["coefficient"] for k, v in s1.items()}
+    c2 = {k: v["coefficient"] for k, v in s2.items()}
+    return (int(min(c1["steering_wheel"], c1["column"]) < 0.5) + int(c1["pinion"] < 0.2)
+            + int(min(c2["column"], c2["pinion"]) < 0.3) + int(c2["steering_wheel"] > 0.1))
 
 
 def objective(x, base, names, travel, held):
@@ -87,9 +99,7 @@ def objective(x, base, names, travel, held):
     f1c, f1e, f2c, f2e, s1, s2 = fig
     (p1c, p1e, _), (p2c, p2e, _) = PAPER["mode 1"], PAPER["mode 2"]
     err = sum(math.log(a / b) ** 2 for a, b in ((f1c, p1c), (f1e, p1e), (f2c, p2c), (f2e, p2e)))
-    broken = ((s1["steering_wheel"] + s1["column"] < 0.5) + (s1["pinion"] < 0.1)
-              + (s2["column"] + s2["pinion"] < 0.5) + (s2["steering_wheel"] > 0.1))
-    return err + SHAPE_PENALTY * broken
+    return err + SHAPE_PENALTY * broken_statements(s1, s2)
 
 
 def search(setup, held=False, relaxed=(), seed=1, maxiter=300):
@@ -114,6 +124,7 @@ def search(setup, held=False, relaxed=(), seed=1, maxiter=300):
                if not lo * (1 - 1e-9) <= values[n] <= hi * (1 + 1e-9)}
     return {"relaxed": list(relaxed), "patches": "held" if held else "free",
             "objective": float(r.fun), "evaluations": int(r.nfev),
+            "shape_statements_broken": broken_statements(s1, s2),
             "values": {key: values[n] for n, key, *_ in SEARCHED},
             "outside_plausible": outside,
             "mode 1": {"centre_hz": f1c, "end_hz": f1e, "change_percent": 100 * (f1e / f1c - 1),
@@ -124,13 +135,15 @@ def search(setup, held=False, relaxed=(), seed=1, maxiter=300):
 
 def text(r):
     lines = [f"patches {r['patches']}, relaxed: {', '.join(r['relaxed']) or 'none'}: objective "
-             f"{r['objective']:.3g} ({r['evaluations']} evaluations)"]
+             f"{r['objective']:.3g}, {r['shape_statements_broken']} of 4 shape statements "
+             f"broken ({r['evaluations']} evaluations)"]
     for name in ("mode 1", "mode 2"):
         m, (pc, pe, _) = r[name], PAPER[name]
-        sh = ", ".join(f"{k} {100 * v:.0f} %" for k, v in m["shares"].items())
+        sh = ", ".join(f"{k} {v['coefficient']:.2f} ({100 * v['energy_share']:.0f} %)"
+                       for k, v in m["shares"].items())
         lines.append(f"  {name}: {m['centre_hz']:.2f} -> {m['end_hz']:.2f} Hz "
                      f"({m['change_percent']:+.1f} %) [paper {pc} -> {pe} Hz "
-                     f"({100 * (pe / pc - 1):+.1f} %)]; kinetic shares: {sh}")
+                     f"({100 * (pe / pc - 1):+.1f} %)]; shape (kinetic share): {sh}")
     for key, v in r["values"].items():
         mark = "  OUTSIDE the plausible range" if key in r["outside_plausible"] else ""
         lines.append(f"    {key} = {v:.4g}{mark}")
