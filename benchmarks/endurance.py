@@ -109,7 +109,7 @@ def lockstep(hours, encoding, split_s, tmp):
     summary = daemon.run()
     wall = time.perf_counter() - w0
     plant_bus.shutdown()
-    return {"setup": "lockstep", "hours": hours, "encoding": encoding, "wall_s": wall,
+    return {"trips": trips(Path(tmp) / "soak.mcap"), "setup": "lockstep", "hours": hours, "encoding": encoding, "wall_s": wall,
             "cycles": summary.cycles, "overruns": summary.overruns,
             "log_bytes": log_bytes(tmp), "files": len(list(Path(tmp).glob("*.mcap"))),
             "rss_start": samples[1][1] if len(samples) > 1 else samples[0][1],
@@ -151,11 +151,26 @@ def two_process(hours, encoding, split_s, tmp):
     cycles = int(words[2]) if len(words) > 4 else 0
     overruns = int(words[4]) if len(words) > 4 else 0
     rss = [r for r in rss if r] or [0]
-    return {"setup": "two processes", "hours": hours, "encoding": encoding,
+    log_path = line.rsplit("log ", 1)[-1].strip() if "log " in line else ""
+    return {"trips": trips(log_path) if log_path else {}, "setup": "two processes", "hours": hours, "encoding": encoding,
             "wall_s": time.monotonic() - t0, "cycles": cycles, "overruns": overruns,
             "log_bytes": log_bytes(tmp), "files": len(list(Path(tmp).glob("*.mcap"))),
             "rss_start": rss[min(1, len(rss) - 1)], "rss_end": rss[-1], "rss_peak": max(rss),
             "writer_cpu_s": writer_cpu, "summary": line}
+
+
+def trips(log_path):
+    """{why the rig went safe: how often} from a run's events (every file of a split log)."""
+    import collections
+    from tools.logs.mcap_log import read_log
+    try:
+        log = read_log(log_path, decode={"/rig/events"})
+        _, events = log.rows("/rig/events")
+    except Exception as exc:         # a benchmark reports what it could not read
+        return {"unreadable": str(exc)}
+    return dict(collections.Counter(e["detail"] for e in events
+                                    if e.get("kind") == "state"
+                                    and e.get("detail", "").startswith("safe:")))
 
 
 def report(r):
@@ -172,6 +187,8 @@ def report(r):
           f"{(r['rss_end'] - r['rss_start']) * per_hour / 1e6:+.1f} MB per hour")
     print(f"  writer CPU {1e6 * r['writer_cpu_s'] / cycles:.1f} us per cycle; skipped deadlines "
           f"{r['overruns'] * per_hour:.0f} per hour")
+    print("  went safe: " + (", ".join(f"{k} x{v}" for k, v in r["trips"].items())
+                             or "never before the end"))
 
 
 def main():
