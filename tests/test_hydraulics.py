@@ -27,7 +27,7 @@ def test_turbulent_region_is_the_orifice_equation(dp):
     assert q == pytest.approx(turbulent(dp), rel=1e-12)
     # dq/ddp of the square-root law, by a central difference of the law itself
     h = 1.0
-    assert g == pytest.approx((turbulent(dp + h) - turbulent(dp - h)) / (2 * h), rel=1e-6)
+    assert g == pytest.approx((turbulent(dp + h) - turbulent(dp - h)) / (2 * h), rel=1e-6, abs=0)
 
 
 @pytest.mark.parametrize("dp", [0.0, 1.0, 5.0e4, -1.5e5, 1.999e5])
@@ -35,7 +35,7 @@ def test_laminar_region_is_linear_and_meets_the_turbulent_law_at_the_transition(
     q, g = orifice_flow(AREA, dp, CQ, RHO, PTR)
     slope = turbulent(PTR) / PTR                     # the line through 0 and the transition
     assert q == pytest.approx(slope * dp, rel=1e-12, abs=1e-18)
-    assert g == pytest.approx(slope, rel=1e-12)
+    assert g == pytest.approx(slope, rel=1e-12, abs=0)
     q_below, _ = orifice_flow(AREA, PTR * (1 - 1e-12), CQ, RHO, PTR)
     q_at, _ = orifice_flow(AREA, PTR, CQ, RHO, PTR)
     assert q_below == pytest.approx(q_at, rel=1e-9)  # continuous there

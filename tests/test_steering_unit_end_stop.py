@@ -155,8 +155,8 @@ def test_results_converge_when_the_substep_is_halved(band, tmp_path):
     nominal = hold_measures(band["left_3"])["amplitude_rad_s"]
     fine = hold_measures(hold(tmp_path, 3.0, **{"plant.simulation.substep_s": 1.0e-6}))
     assert fine["amplitude_rad_s"] == pytest.approx(nominal, rel=0.05)
-    edge = hold_measures(hold(tmp_path, 2.0))["amplitude_rad_s"]
-    edge_fine = hold_measures(hold(tmp_path, 2.0, **{"plant.simulation.substep_s": 1.0e-6}))
+    edge = hold_measures(hold(tmp_path, 2.5))["amplitude_rad_s"]        # the band's lower end
+    edge_fine = hold_measures(hold(tmp_path, 2.5, **{"plant.simulation.substep_s": 1.0e-6}))
     assert edge_fine["amplitude_rad_s"] == pytest.approx(edge, rel=0.05)
 
 

@@ -110,7 +110,7 @@ def test_gradient_filter_matches_its_continuous_form(form):
         z = np.exp(2j * np.pi * f * dt)
         hd = np.polyval(filt.b[::-1], 1 / z) / np.polyval(filt.a[::-1], 1 / z)
         hc = cont(2j * np.pi * f)
-        assert abs(hd) == pytest.approx(abs(hc), rel=0.02)
+        assert abs(hd) == pytest.approx(abs(hc), rel=0.02, abs=0)
 
 
 def exact_bilinear(num, den, dt):
@@ -183,7 +183,7 @@ def test_table1_presets_are_the_papers_settings_in_either_reading_of_k():
     # H(z) = sum b_k z^-k / sum a_k z^-k; at 100 Hz, 33 times the break: |H| = K w / |jw +
     # omega_b| within 0.05 %, and Tustin's warping at a fifth of Nyquist moves it < 0.1 %
     h = np.polyval(filt.b, z) / np.polyval(filt.a, z)
-    assert abs(h) == pytest.approx(3e-11, rel=0.005)
+    assert abs(h) == pytest.approx(3e-11, rel=0.005, abs=0)
 
 
 def test_a_gain_in_both_readings_at_once_is_refused(tmp_path, capsys):
