@@ -324,3 +324,27 @@ def test_the_modal_search_scores_the_shipped_set_by_its_frequencies_and_shapes()
     got = objective(x, p, [n for n, *_ in SEARCHED], s.plant.rack.travel_m, False)
     assert got == pytest.approx(err + broken * SHAPE_PENALTY, rel=1e-9)
     assert got > SHAPE_PENALTY            # the shipped set breaks a statement (README)
+
+
+def test_the_paper_modes_parameter_set_gives_the_paper_s_modal_figures(capsys):
+    """config/hps_variable_ratio/plant_paper_modes.toml (the search's set, README) loads as
+    a plant through --set plant=..., and its modal analysis gives the paper's four
+    frequencies to 0.05 Hz, the shifts' signs, and the mode shapes as the paper describes
+    them (read off the normalised shapes as tools/studies/hps_modal_search.py does)."""
+    import json
+    from rig.cli import main
+    from tools.studies.hps_modal_search import broken_statements, figures
+    from tools.analysis.modal import mechanism
+    plant = ROOT / "config/hps_variable_ratio/plant_paper_modes.toml"
+    assert main(["analyze", "--bench", str(CONFIG / "bench.toml"), "--set",
+                 f'plant="{plant}"', "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["variable"]["named"]
+    assert r["mode 1"]["centre_hz"] == pytest.approx(7.18, abs=0.05)
+    assert r["mode 1"]["end_hz"] == pytest.approx(7.34, abs=0.05)
+    assert r["mode 2"]["centre_hz"] == pytest.approx(87.07, abs=0.05)
+    assert r["mode 2"]["end_hz"] == pytest.approx(82.31, abs=0.05)
+    assert r["mode 2"]["energy_centre"]["towards_the_ends"] == "falls"
+    s = RigSetup(CONFIG / "bench.toml", None, {("plant",): str(plant)})
+    *_, s1, s2 = figures(mechanism(s), s.plant.rack.travel_m, False)
+    assert broken_statements(s1, s2) == 0
+    assert s.plant.mechanics.tie_rod_stiffness_n_per_m < 1e6     # the one value outside

@@ -1,7 +1,7 @@
 """The power steering's transients, variable ratio (VR) against constant ratio (CR), and
 its modal analysis (article hps_variable_ratio; paper Sec. 5-6, Fig. 8-20).
 
-    .venv/bin/python tools/studies/hps_variable_ratio.py [--out-dir docs]
+    .venv/bin/python tools/studies/hps_variable_ratio.py [--out-dir docs] [--plant PLANT.toml]
 
 Replays the paper's four driver inputs (steering-wheel rate 1 and 0.5 rad/s from neutral,
 torque ramps 0 -> 5 Nm in 1 s and in 0.2 s) with each ratio. The oscillation measure: the
@@ -50,7 +50,7 @@ def measures(log):
             "t": t, "boost": x["boost_force_n"]}
 
 
-def run(out_dir):
+def run(out_dir, plant=None):
     from rig.config import RigSetup
     from rig.replay import replay
     from tools.logs.mcap_log import read_log
@@ -60,11 +60,16 @@ def run(out_dir):
             for label, vr in (("VR", True), ("CR", False)):
                 print(f"{sc} {label} ...", file=sys.stderr, flush=True)
                 setup = RigSetup(CONFIG / "bench.toml", CONFIG / "scenarios" / f"{sc}.toml",
-                                 {("plant", "rack", "variable_ratio"): vr})
+                                 {("plant", "rack", "variable_ratio"): vr, **plant_override(plant)})
                 path = Path(tmp) / f"{sc}_{label}.mcap"
                 replay(setup, path)
                 rows[(sc, label)] = measures(read_log(path))
     return rows
+
+
+def plant_override(plant):
+    """The override that selects another parameter set (None: the bench's plant.toml)."""
+    return {} if plant is None else {("plant",): str(plant)}
 
 
 def plot(rows, path):
@@ -92,6 +97,8 @@ def plot(rows, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out-dir", default=str(ROOT / "docs"))
+    ap.add_argument("--plant", help="another parameter set, e.g. "
+                    "config/hps_variable_ratio/plant_paper_modes.toml (default: the bench's)")
     args = ap.parse_args(argv)
     from rig.config import RigSetup
     from rig.outputs import write_text_output
@@ -99,16 +106,18 @@ def main(argv=None):
     from tools.analysis.modal import analysis, plot as plot_modes, text
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = run(out)
-    plot(rows, out / "hps_transients.png")
-    setup = RigSetup(CONFIG / "bench.toml", None, {})
+    rows = run(out, args.plant)
+    suffix = "" if args.plant is None else "_" + Path(args.plant).stem
+    plot(rows, out / f"hps_transients{suffix}.png")
+    setup = RigSetup(CONFIG / "bench.toml", None, plant_override(args.plant))
     modal = {"free": analysis(setup, held=False), "held": analysis(setup, held=True)}
-    plot_modes(modal["free"], out)
+    if args.plant is None:
+        plot_modes(modal["free"], out)
     summary = {"transients": {f"{sc} {lab}": {k: v for k, v in r.items() if k not in ("t", "boost")}
                               for (sc, lab), r in rows.items()},
                "modal": {k: {lab: v[lab]["named"] for lab in ("variable", "constant")}
                          for k, v in modal.items()}}
-    write_text_output(out / "hps_study.json", "--out-dir",
+    write_text_output(out / f"hps_study{suffix}.json", "--out-dir",
                       lambda fh: fh.write(dumps(summary, indent=1)))
     print("| input | ratio | boost-force oscillation (RMS, 5 Hz high-pass, from 0.2 s) | onset | "
           "tyre breakaway | frequency | peak boost force | road wheel at the end |")
