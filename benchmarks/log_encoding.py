@@ -50,9 +50,10 @@ def run(encoding, seconds, tmp):
     return out.stat().st_size, bench, encode_s / (seconds * setup.bench.loop.rate_hz)
 
 
-def bench_size(path, out):
+def bench_size(path, out, narrow=None):
     """The size of the log's bench topics alone, written again as the rig's writer does
-    (zstd chunks of 1 MiB, the same schemas and encodings)."""
+    (zstd chunks of 1 MiB, the same schemas and encodings); narrow(schema, channel, data)
+    -> data re-encodes each message on the way (its schema then not written)."""
     from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
     with open(path, "rb") as fh, open(out, "wb") as oh:
@@ -62,10 +63,12 @@ def bench_size(path, out):
         ids = {}
         for schema, channel, msg in r.iter_messages(topics=list(BENCH_TOPICS)):
             if channel.id not in ids:
-                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                sid = (w.register_schema(schema.name, schema.encoding, schema.data)
+                       if narrow is None else 0)
                 ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
                                                      sid)
-            w.add_message(ids[channel.id], msg.log_time, msg.data, msg.publish_time,
+            data = msg.data if narrow is None else narrow(schema, channel, msg.data)
+            w.add_message(ids[channel.id], msg.log_time, data, msg.publish_time,
                           msg.sequence)
         w.finish()
     return out.stat().st_size
@@ -78,47 +81,37 @@ def narrower_size(path, out):
     import struct
 
     import orjson
-    from mcap.reader import make_reader
-    from mcap.writer import CompressionType, Writer
-    worst = 0.0
-    with open(path, "rb") as fh, open(out, "wb") as oh:
-        r = make_reader(fh)
-        w = Writer(oh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-        w.start()
-        ids, fmts = {}, {}
-        for schema, channel, msg in r.iter_messages(topics=list(BENCH_TOPICS)):
-            if channel.id not in ids:
-                ids[channel.id] = w.register_channel(channel.topic, "cdr", 0)
-                if channel.message_encoding == "cdr":
-                    types = [ln.split()[0] for ln in schema.data.decode().splitlines()
-                             if ln.strip()]
-                    fmts[channel.id] = ("<" + "".join("d" if t == "float64" else "q"
-                                                      for t in types),
-                                        "<" + "".join("f" if t == "float64" else "I"
-                                                      for t in types))
-            data = msg.data
-            if channel.id in fmts:
-                wide, narrow = fmts[channel.id]
-                values = struct.unpack(wide, data[4:])
-                packed = struct.pack(narrow, *[v if isinstance(v, float) else v & 0xFFFFFFFF
+    fmts = {}
+    worst = [0.0]
+
+    def narrow(schema, channel, data):
+        if channel.message_encoding == "cdr":
+            if channel.id not in fmts:
+                types = [ln.split()[0] for ln in schema.data.decode().splitlines()
+                         if ln.strip()]
+                fmts[channel.id] = ("<" + "".join("d" if t == "float64" else "q"
+                                                  for t in types),
+                                    "<" + "".join("f" if t == "float64" else "I"
+                                                  for t in types))
+            wide, narrow_fmt = fmts[channel.id]
+            values = struct.unpack(wide, data[4:])
+            packed = struct.pack(narrow_fmt, *[v if isinstance(v, float) else v & 0xFFFFFFFF
                                                for v in values])
-                for v, n in zip(values, struct.unpack(narrow, packed)):
-                    if isinstance(v, float) and v != 0.0:
-                        worst = max(worst, abs(n - v) / abs(v))
-                data = data[:4] + packed
-            elif channel.topic.startswith("/can/"):
-                items = orjson.loads(data)["items"]
-                body = [struct.pack("<I", len(items))]
-                for it in items:
-                    frame = bytes.fromhex(it["data"])
-                    body.append(struct.pack("<IB", it["id"], len(frame)) + frame)
-                    if "accepted" in it:
-                        body.append(bytes((it["accepted"],)) + it["fault"].encode())
-                data = b"\x00\x01\x00\x00" + b"".join(body)
-            w.add_message(ids[channel.id], msg.log_time, data, msg.publish_time,
-                          msg.sequence)
-        w.finish()
-    return out.stat().st_size, worst
+            for v, n in zip(values, struct.unpack(narrow_fmt, packed)):
+                if isinstance(v, float) and v != 0.0:
+                    worst[0] = max(worst[0], abs(n - v) / abs(v))
+            return data[:4] + packed
+        if channel.topic.startswith("/can/"):
+            items = orjson.loads(data)["items"]
+            body = [struct.pack("<I", len(items))]
+            for it in items:
+                frame = bytes.fromhex(it["data"])
+                body.append(struct.pack("<IB", it["id"], len(frame)) + frame)
+                if "accepted" in it:
+                    body.append(bytes((it["accepted"],)) + it["fault"].encode())
+            return b"\x00\x01\x00\x00" + b"".join(body)
+        return data
+    return bench_size(path, out, narrow), worst[0]
 
 
 def main():

@@ -308,8 +308,9 @@ class DiskNearlyFull(OSError):
 def segment_path(path, index):
     """The index-th file of a split log: STEM-0000.mcap, STEM-0001.mcap, ... beside it
     (they sort in time order)."""
-    path = Path(path)
-    return str(path.with_name(f"{path.stem}-{index:04d}{path.suffix}"))
+    # string work, not pathlib: the status line asks for it in the loop's thread every second
+    root, ext = os.path.splitext(os.fspath(path))
+    return f"{root}-{index:04d}{ext}"
 
 
 def segment_of(path):

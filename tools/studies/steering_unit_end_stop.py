@@ -122,14 +122,12 @@ def plot_band(table, path):
 def _ramp_case(case_sets, out):
     """One case of the sweep on the up-down ramp: ramp_band of its log (the right stop's
     case ramps the other way)."""
-    from rig.config import parse_overrides
     from tools.analysis.end_stop import ramp_band
     from tools.logs.mcap_log import series
     sets = list(case_sets)
     if 'plant.cylinder.end_stop="right"' in sets:
         sets += ["scenario.profile.rate_nm_s=1.0", "scenario.profile.peak_nm=6.0"]
-    log = _replay("up_down_6nm.toml", out,
-                  **{".".join(k): v for k, v in parse_overrides(sets).items()})
+    log = _replay("up_down_6nm.toml", out, sets)
     t, x = series(log, "/rig/sensors", ("steering_wheel_speed_rad_s",
                                         "steering_wheel_torque_nm"))
     r = ramp_band(t, x["steering_wheel_speed_rad_s"], x["steering_wheel_torque_nm"])
@@ -164,12 +162,15 @@ def ramp_markdown(ramp):
     return "\n".join(lines)
 
 
-def _replay(scenario, out, **over):
-    from rig.config import RigSetup
+def _replay(scenario, out, sets=(), **over):
+    """Replay a scenario of the article with `sets` (--set strings) and `over` (dotted key:
+    value) applied; its log."""
+    from rig.config import RigSetup, parse_overrides
     from rig.replay import replay
     from tools.logs.mcap_log import read_log
     setup = RigSetup(CONFIG / "bench.toml", CONFIG / "scenarios" / scenario,
-                     {tuple(k.split(".")): v for k, v in over.items()})
+                     {**parse_overrides(sets), **{tuple(k.split(".")): v
+                                                  for k, v in over.items()}})
     replay(setup, out)
     return read_log(out)
 
