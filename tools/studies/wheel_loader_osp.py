@@ -105,10 +105,18 @@ MEASURES = ("rms_reduction_percent", "mtvv_reduction_percent", "damping_ratio")
 def study(work, progress=print):
     rows = []
     base = {}
+    done = {}
+
+    def static_gain_once(scenario, preset, reading=READINGS[0]):
+        """static_gain, each (scenario, setting, reading) replayed once for the whole study"""
+        key = (scenario, preset, reading)
+        if key not in done:
+            done[key] = static_gain(scenario, preset, work, reading)
+        return done[key]
     for load in ("empty", "loaded"):
         progress(f"quarter turn, {load}, no damping")
         base[load] = quarter_turn(load, None, work)
-    slip_off = static_gain("slip_test", None, work)["articulation_after_first_segment_deg"]
+    slip_off = static_gain_once("slip_test", None)["articulation_after_first_segment_deg"]
     for reading in READINGS:
         for preset in TABLE1:
             progress(f"quarter turn and slip test, loaded, {preset}, K read {reading}")
@@ -119,8 +127,8 @@ def study(work, progress=print):
             r["mtvv_reduction_percent"] = 100 * (1 - r["max_running_rms_m_s2"]
                                                  / b["max_running_rms_m_s2"])
             r["paper_average_damping_percent"] = TABLE1[preset][2]
-            r["slip_test_articulation_deg"] = static_gain(
-                "slip_test", preset, work, reading)["articulation_after_first_segment_deg"]
+            r["slip_test_articulation_deg"] = static_gain_once(
+                "slip_test", preset, reading)["articulation_after_first_segment_deg"]
             rows.append(r)
     ranking = {reading: rank_correlation([r for r in rows if r["reading"] == reading])
                for reading in READINGS}
@@ -128,7 +136,7 @@ def study(work, progress=print):
     for scenario in ("slip_test", "step_20rpm", "step_40rpm"):
         for preset, reading in ((None, READINGS[0]),) + tuple(("test3", rd) for rd in READINGS):
             progress(f"static gain, {scenario}, {preset or 'no damping'}")
-            gains.append(static_gain(scenario, preset, work, reading))
+            gains.append(static_gain_once(scenario, preset, reading))
     sweep = []
     for k in GAIN_SWEEP:
         progress(f"gain sweep, K = {k:g}")
