@@ -165,12 +165,31 @@ def trips(log_path):
     from tools.logs.mcap_log import read_log
     try:
         log = read_log(log_path, decode={"/rig/events"})
-        _, events = log.rows("/rig/events")
     except Exception as exc:         # a benchmark reports what it could not read
         return {"unreadable": str(exc)}
-    return dict(collections.Counter(e["detail"] for e in events
-                                    if e.get("kind") == "state"
-                                    and e.get("detail", "").startswith("safe:")))
+    times, events = log.rows("/rig/events")
+    safe = [(t, e["detail"]) for t, e in zip(times, events)
+            if e.get("kind") == "state" and e.get("detail", "").startswith("safe:")]
+    counts = dict(collections.Counter(d for _, d in safe))
+    if safe and times:
+        # when, in seconds into the run, the rig first went safe for each cause
+        first = {}
+        for t, d in safe:
+            first.setdefault(d, (t - times[0]) * 1e-9)
+        counts["first_s"] = {d: round(s, 3) for d, s in first.items()}
+    return counts
+
+
+def keep(tmp, folder, name):
+    """The run's log files copied to folder/name (nothing when folder is None)."""
+    if folder is None:
+        return
+    import shutil
+    dest = Path(folder) / name
+    dest.mkdir(exist_ok=True)
+    for f in sorted(Path(tmp).rglob("*.mcap")):
+        shutil.copy2(f, dest / f.name)
+    print(f"  log files kept in {dest}", file=sys.stderr)
 
 
 def report(r):
@@ -187,7 +206,10 @@ def report(r):
           f"{(r['rss_end'] - r['rss_start']) * per_hour / 1e6:+.1f} MB per hour")
     print(f"  writer CPU {1e6 * r['writer_cpu_s'] / cycles:.1f} us per cycle; skipped deadlines "
           f"{r['overruns'] * per_hour:.0f} per hour")
-    print("  went safe: " + (", ".join(f"{k} x{v}" for k, v in r["trips"].items())
+    first = r["trips"].get("first_s", {})
+    print("  went safe: " + (", ".join(f"{k} x{v}" + (f" (first at {first[k]:.3f} s)"
+                                                       if k in first else "")
+                                       for k, v in r["trips"].items() if k != "first_s")
                              or "never before the end"))
 
 
@@ -200,13 +222,20 @@ def main():
                     help="run one of the two set-ups (default: both, one after the other)")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true", help="the figures as JSON")
+    ap.add_argument("--keep", metavar="DIR",
+                    help="copy each run's log files into DIR/lockstep or DIR/two-process "
+                         "(to look into a trip afterwards)")
     args = ap.parse_args()
+    if args.keep is not None and not Path(args.keep).is_dir():
+        print(f"rig: --keep: {args.keep} is not an existing folder", file=sys.stderr)
+        sys.exit(2)
     from benchmarks.sim_daemon import reexec_in_network_namespace
     results = []
     if not args.inside:
         if args.only != "two-process":
             with tempfile.TemporaryDirectory() as tmp:
                 results.append(lockstep(args.hours, args.encoding, args.split_s, tmp))
+                keep(tmp, args.keep, "lockstep")
             report(results[-1])
         if args.only == "lockstep":
             return
@@ -217,6 +246,7 @@ def main():
         return
     with tempfile.TemporaryDirectory() as tmp:
         results.append(two_process(args.hours, args.encoding, args.split_s, tmp))
+        keep(tmp, args.keep, "two-process")
     report(results[-1])
     if args.json:
         print(json.dumps(results))

@@ -13,7 +13,17 @@ after round alternating, and prints, as medians over the rounds:
 - the ratio CDR / JSON of each;
 - an estimate of what fewer bytes per value would buy, which the rig does not write: the
   CDR log's bench topics re-encoded with float32 for every float64 field and the CAN frames
-  as packed binary records (id, length, data, accepted flag), compressed the writer's way.
+  as packed binary records (id, length, data, accepted flag), compressed the writer's way;
+- where the bytes of the CDR bench log go: its message index records (16 bytes a message,
+  uncompressed, which Foxglove's indexed reader requires) and its chunks; and the numeric
+  CDR payloads alone (each topic's messages back to back, zstd at the writer's level, no
+  record header, index or CAN frame): what a message per cycle of float64 fields costs
+  in any container;
+- a lossless floor, which no MCAP reader decodes: the same samples in a columnar layout
+  (each field's successive values XORed and their bytes shuffled into planes, the CAN
+  frames per id and slot likewise, times as second differences), compressed with the best
+  of xz -9e and zstd -22: what the samples' own entropy leaves for any lossless layout of
+  this family.
 
 No pass/fail: sizes are exact, times as noisy as the machine.
 """
@@ -114,6 +124,80 @@ def narrower_size(path, out):
     return bench_size(path, out, narrow), worst[0]
 
 
+def index_bytes(path):
+    """(bytes of message index records, bytes of chunk records) of an MCAP file."""
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+    index = chunks = 0
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(rec, MessageIndex):
+                index += 9 + 6 + 16 * len(rec.records)       # opcode, length; body
+            elif isinstance(rec, Chunk):
+                chunks += 9 + 8 * 4 + 4 + len(rec.compression) + 8 + len(rec.data)
+    return index, chunks
+
+
+def numeric_payloads(path):
+    """Bytes of the CDR log's numeric bench payloads, each topic's compressed alone."""
+    import collections
+
+    import zstandard
+    from mcap.reader import make_reader
+    by_topic = collections.defaultdict(list)
+    with open(path, "rb") as fh:
+        for _, channel, msg in make_reader(fh).iter_messages(topics=list(BENCH_TOPICS)):
+            if channel.message_encoding == "cdr":
+                by_topic[channel.topic].append(msg.data)
+    z = zstandard.ZstdCompressor()           # level 3, mcap's writer's
+    return sum(len(z.compress(b"".join(d))) for d in by_topic.values())
+
+
+def columnar_floor(path):
+    """Bytes of the bench topics of a CDR log in the columnar layout described above."""
+    import collections
+    import lzma
+
+    import numpy as np
+    import orjson
+    import zstandard
+    from mcap.reader import make_reader
+
+    def best(b):
+        return min(len(lzma.compress(b, preset=9 | lzma.PRESET_EXTREME)),
+                   len(zstandard.ZstdCompressor(level=22).compress(b)))
+
+    def planes(rows):              # (n, k) unsigned -> XOR with the previous row, byte planes
+        x = rows.copy()
+        x[1:] ^= rows[:-1]
+        return x.view(np.uint8).reshape(len(x), -1).T.tobytes()
+
+    payloads, times = collections.defaultdict(list), collections.defaultdict(list)
+    with open(path, "rb") as fh:
+        for _, channel, msg in make_reader(fh).iter_messages(topics=list(BENCH_TOPICS)):
+            payloads[(channel.topic, channel.message_encoding)].append(msg.data)
+            times[channel.topic].append(msg.log_time)
+    total = 0
+    for (topic, encoding), data in payloads.items():
+        t = np.array(times[topic], dtype=np.int64)
+        total += best(np.concatenate([t[:2], np.diff(t, 2)]).tobytes())
+        if encoding == "cdr":
+            total += best(planes(np.frombuffer(b"".join(d[4:] for d in data),
+                                               dtype=np.uint64).reshape(len(data), -1)))
+        elif topic.startswith("/can/"):
+            slots = collections.defaultdict(list)
+            for d in data:
+                for i, item in enumerate(orjson.loads(d)["items"]):
+                    slots[(i, item["id"])].append(bytes.fromhex(item["data"]).ljust(64, b"\0")
+                                                  + bytes((int(item.get("accepted", 1)),)))
+            for rows in slots.values():
+                total += best(planes(np.frombuffer(b"".join(rows), dtype=np.uint8)
+                                     .reshape(len(rows), -1)))
+        else:
+            total += best(b"".join(data))
+    return total
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0)
@@ -125,6 +209,10 @@ def main():
             for enc in ("json", "cdr"):
                 rows[enc].append(run(enc, args.seconds, tmp))
         narrower, worst = narrower_size(Path(tmp) / "cdr.mcap", Path(tmp) / "narrow.mcap")
+        # the last round's CDR bench log (sizes are the same every round)
+        index, chunks = index_bytes(Path(tmp) / "cdr-bench.mcap")
+        floor = columnar_floor(Path(tmp) / "cdr-bench.mcap")
+        numeric = numeric_payloads(Path(tmp) / "cdr-bench.mcap")
     med = {e: [statistics.median(r[i] for r in rows[e]) for i in range(3)] for e in rows}
     per_hour = 3600.0 / args.seconds
     print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")
@@ -137,9 +225,17 @@ def main():
     j, c = med["json"][1] * per_hour * 24 / 1e9, med["cdr"][1] * per_hour * 24 / 1e9
     print(f"{'bench topics, GB/day':24} {j:12.2f} {c:12.2f}")
     n = narrower * per_hour / 1e6
+    json_bench = med["json"][1]
     print(f"not written by the rig, an estimate: the bench topics with float32 values and "
-          f"binary CAN frames {n:.2f} MB/hour, {narrower / med['json'][1]:.2f} of JSON's "
+          f"binary CAN frames {n:.2f} MB/hour, {narrower / json_bench:.2f} of JSON's "
           f"(float32's largest relative error here {worst:.1e})")
+    print(f"the CDR bench log: message indexes {index / 1e3:.0f} kB "
+          f"({index / json_bench:.2f} of JSON's bench log), chunks {chunks / 1e3:.0f} kB "
+          f"({chunks / json_bench:.2f})")
+    print(f"the CDR numeric payloads alone, per topic: {numeric / 1e3:.0f} kB "
+          f"({numeric / json_bench:.2f} of JSON's bench log)")
+    print(f"lossless floor, columnar (no MCAP reader decodes it): {floor / 1e3:.0f} kB, "
+          f"{floor * per_hour / 1e6:.2f} MB/hour, {floor / json_bench:.2f} of JSON's")
 
 
 if __name__ == "__main__":

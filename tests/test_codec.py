@@ -157,3 +157,203 @@ def test_rig_frames_are_the_messages_python_can_builds(n):
         if slot != "__weakref__":
             assert getattr(fast, slot) == getattr(ref, slot), slot
     assert fast.equals(ref) and isinstance(fast, can.Message)
+
+
+# --- the DBC's rules at their boundaries: the shipped file with one edit, loaded directly ---
+DBC_TEXT = (CONFIG / "closed_centre_ehps.dbc").read_text()
+
+
+def load_edited(tmp_path, old, new):
+    assert DBC_TEXT.count(old) == 1, old
+    p = tmp_path / "edited.dbc"
+    p.write_text(DBC_TEXT.replace(old, new))
+    return RigCodec(p)
+
+
+def refused_with(tmp_path, old, new, needle):
+    with pytest.raises(RigInputError) as info:
+        load_edited(tmp_path, old, new)
+    assert needle in str(info.value), str(info.value)
+
+
+def test_a_frame_that_is_neither_every_cycle_nor_timed_is_refused_at_a_cycle_time_of_0(
+        tmp_path):
+    refused_with(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
+                 'BA_ "GenMsgCycleTime" BO_ 1280 0;', "neither RigEveryCycle nor")
+    assert load_edited(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
+                       'BA_ "GenMsgCycleTime" BO_ 1280 1;').frame("RIG_STATUS").cycle_time_s \
+        == 0.001
+
+
+def test_the_alive_counter_must_end_at_the_crc_byte_at_the_latest(tmp_path):
+    """SENSOR_STEERING: 8 bytes, CRC at bit 56; the counter's 4 bits may start at 52, not
+    53 (cantools' strict load refuses that overlap before the codec's own check can)."""
+    ok = load_edited(tmp_path, ' SG_ alive_counter : 48|4@1+ (1,0) [0|15] "" RIG\n SG_ crc8 : '
+                               '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273',
+                     ' SG_ alive_counter : 52|4@1+ (1,0) [0|15] "" RIG\n SG_ crc8 : '
+                     '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273')
+    assert ok.frame("SENSOR_STEERING").counter_shift == 52
+    refused_with(tmp_path, ' SG_ alive_counter : 48|4@1+ (1,0) [0|15] "" RIG\n SG_ crc8 : '
+                           '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273',
+                 ' SG_ alive_counter : 53|4@1+ (1,0) [0|15] "" RIG\n SG_ crc8 : '
+                 '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273', "alive_counter")
+    refused_with(tmp_path, ' SG_ alive_counter : 48|4@1+ (1,0) [0|15] "" RIG\n SG_ crc8 : '
+                           '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273',
+                 ' SG_ alive_counter : 48|3@1+ (1,0) [0|7] "" RIG\n SG_ crc8 : '
+                 '56|8@1+ (1,0) [0|255] "" RIG\n\nBO_ 273', "4 bits before the CRC byte")
+
+
+@pytest.mark.parametrize("scale,range_,needle", [
+    ("-0.005", "[-100|100]", "scale must be positive"),
+    ("0.005", "[50|50]", "is empty"),
+    ("0.005", "[0|164]", "cannot be held by 16 bits"),     # 16 signed bits hold 163.835
+    ("0.005", "[-164|0]", "cannot be held by 16 bits"),    # and -163.84
+])
+def test_signal_scales_and_ranges_are_refused_at_their_limits(tmp_path, scale, range_, needle):
+    refused_with(tmp_path, ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT',
+                 f' SG_ load_valve : 0|16@1- ({scale},0) {range_} "%" PLANT', needle)
+
+
+def test_a_range_the_bits_just_hold_is_accepted(tmp_path):
+    c = load_edited(tmp_path, ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT',
+                    ' SG_ load_valve : 0|16@1- (0.005,0) [-163.84|163.835] "%" PLANT')
+    (key, _, _, _, lo, hi), = c.frame("COMMAND_LOAD").signal_info()
+    assert key == "load_valve_frac"
+    assert (lo, hi) == (pytest.approx(-1.6384, rel=1e-12), pytest.approx(1.63835, rel=1e-12))
+
+
+def test_two_signals_that_map_to_one_si_name_are_refused(tmp_path):
+    # "torque" in Nm is torque_nm in SI, the name a unitless signal torque_nm already has
+    refused_with(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG',
+                 ' SG_ torque : 0|8@1- (1,0) [-100|100] "Nm" RIG\n'
+                 ' SG_ torque_nm : 8|8@1- (1,0) [-100|100] "" RIG', "map to the same name")
+
+
+def test_an_offset_in_a_non_si_unit_is_converted_with_the_scale(tmp_path, db):
+    """bar with an offset: SI = (raw * scale + offset) * 1e5, against cantools' physical
+    value times the unit's factor."""
+    c = load_edited(tmp_path, ' SG_ supply_pressure : 0|16@1+ (0.005,0) [0|320] "bar" RIG',
+                    ' SG_ supply_pressure : 0|16@1+ (0.005,-10) [-10|310] "bar" RIG')
+    f = c.frame("SENSOR_PRESSURE")
+    ref = cantools.database.load_string(c.text, database_format="dbc")
+    for supply_bar in (-10.0, -2.5, 0.0, 123.455, 310.0):
+        data = ref.encode_message(f.frame_id, {"supply_pressure": supply_bar,
+                                               "right_chamber_pressure": 1.0,
+                                               "left_chamber_pressure": 2.0,
+                                               "alive_counter": 3, "crc8": 0})
+        data = data[:-1] + bytes((crc8_sae_j1850(f.id_bytes + data[:-1]),))
+        values, _, crc_ok, bad = f.decode(data)
+        assert crc_ok and bad == ()
+        assert values["supply_pressure_pa"] == pytest.approx(supply_bar * 1e5, rel=1e-12,
+                                                             abs=1e-6)
+        assert f.encode_values([values[k] for k in f.keys], 3) == data
+
+
+def test_a_one_signal_frame_is_picked_as_a_one_element_sequence(codec):
+    f = codec.frame("COMMAND_LOAD")
+    assert f.keys == ("load_valve_frac",)
+    pick = f.picker(["right_meter_in_valve_frac", "load_valve_frac"])
+    assert pick([0.25, -0.5]) == (-0.5,)
+    values, counter, crc_ok, _ = f.decode(f.encode_values(pick([0.25, -0.5]), 9))
+    assert values == {"load_valve_frac": -0.5} and counter == 9 and crc_ok
+
+
+def test_signal_info_gives_the_dbc_s_names_units_and_factors(codec):
+    info = {key: rest for key, *rest in codec.frame("SENSOR_STEERING").signal_info()}
+    assert tuple(info["steering_wheel_angle_rad"][:3]) == ("steering_wheel_angle", "deg",
+                                                           UNIT_TO_SI["deg"][1])
+    assert tuple(info["rack_position_m"][:3]) == ("rack_position", "mm", 1e-3)
+    assert tuple(info["torsion_bar_torque_nm"][:3]) == ("torsion_bar_torque", "Nm", 1.0)
+
+
+def test_the_every_cycle_frames_are_found_wherever_a_timed_frame_sits(tmp_path):
+    """A DBC's frame order is arbitrary: with the status frame (10 Hz) first among the rig's
+    frames, both command frames are still its every-cycle frames."""
+    start = DBC_TEXT.index("BO_ 1280 RIG_STATUS")
+    end = DBC_TEXT.index("\n\n", start) + 2
+    status = DBC_TEXT[start:end]
+    text = DBC_TEXT[:start] + DBC_TEXT[end:]
+    at = text.index("BO_ 512 COMMAND_ASSIST")
+    p = tmp_path / "reordered.dbc"
+    p.write_text(text[:at] + status + text[at:])
+    c = RigCodec(p)
+    assert [f.name for f in c.sent_by("RIG")][0] == "RIG_STATUS"
+    names = ["right_meter_in_valve_frac", "right_meter_out_valve_frac",
+             "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac"]
+    assert [f.name for f, _ in c.pickers("RIG", names, every_cycle_only=True)] == \
+        ["COMMAND_ASSIST", "COMMAND_LOAD"]
+
+
+@pytest.mark.parametrize("what", ["id", "name"])
+def test_a_frame_defined_twice_is_refused_naming_it(tmp_path, what):
+    new = "BO_ 513 COMMAND_ASSIST: 4 RIG" if what == "name" else "BO_ 512 COMMAND_LOAD: 4 RIG"
+    needle = "frame name COMMAND_ASSIST" if what == "name" else "frame id 0x200"
+    refused_with(tmp_path, "BO_ 513 COMMAND_LOAD: 4 RIG", new, needle)
+
+
+def test_a_dbc_that_does_not_parse_is_refused_with_the_parser_s_first_line(tmp_path):
+    p = tmp_path / "broken.dbc"
+    p.write_text(DBC_TEXT.replace("BO_ 513 COMMAND_LOAD: 4 RIG", "BO_ 513 COMMAND_LOAD 4 RIG"))
+    with pytest.raises(RigInputError) as info:
+        RigCodec(p)
+    text = str(info.value)
+    assert "cannot parse DBC: " in text and "\n" not in text
+    try:
+        cantools.database.load_string(p.read_text(), database_format="dbc", strict=True)
+    except Exception as exc:                      # what the parser itself says, first line
+        assert text.endswith(str(exc).splitlines()[0])
+    else:
+        pytest.fail("cantools parsed the broken DBC")
+
+
+def test_the_transport_delay_is_classic_can_unless_fd_is_asked_for(codec):
+    classic = codec.transport_delay_s(1e6, 1e-4)
+    assert classic == codec.transport_delay_s(1e6, 1e-4, fd=False)
+    # PLANT: 8 + 8 + 4 + 3 bytes every cycle (the bench's safety frame is sent by BENCH);
+    # RIG: 8 + 4 bytes
+    plant = sum(frame_bits_worst_case(n) for n in (8, 8, 4))
+    rig = sum(frame_bits_worst_case(n) for n in (8, 4))
+    assert classic == pytest.approx((plant + rig) / 1e6 + 1e-4, rel=1e-12)
+    fd = RigCodec(CONFIG / "closed_centre_ehps_fd.dbc")        # frames over 8 bytes
+    assert fd.transport_delay_s(1e6, 1e-4) == fd.transport_delay_s(1e6, 1e-4, fd=False)
+
+
+def test_the_fd_lengths_are_the_standard_s_dlc_table():
+    import can.util
+    from rig.codec import FD_LENGTHS
+    assert FD_LENGTHS == tuple(can.util.dlc2len(dlc) for dlc in range(16))
+
+
+def test_the_units_convert_by_their_definitions():
+    """SI per DBC unit from the units' definitions (ISO 80000), not from the table."""
+    import math
+    expected = {"Nm": ("nm", 1.0), "N": ("n", 1.0), "deg": ("rad", math.pi / 180.0),
+                "deg/s": ("rad_s", 2 * math.pi / 360.0), "mm": ("m", 0.001),
+                "bar": ("pa", 100_000.0), "%": ("frac", 1 / 100), "": ("", 1.0)}
+    assert UNIT_TO_SI.keys() == expected.keys()
+    for unit, (suffix, factor) in expected.items():
+        assert UNIT_TO_SI[unit][0] == suffix
+        assert UNIT_TO_SI[unit][1] == pytest.approx(factor, rel=1e-15), unit
+
+
+def test_a_frame_signal_the_side_does_not_write_is_refused_naming_the_dbc(codec):
+    with pytest.raises(RigInputError) as info:
+        codec.pickers("RIG", ["right_meter_in_valve_frac"])
+    assert str(info.value).startswith(str(codec.path))
+    assert "is not one this side of the rig writes" in str(info.value)
+
+
+def test_a_64_bit_signal_fits_an_fd_frame(tmp_path):
+    text = (CONFIG / "closed_centre_ehps_fd.dbc").read_text()
+    wide = ('BO_ 600 WIDE: 16 PLANT\n SG_ wide : 0|64@1+ (1,0) [0|1000] "" RIG\n'
+            ' SG_ alive_counter : 112|4@1+ (1,0) [0|15] "" RIG\n'
+            ' SG_ crc8 : 120|8@1+ (1,0) [0|255] "" RIG\n\n')
+    at = text.index("BO_ 512 COMMAND_ALL")
+    text = text[:at] + wide + text[at:]
+    text = text.replace('BA_ "RigEveryCycle" BO_ 272 1;',
+                        'BA_ "RigEveryCycle" BO_ 272 1;\nBA_ "RigEveryCycle" BO_ 600 1;')
+    p = tmp_path / "wide.dbc"
+    p.write_text(text)
+    f = RigCodec(p).frame("WIDE")
+    values, counter, crc_ok, bad = f.decode(f.encode_values([1000.0], 5))
+    assert values == {"wide": 1000.0} and counter == 5 and crc_ok and bad == ()

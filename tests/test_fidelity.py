@@ -28,8 +28,12 @@ def test_fd_frame_bits_from_the_frame_format():
     # delimiter, ACK, ACK delimiter, EOF, IFS = 13; data phase ESI+DLC+128 = 133, stuffed
     # +33, stuff count 4, CRC-17, fixed stuff bits 6
     assert fd_frame_bits_worst_case(16) == (34, 133 + 33 + 4 + 17 + 6)
+    # 12 bytes, under 16: CRC-17 too (ESI+DLC+96 = 101, stuffed +25)
+    assert fd_frame_bits_worst_case(12) == (34, 101 + 25 + 4 + 17 + 6)
     # 20 bytes and up: CRC-21 and 7 fixed stuff bits
     assert fd_frame_bits_worst_case(20) == (34, 165 + 41 + 4 + 21 + 7)
+    # the time: the nominal bits at the nominal rate, the data bits at the data rate
+    assert frame_time_s(16, 1e6, True, 5e6) == pytest.approx(34 / 1e6 + 193 / 5e6, rel=1e-12)
     # frames up to 8 bytes go classic; above, an FD frame at a faster data phase is shorter
     # than the same bytes in classic frames
     assert frame_time_s(8, 1e6, True, 5e6) == frame_bits_worst_case(8) / 1e6

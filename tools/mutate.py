@@ -7,8 +7,8 @@ mistake they would not notice.
     python tools/mutate.py rig/safety.py --tests "tests/test_safety.py" [--out mutation]
 
 Runs in a copy of the project (the working tree is never touched); a kernel source's
-mutants run under numba's JIT (compiled as they are called instead of rebuilding the
-library for each). Prints progress, the score (killed / run) and each surviving mutant as a diff;
+mutants run as plain Python (numba's JIT disabled: no library to rebuild or function to
+compile per mutant). Two modules may run at once, each in its own copy. Prints progress, the score (killed / run) and each surviving mutant as a diff;
 writes them to OUT/<module>.json (strict JSON) and OUT/<module>.txt. Not part of the test
 suite: a module takes minutes to an hour on two cores.
 """
@@ -28,10 +28,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # interpreter's start and these files, so each list is kept to what can notice the module)
 MODULE_TESTS = {
     "rig/safety.py": "tests/test_safety.py",
-    "rig/loop.py": "tests/test_safety.py tests/test_operator.py",
+    "rig/loop.py": "tests/test_loop.py tests/test_safety.py tests/test_operator.py",
     "plant_models/hydraulics.py": "tests/test_hydraulics.py tests/test_internal_laws.py "
                                   "-k 'not in_any_article'",
-    "rig/codec.py": "tests/test_codec.py",
+    # the FD frame lengths and bus load are checked in test_fidelity (its replays left out)
+    "rig/codec.py": "tests/test_codec.py tests/test_fidelity.py "
+                    "-k 'not fidelity or fd_frame_bits or fd_bus_load or no_fd_length'",
     "controllers/closed_centre_ehps/pressure.py": "tests/test_internal_laws.py "
                                                   "tests/test_closed_centre_ehps.py",
     "controllers/wheel_loader_osp/active_damping.py": "tests/test_internal_laws.py "
@@ -58,6 +60,11 @@ EXCLUDE = [
 ]
 
 
+# one process: a mutant's tests take 3-10 s, and the suite's `-n auto` would spend more than
+# that starting its workers (codec: 17 s a mutant with them, 3 s without)
+PYTEST_ARGS = "-x -q -p no:cacheprovider -n 0"
+
+
 def project_copy(dest):
     """The project's tracked and untracked (not ignored) files, copied to dest."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
@@ -70,7 +77,7 @@ def project_copy(dest):
 
 
 def config_text(module, tests, timeout_s):
-    test_command = f"{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"
+    test_command = f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}"
     return "\n".join([
         "[cosmic-ray]",
         f"module-path = {json.dumps(module)}",
@@ -120,10 +127,14 @@ def main(argv=None):
     sys.path.insert(0, str(ROOT))
     from plant_models.kernel import kernel_sources
     kernel_source = (ROOT / module).resolve() in {Path(p).resolve() for p in kernel_sources()}
-    # a kernel source runs under numba's JIT (each mutant compiled as it is called); any
-    # other module keeps the compiled library, built once in the copy by the first run
+    # a kernel source runs as plain Python (NUMBA_DISABLE_JIT: the mutated source itself,
+    # with no compilation per mutant; numba's and Python's arithmetic agree on what these
+    # kernels do, float64 throughout); any other module keeps the compiled library, built
+    # once in the copy by the first run
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1",
                RIG_KERNELS="jit" if kernel_source else "compiled")
+    if kernel_source:
+        env["NUMBA_DISABLE_JIT"] = "1"
     with tempfile.TemporaryDirectory(prefix="rig-mutate-") as tmp:
         work = Path(tmp) / "project"
         project_copy(work)
@@ -132,7 +143,7 @@ def main(argv=None):
         # the unmutated run: it must pass, and its time sets the mutants' timeout
         import time
         t0 = time.monotonic()
-        base = subprocess.run(f"{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}",
+        base = subprocess.run(f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}",
                               shell=True, cwd=work, env=env, capture_output=True, text=True)
         if base.returncode != 0:
             print(f"rig: {module}: the tests fail before any mutation:\n{base.stdout[-2000:]}",
