@@ -122,7 +122,8 @@ def two_process(hours, encoding, split_s, tmp):
     relaxed = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0",
                "--set", "bench_io.timeout_s=0.5"]
     common = ["--interface", "udp_multicast", "--channel", "239.74.163.9", *relaxed]
-    plant = subprocess.Popen([RIG, "plant", *common, "--duration", str(seconds + 30)],
+    plant = subprocess.Popen([*plant_realtime(), RIG, "plant", *common,
+                              "--duration", str(seconds + 30)],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run = subprocess.Popen([RIG, "run", *common, "--set", "operator.auto_enable=true",
                             "--enable", "--duration", str(seconds), "--log-dir", tmp,
@@ -157,6 +158,26 @@ def two_process(hours, encoding, split_s, tmp):
             "log_bytes": log_bytes(tmp), "files": len(list(Path(tmp).glob("*.mcap"))),
             "rss_start": rss[min(1, len(rss) - 1)], "rss_end": rss[-1], "rss_peak": max(rss),
             "writer_cpu_s": writer_cpu, "summary": line}
+
+
+def plant_realtime():
+    """The command prefix that runs the simulated plant as the bench's hardware runs: on
+    time. SCHED_FIFO 70 (under the loop's 80), pinned to a CPU the loop does not use. Without
+    it, on a loaded 2-core machine, the plant process's periods stretch to 5-30 ms; its
+    command timeout then opens the valves to tank, and the rig trips on the pressure the
+    controller builds back (a 30-minute soak beside mutation runs: one pressure_limit).
+    Empty where chrt is missing or not permitted."""
+    from rig.config import RigSetup
+    import shutil
+    cpu = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None, {}).bench.realtime.cpu
+    others = sorted(os.sched_getaffinity(0) - {cpu})
+    if not others or shutil.which("chrt") is None or shutil.which("taskset") is None:
+        return []
+    prefix = ["chrt", "-f", "70", "taskset", "-c", str(others[0])]
+    if subprocess.run([*prefix, "true"], capture_output=True).returncode != 0:
+        return []
+    print(f"  plant: SCHED_FIFO 70 on CPU {others[0]}", file=sys.stderr)
+    return prefix
 
 
 def trips(log_path):

@@ -340,7 +340,9 @@ def test_a_frame_signal_the_side_does_not_write_is_refused_naming_the_dbc(codec)
     with pytest.raises(RigInputError) as info:
         codec.pickers("RIG", ["right_meter_in_valve_frac"])
     assert str(info.value).startswith(str(codec.path))
-    assert "is not one this side of the rig writes" in str(info.value)
+    # the first of COMMAND_ASSIST's signals missing from the names, in the DBC's order
+    assert "COMMAND_ASSIST: signal right_meter_out_valve_frac is not one this side of the " \
+           "rig writes (it writes right_meter_in_valve_frac)" in str(info.value)
 
 
 def test_a_64_bit_signal_fits_an_fd_frame(tmp_path):

@@ -5,6 +5,10 @@ mistake they would not notice.
 
     make mutate MODULE=rig/safety.py              # or: python tools/mutate.py rig/safety.py
     python tools/mutate.py rig/safety.py --tests "tests/test_safety.py" [--out mutation]
+    python tools/mutate.py rig/codec.py --recheck mutation/rig.codec.py.json
+
+`--recheck` runs an earlier report's survivors again, against the tests as they are now
+(tests written for them): the score after them, without running every mutant again.
 
 Runs in a copy of the project (the working tree is never touched); a kernel source's
 mutants run as plain Python (numba's JIT disabled: no library to rebuild or function to
@@ -28,7 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # interpreter's start and these files, so each list is kept to what can notice the module)
 MODULE_TESTS = {
     "rig/safety.py": "tests/test_safety.py",
-    "rig/loop.py": "tests/test_loop.py tests/test_safety.py tests/test_operator.py",
+    # the loop one cycle at a time, and its safety parts (the operator tests' daemon runs
+    # cost 10 s a mutant and exercise the same paths)
+    "rig/loop.py": "tests/test_loop.py tests/test_safety.py",
     "plant_models/hydraulics.py": "tests/test_hydraulics.py tests/test_internal_laws.py "
                                   "-k 'not in_any_article'",
     # the FD frame lengths and bus load are checked in test_fidelity (its replays left out)
@@ -61,8 +67,9 @@ EXCLUDE = [
 
 
 # one process: a mutant's tests take 3-10 s, and the suite's `-n auto` would spend more than
-# that starting its workers (codec: 17 s a mutant with them, 3 s without)
-PYTEST_ARGS = "-x -q -p no:cacheprovider -n 0"
+# that starting its workers (codec: 17 s a mutant with them, 3 s without); no test on a real
+# clock (beside the mutants' work it misses deadlines and fails for that, not the mutant)
+PYTEST_ARGS = "-x -q -p no:cacheprovider -n 0 -m 'not real_clock'"
 
 
 def project_copy(dest):
@@ -111,11 +118,27 @@ def main(argv=None):
     ap.add_argument("module", help="the module's path, e.g. rig/safety.py")
     ap.add_argument("--tests", help="pytest arguments (default: the module's test files)")
     ap.add_argument("--out", default=str(ROOT / "mutation"), help="folder for the report")
+    ap.add_argument("--recheck", metavar="REPORT",
+                    help="a report of an earlier run (OUT/<module>.json): run its surviving "
+                         "mutants again against the tests as they are now, and report the "
+                         "module's score with those the new tests kill")
     args = ap.parse_args(argv)
     module = args.module
     if not (ROOT / module).is_file():
         print(f"rig: {module}: no such module in the project", file=sys.stderr)
         return 2
+    earlier = None
+    if args.recheck is not None:
+        try:
+            earlier = json.loads(Path(args.recheck).read_text())
+            if earlier["module"] != module:
+                raise ValueError(f"it is a report of {earlier['module']}")
+            if not all(isinstance(m["diff"], str) for m in earlier["survivors"]):
+                raise ValueError("a survivor has no diff")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"rig: {args.recheck}: not a mutation report of {module}: {exc}",
+                  file=sys.stderr)
+            return 2
     tests = args.tests or MODULE_TESTS.get(module)
     if not tests:
         print(f"rig: {module}: no tests known for it; say which with --tests", file=sys.stderr)
@@ -150,6 +173,8 @@ def main(argv=None):
                   file=sys.stderr)
             return 2
         timeout = max(30.0, 5 * (time.monotonic() - t0))
+        if earlier is not None:
+            return recheck(earlier, module, tests, work, env, timeout, Path(args.out))
         cfg = work / "mutate.toml"
         cfg.write_text(config_text(module, tests, timeout))
         db = work / "session.sqlite"
@@ -171,23 +196,67 @@ def main(argv=None):
     ran = [r for r in rows if r[4] is not None]
     killed = [r for r in ran if r[4] in ("KILLED", "INCOMPETENT")]
     survived = [r for r in ran if r[4] == "SURVIVED"]
-    score = len(killed) / len(ran) if ran else float("nan")
-    out = Path(args.out)
+    return write_report(Path(args.out), module, tests, len(ran), len(killed),
+                        [{"operator": r[1], "line": r[2] + 1, "diff": r[5]} for r in survived])
+
+
+def apply_diff(work, diff, reverse=False):
+    """Apply (or undo) one mutant's diff (cosmic-ray's, a header line then a unified diff
+    with a/ and b/ paths) in the project copy."""
+    body = diff.split("\n", 1)[1] if diff.startswith("--- mutation diff ---") else diff
+    cmd = ["git", "apply", "--unidiff-zero", "-p1"] + (["-R"] if reverse else [])
+    subprocess.run(cmd, input=body.encode() if body.endswith("\n") else (body + "\n").encode(),
+                   cwd=work, check=True, capture_output=True)
+
+
+def recheck(earlier, module, tests, work, env, timeout, out):
+    """The earlier run's survivors, each applied in turn and the tests run against it: a
+    mutant the old tests killed stays killed (tests are only ever added), so the new score
+    is the old kills plus the survivors killed now."""
+    survivors = earlier["survivors"]
+    print(f"{module}: {len(survivors)} survivors of {earlier['mutants']} mutants against "
+          f"{tests}", file=sys.stderr)
+    still = []
+    for i, m in enumerate(survivors, 1):
+        apply_diff(work, m["diff"])
+        try:
+            r = subprocess.run(f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}", shell=True,
+                               cwd=work, env=env, capture_output=True, timeout=timeout)
+            killed = r.returncode != 0
+        except subprocess.TimeoutExpired:
+            killed = True                            # as cosmic-ray counts a timeout
+        finally:
+            apply_diff(work, m["diff"], reverse=True)
+        if not killed:
+            still.append(m)
+        print(f"  {i}/{len(survivors)} rechecked, {i - len(still)} killed", file=sys.stderr)
+    return write_report(out, module, tests, earlier["mutants"],
+                        earlier["killed"] + len(survivors) - len(still), still,
+                        before={"killed": earlier["killed"], "mutants": earlier["mutants"]})
+
+
+def write_report(out, module, tests, mutants, killed, survivors, before=None):
+    """OUT/<module>.json (strict JSON) and .txt; the score line on stdout."""
+    score = killed / mutants if mutants else float("nan")
     out.mkdir(parents=True, exist_ok=True)
     stem = module.replace("/", ".")
-    report = {"module": module, "tests": tests, "mutants": len(ran), "killed": len(killed),
-              "survived": len(survived), "score": round(score, 4),
-              "survivors": [{"operator": r[1], "line": r[2] + 1, "diff": r[5]}
-                            for r in survived]}
+    report = {"module": module, "tests": tests, "mutants": mutants, "killed": killed,
+              "survived": len(survivors), "score": round(score, 4), "survivors": survivors}
+    if before is not None:
+        report["before"] = before
     tmp_json = out / f".{stem}.json.partial"
     tmp_json.write_text(json.dumps(report, indent=1, allow_nan=False) + "\n")
     os.replace(tmp_json, out / f"{stem}.json")
-    text = [f"{module}: {len(killed)} of {len(ran)} mutants killed ({100 * score:.1f} %)"]
-    text += [f"\n--- survived: {r[1]} at line {r[2] + 1}\n{r[5]}" for r in survived]
-    (out / f"{stem}.txt").write_text("\n".join(text) + "\n")
+    text = [f"{module}: {killed} of {mutants} mutants killed ({100 * score:.1f} %)"
+            + (f"; before {before['killed']} of {before['mutants']}" if before else "")]
+    text += [f"\n--- survived: {m['operator']} at line {m['line']}\n{m['diff']}"
+             for m in survivors]
+    tmp_txt = out / f".{stem}.txt.partial"
+    tmp_txt.write_text("\n".join(text) + "\n")
+    os.replace(tmp_txt, out / f"{stem}.txt")
     print(text[0])
-    for r in survived:
-        print(f"  survived: {r[1]} at line {r[2] + 1}")
+    for m in survivors:
+        print(f"  survived: {m['operator']} at line {m['line']}")
     return 0
 
 
