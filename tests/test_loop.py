@@ -275,3 +275,155 @@ def test_the_automatic_enable_waits_for_the_bench_s_enable_switch(bench):
     bench.bench_inputs["enable_switch_closed"] = 1
     bench.cycle()
     assert bench.loop.supervisor.state == RUNNING
+
+
+def armed(bench):
+    """A loop that stays armed (no automatic enable), armed for its arm_cycles."""
+    for _ in range(bench.setup.bench.limits.arm_cycles + 1):
+        bench.cycle()
+    assert bench.loop.supervisor.state == ARMED
+    return bench
+
+
+@pytest.fixture
+def manual():
+    b = Bench(auto_enable=False)
+    yield b
+    b.close()
+
+
+def test_commands_are_the_safe_values_exactly_until_running(manual):
+    safe = tuple(manual.loop.safe_commands)
+    for _ in range(manual.setup.bench.limits.arm_cycles + 3):
+        manual.cycle()
+    states = [v[-1] for _, v in manual.log.of(ch.I_COMMAND)]
+    assert set(states) == {ARMED}
+    assert all(tuple(v[1:-1]) == safe for _, v in manual.log.of(ch.I_COMMAND))
+    assert manual.loop.armed_ever
+
+
+def test_each_record_counts_the_cycle_and_logs_the_derived_signals(bench):
+    for _ in range(3):
+        bench.t = round(bench.t + PERIOD, 9)
+        bench.send("SENSOR_PRESSURE", {"supply_pressure_pa": 200e5,
+                                       "right_chamber_pressure_pa": 80e5,
+                                       "left_chamber_pressure_pa": 30e5})
+        for name in ("SENSOR_STEERING", "SENSOR_LOAD", "BENCH_SAFETY"):
+            bench.send(name)
+        bench.loop.cycle(bench.t)
+    rows = [v for _, v in bench.log.of(ch.I_SENSORS)]
+    assert [r[0] for r in rows] == [0, 1, 2]
+    names = bench.setup.measurements
+    derived = bench.setup.bench.article.derived
+    assert [d.plus for d in derived] == ["right_chamber_pressure_pa"]
+    assert rows[-1][1 + len(names)] == pytest.approx(50e5, rel=1e-12)     # right - left
+    assert [v[0] for _, v in bench.log.of(ch.I_TIMING)] == [0, 1, 2]
+
+
+def test_before_any_frame_the_logged_measurements_are_zero(bench):
+    bench.cycle(frames=False)
+    (_, row), = bench.log.of(ch.I_SENSORS)
+    assert row[1:] == (0.0,) * (len(row) - 1)
+
+
+def test_the_status_frame_goes_at_its_own_rate(bench):
+    every = bench.loop.status_every
+    assert every == round(bench.setup.codec.frame("RIG_STATUS").cycle_time_s
+                          * bench.setup.bench.loop.rate_hz) == 100
+    status_id = bench.setup.codec.frame("RIG_STATUS").frame_id
+    for _ in range(2 * every + 50):
+        bench.cycle()
+    sent = [k for k, (_, (tx,)) in enumerate(bench.log.of(ch.I_TX))
+            if any(fid == status_id for fid, _ in tx)]
+    assert sent == [0, every, 2 * every]
+
+
+def test_the_bench_safety_frame_times_out_on_its_own_shorter_timeout(bench):
+    """BENCH_SAFETY: 1.5 ms (the second frame missed), not the sensors' 5 ms."""
+    running(bench)
+    assert bench.setup.bench_io_timeout_s < bench.setup.bench.limits.sensor_timeout_s
+    bench.cycle(skip=("BENCH_SAFETY",))
+    assert bench.loop.supervisor.state == RUNNING
+    bench.cycle(skip=("BENCH_SAFETY",))
+    assert bench.loop.supervisor.state == SAFE
+    assert bench.loop.safe_reason == "bench_io_lost id=0x050"
+
+
+@pytest.mark.parametrize("where", ["at", "over"])
+def test_a_measurement_trips_just_over_its_limit_not_at_it(bench, where):
+    running(bench)
+    limit = bench.setup.bench.limits.signal["right_chamber_pressure_pa"].max
+    step = bench.frames["SENSOR_PRESSURE"].signals[1][5]        # the signal's resolution
+    value = limit if where == "at" else limit + step
+    for _ in range(2):
+        bench.t = round(bench.t + PERIOD, 9)
+        bench.send("SENSOR_PRESSURE", {"right_chamber_pressure_pa": value})
+        for name in ("SENSOR_STEERING", "SENSOR_LOAD", "BENCH_SAFETY"):
+            bench.send(name)
+        bench.loop.cycle(bench.t)
+    assert bench.loop.latest["right_chamber_pressure_pa"] == pytest.approx(value, rel=1e-12)
+    if where == "at":
+        assert bench.loop.supervisor.state == RUNNING and bench.loop.fault_count == 0
+        assert bench.loop.reset_blocker(bench.t) == ""
+    else:
+        # a persisting condition: one fault, however many cycles it lasts
+        assert bench.loop.supervisor.state == SAFE and bench.loop.fault_count == 1
+        assert bench.loop.safe_reason == "pressure_limit"
+        assert bench.loop.reset_blocker(bench.t).startswith("pressure_limit (right_chamber")
+
+
+def test_a_limit_at_the_lower_bound_is_in_range(tmp_path):
+    b = Bench(**{"limits.signal.right_chamber_pressure_pa.min": 0.0})
+    try:
+        running(b)                              # every pressure sent as 0.0: at the bound
+        assert b.loop.supervisor.state == RUNNING and b.loop.reset_blocker(b.t) == ""
+    finally:
+        b.close()
+
+
+def test_the_operator_s_words_each_do_their_own_thing(manual):
+    loop = armed(manual).loop
+    t = manual.t
+    assert loop.operator_request("status", t) == {
+        "ok": True, "request": "status", "state": "armed", "t_s": t, "faults": 0,
+        "overruns": 0}
+    assert loop.operator_request("disable", t)["refused"] == "not running (state armed)"
+    assert loop.operator_request("reset", t)["refused"] == "not safe (state armed)"
+    reply = loop.operator_request("enable", t)
+    assert reply["ok"] and reply["state"] == "running" and "refused" not in reply
+    assert loop.operator_request("enable", t)["refused"] == "already running"
+    assert loop.operator_request("disable", t)["state"] == "armed"
+    assert loop.operator_request("abracadabra", t) == {
+        "ok": False, "request": "abracadabra", "state": "armed", "t_s": t, "faults": 0,
+        "overruns": 0, "refused": "unknown request"}
+    ops = [d for _, d in manual.log.events("operator")]
+    assert ops == ["disable: not running (state armed)", "reset: not safe (state armed)",
+                   "enable: done", "enable: already running", "disable: done",
+                   "abracadabra: unknown request"]       # status is not an event
+    states = [d for _, d in manual.log.events("state")]
+    assert states[-2:] == ["running: enabled by operator", "armed: disabled by operator"]
+
+
+def test_enable_waits_for_the_bench_s_inputs_and_a_safe_rig_says_why(manual):
+    armed(manual)
+    manual.bench_inputs["door_closed"] = 0
+    manual.cycle()
+    reply = manual.loop.operator_request("enable", manual.t)
+    assert reply["refused"] == "interlock door_closed is open"
+    assert "safe_reason" not in reply and manual.loop.supervisor.state == ARMED
+    manual.bench_inputs["door_closed"] = 1
+    manual.cycle()
+    assert manual.loop.operator_request("enable", manual.t)["ok"]
+    manual.loop.trip(manual.t, "bus_error")
+    reply = manual.loop.operator_request("status", manual.t)
+    assert reply["state"] == "safe" and reply["safe_reason"] == "bus_error"
+
+
+def test_a_reset_goes_back_to_init_at_the_request_s_time(manual):
+    armed(manual)
+    manual.loop.trip(manual.t, "bus_error")
+    manual.t = 2.499
+    manual.cycle()                                 # at 2.5 s, every frame fresh
+    assert manual.loop.operator_request("reset", 2.5)["state"] == "init"
+    assert manual.log.events("state")[-1] == (2_500_000_000, "init: reset by operator")
+    assert manual.loop.safe_reason == ""
