@@ -359,3 +359,102 @@ def test_a_64_bit_signal_fits_an_fd_frame(tmp_path):
     f = RigCodec(p).frame("WIDE")
     values, counter, crc_ok, bad = f.decode(f.encode_values([1000.0], 5))
     assert values == {"wide": 1000.0} and counter == 5 and crc_ok and bad == ()
+
+
+def test_a_frame_s_time_is_classic_unless_fd_is_asked_for_and_it_is_over_8_bytes():
+    from rig.codec import frame_time_s
+    assert frame_time_s(16, 1e6) == frame_bits_worst_case(16) / 1e6           # the default
+    assert frame_time_s(4, 1e6, True, 5e6) == frame_bits_worst_case(4) / 1e6  # FD, short
+    assert frame_time_s(8, 1e6, True, 5e6) == frame_bits_worst_case(8) / 1e6
+
+
+def test_the_bus_load_rows_carry_each_frame_s_bits(codec):
+    _, rows = codec.bus_load(1000.0, 1_000_000)
+    by_name = {name: (rate, bits, load) for name, rate, bits, load in rows}
+    assert by_name["COMMAND_LOAD"] == (1000.0, pytest.approx(frame_bits_worst_case(4)),
+                                       pytest.approx(1000 * frame_bits_worst_case(4) / 1e6))
+    assert by_name["RIG_STATUS"][:2] == (10.0, pytest.approx(frame_bits_worst_case(8)))
+
+
+def test_frames_sent_every_cycle_have_no_cycle_time_of_their_own(codec):
+    assert codec.frame("SENSOR_LOAD").every_cycle
+    assert codec.frame("SENSOR_LOAD").cycle_time_s == 0.0
+    assert codec.frame("RIG_STATUS").cycle_time_s == 0.1
+
+
+def test_the_default_pickers_include_the_timed_frames(codec):
+    from rig.codec import STATUS_FIELDS
+    names = ["right_meter_in_valve_frac", "right_meter_out_valve_frac",
+             "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac",
+             *STATUS_FIELDS]
+    assert [f.name for f, _ in codec.pickers("RIG", names)] == \
+        ["COMMAND_ASSIST", "COMMAND_LOAD", "RIG_STATUS"]
+
+
+def test_the_counter_and_crc_may_come_first_among_a_frame_s_signals(tmp_path):
+    """A DBC's signal order is arbitrary: with the counter and CRC declared first, every
+    signal after them is still the frame's."""
+    block = (' SG_ torsion_bar_torque : 0|16@1- (0.001,0) [-30|30] "Nm" RIG\n'
+             ' SG_ steering_wheel_angle : 16|16@1- (0.02,0) [-650|650] "deg" RIG\n'
+             ' SG_ rack_position : 32|16@1- (0.0025,0) [-80|80] "mm" RIG\n'
+             ' SG_ alive_counter : 48|4@1+ (1,0) [0|15] "" RIG\n'
+             ' SG_ crc8 : 56|8@1+ (1,0) [0|255] "" RIG\n')
+    lines = block.splitlines(keepends=True)
+    c = load_edited(tmp_path, block, "".join(lines[3:] + lines[:3]))
+    assert c.frame("SENSOR_STEERING").keys == ("torsion_bar_torque_nm",
+                                               "steering_wheel_angle_rad", "rack_position_m")
+
+
+def test_a_multiplexed_frame_is_refused(tmp_path):
+    refused_with(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG',
+                 ' SG_ page M : 0|4@1+ (1,0) [0|15] "" RIG\n'
+                 ' SG_ load_cylinder_force m0 : 4|12@1- (1,0) [-2000|2000] "N" RIG',
+                 "multiplexed signals are not used")
+
+
+@pytest.mark.parametrize("range_,ok", [
+    ("[-163.84|163.8374]", True),       # within half a step (0.0025) of what 16 bits hold
+    ("[-163.84|163.8376]", False),
+    ("[-163.8424|163.835]", True),
+    ("[-163.8426|163.835]", False),
+])
+def test_a_range_is_held_to_half_a_step(tmp_path, range_, ok):
+    old = ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT'
+    new = f' SG_ load_valve : 0|16@1- (0.005,0) {range_} "%" PLANT'
+    if ok:
+        load_edited(tmp_path, old, new)
+    else:
+        refused_with(tmp_path, old, new, "cannot be held by 16 bits")
+
+
+@pytest.mark.parametrize("range_,ok", [("[-10|317.675]", True), ("[-10|317.7]", False),
+                                       ("[-10.002|310]", True), ("[-10.003|310]", False)])
+def test_a_range_with_an_offset_is_held_from_the_offset(tmp_path, range_, ok):
+    """16 unsigned bits at 0.005 bar from -10 bar hold [-10|317.675]."""
+    old = ' SG_ supply_pressure : 0|16@1+ (0.005,0) [0|320] "bar" RIG'
+    new = f' SG_ supply_pressure : 0|16@1+ (0.005,-10) {range_} "bar" RIG'
+    if ok:
+        load_edited(tmp_path, old, new)
+    else:
+        refused_with(tmp_path, old, new, "cannot be held by 16 bits")
+
+
+def test_values_at_each_signal_s_range_ends_decode_in_range(codec, db):
+    for f in codec.frames:
+        msg = db.get_message_by_frame_id(f.frame_id)
+        for end in ("minimum", "maximum"):
+            phys = {s.name: getattr(s, end) for s in msg.signals
+                    if s.name not in ("alive_counter", "crc8")}
+            data = db.encode_message(f.frame_id, {**phys, "alive_counter": 0, "crc8": 0})
+            data = data[:-1] + bytes((crc8_sae_j1850(f.id_bytes + data[:-1]),))
+            values, _, crc_ok, bad = f.decode(data)
+            assert crc_ok and bad == (), (f.name, end, bad)
+
+
+def test_a_dbc_that_is_not_cp1252_text_and_a_missing_frame_are_refused(tmp_path, codec):
+    p = tmp_path / "binary.dbc"
+    p.write_bytes(DBC_TEXT.encode("cp1252")[:40] + b"\x81" + DBC_TEXT.encode("cp1252")[40:])
+    with pytest.raises(RigInputError, match="not a text DBC file: byte 40 is not cp1252"):
+        RigCodec(p)
+    with pytest.raises(RigInputError, match="DBC has no frame NOPE"):
+        codec.frame("NOPE")
