@@ -412,27 +412,23 @@ def test_a_multiplexed_frame_is_refused(tmp_path):
                  "multiplexed signals are not used")
 
 
-@pytest.mark.parametrize("range_,ok", [
-    ("[-163.84|163.8374]", True),       # within half a step (0.0025) of what 16 bits hold
-    ("[-163.84|163.8376]", False),
-    ("[-163.8424|163.835]", True),
-    ("[-163.8426|163.835]", False),
+LOAD_VALVE = ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT'
+SUPPLY = ' SG_ supply_pressure : 0|16@1+ (0.005,0) [0|320] "bar" RIG'
+
+
+@pytest.mark.parametrize("old,new,ok", [
+    # 16 signed bits at 0.005 hold [-163.84|163.835]: a range within half a step of that
+    (LOAD_VALVE, ' SG_ load_valve : 0|16@1- (0.005,0) [-163.84|163.8374] "%" PLANT', True),
+    (LOAD_VALVE, ' SG_ load_valve : 0|16@1- (0.005,0) [-163.84|163.8376] "%" PLANT', False),
+    (LOAD_VALVE, ' SG_ load_valve : 0|16@1- (0.005,0) [-163.8424|163.835] "%" PLANT', True),
+    (LOAD_VALVE, ' SG_ load_valve : 0|16@1- (0.005,0) [-163.8426|163.835] "%" PLANT', False),
+    # 16 unsigned bits at 0.005 bar from -10 bar hold [-10|317.675]
+    (SUPPLY, ' SG_ supply_pressure : 0|16@1+ (0.005,-10) [-10|317.675] "bar" RIG', True),
+    (SUPPLY, ' SG_ supply_pressure : 0|16@1+ (0.005,-10) [-10|317.7] "bar" RIG', False),
+    (SUPPLY, ' SG_ supply_pressure : 0|16@1+ (0.005,-10) [-10.002|310] "bar" RIG', True),
+    (SUPPLY, ' SG_ supply_pressure : 0|16@1+ (0.005,-10) [-10.003|310] "bar" RIG', False),
 ])
-def test_a_range_is_held_to_half_a_step(tmp_path, range_, ok):
-    old = ' SG_ load_valve : 0|16@1- (0.005,0) [-100|100] "%" PLANT'
-    new = f' SG_ load_valve : 0|16@1- (0.005,0) {range_} "%" PLANT'
-    if ok:
-        load_edited(tmp_path, old, new)
-    else:
-        refused_with(tmp_path, old, new, "cannot be held by 16 bits")
-
-
-@pytest.mark.parametrize("range_,ok", [("[-10|317.675]", True), ("[-10|317.7]", False),
-                                       ("[-10.002|310]", True), ("[-10.003|310]", False)])
-def test_a_range_with_an_offset_is_held_from_the_offset(tmp_path, range_, ok):
-    """16 unsigned bits at 0.005 bar from -10 bar hold [-10|317.675]."""
-    old = ' SG_ supply_pressure : 0|16@1+ (0.005,0) [0|320] "bar" RIG'
-    new = f' SG_ supply_pressure : 0|16@1+ (0.005,-10) {range_} "bar" RIG'
+def test_a_range_is_held_to_half_a_step_from_the_offset(tmp_path, old, new, ok):
     if ok:
         load_edited(tmp_path, old, new)
     else:
