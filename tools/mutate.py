@@ -201,12 +201,27 @@ def main(argv=None):
 
 
 def apply_diff(work, diff, reverse=False):
-    """Apply (or undo) one mutant's diff (cosmic-ray's, a header line then a unified diff
-    with a/ and b/ paths) in the project copy."""
-    body = diff.split("\n", 1)[1] if diff.startswith("--- mutation diff ---") else diff
-    cmd = ["git", "apply", "--unidiff-zero", "-p1"] + (["-R"] if reverse else [])
-    subprocess.run(cmd, input=body.encode() if body.endswith("\n") else (body + "\n").encode(),
-                   cwd=work, check=True, capture_output=True)
+    """Apply (or undo) one mutant's diff in the project copy. cosmic-ray's diffs change a
+    line or a few contiguous ones; the removed block is replaced by the added one where it
+    stands nearest the hunk's line (its context may name a blank line past the end of the
+    file, which `git apply` and `patch` refuse)."""
+    lines = diff.splitlines()
+    path = next(ln[6:] for ln in lines if ln.startswith("+++ b/"))
+    at = next(int(ln.split()[1].split(",")[0].lstrip("-")) for ln in lines
+              if ln.startswith("@@"))
+    removed = [ln[1:] for ln in lines if ln.startswith("-") and not ln.startswith("---")]
+    added = [ln[1:] for ln in lines if ln.startswith("+") and not ln.startswith("+++")]
+    if reverse:
+        removed, added = added, removed
+    target = Path(work) / path
+    text = target.read_text().split("\n")
+    n = len(removed)
+    starts = [i for i in range(len(text) - n + 1) if text[i:i + n] == removed]
+    if not starts:
+        raise ValueError(f"the mutant's lines are not in {path} near line {at}")
+    i = min(starts, key=lambda j: abs(j + 1 - at))
+    text[i:i + n] = added
+    target.write_text("\n".join(text))
 
 
 def recheck(earlier, module, tests, work, env, timeout, out):
