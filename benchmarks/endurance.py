@@ -192,12 +192,12 @@ def trips(log_path):
     safe = [(t, e["detail"]) for t, e in zip(times, events)
             if e.get("kind") == "state" and e.get("detail", "").startswith("safe:")]
     counts = dict(collections.Counter(d for _, d in safe))
-    if safe and times:
+    if safe:
         # when, in seconds into the run, the rig first went safe for each cause
         first = {}
         for t, d in safe:
-            first.setdefault(d, (t - times[0]) * 1e-9)
-        counts["first_s"] = {d: round(s, 3) for d, s in first.items()}
+            first.setdefault(d, round((t - times[0]) * 1e-9, 3))
+        counts["first_s"] = first
     return counts
 
 

@@ -138,22 +138,29 @@ def index_bytes(path):
     return index, chunks
 
 
-def numeric_payloads(path):
-    """Bytes of the CDR log's numeric bench payloads, each topic's compressed alone."""
+def bench_messages(path):
+    """{(topic, message encoding): [payload]} and {topic: [log time]} of a log's bench
+    topics, read once for the measures below."""
     import collections
 
-    import zstandard
     from mcap.reader import make_reader
-    by_topic = collections.defaultdict(list)
+    payloads, times = collections.defaultdict(list), collections.defaultdict(list)
     with open(path, "rb") as fh:
         for _, channel, msg in make_reader(fh).iter_messages(topics=list(BENCH_TOPICS)):
-            if channel.message_encoding == "cdr":
-                by_topic[channel.topic].append(msg.data)
+            payloads[(channel.topic, channel.message_encoding)].append(msg.data)
+            times[channel.topic].append(msg.log_time)
+    return payloads, times
+
+
+def numeric_payloads(payloads):
+    """Bytes of the numeric (CDR) payloads, each topic's compressed alone."""
+    import zstandard
     z = zstandard.ZstdCompressor()           # level 3, mcap's writer's
-    return sum(len(z.compress(b"".join(d))) for d in by_topic.values())
+    return sum(len(z.compress(b"".join(d))) for (_, enc), d in payloads.items()
+               if enc == "cdr")
 
 
-def columnar_floor(path):
+def columnar_floor(payloads, times):
     """Bytes of the bench topics of a CDR log in the columnar layout described above."""
     import collections
     import lzma
@@ -161,7 +168,6 @@ def columnar_floor(path):
     import numpy as np
     import orjson
     import zstandard
-    from mcap.reader import make_reader
 
     def best(b):
         return min(len(lzma.compress(b, preset=9 | lzma.PRESET_EXTREME)),
@@ -172,11 +178,6 @@ def columnar_floor(path):
         x[1:] ^= rows[:-1]
         return x.view(np.uint8).reshape(len(x), -1).T.tobytes()
 
-    payloads, times = collections.defaultdict(list), collections.defaultdict(list)
-    with open(path, "rb") as fh:
-        for _, channel, msg in make_reader(fh).iter_messages(topics=list(BENCH_TOPICS)):
-            payloads[(channel.topic, channel.message_encoding)].append(msg.data)
-            times[channel.topic].append(msg.log_time)
     total = 0
     for (topic, encoding), data in payloads.items():
         t = np.array(times[topic], dtype=np.int64)
@@ -211,8 +212,9 @@ def main():
         narrower, worst = narrower_size(Path(tmp) / "cdr.mcap", Path(tmp) / "narrow.mcap")
         # the last round's CDR bench log (sizes are the same every round)
         index, chunks = index_bytes(Path(tmp) / "cdr-bench.mcap")
-        floor = columnar_floor(Path(tmp) / "cdr-bench.mcap")
-        numeric = numeric_payloads(Path(tmp) / "cdr-bench.mcap")
+        payloads, times = bench_messages(Path(tmp) / "cdr-bench.mcap")
+        floor = columnar_floor(payloads, times)
+        numeric = numeric_payloads(payloads)
     med = {e: [statistics.median(r[i] for r in rows[e]) for i in range(3)] for e in rows}
     per_hour = 3600.0 / args.seconds
     print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")

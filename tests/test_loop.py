@@ -372,7 +372,7 @@ def test_a_measurement_trips_just_over_its_limit_not_at_it(bench, where):
         assert bench.loop.reset_blocker(bench.t).startswith("pressure_limit (right_chamber")
 
 
-def test_a_limit_at_the_lower_bound_is_in_range(tmp_path):
+def test_a_limit_at_the_lower_bound_is_in_range():
     b = Bench(**{"limits.signal.right_chamber_pressure_pa.min": 0.0})
     try:
         running(b)                              # every pressure sent as 0.0: at the bound

@@ -12,9 +12,10 @@ mistake they would not notice.
 
 Runs in a copy of the project (the working tree is never touched); a kernel source's
 mutants run as plain Python (numba's JIT disabled: no library to rebuild or function to
-compile per mutant). Two modules may run at once, each in its own copy. Prints progress, the score (killed / run) and each surviving mutant as a diff;
-writes them to OUT/<module>.json (strict JSON) and OUT/<module>.txt. Not part of the test
-suite: a module takes minutes to an hour on two cores.
+compile per mutant). Two modules may run at once, each in its own copy. Prints progress,
+the score (killed / run) and each surviving mutant as a diff; writes them to
+OUT/<module>.json (strict JSON) and OUT/<module>.txt. Not part of the test suite: a module
+takes minutes to an hour on two cores.
 """
 import argparse
 import json
