@@ -164,15 +164,19 @@ def main(argv=None):
         project_copy(work)
         env["PYTHONPATH"] = str(work)
         env["RIG_KERNEL_DIR"] = str(Path(tmp) / "kernels")
-        # the unmutated run: it must pass, and its time sets the mutants' timeout
+        # the unmutated run: it must pass; then once more, warm (kernels built, files
+        # cached), and that run's time sets the mutants' timeout: a cold first run took up
+        # to 75 s, and five times it let a hanging mutant cost six minutes
         import time
-        t0 = time.monotonic()
-        base = subprocess.run(f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}",
-                              shell=True, cwd=work, env=env, capture_output=True, text=True)
-        if base.returncode != 0:
-            print(f"rig: {module}: the tests fail before any mutation:\n{base.stdout[-2000:]}",
-                  file=sys.stderr)
-            return 2
+        for _ in range(2):
+            t0 = time.monotonic()
+            base = subprocess.run(f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}",
+                                  shell=True, cwd=work, env=env, capture_output=True,
+                                  text=True)
+            if base.returncode != 0:
+                print(f"rig: {module}: the tests fail before any mutation:\n"
+                      f"{base.stdout[-2000:]}", file=sys.stderr)
+                return 2
         timeout = max(30.0, 5 * (time.monotonic() - t0))
         if earlier is not None:
             return recheck(earlier, module, tests, work, env, timeout, Path(args.out))
@@ -198,7 +202,7 @@ def main(argv=None):
     killed = [r for r in ran if r[4] in ("KILLED", "INCOMPETENT")]
     survived = [r for r in ran if r[4] == "SURVIVED"]
     return write_report(Path(args.out), module, tests, len(ran), len(killed),
-                        [{"operator": r[1], "line": r[2] + 1, "diff": r[5]} for r in survived])
+                        [{"operator": r[1], "line": r[2], "diff": r[5]} for r in survived])
 
 
 def apply_diff(work, diff, reverse=False):
