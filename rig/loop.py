@@ -7,7 +7,6 @@
 with virtual time, the bench daemon on a real clock. The loop never reads a clock itself
 except perf_counter for its own compute-time figure.
 """
-from operator import itemgetter
 from time import perf_counter_ns
 
 from rig.canio import FrameSender
@@ -72,8 +71,7 @@ class ControlLoop:
         self._unknown_reported = set()
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
         self.own_ids = set(self.sent)
-        self._measurements = itemgetter(*measurements) if len(measurements) > 1 else \
-            (lambda d, n=measurements[0]: (d[n],))
+        self.measurement_names = tuple(measurements)
         self.frozen = FrozenSensorCheck(lim.plausibility)
 
     def event(self, t_ns, kind, detail):
@@ -258,13 +256,13 @@ class ControlLoop:
             tx_log.append((frame.frame_id, send(bus, frame, pick(cmd), now_s).hex()))
         if k % self.status_every == 0:
             f = self.status_frame
+            # the counts saturate in the encoder at their 16 bits (never wrap)
             status = {"rig_state": sup.state, "mode": self.mode_code,
-                      "fault_count": min(self.fault_count, 65535),
-                      "overrun_count": min(self.overruns, 65535)}
+                      "fault_count": self.fault_count, "overrun_count": self.overruns}
             tx_log.append((f.frame_id, send(bus, f, [status[key] for key in f.keys],
                                             now_s).hex()))
         record(ch.I_TX, t_ns, (tx_log,))
-        record(ch.I_SENSORS, t_ns, (k,) + self._measurements(latest)
+        record(ch.I_SENSORS, t_ns, (k,) + tuple([latest[n] for n in self.measurement_names])
                + tuple([latest[a] - latest[b] for a, b in self.derived]))
         record(ch.I_COMMAND, t_ns, (k,) + tuple(cmd) + (sup.state,))
         record(ch.I_CONTROLLER, t_ns, (k,) + tuple(self.controller.internals))

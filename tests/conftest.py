@@ -11,9 +11,9 @@ SINE = CONFIG / "scenarios" / "sine_25deg.toml"
 STEP = CONFIG / "scenarios" / "step_10deg.toml"
 
 
-def make_setup(scenario=SINE, **overrides):
+def make_setup(scenario=SINE, bench=BENCH, **overrides):
     from rig.config import RigSetup
-    return RigSetup(BENCH, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})
+    return RigSetup(bench, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})
 
 
 @pytest.fixture(scope="session", autouse=True)

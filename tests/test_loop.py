@@ -3,6 +3,7 @@ bus by hand (each with its alive counter and CRC, as the plant node sends them),
 list of the records the loop hands over, time given by the test. What each cycle logs and
 sends, where a frame is counted and reported, and the cycle a fault trips on."""
 import itertools
+import tomllib
 
 import can
 import pytest
@@ -11,9 +12,10 @@ import rig.loop
 from rig import channels as ch
 from rig.canio import FrameSender
 from rig.loop import ControlLoop
-from rig.safety import (ARMED, FAULT_ERROR_FRAME, FAULT_REJECTS, FAULT_STALL, FAULT_TIMEOUT,
+from rig.safety import (ARMED, FAULT_COMMAND, FAULT_ERROR_FRAME, FAULT_ESTOP, FAULT_REJECTS,
+                        FAULT_STALL, FAULT_TIMEOUT,
                         FAULT_UNKNOWN_ID, INIT, RUNNING, SAFE)
-from tests.conftest import make_setup
+from tests.conftest import ROOT, make_setup
 
 PERIOD = 0.001
 _channels = itertools.count()
@@ -38,9 +40,16 @@ class Records:
 class Bench:
     """A loop, and the bench's side of its bus."""
 
-    def __init__(self, auto_enable=True, **overrides):
+    def __init__(self, auto_enable=True, article=None, **overrides):
+        """article: another article's bench.toml with its default scenario (default: the
+        closed-centre rig, the one with a bench safety frame)."""
         channel = f"loop-{next(_channels)}"
-        self.setup = make_setup(**{"can.channel": channel, **overrides})
+        where = {} if article is None else {
+            "bench": ROOT / "config" / article / "bench.toml",
+            "scenario": ROOT / "config" / article / tomllib.loads(
+                (ROOT / "config" / article / "bench.toml").read_text())["article"][
+                    "default_scenario"]}
+        self.setup = make_setup(**where, **{"can.channel": channel, **overrides})
         self.rig_bus = can.Bus(interface="virtual", channel=channel)
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.log = Records()
@@ -191,15 +200,15 @@ def test_rejects_in_a_row_trip_at_the_limit_and_not_one_before(bench, bad):
 
 def test_a_trip_from_outside_counts_one_fault_and_a_shutdown_none(bench):
     running(bench)
-    bench.loop.trip(0.0205, "bus_error")
+    bench.loop.trip(2.0205, "bus_error")   # late enough that a scale off by 1e-9 shows
     assert bench.loop.fault_count == 1 and bench.loop.supervisor.state == SAFE
-    assert bench.log.events("state")[-1] == (20_500_000, "safe: bus_error")
+    assert bench.log.events("state")[-1] == (2_020_500_000, "safe: bus_error")
     b = Bench()
     try:
         running(b)
-        b.loop.shutdown(0.0317)
+        b.loop.shutdown(3.0317)
         assert b.loop.fault_count == 0 and b.loop.supervisor.state == SAFE
-        assert b.log.events("state")[-1] == (31_700_000, "safe: shutdown")
+        assert b.log.events("state")[-1] == (3_031_700_000, "safe: shutdown")
     finally:
         b.close()
 
@@ -355,12 +364,15 @@ def test_a_measurement_trips_just_over_its_limit_not_at_it(bench, where):
     limit = bench.setup.bench.limits.signal["right_chamber_pressure_pa"].max
     step = bench.frames["SENSOR_PRESSURE"].signals[1][5]        # the signal's resolution
     value = limit if where == "at" else limit + step
-    for _ in range(2):
+    counts = []
+    for _ in range(3):
         bench.t = round(bench.t + PERIOD, 9)
         bench.send("SENSOR_PRESSURE", {"right_chamber_pressure_pa": value})
         for name in ("SENSOR_STEERING", "SENSOR_LOAD", "BENCH_SAFETY"):
             bench.send(name)
         bench.loop.cycle(bench.t)
+        counts.append(bench.loop.fault_count)
+    assert counts == ([0, 0, 0] if where == "at" else [1, 1, 1])
     assert bench.loop.latest["right_chamber_pressure_pa"] == pytest.approx(value, rel=1e-12)
     if where == "at":
         assert bench.loop.supervisor.state == RUNNING and bench.loop.fault_count == 0
@@ -383,7 +395,7 @@ def test_a_limit_at_the_lower_bound_is_in_range():
 
 def test_the_operator_s_words_each_do_their_own_thing(manual):
     loop = armed(manual).loop
-    t = manual.t
+    manual.t = t = 5.123                # late enough that a scale off by 1e-9 shows
     assert loop.operator_request("status", t) == {
         "ok": True, "request": "status", "state": "armed", "t_s": t, "faults": 0,
         "overruns": 0}
@@ -393,15 +405,20 @@ def test_the_operator_s_words_each_do_their_own_thing(manual):
     assert reply["ok"] and reply["state"] == "running" and "refused" not in reply
     assert loop.operator_request("enable", t)["refused"] == "already running"
     assert loop.operator_request("disable", t)["state"] == "armed"
-    assert loop.operator_request("abracadabra", t) == {
-        "ok": False, "request": "abracadabra", "state": "armed", "t_s": t, "faults": 0,
-        "overruns": 0, "refused": "unknown request"}
-    ops = [d for _, d in manual.log.events("operator")]
-    assert ops == ["disable: not running (state armed)", "reset: not safe (state armed)",
-                   "enable: done", "enable: already running", "disable: done",
-                   "abracadabra: unknown request"]       # status is not an event
-    states = [d for _, d in manual.log.events("state")]
-    assert states[-2:] == ["running: enabled by operator", "armed: disabled by operator"]
+    for word in ("abracadabra", "stop"):       # before and after "status" in order
+        assert loop.operator_request(word, t) == {
+            "ok": False, "request": word, "state": "armed", "t_s": t, "faults": 0,
+            "overruns": 0, "refused": "unknown request"}
+    ops = manual.log.events("operator")
+    assert [d for _, d in ops] == [
+        "disable: not running (state armed)", "reset: not safe (state armed)",
+        "enable: done", "enable: already running", "disable: done",
+        "abracadabra: unknown request", "stop: unknown request"]   # status is not an event
+    states = manual.log.events("state")
+    assert [d for _, d in states] == ["armed: all sensor frames received",
+                                      "running: enabled by operator",
+                                      "armed: disabled by operator"]
+    assert {tn for tn, _ in ops + states[1:]} == {5_123_000_000}
 
 
 def test_enable_waits_for_the_bench_s_inputs_and_a_safe_rig_says_why(manual):
@@ -427,3 +444,171 @@ def test_a_reset_goes_back_to_init_at_the_request_s_time(manual):
     assert manual.loop.operator_request("reset", 2.5)["state"] == "init"
     assert manual.log.events("state")[-1] == (2_500_000_000, "init: reset by operator")
     assert manual.loop.safe_reason == ""
+
+
+def test_by_default_the_rig_waits_armed_and_armed_ever_says_whether_it_armed():
+    b = Bench()
+    try:
+        b.loop = ControlLoop(b.setup, b.rig_bus, b.setup.make_controller(), b.log)
+        assert not b.loop.armed_ever
+        b.cycle(skip=("SENSOR_LOAD",))              # a frame not yet seen: init
+        assert b.loop.supervisor.state == INIT and not b.loop.armed_ever
+        for _ in range(3 * b.setup.bench.limits.arm_cycles):
+            b.cycle()
+        assert b.loop.supervisor.state == ARMED and b.loop.armed_ever
+    finally:
+        b.close()
+
+
+def test_at_the_slowest_loop_rate_the_status_frame_goes_every_cycle():
+    """10 Hz, the lowest rate a bench.toml may set: RIG_STATUS's 100 ms is one period."""
+    b = Bench(article="wheel_loader_osp", **{"loop.rate_hz": 10.0,
+                                            "limits.sensor_timeout_s": 0.5,
+                                            "limits.watchdog_s": 0.5})
+    try:
+        assert b.loop.status_every == 1
+        status_id = b.setup.codec.frame("RIG_STATUS").frame_id
+        for _ in range(3):
+            b.cycle()
+        assert [sum(fid == status_id for fid, _ in tx) for _, (tx,) in b.log.of(ch.I_TX)] \
+            == [1, 1, 1]
+    finally:
+        b.close()
+
+
+class ProtocolOnly:
+    """A controller with the protocol's required parts only: no mode_code."""
+
+    def __init__(self, controller):
+        self._c = controller
+        self.INTERNALS = controller.INTERNALS
+
+    @property
+    def internals(self):
+        return self._c.internals
+
+    def reset(self):
+        self._c.reset()
+
+    def step(self, measurements):
+        return self._c.step(measurements)
+
+
+def test_a_controller_without_a_mode_code_reports_mode_0(bench):
+    loop = ControlLoop(bench.setup, bench.rig_bus, ProtocolOnly(bench.setup.make_controller()),
+                       bench.log, auto_enable=True)
+    assert loop.mode_code == 0
+    bench.loop = loop
+    bench.cycle()
+    assert bench.sent("RIG_STATUS")["mode"] == 0
+
+
+def test_an_open_e_stop_chain_trips_an_armed_rig_and_holds_its_reset(manual):
+    armed(manual)
+    manual.bench_inputs["estop_chain_closed"] = 0
+    manual.cycle()
+    assert manual.loop.supervisor.state == SAFE and manual.loop.safe_reason == FAULT_ESTOP
+    assert manual.loop.fault_count == 1
+    assert manual.loop.reset(manual.t) == "the cause persists: the E-stop chain is open"
+    manual.bench_inputs["estop_chain_closed"] = 1
+    manual.cycle()
+    assert manual.loop.reset(manual.t) == "" and manual.loop.supervisor.state == INIT
+
+
+def test_an_article_without_a_bench_safety_frame_runs_resets_and_enables():
+    b = Bench(article="wheel_loader_osp")
+    try:
+        assert b.loop.bench_safety is None
+        running(b)                                  # the automatic enable needs no inputs
+        assert [d for _, d in b.log.events("state")] == ["armed: all sensor frames received",
+                                                         "running"]
+        b.loop.trip(b.t, "bus_error")
+        b.cycle()
+        assert b.loop.reset(b.t) == "" and b.loop.supervisor.state == INIT
+        b.loop.supervisor.auto_enable = False
+        armed(b)
+        assert b.loop.operator_request("enable", b.t)["ok"]
+        assert b.loop.supervisor.state == RUNNING
+    finally:
+        b.close()
+
+
+def test_enable_outside_armed_is_refused_for_the_state_not_the_bench_inputs(manual):
+    manual.bench_inputs["door_closed"] = 0          # an interlock open throughout
+    manual.cycle(skip=("SENSOR_LOAD",))
+    assert manual.loop.supervisor.state == INIT
+    assert manual.loop.operator_request("enable", manual.t)["refused"] == \
+        "not armed (state init)"
+    armed(manual)
+    manual.loop.trip(manual.t, "bus_error")
+    assert manual.loop.operator_request("enable", manual.t)["refused"] == \
+        "not armed (state safe)"
+
+
+def test_a_stall_trips_with_its_lateness_in_milliseconds(bench):
+    running(bench)
+    bench.cycle(lateness_s=0.0256)
+    assert bench.loop.safe_reason == f"{FAULT_STALL} 25.6 ms"
+
+
+def test_frames_after_an_own_frame_or_an_error_frame_are_read_in_the_same_cycle(bench):
+    running(bench)
+    ids = [f.frame_id for f in bench.setup.rig_rx_frames]
+    own = bench.setup.codec.frame("COMMAND_LOAD")
+    bench.bus.send(can.Message(arbitration_id=own.frame_id, data=bytes(own.length),
+                               is_extended_id=False))
+    bench.cycle()
+    (_, (rx,)), = bench.log.of(ch.I_RX)[-1:]
+    assert [r[0] for r in rx] == ids                 # our own frame skipped, not logged
+    bench.bus.send(can.Message(arbitration_id=0x20000080, is_error_frame=True,
+                               is_extended_id=True, data=b"\x00" * 8))
+    bench.cycle()
+    (_, (rx,)), = bench.log.of(ch.I_RX)[-1:]
+    assert [r[0] for r in rx] == [0x20000080] + ids
+
+
+def test_once_safe_the_commands_are_the_safe_values_and_the_controller_is_not_stepped(bench):
+    running(bench)
+    steps = []
+    step = bench.loop.controller.step
+    bench.loop.controller.step = lambda m: steps.append(1) or step(m)
+    bench.cycle()
+    assert steps == [1]
+    bench.loop.trip(bench.t, "bus_error")
+    for _ in range(3):
+        bench.cycle()
+    assert steps == [1]
+    safe = tuple(bench.loop.safe_commands)
+    assert [(tuple(v[1:-1]), v[-1]) for _, v in bench.log.of(ch.I_COMMAND)[-3:]] == \
+        [(safe, SAFE)] * 3
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_a_non_finite_command_counts_one_fault_trips_and_sends_safe(bench, bad):
+    running(bench)
+    n = len(bench.loop.safe_commands)
+    bench.loop.controller.step = lambda m: (bad,) + (0.0,) * (n - 1)
+    bench.cycle()
+    assert bench.loop.supervisor.state == SAFE and bench.loop.fault_count == 1
+    assert bench.loop.safe_reason == FAULT_COMMAND
+    (_, v), = bench.log.of(ch.I_COMMAND)[-1:]
+    assert tuple(v[1:-1]) == tuple(bench.loop.safe_commands)
+
+
+def test_each_cycle_sends_every_command_frame_with_the_commands_it_logs(bench):
+    running(bench)
+    n = len(bench.loop.safe_commands)
+    wanted = tuple(0.1 * (i + 1) for i in range(n))       # inside every command's range
+    bench.loop.controller.step = lambda m: wanted
+    bench.cycle()
+    (_, v), = bench.log.of(ch.I_COMMAND)[-1:]
+    assert tuple(v[1:-1]) == wanted
+    (_, (tx,)), = bench.log.of(ch.I_TX)[-1:]
+    names = bench.setup.command_names
+    sent = {}
+    for fid, data in tx:
+        values = bench.setup.codec.by_id[fid].decode(bytes.fromhex(data))[0]
+        sent.update({k: val for k, val in values.items() if k in names})
+    assert set(sent) == set(names)
+    for name, value in zip(names, wanted):
+        assert sent[name] == pytest.approx(value, abs=2.5e-4)    # the signals' resolution
