@@ -365,3 +365,41 @@ def test_faults_and_bad_input_behave_as_for_the_first_article(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
+
+
+@pytest.mark.parametrize("form", ["allpass", "lowpass", "notch"])
+def test_the_damping_filter_refuses_a_form_it_does_not_know(form):
+    """Forms that sort before, between and after the known ones (eq9 < highpass < bandpass
+    is not their order; each is compared by name)."""
+    from controllers.wheel_loader_osp.active_damping import gradient_filter
+    with pytest.raises(ValueError, match=f"unknown filter form '{form}'"):
+        gradient_filter(form, 5e-11, 3.0, 0.002)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_damping_controller_logs_dp_q_and_u_and_starts_without_a_kick(enabled):
+    """Internals [dp, q, u] in that order, zero before the first step; the first step after
+    a start or a reset begins the filter at the present dp (q = 0: no kick from the holding
+    pressure); a step in dp after that gives the filter's first coefficient times it; the
+    status mode is 1 with damping on and 0 with it off; off, the command is 0 and the
+    internals still computed."""
+    from controllers.wheel_loader_osp.active_damping import (ActiveDampingController,
+                                                             gradient_filter)
+    k, fb, dt, rated = 5e-11, 3.0, 0.002, 3.3e-4
+    c = ActiveDampingController(enabled=enabled, form="eq9", gain_m3_per_pa=k, break_hz=fb,
+                                rated_flow_m3_s=rated, dt_s=dt)
+    assert c.mode_code == (1 if enabled else 0)
+    assert c.internals == [0.0, 0.0, 0.0]
+    b0 = gradient_filter("eq9", k, fb, dt).b[0]
+    for start in (0, 1):                     # a fresh controller, then after a reset
+        dp0 = 40e5 + 10e5 * start
+        m = {"right_cylinder_pressure_pa": 60e5 + dp0, "left_cylinder_pressure_pa": 60e5}
+        assert c.step(m) == (0.0,)
+        assert c.internals == [dp0, pytest.approx(0.0, abs=1e-25), 0.0]
+        m["right_cylinder_pressure_pa"] += 1e5
+        (u,) = c.step(m)
+        q = b0 * 1e5
+        assert c.internals == pytest.approx([dp0 + 1e5, q, -q / rated if enabled else 0.0],
+                                            rel=1e-9, abs=0)
+        assert u == c.internals[2]
+        c.reset()
