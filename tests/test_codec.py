@@ -454,3 +454,62 @@ def test_a_dbc_that_is_not_cp1252_text_and_a_missing_frame_are_refused(tmp_path,
         RigCodec(p)
     with pytest.raises(RigInputError, match="DBC has no frame NOPE"):
         codec.frame("NOPE")
+
+
+def test_a_negative_cycle_time_is_refused_as_none(tmp_path):
+    refused_with(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
+                 'BA_ "GenMsgCycleTime" BO_ 1280 -5;', "neither RigEveryCycle nor")
+
+
+@pytest.mark.parametrize("scale,range_,needle", [
+    ("0", "[-100|100]", "scale must be positive (got 0)"),
+    ("0.005", "[100|-100]", "range [100|-100] is empty"),
+])
+def test_a_zero_scale_and_a_reversed_range_are_refused(tmp_path, scale, range_, needle):
+    refused_with(tmp_path, LOAD_VALVE, f' SG_ load_valve : 0|16@1- ({scale},0) {range_} "%" PLANT',
+                 needle)
+
+
+def test_two_overlapping_signals_are_refused_by_the_strict_parser(tmp_path):
+    refused_with(tmp_path, LOAD_VALVE, LOAD_VALVE + '\n SG_ other : 8|8@1- (1,0) [-100|100] "%" PLANT',
+                 "other and load_valve are overlapping")
+
+
+def test_a_range_that_ends_at_zero_is_held_in_range_at_its_end(tmp_path):
+    """The in-range tolerance is relative to each end (1e-9 of it): an end at 0 is exact."""
+    c = load_edited(tmp_path, LOAD_VALVE, ' SG_ load_valve : 0|16@1- (0.005,0) [-100|0] "%" PLANT')
+    f = c.frame("COMMAND_LOAD")
+    for value, bad in ((0.0, ()), (-1.0, ()), (0.00005, ("load_valve_frac",))):
+        assert f.decode(f.encode_values([value], 0))[3] == bad, value
+
+
+def test_the_lowest_of_several_twice_defined_ids_and_names_is_named(tmp_path):
+    p = tmp_path / "twice.dbc"
+    p.write_text(DBC_TEXT.replace("BO_ 513 COMMAND_LOAD: 4 RIG", "BO_ 512 COMMAND_LOAD: 4 RIG")
+                 .replace("BO_ 274 SENSOR_LOAD: 4 PLANT", "BO_ 273 SENSOR_LOAD: 4 PLANT"))
+    with pytest.raises(RigInputError, match="frame id 0x111 is defined more than once"):
+        RigCodec(p)
+    p.write_text(DBC_TEXT.replace("BO_ 513 COMMAND_LOAD: 4 RIG", "BO_ 513 COMMAND_ASSIST: 4 RIG")
+                 .replace("BO_ 274 SENSOR_LOAD: 4 PLANT", "BO_ 274 BENCH_SAFETY: 4 PLANT"))
+    with pytest.raises(RigInputError, match="frame name BENCH_SAFETY is defined more than once"):
+        RigCodec(p)
+
+
+def test_a_dbc_that_cannot_be_read_is_refused_with_the_system_s_reason(tmp_path, monkeypatch):
+    p = tmp_path / "rig.dbc"
+    p.write_text(DBC_TEXT)
+
+    def unreadable(self):
+        raise PermissionError(13, "Permission denied", str(self))
+    monkeypatch.setattr(type(p), "read_bytes", unreadable)
+    with pytest.raises(RigInputError, match="cannot read: Permission denied"):
+        RigCodec(p)
+
+
+def test_the_bus_load_is_classic_can_unless_fd_is_asked_for():
+    """On the FD DBC (frames over 8 bytes, which only FD carries as such)."""
+    fd_codec = RigCodec(CONFIG / "closed_centre_ehps_fd.dbc")
+    assert max(f.length for f in fd_codec.frames) > 8
+    classic = fd_codec.bus_load(1000.0, 1e6)
+    assert classic == fd_codec.bus_load(1000.0, 1e6, fd=False)
+    assert classic[0] > fd_codec.bus_load(1000.0, 1e6, fd=True, data_bitrate_bps=2e6)[0]
