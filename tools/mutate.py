@@ -41,7 +41,8 @@ MODULE_TESTS = {
     # the FD frame lengths and bus load are checked in test_fidelity (its replays left out)
     "rig/codec.py": "tests/test_codec.py tests/test_fidelity.py "
                     "-k 'not fidelity or fd_frame_bits or fd_bus_load or no_fd_length'",
-    "controllers/closed_centre_ehps/pressure.py": "tests/test_internal_laws.py "
+    "controllers/closed_centre_ehps/pressure.py": "tests/test_chamber_pressure.py "
+                                                  "tests/test_internal_laws.py "
                                                   "tests/test_closed_centre_ehps.py",
     "controllers/wheel_loader_osp/active_damping.py": "tests/test_internal_laws.py "
                                                       "tests/test_wheel_loader_osp.py "
