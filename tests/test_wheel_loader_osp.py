@@ -403,3 +403,11 @@ def test_the_damping_controller_logs_dp_q_and_u_and_starts_without_a_kick(enable
                                             rel=1e-9, abs=0)
         assert u == c.internals[2]
         c.reset()
+
+
+def test_the_damping_controller_s_settings_are_keyword_only():
+    """Six numbers and flags of which any two swapped (a gain for a break frequency) would
+    still run: a positional call is refused."""
+    from controllers.wheel_loader_osp.active_damping import ActiveDampingController
+    with pytest.raises(TypeError):
+        ActiveDampingController(True, "eq9", 5e-11, 3.0, 3.3e-4, 0.002)
