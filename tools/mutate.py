@@ -207,26 +207,36 @@ def main(argv=None):
 
 
 def apply_diff(work, diff, reverse=False):
-    """Apply (or undo) one mutant's diff in the project copy. cosmic-ray's diffs change a
-    line or a few contiguous ones; the removed block is replaced by the added one where it
-    stands nearest the hunk's line (its context may name a blank line past the end of the
-    file, which `git apply` and `patch` refuse)."""
+    """Apply (or undo) one mutant's diff in the project copy. cosmic-ray's diffs are one hunk:
+    its old block (context and removed lines) is replaced by its new block (context and
+    added lines) where the old block stands nearest the hunk's line; its context may name
+    blank lines past the end of the file (which `git apply` and `patch` refuse), so
+    trailing blank context is dropped when the block is not found with it."""
     lines = diff.splitlines()
     path = next(ln[6:] for ln in lines if ln.startswith("+++ b/"))
-    at = next(int(ln.split()[1].split(",")[0].lstrip("-")) for ln in lines
-              if ln.startswith("@@"))
-    removed = [ln[1:] for ln in lines if ln.startswith("-") and not ln.startswith("---")]
-    added = [ln[1:] for ln in lines if ln.startswith("+") and not ln.startswith("+++")]
+    head = next(i for i, ln in enumerate(lines) if ln.startswith("@@"))
+    at = int(lines[head].split()[1].split(",")[0].lstrip("-"))
+    old, new = [], []
+    for ln in lines[head + 1:]:
+        tag, text = (ln[:1], ln[1:]) if ln else (" ", "")
+        if tag in (" ", "-"):
+            old.append(text)
+        if tag in (" ", "+"):
+            new.append(text)
     if reverse:
-        removed, added = added, removed
+        old, new = new, old
     target = Path(work) / path
     text = target.read_text().split("\n")
-    n = len(removed)
-    starts = [i for i in range(len(text) - n + 1) if text[i:i + n] == removed]
+    while True:
+        n = len(old)
+        starts = [i for i in range(len(text) - n + 1) if text[i:i + n] == old]
+        if starts or not (old and new and old[-1] == "" and new[-1] == ""):
+            break
+        old, new = old[:-1], new[:-1]
     if not starts:
         raise ValueError(f"the mutant's lines are not in {path} near line {at}")
     i = min(starts, key=lambda j: abs(j + 1 - at))
-    text[i:i + n] = added
+    text[i:i + n] = new
     target.write_text("\n".join(text))
 
 
