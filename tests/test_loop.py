@@ -415,10 +415,16 @@ def test_the_operator_s_words_each_do_their_own_thing(manual):
         "enable: done", "enable: already running", "disable: done",
         "abracadabra: unknown request", "stop: unknown request"]   # status is not an event
     states = manual.log.events("state")
-    assert [d for _, d in states] == ["armed: all sensor frames received",
-                                      "running: enabled by operator",
-                                      "armed: disabled by operator"]
     assert {tn for tn, _ in ops + states[1:]} == {5_123_000_000}
+    # each state change logged before the request's answer, and only where it was done
+    assert [(v[0], v[1]) for _, v in manual.log.of(ch.I_EVENTS)] == [
+        ("state", "armed: all sensor frames received"),
+        ("operator", "disable: not running (state armed)"),
+        ("operator", "reset: not safe (state armed)"),
+        ("state", "running: enabled by operator"), ("operator", "enable: done"),
+        ("operator", "enable: already running"),
+        ("state", "armed: disabled by operator"), ("operator", "disable: done"),
+        ("operator", "abracadabra: unknown request"), ("operator", "stop: unknown request")]
 
 
 def test_enable_waits_for_the_bench_s_inputs_and_a_safe_rig_says_why(manual):
