@@ -466,22 +466,6 @@ def test_by_default_the_rig_waits_armed_and_armed_ever_says_whether_it_armed():
         b.close()
 
 
-def test_at_the_slowest_loop_rate_the_status_frame_goes_every_cycle():
-    """10 Hz, the lowest rate a bench.toml may set: RIG_STATUS's 100 ms is one period."""
-    b = Bench(article="wheel_loader_osp", **{"loop.rate_hz": 10.0,
-                                            "limits.sensor_timeout_s": 0.5,
-                                            "limits.watchdog_s": 0.5})
-    try:
-        assert b.loop.status_every == 1
-        status_id = b.setup.codec.frame("RIG_STATUS").frame_id
-        for _ in range(3):
-            b.cycle()
-        assert [sum(fid == status_id for fid, _ in tx) for _, (tx,) in b.log.of(ch.I_TX)] \
-            == [1, 1, 1]
-    finally:
-        b.close()
-
-
 class ProtocolOnly:
     """A controller with the protocol's required parts only: no mode_code."""
 
@@ -553,8 +537,8 @@ def test_enable_outside_armed_is_refused_for_the_state_not_the_bench_inputs(manu
 
 def test_a_stall_trips_with_its_lateness_in_milliseconds(bench):
     running(bench)
-    bench.cycle(lateness_s=0.0256)
-    assert bench.loop.safe_reason == f"{FAULT_STALL} 25.6 ms"
+    bench.cycle(lateness_s=0.7256)          # long enough that a scale off by 0.1 % shows
+    assert bench.loop.safe_reason == f"{FAULT_STALL} 725.6 ms"
 
 
 def test_frames_after_an_own_frame_or_an_error_frame_are_read_in_the_same_cycle(bench):
@@ -618,3 +602,43 @@ def test_each_cycle_sends_every_command_frame_with_the_commands_it_logs(bench):
     assert set(sent) == set(names)
     for name, value in zip(names, wanted):
         assert sent[name] == pytest.approx(value, abs=2.5e-4)    # the signals' resolution
+
+
+def edited_dbc(tmp_path, old, new, article="closed_centre_ehps"):
+    """An article's DBC with every `old` replaced, in tmp_path."""
+    text = (ROOT / "config" / article / f"{article}.dbc").read_text()
+    assert old in text
+    (tmp_path / "edited.dbc").write_text(text.replace(old, new))
+    return str(tmp_path / "edited.dbc")
+
+
+def test_a_status_frame_faster_than_the_loop_goes_every_cycle(tmp_path):
+    """RIG_STATUS at 1 ms on a 10 Hz loop: every cycle (its period rounds to no cycles)."""
+    b = Bench(article="wheel_loader_osp",
+              dbc=edited_dbc(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1312 100;',
+                             'BA_ "GenMsgCycleTime" BO_ 1312 1;', "wheel_loader_osp"),
+              **{"loop.rate_hz": 10.0, "limits.sensor_timeout_s": 0.5,
+                 "limits.watchdog_s": 0.5})
+    try:
+        assert b.loop.status_every == 1
+        status_id = b.setup.codec.frame("RIG_STATUS").frame_id
+        for _ in range(3):
+            b.cycle()
+        assert [sum(fid == status_id for fid, _ in tx) for _, (tx,) in b.log.of(ch.I_TX)] \
+            == [1, 1, 1]
+    finally:
+        b.close()
+
+
+def test_a_sensor_frame_below_the_bench_s_id_times_out_as_a_sensor(tmp_path):
+    """The bench safety frame moved behind every sensor frame in priority (0x300): a sensor
+    frame that stops is a sensor timeout, not the bench's."""
+    b = Bench(dbc=edited_dbc(tmp_path, "BO_ 80 ", "BO_ 768 "))
+    try:
+        assert b.loop.bench_io_id == 0x300
+        running(b)
+        for _ in range(round(b.setup.bench.limits.sensor_timeout_s / PERIOD) + 2):
+            b.cycle(skip=("SENSOR_LOAD",))
+        assert b.loop.safe_reason == f"{FAULT_TIMEOUT} id=0x112"
+    finally:
+        b.close()
