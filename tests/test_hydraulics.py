@@ -10,8 +10,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
-                                     spool_transition, volume_step)
+from plant_models.hydraulics import (check_valve_flow, open_centre_area,
+                                     open_centre_area_gradient, orifice_flow, ramp_area,
+                                     smooth_coulomb, spool_transition, volume_step)
 
 CQ, RHO, PTR = 0.67, 870.0, 2.0e5
 AREA = 1.0e-6
@@ -127,6 +128,74 @@ def test_volume_step_is_stable_at_steps_far_beyond_the_volume_s_time_constant():
         seen.append(p)
     assert seen[0] == pytest.approx(ps * 50 / 51, rel=1e-12)
     assert seen[-1] == pytest.approx(ps, rel=1e-12)
+
+
+# --- the open-centre valve's edge and the smooth Coulomb friction ------------------------------
+# a plausible edge: 8 mm^2 at centre, 0.02 mm^2 of leakage closed, 20 mm^2 fully open, closing
+# over 1.5 Nm of torsion-bar torque, a 0.5 mm^2 corner at the full opening
+EDGE = dict(area_centre_m2=8e-6, area_min_m2=2e-8, area_max_m2=2e-5, closing_torque_nm=1.5,
+            softness_m2=5e-7)
+
+
+def edge(t):
+    return open_centre_area(t, *EDGE.values())
+
+
+@pytest.mark.parametrize("torque", [0.0, 0.4, 1.5, 4.0, 12.0, 40.0])
+def test_a_closing_edge_is_the_exponential_law_away_from_its_full_opening(torque):
+    """A = A_min + (A_0 - A_min) exp(-T/T_c) where the full opening is far (its softplus
+    corner then takes s ln(1 + e^-z) of the area, z = (A_max - A)/s >= 24 here: under 4e-11
+    of A_min)."""
+    law = EDGE["area_min_m2"] + (EDGE["area_centre_m2"] - EDGE["area_min_m2"]) \
+        * math.exp(-torque / EDGE["closing_torque_nm"])
+    assert edge(torque) == pytest.approx(law, rel=1e-9, abs=0)
+
+
+@pytest.mark.parametrize("torque", [-0.5, -1.0, -1.37, -1.6, -3.0, -10.0])
+def test_an_opening_edge_is_bounded_by_its_full_area_through_a_smooth_corner(torque):
+    """Negative torque opens the edge: A is below both the exponential law and A_max, by at
+    most s ln 2 (the softplus minimum's largest gap, where the two meet), and tends to A_max."""
+    law = EDGE["area_min_m2"] + (EDGE["area_centre_m2"] - EDGE["area_min_m2"]) \
+        * math.exp(-torque / EDGE["closing_torque_nm"])
+    a, a_max, s = edge(torque), EDGE["area_max_m2"], EDGE["softness_m2"]
+    assert a <= min(law, a_max)
+    assert min(law, a_max) - a <= s * math.log(2.0) * (1 + 1e-12)
+    if law > a_max + 40 * s:                     # deep in the full opening
+        assert a == pytest.approx(a_max, rel=0, abs=s * math.exp(-40))
+
+
+def test_the_edge_s_corner_meets_the_law_where_the_branches_switch():
+    """The corner's formula gives way to the plain law at z = 30: both sides agree there to
+    s e^-30 (1e-19 m^2)."""
+    s = EDGE["softness_m2"]
+    a_switch = EDGE["area_max_m2"] - 30 * s
+    t = -EDGE["closing_torque_nm"] * math.log((a_switch - EDGE["area_min_m2"])
+                                             / (EDGE["area_centre_m2"] - EDGE["area_min_m2"]))
+    below, above = edge(t * (1 - 1e-9)), edge(t * (1 + 1e-9))
+    assert below == pytest.approx(above, rel=1e-6)
+    assert abs(edge(t) - a_switch) <= s * 1e-12 + 1e-9 * a_switch
+
+
+@pytest.mark.parametrize("torque", [-10.0, -3.0, -1.6, -1.37, -1.0, 0.0, 0.7, 3.0, 12.0])
+def test_the_edge_s_gradient_is_the_derivative_of_its_area(torque):
+    """Against a central difference of open_centre_area (step 1e-5 Nm: truncation ~1e-10
+    relative, rounding ~1e-11 of the area over the step)."""
+    h = 1e-5
+    numeric = (edge(torque + h) - edge(torque - h)) / (2 * h)
+    assert open_centre_area_gradient(torque, *EDGE.values()) == pytest.approx(
+        numeric, rel=1e-5, abs=1e-16)               # gradients are ~1e-6 m^2/Nm
+    assert open_centre_area_gradient(torque, *EDGE.values()) <= 0.0    # closing with T
+
+
+@pytest.mark.parametrize("v_over_scale", [-3.0, -1.0, -0.2, 0.0, 0.2, 1.0, 3.0, 30.0])
+def test_smooth_coulomb_is_odd_bounded_and_tanh_shaped(v_over_scale):
+    """F tanh(v/v_s): tanh written out as (e^2x - 1)/(e^2x + 1)."""
+    f, vs = 120.0, 2e-3
+    x = v_over_scale
+    expected = f * math.expm1(2 * x) / (math.exp(2 * x) + 1)
+    assert smooth_coulomb(f, x * vs, vs) == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    assert smooth_coulomb(f, -x * vs, vs) == -smooth_coulomb(f, x * vs, vs)
+    assert abs(smooth_coulomb(f, x * vs, vs)) <= f
 
 
 # --- invariants on every article's replay -----------------------------------------------------
