@@ -189,9 +189,11 @@ class FrameCodec:
                "    b = data",
                f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]",
                f"    raw = int.from_bytes(b[:{n_body}], 'little')"]
-        enc = ["def encode_values(values, counter):",
-               f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values",
-               f"    raw = (counter & 15) << {self.counter_shift}"]
+        # (a frame of its counter and CRC alone, a heartbeat, unpacks nothing)
+        enc = ["def encode_values(values, counter):"]
+        if names:
+            enc.append(f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values")
+        enc.append(f"    raw = (counter & 15) << {self.counter_shift}")
         checks = []
         for i, (key, start, length, mask, signed, scale, offset, vmin, vmax, rmin, rmax,
                 *_rest) in enumerate(self.signals):

@@ -391,6 +391,37 @@ def test_the_default_pickers_include_the_timed_frames(codec):
         ["COMMAND_ASSIST", "COMMAND_LOAD", "RIG_STATUS"]
 
 
+def test_a_frame_of_its_counter_and_crc_alone_is_a_heartbeat(tmp_path, db):
+    """SENSOR_LOAD without its force: nothing to carry but the alive counter, under its CRC
+    (once, the codec's generated encoder did not compile for it)."""
+    c = load_edited(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG\n',
+                    "")
+    f = c.frame("SENSOR_LOAD")
+    assert f.keys == ()
+    data = f.encode_values([], 11)
+    assert f.decode(data) == ({}, 11, True, ())
+    ref = cantools.database.load_string(c.text, database_format="dbc")
+    assert ref.decode_message(f.frame_id, data)["alive_counter"] == 11
+    assert data[-1] == crc8_sae_j1850(f.id_bytes + data[:-1])
+
+
+def test_an_alive_counter_below_the_data_is_read_around(tmp_path, db):
+    """cantools lists a frame's signals by start bit: with the counter in the first four bits
+    (the rules only ask it to end before the CRC byte), the force after it is still the
+    frame's, and both agree with cantools."""
+    c = load_edited(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG\n'
+                              ' SG_ alive_counter : 16|4@1+ (1,0) [0|15] "" RIG',
+                    ' SG_ load_cylinder_force : 4|16@1- (1,0) [-30000|30000] "N" RIG\n'
+                    ' SG_ alive_counter : 0|4@1+ (1,0) [0|15] "" RIG')
+    f = c.frame("SENSOR_LOAD")
+    assert f.keys == ("load_cylinder_force_n",) and f.counter_shift == 0
+    data = f.encode_values([-1234.0], 6)
+    assert f.decode(data) == ({"load_cylinder_force_n": -1234.0}, 6, True, ())
+    ref = cantools.database.load_string(c.text, database_format="dbc").decode_message(
+        f.frame_id, data)
+    assert (ref["load_cylinder_force"], ref["alive_counter"]) == (-1234, 6)
+
+
 def test_the_counter_and_crc_may_come_first_among_a_frame_s_signals(tmp_path):
     """A DBC's signal order is arbitrary: with the counter and CRC declared first, every
     signal after them is still the frame's."""
