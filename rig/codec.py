@@ -236,6 +236,8 @@ class FrameCodec:
         if len(idx) == 1:
             i = idx[0]
             return lambda seq: (seq[i],)
+        if not idx:                                  # a heartbeat: nothing to pick
+            return lambda seq: ()
         return itemgetter(*idx)
 
     def signal_info(self):

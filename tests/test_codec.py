@@ -405,6 +405,18 @@ def test_a_frame_of_its_counter_and_crc_alone_is_a_heartbeat(tmp_path, db):
     assert data[-1] == crc8_sae_j1850(f.id_bytes + data[:-1])
 
 
+def test_a_picker_takes_a_frame_s_values_in_its_own_order(tmp_path, codec):
+    """Out of a sequence ordered another way: COMMAND_ASSIST's four openings in the frame's
+    key order; a heartbeat frame's picker takes nothing."""
+    f = codec.frame("COMMAND_ASSIST")
+    names = ["load_valve_frac"] + list(reversed(f.keys))
+    values = [0.9, 0.4, 0.3, 0.2, 0.1]
+    assert f.picker(names)(values) == (0.1, 0.2, 0.3, 0.4)
+    beat = load_edited(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] '
+                                 '"N" RIG\n', "").frame("SENSOR_LOAD")
+    assert beat.picker(names)(values) == ()
+
+
 def test_an_alive_counter_below_the_data_is_read_around(tmp_path, db):
     """cantools lists a frame's signals by start bit: with the counter in the first four bits
     (the rules only ask it to end before the CRC byte), the force after it is still the
