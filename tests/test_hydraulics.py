@@ -31,6 +31,14 @@ def test_turbulent_region_is_the_orifice_equation(dp):
     assert g == pytest.approx((turbulent(dp + h) - turbulent(dp - h)) / (2 * h), rel=1e-6, abs=0)
 
 
+@pytest.mark.parametrize("dp", [0.5, -0.5, 3.0, -3.0])
+def test_the_flow_s_sign_is_the_pressure_difference_s_at_any_transition(dp):
+    """A transition of 0.1 Pa (a nearly pure square-root law): half a pascal either way is
+    turbulent, and the flow goes the way the difference pushes it."""
+    q, _ = orifice_flow(AREA, dp, CQ, RHO, 0.1)
+    assert q == pytest.approx(turbulent(dp), rel=1e-12)
+
+
 @pytest.mark.parametrize("dp", [0.0, 1.0, 5.0e4, -1.5e5, 1.999e5])
 def test_laminar_region_is_linear_and_meets_the_turbulent_law_at_the_transition(dp):
     q, g = orifice_flow(AREA, dp, CQ, RHO, PTR)
