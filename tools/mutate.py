@@ -249,7 +249,15 @@ def recheck(earlier, module, tests, work, env, timeout, out):
           f"{tests}", file=sys.stderr)
     still = []
     for i, m in enumerate(survivors, 1):
-        apply_diff(work, m["diff"])
+        try:
+            apply_diff(work, m["diff"])
+        except ValueError as exc:
+            # the code it mutated has changed since: it stays a survivor, marked, for a
+            # full run (or a reading of the new code) to settle
+            print(f"  {i}/{len(survivors)}: not applied ({exc}); kept as a survivor",
+                  file=sys.stderr)
+            still.append(dict(m, not_applied=True))
+            continue
         try:
             r = subprocess.run(f"{sys.executable} -m pytest {PYTEST_ARGS} {tests}", shell=True,
                                cwd=work, env=env, capture_output=True, timeout=timeout)
@@ -280,8 +288,8 @@ def write_report(out, module, tests, mutants, killed, survivors, before=None):
     os.replace(tmp_json, out / f"{stem}.json")
     text = [f"{module}: {killed} of {mutants} mutants killed ({100 * score:.1f} %)"
             + (f"; before {before['killed']} of {before['mutants']}" if before else "")]
-    text += [f"\n--- survived: {m['operator']} at line {m['line']}\n{m['diff']}"
-             for m in survivors]
+    text += [f"\n--- survived{' (not applied: its code has changed)' if m.get('not_applied') else ''}"
+             f": {m['operator']} at line {m['line']}\n{m['diff']}" for m in survivors]
     tmp_txt = out / f".{stem}.txt.partial"
     tmp_txt.write_text("\n".join(text) + "\n")
     os.replace(tmp_txt, out / f"{stem}.txt")
