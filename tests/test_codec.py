@@ -514,7 +514,8 @@ def test_a_zero_scale_and_a_reversed_range_are_refused(tmp_path, scale, range_, 
 
 
 def test_two_overlapping_signals_are_refused_by_the_strict_parser(tmp_path):
-    refused_with(tmp_path, LOAD_VALVE, LOAD_VALVE + '\n SG_ other : 8|8@1- (1,0) [-100|100] "%" PLANT',
+    other = ' SG_ other : 8|8@1- (1,0) [-100|100] "%" PLANT'
+    refused_with(tmp_path, LOAD_VALVE, LOAD_VALVE + "\n" + other,
                  "other and load_valve are overlapping")
 
 

@@ -288,8 +288,9 @@ def write_report(out, module, tests, mutants, killed, survivors, before=None):
     os.replace(tmp_json, out / f"{stem}.json")
     text = [f"{module}: {killed} of {mutants} mutants killed ({100 * score:.1f} %)"
             + (f"; before {before['killed']} of {before['mutants']}" if before else "")]
-    text += [f"\n--- survived{' (not applied: its code has changed)' if m.get('not_applied') else ''}"
-             f": {m['operator']} at line {m['line']}\n{m['diff']}" for m in survivors]
+    gone = " (not applied: its code has changed)"
+    text += [f"\n--- survived{gone if m.get('not_applied') else ''}: {m['operator']} at line "
+             f"{m['line']}\n{m['diff']}" for m in survivors]
     tmp_txt = out / f".{stem}.txt.partial"
     tmp_txt.write_text("\n".join(text) + "\n")
     os.replace(tmp_txt, out / f"{stem}.txt")
