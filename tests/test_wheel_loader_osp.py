@@ -34,8 +34,15 @@ def test_wd_weighting_matches_the_standards_table():
     _, h = freqs(num, den, worN=2 * np.pi * f)
     table = np.array(list(ISO_WD.values())) / 1000.0
     assert np.allclose(np.abs(h), table, rtol=0.006)       # the table rounds to 3 digits
-    _, h100 = freqs(num, den, worN=[100.0])
-    assert abs(h100[0]) == pytest.approx(0.1261, abs=0.0005)
+    # the band limit above the table: at f2 = 100 Hz the second-order Butterworth low-pass
+    # (Q2 = 1/sqrt 2) is 3 dB down, times the high-pass (~1 there) and the transition
+    # (1 + s/w3)/(1 + s/(Q4 w4) + s^2/w4^2), the standard's formulas evaluated here
+    w = 2j * np.pi * 100.0
+    w1, w3, w4 = 2 * np.pi * 0.4, 2 * np.pi * 2.0, 2 * np.pi * 2.0
+    hh = w ** 2 / (w ** 2 + w1 * math.sqrt(2) * w + w1 ** 2)
+    ht = (1 + w / w3) / (1 + w / (0.63 * w4) + w ** 2 / w4 ** 2)
+    _, h100 = freqs(num, den, worN=[2 * np.pi * 100.0])
+    assert abs(h100[0]) == pytest.approx(abs(hh * ht) / math.sqrt(2), rel=1e-9)
 
 
 def test_wd_discrete_filter_weights_sines_as_the_table_says():
