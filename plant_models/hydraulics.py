@@ -118,4 +118,7 @@ def open_centre_area_gradient(torque_nm, area_centre_m2, area_min_m2, area_max_m
     z = (area_max_m2 - (area_min_m2 + e)) / softness_m2
     if z > 30.0:
         return da
-    return da / (1.0 + math.exp(-z))
+    # da / (1 + e^-z), written so that neither exponential overflows deep in the opening
+    # (there e^-z exceeds a double: compiled, inf and a gradient of 0; as plain Python, an
+    # OverflowError)
+    return da * math.exp(min(z, 0.0)) / (1.0 + math.exp(-abs(z)))
