@@ -14,9 +14,9 @@ import pytest
 from scipy import signal
 
 from controllers.closed_centre_ehps.pressure import (
-    C_BIAS, C_CAPACITANCE, C_DT, C_GAMMA, C_K_FLOW, C_KC, C_KP0, C_KQ, C_LEAD_A1, C_LEAD_B0,
+    C_BIAS, C_SECTION_U, C_CAPACITANCE, C_DT, C_GAMMA, C_K_FLOW, C_KC, C_KP0, C_KQ, C_LEAD_A1, C_LEAD_B0,
     C_LEAD_B1, C_P_FLOOR, C_SECTION_Y, C_SUPPLY, C_X_IN, C_X_LIMIT, C_X_OUT, N_CHAMBER_STATE,
-    ChamberPressureController, chamber_pressure_step)
+    ChamberPressureController, chamber_estimates, chamber_pressure_step)
 
 # the closed-centre rig's numbers (Table I; bench.toml's [pressure_loop]); the servo valve's
 # area is a plausible 1 mm^2
@@ -33,10 +33,12 @@ def controller(gamma=0.0):
 
 
 def arrays(ctrl):
-    """The chamber's state and parameters at S_AT and P_AT, with other values around them."""
-    s = np.full(S_AT + N_CHAMBER_STATE + 2, -7.0)
+    """The chamber's state and parameters at S_AT and P_AT, with other values around them
+    (four after each: an offset subtracted instead of added lands there, not on a slot of
+    the chamber's own)."""
+    s = np.full(S_AT + N_CHAMBER_STATE + 4, -7.0)
     s[S_AT:S_AT + N_CHAMBER_STATE] = ctrl.initial_state()
-    c = np.concatenate(([3.0] * P_AT, ctrl.parameters(), [11.0]))
+    c = np.concatenate(([3.0] * P_AT, ctrl.parameters(), [11.0] * 4))
     return s, c
 
 
@@ -140,3 +142,67 @@ def test_saturated_the_opening_is_full_and_the_integral_is_held(sign):
     # the error reversed: the opening leaves the saturation on the next sample
     out = chamber_pressure_step(s, S_AT, c, P_AT, p - sign * 100e5, p)
     assert out == ((0.0, 1.0) if sign > 0 else (1.0, 0.0))
+
+
+@pytest.mark.parametrize("key,value,ok", [
+    ("gamma", 0.0, True), ("gamma", 0.999, True), ("gamma", 1.0, False),
+    ("gamma", -0.1, False), ("gamma", 1.5, False),
+    ("alpha", 1.0, True), ("alpha", 1e-3, True), ("alpha", 0.0, False),
+    ("alpha", -0.5, False), ("alpha", 1.5, False)])
+def test_gamma_and_alpha_are_held_to_their_ranges(key, value, ok):
+    """gamma in [0, 1) (1 would cancel the first section's pole-zero pair: no integral
+    action left); alpha in (0, 1] (the lead's pole at or above its zero)."""
+    kw = dict(dt_s=DT, crossover_hz=FC, gamma=0.0, alpha=ALPHA, valve_natural_hz=WV_HZ,
+              chamber_volume_m3=V, bulk_modulus_pa=BETA, supply_pressure_pa=PS,
+              flow_coefficient=CQ, oil_density_kg_m3=RHO, valve_area_m2=AREA,
+              valve_bias=BIAS)
+    kw[key] = value
+    if ok:
+        ChamberPressureController(**kw)
+    else:
+        with pytest.raises(ValueError, match=key):
+            ChamberPressureController(**kw)
+
+
+def test_the_settings_are_keyword_only():
+    with pytest.raises(TypeError):
+        ChamberPressureController(DT, FC, 0.0, ALPHA, WV_HZ, V, BETA, PS, CQ, RHO, AREA, BIAS)
+
+
+def test_the_estimates_take_a_negative_opening_as_closed():
+    for x_in, x_out in ((-0.2, 0.3), (0.3, -0.2), (-0.1, -0.4)):
+        closed = (max(x_in, 0.0), max(x_out, 0.0))
+        assert chamber_estimates(80e5, x_in, x_out, PS, K_FLOW, 1e4) == \
+            chamber_estimates(80e5, *closed, PS, K_FLOW, 1e4)
+
+
+def test_an_empty_chamber_s_estimates_are_taken_at_the_floor():
+    """At 0 Pa the square root of eq 31 and 35 would vanish: the step evaluates eq 30-35 at
+    its floor parameter instead (K^_q = k (sqrt(p_s - f) + sqrt(f)))."""
+    s, c = arrays(controller())
+    floor = c[P_AT + C_P_FLOOR]
+    chamber_pressure_step(s, S_AT, c, P_AT, 0.0, 0.0)
+    assert s[S_AT + C_KQ] == pytest.approx(
+        K_FLOW * (math.sqrt(PS - floor) + math.sqrt(floor)), rel=1e-12)
+    assert s[S_AT + C_KC] == pytest.approx(
+        K_FLOW * BIAS * (0.5 / math.sqrt(PS - floor) + 0.5 / math.sqrt(floor)), rel=1e-12)
+
+
+def test_with_both_valves_closed_the_first_section_is_an_integrator_of_a_long_time():
+    """K^_c = 0 (neither valve open) would make tau_c = V/(beta K^_c) infinite: it is held at
+    V/(beta 1e-16), 1,170 s, so the first section adds almost nothing to the first
+    sample's opening, which is the lead-lag's alone: checked against scipy's bilinear
+    sections at that tau_c."""
+    p = 0.5 * PS
+    s, c = arrays(controller())
+    s[S_AT + C_X_IN] = s[S_AT + C_X_OUT] = 0.0
+    e = 1e3
+    x_in, x_out = chamber_pressure_step(s, S_AT, c, P_AT, p + e, p)
+    assert s[S_AT + C_KC] == 0.0
+    kq = K_FLOW * 2.0 * math.sqrt(p)
+    tau_c = (V / BETA) / 1e-16
+    b0 = tustin([tau_c, 1.0], [tau_c, 0.0])[0][0] * tustin([1.0 / WV, 1.0],
+                                                          [ALPHA / WV, 1.0])[0][0]
+    u = 2.0 * math.pi * FC * V / BETA / kq * b0 * e
+    assert (x_in, x_out) == pytest.approx((BIAS + u, BIAS - u), rel=1e-12, abs=0)
+    assert s[S_AT + C_SECTION_U] == e
