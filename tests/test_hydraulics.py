@@ -57,6 +57,15 @@ def test_check_valve_passes_forward_flow_only():
     assert (q, g) == orifice_flow(AREA, 1.0e6, CQ, RHO, PTR) and q > 0
 
 
+def test_the_check_valve_opens_at_any_forward_difference_and_the_clamp_is_at_zero():
+    """Half a pascal forward passes the laminar flow; a volume drained to 0.5 Pa keeps it,
+    one drained to -0.5 Pa is clamped at 0 (h = 1, no conductance: p_new = p + q)."""
+    q, g = check_valve_flow(AREA, 0.5, CQ, RHO, PTR)
+    assert q == pytest.approx(0.5 * turbulent(PTR) / PTR, rel=1e-12) and q > 0
+    assert volume_step(1.0, -0.5, 0.0, 1.0) == 0.5
+    assert volume_step(0.5, -1.0, 0.0, 1.0) == 0.0
+
+
 def test_ramp_area_closed_linear_full_and_symmetric():
     assert ramp_area(0.1, 0.2, 0.5, 3.0) == 0.0
     assert ramp_area(0.35, 0.2, 0.5, 3.0) == pytest.approx(1.5)
