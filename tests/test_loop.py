@@ -3,7 +3,6 @@ bus by hand (each with its alive counter and CRC, as the plant node sends them),
 list of the records the loop hands over, time given by the test. What each cycle logs and
 sends, where a frame is counted and reported, and the cycle a fault trips on."""
 import itertools
-import tomllib
 
 import can
 import pytest
@@ -11,6 +10,7 @@ import pytest
 import rig.loop
 from rig import channels as ch
 from rig.canio import FrameSender
+from rig.config import default_scenario
 from rig.loop import ControlLoop
 from rig.safety import (ARMED, FAULT_COMMAND, FAULT_ERROR_FRAME, FAULT_ESTOP, FAULT_REJECTS,
                         FAULT_STALL, FAULT_TIMEOUT,
@@ -44,11 +44,8 @@ class Bench:
         """article: another article's bench.toml with its default scenario (default: the
         closed-centre rig, the one with a bench safety frame)."""
         channel = f"loop-{next(_channels)}"
-        where = {} if article is None else {
-            "bench": ROOT / "config" / article / "bench.toml",
-            "scenario": ROOT / "config" / article / tomllib.loads(
-                (ROOT / "config" / article / "bench.toml").read_text())["article"][
-                    "default_scenario"]}
+        bench = None if article is None else ROOT / "config" / article / "bench.toml"
+        where = {} if bench is None else {"bench": bench, "scenario": default_scenario(bench)}
         self.setup = make_setup(**where, **{"can.channel": channel, **overrides})
         self.rig_bus = can.Bus(interface="virtual", channel=channel)
         self.bus = can.Bus(interface="virtual", channel=channel)
