@@ -19,6 +19,30 @@ def volume_step(p, q_sum, g_sum, h):
     return p_new if p_new > 0.0 else 0.0
 
 
+@compiled
+def kept_volume_step(x, pressure, ledger, q_sum, g_sum, dt, h):
+    """volume_step of the volume whose pressure is x[pressure], keeping its oil ledger in
+    the three slots from x[ledger] on (a kernel's layout `L`):
+
+    - x[ledger]: the oil its pressure stored, V/beta dp = dt dp/h;
+    - x[ledger + 1]: the inflow the step did not store, dt q g h/(1 + g h): the linearly
+      implicit step takes the flows at the step's start, q, and lets the pressure's own
+      change scale them down (the mass balance's error of the scheme, first order in dt);
+    - x[ledger + 2]: the oil the cavitation clamp created, where it clamped.
+
+    Per step, dt q = stored + unstored - cavitated: the ports' oil less the volume's growth
+    is its stored and unstored oil less what cavitation made."""
+    p = x[pressure]
+    p_new = volume_step(p, q_sum, g_sum, h)
+    stored = dt * (p_new - p) / h
+    unstored = dt * q_sum * h * g_sum / (1.0 + h * g_sum)
+    x[ledger] += stored
+    x[ledger + 1] += unstored
+    if p_new <= 0.0:
+        x[ledger + 2] += stored + unstored - dt * q_sum
+    x[pressure] = p_new
+
+
 def spool_transition(natural_hz, damping, dt_s):
     """(Phi, Gamma) of x'' = w^2 (u - x) - 2 d w x' over dt with u held: the exact
     zero-order-hold step of a valve spool's second-order stage, Phi = exp(A dt) in closed

@@ -230,6 +230,12 @@ class Layout(enum.IntEnum):
         return max(cls) + 1
 
 
+def ledger_values(state, layout):
+    """{slot name in lower case: value} of a state array's slots of `layout` (a plant's oil
+    ledger, m^3), as plain floats."""
+    return {m.name.lower(): float(state[m]) for m in layout}
+
+
 def parameter_array(names, values, what):
     """values ({name: SI value}) as a float array in the kernel's order `names`."""
     missing = [n for n in names if n not in values]

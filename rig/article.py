@@ -47,6 +47,9 @@ class Plant(Protocol):
         commands, n): the period's first n substeps still under the earlier commands (the
         bench's transport delay in replays). Returns the outputs at the period's end."""
 
+    # optional: oil_ledger() -> {slot: m^3}, the oil through each port and each volume's
+    # stored, unstored and cavitated oil since the start (its kernel's layout L)
+
 
 class ControllerModule(Protocol):
     """controllers/<name>/__init__.py."""

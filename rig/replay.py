@@ -38,6 +38,7 @@ class ReplayResult:
     final_state: str
     fault_count: int
     compute_s: list = field(repr=False, default_factory=list)
+    oil_ledger: dict = field(repr=False, default_factory=dict)   # the plant's, if it keeps one
 
 
 def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
@@ -148,4 +149,5 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
         loop_accepted=dict(loop.checker.accepted), loop_rejected=dict(loop.checker.rejected),
         loop_unknown=loop.checker.unknown, loop_sent=dict(loop.sent),
         final_state=STATE_NAMES[loop.supervisor.state], fault_count=loop.fault_count,
-        compute_s=times or [])
+        compute_s=times or [],
+        oil_ledger=node.plant.oil_ledger() if hasattr(node.plant, "oil_ledger") else {})

@@ -148,6 +148,76 @@ def test_the_fit_reports_the_damped_frequency_not_the_natural_one():
     assert r["damping_ratio"] == pytest.approx(zeta, rel=1e-4)
 
 
+@pytest.mark.parametrize("tau_s", [0.005, 0.001, 0.0013])
+def test_the_running_rms_is_the_mean_square_of_the_last_tau_over_tau(tau_s):
+    """Eq 11 at every sample, summed here term by term: over the last n = round(tau fs)
+    samples (n = 5, 1, 1: a window of one sample where tau rounds to it), and over what
+    there is, still divided by n, in the first n. Compared as mean squares: the module
+    differences cumulative sums, so each carries a few ulp of the whole record's sum of
+    squares (atol 8 eps sum x^2 / n)."""
+    from tools.analysis.comfort import running_rms
+    fs = 1000.0
+    x = np.random.default_rng(11).normal(0.0, 1.0, 200)
+    n = max(1, round(tau_s * fs))
+    expected = [math.sqrt(sum(v * v for v in x[max(0, i - n + 1):i + 1]) / n)
+                for i in range(len(x))]
+    got = running_rms(x, fs, tau_s)
+    assert len(got) == len(x)
+    np.testing.assert_allclose(got ** 2, np.square(expected), rtol=1e-12,
+                               atol=8 * np.finfo(float).eps * np.sum(x * x) / n)
+
+
+def damped(t, t0, amp, fd, zeta, phase, offset):
+    """A damped sine that starts at t0 (offset before it)."""
+    wn = 2 * np.pi * fd / math.sqrt(1 - zeta ** 2)
+    return offset + np.where(t >= t0, amp * np.exp(-zeta * wn * (t - t0))
+                             * np.cos(2 * np.pi * fd * (t - t0) + phase), 0.0)
+
+
+def test_the_fit_finds_a_light_oscillation_of_a_hundred_cycles_and_reports_its_noise():
+    """37 Hz, zeta = 0.005, 3 s: 111 cycles, where a sine's fit has a local minimum every
+    few tenths of a hertz, so only a start at the spectrum's peak reaches the right one.
+    With white noise of sigma = 0.05 (of an amplitude 4 at t0) the fit's residual is the
+    noise: rms_error = sigma within 5 % (1500 samples: the sample sigma's own spread is
+    2 %); the amplitude is the one at t0 (rtol 1 %); the window is the 3 s after t0, the
+    record's later part (another oscillation) ignored."""
+    from tools.analysis.comfort import damped_sine_fit
+    fs, sigma = 500.0, 0.05
+    t = np.arange(int(6 * fs)) / fs
+    x = damped(t, 1.0, 4.0, 37.0, 0.005, 0.3, 1.5)
+    x = np.where(t > 4.0, 20.0 * np.sin(2 * np.pi * 11.0 * t), x)    # after the window
+    x = x + np.random.default_rng(5).normal(0.0, sigma, len(t))
+    r = damped_sine_fit(t, x, 1.0, 3.0)
+    assert r["frequency_hz"] == pytest.approx(37.0, rel=1e-4)
+    assert r["damping_ratio"] == pytest.approx(0.005, rel=0.05)
+    assert r["amplitude"] == pytest.approx(4.0, rel=0.01)
+    assert r["rms_error"] == pytest.approx(sigma, rel=0.05)
+
+
+@pytest.mark.parametrize("fd, fs, window", [(80.0, 200.0, 1.0), (0.3, 50.0, 12.0)])
+def test_the_fit_reaches_the_ends_of_its_frequency_range(fd, fs, window):
+    """80 Hz at 200 Hz sampling (0.8 of Nyquist: the fit's upper bound is the record's
+    Nyquist frequency) and 0.3 Hz over 12 s (3.6 cycles, near its lower bound of 0.05 Hz).
+    Noise-free, rtol 1e-4."""
+    from tools.analysis.comfort import damped_sine_fit
+    t = np.arange(int((window + 2.0) * fs)) / fs
+    x = damped(t, 1.0, 2.0, fd, 0.02, -0.5, 0.0)
+    r = damped_sine_fit(t, x, 1.0, window)
+    assert r["frequency_hz"] == pytest.approx(fd, rel=1e-4)
+    assert r["damping_ratio"] == pytest.approx(0.02, rel=1e-3)
+
+
+def test_the_fit_takes_twenty_samples_and_refuses_nineteen():
+    from tools.analysis.comfort import damped_sine_fit
+    fs = 100.0
+    t = np.arange(300) / fs
+    x = damped(t, 1.0, 1.0, 9.0, 0.05, 0.0, 0.0)
+    r = damped_sine_fit(t, x, 1.0, 19 / fs)       # t0 .. t0 + 19 samples: 20 of them
+    assert r["frequency_hz"] == pytest.approx(9.0, rel=1e-3)
+    with pytest.raises(ValueError, match="too few samples"):
+        damped_sine_fit(t, x, 1.0, 18 / fs)
+
+
 # --- the 12-DOF modal analysis ---------------------------------------------------------------
 def hps_setup():
     return RigSetup(ROOT / "config/hps_variable_ratio/bench.toml", None)

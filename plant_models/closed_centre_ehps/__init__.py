@@ -242,6 +242,9 @@ class ClosedCentreRigPlant(ProfileDrivenPlant):
     SENSORS = SENSOR_NAMES
     TRUTH = TRUTH_NAMES + ("steering_wheel_angle_reference_rad",)
 
+    def oil_ledger(self):
+        return self.plant.oil_ledger()
+
     def __init__(self, setup):
         self.plant = SteeringRigPlant(parameters(setup), setup.period_s)
         theta, omega = driver_reference(setup)

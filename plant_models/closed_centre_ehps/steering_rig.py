@@ -26,9 +26,10 @@ import math
 
 import numpy as np
 
-from plant_models.hydraulics import open_centre_area, orifice_flow, spool_transition
-from plant_models.hydraulics import volume_step as _volume_step
-from plant_models.kernel import Layout, compiled, load_kernel, substeps_per_period
+from plant_models.hydraulics import (kept_volume_step, open_centre_area, orifice_flow,
+                                     spool_transition)
+from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
+                                 substeps_per_period)
 
 # --- state and output layouts -----------------------------------------------------------------
 
@@ -53,7 +54,45 @@ class S(Layout):
 # the servo valves, in the command order
 VALVE_RIGHT_IN, VALVE_RIGHT_OUT, VALVE_LEFT_IN, VALVE_LEFT_OUT, VALVE_LOAD = 0, 1, 2, 3, 4
 N_VALVES = 5
-N_STATE = S.VALVE0 + 3 * N_VALVES
+
+
+class L(Layout):
+    """The oil ledger, after the valves' states: the oil (m^3) through each port since the
+    reset, in the direction its name gives (each orifice's flow at a substep's start, times
+    the substep), and per volume the oil its pressure stored, sum V/beta dp, the inflow
+    the step did not store and the oil cavitation created
+    (plant_models.hydraulics.kept_volume_step). For every volume its ports' oil is its
+    growth plus the stored and the unstored oil less the cavitated: the balance
+    tests/test_oil_ledger.py checks on replays. "Source" is the supply (closed
+    centre) or the pump volume (open centre)."""
+    OIL_SOURCE_TO_RIGHT = S.VALVE0 + 3 * N_VALVES
+    OIL_RIGHT_TO_TANK = auto()
+    OIL_SOURCE_TO_LEFT = auto()
+    OIL_LEFT_TO_TANK = auto()
+    OIL_PUMP = auto()                 # the pump into its volume (open centre)
+    OIL_RELIEF = auto()               # the pump volume to tank, through the relief valve
+    OIL_SUPPLY_TO_LOAD_A = auto()
+    OIL_LOAD_A_TO_TANK = auto()
+    OIL_SUPPLY_TO_LOAD_B = auto()
+    OIL_LOAD_B_TO_TANK = auto()
+    STORED_PUMP = auto()              # per volume: plant_models.hydraulics.kept_volume_step
+    UNSTORED_PUMP = auto()
+    CAVITATED_PUMP = auto()
+    STORED_RIGHT = auto()
+    UNSTORED_RIGHT = auto()
+    CAVITATED_RIGHT = auto()
+    STORED_LEFT = auto()
+    UNSTORED_LEFT = auto()
+    CAVITATED_LEFT = auto()
+    STORED_LOAD_A = auto()
+    UNSTORED_LOAD_A = auto()
+    CAVITATED_LOAD_A = auto()
+    STORED_LOAD_B = auto()
+    UNSTORED_LOAD_B = auto()
+    CAVITATED_LOAD_B = auto()
+
+
+N_STATE = L.end()
 
 
 class Y(Layout):
@@ -297,12 +336,17 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
             g_l += g3 + g4
             q_pump = p[P.PUMP_FLOW_M3_S] - q1 - q3
             g_pump = g1 + g3
+            q_rel = 0.0
             if pp > p[P.RELIEF_PRESSURE_PA]:
                 # relief valve: stiff laminar characteristic above its cracking pressure
                 g_rel = p[P.PUMP_FLOW_M3_S] / 1.0e5
-                q_pump -= g_rel * (pp - p[P.RELIEF_PRESSURE_PA])
+                q_rel = g_rel * (pp - p[P.RELIEF_PRESSURE_PA])
+                q_pump -= q_rel
                 g_pump += g_rel
-            x[S.P_PUMP] = _volume_step(pp, q_pump, g_pump, dt * beta / p[P.PUMP_VOLUME_M3])
+            kept_volume_step(x, S.P_PUMP, L.STORED_PUMP, q_pump, g_pump, dt,
+                             dt * beta / p[P.PUMP_VOLUME_M3])
+            x[L.OIL_PUMP] += dt * p[P.PUMP_FLOW_M3_S]
+            x[L.OIL_RELIEF] += dt * q_rel
         else:
             # eq 9-10: meter-in from supply, meter-out to tank, per chamber
             a_ri = w_full * max(x[S.VALVE0 + 3 * VALVE_RIGHT_IN], 0.0)
@@ -318,9 +362,13 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
             q_l += q3 - q4
             g_l += g3 + g4
             x[S.P_PUMP] = ps
+        x[L.OIL_SOURCE_TO_RIGHT] += dt * q1
+        x[L.OIL_RIGHT_TO_TANK] += dt * q2
+        x[L.OIL_SOURCE_TO_LEFT] += dt * q3
+        x[L.OIL_LEFT_TO_TANK] += dt * q4
         # eq 11 / eq 7 per chamber
-        x[S.P_RIGHT] = _volume_step(pr, q_r, g_r, dt * beta / v_right)
-        x[S.P_LEFT] = _volume_step(pl, q_l, g_l, dt * beta / v_left)
+        kept_volume_step(x, S.P_RIGHT, L.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_right)
+        kept_volume_step(x, S.P_LEFT, L.STORED_LEFT, q_l, g_l, dt, dt * beta / v_left)
         # load cylinder: chamber A grows with +x_rw; four-way valve with leakage at null
         pa = x[S.P_LOAD_A]
         pb = x[S.P_LOAD_B]
@@ -332,10 +380,14 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         qb1, gb1 = orifice_flow(a_neg, ps - pb, cq, rho, ptr)   # supply -> B
         qb2, gb2 = orifice_flow(a_pos, pb - pt, cq, rho, ptr)   # B -> tank
         al = p[P.LOAD_PISTON_AREA_M2]
-        x[S.P_LOAD_A] = _volume_step(pa, qa1 - qa2 - al * vr, ga1 + ga2,
-                                     dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
-        x[S.P_LOAD_B] = _volume_step(pb, qb1 - qb2 + al * vr, gb1 + gb2,
-                                     dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
+        kept_volume_step(x, S.P_LOAD_A, L.STORED_LOAD_A, qa1 - qa2 - al * vr, ga1 + ga2, dt,
+                         dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
+        kept_volume_step(x, S.P_LOAD_B, L.STORED_LOAD_B, qb1 - qb2 + al * vr, gb1 + gb2, dt,
+                         dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
+        x[L.OIL_SUPPLY_TO_LOAD_A] += dt * qa1
+        x[L.OIL_LOAD_A_TO_TANK] += dt * qa2
+        x[L.OIL_SUPPLY_TO_LOAD_B] += dt * qb1
+        x[L.OIL_LOAD_B_TO_TANK] += dt * qb2
     y[Y.TORSION_BAR_TORQUE] = kt * (x[S.THETA_SW] - rt * x[S.X_RW])
     y[Y.STEERING_WHEEL_ANGLE] = x[S.THETA_SW]
     y[Y.RACK_POSITION] = x[S.X_RW]
@@ -386,3 +438,7 @@ class SteeringRigPlant:
 
     def outputs(self) -> np.ndarray:
         return self._y
+
+    def oil_ledger(self):
+        """The oil ledger since the reset (L's slots by name, m^3)."""
+        return ledger_values(self.state, L)

@@ -200,6 +200,9 @@ class EndStopArticlePlant:
     SENSORS = SENSORS
     TRUTH = SENSORS + TRUTH           # sensors first; pressures gauge in both
 
+    def oil_ledger(self):
+        return self.plant.oil_ledger()
+
     def __init__(self, setup):
         self.plant = EndStopPlant(parameters(setup), setup.period_s,
                                   setup.plant.simulation.substep_s)

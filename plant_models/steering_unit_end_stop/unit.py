@@ -38,9 +38,9 @@ from enum import auto
 
 import numpy as np
 
-from plant_models.hydraulics import orifice_flow, ramp_area, volume_step
-from plant_models.kernel import (Layout, compiled, load_kernel, parameter_array,
-                                 substeps_per_period)
+from plant_models.hydraulics import kept_volume_step, orifice_flow, ramp_area
+from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
+                                 parameter_array, substeps_per_period)
 
 
 class P(Layout):
@@ -110,7 +110,42 @@ class S(Layout):
     PL = auto()
 
 
-STATE = S.names()
+class L(Layout):
+    """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
+    the direction its name gives (its flow at each substep's start, times the substep), and
+    per volume the oil its pressure stored, sum V/beta_eff dp, the inflow the step did not
+    store and the oil cavitation created (plant_models.hydraulics.kept_volume_step). For
+    every volume its ports' oil is the stored and the unstored oil less the cavitated: the
+    balance tests/test_oil_ledger.py checks on replays."""
+    OIL_SUPPLY_TO_P1 = S.end()
+    OIL_P1_TO_P2R = auto()            # A2R
+    OIL_P1_TO_PL = auto()             # A2L
+    OIL_P2R_TO_P2 = auto()            # A3R
+    OIL_PL_TO_TANK = auto()           # A4L
+    OIL_P1_TO_P2 = auto()             # A13-14, the end-stop bleed row
+    OIL_P2_TO_TANK = auto()           # A10
+    OIL_RELIEF = auto()               # P1 to tank
+    OIL_TANK_TO_PR = auto()           # check valve FR
+    OIL_TANK_TO_PL = auto()           # check valve FL
+    OIL_GEAR_SET = auto()             # P2R to PR: displacement and leakage (eq 2)
+    STORED_P1 = auto()                # per volume: plant_models.hydraulics.kept_volume_step
+    UNSTORED_P1 = auto()
+    CAVITATED_P1 = auto()
+    STORED_P2 = auto()
+    UNSTORED_P2 = auto()
+    CAVITATED_P2 = auto()
+    STORED_P2R = auto()
+    UNSTORED_P2R = auto()
+    CAVITATED_P2R = auto()
+    STORED_PR = auto()
+    UNSTORED_PR = auto()
+    CAVITATED_PR = auto()
+    STORED_PL = auto()
+    UNSTORED_PL = auto()
+    CAVITATED_PL = auto()
+
+
+STATE = S.names() + L.names()
 
 SENSORS = ("steering_wheel_torque_nm", "steering_wheel_angle_rad", "steering_wheel_speed_rad_s",
            "inlet_pressure_pa", "p2_pressure_pa", "p2r_pressure_pa", "right_port_pressure_pa",
@@ -201,15 +236,33 @@ def end_stop_advance(x, p, tau_ext, n_sub, y):
         # continuity (eq 6) with eq 7 in each volume
         b0, air, nx, p0 = p[P.BETA0], p[P.AIR_FRACTION], p[P.AIR_EXPONENT], p[P.P_ATM]
         gl = p[P.LEAKAGE]
-        x[S.P1] = volume_step(p1, p[P.SUPPLY_FLOW] - q2r - q2l - q13 - qrf,
-                              g2r + g2l + g13 + grf, h * beta_eff(p1, b0, air, nx, p0) / p[P.V1])
-        x[S.P2] = volume_step(p2, q3r + q13 - q10, g3r + g13 + g10,
-                              h * beta_eff(p2, b0, air, nx, p0) / p[P.V2])
-        x[S.P2R] = volume_step(p2r, q2r - q3r - qgs, g2r + g3r + gl,
-                               h * beta_eff(p2r, b0, air, nx, p0) / p[P.V2R])
-        x[S.PR] = volume_step(pr, qgs + qfr, gl + gfr, h * beta_eff(pr, b0, air, nx, p0) / p[P.VR])
-        x[S.PL] = volume_step(pl, q2l - q4l + qfl, g2l + g4l + gfl,
-                              h * beta_eff(pl, b0, air, nx, p0) / p[P.VL])
+        q_1 = p[P.SUPPLY_FLOW] - q2r - q2l - q13 - qrf
+        q_2 = q3r + q13 - q10
+        q_2r = q2r - q3r - qgs
+        q_r = qgs + qfr
+        q_l = q2l - q4l + qfl
+        h1 = h * beta_eff(p1, b0, air, nx, p0) / p[P.V1]
+        h2 = h * beta_eff(p2, b0, air, nx, p0) / p[P.V2]
+        h2r = h * beta_eff(p2r, b0, air, nx, p0) / p[P.V2R]
+        hr = h * beta_eff(pr, b0, air, nx, p0) / p[P.VR]
+        hl = h * beta_eff(pl, b0, air, nx, p0) / p[P.VL]
+        kept_volume_step(x, S.P1, L.STORED_P1, q_1, g2r + g2l + g13 + grf, h, h1)
+        kept_volume_step(x, S.P2, L.STORED_P2, q_2, g3r + g13 + g10, h, h2)
+        kept_volume_step(x, S.P2R, L.STORED_P2R, q_2r, g2r + g3r + gl, h, h2r)
+        kept_volume_step(x, S.PR, L.STORED_PR, q_r, gl + gfr, h, hr)
+        kept_volume_step(x, S.PL, L.STORED_PL, q_l, g2l + g4l + gfl, h, hl)
+        # the oil ledger
+        x[L.OIL_SUPPLY_TO_P1] += h * p[P.SUPPLY_FLOW]
+        x[L.OIL_P1_TO_P2R] += h * q2r
+        x[L.OIL_P1_TO_PL] += h * q2l
+        x[L.OIL_P2R_TO_P2] += h * q3r
+        x[L.OIL_PL_TO_TANK] += h * q4l
+        x[L.OIL_P1_TO_P2] += h * q13
+        x[L.OIL_P2_TO_TANK] += h * q10
+        x[L.OIL_RELIEF] += h * qrf
+        x[L.OIL_TANK_TO_PR] += h * qfr
+        x[L.OIL_TANK_TO_PL] += h * qfl
+        x[L.OIL_GEAR_SET] += h * qgs
         # spring, cross-pin stop, spool/sleeve film (eq 8, 10)
         w_rel = w_sp - w_sl
         tau_spring = p[P.SPRING_STIFFNESS] * a
@@ -283,3 +336,7 @@ class EndStopPlant:
 
     def outputs(self):
         return self._y
+
+    def oil_ledger(self):
+        """The oil ledger since the reset (L's slots by name, m^3)."""
+        return ledger_values(self.state, L)

@@ -265,6 +265,9 @@ class WheelLoaderArticlePlant(ProfileDrivenPlant):
     SENSORS = SENSORS
     TRUTH = TRUTH + ("steering_wheel_speed_reference_rad_s",)
 
+    def oil_ledger(self):
+        return self.plant.oil_ledger()
+
     def __init__(self, setup):
         p = setup.plant
         self.plant = LoaderPlant(parameters(setup), setup.period_s, p.simulation.substep_s,

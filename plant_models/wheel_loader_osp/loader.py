@@ -23,10 +23,10 @@ from enum import auto
 
 import numpy as np
 
-from plant_models.hydraulics import (check_valve_flow, orifice_flow, ramp_area,
-                                     smooth_coulomb, spool_transition, volume_step)
-from plant_models.kernel import (Layout, compiled, load_kernel, parameter_array,
-                                 substeps_per_period)
+from plant_models.hydraulics import (check_valve_flow, kept_volume_step, orifice_flow,
+                                     ramp_area, smooth_coulomb, spool_transition)
+from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
+                                 parameter_array, substeps_per_period)
 
 # --- parameters ------------------------------------------------------------------------------
 
@@ -151,7 +151,57 @@ class S(Layout):
     ROBOT_TORQUE = auto()
 
 
-STATE = S.names()
+class L(Layout):
+    """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
+    the direction its name gives (its flow at each substep's start, times the substep), and
+    per volume the oil its pressure stored, sum V/beta dp, the inflow the step did not
+    store and the oil cavitation created (plant_models.hydraulics.kept_volume_step). For
+    every volume its ports' oil is its growth plus the stored and the unstored oil less the
+    cavitated: the balance tests/test_oil_ledger.py checks on replays. The OSP's edges are named by the turn that opens them (right: CF to
+    G1, G2 to the right port, the left port to tank, G1 to LS; left: mirrored)."""
+    OIL_PUMP = S.end()                # the pump into its outlet volume
+    OIL_PUMP_TO_CF = auto()           # the priority valve's CF edge
+    OIL_PUMP_TO_EF = auto()           # its EF edge
+    OIL_CF_TO_G1 = auto()
+    OIL_CF_TO_G2 = auto()
+    OIL_G2_TO_RIGHT = auto()
+    OIL_G1_TO_LEFT = auto()
+    OIL_LEFT_TO_TANK = auto()         # through the OSP
+    OIL_RIGHT_TO_TANK = auto()
+    OIL_G1_TO_LS = auto()
+    OIL_G2_TO_LS = auto()
+    OIL_GEROTOR = auto()              # G1 to G2: displacement and leakage
+    OIL_LS_TO_TANK = auto()           # the LS drain
+    OIL_CF_TO_RIGHT_EHI = auto()
+    OIL_CF_TO_LEFT_EHI = auto()
+    OIL_LEFT_TO_TANK_EHI = auto()
+    OIL_RIGHT_TO_TANK_EHI = auto()
+    OIL_RIGHT_TO_LS_EHI = auto()
+    OIL_LEFT_TO_LS_EHI = auto()
+    STORED_PUMP = auto()             # per volume: plant_models.hydraulics.kept_volume_step
+    UNSTORED_PUMP = auto()
+    CAVITATED_PUMP = auto()
+    STORED_CF = auto()
+    UNSTORED_CF = auto()
+    CAVITATED_CF = auto()
+    STORED_LS = auto()
+    UNSTORED_LS = auto()
+    CAVITATED_LS = auto()
+    STORED_G1 = auto()
+    UNSTORED_G1 = auto()
+    CAVITATED_G1 = auto()
+    STORED_G2 = auto()
+    UNSTORED_G2 = auto()
+    CAVITATED_G2 = auto()
+    STORED_RIGHT = auto()
+    UNSTORED_RIGHT = auto()
+    CAVITATED_RIGHT = auto()
+    STORED_LEFT = auto()
+    UNSTORED_LEFT = auto()
+    CAVITATED_LEFT = auto()
+
+
+STATE = S.names() + L.names()
 
 # --- outputs ---------------------------------------------------------------------------------
 SENSORS = ("right_cylinder_pressure_pa", "left_cylinder_pressure_pa", "pump_pressure_pa",
@@ -186,12 +236,13 @@ def _osp_edges(a_in, a_out, a_ret, a_ls, p_cf, p_in, p_out, p_feed, p_ret, p_ls,
 def _ehi_edges(a_e, a_ls, p_cf, p_feed, p_drain, p_ls, pt, cq, rho, ptr):
     """The EHi valve's open edges for one direction: P -> the fed port through its load
     check (no flow back into the supply), the other port -> tank, its LS port asking the
-    pump for the fed port's pressure. Returns the changes of net inflow and conductance of
-    (P, fed port, drained port, LS line), pairwise."""
+    pump for the fed port's pressure (the LS line's oil from the fed port). Returns the
+    changes of net inflow and conductance of (P, fed port, drained port, LS line),
+    pairwise."""
     q1, g1 = check_valve_flow(a_e, p_cf - p_feed, cq, rho, ptr)
     q2, g2 = orifice_flow(a_e, p_drain - pt, cq, rho, ptr)
     q3, g3 = check_valve_flow(a_ls, p_feed - p_ls, cq, rho, ptr)
-    return -q1, g1, q1, g1, -q2, g2, q3, g3
+    return -q1, g1, q1 - q3, g1 + g3, -q2, g2, q3, g3
 
 
 @compiled
@@ -277,16 +328,26 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         if phi >= 0.0:
             (q_cf, g_cf, q_g1, g_g1, q_g2, g_g2, q_r, g_r, q_l, g_l, q_ls, g_ls) = _osp_edges(
                 a_in, a_out, a_ret, a_ls, pcf, pg1, pg2, pr, pl, pls, pt, cq, rho, ptr)
+            x[L.OIL_CF_TO_G1] -= dt * q_cf          # each edge's flow, from one of its ends
+            x[L.OIL_G2_TO_RIGHT] += dt * q_r
+            x[L.OIL_LEFT_TO_TANK] -= dt * q_l
+            x[L.OIL_G1_TO_LS] += dt * q_ls
         else:
             (q_cf, g_cf, q_g2, g_g2, q_g1, g_g1, q_l, g_l, q_r, g_r, q_ls, g_ls) = _osp_edges(
                 a_in, a_out, a_ret, a_ls, pcf, pg2, pg1, pl, pr, pls, pt, cq, rho, ptr)
+            x[L.OIL_CF_TO_G2] -= dt * q_cf
+            x[L.OIL_G1_TO_LEFT] += dt * q_l
+            x[L.OIL_RIGHT_TO_TANK] -= dt * q_r
+            x[L.OIL_G2_TO_LS] += dt * q_ls
         q, g = orifice_flow(p[P.LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
         q_ls -= q; g_ls += g
+        x[L.OIL_LS_TO_TANK] += dt * q
         # gerotor: meters G1 -> G2 at D*omega1, leaks laminar between its sides
         q_gear = disp * om1
         leak = p[P.GEROTOR_LEAK]
         q_g1 -= q_gear + leak * (pg1 - pg2)
         q_g2 += q_gear + leak * (pg1 - pg2)
+        x[L.OIL_GEROTOR] += dt * (q_gear + leak * (pg1 - pg2))
         g_g1 += leak
         g_g2 += leak
 
@@ -304,9 +365,15 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
             if xe > 0.0:       # P -> R, L -> T
                 dq_cf, dg_cf, dq_r, dg_r, dq_l, dg_l, dq_ls, dg_ls = _ehi_edges(
                     a_e, a_els, pcf, pr, pl, pls, pt, cq, rho, ptr)
+                x[L.OIL_CF_TO_RIGHT_EHI] -= dt * dq_cf
+                x[L.OIL_LEFT_TO_TANK_EHI] -= dt * dq_l
+                x[L.OIL_RIGHT_TO_LS_EHI] += dt * dq_ls
             else:              # P -> L, R -> T
                 dq_cf, dg_cf, dq_l, dg_l, dq_r, dg_r, dq_ls, dg_ls = _ehi_edges(
                     a_e, a_els, pcf, pl, pr, pls, pt, cq, rho, ptr)
+                x[L.OIL_CF_TO_LEFT_EHI] -= dt * dq_cf
+                x[L.OIL_RIGHT_TO_TANK_EHI] -= dt * dq_r
+                x[L.OIL_LEFT_TO_LS_EHI] += dt * dq_ls
             q_cf += dq_cf; g_cf += dg_cf; q_r += dq_r; g_r += dg_r
             q_l += dq_l; g_l += dg_l; q_ls += dq_ls; g_ls += dg_ls
 
@@ -338,16 +405,18 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         g_pp = g_pump + g
         q_cf += q
         g_cf += g
+        x[L.OIL_PUMP] += dt * q_pump
+        x[L.OIL_PUMP_TO_CF] += dt * q
         q, g = orifice_flow(p[P.PV_EF_AREA] * s_frac, pp - p[P.EF_PRESSURE], cq, rho, ptr)
         q_pp -= q
         g_pp += g
+        x[L.OIL_PUMP_TO_EF] += dt * q
 
         # --- cylinder, kinematics, vehicle (eq 8) -----------------------------------------
         length, lever = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR],
                                             p[P.CYL_ANGLE0])
         length0, _ = cylinder_kinematics(0.0, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
-        xc = length - length0                         # extension: steers right (alpha > 0)
-        vc = lever * ald
+        vc = lever * ald                              # extension rate: steers right
         force = area * (pr - pl) - smooth_coulomb(p[P.CYL_FRICTION], vc,
                                                   p[P.CYL_FRICTION_VELOCITY])
         x[S.TYRE_Z], tyre_torque = tyre_hysteresis(x[S.TYRE_Z], ald * dt, p[P.TYRE_STIFFNESS],
@@ -360,19 +429,24 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
             / p[P.J_ARTICULATION]
         ald = ald + dt * acc
         al = al + dt * ald
-        q_r -= area * vc                              # the right chamber grows as it extends
-        q_l += area * vc
-        v_r = p[P.V_CYLINDER_CENTRE] + area * xc
-        v_l = p[P.V_CYLINDER_CENTRE] - area * xc
+        # the right chamber grows as the cylinder extends: its displacement over the
+        # substep is the geometry's (so that the chambers' oil follows their volumes
+        # exactly), the volumes those at the substep's end
+        length_new, _ = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR],
+                                            p[P.CYL_ANGLE0])
+        q_r -= area * (length_new - length) / dt
+        q_l += area * (length_new - length) / dt
+        v_r = p[P.V_CYLINDER_CENTRE] + area * (length_new - length0)
+        v_l = p[P.V_CYLINDER_CENTRE] - area * (length_new - length0)
 
         # --- volumes ----------------------------------------------------------------------
-        x[S.P_PUMP] = volume_step(pp, q_pp, g_pp, dt * beta / p[P.V_PUMP])
-        x[S.P_CF] = volume_step(pcf, q_cf, g_cf, dt * beta / p[P.V_CF])
-        x[S.P_LS] = volume_step(pls, q_ls, g_ls, dt * beta / p[P.V_LS])
-        x[S.P_G1] = volume_step(pg1, q_g1, g_g1, dt * beta / p[P.V_GEROTOR])
-        x[S.P_G2] = volume_step(pg2, q_g2, g_g2, dt * beta / p[P.V_GEROTOR])
-        x[S.P_RIGHT] = volume_step(pr, q_r, g_r, dt * beta / v_r)
-        x[S.P_LEFT] = volume_step(pl, q_l, g_l, dt * beta / v_l)
+        kept_volume_step(x, S.P_PUMP, L.STORED_PUMP, q_pp, g_pp, dt, dt * beta / p[P.V_PUMP])
+        kept_volume_step(x, S.P_CF, L.STORED_CF, q_cf, g_cf, dt, dt * beta / p[P.V_CF])
+        kept_volume_step(x, S.P_LS, L.STORED_LS, q_ls, g_ls, dt, dt * beta / p[P.V_LS])
+        kept_volume_step(x, S.P_G1, L.STORED_G1, q_g1, g_g1, dt, dt * beta / p[P.V_GEROTOR])
+        kept_volume_step(x, S.P_G2, L.STORED_G2, q_g2, g_g2, dt, dt * beta / p[P.V_GEROTOR])
+        kept_volume_step(x, S.P_RIGHT, L.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_r)
+        kept_volume_step(x, S.P_LEFT, L.STORED_LEFT, q_l, g_l, dt, dt * beta / v_l)
         x[S.THETA], x[S.OMEGA], x[S.THETA1], x[S.OMEGA1] = th, om, th1, om1
         x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT] = al, ald, acc
         x[S.ROBOT_TORQUE] = tau
@@ -437,3 +511,7 @@ class LoaderPlant:
 
     def outputs(self):
         return self._y
+
+    def oil_ledger(self):
+        """The oil ledger since the reset (L's slots by name, m^3)."""
+        return ledger_values(self.state, L)

@@ -1,0 +1,315 @@
+"""Every article's plant keeps its oil: each hydraulic volume's balance over a replay of the
+article's default scenario, from the plant's oil ledger (the oil through each port; per
+volume the oil its pressure stored, the inflow the step did not store and the oil the
+cavitation clamp created: plant_models.hydraulics.kept_volume_step, each plant's `L`).
+
+For each volume, with its ports and their directions, its volume law V(x) and its bulk
+modulus written here from the paper's circuit (not read from the kernel):
+
+1. the ledger balances: the ports' oil less the volume's growth is the stored plus the
+   unstored less the cavitated oil, to rounding (a port wired to the wrong volume, a flow
+   with the wrong sign, a displacement term with the wrong sign or area, a missing port:
+   each breaks it);
+2. the stored oil is sum V/beta dp with this file's V and beta: recomputed substep by
+   substep where V moves with the mechanism, as a state function where it does not
+   (a volume stepped with the wrong size or bulk modulus breaks it);
+3. the oil the scheme did not store, the mass balance's error, stays within the bound the
+   linearly implicit step gives it. A substep takes every flow at its start, q, and moves
+   the pressure by dp = h q/(1 + h g) (h = dt beta/V, g the volume's flow-pressure
+   coefficient), so it stores q - g dp and leaves g dp unstored: over the run at most
+   dt g_max sum|dp|, with g at its largest (every port's orifice laminar at its widest
+   opening of the run) and sum|dp| the pressure's total variation, taken from the run;
+4. cavitation only adds oil, and only in a volume whose pressure reached zero.
+
+The mass balance's error of a volume over the run, the ports' oil less its growth and its
+stored oil, is then its unstored less its cavitated oil: tools/oil_balance.py prints it
+per volume and article.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from rig.config import CONFIG_ROOT, RigSetup, default_scenario
+from rig.replay import replay
+
+ROUNDING = 1e-9          # of the oil through a volume: sums of ~1e5 terms in float64
+
+
+class Substeps:
+    """The state after every substep of a run (index 0: before the first), as an array
+    whose column i is state slot i; only the slots in `keep` are kept for the substeps
+    between the first and the last (a plant of a million substeps)."""
+
+    def __init__(self, first, rows, last, keep):
+        self.keep = keep
+        self.first, self.last = first, last
+        self._rows = np.array(rows)
+
+    def __getitem__(self, index):
+        _, i = index
+        if self.keep is None:
+            return self._rows[:, i]
+        return self._rows[:, self.keep.index(i)]
+
+    def __len__(self):
+        return len(self._rows)
+
+
+def replay_by_substep(monkeypatch, tmp_path, article, plant_cls, n_args, keep=None,
+                      **overrides):
+    """Replay the article's default scenario with plant_cls.step run one substep at a time
+    (the same substeps, so the same replay), keeping the state (or its slots `keep`) after
+    each. Returns (plant, Substeps)."""
+    bench = CONFIG_ROOT / article / "bench.toml"
+    setup = RigSetup(bench, default_scenario(bench),
+                     {tuple(k.split(".")): v for k, v in overrides.items()})
+    rows, plants = [], []
+    original = plant_cls.step
+    take = (lambda x: x.copy()) if keep is None else (lambda x: x[keep])
+
+    def step(self, *args):
+        n = args[n_args] if len(args) > n_args and args[n_args] is not None \
+            else self.n_substeps
+        if not plants:
+            plants.append((self, self.state.copy()))
+            rows.append(take(self.state))
+        y = None
+        for _ in range(n):
+            y = original(self, *args[:n_args], 1)
+            rows.append(take(self.state))
+        return y
+
+    monkeypatch.setattr(plant_cls, "step", step)
+    replay(setup, tmp_path / f"{article}.mcap")
+    assert len(plants) == 1
+    plant, first = plants[0]
+    return plant, Substeps(first, rows, plant.state.copy(), keep)
+
+
+def balance(states, ports, ledger, growth_m3):
+    """(ports' oil less the growth, stored + unstored - cavitated, the oil through the
+    volume) over the run; ports: {ledger slot: +1 in, -1 out}; ledger: the volume's first
+    slot (stored, unstored, cavitated)."""
+    d = states.last - states.first
+    ports_oil = sum(sign * d[i] for i, sign in ports.items())
+    through = sum(abs(d[i]) for i in ports) + abs(growth_m3)
+    return ports_oil - growth_m3, d[ledger] + d[ledger + 1] - d[ledger + 2], through
+
+
+def stored_by_substep(states, pressure, volume_m3, beta):
+    """sum V/beta dp, V at each substep's end (the mechanism moved before the volumes)."""
+    p = states[:, pressure]
+    return float(np.sum(volume_m3[1:] / beta * np.diff(p)))
+
+
+def laminar_g(cq, area_m2, rho, p_transition_pa):
+    """The orifice's flow-pressure coefficient at its largest: laminar, dq/ddp =
+    Cq A sqrt(2/rho)/sqrt(p_tr) (the laminar segment meets the turbulent law at p_tr)."""
+    return cq * area_m2 * math.sqrt(2.0 / rho) / math.sqrt(p_transition_pa)
+
+
+def check_volume(name, states, pressure, ports, ledger, growth_m3, storage_m3, dt_s, g_max):
+    """The four checks of the module's docstring for one volume; returns (the oil through
+    it, its unstored oil and that oil's bound, its cavitated oil), m^3."""
+    ports_oil, kept, through = balance(states, ports, ledger, growth_m3)
+    assert through > 0.0, f"{name}: no oil went through it"
+    assert ports_oil == pytest.approx(kept, abs=ROUNDING * through), name
+    d = states.last - states.first
+    stored, unstored, cavitated = d[ledger], d[ledger + 1], d[ledger + 2]
+    assert stored == pytest.approx(storage_m3, abs=ROUNDING * through), name
+    p = states[:, pressure]
+    bound = dt_s * g_max * float(np.sum(np.abs(np.diff(p))))
+    assert abs(unstored) <= bound, (name, unstored / through, bound / through)
+    assert cavitated >= 0.0, name
+    if p.min() > 0.0:
+        assert cavitated == 0.0, name
+    return through, unstored, bound, cavitated
+
+
+def assert_idle(states, layout, idle):
+    """The ports that carried no oil over the run are those named (the checks above cannot
+    see a port's wiring when it carried nothing)."""
+    d = states.last - states.first
+    assert {m.name for m in layout if m.name.startswith("OIL_") and d[m] == 0.0} == idle
+
+
+# --- the closed-centre rig -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["closed_centre", "open_centre"])
+def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
+    from plant_models.closed_centre_ehps.steering_rig import L, S, SteeringRigPlant
+    plant, x = replay_by_substep(monkeypatch, tmp_path, "closed_centre_ehps", SteeringRigPlant,
+                                 3, **{"controller.mode": mode})
+    q = plant.params
+    dt, beta = q.substep_s, q.bulk_modulus_pa
+    rack = x[:, S.X_RW]
+    ap, al = q.piston_area_m2, q.load_piston_area_m2
+    g = lambda area: laminar_g(q.flow_coefficient, area, q.oil_density_kg_m3,  # noqa: E731
+                               q.laminar_transition_pa)
+    # the widest openings of the run: a servo valve's area is its gradient times its spool
+    # position (the 4 chamber valves; meter-in and meter-out at once at most); the load
+    # valve's, the leak plus the gradient times its spool's magnitude
+    spool = np.column_stack([x[:, S.VALVE0 + 3 * k] for k in range(5)])
+    w = q.servo_area_gradient_m2 * q.servo_rated_stroke
+    chamber_area = w * max(spool[:, :4].max(), 0.0)
+    if mode == "open_centre":       # the bridge's edges, at most their full opening
+        chamber_area = q.oc_area_max_m2
+    load_area = q.load_valve_leak_area_m2 + q.load_valve_area_m2 * np.abs(spool[:, 4]).max()
+    sides = {
+        "right": (S.P_RIGHT, {L.OIL_SOURCE_TO_RIGHT: 1, L.OIL_RIGHT_TO_TANK: -1},
+                  L.STORED_RIGHT, q.chamber_volume_m3 + ap * rack, ap),
+        "left": (S.P_LEFT, {L.OIL_SOURCE_TO_LEFT: 1, L.OIL_LEFT_TO_TANK: -1},
+                 L.STORED_LEFT, q.chamber_volume_m3 - ap * rack, -ap),
+        "load A": (S.P_LOAD_A, {L.OIL_SUPPLY_TO_LOAD_A: 1, L.OIL_LOAD_A_TO_TANK: -1},
+                   L.STORED_LOAD_A, q.load_chamber_volume_m3 + al * rack, al),
+        "load B": (S.P_LOAD_B, {L.OIL_SUPPLY_TO_LOAD_B: 1, L.OIL_LOAD_B_TO_TANK: -1},
+                   L.STORED_LOAD_B, q.load_chamber_volume_m3 - al * rack, -al),
+    }
+    for name, (pressure, ports, ledger, volume, area) in sides.items():
+        a = load_area if name.startswith("load") else chamber_area
+        check_volume(name, x, pressure, ports, ledger, area * (rack[-1] - rack[0]),
+                     stored_by_substep(x, pressure, volume, beta), dt, 2 * g(a))
+    # closed centre: no pump volume; open centre: the pump never reaches the relief's
+    # cracking pressure in this scenario
+    assert_idle(x, L, {"OIL_PUMP", "OIL_RELIEF"} if mode == "closed_centre" else {"OIL_RELIEF"})
+    if mode == "open_centre":
+        # the pump volume: the pump in, the relief and the two opening edges out; the
+        # relief's coefficient is its laminar gain (pump flow per bar)
+        g_pump = 2 * g(q.oc_area_max_m2) + q.pump_flow_m3_s / 1.0e5
+        v = np.full(len(x), q.pump_volume_m3)
+        check_volume("pump", x, S.P_PUMP, {L.OIL_PUMP: 1, L.OIL_RELIEF: -1,
+                                           L.OIL_SOURCE_TO_RIGHT: -1, L.OIL_SOURCE_TO_LEFT: -1},
+                     L.STORED_PUMP, 0.0, stored_by_substep(x, S.P_PUMP, v, beta), dt, g_pump)
+
+
+# --- the asymmetric steering unit at its end stop ------------------------------------------
+
+
+def beta_eff_eq7(p, beta0, a, n, p0):
+    """The paper's eq 7, as it prints it."""
+    e = np.exp((p0 - p) / beta0)
+    return ((1 - a) * e + a * (p0 / p) ** (1 / n)) \
+        / ((1 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1) / n))
+
+
+def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
+    """The fill from tank pressure, the step onto the end stop and 0.3 s of the hold (its
+    2 us substep makes the whole 3.5 s a few million substeps)."""
+    from plant_models.steering_unit_end_stop.unit import EndStopPlant, L, P, S
+    volumes = {  # pressure: (ports, volume parameter), the circuit of the paper's Fig. 4
+        S.P1: ({L.OIL_SUPPLY_TO_P1: 1, L.OIL_P1_TO_P2R: -1, L.OIL_P1_TO_PL: -1,
+                L.OIL_P1_TO_P2: -1, L.OIL_RELIEF: -1}, P.V1, L.STORED_P1),
+        S.P2: ({L.OIL_P2R_TO_P2: 1, L.OIL_P1_TO_P2: 1, L.OIL_P2_TO_TANK: -1}, P.V2,
+               L.STORED_P2),
+        S.P2R: ({L.OIL_P1_TO_P2R: 1, L.OIL_P2R_TO_P2: -1, L.OIL_GEAR_SET: -1}, P.V2R,
+                L.STORED_P2R),
+        S.PR: ({L.OIL_GEAR_SET: 1, L.OIL_TANK_TO_PR: 1}, P.VR, L.STORED_PR),
+        S.PL: ({L.OIL_P1_TO_PL: 1, L.OIL_PL_TO_TANK: -1, L.OIL_TANK_TO_PL: 1}, P.VL,
+               L.STORED_PL),
+    }
+    plant, x = replay_by_substep(monkeypatch, tmp_path, "steering_unit_end_stop", EndStopPlant,
+                                 1, keep=list(volumes), **{"scenario.duration_s": 0.8})
+    q = plant._p
+    g_edge = laminar_g(q[P.CD], q[P.A_FULL], q[P.RHO], q[P.P_TRANSITION])
+    g_max = {  # every port's largest coefficient, the edges at full opening
+        S.P1: 3 * g_edge + laminar_g(q[P.CD], q[P.A1314], q[P.RHO], q[P.P_TRANSITION])
+        + q[P.RELIEF_GAIN],
+        S.P2: g_edge + laminar_g(q[P.CD], max(q[P.A1314], q[P.A10]), q[P.RHO],
+                                 q[P.P_TRANSITION]) * 2,
+        S.P2R: 2 * g_edge + q[P.LEAKAGE],
+        S.PR: q[P.LEAKAGE] + q[P.CHECK_A2] + 2 * q[P.CHECK_A1] * q[P.TANK_PRESSURE],
+        S.PL: 2 * g_edge + q[P.CHECK_A2] + 2 * q[P.CHECK_A1] * q[P.TANK_PRESSURE],
+    }
+    for pressure, (ports, volume, ledger) in volumes.items():
+        p = x[:, pressure]
+        assert p.min() > 1.0e3            # above the kernel's floor of eq 7 (p = 0 divides)
+        beta = beta_eff_eq7(p[:-1], q[P.BETA0], q[P.AIR_FRACTION], q[P.AIR_EXPONENT],
+                            q[P.P_ATM])
+        storage = float(np.sum(q[volume] / beta * np.diff(p)))
+        check_volume(S(pressure).name, x, pressure, ports, ledger, 0.0, storage, q[P.DT],
+                     g_max[pressure])
+    # the left port is held above tank pressure: its check valve never opens
+    assert_idle(x, L, {"OIL_TANK_TO_PL"})
+
+
+
+# --- the wheel loader's orbital steering unit -----------------------------------------------
+
+
+def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
+    from plant_models.wheel_loader_osp.loader import L, LoaderPlant, P, S
+    volumes = {  # pressure: (ports, volume), the circuit of the paper's Fig. 2 as modelled
+        S.P_PUMP: {L.OIL_PUMP: 1, L.OIL_PUMP_TO_CF: -1, L.OIL_PUMP_TO_EF: -1},
+        S.P_CF: {L.OIL_PUMP_TO_CF: 1, L.OIL_CF_TO_G1: -1, L.OIL_CF_TO_G2: -1,
+                 L.OIL_CF_TO_RIGHT_EHI: -1, L.OIL_CF_TO_LEFT_EHI: -1},
+        S.P_LS: {L.OIL_G1_TO_LS: 1, L.OIL_G2_TO_LS: 1, L.OIL_RIGHT_TO_LS_EHI: 1,
+                 L.OIL_LEFT_TO_LS_EHI: 1, L.OIL_LS_TO_TANK: -1},
+        S.P_G1: {L.OIL_CF_TO_G1: 1, L.OIL_G1_TO_LEFT: -1, L.OIL_G1_TO_LS: -1,
+                 L.OIL_GEROTOR: -1},
+        S.P_G2: {L.OIL_CF_TO_G2: 1, L.OIL_GEROTOR: 1, L.OIL_G2_TO_RIGHT: -1,
+                 L.OIL_G2_TO_LS: -1},
+        S.P_RIGHT: {L.OIL_G2_TO_RIGHT: 1, L.OIL_RIGHT_TO_TANK: -1, L.OIL_CF_TO_RIGHT_EHI: 1,
+                    L.OIL_RIGHT_TO_TANK_EHI: -1, L.OIL_RIGHT_TO_LS_EHI: -1},
+        S.P_LEFT: {L.OIL_G1_TO_LEFT: 1, L.OIL_LEFT_TO_TANK: -1, L.OIL_CF_TO_LEFT_EHI: 1,
+                   L.OIL_LEFT_TO_TANK_EHI: -1, L.OIL_LEFT_TO_LS_EHI: -1},
+    }
+    ledger = {S.P_PUMP: "PUMP", S.P_CF: "CF", S.P_LS: "LS", S.P_G1: "G1", S.P_G2: "G2",
+              S.P_RIGHT: "RIGHT", S.P_LEFT: "LEFT"}
+    plant, x = replay_by_substep(monkeypatch, tmp_path, "wheel_loader_osp", LoaderPlant, 3,
+                                 keep=list(volumes) + [S.ALPHA])
+    q = plant._p
+    # the cylinder's length between its pins on the two frames (law of cosines), its
+    # extension from straight ahead; the right chamber grows with it
+    lf, lr, a0 = q[P.LEVER_FRONT], q[P.LEVER_REAR], q[P.CYL_ANGLE0]
+    length = np.sqrt(lf ** 2 + lr ** 2 - 2 * lf * lr * np.cos(a0 + x[:, S.ALPHA]))
+    ext = length - math.sqrt(lf ** 2 + lr ** 2 - 2 * lf * lr * math.cos(a0))
+    area = q[P.CYL_AREA]
+    size = {S.P_PUMP: np.full(len(x), q[P.V_PUMP]), S.P_CF: np.full(len(x), q[P.V_CF]),
+            S.P_LS: np.full(len(x), q[P.V_LS]), S.P_G1: np.full(len(x), q[P.V_GEROTOR]),
+            S.P_G2: np.full(len(x), q[P.V_GEROTOR]),
+            S.P_RIGHT: q[P.V_CYLINDER_CENTRE] + area * ext,
+            S.P_LEFT: q[P.V_CYLINDER_CENTRE] - area * ext}
+    growth = {S.P_RIGHT: area * (ext[-1] - ext[0]), S.P_LEFT: -area * (ext[-1] - ext[0])}
+    g = lambda a: laminar_g(q[P.CQ], a, q[P.RHO], q[P.P_TRANSITION])  # noqa: E731
+    g_max = {  # every port's orifice laminar at its full area (a bound, not the run's)
+        S.P_PUMP: g(q[P.PV_CF_AREA]) + g(q[P.PV_EF_AREA])
+        + (q[P.PUMP_FLOW_MAX] - q[P.STANDBY_FLOW]) / q[P.PUMP_BAND],
+        S.P_CF: g(q[P.PV_CF_AREA]) + 2 * g(q[P.IN_AREA]) + 2 * g(q[P.EHI_AREA]),
+        S.P_LS: 2 * g(q[P.LS_AREA]) + 2 * g(q[P.EHI_LS_AREA]) + g(q[P.LS_DRAIN_AREA]),
+        S.P_G1: g(q[P.IN_AREA]) + g(q[P.OUT_AREA]) + g(q[P.LS_AREA]) + q[P.GEROTOR_LEAK],
+        S.P_G2: g(q[P.IN_AREA]) + g(q[P.OUT_AREA]) + g(q[P.LS_AREA]) + q[P.GEROTOR_LEAK],
+        S.P_RIGHT: g(q[P.OUT_AREA]) + g(q[P.RET_AREA]) + 2 * g(q[P.EHI_AREA])
+        + g(q[P.EHI_LS_AREA]),
+    }
+    g_max[S.P_LEFT] = g_max[S.P_RIGHT]
+    for pressure, ports in volumes.items():
+        name = ledger[pressure]
+        check_volume(name, x, pressure, ports, getattr(L, f"STORED_{name}"),
+                     growth.get(pressure, 0.0),
+                     stored_by_substep(x, pressure, size[pressure], q[P.BULK_MODULUS]),
+                     q[P.DT], g_max[pressure])
+
+
+def test_the_loader_s_valve_edges_lose_no_oil_between_their_ports():
+    """The OSP's and the EHi valve's edges return each port's change of net inflow: summed
+    over the ports they are minus the oil to tank, through the one edge that drains to it
+    (orifice_flow of that edge, here), whatever the pressures; and every conductance is
+    >= 0. (The EHi's LS edge once took its oil into the LS line from nowhere: its fed port
+    did not lose it. The replay's LS edge carries no oil, so only this test sees it.)"""
+    from plant_models.hydraulics import orifice_flow
+    from plant_models.wheel_loader_osp.loader import _ehi_edges, _osp_edges
+    rng = np.random.default_rng(7)
+    cq, rho, ptr, pt = 0.65, 870.0, 2e5, 1e5
+    for _ in range(200):
+        p = rng.uniform(0.0, 200e5, 6)        # CF, inlet, outlet, fed, return, LS
+        a = rng.uniform(0.0, 2e-6, 4)
+        r = _osp_edges(*a, *p, pt, cq, rho, ptr)
+        to_tank = orifice_flow(a[2], p[4] - pt, cq, rho, ptr)[0]
+        assert sum(r[0::2]) == pytest.approx(-to_tank, rel=1e-12, abs=1e-18)
+        assert min(r[1::2]) >= 0.0
+        r = _ehi_edges(a[0], a[1], p[0], p[3], p[4], p[5], pt, cq, rho, ptr)
+        to_tank = orifice_flow(a[0], p[4] - pt, cq, rho, ptr)[0]
+        assert sum(r[0::2]) == pytest.approx(-to_tank, rel=1e-12, abs=1e-18)
+        assert min(r[1::2]) >= 0.0

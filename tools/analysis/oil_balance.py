@@ -1,0 +1,94 @@
+"""The oil balance of an article's plant over a replay: each volume's mass balance error
+from the plant's oil ledger (plant_models.hydraulics.kept_volume_step).
+
+    .venv/bin/python -m tools.analysis.oil_balance                    # every article's default
+    .venv/bin/python -m tools.analysis.oil_balance BENCH [SCENARIO] [--json]
+
+Per volume: the oil its pressure stored, the inflow the linearly implicit step did not
+store (the scheme's error, first order in the substep) and the oil the cavitation clamp
+created (where the pressure hit zero); each beside the oil through all the plant's ports,
+the scale of the run. The volume's balance itself, ports against storage and growth, is
+checked by tests/test_oil_ledger.py; this prints its figures. A plant without a ledger
+(hps_variable_ratio's supply line) is said to have none.
+"""
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from rig.config import CONFIG_ROOT, RigSetup, default_scenario  # noqa: E402
+from rig.errors import RigInputError  # noqa: E402
+from rig.replay import replay  # noqa: E402
+from rig.strict_json import dumps  # noqa: E402
+
+ARTICLES = ("closed_centre_ehps", "wheel_loader_osp", "steering_unit_end_stop",
+            "hps_variable_ratio")
+
+
+def volumes(ledger):
+    """{volume: {stored, unstored, cavitated} m^3} and the oil through all ports (m^3)."""
+    out = {}
+    for key in ledger:
+        if key.startswith("stored_"):
+            v = key[len("stored_"):]
+            out[v] = {k: ledger[f"{k}_{v}"] for k in ("stored", "unstored", "cavitated")}
+    through = sum(abs(x) for k, x in ledger.items() if k.startswith("oil_"))
+    return out, through
+
+
+def balance_of(setup):
+    """{scenario, through_m3, volumes} of one replay; volumes empty without a ledger."""
+    with tempfile.TemporaryDirectory(prefix="rig-oil-") as d:
+        result = replay(setup, Path(d) / "run.mcap")
+    vols, through = volumes(result.oil_ledger)
+    return {"article": setup.article.name, "scenario": setup.scenario.name,
+            "through_m3": through, "volumes": vols}
+
+
+def print_table(b):
+    print(f"{b['article']} / {b['scenario']}: oil through the ports {b['through_m3'] * 1e6:.1f} cm3")
+    if not b["volumes"]:
+        print("  (its plant keeps no oil ledger)")
+        return
+    print(f"  {'volume':<10} {'stored cm3':>11} {'unstored cm3':>13} {'of ports':>9} "
+          f"{'cavitated cm3':>14} {'of ports':>9}")
+    for name, v in b["volumes"].items():
+        t = b["through_m3"]
+        print(f"  {name:<10} {v['stored'] * 1e6:11.4f} {v['unstored'] * 1e6:13.4f} "
+              f"{v['unstored'] / t:9.1e} {v['cavitated'] * 1e6:14.4f} {v['cavitated'] / t:9.1e}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m tools.analysis.oil_balance",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("bench", nargs="?", type=Path, help="a bench.toml (default: every "
+                    "article's, with its default scenario)")
+    ap.add_argument("scenario", nargs="?", type=Path, help="a scenario (default: the bench's)")
+    ap.add_argument("--json", action="store_true", help="strict JSON on stdout")
+    args = ap.parse_args(argv)
+    try:
+        if args.bench is None:
+            benches = [CONFIG_ROOT / a / "bench.toml" for a in ARTICLES]
+        else:
+            benches = [args.bench]
+        out = []
+        for bench in benches:
+            scenario = args.scenario if args.scenario is not None else default_scenario(bench)
+            b = balance_of(RigSetup(bench, scenario))
+            out.append(b)
+            if not args.json:
+                print_table(b)
+    except RigInputError as exc:
+        print(f"rig: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
