@@ -194,6 +194,28 @@ def test_the_fit_finds_a_light_oscillation_of_a_hundred_cycles_and_reports_its_n
     assert r["rms_error"] == pytest.approx(sigma, rel=0.05)
 
 
+@pytest.mark.parametrize("beside", ["a slower oscillation", "noise"])
+def test_the_fit_takes_the_oscillation_at_the_spectrum_s_peak(beside):
+    """37 Hz of amplitude 4 beside a 5 Hz oscillation of amplitude 2, or in white noise of
+    sigma 1: a least-squares fit has a minimum at each, and only a start at the spectrum's
+    peak (the fit's first guess) reaches the larger one. The frequency within 0.1 % (the
+    other oscillation's leakage), the damping within 15 %; in noise, the residual is the
+    noise (5 %)."""
+    from tools.analysis.comfort import damped_sine_fit
+    fs = 500.0
+    t = np.arange(int(6 * fs)) / fs
+    x = damped(t, 1.0, 4.0, 37.0, 0.005, 0.3, 1.5)
+    if beside == "noise":
+        x = x + np.random.default_rng(5).normal(0.0, 1.0, len(t))
+    else:
+        x = x + damped(t, 1.0, 2.0, 5.0, 0.01, 0.0, 0.0)
+    r = damped_sine_fit(t, x, 1.0, 3.0)
+    assert r["frequency_hz"] == pytest.approx(37.0, rel=1e-3)
+    assert r["damping_ratio"] == pytest.approx(0.005, rel=0.15)
+    if beside == "noise":
+        assert r["rms_error"] == pytest.approx(1.0, rel=0.05)
+
+
 @pytest.mark.parametrize("fd, fs, window", [(80.0, 200.0, 1.0), (0.3, 50.0, 12.0)])
 def test_the_fit_reaches_the_ends_of_its_frequency_range(fd, fs, window):
     """80 Hz at 200 Hz sampling (0.8 of Nyquist: the fit's upper bound is the record's

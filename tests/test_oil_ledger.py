@@ -59,20 +59,25 @@ class Substeps:
 def replay_by_substep(monkeypatch, tmp_path, article, plant_cls, n_args, keep=None,
                       **overrides):
     """Replay the article's default scenario with plant_cls.step run one substep at a time
-    (the same substeps, so the same replay), keeping the state (or its slots `keep`) after
-    each. Returns (plant, Substeps)."""
+    (the same substeps, so the same replay), keeping the state (or its slots `keep`, a list
+    or a function of the plant giving one) after each. Returns (plant, Substeps)."""
     bench = CONFIG_ROOT / article / "bench.toml"
     setup = RigSetup(bench, default_scenario(bench),
                      {tuple(k.split(".")): v for k, v in overrides.items()})
     rows, plants = [], []
     original = plant_cls.step
-    take = (lambda x: x.copy()) if keep is None else (lambda x: x[keep])
+    slots = []
+
+    def take(x):
+        return x.copy() if keep is None else x[slots]
 
     def step(self, *args):
         n = args[n_args] if len(args) > n_args and args[n_args] is not None \
             else self.n_substeps
         if not plants:
             plants.append((self, self.state.copy()))
+            if keep is not None:
+                slots.extend(keep(self) if callable(keep) else keep)
             rows.append(take(self.state))
         y = None
         for _ in range(n):
@@ -84,7 +89,7 @@ def replay_by_substep(monkeypatch, tmp_path, article, plant_cls, n_args, keep=No
     replay(setup, tmp_path / f"{article}.mcap")
     assert len(plants) == 1
     plant, first = plants[0]
-    return plant, Substeps(first, rows, plant.state.copy(), keep)
+    return plant, Substeps(first, rows, plant.state.copy(), None if keep is None else slots)
 
 
 def balance(states, ports, ledger, growth_m3):
@@ -98,9 +103,10 @@ def balance(states, ports, ledger, growth_m3):
 
 
 def stored_by_substep(states, pressure, volume_m3, beta):
-    """sum V/beta dp, V at each substep's end (the mechanism moved before the volumes)."""
+    """sum V/beta dp up to each substep (0 before the first), V at each substep's end (the
+    mechanism moved before the volumes), beta a number or one per substep (at its start)."""
     p = states[:, pressure]
-    return float(np.sum(volume_m3[1:] / beta * np.diff(p)))
+    return np.concatenate(([0.0], np.cumsum(volume_m3[1:] / beta * np.diff(p))))
 
 
 def laminar_g(cq, area_m2, rho, p_transition_pa):
@@ -110,14 +116,18 @@ def laminar_g(cq, area_m2, rho, p_transition_pa):
 
 
 def check_volume(name, states, pressure, ports, ledger, growth_m3, storage_m3, dt_s, g_max):
-    """The four checks of the module's docstring for one volume; returns (the oil through
-    it, its unstored oil and that oil's bound, its cavitated oil), m^3."""
+    """The four checks of the module's docstring for one volume (the stored oil at every
+    substep: storage_m3 is stored_by_substep's path, so that a wrong compliance shows where
+    the pressure moves, even if it ends where it began); returns (the oil through it, its
+    unstored oil and that oil's bound, its cavitated oil), m^3."""
     ports_oil, kept, through = balance(states, ports, ledger, growth_m3)
     assert through > 0.0, f"{name}: no oil went through it"
     assert ports_oil == pytest.approx(kept, abs=ROUNDING * through), name
     d = states.last - states.first
     stored, unstored, cavitated = d[ledger], d[ledger + 1], d[ledger + 2]
-    assert stored == pytest.approx(storage_m3, abs=ROUNDING * through), name
+    path = states[:, ledger] - states[:, ledger][0]
+    assert np.max(np.abs(path - storage_m3)) <= ROUNDING * through, name
+    assert stored == pytest.approx(storage_m3[-1], abs=ROUNDING * through), name
     p = states[:, pressure]
     bound = dt_s * g_max * float(np.sum(np.abs(np.diff(p))))
     assert abs(unstored) <= bound, (name, unstored / through, bound / through)
@@ -210,7 +220,8 @@ def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
                L.STORED_PL),
     }
     plant, x = replay_by_substep(monkeypatch, tmp_path, "steering_unit_end_stop", EndStopPlant,
-                                 1, keep=list(volumes), **{"scenario.duration_s": 0.8})
+                                 1, keep=list(volumes) + [v[2] for v in volumes.values()],
+                                 **{"scenario.duration_s": 0.8})
     q = plant._p
     g_edge = laminar_g(q[P.CD], q[P.A_FULL], q[P.RHO], q[P.P_TRANSITION])
     g_max = {  # every port's largest coefficient, the edges at full opening
@@ -227,7 +238,7 @@ def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
         assert p.min() > 1.0e3            # above the kernel's floor of eq 7 (p = 0 divides)
         beta = beta_eff_eq7(p[:-1], q[P.BETA0], q[P.AIR_FRACTION], q[P.AIR_EXPONENT],
                             q[P.P_ATM])
-        storage = float(np.sum(q[volume] / beta * np.diff(p)))
+        storage = stored_by_substep(x, pressure, np.full(len(p), q[volume]), beta)
         check_volume(S(pressure).name, x, pressure, ports, ledger, 0.0, storage, q[P.DT],
                      g_max[pressure])
     # the left port is held above tank pressure: its check valve never opens
@@ -258,7 +269,8 @@ def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
     ledger = {S.P_PUMP: "PUMP", S.P_CF: "CF", S.P_LS: "LS", S.P_G1: "G1", S.P_G2: "G2",
               S.P_RIGHT: "RIGHT", S.P_LEFT: "LEFT"}
     plant, x = replay_by_substep(monkeypatch, tmp_path, "wheel_loader_osp", LoaderPlant, 3,
-                                 keep=list(volumes) + [S.ALPHA])
+                                 keep=list(volumes) + [S.ALPHA]
+                                 + [getattr(L, f"STORED_{v}") for v in ledger.values()])
     q = plant._p
     # the cylinder's length between its pins on the two frames (law of cosines), its
     # extension from straight ahead; the right chamber grows with it
@@ -313,3 +325,82 @@ def test_the_loader_s_valve_edges_lose_no_oil_between_their_ports():
         to_tank = orifice_flow(a[0], p[4] - pt, cq, rho, ptr)[0]
         assert sum(r[0::2]) == pytest.approx(-to_tank, rel=1e-12, abs=1e-18)
         assert min(r[1::2]) >= 0.0
+
+
+# --- the power steering's supply line and cylinder ------------------------------------------
+
+
+def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
+    """The supply line is a ladder of nodes (capacitance C_i, eq 5) joined by branch flows;
+    the pump feeds the first (less the relief), the valve draws on the last. Only the end
+    nodes have a flow-pressure coefficient (the relief's gain, the valve's dQ_s/dP_s), so
+    at every substep the line's oil so far, sum C_i dp_i, is the pump's less the relief's
+    and the valve's, less the end nodes' unstored oil, sum dt g dp over the substeps (the
+    linearly implicit step's share, plant_models.hydraulics.kept_volume_step), with g the
+    valve's (eq 11-12 at the substep's twist and start pressures) and the relief's. The
+    cylinder is one differential volume, V_half/(2 beta) (eq 13), fed by the bridge's load
+    flow and grown by the piston's travel relative to the housing, its unstored oil
+    likewise. Both to rounding. 3 s of 10 us substeps."""
+    from plant_models.hps_variable_ratio.mechanics import Q_C, Q_H, Q_P, Q_R
+    from plant_models.hps_variable_ratio.plant import (H, I_NODES, I_PL, I_Q, L, HpsPlant,
+                                                       valve_flows)
+    ports = [L.OIL_PUMP, L.OIL_RELIEF, L.OIL_TO_VALVE, L.OIL_TO_LOAD]
+    plant, x = replay_by_substep(
+        monkeypatch, tmp_path, "hps_variable_ratio", HpsPlant, 1,
+        keep=lambda pl: list(range(I_NODES, I_NODES + pl.n_nodes)) + ports
+        + [I_PL, I_Q + Q_R, I_Q + Q_H, I_Q + Q_C, I_Q + Q_P])
+    q, n = plant._p, plant.n_nodes
+
+    def so_far(i):
+        return x[:, i] - x[:, i][0]
+
+    def unstored(i, g):              # sum dt g dp up to each substep, g at each's start
+        return np.concatenate(([0.0], np.cumsum(q[H.DT] * g * np.diff(x[:, i]))))
+
+    line = sum(c * so_far(I_NODES + i) for i, c in enumerate(plant.caps))
+    oil = so_far(L.OIL_PUMP) - so_far(L.OIL_RELIEF) - so_far(L.OIL_TO_VALVE)
+    through = so_far(L.OIL_PUMP)[-1] + so_far(L.OIL_TO_VALVE)[-1]
+    # the valve's coefficients at each substep: the twist after the mechanics' update, the
+    # pressures at the substep's start
+    twist = x[:, I_Q + Q_C] - x[:, I_Q + Q_P]
+    ps, pl = x[:, I_NODES + n - 1], x[:, I_PL]
+    g = np.array([valve_flows(twist[k + 1], ps[k], pl[k], q)[2:] for k in range(len(x) - 1)])
+    relief = np.where(x[:, I_NODES][:-1] > q[H.RELIEF_PRESSURE], q[H.RELIEF_GAIN], 0.0)
+    u = unstored(I_NODES, relief) + unstored(I_NODES + n - 1, g[:, 0])
+    assert through > 0.0 and x[:, I_NODES].min() > 0.0
+    assert np.max(np.abs(oil - line - u)) <= ROUNDING * through
+    assert np.max(np.abs(u)) > 1e3 * ROUNDING * through      # the check sees the scheme
+    # the cylinder
+    growth = q[H.PISTON_AREA] * (so_far(I_Q + Q_R) - so_far(I_Q + Q_H))
+    load = q[H.V_HALF] / (2 * q[H.BETA]) * so_far(I_PL)
+    fed = so_far(L.OIL_TO_LOAD)
+    through = np.max(np.abs(fed)) + np.max(np.abs(growth))
+    assert through > 0.0
+    u = unstored(I_PL, -g[:, 1])
+    assert np.max(np.abs(fed - growth - load - u)) <= ROUNDING * through
+    # the line never reaches the relief's cracking pressure in this manoeuvre
+    assert_idle(x, L, {"OIL_RELIEF"})
+
+
+def test_the_oil_balance_tool_reads_each_volume_from_the_replay_s_ledger(capsys, tmp_path):
+    """tools/analysis/oil_balance.py: strict JSON of each volume's stored, unstored and
+    cavitated oil, as the replay's ledger has them; a missing bench is one line, exit 2."""
+    import json
+    from tools.analysis import oil_balance
+    bench = CONFIG_ROOT / "steering_unit_end_stop" / "bench.toml"
+    scenario = tmp_path / "short.toml"          # the default hold, its first 0.6 s
+    scenario.write_text(default_scenario(bench).read_text().replace("duration_s = 3.5",
+                                                                    "duration_s = 0.6"))
+    assert oil_balance.main([str(bench), str(scenario), "--json"]) == 0
+    [out] = json.loads(capsys.readouterr().out)
+    setup = RigSetup(bench, scenario)
+    assert setup.scenario.duration_s == 0.6
+    ledger = replay(setup, tmp_path / "run.mcap").oil_ledger
+    assert sorted(out["volumes"]) == ["p1", "p2", "p2r", "pl", "pr"]
+    for v, kept in out["volumes"].items():
+        assert kept == {k: ledger[f"{k}_{v}"] for k in ("stored", "unstored", "cavitated")}
+    assert out["through_m3"] == pytest.approx(
+        sum(abs(x) for k, x in ledger.items() if k.startswith("oil_")), rel=1e-12)
+    assert oil_balance.main([str(tmp_path / "none.toml")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("rig: ") and "none.toml" in err[0]

@@ -171,6 +171,9 @@ class HpsArticlePlant:
     SENSORS = SENSORS
     TRUTH = SENSORS + TRUTH
 
+    def oil_ledger(self):
+        return self.plant.oil_ledger()
+
     def __init__(self, setup):
         h = setup.plant.hydraulics
         self.plant = HpsPlant(parameters(setup), setup.period_s,

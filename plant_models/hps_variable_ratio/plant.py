@@ -25,8 +25,8 @@ from plant_models.hps_variable_ratio.mechanics import (COORDINATES, MECH_PARAMET
                                                       Q_FWL, Q_H, Q_P, Q_R, Q_SW, M,
                                                       elastic_forces, friction_forces,
                                                       mass_diagonal, rack_gain)
-from plant_models.kernel import (Layout, compiled, load_kernel, parameter_array,
-                                 substeps_per_period)
+from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
+                                 parameter_array, substeps_per_period)
 
 
 class H(Layout):
@@ -52,7 +52,21 @@ class H(Layout):
 HYD_PARAMETERS = H.names()
 PARAMETERS = MECH_PARAMETERS + HYD_PARAMETERS
 
-I_Q, I_QD, I_PL, I_NODES = 0, N_DOF, 2 * N_DOF, 2 * N_DOF + 1
+I_Q, I_QD, I_PL = 0, N_DOF, 2 * N_DOF
+
+
+class L(Layout):
+    """The oil ledger, after the load pressure: the oil (m^3) through each of the circuit's
+    ports since the reset (each flow as the substep uses it, times the substep). The
+    line's nodes and the load's differential volume are balanced against these from their
+    pressures (tests/test_oil_ledger.py); the line's nodes and branch flows follow."""
+    OIL_PUMP = 2 * N_DOF + 1          # the pump into the line's first node
+    OIL_RELIEF = auto()               # the first node to tank
+    OIL_TO_VALVE = auto()             # the last node into the rotary valve's bridge
+    OIL_TO_LOAD = auto()              # the bridge into the cylinder (its differential flow)
+
+
+I_NODES = L.end()
 
 SENSORS = ("steering_wheel_angle_rad", "steering_wheel_speed_rad_s", "pinion_angle_rad",
            "rack_position_m", "road_wheel_angle_rad", "load_pressure_pa", "supply_pressure_pa",
@@ -157,6 +171,10 @@ def hps_advance(x, p, caps, rs, ls, t_sw, n_sub, y):
             qrf = p[H.RELIEF_GAIN] * (nodes[0] - p[H.RELIEF_PRESSURE])
             grf = p[H.RELIEF_GAIN]
         ladder_step(nodes, flows, caps, rs, ls, p[H.PUMP_FLOW] - qrf, grf, qs, dqs, h)
+        x[L.OIL_PUMP] += h * p[H.PUMP_FLOW]
+        x[L.OIL_RELIEF] += h * qrf
+        x[L.OIL_TO_VALVE] += h * qs
+        x[L.OIL_TO_LOAD] += h * ql
         # load pressure, eq 13
         hl = h * 2.0 * p[H.BETA] / p[H.V_HALF]
         x[I_PL] = pl + hl * (ql - p[H.PISTON_AREA] * (qd[Q_R] - qd[Q_H])) / (1.0 - hl * dql)
@@ -214,3 +232,7 @@ class HpsPlant:
 
     def outputs(self):
         return self._y
+
+    def oil_ledger(self):
+        """The oil ledger since the reset (L's slots by name, m^3)."""
+        return ledger_values(self.state, L)

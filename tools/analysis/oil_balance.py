@@ -8,8 +8,9 @@ Per volume: the oil its pressure stored, the inflow the linearly implicit step d
 store (the scheme's error, first order in the substep) and the oil the cavitation clamp
 created (where the pressure hit zero); each beside the oil through all the plant's ports,
 the scale of the run. The volume's balance itself, ports against storage and growth, is
-checked by tests/test_oil_ledger.py; this prints its figures. A plant without a ledger
-(hps_variable_ratio's supply line) is said to have none.
+checked by tests/test_oil_ledger.py; this prints its figures. A plant whose ledger has
+ports alone (hps_variable_ratio: its line's nodes and its cylinder are balanced from their
+pressures) gets its ports' oil.
 """
 import argparse
 import sys
@@ -45,14 +46,18 @@ def balance_of(setup):
     with tempfile.TemporaryDirectory(prefix="rig-oil-") as d:
         result = replay(setup, Path(d) / "run.mcap")
     vols, through = volumes(result.oil_ledger)
+    ports = {k: v for k, v in result.oil_ledger.items() if k.startswith("oil_")}
     return {"article": setup.article.name, "scenario": setup.scenario.name,
-            "through_m3": through, "volumes": vols}
+            "through_m3": through, "volumes": vols, "ports_m3": ports}
 
 
 def print_table(b):
     print(f"{b['article']} / {b['scenario']}: oil through the ports {b['through_m3'] * 1e6:.1f} cm3")
     if not b["volumes"]:
-        print("  (its plant keeps no oil ledger)")
+        if not b["ports_m3"]:
+            print("  (its plant keeps no oil ledger)")
+        for name, v in b["ports_m3"].items():
+            print(f"  {name:<24} {v * 1e6:11.4f} cm3")
         return
     print(f"  {'volume':<10} {'stored cm3':>11} {'unstored cm3':>13} {'of ports':>9} "
           f"{'cavitated cm3':>14} {'of ports':>9}")
