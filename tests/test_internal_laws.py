@@ -194,6 +194,37 @@ def test_the_fit_finds_a_light_oscillation_of_a_hundred_cycles_and_reports_its_n
     assert r["rms_error"] == pytest.approx(sigma, rel=0.05)
 
 
+@pytest.mark.parametrize("f, fs, seconds", [(37.3, 500.0, 3.0), (0.3, 50.0, 12.0),
+                                           (80.0, 200.0, 1.0)])
+def test_the_fit_s_first_guess_is_the_spectrum_s_peak_to_half_a_bin(f, fs, seconds):
+    """A steady cosine: both guesses (Hann and flat window) at the padded spectrum's grid
+    point nearest f, within half a bin, 1/(16 N dt) (N samples, padded eightfold), plus 2 %
+    of a bin for the peak's pull by the negative frequency (at least 3.6 cycles here); the
+    bounds 0.05 Hz and the sampling's Nyquist frequency, exactly."""
+    from tools.analysis.comfort import frequency_guesses
+    tt = np.arange(int(round(seconds * fs)) + 1) / fs
+    x = np.cos(2 * np.pi * f * tt + 0.4)
+    f_lo, f_hi, guesses = frequency_guesses(tt, x - x.mean())
+    assert (f_lo, f_hi) == (0.05, fs / 2)
+    half_bin = 1.0 / (16 * len(tt) / fs)
+    assert len(guesses) == 2
+    for g in guesses:
+        assert abs(g - f) <= 1.04 * half_bin
+
+
+def test_the_fit_s_first_guesses_stay_inside_its_bounds():
+    """A record below 0.05 Hz or at the Nyquist frequency: each guess 1 % inside."""
+    from tools.analysis.comfort import frequency_guesses
+    tt = np.arange(1001) / 10.0
+    _, _, low = frequency_guesses(tt, np.cos(2 * np.pi * 0.02 * tt) - np.cos(
+        2 * np.pi * 0.02 * tt).mean())
+    assert low == [pytest.approx(0.0505, rel=1e-12)] * 2
+    tt = np.arange(1501) / 500.0
+    x = np.cos(2 * np.pi * 249.9 * tt)
+    _, _, high = frequency_guesses(tt, x - x.mean())
+    assert high == [pytest.approx(247.5, rel=1e-12)] * 2
+
+
 @pytest.mark.parametrize("beside", ["a slower oscillation", "noise"])
 def test_the_fit_takes_the_oscillation_at_the_spectrum_s_peak(beside):
     """37 Hz of amplitude 4 beside a 5 Hz oscillation of amplitude 2, or in white noise of

@@ -82,6 +82,25 @@ def _damped_sine(t, amp, zeta, f, phase, offset):
                                                   + phase) + offset
 
 
+def frequency_guesses(tt, xm):
+    """(f_lo, f_hi, [two first guesses of the frequency]) of a record xm (its mean removed)
+    sampled at the times tt: the fit's bounds, 0.05 Hz to the record's Nyquist frequency,
+    and the spectrum's peak with a Hann window (little leakage) and without one (a strongly
+    damped oscillation is gone before the window's middle, and its unwindowed spectrum
+    still peaks at the damped frequency), zero-padded eightfold (bins of 1/(8 T)), each
+    kept just inside the bounds."""
+    rate = (len(tt) - 1) / (tt[-1] - tt[0])
+    f_lo, f_hi = 0.05, rate / 2
+    n = 8 * len(xm)
+    freqs = np.fft.rfftfreq(n, 1.0 / rate)
+    guesses = []
+    for window in (np.hanning(len(xm)), np.ones(len(xm))):
+        spec = np.abs(np.fft.rfft(xm * window, n=n))
+        f0 = float(freqs[1 + np.argmax(spec[1:])])          # the peak above 0 Hz
+        guesses.append(min(max(f0, 1.01 * f_lo), 0.99 * f_hi))
+    return f_lo, f_hi, guesses
+
+
 def damped_sine_fit(t, x, t0, window_s=3.0):
     """Fit x(t) after t0 (for window_s) with A e^(-zeta w t) cos(w_d t + phi) + c. Returns
     {frequency_hz (of the oscillation, damped), damping_ratio, amplitude, rms_error} or
@@ -95,18 +114,7 @@ def damped_sine_fit(t, x, t0, window_s=3.0):
     xm = xx - np.mean(xx)
     if not np.any(xm):
         raise ValueError("the signal does not move after the stop")
-    rate = (len(tt) - 1) / (tt[-1] - tt[0])
-    f_lo, f_hi = 0.05, rate / 2
-    freqs = np.fft.rfftfreq(8 * len(xm), 1.0 / rate)
-    # first guesses of the frequency: the spectrum's peak with a Hann window (little
-    # leakage) and without one (a strongly damped oscillation is gone before the window's
-    # middle, and its unwindowed spectrum still peaks at the damped frequency); each kept
-    # inside the fit's bounds
-    guesses = []
-    for window in (np.hanning(len(xm)), np.ones(len(xm))):
-        spec = np.abs(np.fft.rfft(xm * window, n=8 * len(xm)))
-        f0 = float(freqs[1 + np.argmax(spec[1:])])
-        guesses.append(min(max(f0, 1.01 * f_lo), 0.99 * f_hi))
+    f_lo, f_hi, guesses = frequency_guesses(tt, xm)
     amp0 = float(np.max(np.abs(xm)))
     best = None
     for f0 in dict.fromkeys(guesses):
