@@ -348,3 +348,161 @@ def test_the_paper_modes_parameter_set_gives_the_paper_s_modal_figures(capsys):
     *_, s1, s2 = figures(mechanism(s), s.plant.rack.travel_m, False)
     assert broken_statements(s1, s2) == 0
     assert s.plant.mechanics.tie_rod_stiffness_n_per_m < 1e6     # the one value outside
+
+
+# --- the modal analysis's parts, each against its definition -------------------------------
+def test_the_modal_dominant_coordinates_are_those_of_a_tenth_or_more_largest_first():
+    from tools.analysis.modal import DOMINANT_SHARE, dominant
+    assert DOMINANT_SHARE == 0.10
+    share = np.zeros(12)
+    share[[hm.Q_SW, hm.Q_C, hm.Q_P, hm.Q_R]] = [0.1, 0.5, 0.0999, 0.3001]   # 0.1: at the line
+    assert dominant(share) == [(hm.COORDINATES[hm.Q_C], 0.5), (hm.COORDINATES[hm.Q_R], 0.3001),
+                               (hm.COORDINATES[hm.Q_SW], 0.1)]
+
+
+def test_the_named_modes_are_chosen_by_their_rules():
+    """Mode 1: of the flexible modes (above 0.05 Hz) below 30 Hz, the largest steering-wheel
+    plus column share; mode 2: of those at 30 Hz or above, the largest column plus pinion
+    share. Decoys: a rigid-body mode with the largest shares of all, a mode at exactly
+    30 Hz (mode 2's side), one at 29.5 Hz, and shares that rank otherwise if subtracted."""
+    from tools.analysis.modal import named_modes
+    freqs = np.array([0.0, 12.0, 29.5, 30.0, 55.0, 90.0])
+    energy = np.zeros((12, 6))
+    energy[hm.Q_SW] = [0.6, 0.30, 0.20, 0.45, 0.05, 0.00]
+    energy[hm.Q_C] = [0.4, 0.05, 0.20, 0.45, 0.30, 0.20]
+    energy[hm.Q_P] = [0.0, 0.00, 0.00, 0.00, 0.30, 0.45]
+    # mode 1: 29.5 Hz (SW + C 0.40) over 12 Hz (0.35, though its SW - C is larger); mode 2:
+    # 90 Hz (C + P 0.65) over 55 Hz (0.60) and 30 Hz (0.45)
+    assert named_modes(freqs, energy) == {"mode 1": 2, "mode 2": 5}
+    energy[hm.Q_C, 3] = 0.9                      # 30 Hz now has the largest C + P, and
+    energy[hm.Q_P, 2] = 0.95                     # 29.5 Hz a larger one still, below 30 Hz
+    assert named_modes(freqs, energy) == {"mode 1": 2, "mode 2": 3}
+
+
+def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
+    """On the shipped set: the rack positions 0 to the travel in 16 steps; each mode's
+    kinetic-energy shares m phi^2 / sum m phi^2 of its shape; each named mode's sweep the
+    sweep's frequency nearest its centre frequency (its own at the centre); the energy
+    analysis at the centre, its strain less kinetic share twice d ln f/d ln(1/G^2); its
+    first-order change exp(d ln(G(0)^2/G(end)^2)) - 1 with the rack gain of the mechanism;
+    the variable ratio by default, the constant one with the centre gain at the ends."""
+    from tools.analysis.modal import analysis, mechanism, modes, ratio_sensitivity
+    s = setup(None)
+    travel = s.plant.rack.travel_m
+    p, pc = mechanism(s), mechanism(s, variable_ratio=False)
+    assert p[hm.M.GAIN_END] != p[hm.M.GAIN_CENTRE] and pc[hm.M.GAIN_END] == pc[hm.M.GAIN_CENTRE]
+    f, shapes, energy, m = modes(p, 0.0)
+    np.testing.assert_allclose(energy, m[:, None] * shapes ** 2
+                               / (m[:, None] * shapes ** 2).sum(axis=0), rtol=1e-12)
+    r = analysis(s)
+    assert r["patches"] == "free" and analysis(s, held=True)["patches"] == "held"
+    xs = r["rack_positions_m"]
+    assert len(xs) == 16 and xs[0] == 0.0 and xs[-1] == pytest.approx(travel, rel=1e-15)
+    gain = [hm.rack_gain(x, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1],
+                         p[hm.M.GAIN_X2]) for x in (0.0, travel)]
+    for name, mode in r["variable"]["named"].items():
+        i = int(np.argmin(np.abs(f - mode["centre_hz"])))
+        assert mode["sweep_hz"][0] == mode["centre_hz"]
+        for k, fk in enumerate(mode["sweep_hz"]):
+            sweep = np.array(r["variable"]["sweep_hz"][k])
+            assert fk == sweep[np.argmin(np.abs(sweep - mode["centre_hz"]))]
+        e = mode["energy_centre"]
+        assert e == {**ratio_sensitivity(p, 0.0, shapes[:, i], f[i]),
+                     "first_order_change_percent": e["first_order_change_percent"]}
+        d = e["d_ln_f_d_ln_inv_gain_squared"]
+        assert e["rack_strain_share"] - e["rack_kinetic_share"] == pytest.approx(2 * d,
+                                                                                 rel=1e-12)
+        assert e["first_order_change_percent"] == pytest.approx(
+            100 * math.expm1(d * math.log(gain[0] ** 2 / gain[1] ** 2)), rel=1e-12)
+    assert "energy_centre" not in r["constant"]["named"]["mode 1"]
+
+
+def test_the_modal_text_shows_the_json_s_figures_and_the_paper_s():
+    """Every figure of the text is the JSON's at its printed precision; the paper's figures
+    are its Sec. 5 values, typed here: mode 1 7.18 -> 7.34 Hz (+2.2 %), mode 2 87.07 ->
+    82.31 Hz (-5.5 %); the energy lines only for the variable ratio."""
+    from tools.analysis.modal import analysis, text
+    r = analysis(setup(None))
+    out = text(r)
+    assert out.count("[paper: 7.18 -> 7.34 Hz (+2.2 %)") == 2
+    assert out.count("[paper: 87.07 -> 82.31 Hz (-5.5 %)") == 2
+    for label in ("variable", "constant"):
+        v = r[label]
+        assert f"{label} ratio: centre " + " ".join(f"{x:.2f}" for x in v["centre_hz"]) + " Hz" \
+            in out
+        assert " ".join(f"{x:.2f}" for x in v["end_hz"]) + " Hz" in out
+        for name, mode in v["named"].items():
+            dom = ", ".join(f"{c} {round(100 * sh)} %" for c, sh in mode["dominant_centre"])
+            assert (f"{name}: {mode['centre_hz']:.2f} -> {mode['end_hz']:.2f} Hz "
+                    f"({mode['change_percent']:+.1f} %), MAC centre-end "
+                    f"{mode['mac_centre_end']:.3f}; dominant: {dom}") in out
+    lines = [ln for ln in out.splitlines() if "rack side at the centre" in ln]
+    assert len(lines) == 2
+    for ln, mode in zip(lines, r["variable"]["named"].values()):
+        e = mode["energy_centre"]
+        assert f"strain {100 * e['rack_strain_share']:.1f} %, kinetic " \
+               f"{100 * e['rack_kinetic_share']:.1f} %" in ln
+        assert f"(first order {e['first_order_change_percent']:+.1f} %)" in ln
+
+
+def test_the_modal_figures_plot_the_sweeps_and_the_shapes(tmp_path):
+    """The figures' data, not their pixels: the sweeps against the rack position in mm,
+    both ratios; the shapes as one bar per coordinate, named; the two PNGs at 100 dpi."""
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+    from tools.analysis.modal import analysis, modes_figure, plot, shapes_figure
+    r = analysis(setup(None))
+    fig = modes_figure(r)
+    assert len(fig.axes) == 2
+    for ax, name in zip(fig.axes, ("mode 1", "mode 2")):
+        assert name in ax.get_title() and "paper" in ax.get_title()
+        lines = ax.get_lines()
+        assert [ln.get_label() for ln in lines] == ["variable ratio", "constant ratio"]
+        for ln, label in zip(lines, ("variable", "constant")):
+            np.testing.assert_array_equal(ln.get_xdata(), np.array(r["rack_positions_m"]) * 1e3)
+            np.testing.assert_array_equal(ln.get_ydata(), r[label]["named"][name]["sweep_hz"])
+    plt.close(fig)
+    fig = shapes_figure(r)
+    assert len(fig.axes) == 2
+    for ax, name in zip(fig.axes, ("mode 1", "mode 2")):
+        heights = [b.get_height() for b in ax.patches]
+        assert heights == r["variable"]["named"][name]["shape_centre"]
+    assert [t.get_text() for t in fig.axes[1].get_xticklabels()] == list(hm.COORDINATES)
+    plt.close(fig)
+    plot(r, tmp_path)
+    assert mpimg.imread(tmp_path / "hps_modes.png").shape[:2] == (400, 1100)
+    assert mpimg.imread(tmp_path / "hps_mode_shapes.png").shape[:2] == (600, 1000)
+
+
+def test_the_modal_tool_s_command_line(tmp_path, capsys):
+    """As a script and through rig analyze: --patches held holds them, --json is strict
+    JSON, the default bench is the shipped one, --help names the analysis, a closed-centre
+    option is refused by its name, a missing plot folder is one line and exit 2."""
+    import json
+    import subprocess
+    import sys
+    from rig.cli import main as rig_main
+    from rig.errors import RigInputError
+    from tools.analysis import modal
+    done = subprocess.run([sys.executable, str(ROOT / "tools/analysis/modal.py"), "--json",
+                           "--patches", "held"], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["patches"] == "held"
+    assert modal.main(["--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["patches"] == "free"
+    with pytest.raises(SystemExit):
+        modal.main(["--help"])
+    assert modal.__doc__.splitlines()[0] in capsys.readouterr().out.replace("\n", " ")
+    assert rig_main(["analyze", "--bench", str(CONFIG / "bench.toml"), "--patches", "held",
+                     "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["patches"] == "held"
+    s = setup(None)
+
+    class Args:
+        compare_replays, design_prefilter, ideal_spring = "x.mcap", None, None
+        json, plot_dir, patches = True, None, "free"
+    with pytest.raises(RigInputError, match=r"^--compare-replays: the closed-centre"):
+        modal.run_analyze(s, Args)
+    assert modal.main(["--plot-dir", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("rig: --plot-dir:")

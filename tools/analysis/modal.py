@@ -175,11 +175,11 @@ def text(result):
     return "\n".join(lines)
 
 
-def plot(result, out_dir):
+def modes_figure(result):
+    """The paper's two modes against the rack position, variable and constant ratio."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from rig.outputs import save_figure
     xs = np.array(result["rack_positions_m"]) * 1e3
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, name in zip(axes, ("mode 1", "mode 2")):
@@ -193,8 +193,14 @@ def plot(result, out_dir):
         ax.legend(fontsize=8)
     fig.suptitle(f"Power steering mechanism, contact patches {result['patches']}", fontsize=10)
     fig.tight_layout()
-    save_figure(fig, Path(out_dir) / "hps_modes.png", "--plot-dir", dpi=100)
-    plt.close(fig)
+    return fig
+
+
+def shapes_figure(result):
+    """The two modes' shapes at the centre (variable ratio), one bar per coordinate."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     for ax, name in zip(axes, ("mode 1", "mode 2")):
         m = result["variable"]["named"][name]
@@ -204,8 +210,17 @@ def plot(result, out_dir):
         ax.grid(alpha=0.3)
     axes[-1].set_xticks(range(12), COORDINATES, rotation=45, fontsize=8)
     fig.tight_layout()
-    save_figure(fig, Path(out_dir) / "hps_mode_shapes.png", "--plot-dir", dpi=100)
-    plt.close(fig)
+    return fig
+
+
+def plot(result, out_dir):
+    """hps_modes.png and hps_mode_shapes.png in out_dir, 100 dpi."""
+    import matplotlib.pyplot as plt
+    from rig.outputs import save_figure
+    for name, build in (("hps_modes.png", modes_figure), ("hps_mode_shapes.png", shapes_figure)):
+        fig = build(result)
+        save_figure(fig, Path(out_dir) / name, "--plot-dir", dpi=100)
+        plt.close(fig)
 
 
 def run(setup, args, held=False):
@@ -239,7 +254,12 @@ def main(argv=None):
     ap.add_argument("--plot-dir")
     args = ap.parse_args(argv)
     from rig.config import RigSetup
-    return run(RigSetup(args.bench, None, {}), args, held=args.patches == "held")
+    from rig.errors import RigInputError
+    try:
+        return run(RigSetup(args.bench, None, {}), args, held=args.patches == "held")
+    except RigInputError as exc:
+        print(f"rig: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
