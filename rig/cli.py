@@ -167,6 +167,12 @@ def cmd_replay(args):
           f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} frames to the rig "
           f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
           f"final state {r.final_state}; log {out}")
+    cavitated = {k[len("cavitated_"):]: v for k, v in r.oil_ledger.items()
+                 if k.startswith("cavitated_") and v > 0.0}
+    if cavitated:
+        print("the plant cavitated: its clamp at zero pressure created "
+              + ", ".join(f"{v * 1e6:.2f} cm3 of oil in {k}" for k, v in cavitated.items())
+              + " (a mass balance error of the model; python -m tools.analysis.oil_balance)")
     return 0
 
 

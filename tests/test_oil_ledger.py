@@ -404,3 +404,23 @@ def test_the_oil_balance_tool_reads_each_volume_from_the_replay_s_ledger(capsys,
     assert oil_balance.main([str(tmp_path / "none.toml")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("rig: ") and "none.toml" in err[0]
+
+
+def test_rig_replay_says_when_the_plant_cavitated(tmp_path, capsys):
+    """The wheel loader's quarter-turn stop pulls its left chamber to zero pressure: the
+    replay's summary names the oil the clamp created there, as the ledger has it; the
+    closed-centre rig's default replay does not cavitate and says nothing of it."""
+    from rig.cli import main
+    bench = CONFIG_ROOT / "wheel_loader_osp" / "bench.toml"
+    scenario = default_scenario(bench)
+    assert main(["replay", str(scenario), "--out", str(tmp_path / "wl.mcap"),
+                 "--no-progress"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    [line] = [ln for ln in out if ln.startswith("the plant cavitated:")]
+    ledger = replay(RigSetup(bench, scenario), tmp_path / "again.mcap").oil_ledger
+    assert f"{ledger['cavitated_left'] * 1e6:.2f} cm3 of oil in left" in line
+    assert ledger["cavitated_left"] > 0.0
+    bench = CONFIG_ROOT / "closed_centre_ehps" / "bench.toml"
+    assert main(["replay", str(default_scenario(bench)), "--out", str(tmp_path / "cc.mcap"),
+                 "--no-progress"]) == 0
+    assert "cavitated" not in capsys.readouterr().out
