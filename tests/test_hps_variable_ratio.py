@@ -366,14 +366,18 @@ def test_the_named_modes_are_chosen_by_their_rules():
     share. Decoys: a rigid-body mode with the largest shares of all, a mode at exactly
     30 Hz (mode 2's side), one at 29.5 Hz, and shares that rank otherwise if subtracted."""
     from tools.analysis.modal import named_modes
-    freqs = np.array([0.0, 12.0, 29.5, 30.0, 55.0, 90.0])
-    energy = np.zeros((12, 6))
-    energy[hm.Q_SW] = [0.6, 0.30, 0.20, 0.45, 0.05, 0.00]
-    energy[hm.Q_C] = [0.4, 0.05, 0.20, 0.45, 0.30, 0.20]
-    energy[hm.Q_P] = [0.0, 0.00, 0.00, 0.00, 0.30, 0.45]
-    # mode 1: 29.5 Hz (SW + C 0.40) over 12 Hz (0.35, though its SW - C is larger); mode 2:
-    # 90 Hz (C + P 0.65) over 55 Hz (0.60) and 30 Hz (0.45)
+    freqs = np.array([0.0, 12.0, 29.5, 30.0, 55.0, 90.0, 0.05, 0.5, 8.0, 20.0])
+    energy = np.zeros((12, 10))
+    energy[hm.Q_SW] = [0.6, 0.30, 0.25, 0.45, 0.05, 0.00, 0.50, 0.00, 0.36, 0.20]
+    energy[hm.Q_C] = [0.4, 0.05, 0.15, 0.45, 0.30, 0.20, 0.45, 0.00, 0.00, 0.19]
+    energy[hm.Q_P] = [0.0, 0.00, 0.00, 0.00, 0.30, 0.45, 0.00, 0.00, 0.00, 0.00]
+    # mode 1: 29.5 Hz (SW + C 0.40) over 20 Hz (0.39, the larger product SW C), 8 Hz (0.36,
+    # the larger difference SW - C), 12 Hz (0.35) and the rigid-body modes at 0 and 0.05 Hz
+    # (0.95 and 1.0); mode 2: 90 Hz (C + P 0.65) over 55 Hz (0.60) and 30 Hz (0.45)
     assert named_modes(freqs, energy) == {"mode 1": 2, "mode 2": 5}
+    energy[hm.Q_SW, 7] = 0.5                     # a flexible mode at 0.5 Hz, the largest
+    assert named_modes(freqs, energy)["mode 1"] == 7
+    energy[hm.Q_SW, 7] = 0.0
     energy[hm.Q_C, 3] = 0.9                      # 30 Hz now has the largest C + P, and
     energy[hm.Q_P, 2] = 0.95                     # 29.5 Hz a larger one still, below 30 Hz
     assert named_modes(freqs, energy) == {"mode 1": 2, "mode 2": 3}
@@ -415,6 +419,11 @@ def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
         assert e["first_order_change_percent"] == pytest.approx(
             100 * math.expm1(d * math.log(gain[0] ** 2 / gain[1] ** 2)), rel=1e-12)
     assert "energy_centre" not in r["constant"]["named"]["mode 1"]
+    # a shape with nothing behind the mesh: the ratio cannot move it (d = 0 exactly)
+    still = np.zeros(12)
+    still[[hm.Q_SW, hm.Q_C]] = [1.0, -0.4]
+    e = ratio_sensitivity(p, 0.0, still, 20.0)
+    assert e["d_ln_f_d_ln_inv_gain_squared"] == 0.0 and e["towards_the_ends"] == "holds"
 
 
 def test_the_modal_text_shows_the_json_s_figures_and_the_paper_s():
@@ -455,7 +464,8 @@ def test_the_modal_figures_plot_the_sweeps_and_the_shapes(tmp_path):
     fig = modes_figure(r)
     assert len(fig.axes) == 2
     for ax, name in zip(fig.axes, ("mode 1", "mode 2")):
-        assert name in ax.get_title() and "paper" in ax.get_title()
+        paper = {"mode 1": "7.18 -> 7.34 Hz", "mode 2": "87.07 -> 82.31 Hz"}[name]
+        assert ax.get_title() == f"{name} (paper: {paper})"
         lines = ax.get_lines()
         assert [ln.get_label() for ln in lines] == ["variable ratio", "constant ratio"]
         for ln, label in zip(lines, ("variable", "constant")):
@@ -464,6 +474,7 @@ def test_the_modal_figures_plot_the_sweeps_and_the_shapes(tmp_path):
     plt.close(fig)
     fig = shapes_figure(r)
     assert len(fig.axes) == 2
+    assert fig.axes[0].get_shared_x_axes().joined(fig.axes[0], fig.axes[1])
     for ax, name in zip(fig.axes, ("mode 1", "mode 2")):
         heights = [b.get_height() for b in ax.patches]
         assert heights == r["variable"]["named"][name]["shape_centre"]

@@ -148,10 +148,11 @@ def test_the_fit_reports_the_damped_frequency_not_the_natural_one():
     assert r["damping_ratio"] == pytest.approx(zeta, rel=1e-4)
 
 
-@pytest.mark.parametrize("tau_s", [0.005, 0.001, 0.0013])
+@pytest.mark.parametrize("tau_s", [0.005, 0.001, 0.0013, 0.0004])
 def test_the_running_rms_is_the_mean_square_of_the_last_tau_over_tau(tau_s):
     """Eq 11 at every sample, summed here term by term: over the last n = round(tau fs)
-    samples (n = 5, 1, 1: a window of one sample where tau rounds to it), and over what
+    samples (n = 5, 1, 1, 1: a window of one sample where tau rounds to it or below), and
+    over what
     there is, still divided by n, in the first n. Compared as mean squares: the module
     differences cumulative sums, so each carries a few ulp of the whole record's sum of
     squares (atol 8 eps sum x^2 / n)."""
@@ -202,7 +203,7 @@ def test_the_fit_s_first_guess_is_the_spectrum_s_peak_to_half_a_bin(f, fs, secon
     of a bin for the peak's pull by the negative frequency (at least 3.6 cycles here); the
     bounds 0.05 Hz and the sampling's Nyquist frequency, exactly."""
     from tools.analysis.comfort import frequency_guesses
-    tt = np.arange(int(round(seconds * fs)) + 1) / fs
+    tt = 2.5 + np.arange(int(round(seconds * fs)) + 1) / fs     # a window from 2.5 s on
     x = np.cos(2 * np.pi * f * tt + 0.4)
     f_lo, f_hi, guesses = frequency_guesses(tt, x - x.mean())
     assert (f_lo, f_hi) == (0.05, fs / 2)
@@ -238,8 +239,8 @@ def test_the_fit_takes_the_oscillation_at_the_spectrum_s_peak(beside):
     x = damped(t, 1.0, 4.0, 37.0, 0.005, 0.3, 1.5)
     if beside == "noise":
         x = x + np.random.default_rng(5).normal(0.0, 1.0, len(t))
-    else:
-        x = x + damped(t, 1.0, 2.0, 5.0, 0.01, 0.0, 0.0)
+    else:                     # on a large mean, as a pressure in pascals has (the spectrum
+        x = x + damped(t, 1.0, 2.0, 5.0, 0.01, 0.0, 100.0)   # is of the record less it)
     r = damped_sine_fit(t, x, 1.0, 3.0)
     assert r["frequency_hz"] == pytest.approx(37.0, rel=1e-3)
     assert r["damping_ratio"] == pytest.approx(0.005, rel=0.15)
@@ -258,6 +259,61 @@ def test_the_fit_reaches_the_ends_of_its_frequency_range(fd, fs, window):
     r = damped_sine_fit(t, x, 1.0, window)
     assert r["frequency_hz"] == pytest.approx(fd, rel=1e-4)
     assert r["damping_ratio"] == pytest.approx(0.02, rel=1e-3)
+
+
+def test_wd_needs_a_sample_rate_above_twice_its_100_hz_band_limit_with_margin():
+    """The bilinear W_d is refused at 400 Hz and below (its 100 Hz band limit would sit at
+    a quarter of the sampling rate or closer to Nyquist, where the warping moves it) and
+    made above."""
+    from tools.analysis.comfort import wd_discrete
+    for fs in (399.0, 400.0):
+        with pytest.raises(ValueError, match="too slow"):
+            wd_discrete(fs)
+    b, a = wd_discrete(400.5)
+    assert len(b) == len(a) == 7
+
+
+def test_the_fit_reports_a_growing_oscillation_as_undamped_and_a_small_one_as_it_is():
+    """The fit's damping ratio is bounded below by 0: an oscillation that grows (zeta =
+    -0.02, a limit cycle building up) comes out at 0 (the solver's bound, to 1e-9); an
+    amplitude of 0.2 (under any unit) comes out as it is (rtol 1e-4, noise-free)."""
+    from tools.analysis.comfort import damped_sine_fit
+    fs = 200.0
+    t = np.arange(int(5 * fs)) / fs
+    grow = 0.5 + np.where(t >= 1.0, np.exp(0.02 * 2 * np.pi * 6.0 * (t - 1.0))
+                          * np.cos(2 * np.pi * 6.0 * (t - 1.0)), 0.0)
+    assert 0.0 <= damped_sine_fit(t, grow, 1.0, 3.0)["damping_ratio"] < 1e-9   # at its bound
+    small = damped(t, 1.0, 0.2, 6.0, 0.05, 1.0, 0.0)
+    r = damped_sine_fit(t, small, 1.0, 3.0)
+    assert r["amplitude"] == pytest.approx(0.2, rel=1e-4)
+    assert r["damping_ratio"] == pytest.approx(0.05, rel=1e-4)
+
+
+def test_a_start_the_solver_gives_up_on_is_skipped_and_none_left_is_an_error(monkeypatch):
+    """scipy's curve_fit raises RuntimeError when it runs out of evaluations: that start is
+    skipped and the others tried; if every start fails, ValueError says so."""
+    import tools.analysis.comfort as comfort
+    real = comfort.curve_fit
+    calls = []
+
+    def first_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("Optimal parameters not found")
+        return real(*args, **kwargs)
+    fs = 200.0
+    t = np.arange(int(5 * fs)) / fs
+    x = damped(t, 1.0, 1.0, 6.0, 0.05, 0.0, 0.0)
+    monkeypatch.setattr(comfort, "curve_fit", first_fails)
+    assert comfort.damped_sine_fit(t, x, 1.0, 3.0)["frequency_hz"] == pytest.approx(6.0,
+                                                                                    rel=1e-4)
+    assert len(calls) > 2
+
+    def always_fails(*args, **kwargs):
+        raise RuntimeError("Optimal parameters not found")
+    monkeypatch.setattr(comfort, "curve_fit", always_fails)
+    with pytest.raises(ValueError, match="no damped sine fits the record"):
+        comfort.damped_sine_fit(t, x, 1.0, 3.0)
 
 
 def test_the_fit_takes_twenty_samples_and_refuses_nineteen():

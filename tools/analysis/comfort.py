@@ -101,7 +101,7 @@ def frequency_guesses(tt, xm):
     return f_lo, f_hi, guesses
 
 
-def damped_sine_fit(t, x, t0, window_s=3.0):
+def damped_sine_fit(t, x, t0, window_s):
     """Fit x(t) after t0 (for window_s) with A e^(-zeta w t) cos(w_d t + phi) + c. Returns
     {frequency_hz (of the oscillation, damped), damping_ratio, amplitude, rms_error} or
     raises ValueError if there is no oscillation to fit."""

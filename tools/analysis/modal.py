@@ -91,7 +91,7 @@ def ratio_sensitivity(p, x_rack, shape, freq_hz):
     return {"rack_strain_share": float(strain / kinetic),
             "rack_kinetic_share": float(kinetic_r / kinetic),
             "d_ln_f_d_ln_inv_gain_squared": float(d),
-            "towards_the_ends": "rises" if d > 0 else "falls"}
+            "towards_the_ends": "rises" if d > 0 else ("falls" if d < 0 else "holds")}
 
 
 def mac(a, b, m):
@@ -223,7 +223,7 @@ def plot(result, out_dir):
         plt.close(fig)
 
 
-def run(setup, args, held=False):
+def run(setup, args, held):
     from rig.strict_json import dumps
     result = analysis(setup, held=held)
     if args.plot_dir:
