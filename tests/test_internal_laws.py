@@ -289,16 +289,18 @@ def test_the_fit_reports_a_growing_oscillation_as_undamped_and_a_small_one_as_it
     assert r["damping_ratio"] == pytest.approx(0.05, rel=1e-4)
 
 
-def test_a_start_the_solver_gives_up_on_is_skipped_and_none_left_is_an_error(monkeypatch):
+def test_the_fit_skips_a_start_the_solver_gives_up_on_and_fails_when_none_is_left(monkeypatch):
     """scipy's curve_fit raises RuntimeError when it runs out of evaluations: that start is
-    skipped and the others tried; if every start fails, ValueError says so."""
+    skipped and the next one tried (here every start fails but one, the second starting
+    phase of the first damping ratio); if every start fails, ValueError says so."""
     import tools.analysis.comfort as comfort
     real = comfort.curve_fit
     calls = []
 
     def first_fails(*args, **kwargs):
         calls.append(1)
-        if len(calls) == 1:
+        _, zeta0, _, phase0, _ = kwargs["p0"]
+        if (zeta0, phase0) != (0.05, math.pi / 2):
             raise RuntimeError("Optimal parameters not found")
         return real(*args, **kwargs)
     fs = 200.0
@@ -314,6 +316,15 @@ def test_a_start_the_solver_gives_up_on_is_skipped_and_none_left_is_an_error(mon
     monkeypatch.setattr(comfort, "curve_fit", always_fails)
     with pytest.raises(ValueError, match="no damped sine fits the record"):
         comfort.damped_sine_fit(t, x, 1.0, 3.0)
+
+
+def test_the_fit_refuses_a_record_that_does_not_move_after_t0():
+    """A constant 5.0 after t0 (a pressure held): nothing to fit, whatever the constant."""
+    from tools.analysis.comfort import damped_sine_fit
+    t = np.arange(500) / 100.0
+    x = np.where(t < 1.0, np.sin(2 * np.pi * 3.0 * t), 5.0)
+    with pytest.raises(ValueError, match="does not move"):
+        damped_sine_fit(t, x, 1.0, 3.0)
 
 
 def test_the_fit_takes_twenty_samples_and_refuses_nineteen():
