@@ -34,12 +34,17 @@ def kept_volume_step(x, pressure, ledger, q_sum, g_sum, dt, h):
     is its stored and unstored oil less what cavitation made."""
     p = x[pressure]
     p_new = volume_step(p, q_sum, g_sum, h)
-    stored = dt * (p_new - p) / h
-    unstored = dt * q_sum * h * g_sum / (1.0 + h * g_sum)
-    x[ledger] += stored
-    x[ledger + 1] += unstored
-    if p_new <= 0.0:
-        x[ledger + 2] += stored + unstored - dt * q_sum
+    kept = dt * q_sum / (1.0 + h * g_sum)           # what the unclamped step stores
+    x[ledger + 1] += dt * q_sum - kept
+    if p + h * kept / dt < 0.0 and h != 0.0:
+        # clamped: the pressure stores the oil down to zero, and the clamp makes the rest
+        stored = -p * dt / h
+        x[ledger] += stored
+        x[ledger + 2] += stored - kept
+    else:
+        # (also where a diverging plant has made h 0 or a pressure not a number: its
+        # divergence check is to see that, not a division by zero here)
+        x[ledger] += kept
     x[pressure] = p_new
 
 

@@ -103,30 +103,34 @@ def test_volume_step_clamps_at_zero_absolute_pressure():
 
 
 @pytest.mark.parametrize("p, q, g, h", [(50e5, 2e-5, 3e-11, 2e4), (50e5, -2e-5, 3e-11, 2e4),
-                                        (3e5, -1e-4, 1e-11, 1e10), (0.0, 0.0, 1e-11, 1e6)])
+                                        (3e5, -1e-4, 1e-11, 1e10), (0.0, 0.0, 1e-11, 1e6),
+                                        (0.0, -1e-4, 1e-11, 1e10), (2e5, 1e-5, 1e-11, 0.0)])
 def test_the_kept_volume_step_accounts_for_every_drop_of_its_inflow(p, q, g, h):
     """Its pressure is volume_step's; the stored oil is V/beta dp with V/beta = dt/h; the
     unstored share is what the step's own algebra leaves out, q - dp/h with the unclamped
     dp = h q/(1 + h g); the cavitated oil is what the clamp adds to reach zero, V/beta
-    times the pressure it would have gone below zero by (nothing where it did not)."""
+    times the pressure it would have gone below zero by (nothing where it did not). And a
+    volume whose h is 0 (a diverging plant's, its volume unbounded) stores its inflow
+    without a division by zero: the plant's divergence check is left to see it."""
     dt = 1e-4
     s0 = dt * abs(q) * np.array([0.5, -0.25, 0.125])   # the slots, already kept
     ulps = 4e-16 * np.abs(s0) + 1e-30                  # a sum keeps a few ulp of them
     x = np.array([p, 7.0, *s0])                  # the pressure, a neighbour, the slots
     kept_volume_step(x, 0, 2, q, g, dt, h)
-    unclamped = p + h * q / (1 + h * g)
     assert x[0] == volume_step(p, q, g, h)
     assert x[1] == 7.0                            # the other slots untouched
-    assert x[2] - s0[0] == pytest.approx(dt * (x[0] - p) / h, rel=1e-12, abs=ulps[0])
-    # q - dp/h in exact rational arithmetic (in floats, dp of a 50 bar volume keeps only
-    # nine digits): q h g/(1 + h g)
-    qf, hf, gf = Fraction(q), Fraction(h), Fraction(g)
-    exact = Fraction(dt) * (qf - (hf * qf / (1 + hf * gf)) / hf)
-    assert x[3] - s0[1] == pytest.approx(float(exact), rel=1e-12, abs=ulps[1])
-    assert x[4] - s0[2] == pytest.approx(dt * max(0.0, -unclamped) / h, rel=1e-12, abs=ulps[2])
+    # the references in exact rational arithmetic (in floats, dp of a 50 bar volume keeps
+    # only nine digits): dp = h q/(1 + h g) unclamped, -p clamped
+    qf, hf, gf, pf, dtf = Fraction(q), Fraction(h), Fraction(g), Fraction(p), Fraction(dt)
+    clamped = pf + hf * qf / (1 + hf * gf) < 0
+    stored = -pf * dtf / hf if clamped else dtf * qf / (1 + hf * gf)   # V/beta dp, dt/h dp
+    assert x[2] - s0[0] == pytest.approx(float(stored), rel=1e-12, abs=ulps[0])
+    unstored = dtf * qf * hf * gf / (1 + hf * gf)                    # q - dp/h unclamped
+    assert x[3] - s0[1] == pytest.approx(float(unstored), rel=1e-12, abs=ulps[1])
+    cavitated = -(pf + hf * qf / (1 + hf * gf)) * dtf / hf if clamped else 0
+    assert x[4] - s0[2] == pytest.approx(float(cavitated), rel=1e-12, abs=ulps[2])
     # the identity the oil ledger rests on: dt q = stored + unstored - cavitated
-    # (stored carries dp's nine digits)
-    assert (x[2] - s0[0]) + (x[3] - s0[1]) - (x[4] - s0[2]) == pytest.approx(dt * q, rel=1e-7,
+    assert (x[2] - s0[0]) + (x[3] - s0[1]) - (x[4] - s0[2]) == pytest.approx(dt * q, rel=1e-12,
                                                                              abs=1e-24)
 
 
