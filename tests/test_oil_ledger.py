@@ -10,9 +10,9 @@ modulus written here from the paper's circuit (not read from the kernel):
    unstored less the cavitated oil, to rounding (a port wired to the wrong volume, a flow
    with the wrong sign, a displacement term with the wrong sign or area, a missing port:
    each breaks it);
-2. the stored oil is sum V/beta dp with this file's V and beta: recomputed substep by
-   substep where V moves with the mechanism, as a state function where it does not
-   (a volume stepped with the wrong size or bulk modulus breaks it);
+2. the stored oil is sum V/beta dp with this file's V and beta, summed substep by substep
+   and compared at every substep (a volume stepped with the wrong size or bulk modulus
+   breaks it, even where its pressure ends where it began);
 3. the oil the scheme did not store, the mass balance's error, stays within the bound the
    linearly implicit step gives it. A substep takes every flow at its start, q, and moves
    the pressure by dp = h q/(1 + h g) (h = dt beta/V, g the volume's flow-pressure
@@ -22,8 +22,10 @@ modulus written here from the paper's circuit (not read from the kernel):
 4. cavitation only adds oil, and only in a volume whose pressure reached zero.
 
 The mass balance's error of a volume over the run, the ports' oil less its growth and its
-stored oil, is then its unstored less its cavitated oil: tools/oil_balance.py prints it
-per volume and article.
+stored oil, is then its unstored less its cavitated oil: tools/analysis/oil_balance.py
+prints it per volume and article. The power steering's supply line and cylinder, which
+the plant does not step as such volumes, are balanced at every substep too (their test's
+docstring).
 """
 import math
 
