@@ -339,10 +339,13 @@ def start_client(scheduler=None, workers=None):
             raise RigInputError("--scheduler", f"cannot reach {scheduler}: {exc}") from None
     n = workers or min(os.cpu_count() or 1, 4)
     # everything on loopback: the scheduler's HTTP server (dashboard, health) too, which
-    # would otherwise try 8787 on every interface
+    # would otherwise try 8787 on every interface. The workers' own log only at CRITICAL: a
+    # run's failure comes back through its future (retried, then raised), and at a stop
+    # (SIGTERM, Ctrl-C) a worker whose heartbeat meets the scheduler already closed logged
+    # an ERROR with its traceback under the sweep's one-line refusal
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address="127.0.0.1:0", host="127.0.0.1",
-                           worker_dashboard_address=None, silence_logs=logging.ERROR)
+                           worker_dashboard_address=None, silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
