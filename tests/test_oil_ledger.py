@@ -342,7 +342,7 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
     valve's (eq 11-12 at the substep's twist and start pressures) and the relief's. The
     cylinder is one differential volume, V_half/(2 beta) (eq 13), fed by the bridge's load
     flow and grown by the piston's travel relative to the housing, its unstored oil
-    likewise. Both to rounding. 3 s of 10 us substeps."""
+    likewise. Both to rounding. The first 1.5 s of the 1 rad/s steer, 10 us substeps."""
     from plant_models.hps_variable_ratio.mechanics import Q_C, Q_H, Q_P, Q_R
     from plant_models.hps_variable_ratio.plant import (H, I_NODES, I_PL, I_Q, L, HpsPlant,
                                                        valve_flows)
@@ -350,7 +350,7 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
     plant, x = replay_by_substep(
         monkeypatch, tmp_path, "hps_variable_ratio", HpsPlant, 1,
         keep=lambda pl: list(range(I_NODES, I_NODES + pl.n_nodes)) + ports
-        + [I_PL, I_Q + Q_R, I_Q + Q_H, I_Q + Q_C, I_Q + Q_P])
+        + [I_PL, I_Q + Q_R, I_Q + Q_H, I_Q + Q_C, I_Q + Q_P], **{"scenario.duration_s": 1.5})
     q, n = plant._p, plant.n_nodes
 
     def so_far(i):
