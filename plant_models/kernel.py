@@ -236,6 +236,20 @@ def ledger_values(state, layout):
     return {m.name.lower(): float(state[m]) for m in layout}
 
 
+LEDGER_KINDS = ("stored", "unstored", "cavitated")     # hydraulics.kept_volume_step's slots
+
+
+def ledger_volumes(ledger):
+    """(ports, volumes) of a plant's oil ledger (ledger_values of its layout): {port: m^3}
+    of the oil_ slots, and {volume: {stored, unstored, cavitated} m^3} of the volumes kept
+    by kept_volume_step (named stored_<volume>, unstored_<volume>, cavitated_<volume>)."""
+    ports = {k: v for k, v in ledger.items() if k.startswith("oil_")}
+    volumes = {k[len("stored_"):]: {kind: ledger[f"{kind}_{k[len('stored_'):]}"]
+                                    for kind in LEDGER_KINDS}
+               for k in ledger if k.startswith("stored_")}
+    return ports, volumes
+
+
 def parameter_array(names, values, what):
     """values ({name: SI value}) as a float array in the kernel's order `names`."""
     missing = [n for n in names if n not in values]

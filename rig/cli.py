@@ -167,8 +167,9 @@ def cmd_replay(args):
           f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} frames to the rig "
           f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
           f"final state {r.final_state}; log {out}")
-    cavitated = {k[len("cavitated_"):]: v for k, v in r.oil_ledger.items()
-                 if k.startswith("cavitated_") and v > 0.0}
+    from plant_models.kernel import ledger_volumes
+    cavitated = {k: v["cavitated"] for k, v in ledger_volumes(r.oil_ledger)[1].items()
+                 if v["cavitated"] > 0.0}
     if cavitated:
         print("the plant cavitated: its clamp at zero pressure created "
               + ", ".join(f"{v * 1e6:.2f} cm3 of oil in {k}" for k, v in cavitated.items())

@@ -157,8 +157,9 @@ class L(Layout):
     per volume the oil its pressure stored, sum V/beta dp, the inflow the step did not
     store and the oil cavitation created (plant_models.hydraulics.kept_volume_step). For
     every volume its ports' oil is its growth plus the stored and the unstored oil less the
-    cavitated: the balance tests/test_oil_ledger.py checks on replays. The OSP's edges are named by the turn that opens them (right: CF to
-    G1, G2 to the right port, the left port to tank, G1 to LS; left: mirrored)."""
+    cavitated: the balance tests/test_oil_ledger.py checks on replays. The OSP's edges are
+    named by the turn that opens them (right: CF to G1, G2 to the right port, the left
+    port to tank, G1 to LS; left: mirrored)."""
     OIL_PUMP = S.end()                # the pump into its outlet volume
     OIL_PUMP_TO_CF = auto()           # the priority valve's CF edge
     OIL_PUMP_TO_EF = auto()           # its EF edge
@@ -288,6 +289,9 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     disp = p[P.DISPLACEMENT]
     area = p[P.CYL_AREA]
     tyre_torque = 0.0
+    lf, lr, a0 = p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0]
+    length0, _ = cylinder_kinematics(0.0, lf, lr, a0)      # straight ahead
+    length, lever = cylinder_kinematics(x[S.ALPHA], lf, lr, a0)
     for _ in range(n_sub):
         th, om = x[S.THETA], x[S.OMEGA]
         th1, om1 = x[S.THETA1], x[S.OMEGA1]
@@ -413,9 +417,6 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         x[L.OIL_PUMP_TO_EF] += dt * q
 
         # --- cylinder, kinematics, vehicle (eq 8) -----------------------------------------
-        length, lever = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR],
-                                            p[P.CYL_ANGLE0])
-        length0, _ = cylinder_kinematics(0.0, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
         vc = lever * ald                              # extension rate: steers right
         force = area * (pr - pl) - smooth_coulomb(p[P.CYL_FRICTION], vc,
                                                   p[P.CYL_FRICTION_VELOCITY])
@@ -431,13 +432,14 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         al = al + dt * ald
         # the right chamber grows as the cylinder extends: its displacement over the
         # substep is the geometry's (so that the chambers' oil follows their volumes
-        # exactly), the volumes those at the substep's end
-        length_new, _ = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR],
-                                            p[P.CYL_ANGLE0])
+        # exactly), the volumes those at the substep's end (and its length and lever the
+        # next substep's)
+        length_new, lever = cylinder_kinematics(al, lf, lr, a0)
         q_r -= area * (length_new - length) / dt
         q_l += area * (length_new - length) / dt
         v_r = p[P.V_CYLINDER_CENTRE] + area * (length_new - length0)
         v_l = p[P.V_CYLINDER_CENTRE] - area * (length_new - length0)
+        length = length_new
 
         # --- volumes ----------------------------------------------------------------------
         kept_volume_step(x, S.P_PUMP, L.STORED_PUMP, q_pp, g_pp, dt, dt * beta / p[P.V_PUMP])
@@ -454,8 +456,6 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     # --- outputs ---------------------------------------------------------------------------
     al, ald, acc = x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT]
     share = p[P.REAR_SHARE]          # the rear frame's part of the articulation (its yaw)
-    length, _ = cylinder_kinematics(al, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
-    length0, _ = cylinder_kinematics(0.0, p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0])
     y[0] = x[S.P_RIGHT]
     y[1] = x[S.P_LEFT]
     y[2] = x[S.P_PUMP]

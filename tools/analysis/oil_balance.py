@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from plant_models.kernel import ledger_volumes  # noqa: E402
 from rig.config import CONFIG_ROOT, RigSetup, default_scenario  # noqa: E402
 from rig.errors import RigInputError  # noqa: E402
 from rig.replay import replay  # noqa: E402
@@ -30,25 +31,15 @@ ARTICLES = ("closed_centre_ehps", "wheel_loader_osp", "steering_unit_end_stop",
             "hps_variable_ratio")
 
 
-def volumes(ledger):
-    """{volume: {stored, unstored, cavitated} m^3} and the oil through all ports (m^3)."""
-    out = {}
-    for key in ledger:
-        if key.startswith("stored_"):
-            v = key[len("stored_"):]
-            out[v] = {k: ledger[f"{k}_{v}"] for k in ("stored", "unstored", "cavitated")}
-    through = sum(abs(x) for k, x in ledger.items() if k.startswith("oil_"))
-    return out, through
-
-
 def balance_of(setup):
-    """{scenario, through_m3, volumes} of one replay; volumes empty without a ledger."""
+    """{article, scenario, through_m3 (the oil through all ports), volumes, ports_m3} of
+    one replay; volumes and ports empty without a ledger."""
     with tempfile.TemporaryDirectory(prefix="rig-oil-") as d:
         result = replay(setup, Path(d) / "run.mcap")
-    vols, through = volumes(result.oil_ledger)
-    ports = {k: v for k, v in result.oil_ledger.items() if k.startswith("oil_")}
+    ports, vols = ledger_volumes(result.oil_ledger)
     return {"article": setup.article.name, "scenario": setup.scenario.name,
-            "through_m3": through, "volumes": vols, "ports_m3": ports}
+            "through_m3": sum(abs(v) for v in ports.values()), "volumes": vols,
+            "ports_m3": ports}
 
 
 def print_table(b):
