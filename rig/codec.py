@@ -32,6 +32,8 @@ STATUS_FRAME = "RIG_STATUS"
 STATUS_FIELDS = ("rig_state", "mode", "fault_count", "overrun_count")   # what the rig reports
 DBC_ENCODING = "cp1252"        # what DBC editors write (and cantools reads by default)
 CRC = "crc8"
+SEND_TYPE = "Cyclic"           # GenMsgSendType of every rig frame
+BUS_TYPES = ("CAN", "CAN FD")  # the DBC's BusType
 
 
 def _crc8_table():
@@ -92,19 +94,60 @@ def frame_time_s(data_bytes, bitrate_bps, fd=False, data_bitrate_bps=None):
     return frame_bits_worst_case(data_bytes) / bitrate_bps
 
 
+def enum_attribute(db, message, name):
+    """The text of a message's ENUM attribute `name` (its own value, else the definition's
+    default), or None where the DBC does not define it; cantools keeps an enum's value as
+    its index into the definition's choices."""
+    definitions = db.dbc.attribute_definitions if db.dbc else {}
+    definition = definitions.get(name)
+    if definition is None:
+        return None
+    attrs = message.dbc.attributes if message.dbc else {}
+    if name not in attrs:
+        return definition.default_value
+    value = attrs[name].value
+    choices = definition.choices or []
+    if isinstance(value, int) and 0 <= value < len(choices):
+        return choices[value]
+    return str(value)
+
+
 class FrameCodec:
     """Fast encoder/decoder of one rig frame, built from its cantools definition."""
 
-    def __init__(self, message):
+    def __init__(self, message, bitrate_switch=True):
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
         self.senders = tuple(message.senders)
         attrs = message.dbc.attributes if message.dbc else {}
         self.every_cycle = bool(attrs["RigEveryCycle"].value) if "RigEveryCycle" in attrs else False
-        self.cycle_time_s = (message.cycle_time or 0) / 1000.0
-        if not self.every_cycle and self.cycle_time_s <= 0.0:
-            raise ValueError(f"frame {self.name} is neither RigEveryCycle nor has GenMsgCycleTime")
+        # the standard attributes bus tools read: the period (GenMsgCycleTime, ms), how the
+        # frame is sent (GenMsgSendType), its format (VFrameFormat, CANFD_BRS)
+        cycle_ms = message.cycle_time
+        if not isinstance(cycle_ms, (int, float)) or not math.isfinite(cycle_ms) \
+                or cycle_ms <= 0:
+            raise ValueError(f"frame {self.name} has no GenMsgCycleTime (its period in ms, "
+                             f"which bus tools read; every rig frame is periodic)")
+        self.cycle_time_s = cycle_ms / 1000.0
+        self.send_type = message.send_type
+        if self.send_type != SEND_TYPE:
+            said = "no GenMsgSendType" if self.send_type is None else \
+                f"GenMsgSendType {self.send_type!r}"
+            raise ValueError(f"frame {self.name} has {said}: the rig sends every frame "
+                             f"{SEND_TYPE!r}, and bus tools read it there")
+        self.is_fd = bool(message.is_fd)
+        self.bitrate_switch = self.is_fd and bitrate_switch
+        if self.length > 8 and not self.is_fd:
+            raise ValueError(f"frame {self.name} has {self.length} bytes but is not flagged "
+                             f"CAN FD (VFrameFormat StandardCAN_FD): bus tools would read it "
+                             f"as a classic frame")
+        if self.is_fd and self.length <= 8:
+            raise ValueError(f"frame {self.name} is flagged CAN FD with {self.length} bytes: "
+                             f"the rig sends a frame of 8 bytes or fewer as a classic frame")
+        if self.is_fd and not bitrate_switch:
+            raise ValueError(f"frame {self.name}: CANFD_BRS is 0: the rig's CAN FD frames "
+                             f"switch to the data bit rate (its bus load assumes it)")
         if message.is_extended_frame:
             raise ValueError(f"frame {self.name}: extended ids are not used on the rig bus")
         by_name = {s.name: s for s in message.signals}
@@ -164,6 +207,20 @@ class FrameCodec:
         if dup:
             raise ValueError(f"frame {self.name}: signals {sorted(dup)} map to the same name")
         self.keys = tuple(sig[0] for sig in self.signals)
+        # GenSigStartValue (raw, as the DBC keeps it) in SI: what a tool that starts the bus
+        # from the DBC sends before the rig does; config checks the commands' against their
+        # safe values
+        raw_starts = {s.name: s.raw_initial for s in message.signals}
+        self.start_values = {}
+        for key, _start, _length, _mask, _signed, scale, offset, *_r, name, _unit, _f in \
+                self.signals:
+            raw = raw_starts.get(name)
+            if raw is None:
+                continue
+            if not isinstance(raw, (int, float)) or not math.isfinite(raw):
+                raise ValueError(f"signal {self.name}.{name}: GenSigStartValue {raw!r} is "
+                                 f"not a finite number")
+            self.start_values[key] = raw * scale + offset
 
         self._compile()
 
@@ -272,12 +329,24 @@ class RigCodec:
         except Exception as exc:  # cantools raises several parser error types
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise RigInputError(self.path, f"cannot parse DBC: {msg}") from None
+        attrs = db.dbc.attributes if db.dbc else {}
+        bus_type = attrs["BusType"].value if "BusType" in attrs else None
+        self.bus_type = bus_type
         try:
-            self.frames = [FrameCodec(m) for m in db.messages]
+            self.frames = [FrameCodec(m, enum_attribute(db, m, "CANFD_BRS") != "0")
+                           for m in db.messages]
         except ValueError as exc:
             raise RigInputError(self.path, str(exc)) from None
         if not self.frames:
             raise RigInputError(self.path, "DBC defines no frames")
+        fd = [f.name for f in self.frames if f.is_fd]
+        if bus_type not in BUS_TYPES:
+            said = "has no BusType" if bus_type is None else f"has BusType {bus_type!r}"
+            raise RigInputError(self.path, f"the DBC {said}: it says \"CAN\" or \"CAN FD\" "
+                                           f"(BA_ \"BusType\" \"CAN\";), as bus tools read it")
+        if fd and bus_type != "CAN FD":
+            raise RigInputError(self.path, f"frame {fd[0]} is a CAN FD frame on a bus whose "
+                                           f"BusType is {bus_type!r} (say \"CAN FD\")")
         ids = [f.frame_id for f in self.frames]
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:

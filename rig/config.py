@@ -692,7 +692,24 @@ class RigSetup:
     def _check_dbc_against_config(self):
         b = self.bench
         a = b.article
+        period = 1.0 / b.loop.rate_hz
         for f in self.codec.frames:
+            # the DBC's periods are what bus tools read (CANoe's simulation, CANdb++'s bus
+            # load): an every-cycle frame goes at the loop's period, any other at a whole
+            # number of periods
+            periods = f.cycle_time_s / period
+            if f.every_cycle and abs(periods - 1.0) > 1e-9:
+                self.refuse((("loop", "rate_hz"), ("dbc",)),
+                            f"frame {f.name} goes every loop cycle (RigEveryCycle) but its "
+                            f"GenMsgCycleTime is {1e3 * f.cycle_time_s:g} ms, and the loop's "
+                            f"period at {b.loop.rate_hz:g} Hz is {1e3 * period:g} ms",
+                            self.dbc_path)
+            if not f.every_cycle and (periods < 1.0 - 1e-9
+                                      or abs(periods - round(periods)) > 1e-6 * periods):
+                self.refuse((("loop", "rate_hz"), ("dbc",)),
+                            f"frame {f.name}: GenMsgCycleTime {1e3 * f.cycle_time_s:g} ms is "
+                            f"not a whole number of loop periods ({1e3 * period:g} ms at "
+                            f"{b.loop.rate_hz:g} Hz)", self.dbc_path)
             if f.length > 8 and not b.can.fd:
                 self.refuse((("can", "fd"), ("dbc",)),
                             f"frame {f.name} has {f.length} bytes: classic CAN carries 8 "
@@ -716,6 +733,26 @@ class RigSetup:
         if missing:
             raise RigInputError(self.dbc_path, f"no command signal for {missing[0]} in frames "
                                                f"sent by RIG")
+        # a tool that starts the bus from the DBC (CANoe's simulation of the RIG node) sends
+        # each command's GenSigStartValue: it must be the command's safe value
+        for f in self.codec.sent_by("RIG"):
+            infos = {info[0]: info for info in f.signal_info()}
+            for c in a.commands:
+                if c.name not in infos:
+                    continue
+                _key, signal, unit, factor, *_range = infos[c.name]
+                start = f.start_values.get(c.name)
+                step = next(s[5] for s in f.signals if s[0] == c.name)
+                if start is None:
+                    raise RigInputError(self.dbc_path, f"signal {f.name}.{signal}: no "
+                                        f"GenSigStartValue (a tool starting the bus from the "
+                                        f"DBC would send 0, not the safe {c.safe / factor:g} "
+                                        f"{unit})")
+                if abs(start - c.safe) > 0.5 * step:
+                    self.refuse((("article", "commands"), ("dbc",)),
+                                f"signal {f.name}.{signal}: GenSigStartValue is "
+                                f"{start / factor:g} {unit}, but the command's safe value is "
+                                f"{c.safe / factor:g} {unit}", self.dbc_path)
         for name, lim in b.limits.signal.items():
             for bound, value in (("min", lim.min), ("max", lim.max)):
                 if value is not None:

@@ -168,3 +168,15 @@ def progress_bar(desc, total, unit="cycle", iterable=None):
     """The rig's progress bar on a terminal (tqdm): what long work shows, gone when done."""
     from tqdm import tqdm
     return tqdm(iterable, total=total, unit=unit, desc=desc, leave=False, mininterval=0.5)
+
+
+# characters XML 1.0 forbids (the C0 controls but tab, LF and CR; the surrogates; U+FFFE
+# and U+FFFF), which no escaping can carry
+_XML_FORBIDDEN = dict.fromkeys([*range(0x00, 0x09), 0x0B, 0x0C, *range(0x0E, 0x20),
+                                *range(0xD800, 0xE000), 0xFFFE, 0xFFFF], "\ufffd")
+
+
+def xml_text(text):
+    """`text` with each character XML 1.0 cannot hold replaced by U+FFFD, so that an XML
+    writer's escaping (of &, < and >) gives a well-formed document."""
+    return str(text).translate(_XML_FORBIDDEN)

@@ -439,6 +439,40 @@ def test_every_log_carries_its_provenance_and_inspect_prints_it(tmp_path):
     assert f"config {next(iter(prov['config_sha256']))} sha256" in text
 
 
+def test_a_step_s_mf4_export_names_its_operator_unit_article_and_software(shipped, tmp_path):
+    """A test step's log exported to MF4 and opened with asammdf: the header's author,
+    project and subject are the operator, article and unit the run was given; the file
+    history opens with the rig's run (at its start, with its software and version and the
+    operator as user) and the export; the full record is attached, as the log keeps it."""
+    from asammdf import MDF
+    plan = next(p for p in PLANS if p.parent.parent.name == "wheel_loader_osp")
+    out = shipped[plan][0]
+    step = sorted(out.glob("*.mcap"))[0]
+    r = rig("export", str(step), str(tmp_path / "step.mf4"))
+    assert r.returncode == 0, r.stderr
+    meta = read_log(step).metadata
+    mdf = MDF(str(tmp_path / "step.mf4"))
+    try:
+        assert (mdf.header.author, mdf.header.project, mdf.header.subject) == \
+            ("ci", "wheel_loader_osp", "SN-4711")
+        tx = ET.fromstring(mdf.header.comment).find("TX").text
+        assert "unit SN-4711, station hil-3, operator ci" in tx
+        logged, exported = [ET.fromstring(fh.comment) for fh in mdf.file_history[:2]]
+        version = meta["rig.versions"]["ehps-rig"]
+        assert logged.find("tool_id").text == "ehps-rig"
+        assert logged.find("tool_version").text == version
+        assert logged.find("user_name").text == "ci"
+        assert meta["rig.provenance"]["commit"] in logged.find("TX").text
+        start = datetime.datetime.fromisoformat(meta["rig.run"]["start_utc"])
+        assert abs((mdf.file_history[0].time_stamp - start).total_seconds()) < 1e-6
+        assert exported.find("TX").text == f"exported from {step.name} by rig export"
+        names = [str(a.file_name) for a in mdf.attachments]
+        record = json.loads(mdf.extract_attachment(names.index("rig_run.json"))[0])
+        assert record == {k: meta[k] for k in ("rig.run", "rig.versions", "rig.provenance")}
+    finally:
+        mdf.close()
+
+
 def test_the_operator_confirms_aborts_or_is_absent():
     """The bench's console prompt: Enter confirms, `a` aborts, the end of input (no operator)
     aborts, and a stop signal while it waits ends the wait."""

@@ -176,13 +176,17 @@ def refused_with(tmp_path, old, new, needle):
     assert needle in str(info.value), str(info.value)
 
 
-def test_a_frame_that_is_neither_every_cycle_nor_timed_is_refused_at_a_cycle_time_of_0(
-        tmp_path):
+def test_a_frame_without_a_cycle_time_is_refused_at_a_cycle_time_of_0(tmp_path):
+    """Every rig frame is periodic, and bus tools read its period from GenMsgCycleTime: 0
+    (the definition's default, which cantools reads as none) is refused, 1 ms is read."""
     refused_with(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
-                 'BA_ "GenMsgCycleTime" BO_ 1280 0;', "neither RigEveryCycle nor")
+                 'BA_ "GenMsgCycleTime" BO_ 1280 0;', "RIG_STATUS has no GenMsgCycleTime")
     assert load_edited(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
                        'BA_ "GenMsgCycleTime" BO_ 1280 1;').frame("RIG_STATUS").cycle_time_s \
         == 0.001
+    # an every-cycle frame needs one too (RigEveryCycle says whose period it is, not how long)
+    refused_with(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 274 1;\n', "",
+                 "SENSOR_LOAD has no GenMsgCycleTime")
 
 
 def test_the_alive_counter_must_end_at_the_crc_byte_at_the_latest(tmp_path):
@@ -353,7 +357,9 @@ def test_a_64_bit_signal_fits_an_fd_frame(tmp_path):
     at = text.index("BO_ 512 COMMAND_ALL")
     text = text[:at] + wide + text[at:]
     text = text.replace('BA_ "RigEveryCycle" BO_ 272 1;',
-                        'BA_ "RigEveryCycle" BO_ 272 1;\nBA_ "RigEveryCycle" BO_ 600 1;')
+                        'BA_ "RigEveryCycle" BO_ 272 1;\nBA_ "RigEveryCycle" BO_ 600 1;\n'
+                        'BA_ "GenMsgCycleTime" BO_ 600 0.2;\nBA_ "VFrameFormat" BO_ 600 14;\n'
+                        'BA_ "GenMsgSendType" BO_ 600 0;')
     p = tmp_path / "wide.dbc"
     p.write_text(text)
     f = RigCodec(p).frame("WIDE")
@@ -376,9 +382,10 @@ def test_the_bus_load_rows_carry_each_frame_s_bits(codec):
     assert by_name["RIG_STATUS"][:2] == (10.0, pytest.approx(frame_bits_worst_case(8)))
 
 
-def test_frames_sent_every_cycle_have_no_cycle_time_of_their_own(codec):
+def test_every_frame_carries_its_period_as_bus_tools_read_it(codec):
     assert codec.frame("SENSOR_LOAD").every_cycle
-    assert codec.frame("SENSOR_LOAD").cycle_time_s == 0.0
+    assert codec.frame("SENSOR_LOAD").cycle_time_s == 0.001          # the 1 kHz loop's
+    assert not codec.frame("RIG_STATUS").every_cycle
     assert codec.frame("RIG_STATUS").cycle_time_s == 0.1
 
 
@@ -501,7 +508,7 @@ def test_a_dbc_that_is_not_cp1252_text_and_a_missing_frame_are_refused(tmp_path,
 
 def test_a_negative_cycle_time_is_refused_as_none(tmp_path):
     refused_with(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1280 100;',
-                 'BA_ "GenMsgCycleTime" BO_ 1280 -5;', "neither RigEveryCycle nor")
+                 'BA_ "GenMsgCycleTime" BO_ 1280 -5;', "RIG_STATUS has no GenMsgCycleTime")
 
 
 @pytest.mark.parametrize("scale,range_,needle", [

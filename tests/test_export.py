@@ -75,6 +75,14 @@ def _decoded_by_message(db, expected):
     return out
 
 
+def mf4_attachment(mdf, name):
+    """The JSON attachment `name` of an open MDF, as asammdf extracts it."""
+    names = [str(a.file_name) for a in mdf.attachments]
+    assert name in names, names
+    data, _path, _md5 = mdf.extract_attachment(names.index(name))
+    return json.loads(data)
+
+
 def test_mf4_signals_units_and_bus_logging(run, tmp_path):
     from asammdf import MDF
     d, log_path, log, db, expected = run
@@ -113,11 +121,15 @@ def test_mf4_signals_units_and_bus_logging(run, tmp_path):
         from datetime import datetime
         start = datetime.fromisoformat(log.metadata["rig.run"]["start_utc"])
         assert abs((mdf.header.start_time - start).total_seconds()) < 1.0
-        # the run's metadata: the header comment and the configuration attached
+        # the run's metadata where MDF tools show it (a replay names no unit or operator)
+        assert mdf.header.project == "closed_centre_ehps"
+        assert mdf.header.author == "" and mdf.header.subject == ""
         text = ET.fromstring(mdf.header.comment).find("TX").text      # MDF4's HDcomment
-        assert json.loads(text)["rig.run"]["kind"] == "replay"
-        names = [a.file_name for a in mdf.attachments]
-        assert "rig_config.json" in [str(n) for n in names]
+        assert text.startswith("ehps-rig replay of closed_centre_ehps, started 20")
+        record = mf4_attachment(mdf, "rig_run.json")
+        assert record["rig.run"] == log.metadata["rig.run"]
+        assert record["rig.versions"] == log.metadata["rig.versions"]
+        assert mf4_attachment(mdf, "rig_config.json")["dbc"] == log.metadata["rig.config"]["dbc"]
     finally:
         mdf.close()
     # and python-can reads the bus logging back frame for frame

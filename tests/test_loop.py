@@ -11,6 +11,7 @@ import rig.loop
 from rig import channels as ch
 from rig.canio import FrameSender
 from rig.config import default_scenario
+from rig.errors import RigInputError
 from rig.loop import ControlLoop
 from rig.safety import (ARMED, FAULT_COMMAND, FAULT_ERROR_FRAME, FAULT_ESTOP, FAULT_REJECTS,
                         FAULT_STALL, FAULT_TIMEOUT,
@@ -609,20 +610,27 @@ def edited_dbc(tmp_path, old, new, article="closed_centre_ehps"):
     return str(tmp_path / "edited.dbc")
 
 
-def test_a_status_frame_faster_than_the_loop_goes_every_cycle(tmp_path):
-    """RIG_STATUS at 1 ms on a 10 Hz loop: every cycle (its period rounds to no cycles)."""
-    b = Bench(article="wheel_loader_osp",
-              dbc=edited_dbc(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1312 100;',
-                             'BA_ "GenMsgCycleTime" BO_ 1312 1;', "wheel_loader_osp"),
-              **{"loop.rate_hz": 10.0, "limits.sensor_timeout_s": 0.5,
-                 "limits.watchdog_s": 0.5})
+@pytest.mark.parametrize("status_ms, ok", [(1, False), (2, True), (3, False), (4, True)])
+def test_a_status_frame_goes_at_a_whole_number_of_loop_periods(tmp_path, status_ms, ok):
+    """The wheel loader's 500 Hz loop (2 ms): RIG_STATUS at 2 or 4 ms goes every 1 or 2
+    cycles; at 1 ms (faster than the loop) or 3 ms (1.5 periods) the DBC would tell bus tools
+    a period the rig cannot keep, and the bench is refused."""
+    dbc = edited_dbc(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1312 100;',
+                     f'BA_ "GenMsgCycleTime" BO_ 1312 {status_ms};', "wheel_loader_osp")
+    if not ok:
+        with pytest.raises(RigInputError, match=f"RIG_STATUS: GenMsgCycleTime {status_ms} ms "
+                                                f"is not a whole number of loop periods"):
+            Bench(article="wheel_loader_osp", dbc=dbc)
+        return
+    b = Bench(article="wheel_loader_osp", dbc=dbc)
     try:
-        assert b.loop.status_every == 1
+        every = status_ms // 2
+        assert b.loop.status_every == every
         status_id = b.setup.codec.frame("RIG_STATUS").frame_id
-        for _ in range(3):
+        for _ in range(4):
             b.cycle()
-        assert [sum(fid == status_id for fid, _ in tx) for _, (tx,) in b.log.of(ch.I_TX)] \
-            == [1, 1, 1]
+        sent = [sum(fid == status_id for fid, _ in tx) for _, (tx,) in b.log.of(ch.I_TX)]
+        assert sent == ([1, 1, 1, 1] if every == 1 else [1, 0, 1, 0])
     finally:
         b.close()
 

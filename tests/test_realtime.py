@@ -179,11 +179,15 @@ def test_the_daemon_s_clock_takes_its_spin_from_the_bench():
 @pytest.mark.parametrize("rate, spin, ok", [(1000.0, 250.0, True), (1000.0, 251.0, False),
                                             (500.0, 500.0, True), (500.0, 501.0, False)])
 def test_a_spin_over_a_quarter_period_is_refused(rate, spin, ok):
+    """On the closed-centre rig's 1 kHz bench and the wheel loader's 500 Hz one (each at the
+    rate its DBC's periods say)."""
     from rig.config import RigSetup, parse_overrides
     from rig.errors import RigInputError
+    article = "closed_centre_ehps" if rate == 1000.0 else "wheel_loader_osp"
+    bench = ROOT / "config" / article / "bench.toml"
     over = parse_overrides([f"loop.rate_hz={rate}", f"realtime.spin_us={spin}"])
     if ok:
-        RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None, over)
+        RigSetup(bench, None, over)
         return
     with pytest.raises(RigInputError, match="realtime.spin_us .* quarter"):
-        RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None, over)
+        RigSetup(bench, None, over)

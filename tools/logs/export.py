@@ -11,8 +11,11 @@ suffix.
   which asammdf (and CANape) decode to one channel per DBC signal; and every numeric
   channel the rig logged (sensors, commands, controller internals, loop timing, the plant's
   truth) as a channel group per topic, its channels named TOPIC.FIELD
-  (`sensors.torsion_bar_torque_nm`) with the SI unit their names say; the run's metadata
-  in the file's comment and attachments.
+  (`sensors.torsion_bar_torque_nm`) with the SI unit their names say. The run's metadata
+  where MDF tools show it: the header's author (the operator), project (the article) and
+  subject (the unit under test), the file history (the rig's run with its software and
+  version, then the export), and the full record (rig.run, rig.versions, rig.provenance)
+  and configuration as attachments.
 - `.csv`: chosen topics (--topic, repeatable), joined on log time.
 
 Times: a log that records its wall-clock start (`rig.run` start_utc beside the log time
@@ -29,10 +32,11 @@ from hashlib import md5
 import json
 import math
 from pathlib import Path
+import xml.etree.ElementTree as ET
 
 from rig.codec import FD_LENGTHS
 from rig.errors import RigInputError
-from rig.outputs import OutputFile, check_output_path, progress_bar
+from rig.outputs import OutputFile, check_output_path, progress_bar, xml_text
 from tools.logs.mcap_log import read_log
 from tools.logs.units import si_unit
 
@@ -216,6 +220,64 @@ def _start_time(msgs):
     return start, datetime.fromtimestamp(start, tz=timezone.utc)
 
 
+def _given(value):
+    """A provenance field as the log keeps it ("none" where it was not given), or ""."""
+    return "" if value in (None, "none", "unknown") else str(value)
+
+
+def _history_comment(text, version, user=""):
+    """An MDF4 file-history comment (FHcomment, ASAM MDF 4.1 XML) naming the rig."""
+    root = ET.Element("FHcomment")
+    for tag, value in (("TX", text), ("tool_id", "ehps-rig"), ("tool_vendor", "ehps-rig"),
+                       ("tool_version", version), ("user_name", user)):
+        if value or tag in ("TX", "tool_id", "tool_vendor", "tool_version"):
+            ET.SubElement(root, tag).text = xml_text(value)
+    return ET.tostring(root, encoding="unicode")
+
+
+def describe_mf4(mdf, log):
+    """The run's metadata in the fields MDF tools show (asammdf, CANape): the header's
+    author (operator), project (article), subject (unit under test) and a one-line comment;
+    the file history, the rig's run (at its start) and then this export; the full record
+    (rig.run, rig.versions, rig.provenance) attached as strict JSON."""
+    from asammdf.blocks.v4_blocks import FileHistory
+    from rig.strict_json import dumps
+    run = log.metadata.get("rig.run", {})
+    prov = log.metadata.get("rig.provenance", {})
+    versions = log.metadata.get("rig.versions", {})
+    operator, dut, station = (_given(prov.get(k)) for k in ("operator", "dut", "station"))
+    article = run.get("article", "")
+    where = ", ".join(x for x in (f"unit {dut}" if dut else "",
+                                  f"station {station}" if station else "",
+                                  f"operator {operator}" if operator else "") if x)
+    mdf.header.comment = xml_text(f"ehps-rig {run.get('kind', 'log')} of {article or 'a rig'}"
+                                  + (f": {where}" if where else "")
+                                  + (f", started {run['start_utc']}" if run.get("start_utc")
+                                     else ""))
+    # (after the comment: asammdf's comment setter clears the common properties)
+    mdf.header.author = xml_text(operator)
+    mdf.header.project = xml_text(article)
+    mdf.header.subject = xml_text(dut)
+    version = str(versions.get("ehps-rig", "unknown"))
+    commit = _given(prov.get("commit"))
+    software = f"{version} (commit {commit})" if commit else version
+    logged = FileHistory()                   # (asammdf stamps a new block with the time now)
+    try:
+        logged.time_stamp = datetime.fromisoformat(run["start_utc"])
+    except (KeyError, TypeError, ValueError):
+        pass                                 # a log without its start keeps the export's
+    logged.comment = _history_comment(f"{run.get('kind', 'log')} of {article} logged by the "
+                                      f"rig, software {software}", version, operator)
+    exported = FileHistory()
+    exported.comment = _history_comment(f"exported from {log.path.name} by rig export",
+                                        version)
+    mdf.file_history[:0] = [logged, exported]
+    record = {"rig.run": run, "rig.versions": versions, "rig.provenance": prov}
+    mdf.attach(dumps(record).encode(), file_name="rig_run.json",
+               comment="the run's record: rig.run, rig.versions, rig.provenance",
+               mime="application/json", embedded=True)
+
+
 def write_mf4(log, msgs, db, dbc_text, path, progress=False):
     import numpy as np
     from asammdf import MDF, Signal
@@ -228,9 +290,7 @@ def write_mf4(log, msgs, db, dbc_text, path, progress=False):
     tables = value_tables(log)
     mdf = MDF(version="4.10")
     mdf.header.start_time = start_dt
-    run = log.metadata.get("rig.run", {})
-    mdf.header.comment = json.dumps({"rig.run": run, "rig.versions":
-                                     log.metadata.get("rig.versions", {})}, sort_keys=True)
+    describe_mf4(mdf, log)
     config = log.metadata.get("rig.config", {})
     mdf.attach(json.dumps(config, sort_keys=True).encode(), file_name="rig_config.json",
                comment="the run's full configuration (bench, plant, tables, scenario, DBC)",
