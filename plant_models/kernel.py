@@ -96,6 +96,12 @@ def _load(path, name):
     return module
 
 
+def _one_line(text):
+    """A stderr line whatever a path in it holds (RIG_KERNEL_DIR with a newline)."""
+    from rig.errors import one_line
+    return one_line(text)
+
+
 def _library():
     """The compiled library, built first if it is missing; None in jit mode or when it
     cannot be built (then said once on stderr)."""
@@ -114,8 +120,9 @@ def _library():
         except (OSError, ImportError, subprocess.CalledProcessError) as exc:
             why = getattr(exc, "stderr", None) or str(exc)
             why = why.strip().splitlines()[-1] if why.strip() else type(exc).__name__
-            print(f"rig: compiled kernels: cannot build their library in {path.parent} "
-                  f"({why}); running them under numba's JIT", file=sys.stderr)
+            print(_one_line(f"rig: compiled kernels: cannot build their library in "
+                            f"{path.parent} ({why}); running them under numba's JIT"),
+                  file=sys.stderr)
             mode = "jit"
     _state["mode"], _state["library"] = mode, library
     return library
@@ -136,8 +143,8 @@ def _build_locked(path):
         fcntl.flock(lock, fcntl.LOCK_EX)
         if path.is_file():
             return             # built by another process while this one waited
-        print(f"rig: compiled kernels: building their library in {path.parent} (once per "
-              f"change of a kernel, about ten seconds)", file=sys.stderr)
+        print(_one_line(f"rig: compiled kernels: building their library in {path.parent} "
+                        f"(once per change of a kernel, about ten seconds)"), file=sys.stderr)
         env = dict(os.environ, **{MODE_ENV: "jit"})
         subprocess.run([sys.executable, "-m", "plant_models.kernel", "build", "--dir",
                         str(path.parent)], env=env, check=True, capture_output=True,

@@ -57,7 +57,7 @@ from typing import Literal, Optional
 
 from pydantic import Field
 
-from rig.errors import RigInputError
+from rig.errors import RigInputError, one_line
 from rig.schema import Strict
 
 UTC = datetime.timezone.utc
@@ -317,7 +317,7 @@ class ConsoleOperator:
         self.out = out or sys.stdout
 
     def confirm(self, step, instruction):
-        self.out.write(f"  operator: {instruction}\n  press Enter to start the step "
+        self.out.write(f"  operator: {one_line(instruction)}\n  press Enter to start the step "
                        f"(its clock starts then), or a + Enter to abort the plan\n")
         self.out.flush()
         while not self.stop.is_set():
@@ -342,7 +342,7 @@ class SimulatedOperator:
         self.out = out or sys.stdout
 
     def confirm(self, step, instruction):
-        self.out.write(f"  operator (the simulated driver): {instruction}\n")
+        self.out.write(f"  operator (the simulated driver): {one_line(instruction)}\n")
         return True
 
 
@@ -427,8 +427,8 @@ class PlanRunner:
     def run_step(self, st):
         """One step: the operator's confirmation where one is needed, the run, the measures.
         Returns a StepRun (never raises for what the rig reports: an error is its reason)."""
-        from rig.calibration import RestSampler, read_calibration, tare_offsets, \
-            write_calibration
+        from rig.calibration import (RestSampler, read_calibration, sensor_spans,
+                                     tare_offsets, write_calibration)
         from tools.logs.mcap_log import read_log
         from tools.sweeps.measures import measure
         run = StepRun()
@@ -474,7 +474,7 @@ class PlanRunner:
             from rig.calibration import Calibration
             write_calibration(path, self.calibration or Calibration(), offsets,
                               self.operator_name, 1.0)
-            self.calibration = read_calibration(path, st.setup.measurements)
+            self.calibration = read_calibration(path, sensor_spans(st.setup))
             run.offsets = offsets
         log = run.read = read_log(log_path)
         # the measures see the state the step ended in, before the rig was put safe
@@ -563,19 +563,27 @@ class PlanRunner:
                     item["value"] = run.values[m.key]
                     item["reason"] = run.reasons.get(m.key)
                     pm = phase.measurements.get(m.key) if phase is not None else None
-                    item["outcome"] = pm.outcome.name.lower() if pm is not None else "not run"
+                    item["outcome"] = MEASURE_OUTCOMES[pm.outcome.name] if pm is not None \
+                        else "not run"
+                    if item["outcome"] == "error" and not item["reason"]:
+                        item["reason"] = "the measure gave no value"
                 row["measures"].append(item)
             if phase is not None and run is not None:
                 # the step's outcome from its measurements' (OpenHTF's validators); an
-                # exception in the phase (OpenHTF's ERROR) is the step's error
+                # exception in the phase (OpenHTF's ERROR) is the step's error, and so is a
+                # measure that could not be computed (the step tested nothing of it)
                 failed = [f"{i['name']} = {_value_text(i)} outside {i['limit_text']}"
-                          for i in row["measures"] if i["outcome"] != "pass"]
+                          for i in row["measures"] if i["outcome"] == "fail"]
+                unmeasured = [f"{i['name']}: {i['reason']}" for i in row["measures"]
+                              if i["outcome"] == "error"]
                 if run.aborted:
                     row["outcome"] = "aborted"
                 elif run.error or phase.outcome.name == "ERROR" and not run.log:
                     row["outcome"], row["reason"] = "error", run.error or _error_text(tr)
-                elif phase.outcome.name == "ERROR" and not failed:
+                elif phase.outcome.name == "ERROR" and not failed and not unmeasured:
                     row["outcome"], row["reason"] = "error", _error_text(tr)
+                elif unmeasured:
+                    row["outcome"], row["reason"] = "error", "; ".join(unmeasured + failed)
                 else:
                     row["outcome"] = "fail" if failed else "pass"
                     row["reason"] = "; ".join(failed)
@@ -609,6 +617,15 @@ class PlanRunner:
                            "end_time_millis": tr.end_time_millis},
                "steps": steps, "verdict": verdict}
         return clean(rec)
+
+
+# OpenHTF's measurement outcomes in the record's words: a measure that was not set (its
+# value could not be computed: the record says why) or partly set is an error, a skipped
+# one was not run. Every outcome the engine has is here (tests/test_bench_test.py).
+MEASURE_OUTCOMES = {"PASS": "pass", "FAIL": "fail", "UNSET": "error",
+                    "PARTIALLY_SET": "error", "SKIPPED": "not run"}
+# every outcome a step, a measure or a verdict can have in a record
+OUTCOMES = ("pass", "fail", "error", "aborted", "not run")
 
 
 @dataclass(frozen=True)
@@ -664,7 +681,7 @@ def openhtf():
 def check_identity(dut, operator, station):
     """The unit's serial (a folder name: letters, digits, . _ -), operator and station
     (printable, at most 64 characters)."""
-    if not isinstance(dut, str) or not re.match(DUT, dut):
+    if not isinstance(dut, str) or not re.fullmatch(DUT, dut):
         raise RigInputError("--dut", f"{dut!r}: a serial number of letters, digits, '.', "
                                      f"'_' or '-', at most 64 characters")
     for opt, v in (("--operator", operator), ("--station", station)):

@@ -35,15 +35,35 @@ from rig.schema import Strict
 UTC = datetime.timezone.utc
 
 
+MADE_BY_MAX = 200
+# a calibration made this far ahead of the rig's clock is refused as dated in the future
+# (two clocks a few seconds apart are not: a tare written on one PC, read on another)
+FUTURE_TOLERANCE = datetime.timedelta(minutes=5)
+
+
+def check_made_by(text, source="--by"):
+    """Who made a calibration: 1-200 printable characters, not blank (a newline, CR, DEL
+    or ESC is refused, as anything a terminal or a TOML string would take as more)."""
+    if not isinstance(text, str) or not text.strip() or len(text) > MADE_BY_MAX \
+            or not text.isprintable():
+        raise RigInputError(source, f"{text!r}: who made the calibration, 1 to "
+                                    f"{MADE_BY_MAX} printable characters")
+    return text
+
+
 class CalibrationEntry(Strict):
     offset: float = Field(ge=-1.0e9, le=1.0e9)
     gain: float = Field(gt=0.0, le=1.0e6)
     made_utc: datetime.datetime
-    made_by: str = Field(min_length=1, max_length=200)
+    made_by: str = Field(min_length=1, max_length=MADE_BY_MAX)
     valid_days: float = Field(gt=0.0, le=3650.0)
 
     def expires(self):
-        return self.made_utc + datetime.timedelta(days=self.valid_days)
+        """When it stops holding; the calendar's last instant where that lies beyond it."""
+        try:
+            return self.made_utc + datetime.timedelta(days=self.valid_days)
+        except OverflowError:
+            return datetime.datetime.max.replace(tzinfo=UTC)
 
 
 class CalibrationFile(Strict):
@@ -88,9 +108,11 @@ class Calibration:
                             for n, e in self.entries.items()}}
 
 
-def read_calibration(path, measurements):
+def read_calibration(path, measurements, now=None):
     """The calibration file at path, validated: every entry a measurement of the article,
-    finite numbers, a UTC time."""
+    finite numbers, a UTC time not in the future (of now, UTC; default the clock's), who
+    made it printable, an offset the sensor's signal can read (measurements: their names,
+    or {name: (min SI, max SI)} of their DBC signals)."""
     path = Path(path)
     if not path.is_file():
         raise RigInputError(path, "calibration file not found (or not a regular file)")
@@ -116,7 +138,22 @@ def read_calibration(path, measurements):
         if e.made_utc.tzinfo is None or e.made_utc.utcoffset() != datetime.timedelta(0):
             raise RigInputError(path, f"signal.{name}.made_utc: needs a UTC time "
                                       f"(2026-12-17T09:30:00Z)")
+        if e.made_utc > (now or datetime.datetime.now(UTC)) + FUTURE_TOLERANCE:
+            raise RigInputError(path, f"signal.{name}.made_utc: "
+                                      f"{e.made_utc:%Y-%m-%dT%H:%M:%SZ} is in the future "
+                                      f"(the rig's clock, or the file, is wrong)")
+        check_made_by(e.made_by, f"{path}: signal.{name}.made_by")
+        span = measurements.get(name) if isinstance(measurements, dict) else None
+        if span is not None and not span[0] <= e.offset <= span[1]:
+            raise RigInputError(path, f"signal.{name}.offset: {e.offset:g} lies outside what "
+                                      f"the sensor's signal reads ([{span[0]:g}, "
+                                      f"{span[1]:g}], SI)")
     return Calibration(cal.signal, path, text)
+
+
+def sensor_spans(setup):
+    """{measurement: (min SI, max SI)} of its DBC signal: what an offset may be."""
+    return {n: tuple(setup.signal_info(n)[4:6]) for n in setup.measurements}
 
 
 def calibration_for(setup, path=None, allow_stale=False, now=None, source=None):
@@ -127,8 +164,8 @@ def calibration_for(setup, path=None, allow_stale=False, now=None, source=None):
         path = setup.bench_path.parent / setup.bench.calibration.file
         if not path.exists():
             return Calibration()
-    cal = read_calibration(path, setup.measurements)
     now = now or datetime.datetime.now(UTC)
+    cal = read_calibration(path, sensor_spans(setup), now)
     stale = cal.stale(now)
     if stale:
         if not allow_stale:
@@ -174,22 +211,28 @@ def write_calibration(path, old, offsets, made_by, valid_days, now=None):
     from the tare, gain kept). Written complete under a temporary name, then renamed; an
     old file is kept as a dated copy (calibration-YYYYmmddTHHMMSSZ.toml). Returns the path
     of the dated copy, or None."""
+    import tomli_w
     path = Path(path)
+    check_made_by(made_by)
     now = (now or datetime.datetime.now(UTC)).replace(microsecond=0)
     entries = dict(old.entries)
     for name, offset in offsets.items():
         gain = entries[name].gain if name in entries else 1.0
         entries[name] = CalibrationEntry(offset=offset, gain=gain, made_utc=now,
                                          made_by=made_by, valid_days=valid_days)
-    lines = ["# Bench calibration: calibrated = gain * (raw - offset), SI units.",
-             f"# Written by `rig calibrate tare` at {now:%Y-%m-%dT%H:%M:%SZ}.", ""]
-    for name in sorted(entries):
-        e = entries[name]
-        made_by_toml = e.made_by.replace("\\", "\\\\").replace('"', '\\"')
-        lines += [f"[signal.{name}]", f"offset = {e.offset!r}", f"gain = {e.gain!r}",
-                  f"made_utc = {e.made_utc.astimezone(UTC):%Y-%m-%dT%H:%M:%SZ}",
-                  f'made_by = "{made_by_toml}"', f"valid_days = {e.valid_days!r}", ""]
-    text = "\n".join(lines)
+    doc = {"signal": {name: {"offset": e.offset, "gain": e.gain,
+                             "made_utc": e.made_utc.astimezone(UTC),
+                             "made_by": e.made_by, "valid_days": e.valid_days}
+                      for name, e in sorted(entries.items())}}
+    text = ("# Bench calibration: calibrated = gain * (raw - offset), SI units.\n"
+            f"# Written by `rig calibrate tare` at {now:%Y-%m-%dT%H:%M:%SZ}.\n\n"
+            + tomli_w.dumps(doc))
+    # read back before it replaces anything: the text says what was meant, or nothing is
+    # written
+    back = CalibrationFile.model_validate(tomllib.loads(text)).signal
+    if back != entries:
+        raise RigInputError(path, "the calibration written does not read back as meant: "
+                                  "nothing replaced")
     kept = None
     if path.exists():
         kept = path.with_name(f"{path.stem}-{now:%Y%m%dT%H%M%SZ}{path.suffix}")

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from rig.errors import RigInputError
+from rig.errors import RigInputError, one_line
 from rig.stop import StopRequest, Stopped, raise_stopped
 from rig.strict_json import dumps as strict_dumps
 
@@ -446,7 +446,7 @@ def cmd_run(args):
     from rig.calibration import calibration_for
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import log_file_name
-    from rig.operator import SOCKET_NAME, StatusConsole
+    from rig.operator import SOCKET_NAME, StatusConsole, check_socket_folder
     # a scenario drives its profile on any interface: the steering robot of a robot-driven
     # article follows it; on a bench where the profile is the operator's part, its
     # instruction is shown and the run's clock starts when the operator confirms
@@ -474,6 +474,8 @@ def cmd_run(args):
             print(f"rig run: --scenario: the run ends with its scenario "
                   f"{setup.scenario.name} at {setup.scenario.duration_s:g} s")
         duration = setup.scenario.duration_s
+    check_socket_folder(args.log_dir or setup.bench.log.directory,
+                        "--log-dir" if args.log_dir else f"{setup.bench_path}: log.directory")
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
     log_path = log_dir / log_file_name()
     shown = f"{log_path} (split: {log_path.stem}-0000.mcap, -0001, ...)" \
@@ -516,22 +518,28 @@ def cmd_test(args):
     calibration = calibration_for(first, args.calibration, args.allow_stale_calibration,
                                   source="--calibration") if not args.sim or args.calibration \
         else None
+    if not args.sim and args.out:
+        from rig.operator import check_socket_folder
+        check_socket_folder(args.out, "--out")          # the bench's control socket is there
     out = out_folder(args.out, plan, args.dut)
-    print(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
+    print(one_line(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
           f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"
-          f", unit {args.dut}; results in {out}", flush=True)
+          f", unit {args.dut}; results in {out}"), flush=True)
     runner = PlanRunner(plan, out, args.dut, operator, station, STOP,
                         SimulatedOperator() if args.sim else ConsoleOperator(STOP),
                         calibration=calibration, realtime=not args.sim,
-                        progress=(lambda line: print(f"rig test: {line}", flush=True))
+                        progress=(lambda line: print(one_line(f"rig test: {line}"),
+                                                     flush=True))
                         if not args.no_progress else None,
                         control_dir=out)
     record = runner.run()
     write_outputs(plan, record, out, runner.runs)
+    # (names and reasons are the plan's text: no control character reaches the terminal)
     for i, st in enumerate(record["steps"], 1):
-        print(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} {st['reason']}")
-    print(f"rig test: {record['verdict'].upper()}: unit {args.dut}, plan {plan.file.name}; "
-          f"{out / 'report.html'}")
+        print(one_line(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} "
+                       f"{st['reason']}"))
+    print(one_line(f"rig test: {record['verdict'].upper()}: unit {args.dut}, plan "
+                   f"{plan.file.name}; {out / 'report.html'}"))
     return exit_status(record["verdict"])
 
 
@@ -542,7 +550,7 @@ def cmd_ctl(args):
     if args.json:
         _print_json(reply)
     else:
-        if reply.get("ok"):
+        if reply["ok"]:
             line = f"{args.request}: done"
         elif "refused" in reply:
             line = f"{args.request}: refused: {reply['refused']}"
@@ -550,14 +558,18 @@ def cmd_ctl(args):
             line = f"{args.request}: {reply.get('error', 'failed')}"
         extra = f" ({reply['safe_reason']})" if reply.get("safe_reason") else ""
         state = f"; state {reply['state']}{extra}" if "state" in reply else ""
-        print(line + state + (f", faults {reply['faults']}" if "faults" in reply else ""))
-    return 0 if reply.get("ok") else 1
+        # the texts are the daemon's: a control character in one never reaches the terminal
+        print(one_line(line + state + (f", faults {reply['faults']}" if "faults" in reply
+                                       else "")))
+    return 0 if reply["ok"] else 1
 
 
 def cmd_calibrate(args):
-    from rig.calibration import RestSampler, calibration_for, tare_offsets, write_calibration
+    from rig.calibration import (RestSampler, calibration_for, check_made_by, tare_offsets,
+                                 write_calibration)
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import log_file_name
+    check_made_by(args.by)                # before anything is measured
     scenario = None
     if args.sim_plant:
         scenario = Path(args.scenario) if args.scenario else \

@@ -351,10 +351,11 @@ def _read_toml(path, source=None, digests=None):
         return doc
     except tomllib.TOMLDecodeError as exc:
         raise RigInputError(where, f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:               # (a ValueError: before that clause)
+        raise RigInputError(where, f"not valid TOML: not UTF-8 text (byte {exc.start})") \
+            from None
     except (ValueError, RecursionError) as exc:     # an integer past 4300 digits; depth
         raise RigInputError(where, f"not valid TOML: {toml_problem(exc)}") from None
-    except UnicodeDecodeError:
-        raise RigInputError(where, "not valid TOML: not UTF-8 text") from None
     except OSError as exc:
         raise RigInputError(where, f"cannot read: {exc.strerror}") from None
 
@@ -426,7 +427,7 @@ class RigSetup:
             bench_doc.get("article"), dict) else None
         if ("article", "name") in overrides:
             name = overrides[("article", "name")]
-        if not isinstance(name, str) or not re.match(IDENTIFIER, name):
+        if not isinstance(name, str) or not re.fullmatch(IDENTIFIER, name):
             self.refuse(("article", "name"), "article.name: the bench file must name its test "
                         f"article (one of {', '.join(known_articles())})")
         self.article = _article(name, str(self._set_name(("article", "name")) or self.bench_path))

@@ -47,6 +47,13 @@ def create_article(name, root, known):
     for top in tops:
         if (root / top).exists():
             raise RigInputError(source, f"{name!r}: {top} exists already")
+    # a package plant_models/NAME/ would shadow a shared module plant_models/NAME.py (a
+    # package wins over a module of its name), and with it every article that imports it
+    for top in tops:
+        for shadowed in ((root / top).with_suffix(".py"), (root / top).with_suffix(".pyc")):
+            if shadowed.exists():
+                raise RigInputError(source, f"{name!r}: {top}.py is a shared module of every "
+                                            f"article; choose another name")
     written = []
     try:
         for top in tops:

@@ -78,6 +78,22 @@ class OperatorRequests:
             request.answer(loop.operator_request(request.word, now_s))
 
 
+# a Unix socket's path (sockaddr_un.sun_path) holds 108 bytes with its terminating NUL
+SOCKET_PATH_MAX = 107
+
+
+def check_socket_folder(folder, source):
+    """Refuse, naming `source`, a folder whose control socket's path is longer than a Unix
+    socket's address holds: before the run makes its folder or its log."""
+    path = Path(folder) / SOCKET_NAME
+    n = len(os.fsencode(os.path.abspath(path)))
+    if n > SOCKET_PATH_MAX:
+        raise RigInputError(source, f"{folder}: the control socket's path would be {n} bytes; "
+                                    f"a Unix socket's holds {SOCKET_PATH_MAX} (choose a "
+                                    f"shorter folder)")
+    return folder
+
+
 class ControlServer:
     """The control socket of a running daemon: accepts connections in a thread of its own,
     reads one word, queues it, and writes back the loop's answer as one JSON line."""
@@ -85,6 +101,7 @@ class ControlServer:
     def __init__(self, folder, requests):
         self.path = Path(folder) / SOCKET_NAME
         self.requests = requests
+        check_socket_folder(folder, self.path)
         if self.path.exists() or self.path.is_symlink():
             if not stat.S_ISSOCK(os.lstat(self.path).st_mode):
                 raise RigInputError(self.path, "exists and is not a socket: not replaced")
@@ -209,14 +226,47 @@ def send_request(path, word, timeout_s=REPLY_TIMEOUT_S + 1.0):
             if not chunk:
                 break
             data += chunk
+            if len(data) > MAX_REPLY_BYTES:
+                raise RigInputError(path, f"the daemon's answer is longer than "
+                                          f"{MAX_REPLY_BYTES} bytes: not read")
     except socket.timeout:
         raise RigInputError(path, "the daemon did not answer in time") from None
     finally:
         s.close()
+    return parse_reply(data, path)
+
+
+# what a reply may hold: the loop's answer (rig.loop.ControlLoop.operator_request) or the
+# server's refusal; anything else from the socket is not the daemon's
+MAX_REPLY_BYTES = 65536
+REPLY_FIELDS = {"ok": bool, "request": str, "state": str, "t_s": (int, float),
+                "faults": int, "overruns": int, "refused": str, "safe_reason": str,
+                "error": str}
+
+
+def parse_reply(data, path):
+    """The daemon's reply (one JSON object of REPLY_FIELDS), checked as any input: strict
+    JSON (no NaN), an object, each known field of its type (a bool is not a count), the
+    texts printable once the client prints them (rig.errors.one_line)."""
+    import json
+
+    def no_constant(name):
+        raise ValueError(f"{name} is not JSON")
     try:
-        return json.loads(data)
-    except ValueError:
+        reply = json.loads(data, parse_constant=no_constant)
+    except (ValueError, RecursionError):
         raise RigInputError(path, "the daemon's answer is not JSON") from None
+    if not isinstance(reply, dict) or "ok" not in reply:
+        raise RigInputError(path, "the daemon's answer is not a reply (a JSON object with "
+                                  "'ok')")
+    for key, kind in REPLY_FIELDS.items():
+        if key not in reply:
+            continue
+        value = reply[key]
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise RigInputError(path, f"the daemon's answer: {key} is not "
+                                      f"{getattr(kind, '__name__', 'a number')}")
+    return reply
 
 
 class StatusConsole:

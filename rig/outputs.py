@@ -10,10 +10,12 @@ old file as it was, and what it had written stays readable under the temporary n
 `abort`). A second process writing the same output is refused while the first holds the
 lock (`.<name>.lock`, flock, removed when done).
 """
+import contextlib
 import errno
 import fcntl
 import os
 import stat
+import warnings
 from pathlib import Path
 
 from rig.errors import RigInputError
@@ -147,6 +149,16 @@ def write_text_output(path, source, write):
         out.commit()
 
 
+@contextlib.contextmanager
+def quiet_glyphs():
+    """matplotlib's warning for a character its fonts lack (CJK, a control character in a
+    name the user gave): the figure shows a box, stderr stays the rig's."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from")
+        warnings.filterwarnings("ignore", message=r"Matplotlib currently does not support")
+        yield
+
+
 def save_figure(fig, path, source, **kwargs):
     """matplotlib savefig through the temporary name (format from the final suffix)."""
     path = Path(path)
@@ -158,7 +170,8 @@ def save_figure(fig, path, source, **kwargs):
                                     f"{', '.join(sorted(supported))}")
     with OutputFile(path, source) as out:
         try:
-            fig.savefig(out.temp, format=fmt, **kwargs)
+            with quiet_glyphs():
+                fig.savefig(out.temp, format=fmt, **kwargs)
         except OSError as exc:
             raise RigInputError(source, f"{path}: {exc.strerror or exc}") from None
         out.commit()

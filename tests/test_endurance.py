@@ -5,6 +5,7 @@ run's path (inspect, export); and a run killed in the middle leaves every earlie
 complete."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -213,3 +214,102 @@ def test_a_split_log_s_file_names_are_made_and_read_by_one_pair_of_functions(tmp
     for other in ("rig-20261217-101500.mcap", "rig-x-123.mcap", "rig-x-12345.mcap",
                   "-0001.mcap", "rig-x-00a1.mcap", "rig-x-\u0661\u0662\u0663\u0664.mcap"):
         assert segment_of(tmp_path / other) is None, other
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    """Two split runs of 2.3 s in folders of their own (files of 1 s): a run and another."""
+    out = []
+    for name in ("a", "b"):
+        d = tmp_path_factory.mktemp(name)
+        summary, _, _ = bench(d, duration=2.3, auto_enable=True,
+                              **{"log.split_every_s": 1.0, "scenario.duration_s": 3.0})
+        base = Path(summary.path)
+        out.append((base, segments(base)))
+    return out
+
+
+def _assembled(tmp_path, files):
+    """A folder holding `files` (source paths) under the names of one run's files."""
+    run = tmp_path / "rig-20261222-090000.mcap"
+    tmp_path.mkdir()
+    for i, f in enumerate(files):
+        shutil.copyfile(f, tmp_path / f"{run.stem}-{i:04d}.mcap")
+    return run
+
+
+def test_a_split_run_is_the_files_that_say_they_are_it(two_runs, tmp_path):
+    """A run's files are read by what they say of themselves (rig.segment: the run's name
+    and their place in it; rig.run: the same run), not by their names: copies of its own
+    files under another run's name, a file of another run, a copy of file 1 saved as
+    file 0 and a file that is no rig log are each refused, naming the file."""
+    from rig.errors import RigInputError
+    (a, a_files), (b, b_files) = two_runs
+    assert len(a_files) == len(b_files) == 3
+    assert read_log(a).metadata["rig.segments"]["files"] == "3"        # the run itself
+    cases = [
+        ("renamed", a_files, f"rig-20261222-090000-0000.mcap says it is file '0' of "
+                             f"'{a.name}', not file 0 of rig-20261222-090000.mcap"),
+    ]
+    for label, files, needle in cases:
+        with pytest.raises(RigInputError) as info:
+            read_log(_assembled(tmp_path / label, files))
+        assert needle in str(info.value), str(info.value)
+    # within one run's own names: a file of another run, file 1 as file 0, not a rig log
+    for label, index, source, needle in (
+            ("another", 1, b_files[1], "is another run's (its rig.run differs"),
+            ("shifted", 0, a_files[1], "says it is file '1' of"),
+            ("foreign", 2, None, "is not a segment of a rig run (no rig.segment metadata)")):
+        d = tmp_path / label
+        d.mkdir()
+        for f in a_files:
+            shutil.copyfile(f, d / f.name)
+        target = d / a_files[index].name
+        if source is None:
+            from mcap.writer import Writer
+            with open(target, "wb") as fh:
+                w = Writer(fh)             # another program's log: a channel, a message
+                w.start(profile="", library="not the rig")
+                sid = w.register_schema("T", "jsonschema", b'{"type": "object"}')
+                cid = w.register_channel("/rig/sensors", "json", sid)
+                w.add_message(cid, 2_500_000_000, b'{"x": 1}', 2_500_000_000)
+                w.finish()
+        else:
+            shutil.copyfile(source, target)
+            if label == "another":          # its own name, so that only its run tells
+                _rename_segment(target, a.name, index)
+        with pytest.raises(RigInputError) as info:
+            read_log(d / a.name)
+        assert needle in str(info.value) and target.name in str(info.value), str(info.value)
+
+
+def _rename_segment(path, run_name, index):
+    """Rewrite a file's rig.segment to say it is file `index` of run_name (as a file copied
+    from another run and renamed by hand would not: this is the harder case, a forged
+    name), keeping everything else: through the mcap library's reader and writer."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    with open(path, "rb") as fh:
+        data = fh.read()
+    import io
+    reader = make_reader(io.BytesIO(data))
+    meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    meta["rig.segment"] = {"run": run_name, "index": str(index)}
+    reader = make_reader(io.BytesIO(data))
+    with open(path, "wb") as out:
+        w = Writer(out)
+        w.start(profile="", library="test")
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                       schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic,
+                                                          channel.message_encoding,
+                                                          schemas[schema.id])
+            w.add_message(channels[channel.id], message.log_time, message.data,
+                          message.publish_time)
+        for name, m in meta.items():
+            w.add_metadata(name, m)
+        w.finish()

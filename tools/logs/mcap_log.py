@@ -52,7 +52,8 @@ def cdr_decoder(definition):
         if not line:
             continue
         parts = line.split()
-        if len(parts) != 2 or parts[0] not in ROS2_PRIMITIVES or not FIELD_NAME.match(parts[1]) \
+        if len(parts) != 2 or parts[0] not in ROS2_PRIMITIVES \
+                or not FIELD_NAME.fullmatch(parts[1]) \
                 or parts[1] in fields:
             return None
         code = ROS2_PRIMITIVES[parts[0]]
@@ -353,6 +354,7 @@ def _read_run(path, parts, decode):
         raise RigInputError(path, f"split log: file {missing[0]:04d} of the run is missing "
                                   f"(found {', '.join(p.name for p in parts[:3])}...)")
     logs = [_read_file(p, decode) for p in parts]
+    _check_segments(path, logs)
     channels = {}
     for log in logs:
         for topic, c in log.channels.items():
@@ -376,6 +378,37 @@ def _read_run(path, parts, decode):
                             "last": parts[-1].name}
     return RigLog(path=path, finished=not unfinished, channels=channels, metadata=meta,
                   stop_reason=stop, damage=damage)
+
+
+def _check_segments(path, logs):
+    """A split log's files are one run's by what they say of themselves, not by their
+    names: each file's rig.segment names this run and its own place in it, every file
+    carries the first one's run (its kind, article and wall-clock start), and each file's
+    messages begin where the previous one's ended."""
+    first_run = logs[0].metadata.get("rig.run")
+    previous_end = None
+    for i, log in enumerate(logs):
+        name = log.path.name
+        seg = log.metadata.get("rig.segment")
+        if not isinstance(seg, dict):
+            raise RigInputError(log.path, f"split log {path.name}: {name} is not a segment "
+                                          f"of a rig run (no rig.segment metadata)")
+        if seg.get("run") != path.name or seg.get("index") != str(i):
+            raise RigInputError(log.path, f"split log {path.name}: {name} says it is file "
+                                          f"{seg.get('index')!r} of {seg.get('run')!r}, not "
+                                          f"file {i} of {path.name}")
+        run = log.metadata.get("rig.run")
+        if not isinstance(run, dict) or first_run is None or any(
+                run.get(k) != first_run.get(k) for k in ("kind", "article", "start_utc")):
+            raise RigInputError(log.path, f"split log {path.name}: {name} is another run's "
+                                          f"(its rig.run differs from {logs[0].path.name}'s)")
+        times = [c.first_ns for c in log.channels.values() if c.first_ns is not None]
+        if previous_end is not None and times and min(times) < previous_end:
+            raise RigInputError(log.path, f"split log {path.name}: {name} begins before "
+                                          f"the file before it ends: its files are out of "
+                                          f"order")
+        ends = [c.last_ns for c in log.channels.values() if c.last_ns is not None]
+        previous_end = max(ends) if ends else previous_end
 
 
 def _read_file(path, decode=None):

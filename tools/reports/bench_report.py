@@ -15,8 +15,10 @@ OUTCOME_CLASS = {"pass": "pass", "fail": "fail", "error": "fail", "aborted": "wa
 
 def junit(record):
     """JUnit XML: one test case per measure (classname: the step), one per step without
-    measures; a failed measure is a failure, a step that could not run its measures an
-    error, a step not run skipped."""
+    measures; a failed measure is a failure, a step that could not run its measures (or a
+    measure that could not be computed) an error, a step not run skipped. Well-formed
+    whatever the names hold: a character XML 1.0 cannot carry is replaced (U+FFFD)."""
+    from rig.outputs import xml_text
     cases = []
     for s in record["steps"]:
         items = s["measures"] or [None]
@@ -24,8 +26,11 @@ def junit(record):
             name = m["name"] if m else s["name"]
             case = ET.Element("testcase", classname=s["name"], name=name)
             outcome = m["outcome"] if m else s["outcome"]
-            if s["outcome"] == "error":
-                ET.SubElement(case, "error", message=s["reason"] or "error")
+            if s["outcome"] == "error" and (m is None or outcome != "pass"):
+                ET.SubElement(case, "error", message=(m or {}).get("reason") or s["reason"]
+                              or "error")
+            elif s["outcome"] == "error":
+                pass                       # a measure that passed in a step with an error
             elif s["outcome"] in ("not run", "aborted") and outcome in ("not run", "aborted"):
                 ET.SubElement(case, "skipped", message=s["outcome"])
             elif outcome != "pass":
@@ -46,8 +51,9 @@ def junit(record):
         ET.SubElement(props, "property", name=k, value=str(record[k]))
     ET.SubElement(props, "property", name="commit", value=str(record["software"]["commit"]))
     suite.extend(cases)
-    return ET.tostring(ET.ElementTree(suite).getroot(), encoding="unicode",
-                       xml_declaration=True) + "\n"
+    for element in suite.iter():      # ElementTree escapes &, <, >, but writes these raw
+        element.attrib = {k: xml_text(v) for k, v in element.attrib.items()}
+    return ET.tostring(suite, encoding="unicode", xml_declaration=True) + "\n"
 
 
 def _value(m):
@@ -139,6 +145,7 @@ def step_plot(log, specs, title):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from rig.errors import RigInputError
+    from rig.outputs import quiet_glyphs
     from tools.logs.log_inspect import signal
     series = []
     for spec in specs:
@@ -156,8 +163,9 @@ def step_plot(log, specs, title):
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
+    with quiet_glyphs():             # a step's name in a script the fonts lack: boxes
+        fig.tight_layout()
+        fig.savefig(buf, format="png", dpi=80)
     plt.close(fig)
     return buf.getvalue()
