@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from rig.errors import RigInputError, one_line
+from rig.operator import DaemonTimeout
 from rig.stop import StopRequest, Stopped, raise_stopped
 from rig.strict_json import dumps as strict_dumps
 
@@ -546,7 +547,7 @@ def cmd_test(args):
 def cmd_ctl(args):
     from rig.operator import SOCKET_NAME, send_request
     path = Path(args.socket) if args.socket else Path(args.dir) / SOCKET_NAME
-    reply = send_request(path, args.request)
+    reply = send_request(path, args.request, args.ttl, args.daemon_user)
     if args.json:
         _print_json(reply)
     else:
@@ -818,6 +819,14 @@ def build_parser():
                                                  "rig.sock is (default: %(default)s)")
     p.add_argument("--socket", help="the control socket itself (instead of --dir)")
     p.add_argument("--json", action="store_true", help="the daemon's answer as JSON")
+    p.add_argument("--ttl", type=number("s", lo=0.05, hi=10.0), default=2.0,
+                   help="the request's time to live: the loop serves it within this or it "
+                        "is never executed (default: %(default)s s; rig ctl waits 1.5 s "
+                        "longer, to hear which)")
+    p.add_argument("--daemon-user", default=os.environ.get("RIG_DAEMON_USER") or None,
+                   help="the user the daemon runs as, where it is not root or you (a "
+                        "socket owned by anyone else is refused; default: "
+                        "$RIG_DAEMON_USER)")
     p.set_defaults(func=cmd_ctl)
 
     p = sub.add_parser("calibrate", help="sensor calibration: tare zero offsets at rest")
@@ -1001,6 +1010,9 @@ def main(argv=None):
     except RigInputError as exc:
         print(f"rig: {exc}", file=sys.stderr)
         return 2
+    except DaemonTimeout as exc:
+        print(one_line(f"rig: {exc}"), file=sys.stderr)
+        return exc.exit_status
     except Stopped as exc:
         name = signal.Signals(exc.signum).name
         print(f"rig: stopped by {name}: what was not finished was not written (no partial "

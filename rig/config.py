@@ -26,7 +26,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Optional
 
-from pydantic import Field, ValidationError, create_model
+from pydantic import Field, ValidationError, create_model, field_validator
 
 from rig.article import Controller, ControllerModule, Plant, PlantModule, missing_parts
 from rig.codec import DBC_ENCODING, FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
@@ -148,6 +148,20 @@ class OperatorSection(Strict):
     # `rig run --enable` (an unattended bench: running without an operator's request, once
     # at start) is refused unless the bench allows it here
     auto_enable: bool = False
+    # who may enable and reset through the control socket besides root and the daemon's
+    # user: a group of this machine (a lab's `rigops`); none: anyone who can connect
+    group: Optional[str] = Field(None, pattern=r"^[a-z_][a-z0-9_-]{0,31}$")
+
+    @field_validator("group")
+    @classmethod
+    def _group_exists(cls, v):
+        import grp
+        if v is not None:
+            try:
+                grp.getgrnam(v)
+            except KeyError:
+                raise ValueError(f"no group {v!r} on this machine") from None
+        return v
 
 
 class CalibrationSection(Strict):

@@ -238,7 +238,8 @@ class BenchDaemon:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log,
                                    auto_enable=self.auto_enable, calibration=self.calibration)
                 if self.control_dir is not None:
-                    server = ControlServer(self.control_dir, self.requests)
+                    server = ControlServer(self.control_dir, self.requests,
+                                           setup.bench.operator.group)
                 requests = self.requests
                 console = self.console
                 window = Histogram()

@@ -134,9 +134,10 @@ class ControlLoop:
             return self.bench_safety.blocker(self.bench_values)
         return ""
 
-    def operator_request(self, word, now_s):
+    def operator_request(self, word, now_s, by="operator"):
         """An operator's request (enable, disable, reset, status), answered as a dict; the
-        event log keeps every request and its answer."""
+        event log keeps every request, who made it (`by`: the socket's peer, "operator"
+        for one without: a signal, a test) and its answer."""
         sup = self.supervisor
         t_ns = int(round(now_s * 1e9))
         why = ""
@@ -146,17 +147,17 @@ class ControlLoop:
             why = why or sup.enable()
             if not why:
                 self.controller.reset()
-                self.event(t_ns, "state", "running: enabled by operator")
+                self.event(t_ns, "state", f"running: enabled by {by}")
         elif word == "disable":
             why = sup.disable()
             if not why:
-                self.event(t_ns, "state", "armed: disabled by operator")
+                self.event(t_ns, "state", f"armed: disabled by {by}")
         elif word == "reset":
             why = self.reset(now_s)
         elif word != "status":
             why = "unknown request"
         if word != "status":
-            self.event(t_ns, "operator", f"{word}: {why or 'done'}")
+            self.event(t_ns, "operator", f"{word} by {by}: {why or 'done'}")
         reply = {"ok": not why, "request": word, "state": STATE_NAMES[sup.state],
                  "t_s": now_s, "faults": self.fault_count, "overruns": self.overruns}
         if why:

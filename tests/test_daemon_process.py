@@ -3,6 +3,7 @@ node as two processes over udp_multicast inside a network namespace of our own."
 import json
 import os
 import re
+import shlex
 import shutil
 import signal
 import subprocess
@@ -173,6 +174,18 @@ def test_daemon_and_plant_as_two_processes_over_udp_multicast(tmp_path):
     (tmp_path / "summary.json").write_text(json.dumps(s))
 
 
+# a byte every 0.3 s for 3 s, never a newline (the control socket's old server read one
+# connection at a time: this client held it, and a request behind it ran 10 s late)
+STALLED_CLIENT = ("import socket, time\n"
+                  "s = socket.socket(socket.AF_UNIX)\n"
+                  "s.connect('{sock}')\n"
+                  "try:\n"
+                  "    for _ in range(10):\n"
+                  "        s.send(b'x'); time.sleep(0.3)\n"
+                  "except OSError:\n"
+                  "    pass\n")
+
+
 def test_operator_enables_over_the_socket_and_the_plant_estop_makes_the_run_exit_3(tmp_path):
     """Daemon and plant as two processes over udp_multicast in a network namespace of our
     own: the daemon arms and waits; `rig ctl enable` (over the Unix socket in its log
@@ -192,6 +205,9 @@ def test_operator_enables_over_the_socket_and_the_plant_estop_makes_the_run_exit
         # wait (bounded) until the daemon answers armed, then enable it
         f"for i in $(seq 200); do {RIG} ctl status --dir {d} > {d}/status.txt 2>&1 && "
         f"grep -q 'state armed' {d}/status.txt && break; sleep 0.05; done; "
+        # a client that holds a connection open, a byte at a time, while the operator
+        # enables: the enable is answered all the same
+        f"{sys.executable} -c {shlex.quote(STALLED_CLIENT.format(sock=d / 'rig.sock'))} & "
         f"{RIG} ctl enable --dir {d} > {d}/enable.txt 2>&1; "
         "set +e; wait $RUN; echo $? > " f"{d}/run.rc; wait")
     r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
@@ -206,8 +222,9 @@ def test_operator_enables_over_the_socket_and_the_plant_estop_makes_the_run_exit
                                                     log.topic("/rig/events").payloads)
           if e["kind"] == "state"]
     details = [x for _, x in ev]
-    assert details[:3] == ["armed: all sensor frames received", "running: enabled by operator",
-                           "safe: estop"], details
+    # the request names who made it: the socket's peer (rig ctl, run as root here)
+    assert details[0] == "armed: all sensor frames received" and details[2] == "safe: estop"
+    assert re.fullmatch(r"running: enabled by root \(uid 0, pid \d+\)", details[1]), details
     t_safe = ev[2][0]
     # from the E-stop on, every command the daemon sent is the safe one
     safe = tuple(make_safe())

@@ -409,20 +409,20 @@ def test_the_operator_s_words_each_do_their_own_thing(manual):
             "overruns": 0, "refused": "unknown request"}
     ops = manual.log.events("operator")
     assert [d for _, d in ops] == [
-        "disable: not running (state armed)", "reset: not safe (state armed)",
-        "enable: done", "enable: already running", "disable: done",
-        "abracadabra: unknown request", "stop: unknown request"]   # status is not an event
+        "disable by operator: not running (state armed)", "reset by operator: not safe (state armed)",
+        "enable by operator: done", "enable by operator: already running", "disable by operator: done",
+        "abracadabra by operator: unknown request", "stop by operator: unknown request"]   # status is not an event
     states = manual.log.events("state")
     assert {tn for tn, _ in ops + states[1:]} == {5_123_000_000}
     # each state change logged before the request's answer, and only where it was done
     assert [(v[0], v[1]) for _, v in manual.log.of(ch.I_EVENTS)] == [
         ("state", "armed: all sensor frames received"),
-        ("operator", "disable: not running (state armed)"),
-        ("operator", "reset: not safe (state armed)"),
-        ("state", "running: enabled by operator"), ("operator", "enable: done"),
-        ("operator", "enable: already running"),
-        ("state", "armed: disabled by operator"), ("operator", "disable: done"),
-        ("operator", "abracadabra: unknown request"), ("operator", "stop: unknown request")]
+        ("operator", "disable by operator: not running (state armed)"),
+        ("operator", "reset by operator: not safe (state armed)"),
+        ("state", "running: enabled by operator"), ("operator", "enable by operator: done"),
+        ("operator", "enable by operator: already running"),
+        ("state", "armed: disabled by operator"), ("operator", "disable by operator: done"),
+        ("operator", "abracadabra by operator: unknown request"), ("operator", "stop by operator: unknown request")]
 
 
 def test_enable_waits_for_the_bench_s_inputs_and_a_safe_rig_says_why(manual):

@@ -37,7 +37,8 @@ _channels = iter(range(10 ** 6))
 
 
 def bench(tmp_path, duration=1.0, at=(), scenario=None, calibration=None, sampler=None,
-          reset=None, auto_enable=False, plant_out=None, hooks=(), **overrides):
+          reset=None, auto_enable=False, plant_out=None, hooks=(), requests=None,
+          **overrides):
     """The daemon against the plant node on the virtual bus in lockstep. at: [(t, request)]
     operator requests made at plant time t (served between the daemon's cycles). Returns
     (summary, log, replies {t: reply})."""
@@ -48,7 +49,7 @@ def bench(tmp_path, duration=1.0, at=(), scenario=None, calibration=None, sample
     runner = PlantRunner(setup, plant_bus)
     clock = LockstepClock(runner, setup.period_s)
     runner.node.publish(0.0)
-    requests = OperatorRequests()
+    requests = requests or OperatorRequests()
     path = tmp_path / f"{channel}.mcap"
     daemon = BenchDaemon(setup, path, clock=clock, duration_s=duration, install_signals=False,
                          realtime=False, requests=requests, calibration=calibration,
@@ -110,7 +111,7 @@ def test_enable_disable_enable(tmp_path):
     assert replies[0.3]["ok"] and replies[0.3]["state"] == "armed"
     assert replies[0.45] == {"ok": True, "request": "status", "state": "running",
                              "t_s": pytest.approx(0.45, abs=PERIOD), "faults": 0,
-                             "overruns": 0}
+                             "overruns": 0, "id": None, "by": "operator"}
     s = states(log)
     assert [d for _, d in s] == ["armed: all sensor frames received",
                                  "running: enabled by operator",
@@ -219,8 +220,11 @@ def test_a_run_with_no_plant_never_arms_and_says_so(tmp_path):
 # --- the control socket ----------------------------------------------------------------------
 class _Loop:
     """Stands in for ControlLoop at the socket's end: answers as operator_request does."""
-    def operator_request(self, word, now_s):
+    def operator_request(self, word, now_s, by="operator"):
         return {"ok": word == "status", "request": word, "state": "armed"}
+
+    def event(self, t_ns, kind, detail):
+        self.events = getattr(self, "events", []) + [(kind, detail)]
 
 
 def _serve_until(requests, done):
@@ -238,8 +242,10 @@ def test_control_socket_answers_one_line_and_refuses_what_is_not_a_request(tmp_p
     try:
         path = tmp_path / SOCKET_NAME
         assert oct(os.stat(path).st_mode & 0o777) == oct(0o660)
-        assert send_request(path, "status") == {"ok": True, "request": "status",
-                                                "state": "armed"}
+        reply = send_request(path, "status")
+        assert reply == {"ok": True, "request": "status", "state": "armed",
+                         "id": reply["id"], "by": f"root (uid 0, pid {os.getpid()})"}
+        assert reply["id"].startswith(f"{os.getpid()}-")
         with pytest.raises(RigInputError, match="not a request"):
             send_request(path, "launch")
         # the daemon's side refuses it too, in one JSON line

@@ -1,0 +1,313 @@
+"""The control path a lab can trust: any number of clients (a stalled one costs the others
+nothing), a time to live on every request (one whose client gave up is never executed),
+who asked named in every reply and event (SO_PEERCRED), `[operator] group` deciding who
+may enable, and a client that refuses a socket that may not be the daemon's.
+
+Requests go through the real socket server (rig.operator.ControlServer) and client
+(send_request, `rig ctl`); the loop's end is the real ControlLoop in lockstep (the bench
+helper of test_operator) or a pump thread that serves requests as the loop does."""
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.errors import RigInputError
+from rig.operator import (SOCKET_NAME, ControlServer, DaemonTimeout, OperatorRequests, Peer,
+                          may_command, send_request)
+from tests.test_operator import bench, states
+
+NOBODY = 65534
+RIG = str(Path(sys.executable).with_name("rig"))
+
+
+class Pump:
+    """Serves the queue as the daemon's loop does between cycles, with a loop that answers
+    as ControlLoop.operator_request does and keeps what it was asked and the events."""
+
+    def __init__(self, requests, serve=True):
+        self.requests = requests
+        self.asked, self.events = [], []
+        self.serving = threading.Event()
+        if serve:
+            self.serving.set()
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run)
+        self.thread.start()
+
+    def operator_request(self, word, now_s, by="operator"):
+        self.asked.append((word, by))
+        return {"ok": True, "request": word, "state": "running" if word == "enable"
+                else "armed"}
+
+    def event(self, t_ns, kind, detail):
+        self.events.append((kind, detail))
+
+    def _run(self):
+        while not self.done.is_set():
+            if self.serving.is_set():
+                self.requests.serve(self, 0.0)
+            self.done.wait(0.001)
+
+    def stop(self):
+        self.done.set()
+        self.thread.join()
+
+
+@pytest.fixture
+def server(tmp_path):
+    requests = OperatorRequests()
+    srv = ControlServer(tmp_path, requests)
+    pump = Pump(requests)
+    yield srv, pump
+    pump.stop()
+    srv.close()
+
+
+def trickle(path, stop):
+    """A client that connects and sends a byte every 50 ms, never a newline."""
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(str(path))
+    try:
+        while not stop.is_set():
+            s.send(b"x")
+            stop.wait(0.05)
+    except OSError:
+        pass
+    finally:
+        s.close()
+
+
+def test_a_stalled_client_costs_another_client_nothing(server):
+    srv, pump = server
+    stop = threading.Event()
+    stalled = [threading.Thread(target=trickle, args=(srv.path, stop)) for _ in range(3)]
+    for t in stalled:
+        t.start()
+    silent = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    silent.connect(str(srv.path))                # connected, says nothing
+    try:
+        reply = send_request(srv.path, "enable", ttl_s=1.0)
+        assert reply["ok"] and reply["state"] == "running"
+        assert pump.asked == [("enable", f"root (uid 0, pid {os.getpid()})")]
+    finally:
+        stop.set()
+        for t in stalled:
+            t.join()
+        silent.close()
+
+
+def test_a_client_that_trickles_is_cut_at_the_read_deadline(server):
+    """One second for the whole line, however the bytes come: then one JSON line says so."""
+    srv, _ = server
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(str(srv.path))
+    s.settimeout(5.0)
+    try:
+        for _ in range(4):
+            s.send(b"e")
+            time.sleep(0.1)
+        line = s.makefile().readline()
+    finally:
+        s.close()
+    assert "no request line within 1 s" in line
+
+
+def test_a_request_the_loop_does_not_serve_in_time_is_answered_and_never_executed(tmp_path):
+    """The loop stalls (the pump holds its requests) past the request's time to live: the
+    client hears 'not executed' before it gives up, and when the loop serves its queue
+    again the request changes nothing; the event log says it was not executed."""
+    requests = OperatorRequests()
+    srv = ControlServer(tmp_path, requests)
+    pump = Pump(requests, serve=False)
+    try:
+        reply = send_request(srv.path, "enable", ttl_s=0.2)
+        assert reply["ok"] is False and reply["not_executed"] is True
+        assert "time to live (0.2 s)" in reply["error"] and reply["id"]
+        pump.serving.set()                       # the loop comes back
+        deadline = time.monotonic() + 5.0
+        while not pump.events and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert pump.asked == []                  # never executed
+        assert len(pump.events) == 1 and pump.events[0][0] == "operator"
+        assert "enable by root" in pump.events[0][1] and "not executed" in pump.events[0][1]
+    finally:
+        pump.stop()
+        srv.close()
+
+
+def test_in_lockstep_an_expired_request_changes_no_state(tmp_path):
+    """The real loop in lockstep, the requests' clock injected: an enable whose time to live
+    ran out before the loop served it is logged not executed and the rig stays armed; the
+    same request in time enables it."""
+    now = [0.0]
+    made = {}
+
+    def late_enable(t):
+        if abs(t - 0.1) < 1e-9:
+            made["late"] = requests.submit("enable", "alice (uid 1000, pid 7)", "a-1", 0.5)
+            now[0] += 5.0                        # the loop stalls 5 s before it serves
+        if abs(t - 0.3) < 1e-9:
+            made["timely"] = requests.submit("enable", "alice (uid 1000, pid 7)", "a-2", 0.5)
+
+    requests = OperatorRequests(clock=lambda: now[0])
+    _, log, _ = bench(tmp_path, duration=0.5, hooks=[late_enable], requests=requests)
+    assert made["late"].reply["not_executed"] is True
+    assert made["timely"].reply["ok"] and made["timely"].reply["id"] == "a-2"
+    details = [d for _, d in states(log)]
+    assert details[:2] == ["armed: all sensor frames received",
+                           "running: enabled by alice (uid 1000, pid 7)"]
+    ops = [e["detail"] for e in log.topic("/rig/events").payloads if e["kind"] == "operator"]
+    assert ops[0] == ("enable by alice (uid 1000, pid 7): not executed (its time to live, "
+                      "0.5 s, ran out before the loop served it)")
+    assert ops[1] == "enable by alice (uid 1000, pid 7): done"
+    running = [t for t, d in states(log) if d.startswith("running")]
+    assert running[0] == pytest.approx(0.3, abs=0.002)     # the timely one, not the late
+
+
+def _as_nobody(path, word, gid=0):
+    """In a forked child that drops to uid nobody (keeping group gid, so that it may open
+    the 0660 socket): send `word`; returns the reply the child saw, or its error."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                 # the child: never returns
+        try:
+            os.close(r)
+            os.setgroups([])
+            os.setgid(gid)
+            os.setuid(NOBODY)
+            try:
+                reply = repr(send_request(path, word, ttl_s=1.0))
+            except Exception as exc:             # what the child saw, whatever it was
+                reply = f"error: {type(exc).__name__}: {exc}"
+            os.write(w, reply.encode())
+        finally:
+            os._exit(0)
+    os.close(w)
+    with os.fdopen(r) as fh:
+        out = fh.read()
+    os.waitpid(pid, 0)
+    return out
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="dropping to another uid needs root")
+def test_a_uid_outside_the_operator_group_may_ask_status_and_disable_but_not_enable():
+    """[operator] group = "daemon" (a group nobody is not in): the child's enable and reset
+    are refused naming it, its status and disable go through, each naming the child."""
+    import shutil
+    import tempfile
+    folder = Path(tempfile.mkdtemp(prefix="rig-ctl-"))      # under /tmp: the child can
+    os.chmod(folder, 0o750)                                 # reach it through group root
+    requests = OperatorRequests()
+    srv = ControlServer(folder, requests, group="daemon")
+    pump = Pump(requests)
+    try:
+        for word in ("enable", "reset"):
+            reply = _as_nobody(srv.path, word)
+            assert f"nobody may not {word} the rig" in reply and "group daemon" in reply
+        assert "'ok': True" in _as_nobody(srv.path, "status")
+        assert "'ok': True" in _as_nobody(srv.path, "disable")
+        assert [w for w, _ in pump.asked] == ["status", "disable"]
+        assert all(by.startswith("nobody (uid 65534, pid ") for _, by in pump.asked)
+        assert send_request(srv.path, "enable", ttl_s=1.0)["ok"]         # root may
+    finally:
+        pump.stop()
+        srv.close()
+        shutil.rmtree(folder)
+
+
+def test_who_may_command_by_the_group_database():
+    import grp
+    daemon = grp.getgrnam("daemon")
+    nobody = Peer(1, NOBODY, 0)
+    assert may_command(nobody, None)                       # no group named: anyone
+    assert not may_command(nobody, "daemon")
+    assert may_command(Peer(1, NOBODY, daemon.gr_gid), "daemon")    # its group
+    assert may_command(Peer(1, 0, 0), "daemon")                     # root
+    assert may_command(Peer(1, 1234, 1234), "daemon", daemon_uid=1234)   # the daemon's user
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="giving a socket to another user needs root")
+def test_the_client_refuses_a_socket_another_user_owns(tmp_path):
+    requests = OperatorRequests()
+    srv = ControlServer(tmp_path, requests)
+    pump = Pump(requests)
+    try:
+        os.chown(srv.path, NOBODY, -1)
+        with pytest.raises(RigInputError, match="owned by nobody, not root, you or the "
+                                                "daemon's user"):
+            send_request(srv.path, "disable")
+        assert send_request(srv.path, "status", daemon_user="nobody")["ok"]
+        assert pump.asked == [("status", f"root (uid 0, pid {os.getpid()})")]
+    finally:
+        pump.stop()
+        srv.close()
+
+
+def test_a_folder_everyone_may_write_is_refused_by_daemon_and_client(tmp_path):
+    open_dir = tmp_path / "open"
+    open_dir.mkdir()
+    os.chmod(open_dir, 0o777)
+    with pytest.raises(RigInputError, match="folder is writable by everyone"):
+        ControlServer(open_dir, OperatorRequests())
+    srv = ControlServer(tmp_path, OperatorRequests())
+    try:
+        os.chmod(tmp_path, 0o777)
+        with pytest.raises(RigInputError, match="its folder is writable by everyone"):
+            send_request(srv.path, "status")
+    finally:
+        os.chmod(tmp_path, 0o700)
+        srv.close()
+
+
+def test_rig_ctl_says_a_timeout_with_its_own_exit_status(tmp_path):
+    """A socket that takes the request and never answers (a daemon wedged whole): rig ctl
+    gives up after its ttl and 1.5 s more, exit 4, one line naming the request."""
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.bind(str(tmp_path / SOCKET_NAME))
+    os.chmod(tmp_path / SOCKET_NAME, 0o660)
+    s.listen(1)
+    held = []
+    t = threading.Thread(target=lambda: held.append(s.accept()))
+    t.start()
+    try:
+        r = subprocess.run([RIG, "ctl", "enable", "--dir", str(tmp_path), "--ttl", "0.1"],
+                           capture_output=True, text=True, timeout=60)
+    finally:
+        t.join()
+        for conn, _ in held:
+            conn.close()
+        s.close()
+    assert r.returncode == 4, r
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "did not answer in 1.6 s" in lines[0], r.stderr
+    assert "had 0.1 s to live: the daemon does not act on it after that" in lines[0]
+
+
+@pytest.mark.parametrize("line, needle", [
+    (b'{"jsonrpc": "2.0", "method": "enable", "id": 1, "params": {"ttl_s": 60}}\n',
+     "params.ttl_s is a number of seconds in [0.05, 10]"),
+    (b'{"jsonrpc": "2.0", "method": "enable", "id": 1, "params": {"ttl_s": NaN}}\n',
+     "params.ttl_s"),
+    (b'{"jsonrpc": "2.0", "method": "enable", "id": [1]}\n', "id is a number or a string"),
+    (b'{"jsonrpc": "1.0", "method": "enable"}\n', "a call is"),
+    (b'{"jsonrpc": "2.0", "method": "launch", "id": 3}\n', "unknown request"),
+    (b"en able\n", "one word or one JSON-RPC call"),
+    (b"x" * 600 + b"\n", "at most 512 bytes"),
+])
+def test_a_malformed_call_is_answered_in_one_line_and_queues_nothing(server, line, needle):
+    srv, pump = server
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(str(srv.path))
+    s.settimeout(5.0)
+    try:
+        s.sendall(line)
+        answer = s.makefile().readline()
+    finally:
+        s.close()
+    assert needle in answer and '"ok": false' in answer.replace('":false', '": false')
+    assert pump.asked == []
