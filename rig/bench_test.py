@@ -137,6 +137,11 @@ class PlanFile(Strict):
     name: str = Field(min_length=1, max_length=80)
     description: str = Field("", max_length=2000)
     bench: str = Field(min_length=1)
+    # a step whose loop skipped more of its deadlines than this, or lost a frame, tested
+    # nothing it can vouch for: ERROR (invalid test). 0.1 %: a second's worth in a quarter
+    # of an hour at 1 kHz, far above what a loop that keeps time skips (none, here), far
+    # below a loop starved by its machine
+    max_skipped_percent: float = Field(0.1, ge=0.0, le=100.0)
     steps: list[StepSpec] = Field(min_length=1, max_length=200)
 
 
@@ -364,6 +369,45 @@ class StepRun:
     offsets: dict = field(default_factory=dict)
     error: str = ""
     read: object = field(default=None, repr=False)     # the log as read for the measures
+    loop: Optional[dict] = None                        # loop_health() of its run
+
+
+# faults that mean a frame the step needed did not arrive: a step with any of them tested
+# the unit on data it did not have
+LOST_FRAME_FAULTS = ("counter_jump", "sensor_timeout", "bench_io_lost")
+
+
+def loop_health(summary):
+    """A step's loop figures, from its run's summary (rig.daemon.RunSummary): cycles,
+    skipped deadlines (count and percent of the deadlines there were), lateness and compute
+    p99 (s), faults by kind and the frames lost."""
+    deadlines = summary.cycles + summary.overruns
+    L, C = summary.lateness, summary.compute
+    faults = dict(summary.faults_by_kind)
+    return {"cycles": summary.cycles, "skipped": summary.overruns,
+            "skipped_percent": 100.0 * summary.overruns / deadlines if deadlines else 0.0,
+            "lateness_p99_s": L.percentile(99) if L.n else None,
+            "compute_p99_s": C.percentile(99) if C.n else None,
+            "faults_by_kind": faults,
+            "lost_frames": sum(faults.get(k, 0) for k in LOST_FRAME_FAULTS)}
+
+
+def invalid_loop(health, max_skipped_percent):
+    """Why a step's loop makes it an invalid test (ERROR), or "": more deadlines skipped
+    than the plan allows, or a frame lost."""
+    if health is None:
+        return ""
+    why = []
+    if health["skipped_percent"] > max_skipped_percent:
+        why.append(f"the loop skipped {health['skipped']} of "
+                   f"{health['cycles'] + health['skipped']} deadlines "
+                   f"({health['skipped_percent']:.3g} %, the plan allows "
+                   f"{max_skipped_percent:g} %)")
+    if health["lost_frames"]:
+        kinds = ", ".join(f"{k} {health['faults_by_kind'][k]}" for k in LOST_FRAME_FAULTS
+                          if health["faults_by_kind"].get(k))
+        why.append(f"{health['lost_frames']} frames lost ({kinds})")
+    return "invalid test: " + "; ".join(why) if why else ""
 
 
 def _now_utc():
@@ -375,8 +419,12 @@ class PlanRunner:
     overrides are already in the steps' setups). realtime: apply [realtime] (the bench)."""
 
     def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
-                 calibration=None, realtime=False, progress=None, control_dir=None):
+                 calibration=None, realtime=False, progress=None, control_dir=None,
+                 sim_clock=None):
         self.plan = plan
+        # --sim: the clock the daemon and the simulated plant share, made per step as
+        # sim_clock(plant runner, period s) (rig.plant_runner.LockstepClock by default)
+        self.sim_clock = sim_clock
         self.out = Path(out_dir)
         self.dut, self.operator_name, self.station = dut, operator_name, station
         self.stop = stop
@@ -415,7 +463,7 @@ class PlanRunner:
         channel = f"rig-test-{next(_channels)}"
         plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
         runner = PlantRunner(setup, plant_bus)
-        clock = LockstepClock(runner, setup.period_s)
+        clock = (self.sim_clock or LockstepClock)(runner, setup.period_s)
         runner.node.publish(0.0)
         sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
         can_cfg = setup.bench.can.model_copy(update={"interface": "virtual",
@@ -454,6 +502,7 @@ class PlanRunner:
         run.end_utc = _now_utc()
         run.log = log_path
         run.final_state, run.fault_count = summary.state_at_end, summary.fault_count
+        run.loop = loop_health(summary)
         run.ended_on = summary.ended_on
         if daemon.log_error:
             run.error = f"the log could not be written ({daemon.log_error})"
@@ -555,6 +604,7 @@ class PlanRunner:
                            ended_on=run.ended_on or None)
                 if run.offsets:
                     row["tare_offsets"] = run.offsets
+                row["loop"] = run.loop
             for m in s.measures:
                 item = {"name": m.key, "measure": m.measure, "args": m.args, "limit": m.limit(),
                         "limit_text": m.limit_text(), "value": None, "reason": None,
@@ -576,8 +626,11 @@ class PlanRunner:
                           for i in row["measures"] if i["outcome"] == "fail"]
                 unmeasured = [f"{i['name']}: {i['reason']}" for i in row["measures"]
                               if i["outcome"] == "error"]
+                invalid = invalid_loop(run.loop, self.plan.file.max_skipped_percent)
                 if run.aborted:
                     row["outcome"] = "aborted"
+                elif invalid:
+                    row["outcome"], row["reason"] = "error", "; ".join([invalid] + failed)
                 elif run.error or phase.outcome.name == "ERROR" and not run.log:
                     row["outcome"], row["reason"] = "error", run.error or _error_text(tr)
                 elif phase.outcome.name == "ERROR" and not failed and not unmeasured:
@@ -746,6 +799,11 @@ def write_outputs(plan, record, out, runs=None):
                       lambda fh: fh.write(report_html(record, plots)))
 
 
+EXIT_STATUS = {"pass": 0, "fail": 1, "error": 3, "aborted": 3}
+
+
 def exit_status(verdict):
-    """0 pass, 1 a step failed or could not run; aborted: the caller's signal status."""
-    return 0 if verdict == "pass" else 1
+    """0 pass, 1 fail (a unit out of its limits), 3 error or aborted (an invalid test, a
+    step that could not run, a plan stopped: the rig left safe, the unit not judged); bad
+    input is 2, before anything runs."""
+    return EXIT_STATUS[verdict]

@@ -55,6 +55,7 @@ class RunSummary:
     never_armed_why: str = ""   # which frames never came
     stopped: bool = False       # ended by a stop request (a signal), not by its duration
     state_at_end: str = ""      # the state when the run ended, before it was put safe
+    faults_by_kind: dict = field(default_factory=dict)   # fault kind: count
 
     @property
     def exit_status(self):
@@ -315,7 +316,8 @@ class BenchDaemon:
                 summary = RunSummary(str(self.log_path), sched.cycles, sched.overruns,
                                      lateness_h, compute_h, final_state, loop.fault_count,
                                      self.reconnects, warnings, ended_on, armed, never_why,
-                                     self.stop_requested, state_at_end)
+                                     self.stop_requested, state_at_end,
+                                     dict(sorted(loop.faults_by_kind.items())))
                 loop.event(int(clock.now() * 1e9), "summary", summary.text())
             finally:
                 if server is not None:

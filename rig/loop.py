@@ -67,6 +67,7 @@ class ControlLoop:
         self.mode_code = getattr(controller, "mode_code", 0)
         self.cycle_index = 0
         self.fault_count = 0
+        self.faults_by_kind = {}         # fault kind (rig.safety's FAULT_ words): count
         self.overruns = 0
         self._unknown_reported = set()
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
@@ -84,14 +85,20 @@ class ControlLoop:
             return True
         return False
 
+    def _count(self, kind):
+        """One fault more, of kind (its first word: `frozen_sensor`, not its signal)."""
+        self.fault_count += 1
+        kind = kind.split(" ", 1)[0].split(":", 1)[0]
+        self.faults_by_kind[kind] = self.faults_by_kind.get(kind, 0) + 1
+
     def _trip_on(self, t_ns, reason):
         """A condition that persists while it lasts: a fault once, when it trips."""
         if self._trip(t_ns, reason):
-            self.fault_count += 1
+            self._count(reason)
 
     def trip(self, now_s, reason):
         """Put the rig in its safe state from outside the cycle (bus error, signal)."""
-        self.fault_count += 1
+        self._count(reason)
         self._trip(int(round(now_s * 1e9)), reason)
 
     def shutdown(self, now_s):
@@ -177,7 +184,7 @@ class ControlLoop:
         rx_log = []
         sup = self.supervisor
         if lateness_s > self.watchdog_s:
-            self.fault_count += 1          # each stall is a fault, tripped or not
+            self._count(FAULT_STALL)       # each stall is a fault, tripped or not
             self._trip(t_ns, f"{FAULT_STALL} {1e3 * lateness_s:.1f} ms")
         while True:
             msg = bus.recv(0.0)
@@ -185,7 +192,7 @@ class ControlLoop:
                 break
             fid = msg.arbitration_id
             if msg.is_error_frame:
-                self.fault_count += 1
+                self._count(FAULT_ERROR_FRAME)
                 rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
                 self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
                 self._trip(t_ns, FAULT_ERROR_FRAME)
@@ -203,7 +210,7 @@ class ControlLoop:
                         values = self.calibration.apply(values)
                     latest.update(values)
             if fault:
-                self.fault_count += 1
+                self._count(fault)
                 if fault != FAULT_UNKNOWN_ID or fid not in self._unknown_reported:
                     if fault == FAULT_UNKNOWN_ID:
                         self._unknown_reported.add(fid)
@@ -214,8 +221,8 @@ class ControlLoop:
         if rx_log:
             record(ch.I_RX, t_ns, (rx_log,))
         for fid in self.checker.newly_timed_out(now_s):
-            self.fault_count += 1
             fault = FAULT_BENCH_IO_LOST if fid == self.bench_io_id else FAULT_TIMEOUT
+            self._count(fault)
             self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
             self._trip(t_ns, f"{fault} id=0x{fid:03x}")
         # plausibility of the accepted values, in every state
@@ -247,7 +254,7 @@ class ControlLoop:
         if sup.state == RUNNING:
             cmd, fault = self.command_limits.apply(self.controller.step(latest))
             if fault:
-                self.fault_count += 1
+                self._count(fault)
                 self._trip(t_ns, fault)
         else:
             cmd = self.safe_commands

@@ -269,7 +269,7 @@ def test_a_stop_signal_ends_the_plan_aborted_and_keeps_what_was_measured(tmp_pat
             proc.send_signal(signal.SIGINT)
             break
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
+    assert proc.returncode == 3, err                     # aborted: the unit not judged
     rec = json.loads((tmp_path / "o" / "record.json").read_text())
     assert rec["verdict"] == "aborted"
     first, second = rec["steps"]
@@ -315,6 +315,7 @@ def _netns():
 
 
 @pytest.mark.real_clock
+@pytest.mark.real_clock
 def test_the_same_plan_on_the_two_process_bench_gives_the_sim_verdicts(tmp_path):
     """One plan, two runs: --sim (lockstep) and the bench path (`rig test` on a real clock
     against `rig plant` over udp_multicast, both in a network namespace of the test's own);
@@ -323,8 +324,13 @@ def test_the_same_plan_on_the_two_process_bench_gives_the_sim_verdicts(tmp_path)
     if why:
         pytest.skip(why)
     plan = tmp_path / "plan.toml"
+    # The stand-in's loop on this 2-core VM skips 0.2-0.5 % of its deadlines even when it
+    # runs alone (the VM pauses the guest for milliseconds: DESIGN.md), over the default
+    # 0.1 % that makes a step an invalid test; this plan allows 2 %, so that what it checks
+    # is the agreement of the verdicts (the rule itself: tests/test_loop_health.py)
     plan.write_text(f'''name = "hold above the band"
 bench = "{END_STOP / 'bench.toml'}"
+max_skipped_percent = 2.0
 [[steps]]
 name = "hold 6 Nm"
 scenario = "{END_STOP / 'scenarios/hold_3nm.toml'}"
@@ -364,6 +370,10 @@ equals = "running"
     a = json.loads((d / "sim" / "record.json").read_text())
     b = json.loads((d / "bench" / "record.json").read_text())
     assert b["mode"] == "bench" and b["verdict"] != "error", diag
+    loop = b["steps"][0]["loop"]
+    print(f"two-process bench loop: {loop['cycles']} cycles, {loop['skipped']} skipped "
+          f"({loop['skipped_percent']:.3g} %), lateness p99 {loop['lateness_p99_s']:.3g} s, "
+          f"faults {loop['faults_by_kind']}")
     # the verdicts agree, and each measure within its stated tolerance: the wheel's speeds
     # within 0.05 rad/s (half the hold criterion; the bench's loop jitters and its clock
     # starts the profile a few cycles later), the state it ended in exactly. (Not the fault

@@ -90,7 +90,7 @@ def hostile_run(tmp_path_factory):
 
 def test_a_measure_that_cannot_be_computed_is_an_error_with_its_reason(hostile_run):
     out, r = hostile_run
-    assert r.returncode == 1, r.stderr                  # not a traceback (exit 1 was one)
+    assert r.returncode == 3, r.stderr                  # error: 3 (a traceback was 1)
     record = check_outputs(out)
     step = record["steps"][0]
     unreached = step["measures"][0]
@@ -125,7 +125,9 @@ def test_junit_is_well_formed_whatever_a_name_holds(hostile_run):
     cases = suite.findall("testcase")
     assert [c.get("classname") for c in cases] == [
         "転舵 at rest \ufffd\ufffd[31m \ufffd\ufffd end"] * 2
-    assert cases[0].find("error") is not None and cases[1].find("error") is None
+    # the step is an error: each of its cases, the unreached measure with its own reason
+    assert "never passes 50" in cases[0].find("error").get("message")
+    assert cases[1].find("error").get("message").startswith("load_pressure_at_torque_bar")
     # the record keeps the name as it was given
     assert check_outputs(out)["steps"][0]["name"] == HOSTILE_STEP
 

@@ -26,11 +26,9 @@ def junit(record):
             name = m["name"] if m else s["name"]
             case = ET.Element("testcase", classname=s["name"], name=name)
             outcome = m["outcome"] if m else s["outcome"]
-            if s["outcome"] == "error" and (m is None or outcome != "pass"):
-                ET.SubElement(case, "error", message=(m or {}).get("reason") or s["reason"]
-                              or "error")
-            elif s["outcome"] == "error":
-                pass                       # a measure that passed in a step with an error
+            if s["outcome"] == "error":        # the step vouches for none of its measures
+                own = m["reason"] if m and m["outcome"] == "error" else None
+                ET.SubElement(case, "error", message=own or s["reason"] or "error")
             elif s["outcome"] in ("not run", "aborted") and outcome in ("not run", "aborted"):
                 ET.SubElement(case, "skipped", message=s["outcome"])
             elif outcome != "pass":
@@ -54,6 +52,17 @@ def junit(record):
     for element in suite.iter():      # ElementTree escapes &, <, >, but writes these raw
         element.attrib = {k: xml_text(v) for k, v in element.attrib.items()}
     return ET.tostring(suite, encoding="unicode", xml_declaration=True) + "\n"
+
+
+def loop_text(loop):
+    """A step's loop figures in a line: cycles, skipped deadlines, lateness and compute
+    p99, faults by kind."""
+    def us(x):
+        return "-" if x is None else f"{1e6 * x:.0f} us"
+    faults = ", ".join(f"{k} {n}" for k, n in loop["faults_by_kind"].items()) or "none"
+    return (f"{loop['cycles']} cycles, {loop['skipped']} deadlines skipped "
+            f"({loop['skipped_percent']:.3g} %), lateness p99 {us(loop['lateness_p99_s'])}, "
+            f"compute p99 {us(loop['compute_p99_s'])}, faults: {faults}")
 
 
 def _value(m):
@@ -124,6 +133,8 @@ def report_html(record, plots):
         if s.get("tare_offsets"):
             w("<div>tared: " + ", ".join(f"{_e(n)} offset {o:.6g}"
                                          for n, o in s["tare_offsets"].items()) + "</div>\n")
+        if s.get("loop"):
+            w(f"<div class=\"loop\">loop: {_e(loop_text(s['loop']))}</div>\n")
         if s["measures"]:
             w("<table><tr><th>measure</th><th>value</th><th>limit</th><th>outcome</th></tr>\n")
             for m in s["measures"]:
