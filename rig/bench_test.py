@@ -153,6 +153,9 @@ class PlannedStep:
     duration_s: float             # the step's run time (settle + sampling for a tare)
     instruction: Optional[str]    # shown to the operator before it runs (None: unattended)
     slug: str
+    # the step's changes of the shipped bench's safety settings (rig.deviation), as
+    # (key, shipped, effective, "tightened" | "loosened")
+    safety_changes: list = field(default_factory=list)
 
 
 @dataclass
@@ -162,6 +165,8 @@ class Plan:
     steps: list
     sha256: str
     sim: bool
+    overrides: list = field(default_factory=list)    # the run's --set, as given
+    deviation: Optional[str] = None                  # --deviation: why a limit is loosened
 
 
 def _slug(text):
@@ -201,11 +206,18 @@ def _check_measure(path, where, m, setup):
         raise RigInputError(path, f"{where}: {m.measure} is the closed-centre rig's analysis")
 
 
-def load_plan(path, sim, overrides=()):
+def load_plan(path, sim, overrides=(), deviation=None):
     """The plan at path, validated with every step's configuration (the bench's overrides
-    `overrides` applied to each), or RigInputError: nothing runs on a bad plan."""
+    `overrides` applied to each), or RigInputError: nothing runs on a bad plan. A step
+    (its `set`, or `overrides`) that loosens a safety setting of the shipped bench is
+    refused unless `deviation` gives the reason (rig.deviation)."""
     import hashlib
     from rig.config import RigSetup, _read_toml, _validate, parse_overrides
+    from rig.deviation import change_text, loosened, safety_changes
+    if deviation is not None and (not deviation.strip() or len(deviation) > 500
+                                  or not deviation.isprintable()):
+        raise RigInputError("--deviation", f"{deviation!r}: the reason, 1 to 500 printable "
+                                           f"characters")
     path = Path(path)
     digests = {}
     doc = _read_toml(path, digests=digests)
@@ -214,6 +226,8 @@ def load_plan(path, sim, overrides=()):
     bench = (base / plan.bench).resolve()
     if not bench.is_file():
         raise RigInputError(path, f"bench: {bench} not found")
+    shipped = RigSetup(bench, None, {}).bench            # the bench as its file says
+    over_keys = {o.split("=", 1)[0].strip() for o in overrides}
     names = set()
     steps = []
     for i, s in enumerate(plan.steps):
@@ -252,6 +266,17 @@ def load_plan(path, sim, overrides=()):
             setup = RigSetup(bench, scenario, parse_overrides(list(overrides) + sets))
         except RigInputError as exc:
             raise RigInputError(path, f"{where}: {exc}") from None
+        changes = safety_changes(shipped, setup.bench)
+        loose = loosened(changes)
+        if loose and deviation is None:
+            key = loose[0][0]
+            by_set = next((k for k in over_keys if key == k or key.startswith(k + ".")
+                           or k.startswith(key + ".")), None)
+            source = f"--set {by_set}" if by_set else path
+            raise RigInputError(source, f"{where}: {change_text(loose[0])}: loosening a "
+                                        f"safety setting is a deviation (run with "
+                                        f"--deviation \"REASON\", which the record and the "
+                                        f"report show)")
         keys = set()
         for j, m in enumerate(s.measures):
             mwhere = f"{where}.measures[{j}]"
@@ -284,11 +309,15 @@ def load_plan(path, sim, overrides=()):
                                             f"Drive scenario {setup.scenario.name} by hand for "
                                             f"{duration:g} s")
         steps.append(PlannedStep(i, s, setup, duration, instruction,
-                                 f"{i + 1:02d}-{_slug(s.name)}"))
+                                 f"{i + 1:02d}-{_slug(s.name)}", changes))
     articles = {st.setup.article_name for st in steps}
     if len(articles) != 1:
         raise RigInputError(path, "the steps are of more than one article")
-    return Plan(path, plan, steps, next(iter(digests.values())), sim)
+    if deviation is not None and not any(loosened(st.safety_changes) for st in steps):
+        raise RigInputError("--deviation", "the run loosens no safety setting: there is no "
+                                           "deviation to record")
+    return Plan(path, plan, steps, next(iter(digests.values())), sim, list(overrides),
+                deviation)
 
 
 def _plot_problem(spec, setup):
@@ -595,6 +624,9 @@ class PlanRunner:
             row = {"name": s.name, "kind": s.kind, "log": None, "start_utc": None,
                    "end_utc": None, "final_state": None, "fault_count": None,
                    "ended_on": None, "instruction": st.instruction, "set": list(s.set),
+                   "safety_changes": [{"key": k, "shipped": a, "effective": b, "how": how}
+                                      for k, a, b, how in st.safety_changes],
+                   "config_effective_sha256": effective_sha256(st.setup),
                    "scenario": st.setup.scenario.name if st.setup.scenario else None,
                    "measures": [], "outcome": "not run", "reason": ""}
             if run is not None:
@@ -662,6 +694,12 @@ class PlanRunner:
                "software": {"commit": prov["commit"], "dirty": prov["dirty"],
                             "ehps_rig": _version("ehps-rig"), "openhtf": version("openhtf")},
                "config_sha256": dict(sorted(configs.items())),
+               "overrides": list(self.plan.overrides),
+               "deviation": None if self.plan.deviation is None else {
+                   "reason": self.plan.deviation,
+                   "loosened": [{"step": st.spec.name, "key": k, "shipped": a,
+                                 "effective": b} for st in self.plan.steps
+                                for k, a, b, how in st.safety_changes if how == "loosened"]},
                "calibration": {"at_start": _cal(self.calibration_start),
                                "at_end": _cal(self.calibration)},
                "openhtf": {"outcome": tr.outcome.name, "dut_id": tr.dut_id,
@@ -800,6 +838,24 @@ def write_outputs(plan, record, out, runs=None):
 
 
 EXIT_STATUS = {"pass": 0, "fail": 1, "error": 3, "aborted": 3}
+
+
+def verdict_text(record):
+    """The verdict as people read it: PASS, FAIL, ERROR, ABORTED, and "PASS with deviation"
+    (or FAIL ...) where the run loosened a safety setting with a reason."""
+    text = record["verdict"].upper()
+    return f"{text} with deviation" if record.get("deviation") else text
+
+
+def effective_sha256(setup):
+    """SHA-256 of the configuration a step ran with, after every override: its documents
+    (rig.config.RigSetup.documents: bench, plant, tables, scenario, DBC) as canonical
+    JSON. Two runs with the same hash ran the same configuration, whatever files and
+    --set made it."""
+    import hashlib
+    import json
+    docs = {k: v for k, v in setup.documents().items() if k != "overrides"}
+    return hashlib.sha256(json.dumps(docs, sort_keys=True).encode()).hexdigest()
 
 
 def exit_status(verdict):

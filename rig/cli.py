@@ -506,7 +506,7 @@ def cmd_run(args):
 def cmd_test(args):
     from rig.bench_test import (ConsoleOperator, PlanRunner, SimulatedOperator,
                                 check_identity, default_station, exit_status, load_plan,
-                                out_folder, write_outputs)
+                                out_folder, verdict_text, write_outputs)
     from rig.calibration import calibration_for
     operator = args.operator or os.environ.get("USER") or "operator"
     station = args.station or default_station()
@@ -514,7 +514,7 @@ def cmd_test(args):
     if args.sim and (args.interface or args.channel):
         raise RigInputError("--sim", "the simulated plant runs on a virtual bus of its own: "
                             "no --interface or --channel")
-    plan = load_plan(args.plan, args.sim, _bench_overrides(args))
+    plan = load_plan(args.plan, args.sim, _bench_overrides(args), args.deviation)
     first = plan.steps[0].setup
     calibration = calibration_for(first, args.calibration, args.allow_stale_calibration,
                                   source="--calibration") if not args.sim or args.calibration \
@@ -539,7 +539,7 @@ def cmd_test(args):
     for i, st in enumerate(record["steps"], 1):
         print(one_line(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} "
                        f"{st['reason']}"))
-    print(one_line(f"rig test: {record['verdict'].upper()}: unit {args.dut}, plan "
+    print(one_line(f"rig test: {verdict_text(record)}: unit {args.dut}, plan "
                    f"{plan.file.name}; {out / 'report.html'}"))
     return exit_status(record["verdict"])
 
@@ -810,6 +810,11 @@ def build_parser():
     p.add_argument("--allow-stale-calibration", action="store_true",
                    help="run with an expired calibration (recorded)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.add_argument("--deviation", metavar="REASON",
+                   help="the run loosens a safety setting of the bench (a plan step's set, "
+                        "a --set): why; recorded, on the report's first screen, and the "
+                        "verdict reads PASS with deviation (without it such a run is "
+                        "refused)")
     p.set_defaults(func=cmd_test)
 
     p = sub.add_parser("ctl", help="an operator's request to the running daemon: enable, "

@@ -47,6 +47,17 @@ def junit(record):
     props = ET.SubElement(suite, "properties")
     for k in ("dut", "operator", "station", "mode", "verdict"):
         ET.SubElement(props, "property", name=k, value=str(record[k]))
+    for o in record.get("overrides", []):
+        ET.SubElement(props, "property", name="set", value=o)
+    for s in record["steps"]:
+        for o in s.get("set", []):
+            ET.SubElement(props, "property", name=f"set ({s['name']})", value=o)
+    dev = record.get("deviation")
+    if dev:
+        ET.SubElement(props, "property", name="deviation", value=dev["reason"])
+        for c in dev["loosened"]:
+            ET.SubElement(props, "property", name=f"loosened ({c['step']})",
+                          value=f"{c['key']}: {c['shipped']!r} -> {c['effective']!r}")
     ET.SubElement(props, "property", name="commit", value=str(record["software"]["commit"]))
     suite.extend(cases)
     for element in suite.iter():      # ElementTree escapes &, <, >, but writes these raw
@@ -84,6 +95,7 @@ th,td{border:1px solid #ccc;padding:3px 8px;text-align:left;vertical-align:top}
 th{background:#f2f2f2} td.pass{color:#1b7f3b;font-weight:bold}
 td.fail{color:#b3261e;font-weight:bold} td.warn{color:#a86b00} td.skip{color:#777}
 .meta td:first-child{width:200px;color:#555} img{max-width:100%;border:1px solid #ddd}
+.deviation{border:2px solid #a86b00;background:#fff4e0;padding:6px 12px;margin:6px 0}
 code{font-size:12px}
 """
 
@@ -104,6 +116,10 @@ def report_html(record, plots):
             ("software", f"{sw['commit']}{dirty}, ehps-rig {sw['ehps_rig']}, "
                          f"OpenHTF {sw['openhtf']}"),
             ("plan", f"{record['plan']['file']} (sha256 {record['plan']['sha256']})")]
+    hashes = sorted({s["config_effective_sha256"] for s in record["steps"]
+                     if s.get("config_effective_sha256")})
+    if hashes:
+        rows.append(("effective configuration (sha256)", ", ".join(hashes)))
     cal = record["calibration"]["at_end"]
     rows.append(("calibration", "none" if cal is None else
                  ", ".join(f"{n}: offset {e['offset']:.6g}, gain {e['gain']:.6g}"
@@ -114,7 +130,21 @@ def report_html(record, plots):
       f"<title>{_e(record['plan']['name'])}: {_e(record['dut'])} {_e(v.upper())}</title>"
       f"<style>{CSS}</style></head><body>\n")
     w(f"<h1>{_e(record['plan']['name'])}</h1>\n<div>{_e(record['plan']['description'])}</div>\n")
-    w(f"<div id=\"verdict\" class=\"verdict {OUTCOME_CLASS[v]}\">{_e(v.upper())}</div>\n")
+    dev = record.get("deviation")
+    shown = v.upper() + (" with deviation" if dev else "")
+    w(f"<div id=\"verdict\" class=\"verdict {OUTCOME_CLASS[v]}\">{_e(shown)}</div>\n")
+    if dev:
+        w("<div id=\"deviation\" class=\"deviation\"><b>Deviation:</b> "
+          f"{_e(dev['reason'])}<ul>" + "".join(
+              f"<li>{_e(c['step'])}: <code>{_e(c['key'])}</code> loosened from "
+              f"{_e(repr(c['shipped']))} to {_e(repr(c['effective']))}</li>"
+              for c in dev["loosened"]) + "</ul></div>\n")
+    changes = [("(every step)", o) for o in record.get("overrides", [])] + \
+        [(s["name"], o) for s in record["steps"] for o in s.get("set", [])]
+    if changes:
+        w("<div id=\"changes\"><b>Changed from the shipped configuration:</b><ul>"
+          + "".join(f"<li>{_e(where)}: <code>{_e(o)}</code></li>" for where, o in changes)
+          + "</ul></div>\n")
     w("<table class=\"meta\">" + "".join(f"<tr><td>{_e(k)}</td><td>{_e(x)}</td></tr>"
                                         for k, x in rows) + "</table>\n")
     w("<h2>Steps</h2>\n<table id=\"steps\"><tr><th>#</th><th>step</th><th>kind</th>"

@@ -1,0 +1,113 @@
+"""What a run changed of the shipped bench's safety settings, and which way.
+
+A plan (its steps' `set`) or a run (`--set`) may tighten a safety limit; loosening one is a
+deviation, refused unless the run names its reason (`rig test --deviation "REASON"`), and
+then in the record and on the report's first screen. The safety settings are the bench's
+`[limits]` (timeouts, rejects, arming, per-signal limits, plausibility checks), its
+`[bench_io]` (the safety controller's frame), `[operator] auto_enable` and the article's
+command ranges and safe values.
+
+Each setting has a direction: a longer timeout, more rejects, fewer arming cycles, a wider
+signal or command range are looser; a check added is tighter, one removed looser. A change
+with no direction (another fault name, another safety frame, a safe value moved, a
+plausibility check altered) counts as loosening: a change nobody can call safer is treated
+as a deviation. Pure: two validated bench models in, changes out.
+"""
+import math
+
+TIGHTER, LOOSER = "tightened", "loosened"
+
+
+def _num(shipped, effective, larger_is_looser, key):
+    if shipped == effective:
+        return []
+    looser = (effective > shipped) == larger_is_looser
+    return [(key, shipped, effective, LOOSER if looser else TIGHTER)]
+
+
+def _bound(shipped, effective, key, upper):
+    """A limit's min (upper=False) or max: None is no limit (the loosest)."""
+    if shipped == effective:
+        return []
+    lo = -math.inf if not upper else math.inf
+    s = lo if shipped is None else shipped
+    e = lo if effective is None else effective
+    looser = e > s if upper else e < s
+    return [(key, shipped, effective, LOOSER if looser else TIGHTER)]
+
+
+def _changed(shipped, effective, key):
+    return [] if shipped == effective else [(key, shipped, effective, LOOSER)]
+
+
+def _set_of(shipped, effective, key):
+    """A list of checks: only added is tighter, anything removed or altered is looser."""
+    s = [_plain(x) for x in shipped]
+    e = [_plain(x) for x in effective]
+    if s == e:
+        return []
+    added_only = all(x in e for x in s)
+    return [(key, s, e, TIGHTER if added_only else LOOSER)]
+
+
+def _plain(x):
+    return x.model_dump() if hasattr(x, "model_dump") else x
+
+
+def safety_changes(shipped, effective):
+    """[(key, shipped value, effective value, "tightened" | "loosened")] of two validated
+    bench models (rig.config's BenchFile): the shipped file's and the run's."""
+    out = []
+    ls, le = shipped.limits, effective.limits
+    out += _num(ls.sensor_timeout_s, le.sensor_timeout_s, True, "limits.sensor_timeout_s")
+    out += _num(ls.max_consecutive_rejects, le.max_consecutive_rejects, True,
+                "limits.max_consecutive_rejects")
+    out += _num(ls.watchdog_s, le.watchdog_s, True, "limits.watchdog_s")
+    out += _num(ls.arm_cycles, le.arm_cycles, False, "limits.arm_cycles")
+    out += _set_of(ls.plausibility, le.plausibility, "limits.plausibility")
+    for name in sorted(set(ls.signal) | set(le.signal)):
+        key = f"limits.signal.{name}"
+        s, e = ls.signal.get(name), le.signal.get(name)
+        if s is None or e is None:
+            out.append((key, _plain(s), _plain(e), TIGHTER if s is None else LOOSER))
+            continue
+        out += _bound(s.min, e.min, f"{key}.min", upper=False)
+        out += _bound(s.max, e.max, f"{key}.max", upper=True)
+        out += _changed(s.fault, e.fault, f"{key}.fault")
+    bs, be = shipped.bench_io, effective.bench_io
+    if bs is None or be is None:
+        if bs != be:
+            out.append(("bench_io", _plain(bs), _plain(be), TIGHTER if bs is None else LOOSER))
+    else:
+        for field in ("frame", "estop", "enable"):
+            out += _changed(getattr(bs, field), getattr(be, field), f"bench_io.{field}")
+        out += _set_of(bs.interlocks, be.interlocks, "bench_io.interlocks")
+        if bs.timeout_s != be.timeout_s:
+            # None: the default of 1.5 periods, the tightest a frame's interval allows
+            s = -math.inf if bs.timeout_s is None else bs.timeout_s
+            e = -math.inf if be.timeout_s is None else be.timeout_s
+            out.append(("bench_io.timeout_s", bs.timeout_s, be.timeout_s,
+                        LOOSER if e > s else TIGHTER))
+    out += _num(shipped.operator.auto_enable, effective.operator.auto_enable, True,
+                "operator.auto_enable")
+    cs = {c.name: c for c in shipped.article.commands}
+    ce = {c.name: c for c in effective.article.commands}
+    for name in sorted(set(cs) | set(ce)):
+        key = f"article.commands.{name}"
+        s, e = cs.get(name), ce.get(name)
+        if s is None or e is None:
+            out += _changed(_plain(s), _plain(e), key)
+            continue
+        out += _bound(s.min, e.min, f"{key}.min", upper=False)
+        out += _bound(s.max, e.max, f"{key}.max", upper=True)
+        out += _changed(s.safe, e.safe, f"{key}.safe")
+    return out
+
+
+def loosened(changes):
+    return [c for c in changes if c[3] == LOOSER]
+
+
+def change_text(change):
+    key, shipped, effective, how = change
+    return f"{key} {how}: {shipped!r} -> {effective!r}"
