@@ -142,6 +142,9 @@ class PlanFile(Strict):
     # of an hour at 1 kHz, far above what a loop that keeps time skips (none, here), far
     # below a loop starved by its machine
     max_skipped_percent: float = Field(0.1, ge=0.0, le=100.0)
+    # frames a step may lose (counter jumps, timeouts of the sensor or safety frames) and
+    # still vouch for its measures: none on a bench whose bus does not lose frames
+    max_lost_frames: int = Field(0, ge=0, le=1_000_000)
     steps: list[StepSpec] = Field(min_length=1, max_length=200)
 
 
@@ -421,9 +424,9 @@ def loop_health(summary):
             "lost_frames": sum(faults.get(k, 0) for k in LOST_FRAME_FAULTS)}
 
 
-def invalid_loop(health, max_skipped_percent):
+def invalid_loop(health, max_skipped_percent, max_lost_frames=0):
     """Why a step's loop makes it an invalid test (ERROR), or "": more deadlines skipped
-    than the plan allows, or a frame lost."""
+    or frames lost than the plan allows."""
     if health is None:
         return ""
     why = []
@@ -432,10 +435,12 @@ def invalid_loop(health, max_skipped_percent):
                    f"{health['cycles'] + health['skipped']} deadlines "
                    f"({health['skipped_percent']:.3g} %, the plan allows "
                    f"{max_skipped_percent:g} %)")
-    if health["lost_frames"]:
+    if health["lost_frames"] > max_lost_frames:
         kinds = ", ".join(f"{k} {health['faults_by_kind'][k]}" for k in LOST_FRAME_FAULTS
                           if health["faults_by_kind"].get(k))
-        why.append(f"{health['lost_frames']} frames lost ({kinds})")
+        why.append(f"{health['lost_frames']} frames lost ({kinds}"
+                   + (f"; the plan allows {max_lost_frames}" if max_lost_frames else "")
+                   + ")")
     return "invalid test: " + "; ".join(why) if why else ""
 
 
@@ -658,7 +663,8 @@ class PlanRunner:
                           for i in row["measures"] if i["outcome"] == "fail"]
                 unmeasured = [f"{i['name']}: {i['reason']}" for i in row["measures"]
                               if i["outcome"] == "error"]
-                invalid = invalid_loop(run.loop, self.plan.file.max_skipped_percent)
+                invalid = invalid_loop(run.loop, self.plan.file.max_skipped_percent,
+                                       self.plan.file.max_lost_frames)
                 if run.aborted:
                     row["outcome"] = "aborted"
                 elif invalid:

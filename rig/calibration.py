@@ -80,6 +80,7 @@ class Calibration:
         self.text = text
         self.sha256 = hashlib.sha256(text.encode()).hexdigest() if text else ""
         self.stale_allowed = stale_allowed
+        self.stale_text = ""            # what is past its validity, where it is in force
         self.gains = tuple((name, e.gain, e.offset) for name, e in self.entries.items()
                            if not (e.gain == 1.0 and e.offset == 0.0))
 
@@ -175,6 +176,8 @@ def calibration_for(setup, path=None, allow_stale=False, now=None, source=None):
                                 f"{when:%Y-%m-%d %H:%M} UTC (recalibrate, or run with "
                                 f"--allow-stale-calibration)")
         cal.stale_allowed = True
+        cal.stale_text = "; ".join(f"signal.{n} expired on {w:%Y-%m-%d %H:%M} UTC"
+                                   for n, w in stale) + " (in force by --allow-stale-calibration)"
     return cal
 
 

@@ -443,6 +443,13 @@ def _bench_daemon(args, setup, log_path, **kwargs):
     return daemon, (runner.node.bus.shutdown if runner is not None else (lambda: None))
 
 
+def _say_stale(calibration, who):
+    """One console line for a stale calibration in force (--allow-stale-calibration)."""
+    if calibration is not None and getattr(calibration, "stale_text", ""):
+        print(one_line(f"{who}: warning: calibration stale: {calibration.stale_text}"),
+              file=sys.stderr)
+
+
 def cmd_run(args):
     from rig.calibration import calibration_for
     from rig.config import RigSetup, parse_overrides
@@ -459,6 +466,12 @@ def cmd_run(args):
                             f"{setup.bench_path.name})")
     calibration = calibration_for(setup, args.calibration, args.allow_stale_calibration,
                                   source="--calibration")
+    _say_stale(calibration, "rig run")
+    from rig.bench_test import check_identity, default_station
+    operator = args.operator or os.environ.get("USER") or "operator"
+    station = args.station or default_station()
+    check_identity(args.dut or "none", operator, station)
+    unit = {"dut": args.dut, "operator": operator, "station": station}
     duration = args.duration
     if setup.scenario is not None and not args.sim_plant and not setup.article.robot_driven:
         from rig.bench_test import ConsoleOperator
@@ -489,7 +502,7 @@ def cmd_run(args):
                                   live=_live_spec(args), on_live=_print_live_url,
                                   auto_enable=args.enable, control_dir=log_dir,
                                   console=StatusConsole(), calibration=calibration,
-                                  on_start=started)
+                                  on_start=started, unit=unit)
     try:
         summary = daemon.run()
     finally:
@@ -522,6 +535,7 @@ def cmd_test(args):
     if not args.sim and args.out:
         from rig.operator import check_socket_folder
         check_socket_folder(args.out, "--out")          # the bench's control socket is there
+    _say_stale(calibration, "rig test")
     out = out_folder(args.out, plan, args.dut)
     print(one_line(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
           f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"
@@ -559,9 +573,20 @@ def cmd_ctl(args):
             line = f"{args.request}: {reply.get('error', 'failed')}"
         extra = f" ({reply['safe_reason']})" if reply.get("safe_reason") else ""
         state = f"; state {reply['state']}{extra}" if "state" in reply else ""
+        faults = ""
+        if "faults" in reply:
+            kinds = ", ".join(f"{k} {n}" for k, n in reply.get("faults_by_kind", {}).items())
+            faults = f", faults {reply['faults']}" + (f" ({kinds})" if kinds else "")
+        more = ""
+        if args.request == "status":
+            io = reply.get("bench_io")
+            more = ("; " + ", ".join(f"{k} {v}" for k, v in io.items()) if io
+                    else "; no bench safety controller")
+            if "cycles" in reply:
+                more += f"; cycle {reply['cycles']}"
+        when = f"; {reply['utc']}" if reply.get("utc") else ""
         # the texts are the daemon's: a control character in one never reaches the terminal
-        print(one_line(line + state + (f", faults {reply['faults']}" if "faults" in reply
-                                       else "")))
+        print(one_line(line + state + faults + more + when))
     return 0 if reply["ok"] else 1
 
 
@@ -788,6 +813,10 @@ def build_parser():
                                          "beside bench.toml, where it exists)")
     p.add_argument("--allow-stale-calibration", action="store_true",
                    help="run with a calibration past its validity (the log records it)")
+    p.add_argument("--dut", help="the unit on the bench: its serial (in the log's "
+                                 "provenance)")
+    p.add_argument("--operator", help="who runs the bench (default: $USER)")
+    p.add_argument("--station", help="the test station (default: the host name)")
     _add_live_args(p)
     p.set_defaults(func=cmd_run)
 

@@ -249,6 +249,9 @@ class BenchDaemon:
                 start = clock.now()
                 for w in warnings:
                     loop.event(int(start * 1e9), "realtime", w)
+                stale = getattr(self.calibration, "stale_text", "")
+                if stale:
+                    loop.event(int(start * 1e9), "calibration", f"stale: {stale}")
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \

@@ -74,6 +74,7 @@ class ControlLoop:
         self.own_ids = set(self.sent)
         self.measurement_names = tuple(measurements)
         self.frozen = FrozenSensorCheck(lim.plausibility)
+        self._estop_was_open = False
 
     def event(self, t_ns, kind, detail):
         self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state]))
@@ -166,7 +167,10 @@ class ControlLoop:
         if word != "status":
             self.event(t_ns, "operator", f"{word} by {by}: {why or 'done'}")
         reply = {"ok": not why, "request": word, "state": STATE_NAMES[sup.state],
-                 "t_s": now_s, "faults": self.fault_count, "overruns": self.overruns}
+                 "t_s": now_s, "faults": self.fault_count, "overruns": self.overruns,
+                 "cycles": self.cycle_index, "faults_by_kind": dict(self.faults_by_kind)}
+        if self.bench_safety is not None:
+            reply["bench_io"] = self.bench_safety.inputs(self.bench_values)
         if why:
             reply["refused"] = why
         if sup.state == SAFE:
@@ -239,6 +243,13 @@ class ControlLoop:
                 fault = self.bench_safety.check(self.bench_values, sup.state)
                 if fault:
                     self._trip_on(t_ns, fault)
+                estop_open = self.bench_values.get(self.bench_safety.estop, 0.0) < 0.5
+                if estop_open and not self._estop_was_open and sup.state == SAFE \
+                        and not fault:
+                    # a press while already safe changes no state, but a lab's log shows it
+                    self.event(t_ns, "bench_io", f"E-stop opened while safe "
+                                                 f"({self.safe_reason or 'shutdown'})")
+                self._estop_was_open = estop_open
         # the automatic enable waits for the bench's safety inputs as an operator would
         may_run = self.bench_safety is None or not sup.auto_enable or sup.state != ARMED \
             or not self.bench_safety.blocker(self.bench_values)

@@ -298,7 +298,7 @@ class ControlServer:
                                f"user or in group {self.group})"}
         request = self.requests.submit(word, str(peer), request_id, ttl_s)
         if request.wait(ttl_s):
-            return request.reply
+            return {**request.reply, "utc": _utc_now()}
         if request.expire():
             return not_executed_reply(request)
         request.wait(CLIENT_MARGIN_S / 2)    # taken this instant: the loop is answering
@@ -321,6 +321,11 @@ class ControlServer:
             except OSError:
                 pass
         self._thread.join(timeout=1.0)
+
+
+def _utc_now():
+    import datetime
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="milliseconds")
 
 
 def parse_request(line):
@@ -488,7 +493,8 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
 MAX_REPLY_BYTES = 65536
 REPLY_FIELDS = {"ok": bool, "request": str, "state": str, "t_s": (int, float),
                 "faults": int, "overruns": int, "refused": str, "safe_reason": str,
-                "error": str, "by": str, "id": (int, str), "not_executed": bool}
+                "error": str, "by": str, "id": (int, str), "not_executed": bool,
+                "cycles": int, "faults_by_kind": dict, "bench_io": dict, "utc": str}
 
 
 def parse_reply(data, path):
@@ -513,6 +519,12 @@ def parse_reply(data, path):
         if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
             raise RigInputError(path, f"the daemon's answer: {key} is not "
                                       f"{getattr(kind, '__name__', 'a number')}")
+    for key, kind in (("faults_by_kind", int), ("bench_io", str)):
+        inner = reply.get(key, {})
+        if not all(isinstance(k, str) and isinstance(v, kind) and not isinstance(v, bool)
+                   for k, v in inner.items()):
+            raise RigInputError(path, f"the daemon's answer: {key} is not a table of "
+                                      f"{kind.__name__}s")
     return reply
 
 

@@ -209,6 +209,16 @@ class BenchSafety:
                     return f"{FAULT_INTERLOCK} {name}"
         return ""
 
+    def inputs(self, values):
+        """{"estop", "enable", interlock...: "closed" | "open" | "unknown"} as the operator
+        sees them (unknown: no safety frame received yet)."""
+        def word(name):
+            if name not in values:
+                return "unknown"
+            return "closed" if values[name] >= 0.5 else "open"
+        return {"estop": word(self.estop), "enable": word(self.enable),
+                **{name: word(name) for name in self.interlocks}}
+
     def blocker(self, values):
         if values.get(self.estop, 0.0) < 0.5:
             return "the E-stop chain is open"

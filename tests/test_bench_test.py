@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -305,6 +306,8 @@ END_STOP = ROOT / "config/steering_unit_end_stop"
 # on a real clock this shared machine stalls for milliseconds: the timeouts relaxed (the
 # lockstep tests hold them to the bench's values)
 RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0"]
+# the stand-in's timeouts, loosened: a deviation, which a rig test says
+DEVIATION = ["--deviation", "the two-process stand-in: UDP on a shared 2-core VM"]
 
 
 def _netns():
@@ -326,11 +329,14 @@ def test_the_same_plan_on_the_two_process_bench_gives_the_sim_verdicts(tmp_path)
     plan = tmp_path / "plan.toml"
     # The stand-in's loop on this 2-core VM skips 0.2-0.5 % of its deadlines even when it
     # runs alone (the VM pauses the guest for milliseconds: DESIGN.md), over the default
-    # 0.1 % that makes a step an invalid test; this plan allows 2 %, so that what it checks
-    # is the agreement of the verdicts (the rule itself: tests/test_loop_health.py)
+    # 0.1 % that makes a step an invalid test, and udp_multicast loses a frame now and then
+    # (8 % skipped and a lost frame with other work beside it); this plan allows 10 % and
+    # 20 frames, so that what it checks is the agreement of the verdicts (the rules
+    # themselves: tests/test_loop_health.py)
     plan.write_text(f'''name = "hold above the band"
 bench = "{END_STOP / 'bench.toml'}"
-max_skipped_percent = 2.0
+max_skipped_percent = 10.0
+max_lost_frames = 20
 [[steps]]
 name = "hold 6 Nm"
 scenario = "{END_STOP / 'scenarios/hold_3nm.toml'}"
@@ -347,7 +353,7 @@ measure = "final_state"
 equals = "running"
 ''')
     sim = rig("test", str(plan), "--dut", "SN-9", "--sim", "--out", str(tmp_path / "sim"),
-              *RELAXED)
+              *RELAXED, *DEVIATION)
     assert sim.returncode in (0, 1), sim.stderr
     common = ["--config", str(END_STOP / "bench.toml"), "--interface", "udp_multicast",
               "--channel", "239.74.163.4", *RELAXED]
@@ -356,6 +362,7 @@ equals = "running"
         "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
         f"{RIG} plant {' '.join(common)} --duration 30 > {d}/plant.txt 2>&1 & "
         f"{RIG} test {plan} --dut SN-9 --out {d}/bench {' '.join(common[2:])} "
+        f"{' '.join(shlex.quote(a) for a in DEVIATION)} "
         f"< /dev/null > {d}/bench.txt 2>&1 || echo $? > {d}/bench.rc; "
         f"{RIG} run {' '.join(common)} --scenario {END_STOP / 'scenarios/hold_3nm.toml'} "
         # the robot's run logged as a long bench run is: CDR, a file every second

@@ -311,3 +311,57 @@ def test_a_malformed_call_is_answered_in_one_line_and_queues_nothing(server, lin
         s.close()
     assert needle in answer and '"ok": false' in answer.replace('":false', '": false')
     assert pump.asked == []
+
+
+def test_status_shows_the_safety_inputs_faults_by_kind_and_an_estop_while_safe(tmp_path):
+    """In lockstep: running, the door opens at 0.2 s (safe on the interlock), the E-stop
+    opens at 0.3 s while the rig is safe already. Status at 0.35 s: the inputs as they are,
+    the latched fault, the faults by kind, the cycle; the log has the E-stop's event,
+    although it changed no state."""
+    _, log, replies = bench(tmp_path, duration=0.4, auto_enable=True, at=[(0.1, "status"),
+                                                                          (0.35, "status")],
+                            **{"operator.auto_enable": True,
+                               "scenario.bench.door_open_at_s": 0.2,
+                               "scenario.bench.estop_at_s": 0.3})
+    before, after = replies[0.1], replies[0.35]
+    assert before["bench_io"] == {"estop": "closed", "enable": "closed",
+                                  "door_closed": "closed"}
+    assert before["state"] == "running" and before["faults_by_kind"] == {}
+    assert after["bench_io"] == {"estop": "open", "enable": "closed", "door_closed": "open"}
+    assert after["state"] == "safe" and after["safe_reason"] == "interlock_open door_closed"
+    assert after["faults_by_kind"] == {"interlock_open": 1}
+    assert after["cycles"] == pytest.approx(350, abs=1)
+    ev = [(round(t * 1e-9, 3), e["kind"], e["detail"])
+          for t, e in zip(log.topic("/rig/events").times_ns, log.topic("/rig/events").payloads)]
+    assert (0.3, "bench_io", "E-stop opened while safe (interlock_open door_closed)") in ev
+    # the E-stop changed no state: the last is the interlock's
+    assert [d for _, d in states(log)][-2:] == ["running", "safe: interlock_open door_closed"]
+
+
+def test_rig_run_names_the_unit_operator_and_station_and_says_a_stale_calibration(tmp_path):
+    """`rig run --dut --operator --station` in the log's provenance; a stale calibration in
+    force (--allow-stale-calibration) is one console line and one event of the log."""
+    from tools.logs.mcap_log import read_log
+    cal = tmp_path / "calibration.toml"
+    cal.write_text("[signal.torsion_bar_torque_nm]\noffset = 0.01\ngain = 1.0\n"
+                   "made_utc = 2026-01-02T03:04:05Z\nmade_by = \"x\"\nvalid_days = 30\n")
+    r = subprocess.run([RIG, "run", "--sim-plant", "--duration", "0.2", "--log-dir",
+                        str(tmp_path / "logs"), "--dut", "SN-7", "--operator", "ana",
+                        "--station", "hil-3", "--calibration", str(cal),
+                        "--allow-stale-calibration"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if "calibration" in ln]
+    assert lines == ["rig run: warning: calibration stale: signal.torsion_bar_torque_nm "
+                     "expired on 2026-02-01 03:04 UTC (in force by --allow-stale-calibration)"]
+    log = read_log(next((tmp_path / "logs").glob("rig-*.mcap")))
+    prov = log.metadata["rig.provenance"]
+    assert (prov["dut"], prov["operator"], prov["station"]) == ("SN-7", "ana", "hil-3")
+    ev = [e["detail"] for e in log.topic("/rig/events").payloads if e["kind"] == "calibration"]
+    assert ev == ["stale: signal.torsion_bar_torque_nm expired on 2026-02-01 03:04 UTC (in "
+                  "force by --allow-stale-calibration)"]
+    bad = subprocess.run([RIG, "run", "--sim-plant", "--duration", "0.2", "--log-dir",
+                          str(tmp_path / "logs2"), "--operator", "a\nb"], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("rig: --operator: ")
+    assert not (tmp_path / "logs2").exists()

@@ -160,7 +160,9 @@ def test_too_little_disk_is_refused_and_a_filling_disk_stops_the_run_cleanly(tmp
     mnt = tmp_path / "disk"
     mnt.mkdir()
     run = f"{RIG} run --sim-plant --log-dir {mnt} {' '.join(RELAXED)} --set log.split_every_s=1.0"
-    script = (f"set -e; mount -t tmpfs -o size={size} tmpfs {mnt}; "
+    # (mode 0755: a tmpfs is mounted 1777, writable by everyone, and the daemon keeps its
+    # control socket out of such a folder)
+    script = (f"set -e; mount -t tmpfs -o size={size},mode=0755 tmpfs {mnt}; "
               f"{run} > {tmp_path}/refused.txt 2>&1 || echo $? > {tmp_path}/refused.rc; "
               f"ls {mnt} > {tmp_path}/after_refusal.txt; "
               f"{run} --set log.min_free_s=1 --set log.stop_free_bytes={23 << 20} "

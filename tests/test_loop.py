@@ -394,9 +394,10 @@ def test_a_limit_at_the_lower_bound_is_in_range():
 def test_the_operator_s_words_each_do_their_own_thing(manual):
     loop = armed(manual).loop
     manual.t = t = 5.123                # late enough that a scale off by 1e-9 shows
+    closed = {"estop": "closed", "enable": "closed", "door_closed": "closed"}
     assert loop.operator_request("status", t) == {
         "ok": True, "request": "status", "state": "armed", "t_s": t, "faults": 0,
-        "overruns": 0}
+        "overruns": 0, "cycles": loop.cycle_index, "faults_by_kind": {}, "bench_io": closed}
     assert loop.operator_request("disable", t)["refused"] == "not running (state armed)"
     assert loop.operator_request("reset", t)["refused"] == "not safe (state armed)"
     reply = loop.operator_request("enable", t)
@@ -406,7 +407,8 @@ def test_the_operator_s_words_each_do_their_own_thing(manual):
     for word in ("abracadabra", "stop"):       # before and after "status" in order
         assert loop.operator_request(word, t) == {
             "ok": False, "request": word, "state": "armed", "t_s": t, "faults": 0,
-            "overruns": 0, "refused": "unknown request"}
+            "overruns": 0, "cycles": loop.cycle_index, "faults_by_kind": {},
+            "bench_io": closed, "refused": "unknown request"}
     ops = manual.log.events("operator")
     assert [d for _, d in ops] == [
         "disable by operator: not running (state armed)", "reset by operator: not safe (state armed)",

@@ -147,6 +147,9 @@ def test_a_lost_frame_makes_the_step_invalid(tmp_path):
     assert invalid_loop(health, 0.1) == ("invalid test: 3 frames lost (counter_jump 2, "
                                          "sensor_timeout 1)")
     assert invalid_loop({**health, "faults_by_kind": {"crc": 1}, "lost_frames": 0}, 0.1) == ""
+    assert invalid_loop(health, 0.1, max_lost_frames=3) == ""        # the plan allows 3
+    assert invalid_loop(health, 0.1, max_lost_frames=2) == (
+        "invalid test: 3 frames lost (counter_jump 2, sensor_timeout 1; the plan allows 2)")
 
 
 def test_exit_status_for_every_verdict():

@@ -111,7 +111,10 @@ def test_enable_disable_enable(tmp_path):
     assert replies[0.3]["ok"] and replies[0.3]["state"] == "armed"
     assert replies[0.45] == {"ok": True, "request": "status", "state": "running",
                              "t_s": pytest.approx(0.45, abs=PERIOD), "faults": 0,
-                             "overruns": 0, "id": None, "by": "operator"}
+                             "overruns": 0, "id": None, "by": "operator",
+                             "cycles": round(0.45 / PERIOD), "faults_by_kind": {},
+                             "bench_io": {"estop": "closed", "enable": "closed",
+                                          "door_closed": "closed"}}
     s = states(log)
     assert [d for _, d in s] == ["armed: all sensor frames received",
                                  "running: enabled by operator",
@@ -244,7 +247,11 @@ def test_control_socket_answers_one_line_and_refuses_what_is_not_a_request(tmp_p
         assert oct(os.stat(path).st_mode & 0o777) == oct(0o660)
         reply = send_request(path, "status")
         assert reply == {"ok": True, "request": "status", "state": "armed",
-                         "id": reply["id"], "by": f"root (uid 0, pid {os.getpid()})"}
+                         "id": reply["id"], "by": f"root (uid 0, pid {os.getpid()})",
+                         "utc": reply["utc"]}
+        answered = datetime.datetime.fromisoformat(reply["utc"])
+        assert abs((datetime.datetime.now(datetime.timezone.utc) - answered).total_seconds()) \
+            < 60
         assert reply["id"].startswith(f"{os.getpid()}-")
         with pytest.raises(RigInputError, match="not a request"):
             send_request(path, "launch")
