@@ -13,8 +13,8 @@ from rig.canio import FrameSender
 from rig.codec import STATUS_FRAME
 
 from rig import channels as ch
-from rig.safety import (ARMED, FAULT_BENCH_IO_LOST, FAULT_ERROR_FRAME, FAULT_FROZEN,
-                        FAULT_REJECTS, FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID,
+from rig.safety import (ARMED, FAULT_BENCH_IO_LOST, FAULT_DUPLICATE, FAULT_ERROR_FRAME,
+                        FAULT_FROZEN, FAULT_REJECTS, FAULT_STALL, FAULT_TIMEOUT, FAULT_UNKNOWN_ID,
                         RUNNING, SAFE, STATE_NAMES, TIME_EPS_S, BenchSafety, CommandLimits,
                         FrozenSensorCheck, ReceiveChecker, Supervisor)
 
@@ -75,6 +75,9 @@ class ControlLoop:
         self.measurement_names = tuple(measurements)
         self.frozen = FrozenSensorCheck(lim.plausibility)
         self._estop_was_open = False
+        # a second sender's rate is judged over about a second of the loop's own cycles
+        self.rate_every = max(1, round(1.0 / setup.period_s))
+        self._overruns_at_rate = 0
 
     def event(self, t_ns, kind, detail):
         self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state]))
@@ -130,6 +133,9 @@ class ControlLoop:
         """What still holds the rig safe: a frame that stays missing, a measurement outside
         its limits, the bench's safety inputs."""
         checker = self.checker
+        twice = checker.duplicate_blocker(now_s)    # (its frames refused: before "no frame")
+        if twice:
+            return "a second sender of " + ", ".join(f"0x{fid:03x}" for fid in twice)
         lost = [fid for fid, t in checker.last_ok_s.items()
                 if t is None or now_s - t > checker.timeouts[fid] + TIME_EPS_S]
         if lost:
@@ -219,11 +225,20 @@ class ControlLoop:
                     if fault == FAULT_UNKNOWN_ID:
                         self._unknown_reported.add(fid)
                     self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
-                if values is None and fault != FAULT_UNKNOWN_ID and \
+                if fault == FAULT_DUPLICATE:
+                    self._trip(t_ns, f"{FAULT_DUPLICATE} id=0x{fid:03x}")
+                elif values is None and fault != FAULT_UNKNOWN_ID and \
                         self.checker.consecutive_rejects[fid] >= self.max_rejects:
                     self._trip(t_ns, f"{FAULT_REJECTS} ({fault}) id=0x{fid:03x}")
         if rx_log:
             record(ch.I_RX, t_ns, (rx_log,))
+        if k % self.rate_every == 0:
+            for fid in self.checker.too_fast(now_s, self.overruns == self._overruns_at_rate):
+                self._count(FAULT_DUPLICATE)
+                self.event(t_ns, "rx_fault", f"{FAULT_DUPLICATE} id=0x{fid:03x} (frames "
+                                             f"faster than the DBC's period)")
+                self._trip(t_ns, f"{FAULT_DUPLICATE} id=0x{fid:03x}")
+            self._overruns_at_rate = self.overruns
         for fid in self.checker.newly_timed_out(now_s):
             fault = FAULT_BENCH_IO_LOST if fid == self.bench_io_id else FAULT_TIMEOUT
             self._count(fault)

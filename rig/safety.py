@@ -44,6 +44,14 @@ FAULT_ESTOP = "estop"
 FAULT_ENABLE = "enable_switch_open"
 FAULT_INTERLOCK = "interlock_open"
 FAULT_BENCH_IO_LOST = "bench_io_lost"
+FAULT_DUPLICATE = "duplicate_sender"
+# a second sender of an id, by rate: more than this many times the frames its DBC period
+# gives over a second in which the loop kept its deadlines (one sender's frames never
+# come faster than their period but in a burst after a stall, which that excludes; two
+# senders give twice as many)
+DUPLICATE_RATE = 1.75
+# a reset waits this long after the last sign of a second sender
+DUPLICATE_HOLD_S = 2.0
 
 
 class ReceiveChecker:
@@ -55,6 +63,10 @@ class ReceiveChecker:
         # per id: its own timeout where given (the bench's safety frame), else timeout_s
         self.timeouts = {fid: (timeouts or {}).get(fid, timeout_s) for fid in self.frames}
         self.last_counter = {fid: None for fid in self.frames}
+        self.prev_counter = {fid: None for fid in self.frames}
+        self.duplicate_s = {fid: None for fid in self.frames}   # last sign of a 2nd sender
+        self._rate_t0 = None
+        self._rate_n0 = {}
         self.last_ok_s = {fid: None for fid in self.frames}
         self.accepted = {fid: 0 for fid in self.frames}
         self.rejected = {fid: 0 for fid in self.frames}
@@ -80,7 +92,15 @@ class ReceiveChecker:
             if counter == last:
                 return self._reject(frame_id, FAULT_COUNTER_REPEAT)
             if counter != (last + 1) & 0xF:
+                prev = self.prev_counter[frame_id]
+                if prev is not None and counter == (prev + 1) & 0xF:
+                    # the frame before last's successor: two streams interleaved (A5 B12
+                    # A6 B13), two senders of one id
+                    self.prev_counter[frame_id], self.last_counter[frame_id] = last, counter
+                    self.duplicate_s[frame_id] = now_s
+                    return self._reject(frame_id, FAULT_DUPLICATE)
                 fault = FAULT_COUNTER_JUMP
+        self.prev_counter[frame_id] = last
         self.last_counter[frame_id] = counter
         if out_of_range:
             return self._reject(frame_id, FAULT_RANGE)
@@ -95,11 +115,33 @@ class ReceiveChecker:
         self.consecutive_rejects[frame_id] += 1
         return None, fault
 
+    def too_fast(self, now_s, trusted):
+        """Ids whose frames came more than DUPLICATE_RATE times faster than their DBC period
+        since the last call (call it about once a second): a second sender. trusted: the
+        loop kept every deadline meanwhile (else frames queued by a stall come at once, and
+        the window says nothing)."""
+        out = []
+        counts = {fid: self.accepted[fid] + self.rejected[fid] for fid in self.frames}
+        if self._rate_t0 is not None and trusted:
+            dt = now_s - self._rate_t0
+            for fid, f in self.frames.items():
+                if counts[fid] - self._rate_n0[fid] > DUPLICATE_RATE * dt / f.cycle_time_s + 2:
+                    self.duplicate_s[fid] = now_s
+                    out.append(fid)
+        self._rate_t0, self._rate_n0 = now_s, counts
+        return out
+
+    def duplicate_blocker(self, now_s):
+        """Ids a second sender was seen on within DUPLICATE_HOLD_S (a reset waits)."""
+        return sorted(fid for fid, t in self.duplicate_s.items()
+                      if t is not None and now_s - t < DUPLICATE_HOLD_S)
+
     def reset(self):
         """Forget what was seen (after a supervisor reset: every sensor must come again)."""
         for fid in self.frames:
             self.last_ok_s[fid] = None
             self.last_counter[fid] = None
+            self.prev_counter[fid] = None
             self.consecutive_rejects[fid] = 0
         self.timed_out.clear()
         self._all_seen = False
