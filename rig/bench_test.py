@@ -701,6 +701,7 @@ class PlanRunner:
                             "ehps_rig": _version("ehps-rig"), "openhtf": version("openhtf")},
                "config_sha256": dict(sorted(configs.items())),
                "overrides": list(self.plan.overrides),
+               "bench_io_waiver": self.plan.steps[0].setup.bench.safety_io_waiver,
                "deviation": None if self.plan.deviation is None else {
                    "reason": self.plan.deviation,
                    "loosened": [{"step": st.spec.name, "key": k, "shipped": a,

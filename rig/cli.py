@@ -467,6 +467,10 @@ def cmd_run(args):
     calibration = calibration_for(setup, args.calibration, args.allow_stale_calibration,
                                   source="--calibration")
     _say_stale(calibration, "rig run")
+    from rig.config import safety_controller_line
+    waiver = safety_controller_line(setup, args.sim_plant)
+    if waiver:
+        print(one_line(f"rig run: warning: {waiver}"), file=sys.stderr)
     from rig.bench_test import check_identity, default_station
     operator = args.operator or os.environ.get("USER") or "operator"
     station = args.station or default_station()
@@ -536,6 +540,10 @@ def cmd_test(args):
         from rig.operator import check_socket_folder
         check_socket_folder(args.out, "--out")          # the bench's control socket is there
     _say_stale(calibration, "rig test")
+    from rig.config import safety_controller_line
+    waiver = safety_controller_line(first, args.sim)
+    if waiver:
+        print(one_line(f"rig test: warning: {waiver}"), file=sys.stderr)
     out = out_folder(args.out, plan, args.dut)
     print(one_line(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
           f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"

@@ -210,9 +210,30 @@ class RigBench(Strict):
     limits: LimitsSection = LimitsSection()
     realtime: RealtimeSection = RealtimeSection()
     log: LogSection = LogSection()
-    bench_io: Optional[BenchIoSection] = None
+    # the bench's safety controller's frame, or "none: REASON" where a bench has none (on a
+    # real bus the rig runs without one only when its bench file says why)
+    bench_io: Optional[BenchIoSection | str] = None
     operator: OperatorSection = OperatorSection()
     calibration: CalibrationSection = CalibrationSection()
+
+    @field_validator("bench_io", mode="before")
+    @classmethod
+    def _waiver(cls, v):
+        if isinstance(v, str) and not (re.fullmatch(r"none: \S.{2,199}", v)
+                                       and v.isprintable()):
+            raise ValueError('a [bench_io] table, or "none: REASON": why this bench has no '
+                             'safety controller, 3 to 200 printable characters')
+        return v
+
+    @property
+    def safety_io(self):
+        """The [bench_io] section, or None (no safety controller frame)."""
+        return self.bench_io if isinstance(self.bench_io, BenchIoSection) else None
+
+    @property
+    def safety_io_waiver(self):
+        """Why this bench has no safety controller ("none: REASON"'s reason), or None."""
+        return self.bench_io[len("none: "):] if isinstance(self.bench_io, str) else None
 
 
 class BenchEvents(Strict):
@@ -313,6 +334,24 @@ def article_of_scenario(scenario_path):
 
 def default_bench(article=DEFAULT_ARTICLE):
     return CONFIG_ROOT / article / "bench.toml"
+
+
+SIMULATED_INTERFACES = ("virtual", "lockstep")
+
+
+def safety_controller_line(setup, simulated):
+    """A bench on a real bus runs with its safety controller's frame (the E-stop), or with
+    `bench_io = "none: REASON"`: then the line a console shows (and None with one). Refused
+    without either; a simulated bus needs neither."""
+    if setup.bench.safety_io is not None or simulated \
+            or setup.bench.can.interface in SIMULATED_INTERFACES:
+        return None
+    waiver = setup.bench.safety_io_waiver
+    if waiver is None:
+        raise RigInputError(setup.bench_path, "bench_io: this bench has no safety controller "
+                            "frame (no E-stop the rig reads): on a real bus it runs with one, "
+                            "or with bench_io = \"none: REASON\"")
+    return f"no bench safety controller (no E-stop the rig reads): {waiver}"
 
 
 def default_scenario(bench_path):
@@ -628,7 +667,7 @@ class RigSetup:
         self._check_bench_io(period)
         ev = self.scenario.bench if self.scenario is not None else None
         if ev is not None:
-            if self.bench.bench_io is None:
+            if self.bench.safety_io is None:
                 self.refuse(("scenario", "bench"), "bench: this bench has no safety "
                             "controller ([bench_io]) to press", self.scenario_path)
             if ev.estop_released_at_s is not None and (
@@ -777,7 +816,7 @@ class RigSetup:
     def _check_bench_io(self, period):
         """The bench's safety frame: declared in [bench_io] exactly when the DBC has a frame
         sent by BENCH; its signals one bit each; its timeout at least its interval."""
-        io = self.bench.bench_io
+        io = self.bench.safety_io
         bench_frames = self.codec.sent_by("BENCH")
         self.bench_io_frame = None
         self.bench_io_timeout_s = None

@@ -252,6 +252,9 @@ class BenchDaemon:
                 stale = getattr(self.calibration, "stale_text", "")
                 if stale:
                     loop.event(int(start * 1e9), "calibration", f"stale: {stale}")
+                if setup.bench.safety_io_waiver is not None:
+                    loop.event(int(start * 1e9), "bench_io",
+                               f"none: {setup.bench.safety_io_waiver}")
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \

@@ -74,10 +74,11 @@ def safety_changes(shipped, effective):
         out += _bound(s.min, e.min, f"{key}.min", upper=False)
         out += _bound(s.max, e.max, f"{key}.max", upper=True)
         out += _changed(s.fault, e.fault, f"{key}.fault")
-    bs, be = shipped.bench_io, effective.bench_io
+    bs, be = shipped.safety_io, effective.safety_io
     if bs is None or be is None:
-        if bs != be:
-            out.append(("bench_io", _plain(bs), _plain(be), TIGHTER if bs is None else LOOSER))
+        if bs != be or shipped.bench_io != effective.bench_io:
+            out.append(("bench_io", _plain(shipped.bench_io), _plain(effective.bench_io),
+                        TIGHTER if bs is None and be is not None else LOOSER))
     else:
         for field in ("frame", "estop", "enable"):
             out += _changed(getattr(bs, field), getattr(be, field), f"bench_io.{field}")

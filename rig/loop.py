@@ -32,7 +32,7 @@ class ControlLoop:
         codec = setup.codec
         measurements = setup.measurements
         lim = setup.bench.limits
-        io = setup.bench.bench_io
+        io = setup.bench.safety_io
         self.bench_io_id = setup.bench_io_frame.frame_id if io is not None else None
         self.bench_safety = BenchSafety(io.estop, io.enable, io.interlocks) \
             if io is not None else None

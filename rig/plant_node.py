@@ -47,9 +47,14 @@ class PlantNode:
         self.valves = list(self.safe_commands)
         # the bench's safety controller's frame, where the bench has one (sent beside the
         # sensor frames: the simulated bench is one node)
-        io = setup.bench.bench_io
+        io = setup.bench.safety_io
         self.bench_frame = None if io is None else \
             next(f for f in self.codec.sent_by("BENCH") if f.name == io.frame)
+        # at its DBC period: every cycle, or every n-th where its period is longer (the
+        # CAN FD bench's, 1 ms at 5 kHz)
+        self.bench_every = 1 if self.bench_frame is None or self.bench_frame.every_cycle \
+            else max(1, round(self.bench_frame.cycle_time_s / setup.period_s))
+        self._publishes = 0
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
         self.sender = FrameSender([f for f, _ in self.sensor_frames]
                                   + ([self.bench_frame] if self.bench_frame else []), tamper)
@@ -113,7 +118,9 @@ class PlantNode:
                 y[i] += v
         if self._t0 is None:
             self._t0 = now_s
-        if self.bench_frame is not None:
+        k = self._publishes
+        self._publishes += 1
+        if self.bench_frame is not None and k % self.bench_every == 0:
             inputs = self.bench_inputs(now_s - self._t0)
             if inputs is not None:
                 self.sender.send(self.bus, self.bench_frame,

@@ -171,7 +171,9 @@ def edited(tmp_path, source, old, new):
 def test_the_codec_refuses_a_frame_format_bus_tools_would_misread(tmp_path, old, new, needle):
     p = edited(tmp_path, FD_DBC, old, new)
     if needle is None:
-        assert [f.bitrate_switch for f in RigCodec(p).frames] == [True, True, False]
+        assert {f.name: f.bitrate_switch for f in RigCodec(p).frames} == {
+            "BENCH_SAFETY": False, "SENSOR_ALL": True, "COMMAND_ALL": True,
+            "RIG_STATUS": False}
         return
     with pytest.raises(RigInputError) as info:
         RigCodec(p)
@@ -222,4 +224,6 @@ def test_a_rate_the_dbc_does_not_say_is_refused_naming_the_option():
                                       "loop cycle"), str(info.value)
     # the FD bench at its 5 kHz: 0.2 ms, which the FD file writes as a FLOAT
     s = setup_with(FD_DBC, "bench_fd.toml")
-    assert [f.cycle_time_s for f in s.codec.frames] == [pytest.approx(2e-4)] * 2 + [0.1]
+    assert {f.name: f.cycle_time_s for f in s.codec.frames} == {
+        "BENCH_SAFETY": 1e-3, "SENSOR_ALL": pytest.approx(2e-4),
+        "COMMAND_ALL": pytest.approx(2e-4), "RIG_STATUS": 0.1}

@@ -49,9 +49,13 @@ def test_fd_bus_load_and_delay_from_the_dbc():
     sensor = (34 + fd_frame_bits_worst_case(16)[1] / 8.0) * 1e-6     # 1 Mbit/s, 8 Mbit/s
     command = (34 + fd_frame_bits_worst_case(12)[1] / 8.0) * 1e-6
     status = frame_bits_worst_case(8) * 1e-6
+    safety = frame_bits_worst_case(3) * 1e-6             # the bench's safety frame, 1 kHz
     load, _ = codec.bus_load(5000.0, 1_000_000, True, 8_000_000)
-    assert load == pytest.approx(5000 * (sensor + command) + 10 * status, rel=1e-12)
-    assert load < 0.60
+    assert load == pytest.approx(5000 * (sensor + command) + 10 * status + 1000 * safety,
+                                 rel=1e-12)
+    # the loop's frames within the 60 % that chose 5 kHz; with the safety frame under the
+    # rig's 80 %
+    assert 5000 * (sensor + command) + 10 * status < 0.60 and load < 0.80
     s = fd_setup()
     assert s.bus_load == pytest.approx(load)
     assert s.transport_delay_s == pytest.approx(sensor + 1.0e-4 + command)
@@ -175,8 +179,11 @@ def test_the_daemon_runs_the_fd_bench(tmp_path):
     assert summary.cycles >= 990 and summary.fault_count == 0
     log = read_log(path, decode={"/can/rx", "/rig/events"})
     assert any(e["detail"] == "running" for e in log.channels["/rig/events"].payloads)
-    sizes = {len(i["data"]) // 2 for p in log.channels["/can/rx"].payloads for i in p["items"]}
-    assert sizes == {16}
+    sizes = [len(i["data"]) // 2 for p in log.channels["/can/rx"].payloads for i in p["items"]]
+    # the sensors in one 16-byte FD frame every cycle; the bench's 3-byte safety frame at
+    # its 1 ms, every fifth cycle
+    assert set(sizes) == {3, 16}
+    assert sizes.count(3) == pytest.approx(sizes.count(16) / 5, abs=1)
 
 
 def test_an_fd_frame_of_no_fd_length_is_refused(tmp_path):

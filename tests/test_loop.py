@@ -505,8 +505,28 @@ def test_an_open_e_stop_chain_trips_an_armed_rig_and_holds_its_reset(manual):
     assert manual.loop.reset(manual.t) == "" and manual.loop.supervisor.state == INIT
 
 
-def test_an_article_without_a_bench_safety_frame_runs_resets_and_enables():
-    b = Bench(article="wheel_loader_osp")
+def without_bench_safety(tmp_path, article="wheel_loader_osp"):
+    """An article's DBC without its BENCH_SAFETY frame (id 80): its lines and attributes."""
+    text = (ROOT / "config" / article / f"{article}.dbc").read_text()
+    lines, skip = [], False
+    for line in text.splitlines():
+        if line.startswith("BO_ 80 "):
+            skip = True
+            continue
+        if skip and line.startswith(" SG_ "):
+            continue
+        skip = False
+        if " BO_ 80 " in line or " SG_ 80 " in line:
+            continue
+        lines.append(line)
+    p = tmp_path / f"{article}.dbc"
+    p.write_text("\n".join(lines) + "\n")
+    return str(p)
+
+
+def test_an_article_without_a_bench_safety_frame_runs_resets_and_enables(tmp_path):
+    b = Bench(article="wheel_loader_osp", dbc=without_bench_safety(tmp_path),
+              bench_io="none: a bench of the test's own")
     try:
         assert b.loop.bench_safety is None
         running(b)                                  # the automatic enable needs no inputs

@@ -343,7 +343,8 @@ def test_a_replay_of_every_scenario_is_a_valid_log_read_by_inspect(tmp_path, cap
         assert main(["inspect", str(out), "--json"]) == 0
         s = json.loads(capsys.readouterr().out)
         assert s["finished"] and s["run"]["article"] == "wheel_loader_osp"
-        assert s["rx_frames_by_id"] == {"0x120": 500, "0x121": 500, "0x122": 500}
+        assert s["rx_frames_by_id"] == {"0x050": 500, "0x120": 500, "0x121": 500,
+                                        "0x122": 500}          # the safety frame too
         assert s["fault_events"] == {}
 
 
