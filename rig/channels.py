@@ -32,8 +32,10 @@ TIMING = Channel("/rig/loop_timing",
                  ("cycle", "compute_s", "lateness_s", "period_s", "overruns"),
                  ("integer", "number", "number", "number", "integer"),
                  description="Per-cycle compute time (wall clock), lateness and period")
-EVENTS = Channel("/rig/events", ("kind", "detail", "state"), ("string", "string", "string"),
-                 description="State transitions, faults and notices")
+EVENTS = Channel("/rig/events", ("kind", "detail", "state", "utc"),
+                 ("string", "string", "string", "string"),
+                 description="State transitions, faults and notices; utc: the wall-clock time "
+                             "of the event (the run's start plus its log time since)")
 CAN_RX = Channel("/can/rx", ("items",), ("array",),
                  item_fields=("id", "data", "accepted", "fault"),
                  item_types=("integer", "string", "boolean", "string"),
@@ -55,7 +57,17 @@ def channels_for(setup, plant_truth=None):
 
 
 I_SENSORS, I_COMMAND, I_CONTROLLER, I_TIMING, I_EVENTS, I_RX, I_TX, I_PLANT = range(8)
-WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",)}   # not reproducible between runs
+# not reproducible between runs: a cycle's compute time, an event's wall-clock date
+WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",), EVENTS.topic: ("utc",)}
+
+
+def utc_anchor(meta):
+    """(the run's start as a UTC datetime, the log time then, s) from a log's metadata
+    (run_metadata's rig.run): what turns a log time into a date."""
+    import datetime
+    run = meta["rig.run"]
+    return (datetime.datetime.fromisoformat(run["start_utc"]),
+            float(run["log_time_at_start_s"]))
 
 
 def versions():

@@ -22,7 +22,7 @@ import can
 
 from rig import channels as ch
 from rig.canio import open_bus
-from rig.clock import CycleScheduler, MonotonicClock
+from rig.clock import CycleScheduler, MonotonicClock, VirtualClock
 from rig.log import LogWriteError, McapLog
 from rig.loop import ControlLoop
 from rig.operator import ControlServer, OperatorRequests
@@ -37,6 +37,14 @@ from rig.strict_json import dumps as strict_dumps
 def log_file_name(now=None):
     now = now or datetime.datetime.now()
     return f"rig-{now:%Y%m%d-%H%M%S}.mcap"
+
+
+def drain(bus, limit=100_000):
+    """Take every frame waiting on the bus (at most `limit`); returns how many."""
+    n = 0
+    while n < limit and bus.recv(0.0) is not None:
+        n += 1
+    return n
 
 
 @dataclass
@@ -237,7 +245,8 @@ class BenchDaemon:
             server = None
             try:
                 loop = ControlLoop(setup, bus, setup.make_controller(), log,
-                                   auto_enable=self.auto_enable, calibration=self.calibration)
+                                   auto_enable=self.auto_enable, calibration=self.calibration,
+                                   utc_anchor=ch.utc_anchor(meta))
                 if self.control_dir is not None:
                     server = ControlServer(self.control_dir, self.requests,
                                            setup.bench.operator.group)
@@ -255,6 +264,14 @@ class BenchDaemon:
                 if setup.bench.safety_io_waiver is not None:
                     loop.event(int(start * 1e9), "bench_io",
                                f"none: {setup.bench.safety_io_waiver}")
+                if not isinstance(clock, VirtualClock):
+                    # frames queued while the daemon started (a bus, a socket's buffer, that
+                    # overflowed meanwhile): not the loop's to judge; the first frame after
+                    # is each stream's sync, not a jump
+                    stale = drain(bus)
+                    if stale:
+                        loop.event(int(start * 1e9), "rx", f"{stale} frames queued before "
+                                                           f"the loop's start discarded")
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \

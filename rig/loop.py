@@ -7,6 +7,7 @@
 with virtual time, the bench daemon on a real clock. The loop never reads a clock itself
 except perf_counter for its own compute-time figure.
 """
+import datetime
 from time import perf_counter_ns
 
 from rig.canio import FrameSender
@@ -24,8 +25,12 @@ class ControlLoop:
     for arm_cycles clean cycles (replays; `rig run --enable` where the bench allows it).
     Otherwise the rig stays armed until `operator_request("enable", t)`."""
 
-    def __init__(self, setup, bus, controller, log, auto_enable=False, calibration=None):
+    def __init__(self, setup, bus, controller, log, auto_enable=False, calibration=None,
+                 utc_anchor=None):
         self.setup = setup
+        # (UTC datetime, log time s) of the run's start: each event's date is that plus its
+        # log time since (rig.channels.utc_anchor); None: events without a date ("")
+        self.utc_anchor = utc_anchor
         self.bus = bus
         self.controller = controller
         self.log = log
@@ -80,7 +85,15 @@ class ControlLoop:
         self._overruns_at_rate = 0
 
     def event(self, t_ns, kind, detail):
-        self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state]))
+        self.log.record(ch.I_EVENTS, t_ns, (kind, detail, STATE_NAMES[self.supervisor.state],
+                                            self._utc(t_ns)))
+
+    def _utc(self, t_ns):
+        if self.utc_anchor is None:
+            return ""
+        start, t0_s = self.utc_anchor
+        return (start + datetime.timedelta(seconds=t_ns * 1e-9 - t0_s)).isoformat(
+            timespec="microseconds")
 
     def _trip(self, t_ns, reason):
         if self.supervisor.trip(reason):

@@ -106,7 +106,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             if on_live is not None and log.live_url is not None:
                 on_live(log.live_url)
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
-                               calibration=calibration)
+                               calibration=calibration, utc_anchor=ch.utc_anchor(meta))
             if pace is not None:
                 clock = clock or MonotonicClock()
                 wall0, per_cycle = clock.now(), dt / pace

@@ -305,7 +305,8 @@ def test_value_at_crossing_against_analytic_branches():
 END_STOP = ROOT / "config/steering_unit_end_stop"
 # on a real clock this shared machine stalls for milliseconds: the timeouts relaxed (the
 # lockstep tests hold them to the bench's values)
-RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0"]
+RELAXED = ["--set", "limits.sensor_timeout_s=0.5", "--set", "limits.watchdog_s=1.0",
+           "--set", "bench_io.timeout_s=0.5"]
 # the stand-in's timeouts, loosened: a deviation, which a rig test says
 DEVIATION = ["--deviation", "the two-process stand-in: UDP on a shared 2-core VM"]
 
@@ -378,6 +379,13 @@ equals = "running"
     b = json.loads((d / "bench" / "record.json").read_text())
     assert b["mode"] == "bench" and b["verdict"] != "error", diag
     loop = b["steps"][0]["loop"]
+    # a daemon started beside a plant that runs already: the frames queued meanwhile are
+    # discarded, and its first frames fault nothing (each stream's first frame a sync)
+    step_log = read_log(d / "bench" / b["steps"][0]["log"])
+    ev = step_log.topic("/rig/events")
+    first_ns = ev.times_ns[0]
+    assert not [e for t, e in zip(ev.times_ns, ev.payloads)
+                if e["kind"] == "rx_fault" and t == first_ns], ev.payloads[:6]
     print(f"two-process bench loop: {loop['cycles']} cycles, {loop['skipped']} skipped "
           f"({loop['skipped_percent']:.3g} %), lateness p99 {loop['lateness_p99_s']:.3g} s, "
           f"faults {loop['faults_by_kind']}")

@@ -365,3 +365,22 @@ def test_rig_run_names_the_unit_operator_and_station_and_says_a_stale_calibratio
                          text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.startswith("rig: --operator: ")
     assert not (tmp_path / "logs2").exists()
+
+
+def test_every_event_has_its_utc_time_beside_its_log_time(tmp_path):
+    """Each event's date is the run's wall-clock start plus its log time since (both in the
+    log's metadata), computed here on its own; and it is left out of the comparisons of two
+    runs, as a cycle's compute time is."""
+    import datetime
+    from rig import channels as ch
+    _, log, _ = bench(tmp_path, duration=0.3, at=[(0.1, "enable"), (0.2, "disable")])
+    run = log.metadata["rig.run"]
+    start = datetime.datetime.fromisoformat(run["start_utc"])
+    t0 = float(run["log_time_at_start_s"])
+    ev = log.topic("/rig/events")
+    assert len(ev.payloads) >= 4
+    for t_ns, e in zip(ev.times_ns, ev.payloads):
+        want = start + datetime.timedelta(seconds=t_ns * 1e-9 - t0)
+        got = datetime.datetime.fromisoformat(e["utc"])
+        assert abs((got - want).total_seconds()) < 1e-6, (e, want)
+    assert "utc" in ch.WALL_CLOCK_FIELDS["/rig/events"]

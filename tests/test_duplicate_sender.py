@@ -162,3 +162,23 @@ def test_an_init_state_with_one_sender_arms():
         assert b.loop.supervisor.state == ARMED and b.loop.fault_count == 0
     finally:
         b.close()
+
+
+def test_frames_queued_before_the_start_are_drained_and_the_next_is_a_sync():
+    """A daemon started beside a bench that runs already: what queued meanwhile (with a
+    gap where a buffer overflowed) is discarded at the start, the next frames fault
+    nothing (rig.daemon.drain, as the daemon runs it on a real clock)."""
+    from rig.daemon import drain
+    b = Bench()
+    try:
+        for k in range(5):
+            if k == 2:
+                for f in b.frames.values():                 # the overflow's gap
+                    b.sender.counters[f.frame_id] = (b.sender.counters[f.frame_id] + 4) & 0xF
+            b.send_all()
+        assert drain(b.rig_bus) == 5 * len(b.frames)
+        for _ in range(12):
+            b.cycle()
+        assert b.loop.fault_count == 0 and b.loop.supervisor.state == RUNNING
+    finally:
+        b.close()

@@ -12,11 +12,12 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import ROOT
+from rig.channels import WALL_CLOCK_FIELDS
 from tools.logs.mcap_log import cdr_decoder, read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
 STEP = ROOT / "config/closed_centre_ehps/scenarios/step_10deg.toml"
-WALL_CLOCK = {"/rig/loop_timing": ("compute_s",)}
+WALL_CLOCK = WALL_CLOCK_FIELDS        # not reproducible: compute times, event dates
 
 
 @pytest.fixture(scope="module")
