@@ -229,7 +229,8 @@ def load_plan(path, sim, overrides=(), deviation=None):
     bench = (base / plan.bench).resolve()
     if not bench.is_file():
         raise RigInputError(path, f"bench: {bench} not found")
-    shipped = RigSetup(bench, None, {}).bench            # the bench as its file says
+    shipped_setup = RigSetup(bench, None, {})            # the bench as its file says
+    shipped = shipped_setup.bench
     over_keys = {o.split("=", 1)[0].strip() for o in overrides}
     names = set()
     steps = []
@@ -269,7 +270,8 @@ def load_plan(path, sim, overrides=(), deviation=None):
             setup = RigSetup(bench, scenario, parse_overrides(list(overrides) + sets))
         except RigInputError as exc:
             raise RigInputError(path, f"{where}: {exc}") from None
-        changes = safety_changes(shipped, setup.bench)
+        changes = safety_changes(shipped, setup.bench, (shipped_setup.bench_io_timeout_s,
+                                                        setup.bench_io_timeout_s))
         loose = loosened(changes)
         if loose and deviation is None:
             key = loose[0][0]
@@ -412,7 +414,8 @@ LOST_FRAME_FAULTS = ("counter_jump", "sensor_timeout", "bench_io_lost")
 def loop_health(summary):
     """A step's loop figures, from its run's summary (rig.daemon.RunSummary): cycles,
     skipped deadlines (count and percent of the deadlines there were), lateness and compute
-    p99 (s), faults by kind and the frames lost."""
+    p99 (s), faults by kind and `lost_frames`: the faults that say frames were lost (a
+    counter jump over several frames is one)."""
     deadlines = summary.cycles + summary.overruns
     L, C = summary.lateness, summary.compute
     faults = dict(summary.faults_by_kind)

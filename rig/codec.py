@@ -115,7 +115,7 @@ def enum_attribute(db, message, name):
 class FrameCodec:
     """Fast encoder/decoder of one rig frame, built from its cantools definition."""
 
-    def __init__(self, message, bitrate_switch=True):
+    def __init__(self, message, brs="1"):
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
@@ -137,7 +137,7 @@ class FrameCodec:
             raise ValueError(f"frame {self.name} has {said}: the rig sends every frame "
                              f"{SEND_TYPE!r}, and bus tools read it there")
         self.is_fd = bool(message.is_fd)
-        self.bitrate_switch = self.is_fd and bitrate_switch
+        self.bitrate_switch = self.is_fd and brs == "1"
         if self.length > 8 and not self.is_fd:
             raise ValueError(f"frame {self.name} has {self.length} bytes but is not flagged "
                              f"CAN FD (VFrameFormat StandardCAN_FD): bus tools would read it "
@@ -145,9 +145,10 @@ class FrameCodec:
         if self.is_fd and self.length <= 8:
             raise ValueError(f"frame {self.name} is flagged CAN FD with {self.length} bytes: "
                              f"the rig sends a frame of 8 bytes or fewer as a classic frame")
-        if self.is_fd and not bitrate_switch:
-            raise ValueError(f"frame {self.name}: CANFD_BRS is 0: the rig's CAN FD frames "
-                             f"switch to the data bit rate (its bus load assumes it)")
+        if self.is_fd and brs != "1":
+            said = "has no CANFD_BRS" if brs is None else f"CANFD_BRS is {brs}"
+            raise ValueError(f"frame {self.name}: {said}: the rig's CAN FD frames switch to "
+                             f"the data bit rate (its bus load assumes it), and say so")
         if message.is_extended_frame:
             raise ValueError(f"frame {self.name}: extended ids are not used on the rig bus")
         by_name = {s.name: s for s in message.signals}
@@ -333,7 +334,7 @@ class RigCodec:
         bus_type = attrs["BusType"].value if "BusType" in attrs else None
         self.bus_type = bus_type
         try:
-            self.frames = [FrameCodec(m, enum_attribute(db, m, "CANFD_BRS") != "0")
+            self.frames = [FrameCodec(m, enum_attribute(db, m, "CANFD_BRS"))
                            for m in db.messages]
         except ValueError as exc:
             raise RigInputError(self.path, str(exc)) from None

@@ -255,6 +255,12 @@ class BenchDaemon:
                 window = Histogram()
                 if self.on_start is not None:
                     self.on_start()
+                # frames queued while the daemon started (a bus, a socket's buffer, that
+                # overflowed meanwhile) are not the loop's to judge: the first frame after
+                # is each stream's sync, not a jump. Drained before the start is read, so
+                # that the draining is no cycle's lateness. (Not on a virtual clock: there
+                # the plant's first frames are the run's.)
+                queued = drain(bus) if not isinstance(clock, VirtualClock) else 0
                 start = clock.now()
                 for w in warnings:
                     loop.event(int(start * 1e9), "realtime", w)
@@ -264,14 +270,9 @@ class BenchDaemon:
                 if setup.bench.safety_io_waiver is not None:
                     loop.event(int(start * 1e9), "bench_io",
                                f"none: {setup.bench.safety_io_waiver}")
-                if not isinstance(clock, VirtualClock):
-                    # frames queued while the daemon started (a bus, a socket's buffer, that
-                    # overflowed meanwhile): not the loop's to judge; the first frame after
-                    # is each stream's sync, not a jump
-                    stale = drain(bus)
-                    if stale:
-                        loop.event(int(start * 1e9), "rx", f"{stale} frames queued before "
-                                                           f"the loop's start discarded")
+                if queued:
+                    loop.event(int(start * 1e9), "rx", f"{queued} frames queued before the "
+                                                       f"loop's start discarded")
                 sched = CycleScheduler(period, start)
                 self.notifier.notify("READY=1")
                 watchdog_every = max(1, round(0.5 * self.notifier.watchdog_usec * 1e-6 / period)) \

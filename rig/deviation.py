@@ -4,8 +4,8 @@ A plan (its steps' `set`) or a run (`--set`) may tighten a safety limit; looseni
 deviation, refused unless the run names its reason (`rig test --deviation "REASON"`), and
 then in the record and on the report's first screen. The safety settings are the bench's
 `[limits]` (timeouts, rejects, arming, per-signal limits, plausibility checks), its
-`[bench_io]` (the safety controller's frame), `[operator] auto_enable` and the article's
-command ranges and safe values.
+`[bench_io]` (the safety controller's frame), `[operator] auto_enable` and `group` (who may
+enable) and the article's command ranges and safe values.
 
 Each setting has a direction: a longer timeout, more rejects, fewer arming cycles, a wider
 signal or command range are looser; a check added is tighter, one removed looser. A change
@@ -54,9 +54,12 @@ def _plain(x):
     return x.model_dump() if hasattr(x, "model_dump") else x
 
 
-def safety_changes(shipped, effective):
+def safety_changes(shipped, effective, bench_io_timeouts_s=None):
     """[(key, shipped value, effective value, "tightened" | "loosened")] of two validated
-    bench models (rig.config's BenchFile): the shipped file's and the run's."""
+    bench models (rig.config's RigBench): the shipped file's and the run's.
+    bench_io_timeouts_s: (shipped, effective) safety-frame timeouts in force (RigSetup's
+    bench_io_timeout_s: the file's, or its default of 1.5 frame intervals), what the
+    timeout is compared by; without them, the files' values."""
     out = []
     ls, le = shipped.limits, effective.limits
     out += _num(ls.sensor_timeout_s, le.sensor_timeout_s, True, "limits.sensor_timeout_s")
@@ -83,14 +86,17 @@ def safety_changes(shipped, effective):
         for field in ("frame", "estop", "enable"):
             out += _changed(getattr(bs, field), getattr(be, field), f"bench_io.{field}")
         out += _set_of(bs.interlocks, be.interlocks, "bench_io.interlocks")
-        if bs.timeout_s != be.timeout_s:
-            # None: the default of 1.5 periods, the tightest a frame's interval allows
-            s = -math.inf if bs.timeout_s is None else bs.timeout_s
-            e = -math.inf if be.timeout_s is None else be.timeout_s
-            out.append(("bench_io.timeout_s", bs.timeout_s, be.timeout_s,
-                        LOOSER if e > s else TIGHTER))
+        s, e = bench_io_timeouts_s or (bs.timeout_s, be.timeout_s)
+        if s != e:
+            if s is None or e is None:            # a default against a value: no direction
+                out.append(("bench_io.timeout_s", s, e, LOOSER))
+            else:
+                out += _num(s, e, True, "bench_io.timeout_s")
     out += _num(shipped.operator.auto_enable, effective.operator.auto_enable, True,
                 "operator.auto_enable")
+    gs, ge = shipped.operator.group, effective.operator.group
+    if gs != ge:                 # who may enable: a group named where none was is tighter
+        out.append(("operator.group", gs, ge, TIGHTER if gs is None else LOOSER))
     cs = {c.name: c for c in shipped.article.commands}
     ce = {c.name: c for c in effective.article.commands}
     for name in sorted(set(cs) | set(ce)):

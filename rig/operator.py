@@ -30,6 +30,7 @@ import json
 import math
 import os
 import pwd
+import queue
 import socket
 import stat
 import struct
@@ -48,6 +49,8 @@ SOCKET_MODE = 0o660
 MAX_REQUEST_BYTES = 512          # a JSON-RPC call of a word, an id and its ttl fits
 READ_TIMEOUT_S = 1.0             # a client has this long to send its line, whole
 MAX_CLIENTS = 8                  # connections served at once; more are told so, at once
+PER_PEER = 6                     # of one user's: the last two are always another user's
+WORKER_STACK_BYTES = 256 * 1024  # a worker's stack (a request's work is shallow)
 # A request the loop has not served this long after it came is never executed: a loop that
 # stalls (a VM's pause, a dying process) catches up with nothing stale. 2 s is long beside
 # a cycle (1 ms) and short beside an operator's patience; a client may ask for less.
@@ -130,6 +133,14 @@ class OperatorRequests:
             self._queue.append(request)
         return request
 
+    def notice(self, text):
+        """Something the loop's event log must keep that is no request for it: a request
+        turned away at the socket (who, why). Queued like a request, logged between two
+        cycles, executed never."""
+        request = Request("notice", text)
+        request.state = "notice"
+        self._queue.append(request)
+
     @property
     def pending(self):
         return bool(self._queue)
@@ -138,9 +149,12 @@ class OperatorRequests:
         """Answer every queued request with the loop (ControlLoop.operator_request), but
         one past its time to live: that one is answered not executed, and the event log
         says so (it changed nothing)."""
-        queue = self._queue
-        while queue:
-            request = queue.popleft()
+        waiting = self._queue
+        while waiting:
+            request = waiting.popleft()
+            if request.state == "notice":
+                loop.event(int(round(now_s * 1e9)), "operator", request.by)
+                continue
             if self.clock() > request.deadline_s:
                 request.expire()
             if not request.take():
@@ -253,9 +267,22 @@ class ControlServer:
         self._sock.listen(16)
         self._sock.settimeout(0.2)
         self._closed = False
-        self._clients = threading.BoundedSemaphore(MAX_CLIENTS)
-        self._thread = threading.Thread(target=self._accept, name="rig-control", daemon=True)
-        self._thread.start()
+        # a fixed pool of workers, made once with small stacks (a thread's default 8 MB
+        # stack is locked and touched where the daemon locks its memory); the accept thread
+        # hands them connections, at most PER_PEER of one user's at a time
+        self._work = queue.Queue(maxsize=MAX_CLIENTS)
+        self._per_uid = collections.Counter()
+        self._lock = threading.Lock()
+        old_stack = threading.stack_size(WORKER_STACK_BYTES)
+        try:
+            self._workers = [threading.Thread(target=self._worker, name="rig-control-client",
+                                              daemon=True) for _ in range(MAX_CLIENTS)]
+            self._thread = threading.Thread(target=self._accept, name="rig-control",
+                                            daemon=True)
+            for w in self._workers + [self._thread]:
+                w.start()
+        finally:
+            threading.stack_size(old_stack)
 
     def _accept(self):
         release_helper_thread()       # not at the loop's priority, nor on its CPU
@@ -266,43 +293,67 @@ class ControlServer:
                 continue
             except OSError:
                 return
-            if not self._clients.acquire(blocking=False):
-                self._send(conn, {"ok": False, "error": f"busy: {MAX_CLIENTS} clients are "
-                                                        f"connected; try again"})
+            try:
+                peer = Peer.of(conn)
+            except OSError:
+                self._send(conn, {"ok": False, "error": "the connection has no peer "
+                                                        "credentials"})
                 conn.close()
                 continue
-            threading.Thread(target=self._client, args=(conn,), name="rig-control-client",
-                             daemon=True).start()
+            why = ""
+            with self._lock:
+                if self._per_uid[peer.uid] >= PER_PEER:
+                    why = (f"busy: {peer.user} has {PER_PEER} connections open already "
+                           f"(each has {READ_TIMEOUT_S:g} s for its request)")
+                else:
+                    try:
+                        self._work.put_nowait((conn, peer))
+                        self._per_uid[peer.uid] += 1
+                    except queue.Full:
+                        why = f"busy: {MAX_CLIENTS} clients are connected; try again"
+            if why:
+                # the loop's event log keeps every request turned away, and who made it
+                self.requests.notice(f"connection by {peer} turned away: {why}")
+                self._send(conn, {"ok": False, "by": str(peer), "error": why})
+                conn.close()
 
-    def _client(self, conn):
+    def _worker(self):
         release_helper_thread()
-        try:
-            with conn:
-                self._send(conn, self._handle(conn))
-        finally:
-            self._clients.release()
+        while True:
+            conn, peer = self._work.get()
+            try:
+                with conn:
+                    self._send(conn, self._handle(conn, peer))
+            except Exception:                # a client's trouble never ends the channel
+                pass
+            finally:
+                with self._lock:
+                    self._per_uid[peer.uid] -= 1
 
-    def _handle(self, conn):
-        try:
-            peer = Peer.of(conn)
-        except OSError:
-            return {"ok": False, "error": "the connection has no peer credentials"}
+    def _handle(self, conn, peer):
         try:
             line = _read_line(conn, time.monotonic() + READ_TIMEOUT_S)
             word, request_id, ttl_s = parse_request(line)
         except (OSError, ValueError) as exc:
             return {"ok": False, "by": str(peer), "error": str(exc) or type(exc).__name__}
         if word in COMMANDING and not may_command(peer, self.group):
+            why = (f"{peer.user} may not {word} the rig (not root, the daemon's user or in "
+                   f"group {self.group})")
+            self.requests.notice(f"{word} by {peer}: refused: {why}")
             return {"ok": False, "request": word, "id": request_id, "by": str(peer),
-                    "refused": f"{peer.user} may not {word} the rig (not root, the daemon's "
-                               f"user or in group {self.group})"}
+                    "refused": why}
         request = self.requests.submit(word, str(peer), request_id, ttl_s)
         if request.wait(ttl_s):
             return {**request.reply, "utc": _utc_now()}
         if request.expire():
             return not_executed_reply(request)
-        request.wait(CLIENT_MARGIN_S / 2)    # taken this instant: the loop is answering
-        return request.reply or not_executed_reply(request)
+        # the loop took it within its ttl and is answering: wait for the answer; without
+        # one in time the outcome is unknown, never "not executed"
+        if request.wait(CLIENT_MARGIN_S / 2):
+            return {**request.reply, "utc": _utc_now()}
+        return {"ok": False, "request": word, "id": request_id, "by": str(peer),
+                "error": "taken by the loop within its time to live, but not answered in "
+                         "time: the outcome is unknown (ask rig ctl status)"}
 
     @staticmethod
     def _send(conn, reply):
@@ -458,6 +509,7 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
     request_id = f"{os.getpid()}-{next(_request_ids)}"
     call = {"jsonrpc": "2.0", "id": request_id, "method": word, "params": {"ttl_s": ttl_s}}
     wait_s = ttl_s + CLIENT_MARGIN_S
+    deadline = time.monotonic() + wait_s        # for the whole answer, however it trickles
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(wait_s)
     try:
@@ -468,6 +520,10 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
         s.sendall(json.dumps(call).encode() + b"\n")
         data = b""
         while not data.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise socket.timeout
+            s.settimeout(left)
             chunk = s.recv(4096)
             if not chunk:
                 break
@@ -477,8 +533,9 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
                                           f"{MAX_REPLY_BYTES} bytes: not read")
     except socket.timeout:
         raise DaemonTimeout(f"{path}: the daemon did not answer in {wait_s:g} s; the request "
-                            f"({word}, id {request_id}) had {ttl_s:g} s to live: the daemon "
-                            f"does not act on it after that") from None
+                            f"({word}, id {request_id}) had {ttl_s:g} s to live: it may have "
+                            f"been executed within them, never after (ask rig ctl status)") \
+            from None
     finally:
         s.close()
     reply = parse_reply(data, path)

@@ -64,6 +64,7 @@ class ReceiveChecker:
         self.timeouts = {fid: (timeouts or {}).get(fid, timeout_s) for fid in self.frames}
         self.last_counter = {fid: None for fid in self.frames}
         self.prev_counter = {fid: None for fid in self.frames}
+        self.interleaved = {fid: 0 for fid in self.frames}      # in a row (two senders)
         self.duplicate_s = {fid: None for fid in self.frames}   # last sign of a 2nd sender
         self._rate_t0 = None
         self._rate_n0 = {}
@@ -95,11 +96,19 @@ class ReceiveChecker:
                 prev = self.prev_counter[frame_id]
                 if prev is not None and counter == (prev + 1) & 0xF:
                     # the frame before last's successor: two streams interleaved (A5 B12
-                    # A6 B13), two senders of one id
-                    self.prev_counter[frame_id], self.last_counter[frame_id] = last, counter
-                    self.duplicate_s[frame_id] = now_s
-                    return self._reject(frame_id, FAULT_DUPLICATE)
+                    # A6 B13) when it comes twice in a row; once, it is one sender's lost
+                    # frame and a late one (5 7 6 7), a jump
+                    self.interleaved[frame_id] += 1
+                    if self.interleaved[frame_id] >= 2:
+                        self.prev_counter[frame_id], self.last_counter[frame_id] = \
+                            last, counter
+                        self.duplicate_s[frame_id] = now_s
+                        return self._reject(frame_id, FAULT_DUPLICATE)
+                else:
+                    self.interleaved[frame_id] = 0
                 fault = FAULT_COUNTER_JUMP
+            else:
+                self.interleaved[frame_id] = 0
         self.prev_counter[frame_id] = last
         self.last_counter[frame_id] = counter
         if out_of_range:
@@ -142,6 +151,7 @@ class ReceiveChecker:
             self.last_ok_s[fid] = None
             self.last_counter[fid] = None
             self.prev_counter[fid] = None
+            self.interleaved[fid] = 0
             self.consecutive_rejects[fid] = 0
         self.timed_out.clear()
         self._all_seen = False

@@ -213,6 +213,10 @@ def test_a_uid_outside_the_operator_group_may_ask_status_and_disable_but_not_ena
         assert "'ok': True" in _as_nobody(srv.path, "disable")
         assert [w for w, _ in pump.asked] == ["status", "disable"]
         assert all(by.startswith("nobody (uid 65534, pid ") for _, by in pump.asked)
+        # the refusals are the loop's events too: who asked what, and why not
+        refusals = [d for k, d in pump.events if "refused" in d]
+        assert [d.split(" by ")[0] for d in refusals] == ["enable", "reset"]
+        assert all("nobody may not" in d for d in refusals)
         assert send_request(srv.path, "enable", ttl_s=1.0)["ok"]         # root may
     finally:
         pump.stop()
@@ -285,7 +289,8 @@ def test_rig_ctl_says_a_timeout_with_its_own_exit_status(tmp_path):
     assert r.returncode == 4, r
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "did not answer in 1.6 s" in lines[0], r.stderr
-    assert "had 0.1 s to live: the daemon does not act on it after that" in lines[0]
+    assert "had 0.1 s to live: it may have been executed within them, never after" \
+        in lines[0]
 
 
 @pytest.mark.parametrize("line, needle", [
@@ -384,3 +389,96 @@ def test_every_event_has_its_utc_time_beside_its_log_time(tmp_path):
         got = datetime.datetime.fromisoformat(e["utc"])
         assert abs((got - want).total_seconds()) < 1e-6, (e, want)
     assert "utc" in ch.WALL_CLOCK_FIELDS["/rig/events"]
+
+
+class SlowPump(Pump):
+    """A loop that takes its requests in time but answers one after `answer_s`."""
+
+    def __init__(self, requests, answer_s):
+        self.answer_s = answer_s
+        super().__init__(requests)
+
+    def operator_request(self, word, now_s, by="operator"):
+        reply = super().operator_request(word, now_s, by)    # done: asked is kept
+        time.sleep(self.answer_s)                  # the loop's thread, busy (a stall)
+        return reply
+
+
+def test_a_request_the_loop_took_but_answers_late_is_never_called_not_executed(tmp_path):
+    """Taken within its ttl, answered only after the client's margin: the answer says the
+    outcome is unknown, never "not executed" (it may well have been done)."""
+    requests = OperatorRequests()
+    srv = ControlServer(tmp_path, requests)
+    pump = SlowPump(requests, answer_s=1.5)
+    try:
+        reply = send_request(srv.path, "enable", ttl_s=0.2)
+        assert reply["ok"] is False and "not_executed" not in reply
+        assert "the outcome is unknown" in reply["error"]
+        assert pump.asked == [("enable", f"root (uid 0, pid {os.getpid()})")]  # it was done
+    finally:
+        pump.stop()
+        srv.close()
+
+
+def test_an_answer_that_trickles_is_a_timeout_at_the_client_s_deadline(tmp_path):
+    """A socket that answers a byte every 0.2 s: rig ctl gives up at ttl + 1.5 s for the
+    whole answer, exit 4, not after the answer's last byte."""
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.bind(str(tmp_path / SOCKET_NAME))
+    os.chmod(tmp_path / SOCKET_NAME, 0o660)
+    s.listen(1)
+    stop = threading.Event()
+
+    def dribble():
+        conn, _ = s.accept()
+        with conn:
+            while not stop.is_set():
+                try:
+                    conn.send(b" ")
+                except OSError:
+                    return
+                stop.wait(0.2)
+    t = threading.Thread(target=dribble)
+    t.start()
+    try:
+        t0 = time.monotonic()
+        r = subprocess.run([RIG, "ctl", "status", "--dir", str(tmp_path), "--ttl", "0.1"],
+                           capture_output=True, text=True, timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        stop.set()
+        t.join()
+        s.close()
+    assert r.returncode == 4, r
+    assert waited < 30                       # not the answer's 64 kB at 5 bytes a second
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="another user's connection needs root")
+def test_one_user_s_silent_connections_block_nobody_else():
+    """Six silent connections of one user fill that user's share: a seventh is turned away
+    at once (an event says so), while another user's request goes through."""
+    import shutil
+    import tempfile
+    from rig.operator import PER_PEER
+    folder = Path(tempfile.mkdtemp(prefix="rig-ctl-"))
+    os.chmod(folder, 0o750)
+    requests = OperatorRequests()
+    srv = ControlServer(folder, requests)
+    pump = Pump(requests)
+    silent = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(PER_PEER)]
+    try:
+        for c in silent:
+            c.connect(str(srv.path))
+        time.sleep(0.05)                     # (let the accept thread count them)
+        reply = send_request(srv.path, "disable", ttl_s=1.0)
+        assert reply["ok"] is False and reply["error"].startswith(
+            f"busy: root has {PER_PEER} connections open already")
+        assert "'ok': True" in _as_nobody(srv.path, "disable")       # another user's
+        turned_away = [d for k, d in pump.events if "turned away" in d]
+        assert turned_away and turned_away[0].startswith("connection by root (uid 0, pid ")
+    finally:
+        for c in silent:
+            c.close()
+        pump.stop()
+        srv.close()
+        shutil.rmtree(folder)

@@ -227,3 +227,13 @@ def test_a_rate_the_dbc_does_not_say_is_refused_naming_the_option():
     assert {f.name: f.cycle_time_s for f in s.codec.frames} == {
         "BENCH_SAFETY": 1e-3, "SENSOR_ALL": pytest.approx(2e-4),
         "COMMAND_ALL": pytest.approx(2e-4), "RIG_STATUS": 0.1}
+
+
+def test_an_fd_frame_must_say_its_bit_rate_switch(tmp_path):
+    """No CANFD_BRS in the file at all: the FD frames are refused (a tool's default may be
+    either), naming the first."""
+    p = tmp_path / "no_brs.dbc"
+    p.write_text("\n".join(line for line in FD_DBC.read_text().splitlines()
+                           if "CANFD_BRS" not in line) + "\n")
+    with pytest.raises(RigInputError, match="frame SENSOR_ALL: has no CANFD_BRS"):
+        RigCodec(p)

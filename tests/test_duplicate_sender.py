@@ -75,8 +75,23 @@ def test_a_lost_frame_is_a_jump_not_a_second_sender():
         b.close()
 
 
+def test_one_sender_s_lost_frame_then_a_late_one_is_no_second_sender():
+    """Counters 3 4 5 7 6 7 8 (a frame lost, then a late one): jumps, not two senders."""
+    from rig.safety import ReceiveChecker
+    b = Bench()
+    try:
+        f = b.frames[NAME]
+        checker = ReceiveChecker([f], 1.0)
+        faults = [checker.check(f.frame_id, f.encode_values([0.0], c), 0.001 * i)[1]
+                  for i, c in enumerate([3, 4, 5, 7, 6, 7, 8])]
+        assert faults == ["", "", "", "counter_jump", "counter_jump", "", ""]
+        assert checker.duplicate_s[f.frame_id] is None
+    finally:
+        b.close()
+
+
 @pytest.mark.parametrize("state", ["init", "running"])
-def test_interleaved_counters_of_two_senders_trip_at_the_third_frame(state):
+def test_interleaved_counters_of_two_senders_trip_at_the_second_interleave(state):
     b = Bench()
     try:
         if state == "running":

@@ -121,7 +121,28 @@ def test_a_deviation_with_nothing_loosened_is_refused(tmp_path, capsys):
             source="--deviation")
 
 
-SHIPPED = RigSetup(BENCH, None, {}).bench
+SHIPPED_SETUP = RigSetup(BENCH, None, {})
+SHIPPED = SHIPPED_SETUP.bench
+
+
+def test_the_safety_frame_s_timeout_is_compared_as_it_is_in_force():
+    """The shipped bench names no timeout: in force, 1.5 frame intervals (1.5 ms). The same
+    1.5 ms written out is no change; 1.2 ms is tighter."""
+    def changes(value):
+        run = RigSetup(BENCH, None, parse_overrides([f"bench_io.timeout_s={value}"]))
+        return safety_changes(SHIPPED, run.bench, (SHIPPED_SETUP.bench_io_timeout_s,
+                                                   run.bench_io_timeout_s))
+    assert SHIPPED.bench_io.timeout_s is None
+    assert changes(0.0015) == []
+    assert changes(0.0012) == [("bench_io.timeout_s", 0.0015, 0.0012, TIGHTER)]
+
+
+def test_who_may_enable_is_a_safety_setting():
+    import grp
+    group = grp.getgrgid(0).gr_name
+    named = RigSetup(BENCH, None, parse_overrides([f'operator.group="{group}"'])).bench
+    assert safety_changes(SHIPPED, named) == [("operator.group", None, group, TIGHTER)]
+    assert safety_changes(named, SHIPPED) == [("operator.group", group, None, LOOSER)]
 
 
 @pytest.mark.parametrize("sets, key, how", [
@@ -140,7 +161,8 @@ SHIPPED = RigSetup(BENCH, None, {}).bench
     (["limits.signal.right_chamber_pressure_pa.fault=\"other\""],
      "limits.signal.right_chamber_pressure_pa.fault", LOOSER),
     (["operator.auto_enable=true"], "operator.auto_enable", LOOSER),
-    (["bench_io.timeout_s=0.0015"], "bench_io.timeout_s", LOOSER),
+    (["bench_io.timeout_s=0.003"], "bench_io.timeout_s", LOOSER),
+    (["bench_io.timeout_s=0.0012"], "bench_io.timeout_s", TIGHTER),
     (["bench_io.interlocks=[]"], "bench_io.interlocks", LOOSER),
     (["article.commands=[{name=\"right_meter_in_valve_frac\", min=0.0, max=0.5, safe=0.0},"
       "{name=\"right_meter_out_valve_frac\", min=0.0, max=1.0, safe=1.0},"
@@ -150,8 +172,9 @@ SHIPPED = RigSetup(BENCH, None, {}).bench
      "article.commands.right_meter_in_valve_frac.max", TIGHTER),
 ])
 def test_each_safety_setting_has_its_direction(sets, key, how):
-    effective = RigSetup(BENCH, None, parse_overrides(sets)).bench
-    changes = {k: (a, b, h) for k, a, b, h in safety_changes(SHIPPED, effective)}
+    run = RigSetup(BENCH, None, parse_overrides(sets))
+    changes = {k: (a, b, h) for k, a, b, h in safety_changes(
+        SHIPPED, run.bench, (SHIPPED_SETUP.bench_io_timeout_s, run.bench_io_timeout_s))}
     assert changes[key][2] == how, changes
     assert safety_changes(SHIPPED, SHIPPED) == []
 
