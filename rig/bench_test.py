@@ -220,7 +220,7 @@ def load_plan(path, sim, overrides=(), deviation=None):
     if deviation is not None and (not deviation.strip() or len(deviation) > 500
                                   or not deviation.isprintable()):
         raise RigInputError("--deviation", f"{deviation!r}: the reason, 1 to 500 printable "
-                                           f"characters")
+                                           f"characters, not blank")
     path = Path(path)
     digests = {}
     doc = _read_toml(path, digests=digests)

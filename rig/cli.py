@@ -454,7 +454,8 @@ def cmd_run(args):
     from rig.calibration import calibration_for
     from rig.config import RigSetup, parse_overrides
     from rig.daemon import log_file_name
-    from rig.operator import SOCKET_NAME, StatusConsole, check_socket_folder
+    from rig.operator import (SOCKET_NAME, StatusConsole, check_control_folder,
+                              check_socket_folder)
     # a scenario drives its profile on any interface: the steering robot of a robot-driven
     # article follows it; on a bench where the profile is the operator's part, its
     # instruction is shown and the run's clock starts when the operator confirms
@@ -489,12 +490,13 @@ def cmd_run(args):
         # the simulated plant's profile is not repeated (a repeat would jump): the run
         # ends with its scenario
         if duration is not None:
-            print(f"rig run: --scenario: the run ends with its scenario "
+            print(f"rig run: --duration {duration:g} s: the run ends with its scenario "
                   f"{setup.scenario.name} at {setup.scenario.duration_s:g} s")
         duration = setup.scenario.duration_s
     check_socket_folder(args.log_dir or setup.bench.log.directory,
                         "--log-dir" if args.log_dir else f"{setup.bench_path}: log.directory")
     log_dir = _log_folder(args.log_dir or setup.bench.log.directory)
+    check_control_folder(log_dir)                 # before the log is made
     log_path = log_dir / log_file_name()
     shown = f"{log_path} (split: {log_path.stem}-0000.mcap, -0001, ...)" \
         if setup.bench.log.split else log_path
@@ -545,7 +547,8 @@ def cmd_test(args):
     if waiver:
         print(one_line(f"rig test: warning: {waiver}"), file=sys.stderr)
     out = out_folder(args.out, plan, args.dut)
-    print(one_line(f"rig test: {plan.file.name}: {len(plan.steps)} steps on "
+    n = len(plan.steps)
+    print(one_line(f"rig test: {plan.file.name}: {n} step{'s' if n != 1 else ''} on "
           f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"
           f", unit {args.dut}; results in {out}"), flush=True)
     runner = PlanRunner(plan, out, args.dut, operator, station, STOP,

@@ -115,6 +115,13 @@ def loosened(changes):
     return [c for c in changes if c[3] == LOOSER]
 
 
+def value_text(value, width=60):
+    """A setting's value as its TOML reads (true, a number, a table), cut at width."""
+    import json
+    text = "none" if value is None else json.dumps(value, separators=(", ", "="))
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
 def change_text(change):
     key, shipped, effective, how = change
-    return f"{key} {how}: {shipped!r} -> {effective!r}"
+    return f"{key} {how}: {value_text(shipped)} -> {value_text(effective)}"

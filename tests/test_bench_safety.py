@@ -41,6 +41,9 @@ def test_every_shipped_bench_has_its_safety_frame_and_its_estop_trips_in_a_perio
               if e["kind"] == "state"]
     assert any(d == "running" for _, d in states), states
     t_safe = next(t for t, d in states if d == "safe: estop")
+    # and rig inspect says so (it counted receive faults only: an E-stop read as none)
+    from tools.logs.log_inspect import summarize
+    assert [tr["reason"] for tr in summarize(log)["trips"]] == ["estop"]
     # the first safety frame at or after the press carries it; the rig is safe in the cycle
     # that frame arrives in
     interval = frame.cycle_time_s

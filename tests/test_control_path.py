@@ -252,12 +252,17 @@ def test_the_client_refuses_a_socket_another_user_owns(tmp_path):
         srv.close()
 
 
-def test_a_folder_everyone_may_write_is_refused_by_daemon_and_client(tmp_path):
+def test_a_folder_everyone_may_write_is_refused_by_daemon_and_client(tmp_path, capsys):
+    from tests.adversarial import refused
     open_dir = tmp_path / "open"
     open_dir.mkdir()
     os.chmod(open_dir, 0o777)
     with pytest.raises(RigInputError, match="folder is writable by everyone"):
         ControlServer(open_dir, OperatorRequests())
+    # rig run refuses it before it makes its log
+    refused(capsys, ["run", "--sim-plant", "--duration", "0.1", "--log-dir", open_dir],
+            "writable by everyone", source=str(open_dir))
+    assert list(open_dir.iterdir()) == []
     srv = ControlServer(tmp_path, OperatorRequests())
     try:
         os.chmod(tmp_path, 0o777)

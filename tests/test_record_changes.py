@@ -57,6 +57,9 @@ def test_a_set_that_tightens_a_limit_runs_and_shows_everywhere(tmp_path, capsys)
     assert record["deviation"] is None and record["verdict"] == "pass"
     assert ("set", "limits.sensor_timeout_s=0.004") in props
     assert ("set (at rest)", "scenario.duration_s=0.2") in props
+    assert ("tightened (at rest)", "limits.sensor_timeout_s: 0.005 -> 0.004") in props
+    assert ("config_effective_sha256 (at rest)", step["config_effective_sha256"]) in props
+    assert "limits.sensor_timeout_s</code> tightened" in first_screen(html)
     assert "limits.sensor_timeout_s=0.004" in first_screen(html)
     assert step["config_effective_sha256"] in first_screen(html)
     assert "rig test: PASS: unit SN-1" in stdout

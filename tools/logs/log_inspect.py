@@ -41,6 +41,7 @@ def summarize(log):
     events = log.channels.get("/rig/events")
     faults = Counter()
     transitions = []
+    trips = []
     if events and events.decodable:
         for t, e in zip(events.times_ns, events.payloads):
             kind, detail = e.get("kind"), e.get("detail")
@@ -49,8 +50,11 @@ def summarize(log):
             if kind == "rx_fault":
                 faults[detail.split(" ")[0]] += 1
             elif kind == "state":
-                transitions.append({"t_s": round((t - log.start_ns) * 1e-9, 6),
-                                    "detail": detail})
+                t_s = round((t - log.start_ns) * 1e-9, 6)
+                transitions.append({"t_s": t_s, "detail": detail})
+                if detail.startswith("safe: ") and detail != "safe: shutdown":
+                    # what put the rig safe: a receive fault's trip, the E-stop, a limit
+                    trips.append({"t_s": t_s, "reason": detail[len("safe: "):]})
     rx = log.channels.get("/can/rx")
     frames = Counter()
     rejected = Counter()
@@ -87,6 +91,7 @@ def summarize(log):
            "run": run, "topics": topics,
            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
            "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
+           "trips": trips,
            "state_transitions": transitions, "loop_timing": timing,
            "versions": log.metadata.get("rig.versions", {}),
            "provenance": typed_provenance(log.metadata.get("rig.provenance", {}))}
@@ -178,7 +183,11 @@ def print_summary(s, out=None):
     w("  frames rejected: " + (", ".join(f"{k}: {v}" for k, v in rej.items()) if rej else "none")
       + "\n")
     fe = s["fault_events"]
-    w("  faults: " + (", ".join(f"{k}: {v}" for k, v in fe.items()) if fe else "none") + "\n")
+    w("  faults: " + (", ".join(f"{k}: {v}" for k, v in fe.items()) if fe else "none")
+      + " (receive)\n")
+    trips = s.get("trips", [])
+    w("  tripped safe: " + (", ".join(f"{tr['reason']} at {tr['t_s']:.3f} s" for tr in trips)
+                            if trips else "never") + "\n")
     for tr in s["state_transitions"]:
         w(f"  state at {tr['t_s']:.3f} s: {tr['detail']}\n")
     lt = s["loop_timing"]

@@ -52,6 +52,12 @@ def junit(record):
     for s in record["steps"]:
         for o in s.get("set", []):
             ET.SubElement(props, "property", name=f"set ({s['name']})", value=o)
+        for c in s.get("safety_changes", []):
+            ET.SubElement(props, "property", name=f"{c['how']} ({s['name']})",
+                          value=f"{c['key']}: {c['shipped']!r} -> {c['effective']!r}")
+        if s.get("config_effective_sha256"):
+            ET.SubElement(props, "property", name=f"config_effective_sha256 ({s['name']})",
+                          value=s["config_effective_sha256"])
     dev = record.get("deviation")
     if dev:
         ET.SubElement(props, "property", name="deviation", value=dev["reason"])
@@ -73,7 +79,8 @@ def loop_text(loop):
     faults = ", ".join(f"{k} {n}" for k, n in loop["faults_by_kind"].items()) or "none"
     return (f"{loop['cycles']} cycles, {loop['skipped']} deadlines skipped "
             f"({loop['skipped_percent']:.3g} %), lateness p99 {us(loop['lateness_p99_s'])}, "
-            f"compute p99 {us(loop['compute_p99_s'])}, faults: {faults}")
+            f"compute p99 {us(loop['compute_p99_s'])}, frames lost {loop['lost_frames']}, "
+            f"faults: {faults}")
 
 
 def _value(m):
@@ -116,10 +123,10 @@ def report_html(record, plots):
             ("software", f"{sw['commit']}{dirty}, ehps-rig {sw['ehps_rig']}, "
                          f"OpenHTF {sw['openhtf']}"),
             ("plan", f"{record['plan']['file']} (sha256 {record['plan']['sha256']})")]
-    hashes = sorted({s["config_effective_sha256"] for s in record["steps"]
-                     if s.get("config_effective_sha256")})
+    hashes = [f"{i}. {s['config_effective_sha256']}" for i, s in
+              enumerate(record["steps"], 1) if s.get("config_effective_sha256")]
     if hashes:
-        rows.append(("effective configuration (sha256)", ", ".join(hashes)))
+        rows.append(("effective configuration of each step (sha256)", "; ".join(hashes)))
     cal = record["calibration"]["at_end"]
     rows.append(("calibration", "none" if cal is None else
                  ", ".join(f"{n}: offset {e['offset']:.6g}, gain {e['gain']:.6g}"
@@ -127,7 +134,8 @@ def report_html(record, plots):
     out = io.StringIO()
     w = out.write
     w("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-      f"<title>{_e(record['plan']['name'])}: {_e(record['dut'])} {_e(v.upper())}</title>"
+      f"<title>{_e(record['plan']['name'])}: {_e(record['dut'])} "
+      f"{_e(v.upper() + (' with deviation' if record.get('deviation') else ''))}</title>"
       f"<style>{CSS}</style></head><body>\n")
     w(f"<h1>{_e(record['plan']['name'])}</h1>\n<div>{_e(record['plan']['description'])}</div>\n")
     dev = record.get("deviation")
@@ -141,9 +149,13 @@ def report_html(record, plots):
               for c in dev["loosened"]) + "</ul></div>\n")
     changes = [("(every step)", o) for o in record.get("overrides", [])] + \
         [(s["name"], o) for s in record["steps"] for o in s.get("set", [])]
+    safety = [(s["name"], c) for s in record["steps"] for c in s.get("safety_changes", [])]
     if changes:
         w("<div id=\"changes\"><b>Changed from the shipped configuration:</b><ul>"
           + "".join(f"<li>{_e(where)}: <code>{_e(o)}</code></li>" for where, o in changes)
+          + "".join(f"<li>{_e(where)}: safety setting <code>{_e(c['key'])}</code> "
+                    f"{_e(c['how'])} ({_e(repr(c['shipped']))} to "
+                    f"{_e(repr(c['effective']))})</li>" for where, c in safety)
           + "</ul></div>\n")
     w("<table class=\"meta\">" + "".join(f"<tr><td>{_e(k)}</td><td>{_e(x)}</td></tr>"
                                         for k, x in rows) + "</table>\n")
