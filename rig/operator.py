@@ -9,10 +9,12 @@ to armed, never straight to running.
 
 The control channel is a Unix stream socket `rig.sock` in the run's log folder, mode 0660
 (the daemon's user and group), in a folder the daemon owns and nobody else may write. Any
-number of clients at once (each its own thread, at most MAX_CLIENTS; a stalled or silent
-one costs the others nothing), one request per connection: a JSON-RPC 2.0 call
-(`{"jsonrpc": "2.0", "id": 7, "method": "enable", "params": {"ttl_s": 2.0}}`, as `rig ctl`
-sends it) or one plain word, one line back (strict JSON). Every request has a time to live:
+number of clients at once (a pool of MAX_CLIENTS workers, at most PER_PEER of one user's;
+a stalled or silent one costs the others nothing), one request per connection: a
+JSON-RPC 2.0 call (`{"jsonrpc": "2.0", "id": 7, "method": "enable", "params": {"ttl_s":
+2.0, "until_monotonic_s": ...}}`, as `rig ctl` sends it: its own deadline on the
+machine's monotonic clock, which both ends of a Unix socket share) or one plain word, one
+line back (strict JSON). Every request has a time to live:
 the loop serves it within it, or it is answered "not executed" and never executed after,
 and `rig ctl` waits longer than the ttl, so that it hears which. Every connection's peer
 (SO_PEERCRED: uid, user, pid) is named in the reply and in the request's event; with
@@ -63,7 +65,7 @@ COMMANDING = ("enable", "reset")  # what [operator] group restricts
 def not_executed_reply(request):
     return {"ok": False, "request": request.word, "id": request.id, "by": request.by,
             "error": f"not executed: the loop did not serve it within its time to live "
-                     f"({request.ttl_s:g} s)", "not_executed": True}
+                     f"({request.ttl_s:.3g} s)", "not_executed": True}
 
 
 class Request:
@@ -160,7 +162,7 @@ class OperatorRequests:
             if not request.take():
                 loop.event(int(round(now_s * 1e9)), "operator",
                            f"{request.word} by {request.by}: not executed (its time to live, "
-                           f"{request.ttl_s:g} s, ran out before the loop served it)")
+                           f"{request.ttl_s:.3g} s, ran out before the loop served it)")
                 if request.reply is None:
                     request.answer(not_executed_reply(request))
                 continue
@@ -333,9 +335,22 @@ class ControlServer:
     def _handle(self, conn, peer):
         try:
             line = _read_line(conn, time.monotonic() + READ_TIMEOUT_S)
-            word, request_id, ttl_s = parse_request(line)
+            word, request_id, ttl_s, until_s = parse_request(line)
         except (OSError, ValueError) as exc:
             return {"ok": False, "by": str(peer), "error": str(exc) or type(exc).__name__}
+        if until_s is not None:
+            # the client's own deadline, on the machine's monotonic clock (a Unix socket's
+            # two ends share it): a request read after its client gave up (a daemon that
+            # was stopped, swapped out, starved) is never served
+            left = until_s - time.monotonic()
+            if left <= 0:
+                self.requests.notice(f"{word} by {peer}: not executed (read {-left:.3g} s "
+                                     f"after its client's time to live ran out)")
+                return {"ok": False, "request": word, "id": request_id, "by": str(peer),
+                        "not_executed": True,
+                        "error": "not executed: its time to live had run out before the "
+                                 "daemon read it"}
+            ttl_s = min(ttl_s, left)
         if word in COMMANDING and not may_command(peer, self.group):
             why = (f"{peer.user} may not {word} the rig (not root, the daemon's user or in "
                    f"group {self.group})")
@@ -411,7 +426,13 @@ def parse_request(line):
     if isinstance(ttl_s, bool) or not isinstance(ttl_s, (int, float)) \
             or not lo <= ttl_s <= hi:
         raise ValueError(f"params.ttl_s is a number of seconds in [{lo:g}, {hi:g}]")
-    return call["method"], request_id, float(ttl_s)
+    until_s = params.get("until_monotonic_s")
+    if until_s is not None and (isinstance(until_s, bool)
+                                or not isinstance(until_s, (int, float))
+                                or not math.isfinite(until_s)):
+        raise ValueError("params.until_monotonic_s is the client's deadline, a number of "
+                         "seconds of the machine's monotonic clock")
+    return call["method"], request_id, float(ttl_s), until_s
 
 
 def _read_line(conn, deadline_s):
@@ -507,9 +528,13 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
         raise RigInputError("--ttl", f"{ttl_s:g} s: a time to live in [{lo:g}, {hi:g}] s")
     path = check_socket(path, daemon_user)
     request_id = f"{os.getpid()}-{next(_request_ids)}"
-    call = {"jsonrpc": "2.0", "id": request_id, "method": word, "params": {"ttl_s": ttl_s}}
+    now = time.monotonic()
+    # the request's own deadline travels with it: a daemon that reads it only later (it was
+    # stopped, or swapped out) refuses it rather than act after this client gave up
+    call = {"jsonrpc": "2.0", "id": request_id, "method": word,
+            "params": {"ttl_s": ttl_s, "until_monotonic_s": now + ttl_s}}
     wait_s = ttl_s + CLIENT_MARGIN_S
-    deadline = time.monotonic() + wait_s        # for the whole answer, however it trickles
+    deadline = now + wait_s                     # for the whole answer, however it trickles
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.settimeout(wait_s)
     try:

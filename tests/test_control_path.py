@@ -487,3 +487,71 @@ def test_one_user_s_silent_connections_block_nobody_else():
         pump.stop()
         srv.close()
         shutil.rmtree(folder)
+
+
+def test_a_request_read_after_its_client_s_deadline_is_never_served(server):
+    """The call carries its client's deadline (the machine's monotonic clock): one the
+    daemon reads only after it (a stopped daemon, resumed) is refused and logged, and the
+    loop is never asked."""
+    import json as _json
+    srv, pump = server
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(str(srv.path))
+    s.settimeout(5.0)
+    call = {"jsonrpc": "2.0", "id": "late-1", "method": "enable",
+            "params": {"ttl_s": 2.0, "until_monotonic_s": time.monotonic() - 0.5}}
+    try:
+        s.sendall(_json.dumps(call).encode() + b"\n")
+        answer = _json.loads(s.makefile().readline())
+    finally:
+        s.close()
+    assert answer["not_executed"] is True and answer["id"] == "late-1"
+    deadline = time.monotonic() + 5
+    while not pump.events and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert pump.asked == []
+    assert pump.events[0][1].startswith("enable by root (uid 0, pid ")
+    assert "after its client's time to live ran out" in pump.events[0][1]
+
+
+@pytest.mark.real_clock
+def test_a_stopped_daemon_resumed_never_acts_on_a_request_its_client_gave_up(tmp_path):
+    """Two processes: `rig run --sim-plant` armed, then stopped (SIGSTOP); `rig ctl enable
+    --ttl 0.3` gives up (exit 4); the daemon resumed (SIGCONT) reads the request only then
+    and refuses it unserved: the log says not executed (before the client's deadline
+    travelled with the call, the loop was asked, and answered, after its client had
+    gone). The resumed loop trips on its own stall, as it should: that is not what is
+    checked."""
+    import signal as _signal
+    from tools.logs.mcap_log import read_log
+    logs = tmp_path / "run"
+    daemon = subprocess.Popen([RIG, "run", "--sim-plant", "--duration", "8", "--log-dir",
+                               str(logs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            r = subprocess.run([RIG, "ctl", "status", "--dir", str(logs)], capture_output=True,
+                               text=True, timeout=30)
+            if "state armed" in r.stdout:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the daemon never armed")
+        daemon.send_signal(_signal.SIGSTOP)
+        try:
+            late = subprocess.run([RIG, "ctl", "enable", "--dir", str(logs), "--ttl", "0.3"],
+                                  capture_output=True, text=True, timeout=30)
+        finally:
+            daemon.send_signal(_signal.SIGCONT)
+        assert late.returncode == 4, late
+        out, err = daemon.communicate(timeout=60)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+            daemon.wait()
+    log = read_log(next(logs.glob("rig-*.mcap")))
+    details = [(e["kind"], e["detail"]) for e in log.topic("/rig/events").payloads]
+    assert not [d for k, d in details if k == "state" and d.startswith("running")], details
+    assert any(k == "operator" and d.startswith("enable by ") and "not executed" in d
+               for k, d in details), details
