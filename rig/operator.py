@@ -407,7 +407,7 @@ def parse_request(line):
         if not text or not text.isprintable() or " " in text:
             raise ValueError(f"a request is one word or one JSON-RPC call, one line of "
                              f"ASCII, at most {MAX_REQUEST_BYTES} bytes")
-        return text, None, DEFAULT_TTL_S
+        return text, None, DEFAULT_TTL_S, None
     try:
         call = json.loads(text, parse_constant=lambda c: float("nan"))
     except (ValueError, RecursionError):
@@ -542,14 +542,20 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
             s.connect(str(path))
         except OSError as exc:
             raise RigInputError(path, f"no daemon answers ({exc.strerror or exc})") from None
-        s.sendall(json.dumps(call).encode() + b"\n")
+        try:
+            s.sendall(json.dumps(call).encode() + b"\n")
+        except (BrokenPipeError, ConnectionResetError):
+            pass            # turned away before it was read (busy): its answer is waiting
         data = b""
         while not data.endswith(b"\n"):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise socket.timeout
             s.settimeout(left)
-            chunk = s.recv(4096)
+            try:
+                chunk = s.recv(4096)
+            except ConnectionResetError:
+                break
             if not chunk:
                 break
             data += chunk
