@@ -485,9 +485,14 @@ class PlanRunner:
         from rig.canio import open_bus
         from rig.daemon import BenchDaemon
         setup = st.setup
+        # the step's log says what it ran with beside the record: its plan and step, the
+        # run's --set and the step's set, the deviation (rig inspect shows them)
+        notes = {"plan": self.plan.file.name, "step": st.spec.name,
+                 "set": " ".join(list(self.plan.overrides) + list(st.spec.set)) or "none",
+                 "deviation": self.plan.deviation or "none"}
         kw = dict(duration_s=st.duration_s, install_signals=False, stop=self.stop,
                   auto_enable=enable, calibration=self.calibration, sampler=sampler,
-                  unit=self.unit)
+                  unit=self.unit, notes=notes)
         if not self.plan.sim:
             # on the bench a step runs for as long as its profile (hours, for a durability
             # test): the daemon's status line shows where it is

@@ -97,7 +97,7 @@ class BenchDaemon:
                  duration_s=None, install_signals=True, realtime=False, stop=None, live=None,
                  on_live=None, auto_enable=False, requests=None, control_dir=None,
                  reset=None, console=None, calibration=None, sampler=None, on_start=None,
-                 bus_source=None, unit=None):
+                 bus_source=None, unit=None, notes=None):
         self.setup = setup
         self.auto_enable = auto_enable    # run once armed, without an operator (checked by
         #                                   the CLI against [operator] auto_enable)
@@ -112,6 +112,9 @@ class BenchDaemon:
         self.calibration = calibration    # rig.calibration.Calibration, or None
         self.sampler = sampler            # called (loop, now) after every cycle (the tare)
         self.on_start = on_start          # called once the bus, the log and the socket are up
+        # what the log's rig.run says of the run besides (a test step's plan, step, its
+        # changes and the run's deviation): {name: text}
+        self.notes = dict(notes or {})
         self.unit = unit                  # {"dut", "operator", "station"} for the log's
         #                                   provenance (rig test), or None
         self.live = live              # a LiveSpec: serve the run to Foxglove (rig.live)
@@ -222,7 +225,8 @@ class BenchDaemon:
                                realtime_warnings="; ".join(warnings) or "none",
                                operator_auto_enable=str(self.auto_enable).lower(),
                                calibration=strict_dumps(self.calibration.record())
-                               if self.calibration is not None else "none")
+                               if self.calibration is not None else "none",
+                               **self.notes)
         old = {}
         if self.install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):

@@ -113,6 +113,13 @@ def test_a_step_that_raises_a_safety_limit_needs_a_deviation(tmp_path, capsys):
     assert "PASS with deviation" in screen and "NCR-118" in screen
     assert "limits.signal.right_chamber_pressure_pa.max" in screen
     assert ("deviation", reason) in props
+    # and the step's own log says it, which rig inspect shows
+    from tools.logs.mcap_log import read_log
+    run_meta = read_log(out / record["steps"][0]["log"]).metadata["rig.run"]
+    assert run_meta["deviation"] == reason and run_meta["step"] == "at rest"
+    assert run_meta["set"] == "scenario.duration_s=0.2 " + raise_limit[0]
+    code, text, err = run(capsys, "inspect", out / record["steps"][0]["log"])
+    assert code == 0 and f"deviation={reason}" in text
 
 
 def test_a_deviation_with_nothing_loosened_is_refused(tmp_path, capsys):
