@@ -32,6 +32,7 @@ class Pump:
     def __init__(self, requests, serve=True):
         self.requests = requests
         self.asked, self.events = [], []
+        self.logged = threading.Event()          # set at the first event
         self.serving = threading.Event()
         if serve:
             self.serving.set()
@@ -46,6 +47,7 @@ class Pump:
 
     def event(self, t_ns, kind, detail):
         self.events.append((kind, detail))
+        self.logged.set()
 
     def _run(self):
         while not self.done.is_set():
@@ -108,9 +110,7 @@ def test_a_client_that_trickles_is_cut_at_the_read_deadline(server):
     s.connect(str(srv.path))
     s.settimeout(5.0)
     try:
-        for _ in range(4):
-            s.send(b"e")
-            time.sleep(0.1)
+        s.send(b"ena")                       # a part of a line, and then nothing
         line = s.makefile().readline()
     finally:
         s.close()
@@ -129,9 +129,7 @@ def test_a_request_the_loop_does_not_serve_in_time_is_answered_and_never_execute
         assert reply["ok"] is False and reply["not_executed"] is True
         assert "time to live (0.2 s)" in reply["error"] and reply["id"]
         pump.serving.set()                       # the loop comes back
-        deadline = time.monotonic() + 5.0
-        while not pump.events and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert pump.logged.wait(5.0)
         assert pump.asked == []                  # never executed
         assert len(pump.events) == 1 and pump.events[0][0] == "operator"
         assert "enable by root" in pump.events[0][1] and "not executed" in pump.events[0][1]
@@ -397,15 +395,16 @@ def test_every_event_has_its_utc_time_beside_its_log_time(tmp_path):
 
 
 class SlowPump(Pump):
-    """A loop that takes its requests in time but answers one after `answer_s`."""
+    """A loop that takes its requests in time but answers only once the test releases it
+    (its thread busy: a stall)."""
 
-    def __init__(self, requests, answer_s):
-        self.answer_s = answer_s
+    def __init__(self, requests):
+        self.release = threading.Event()
         super().__init__(requests)
 
     def operator_request(self, word, now_s, by="operator"):
         reply = super().operator_request(word, now_s, by)    # done: asked is kept
-        time.sleep(self.answer_s)                  # the loop's thread, busy (a stall)
+        self.release.wait(30.0)
         return reply
 
 
@@ -414,13 +413,14 @@ def test_a_request_the_loop_took_but_answers_late_is_never_called_not_executed(t
     outcome is unknown, never "not executed" (it may well have been done)."""
     requests = OperatorRequests()
     srv = ControlServer(tmp_path, requests)
-    pump = SlowPump(requests, answer_s=1.5)
+    pump = SlowPump(requests)
     try:
         reply = send_request(srv.path, "enable", ttl_s=0.2)
         assert reply["ok"] is False and "not_executed" not in reply
         assert "the outcome is unknown" in reply["error"]
         assert pump.asked == [("enable", f"root (uid 0, pid {os.getpid()})")]  # it was done
     finally:
+        pump.release.set()
         pump.stop()
         srv.close()
 
@@ -446,16 +446,14 @@ def test_an_answer_that_trickles_is_a_timeout_at_the_client_s_deadline(tmp_path)
     t = threading.Thread(target=dribble)
     t.start()
     try:
-        t0 = time.monotonic()
+        # (a client that waited per byte would run into this timeout: 64 kB at 5 a second)
         r = subprocess.run([RIG, "ctl", "status", "--dir", str(tmp_path), "--ttl", "0.1"],
                            capture_output=True, text=True, timeout=60)
-        waited = time.monotonic() - t0
     finally:
         stop.set()
         t.join()
         s.close()
     assert r.returncode == 4, r
-    assert waited < 30                       # not the answer's 64 kB at 5 bytes a second
 
 
 @pytest.mark.skipif(os.getuid() != 0, reason="another user's connection needs root")
@@ -472,9 +470,8 @@ def test_one_user_s_silent_connections_block_nobody_else():
     pump = Pump(requests)
     silent = [socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) for _ in range(PER_PEER)]
     try:
-        for c in silent:
-            c.connect(str(srv.path))
-        time.sleep(0.05)                     # (let the accept thread count them)
+        for c in silent:                     # (accepted and counted in their order, before
+            c.connect(str(srv.path))         # the request below)
         reply = send_request(srv.path, "disable", ttl_s=1.0)
         assert reply["ok"] is False and reply["error"].startswith(
             f"busy: root has {PER_PEER} connections open already")
@@ -506,9 +503,7 @@ def test_a_request_read_after_its_client_s_deadline_is_never_served(server):
     finally:
         s.close()
     assert answer["not_executed"] is True and answer["id"] == "late-1"
-    deadline = time.monotonic() + 5
-    while not pump.events and time.monotonic() < deadline:
-        time.sleep(0.01)
+    assert pump.logged.wait(5.0)
     assert pump.asked == []
     assert pump.events[0][1].startswith("enable by root (uid 0, pid ")
     assert "after its client's time to live ran out" in pump.events[0][1]

@@ -310,3 +310,42 @@ def test_signals_again_during_shutdown_do_not_abort_it(tmp_path, sig):
         sent += 1
         os.sched_yield()
     assert_clean_stop(proc, tmp_path)
+
+
+def test_two_plants_on_one_bus_keep_the_daemon_from_enabling(tmp_path):
+    """Two `rig plant` processes sending the same ids, and `rig run` against them, over
+    udp_multicast in a network namespace of our own: the daemon goes safe on
+    duplicate_sender (at once, or after the cycles before the second plant's frames
+    came); `rig ctl enable` is refused; the run ends safe on that fault (exit 3) and never
+    ran."""
+    why = _netns_available()
+    if why:
+        pytest.skip(why)
+    common = f"--interface udp_multicast --channel 239.74.163.5 {' '.join(RELAXED)}"
+    d = tmp_path
+    script = (
+        "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
+        f"{RIG} plant {common} --duration 10 > {d}/plant1.txt 2>&1 & "
+        f"{RIG} plant {common} --duration 10 > {d}/plant2.txt 2>&1 & "
+        f"{RIG} run {common} --duration 4 --log-dir {d} > {d}/run.txt 2>&1 & "
+        "RUN=$!; "
+        # wait (bounded) until the daemon says why it is safe, then ask to enable it
+        f"for i in $(seq 200); do {RIG} ctl status --dir {d} > {d}/status.txt 2>&1 && "
+        f"grep -q 'duplicate_sender' {d}/status.txt && break; sleep 0.05; done; "
+        f"{RIG} ctl enable --dir {d} > {d}/enable.txt 2>&1 || true; "
+        "set +e; wait $RUN; echo $? > " f"{d}/run.rc; kill %1 %2 2>/dev/null; wait")
+    r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    diag = "".join((d / f).read_text() for f in ("run.txt", "status.txt", "plant1.txt")
+                   if (d / f).exists()) + r.stderr
+    assert "duplicate_sender id=0x" in (d / "status.txt").read_text(), diag
+    assert (d / "enable.txt").read_text().startswith("enable: refused: not armed (state "
+                                                     "safe)"), diag
+    assert (d / "run.rc").read_text().strip() == "3", diag
+    log = read_log(next(d.glob("rig-*.mcap")))
+    states = [e["detail"] for e in log.topic("/rig/events").payloads if e["kind"] == "state"]
+    # (it may arm for the cycles before the second plant's frames come: then it goes
+    # safe on them, before anyone could enable it)
+    safe = [s for s in states if s.startswith("safe: ")]
+    assert safe and safe[0].startswith("safe: duplicate_sender id=0x"), states
+    assert not any(s.startswith("running") for s in states), states

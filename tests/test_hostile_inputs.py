@@ -30,17 +30,10 @@ REST = CC / "scenarios" / "at_rest.toml"
 
 
 def toml_string(text):
-    """text as a TOML basic string, every character TOML would not take as it is escaped
-    (so that a plan can carry any text, control characters included)."""
-    out = []
-    for c in text:
-        if c in '"\\' or ord(c) < 0x20 or ord(c) == 0x7F:
-            out.append(f"\\u{ord(c):04x}")
-        elif 0xD800 <= ord(c) < 0xE000:
-            out.append("\ufffd")                 # not a Unicode scalar: TOML cannot hold it
-        else:
-            out.append(c)
-    return '"' + "".join(out) + '"'
+    """text as a TOML string, as the project writes TOML (tomli-w escapes what TOML would
+    not take as it is, control characters included)."""
+    import tomli_w
+    return tomli_w.dumps({"k": text})[len("k = "):].rstrip("\n")
 
 
 def write_plan(folder, name="hostile", step="at rest", measures=(), instruction=None):
