@@ -57,7 +57,7 @@ from typing import Literal, Optional
 
 from pydantic import Field
 
-from rig.errors import RigInputError, one_line
+from rig.errors import RigInputError, check_text, one_line
 from rig.schema import Strict
 
 UTC = datetime.timezone.utc
@@ -217,10 +217,9 @@ def load_plan(path, sim, overrides=(), deviation=None):
     import hashlib
     from rig.config import RigSetup, _read_toml, _validate, parse_overrides
     from rig.deviation import change_text, loosened, safety_changes
-    if deviation is not None and (not deviation.strip() or len(deviation) > 500
-                                  or not deviation.isprintable()):
-        raise RigInputError("--deviation", f"{deviation!r}: the reason, 1 to 500 printable "
-                                           f"characters, not blank")
+    if deviation is not None:
+        check_text(deviation, "--deviation", 500, "the reason, 1 to 500 printable "
+                                                  "characters, not blank")
     path = Path(path)
     digests = {}
     doc = _read_toml(path, digests=digests)
@@ -791,8 +790,7 @@ def check_identity(dut, operator, station):
         raise RigInputError("--dut", f"{dut!r}: a serial number of letters, digits, '.', "
                                      f"'_' or '-', at most 64 characters")
     for opt, v in (("--operator", operator), ("--station", station)):
-        if not v or len(v) > 64 or not v.isprintable():
-            raise RigInputError(opt, f"{v!r}: 1 to 64 printable characters")
+        check_text(v, opt, 64, "1 to 64 printable characters", blank_ok=True)
 
 
 def default_station():

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from pydantic import Field, ValidationError
 
-from rig.errors import RigInputError, toml_problem
+from rig.errors import RigInputError, check_text, toml_problem
 from rig.safety import ARMED
 from rig.schema import Strict
 
@@ -44,11 +44,8 @@ FUTURE_TOLERANCE = datetime.timedelta(minutes=5)
 def check_made_by(text, source="--by"):
     """Who made a calibration: 1-200 printable characters, not blank (a newline, CR, DEL
     or ESC is refused, as anything a terminal or a TOML string would take as more)."""
-    if not isinstance(text, str) or not text.strip() or len(text) > MADE_BY_MAX \
-            or not text.isprintable():
-        raise RigInputError(source, f"{text!r}: who made the calibration, 1 to "
-                                    f"{MADE_BY_MAX} printable characters")
-    return text
+    return check_text(text, source, MADE_BY_MAX, f"who made the calibration, 1 to "
+                                                 f"{MADE_BY_MAX} printable characters")
 
 
 class CalibrationEntry(Strict):

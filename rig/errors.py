@@ -26,3 +26,13 @@ def toml_problem(exc):
     if isinstance(exc, RecursionError):
         return "nested too deeply"
     return "an integer with more digits than any quantity needs (over 4300)"
+
+
+def check_text(value, source, max_chars, what, blank_ok=False):
+    """A free-text input (who, where, why): a string of 1 to max_chars printable characters
+    (no newline, CR, DEL or ESC: nothing a terminal, a log line or a TOML string would take
+    as more), not blank unless blank_ok; else RigInputError(source, "'value': what")."""
+    if not isinstance(value, str) or not (value if blank_ok else value.strip()) \
+            or len(value) > max_chars or not value.isprintable():
+        raise RigInputError(source, f"{value!r}: {what}")
+    return value

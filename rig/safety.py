@@ -93,24 +93,22 @@ class ReceiveChecker:
             if counter == last:
                 return self._reject(frame_id, FAULT_COUNTER_REPEAT)
             if counter != (last + 1) & 0xF:
+                # the frame before last's successor: two streams interleaved (A5 B12 A6
+                # B13) when it comes twice in a row; once, it is one sender's lost frame
+                # and a late one (5 7 6 7), a jump
                 prev = self.prev_counter[frame_id]
-                if prev is not None and counter == (prev + 1) & 0xF:
-                    # the frame before last's successor: two streams interleaved (A5 B12
-                    # A6 B13) when it comes twice in a row; once, it is one sender's lost
-                    # frame and a late one (5 7 6 7), a jump
-                    self.interleaved[frame_id] += 1
-                    if self.interleaved[frame_id] >= 2:
-                        self.prev_counter[frame_id], self.last_counter[frame_id] = \
-                            last, counter
-                        self.duplicate_s[frame_id] = now_s
-                        return self._reject(frame_id, FAULT_DUPLICATE)
-                else:
-                    self.interleaved[frame_id] = 0
-                fault = FAULT_COUNTER_JUMP
+                interleaved = prev is not None and counter == (prev + 1) & 0xF
+                self.interleaved[frame_id] = self.interleaved[frame_id] + 1 \
+                    if interleaved else 0
+                fault = FAULT_DUPLICATE if self.interleaved[frame_id] >= 2 \
+                    else FAULT_COUNTER_JUMP
             else:
                 self.interleaved[frame_id] = 0
         self.prev_counter[frame_id] = last
         self.last_counter[frame_id] = counter
+        if fault == FAULT_DUPLICATE:
+            self.duplicate_s[frame_id] = now_s
+            return self._reject(frame_id, FAULT_DUPLICATE)
         if out_of_range:
             return self._reject(frame_id, FAULT_RANGE)
         self.consecutive_rejects[frame_id] = 0

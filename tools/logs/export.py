@@ -37,6 +37,7 @@ import xml.etree.ElementTree as ET
 from rig.codec import FD_LENGTHS
 from rig.errors import RigInputError
 from rig.outputs import OutputFile, check_output_path, progress_bar, xml_text
+from tools.logs.log_inspect import typed_provenance
 from tools.logs.mcap_log import read_log
 from tools.logs.units import si_unit
 
@@ -220,11 +221,6 @@ def _start_time(msgs):
     return start, datetime.fromtimestamp(start, tz=timezone.utc)
 
 
-def _given(value):
-    """A provenance field as the log keeps it ("none" where it was not given), or ""."""
-    return "" if value in (None, "none", "unknown") else str(value)
-
-
 def _history_comment(text, version, user=""):
     """An MDF4 file-history comment (FHcomment, ASAM MDF 4.1 XML) naming the rig."""
     root = ET.Element("FHcomment")
@@ -245,7 +241,8 @@ def describe_mf4(mdf, log):
     run = log.metadata.get("rig.run", {})
     prov = log.metadata.get("rig.provenance", {})
     versions = log.metadata.get("rig.versions", {})
-    operator, dut, station = (_given(prov.get(k)) for k in ("operator", "dut", "station"))
+    given = typed_provenance(prov)           # "none" where not given: None
+    operator, dut, station = (given.get(k) or "" for k in ("operator", "dut", "station"))
     article = run.get("article", "")
     where = ", ".join(x for x in (f"unit {dut}" if dut else "",
                                   f"station {station}" if station else "",
@@ -259,7 +256,7 @@ def describe_mf4(mdf, log):
     mdf.header.project = xml_text(article)
     mdf.header.subject = xml_text(dut)
     version = str(versions.get("ehps-rig", "unknown"))
-    commit = _given(prov.get("commit"))
+    commit = "" if given.get("commit") in (None, "unknown") else given["commit"]
     software = f"{version} (commit {commit})" if commit else version
     logged = FileHistory()                   # (asammdf stamps a new block with the time now)
     try:
