@@ -8,7 +8,7 @@ $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
-	$(PY) -m plant_models.kernel build
+	$(PY) -m rig.kernels build
 	touch $@
 
 venv: $(VENV)/.installed

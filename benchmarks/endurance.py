@@ -66,10 +66,11 @@ def log_bytes(folder):
 
 def lockstep(hours, encoding, split_s, tmp):
     import can
-    from rig.canio import open_bus
+
+    from rig.bench.daemon import BenchDaemon
+    from rig.canbus.canio import open_bus
     from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon
-    from rig.plant_runner import LockstepClock, PlantRunner
+    from rig.sim.plant_runner import LockstepClock, PlantRunner
     seconds = 3600.0 * hours
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
                      ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
@@ -167,8 +168,9 @@ def plant_realtime():
     command timeout then opens the valves to tank, and the rig trips on the pressure the
     controller builds back (a 30-minute soak beside mutation runs: one pressure_limit).
     Empty where chrt is missing or not permitted."""
-    from rig.config import RigSetup
     import shutil
+
+    from rig.config import RigSetup
     cpu = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None, {}).bench.realtime.cpu
     others = sorted(os.sched_getaffinity(0) - {cpu})
     if not others or shutil.which("chrt") is None or shutil.which("taskset") is None:
@@ -183,7 +185,8 @@ def plant_realtime():
 def trips(log_path):
     """{why the rig went safe: how often} from a run's events (every file of a split log)."""
     import collections
-    from tools.logs.mcap_log import read_log
+
+    from rig.logs.reader import read_log
     try:
         log = read_log(log_path, decode={"/rig/events"})
     except Exception as exc:         # a benchmark reports what it could not read

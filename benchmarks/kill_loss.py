@@ -41,7 +41,7 @@ def open_by_anyone(path):
 
 
 def one_kill(folder, group):
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     proc = subprocess.Popen([RIG, "run", "--sim-plant", "--log-dir", str(folder), *RELAXED],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)

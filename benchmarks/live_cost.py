@@ -48,7 +48,7 @@ asyncio.run(main(sys.argv[1]))
 
 def one_run(setup, path, seconds, live, viewer):
     from benchmarks.sim_daemon import run_daemon
-    from rig.live import LiveSpec
+    from rig.logs.live import LiveSpec
     client = []
 
     def on_live(url):
@@ -66,7 +66,7 @@ def one_run(setup, path, seconds, live, viewer):
     if client:
         received = int(client[0].stdout.readline())
         client[0].wait()
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     logged = read_log(path, decode=set()).message_count
     writer_cpu = (c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime) / max(s.cycles, 1)
     return {"p50": s.compute.percentile(50), "p99": s.compute.percentile(99),

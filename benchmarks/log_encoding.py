@@ -219,7 +219,7 @@ def main():
     per_hour = 3600.0 / args.seconds
     print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")
     print(f"{'':24} {'JSON':>12} {'CDR':>12} {'CDR/JSON':>9}")
-    for label, i, scale, unit in (("replay log, MB/hour", 0, per_hour / 1e6, ""),
+    for label, i, scale, _unit in (("replay log, MB/hour", 0, per_hour / 1e6, ""),
                                   ("bench topics, MB/hour", 1, per_hour / 1e6, ""),
                                   ("encode, us/cycle", 2, 1e6, "")):
         j, c = med["json"][i] * scale, med["cdr"][i] * scale

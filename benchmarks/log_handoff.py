@@ -24,20 +24,20 @@ sys.path.insert(0, str(ROOT))
 def replay_records(setup, out):
     """Replay setup to out, and return (the log's channels, every record the loop handed to
     the log: (idx, t_ns, values)), captured as McapLog.record gets them."""
-    import rig.log
-    import rig.replay as rp
+    import rig.logs.writer
+    import rig.sim.replay as rp
     records, channels = [], []
-    real = rig.log.McapLog.record
+    real = rig.logs.writer.McapLog.record
 
     def capture(self, idx, t_ns, values):
         channels[:] = self.channels
         records.append((idx, t_ns, values))
         real(self, idx, t_ns, values)
-    rig.log.McapLog.record = capture
+    rig.logs.writer.McapLog.record = capture
     try:
         rp.replay(setup, out)
     finally:
-        rig.log.McapLog.record = real
+        rig.logs.writer.McapLog.record = real
     return channels, records
 
 
@@ -63,7 +63,7 @@ def captured_cycles(seconds=2.0):
 def whole_batch_log():
     """The hand-off as it was: records appended as they come, and a full batch made JSON in
     the one cycle that fills it (the reference this benchmark compares with)."""
-    from rig.log import McapLog, frame
+    from rig.logs.writer import McapLog, frame
 
     class WholeBatchLog(McapLog):
         def record(self, idx, t_ns, values):
@@ -83,7 +83,7 @@ def whole_batch_log():
 
 
 def one_round(setup, channels, cycles, n, path, log_class):
-    from rig import channels as ch
+    from rig.logs import channels as ch
     period_ns = round(setup.period_s * 1e9)
     costs = []
     clock = time.perf_counter_ns
@@ -114,8 +114,8 @@ def main(argv=None):
     setup, channels, cycles = captured_cycles()
     per = sum(len(c) for c in cycles) / len(cycles)
     from benchmarks.sim_daemon import alternate
-    from rig.log import McapLog
-    kinds = {"a cycle sealed per poll (rig.log)": McapLog,
+    from rig.logs.writer import McapLog
+    kinds = {"a cycle sealed per poll (rig.logs.writer)": McapLog,
              "a whole batch in one cycle (before)": whole_batch_log()}
     with tempfile.TemporaryDirectory() as tmp:
         res = alternate(list(kinds), args.rounds, lambda name, r, i: one_round(

@@ -45,10 +45,10 @@ class NaiveSleepClock:
 
 
 def run_inside(args):
-    from rig.canio import open_bus
-    from rig.clock import MonotonicClock
+    from rig.bench.daemon import BenchDaemon
+    from rig.canbus.canio import open_bus
     from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon
+    from rig.loop.clock import MonotonicClock
     iface = args.interface
     over = RELAXED + [f'can.interface="{iface}"', f'can.channel="{args.channel}"']
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
@@ -63,7 +63,8 @@ def run_inside(args):
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     else:
         import threading
-        from rig.plant_runner import PlantRunner
+
+        from rig.sim.plant_runner import PlantRunner
         thread_runner = PlantRunner(setup, open_bus(setup.bench.can))
         threading.Thread(target=thread_runner.run, daemon=True).start()
     results = []

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rig.config import RigSetup, parse_overrides  # noqa: E402
-from rig.replay import replay  # noqa: E402
+from rig.sim.replay import replay  # noqa: E402
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 

@@ -20,10 +20,10 @@ os.environ["RIG_KERNELS"] = "jit"
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import rig_plant_models.closed_centre_ehps.steering_rig as sr  # noqa: E402
+import rig_plant_models.hydraulics as hy  # noqa: E402
 from rig.config import RigSetup  # noqa: E402
-import plant_models.closed_centre_ehps.steering_rig as sr  # noqa: E402
-import plant_models.hydraulics as hy  # noqa: E402
-from plant_models.closed_centre_ehps import parameters as cc_parameters  # noqa: E402
+from rig_plant_models.closed_centre_ehps import parameters as cc_parameters  # noqa: E402
 
 
 def per_call_us(fn, n):
@@ -52,12 +52,13 @@ def controller_period():
     """(compiled, interpreted) us of one closed-centre controller period on logged-like
     measurements (a sine of torque and rack travel)."""
     import math
-    import controllers.closed_centre_ehps.boost as cb
-    import controllers.discrete as cd
-    import controllers.closed_centre_ehps.load_force as cl
-    import controllers.closed_centre_ehps.prefilter as cp
-    import controllers.closed_centre_ehps.pressure as cpr
-    import controllers.closed_centre_ehps.rig_controller as cs
+
+    import rig_controllers.closed_centre_ehps.boost as cb
+    import rig_controllers.closed_centre_ehps.load_force as cl
+    import rig_controllers.closed_centre_ehps.prefilter as cp
+    import rig_controllers.closed_centre_ehps.pressure as cpr
+    import rig_controllers.closed_centre_ehps.rig_controller as cs
+    import rig_controllers.discrete as cd
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
                      ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
     ctrl = setup.make_controller()
@@ -67,7 +68,8 @@ def controller_period():
            "left_chamber_pressure_pa": 1e6, "load_cylinder_force_n": 100.0 * math.cos(k / 50)}
           for k in range(1000)]
     it = iter(range(10 ** 9))
-    step = (lambda: ctrl.step(ms[next(it) % 1000]))
+    def step():
+        return (ctrl.step(ms[next(it) % 1000]))
     compiled = per_call_us(step, 20000)
     undo = interpreted((cs, cpr, cl, cp, cd, cb, hy))
     interp = per_call_us(step, 2000)

@@ -31,17 +31,17 @@ STARTUP = r"""
 import json, sys, time
 t0 = time.perf_counter()
 sys.modules["asammdf"] = None            # as `rig replay` keeps it out
-from rig.log import start_writer
+from rig.logs.writer import start_writer
 start_writer()
 import can, numpy
-from rig import channels as ch
+from rig.logs import channels as ch
 from rig.config import RigSetup, parse_overrides
-from rig.replay import replay
-import plant_models.kernel
+from rig.sim.replay import replay
+import rig.kernels
 t1 = time.perf_counter()
 setup = RigSetup(sys.argv[1], sys.argv[2], parse_overrides(["scenario.duration_s=0.01"]))
 t2 = time.perf_counter()
-from rig.log import McapLog
+from rig.logs.writer import McapLog
 marks = {}
 open_ = McapLog.__init__
 close_ = McapLog.close
@@ -75,11 +75,12 @@ def startup(rounds, tmp):
 
 def periods(seconds, tmp, rnd):
     import can
-    from rig import channels as ch
+
     from rig.config import RigSetup, parse_overrides
-    from rig.log import McapLog
-    from rig.loop import ControlLoop
-    from rig.plant_node import PlantNode
+    from rig.logs import channels as ch
+    from rig.logs.writer import McapLog
+    from rig.loop.cycle import ControlLoop
+    from rig.sim.plant_node import PlantNode
     setup = RigSetup(ROOT / BENCH, ROOT / SCENARIO,
                      parse_overrides([f"scenario.duration_s={seconds}"]))
     ctrl_bus = can.Bus(interface="lockstep", channel=f"breakdown-{rnd}")

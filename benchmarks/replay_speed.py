@@ -34,7 +34,7 @@ import json, resource, sys, time
 import numpy as np
 sys.path.insert(0, ".")
 from rig.config import RigSetup, parse_overrides
-from rig.replay import replay
+from rig.sim.replay import replay
 bench, scenario, out, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 setup = RigSetup(bench, scenario, parse_overrides([]))
 replay(setup, out + ".warm.mcap")

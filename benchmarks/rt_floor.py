@@ -1,5 +1,5 @@
 """The bench loop beside this machine's real-time floor, in one run: cyclictest, a bare
-Python loop on rig.clock, and the daemon against the plant process, each with normal
+Python loop on rig.loop.clock, and the daemon against the plant process, each with normal
 scheduling and with the real-time settings of [realtime], in alternating rounds; then the
 daemon with each setting left out in turn (what each one is worth), and the 5 kHz CAN FD
 bench.
@@ -72,9 +72,9 @@ def cyclictest(rt, cycles, interval_us):
 
 # --- the bare Python loop (child process: the settings change the process) ---------------
 def bare_child(args):
-    from rig.clock import CycleScheduler, MonotonicClock
     from rig.config import RealtimeSection
-    from rig.realtime import apply_realtime
+    from rig.loop.clock import CycleScheduler, MonotonicClock
+    from rig.loop.realtime import apply_realtime
     rt = RealtimeSection(**json.loads(args.realtime))
     apply_realtime(rt)
     period = 1.0 / args.rate
@@ -102,8 +102,8 @@ def bare(rt, cycles, rate):
 
 # --- the daemon against the plant process ------------------------------------------------
 def daemon_child(args):
+    from rig.bench.daemon import BenchDaemon
     from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon
     over = relaxed(Path(args.bench)) + json.loads(args.overrides) + [
         'can.interface="udp_multicast"', f'can.channel="{args.channel}"']
     setup = RigSetup(Path(args.bench), CONFIG / "scenarios/sine_25deg.toml",

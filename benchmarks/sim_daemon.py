@@ -8,9 +8,9 @@ import sys
 
 def run_daemon(setup, path, seconds, **daemon_kwargs):
     """One `rig run --sim-plant` of `seconds`; returns the daemon's summary."""
-    from rig.canio import open_bus
-    from rig.daemon import BenchDaemon
-    from rig.plant_runner import PacedPlantClock, PlantRunner
+    from rig.bench.daemon import BenchDaemon
+    from rig.canbus.canio import open_bus
+    from rig.sim.plant_runner import PacedPlantClock, PlantRunner
     runner = PlantRunner(setup, open_bus(setup.bench.can))
     clock = PacedPlantClock(runner, setup.period_s)
     # the daemon runs (a benchmark measures the running loop): enabled once at start

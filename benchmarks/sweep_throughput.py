@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tools.sweeps.engine import run_case, run_sweep  # noqa: E402
+from rig.studies.sweep import run_case, run_sweep  # noqa: E402
 
 
 def sweep_file(tmp, runs, duration_s):
@@ -35,7 +35,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         sw = sweep_file(tmp, args.runs, args.duration_s)
-        from tools.sweeps.engine import load_sweep
+        from rig.studies.sweep import load_sweep
         _, plan = load_sweep(sw)
         run_case(plan[0], tmp)                       # warm this process (numba cache, imports)
         t0 = time.perf_counter()

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from plant_models.kernel import compiled
+from rig.kernels import compiled
 
 
 def _bilinear_poly(coeffs, order, k):

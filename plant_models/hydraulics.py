@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from plant_models.kernel import compiled
+from rig.kernels import compiled
 
 
 @compiled

@@ -42,8 +42,8 @@ def signal_handlers_restored():
 @pytest.fixture(scope="session")
 def default_replay(tmp_path_factory):
     """One replay of the default scenario, shared by the tests that only read it."""
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     out = tmp_path_factory.mktemp("replay") / "default.mcap"
     result = replay(make_setup(), out)
     return result, read_log(out)

@@ -20,9 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from plant_models.closed_centre_ehps import BoostCurveConfig, PlantConfig
 from rig.config import Article
 from rig.outputs import OutputFile
+from rig_plant_models.closed_centre_ehps import BoostCurveConfig, PlantConfig
 from tests.adversarial import existing_file, refused, refused_or_accepted, run
 from tests.conftest import BENCH, CONFIG, ROOT, SINE
 
@@ -37,7 +37,7 @@ def numeric_keys(model, prefix=()):
         ann = f.annotation
         if isinstance(ann, type) and issubclass(ann, BaseModel):
             yield from numeric_keys(ann, prefix + (name,))
-        elif ann in (int, float) or str(ann) == "typing.Optional[float]":
+        elif ann in (int, float) or ann == float | None:
             yield ".".join(prefix + (name,))
 
 
@@ -209,8 +209,8 @@ def test_a_plant_that_diverges_ends_with_one_line_and_keeps_the_old_log(capsys, 
                                        "scenario.duration_s=0.5"),
                    "the simulated plant diverged", "plant.tyre.stiffness_n_per_m",
                    keep=[precious], source=str(CONFIG / "plant.toml"))
+    from rig.logs.reader import read_log
     from rig.outputs import partial_name
-    from tools.logs.mcap_log import read_log
     assert f"what was logged is in {partial_name(precious)}" in line
     events = read_log(partial_name(precious)).topic("/rig/events").payloads
     assert events[-1]["kind"] == "plant" and "diverged" in events[-1]["detail"]
@@ -285,7 +285,7 @@ def test_set_plant_and_dbc_name_other_files(config_copy, tmp_path, capsys):
     code, _, err = run(capsys, *replay_argv(out, f"plant={plant}", f"dbc={dbc}",
                                             "scenario.duration_s=0.05"))
     assert code == 0, err
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     cfg = read_log(out).metadata["rig.config"]
     assert json.loads(cfg["plant.toml"])["mechanics"]["column_friction_nm"] == 0.7
     # a missing file named by --set is blamed on the option
@@ -423,8 +423,8 @@ def test_a_disk_that_fills_mid_replay_keeps_what_was_written(tmp_path, precious)
     assert p.returncode == 2 and len(lines) == 1, p.stderr
     assert "cannot write the log" in lines[0] and "left as it was" in lines[0], lines[0]
     assert precious.read_bytes() == b"precious results of an earlier run\n"
+    from rig.logs.reader import read_log
     from rig.outputs import partial_name
-    from tools.logs.mcap_log import read_log
     partial = read_log(partial_name(precious))
     assert not partial.finished and partial.channels["/rig/sensors"].count > 100
 
@@ -438,7 +438,7 @@ def test_a_disk_that_fills_mid_run_puts_the_rig_safe_and_exits_2(tmp_path):
     assert p.returncode == 2, p.stderr
     assert len(lines) == 1 and "could not be written" in lines[0], p.stderr
     assert "final state safe" in p.stdout
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     log = read_log(next(tmp_path.glob("rig-*.mcap")))
     assert log.channels["/rig/sensors"].count > 100
 
@@ -488,7 +488,7 @@ def test_two_replays_at_once_one_wins_one_is_refused(tmp_path):
     for c, err in results:
         if c == 2:
             assert "being written by another process" in err and len(err.splitlines()) == 1
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     log = read_log(out)
     assert log.finished and log.channels["/rig/sensors"].count == 1000
 
@@ -560,10 +560,12 @@ def small_log(tmp_path_factory):
     """A short replay's log rewritten byte-deterministically (wall-clock compute times set
     to 0, chunks cut by size alone), so the generated damage hits the same bytes every run."""
     import json as _json
+
     from mcap.reader import make_reader
     from mcap.writer import Writer
+
+    from rig.sim.replay import replay
     from tests.conftest import make_setup
-    from rig.replay import replay
     d = tmp_path_factory.mktemp("small")
     replay(make_setup(**{"scenario.duration_s": 0.3}), d / "small.mcap")
     out = d / "fixed.mcap"
@@ -665,8 +667,9 @@ def test_json_output_is_strict_where_values_are_undefined(tmp_path, capsys):
 
 
 def test_strict_json_writer_replaces_non_finite_values():
-    from rig.strict_json import dumps
     import numpy as np
+
+    from rig.strict_json import dumps
     text = dumps({"a": math.nan, "b": [math.inf, 1.5, np.float64("nan")], "c": np.int64(3)})
     assert strict_loads(text) == {"a": None, "b": [None, 1.5, None], "c": 3}
 
@@ -768,6 +771,7 @@ def forge(base, path, *, field=None, value=None, items=None, config=None, one_ti
     message replaced by `value` (raw JSON text), every frame channel's items by `items`, a
     configuration document's text by `config`, or every message at one log time."""
     import re
+
     from mcap.reader import make_reader
     from mcap.writer import Writer
     with open(base, "rb") as f_in, open(path, "wb") as f_out:
@@ -781,7 +785,7 @@ def forge(base, path, *, field=None, value=None, items=None, config=None, one_ti
         for cid, ch in summary.channels.items():
             ids[("c", cid)] = w.register_channel(ch.topic, ch.message_encoding,
                                                  ids[("s", ch.schema_id)])
-        for schema, channel, msg in reader.iter_messages():
+        for _schema, channel, msg in reader.iter_messages():
             data = msg.data
             if field is not None and channel.topic == field[0]:
                 data = re.sub(rb'("%s": )[^,}]+' % field[1].encode(), lambda m: m[1] + value,
@@ -877,6 +881,7 @@ def typed_options():
     """(command, option) for every option of every subcommand that takes a typed value
     (a number, a port, a count, an address): argparse refuses a bad one before any work."""
     import argparse
+
     from rig.cli import build_parser
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))

@@ -7,10 +7,15 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from rig_controllers.closed_centre_ehps import valve as cc_valve
+from rig_controllers.closed_centre_ehps.linear import (
+    PAPER_CASES,
+    LoopCase,
+    SteeringLoopModel,
+    design_prefilter,
+    margins_from_response,
+)
 from tests.conftest import make_setup
-from tools.analysis.linear import (PAPER_CASES, LoopCase, SteeringLoopModel, design_prefilter,
-                                   margins_from_response)
-from controllers.closed_centre_ehps import valve as cc_valve
 
 OC_SYSTEM, OC_PREFILTER, LOWPASS, LOWPASS_FLAT = PAPER_CASES
 
@@ -136,9 +141,9 @@ def test_the_papers_qualitative_result(model, ideal_model):
 
 
 def test_designed_prefilter_keeps_the_margin_and_its_replay_is_stable(model, tmp_path):
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
-    from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+    from rig.logs.reader import read_log
+    from rig.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+    from rig.sim.replay import replay
     f, worst_db, _ = design_prefilter(model, min_margin_db=3.0)
     assert f is not None and worst_db >= 3.0 - 1e-6
     faster = LoopCase("faster", prefilter="lowpass", break_hz=1.5 * f)
@@ -155,8 +160,8 @@ def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
     """The lockstep ideal (no transport delay), where the linear analysis and the replay
     agree torque by torque. With the bench's delay the 50 Hz case's replay also oscillates
     at 10-19 bar, where the linear model is stable (README, fidelity)."""
+    from rig_controllers.closed_centre_ehps.prediction import agreement, predict_and_replay
     from tests.conftest import BENCH, SINE
-    from tools.analysis.prediction import agreement, predict_and_replay
     rows = predict_and_replay(BENCH, SINE, tmp_path, extra=['loop.transport_delay="none"'])
     by_case = {}
     for r in rows:
@@ -182,6 +187,7 @@ def test_prediction_agrees_with_replay_on_the_four_cases(tmp_path):
 
 def test_analyze_cli_table_json_and_plots(tmp_path, capsys):
     import json
+
     from rig.cli import main
     assert main(["analyze", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)

@@ -1,11 +1,9 @@
 """A new test article's skeleton (`rig articles --new NAME`) and the article protocol
-(rig.article): the skeleton loads and replays in a copy of the project, its plant follows
+(rig.config.article): the skeleton loads and replays in a project folder of its own, its plant follows
 the first-order law evaluated independently (scipy's zero-order-hold discretisation of
 p_max / (tau s + 1)), its PI loop settles on the reference; an entry point that lacks a
 part of the protocol is refused with one line naming it."""
 import json
-import os
-import shutil
 import subprocess
 import sys
 
@@ -13,28 +11,23 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from tests.conftest import ROOT
-from tools.logs.mcap_log import read_log
+from rig.logs.reader import read_log
 
 NAME = "test_valve"
 
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
-    """A copy of the project's code and configs (never the repository itself), with the
-    skeleton written into it by the CLI."""
+    """A lab's own project folder, empty until the CLI writes the skeleton into it: the
+    article loads from there beside the installed ones, with nothing installed."""
     root = tmp_path_factory.mktemp("project")
-    for d in ("rig", "controllers", "plant_models", "config", "tools"):
-        shutil.copytree(ROOT / d, root / d, ignore=shutil.ignore_patterns("__pycache__"))
     out = _rig(root, "articles", "--new", NAME)
     assert out.returncode == 0, out.stderr
     return root
 
 
 def _rig(root, *args):
-    env = dict(os.environ, PYTHONPATH=str(root),
-               RIG_KERNEL_DIR=str(ROOT / "plant_models" / "__pycache__"))
-    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=root, env=env,
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=root,
                           capture_output=True, text=True, timeout=300)
 
 
@@ -87,8 +80,8 @@ def test_an_entry_point_without_a_protocol_part_is_refused(project, tmp_path):
         module.write_text(text)
     assert out.returncode == 2
     assert out.stderr.strip() == (f"rig: {project}/config/{NAME}/bench.toml: article.name: "
-                                  f"plant_models.{NAME} is not a test article's entry point: "
-                                  f"it lacks make_plant (rig.article.PlantModule)")
+                                  f"rig_plant_models.{NAME} is not a test article's entry point: "
+                                  f"it lacks make_plant (rig.config.article.PlantModule)")
     assert not (tmp_path / "x.mcap").exists()
 
 

@@ -8,11 +8,11 @@ import pytest
 
 from rig.config import RigSetup, default_scenario, safety_controller_line
 from rig.errors import RigInputError
-from rig.replay import replay
+from rig.logs.reader import read_log
+from rig.sim.replay import replay
 from tests.adversarial import refused
 from tests.conftest import ROOT, make_setup
 from tests.test_loop import without_bench_safety
-from tools.logs.mcap_log import read_log
 
 BENCHES = sorted(ROOT.glob("config/*/bench*.toml"))
 ESTOP_AT_S = 0.3
@@ -42,7 +42,7 @@ def test_every_shipped_bench_has_its_safety_frame_and_its_estop_trips_in_a_perio
     assert any(d == "running" for _, d in states), states
     t_safe = next(t for t, d in states if d == "safe: estop")
     # and rig inspect says so (it counted receive faults only: an E-stop read as none)
-    from tools.logs.log_inspect import summarize
+    from rig.logs.inspect import summarize
     assert [tr["reason"] for tr in summarize(log)["trips"]] == ["estop"]
     # the first safety frame at or after the press carries it; the rig is safe in the cycle
     # that frame arrives in
@@ -101,9 +101,10 @@ def test_a_waiver_is_none_colon_and_a_printable_reason(tmp_path, waiver):
 
 
 def test_a_waived_bench_s_log_says_so(tmp_path):
-    from rig.daemon import BenchDaemon
-    from rig.plant_runner import LockstepClock, PlantRunner
     import can
+
+    from rig.bench.daemon import BenchDaemon
+    from rig.sim.plant_runner import LockstepClock, PlantRunner
     waived = _bench_without_safety(tmp_path, "none: the bench's E-stop cuts the pump alone")
     setup = RigSetup(waived, default_scenario(waived), {("can", "channel"): "waived-1",
                                                         ("scenario", "duration_s"): 0.05})

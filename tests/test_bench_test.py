@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rig.logs.reader import read_log
 from tests.conftest import ROOT
-from tools.logs.mcap_log import read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
 PLANS = sorted(ROOT.glob("config/*/plans/*.toml"))
@@ -286,7 +286,7 @@ def test_a_stop_signal_ends_the_plan_aborted_and_keeps_what_was_measured(tmp_pat
 def test_value_at_crossing_against_analytic_branches():
     """y = 3x + 1 on the rising branch of a sine, 3x - 1 on the falling: the measure must
     give each branch's value and the hysteresis of 2; and the median rides out noise."""
-    from tools.logs.signals import value_at_crossing
+    from rig.logs.signals import value_at_crossing
     t = np.arange(0, 4.0, 0.001)
     x = np.sin(2 * np.pi * 0.5 * t)
     rising = np.cos(2 * np.pi * 0.5 * t) > 0
@@ -502,8 +502,9 @@ def test_the_operator_confirms_aborts_or_is_absent():
     """The bench's console prompt: Enter confirms, `a` aborts, the end of input (no operator)
     aborts, and a stop signal while it waits ends the wait."""
     import io
-    from rig.bench_test import ConsoleOperator
-    from rig.stop import StopRequest
+
+    from rig.bench.plans import ConsoleOperator
+    from rig.loop.stop import StopRequest
 
     def answer(text, stop=None):
         r, w = os.pipe()

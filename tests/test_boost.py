@@ -5,10 +5,9 @@ import math
 
 import numpy as np
 import pytest
-
-from controllers.closed_centre_ehps import valve as cc_valve
 from scipy.optimize import fsolve
 
+from rig_controllers.closed_centre_ehps import valve as cc_valve
 from tests.conftest import make_setup
 
 

@@ -13,10 +13,30 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controllers.closed_centre_ehps.pressure import (
-    C_BIAS, C_SECTION_U, C_CAPACITANCE, C_DT, C_GAMMA, C_K_FLOW, C_KC, C_KP0, C_KQ, C_LEAD_A1, C_LEAD_B0,
-    C_LEAD_B1, C_P_FLOOR, C_SECTION_Y, C_SUPPLY, C_X_IN, C_X_LIMIT, C_X_OUT, N_CHAMBER_STATE,
-    ChamberPressureController, chamber_estimates, chamber_pressure_step)
+from rig_controllers.closed_centre_ehps.pressure import (
+    C_BIAS,
+    C_CAPACITANCE,
+    C_DT,
+    C_GAMMA,
+    C_K_FLOW,
+    C_KC,
+    C_KP0,
+    C_KQ,
+    C_LEAD_A1,
+    C_LEAD_B0,
+    C_LEAD_B1,
+    C_P_FLOOR,
+    C_SECTION_U,
+    C_SECTION_Y,
+    C_SUPPLY,
+    C_X_IN,
+    C_X_LIMIT,
+    C_X_OUT,
+    N_CHAMBER_STATE,
+    ChamberPressureController,
+    chamber_estimates,
+    chamber_pressure_step,
+)
 
 # the closed-centre rig's numbers (Table I; bench.toml's [pressure_loop]); the servo valve's
 # area is a plausible 1 mm^2

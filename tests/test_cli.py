@@ -150,6 +150,7 @@ def test_corrupt_mcap_chunk(default_replay, tmp_path, capsys):
     p.write_bytes(bytes(data))
     # what that chunk held, counted by the mcap library on the undamaged file
     from io import BytesIO
+
     from mcap.data_stream import ReadDataStream
     from mcap.records import Chunk, Message
     from mcap.stream_reader import breakup_chunk
@@ -193,8 +194,8 @@ def test_truncated_log_is_read_as_far_as_complete(default_replay, tmp_path, caps
 
 def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     """SIGKILL the writer process while a run is logging: what it flushed stays readable."""
-    from rig.log import Channel, McapLog
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
+    from rig.logs.writer import Channel, McapLog
     chan = Channel("/x", ("i", "v"))
     log = McapLog(tmp_path / "k.mcap", [chan], {}, batch_records=100, flush_interval_s=0.0)
     for i in range(5000):
@@ -218,8 +219,8 @@ def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
 def test_a_writer_started_ahead_writes_where_the_log_was_opened(tmp_path, monkeypatch):
     """`rig replay` starts its writer before its imports; that writer may be older than a
     change of directory, and must still write where the log was opened."""
-    from rig import log as rl
-    from tools.logs.mcap_log import read_log
+    from rig.logs import writer as rl
+    from rig.logs.reader import read_log
     rl.start_writer()
     assert len(rl._SPARE) == 1
     monkeypatch.chdir(tmp_path)
@@ -232,7 +233,7 @@ def test_a_writer_started_ahead_writes_where_the_log_was_opened(tmp_path, monkey
 
 
 def test_a_writer_started_ahead_that_no_log_takes_ends_quietly():
-    from rig.log import _spawn_writer
+    from rig.logs.writer import _spawn_writer
     proc = _spawn_writer()
     proc.stdin.close()
     assert proc.wait(timeout=60) == 0
@@ -244,8 +245,10 @@ def test_batches_keep_their_values_and_a_cut_one_is_the_end():
     import io
     import math
     import struct
+
     import numpy as np
-    from rig.log import frame, read_frame
+
+    from rig.logs.writer import frame, read_frame
     rng = np.random.default_rng(3)
     floats = [float(v) for v in rng.standard_normal(200) * 10.0 ** rng.integers(-12, 12, 200)]
     plain = [(0, 5, tuple(floats) + (1, -0.0, 1e-300, "x", True, None)),
@@ -282,10 +285,10 @@ def test_console_script_prints_one_line_no_traceback(tmp_path):
 
 
 def test_articles_lists_every_article_folder(capsys):
-    from rig.config import CONFIG_ROOT
+    from rig.config import SHIPPED_CONFIG
     code, out, _ = run_cli(capsys, "articles", "--json")
     rows = json.loads(out)
-    folders = sorted(p.parent.name for p in CONFIG_ROOT.glob("*/bench.toml"))
+    folders = sorted(p.parent.name for p in SHIPPED_CONFIG.glob("*/bench.toml"))
     assert code == 0 and [r["article"] for r in rows] == folders
     cc = next(r for r in rows if r["article"] == "closed_centre_ehps")
     assert "sine_25deg" in cc["scenarios"] and cc["bus_load_percent"] == 68.1
@@ -298,7 +301,7 @@ def test_replay_takes_the_article_of_the_scenario_folder(tmp_path, capsys):
     code, text, err = run_cli(capsys, "replay", SINE, "--out", out, "--set",
                               "scenario.duration_s=0.05")
     assert code == 0, err
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     assert read_log(out).metadata["rig.run"]["article"] == "closed_centre_ehps"
 
 

@@ -1,7 +1,7 @@
 """Cycle scheduling on an injected clock: absolute deadlines, overruns skipped and counted."""
 import pytest
 
-from rig.clock import CycleScheduler, VirtualClock
+from rig.loop.clock import CycleScheduler, VirtualClock
 
 
 def test_deadlines_are_absolute_and_do_not_drift():

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from plant_models.closed_centre_ehps.steering_rig import S, VALVE_RIGHT_IN, Y, SteeringRigPlant
+from rig_controllers.closed_centre_ehps import valve as cc_valve
+from rig_plant_models.closed_centre_ehps import parameters as cc_parameters
+from rig_plant_models.closed_centre_ehps.steering_rig import VALVE_RIGHT_IN, S, SteeringRigPlant, Y
 from tests.conftest import make_setup
-from controllers.closed_centre_ehps import valve as cc_valve
-from plant_models.closed_centre_ehps import parameters as cc_parameters
 
 DT = 1e-3
 

@@ -5,7 +5,7 @@ import cantools
 import numpy as np
 import pytest
 
-from rig.codec import RigCodec, UNIT_TO_SI, crc8_sae_j1850, frame_bits_worst_case
+from rig.canbus.codec import UNIT_TO_SI, RigCodec, crc8_sae_j1850, frame_bits_worst_case
 from rig.errors import RigInputError
 from tests.conftest import CONFIG
 
@@ -33,7 +33,7 @@ def test_fast_path_matches_cantools_both_ways(codec, db):
         for trial in range(200):
             si = {}
             phys = {}
-            for key, name, unit, factor, lo, hi in f.signal_info():
+            for key, name, _unit, factor, _lo, _hi in f.signal_info():
                 sig = msg.get_signal_by_name(name)
                 raw = rng.randint(int(round((sig.minimum - sig.offset) / sig.scale)),
                                   int(round((sig.maximum - sig.offset) / sig.scale)))
@@ -53,7 +53,7 @@ def test_fast_path_matches_cantools_both_ways(codec, db):
             assert ref == data
             values, ctr, crc_ok, bad = f.decode(ref)
             assert crc_ok and ctr == counter and bad == ()
-            for key, name, unit, factor, lo, hi in f.signal_info():
+            for key, name, _unit, factor, _lo, _hi in f.signal_info():
                 assert values[key] == pytest.approx(phys[name] * factor, rel=1e-12, abs=1e-15)
 
 
@@ -148,7 +148,8 @@ def test_dbc_without_crc_is_refused(tmp_path):
 def test_rig_frames_are_the_messages_python_can_builds(n):
     """data_frame builds its frames slot by slot: the same as can.Message's constructor."""
     import can
-    from rig.canio import data_frame
+
+    from rig.canbus.canio import data_frame
     data = bytes(range(n))
     fast = data_frame(0x123, data, 1.5)
     ref = can.Message(arbitration_id=0x123, data=data, is_extended_id=False, timestamp=1.5,
@@ -324,7 +325,8 @@ def test_the_transport_delay_is_classic_can_unless_fd_is_asked_for(codec):
 
 def test_the_fd_lengths_are_the_standard_s_dlc_table():
     import can.util
-    from rig.codec import FD_LENGTHS
+
+    from rig.canbus.codec import FD_LENGTHS
     assert FD_LENGTHS == tuple(can.util.dlc2len(dlc) for dlc in range(16))
 
 
@@ -368,7 +370,7 @@ def test_a_64_bit_signal_fits_an_fd_frame(tmp_path):
 
 
 def test_a_frame_s_time_is_classic_unless_fd_is_asked_for_and_it_is_over_8_bytes():
-    from rig.codec import frame_time_s
+    from rig.canbus.codec import frame_time_s
     assert frame_time_s(16, 1e6) == frame_bits_worst_case(16) / 1e6           # the default
     assert frame_time_s(4, 1e6, True, 5e6) == frame_bits_worst_case(4) / 1e6  # FD, short
     assert frame_time_s(8, 1e6, True, 5e6) == frame_bits_worst_case(8) / 1e6
@@ -390,7 +392,7 @@ def test_every_frame_carries_its_period_as_bus_tools_read_it(codec):
 
 
 def test_the_default_pickers_include_the_timed_frames(codec):
-    from rig.codec import STATUS_FIELDS
+    from rig.canbus.codec import STATUS_FIELDS
     names = ["right_meter_in_valve_frac", "right_meter_out_valve_frac",
              "left_meter_in_valve_frac", "left_meter_out_valve_frac", "load_valve_frac",
              *STATUS_FIELDS]

@@ -9,10 +9,10 @@ import math
 import pytest
 
 from rig.config import RigSetup, default_scenario, parse_overrides
-from rig.replay import replay
-from rig.safety import FAULT_COMMAND, SAFE
+from rig.logs.reader import read_log
+from rig.loop.safety import FAULT_COMMAND, SAFE
+from rig.sim.replay import replay
 from tests.conftest import ROOT
-from tools.logs.mcap_log import read_log
 
 ARTICLES = sorted(p.parent.name for p in (ROOT / "config").glob("*/bench.toml"))
 BAD_AFTER = 40           # running cycles of good commands before the first bad one

@@ -3,7 +3,7 @@ nothing), a time to live on every request (one whose client gave up is never exe
 who asked named in every reply and event (SO_PEERCRED), `[operator] group` deciding who
 may enable, and a client that refuses a socket that may not be the daemon's.
 
-Requests go through the real socket server (rig.operator.ControlServer) and client
+Requests go through the real socket server (rig.bench.operator.ControlServer) and client
 (send_request, `rig ctl`); the loop's end is the real ControlLoop in lockstep (the bench
 helper of test_operator) or a pump thread that serves requests as the loop does."""
 import os
@@ -16,9 +16,15 @@ from pathlib import Path
 
 import pytest
 
+from rig.bench.operator import (
+    SOCKET_NAME,
+    ControlServer,
+    OperatorRequests,
+    Peer,
+    may_command,
+    send_request,
+)
 from rig.errors import RigInputError
-from rig.operator import (SOCKET_NAME, ControlServer, DaemonTimeout, OperatorRequests, Peer,
-                          may_command, send_request)
 from tests.test_operator import bench, states
 
 NOBODY = 65534
@@ -349,7 +355,7 @@ def test_status_shows_the_safety_inputs_faults_by_kind_and_an_estop_while_safe(t
 def test_rig_run_names_the_unit_operator_and_station_and_says_a_stale_calibration(tmp_path):
     """`rig run --dut --operator --station` in the log's provenance; a stale calibration in
     force (--allow-stale-calibration) is one console line and one event of the log."""
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     cal = tmp_path / "calibration.toml"
     cal.write_text("[signal.torsion_bar_torque_nm]\noffset = 0.01\ngain = 1.0\n"
                    "made_utc = 2026-01-02T03:04:05Z\nmade_by = \"x\"\nvalid_days = 30\n")
@@ -380,7 +386,8 @@ def test_every_event_has_its_utc_time_beside_its_log_time(tmp_path):
     log's metadata), computed here on its own; and it is left out of the comparisons of two
     runs, as a cycle's compute time is."""
     import datetime
-    from rig import channels as ch
+
+    from rig.logs import channels as ch
     _, log, _ = bench(tmp_path, duration=0.3, at=[(0.1, "enable"), (0.2, "disable")])
     run = log.metadata["rig.run"]
     start = datetime.datetime.fromisoformat(run["start_utc"])
@@ -462,7 +469,8 @@ def test_one_user_s_silent_connections_block_nobody_else():
     at once (an event says so), while another user's request goes through."""
     import shutil
     import tempfile
-    from rig.operator import PER_PEER
+
+    from rig.bench.operator import PER_PEER
     folder = Path(tempfile.mkdtemp(prefix="rig-ctl-"))
     os.chmod(folder, 0o750)
     requests = OperatorRequests()
@@ -518,7 +526,8 @@ def test_a_stopped_daemon_resumed_never_acts_on_a_request_its_client_gave_up(tmp
     gone). The resumed loop trips on its own stall, as it should: that is not what is
     checked."""
     import signal as _signal
-    from tools.logs.mcap_log import read_log
+
+    from rig.logs.reader import read_log
     logs = tmp_path / "run"
     daemon = subprocess.Popen([RIG, "run", "--sim-plant", "--duration", "8", "--log-dir",
                                str(logs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

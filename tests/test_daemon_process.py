@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from rig.logs.reader import read_log
 from tests.conftest import ROOT
-from tools.logs.mcap_log import read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
 pytestmark = pytest.mark.real_clock         # daemons on a real clock: run alone (Makefile)

@@ -6,7 +6,7 @@ Each file is read by two independent parsers, cantools and canmatrix, and what t
 compared frame by frame with what the bench file that names the DBC says, read here with
 tomllib alone: the loop's rate (an every-cycle frame's period), the commands' safe values.
 A round trip through canmatrix's DBC writer reads back the same, and still loads in the
-rig. The rig's own checks (rig.codec, rig.config) refuse a DBC that disagrees."""
+rig. The rig's own checks (rig.canbus.codec, rig.config) refuse a DBC that disagrees."""
 import logging
 import math
 import tomllib
@@ -14,12 +14,12 @@ import tomllib
 import cantools
 import pytest
 
-from rig.codec import UNIT_TO_SI, RigCodec
+from rig.canbus.codec import UNIT_TO_SI, RigCodec
 from rig.config import RigSetup, parse_overrides
 from rig.errors import RigInputError
 from tests.conftest import ROOT
 
-TEMPLATE = ROOT / "rig" / "article_template"
+TEMPLATE = ROOT / "rig" / "config" / "article_template"
 
 
 def _benches():

@@ -5,9 +5,15 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controllers.discrete import (filtered_derivative, first_order_lowpass,
-                                  lead_lag, pi_controller, second_order_lowpass, tustin,
-                                  tustin_first_order)
+from rig_controllers.discrete import (
+    filtered_derivative,
+    first_order_lowpass,
+    lead_lag,
+    pi_controller,
+    second_order_lowpass,
+    tustin,
+    tustin_first_order,
+)
 
 DT = 1e-3
 
@@ -62,7 +68,7 @@ def test_improper_transfer_function_refused():
 
 
 def test_first_order_section_matches_scipy_with_fixed_coefficients():
-    from controllers.discrete import FirstOrderSection
+    from rig_controllers.discrete import FirstOrderSection
     u = np.random.default_rng(3).normal(size=200)
     bd, ad = signal.bilinear([0.0, 0.7], [0.02, 0.05], fs=1 / DT)
     sec = FirstOrderSection(DT)
@@ -71,7 +77,7 @@ def test_first_order_section_matches_scipy_with_fixed_coefficients():
 
 
 def test_clamp_holds_the_integral_only_when_winding_into_the_limit():
-    from controllers.discrete import clamp_holding_integral
+    from rig_controllers.discrete import clamp_holding_integral
     assert clamp_holding_integral(0.5, 1.0, 2.0, 1.0) == (0.5, 2.0)      # not saturated
     assert clamp_holding_integral(3.0, 1.0, 2.0, 1.0) == (1.0, 1.0)      # winding up: held
     assert clamp_holding_integral(3.0, 1.0, 0.5, 1.0) == (1.0, 0.5)      # unwinding: free

@@ -9,9 +9,9 @@ for two seconds. The loop is the real ControlLoop against a bench side of its ow
 (tests/test_loop.py's Bench), a second FrameSender playing the second node."""
 import pytest
 
-from rig import channels as ch
-from rig.canio import FrameSender
-from rig.safety import ARMED, INIT, RUNNING, SAFE
+from rig.canbus.canio import FrameSender
+from rig.logs import channels as ch
+from rig.loop.safety import ARMED, INIT, RUNNING, SAFE
 from tests.test_loop import Bench, running
 
 NAME = "SENSOR_LOAD"
@@ -77,7 +77,7 @@ def test_a_lost_frame_is_a_jump_not_a_second_sender():
 
 def test_one_sender_s_lost_frame_then_a_late_one_is_no_second_sender():
     """Counters 3 4 5 7 6 7 8 (a frame lost, then a late one): jumps, not two senders."""
-    from rig.safety import ReceiveChecker
+    from rig.loop.safety import ReceiveChecker
     b = Bench()
     try:
         f = b.frames[NAME]
@@ -182,8 +182,8 @@ def test_an_init_state_with_one_sender_arms():
 def test_frames_queued_before_the_start_are_drained_and_the_next_is_a_sync():
     """A daemon started beside a bench that runs already: what queued meanwhile (with a
     gap where a buffer overflowed) is discarded at the start, the next frames fault
-    nothing (rig.daemon.drain, as the daemon runs it on a real clock)."""
-    from rig.daemon import drain
+    nothing (rig.bench.daemon.drain, as the daemon runs it on a real clock)."""
+    from rig.bench.daemon import drain
     b = Bench()
     try:
         for k in range(5):

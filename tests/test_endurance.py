@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from rig.logs.reader import _read_file, read_log, segments
 from tests.conftest import ROOT
 from tests.test_operator import bench
-from tools.logs.mcap_log import _read_file, read_log, segments
 
 RIG = str(Path(sys.executable).with_name("rig"))
 
@@ -29,7 +29,7 @@ def cycles_of(path):
         reader = make_reader(fh)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics.message_count > 0, path
-        for schema, channel, msg in reader.iter_messages(topics=["/rig/sensors"]):
+        for _schema, _channel, msg in reader.iter_messages(topics=["/rig/sensors"]):
             out.append(json.loads(msg.data)["cycle"])
     return out
 
@@ -65,7 +65,7 @@ def test_a_lockstep_run_split_by_time_has_every_cycle_once_and_reads_as_one(tmp_
     assert [p["cycle"] for p in log.topic("/rig/sensors").payloads] == every
     assert log.channels["/rig/sensors"].count == len(every)
     # each file spans its second of log time
-    for i, f in enumerate(files[:-1]):
+    for _i, f in enumerate(files[:-1]):
         t = _read_file(f).channels["/rig/sensors"].times_ns
         assert (t[-1] - t[0]) * 1e-9 == pytest.approx(1.0, abs=0.01)
     r = subprocess.run([RIG, "inspect", str(base), "--json"], capture_output=True, text=True,
@@ -206,7 +206,7 @@ def test_a_split_log_s_file_names_are_made_and_read_by_one_pair_of_functions(tmp
     """segment_path names the files (the writer), segment_of reads a name back (the reader,
     rig inspect of a folder): inverse of each other, in a folder whose name has a dot, and
     nothing else is taken for a file of a run."""
-    from rig.log import segment_of, segment_path
+    from rig.logs.writer import segment_of, segment_path
     run = tmp_path / "bench.v2" / "rig-20261217-101500.mcap"
     for i in (0, 7, 9999):
         name = segment_path(run, i)

@@ -4,6 +4,7 @@ decoded with cantools, independently of the exporter's own code."""
 import csv
 import json
 import xml.etree.ElementTree as ET
+from datetime import UTC
 
 import can
 import cantools
@@ -11,11 +12,11 @@ import numpy as np
 import pytest
 
 from rig.errors import RigInputError
-from rig.open_loop import open_loop_replay
-from rig.replay import replay
+from rig.logs.export import export
+from rig.logs.reader import read_log
+from rig.sim.open_loop import open_loop_replay
+from rig.sim.replay import replay
 from tests.conftest import make_setup
-from tools.logs.export import export
-from tools.logs.mcap_log import read_log
 
 FRAME_FORMATS = {            # suffix: timestamp resolution of the format (s)
     "blf": 5e-7,             # 1 ns objects, but python-can's float time of a 2026 date
@@ -92,7 +93,7 @@ def test_mf4_signals_units_and_bus_logging(run, tmp_path):
     mdf = MDF(str(out))         # as a user opens it: the bus logging decoded with its DBC
     try:
         # every DBC signal once (by name alone), the values cantools decodes
-        for name, (t, sigs) in want.items():
+        for name, (_t, sigs) in want.items():
             message = db.get_message_by_name(name)
             for sname, values in sigs.items():
                 if sname in ("alive_counter", "crc8"):
@@ -200,7 +201,7 @@ def test_commands_without_mdf_keep_asammdf_out_of_python_can():
     python-can imports for MF4; `rig export` and an open-loop replay keep it."""
     import subprocess
     import sys
-    code = ("import sys; from rig.cli import _keep_out_mdf; _keep_out_mdf(sys.argv[1:]); "
+    code = ("import sys; from rig.cli.process import _keep_out_mdf; _keep_out_mdf(sys.argv[1:]); "
             "import can.io.mf4 as m; print(m.asammdf is not None)")
     for argv, has in ((["replay", "x.toml", "--out", "y.mcap"], "False"),
                       (["export", "a.mcap", "b.mf4"], "True"),
@@ -249,7 +250,7 @@ def test_a_can_fd_log_is_refused_by_trc_before_anything_is_written(fd_run):
 
 @pytest.mark.parametrize("suffix", ["asc", "blf", "trc"])
 def test_exports_carry_the_run_s_real_start_date(run, suffix):
-    from datetime import datetime, timezone
+    from datetime import datetime
     d, log_path, log, _, _ = run
     start = datetime.fromisoformat(log.metadata["rig.run"]["start_utc"])
     out = d / f"dated.{suffix}"
@@ -262,13 +263,13 @@ def test_exports_carry_the_run_s_real_start_date(run, suffix):
     if suffix == "asc":
         line = out.read_text().splitlines()[0]
         assert line.startswith("date ") and str(start.astimezone().year) in line
-    assert datetime.fromtimestamp(first, timezone.utc).year == start.year >= 2026
+    assert datetime.fromtimestamp(first, UTC).year == start.year >= 2026
 
 
 def test_asc_header_keeps_the_milliseconds_of_its_start(tmp_path):
     """python-can's own ASC writer writes 9 ms as ".9" (read back as 900 ms); the rig's
     export pads it: a start 9 ms into a second reads back 9 ms into it."""
-    from tools.logs.export import write_frames
+    from rig.logs.export import write_frames
     t0 = 1797480786.009
     msgs = [can.Message(timestamp=t0 + 0.001 * k, arbitration_id=0x110, data=bytes(8),
                         is_extended_id=False, is_rx=True, channel=0) for k in range(3)]

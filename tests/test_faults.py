@@ -6,14 +6,14 @@ import math
 import can
 import pytest
 
-from rig.canio import open_bus
-from rig.codec import RigCodec
-from rig.daemon import BenchDaemon
-from rig.plant_runner import LockstepClock, PlantRunner
+from rig.bench.daemon import BenchDaemon
+from rig.canbus.canio import open_bus
+from rig.canbus.codec import RigCodec
+from rig.sim.plant_runner import LockstepClock, PlantRunner
+from rig.logs.reader import read_log
 from tests.conftest import CONFIG, make_setup
 
 SAFE_COMMANDS = make_setup().safe_commands   # as the article declares them in bench.toml
-from tools.logs.mcap_log import read_log
 
 _ids = itertools.count()
 T_FAULT = 0.5
@@ -250,7 +250,8 @@ def test_operator_reset_rearms_after_the_fault_clears(tmp_path):
 
 def test_systemd_readiness_and_watchdog_notifications(tmp_path):
     import socket
-    from rig.realtime import SystemdNotifier
+
+    from rig.loop.realtime import SystemdNotifier
     addr = str(tmp_path / "notify.sock")
     import threading
     server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -317,8 +318,8 @@ def test_frozen_sensor_behind_a_healthy_frame_trips_safe(tmp_path):
 
 
 def test_frozen_sensor_check_needs_the_other_signal_to_move():
-    from rig.config import PlausibilityCheck
-    from rig.safety import FrozenSensorCheck
+    from rig.config.tables import PlausibilityCheck
+    from rig.loop.safety import FrozenSensorCheck
     chk = FrozenSensorCheck([PlausibilityCheck(signal="a", moves_with="b", min_change=1.0,
                                                frozen_s=0.1)])
     # a frozen, b still: plausible (a steady state) however long it lasts

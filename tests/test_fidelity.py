@@ -7,14 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from controllers.closed_centre_ehps import valve as cc_valve
-from rig.codec import (FD_LENGTHS, RigCodec, fd_frame_bits_worst_case, frame_bits_worst_case,
-                       frame_time_s)
+from rig.canbus.codec import (
+    FD_LENGTHS,
+    RigCodec,
+    fd_frame_bits_worst_case,
+    frame_bits_worst_case,
+    frame_time_s,
+)
 from rig.config import RigSetup
-from rig.replay import replay
+from rig.logs.reader import read_log
+from rig.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+from rig.sim.replay import replay
+from rig_controllers.closed_centre_ehps import valve as cc_valve
 from tests.conftest import CONFIG, SINE, STEP, make_setup
-from tools.logs.mcap_log import read_log
-from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 
 BENCH_FD = CONFIG / "bench_fd.toml"
 
@@ -73,8 +78,9 @@ def test_the_delay_holds_the_earlier_commands_for_the_delay():
     """PlantNode with a 2.3-period delay against the plant stepped substep by substep with
     each command from the time it was taken plus the delay."""
     import can
-    from plant_models.closed_centre_ehps import ClosedCentreRigPlant
-    from rig.plant_node import PlantNode
+
+    from rig.sim.plant_node import PlantNode
+    from rig_plant_models.closed_centre_ehps import ClosedCentreRigPlant
     setup = make_setup(STEP)
     n_sub = round(setup.period_s / setup.plant.simulation.substep_s)
     delay_substeps = 2 * n_sub + 3
@@ -102,7 +108,7 @@ def test_the_delay_holds_the_earlier_commands_for_the_delay():
 
 
 def test_the_linear_model_carries_the_delay():
-    from tools.analysis.linear import SteeringLoopModel
+    from rig_controllers.closed_centre_ehps.linear import SteeringLoopModel
     s = make_setup()
     m = SteeringLoopModel(s)
     w = 2 * math.pi * 50.0
@@ -120,7 +126,7 @@ def test_flat_curve_lower_gain_and_smaller_dp_dq_at_equal_pressure():
     for p_bar in (20.0, 60.0, 100.0):
         out = {}
         for name, v in (("orig", orig), ("flat", flat)):
-            t = brentq(lambda x: v.load_pressure(x) - p_bar * 1e5, 0.0, 20.0)
+            t = brentq(lambda x, v=v, p=p_bar: v.load_pressure(x) - p * 1e5, 0.0, 20.0)
             h, dq = 1e-4, 1e-7                       # Nm; m^3/s of load flow
             gain = (v.load_pressure(t + h) - v.load_pressure(t - h)) / (2 * h)
             dpdq = (v.load_pressure(t, dq / v.pump_flow_m3_s)
@@ -160,9 +166,10 @@ def test_the_daemon_runs_the_fd_bench(tmp_path):
     """The bench daemon at 5 kHz on CAN FD frames against the plant node (virtual bus,
     lockstep clock): it arms, runs, sends and receives FD frames, no faults."""
     import can
-    from rig.canio import open_bus
-    from rig.daemon import BenchDaemon
-    from rig.plant_runner import LockstepClock, PlantRunner
+
+    from rig.bench.daemon import BenchDaemon
+    from rig.canbus.canio import open_bus
+    from rig.sim.plant_runner import LockstepClock, PlantRunner
     setup = fd_setup(**{"can.channel": "fd-daemon", "scenario.duration_s": 1.0})
     plant_bus = can.Bus(interface="virtual", channel="fd-daemon", preserve_timestamps=True)
     runner = PlantRunner(setup, plant_bus)

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rig.errors import RigInputError
-from tests.adversarial import refused, run, snapshot
+from tests.adversarial import refused, run
 from tests.conftest import ROOT
 
 RIG = str(Path(sys.executable).with_name("rig"))
@@ -104,8 +104,9 @@ def test_every_outcome_the_engine_can_give_has_its_word_everywhere():
     """OpenHTF's measurement outcomes map into the record's words, and every word has its
     place in the report's table (an outcome missing there was the KeyError)."""
     from openhtf.core.measurements import Outcome
-    from rig.bench_test import MEASURE_OUTCOMES, OUTCOMES
-    from tools.reports.bench_report import OUTCOME_CLASS
+
+    from rig.bench.plans import MEASURE_OUTCOMES, OUTCOMES
+    from rig.bench.report import OUTCOME_CLASS
     assert set(MEASURE_OUTCOMES) == set(Outcome.__members__)
     assert set(MEASURE_OUTCOMES.values()) <= set(OUTCOMES)
     assert set(OUTCOME_CLASS) == set(OUTCOMES)
@@ -165,17 +166,17 @@ def test_tare_by_is_validated_before_anything_is_measured(by, tmp_path, capsys):
 @pytest.mark.parametrize("by", ['A. "Quote" \\ Operator', "Ådne Øster", "x" * 200,
                                 "O'Brien # not a comment", "Łukasz [lab 3] = x"])
 def test_a_calibration_is_written_by_a_toml_library_and_reads_back(by, tmp_path):
-    from rig.calibration import Calibration, read_calibration, write_calibration
+    from rig.bench.calibration import Calibration, read_calibration, write_calibration
     from tests.conftest import make_setup
     path = tmp_path / "calibration.toml"
-    now = datetime.datetime(2026, 12, 17, 9, 0, tzinfo=datetime.timezone.utc)
+    now = datetime.datetime(2026, 12, 17, 9, 0, tzinfo=datetime.UTC)
     write_calibration(path, Calibration(), {"torsion_bar_torque_nm": 0.1}, by, 30.0, now)
     e = read_calibration(path, make_setup().measurements).entries["torsion_bar_torque_nm"]
     assert (e.made_by, e.offset, e.made_utc, e.valid_days) == (by, 0.1, now, 30.0)
 
 
 def test_a_refused_made_by_replaces_no_file(tmp_path):
-    from rig.calibration import Calibration, write_calibration
+    from rig.bench.calibration import Calibration, write_calibration
     path = tmp_path / "calibration.toml"
     path.write_text("kept")
     with pytest.raises(RigInputError, match="who made the calibration"):
@@ -191,10 +192,10 @@ def test_a_calibration_at_the_calendar_s_end_is_refused_not_a_crash(tmp_path, ca
     refused(capsys, ["replay", REST, "--out", tmp_path / "x.mcap", "--calibration", cal],
             "made_utc: 9999-12-30T00:00:00Z is in the future", source=str(cal))
     # and the arithmetic holds on its own: the expiry past the calendar is its last instant
-    from rig.calibration import CalibrationEntry
+    from rig.bench.calibration import CalibrationEntry
     e = CalibrationEntry(offset=0.0, gain=1.0, made_by="x", valid_days=90.0,
-                         made_utc=datetime.datetime(9999, 12, 30, tzinfo=datetime.timezone.utc))
-    assert e.expires() == datetime.datetime.max.replace(tzinfo=datetime.timezone.utc)
+                         made_utc=datetime.datetime(9999, 12, 30, tzinfo=datetime.UTC))
+    assert e.expires() == datetime.datetime.max.replace(tzinfo=datetime.UTC)
 
 
 def test_an_offset_beyond_the_sensor_s_signal_is_refused(tmp_path, capsys):
@@ -264,10 +265,10 @@ def test_rig_ctl_prints_the_daemon_s_texts_without_their_control_characters(tmp_
 
 
 # --- 8: a new article that would shadow a shared module ----------------------------------
-@pytest.mark.parametrize("name", ["kernel", "hydraulics", "driver_profile", "discrete",
+@pytest.mark.parametrize("name", ["hydraulics", "driver_profile", "discrete",
                                   "robot"])
 def test_a_new_article_may_not_shadow_a_shared_module(name, tmp_path):
-    from rig.new_article import create_article
+    from rig.config.new_article import create_article
     for d in ("plant_models", "controllers", "config"):
         shutil.copytree(ROOT / d, tmp_path / d,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so"))
@@ -281,7 +282,7 @@ def test_a_new_article_may_not_shadow_a_shared_module(name, tmp_path):
 def test_a_newline_in_the_kernel_folder_stays_one_stderr_line(tmp_path):
     bad = "/proc/no\nsuch"                      # a folder nobody can make, with a newline
     env = dict(os.environ, RIG_KERNEL_DIR=bad, RIG_KERNELS="compiled")
-    r = subprocess.run([sys.executable, "-c", "from plant_models.kernel import kernel_mode;"
+    r = subprocess.run([sys.executable, "-c", "from rig.kernels import kernel_mode;"
                         " print(kernel_mode())"], capture_output=True, text=True, cwd=ROOT,
                        env=env, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "jit", r.stderr
@@ -347,7 +348,8 @@ def test_any_text_in_a_free_text_field_is_refused_cleanly_or_runs_cleanly(
 @given(by=TEXT)
 def test_any_text_as_who_made_a_calibration_is_refused_or_reads_back(by):
     import tempfile
-    from rig.calibration import Calibration, read_calibration, write_calibration
+
+    from rig.bench.calibration import Calibration, read_calibration, write_calibration
     from tests.conftest import make_setup
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "calibration.toml"

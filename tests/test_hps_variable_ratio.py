@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from plant_models.hps_variable_ratio import mechanics as hm
-from plant_models.hps_variable_ratio.plant import H, PARAMETERS, closing_area, ladder_step
-from plant_models.hps_variable_ratio.supply_line import ladder, line_matrix
 from rig.config import RigSetup
+from rig_plant_models.hps_variable_ratio import mechanics as hm
+from rig_plant_models.hps_variable_ratio.plant import PARAMETERS, H, closing_area, ladder_step
+from rig_plant_models.hps_variable_ratio.supply_line import ladder, line_matrix
 from tests.conftest import ROOT
 
 CONFIG = ROOT / "config" / "hps_variable_ratio"
@@ -24,7 +24,7 @@ def setup(scenario="rate_1rad_s.toml", **over):
 
 
 def mech(**over):
-    from plant_models.hps_variable_ratio import parameters
+    from rig_plant_models.hps_variable_ratio import parameters
     v = parameters(setup(None))
     v.update(over)
     return np.array([v[n] for n in hm.MECH_PARAMETERS])
@@ -139,7 +139,7 @@ def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
     200 Hz, within 3 % in magnitude and 3 deg in phase."""
     s = setup(None)
     h = s.plant.hydraulics
-    from plant_models.hps_variable_ratio import line_elements
+    from rig_plant_models.hps_variable_ratio import line_elements
     elements = line_elements(s)
     mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
     caps, rs, ls = ladder(elements, mu, rho)
@@ -167,7 +167,7 @@ def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
 
 def test_closing_area_is_eq14():
     s = setup(None)
-    from plant_models.hps_variable_ratio import parameters
+    from rig_plant_models.hps_variable_ratio import parameters
     v = parameters(s)
     p = np.array([v.get(n, 1e-5) for n in PARAMETERS])
     r, a, a2, w, w2 = (v["valve_radius"], v["short_gap"], v["long_gap"], v["short_width"],
@@ -183,9 +183,8 @@ def test_closing_area_is_eq14():
 
 
 def test_a_replay_steers_the_car_along_the_rack_kinematics(tmp_path):
-    from rig.replay import replay
-    from tools.logs.mcap_log import series
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log, series
+    from rig.sim.replay import replay
     out = tmp_path / "rate.mcap"
     r = replay(setup(**{"scenario.duration_s": 2.0}), out)
     assert r.final_state == "running"
@@ -205,8 +204,9 @@ def test_a_replay_steers_the_car_along_the_rack_kinematics(tmp_path):
 
 def test_modal_analysis_against_numpy_and_the_cli(capsys):
     import json
+
     from rig.cli import main
-    from tools.analysis.modal import mac, modes
+    from rig_plant_models.hps_variable_ratio.modal import mac, modes
     p = mech()
     for x_rack in (0.0, 0.075):
         f, shapes, energy, m = modes(p, x_rack)
@@ -236,7 +236,7 @@ def test_the_energy_analysis_predicts_each_mode_s_shift_with_the_ratio(x_rack, h
     scaled by exp(+-eps) (centre and end gains both, so G itself at any x), the mode
     followed by its MAC. eps = 1e-4: the difference's truncation error is O(eps^2) ~ 1e-8
     of the derivative, its rounding ~ 1e-12 / eps ~ 1e-8; 1e-6 covers both."""
-    from tools.analysis.modal import modes, ratio_sensitivity, mac
+    from rig_plant_models.hps_variable_ratio.modal import mac, modes, ratio_sensitivity
     p = mech()
     f, shapes, _, m = modes(p, x_rack, held)
     eps = 1e-4
@@ -275,7 +275,7 @@ def test_the_supply_line_s_resistance_is_hagen_poiseuille():
     mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
     r_expected = sum(128.0 * mu * e.length_m / (math.pi * e.diameter_m ** 4)
                      for e in (sl.tube_pump, sl.hose, sl.tube_valve))
-    from plant_models.hps_variable_ratio import line_elements
+    from rig_plant_models.hps_variable_ratio import line_elements
     elements = line_elements(s)
     caps, rs, ls = ladder(elements, mu, rho)
     assert rs.sum() == pytest.approx(r_expected, rel=1e-12)
@@ -300,8 +300,9 @@ def test_the_modal_search_scores_the_shipped_set_by_its_frequencies_and_shapes()
     each statement read off the normalised shape (largest coefficient 1) of the mode the
     search picks."""
     import math
-    from tools.analysis.modal import PAPER, mac, modes
-    from tools.studies.hps_modal_search import SHAPE_PENALTY, SEARCHED, objective
+
+    from rig_plant_models.hps_variable_ratio.modal import PAPER, mac, modes
+    from tools.studies.hps_modal_search import SEARCHED, SHAPE_PENALTY, objective
     s = setup(None)
     p = mech()
     f0, s0, _, m = modes(p, 0.0)
@@ -332,9 +333,10 @@ def test_the_paper_modes_parameter_set_gives_the_paper_s_modal_figures(capsys):
     frequencies to 0.05 Hz, the shifts' signs, and the mode shapes as the paper describes
     them (read off the normalised shapes as tools/studies/hps_modal_search.py does)."""
     import json
+
     from rig.cli import main
+    from rig_plant_models.hps_variable_ratio.modal import mechanism
     from tools.studies.hps_modal_search import broken_statements, figures
-    from tools.analysis.modal import mechanism
     plant = ROOT / "config/hps_variable_ratio/plant_paper_modes.toml"
     assert main(["analyze", "--bench", str(CONFIG / "bench.toml"), "--set",
                  f'plant="{plant}"', "--json"]) == 0
@@ -352,7 +354,7 @@ def test_the_paper_modes_parameter_set_gives_the_paper_s_modal_figures(capsys):
 
 # --- the modal analysis's parts, each against its definition -------------------------------
 def test_the_modal_dominant_coordinates_are_those_of_a_tenth_or_more_largest_first():
-    from tools.analysis.modal import DOMINANT_SHARE, dominant
+    from rig_plant_models.hps_variable_ratio.modal import DOMINANT_SHARE, dominant
     assert DOMINANT_SHARE == 0.10
     share = np.zeros(12)
     share[[hm.Q_SW, hm.Q_C, hm.Q_P, hm.Q_R]] = [0.1, 0.5, 0.0999, 0.3001]   # 0.1: at the line
@@ -365,7 +367,7 @@ def test_the_named_modes_are_chosen_by_their_rules():
     plus column share; mode 2: of those at 30 Hz or above, the largest column plus pinion
     share. Decoys: a rigid-body mode with the largest shares of all, a mode at exactly
     30 Hz (mode 2's side), one at 29.5 Hz, and shares that rank otherwise if subtracted."""
-    from tools.analysis.modal import named_modes
+    from rig_plant_models.hps_variable_ratio.modal import named_modes
     freqs = np.array([0.0, 12.0, 29.5, 30.0, 55.0, 90.0, 0.05, 0.5, 8.0, 20.0])
     energy = np.zeros((12, 10))
     energy[hm.Q_SW] = [0.6, 0.30, 0.25, 0.45, 0.05, 0.00, 0.50, 0.00, 0.36, 0.20]
@@ -390,7 +392,12 @@ def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
     analysis at the centre, its strain less kinetic share twice d ln f/d ln(1/G^2); its
     first-order change exp(d ln(G(0)^2/G(end)^2)) - 1 with the rack gain of the mechanism;
     the variable ratio by default, the constant one with the centre gain at the ends."""
-    from tools.analysis.modal import analysis, mechanism, modes, ratio_sensitivity
+    from rig_plant_models.hps_variable_ratio.modal import (
+        analysis,
+        mechanism,
+        modes,
+        ratio_sensitivity,
+    )
     s = setup(None)
     travel = s.plant.rack.travel_m
     p, pc = mechanism(s), mechanism(s, variable_ratio=False)
@@ -404,7 +411,7 @@ def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
     assert len(xs) == 16 and xs[0] == 0.0 and xs[-1] == pytest.approx(travel, rel=1e-15)
     gain = [hm.rack_gain(x, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1],
                          p[hm.M.GAIN_X2]) for x in (0.0, travel)]
-    for name, mode in r["variable"]["named"].items():
+    for _name, mode in r["variable"]["named"].items():
         i = int(np.argmin(np.abs(f - mode["centre_hz"])))
         assert mode["sweep_hz"][0] == mode["centre_hz"]
         for k, fk in enumerate(mode["sweep_hz"]):
@@ -430,7 +437,7 @@ def test_the_modal_text_shows_the_json_s_figures_and_the_paper_s():
     """Every figure of the text is the JSON's at its printed precision; the paper's figures
     are its Sec. 5 values, typed here: mode 1 7.18 -> 7.34 Hz (+2.2 %), mode 2 87.07 ->
     82.31 Hz (-5.5 %); the energy lines only for the variable ratio."""
-    from tools.analysis.modal import analysis, text
+    from rig_plant_models.hps_variable_ratio.modal import analysis, text
     r = analysis(setup(None))
     out = text(r)
     assert out.count("[paper: 7.18 -> 7.34 Hz (+2.2 %)") == 2
@@ -459,7 +466,13 @@ def test_the_modal_figures_plot_the_sweeps_and_the_shapes(tmp_path):
     both ratios; the shapes as one bar per coordinate, named; the two PNGs at 100 dpi."""
     import matplotlib.image as mpimg
     import matplotlib.pyplot as plt
-    from tools.analysis.modal import analysis, modes_figure, plot, shapes_figure
+
+    from rig_plant_models.hps_variable_ratio.modal import (
+        analysis,
+        modes_figure,
+        plot,
+        shapes_figure,
+    )
     r = analysis(setup(None))
     fig = modes_figure(r)
     assert len(fig.axes) == 2
@@ -492,10 +505,11 @@ def test_the_modal_tool_s_command_line(tmp_path, capsys):
     import json
     import subprocess
     import sys
+
     from rig.cli import main as rig_main
     from rig.errors import RigInputError
-    from tools.analysis import modal
-    done = subprocess.run([sys.executable, str(ROOT / "tools/analysis/modal.py"), "--json",
+    from rig_plant_models.hps_variable_ratio import modal
+    done = subprocess.run([sys.executable, str(ROOT / "plant_models/hps_variable_ratio/modal.py"), "--json",
                            "--patches", "held"], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["patches"] == "held"

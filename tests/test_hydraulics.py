@@ -3,17 +3,25 @@ solutions: the orifice in its laminar and turbulent regions and at the transitio
 check valve, the linearly implicit volume step against the exact solution of a volume
 filled through a laminar restriction, and every branch of the spool's zero-order-hold
 transition against scipy.linalg.expm."""
-from fractions import Fraction
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from plant_models.hydraulics import (check_valve_flow, kept_volume_step, open_centre_area,
-                                     open_centre_area_gradient, orifice_flow, ramp_area,
-                                     smooth_coulomb, spool_transition, volume_step)
+from rig_plant_models.hydraulics import (
+    check_valve_flow,
+    kept_volume_step,
+    open_centre_area,
+    open_centre_area_gradient,
+    orifice_flow,
+    ramp_area,
+    smooth_coulomb,
+    spool_transition,
+    volume_step,
+)
 
 CQ, RHO, PTR = 0.67, 870.0, 2.0e5
 AREA = 1.0e-6
@@ -167,7 +175,7 @@ def test_volume_step_is_stable_at_steps_far_beyond_the_volume_s_time_constant():
     """The linearly implicit step p1 = p0 + h q / (1 + h g) at h g = 50 (a step fifty
     times the filling time constant): never past the supply pressure, monotonic, where
     explicit Euler would jump to 50 p_s and diverge."""
-    beta, vol, g, ps = 1.0e9, 1.0e-4, 1.0e-11, 1.0e7
+    _beta, _vol, g, ps = 1.0e9, 1.0e-4, 1.0e-11, 1.0e7
     h = 50.0 / g                                   # dt beta / V with h g = 50
     p, seen = 0.0, []
     for _ in range(10):
@@ -258,13 +266,13 @@ LOWEST_PA = {"closed_centre_ehps": 0.0, "wheel_loader_osp": 0.0, "hps_variable_r
 
 @pytest.fixture(scope="module")
 def article_replays(tmp_path_factory):
-    from rig.config import CONFIG_ROOT, RigSetup, default_scenario
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+    from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     d = tmp_path_factory.mktemp("invariants")
     out = {}
     for article in LOWEST_PA:
-        bench = CONFIG_ROOT / article / "bench.toml"
+        bench = SHIPPED_CONFIG / article / "bench.toml"
         setup = RigSetup(bench, default_scenario(bench))
         replay(setup, d / f"{article}.mcap")
         out[article] = (setup, read_log(d / f"{article}.mcap"))

@@ -9,11 +9,10 @@ import math
 
 import numpy as np
 import pytest
-from scipy.linalg import eigh
 from scipy.optimize import brentq
 
-from plant_models.hydraulics import orifice_flow, volume_step
 from rig.config import RigSetup
+from rig_plant_models.hydraulics import orifice_flow, volume_step
 from tests.conftest import ROOT
 
 RHO, CQ = 870.0, 0.67
@@ -35,7 +34,7 @@ def test_the_adaptive_estimates_are_the_derivatives_of_the_chamber_s_flow(p_bar,
     orifices. K_c = -dq/dp at fixed openings; K_q = dq/dx with x_in = b + x, x_out = b - x
     (eq 28), by central differences (their truncation error is O(h^2), some 1e-9 relative
     here: rtol 1e-6)."""
-    from controllers.closed_centre_ehps.pressure import chamber_estimates
+    from rig_controllers.closed_centre_ehps.pressure import chamber_estimates
     ps, w = 160e5, 2.0e-5                    # w: the valve's area at full stroke, m^2
     k_flow = CQ * w * math.sqrt(2.0 / RHO)
     p = p_bar * 1e5
@@ -53,7 +52,7 @@ def test_the_adaptive_estimates_are_the_derivatives_of_the_chamber_s_flow(p_bar,
 def test_the_estimates_hold_inside_their_floor_and_ignore_closed_openings():
     """At a pressure under the floor (or above supply less the floor) the estimates are
     those at the floor; a negative opening counts as closed."""
-    from controllers.closed_centre_ehps.pressure import chamber_estimates
+    from rig_controllers.closed_centre_ehps.pressure import chamber_estimates
     ps, k, floor = 160e5, 1e-7, 1e4
     assert chamber_estimates(-5e5, 0.2, 0.1, ps, k, floor) == chamber_estimates(floor, 0.2, 0.1,
                                                                                  ps, k, floor)
@@ -69,7 +68,7 @@ def test_the_linear_model_s_chamber_kc_is_that_of_the_balanced_openings(p_bar):
     """The chamber at rest at p: the opening u about the bias b that balances the meter-in
     and meter-out flows, found by brentq on the orifice equations, and K_c = -dq/dp there
     by a central difference (rtol 1e-6, as above)."""
-    from tools.analysis.linear import SteeringLoopModel
+    from rig_controllers.closed_centre_ehps.linear import SteeringLoopModel
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None)
     m = SteeringLoopModel(setup)
     p = p_bar * 1e5
@@ -89,7 +88,7 @@ def test_the_damping_command_is_eq9_s_gain_and_phase_on_a_sine(f_hz):
     """dp = A sin(2 pi f t): in steady state the command is -|G| A/q_rated sin(. + arg G),
     G(j w) = K w_b j w/(j w + w_b) (eq 9). At 2 ms and these frequencies Tustin's warping
     is under (w dt/2)^2/3 = 2.1e-3 relative at 8 Hz: rtol 3e-3 on the amplitude, 0.2 deg."""
-    from controllers.wheel_loader_osp.active_damping import ActiveDampingController
+    from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
     k, fb, dt, rated, amp = 2e-12, 3.0, 0.002, 3.3e-4, 10e5
     c = ActiveDampingController(enabled=True, form="eq9", gain_m3_per_pa=k, break_hz=fb,
                                 rated_flow_m3_s=rated, dt_s=dt)
@@ -118,7 +117,8 @@ def test_the_comfort_figures_of_a_burst_against_an_independent_chain():
     W_d(4 Hz)/sqrt 2 = 0.512/sqrt 2 (the table); the MTVV lies above it by the weighting's
     onset transient (its 0.4 Hz band limit rings), which the reference has too."""
     from scipy.signal import lsim
-    from tools.analysis.comfort import comfort, wd_continuous
+
+    from rig_plant_models.wheel_loader_osp.comfort import comfort, wd_continuous
     fs = 1000.0
     t = np.arange(int(10 * fs)) / fs
     burst = (t >= 4.0) & (t < 7.0)
@@ -137,7 +137,7 @@ def test_the_comfort_figures_of_a_burst_against_an_independent_chain():
 def test_the_fit_reports_the_damped_frequency_not_the_natural_one():
     """zeta = 0.3: the damped frequency is 4.6 % under the natural one. Noise-free, the fit
     recovers it to the solver's tolerance (rtol 1e-4)."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs, fd, zeta = 500.0, 2.5, 0.3
     wn = 2 * np.pi * fd / math.sqrt(1 - zeta ** 2)
     t = np.arange(int(5 * fs)) / fs
@@ -156,7 +156,7 @@ def test_the_running_rms_is_the_mean_square_of_the_last_tau_over_tau(tau_s):
     there is, still divided by n, in the first n. Compared as mean squares: the module
     differences cumulative sums, so each carries a few ulp of the whole record's sum of
     squares (atol 8 eps sum x^2 / n)."""
-    from tools.analysis.comfort import running_rms
+    from rig_plant_models.wheel_loader_osp.comfort import running_rms
     fs = 1000.0
     x = np.random.default_rng(11).normal(0.0, 1.0, 200)
     n = max(1, round(tau_s * fs))
@@ -182,7 +182,7 @@ def test_the_fit_finds_a_light_oscillation_of_a_hundred_cycles_and_reports_its_n
     noise: rms_error = sigma within 5 % (1500 samples: the sample sigma's own spread is
     2 %); the amplitude is the one at t0 (rtol 1 %); the window is the 3 s after t0, the
     record's later part (another oscillation) ignored."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs, sigma = 500.0, 0.05
     t = np.arange(int(6 * fs)) / fs
     x = damped(t, 1.0, 4.0, 37.0, 0.005, 0.3, 1.5)
@@ -202,7 +202,7 @@ def test_the_fit_s_first_guess_is_the_spectrum_s_peak_to_half_a_bin(f, fs, secon
     point nearest f, within half a bin, 1/(16 N dt) (N samples, padded eightfold), plus 2 %
     of a bin for the peak's pull by the negative frequency (at least 3.6 cycles here); the
     bounds 0.05 Hz and the sampling's Nyquist frequency, exactly."""
-    from tools.analysis.comfort import frequency_guesses
+    from rig_plant_models.wheel_loader_osp.comfort import frequency_guesses
     tt = 2.5 + np.arange(int(round(seconds * fs)) + 1) / fs     # a window from 2.5 s on
     x = np.cos(2 * np.pi * f * tt + 0.4)
     f_lo, f_hi, guesses = frequency_guesses(tt, x - x.mean())
@@ -215,7 +215,7 @@ def test_the_fit_s_first_guess_is_the_spectrum_s_peak_to_half_a_bin(f, fs, secon
 
 def test_the_fit_s_first_guesses_stay_inside_its_bounds():
     """A record below 0.05 Hz or at the Nyquist frequency: each guess 1 % inside."""
-    from tools.analysis.comfort import frequency_guesses
+    from rig_plant_models.wheel_loader_osp.comfort import frequency_guesses
     tt = np.arange(1001) / 10.0
     _, _, low = frequency_guesses(tt, np.cos(2 * np.pi * 0.02 * tt) - np.cos(
         2 * np.pi * 0.02 * tt).mean())
@@ -233,7 +233,7 @@ def test_the_fit_takes_the_oscillation_at_the_spectrum_s_peak(beside):
     peak (the fit's first guess) reaches the larger one. The frequency within 0.1 % (the
     other oscillation's leakage), the damping within 15 %; in noise, the residual is the
     noise (5 %)."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs = 500.0
     t = np.arange(int(6 * fs)) / fs
     x = damped(t, 1.0, 4.0, 37.0, 0.005, 0.3, 1.5)
@@ -253,7 +253,7 @@ def test_the_fit_reaches_the_ends_of_its_frequency_range(fd, fs, window):
     """80 Hz at 200 Hz sampling (0.8 of Nyquist: the fit's upper bound is the record's
     Nyquist frequency) and 0.3 Hz over 12 s (3.6 cycles, near its lower bound of 0.05 Hz).
     Noise-free, rtol 1e-4."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     t = np.arange(int((window + 2.0) * fs)) / fs
     x = damped(t, 1.0, 2.0, fd, 0.02, -0.5, 0.0)
     r = damped_sine_fit(t, x, 1.0, window)
@@ -265,7 +265,7 @@ def test_wd_needs_a_sample_rate_above_twice_its_100_hz_band_limit_with_margin():
     """The bilinear W_d is refused at 400 Hz and below (its 100 Hz band limit would sit at
     a quarter of the sampling rate or closer to Nyquist, where the warping moves it) and
     made above."""
-    from tools.analysis.comfort import wd_discrete
+    from rig_plant_models.wheel_loader_osp.comfort import wd_discrete
     for fs in (399.0, 400.0):
         with pytest.raises(ValueError, match="too slow"):
             wd_discrete(fs)
@@ -277,7 +277,7 @@ def test_the_fit_reports_a_growing_oscillation_as_undamped_and_a_small_one_as_it
     """The fit's damping ratio is bounded below by 0: an oscillation that grows (zeta =
     -0.02, a limit cycle building up) comes out at 0 (the solver's bound, to 1e-9); an
     amplitude of 0.2 (under any unit) comes out as it is (rtol 1e-4, noise-free)."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs = 200.0
     t = np.arange(int(5 * fs)) / fs
     grow = 0.5 + np.where(t >= 1.0, np.exp(0.02 * 2 * np.pi * 6.0 * (t - 1.0))
@@ -293,7 +293,7 @@ def test_the_fit_skips_a_start_the_solver_gives_up_on_and_fails_when_none_is_lef
     """scipy's curve_fit raises RuntimeError when it runs out of evaluations: that start is
     skipped and the next one tried (here every start fails but one, the second starting
     phase of the first damping ratio); if every start fails, ValueError says so."""
-    import tools.analysis.comfort as comfort
+    import rig_plant_models.wheel_loader_osp.comfort as comfort
     real = comfort.curve_fit
     calls = []
 
@@ -320,7 +320,7 @@ def test_the_fit_skips_a_start_the_solver_gives_up_on_and_fails_when_none_is_lef
 
 def test_the_fit_refuses_a_record_that_does_not_move_after_t0():
     """A constant 5.0 after t0 (a pressure held): nothing to fit, whatever the constant."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     t = np.arange(500) / 100.0
     x = np.where(t < 1.0, np.sin(2 * np.pi * 3.0 * t), 5.0)
     with pytest.raises(ValueError, match="does not move"):
@@ -328,7 +328,7 @@ def test_the_fit_refuses_a_record_that_does_not_move_after_t0():
 
 
 def test_the_fit_takes_twenty_samples_and_refuses_nineteen():
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs = 100.0
     t = np.arange(300) / fs
     x = damped(t, 1.0, 1.0, 9.0, 0.05, 0.0, 0.0)
@@ -346,7 +346,7 @@ def hps_setup():
 def independent_modes(p, x_rack, keep=None):
     """Frequencies (Hz) and mass-normalised shapes from numpy's general eigensolver on
     M^-1 K (the module uses scipy's symmetric-definite one), sorted by frequency."""
-    from plant_models.hps_variable_ratio.mechanics import mass_diagonal, stiffness_matrix
+    from rig_plant_models.hps_variable_ratio.mechanics import mass_diagonal, stiffness_matrix
     K = stiffness_matrix(p, x_rack)
     m = mass_diagonal(p)
     keep = list(range(12)) if keep is None else keep
@@ -362,7 +362,7 @@ def test_the_named_modes_frequency_change_is_numpy_s_with_shapes_matched_by_hand
     frequency the analysis names, matched at the end by MAC = (a'Mb)^2/(a'Ma b'Mb) computed
     here, and the change in per cent. Both solvers agree to 1e-9 relative on these
     well-separated modes: 1e-6 per cent."""
-    from tools.analysis.modal import analysis, mechanism
+    from rig_plant_models.hps_variable_ratio.modal import analysis, mechanism
     setup = hps_setup()
     res = analysis(setup, n_positions=2)
     travel = setup.plant.rack.travel_m
@@ -370,7 +370,7 @@ def test_the_named_modes_frequency_change_is_numpy_s_with_shapes_matched_by_hand
         p = mechanism(setup, vr)
         f0, v0, m = independent_modes(p, 0.0)
         f1, v1, _ = independent_modes(p, travel)
-        for name, got in res[label]["named"].items():
+        for _name, got in res[label]["named"].items():
             i = int(np.argmin(abs(f0 - got["centre_hz"])))
             a = v0[:, i]
             macs = [(a @ (m * v1[:, j])) ** 2 / ((a @ (m * a)) * (v1[:, j] @ (m * v1[:, j])))
@@ -384,7 +384,7 @@ def test_the_named_modes_frequency_change_is_numpy_s_with_shapes_matched_by_hand
 
 
 def test_mac_is_the_mass_weighted_correlation():
-    from tools.analysis.modal import mac
+    from rig_plant_models.hps_variable_ratio.modal import mac
     a, b, m = np.array([1.0, 0.0]), np.array([1.0, 1.0]), np.array([1.0, 3.0])
     assert mac(a, b, m) == pytest.approx(1.0 / 4.0)       # (1)^2 / (1 * 4)
     assert mac(a, -3.0 * b, m) == pytest.approx(1.0 / 4.0)  # scale and sign free
@@ -397,8 +397,8 @@ def test_held_patches_are_the_reduced_problem_and_interlace_the_free_one():
     are the reduced problem's (numpy, rtol 1e-9), their shapes are zero there, and by
     Cauchy's interlacing theorem for two constraints f_free[i] <= f_held[i] <=
     f_free[i + 2]."""
-    from plant_models.hps_variable_ratio.mechanics import Q_CPL, Q_CPR
-    from tools.analysis.modal import mechanism, modes
+    from rig_plant_models.hps_variable_ratio.mechanics import Q_CPL, Q_CPR
+    from rig_plant_models.hps_variable_ratio.modal import mechanism, modes
     setup = hps_setup()
     p = mechanism(setup, True)
     keep = [i for i in range(12) if i not in (Q_CPL, Q_CPR)]
@@ -434,7 +434,7 @@ def test_the_volume_step_keeps_the_mass_of_a_closed_pair_to_first_order():
     first order in dt. Measured: 9 % of the oil moved at dt = 0.1 ms (dt/tau1 = 0.54), the
     plant's substep, falling by half with each halving: the plant's small volumes do not
     conserve oil to better than this."""
-    from plant_models.hydraulics import orifice_flow
+    from rig_plant_models.hydraulics import orifice_flow
     g_lam = orifice_flow(2e-6, 0.0, CQ, RHO, 2e5)[1]
     tau1 = 2e-5 / (1.5e9 * g_lam)
     errs = []

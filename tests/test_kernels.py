@@ -1,4 +1,4 @@
-"""The compiled kernels' two ways of running (plant_models/kernel.py): the library compiled
+"""The compiled kernels' two ways of running (rig/kernels.py): the library compiled
 ahead of time and numba's JIT give the same log, a replay through the library never
 imports numba, a stale library is never used, and a library that cannot be built costs a
 line on stderr, not the run."""
@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
+from rig import kernels as kernel
+from rig.logs.compare import compare
 from tests.conftest import ROOT
-from plant_models import kernel
-from tools.logs.compare_logs import compare
 
 SCENARIOS = [
     "config/closed_centre_ehps/scenarios/step_10deg.toml",
@@ -99,7 +99,9 @@ def test_an_unknown_kernel_mode_is_refused(tmp_path):
 def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     """The rig controller's kernel reads each component's parameters and state at fixed
     offsets: every component gives exactly the lengths its module declares."""
-    from controllers.closed_centre_ehps import load_force, prefilter as pf, pressure, rig_controller as steering
+    from rig_controllers.closed_centre_ehps import load_force, pressure
+    from rig_controllers.closed_centre_ehps import prefilter as pf
+    from rig_controllers.closed_centre_ehps import rig_controller as steering
     from tests.conftest import make_setup
     ctrl = make_setup(**{"controller.prefilter": prefilter}).make_controller()
     assert len(ctrl.load.parameters()) == load_force.N_LOAD_PARAMETERS

@@ -8,10 +8,10 @@ import threading
 import pytest
 
 from rig.errors import RigInputError
-from rig.live import LiveSpec
-from rig.replay import replay
+from rig.logs.live import LiveSpec
+from rig.logs.reader import read_log
+from rig.sim.replay import replay
 from tests.conftest import STEP, make_setup
-from tools.logs.mcap_log import read_log
 
 websockets = pytest.importorskip("websockets")
 
@@ -148,12 +148,13 @@ def test_a_port_in_use_is_one_line_and_no_log(tmp_path):
 def test_the_shipped_foxglove_layout_plots_signals_the_rig_logs():
     """Every message path of the layout names a topic and field of the article's log."""
     from pathlib import Path
-    from rig import channels as ch
+
+    from rig.logs import channels as ch
     root = Path(__file__).resolve().parents[1]
     layout = json.loads((root / "config/foxglove/closed_centre_ehps_layout.json").read_text())
     fields = {c.topic: set(c.fields) for c in ch.channels_for(make_setup(STEP))}
     paths = []
-    for panel, cfg in layout["configById"].items():
+    for _panel, cfg in layout["configById"].items():
         paths += [p["value"] for p in cfg.get("paths", ())]
         if "topicPath" in cfg:
             assert cfg["topicPath"] in fields

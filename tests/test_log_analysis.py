@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers.closed_centre_ehps import valve as cc_valve
-
 from rig.cli import main
+from rig.logs.signals import oscillation_events, step_response
+from rig_controllers.closed_centre_ehps import valve as cc_valve
 from tests.conftest import make_setup
-from tools.logs.signals import oscillation_events, step_response
 
 FS = 1000.0
 
@@ -56,7 +55,7 @@ def test_step_overshoot_of_a_second_order_response():
 
 @pytest.fixture(scope="module")
 def lowpass_log(tmp_path_factory):
-    from rig.replay import replay
+    from rig.sim.replay import replay
     p = tmp_path_factory.mktemp("lp") / "lp.mcap"
     replay(make_setup(**{"controller.prefilter": "lowpass"}), p)
     return p
@@ -72,7 +71,7 @@ def test_inspect_finds_the_50hz_oscillation(lowpass_log, capsys):
 
 
 def test_boost_curve_from_the_log_is_the_configured_one(default_replay):
-    from tools.logs.log_inspect import valve_from_log
+    from rig_controllers.closed_centre_ehps.boost_log import valve_from_log
     name, valve = valve_from_log(default_replay[1])
     ref = cc_valve(make_setup(), "original")
     assert name == "original"

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from rig.logs.channels import WALL_CLOCK_FIELDS
+from rig.logs.reader import cdr_decoder, read_log
 from tests.conftest import ROOT
-from rig.channels import WALL_CLOCK_FIELDS
-from tools.logs.mcap_log import cdr_decoder, read_log
 
 RIG = str(Path(sys.executable).with_name("rig"))
 STEP = ROOT / "config/closed_centre_ehps/scenarios/step_10deg.toml"
@@ -53,8 +53,9 @@ def test_the_same_run_reads_back_the_same_in_both_encodings(pair):
         if "cycle" in cc.fields:
             assert type(cc.payloads[0]["cycle"]) is int
     # the configuration, but for the encoding asked for (in bench.toml and the overrides)
-    same = lambda log: {k: v for k, v in log.metadata["rig.config"].items()
-                        if k not in ("bench.toml", "overrides")}
+    def same(log):
+        return {k: v for k, v in log.metadata["rig.config"].items()
+                            if k not in ("bench.toml", "overrides")}
     assert same(c) == same(j) and '"encoding":"cdr"' in c.metadata["rig.config"]["bench.toml"]
 
 

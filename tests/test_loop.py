@@ -7,15 +7,25 @@ import itertools
 import can
 import pytest
 
-import rig.loop
-from rig import channels as ch
-from rig.canio import FrameSender
+import rig.loop.cycle
+from rig.canbus.canio import FrameSender
 from rig.config import default_scenario
 from rig.errors import RigInputError
-from rig.loop import ControlLoop
-from rig.safety import (ARMED, FAULT_COMMAND, FAULT_ERROR_FRAME, FAULT_ESTOP, FAULT_REJECTS,
-                        FAULT_STALL, FAULT_TIMEOUT,
-                        FAULT_UNKNOWN_ID, INIT, RUNNING, SAFE)
+from rig.logs import channels as ch
+from rig.loop.cycle import ControlLoop
+from rig.loop.safety import (
+    ARMED,
+    FAULT_COMMAND,
+    FAULT_ERROR_FRAME,
+    FAULT_ESTOP,
+    FAULT_REJECTS,
+    FAULT_STALL,
+    FAULT_TIMEOUT,
+    FAULT_UNKNOWN_ID,
+    INIT,
+    RUNNING,
+    SAFE,
+)
 from tests.conftest import ROOT, make_setup
 
 PERIOD = 0.001
@@ -266,7 +276,7 @@ def test_the_status_frame_carries_the_counts_clamped_to_its_16_bits(bench):
 def test_a_fresh_loop_logs_no_overrun_and_its_compute_time_from_the_counter(bench,
                                                                            monkeypatch):
     ticks = iter([5_000_000, 5_250_000])
-    monkeypatch.setattr(rig.loop, "perf_counter_ns", lambda: next(ticks))
+    monkeypatch.setattr(rig.loop.cycle, "perf_counter_ns", lambda: next(ticks))
     compute_s = bench.cycle(period_s=0.002)
     assert compute_s == pytest.approx(250e-6, rel=1e-12)
     (_, (k, logged, lateness, period, overruns)), = bench.log.of(ch.I_TIMING)

@@ -1,7 +1,7 @@
 """Every article's plant keeps its oil: each hydraulic volume's balance over a replay of the
 article's default scenario, from the plant's oil ledger (the oil through each port; per
 volume the oil its pressure stored, the inflow the step did not store and the oil the
-cavitation clamp created: plant_models.hydraulics.kept_volume_step, each plant's `L`).
+cavitation clamp created: rig_plant_models.hydraulics.kept_volume_step, each plant's `L`).
 
 For each volume, with its ports and their directions, its volume law V(x) and its bulk
 modulus written here from the paper's circuit (not read from the kernel):
@@ -22,7 +22,7 @@ modulus written here from the paper's circuit (not read from the kernel):
 4. cavitation only adds oil, and only in a volume whose pressure reached zero.
 
 The mass balance's error of a volume over the run, the ports' oil less its growth and its
-stored oil, is then its unstored less its cavitated oil: tools/analysis/oil_balance.py
+stored oil, is then its unstored less its cavitated oil: rig/studies/oil_balance.py
 prints it per volume and article. The power steering's supply line and cylinder, which
 the plant does not step as such volumes, are balanced at every substep too (their test's
 docstring).
@@ -32,8 +32,8 @@ import math
 import numpy as np
 import pytest
 
-from rig.config import CONFIG_ROOT, RigSetup, default_scenario
-from rig.replay import replay
+from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario
+from rig.sim.replay import replay
 
 ROUNDING = 1e-9          # of the oil through a volume: sums of ~1e5 terms in float64
 
@@ -63,7 +63,7 @@ def replay_by_substep(monkeypatch, tmp_path, article, plant_cls, n_args, keep=No
     """Replay the article's default scenario with plant_cls.step run one substep at a time
     (the same substeps, so the same replay), keeping the state (or its slots `keep`, a list
     or a function of the plant giving one) after each. Returns (plant, Substeps)."""
-    bench = CONFIG_ROOT / article / "bench.toml"
+    bench = SHIPPED_CONFIG / article / "bench.toml"
     setup = RigSetup(bench, default_scenario(bench),
                      {tuple(k.split(".")): v for k, v in overrides.items()})
     rows, plants = [], []
@@ -151,7 +151,7 @@ def assert_idle(states, layout, idle):
 
 @pytest.mark.parametrize("mode", ["closed_centre", "open_centre"])
 def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
-    from plant_models.closed_centre_ehps.steering_rig import L, S, SteeringRigPlant
+    from rig_plant_models.closed_centre_ehps.steering_rig import L, S, SteeringRigPlant
     plant, x = replay_by_substep(monkeypatch, tmp_path, "closed_centre_ehps", SteeringRigPlant,
                                  3, **{"controller.mode": mode})
     q = plant.params
@@ -209,7 +209,7 @@ def beta_eff_eq7(p, beta0, a, n, p0):
 def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
     """The fill from tank pressure, the step onto the end stop and 0.3 s of the hold (its
     2 us substep makes the whole 3.5 s a few million substeps)."""
-    from plant_models.steering_unit_end_stop.unit import EndStopPlant, L, P, S
+    from rig_plant_models.steering_unit_end_stop.unit import EndStopPlant, L, P, S
     volumes = {  # pressure: (ports, volume parameter), the circuit of the paper's Fig. 4
         S.P1: ({L.OIL_SUPPLY_TO_P1: 1, L.OIL_P1_TO_P2R: -1, L.OIL_P1_TO_PL: -1,
                 L.OIL_P1_TO_P2: -1, L.OIL_RELIEF: -1}, P.V1, L.STORED_P1),
@@ -252,7 +252,7 @@ def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
 
 
 def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
-    from plant_models.wheel_loader_osp.loader import L, LoaderPlant, P, S
+    from rig_plant_models.wheel_loader_osp.loader import L, LoaderPlant, P, S
     volumes = {  # pressure: (ports, volume), the circuit of the paper's Fig. 2 as modelled
         S.P_PUMP: {L.OIL_PUMP: 1, L.OIL_PUMP_TO_CF: -1, L.OIL_PUMP_TO_EF: -1},
         S.P_CF: {L.OIL_PUMP_TO_CF: 1, L.OIL_CF_TO_G1: -1, L.OIL_CF_TO_G2: -1,
@@ -312,8 +312,8 @@ def test_the_loader_s_valve_edges_lose_no_oil_between_their_ports():
     (orifice_flow of that edge, here), whatever the pressures; and every conductance is
     >= 0. (The EHi's LS edge once took its oil into the LS line from nowhere: its fed port
     did not lose it. The replay's LS edge carries no oil, so only this test sees it.)"""
-    from plant_models.hydraulics import orifice_flow
-    from plant_models.wheel_loader_osp.loader import _ehi_edges, _osp_edges
+    from rig_plant_models.hydraulics import orifice_flow
+    from rig_plant_models.wheel_loader_osp.loader import _ehi_edges, _osp_edges
     rng = np.random.default_rng(7)
     cq, rho, ptr, pt = 0.65, 870.0, 2e5, 1e5
     for _ in range(200):
@@ -338,14 +338,21 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
     nodes have a flow-pressure coefficient (the relief's gain, the valve's dQ_s/dP_s), so
     at every substep the line's oil so far, sum C_i dp_i, is the pump's less the relief's
     and the valve's, less the end nodes' unstored oil, sum dt g dp over the substeps (the
-    linearly implicit step's share, plant_models.hydraulics.kept_volume_step), with g the
+    linearly implicit step's share, rig_plant_models.hydraulics.kept_volume_step), with g the
     valve's (eq 11-12 at the substep's twist and start pressures) and the relief's. The
     cylinder is one differential volume, V_half/(2 beta) (eq 13), fed by the bridge's load
     flow and grown by the piston's travel relative to the housing, its unstored oil
     likewise. Both to rounding. The first 1.5 s of the 1 rad/s steer, 10 us substeps."""
-    from plant_models.hps_variable_ratio.mechanics import Q_C, Q_H, Q_P, Q_R
-    from plant_models.hps_variable_ratio.plant import (H, I_NODES, I_PL, I_Q, L, HpsPlant,
-                                                       valve_flows)
+    from rig_plant_models.hps_variable_ratio.mechanics import Q_C, Q_H, Q_P, Q_R
+    from rig_plant_models.hps_variable_ratio.plant import (
+        I_NODES,
+        I_PL,
+        I_Q,
+        H,
+        HpsPlant,
+        L,
+        valve_flows,
+    )
     ports = [L.OIL_PUMP, L.OIL_RELIEF, L.OIL_TO_VALVE, L.OIL_TO_LOAD]
     plant, x = replay_by_substep(
         monkeypatch, tmp_path, "hps_variable_ratio", HpsPlant, 1,
@@ -385,11 +392,12 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
 
 
 def test_the_oil_balance_tool_reads_each_volume_from_the_replay_s_ledger(capsys, tmp_path):
-    """tools/analysis/oil_balance.py: strict JSON of each volume's stored, unstored and
+    """rig/studies/oil_balance.py: strict JSON of each volume's stored, unstored and
     cavitated oil, as the replay's ledger has them; a missing bench is one line, exit 2."""
     import json
-    from tools.analysis import oil_balance
-    bench = CONFIG_ROOT / "steering_unit_end_stop" / "bench.toml"
+
+    from rig.studies import oil_balance
+    bench = SHIPPED_CONFIG / "steering_unit_end_stop" / "bench.toml"
     scenario = tmp_path / "short.toml"          # the default hold, its first 0.6 s
     scenario.write_text(default_scenario(bench).read_text().replace("duration_s = 3.5",
                                                                     "duration_s = 0.6"))
@@ -413,7 +421,7 @@ def test_rig_replay_says_when_the_plant_cavitated(tmp_path, capsys):
     replay's summary names the oil the clamp created there, as the ledger has it; the
     closed-centre rig's default replay does not cavitate and says nothing of it."""
     from rig.cli import main
-    bench = CONFIG_ROOT / "wheel_loader_osp" / "bench.toml"
+    bench = SHIPPED_CONFIG / "wheel_loader_osp" / "bench.toml"
     scenario = default_scenario(bench)
     assert main(["replay", str(scenario), "--out", str(tmp_path / "wl.mcap"),
                  "--no-progress"]) == 0
@@ -422,7 +430,7 @@ def test_rig_replay_says_when_the_plant_cavitated(tmp_path, capsys):
     ledger = replay(RigSetup(bench, scenario), tmp_path / "again.mcap").oil_ledger
     assert f"{ledger['cavitated_left'] * 1e6:.2f} cm3 of oil in left" in line
     assert ledger["cavitated_left"] > 0.0
-    bench = CONFIG_ROOT / "closed_centre_ehps" / "bench.toml"
+    bench = SHIPPED_CONFIG / "closed_centre_ehps" / "bench.toml"
     assert main(["replay", str(default_scenario(bench)), "--out", str(tmp_path / "cc.mcap"),
                  "--no-progress"]) == 0
     assert "cavitated" not in capsys.readouterr().out

@@ -16,19 +16,31 @@ import threading
 import can
 import pytest
 
-from rig.calibration import (Calibration, CalibrationEntry, RestSampler, calibration_for,
-                             read_calibration, tare_offsets, write_calibration)
-from rig.canio import open_bus
-from rig.daemon import BenchDaemon
+from rig.bench.calibration import (
+    Calibration,
+    CalibrationEntry,
+    RestSampler,
+    calibration_for,
+    read_calibration,
+    tare_offsets,
+    write_calibration,
+)
+from rig.bench.daemon import BenchDaemon
+from rig.bench.operator import (
+    SOCKET_NAME,
+    ControlServer,
+    OperatorRequests,
+    check_socket,
+    send_request,
+)
+from rig.canbus.canio import open_bus
 from rig.errors import RigInputError
-from rig.operator import (SOCKET_NAME, ControlServer, OperatorRequests, check_socket,
-                          send_request)
-from rig.plant_runner import LockstepClock, PlantRunner
-from rig.stop import StopRequest
+from rig.loop.stop import StopRequest
+from rig.sim.plant_runner import LockstepClock, PlantRunner
+from rig.logs.reader import read_log
 from tests.conftest import CONFIG, ROOT, make_setup
 
 AT_REST = CONFIG / "scenarios" / "at_rest.toml"
-from tools.logs.mcap_log import read_log
 
 SAFE = make_setup().safe_commands
 PERIOD = 0.001
@@ -211,7 +223,7 @@ def test_sigusr1_is_a_reset_request(tmp_path):
 
 def test_a_run_with_no_plant_never_arms_and_says_so(tmp_path):
     setup = make_setup(**{"can.channel": f"operator-{next(_channels)}"})
-    from rig.clock import VirtualClock
+    from rig.loop.clock import VirtualClock
     daemon = BenchDaemon(setup, tmp_path / "empty.mcap", clock=VirtualClock(0.0),
                          duration_s=0.05, install_signals=False, realtime=False)
     summary = daemon.run()
@@ -250,7 +262,7 @@ def test_control_socket_answers_one_line_and_refuses_what_is_not_a_request(tmp_p
                          "id": reply["id"], "by": f"root (uid 0, pid {os.getpid()})",
                          "utc": reply["utc"]}
         answered = datetime.datetime.fromisoformat(reply["utc"])
-        assert abs((datetime.datetime.now(datetime.timezone.utc) - answered).total_seconds()) \
+        assert abs((datetime.datetime.now(datetime.UTC) - answered).total_seconds()) \
             < 60
         assert reply["id"].startswith(f"{os.getpid()}-")
         with pytest.raises(RigInputError, match="not a request"):
@@ -292,7 +304,7 @@ def test_rig_run_enable_is_refused_where_the_bench_does_not_allow_it(tmp_path):
 
 
 # --- calibration -----------------------------------------------------------------------------
-NOW = datetime.datetime(2026, 12, 17, 9, 0, tzinfo=datetime.timezone.utc)
+NOW = datetime.datetime(2026, 12, 17, 9, 0, tzinfo=datetime.UTC)
 
 
 def entry(offset, gain=1.0, made=NOW, days=90.0):

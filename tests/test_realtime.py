@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from rig import log as rl
-from rig.clock import MonotonicClock
-from tools.logs.mcap_log import read_log
+from rig.logs import writer as rl
+from rig.logs.reader import read_log
+from rig.loop.clock import MonotonicClock
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,10 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PLACEMENT = r"""
 import json, os, sys, tempfile
 from pathlib import Path
-from rig import log as rl
+from rig.logs import writer as rl
 from rig.config import RealtimeSection
-from rig.operator import ControlServer, OperatorRequests
-from rig.realtime import apply_realtime
+from rig.bench.operator import ControlServer, OperatorRequests
+from rig.loop.realtime import apply_realtime
 rl.start_writer()                                   # a writer started before the set-up
 before = os.sched_getaffinity(0)
 applied, warnings = apply_realtime(RealtimeSection(priority=10, cpu=0))
@@ -75,7 +75,7 @@ def test_the_writer_and_the_control_thread_run_normal_and_off_the_loop_s_cpu():
 def test_a_helper_stays_where_it_is_while_the_loop_is_not_pinned(tmp_path):
     """No [realtime] cpu (this process never pinned its loop): nothing is moved, a helper
     keeps the CPUs it had."""
-    from rig import realtime
+    from rig.loop import realtime
     assert realtime.helper_cpus() is None
     with rl.McapLog(tmp_path / "n.mcap", [rl.Channel("/x", ("i",))], {}) as log:
         assert os.sched_getaffinity(log._proc.pid) == os.sched_getaffinity(0)
@@ -167,8 +167,8 @@ def test_the_clock_sleeps_to_the_spin_tail_and_busy_waits_the_rest(spin_s):
 
 def test_the_daemon_s_clock_takes_its_spin_from_the_bench():
     """Only a daemon that applies the real-time set-up (`rig run`'s) spins."""
+    from rig.bench.daemon import BenchDaemon
     from rig.config import RigSetup, parse_overrides
-    from rig.daemon import BenchDaemon
     setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", None,
                      parse_overrides(["realtime.spin_us=40"]))
     assert BenchDaemon(setup, "/nonexistent/x.mcap", realtime=True).clock.spin_s == \

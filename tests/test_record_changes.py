@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from rig.config import RigSetup, parse_overrides
-from rig.deviation import LOOSER, TIGHTER, safety_changes
+from rig.config.deviation import LOOSER, TIGHTER, safety_changes
 from tests.adversarial import refused, run
 from tests.conftest import ROOT
 
@@ -114,7 +114,7 @@ def test_a_step_that_raises_a_safety_limit_needs_a_deviation(tmp_path, capsys):
     assert "limits.signal.right_chamber_pressure_pa.max" in screen
     assert ("deviation", reason) in props
     # and the step's own log says it, which rig inspect shows
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
     run_meta = read_log(out / record["steps"][0]["log"]).metadata["rig.run"]
     assert run_meta["deviation"] == reason and run_meta["step"] == "at rest"
     assert run_meta["set"] == "scenario.duration_s=0.2 " + raise_limit[0]

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from rig import channels as ch
-from rig.replay import replay
+from rig.logs import channels as ch
+from rig.logs.reader import read_log
+from rig.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
+from rig.sim.replay import replay
+from rig_controllers.closed_centre_ehps import valve as cc_valve
 from tests.conftest import STEP, make_setup
-from tools.logs.mcap_log import read_log
-from tools.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
-from controllers.closed_centre_ehps import valve as cc_valve
 
 PAPER_CASES = {
     "open_centre_prefilter": {"controller.prefilter": "open_centre"},
@@ -210,7 +210,8 @@ def test_lockstep_bus_is_chosen_by_its_interface_string_and_keeps_frames_apart()
     """The replay's bus: python-can finds it by name (entry point); every other bus on the
     channel gets its own copy of each frame, in order, with the sender's timestamp."""
     import can
-    from rig.canio import data_frame
+
+    from rig.canbus.canio import data_frame
     a = can.Bus(interface="lockstep", channel="lockstep-test")
     b = can.Bus(interface="lockstep", channel="lockstep-test")
     c = can.Bus(interface="lockstep", channel="lockstep-test")
@@ -241,7 +242,8 @@ def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
     """The log writer's add_batch reaches into mcap's Writer: the same messages written
     with mcap's add_message and with it give byte-identical files."""
     from mcap.writer import CompressionType
-    from rig.log import fast_writer_class
+
+    from rig.logs.writer import fast_writer_class
     Writer = fast_writer_class()
     rng = np.random.default_rng(5)
     msgs = [(int(rng.integers(0, 3)), 1_000_000 * k + int(rng.integers(0, 999)),

@@ -8,11 +8,26 @@ import math
 import cantools
 import pytest
 
-from rig.codec import RigCodec, crc8_sae_j1850
-from rig.safety import (ARMED, FAULT_COMMAND, FAULT_COUNTER_JUMP, FAULT_COUNTER_REPEAT,
-                        FAULT_CRC, FAULT_LENGTH, FAULT_RANGE, FAULT_UNKNOWN_ID, INIT, OK,
-                        RUNNING, SAFE, BenchSafety, CommandLimits, FrozenSensorCheck,
-                        ReceiveChecker, Supervisor)
+from rig.canbus.codec import RigCodec, crc8_sae_j1850
+from rig.loop.safety import (
+    ARMED,
+    FAULT_COMMAND,
+    FAULT_COUNTER_JUMP,
+    FAULT_COUNTER_REPEAT,
+    FAULT_CRC,
+    FAULT_LENGTH,
+    FAULT_RANGE,
+    FAULT_UNKNOWN_ID,
+    INIT,
+    OK,
+    RUNNING,
+    SAFE,
+    BenchSafety,
+    CommandLimits,
+    FrozenSensorCheck,
+    ReceiveChecker,
+    Supervisor,
+)
 from tests.conftest import CONFIG
 
 DBC = CONFIG / "closed_centre_ehps.dbc"

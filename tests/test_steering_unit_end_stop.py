@@ -9,14 +9,19 @@ import numpy as np
 import pytest
 from scipy.optimize import fsolve
 
-from controllers.steering_unit_end_stop import torque_at
-from plant_models.steering_unit_end_stop import unit as esu
 from rig.config import RigSetup
 from rig.errors import RigInputError
-from rig.replay import replay
+from rig.logs.reader import read_log
+from rig.sim.replay import replay
+from rig_controllers.steering_unit_end_stop import torque_at
+from rig_plant_models.steering_unit_end_stop import unit as esu
+from rig_plant_models.steering_unit_end_stop.end_stop import (
+    OSCILLATION_THRESHOLD_RAD_S,
+    hold_measures,
+    in_paper_order,
+    mechanism,
+)
 from tests.conftest import ROOT
-from tools.analysis.end_stop import OSCILLATION_THRESHOLD_RAD_S, hold_measures, in_paper_order, mechanism
-from tools.logs.mcap_log import read_log
 
 CONFIG = ROOT / "config" / "steering_unit_end_stop"
 HOLD = CONFIG / "scenarios" / "hold_3nm.toml"
@@ -49,13 +54,15 @@ def test_bulk_modulus_of_eq7():
 
 def test_orifice_areas_at_their_breakpoints():
     au, af, ua, fa = 0.5e-6, 8e-6, 2 * DEG, 15 * DEG
-    edge = lambda a, s: esu.edge_area(a, s, au, af, ua, fa)
+    def edge(a, s):
+        return esu.edge_area(a, s, au, af, ua, fa)
     assert edge(0.0, 1.0) == edge(0.0, -1.0) == au               # underlapped: open in neutral
     assert edge(-ua, 1.0) == 0.0 and edge(ua, -1.0) == 0.0       # closed 2 deg the other way
     assert edge(fa, 1.0) == pytest.approx(af) and edge(-fa, -1.0) == pytest.approx(af)
     assert edge(7.5 * DEG, 1.0) == pytest.approx(au + 0.5 * (af - au))
-    from plant_models.hydraulics import ramp_area
-    bleed = lambda a: ramp_area(a, 13 * DEG, 15 * DEG, 0.4e-6)         # A1314
+    from rig_plant_models.hydraulics import ramp_area
+    def bleed(a):
+        return ramp_area(a, 13 * DEG, 15 * DEG, 0.4e-6)         # A1314
     assert bleed(12.9 * DEG) == 0.0 and bleed(-12.9 * DEG) == 0.0
     assert bleed(14 * DEG) == pytest.approx(0.2e-6) == bleed(-14 * DEG)
     assert bleed(16 * DEG) == pytest.approx(0.4e-6)
@@ -69,7 +76,7 @@ def test_neutral_pressures_solve_the_orifice_network():
     cylinder otherwise creeps, and there is no steady state to compare with), and the
     cylinder's port volumes made small so that the steady state comes within 2 s (it does
     not depend on them)."""
-    from plant_models.steering_unit_end_stop import parameters
+    from rig_plant_models.steering_unit_end_stop import parameters
     s = setup(**{"scenario.profile.torque_nm": 0.0, "scenario.duration_s": 2.0,
                  "plant.mechanics.coulomb_friction_nm": 5.0,
                  "plant.volumes.full_chamber_m3": 5.0e-6, "plant.volumes.emptied_port_m3": 5.0e-6})
@@ -79,7 +86,8 @@ def test_neutral_pressures_solve_the_orifice_network():
         y = plant.step(0.0)
     a = y[4]
     k = v["cd"] * math.sqrt(2.0 / v["rho"])
-    q = lambda area, dp: k * area * math.copysign(math.sqrt(abs(dp)), dp)
+    def q(area, dp):
+        return k * area * math.copysign(math.sqrt(abs(dp)), dp)
     areas = [esu.edge_area(a, sgn, v["a_under"], v["a_full"], v["under_angle"], v["full_angle"])
              for sgn in (1.0, 1.0, -1.0, -1.0)]                       # A2R, A4L, A2L, A3R
     pt = v["tank_pressure"]
@@ -98,7 +106,7 @@ def test_neutral_pressures_solve_the_orifice_network():
 
 
 def test_torque_profiles():
-    from plant_models.steering_unit_end_stop import TorqueProfile
+    from rig_plant_models.steering_unit_end_stop import TorqueProfile
     h = TorqueProfile(kind="hold", start_s=0.3, torque_nm=3.0, rise_s=0.2)
     assert torque_at(h, 0.2) == 0.0 and torque_at(h, 0.4, "left") == pytest.approx(-1.5)
     assert torque_at(h, 2.0, "left") == -3.0 and torque_at(h, 2.0, "right") == 3.0
@@ -184,7 +192,7 @@ def test_p2_is_the_divider_of_a1314_and_a10_with_p1_on_the_relief(tmp_path):
     centring spring (0.05 rad/s). With the calibrated 11.5 Nm/rad, A10 x2 oscillates at
     3 Nm, and above its band the wheel creeps faster and the gear set's flow joins P2's:
     1 % off the divider at 3.2 Nm (0.08 rad/s), 9 % at 3.5 Nm (0.27 rad/s)."""
-    from tools.logs.mcap_log import series
+    from rig.logs.reader import series
     a10 = 2.0e-6
     log = hold(tmp_path, 3.0, **{"plant.orifices.a10_area_m2": a10,
                                  "plant.mechanics.spring_stiffness_nm_per_rad": 10.0,
@@ -209,7 +217,7 @@ def test_ramp_band_finds_a_synthetic_burst_where_it_was_put():
     window counts from the first one that holds enough of the burst to swing 1 rad/s: its
     centre lies up to half a window (0.25 Nm) before the burst's start and after its end,
     plus the 0.1 Nm hop."""
-    from tools.analysis.end_stop import ramp_band
+    from rig_plant_models.steering_unit_end_stop.end_stop import ramp_band
     t = np.arange(0.0, 12.0, 1e-3)
     mag = np.where(t <= 6.0, t, 12.0 - t)
     up = t <= 6.0

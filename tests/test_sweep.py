@@ -25,7 +25,7 @@ def rig(*argv, **kw):
 
 
 def table(out):
-    from tools.sweeps.engine import table_rows
+    from rig.studies.sweep import table_rows
     rows = json.loads((Path(out) / "results.json").read_text())["rows"]
     return [{k: v for k, v in r.items() if k != "log"} for r in table_rows(rows)]
 
@@ -39,7 +39,7 @@ def local_smoke(tmp_path_factory):
 
 
 def test_local_sweep_equals_each_run_done_directly(local_smoke, tmp_path):
-    from tools.sweeps.engine import load_sweep, run_case, table_rows
+    from rig.studies.sweep import load_sweep, run_case, table_rows
     _, plan = load_sweep(SMOKE)
     direct = [run_case(s, str(tmp_path)) for s in plan]
     ours = table(local_smoke)
@@ -221,7 +221,7 @@ def test_a_stopped_sweep_keeps_its_rows_and_leaves_no_lock(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "stopped by SIGTERM" in lines[0], err
     assert not (out / "sweep.lock").exists() and not (out / ".sweep.lock.lock").exists()
-    from tools.sweeps.engine import load_sweep, read_rows
+    from rig.studies.sweep import load_sweep, read_rows
     s, plan = load_sweep(sw)
     assert len(read_rows(out, plan, s.measures)) >= 1       # every line a complete row
 
@@ -275,6 +275,7 @@ def _damage(lines, how):
 def test_resume_refuses_a_damaged_results_file_by_its_line_and_changes_nothing(
         local_smoke, tmp_path, capsys, how):
     import shutil
+
     from rig.cli import main
     out = tmp_path / "out"
     shutil.copytree(local_smoke, out)
@@ -292,7 +293,8 @@ def test_resume_takes_a_torn_last_line_as_the_run_a_kill_cut(local_smoke, tmp_pa
     """The line a killed sweep was writing (no newline yet) is dropped and that run done
     again; every complete row is kept."""
     import shutil
-    from tools.sweeps.engine import load_sweep, read_rows
+
+    from rig.studies.sweep import load_sweep, read_rows
     out = tmp_path / "out"
     shutil.copytree(local_smoke, out)
     text = (out / "results.jsonl").read_text()
@@ -323,6 +325,7 @@ def test_bad_sweep_files_are_one_line(edit, needle, tmp_path):
 
 def test_inspect_a_folder_summarises_every_log(tmp_path, default_replay, capsys):
     import shutil
+
     from rig.cli import main
     shutil.copy(default_replay[0].path, tmp_path / "a.mcap")
     shutil.copy(default_replay[0].path, tmp_path / "b.mcap")

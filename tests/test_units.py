@@ -1,13 +1,13 @@
 """The units of every numeric field every article logs, read off its name by the one table
-(tools/logs/units.py): each gets the unit its name says, written out by hand here for
+(rig/logs/fields.py): each gets the unit its name says, written out by hand here for
 every suffix the articles use, and a plot's axis label names it."""
 import math
 
 import pytest
 
-from rig import channels as ch
-from rig.config import CONFIG_ROOT, RigSetup, default_scenario
-from tools.logs.units import axis_label, display_unit, resolve_field, si_unit
+from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario
+from rig.logs import channels as ch
+from rig.logs.fields import axis_label, display_unit, resolve_field, si_unit
 
 # by hand: the SI unit each name's ending says, and what the rig shows it in
 EXPECTED = {
@@ -24,7 +24,7 @@ UNITLESS = {"cycle", "overruns", "rig_state", "sleeve_stuck"}
 
 def logged_numeric_fields():
     names = set()
-    for bench in sorted(CONFIG_ROOT.glob("*/bench.toml")):
+    for bench in sorted(SHIPPED_CONFIG.glob("*/bench.toml")):
         setup = RigSetup(bench, default_scenario(bench))
         for c in ch.channels_for(setup, setup.make_plant().TRUTH):
             types = c.types or ("number",) * len(c.fields)

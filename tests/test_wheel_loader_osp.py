@@ -28,7 +28,8 @@ def setup_for(scenario=QUARTER, *sets):
 # --- ISO 2631-1 measures ----------------------------------------------------------------------
 def test_wd_weighting_matches_the_standards_table():
     from scipy.signal import freqs
-    from tools.analysis.comfort import wd_continuous
+
+    from rig_plant_models.wheel_loader_osp.comfort import wd_continuous
     num, den = wd_continuous()
     f = np.array(list(ISO_WD))
     _, h = freqs(num, den, worN=2 * np.pi * f)
@@ -48,7 +49,7 @@ def test_wd_weighting_matches_the_standards_table():
 def test_wd_discrete_filter_weights_sines_as_the_table_says():
     """Filter sines at the loop's 500 Hz through the discrete weighting and read the gain
     from the RMS of the settled output."""
-    from tools.analysis.comfort import rms, weighted
+    from rig_plant_models.wheel_loader_osp.comfort import rms, weighted
     fs = 500.0
     t = np.arange(int(40 * fs)) / fs
     for f, w in ISO_WD.items():
@@ -60,7 +61,7 @@ def test_wd_discrete_filter_weights_sines_as_the_table_says():
 
 
 def test_rms_and_running_rms_of_a_sine_are_amplitude_over_root_two():
-    from tools.analysis.comfort import rms, running_rms
+    from rig_plant_models.wheel_loader_osp.comfort import rms, running_rms
     fs, f, a = 500.0, 3.0, 2.0
     t = np.arange(int(10 * fs)) / fs
     x = a * np.sin(2 * np.pi * f * t)
@@ -74,7 +75,7 @@ def test_rms_and_running_rms_of_a_sine_are_amplitude_over_root_two():
 
 
 def test_damped_sine_fit_recovers_frequency_and_damping():
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     fs = 500.0
     t = np.arange(int(6 * fs)) / fs
     f, zeta = 3.2, 0.08
@@ -90,7 +91,7 @@ def test_damped_sine_fit_recovers_frequency_and_damping():
 # --- the damping controller --------------------------------------------------------------------
 @pytest.mark.parametrize("form", ["eq9", "highpass", "bandpass"])
 def test_gradient_filter_matches_its_continuous_form(form):
-    from controllers.wheel_loader_osp.active_damping import gradient_filter
+    from rig_controllers.wheel_loader_osp.active_damping import gradient_filter
     k, fb, dt = 5e-11, 3.0, 0.002
     w = 2 * np.pi * fb
     cont = {"eq9": control.tf([k * w, 0], [1, w]),
@@ -150,7 +151,7 @@ def exact_bilinear(num, den, dt):
 
 
 def test_damping_controller_has_no_static_gain_and_bleeds_the_rising_side():
-    from controllers.wheel_loader_osp.active_damping import ActiveDampingController
+    from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
     c = ActiveDampingController(enabled=True, form="eq9", gain_m3_per_pa=1e-12, break_hz=3.0,
                                 rated_flow_m3_s=3.3e-4, dt_s=0.002)
     m = {"right_cylinder_pressure_pa": 50e5, "left_cylinder_pressure_pa": 10e5}
@@ -170,7 +171,7 @@ def test_table1_presets_are_the_papers_settings_in_either_reading_of_k():
     """settings() is (the derivative gain of eq 9 in m^3/Pa, omega in Hz). Read as the gain
     above the break (the default), Table 1's K is K*omega of eq 9: the derivative gain is
     K/omega; read as the derivative gain it is K itself."""
-    from controllers.wheel_loader_osp import settings
+    from rig_controllers.wheel_loader_osp import settings
     s = setup_for(QUARTER, 'damping.preset="test14"')
     assert s.bench.damping.gain_reading == "above_break"
     assert settings(s.bench) == (7.5e-11 / (2 * math.pi * 5.0), 5.0)
@@ -182,7 +183,7 @@ def test_table1_presets_are_the_papers_settings_in_either_reading_of_k():
     s = setup_for(QUARTER, "damping.gain_m3_per_s_pa=3e-11", "damping.break_hz=2.0")
     assert settings(s.bench) == (3e-11 / (2 * math.pi * 2.0), 2.0)
     # the filter's gain far above the break is the gain above the break
-    from controllers.wheel_loader_osp.active_damping import gradient_filter
+    from rig_controllers.wheel_loader_osp.active_damping import gradient_filter
     k, f = settings(s.bench)
     filt = gradient_filter("eq9", k, f, 0.002)
     w = 2 * math.pi * 100.0
@@ -204,7 +205,7 @@ def test_a_gain_in_both_readings_at_once_is_refused(tmp_path, capsys):
 
 # --- plant parts -----------------------------------------------------------------------------
 def test_cylinder_lever_is_the_derivative_of_its_length():
-    from plant_models.wheel_loader_osp.loader import cylinder_kinematics
+    from rig_plant_models.wheel_loader_osp.loader import cylinder_kinematics
     a, b, g0 = 0.6, 0.8, math.radians(80)
     for alpha in np.radians([-40, -10, 0, 15, 40]):
         length, lever = cylinder_kinematics(alpha, a, b, g0)
@@ -217,7 +218,7 @@ def test_cylinder_lever_is_the_derivative_of_its_length():
 
 
 def test_tyre_hysteresis_follows_the_four_steps_of_fig_11():
-    from plant_models.wheel_loader_osp.loader import tyre_hysteresis
+    from rig_plant_models.wheel_loader_osp.loader import tyre_hysteresis
     k, slide = 2e6, 45e3
     z, torques = 0.0, []
     path = [1e-4] * 400 + [-1e-4] * 800            # right 2.3 deg, then left 4.6 deg
@@ -239,12 +240,12 @@ def test_hydraulic_natural_frequency_of_the_locked_cylinder():
     1/V_L)) through the lever, plus the tyres' elastic stiffness, on the articulated mass:
     compare the replay's undamped frequency with that estimate (the damping ratio is small,
     so damped and natural frequencies agree to within it)."""
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     for load in ("empty", "loaded"):
         s = setup_for(QUARTER, f"plant.vehicle.load_case={load}", "damping.enabled=false")
         t, c = replay_columns(s)
         p = s.plant
-        from plant_models.wheel_loader_osp.loader import cylinder_kinematics
+        from rig_plant_models.wheel_loader_osp.loader import cylinder_kinematics
         alpha = c["articulation_angle_rad"][-1]
         length, lever = cylinder_kinematics(alpha, p.cylinder.lever_front_m,
                                             p.cylinder.lever_rear_m,
@@ -263,8 +264,9 @@ def test_hydraulic_natural_frequency_of_the_locked_cylinder():
 def replay_columns(setup, tmp=None):
     import tempfile
     from pathlib import Path
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "r.mcap"
         replay(setup, out)
@@ -292,7 +294,7 @@ def quarter_turns():
 
 
 def test_undamped_oscillation_after_the_stop_lies_in_the_papers_band(quarter_turns):
-    from tools.analysis.comfort import damped_sine_fit
+    from rig_plant_models.wheel_loader_osp.comfort import damped_sine_fit
     f = {}
     for load in ("empty", "loaded"):
         t, c = quarter_turns[load, "off"]
@@ -302,7 +304,7 @@ def test_undamped_oscillation_after_the_stop_lies_in_the_papers_band(quarter_tur
 
 
 def test_damping_lowers_the_weighted_lateral_acceleration(quarter_turns):
-    from tools.analysis.comfort import comfort
+    from rig_plant_models.wheel_loader_osp.comfort import comfort
     for load in ("empty", "loaded"):
         base = comfort(quarter_turns[load, "off"][1]["seat_lateral_acceleration_m_s2"], 500.0)
         for damping in ("test3", "low_gain"):
@@ -334,6 +336,7 @@ def test_static_gain_kept_at_low_gain_and_what_table1_gains_cost():
 
 def test_a_replay_of_every_scenario_is_a_valid_log_read_by_inspect(tmp_path, capsys):
     import json
+
     from rig.cli import main
     for sc in sorted((ARTICLE / "scenarios").glob("*.toml")):
         out = tmp_path / f"{sc.stem}.mcap"
@@ -350,8 +353,8 @@ def test_a_replay_of_every_scenario_is_a_valid_log_read_by_inspect(tmp_path, cap
 
 def test_faults_and_bad_input_behave_as_for_the_first_article(tmp_path, capsys):
     from rig.cli import main
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     # a sensor frame lost: timeout, safe, the EHi at null
     drop = lambda fid, data, t: None if fid == 0x121 and t >= 0.5 else data  # noqa: E731
     s = setup_for(QUARTER, "scenario.duration_s=1.0", "damping.enabled=true")
@@ -379,7 +382,7 @@ def test_faults_and_bad_input_behave_as_for_the_first_article(tmp_path, capsys):
 def test_the_damping_filter_refuses_a_form_it_does_not_know(form):
     """Forms that sort before, between and after the known ones (eq9 < highpass < bandpass
     is not their order; each is compared by name)."""
-    from controllers.wheel_loader_osp.active_damping import gradient_filter
+    from rig_controllers.wheel_loader_osp.active_damping import gradient_filter
     with pytest.raises(ValueError, match=f"unknown filter form '{form}'"):
         gradient_filter(form, 5e-11, 3.0, 0.002)
 
@@ -391,8 +394,10 @@ def test_the_damping_controller_logs_dp_q_and_u_and_starts_without_a_kick(enable
     pressure); a step in dp after that gives the filter's first coefficient times it; the
     status mode is 1 with damping on and 0 with it off; off, the command is 0 and the
     internals still computed."""
-    from controllers.wheel_loader_osp.active_damping import (ActiveDampingController,
-                                                             gradient_filter)
+    from rig_controllers.wheel_loader_osp.active_damping import (
+        ActiveDampingController,
+        gradient_filter,
+    )
     k, fb, dt, rated = 5e-11, 3.0, 0.002, 3.3e-4
     c = ActiveDampingController(enabled=enabled, form="eq9", gain_m3_per_pa=k, break_hz=fb,
                                 rated_flow_m3_s=rated, dt_s=dt)
@@ -416,6 +421,6 @@ def test_the_damping_controller_logs_dp_q_and_u_and_starts_without_a_kick(enable
 def test_the_damping_controller_s_settings_are_keyword_only():
     """Six numbers and flags of which any two swapped (a gain for a break frequency) would
     still run: a positional call is refused."""
-    from controllers.wheel_loader_osp.active_damping import ActiveDampingController
+    from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
     with pytest.raises(TypeError):
         ActiveDampingController(True, "eq9", 5e-11, 3.0, 3.3e-4, 0.002)

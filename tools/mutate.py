@@ -3,9 +3,9 @@ operator, a comparison, a constant off by one, a condition negated, a loop that 
 made one at a time, and the module's tests run against each; a mutant the tests pass is a
 mistake they would not notice.
 
-    make mutate MODULE=rig/safety.py              # or: python tools/mutate.py rig/safety.py
-    python tools/mutate.py rig/safety.py --tests "tests/test_safety.py" [--out mutation]
-    python tools/mutate.py rig/codec.py --recheck mutation/rig.codec.py.json
+    make mutate MODULE=rig/loop/safety.py              # or: python tools/mutate.py rig/loop/safety.py
+    python tools/mutate.py rig/loop/safety.py --tests "tests/test_safety.py" [--out mutation]
+    python tools/mutate.py rig/canbus/codec.py --recheck mutation/rig.canbus.codec.py.json
 
 `--recheck` runs an earlier report's survivors again, against the tests as they are now
 (tests written for them): the score after them, without running every mutant again.
@@ -32,14 +32,14 @@ ROOT = Path(__file__).resolve().parents[1]
 # the tests that guard each module: those that exercise it directly (a mutant's run is the
 # interpreter's start and these files, so each list is kept to what can notice the module)
 MODULE_TESTS = {
-    "rig/safety.py": "tests/test_safety.py",
+    "rig/loop/safety.py": "tests/test_safety.py",
     # the loop one cycle at a time, and its safety parts (the operator tests' daemon runs
     # cost 10 s a mutant and exercise the same paths)
-    "rig/loop.py": "tests/test_loop.py tests/test_safety.py",
+    "rig/loop/cycle.py": "tests/test_loop.py tests/test_safety.py",
     "plant_models/hydraulics.py": "tests/test_hydraulics.py tests/test_internal_laws.py "
                                   "-k 'not in_any_article'",
     # the FD frame lengths and bus load are checked in test_fidelity (its replays left out)
-    "rig/codec.py": "tests/test_codec.py tests/test_fidelity.py "
+    "rig/canbus/codec.py": "tests/test_codec.py tests/test_fidelity.py "
                     "-k 'not fidelity or fd_frame_bits or fd_bus_load or no_fd_length'",
     "controllers/closed_centre_ehps/pressure.py": "tests/test_chamber_pressure.py "
                                                   "tests/test_internal_laws.py "
@@ -47,9 +47,9 @@ MODULE_TESTS = {
     "controllers/wheel_loader_osp/active_damping.py": "tests/test_internal_laws.py "
                                                       "tests/test_wheel_loader_osp.py "
                                                       "-k 'damping or gradient'",
-    "tools/analysis/comfort.py": "tests/test_internal_laws.py tests/test_wheel_loader_osp.py "
+    "plant_models/wheel_loader_osp/comfort.py": "tests/test_internal_laws.py tests/test_wheel_loader_osp.py "
                                  "-k 'comfort or fit or wd or rms'",
-    "tools/analysis/modal.py": "tests/test_internal_laws.py tests/test_hps_variable_ratio.py "
+    "plant_models/hps_variable_ratio/modal.py": "tests/test_internal_laws.py tests/test_hps_variable_ratio.py "
                                "-k 'modal or mac or held or modes'",
 }
 
@@ -117,7 +117,7 @@ def results(db_path):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("module", help="the module's path, e.g. rig/safety.py")
+    ap.add_argument("module", help="the module's path, e.g. rig/loop/safety.py")
     ap.add_argument("--tests", help="pytest arguments (default: the module's test files)")
     ap.add_argument("--out", default=str(ROOT / "mutation"), help="folder for the report")
     ap.add_argument("--recheck", metavar="REPORT",
@@ -150,7 +150,7 @@ def main(argv=None):
         return 2
     bindir = Path(sys.executable).parent
     sys.path.insert(0, str(ROOT))
-    from plant_models.kernel import kernel_sources
+    from rig.kernels import kernel_sources
     kernel_source = (ROOT / module).resolve() in {Path(p).resolve() for p in kernel_sources()}
     # a kernel source runs as plain Python (NUMBA_DISABLE_JIT: the mutated source itself,
     # with no compilation per mutant; numba's and Python's arithmetic agree on what these

@@ -3,7 +3,7 @@ closed-centre rig (paper: closed-centre-ehps-hil-rig): the boost curve (eq 5) be
 pre-filter (eq 14), the two chamber pressure loops (eq 13, adaptive K^q/K^c of eq 30-35,
 simultaneous meter-in/out of eq 28) and the load-cylinder force loop with the spring tyre.
 
-This module is the article's controller entry point (rig.article.ControllerModule): the
+This module is the article's controller entry point (rig.config.article.ControllerModule): the
 bench.toml tables it adds, their cross-field checks, make_controller. Its own modules:
 boost.py (eq 5, the open-centre linearisation), prefilter.py (eq 14), pressure.py (eq 13),
 load_force.py, and rig_controller.py, which compiles their per-sample laws into one kernel.
@@ -14,9 +14,14 @@ from typing import Literal
 
 from pydantic import Field
 
-from controllers.closed_centre_ehps.boost import OpenCentreValve
-from controllers.closed_centre_ehps.rig_controller import LoadForceSettings, PressureLoopSettings, RigController
-from rig.schema import Strict, span, span0
+from rig.config.schema import Strict, span, span0
+from rig.studies.measures import Measure
+from rig_controllers.closed_centre_ehps.boost import OpenCentreValve
+from rig_controllers.closed_centre_ehps.rig_controller import (
+    LoadForceSettings,
+    PressureLoopSettings,
+    RigController,
+)
 
 BAR = 1.0e5
 
@@ -47,6 +52,20 @@ class LoadForceSection(Strict):
 
 BENCH_SECTIONS = {"controller": ControllerSection, "pressure_loop": PressureLoopSection,
                   "load_force": LoadForceSection}
+
+# the article's measures of a run (rig.studies.measures), imported only when asked for
+MEASURES = {
+    "linear_verdict": Measure("rig_controllers.closed_centre_ehps.linear:linear_verdict",
+                              numeric=False, doc="closed-centre linear analysis at the run's "
+                                                 "settings, every torque level"),
+    "linear_min_margin_db": Measure("rig_controllers.closed_centre_ehps.linear:"
+                                    "linear_min_margin_db",
+                                    doc="smallest amplitude margin of that analysis"),
+}
+# `rig analyze`: the linear analysis (eq 15-35); `rig inspect LOG --boost-curve PNG`
+ANALYSIS = "rig_controllers.closed_centre_ehps.analysis:run"
+PLOTS = {"boost-curve": "rig_controllers.closed_centre_ehps.boost_log:plot_boost_curve"}
+
 FREQUENCY_KEYS = (("controller", "prefilter_break_hz"), ("controller", "rack_velocity_filter_hz"),
                   ("pressure_loop", "crossover_hz"), ("load_force", "lead_zero_hz"),
                   ("load_force", "lead_pole_hz"))

@@ -7,11 +7,11 @@ closed-centre system. The linearisation (appendix: K_q1, K_q2, K_c1, K_c2 and th
 coefficients of eq 8) gives the boost gain and the open-centre pressure dynamics used by
 the open-centre pre-filter.
 """
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 
-from plant_models.hydraulics import open_centre_area, open_centre_area_gradient
-from plant_models.kernel import compiled
+from rig.kernels import compiled
+from rig_plant_models.hydraulics import open_centre_area, open_centre_area_gradient
 
 
 @dataclass(frozen=True)

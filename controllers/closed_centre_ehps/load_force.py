@@ -9,9 +9,13 @@ rack motion. Output: load-valve spool reference, a fraction of rated stroke in [
 The class is the controller's design (constants, state at reset); `load_force_step` is its
 per-sample law, compiled into the rig controller's kernel (controllers/closed_centre_ehps/rig_controller.py).
 """
-from controllers.discrete import (clamp_holding_integral, first_order_df2t,
-                                  first_order_section, lead_lag)
-from plant_models.kernel import compiled
+from rig.kernels import compiled
+from rig_controllers.discrete import (
+    clamp_holding_integral,
+    first_order_df2t,
+    first_order_section,
+    lead_lag,
+)
 
 # its state and parameters, from their offsets in the controller's arrays
 L_LEAD_Z, L_INTEGRAL_U, L_INTEGRAL_Y, L_FORCE_REF = range(4)

@@ -8,8 +8,8 @@ three, compiled into the rig controller's kernel (controllers/closed_centre_ehps
 """
 import numpy as np
 
-from controllers.discrete import first_order_df2t, first_order_lowpass, first_order_section
-from plant_models.kernel import compiled
+from rig.kernels import compiled
+from rig_controllers.discrete import first_order_df2t, first_order_lowpass, first_order_section
 
 KIND_NONE, KIND_LOWPASS, KIND_OPEN_CENTRE = 0.0, 1.0, 2.0
 # parameters, from their offset in the controller's parameter array

@@ -17,9 +17,13 @@ The class is the loop's design (its constants, checked, and its state at reset);
 """
 import math
 
-from controllers.discrete import (clamp_holding_integral, first_order_df2t,
-                                  first_order_section, lead_lag)
-from plant_models.kernel import compiled
+from rig.kernels import compiled
+from rig_controllers.discrete import (
+    clamp_holding_integral,
+    first_order_df2t,
+    first_order_section,
+    lead_lag,
+)
 
 # one chamber loop's state, from its offset in the controller's state array
 C_LEAD_Z, C_SECTION_U, C_SECTION_Y, C_X_IN, C_X_OUT, C_KQ, C_KC = range(7)

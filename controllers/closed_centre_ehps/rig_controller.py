@@ -18,15 +18,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.closed_centre_ehps.boost import open_centre_load_pressure
-from controllers.discrete import filtered_derivative, first_order_df2t
-from controllers.closed_centre_ehps.load_force import (L_FORCE_REF, N_LOAD_PARAMETERS, N_LOAD_STATE,
-                                    LoadForceController, load_force_step)
-from controllers.closed_centre_ehps.prefilter import (N_PREFILTER_PARAMETERS, N_PREFILTER_STATE, make_prefilter,
-                                   prefilter_step)
-from controllers.closed_centre_ehps.pressure import (C_KC, C_KQ, N_CHAMBER_STATE, ChamberPressureController,
-                                  chamber_pressure_step)
-from plant_models.kernel import compiled
+from rig.kernels import compiled
+from rig_controllers.closed_centre_ehps.boost import open_centre_load_pressure
+from rig_controllers.closed_centre_ehps.load_force import (
+    L_FORCE_REF,
+    N_LOAD_PARAMETERS,
+    N_LOAD_STATE,
+    LoadForceController,
+    load_force_step,
+)
+from rig_controllers.closed_centre_ehps.prefilter import (
+    N_PREFILTER_PARAMETERS,
+    N_PREFILTER_STATE,
+    make_prefilter,
+    prefilter_step,
+)
+from rig_controllers.closed_centre_ehps.pressure import (
+    C_KC,
+    C_KQ,
+    N_CHAMBER_STATE,
+    ChamberPressureController,
+    chamber_pressure_step,
+)
+from rig_controllers.discrete import filtered_derivative, first_order_df2t
 
 MEASUREMENTS = (
     "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",

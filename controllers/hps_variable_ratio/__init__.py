@@ -4,11 +4,11 @@ and 0.5 rad/s from neutral) a position servo on the measured steering-wheel angl
 speed (the steering robot); for the torque ramps (0 to 5 Nm in 1 s and in 0.2 s) the torque
 itself, open loop. The profile's time starts when the rig runs.
 
-The article's controller entry point (rig.article.ControllerModule); its other files are
+The article's controller entry point (rig.config.article.ControllerModule); its other files are
 listed in plant_models/hps_variable_ratio/.
 """
-from controllers.robot import ProfileRobot
-from rig.schema import Strict, span, span0
+from rig.config.schema import Strict, span, span0
+from rig_controllers.robot import ProfileRobot
 
 
 class DriverSection(Strict):

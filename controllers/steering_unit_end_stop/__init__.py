@@ -5,11 +5,11 @@ ramps of -1 Nm/s, and 1 Nm/s counter-clockwise to 6 Nm and back).
 The profile's time starts when the rig runs, so that each run starts from the same state.
 Without a scenario (a bench run with no profile given) the robot holds zero torque.
 
-The article's controller entry point (rig.article.ControllerModule); its other files are
+The article's controller entry point (rig.config.article.ControllerModule); its other files are
 listed in plant_models/steering_unit_end_stop/.
 """
-from controllers.robot import ProfileRobot
-from rig.schema import Strict, span
+from rig.config.schema import Strict, span
+from rig_controllers.robot import ProfileRobot
 
 DIRECTION = {"left": -1.0, "right": 1.0}      # counter-clockwise (left) is negative
 

@@ -3,14 +3,14 @@ active damping on the EHi valve by pressure-gradient feedback (eq 9,
 controllers/wheel_loader_osp/active_damping.py), with the paper's Table 1 settings as
 named presets.
 
-The article's controller entry point (rig.article.ControllerModule); its other files are
+The article's controller entry point (rig.config.article.ControllerModule); its other files are
 listed in plant_models/wheel_loader_osp/.
 """
 import math
 from typing import Literal
 
-from controllers.wheel_loader_osp.active_damping import ActiveDampingController
-from rig.schema import Strict, span
+from rig.config.schema import Strict, span
+from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
 
 # Table 1 of the paper: field-test settings (K in m^3/Pa, omega as a break frequency in Hz)
 # and the average damping each achieved on the loaded machine.

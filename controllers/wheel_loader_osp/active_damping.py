@@ -16,7 +16,7 @@ bled away. The EHi command is -q over its rated flow (positive command: P -> R, 
 """
 import math
 
-from controllers.discrete import DiscreteFilter
+from rig_controllers.discrete import DiscreteFilter
 
 
 def gradient_filter(form, gain_m3_per_pa, break_hz, dt_s):

@@ -4,7 +4,7 @@ mechanics (eq 1-2), the four assistance servo valves and the load-cylinder valve
 the open-centre bridge (eq 3-8) for the comparison case, the load cylinder with its spring
 tyre, and the PID driver that turns the steering wheel along the scenario's profile.
 
-This module is the article's plant entry point (rig.article.PlantModule): plant.toml's and
+This module is the article's plant entry point (rig.config.article.PlantModule): plant.toml's and
 the scenario's schemas, cross-field checks, make_plant. Its integration substep is
 plant.toml's [simulation] substep_s.
 
@@ -14,20 +14,29 @@ The article's own files:
                                           chamber pressure loops, load force)
     config/closed_centre_ehps/            bench.toml, bench_fd.toml, plant.toml,
                                           boost_curves.toml, the DBCs, scenarios/
-    tools/analysis/linear.py, prediction.py   the linear analysis (eq 15-35)
+    controllers/closed_centre_ehps/linear.py, prediction.py   the linear analysis (eq 15-35)
     tools/studies/closed_centre_ehps.py, closed_centre_ehps_fidelity.py   the paper's cases
     tests/test_closed_centre_ehps.py, test_boost.py, test_analysis.py, test_fidelity.py
 """
 import math
-from typing import Literal, Optional
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
-from plant_models.driver_profile import (ProfileDrivenPlant, profile, rate_limited,
-                                         reference_trajectory)
-from plant_models.closed_centre_ehps.steering_rig import SENSOR_NAMES, TRUTH_NAMES, RigParameters, SteeringRigPlant
-from rig.schema import MAX_WHEEL_DEG, Strict, span, span0
+from rig.config.schema import MAX_WHEEL_DEG, Strict, span, span0
+from rig_plant_models.closed_centre_ehps.steering_rig import (
+    SENSOR_NAMES,
+    TRUTH_NAMES,
+    RigParameters,
+    SteeringRigPlant,
+)
+from rig_plant_models.driver_profile import (
+    ProfileDrivenPlant,
+    profile,
+    rate_limited,
+    reference_trajectory,
+)
 
 DEG = math.pi / 180.0
 BAR = 1.0e5
@@ -112,7 +121,7 @@ class BoostCurveConfig(Strict):
     closing_torque_nm: float = span(0, 100.0)
     softness_m2: float = span(0, 1.0e-3)
     # the flow the emulated valve is designed for (eq 5's q_p); None: the plant's pump flow
-    pump_flow_m3_s: Optional[float] = span(1.0e-6, 1.0e-2, None, lo_open=False)   # as above
+    pump_flow_m3_s: float | None = span(1.0e-6, 1.0e-2, None, lo_open=False)   # as above
 
 
 TABLE_FILES = {"boost_curves": ("boost_curves.toml", BoostCurveConfig)}
@@ -123,11 +132,11 @@ class ProfileSection(Strict):
     kind: Literal["sine", "ramp", "step", "table"]
     amplitude_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
     frequency_hz: float = span0(100.0, 0.0)
-    rate_limit_deg_s: Optional[float] = span(0, 1.0e5, None)
+    rate_limit_deg_s: float | None = span(0, 1.0e5, None)
     rate_deg_s: float = span0(1.0e5, 0.0)
     final_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
     start_s: float = span0(86400.0, 0.0)
-    file: Optional[str] = Field(None, min_length=1)
+    file: str | None = Field(None, min_length=1)
 
 
 class DriverSection(Strict):

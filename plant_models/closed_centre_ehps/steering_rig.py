@@ -20,16 +20,19 @@ The kernel is numba-compiled: state and parameters are float arrays indexed by t
 constants below. `SteeringRigPlant` wraps them as a pure object: parameters in,
 `step(commands, driver_reference) -> sensors`, explicit state, no I/O, no clock.
 """
+import math
 from dataclasses import dataclass, fields
 from enum import auto
-import math
 
 import numpy as np
 
-from plant_models.hydraulics import (kept_volume_step, open_centre_area, orifice_flow,
-                                     spool_transition)
-from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
-                                 substeps_per_period)
+from rig.kernels import Layout, compiled, ledger_values, load_kernel, substeps_per_period
+from rig_plant_models.hydraulics import (
+    kept_volume_step,
+    open_centre_area,
+    orifice_flow,
+    spool_transition,
+)
 
 # --- state and output layouts -----------------------------------------------------------------
 
@@ -61,7 +64,7 @@ class L(Layout):
     reset, in the direction its name gives (each orifice's flow at a substep's start, times
     the substep), and per volume the oil its pressure stored, sum V/beta dp, the inflow
     the step did not store and the oil cavitation created
-    (plant_models.hydraulics.kept_volume_step). For every volume its ports' oil is its
+    (rig_plant_models.hydraulics.kept_volume_step). For every volume its ports' oil is its
     growth plus the stored and the unstored oil less the cavitated: the balance
     tests/test_oil_ledger.py checks on replays. "Source" is the supply (closed
     centre) or the pump volume (open centre)."""
@@ -75,7 +78,7 @@ class L(Layout):
     OIL_LOAD_A_TO_TANK = auto()
     OIL_SUPPLY_TO_LOAD_B = auto()
     OIL_LOAD_B_TO_TANK = auto()
-    STORED_PUMP = auto()              # per volume: plant_models.hydraulics.kept_volume_step
+    STORED_PUMP = auto()              # per volume: rig_plant_models.hydraulics.kept_volume_step
     UNSTORED_PUMP = auto()
     CAVITATED_PUMP = auto()
     STORED_RIGHT = auto()

@@ -5,14 +5,14 @@ parking, with a variable-ratio rack and pinion (paper: hps-variable-ratio-rack-p
 The rig computer's part is the driver: a steering robot whose torque it commands (a
 position servo for the steering-wheel rate inputs, open-loop torque for the ramps).
 
-This module is the article's plant entry point (rig.article.PlantModule). The article's
+This module is the article's plant entry point (rig.config.article.PlantModule). The article's
 own files:
     plant_models/hps_variable_ratio/      this entry point; mechanics.py (the 12-DOF
                                           mechanism), supply_line.py (tube, hose, tube),
                                           plant.py (valve, load pressure, the kernel)
     controllers/hps_variable_ratio/       the steering robot
     config/hps_variable_ratio/            bench.toml, plant.toml, the DBC, scenarios/
-    tools/analysis/modal.py               the modal analysis against rack position
+    plant_models/hps_variable_ratio/modal.py               the modal analysis against rack position
     tools/studies/hps_variable_ratio.py   the paper's CR vs VR responses
     tests/test_hps_variable_ratio.py
 """
@@ -21,11 +21,11 @@ from typing import Literal
 
 from pydantic import Field
 
-from plant_models.hps_variable_ratio.mechanics import MECH_PARAMETERS
-from plant_models.hps_variable_ratio.plant import HYD_PARAMETERS, SENSORS, TRUTH, HpsPlant
-from plant_models.hps_variable_ratio.supply_line import LineElement
-from plant_models.kernel import split_step
-from rig.schema import Strict, span, span0
+from rig.config.schema import Strict, span, span0
+from rig.kernels import split_step
+from rig_plant_models.hps_variable_ratio.mechanics import MECH_PARAMETERS
+from rig_plant_models.hps_variable_ratio.plant import HYD_PARAMETERS, SENSORS, TRUTH, HpsPlant
+from rig_plant_models.hps_variable_ratio.supply_line import LineElement
 
 DEG = math.pi / 180.0
 
@@ -121,6 +121,8 @@ class PlantConfig(Strict):
 
 
 PLANT_CONFIG = PlantConfig
+# `rig analyze`: the modal analysis of the 12-DOF mechanics
+ANALYSIS = "rig_plant_models.hps_variable_ratio.modal:run_analyze"
 
 
 class DriverProfile(Strict):
@@ -156,7 +158,7 @@ def parameters(setup):
                   if r.variable_ratio else gc,
                   gain_x1=r.centre_half_width_m, gain_x2=r.transition_end_m)
     if set(values) | {"dt"} != set(MECH_PARAMETERS + HYD_PARAMETERS):
-        raise RuntimeError("power-steering parameters out of step with plant_models.hps_variable_ratio.plant")
+        raise RuntimeError("power-steering parameters out of step with rig_plant_models.hps_variable_ratio.plant")
     return values
 
 

@@ -32,7 +32,7 @@ from enum import auto
 
 import numpy as np
 
-from plant_models.kernel import Layout, compiled
+from rig.kernels import Layout, compiled
 
 N_DOF = 12
 COORDINATES = ("theta_sw", "theta_c", "theta_p", "x_h", "x_r", "theta_fw_l", "theta_fw_r",

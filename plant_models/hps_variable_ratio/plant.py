@@ -21,12 +21,30 @@ from enum import auto
 
 import numpy as np
 
-from plant_models.hps_variable_ratio.mechanics import (COORDINATES, MECH_PARAMETERS, N_DOF, Q_C,
-                                                      Q_FWL, Q_H, Q_P, Q_R, Q_SW, M,
-                                                      elastic_forces, friction_forces,
-                                                      mass_diagonal, rack_gain)
-from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
-                                 parameter_array, substeps_per_period)
+from rig.kernels import (
+    Layout,
+    compiled,
+    ledger_values,
+    load_kernel,
+    parameter_array,
+    substeps_per_period,
+)
+from rig_plant_models.hps_variable_ratio.mechanics import (
+    COORDINATES,
+    MECH_PARAMETERS,
+    N_DOF,
+    Q_C,
+    Q_FWL,
+    Q_H,
+    Q_P,
+    Q_R,
+    Q_SW,
+    M,
+    elastic_forces,
+    friction_forces,
+    mass_diagonal,
+    rack_gain,
+)
 
 
 class H(Layout):
@@ -193,7 +211,7 @@ class HpsPlant:
     """The steering at parking as a pure discrete-time object: `step(t_sw)`."""
 
     def __init__(self, values, period_s, substep_s, elements, viscosity_pa_s, valve_volume_m3):
-        from plant_models.hps_variable_ratio.supply_line import ladder
+        from rig_plant_models.hps_variable_ratio.supply_line import ladder
         self.n_substeps = substeps_per_period(period_s, substep_s)
         self._p = parameter_array(PARAMETERS, dict(values, dt=substep_s), "power steering")
         self.caps, self.rs, self.ls = ladder(elements, viscosity_pa_s, values["rho"],

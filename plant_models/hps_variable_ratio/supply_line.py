@@ -14,12 +14,12 @@ is the standard line's form, for which P(l), Q(l) follow from P(0), Q(0).)
 
 In the time domain each element is a ladder of n pi-sections (half the section's
 capacitance at each node, its R and L in the branch between): nodes integrated by the
-linearly implicit step of plant_models.hydraulics (the valve's orifice at the last node
+linearly implicit step of rig_plant_models.hydraulics (the valve's orifice at the last node
 is stiff), branch flows by semi-implicit Euler. The ladder converges to eq 7 as n grows;
 tests/test_hps_variable_ratio.py compares the time-domain model's frequency response with eq 6-9.
 """
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -7,13 +7,13 @@ torque the rig commands over CAN. The plant applies the commanded torque to the 
 wheel (an ideal torque source: the robot's current loop is far faster than the unit's
 dynamics) and measures it back as the steering-wheel torque.
 
-This module is the article's plant entry point (rig.article.PlantModule). The article's
+This module is the article's plant entry point (rig.config.article.PlantModule). The article's
 own files:
     plant_models/steering_unit_end_stop/      this entry point; unit.py (orifices, gear
                                               set, valves, Stribeck friction: the kernel)
     controllers/steering_unit_end_stop/       the steering robot's torque profiles
     config/steering_unit_end_stop/            bench.toml, plant.toml, the DBC, scenarios/
-    tools/analysis/end_stop.py                the end-stop oscillation measure
+    plant_models/steering_unit_end_stop/end_stop.py                the end-stop oscillation measure
     tools/studies/steering_unit_end_stop.py   the oscillation band, sensitivity ratios
     tests/test_steering_unit_end_stop.py
 """
@@ -22,9 +22,10 @@ from typing import Literal
 
 from pydantic import Field
 
-from plant_models.steering_unit_end_stop.unit import PARAMETERS, SENSORS, TRUTH, EndStopPlant
-from plant_models.kernel import split_step
-from rig.schema import Strict, span, span0
+from rig.config.schema import Strict, span, span0
+from rig.kernels import split_step
+from rig.studies.measures import Measure
+from rig_plant_models.steering_unit_end_stop.unit import PARAMETERS, SENSORS, TRUTH, EndStopPlant
 
 DEG = math.pi / 180.0
 
@@ -132,6 +133,20 @@ class TorqueProfile(Strict):
 
 SCENARIO_SECTIONS = {"profile": TorqueProfile}
 
+# the article's measures of a run (rig.studies.measures), imported only when asked for
+_END_STOP = "rig_plant_models.steering_unit_end_stop.end_stop:"
+MEASURES = {
+    "wheel_oscillation_rad_s": Measure(_END_STOP + "wheel_oscillation_rad_s",
+                                       doc="peak-to-peak of the 2 Hz high-passed steering-"
+                                           "wheel speed over the last second (end-stop unit)"),
+    "wheel_oscillation_hz": Measure(_END_STOP + "wheel_oscillation_hz",
+                                    doc="its dominant frequency, where it oscillates"),
+    "wheel_mean_speed_rad_s": Measure(_END_STOP + "wheel_mean_speed_rad_s",
+                                      doc="mean steering-wheel speed over the last second "
+                                          "(about 0: the end stop holds the wheel)"),
+}
+
+
 
 def check(setup):
     p = setup.plant
@@ -188,7 +203,7 @@ def parameters(setup):
         p_transition=f.laminar_transition_pa,
         tank_pressure=f.atmospheric_pressure_pa + f.tank_pressure_pa)
     if set(values) | {"dt"} != set(PARAMETERS):
-        raise RuntimeError("end-stop parameters out of step with plant_models.steering_unit_end_stop.unit")
+        raise RuntimeError("end-stop parameters out of step with rig_plant_models.steering_unit_end_stop.unit")
     return values
 
 

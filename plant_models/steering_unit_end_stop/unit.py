@@ -30,7 +30,7 @@ chamber on the side it stopped against, the emptied one and the hoses on the oth
 
 Pressures are absolute inside (eq 7 needs them). Integration: fixed substep; mechanics by
 semi-implicit Euler, each volume by the linearly implicit step of
-plant_models.hydraulics.volume_step; the stick of eq 13 by Karnopp's rule (a sleeve slower
+rig_plant_models.hydraulics.volume_step; the stick of eq 13 by Karnopp's rule (a sleeve slower
 than `stick_velocity` with the sum of torques below the break-away torque is held).
 """
 import math
@@ -38,9 +38,15 @@ from enum import auto
 
 import numpy as np
 
-from plant_models.hydraulics import kept_volume_step, orifice_flow, ramp_area
-from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
-                                 parameter_array, substeps_per_period)
+from rig.kernels import (
+    Layout,
+    compiled,
+    ledger_values,
+    load_kernel,
+    parameter_array,
+    substeps_per_period,
+)
+from rig_plant_models.hydraulics import kept_volume_step, orifice_flow, ramp_area
 
 
 class P(Layout):
@@ -114,7 +120,7 @@ class L(Layout):
     """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
     the direction its name gives (its flow at each substep's start, times the substep), and
     per volume the oil its pressure stored, sum V/beta_eff dp, the inflow the step did not
-    store and the oil cavitation created (plant_models.hydraulics.kept_volume_step). For
+    store and the oil cavitation created (rig_plant_models.hydraulics.kept_volume_step). For
     every volume its ports' oil is the stored and the unstored oil less the cavitated: the
     balance tests/test_oil_ledger.py checks on replays."""
     OIL_SUPPLY_TO_P1 = S.end()
@@ -128,7 +134,7 @@ class L(Layout):
     OIL_TANK_TO_PR = auto()           # check valve FR
     OIL_TANK_TO_PL = auto()           # check valve FL
     OIL_GEAR_SET = auto()             # P2R to PR: displacement and leakage (eq 2)
-    STORED_P1 = auto()                # per volume: plant_models.hydraulics.kept_volume_step
+    STORED_P1 = auto()                # per volume: rig_plant_models.hydraulics.kept_volume_step
     UNSTORED_P1 = auto()
     CAVITATED_P1 = auto()
     STORED_P2 = auto()

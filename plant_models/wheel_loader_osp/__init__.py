@@ -5,13 +5,13 @@ computer drives for active damping (paper: osp-active-damping-wheel-loader).
 The steering robot follows a steering-wheel speed profile given as segments (duration,
 RPM): velocity steps, pin-to-pin, a quarter turn with an abrupt stop, the slip test.
 
-This module is the article's plant entry point (rig.article.PlantModule). The article's
+This module is the article's plant entry point (rig.config.article.PlantModule). The article's
 own files:
     plant_models/wheel_loader_osp/      this entry point; loader.py (OSP, priority valve,
                                         cylinders, frames, tyres, EHi valve: the kernel)
     controllers/wheel_loader_osp/       active damping (eq 9), Table 1 presets
     config/wheel_loader_osp/            bench.toml, plant.toml, the DBC, scenarios/
-    tools/analysis/comfort.py           ISO 2631-1 weighting, RMS and running RMS
+    plant_models/wheel_loader_osp/comfort.py           ISO 2631-1 weighting, RMS and running RMS
     tools/studies/wheel_loader_osp.py   the paper's Table 1 tuning study
     tests/test_wheel_loader_osp.py
 """
@@ -21,9 +21,10 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from plant_models.driver_profile import ProfileDrivenPlant
-from plant_models.wheel_loader_osp.loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
-from rig.schema import Strict, span, span0
+from rig.config.schema import Strict, span, span0
+from rig.studies.measures import Measure
+from rig_plant_models.driver_profile import ProfileDrivenPlant
+from rig_plant_models.wheel_loader_osp.loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
 
 RPM = 2.0 * math.pi / 60.0
 DEG = math.pi / 180.0
@@ -160,6 +161,17 @@ class ProfileSection(Strict):
 
 SCENARIO_SECTIONS = {"profile": ProfileSection}
 
+# the article's measures of a run (rig.studies.measures), imported only when asked for
+MEASURES = {
+    "weighted_lateral_rms_m_s2": Measure("rig_plant_models.wheel_loader_osp.comfort:"
+                                         "weighted_lateral_rms_m_s2", bench=False,
+                                         doc="ISO 2631-1 W_d RMS at the seat (wheel loader)"),
+    "max_running_rms_m_s2": Measure("rig_plant_models.wheel_loader_osp.comfort:"
+                                    "max_running_rms_m_s2", bench=False,
+                                    doc="ISO 2631-1 maximum running RMS, 1 s (wheel loader)"),
+}
+
+
 
 def check(setup):
     p = setup.plant
@@ -188,7 +200,7 @@ def check(setup):
 
 
 def cylinder_extension(setup, sign):
-    from plant_models.wheel_loader_osp.loader import cylinder_kinematics
+    from rig_plant_models.wheel_loader_osp.loader import cylinder_kinematics
     c, v = setup.plant.cylinder, setup.plant.vehicle
     a0 = c.angle_at_centre_deg * DEG
     l0, _ = cylinder_kinematics(0.0, c.lever_front_m, c.lever_rear_m, a0)
@@ -241,7 +253,7 @@ def parameters(setup):
         ehi_area=p.ehi.area_m2, ehi_overlap=p.ehi.overlap_frac, ehi_ls_area=p.ehi.ls_area_m2)
     derived = {"ehi_phi11", "ehi_phi12", "ehi_phi21", "ehi_phi22", "ehi_gam1", "ehi_gam2", "dt"}
     if set(values) | derived != set(PARAMETERS):
-        raise RuntimeError("wheel loader parameters out of step with plant_models.wheel_loader_osp.loader")
+        raise RuntimeError("wheel loader parameters out of step with rig_plant_models.wheel_loader_osp.loader")
     return values
 
 

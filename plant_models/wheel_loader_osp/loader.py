@@ -14,19 +14,31 @@ resist with a hysteresis torque (elastic, then sliding: Fig. 11). The EHi valve,
 the rig computer, trims the flow between the steering supply, the cylinder ports and tank.
 
 Integration: fixed substep; mechanics by semi-implicit Euler, every volume by the linearly
-implicit step of plant_models.hydraulics.volume_step, the EHi spool by its exact ZOH
+implicit step of rig_plant_models.hydraulics.volume_step, the EHi spool by its exact ZOH
 transition. Numba-compiled: parameters and state are float arrays indexed by the layouts P
-and S below (plant_models.kernel.Layout).
+and S below (rig.kernels.Layout).
 """
 import math
 from enum import auto
 
 import numpy as np
 
-from plant_models.hydraulics import (check_valve_flow, kept_volume_step, orifice_flow,
-                                     ramp_area, smooth_coulomb, spool_transition)
-from plant_models.kernel import (Layout, compiled, ledger_values, load_kernel,
-                                 parameter_array, substeps_per_period)
+from rig.kernels import (
+    Layout,
+    compiled,
+    ledger_values,
+    load_kernel,
+    parameter_array,
+    substeps_per_period,
+)
+from rig_plant_models.hydraulics import (
+    check_valve_flow,
+    kept_volume_step,
+    orifice_flow,
+    ramp_area,
+    smooth_coulomb,
+    spool_transition,
+)
 
 # --- parameters ------------------------------------------------------------------------------
 
@@ -155,7 +167,7 @@ class L(Layout):
     """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
     the direction its name gives (its flow at each substep's start, times the substep), and
     per volume the oil its pressure stored, sum V/beta dp, the inflow the step did not
-    store and the oil cavitation created (plant_models.hydraulics.kept_volume_step). For
+    store and the oil cavitation created (rig_plant_models.hydraulics.kept_volume_step). For
     every volume its ports' oil is its growth plus the stored and the unstored oil less the
     cavitated: the balance tests/test_oil_ledger.py checks on replays. The OSP's edges are
     named by the turn that opens them (right: CF to G1, G2 to the right port, the left
@@ -179,7 +191,7 @@ class L(Layout):
     OIL_RIGHT_TO_TANK_EHI = auto()
     OIL_RIGHT_TO_LS_EHI = auto()
     OIL_LEFT_TO_LS_EHI = auto()
-    STORED_PUMP = auto()             # per volume: plant_models.hydraulics.kept_volume_step
+    STORED_PUMP = auto()             # per volume: rig_plant_models.hydraulics.kept_volume_step
     UNSTORED_PUMP = auto()
     CAVITATED_PUMP = auto()
     STORED_CF = auto()

@@ -1,59 +1,10 @@
-"""Compare two rig logs message by message, channel by channel (metadata and schemas aside):
-the check that a refactor changed no behaviour. Wall-clock fields (compute time) are
-skipped. Exit 0 when every channel's payloads are identical, 1 otherwise.
+"""Compare two rig logs payload by payload: rig.logs.compare, run from a checkout.
 
     python tools/logs/compare_logs.py before.mcap after.mcap
 """
-import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from rig.channels import WALL_CLOCK_FIELDS  # noqa: E402
-from tools.logs.mcap_log import read_log  # noqa: E402
-
-
-def compare(a_path, b_path):
-    """{topic: (messages, differing messages, first difference)} and topics in one only."""
-    a, b = read_log(a_path), read_log(b_path)
-    rows = {}
-    for topic in sorted(set(a.channels) | set(b.channels)):
-        ca, cb = a.channels.get(topic), b.channels.get(topic)
-        if ca is None or cb is None:
-            rows[topic] = (0, None, f"only in {'b' if ca is None else 'a'}")
-            continue
-        skip = WALL_CLOCK_FIELDS.get(topic, ())
-        diff, first = 0, ""
-        pairs = list(zip(zip(ca.times_ns, ca.payloads), zip(cb.times_ns, cb.payloads)))
-        for (ta, pa), (tb, pb) in pairs:
-            pa = {k: v for k, v in pa.items() if k not in skip}
-            pb = {k: v for k, v in pb.items() if k not in skip}
-            if ta != tb or pa != pb:
-                diff += 1
-                if not first:
-                    keys = [k for k in set(pa) | set(pb) if pa.get(k) != pb.get(k)]
-                    first = f"t={ta} vs {tb}: {sorted(keys)[:4]}"
-        if ca.count != cb.count:
-            first = f"{ca.count} vs {cb.count} messages; " + first
-            diff += abs(ca.count - cb.count)
-        rows[topic] = (ca.count, diff, first)
-    return rows
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("a")
-    ap.add_argument("b")
-    args = ap.parse_args(argv)
-    rows = compare(args.a, args.b)
-    same = True
-    for topic, (n, diff, first) in rows.items():
-        ok = diff == 0
-        same &= ok
-        print(f"{topic:<20} {n:>7} messages  {'identical' if ok else f'{diff} differ: {first}'}")
-    return 0 if same else 1
-
+from rig.logs.compare import main
 
 if __name__ == "__main__":
     sys.exit(main())

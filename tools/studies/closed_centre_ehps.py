@@ -5,7 +5,7 @@
 Cases: closed-centre with the open-centre pre-filter; closed-centre with the 50 Hz
 low-pass pre-filter; the same with the flatter boost curve; the open-centre system. Each
 is the default scenario (25 deg steering-wheel sine, at most 150 deg/s). Prints the
-oscillation measure of tools/logs/signals.py per case as a Markdown table and writes
+oscillation measure of rig/logs/signals.py per case as a Markdown table and writes
 paper_cases.png (load pressure and torsion-bar torque, one row per case) and the logs.
 """
 import argparse
@@ -18,12 +18,15 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from rig.config import RigSetup, parse_overrides  # noqa: E402
+from rig.logs.inspect import signal  # noqa: E402
+from rig.logs.reader import read_log  # noqa: E402
+from rig.logs.signals import (  # noqa: E402
+    OSCILLATION_THRESHOLD_BAR,
+    dominant_frequency,
+    load_pressure_oscillation,
+)
 from rig.outputs import save_figure  # noqa: E402
-from rig.replay import replay  # noqa: E402
-from tools.logs.log_inspect import signal  # noqa: E402
-from tools.logs.mcap_log import read_log  # noqa: E402
-from tools.logs.signals import (OSCILLATION_THRESHOLD_BAR, dominant_frequency,  # noqa: E402
-                           load_pressure_oscillation)
+from rig.sim.replay import replay  # noqa: E402
 
 CASES = [
     ("open_centre_prefilter", "Closed-centre, open-centre dynamics as pre-filter",

@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from rig_controllers.closed_centre_ehps.boost_log import valve_from_log  # noqa: E402
+from rig.logs.reader import read_log, series  # noqa: E402
 from rig.outputs import save_figure  # noqa: E402
-from tools.logs.log_inspect import valve_from_log  # noqa: E402
-from tools.logs.mcap_log import read_log, series  # noqa: E402
 
 ARTICLE = ROOT / "config" / "closed_centre_ehps"
 RIG = [sys.executable, "-m", "rig.cli"]

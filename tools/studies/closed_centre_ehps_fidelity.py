@@ -1,7 +1,7 @@
 """The paper's four cases as the bench would run them: 1 kHz classic CAN without the
 bench's transport delay (the lockstep ideal), 1 kHz classic with it, and CAN FD at the
 fastest rate at <= 60 % bus load with its delay; the replay's oscillation envelope (the
-measure of tools/logs/signals.py) and the linear analysis's verdict per torque level, side by
+measure of rig/logs/signals.py) and the linear analysis's verdict per torque level, side by
 side, and the bus load of each frame layout and rate from the DBCs.
 
     .venv/bin/python tools/studies/closed_centre_ehps_fidelity.py [--out-dir docs]
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from rig.config import RigSetup, parse_overrides  # noqa: E402
-from tools.analysis.linear import PAPER_CASES, SteeringLoopModel, margin_table  # noqa: E402
+from rig_controllers.closed_centre_ehps.linear import PAPER_CASES, SteeringLoopModel, margin_table  # noqa: E402
 from tools.studies.closed_centre_ehps import CASES, run_cases  # noqa: E402
 
 CONFIG = ROOT / "config/closed_centre_ehps"
@@ -29,7 +29,7 @@ CONDITIONS = (
 )
 PAPER = {"open_centre_prefilter": "stable", "lowpass_50hz": "oscillates",
          "lowpass_50hz_flat": "stable", "open_centre_system": "stable"}
-# tools.studies.closed_centre_ehps.CASES and tools.analysis.linear.PAPER_CASES name the same four cases
+# tools.studies.closed_centre_ehps.CASES and rig_controllers.closed_centre_ehps.linear.PAPER_CASES name the same four cases
 LINEAR_CASE = {"open_centre_prefilter": PAPER_CASES[1].name, "lowpass_50hz": PAPER_CASES[2].name,
                "lowpass_50hz_flat": PAPER_CASES[3].name, "open_centre_system": PAPER_CASES[0].name}
 
@@ -50,7 +50,8 @@ def reached_range(row, model):
     measured |load pressure| spends at or above the boundary, in all and longest at a
     stretch."""
     import numpy as np
-    from tools.logs.mcap_log import read_log, series
+
+    from rig.logs.reader import read_log, series
     log = read_log(row["path"], decode={"/rig/controller", "/rig/sensors"})
     t, c = series(log, "/rig/controller", ("reference_load_pressure_pa",))
     ts, sen = series(log, "/rig/sensors", ("load_pressure_pa",))
@@ -81,9 +82,9 @@ def verdict_text(levels):
 
 
 def bus_load_rows(compute_s=1.0e-4):
-    """(layout, rate, load %, transport delay us) from each DBC (rig.codec), 1 Mbit/s
+    """(layout, rate, load %, transport delay us) from each DBC (rig.canbus.codec), 1 Mbit/s
     nominal; refused above the rig's 80 % limit, which the table marks."""
-    from rig.codec import RigCodec
+    from rig.canbus.codec import RigCodec
     rows = []
     for label, dbc, fd, data, rates in (
             ("classic, 5 rig frames and the bench's safety frame (closed_centre_ehps.dbc)", "closed_centre_ehps.dbc", False,

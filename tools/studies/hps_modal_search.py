@@ -33,8 +33,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from plant_models.hps_variable_ratio.mechanics import M, Q_C, Q_P, Q_SW  # noqa: E402
-from tools.analysis.modal import PAPER, mac, mechanism, modes  # noqa: E402
+from rig_plant_models.hps_variable_ratio.mechanics import Q_C, Q_P, Q_SW, M  # noqa: E402
+from rig_plant_models.hps_variable_ratio.modal import PAPER, mac, mechanism, modes  # noqa: E402
 
 # (kernel parameter, plant.toml key, plausible range, why): a mid-size car's steering
 SEARCHED = (

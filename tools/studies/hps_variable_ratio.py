@@ -31,8 +31,8 @@ BREAKAWAY_RAD = 1e-3
 
 
 def measures(log):
-    from tools.logs.mcap_log import series
-    from tools.logs.signals import dominant_frequency, highpass
+    from rig.logs.reader import series
+    from rig.logs.signals import dominant_frequency, highpass
     t, x = series(log, "/plant/truth", ("boost_force_n", "q_theta_cp_l_rad", "rack_position_m",
                                         "road_wheel_angle_rad"))
     rate = (len(t) - 1) / (t[-1] - t[0])
@@ -52,8 +52,8 @@ def measures(log):
 
 def run(out_dir, plant=None):
     from rig.config import RigSetup
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for sc in SCENARIOS:
@@ -76,6 +76,7 @@ def plot(rows, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from rig.outputs import save_figure
     fig, axes = plt.subplots(len(SCENARIOS), 1, figsize=(10, 2.4 * len(SCENARIOS)), sharex=True)
     for ax, sc in zip(axes, SCENARIOS):
@@ -103,7 +104,8 @@ def main(argv=None):
     from rig.config import RigSetup
     from rig.outputs import write_text_output
     from rig.strict_json import dumps
-    from tools.analysis.modal import analysis, plot as plot_modes, text
+    from rig_plant_models.hps_variable_ratio.modal import analysis, text
+    from rig_plant_models.hps_variable_ratio.modal import plot as plot_modes
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = run(out, args.plant)
@@ -127,7 +129,7 @@ def main(argv=None):
         brk = "-" if r["breakaway_s"] is None else f"{r['breakaway_s']:.3f} s"
         print(f"| {sc} | {lab} | {r['rms_n']:.0f} N | {onset} | {brk} | "
               f"{r['frequency_hz']:.0f} Hz | {r['peak_boost_n']:.0f} N | {r['road_wheel_deg']:.1f} deg |")
-    for k, v in modal.items():
+    for _k, v in modal.items():
         print()
         print(text(v))
 

@@ -41,7 +41,10 @@ PAPER = {
 def band_table(rows):
     """Per case: the torques that oscillate, the amplitude ratio to the nominal at the
     nominal band's torques, the lowest held torque and the wheel speed at 6 Nm."""
-    from tools.analysis.end_stop import HELD_SPEED_RAD_S, OSCILLATION_THRESHOLD_RAD_S
+    from rig_plant_models.steering_unit_end_stop.end_stop import (
+        HELD_SPEED_RAD_S,
+        OSCILLATION_THRESHOLD_RAD_S,
+    )
     by = {}
     for r in rows:
         m = r["measures"]
@@ -94,8 +97,9 @@ def plot_band(table, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from rig.outputs import save_figure
-    from tools.analysis.end_stop import OSCILLATION_THRESHOLD_RAD_S
+    from rig_plant_models.steering_unit_end_stop.end_stop import OSCILLATION_THRESHOLD_RAD_S
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for case, r in table.items():
         t = [c[0] for c in r["curve"]]
@@ -122,8 +126,8 @@ def plot_band(table, path):
 def _ramp_case(case_sets, out):
     """One case of the sweep on the up-down ramp: ramp_band of its log (the right stop's
     case ramps the other way)."""
-    from tools.analysis.end_stop import ramp_band
-    from tools.logs.mcap_log import series
+    from rig.logs.reader import series
+    from rig_plant_models.steering_unit_end_stop.end_stop import ramp_band
     sets = list(case_sets)
     if 'plant.cylinder.end_stop="right"' in sets:
         sets += ["scenario.profile.rate_nm_s=1.0", "scenario.profile.peak_nm=6.0"]
@@ -166,8 +170,8 @@ def _replay(scenario, out, sets=(), **over):
     """Replay a scenario of the article with `sets` (--set strings) and `over` (dotted key:
     value) applied; its log."""
     from rig.config import RigSetup, parse_overrides
-    from rig.replay import replay
-    from tools.logs.mcap_log import read_log
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
     setup = RigSetup(CONFIG / "bench.toml", CONFIG / "scenarios" / scenario,
                      {**parse_overrides(sets), **{tuple(k.split(".")): v
                                                   for k, v in over.items()}})
@@ -179,9 +183,14 @@ def plot_mechanism(log, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from rig.logs.reader import series
     from rig.outputs import save_figure
-    from tools.analysis.end_stop import PAPER_ORDER, TRUTH_FIELDS, mechanism
-    from tools.logs.mcap_log import series
+    from rig_plant_models.steering_unit_end_stop.end_stop import (
+        PAPER_ORDER,
+        TRUTH_FIELDS,
+        mechanism,
+    )
     ev = mechanism(log)[2]
     t, x = series(log, "/plant/truth", TRUTH_FIELDS + ("pr_pa",))
     sel = (t >= ev["a_reaches_open"] - 0.03) & (t <= ev["a_reaches_open"] + 0.08)
@@ -217,8 +226,9 @@ def plot_ramp(with_bleed, without, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from rig.logs.reader import series
     from rig.outputs import save_figure
-    from tools.logs.mcap_log import series
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for log, label in ((with_bleed, "with A1314"), (without, "A1314 closed")):
         t, s = series(log, "/rig/sensors", ("steering_wheel_torque_nm",
@@ -245,8 +255,12 @@ def main(argv=None):
     ap.add_argument("--out-dir", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     from rig.strict_json import dumps
-    from tools.sweeps.engine import read_rows, run_sweep
-    from tools.analysis.end_stop import mechanism, in_paper_order, hold_measures
+    from rig.studies.sweep import read_rows, run_sweep
+    from rig_plant_models.steering_unit_end_stop.end_stop import (
+        hold_measures,
+        in_paper_order,
+        mechanism,
+    )
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if args.sweep_dir:

@@ -22,13 +22,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from controllers.wheel_loader_osp import TABLE1  # noqa: E402
 from rig.config import RigSetup, parse_overrides  # noqa: E402
+from rig.logs.reader import read_log  # noqa: E402
 from rig.outputs import save_figure  # noqa: E402
-from rig.replay import replay  # noqa: E402
+from rig.sim.replay import replay  # noqa: E402
 from rig.strict_json import dumps  # noqa: E402
-from tools.analysis.comfort import comfort, damped_sine_fit  # noqa: E402
-from tools.logs.mcap_log import read_log  # noqa: E402
+from rig_controllers.wheel_loader_osp import TABLE1  # noqa: E402
+from rig_plant_models.wheel_loader_osp.comfort import comfort, damped_sine_fit  # noqa: E402
 
 ARTICLE = ROOT / "config" / "wheel_loader_osp"
 DEG = 180.0 / math.pi

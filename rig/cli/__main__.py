@@ -1,0 +1,4 @@
+"""`python -m rig.cli`: the rig command line."""
+from rig.cli.main import entry
+
+entry()

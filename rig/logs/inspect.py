@@ -1,0 +1,408 @@
+"""`rig inspect`: what is in a rig log: topics, counts, duration, rates, faults, loop timing;
+CSV export of a topic; plots of signals."""
+import csv
+import json
+import math
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from rig.errors import RigInputError
+from rig.logs.fields import axis_label, resolve_field
+from rig.logs.reader import read_log
+from rig.outputs import save_figure
+
+SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
+
+
+def _pct(values, q):
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def _dicts(payloads):
+    return [p for p in payloads if isinstance(p, dict)]
+
+
+def summarize(log):
+    duration_s = (log.end_ns - log.start_ns) * 1e-9
+    topics = []
+    for topic, ch in log.channels.items():
+        span = ((ch.last_ns or 0) - (ch.first_ns or 0)) * 1e-9
+        rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
+        row = {"topic": topic, "count": ch.count, "rate_hz": round(rate, 3),
+               "encoding": ch.encoding}
+        if not ch.decodable:
+            row["not_decoded"] = f"{ch.encoding!r} encoding is not one the rig decodes"
+        if ch.malformed:
+            row["malformed"] = ch.malformed
+        topics.append(row)
+    events = log.channels.get("/rig/events")
+    faults = Counter()
+    transitions = []
+    trips = []
+    if events and events.decodable:
+        for t, e in zip(events.times_ns, events.payloads):
+            kind, detail = e.get("kind"), e.get("detail")
+            if not isinstance(detail, str):
+                continue
+            if kind == "rx_fault":
+                faults[detail.split(" ")[0]] += 1
+            elif kind == "state":
+                t_s = round((t - log.start_ns) * 1e-9, 6)
+                transitions.append({"t_s": t_s, "detail": detail})
+                if detail.startswith("safe: ") and detail != "safe: shutdown":
+                    # what put the rig safe: a receive fault's trip, the E-stop, a limit
+                    trips.append({"t_s": t_s, "reason": detail[len("safe: "):]})
+    rx = log.channels.get("/can/rx")
+    frames = Counter()
+    rejected = Counter()
+    malformed_items = 0
+    if rx and rx.decodable:
+        for p in rx.payloads:
+            items = p.get("items", ())
+            for it in items if isinstance(items, list) else ():
+                if not (isinstance(it, dict) and isinstance(it.get("id"), int)
+                        and isinstance(it.get("accepted"), bool)):
+                    malformed_items += 1
+                    continue
+                frames[it["id"]] += 1
+                if not it["accepted"]:
+                    rejected[str(it.get("fault"))] += 1
+    timing = {}
+    tch = log.channels.get("/rig/loop_timing")
+    rows = [p for p in _dicts(tch.payloads) if _numbers(p, ("compute_s", "lateness_s"))] \
+        if tch and tch.decodable else []
+    if rows:
+        comp = np.array([p["compute_s"] for p in rows]) * 1e6
+        late = np.array([p["lateness_s"] for p in rows]) * 1e6
+        overruns = rows[-1].get("overruns")
+        timing = {"cycles": len(comp),
+                  "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99),
+                                 "max": float(comp.max())},
+                  "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
+                                  "max": float(late.max())},
+                  "overruns": overruns if isinstance(overruns, int) else None}
+    run = typed_run_metadata(log.metadata.get("rig.run", {}))
+    out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
+           "damage": log.damage,
+           "duration_s": round(duration_s, 6), "messages": log.message_count,
+           "run": run, "topics": topics,
+           "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
+           "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
+           "trips": trips,
+           "state_transitions": transitions, "loop_timing": timing,
+           "versions": log.metadata.get("rig.versions", {}),
+           "provenance": typed_provenance(log.metadata.get("rig.provenance", {}))}
+    if malformed_items:
+        out["rx_malformed_items"] = malformed_items
+    return out
+
+
+RUN_NUMBERS = ("rate_hz", "bus_load_percent", "transport_delay_s", "log_time_at_start_s")
+
+
+def typed_run_metadata(run):
+    """The run's metadata (MCAP keeps strings) with its numbers as numbers and its
+    calibration record as an object; a value that does not parse stays the string it is."""
+    out = {}
+    for k, v in run.items():
+        if k in RUN_NUMBERS and isinstance(v, str):
+            try:
+                x = float(v)
+                v = x if math.isfinite(x) else v
+            except ValueError:
+                pass
+        elif k == "calibration" and isinstance(v, str) and v.startswith("{"):
+            try:
+                v = json.loads(v)
+            except ValueError:
+                pass
+        out[k] = v
+    return out
+
+
+def typed_provenance(prov):
+    """rig.provenance as written (strings) back to its types: the dirty flag a truth
+    value (None where unknown), the configuration hashes an object; a value that does not
+    parse stays the string it is (a foreign log's metadata is read, never trusted)."""
+    out = {}
+    for k, v in prov.items():
+        if k == "dirty" and v in ("true", "false", "unknown"):
+            v = {"true": True, "false": False, "unknown": None}[v]
+        elif k == "config_sha256" and isinstance(v, str) and v.startswith("{"):
+            try:
+                parsed = json.loads(v)
+                v = parsed if isinstance(parsed, dict) else v
+            except (ValueError, RecursionError):
+                pass
+        elif k in ("dut", "operator", "station") and v == "none":
+            v = None
+        out[k] = v
+    return out
+
+
+def _numbers(payload, keys):
+    return all(isinstance(payload.get(k), (int, float)) and not isinstance(payload.get(k), bool)
+               for k in keys)
+
+
+def print_summary(s, out=None):
+    w = (out or sys.stdout).write
+    w(f"{s['file']}\n")
+    if not s["finished"]:
+        w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
+    for d in s["damage"]:
+        w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
+    run = s["run"]
+    if run:
+        w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
+    prov = s.get("provenance") or {}
+    if prov:
+        dirty = {True: " (tree dirty)", False: "", None: " (tree state unknown)"}.get(
+            prov.get("dirty"), "")
+        unit = ", ".join(f"{k} {prov[k]}" for k in ("dut", "operator", "station")
+                         if prov.get(k))
+        w(f"  software {prov.get('commit', 'unknown')}{dirty}" + (f"; {unit}" if unit else "")
+          + "\n")
+        files = prov.get("config_sha256")
+        if isinstance(files, dict):
+            for name, digest in files.items():
+                w(f"  config {name} sha256 {digest}\n")
+    w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
+    w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
+    for t in s["topics"]:
+        note = f"  (not decoded: {t['encoding']})" if "not_decoded" in t else ""
+        note += f"  ({t['malformed']} malformed)" if t.get("malformed") else ""
+        w(f"  {t['topic']:<20} {t['count']:>9} {t['rate_hz']:>10.1f}{note}\n")
+    if s["rx_frames_by_id"]:
+        w("  frames received: " + ", ".join(f"{k}: {v}" for k, v in s["rx_frames_by_id"].items())
+          + "\n")
+    rej = s["rx_rejected_by_fault"]
+    w("  frames rejected: " + (", ".join(f"{k}: {v}" for k, v in rej.items()) if rej else "none")
+      + "\n")
+    fe = s["fault_events"]
+    w("  faults: " + (", ".join(f"{k}: {v}" for k, v in fe.items()) if fe else "none")
+      + " (receive)\n")
+    trips = s.get("trips", [])
+    w("  tripped safe: " + (", ".join(f"{tr['reason']} at {tr['t_s']:.3f} s" for tr in trips)
+                            if trips else "never") + "\n")
+    for tr in s["state_transitions"]:
+        w(f"  state at {tr['t_s']:.3f} s: {tr['detail']}\n")
+    lt = s["loop_timing"]
+    if lt:
+        c, late = lt["compute_us"], lt["lateness_us"]
+        w(f"  loop: {lt['cycles']} cycles, compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, "
+          f"max {c['max']:.0f} us; lateness p50 {late['p50']:.1f} us, p99 {late['p99']:.1f} us, "
+          f"max {late['max']:.0f} us; overruns {lt['overruns']}\n")
+
+
+def write_csv(log, topic, out):
+    """One topic as CSV: log_time_s, its fields, and beside a state its name (the DBC's
+    value table: rig_state, rig_state_name)."""
+    from rig.logs.export import named_values, value_tables, with_value_names
+    ch = log.topic(topic)
+    tables = value_tables(log)
+    writer = csv.writer(out)
+    writer.writerow(["log_time_s"] + with_value_names(ch.fields, tables))
+    for t, p in zip(ch.times_ns, ch.payloads):
+        writer.writerow([f"{t * 1e-9:.9f}"] + named_values(p, ch.fields, tables))
+
+
+def signal(log, spec):
+    """'topic.field' -> (t_s array, values in display units, label)."""
+    if "." not in spec:
+        raise RigInputError(log.path, f"signal {spec!r} is not TOPIC.FIELD "
+                                      f"(e.g. sensors.load_pressure_bar)")
+    topic, name = spec.rsplit(".", 1)
+    ch = log.topic(topic)
+    found = resolve_field(ch.fields, name)
+    if found is None:
+        raise RigInputError(log.path, f"topic {ch.topic} has no field {name!r}; fields: "
+                                      f"{', '.join(ch.fields)}")
+    field, factor, unit = found
+    values = []
+    for p in ch.payloads:
+        v = p.get(field)
+        if v is None:
+            values.append(math.nan)          # a non-finite value logged as null
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            values.append(v)
+        else:
+            raise RigInputError(log.path, f"{spec}: field {field} holds {type(v).__name__} "
+                                          f"values, not numbers")
+    if not values:
+        raise RigInputError(log.path, f"{spec}: topic {ch.topic} has no messages")
+    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
+    v = np.array(values, dtype=float) * factor
+    return t, v, axis_label(field)
+
+
+def case_title(log):
+    """A plot's title from the run's configuration: what it can say of it (a title never
+    fails a plot: a log without a readable configuration gets the scenario's name)."""
+    try:
+        ctrl = (log.config("bench.toml") or {}).get("controller", {})
+    except RigInputError:
+        ctrl = {}
+    run = log.metadata.get("rig.run", {})
+    parts = [str(run.get("scenario", ""))]
+    if isinstance(ctrl, dict) and ctrl:
+        if ctrl.get("mode") == "open_centre":
+            parts.append("open-centre system")
+        else:
+            pf = ctrl.get("prefilter")
+            hz = ctrl.get("prefilter_break_hz")
+            hz = f"{hz:g} Hz" if isinstance(hz, (int, float)) else "a"
+            pf_text = {"lowpass": f"{hz} low-pass pre-filter",
+                       "open_centre": "open-centre pre-filter",
+                       "none": "no pre-filter"}.get(pf, str(pf))
+            parts.append(f"closed-centre, {pf_text}, {ctrl.get('boost_curve')} boost curve")
+    return " — ".join(p for p in parts if p)
+
+
+def plot(log, specs, out_png, title=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    series = [signal(log, s) for s in specs]
+    fig, axes = plt.subplots(len(series), 1, sharex=True, figsize=(10, 2.4 * len(series) + 0.8),
+                             squeeze=False)
+    for ax, spec, (t, v, label) in zip(axes[:, 0], specs, series):
+        ax.plot(t, v, lw=0.8, label=spec)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        # the legend where the data leave room, never over the run's last peak
+        ax.legend(loc="best", fontsize=8, framealpha=0.8)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title or f"{log.path.name}: {case_title(log)}", fontsize=10, wrap=True)
+    fig.tight_layout()
+    save_figure(fig, out_png, "-o", dpi=110)
+    plt.close(fig)
+
+
+def load_for(path, everything=False):
+    """Read a log, decoding only what the summary needs unless `everything` (export, plots,
+    analyses resolve their topic names after reading)."""
+    return read_log(path, decode=None if everything else set(SUMMARY_TOPICS))
+
+
+def article_plot(log, name, out_png):
+    """A plot the log's article declares (PLOTS = {name: "module:function"} in one of its
+    packages; function(log, out_png)), or RigInputError naming the ones it has."""
+    import importlib
+
+    from rig.config.articles import article, known_articles
+    run = log.metadata.get("rig.run", {})
+    who = run.get("article") if isinstance(run, dict) else None
+    if who not in known_articles():
+        raise RigInputError(log.path, f"the log names no known article (rig.run.article = "
+                                      f"{who!r}): no article's plots for it")
+    plots = article(who, str(log.path)).plots
+    if name not in plots:
+        have = [f"--{n}" for n in sorted(plots)] or ["none"]
+        raise RigInputError(log.path, f"--{name}: a plot of another article; article {who} "
+                                      f"has {', '.join(have)}")
+    module, _, function = plots[name].partition(":")
+    getattr(importlib.import_module(module), function)(log, out_png)
+
+
+def oscillation_report(log, spec, threshold=None):
+    t, v, label = signal(log, spec)
+    if len(t) < 32:
+        raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
+    if not t[-1] > t[0] or np.any(np.diff(t) < 0):
+        raise RigInputError(log.path, f"{spec}: its samples do not move forward in time (a "
+                                      f"log of one instant, or out of order): no sample rate")
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    from rig.logs.signals import OSCILLATION_HIGHPASS_HZ
+    if rate <= 4 * OSCILLATION_HIGHPASS_HZ:
+        raise RigInputError(log.path, f"{spec}: sampled at {rate:.3g} Hz, too slowly for the "
+                                      f"{OSCILLATION_HIGHPASS_HZ:g} Hz high-pass of the measure")
+    if not np.isfinite(v).all():
+        raise RigInputError(log.path, f"{spec}: the signal has undefined (null) samples")
+    if threshold is None:
+        threshold = 0.01 * float(np.ptp(v)) if np.ptp(v) > 0 else 1e-12
+    from rig.logs.signals import oscillation_events
+    return {"signal": spec, "label": label, "threshold": threshold,
+            "events": oscillation_events(t, v, rate, threshold)}
+
+
+def step_report(log, spec, t_step=None):
+    from rig.logs.signals import step_response
+    t, v, label = signal(log, spec)
+    try:
+        r = step_response(t, v, t_step)
+    except ValueError as exc:
+        raise RigInputError(log.path, f"{spec}: {exc}") from None
+    return dict(r, signal=spec, label=label)
+
+
+def compare_table(a, b):
+    """Two runs side by side, as data: each run's file and case, and rows (measure, a, b):
+    loop timing, faults, and the oscillation and range of the main signals."""
+    sa, sb = summarize(a), summarize(b)
+    rows = [("duration [s]", sa["duration_s"], sb["duration_s"]),
+            ("finished", sa["finished"], sb["finished"]),
+            ("messages", sa["messages"], sb["messages"]),
+            ("fault events", sum(sa["fault_events"].values()), sum(sb["fault_events"].values())),
+            ("frames rejected", sum(sa["rx_rejected_by_fault"].values()),
+             sum(sb["rx_rejected_by_fault"].values()))]
+    for key in ("p50", "p99"):
+        rows.append((f"compute {key} [us]", sa["loop_timing"].get("compute_us", {}).get(key),
+                     sb["loop_timing"].get("compute_us", {}).get(key)))
+    for spec in ("sensors.load_pressure_bar", "sensors.torsion_bar_torque_nm",
+                 "sensors.rack_position_mm"):
+        va, vb = signal(a, spec)[1], signal(b, spec)[1]
+        rows.append((f"{spec} max |x|", float(np.abs(va).max()), float(np.abs(vb).max())))
+    for spec, thr in (("sensors.load_pressure_bar", 1.0),):
+        oa, ob = oscillation_report(a, spec, thr), oscillation_report(b, spec, thr)
+        rows.append((f"{spec} oscillation episodes", len(oa["events"]), len(ob["events"])))
+        rows.append((f"{spec} peak envelope", max([e["envelope_rms"] for e in oa["events"]] or [0]),
+                     max([e["envelope_rms"] for e in ob["events"]] or [0])))
+    return {"a": {"file": str(a.path), "case": case_title(a)},
+            "b": {"file": str(b.path), "case": case_title(b)},
+            "rows": [{"measure": name, "a": x, "b": y} for name, x, y in rows]}
+
+
+def compare(a, b, out=None):
+    """compare_table as text: a column per run, wide enough for its file name and values;
+    each run's case on a line of its own, whole."""
+    w = (out or sys.stdout).write
+    table = compare_table(a, b)
+
+    def text(v):
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+    rows = [(r["measure"], text(r["a"]), text(r["b"])) for r in table["rows"]]
+    names = (Path(table["a"]["file"]).name, Path(table["b"]["file"]).name)
+    w0 = max(len(r[0]) for r in rows)
+    wa = max([len(names[0])] + [len(r[1]) for r in rows])
+    wb = max([len(names[1])] + [len(r[2]) for r in rows])
+    w(f"{'':<{w0}}  {names[0]:>{wa}}  {names[1]:>{wb}}\n")
+    for r in rows:
+        w(f"{r[0]:<{w0}}  {r[1]:>{wa}}  {r[2]:>{wb}}\n")
+    w(f"case of {names[0]}: {table['a']['case']}\n")
+    w(f"case of {names[1]}: {table['b']['case']}\n")
+
+
+def plot_compare(a, b, specs, out_png):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(specs), 1, sharex=True, figsize=(10, 2.4 * len(specs) + 0.8),
+                             squeeze=False)
+    for ax, spec in zip(axes[:, 0], specs):
+        for log, style in ((a, "-"), (b, "--")):
+            t, v, label = signal(log, spec)
+            ax.plot(t, v, style, lw=0.8, label=f"{log.path.name}")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8, framealpha=0.8)
+    axes[-1, 0].set_xlabel("time [s]")
+    # one line per run: the two cases side by side do not fit one line of a 10-inch figure
+    fig.suptitle(f"{a.path.name} (solid): {case_title(a)}\n"
+                 f"{b.path.name} (dashed): {case_title(b)}", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, out_png, "-o", dpi=110)
+    plt.close(fig)

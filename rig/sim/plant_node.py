@@ -1,0 +1,172 @@
+"""The simulated plant behind a CAN node: decode commands, step the plant, encode sensors.
+
+It speaks the same frames as the rig hardware, on its own python-can bus object and with
+its own codec instance: plant and controller share no Python objects. Like real valve
+amplifiers, it puts every command to the article's safe value when command frames stop or fail their checks for longer than `command_timeout_s`.
+"""
+import collections
+import math
+
+from rig.canbus.canio import FrameSender
+from rig.canbus.codec import RigCodec
+from rig.errors import RigInputError
+from rig.loop.safety import ReceiveChecker
+
+
+class PlantDiverged(Exception):
+    """The plant's state became non-finite: what it was given cannot be simulated."""
+
+
+def diverged_refusal(setup, exc, after=""):
+    """The one-line refusal of a plant that diverged, naming its plant file and the --set
+    overrides of the plant or scenario that were given (the likely cause)."""
+    sets = [k for k in setup.overrides if k.split(".")[0] in ("plant", "scenario")]
+    given = f" (with --set {', '.join(sets)})" if sets else ""
+    return RigInputError(setup.plant_path, f"{exc}{given}{after}")
+
+
+class PlantNode:
+    def __init__(self, setup, bus, command_timeout_s=0.02, tamper=None, tamper_rx=None,
+                 transport_delay_s=0.0):
+        self.bus = bus
+        self.codec = RigCodec(setup.dbc_path)        # own instance, parsed from the file
+        self.plant = setup.make_plant()
+        self.truth_names = self.plant.TRUTH
+        self.sensor_frames = self.codec.pickers("PLANT", self.truth_names)
+        commands = [f for f in self.codec.sent_by("RIG") if f.every_cycle]
+        self.checker = ReceiveChecker(self.codec.sent_by("RIG"), command_timeout_s)
+        self.command_ids = {f.frame_id for f in commands}
+        self.command_timeout_s = command_timeout_s
+        order = self.plant.COMMANDS
+        safe = dict(zip(setup.command_names, setup.safe_commands))
+        missing = [n for n in order if n not in safe]
+        if missing:
+            setup.refuse(("article", "commands"), f"article.commands: the plant takes "
+                         f"{missing[0]}, which the article does not declare")
+        self.safe_commands = [safe[n] for n in order]
+        self.valves = list(self.safe_commands)
+        # the bench's safety controller's frame, where the bench has one (sent beside the
+        # sensor frames: the simulated bench is one node)
+        io = setup.bench.safety_io
+        self.bench_frame = None if io is None else \
+            next(f for f in self.codec.sent_by("BENCH") if f.name == io.frame)
+        # at its DBC period: every cycle, or every n-th where its period is longer (the
+        # CAN FD bench's, 1 ms at 5 kHz)
+        self.bench_every = 1 if self.bench_frame is None or self.bench_frame.every_cycle \
+            else max(1, round(self.bench_frame.cycle_time_s / setup.period_s))
+        self._publishes = 0
+        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
+        self.sender = FrameSender([f for f, _ in self.sensor_frames]
+                                  + ([self.bench_frame] if self.bench_frame else []), tamper)
+        self.sent = self.sender.sent
+        self.dropped = self.sender.dropped
+        self.commands_safe = True
+        self.went_safe_at_s = None
+        self._last_cmd_s = None
+        self._valve_keys = {f.frame_id: tuple((k, order.index(k)) for k in f.keys
+                                              if k in order) for f in commands}
+        self.outputs = list(self.plant.outputs())
+        self.substep_s = setup.article.substep_s(setup)
+        # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
+        self.tamper_rx = tamper_rx
+        # the bench's transport delay (lockstep replays): the commands taken at t act from
+        # t + delay, in whole plant substeps: `periods` whole periods and `substeps` more
+        n_sub = round(setup.period_s / self.substep_s)    # whole: RigSetup checks it
+        delay = round(transport_delay_s / self.substep_s)
+        self.delay_periods, self.delay_substeps = divmod(delay, n_sub)
+        self.transport_delay_s = delay * self.substep_s
+        self._history = collections.deque([list(self.safe_commands)] * (self.delay_periods + 2),
+                                          maxlen=self.delay_periods + 2)
+        # the simulated sensors' offsets (plant.toml [sensor_offsets]): added to the truth
+        # in the frames only, the logged truth stays true
+        self.sensor_offsets = tuple((self.truth_names.index(n), v)
+                                    for n, v in setup.plant.sensor_offsets.items())
+        # the bench's safety controller, where the bench has one: its frame with every
+        # input closed, but for what the scenario's [bench] does
+        self._t0 = None                  # the node's first publish: the bench events' zero
+        if io is not None:
+            self.bench_events = setup.scenario.bench if setup.scenario is not None else None
+            self._bench_keys = (io.estop, io.enable, tuple(io.interlocks))
+
+    def bench_inputs(self, t_s):
+        """{signal: 0 or 1} of the bench's safety inputs t_s after the node's start, or None
+        when its frame is not sent (lost)."""
+        ev = self.bench_events
+        estop, enable, interlocks = self._bench_keys
+        values = {k: 1 for k in self.bench_frame.keys}
+
+        def after(t):
+            return t is not None and t_s >= t - 1e-12
+        if ev is not None:
+            if after(ev.frame_lost_at_s):
+                return None
+            if after(ev.estop_at_s) and not after(ev.estop_released_at_s):
+                values[estop] = 0
+            if after(ev.enable_open_at_s):
+                values[enable] = 0
+            if after(ev.door_open_at_s):
+                for name in interlocks:
+                    values[name] = 0
+        return values
+
+    def publish(self, now_s):
+        """Send the sensor frames of the plant's present outputs, stamped now_s."""
+        y = self.outputs
+        if self.sensor_offsets:
+            y = list(y)
+            for i, v in self.sensor_offsets:
+                y[i] += v
+        if self._t0 is None:
+            self._t0 = now_s
+        k = self._publishes
+        self._publishes += 1
+        if self.bench_frame is not None and k % self.bench_every == 0:
+            inputs = self.bench_inputs(now_s - self._t0)
+            if inputs is not None:
+                self.sender.send(self.bus, self.bench_frame,
+                                       [inputs[k] for k in self.bench_frame.keys], now_s)
+        for frame, pick in self.sensor_frames:
+            self.sender.send(self.bus, frame, pick(y), now_s)
+
+    def receive(self, now_s):
+        """Take every pending command frame; go safe if commands are stale."""
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            data = bytes(msg.data)
+            if self.tamper_rx is not None:
+                data = self.tamper_rx(msg.arbitration_id, data, now_s)
+                if data is None:
+                    continue
+            values, _ = self.checker.check(msg.arbitration_id, data, now_s)
+            if values is None or msg.arbitration_id not in self.command_ids:
+                continue
+            for k, i in self._valve_keys[msg.arbitration_id]:
+                self.valves[i] = values[k]
+            self._last_cmd_s = now_s
+            self.commands_safe = False
+        if self._last_cmd_s is None or now_s - self._last_cmd_s > self.command_timeout_s:
+            if not self.commands_safe:
+                self.valves[:] = self.safe_commands
+                self.commands_safe = True
+                self.went_safe_at_s = now_s
+
+    def advance(self, k):
+        """Integrate control period k with the commands in effect (the present ones, or
+        with a transport delay those taken `delay` earlier); returns the plant's outputs
+        (its TRUTH, sensors first) at its end as a list."""
+        if self.transport_delay_s == 0.0:
+            y = self.plant.step(self.valves, k)
+        else:
+            h = self._history
+            h.append(list(self.valves))
+            now, earlier = h[-1 - self.delay_periods], h[-2 - self.delay_periods]
+            y = self.plant.step(now, k, (earlier, self.delay_substeps))
+        if not math.isfinite(sum(y)):
+            bad = [n for n, v in zip(self.truth_names, y) if not math.isfinite(v)]
+            raise PlantDiverged(f"the simulated plant diverged (non-finite {', '.join(bad)}): "
+                                f"its parameters or overrides make it unstable at the "
+                                f"substep {self.substep_s:g} s")
+        self.outputs = y
+        return y
