@@ -110,7 +110,8 @@ def lockstep(hours, encoding, split_s, tmp):
     summary = daemon.run()
     wall = time.perf_counter() - w0
     plant_bus.shutdown()
-    return {"trips": trips(Path(tmp) / "soak.mcap"), "setup": "lockstep", "hours": hours, "encoding": encoding, "wall_s": wall,
+    return {"trips": trips(Path(tmp) / "soak.mcap"), "setup": "lockstep", "hours": hours,
+            "encoding": encoding, "wall_s": wall,
             "cycles": summary.cycles, "overruns": summary.overruns,
             "log_bytes": log_bytes(tmp), "files": len(list(Path(tmp).glob("*.mcap"))),
             "rss_start": samples[1][1] if len(samples) > 1 else samples[0][1],
@@ -154,7 +155,8 @@ def two_process(hours, encoding, split_s, tmp):
     overruns = int(words[4]) if len(words) > 4 else 0
     rss = [r for r in rss if r] or [0]
     log_path = line.rsplit("log ", 1)[-1].strip() if "log " in line else ""
-    return {"trips": trips(log_path) if log_path else {}, "setup": "two processes", "hours": hours, "encoding": encoding,
+    return {"trips": trips(log_path) if log_path else {}, "setup": "two processes",
+            "hours": hours, "encoding": encoding,
             "wall_s": time.monotonic() - t0, "cycles": cycles, "overruns": overruns,
             "log_bytes": log_bytes(tmp), "files": len(list(Path(tmp).glob("*.mcap"))),
             "rss_start": rss[min(1, len(rss) - 1)], "rss_end": rss[-1], "rss_peak": max(rss),

@@ -51,7 +51,8 @@ def run_inside(args):
     from rig.loop.clock import MonotonicClock
     iface = args.interface
     over = RELAXED + [f'can.interface="{iface}"', f'can.channel="{args.channel}"']
-    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
                      parse_overrides(over))
     rig = str(Path(sys.executable).with_name("rig"))
     plant = None

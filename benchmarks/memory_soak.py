@@ -31,7 +31,8 @@ def main(argv=None):
     ap.add_argument("--minutes", type=float, default=10.0)
     args = ap.parse_args(argv)
     seconds = 60.0 * args.minutes
-    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml",
                      parse_overrides([f"scenario.duration_s={seconds}"]))
     samples = []
     t0 = time.perf_counter()

@@ -78,7 +78,8 @@ def controller_period():
 
 
 def main():
-    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml", ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
+    setup = RigSetup(ROOT / "config/closed_centre_ehps/bench.toml",
+                     ROOT / "config/closed_centre_ehps/scenarios/sine_25deg.toml")
     plant = sr.SteeringRigPlant(cc_parameters(setup), setup.period_s)
     cmd = [0.01, 0.005, 0.005, 0.01, 0.0]
     compiled = per_call_us(lambda: plant.step(cmd, 0.1, 0.0), 20000)

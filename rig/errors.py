@@ -1,16 +1,17 @@
 """Errors caused by bad input: the CLI prints them as one line and exits with status 2."""
+from os import PathLike
 
 
 class RigInputError(Exception):
     """A file or value given to the rig is unusable. `source` names the file (or option)."""
 
-    def __init__(self, source, problem):
+    def __init__(self, source: str | PathLike[str], problem: str) -> None:
         super().__init__(one_line(f"{source}: {problem}"))
         self.source = str(source)
         self.problem = problem
 
 
-def one_line(text):
+def one_line(text: str) -> str:
     """text with its control characters escaped (a newline as \\n): a message about a file
     or key whose name holds a newline stays one line."""
     if text.isprintable():
@@ -19,7 +20,7 @@ def one_line(text):
                    for c in text)
 
 
-def toml_problem(exc):
+def toml_problem(exc: BaseException) -> str:
     """What tomllib's errors other than TOMLDecodeError mean: an integer longer than
     Python converts (4300 digits: ValueError) or nesting deeper than the interpreter's
     recursion (RecursionError)."""
@@ -28,7 +29,8 @@ def toml_problem(exc):
     return "an integer with more digits than any quantity needs (over 4300)"
 
 
-def check_text(value, source, max_chars, what, blank_ok=False):
+def check_text(value: object, source: str, max_chars: int, what: str,
+               blank_ok: bool = False) -> str:
     """A free-text input (who, where, why): a string of 1 to max_chars printable characters
     (no newline, CR, DEL or ESC: nothing a terminal, a log line or a TOML string would take
     as more), not blank unless blank_ok; else RigInputError(source, "'value': what")."""

@@ -39,6 +39,7 @@ import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,8 @@ MODES = ("compiled", "jit")
 _DECORATOR = "@compiled"
 LIBRARY_PREFIX = "_rig_kernels_"
 
-_EXPORTS = []          # (export name, function, signature) of every signed kernel (jit mode)
+# (export name, function, signature) of every signed kernel (jit mode)
+_EXPORTS: list[tuple[str, Any, str]] = []
 _state = {"mode": None, "library": None}
 
 

@@ -5,9 +5,10 @@ a value undefined says why beside it (a "..._reason" key), this only guarantees 
 """
 import json
 import math
+from typing import Any
 
 
-def clean(obj):
+def clean(obj: Any) -> Any:
     """A copy of obj that json can write strictly."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
@@ -24,5 +25,5 @@ def clean(obj):
     return str(obj)
 
 
-def dumps(obj, **kwargs):
+def dumps(obj: Any, **kwargs: Any) -> str:
     return json.dumps(clean(obj), allow_nan=False, **kwargs)

@@ -9,8 +9,8 @@ import pytest
 from rig.bench.daemon import BenchDaemon
 from rig.canbus.canio import open_bus
 from rig.canbus.codec import RigCodec
-from rig.sim.plant_runner import LockstepClock, PlantRunner
 from rig.logs.reader import read_log
+from rig.sim.plant_runner import LockstepClock, PlantRunner
 from tests.conftest import CONFIG, make_setup
 
 SAFE_COMMANDS = make_setup().safe_commands   # as the article declares them in bench.toml

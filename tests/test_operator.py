@@ -35,9 +35,9 @@ from rig.bench.operator import (
 )
 from rig.canbus.canio import open_bus
 from rig.errors import RigInputError
+from rig.logs.reader import read_log
 from rig.loop.stop import StopRequest
 from rig.sim.plant_runner import LockstepClock, PlantRunner
-from rig.logs.reader import read_log
 from tests.conftest import CONFIG, ROOT, make_setup
 
 AT_REST = CONFIG / "scenarios" / "at_rest.toml"

@@ -289,7 +289,8 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         twist_torque = kt * (theta - rt * xr)
         # eq 1: column with static (smoothed Coulomb) friction
         col_fric = p[P.COLUMN_FRICTION_NM] * math.tanh(omega / p[P.COLUMN_FRICTION_VELOCITY_RAD_S])
-        acc_sw = (driver_torque - twist_torque - p[P.STEERING_WHEEL_DAMPING_NMS] * omega - col_fric) / p[P.STEERING_WHEEL_INERTIA_KGM2]
+        acc_sw = (driver_torque - twist_torque - p[P.STEERING_WHEEL_DAMPING_NMS] * omega
+                  - col_fric) / p[P.STEERING_WHEEL_INERTIA_KGM2]
         # rack friction: spring/hysteresis element, break-out force rising with pressure
         f_break = p[P.RACK_FRICTION_BASE_N] + p[P.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
         z = x[S.Z_FRICTION] + vr * dt

@@ -24,7 +24,8 @@ viscous spool/sleeve film (eq 10) and Stribeck friction with stiction on the sle
 gear set (eq 11-14). One term is added to eq 8: viscous damping of the spool body (steering
 wheel, column, robot drive) to the housing, b_column; without it the steering wheel rings
 on the centring spring for seconds whenever the sleeve is held, which the paper's model
-does not show either (plant.toml gives the value and its reason). The pressure-dependent effective bulk modulus of eq 7 (dissolved air)
+does not show either (plant.toml gives the value and its reason). The pressure-dependent
+effective bulk modulus of eq 7 (dissolved air)
 acts in every volume. The cylinder is blocked: its ports are fixed volumes (the full
 chamber on the side it stopped against, the emptied one and the hoses on the other).
 

@@ -356,7 +356,8 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
             x[L.OIL_RIGHT_TO_TANK] -= dt * q_r
             x[L.OIL_G2_TO_LS] += dt * q_ls
         q, g = orifice_flow(p[P.LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
-        q_ls -= q; g_ls += g
+        q_ls -= q
+        g_ls += g
         x[L.OIL_LS_TO_TANK] += dt * q
         # gerotor: meters G1 -> G2 at D*omega1, leaks laminar between its sides
         q_gear = disp * om1
@@ -390,8 +391,14 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
                 x[L.OIL_CF_TO_LEFT_EHI] -= dt * dq_cf
                 x[L.OIL_RIGHT_TO_TANK_EHI] -= dt * dq_r
                 x[L.OIL_LEFT_TO_LS_EHI] += dt * dq_ls
-            q_cf += dq_cf; g_cf += dg_cf; q_r += dq_r; g_r += dg_r
-            q_l += dq_l; g_l += dg_l; q_ls += dq_ls; g_ls += dg_ls
+            q_cf += dq_cf
+            g_cf += dg_cf
+            q_r += dq_r
+            g_r += dg_r
+            q_l += dq_l
+            g_l += dg_l
+            q_ls += dq_ls
+            g_ls += dg_ls
 
         # --- LS pump: a pressure-compensated flow source at LS + margin --------------------
         setpoint = pls + p[P.PUMP_MARGIN]

@@ -11,10 +11,11 @@ point (pyproject.toml): `can.Bus(interface="lockstep", channel=...)`, and the lo
 BusABC like any other. Not thread-safe, and in-process only: for replays, not benches.
 """
 import collections
+from typing import Any
 
 import can
 
-_CHANNELS = {}
+_CHANNELS: dict[str, list[Any]] = {}
 
 
 class LockstepBus(can.BusABC):

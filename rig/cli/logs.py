@@ -137,7 +137,8 @@ def add_parsers(sub):
                                                         "torque over the configured boost curve")
     p.add_argument("--compare", metavar="B.mcap", help="a second log side by side (with --plot: "
                                                         "overlaid)")
-    p.add_argument("--threshold", type=number("threshold", lo=0.0, lo_open=True), help="envelope threshold for --oscillation, in "
+    p.add_argument("--threshold", type=number("threshold", lo=0.0, lo_open=True),
+                   help="envelope threshold for --oscillation, in "
                                                    "the signal's display unit (default: 1 %% "
                                                    "of its range)")
     p.add_argument("--step-start", type=number("time", lo=0.0, hi=1.0e7), help="time of the step for --step (default: "

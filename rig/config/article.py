@@ -11,19 +11,24 @@ The objects the entry points make (`make_plant(setup)`, `make_controller(setup)`
 checked the same way when they are made (rig.config.RigSetup), before any cycle runs.
 """
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from pydantic import BaseModel
+
+    from rig.config.setup import RigSetup
 
 
 class PlantModule(Protocol):
     """plant_models/<name>/__init__.py."""
 
-    PLANT_CONFIG: type             # pydantic schema of plant.toml
-    SCENARIO_SECTIONS: dict        # {table name: schema} of the scenario's own tables
+    PLANT_CONFIG: type["BaseModel"]   # pydantic schema of plant.toml
+    SCENARIO_SECTIONS: dict[str, type["BaseModel"]]   # {table: schema} of the scenario's own
 
-    def check(self, setup) -> None:
+    def check(self, setup: "RigSetup") -> None:
         """Cross-field sense of the plant's configuration (setup.refuse on a problem)."""
 
-    def make_plant(self, setup) -> "Plant":
+    def make_plant(self, setup: "RigSetup") -> "Plant":
         """The simulated plant for this setup."""
 
     # optional: TABLE_FILES {bench key: (default file name, schema)} for further files the
@@ -43,7 +48,7 @@ class Plant(Protocol):
         """The present outputs (TRUTH order), before the first step."""
 
     def step(self, commands: Sequence[float], k: int,
-             split: tuple | None = None) -> list:
+             split: tuple[Sequence[float], int] | None = None) -> list[float]:
         """Integrate period k (the profile repeated past its end); split = (earlier
         commands, n): the period's first n substeps still under the earlier commands (the
         bench's transport delay in replays). Returns the outputs at the period's end."""
@@ -55,12 +60,12 @@ class Plant(Protocol):
 class ControllerModule(Protocol):
     """controllers/<name>/__init__.py."""
 
-    BENCH_SECTIONS: dict           # {table name: schema with defaults} of bench.toml
+    BENCH_SECTIONS: dict[str, type["BaseModel"]]   # {table: schema with defaults} of bench.toml
 
-    def check(self, setup) -> None:
+    def check(self, setup: "RigSetup") -> None:
         """Cross-field sense of the controller's tables (setup.refuse on a problem)."""
 
-    def make_controller(self, setup) -> "Controller":
+    def make_controller(self, setup: "RigSetup") -> "Controller":
         """The rig computer's controller for this setup."""
 
     # optional: DRIVES_PROFILE = True where the controller drives the scenario's profile
@@ -86,20 +91,20 @@ class Controller(Protocol):
     def reset(self) -> None:
         """Back to the initial state (on arming)."""
 
-    def step(self, measurements: dict) -> Sequence[float]:
+    def step(self, measurements: dict[str, float]) -> Sequence[float]:
         """Measurements by name in; commands in the article's command order out."""
 
     # optional: mode_code (int, for the status frame; 0 if absent)
 
 
-def protocol_parts(protocol):
+def protocol_parts(protocol: type) -> list[str]:
     """The names a protocol requires: its annotated attributes and its methods."""
     names = list(getattr(protocol, "__annotations__", {}))
     names += [n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")]
     return names
 
 
-def missing_parts(obj, protocol):
+def missing_parts(obj: object, protocol: type) -> list[str]:
     """The parts of `protocol` that `obj` (a module or an object) lacks, in the protocol's
     order."""
     return [n for n in protocol_parts(protocol) if not hasattr(obj, n)]

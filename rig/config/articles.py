@@ -41,7 +41,7 @@ def _shipped_config():
 
 
 SHIPPED_CONFIG = _shipped_config()     # the shipped configuration folder (config/)
-_projects = []                         # project folders added, in order
+_projects: list[Path] = []                         # project folders added, in order
 
 
 def is_project(root):

@@ -99,8 +99,8 @@ class ChannelLog:
     fields: tuple
     encoding: str = "json"
     count: int = 0
-    first_ns: int = None
-    last_ns: int = None
+    first_ns: int | None = None
+    last_ns: int | None = None
     malformed: int = 0            # payloads that are not a JSON object
     times_ns: list = field(default_factory=list, repr=False)
     payloads: list = field(default_factory=list, repr=False)

@@ -2,7 +2,8 @@
 
 The loop hands each record over as (channel index, log time in ns, values); between cycles
 (`poll`) the cycle's records are made JSON in one call (a few microseconds), and a full
-batch (those cycles' JSON joined, behind a tag and its length: `frame`) goes through a pipe to the writer process, at most
+batch (those cycles' JSON joined, behind a tag and its length: `frame`) goes through a pipe to
+the writer process, at most
 WRITE_PER_CALL bytes a call, so that no cycle pays for a whole batch. The writer writes MCAP
 chunks (zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so
 that a killed run loses little (what was in the pipe and the open chunk). It runs at normal
@@ -32,6 +33,7 @@ import sys
 import time
 from dataclasses import astuple, dataclass
 from pathlib import Path
+from typing import Any
 
 import orjson
 
@@ -439,7 +441,7 @@ def read_frame(stream):
     return orjson.loads(body) if tag == b"J" else pickle.loads(body)
 
 
-_SPARE = []          # a writer started ahead by start_writer(), for the next McapLog
+_SPARE: list[Any] = []             # a writer started ahead by start_writer(), for the next McapLog
 
 
 def _spawn_writer():

@@ -47,7 +47,7 @@ class OpenLoopResult:
     recorded_commands: int        # command frames in the trace
     compared: int                 # command frames with a counterpart now (same cycle, id)
     identical: int                # ... of which byte-identical
-    first_difference_s: float = None
+    first_difference_s: float | None = None
     max_difference: dict = field(default_factory=dict)   # DBC signal -> max |now - then| (SI)
 
 

@@ -2,7 +2,8 @@
 
 It speaks the same frames as the rig hardware, on its own python-can bus object and with
 its own codec instance: plant and controller share no Python objects. Like real valve
-amplifiers, it puts every command to the article's safe value when command frames stop or fail their checks for longer than `command_timeout_s`.
+amplifiers, it puts every command to the article's safe value when command frames stop or fail
+their checks for longer than `command_timeout_s`.
 """
 import collections
 import math

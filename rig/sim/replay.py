@@ -4,7 +4,8 @@ virtual time. Each period k (t = k*T):
     plant publishes sensors(t) -> loop.cycle(t) -> plant takes commands -> plant advances to t+T
 
 The same ControlLoop runs on the bench against SocketCAN; here only the clock (virtual)
-and the interface (lockstep, a python-can bus for one thread taking turns) differ. Deterministic: the same inputs give the same payloads.
+and the interface (lockstep, a python-can bus for one thread taking turns) differ.
+Deterministic: the same inputs give the same payloads.
 """
 import gc
 import itertools

@@ -15,7 +15,8 @@ with the bench calibration that the tare makes (article closed_centre_ehps).
    to one side with hands off. Calibrated, it lies on the configured curve again.
 
 Writes boost_calibration.png and prints the curve's shift along the torque axis (the
-median, above 20 bar, of the true torque minus the configured curve's) for both runs. About 20 s (the tare runs on a real clock).
+median, above 20 bar, of the true torque minus the configured curve's) for both runs. About 20 s
+(the tare runs on a real clock).
 """
 import argparse
 import subprocess
@@ -28,9 +29,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from rig_controllers.closed_centre_ehps.boost_log import valve_from_log  # noqa: E402
 from rig.logs.reader import read_log, series  # noqa: E402
 from rig.outputs import save_figure  # noqa: E402
+from rig_controllers.closed_centre_ehps.boost_log import valve_from_log  # noqa: E402
 
 ARTICLE = ROOT / "config" / "closed_centre_ehps"
 RIG = [sys.executable, "-m", "rig.cli"]

@@ -29,7 +29,8 @@ CONDITIONS = (
 )
 PAPER = {"open_centre_prefilter": "stable", "lowpass_50hz": "oscillates",
          "lowpass_50hz_flat": "stable", "open_centre_system": "stable"}
-# tools.studies.closed_centre_ehps.CASES and rig_controllers.closed_centre_ehps.linear.PAPER_CASES name the same four cases
+# tools.studies.closed_centre_ehps.CASES and
+# rig_controllers.closed_centre_ehps.linear.PAPER_CASES name the same four cases
 LINEAR_CASE = {"open_centre_prefilter": PAPER_CASES[1].name, "lowpass_50hz": PAPER_CASES[2].name,
                "lowpass_50hz_flat": PAPER_CASES[3].name, "open_centre_system": PAPER_CASES[0].name}
 
@@ -87,7 +88,8 @@ def bus_load_rows(compute_s=1.0e-4):
     from rig.canbus.codec import RigCodec
     rows = []
     for label, dbc, fd, data, rates in (
-            ("classic, 5 rig frames and the bench's safety frame (closed_centre_ehps.dbc)", "closed_centre_ehps.dbc", False,
+            ("classic, 5 rig frames and the bench's safety frame (closed_centre_ehps.dbc)",
+             "closed_centre_ehps.dbc", False,
              None, (1000.0, 2000.0)),
             ("CAN FD, 2 frames (closed_centre_ehps_fd.dbc), 8 Mbit/s data",
              "closed_centre_ehps_fd.dbc", True, 8_000_000, (2000.0, 4000.0, 5000.0)),
