@@ -2,12 +2,12 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 RIG := $(VENV)/bin/rig
 
-.PHONY: demo test venv bench paper-cases mutate clean
+.PHONY: demo test lint docs wheel venv bench paper-cases mutate clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[dev]'
 	$(PY) -m rig.kernels build
 	touch $@
 
@@ -15,7 +15,7 @@ venv: $(VENV)/.installed
 
 demo: venv
 	mkdir -p runs
-	$(RIG) replay config/closed_centre_ehps/scenarios/sine_25deg.toml --out runs/demo.mcap
+	$(RIG) replay closed_centre_ehps --out runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap
 	$(RIG) inspect runs/demo.mcap --plot sensors.load_pressure_bar sensors.torsion_bar_torque_nm sensors.steering_wheel_angle_deg -o runs/demo.png
 
@@ -24,6 +24,21 @@ demo: venv
 test: venv
 	$(PY) -m pytest -m "not real_clock"
 	$(PY) -m pytest -m real_clock -n 0
+
+# ruff (pycodestyle, pyflakes, bugbear, pyupgrade, isort) over the tree, mypy over rig/
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+# the documentation site, strictly: a broken link or a page left out of the nav fails it
+docs: venv
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
+
+# the wheel, installed into a fresh venv outside the checkout and run from an empty folder
+wheel: venv
+	rm -rf dist
+	$(PY) -m build --wheel --outdir dist . >/dev/null
+	$(PY) tools/wheel_smoke.py dist/*.whl
 
 bench: venv
 	$(PY) benchmarks/replay_speed.py
@@ -37,4 +52,4 @@ paper-cases: venv
 	$(PY) tools/studies/closed_centre_ehps.py --out-dir docs
 
 clean:
-	rm -rf runs
+	rm -rf runs site dist build

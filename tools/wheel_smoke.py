@@ -1,0 +1,85 @@
+"""The built wheel, installed as a lab installs it: into a fresh venv outside the checkout,
+then run from an empty temporary folder, so that nothing of the checkout is found by
+accident. Checks what a newcomer does first: `rig --version`, `rig articles` (the four
+shipped articles), a replay of each article's default scenario by name and its summary,
+`rig analyze` of the closed-centre rig, and `rig test` of a shipped plan against the
+simulated plant; and that no generic top-level package and no compiled library lands in
+site-packages.
+
+    python tools/wheel_smoke.py dist/ehps_rig-0.2.0-py3-none-any.whl
+
+Exit 0 when every step does what it should; otherwise the step and its output."""
+import json
+import subprocess
+import sys
+import tempfile
+import venv
+from pathlib import Path
+
+INSTALLED_TOPS = {"rig", "rig_controllers", "rig_plant_models", "rig_config"}
+
+
+def step(what, argv, cwd, ok=(0,)):
+    print(f"wheel smoke: {what}: {' '.join(map(str, argv))}", flush=True)
+    r = subprocess.run(list(map(str, argv)), cwd=cwd, capture_output=True, text=True,
+                       timeout=900)
+    if r.returncode not in ok:
+        sys.stdout.write(r.stdout[-4000:])
+        sys.stderr.write(r.stderr[-4000:])
+        raise SystemExit(f"wheel smoke: {what}: exit status {r.returncode}")
+    return r.stdout
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1 or not Path(argv[0]).is_file():
+        raise SystemExit("usage: python tools/wheel_smoke.py WHEEL")
+    wheel = Path(argv[0]).resolve()
+    with tempfile.TemporaryDirectory(prefix="rig-wheel-") as tmp:
+        tmp = Path(tmp)
+        env_dir, work = tmp / "venv", tmp / "work"
+        work.mkdir()
+        venv.create(env_dir, with_pip=True)
+        py, rig = env_dir / "bin" / "python", env_dir / "bin" / "rig"
+        step("install", [py, "-m", "pip", "install", "-q", f"{wheel}[all]"], work)
+        site = Path(step("site-packages", [py, "-c", "import sysconfig; "
+                                                     "print(sysconfig.get_paths()['purelib'])"],
+                         work).strip())
+        tops = {p.name for p in site.iterdir() if (p / "__init__.py").is_file()}
+        ours = {t for t in tops if t.startswith("rig") or t in ("tools", "controllers",
+                                                                "plant_models", "config")}
+        if ours != INSTALLED_TOPS:
+            raise SystemExit(f"wheel smoke: installed packages {sorted(ours)}, expected "
+                             f"{sorted(INSTALLED_TOPS)}")
+        print(step("version", [rig, "--version"], work).strip())
+        rows = json.loads(step("articles", [rig, "articles", "--json"], work))
+        names = [r["article"] for r in rows]
+        if names != ["closed_centre_ehps", "hps_variable_ratio", "steering_unit_end_stop",
+                     "wheel_loader_osp"]:
+            raise SystemExit(f"wheel smoke: rig articles lists {names}")
+        for name in names:
+            log = work / f"{name}.mcap"
+            step(f"replay {name}", [rig, "replay", name, "--out", log, "--no-progress"], work)
+            summary = json.loads(step(f"inspect {name}", [rig, "inspect", log, "--json"], work))
+            if not summary.get("finished"):
+                raise SystemExit(f"wheel smoke: {name}'s replay did not finish: {summary}")
+        margins = json.loads(step("analyze", [rig, "analyze", "--bench", "closed_centre_ehps",
+                                              "--json"], work))
+        if not margins:
+            raise SystemExit("wheel smoke: rig analyze gave no rows")
+        out = work / "test-run"
+        # a verdict, pass (0) or fail (1), is the plan's finding; an error (3) or a refusal
+        # (2) is the install's
+        step("test", [rig, "test", "steering_unit_end_stop/end_stop", "--sim", "--dut",
+                      "SMOKE-1", "--out", out, "--no-progress"], work, ok=(0, 1))
+        if not (out / "record.json").is_file():
+            raise SystemExit(f"wheel smoke: rig test wrote no record.json in {out}")
+        built = [p for p in site.rglob("_rig_kernels_*")]
+        if built:
+            raise SystemExit(f"wheel smoke: a compiled library in site-packages: {built[0]}")
+    print("wheel smoke: passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
