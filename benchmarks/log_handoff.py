@@ -63,7 +63,8 @@ def captured_cycles(seconds=2.0):
 def whole_batch_log():
     """The hand-off as it was: records appended as they come, and a full batch made JSON in
     the one cycle that fills it (the reference this benchmark compares with)."""
-    from rig.logs.writer import McapLog, frame
+    from rig.logs.handoff import frame
+    from rig.logs.writer import McapLog
 
     class WholeBatchLog(McapLog):
         def record(self, idx, t_ns, values):

@@ -29,7 +29,8 @@ def timed(fn, rounds):
 
 
 def main():
-    from rig.logs.writer import McapLog, segment_path
+    from rig.logs.writer import McapLog
+    from rig.logs.writer_process import segment_path
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--files", type=int, default=144)
     ap.add_argument("--rounds", type=int, default=2000)

@@ -3,7 +3,7 @@
 Every log (replay, bench run, tare, test step) carries `rig.provenance`: the software's
 commit and whether its tree had uncommitted changes, the SHA-256 of every configuration
 file the run was read from (as parsed: rig.config records the bytes it read), and the unit
-under test, operator and station where they are given. A test record (rig.bench.plans)
+under test, operator and station where they are given. A test record (rig.bench.record)
 carries the same object.
 """
 import functools

@@ -503,7 +503,7 @@ def test_the_operator_confirms_aborts_or_is_absent():
     aborts, and a stop signal while it waits ends the wait."""
     import io
 
-    from rig.bench.plans import ConsoleOperator
+    from rig.bench.runner import ConsoleOperator
     from rig.loop.stop import StopRequest
 
     def answer(text, stop=None):

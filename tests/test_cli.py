@@ -194,8 +194,9 @@ def test_truncated_log_is_read_as_far_as_complete(default_replay, tmp_path, caps
 
 def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     """SIGKILL the writer process while a run is logging: what it flushed stays readable."""
+    from rig.logs.channel import Channel
     from rig.logs.reader import read_log
-    from rig.logs.writer import Channel, McapLog
+    from rig.logs.writer import McapLog
     chan = Channel("/x", ("i", "v"))
     log = McapLog(tmp_path / "k.mcap", [chan], {}, batch_records=100, flush_interval_s=0.0)
     for i in range(5000):
@@ -219,12 +220,13 @@ def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
 def test_a_writer_started_ahead_writes_where_the_log_was_opened(tmp_path, monkeypatch):
     """`rig replay` starts its writer before its imports; that writer may be older than a
     change of directory, and must still write where the log was opened."""
+    from rig.logs import channel as channel_mod
     from rig.logs import writer as rl
     from rig.logs.reader import read_log
     rl.start_writer()
     assert len(rl._SPARE) == 1
     monkeypatch.chdir(tmp_path)
-    with rl.McapLog("rel.mcap", [rl.Channel("/x", ("i",))], {}) as log:
+    with rl.McapLog("rel.mcap", [channel_mod.Channel("/x", ("i",))], {}) as log:
         assert not rl._SPARE            # the log took the writer started ahead
         for i in range(10):
             log.record(0, i, (i,))
@@ -248,7 +250,7 @@ def test_batches_keep_their_values_and_a_cut_one_is_the_end():
 
     import numpy as np
 
-    from rig.logs.writer import frame, read_frame
+    from rig.logs.handoff import frame, read_frame
     rng = np.random.default_rng(3)
     floats = [float(v) for v in rng.standard_normal(200) * 10.0 ** rng.integers(-12, 12, 200)]
     plain = [(0, 5, tuple(floats) + (1, -0.0, 1e-300, "x", True, None)),

@@ -206,7 +206,7 @@ def test_a_split_log_s_file_names_are_made_and_read_by_one_pair_of_functions(tmp
     """segment_path names the files (the writer), segment_of reads a name back (the reader,
     rig inspect of a folder): inverse of each other, in a folder whose name has a dot, and
     nothing else is taken for a file of a run."""
-    from rig.logs.writer import segment_of, segment_path
+    from rig.logs.writer_process import segment_of, segment_path
     run = tmp_path / "bench.v2" / "rig-20261217-101500.mcap"
     for i in (0, 7, 9999):
         name = segment_path(run, i)

@@ -105,7 +105,7 @@ def test_every_outcome_the_engine_can_give_has_its_word_everywhere():
     place in the report's table (an outcome missing there was the KeyError)."""
     from openhtf.core.measurements import Outcome
 
-    from rig.bench.plans import MEASURE_OUTCOMES, OUTCOMES
+    from rig.bench.record import MEASURE_OUTCOMES, OUTCOMES
     from rig.bench.report import OUTCOME_CLASS
     assert set(MEASURE_OUTCOMES) == set(Outcome.__members__)
     assert set(MEASURE_OUTCOMES.values()) <= set(OUTCOMES)

@@ -12,7 +12,9 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from rig.bench.plans import PlanRunner, SimulatedOperator, exit_status, load_plan, write_outputs
+from rig.bench.plan import load_plan
+from rig.bench.record import exit_status, write_outputs
+from rig.bench.runner import PlanRunner, SimulatedOperator
 from rig.sim.plant_runner import LockstepClock
 from tests.conftest import ROOT
 
@@ -139,7 +141,7 @@ def test_the_loop_counts_its_faults_by_kind():
 def test_a_lost_frame_makes_the_step_invalid(tmp_path):
     """The plant's sensor frames dropped for 20 ms (a timeout, then the stream again): the
     step's faults by kind name it, and the step is ERROR however its measures came out."""
-    from rig.bench.plans import invalid_loop
+    from rig.bench.record import invalid_loop
     health = {"cycles": 1000, "skipped": 0, "skipped_percent": 0.0,
               "faults_by_kind": {"sensor_timeout": 1, "counter_jump": 2, "crc": 1},
               "lost_frames": 3}
@@ -152,6 +154,6 @@ def test_a_lost_frame_makes_the_step_invalid(tmp_path):
 
 
 def test_exit_status_for_every_verdict():
-    from rig.bench.plans import EXIT_STATUS, OUTCOMES
+    from rig.bench.record import EXIT_STATUS, OUTCOMES
     assert set(EXIT_STATUS) == set(OUTCOMES) - {"not run"}
     assert [exit_status(v) for v in ("pass", "fail", "error", "aborted")] == [0, 1, 3, 3]

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from rig.logs import channel as channel_mod
+from rig.logs import handoff as handoff_mod
 from rig.logs import writer as rl
 from rig.logs.reader import read_log
 from rig.loop.clock import MonotonicClock
@@ -23,6 +25,8 @@ PLACEMENT = r"""
 import json, os, sys, tempfile
 from pathlib import Path
 from rig.logs import writer as rl
+from rig.logs import handoff as handoff_mod
+from rig.logs import channel as channel_mod
 from rig.config import RealtimeSection
 from rig.bench.operator import ControlServer, OperatorRequests
 from rig.loop.realtime import apply_realtime
@@ -30,8 +34,8 @@ rl.start_writer()                                   # a writer started before th
 before = os.sched_getaffinity(0)
 applied, warnings = apply_realtime(RealtimeSection(priority=10, cpu=0))
 tmp = Path(tempfile.mkdtemp())
-ahead = rl.McapLog(tmp / "a.mcap", [rl.Channel("/x", ("i",))], {})
-after = rl.McapLog(tmp / "b.mcap", [rl.Channel("/x", ("i",))], {})   # started after it
+ahead = rl.McapLog(tmp / "a.mcap", [channel_mod.Channel("/x", ("i",))], {})
+after = rl.McapLog(tmp / "b.mcap", [channel_mod.Channel("/x", ("i",))], {})   # started after it
 server = ControlServer(tmp, OperatorRequests())
 import socket
 with socket.socket(socket.AF_UNIX) as c:            # a reply: the thread is serving
@@ -77,7 +81,7 @@ def test_a_helper_stays_where_it_is_while_the_loop_is_not_pinned(tmp_path):
     keeps the CPUs it had."""
     from rig.loop import realtime
     assert realtime.helper_cpus() is None
-    with rl.McapLog(tmp_path / "n.mcap", [rl.Channel("/x", ("i",))], {}) as log:
+    with rl.McapLog(tmp_path / "n.mcap", [channel_mod.Channel("/x", ("i",))], {}) as log:
         assert os.sched_getaffinity(log._proc.pid) == os.sched_getaffinity(0)
         assert os.sched_getscheduler(log._proc.pid) == os.SCHED_OTHER
 
@@ -93,7 +97,7 @@ def test_the_hand_off_never_blocks_and_writes_a_bounded_amount_per_call(tmp_path
     def counted_write(fd, data):
         writes.append(len(data))
         return real_write(fd, data)
-    chan = rl.Channel("/x", ("i", "pad"), ("integer", "string"))
+    chan = channel_mod.Channel("/x", ("i", "pad"), ("integer", "string"))
     log = rl.McapLog(tmp_path / "h.mcap", [chan], {}, batch_records=250,
                      flush_interval_s=0.5)
     pad = "p" * 1000
@@ -110,7 +114,7 @@ def test_the_hand_off_never_blocks_and_writes_a_bounded_amount_per_call(tmp_path
         monkeypatch.setattr(rl.os, "write", real_write)
     finally:
         os.kill(log._proc.pid, signal.SIGCONT)
-    assert writes and max(writes) <= rl.WRITE_PER_CALL
+    assert writes and max(writes) <= handoff_mod.WRITE_PER_CALL
     log.close()
     rows = read_log(tmp_path / "h.mcap").channels["/x"].payloads
     assert [r["i"] for r in rows] == list(range(n))
@@ -120,7 +124,7 @@ def test_a_record_json_cannot_hold_goes_pickled_in_its_place(tmp_path):
     """A value the hand-off's JSON refuses (a Decimal, which the payload's encoder writes
     as a float) goes pickled and does not reorder the records."""
     from decimal import Decimal
-    chan = rl.Channel("/x", ("i", "v"))
+    chan = channel_mod.Channel("/x", ("i", "v"))
     with rl.McapLog(tmp_path / "p.mcap", [chan], {}, batch_records=4) as log:
         for i in range(10):
             log.record(0, i, (i, Decimal("0.5") if i == 5 else i))

@@ -243,7 +243,7 @@ def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
     with mcap's add_message and with it give byte-identical files."""
     from mcap.writer import CompressionType
 
-    from rig.logs.writer import fast_writer_class
+    from rig.logs.writer_process import fast_writer_class
     Writer = fast_writer_class()
     rng = np.random.default_rng(5)
     msgs = [(int(rng.integers(0, 3)), 1_000_000 * k + int(rng.integers(0, 999)),

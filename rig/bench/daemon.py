@@ -187,7 +187,7 @@ class BenchDaemon:
         """Refuse to start where the log's file system has room for less than
         [log] min_free_s at the log's estimated rate (above the stop margin)."""
         from rig.errors import RigInputError
-        from rig.logs.writer import estimated_bytes_per_cycle, free_bytes
+        from rig.logs.writer_process import estimated_bytes_per_cycle, free_bytes
         cfg = self.setup.bench.log
         if cfg.min_free_s <= 0:
             return

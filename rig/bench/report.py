@@ -1,8 +1,8 @@
-"""A bench test's outputs from its record (rig.bench.plans): JUnit XML, and a self-contained
+"""A bench test's outputs from its record (rig.bench.record): JUnit XML, and a self-contained
 HTML report (inline CSS, each step's plot an inline PNG: no network, one file to mail or
 archive) with the verdict, the unit's traceability and a table of every measure.
 
-Pure: record (and PNG bytes) in, text out; rig.bench.plans writes the files.
+Pure: record (and PNG bytes) in, text out; rig.bench.record writes the files.
 """
 import base64
 import html

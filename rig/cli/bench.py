@@ -107,14 +107,14 @@ def cmd_run(args):
     waiver = safety_controller_line(setup, args.sim_plant)
     if waiver:
         print(one_line(f"rig run: warning: {waiver}"), file=sys.stderr)
-    from rig.bench.plans import check_identity, default_station
+    from rig.bench.plan import check_identity, default_station
     operator = args.operator or os.environ.get("USER") or "operator"
     station = args.station or default_station()
     check_identity(args.dut or "none", operator, station)
     unit = {"dut": args.dut, "operator": operator, "station": station}
     duration = args.duration
     if setup.scenario is not None and not args.sim_plant and not setup.article.robot_driven:
-        from rig.bench.plans import ConsoleOperator
+        from rig.bench.runner import ConsoleOperator
         text = setup.scenario.instruction or (f"drive scenario {setup.scenario.name} by hand "
                                               f"for {setup.scenario.duration_s:g} s")
         if not ConsoleOperator(STOP).confirm(setup.scenario.name, text):
@@ -159,18 +159,9 @@ def cmd_run(args):
 
 def cmd_test(args):
     from rig.bench.calibration import calibration_for
-    from rig.bench.plans import (
-        ConsoleOperator,
-        PlanRunner,
-        SimulatedOperator,
-        check_identity,
-        default_station,
-        exit_status,
-        load_plan,
-        out_folder,
-        verdict_text,
-        write_outputs,
-    )
+    from rig.bench.plan import check_identity, default_station, load_plan
+    from rig.bench.record import exit_status, out_folder, verdict_text, write_outputs
+    from rig.bench.runner import ConsoleOperator, PlanRunner, SimulatedOperator
     operator = args.operator or os.environ.get("USER") or "operator"
     station = args.station or default_station()
     check_identity(args.dut, operator, station)

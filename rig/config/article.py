@@ -70,7 +70,7 @@ class ControllerModule(Protocol):
 
     # optional: DRIVES_PROFILE = True where the controller drives the scenario's profile
     # itself (a steering robot), so that a scenario runs on the bench unattended; without
-    # it the profile is the operator's part, shown as an instruction (rig.bench.plans)
+    # it the profile is the operator's part, shown as an instruction (rig.bench.runner)
 
 
 # What either package may declare besides (each optional, each named so that nothing of it

@@ -2,7 +2,7 @@
 types) and the run's metadata."""
 import platform
 
-from rig.logs.writer import Channel
+from rig.logs.channel import Channel
 
 
 def _sensors(setup):

@@ -321,7 +321,7 @@ def series(log, topic, fields):
 def segments(path):
     """The files of a split log named by its run's path (rig-DATE.mcap for
     rig-DATE-0000.mcap, rig-DATE-0001.mcap, ...), in order; [] where there are none."""
-    from rig.logs.writer import segment_of
+    from rig.logs.writer_process import segment_of
     path = Path(path)
     try:
         found = sorted((seg[1], p) for p in path.parent.iterdir()

@@ -26,7 +26,8 @@ import can
 
 from rig.errors import RigInputError
 from rig.logs import channels as ch
-from rig.logs.writer import Channel, McapLog
+from rig.logs.channel import Channel
+from rig.logs.writer import McapLog
 from rig.loop.cycle import ControlLoop
 from rig.outputs import OutputFile, progress_bar
 

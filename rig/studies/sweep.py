@@ -552,7 +552,7 @@ def summarize_log(path):
 def inspect_folder(folder, scheduler=None, workers=None):
     """Summaries of every *.mcap in a folder, on the sweep's engine; the files of a split
     log (RUN-0000.mcap, RUN-0001.mcap, ...) are one run, summarised as RUN.mcap."""
-    from rig.logs.writer import segment_of, segment_path
+    from rig.logs.writer_process import segment_of, segment_path
     paths = set()
     for p in Path(folder).glob("*.mcap"):
         seg = segment_of(p)

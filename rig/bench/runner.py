@@ -1,0 +1,321 @@
+"""`rig test PLAN.toml --dut SERIAL`: a test plan run against one unit, a verdict per step,
+and a record that traces it.
+
+A plan (TOML) names its article's bench and a list of steps:
+
+    name = "boost-curve conformity"
+    bench = "../bench.toml"                     # relative to the plan file
+    [[steps]]
+    name = "zero the torque sensor"
+    kind = "tare"                               # scenario (default) | manual | tare
+    signals = ["torsion_bar_torque_nm"]
+    [[steps]]
+    name = "boost curve, slow ramp"
+    scenario = "../scenarios/ramp.toml"
+    set = ["scenario.duration_s=3.0"]           # --set overrides for this step
+    on_fail = "stop"                            # continue (default) | stop: the rig safe
+    [[steps.measures]]
+    measure = "load_pressure_at_torque_bar"     # rig/studies/measures.py
+    torque_nm = 2.0
+    branch = "rising"
+    ref = 30.0                                  # within tol of ref; or min / max / equals
+    tol = 3.0
+
+Steps run one after the other on the bench (`BenchDaemon` on the real clock and the
+bench's bus) or, with --sim, against the simulated plant in lockstep (the same daemon on a
+virtual bus, its clock stepping the plant: no waiting) — the same plan, the same measures
+and the same verdict logic, which is OpenHTF's: each step is an OpenHTF phase, each
+measure an OpenHTF measurement with its validator, the unit's serial the test record's DUT
+id. From that record the run's folder is written: a log per step, `record.json`,
+`junit.xml` and a self-contained `report.html` (rig/bench/report.py).
+
+- **scenario** step: the scenario's profile. Where a steering robot drives it
+  (the article's DRIVES_PROFILE) it runs unattended; otherwise it is the operator's part:
+  the step's instruction (or the scenario's) is shown and the step's clock starts when the
+  operator confirms (on the simulated plant its driver does it). Confirming is the
+  operator's enable request for that step.
+- **manual** step: an instruction and a duration, the rig enabled; on the simulated plant
+  the step's scenario (default: the article's `scenarios/at_rest.toml`) stands in for the
+  operator.
+- **tare** step: zero offsets at rest (rig.bench.calibration), the rig armed and never enabled;
+  the new offsets are in force for every later step, written to the run's folder
+  (`calibration.toml`), and in the record.
+
+Everything is validated before a step runs (every step's configuration, scenario,
+measures, limits): a bad plan is one line, exit 2, nothing run.
+"""
+import datetime
+import select
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rig.bench.plan import UTC
+from rig.bench.record import StepResult, build_record, loop_health
+from rig.errors import RigInputError, one_line
+
+
+# -- the operator ---------------------------------------------------------------------------
+class ConsoleOperator:
+    """The operator at the bench's terminal: an instruction is shown, Enter confirms (the
+    step's clock starts then), `a` aborts the plan, as does the end of the input or a stop
+    signal while it waits."""
+
+    def __init__(self, stop, stdin=None, out=None):
+        self.stop = stop
+        self.stdin = stdin or sys.stdin
+        self.out = out or sys.stdout
+
+    def confirm(self, step, instruction):
+        self.out.write(f"  operator: {one_line(instruction)}\n  press Enter to start the step "
+                       f"(its clock starts then), or a + Enter to abort the plan\n")
+        self.out.flush()
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self.stdin], [], [], 0.2)
+            except (OSError, ValueError):
+                return False
+            if not ready:
+                continue
+            line = self.stdin.readline()
+            if line == "":
+                self.out.write("  no operator at the console (end of input): aborted\n")
+                return False
+            return line.strip().lower() not in ("a", "abort")
+        return False
+
+
+class SimulatedOperator:
+    """--sim: the simulated plant's driver does the operator's part; nothing waits."""
+
+    def __init__(self, out=None):
+        self.out = out or sys.stdout
+
+    def confirm(self, step, instruction):
+        self.out.write(f"  operator (the simulated driver): {one_line(instruction)}\n")
+        return True
+
+
+# -- running a step -------------------------------------------------------------------------
+_channels = iter(range(10 ** 9))
+
+
+@dataclass
+class StepRun:
+    log: Path | None = None
+    start_utc: str = ""
+    end_utc: str = ""
+    final_state: str = ""
+    fault_count: int = 0
+    ended_on: str = ""
+    aborted: bool = False
+    values: dict = field(default_factory=dict)
+    reasons: dict = field(default_factory=dict)
+    offsets: dict = field(default_factory=dict)
+    error: str = ""
+    read: object = field(default=None, repr=False)     # the log as read for the measures
+    loop: dict | None = None                        # loop_health() of its run
+
+
+def _now_utc():
+    return datetime.datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+class PlanRunner:
+    """Runs a validated Plan; see the module docstring (the bench's --interface/--channel
+    overrides are already in the steps' setups). realtime: apply [realtime] (the bench)."""
+
+    def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
+                 calibration=None, realtime=False, progress=None, control_dir=None,
+                 sim_clock=None):
+        self.plan = plan
+        # --sim: the clock the daemon and the simulated plant share, made per step as
+        # sim_clock(plant runner, period s) (rig.sim.plant_runner.LockstepClock by default)
+        self.sim_clock = sim_clock
+        self.out = Path(out_dir)
+        self.dut, self.operator_name, self.station = dut, operator_name, station
+        self.stop = stop
+        self.operator = operator
+        self.calibration = calibration
+        self.calibration_start = calibration
+        self.realtime = realtime
+        self.progress = progress or (lambda line: None)
+        self.control_dir = control_dir
+        self.runs = {}
+        self.aborted = False
+        self.start_utc = self.end_utc = ""
+
+    @property
+    def unit(self):
+        return {"dut": self.dut, "operator": self.operator_name, "station": self.station}
+
+    def _daemon(self, st, log_path, sampler=None, enable=True):
+        """The step's BenchDaemon: on the bench's bus and clock, or (--sim) against the
+        simulated plant on a virtual bus in lockstep."""
+        from rig.bench.daemon import BenchDaemon
+        from rig.canbus.canio import open_bus
+        setup = st.setup
+        # the step's log says what it ran with beside the record: its plan and step, the
+        # run's --set and the step's set, the deviation (rig inspect shows them)
+        notes = {"plan": self.plan.file.name, "step": st.spec.name,
+                 "set": " ".join(list(self.plan.overrides) + list(st.spec.set)) or "none",
+                 "deviation": self.plan.deviation or "none"}
+        kw = dict(duration_s=st.duration_s, install_signals=False, stop=self.stop,
+                  auto_enable=enable, calibration=self.calibration, sampler=sampler,
+                  unit=self.unit, notes=notes)
+        if not self.plan.sim:
+            # on the bench a step runs for as long as its profile (hours, for a durability
+            # test): the daemon's status line shows where it is
+            from rig.bench.operator import StatusConsole
+            return BenchDaemon(setup, log_path, realtime=self.realtime,
+                               control_dir=self.control_dir, console=StatusConsole(),
+                               **kw), (lambda: None)
+        import can
+
+        from rig.sim.plant_runner import LockstepClock, PlantRunner
+        channel = f"rig-test-{next(_channels)}"
+        plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        runner = PlantRunner(setup, plant_bus)
+        clock = (self.sim_clock or LockstepClock)(runner, setup.period_s)
+        runner.node.publish(0.0)
+        sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
+        can_cfg = setup.bench.can.model_copy(update={"interface": "virtual",
+                                                     "channel": channel})
+        daemon = BenchDaemon(setup, log_path, clock=clock, realtime=False,
+                             bus_factory=lambda: open_bus(can_cfg, sensor_ids), **kw)
+        return daemon, plant_bus.shutdown
+
+    def run_step(self, st):
+        """One step: the operator's confirmation where one is needed, the run, the measures.
+        Returns a StepRun (never raises for what the rig reports: an error is its reason)."""
+        from rig.bench.calibration import (
+            RestSampler,
+            read_calibration,
+            sensor_spans,
+            tare_offsets,
+            write_calibration,
+        )
+        from rig.logs.reader import read_log
+        from rig.studies.measures import measure
+        run = StepRun()
+        self.runs[st.index] = run
+        s = st.spec
+        if st.instruction is not None and not self.operator.confirm(s.name, st.instruction):
+            run.aborted = True
+            return run
+        if self.stop.is_set():
+            run.aborted = True
+            return run
+        log_path = self.out / f"{st.slug}.mcap"
+        sampler = RestSampler(s.signals, s.settle_s) if s.kind == "tare" else None
+        daemon, close = self._daemon(st, log_path, sampler, enable=s.kind != "tare")
+        run.start_utc = _now_utc()
+        t0 = time.monotonic()
+        self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: {s.kind}, "
+                      f"{st.duration_s:g} s")
+        try:
+            summary = daemon.run()
+        finally:
+            close()
+        run.end_utc = _now_utc()
+        run.log = log_path
+        run.final_state, run.fault_count = summary.state_at_end, summary.fault_count
+        run.loop = loop_health(summary)
+        run.ended_on = summary.ended_on
+        if daemon.log_error:
+            run.error = f"the log could not be written ({daemon.log_error})"
+            return run
+        if summary.stopped:
+            run.aborted = True
+            return run
+        if s.kind == "tare":
+            if summary.ended_on or not summary.armed:
+                run.error = f"the rig did not stay armed during the tare ({summary.verdict()})"
+                return run
+            try:
+                offsets = tare_offsets(sampler.samples, st.setup.bench.calibration.tare_max_std)
+            except RigInputError as exc:
+                run.error = exc.problem
+                return run
+            path = self.out / "calibration.toml"
+            from rig.bench.calibration import Calibration
+            write_calibration(path, self.calibration or Calibration(), offsets,
+                              self.operator_name, 1.0)
+            self.calibration = read_calibration(path, sensor_spans(st.setup))
+            run.offsets = offsets
+        log = run.read = read_log(log_path)
+        # the measures see the state the step ended in, before the rig was put safe
+        result = StepResult(run.final_state, run.fault_count)
+        for m in s.measures:
+            run.values[m.key], reason = measure(m.measure, log, result, st.setup, **m.args)
+            if reason is not None:
+                run.reasons[m.key] = reason
+        self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: done in "
+                      f"{time.monotonic() - t0:.1f} s")
+        return run
+
+    # -- OpenHTF ------------------------------------------------------------------------
+    def _phase(self, htf, st):
+        s = st.spec
+        measurements = []
+        for m in s.measures:
+            meas = htf.Measurement(m.key).doc(m.measure)
+            if m.equals is not None:
+                meas = meas.equals(m.equals)
+            else:
+                lo, hi = m.bounds()
+                meas = meas.in_range(minimum=lo, maximum=hi)
+            measurements.append(meas)
+
+        def phase(test):
+            run = self.run_step(st)
+            if run.aborted or self.stop.is_set():
+                self.aborted = True
+                return htf.PhaseResult.STOP
+            if run.error:
+                raise StepError(run.error)
+            for key, value in run.values.items():
+                if value is not None:
+                    test.measurements[key] = value
+            return htf.PhaseResult.CONTINUE
+
+        phase.__name__ = f"step_{st.index + 1:02d}"
+        phase = htf.measures(*measurements)(phase) if measurements else phase
+        return htf.PhaseOptions(name=s.name, stop_on_measurement_fail=s.on_fail == "stop")(
+            phase)
+
+    def run(self):
+        """Every step in order; returns the record (a strict-JSON dict)."""
+        htf = openhtf()
+        records = []
+        test = htf.Test(*[self._phase(htf, st) for st in self.plan.steps],
+                        test_name=self.plan.file.name,
+                        test_description=self.plan.file.description)
+        test.add_output_callbacks(records.append)
+        from openhtf.util import configuration
+        configuration.CONF.load(station_id=self.station)
+        self.start_utc = _now_utc()
+        test.execute(test_start=lambda: self.dut)
+        self.end_utc = _now_utc()
+        return build_record(self, records[0])
+
+
+class StepError(Exception):
+    """A step that could not give its measures (the log, the tare, the rig): the phase's
+    error, its text the record's reason."""
+
+
+def openhtf():
+    """OpenHTF, imported quietly: no banner on stdout, and the SIGINT handler it installs
+    when imported replaced by whatever was there (the rig's own stop)."""
+    previous = signal.getsignal(signal.SIGINT)
+    import logging
+
+    import openhtf as htf
+    from openhtf.util import console_output
+    signal.signal(signal.SIGINT, previous)
+    console_output.CLI_QUIET = True
+    logging.getLogger("openhtf").setLevel(logging.ERROR)
+    return htf
