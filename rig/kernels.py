@@ -239,14 +239,14 @@ class Layout(enum.IntEnum):
     """The layout of a kernel's state, parameter or output array: one member per slot, in
     the array's order, each declared by name where a grep finds it (`J_SPOOL = auto()`),
     numbered from 0 (or from an explicit first value, for a layout that continues
-    another's). Numba compiles a member as the integer constant it is (`p[P.J_SPOOL]`).
+    another's). Numba compiles a member as the integer constant it is (`p[Param.J_SPOOL]`).
 
-        class P(Layout):
+        class Param(Layout):
             J_SPOOL = auto()
             J_SLEEVE = auto()
 
-    `P.names()` gives the slots' names in lower case (the keys of the parameter values);
-    `len(P)` the array's length (for a layout that starts at 0)."""
+    `Param.names()` gives the slots' names in lower case (the keys of the parameter values);
+    `len(Param)` the array's length (for a layout that starts at 0)."""
 
     @staticmethod
     def _generate_next_value_(name, start, count, last_values):

@@ -10,7 +10,12 @@ from scipy import signal
 
 from rig_controllers.closed_centre_ehps import valve as cc_valve
 from rig_plant_models.closed_centre_ehps import parameters as cc_parameters
-from rig_plant_models.closed_centre_ehps.steering_rig import VALVE_RIGHT_IN, S, SteeringRigPlant, Y
+from rig_plant_models.closed_centre_ehps.steering_rig import (
+    VALVE_RIGHT_IN,
+    Out,
+    State,
+    SteeringRigPlant,
+)
 from tests.conftest import make_setup
 
 DT = 1e-3
@@ -27,7 +32,7 @@ def test_chamber_fills_through_meter_in_as_the_orifice_equation_says():
     p = _params(piston_area_m2=1e-12, spool_null_bias=0.0, spool_loop_integral_gain=0.0,
                 valve_natural_frequency_hz=5000.0, laminar_transition_pa=1.0)
     plant = SteeringRigPlant(p, DT)
-    plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN] = 0.05       # spool already there
+    plant.state[State.VALVE0 + 3 * VALVE_RIGHT_IN] = 0.05       # spool already there
     area = p.servo_area_gradient_m2 * p.servo_rated_stroke * 0.05
     k = p.bulk_modulus_pa / p.chamber_volume_m3 * p.flow_coefficient * area * math.sqrt(
         2 / p.oil_density_kg_m3)
@@ -37,7 +42,7 @@ def test_chamber_fills_through_meter_in_as_the_orifice_equation_says():
     for i in range(1, int(0.8 * t_fill / DT)):
         y = plant.step([0.05, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
         times.append(i * DT)
-        sim.append(y[Y.RIGHT_PRESSURE])
+        sim.append(y[Out.RIGHT_PRESSURE])
     times = np.array(times)
     exact = ps - (math.sqrt(ps) - k * times / 2) ** 2
     assert np.max(np.abs(np.array(sim) - exact)) < 0.01 * ps
@@ -49,7 +54,7 @@ def test_servo_valve_spool_is_the_second_order_of_eq12():
     pos = []
     for _ in range(30):
         plant.step([0.2, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
-        pos.append(plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN])
+        pos.append(plant.state[State.VALVE0 + 3 * VALVE_RIGHT_IN])
     w = 2 * math.pi * p.valve_natural_frequency_hz
     t = np.arange(0, 31) * DT
     _, ref = signal.step(([w * w], [1.0, 2 * p.valve_damping * w, w * w]), T=t)
@@ -61,7 +66,7 @@ def test_spool_loop_integral_removes_null_bias():
     plant = SteeringRigPlant(p, DT)
     for _ in range(600):
         plant.step([0.1, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
-    assert plant.state[S.VALVE0 + 3 * VALVE_RIGHT_IN] == pytest.approx(0.1, abs=2e-4)
+    assert plant.state[State.VALVE0 + 3 * VALVE_RIGHT_IN] == pytest.approx(0.1, abs=2e-4)
 
 
 def _hold(params, theta_deg, seconds, valves):
@@ -82,10 +87,10 @@ def test_open_centre_statics_follow_eq5_and_eq1_2():
     p = dataclasses.replace(cc_parameters(setup), column_friction_nm=0.0,
                             rack_friction_base_n=0.0, rack_friction_per_pa=0.0)
     y = _hold(p, 10.0, 2.0, lambda y: [0, 0, 0, 0, 0])
-    torque = y[Y.TORSION_BAR_TORQUE]
-    p_load = y[Y.RIGHT_PRESSURE] - y[Y.LEFT_PRESSURE]
+    torque = y[Out.TORSION_BAR_TORQUE]
+    p_load = y[Out.RIGHT_PRESSURE] - y[Out.LEFT_PRESSURE]
     assert torque > 1.0
     assert p_load == pytest.approx(cc_valve(setup, "original").load_pressure(torque), rel=0.01)
-    assert y[Y.DRIVER_TORQUE] == pytest.approx(torque, abs=1e-3)
-    rack_force = p_load * p.piston_area_m2 + torque * p.gear_ratio_rad_per_m + y[Y.LOAD_FORCE]
-    assert abs(rack_force) < 1e-3 * abs(y[Y.LOAD_FORCE])
+    assert y[Out.DRIVER_TORQUE] == pytest.approx(torque, abs=1e-3)
+    rack_force = p_load * p.piston_area_m2 + torque * p.gear_ratio_rad_per_m + y[Out.LOAD_FORCE]
+    assert abs(rack_force) < 1e-3 * abs(y[Out.LOAD_FORCE])

@@ -10,7 +10,12 @@ import pytest
 
 from rig.config import RigSetup
 from rig_plant_models.hps_variable_ratio import mechanics as hm
-from rig_plant_models.hps_variable_ratio.plant import PARAMETERS, H, closing_area, ladder_step
+from rig_plant_models.hps_variable_ratio.plant import (
+    PARAMETERS,
+    HydParam,
+    closing_area,
+    ladder_step,
+)
 from rig_plant_models.hps_variable_ratio.supply_line import ladder, line_matrix
 from tests.conftest import ROOT
 
@@ -172,7 +177,7 @@ def test_closing_area_is_eq14():
     p = np.array([v.get(n, 1e-5) for n in PARAMETERS])
     r, a, a2, w, w2 = (v["valve_radius"], v["short_gap"], v["long_gap"], v["short_width"],
                        v["long_width"])
-    assert p[H.VALVE_RADIUS] == r
+    assert p[HydParam.VALVE_RADIUS] == r
     assert closing_area(0.0, p) == pytest.approx(a * w + a2 * w2)
     key = a2 / r
     assert closing_area(0.5 * key, p) == pytest.approx(a * w + 0.5 * a2 * w2)

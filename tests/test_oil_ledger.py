@@ -151,33 +151,33 @@ def assert_idle(states, layout, idle):
 
 @pytest.mark.parametrize("mode", ["closed_centre", "open_centre"])
 def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
-    from rig_plant_models.closed_centre_ehps.steering_rig import L, S, SteeringRigPlant
+    from rig_plant_models.closed_centre_ehps.steering_rig import Ledger, State, SteeringRigPlant
     plant, x = replay_by_substep(monkeypatch, tmp_path, "closed_centre_ehps", SteeringRigPlant,
                                  3, **{"controller.mode": mode})
     q = plant.params
     dt, beta = q.substep_s, q.bulk_modulus_pa
-    rack = x[:, S.X_RW]
+    rack = x[:, State.X_RW]
     ap, al = q.piston_area_m2, q.load_piston_area_m2
     g = lambda area: laminar_g(q.flow_coefficient, area, q.oil_density_kg_m3,  # noqa: E731
                                q.laminar_transition_pa)
     # the widest openings of the run: a servo valve's area is its gradient times its spool
     # position (the 4 chamber valves; meter-in and meter-out at once at most); the load
     # valve's, the leak plus the gradient times its spool's magnitude
-    spool = np.column_stack([x[:, S.VALVE0 + 3 * k] for k in range(5)])
+    spool = np.column_stack([x[:, State.VALVE0 + 3 * k] for k in range(5)])
     w = q.servo_area_gradient_m2 * q.servo_rated_stroke
     chamber_area = w * max(spool[:, :4].max(), 0.0)
     if mode == "open_centre":       # the bridge's edges, at most their full opening
         chamber_area = q.oc_area_max_m2
     load_area = q.load_valve_leak_area_m2 + q.load_valve_area_m2 * np.abs(spool[:, 4]).max()
     sides = {
-        "right": (S.P_RIGHT, {L.OIL_SOURCE_TO_RIGHT: 1, L.OIL_RIGHT_TO_TANK: -1},
-                  L.STORED_RIGHT, q.chamber_volume_m3 + ap * rack, ap),
-        "left": (S.P_LEFT, {L.OIL_SOURCE_TO_LEFT: 1, L.OIL_LEFT_TO_TANK: -1},
-                 L.STORED_LEFT, q.chamber_volume_m3 - ap * rack, -ap),
-        "load A": (S.P_LOAD_A, {L.OIL_SUPPLY_TO_LOAD_A: 1, L.OIL_LOAD_A_TO_TANK: -1},
-                   L.STORED_LOAD_A, q.load_chamber_volume_m3 + al * rack, al),
-        "load B": (S.P_LOAD_B, {L.OIL_SUPPLY_TO_LOAD_B: 1, L.OIL_LOAD_B_TO_TANK: -1},
-                   L.STORED_LOAD_B, q.load_chamber_volume_m3 - al * rack, -al),
+        "right": (State.P_RIGHT, {Ledger.OIL_SOURCE_TO_RIGHT: 1, Ledger.OIL_RIGHT_TO_TANK: -1},
+                  Ledger.STORED_RIGHT, q.chamber_volume_m3 + ap * rack, ap),
+        "left": (State.P_LEFT, {Ledger.OIL_SOURCE_TO_LEFT: 1, Ledger.OIL_LEFT_TO_TANK: -1},
+                 Ledger.STORED_LEFT, q.chamber_volume_m3 - ap * rack, -ap),
+        "load A": (State.P_LOAD_A, {Ledger.OIL_SUPPLY_TO_LOAD_A: 1, Ledger.OIL_LOAD_A_TO_TANK: -1},
+                   Ledger.STORED_LOAD_A, q.load_chamber_volume_m3 + al * rack, al),
+        "load B": (State.P_LOAD_B, {Ledger.OIL_SUPPLY_TO_LOAD_B: 1, Ledger.OIL_LOAD_B_TO_TANK: -1},
+                   Ledger.STORED_LOAD_B, q.load_chamber_volume_m3 - al * rack, -al),
     }
     for name, (pressure, ports, ledger, volume, area) in sides.items():
         a = load_area if name.startswith("load") else chamber_area
@@ -185,15 +185,15 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
                      stored_by_substep(x, pressure, volume, beta), dt, 2 * g(a))
     # closed centre: no pump volume; open centre: the pump never reaches the relief's
     # cracking pressure in this scenario
-    assert_idle(x, L, {"OIL_PUMP", "OIL_RELIEF"} if mode == "closed_centre" else {"OIL_RELIEF"})
+    assert_idle(x, Ledger, {"OIL_PUMP", "OIL_RELIEF"} if mode == "closed_centre" else {"OIL_RELIEF"})
     if mode == "open_centre":
         # the pump volume: the pump in, the relief and the two opening edges out; the
         # relief's coefficient is its laminar gain (pump flow per bar)
         g_pump = 2 * g(q.oc_area_max_m2) + q.pump_flow_m3_s / 1.0e5
         v = np.full(len(x), q.pump_volume_m3)
-        check_volume("pump", x, S.P_PUMP, {L.OIL_PUMP: 1, L.OIL_RELIEF: -1,
-                                           L.OIL_SOURCE_TO_RIGHT: -1, L.OIL_SOURCE_TO_LEFT: -1},
-                     L.STORED_PUMP, 0.0, stored_by_substep(x, S.P_PUMP, v, beta), dt, g_pump)
+        check_volume("pump", x, State.P_PUMP, {Ledger.OIL_PUMP: 1, Ledger.OIL_RELIEF: -1,
+                                           Ledger.OIL_SOURCE_TO_RIGHT: -1, Ledger.OIL_SOURCE_TO_LEFT: -1},
+                     Ledger.STORED_PUMP, 0.0, stored_by_substep(x, State.P_PUMP, v, beta), dt, g_pump)
 
 
 # --- the asymmetric steering unit at its end stop ------------------------------------------
@@ -209,42 +209,42 @@ def beta_eff_eq7(p, beta0, a, n, p0):
 def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
     """The fill from tank pressure, the step onto the end stop and 0.3 s of the hold (its
     2 us substep makes the whole 3.5 s a few million substeps)."""
-    from rig_plant_models.steering_unit_end_stop.unit import EndStopPlant, L, P, S
+    from rig_plant_models.steering_unit_end_stop.unit import EndStopPlant, Ledger, Param, State
     volumes = {  # pressure: (ports, volume parameter), the circuit of the paper's Fig. 4
-        S.P1: ({L.OIL_SUPPLY_TO_P1: 1, L.OIL_P1_TO_P2R: -1, L.OIL_P1_TO_PL: -1,
-                L.OIL_P1_TO_P2: -1, L.OIL_RELIEF: -1}, P.V1, L.STORED_P1),
-        S.P2: ({L.OIL_P2R_TO_P2: 1, L.OIL_P1_TO_P2: 1, L.OIL_P2_TO_TANK: -1}, P.V2,
-               L.STORED_P2),
-        S.P2R: ({L.OIL_P1_TO_P2R: 1, L.OIL_P2R_TO_P2: -1, L.OIL_GEAR_SET: -1}, P.V2R,
-                L.STORED_P2R),
-        S.PR: ({L.OIL_GEAR_SET: 1, L.OIL_TANK_TO_PR: 1}, P.VR, L.STORED_PR),
-        S.PL: ({L.OIL_P1_TO_PL: 1, L.OIL_PL_TO_TANK: -1, L.OIL_TANK_TO_PL: 1}, P.VL,
-               L.STORED_PL),
+        State.P1: ({Ledger.OIL_SUPPLY_TO_P1: 1, Ledger.OIL_P1_TO_P2R: -1, Ledger.OIL_P1_TO_PL: -1,
+                Ledger.OIL_P1_TO_P2: -1, Ledger.OIL_RELIEF: -1}, Param.V1, Ledger.STORED_P1),
+        State.P2: ({Ledger.OIL_P2R_TO_P2: 1, Ledger.OIL_P1_TO_P2: 1, Ledger.OIL_P2_TO_TANK: -1}, Param.V2,
+               Ledger.STORED_P2),
+        State.P2R: ({Ledger.OIL_P1_TO_P2R: 1, Ledger.OIL_P2R_TO_P2: -1, Ledger.OIL_GEAR_SET: -1}, Param.V2R,
+                Ledger.STORED_P2R),
+        State.PR: ({Ledger.OIL_GEAR_SET: 1, Ledger.OIL_TANK_TO_PR: 1}, Param.VR, Ledger.STORED_PR),
+        State.PL: ({Ledger.OIL_P1_TO_PL: 1, Ledger.OIL_PL_TO_TANK: -1, Ledger.OIL_TANK_TO_PL: 1}, Param.VL,
+               Ledger.STORED_PL),
     }
     plant, x = replay_by_substep(monkeypatch, tmp_path, "steering_unit_end_stop", EndStopPlant,
                                  1, keep=list(volumes) + [v[2] for v in volumes.values()],
                                  **{"scenario.duration_s": 0.8})
     q = plant._p
-    g_edge = laminar_g(q[P.CD], q[P.A_FULL], q[P.RHO], q[P.P_TRANSITION])
+    g_edge = laminar_g(q[Param.CD], q[Param.A_FULL], q[Param.RHO], q[Param.P_TRANSITION])
     g_max = {  # every port's largest coefficient, the edges at full opening
-        S.P1: 3 * g_edge + laminar_g(q[P.CD], q[P.A1314], q[P.RHO], q[P.P_TRANSITION])
-        + q[P.RELIEF_GAIN],
-        S.P2: g_edge + laminar_g(q[P.CD], max(q[P.A1314], q[P.A10]), q[P.RHO],
-                                 q[P.P_TRANSITION]) * 2,
-        S.P2R: 2 * g_edge + q[P.LEAKAGE],
-        S.PR: q[P.LEAKAGE] + q[P.CHECK_A2] + 2 * q[P.CHECK_A1] * q[P.TANK_PRESSURE],
-        S.PL: 2 * g_edge + q[P.CHECK_A2] + 2 * q[P.CHECK_A1] * q[P.TANK_PRESSURE],
+        State.P1: 3 * g_edge + laminar_g(q[Param.CD], q[Param.A1314], q[Param.RHO], q[Param.P_TRANSITION])
+        + q[Param.RELIEF_GAIN],
+        State.P2: g_edge + laminar_g(q[Param.CD], max(q[Param.A1314], q[Param.A10]), q[Param.RHO],
+                                 q[Param.P_TRANSITION]) * 2,
+        State.P2R: 2 * g_edge + q[Param.LEAKAGE],
+        State.PR: q[Param.LEAKAGE] + q[Param.CHECK_A2] + 2 * q[Param.CHECK_A1] * q[Param.TANK_PRESSURE],
+        State.PL: 2 * g_edge + q[Param.CHECK_A2] + 2 * q[Param.CHECK_A1] * q[Param.TANK_PRESSURE],
     }
     for pressure, (ports, volume, ledger) in volumes.items():
         p = x[:, pressure]
         assert p.min() > 1.0e3            # above the kernel's floor of eq 7 (p = 0 divides)
-        beta = beta_eff_eq7(p[:-1], q[P.BETA0], q[P.AIR_FRACTION], q[P.AIR_EXPONENT],
-                            q[P.P_ATM])
+        beta = beta_eff_eq7(p[:-1], q[Param.BETA0], q[Param.AIR_FRACTION], q[Param.AIR_EXPONENT],
+                            q[Param.P_ATM])
         storage = stored_by_substep(x, pressure, np.full(len(p), q[volume]), beta)
-        check_volume(S(pressure).name, x, pressure, ports, ledger, 0.0, storage, q[P.DT],
+        check_volume(State(pressure).name, x, pressure, ports, ledger, 0.0, storage, q[Param.DT],
                      g_max[pressure])
     # the left port is held above tank pressure: its check valve never opens
-    assert_idle(x, L, {"OIL_TANK_TO_PL"})
+    assert_idle(x, Ledger, {"OIL_TANK_TO_PL"})
 
 
 
@@ -252,58 +252,58 @@ def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
 
 
 def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
-    from rig_plant_models.wheel_loader_osp.loader import L, LoaderPlant, P, S
+    from rig_plant_models.wheel_loader_osp.loader import Ledger, LoaderPlant, Param, State
     volumes = {  # pressure: (ports, volume), the circuit of the paper's Fig. 2 as modelled
-        S.P_PUMP: {L.OIL_PUMP: 1, L.OIL_PUMP_TO_CF: -1, L.OIL_PUMP_TO_EF: -1},
-        S.P_CF: {L.OIL_PUMP_TO_CF: 1, L.OIL_CF_TO_G1: -1, L.OIL_CF_TO_G2: -1,
-                 L.OIL_CF_TO_RIGHT_EHI: -1, L.OIL_CF_TO_LEFT_EHI: -1},
-        S.P_LS: {L.OIL_G1_TO_LS: 1, L.OIL_G2_TO_LS: 1, L.OIL_RIGHT_TO_LS_EHI: 1,
-                 L.OIL_LEFT_TO_LS_EHI: 1, L.OIL_LS_TO_TANK: -1},
-        S.P_G1: {L.OIL_CF_TO_G1: 1, L.OIL_G1_TO_LEFT: -1, L.OIL_G1_TO_LS: -1,
-                 L.OIL_GEROTOR: -1},
-        S.P_G2: {L.OIL_CF_TO_G2: 1, L.OIL_GEROTOR: 1, L.OIL_G2_TO_RIGHT: -1,
-                 L.OIL_G2_TO_LS: -1},
-        S.P_RIGHT: {L.OIL_G2_TO_RIGHT: 1, L.OIL_RIGHT_TO_TANK: -1, L.OIL_CF_TO_RIGHT_EHI: 1,
-                    L.OIL_RIGHT_TO_TANK_EHI: -1, L.OIL_RIGHT_TO_LS_EHI: -1},
-        S.P_LEFT: {L.OIL_G1_TO_LEFT: 1, L.OIL_LEFT_TO_TANK: -1, L.OIL_CF_TO_LEFT_EHI: 1,
-                   L.OIL_LEFT_TO_TANK_EHI: -1, L.OIL_LEFT_TO_LS_EHI: -1},
+        State.P_PUMP: {Ledger.OIL_PUMP: 1, Ledger.OIL_PUMP_TO_CF: -1, Ledger.OIL_PUMP_TO_EF: -1},
+        State.P_CF: {Ledger.OIL_PUMP_TO_CF: 1, Ledger.OIL_CF_TO_G1: -1, Ledger.OIL_CF_TO_G2: -1,
+                 Ledger.OIL_CF_TO_RIGHT_EHI: -1, Ledger.OIL_CF_TO_LEFT_EHI: -1},
+        State.P_LS: {Ledger.OIL_G1_TO_LS: 1, Ledger.OIL_G2_TO_LS: 1, Ledger.OIL_RIGHT_TO_LS_EHI: 1,
+                 Ledger.OIL_LEFT_TO_LS_EHI: 1, Ledger.OIL_LS_TO_TANK: -1},
+        State.P_G1: {Ledger.OIL_CF_TO_G1: 1, Ledger.OIL_G1_TO_LEFT: -1, Ledger.OIL_G1_TO_LS: -1,
+                 Ledger.OIL_GEROTOR: -1},
+        State.P_G2: {Ledger.OIL_CF_TO_G2: 1, Ledger.OIL_GEROTOR: 1, Ledger.OIL_G2_TO_RIGHT: -1,
+                 Ledger.OIL_G2_TO_LS: -1},
+        State.P_RIGHT: {Ledger.OIL_G2_TO_RIGHT: 1, Ledger.OIL_RIGHT_TO_TANK: -1, Ledger.OIL_CF_TO_RIGHT_EHI: 1,
+                    Ledger.OIL_RIGHT_TO_TANK_EHI: -1, Ledger.OIL_RIGHT_TO_LS_EHI: -1},
+        State.P_LEFT: {Ledger.OIL_G1_TO_LEFT: 1, Ledger.OIL_LEFT_TO_TANK: -1, Ledger.OIL_CF_TO_LEFT_EHI: 1,
+                   Ledger.OIL_LEFT_TO_TANK_EHI: -1, Ledger.OIL_LEFT_TO_LS_EHI: -1},
     }
-    ledger = {S.P_PUMP: "PUMP", S.P_CF: "CF", S.P_LS: "LS", S.P_G1: "G1", S.P_G2: "G2",
-              S.P_RIGHT: "RIGHT", S.P_LEFT: "LEFT"}
+    ledger = {State.P_PUMP: "PUMP", State.P_CF: "CF", State.P_LS: "LS", State.P_G1: "G1", State.P_G2: "G2",
+              State.P_RIGHT: "RIGHT", State.P_LEFT: "LEFT"}
     plant, x = replay_by_substep(monkeypatch, tmp_path, "wheel_loader_osp", LoaderPlant, 3,
-                                 keep=list(volumes) + [S.ALPHA]
-                                 + [getattr(L, f"STORED_{v}") for v in ledger.values()])
+                                 keep=list(volumes) + [State.ALPHA]
+                                 + [getattr(Ledger, f"STORED_{v}") for v in ledger.values()])
     q = plant._p
     # the cylinder's length between its pins on the two frames (law of cosines), its
     # extension from straight ahead; the right chamber grows with it
-    lf, lr, a0 = q[P.LEVER_FRONT], q[P.LEVER_REAR], q[P.CYL_ANGLE0]
-    length = np.sqrt(lf ** 2 + lr ** 2 - 2 * lf * lr * np.cos(a0 + x[:, S.ALPHA]))
+    lf, lr, a0 = q[Param.LEVER_FRONT], q[Param.LEVER_REAR], q[Param.CYL_ANGLE0]
+    length = np.sqrt(lf ** 2 + lr ** 2 - 2 * lf * lr * np.cos(a0 + x[:, State.ALPHA]))
     ext = length - math.sqrt(lf ** 2 + lr ** 2 - 2 * lf * lr * math.cos(a0))
-    area = q[P.CYL_AREA]
-    size = {S.P_PUMP: np.full(len(x), q[P.V_PUMP]), S.P_CF: np.full(len(x), q[P.V_CF]),
-            S.P_LS: np.full(len(x), q[P.V_LS]), S.P_G1: np.full(len(x), q[P.V_GEROTOR]),
-            S.P_G2: np.full(len(x), q[P.V_GEROTOR]),
-            S.P_RIGHT: q[P.V_CYLINDER_CENTRE] + area * ext,
-            S.P_LEFT: q[P.V_CYLINDER_CENTRE] - area * ext}
-    growth = {S.P_RIGHT: area * (ext[-1] - ext[0]), S.P_LEFT: -area * (ext[-1] - ext[0])}
-    g = lambda a: laminar_g(q[P.CQ], a, q[P.RHO], q[P.P_TRANSITION])  # noqa: E731
+    area = q[Param.CYL_AREA]
+    size = {State.P_PUMP: np.full(len(x), q[Param.V_PUMP]), State.P_CF: np.full(len(x), q[Param.V_CF]),
+            State.P_LS: np.full(len(x), q[Param.V_LS]), State.P_G1: np.full(len(x), q[Param.V_GEROTOR]),
+            State.P_G2: np.full(len(x), q[Param.V_GEROTOR]),
+            State.P_RIGHT: q[Param.V_CYLINDER_CENTRE] + area * ext,
+            State.P_LEFT: q[Param.V_CYLINDER_CENTRE] - area * ext}
+    growth = {State.P_RIGHT: area * (ext[-1] - ext[0]), State.P_LEFT: -area * (ext[-1] - ext[0])}
+    g = lambda a: laminar_g(q[Param.CQ], a, q[Param.RHO], q[Param.P_TRANSITION])  # noqa: E731
     g_max = {  # every port's orifice laminar at its full area (a bound, not the run's)
-        S.P_PUMP: g(q[P.PV_CF_AREA]) + g(q[P.PV_EF_AREA])
-        + (q[P.PUMP_FLOW_MAX] - q[P.STANDBY_FLOW]) / q[P.PUMP_BAND],
-        S.P_CF: g(q[P.PV_CF_AREA]) + 2 * g(q[P.IN_AREA]) + 2 * g(q[P.EHI_AREA]),
-        S.P_LS: 2 * g(q[P.LS_AREA]) + 2 * g(q[P.EHI_LS_AREA]) + g(q[P.LS_DRAIN_AREA]),
-        S.P_G1: g(q[P.IN_AREA]) + g(q[P.OUT_AREA]) + g(q[P.LS_AREA]) + q[P.GEROTOR_LEAK],
-        S.P_G2: g(q[P.IN_AREA]) + g(q[P.OUT_AREA]) + g(q[P.LS_AREA]) + q[P.GEROTOR_LEAK],
-        S.P_RIGHT: g(q[P.OUT_AREA]) + g(q[P.RET_AREA]) + 2 * g(q[P.EHI_AREA])
-        + g(q[P.EHI_LS_AREA]),
+        State.P_PUMP: g(q[Param.PV_CF_AREA]) + g(q[Param.PV_EF_AREA])
+        + (q[Param.PUMP_FLOW_MAX] - q[Param.STANDBY_FLOW]) / q[Param.PUMP_BAND],
+        State.P_CF: g(q[Param.PV_CF_AREA]) + 2 * g(q[Param.IN_AREA]) + 2 * g(q[Param.EHI_AREA]),
+        State.P_LS: 2 * g(q[Param.LS_AREA]) + 2 * g(q[Param.EHI_LS_AREA]) + g(q[Param.LS_DRAIN_AREA]),
+        State.P_G1: g(q[Param.IN_AREA]) + g(q[Param.OUT_AREA]) + g(q[Param.LS_AREA]) + q[Param.GEROTOR_LEAK],
+        State.P_G2: g(q[Param.IN_AREA]) + g(q[Param.OUT_AREA]) + g(q[Param.LS_AREA]) + q[Param.GEROTOR_LEAK],
+        State.P_RIGHT: g(q[Param.OUT_AREA]) + g(q[Param.RET_AREA]) + 2 * g(q[Param.EHI_AREA])
+        + g(q[Param.EHI_LS_AREA]),
     }
-    g_max[S.P_LEFT] = g_max[S.P_RIGHT]
+    g_max[State.P_LEFT] = g_max[State.P_RIGHT]
     for pressure, ports in volumes.items():
         name = ledger[pressure]
-        check_volume(name, x, pressure, ports, getattr(L, f"STORED_{name}"),
+        check_volume(name, x, pressure, ports, getattr(Ledger, f"STORED_{name}"),
                      growth.get(pressure, 0.0),
-                     stored_by_substep(x, pressure, size[pressure], q[P.BULK_MODULUS]),
-                     q[P.DT], g_max[pressure])
+                     stored_by_substep(x, pressure, size[pressure], q[Param.BULK_MODULUS]),
+                     q[Param.DT], g_max[pressure])
 
 
 def test_the_loader_s_valve_edges_lose_no_oil_between_their_ports():
@@ -348,12 +348,12 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
         I_NODES,
         I_PL,
         I_Q,
-        H,
         HpsPlant,
-        L,
+        HydParam,
+        Ledger,
         valve_flows,
     )
-    ports = [L.OIL_PUMP, L.OIL_RELIEF, L.OIL_TO_VALVE, L.OIL_TO_LOAD]
+    ports = [Ledger.OIL_PUMP, Ledger.OIL_RELIEF, Ledger.OIL_TO_VALVE, Ledger.OIL_TO_LOAD]
     plant, x = replay_by_substep(
         monkeypatch, tmp_path, "hps_variable_ratio", HpsPlant, 1,
         keep=lambda pl: list(range(I_NODES, I_NODES + pl.n_nodes)) + ports
@@ -364,31 +364,31 @@ def test_the_power_steering_keeps_its_oil(monkeypatch, tmp_path):
         return x[:, i] - x[:, i][0]
 
     def unstored(i, g):              # sum dt g dp up to each substep, g at each's start
-        return np.concatenate(([0.0], np.cumsum(q[H.DT] * g * np.diff(x[:, i]))))
+        return np.concatenate(([0.0], np.cumsum(q[HydParam.DT] * g * np.diff(x[:, i]))))
 
     line = sum(c * so_far(I_NODES + i) for i, c in enumerate(plant.caps))
-    oil = so_far(L.OIL_PUMP) - so_far(L.OIL_RELIEF) - so_far(L.OIL_TO_VALVE)
-    through = so_far(L.OIL_PUMP)[-1] + so_far(L.OIL_TO_VALVE)[-1]
+    oil = so_far(Ledger.OIL_PUMP) - so_far(Ledger.OIL_RELIEF) - so_far(Ledger.OIL_TO_VALVE)
+    through = so_far(Ledger.OIL_PUMP)[-1] + so_far(Ledger.OIL_TO_VALVE)[-1]
     # the valve's coefficients at each substep: the twist after the mechanics' update, the
     # pressures at the substep's start
     twist = x[:, I_Q + Q_C] - x[:, I_Q + Q_P]
     ps, pl = x[:, I_NODES + n - 1], x[:, I_PL]
     g = np.array([valve_flows(twist[k + 1], ps[k], pl[k], q)[2:] for k in range(len(x) - 1)])
-    relief = np.where(x[:, I_NODES][:-1] > q[H.RELIEF_PRESSURE], q[H.RELIEF_GAIN], 0.0)
+    relief = np.where(x[:, I_NODES][:-1] > q[HydParam.RELIEF_PRESSURE], q[HydParam.RELIEF_GAIN], 0.0)
     u = unstored(I_NODES, relief) + unstored(I_NODES + n - 1, g[:, 0])
     assert through > 0.0 and x[:, I_NODES].min() > 0.0
     assert np.max(np.abs(oil - line - u)) <= ROUNDING * through
     assert np.max(np.abs(u)) > 1e3 * ROUNDING * through      # the check sees the scheme
     # the cylinder
-    growth = q[H.PISTON_AREA] * (so_far(I_Q + Q_R) - so_far(I_Q + Q_H))
-    load = q[H.V_HALF] / (2 * q[H.BETA]) * so_far(I_PL)
-    fed = so_far(L.OIL_TO_LOAD)
+    growth = q[HydParam.PISTON_AREA] * (so_far(I_Q + Q_R) - so_far(I_Q + Q_H))
+    load = q[HydParam.V_HALF] / (2 * q[HydParam.BETA]) * so_far(I_PL)
+    fed = so_far(Ledger.OIL_TO_LOAD)
     through = np.max(np.abs(fed)) + np.max(np.abs(growth))
     assert through > 0.0
     u = unstored(I_PL, -g[:, 1])
     assert np.max(np.abs(fed - growth - load - u)) <= ROUNDING * through
     # the line never reaches the relief's cracking pressure in this manoeuvre
-    assert_idle(x, L, {"OIL_RELIEF"})
+    assert_idle(x, Ledger, {"OIL_RELIEF"})
 
 
 def test_the_oil_balance_tool_reads_each_volume_from_the_replay_s_ledger(capsys, tmp_path):

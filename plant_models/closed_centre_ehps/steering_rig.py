@@ -37,7 +37,7 @@ from rig_plant_models.hydraulics import (
 # --- state and output layouts -----------------------------------------------------------------
 
 
-class S(Layout):
+class State(Layout):
     """The state array; the servo valves' states follow from VALVE0: 5 valves x (spool
     position, spool velocity, spool-loop integral), valve k's from VALVE0 + 3 k."""
     THETA_SW = auto()
@@ -59,7 +59,7 @@ VALVE_RIGHT_IN, VALVE_RIGHT_OUT, VALVE_LEFT_IN, VALVE_LEFT_OUT, VALVE_LOAD = 0, 
 N_VALVES = 5
 
 
-class L(Layout):
+class Ledger(Layout):
     """The oil ledger, after the valves' states: the oil (m^3) through each port since the
     reset, in the direction its name gives (each orifice's flow at a substep's start, times
     the substep), and per volume the oil its pressure stored, sum V/beta dp, the inflow
@@ -68,7 +68,7 @@ class L(Layout):
     growth plus the stored and the unstored oil less the cavitated: the balance
     tests/test_oil_ledger.py checks on replays. "Source" is the supply (closed
     centre) or the pump volume (open centre)."""
-    OIL_SOURCE_TO_RIGHT = S.VALVE0 + 3 * N_VALVES
+    OIL_SOURCE_TO_RIGHT = State.VALVE0 + 3 * N_VALVES
     OIL_RIGHT_TO_TANK = auto()
     OIL_SOURCE_TO_LEFT = auto()
     OIL_LEFT_TO_TANK = auto()
@@ -95,10 +95,10 @@ class L(Layout):
     CAVITATED_LOAD_B = auto()
 
 
-N_STATE = L.end()
+N_STATE = Ledger.end()
 
 
-class Y(Layout):
+class Out(Layout):
     """The output array: the sensors (SENSOR_NAMES), then the truth logged beside them."""
     TORSION_BAR_TORQUE = auto()
     STEERING_WHEEL_ANGLE = auto()
@@ -112,7 +112,7 @@ class Y(Layout):
     RACK_FRICTION = auto()
 
 
-N_OUT = len(Y)
+N_OUT = len(Out)
 
 SENSOR_NAMES = (
     "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",
@@ -174,7 +174,7 @@ class RigParameters:
         return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
 
 
-class P(Layout):
+class Param(Layout):
     """The parameter array: RigParameters' fields in their order (checked below), then the
     exact ZOH transition of the servo valves' second-order spool stage, derived from them."""
     STEERING_WHEEL_INERTIA_KGM2 = auto()
@@ -227,8 +227,8 @@ class P(Layout):
     SPOOL_GAM2 = auto()
 
 
-if P.names()[:P.SPOOL_PHI11] != tuple(f.name for f in fields(RigParameters)):
-    raise RuntimeError("steering_rig: layout P out of step with RigParameters")
+if Param.names()[:Param.SPOOL_PHI11] != tuple(f.name for f in fields(RigParameters)):
+    raise RuntimeError("steering_rig: layout Param out of step with RigParameters")
 
 
 @compiled
@@ -238,15 +238,15 @@ def _valve_step(x, p, base, cmd, dt):
     """Advance one servo valve's spool (position, velocity, integral) by dt.
 
     The second-order stage of eq 12 is linear: it is advanced by its exact zero-order-hold
-    transition (Phi, Gamma precomputed from the matrix exponential, P.SPOOL_PHI*), the input
+    transition (Phi, Gamma precomputed from the matrix exponential, Param.SPOOL_PHI*), the input
     u = reference + integral trim + null bias held over the substep.
     """
     pos = x[base]
     vel = x[base + 1]
-    integ = x[base + 2] + p[P.SPOOL_LOOP_INTEGRAL_GAIN] * (cmd - pos) * dt
-    u = cmd + integ + p[P.SPOOL_NULL_BIAS]
-    x[base] = p[P.SPOOL_PHI11] * pos + p[P.SPOOL_PHI12] * vel + p[P.SPOOL_GAM1] * u
-    x[base + 1] = p[P.SPOOL_PHI21] * pos + p[P.SPOOL_PHI22] * vel + p[P.SPOOL_GAM2] * u
+    integ = x[base + 2] + p[Param.SPOOL_LOOP_INTEGRAL_GAIN] * (cmd - pos) * dt
+    u = cmd + integ + p[Param.SPOOL_NULL_BIAS]
+    x[base] = p[Param.SPOOL_PHI11] * pos + p[Param.SPOOL_PHI12] * vel + p[Param.SPOOL_GAM1] * u
+    x[base + 1] = p[Param.SPOOL_PHI21] * pos + p[Param.SPOOL_PHI22] * vel + p[Param.SPOOL_GAM2] * u
     x[base + 2] = integ
 
 
@@ -260,64 +260,65 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
     right meter-out, left meter-in, left meter-out in [0, 1]; load valve in [-1, 1].
     Writes the sensor and truth outputs at the end of the interval into y.
     """
-    dt = p[P.SUBSTEP_S]
-    kt = p[P.TORSION_BAR_STIFFNESS_NM_PER_RAD]
-    rt = p[P.GEAR_RATIO_RAD_PER_M]
-    ap = p[P.PISTON_AREA_M2]
-    beta = p[P.BULK_MODULUS_PA]
-    rho = p[P.OIL_DENSITY_KG_M3]
-    cq = p[P.FLOW_COEFFICIENT]
-    ptr = p[P.LAMINAR_TRANSITION_PA]
-    ps = p[P.SUPPLY_PRESSURE_PA]
-    pt = p[P.TANK_PRESSURE_PA]
-    w_full = p[P.SERVO_AREA_GRADIENT_M2] * p[P.SERVO_RATED_STROKE]
-    oc_mode = p[P.OPEN_CENTRE_MODE] > 0.5
+    dt = p[Param.SUBSTEP_S]
+    kt = p[Param.TORSION_BAR_STIFFNESS_NM_PER_RAD]
+    rt = p[Param.GEAR_RATIO_RAD_PER_M]
+    ap = p[Param.PISTON_AREA_M2]
+    beta = p[Param.BULK_MODULUS_PA]
+    rho = p[Param.OIL_DENSITY_KG_M3]
+    cq = p[Param.FLOW_COEFFICIENT]
+    ptr = p[Param.LAMINAR_TRANSITION_PA]
+    ps = p[Param.SUPPLY_PRESSURE_PA]
+    pt = p[Param.TANK_PRESSURE_PA]
+    w_full = p[Param.SERVO_AREA_GRADIENT_M2] * p[Param.SERVO_RATED_STROKE]
+    oc_mode = p[Param.OPEN_CENTRE_MODE] > 0.5
     friction = 0.0
     driver_torque = 0.0
     for _ in range(n_sub):
-        theta = x[S.THETA_SW]
-        omega = x[S.OMEGA_SW]
-        xr = x[S.X_RW]
-        vr = x[S.V_RW]
-        pr = x[S.P_RIGHT]
-        pl = x[S.P_LEFT]
+        theta = x[State.THETA_SW]
+        omega = x[State.OMEGA_SW]
+        xr = x[State.X_RW]
+        vr = x[State.V_RW]
+        pr = x[State.P_RIGHT]
+        pl = x[State.P_LEFT]
         # driver: PID on steering-wheel angle
         err = theta_ref - theta
-        x[S.DRIVER_INTEGRAL] += err * dt
-        driver_torque = (p[P.DRIVER_KP_NM_PER_RAD] * err + p[P.DRIVER_KI_NM_PER_RAD_S] * x[S.DRIVER_INTEGRAL]
-                         + p[P.DRIVER_KD_NMS_PER_RAD] * (omega_ref - omega))
+        x[State.DRIVER_INTEGRAL] += err * dt
+        driver_torque = (p[Param.DRIVER_KP_NM_PER_RAD] * err
+                         + p[Param.DRIVER_KI_NM_PER_RAD_S] * x[State.DRIVER_INTEGRAL]
+                         + p[Param.DRIVER_KD_NMS_PER_RAD] * (omega_ref - omega))
         twist_torque = kt * (theta - rt * xr)
         # eq 1: column with static (smoothed Coulomb) friction
-        col_fric = p[P.COLUMN_FRICTION_NM] * math.tanh(omega / p[P.COLUMN_FRICTION_VELOCITY_RAD_S])
-        acc_sw = (driver_torque - twist_torque - p[P.STEERING_WHEEL_DAMPING_NMS] * omega
-                  - col_fric) / p[P.STEERING_WHEEL_INERTIA_KGM2]
+        col_fric = p[Param.COLUMN_FRICTION_NM] * math.tanh(omega / p[Param.COLUMN_FRICTION_VELOCITY_RAD_S])
+        acc_sw = (driver_torque - twist_torque - p[Param.STEERING_WHEEL_DAMPING_NMS] * omega
+                  - col_fric) / p[Param.STEERING_WHEEL_INERTIA_KGM2]
         # rack friction: spring/hysteresis element, break-out force rising with pressure
-        f_break = p[P.RACK_FRICTION_BASE_N] + p[P.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
-        z = x[S.Z_FRICTION] + vr * dt
-        zmax = f_break / p[P.RACK_FRICTION_STIFFNESS_N_PER_M]
+        f_break = p[Param.RACK_FRICTION_BASE_N] + p[Param.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
+        z = x[State.Z_FRICTION] + vr * dt
+        zmax = f_break / p[Param.RACK_FRICTION_STIFFNESS_N_PER_M]
         if z > zmax:
             z = zmax
         elif z < -zmax:
             z = -zmax
-        x[S.Z_FRICTION] = z
-        friction = p[P.RACK_FRICTION_STIFFNESS_N_PER_M] * z
-        load_force = p[P.LOAD_PISTON_AREA_M2] * (x[S.P_LOAD_A] - x[S.P_LOAD_B])
+        x[State.Z_FRICTION] = z
+        friction = p[Param.RACK_FRICTION_STIFFNESS_N_PER_M] * z
+        load_force = p[Param.LOAD_PISTON_AREA_M2] * (x[State.P_LOAD_A] - x[State.P_LOAD_B])
         # eq 2 with the spring C_rw*x_rw supplied by the load cylinder
-        acc_rw = ((pr - pl) * ap + twist_torque * rt - p[P.RACK_DAMPING_NS_PER_M] * vr + load_force
-                  - friction) / p[P.RACK_MASS_KG]
+        acc_rw = ((pr - pl) * ap + twist_torque * rt - p[Param.RACK_DAMPING_NS_PER_M] * vr + load_force
+                  - friction) / p[Param.RACK_MASS_KG]
         omega += acc_sw * dt
         vr += acc_rw * dt
-        x[S.OMEGA_SW] = omega
-        x[S.V_RW] = vr
-        x[S.THETA_SW] = theta + omega * dt
-        x[S.X_RW] = xr + vr * dt
-        xr_new = x[S.X_RW]
+        x[State.OMEGA_SW] = omega
+        x[State.V_RW] = vr
+        x[State.THETA_SW] = theta + omega * dt
+        x[State.X_RW] = xr + vr * dt
+        xr_new = x[State.X_RW]
         # servo valve spools
         for k in range(N_VALVES):
-            _valve_step(x, p, S.VALVE0 + 3 * k, valve_cmd[k], dt)
+            _valve_step(x, p, State.VALVE0 + 3 * k, valve_cmd[k], dt)
         # assistance chambers (right chamber grows with +x_rw)
-        v_right = p[P.CHAMBER_VOLUME_M3] + ap * xr_new
-        v_left = p[P.CHAMBER_VOLUME_M3] - ap * xr_new
+        v_right = p[Param.CHAMBER_VOLUME_M3] + ap * xr_new
+        v_left = p[Param.CHAMBER_VOLUME_M3] - ap * xr_new
         q_r = -ap * vr
         q_l = ap * vr
         g_r = 0.0
@@ -325,11 +326,13 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         if oc_mode:
             # eq 3-4 bridge: supply->right and left->tank open with A[-T]; supply->left and
             # right->tank close with A[T]; pump volume V_s fed by the constant-flow pump (eq 6)
-            a_close = open_centre_area(twist_torque, p[P.OC_AREA_CENTRE_M2], p[P.OC_AREA_MIN_M2], p[P.OC_AREA_MAX_M2],
-                                       p[P.OC_CLOSING_TORQUE_NM], p[P.OC_AREA_SOFTNESS_M2])
-            a_open = open_centre_area(-twist_torque, p[P.OC_AREA_CENTRE_M2], p[P.OC_AREA_MIN_M2], p[P.OC_AREA_MAX_M2],
-                                      p[P.OC_CLOSING_TORQUE_NM], p[P.OC_AREA_SOFTNESS_M2])
-            pp = x[S.P_PUMP]
+            a_close = open_centre_area(twist_torque, p[Param.OC_AREA_CENTRE_M2],
+                                       p[Param.OC_AREA_MIN_M2], p[Param.OC_AREA_MAX_M2],
+                                       p[Param.OC_CLOSING_TORQUE_NM], p[Param.OC_AREA_SOFTNESS_M2])
+            a_open = open_centre_area(-twist_torque, p[Param.OC_AREA_CENTRE_M2],
+                                      p[Param.OC_AREA_MIN_M2], p[Param.OC_AREA_MAX_M2],
+                                      p[Param.OC_CLOSING_TORQUE_NM], p[Param.OC_AREA_SOFTNESS_M2])
+            pp = x[State.P_PUMP]
             q1, g1 = orifice_flow(a_open, pp - pr, cq, rho, ptr)    # pump -> right
             q2, g2 = orifice_flow(a_close, pr - pt, cq, rho, ptr)   # right -> tank
             q3, g3 = orifice_flow(a_close, pp - pl, cq, rho, ptr)   # pump -> left
@@ -338,25 +341,25 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
             g_r += g1 + g2
             q_l += q3 - q4
             g_l += g3 + g4
-            q_pump = p[P.PUMP_FLOW_M3_S] - q1 - q3
+            q_pump = p[Param.PUMP_FLOW_M3_S] - q1 - q3
             g_pump = g1 + g3
             q_rel = 0.0
-            if pp > p[P.RELIEF_PRESSURE_PA]:
+            if pp > p[Param.RELIEF_PRESSURE_PA]:
                 # relief valve: stiff laminar characteristic above its cracking pressure
-                g_rel = p[P.PUMP_FLOW_M3_S] / 1.0e5
-                q_rel = g_rel * (pp - p[P.RELIEF_PRESSURE_PA])
+                g_rel = p[Param.PUMP_FLOW_M3_S] / 1.0e5
+                q_rel = g_rel * (pp - p[Param.RELIEF_PRESSURE_PA])
                 q_pump -= q_rel
                 g_pump += g_rel
-            kept_volume_step(x, S.P_PUMP, L.STORED_PUMP, q_pump, g_pump, dt,
-                             dt * beta / p[P.PUMP_VOLUME_M3])
-            x[L.OIL_PUMP] += dt * p[P.PUMP_FLOW_M3_S]
-            x[L.OIL_RELIEF] += dt * q_rel
+            kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pump, g_pump, dt,
+                             dt * beta / p[Param.PUMP_VOLUME_M3])
+            x[Ledger.OIL_PUMP] += dt * p[Param.PUMP_FLOW_M3_S]
+            x[Ledger.OIL_RELIEF] += dt * q_rel
         else:
             # eq 9-10: meter-in from supply, meter-out to tank, per chamber
-            a_ri = w_full * max(x[S.VALVE0 + 3 * VALVE_RIGHT_IN], 0.0)
-            a_ro = w_full * max(x[S.VALVE0 + 3 * VALVE_RIGHT_OUT], 0.0)
-            a_li = w_full * max(x[S.VALVE0 + 3 * VALVE_LEFT_IN], 0.0)
-            a_lo = w_full * max(x[S.VALVE0 + 3 * VALVE_LEFT_OUT], 0.0)
+            a_ri = w_full * max(x[State.VALVE0 + 3 * VALVE_RIGHT_IN], 0.0)
+            a_ro = w_full * max(x[State.VALVE0 + 3 * VALVE_RIGHT_OUT], 0.0)
+            a_li = w_full * max(x[State.VALVE0 + 3 * VALVE_LEFT_IN], 0.0)
+            a_lo = w_full * max(x[State.VALVE0 + 3 * VALVE_LEFT_OUT], 0.0)
             q1, g1 = orifice_flow(a_ri, ps - pr, cq, rho, ptr)
             q2, g2 = orifice_flow(a_ro, pr - pt, cq, rho, ptr)
             q3, g3 = orifice_flow(a_li, ps - pl, cq, rho, ptr)
@@ -365,43 +368,43 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
             g_r += g1 + g2
             q_l += q3 - q4
             g_l += g3 + g4
-            x[S.P_PUMP] = ps
-        x[L.OIL_SOURCE_TO_RIGHT] += dt * q1
-        x[L.OIL_RIGHT_TO_TANK] += dt * q2
-        x[L.OIL_SOURCE_TO_LEFT] += dt * q3
-        x[L.OIL_LEFT_TO_TANK] += dt * q4
+            x[State.P_PUMP] = ps
+        x[Ledger.OIL_SOURCE_TO_RIGHT] += dt * q1
+        x[Ledger.OIL_RIGHT_TO_TANK] += dt * q2
+        x[Ledger.OIL_SOURCE_TO_LEFT] += dt * q3
+        x[Ledger.OIL_LEFT_TO_TANK] += dt * q4
         # eq 11 / eq 7 per chamber
-        kept_volume_step(x, S.P_RIGHT, L.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_right)
-        kept_volume_step(x, S.P_LEFT, L.STORED_LEFT, q_l, g_l, dt, dt * beta / v_left)
+        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_right)
+        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt, dt * beta / v_left)
         # load cylinder: chamber A grows with +x_rw; four-way valve with leakage at null
-        pa = x[S.P_LOAD_A]
-        pb = x[S.P_LOAD_B]
-        u = x[S.VALVE0 + 3 * VALVE_LOAD]
-        a_pos = p[P.LOAD_VALVE_LEAK_AREA_M2] + p[P.LOAD_VALVE_AREA_M2] * max(u, 0.0)
-        a_neg = p[P.LOAD_VALVE_LEAK_AREA_M2] + p[P.LOAD_VALVE_AREA_M2] * max(-u, 0.0)
+        pa = x[State.P_LOAD_A]
+        pb = x[State.P_LOAD_B]
+        u = x[State.VALVE0 + 3 * VALVE_LOAD]
+        a_pos = p[Param.LOAD_VALVE_LEAK_AREA_M2] + p[Param.LOAD_VALVE_AREA_M2] * max(u, 0.0)
+        a_neg = p[Param.LOAD_VALVE_LEAK_AREA_M2] + p[Param.LOAD_VALVE_AREA_M2] * max(-u, 0.0)
         qa1, ga1 = orifice_flow(a_pos, ps - pa, cq, rho, ptr)   # supply -> A
         qa2, ga2 = orifice_flow(a_neg, pa - pt, cq, rho, ptr)   # A -> tank
         qb1, gb1 = orifice_flow(a_neg, ps - pb, cq, rho, ptr)   # supply -> B
         qb2, gb2 = orifice_flow(a_pos, pb - pt, cq, rho, ptr)   # B -> tank
-        al = p[P.LOAD_PISTON_AREA_M2]
-        kept_volume_step(x, S.P_LOAD_A, L.STORED_LOAD_A, qa1 - qa2 - al * vr, ga1 + ga2, dt,
-                         dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
-        kept_volume_step(x, S.P_LOAD_B, L.STORED_LOAD_B, qb1 - qb2 + al * vr, gb1 + gb2, dt,
-                         dt * beta / (p[P.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
-        x[L.OIL_SUPPLY_TO_LOAD_A] += dt * qa1
-        x[L.OIL_LOAD_A_TO_TANK] += dt * qa2
-        x[L.OIL_SUPPLY_TO_LOAD_B] += dt * qb1
-        x[L.OIL_LOAD_B_TO_TANK] += dt * qb2
-    y[Y.TORSION_BAR_TORQUE] = kt * (x[S.THETA_SW] - rt * x[S.X_RW])
-    y[Y.STEERING_WHEEL_ANGLE] = x[S.THETA_SW]
-    y[Y.RACK_POSITION] = x[S.X_RW]
-    y[Y.SUPPLY_PRESSURE] = x[S.P_PUMP]
-    y[Y.RIGHT_PRESSURE] = x[S.P_RIGHT]
-    y[Y.LEFT_PRESSURE] = x[S.P_LEFT]
-    y[Y.LOAD_FORCE] = p[P.LOAD_PISTON_AREA_M2] * (x[S.P_LOAD_A] - x[S.P_LOAD_B])
-    y[Y.DRIVER_TORQUE] = driver_torque
-    y[Y.RACK_VELOCITY] = x[S.V_RW]
-    y[Y.RACK_FRICTION] = friction
+        al = p[Param.LOAD_PISTON_AREA_M2]
+        kept_volume_step(x, State.P_LOAD_A, Ledger.STORED_LOAD_A, qa1 - qa2 - al * vr, ga1 + ga2, dt,
+                         dt * beta / (p[Param.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
+        kept_volume_step(x, State.P_LOAD_B, Ledger.STORED_LOAD_B, qb1 - qb2 + al * vr, gb1 + gb2, dt,
+                         dt * beta / (p[Param.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
+        x[Ledger.OIL_SUPPLY_TO_LOAD_A] += dt * qa1
+        x[Ledger.OIL_LOAD_A_TO_TANK] += dt * qa2
+        x[Ledger.OIL_SUPPLY_TO_LOAD_B] += dt * qb1
+        x[Ledger.OIL_LOAD_B_TO_TANK] += dt * qb2
+    y[Out.TORSION_BAR_TORQUE] = kt * (x[State.THETA_SW] - rt * x[State.X_RW])
+    y[Out.STEERING_WHEEL_ANGLE] = x[State.THETA_SW]
+    y[Out.RACK_POSITION] = x[State.X_RW]
+    y[Out.SUPPLY_PRESSURE] = x[State.P_PUMP]
+    y[Out.RIGHT_PRESSURE] = x[State.P_RIGHT]
+    y[Out.LEFT_PRESSURE] = x[State.P_LEFT]
+    y[Out.LOAD_FORCE] = p[Param.LOAD_PISTON_AREA_M2] * (x[State.P_LOAD_A] - x[State.P_LOAD_B])
+    y[Out.DRIVER_TORQUE] = driver_torque
+    y[Out.RACK_VELOCITY] = x[State.V_RW]
+    y[Out.RACK_FRICTION] = friction
 
 
 class SteeringRigPlant:
@@ -423,12 +426,12 @@ class SteeringRigPlant:
         """Rig at rest, centred, chambers and load cylinder at half supply / tank."""
         p = self.params
         self.state[:] = 0.0
-        self.state[S.P_PUMP] = p.supply_pressure_pa if not p.open_centre_mode else 0.0
-        self.state[S.P_LOAD_A] = 0.5 * p.supply_pressure_pa
-        self.state[S.P_LOAD_B] = 0.5 * p.supply_pressure_pa
+        self.state[State.P_PUMP] = p.supply_pressure_pa if not p.open_centre_mode else 0.0
+        self.state[State.P_LOAD_A] = 0.5 * p.supply_pressure_pa
+        self.state[State.P_LOAD_B] = 0.5 * p.supply_pressure_pa
         self._y[:] = 0.0
-        self._y[Y.SUPPLY_PRESSURE] = self.state[S.P_PUMP]
-        self._y[Y.LOAD_FORCE] = 0.0
+        self._y[Out.SUPPLY_PRESSURE] = self.state[State.P_PUMP]
+        self._y[Out.LOAD_FORCE] = 0.0
 
     def step(self, valve_cmd, theta_ref_rad: float, omega_ref_rad_s: float,
              n_substeps=None) -> np.ndarray:
@@ -445,4 +448,4 @@ class SteeringRigPlant:
 
     def oil_ledger(self):
         """The oil ledger since the reset (L's slots by name, m^3)."""
-        return ledger_values(self.state, L)
+        return ledger_values(self.state, Ledger)

@@ -40,7 +40,7 @@ COORDINATES = ("theta_sw", "theta_c", "theta_p", "x_h", "x_r", "theta_fw_l", "th
 Q_SW, Q_C, Q_P, Q_H, Q_R, Q_FWL, Q_FWR, Q_CPL, Q_CPR, Q_XFL, Q_XFR, Q_V = range(N_DOF)
 
 
-class M(Layout):
+class MechParam(Layout):
     """The mechanism's part of the parameter array (SI values by name: MECH_PARAMETERS)."""
     J_SW = auto()
     J_C = auto()
@@ -80,7 +80,7 @@ class M(Layout):
     FRICTION_VELOCITY_RACK = auto()
 
 
-MECH_PARAMETERS = M.names()
+MECH_PARAMETERS = MechParam.names()
 
 
 @compiled
@@ -121,11 +121,12 @@ def pinion_of_rack(x, gc, ge, x1, x2):
 
 def mass_diagonal(p):
     m = np.empty(N_DOF)
-    m[Q_SW], m[Q_C], m[Q_P], m[Q_H], m[Q_R] = p[M.J_SW], p[M.J_C], p[M.J_P], p[M.M_H], p[M.M_R]
-    m[Q_FWL] = m[Q_FWR] = p[M.J_FW]
-    m[Q_CPL] = m[Q_CPR] = p[M.J_CP]
-    m[Q_XFL] = m[Q_XFR] = p[M.M_FW]
-    m[Q_V] = p[M.M_V]
+    m[Q_SW], m[Q_C], m[Q_P] = p[MechParam.J_SW], p[MechParam.J_C], p[MechParam.J_P]
+    m[Q_H], m[Q_R] = p[MechParam.M_H], p[MechParam.M_R]
+    m[Q_FWL] = m[Q_FWR] = p[MechParam.J_FW]
+    m[Q_CPL] = m[Q_CPR] = p[MechParam.J_CP]
+    m[Q_XFL] = m[Q_XFR] = p[MechParam.M_FW]
+    m[Q_V] = p[MechParam.M_V]
     return m
 
 
@@ -138,56 +139,57 @@ def elastic_forces(q, qd, p, out):
     for i in range(N_DOF):
         out[i] = 0.0
     # column, torsion bar
-    t = p[M.K_C] * (q[Q_SW] - q[Q_C]) + p[M.C_C] * (qd[Q_SW] - qd[Q_C])
+    t = p[MechParam.K_C] * (q[Q_SW] - q[Q_C]) + p[MechParam.C_C] * (qd[Q_SW] - qd[Q_C])
     out[Q_SW] -= t
     out[Q_C] += t
-    t = p[M.K_B] * (q[Q_C] - q[Q_P]) + p[M.C_B] * (qd[Q_C] - qd[Q_P])
+    t = p[MechParam.K_B] * (q[Q_C] - q[Q_P]) + p[MechParam.C_B] * (qd[Q_C] - qd[Q_P])
     out[Q_C] -= t
     out[Q_P] += t
     # mesh: V = K_P/2 d^2, d = theta_P - g(x_R); damping on d's rate
-    gain = rack_gain(q[Q_R], p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
-    d = q[Q_P] - pinion_of_rack(q[Q_R], p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1],
-                                p[M.GAIN_X2])
+    gain = rack_gain(q[Q_R], p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END],
+                     p[MechParam.GAIN_X1], p[MechParam.GAIN_X2])
+    d = q[Q_P] - pinion_of_rack(q[Q_R], p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END], p[MechParam.GAIN_X1],
+                                p[MechParam.GAIN_X2])
     dd = qd[Q_P] - gain * qd[Q_R]
-    t = p[M.K_P] * d + p[M.C_P] * dd
+    t = p[MechParam.K_P] * d + p[MechParam.C_P] * dd
     out[Q_P] -= t
     out[Q_R] += t * gain
     # tie rods: stretch x_R - arm * theta_FW on each side
     for fw in (Q_FWL, Q_FWR):
-        s = q[Q_R] - p[M.ARM] * q[fw]
-        sd = qd[Q_R] - p[M.ARM] * qd[fw]
-        f = p[M.K_TR] * s + p[M.C_TR] * sd
+        s = q[Q_R] - p[MechParam.ARM] * q[fw]
+        sd = qd[Q_R] - p[MechParam.ARM] * qd[fw]
+        f = p[MechParam.K_TR] * s + p[MechParam.C_TR] * sd
         out[Q_R] -= f
-        out[fw] += p[M.ARM] * f
+        out[fw] += p[MechParam.ARM] * f
     # tyre torsion: road wheel - contact patch
     for fw, cp in ((Q_FWL, Q_CPL), (Q_FWR, Q_CPR)):
-        t = p[M.K_TRO] * (q[fw] - q[cp]) + p[M.C_TRO] * (qd[fw] - qd[cp])
+        t = p[MechParam.K_TRO] * (q[fw] - q[cp]) + p[MechParam.C_TRO] * (qd[fw] - qd[cp])
         out[fw] -= t
         out[cp] += t
     # housing mounts to the body; suspensions to the body; tyres laterally to the ground
-    f = p[M.K_V] * (q[Q_H] - q[Q_V]) + p[M.C_V] * (qd[Q_H] - qd[Q_V])
+    f = p[MechParam.K_V] * (q[Q_H] - q[Q_V]) + p[MechParam.C_V] * (qd[Q_H] - qd[Q_V])
     out[Q_H] -= f
     out[Q_V] += f
     for xw in (Q_XFL, Q_XFR):
-        f = p[M.K_S] * (q[xw] - q[Q_V]) + p[M.C_S] * (qd[xw] - qd[Q_V])
+        f = p[MechParam.K_S] * (q[xw] - q[Q_V]) + p[MechParam.C_S] * (qd[xw] - qd[Q_V])
         out[xw] -= f
         out[Q_V] += f
-        out[xw] -= p[M.K_T] * q[xw] + p[M.C_T] * qd[xw]
+        out[xw] -= p[MechParam.K_T] * q[xw] + p[MechParam.C_T] * qd[xw]
 
 
 @compiled
 
 
 def potential_energy(q, p):
-    gc, ge, x1, x2 = p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2]
-    e = 0.5 * p[M.K_C] * (q[Q_SW] - q[Q_C]) ** 2 + 0.5 * p[M.K_B] * (q[Q_C] - q[Q_P]) ** 2
-    e += 0.5 * p[M.K_P] * (q[Q_P] - pinion_of_rack(q[Q_R], gc, ge, x1, x2)) ** 2
+    gc, ge, x1, x2 = p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END], p[MechParam.GAIN_X1], p[MechParam.GAIN_X2]
+    e = 0.5 * p[MechParam.K_C] * (q[Q_SW] - q[Q_C]) ** 2 + 0.5 * p[MechParam.K_B] * (q[Q_C] - q[Q_P]) ** 2
+    e += 0.5 * p[MechParam.K_P] * (q[Q_P] - pinion_of_rack(q[Q_R], gc, ge, x1, x2)) ** 2
     for fw in (Q_FWL, Q_FWR):
-        e += 0.5 * p[M.K_TR] * (q[Q_R] - p[M.ARM] * q[fw]) ** 2
-    e += 0.5 * p[M.K_TRO] * ((q[Q_FWL] - q[Q_CPL]) ** 2 + (q[Q_FWR] - q[Q_CPR]) ** 2)
-    e += 0.5 * p[M.K_V] * (q[Q_H] - q[Q_V]) ** 2
+        e += 0.5 * p[MechParam.K_TR] * (q[Q_R] - p[MechParam.ARM] * q[fw]) ** 2
+    e += 0.5 * p[MechParam.K_TRO] * ((q[Q_FWL] - q[Q_CPL]) ** 2 + (q[Q_FWR] - q[Q_CPR]) ** 2)
+    e += 0.5 * p[MechParam.K_V] * (q[Q_H] - q[Q_V]) ** 2
     for xw in (Q_XFL, Q_XFR):
-        e += 0.5 * p[M.K_S] * (q[xw] - q[Q_V]) ** 2 + 0.5 * p[M.K_T] * q[xw] ** 2
+        e += 0.5 * p[MechParam.K_S] * (q[xw] - q[Q_V]) ** 2 + 0.5 * p[MechParam.K_T] * q[xw] ** 2
     return e
 
 
@@ -196,35 +198,35 @@ def potential_energy(q, p):
 
 def friction_forces(qd, p, out):
     """tanh-smoothed friction (added into out)."""
-    v = p[M.FRICTION_VELOCITY]
-    out[Q_C] -= p[M.F_COLUMN] * math.tanh(qd[Q_C] / v)
-    f = p[M.F_RACK] * math.tanh((qd[Q_R] - qd[Q_H]) / p[M.FRICTION_VELOCITY_RACK])
+    v = p[MechParam.FRICTION_VELOCITY]
+    out[Q_C] -= p[MechParam.F_COLUMN] * math.tanh(qd[Q_C] / v)
+    f = p[MechParam.F_RACK] * math.tanh((qd[Q_R] - qd[Q_H]) / p[MechParam.FRICTION_VELOCITY_RACK])
     out[Q_R] -= f
     out[Q_H] += f
     for fw in (Q_FWL, Q_FWR):
-        out[fw] -= p[M.F_KINGPIN] * math.tanh(qd[fw] / v)
+        out[fw] -= p[MechParam.F_KINGPIN] * math.tanh(qd[fw] / v)
     for cp in (Q_CPL, Q_CPR):
-        out[cp] -= p[M.F_SCRUB] * math.tanh(qd[cp] / v)
+        out[cp] -= p[MechParam.F_SCRUB] * math.tanh(qd[cp] / v)
 
 
 def stiffness_matrix(p, x_rack=0.0):
     """K (12x12) linearised at a rack position with the mesh undeflected (d = 0): the
     paper's appendix with N = 1/G(x_rack)."""
     p = np.asarray(p, dtype=float)
-    G = rack_gain(x_rack, p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
+    G = rack_gain(x_rack, p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END], p[MechParam.GAIN_X1], p[MechParam.GAIN_X2])
     return _matrix(p, G, "k")
 
 
 def damping_matrix(p, x_rack=0.0):
     p = np.asarray(p, dtype=float)
-    G = rack_gain(x_rack, p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
+    G = rack_gain(x_rack, p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END], p[MechParam.GAIN_X1], p[MechParam.GAIN_X2])
     return _matrix(p, G, "c")
 
 
 def _matrix(p, G, kind):
-    k = {n: p[M[f"{kind}_{n}".upper()]]
+    k = {n: p[MechParam[f"{kind}_{n}".upper()]]
          for n in ("c", "b", "p", "tr", "tro", "v", "s", "t")}
-    arm = p[M.ARM]
+    arm = p[MechParam.ARM]
     K = np.zeros((N_DOF, N_DOF))
 
     def spring(i, j, kk, ci=1.0, cj=1.0):        # kk * (ci q_i - cj q_j)^2 / 2

@@ -42,7 +42,7 @@ from rig_plant_models.hps_variable_ratio.mechanics import (  # noqa: E402
     Q_P,
     Q_R,
     Q_SW,
-    M,
+    MechParam,
     mass_diagonal,
     rack_gain,
     stiffness_matrix,
@@ -92,7 +92,7 @@ def ratio_sensitivity(p, x_rack, shape, freq_hz):
     the inverse rack gain."""
     p = np.asarray(p, dtype=float)
     no_mesh = p.copy()
-    no_mesh[M.K_P] = 0.0                 # the springs behind the mesh alone
+    no_mesh[MechParam.K_P] = 0.0                 # the springs behind the mesh alone
     side = list(RACK_SIDE)
     phi = shape[side]
     strain = 0.5 * phi @ stiffness_matrix(no_mesh, x_rack)[np.ix_(side, side)] @ phi
@@ -140,7 +140,7 @@ def analysis(setup, held=False, n_positions=16):
         f1, s1, e1, _ = modes(p, travel, held)
         named = {}
         # ln(1/G^2) from centre to end: what the energy analysis multiplies
-        g = [rack_gain(x, p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
+        g = [rack_gain(x, p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END], p[MechParam.GAIN_X1], p[MechParam.GAIN_X2])
              for x in (0.0, travel)]
         d_ln_inv_g2 = 2.0 * np.log(g[0] / g[1])
         for name, i in named_modes(f0, e0).items():

@@ -39,7 +39,7 @@ from rig_plant_models.hps_variable_ratio.mechanics import (
     Q_P,
     Q_R,
     Q_SW,
-    M,
+    MechParam,
     elastic_forces,
     friction_forces,
     mass_diagonal,
@@ -47,9 +47,9 @@ from rig_plant_models.hps_variable_ratio.mechanics import (
 )
 
 
-class H(Layout):
+class HydParam(Layout):
     """The valve's, line's and cylinder's part of the parameter array, after the mechanism's (M)."""
-    VALVE_RADIUS = M.end()
+    VALVE_RADIUS = MechParam.end()
     SHORT_GAP = auto()
     LONG_GAP = auto()
     SHORT_WIDTH = auto()
@@ -67,13 +67,13 @@ class H(Layout):
     DT = auto()
 
 
-HYD_PARAMETERS = H.names()
+HYD_PARAMETERS = HydParam.names()
 PARAMETERS = MECH_PARAMETERS + HYD_PARAMETERS
 
 I_Q, I_QD, I_PL = 0, N_DOF, 2 * N_DOF
 
 
-class L(Layout):
+class Ledger(Layout):
     """The oil ledger, after the load pressure: the oil (m^3) through each of the circuit's
     ports since the reset (each flow as the substep uses it, times the substep). The
     line's nodes and the load's differential volume are balanced against these from their
@@ -84,7 +84,7 @@ class L(Layout):
     OIL_TO_LOAD = auto()              # the bridge into the cylinder (its differential flow)
 
 
-I_NODES = L.end()
+I_NODES = Ledger.end()
 
 SENSORS = ("steering_wheel_angle_rad", "steering_wheel_speed_rad_s", "pinion_angle_rad",
            "rack_position_m", "road_wheel_angle_rad", "load_pressure_pa", "supply_pressure_pa",
@@ -100,15 +100,15 @@ N_OUT = len(SENSORS) + len(TRUTH)
 
 def closing_area(phi, p):
     """Eq 14 for the closing side (phi > 0 closes); the opening side is closing_area(-phi)."""
-    r, a, a2 = p[H.VALVE_RADIUS], p[H.SHORT_GAP], p[H.LONG_GAP]
-    w, w2 = p[H.SHORT_WIDTH], p[H.LONG_WIDTH]
-    if phi < -p[H.OPEN_LIMIT]:
-        phi = -p[H.OPEN_LIMIT]
+    r, a, a2 = p[HydParam.VALVE_RADIUS], p[HydParam.SHORT_GAP], p[HydParam.LONG_GAP]
+    w, w2 = p[HydParam.SHORT_WIDTH], p[HydParam.LONG_WIDTH]
+    if phi < -p[HydParam.OPEN_LIMIT]:
+        phi = -p[HydParam.OPEN_LIMIT]
     if r * phi <= a2:
         area = a * w + (a2 - r * phi) * w2
     else:
         area = (a + a2 - r * phi) * w
-    return area if area > p[H.LEAK_AREA] else p[H.LEAK_AREA]
+    return area if area > p[HydParam.LEAK_AREA] else p[HydParam.LEAK_AREA]
 
 
 @compiled
@@ -124,7 +124,7 @@ def _root(x):
 def valve_flows(phi, ps, pl, p):
     """Eq 11-12: (Q_s, Q_L, dQ_s/dP_s, dQ_L/dP_L) of the open-centre bridge."""
     a1, a2 = closing_area(-phi, p), closing_area(phi, p)
-    k = p[H.CD] / math.sqrt(p[H.RHO])
+    k = p[HydParam.CD] / math.sqrt(p[HydParam.RHO])
     r1, r2 = _root(ps - pl), _root(ps + pl)
     floor = math.sqrt(2.0e4)                        # laminar below 0.2 bar across an edge
     q1, q2 = k * a1 * r1, k * a2 * r2
@@ -160,7 +160,7 @@ def ladder_step(nodes, flows, caps, rs, ls, q_in, g_in, q_out, g_out, h):
 
 def hps_advance(x, p, caps, rs, ls, t_sw, n_sub, y):
     """n_sub substeps with the steering-wheel torque t_sw held; outputs into y."""
-    h = p[H.DT]
+    h = p[HydParam.DT]
     m = mass_diagonal(p)
     q = x[I_Q:I_Q + N_DOF]
     qd = x[I_QD:I_QD + N_DOF]
@@ -173,7 +173,7 @@ def hps_advance(x, p, caps, rs, ls, t_sw, n_sub, y):
         # mechanics
         elastic_forces(q, qd, p, f)
         friction_forces(qd, p, f)
-        fb = p[H.PISTON_AREA] * x[I_PL]
+        fb = p[HydParam.PISTON_AREA] * x[I_PL]
         f[Q_SW] += t_sw
         f[Q_R] += fb
         f[Q_H] -= fb
@@ -185,24 +185,25 @@ def hps_advance(x, p, caps, rs, ls, t_sw, n_sub, y):
         ps, pl = nodes[n_nodes - 1], x[I_PL]
         qs, ql, dqs, dql = valve_flows(phi, ps, pl, p)
         qrf, grf = 0.0, 0.0
-        if nodes[0] > p[H.RELIEF_PRESSURE]:
-            qrf = p[H.RELIEF_GAIN] * (nodes[0] - p[H.RELIEF_PRESSURE])
-            grf = p[H.RELIEF_GAIN]
-        ladder_step(nodes, flows, caps, rs, ls, p[H.PUMP_FLOW] - qrf, grf, qs, dqs, h)
-        x[L.OIL_PUMP] += h * p[H.PUMP_FLOW]
-        x[L.OIL_RELIEF] += h * qrf
-        x[L.OIL_TO_VALVE] += h * qs
-        x[L.OIL_TO_LOAD] += h * ql
+        if nodes[0] > p[HydParam.RELIEF_PRESSURE]:
+            qrf = p[HydParam.RELIEF_GAIN] * (nodes[0] - p[HydParam.RELIEF_PRESSURE])
+            grf = p[HydParam.RELIEF_GAIN]
+        ladder_step(nodes, flows, caps, rs, ls, p[HydParam.PUMP_FLOW] - qrf, grf, qs, dqs, h)
+        x[Ledger.OIL_PUMP] += h * p[HydParam.PUMP_FLOW]
+        x[Ledger.OIL_RELIEF] += h * qrf
+        x[Ledger.OIL_TO_VALVE] += h * qs
+        x[Ledger.OIL_TO_LOAD] += h * ql
         # load pressure, eq 13
-        hl = h * 2.0 * p[H.BETA] / p[H.V_HALF]
-        x[I_PL] = pl + hl * (ql - p[H.PISTON_AREA] * (qd[Q_R] - qd[Q_H])) / (1.0 - hl * dql)
+        hl = h * 2.0 * p[HydParam.BETA] / p[HydParam.V_HALF]
+        x[I_PL] = pl + hl * (ql - p[HydParam.PISTON_AREA] * (qd[Q_R] - qd[Q_H])) / (1.0 - hl * dql)
     y[0], y[1], y[2], y[3], y[4] = q[Q_SW], qd[Q_SW], q[Q_P], q[Q_R], q[Q_FWL]
     y[5], y[6], y[7] = x[I_PL], nodes[n_nodes - 1], t_sw
-    y[8] = p[H.PISTON_AREA] * x[I_PL]
+    y[8] = p[HydParam.PISTON_AREA] * x[I_PL]
     y[9] = q[Q_C] - q[Q_P]
     y[10] = nodes[0]
     y[11] = qs
-    y[12] = rack_gain(q[Q_R], p[M.GAIN_CENTRE], p[M.GAIN_END], p[M.GAIN_X1], p[M.GAIN_X2])
+    y[12] = rack_gain(q[Q_R], p[MechParam.GAIN_CENTRE], p[MechParam.GAIN_END],
+                      p[MechParam.GAIN_X1], p[MechParam.GAIN_X2])
     for i in range(N_DOF):
         y[13 + i] = q[i]
 
@@ -228,7 +229,7 @@ class HpsPlant:
         self.state[:] = 0.0
         ps = self.standby_pressure()
         self.state[I_NODES:I_NODES + self.n_nodes] = ps
-        q0 = self._p[H.PUMP_FLOW]
+        q0 = self._p[HydParam.PUMP_FLOW]
         self.state[I_NODES + self.n_nodes:] = q0
         # the line's pressure drop at the pump flow, so that it starts in equilibrium
         drop = np.concatenate(([0.0], np.cumsum(self.rs * q0)))
@@ -241,7 +242,7 @@ class HpsPlant:
         """The valve's inlet pressure at centre with the pump flow (eq 11, P_L = 0)."""
         p = self._p
         a = closing_area(0.0, p)
-        return p[H.RHO] * (p[H.PUMP_FLOW] / (2.0 * p[H.CD] * a)) ** 2
+        return p[HydParam.RHO] * (p[HydParam.PUMP_FLOW] / (2.0 * p[HydParam.CD] * a)) ** 2
 
     def step(self, t_sw, n_substeps=None):
         hps_advance(self.state, self._p, self.caps, self.rs, self.ls, float(t_sw),
@@ -253,4 +254,4 @@ class HpsPlant:
 
     def oil_ledger(self):
         """The oil ledger since the reset (L's slots by name, m^3)."""
-        return ledger_values(self.state, L)
+        return ledger_values(self.state, Ledger)

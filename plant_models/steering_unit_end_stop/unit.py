@@ -50,7 +50,7 @@ from rig.kernels import (
 from rig_plant_models.hydraulics import kept_volume_step, orifice_flow, ramp_area
 
 
-class P(Layout):
+class Param(Layout):
     """The parameter array (SI values by name: PARAMETERS)."""
     # mechanics (eq 8-14)
     J_SPOOL = auto()
@@ -101,10 +101,10 @@ class P(Layout):
     DT = auto()
 
 
-PARAMETERS = P.names()
+PARAMETERS = Param.names()
 
 
-class S(Layout):
+class State(Layout):
     """The state array: spool and sleeve angles and speeds, the five pressures."""
     THETA_SP = auto()
     OMEGA_SP = auto()
@@ -117,14 +117,14 @@ class S(Layout):
     PL = auto()
 
 
-class L(Layout):
+class Ledger(Layout):
     """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
     the direction its name gives (its flow at each substep's start, times the substep), and
     per volume the oil its pressure stored, sum V/beta_eff dp, the inflow the step did not
     store and the oil cavitation created (rig_plant_models.hydraulics.kept_volume_step). For
     every volume its ports' oil is the stored and the unstored oil less the cavitated: the
     balance tests/test_oil_ledger.py checks on replays."""
-    OIL_SUPPLY_TO_P1 = S.end()
+    OIL_SUPPLY_TO_P1 = State.end()
     OIL_P1_TO_P2R = auto()            # A2R
     OIL_P1_TO_PL = auto()             # A2L
     OIL_P2R_TO_P2 = auto()            # A3R
@@ -152,7 +152,7 @@ class L(Layout):
     CAVITATED_PL = auto()
 
 
-STATE = S.names() + L.names()
+STATE = State.names() + Ledger.names()
 
 SENSORS = ("steering_wheel_torque_nm", "steering_wheel_angle_rad", "steering_wheel_speed_rad_s",
            "inlet_pressure_pa", "p2_pressure_pa", "p2r_pressure_pa", "right_port_pressure_pa",
@@ -210,105 +210,105 @@ def check_flow(p_tank, p_port, a1, a2):
 
 def end_stop_advance(x, p, tau_ext, n_sub, y):
     """n_sub substeps with the external (robot) torque tau_ext held; outputs into y."""
-    h = p[P.DT]
-    cd, rho, pt = p[P.CD], p[P.RHO], p[P.TANK_PRESSURE]
-    ptr = p[P.P_TRANSITION]
+    h = p[Param.DT]
+    cd, rho, pt = p[Param.CD], p[Param.RHO], p[Param.TANK_PRESSURE]
+    ptr = p[Param.P_TRANSITION]
     for _ in range(n_sub):
-        th_sp, w_sp, th_sl, w_sl = x[S.THETA_SP], x[S.OMEGA_SP], x[S.THETA_SL], x[S.OMEGA_SL]
-        p1, p2, p2r, pr, pl = x[S.P1], x[S.P2], x[S.P2R], x[S.PR], x[S.PL]
+        th_sp, w_sp, th_sl, w_sl = x[State.THETA_SP], x[State.OMEGA_SP], x[State.THETA_SL], x[State.OMEGA_SL]
+        p1, p2, p2r, pr, pl = x[State.P1], x[State.P2], x[State.P2R], x[State.PR], x[State.PL]
         a = th_sp - th_sl
         # orifices (eq 1)
-        au, af, ua, fa = p[P.A_UNDER], p[P.A_FULL], p[P.UNDER_ANGLE], p[P.FULL_ANGLE]
+        au, af, ua, fa = p[Param.A_UNDER], p[Param.A_FULL], p[Param.UNDER_ANGLE], p[Param.FULL_ANGLE]
         a2r = edge_area(a, 1.0, au, af, ua, fa)
         a4l = edge_area(a, 1.0, au, af, ua, fa)
         a2l = edge_area(a, -1.0, au, af, ua, fa)
         a3r = edge_area(a, -1.0, au, af, ua, fa)
-        a1314 = ramp_area(a, p[P.A1314_OPEN], p[P.A1314_FULL_ANGLE], p[P.A1314])
+        a1314 = ramp_area(a, p[Param.A1314_OPEN], p[Param.A1314_FULL_ANGLE], p[Param.A1314])
         q2r, g2r = orifice_flow(a2r, p1 - p2r, cd, rho, ptr)
         q2l, g2l = orifice_flow(a2l, p1 - pl, cd, rho, ptr)
         q3r, g3r = orifice_flow(a3r, p2r - p2, cd, rho, ptr)
         q4l, g4l = orifice_flow(a4l, pl - pt, cd, rho, ptr)
         q13, g13 = orifice_flow(a1314, p1 - p2, cd, rho, ptr)
-        q10, g10 = orifice_flow(p[P.A10], p2 - pt, cd, rho, ptr)
+        q10, g10 = orifice_flow(p[Param.A10], p2 - pt, cd, rho, ptr)
         # relief (eq 5) and check valves (eq 3-4)
         qrf, grf = 0.0, 0.0
-        if p1 - pt >= p[P.RELIEF_PRESSURE]:
-            qrf = p[P.RELIEF_GAIN] * (p1 - pt - p[P.RELIEF_PRESSURE])
-            grf = p[P.RELIEF_GAIN]
-        qfr, gfr = check_flow(pt, pr, p[P.CHECK_A1], p[P.CHECK_A2])
-        qfl, gfl = check_flow(pt, pl, p[P.CHECK_A1], p[P.CHECK_A2])
+        if p1 - pt >= p[Param.RELIEF_PRESSURE]:
+            qrf = p[Param.RELIEF_GAIN] * (p1 - pt - p[Param.RELIEF_PRESSURE])
+            grf = p[Param.RELIEF_GAIN]
+        qfr, gfr = check_flow(pt, pr, p[Param.CHECK_A1], p[Param.CHECK_A2])
+        qfl, gfl = check_flow(pt, pl, p[Param.CHECK_A1], p[Param.CHECK_A2])
         # gear set (eq 2): P2R -> PR
-        qgs = p[P.DISPLACEMENT] * w_sl + p[P.LEAKAGE] * (p2r - pr)
-        tau_gs = p[P.DISPLACEMENT] * (p2r - pr)
+        qgs = p[Param.DISPLACEMENT] * w_sl + p[Param.LEAKAGE] * (p2r - pr)
+        tau_gs = p[Param.DISPLACEMENT] * (p2r - pr)
         # continuity (eq 6) with eq 7 in each volume
-        b0, air, nx, p0 = p[P.BETA0], p[P.AIR_FRACTION], p[P.AIR_EXPONENT], p[P.P_ATM]
-        gl = p[P.LEAKAGE]
-        q_1 = p[P.SUPPLY_FLOW] - q2r - q2l - q13 - qrf
+        b0, air, nx, p0 = p[Param.BETA0], p[Param.AIR_FRACTION], p[Param.AIR_EXPONENT], p[Param.P_ATM]
+        gl = p[Param.LEAKAGE]
+        q_1 = p[Param.SUPPLY_FLOW] - q2r - q2l - q13 - qrf
         q_2 = q3r + q13 - q10
         q_2r = q2r - q3r - qgs
         q_r = qgs + qfr
         q_l = q2l - q4l + qfl
-        h1 = h * beta_eff(p1, b0, air, nx, p0) / p[P.V1]
-        h2 = h * beta_eff(p2, b0, air, nx, p0) / p[P.V2]
-        h2r = h * beta_eff(p2r, b0, air, nx, p0) / p[P.V2R]
-        hr = h * beta_eff(pr, b0, air, nx, p0) / p[P.VR]
-        hl = h * beta_eff(pl, b0, air, nx, p0) / p[P.VL]
-        kept_volume_step(x, S.P1, L.STORED_P1, q_1, g2r + g2l + g13 + grf, h, h1)
-        kept_volume_step(x, S.P2, L.STORED_P2, q_2, g3r + g13 + g10, h, h2)
-        kept_volume_step(x, S.P2R, L.STORED_P2R, q_2r, g2r + g3r + gl, h, h2r)
-        kept_volume_step(x, S.PR, L.STORED_PR, q_r, gl + gfr, h, hr)
-        kept_volume_step(x, S.PL, L.STORED_PL, q_l, g2l + g4l + gfl, h, hl)
+        h1 = h * beta_eff(p1, b0, air, nx, p0) / p[Param.V1]
+        h2 = h * beta_eff(p2, b0, air, nx, p0) / p[Param.V2]
+        h2r = h * beta_eff(p2r, b0, air, nx, p0) / p[Param.V2R]
+        hr = h * beta_eff(pr, b0, air, nx, p0) / p[Param.VR]
+        hl = h * beta_eff(pl, b0, air, nx, p0) / p[Param.VL]
+        kept_volume_step(x, State.P1, Ledger.STORED_P1, q_1, g2r + g2l + g13 + grf, h, h1)
+        kept_volume_step(x, State.P2, Ledger.STORED_P2, q_2, g3r + g13 + g10, h, h2)
+        kept_volume_step(x, State.P2R, Ledger.STORED_P2R, q_2r, g2r + g3r + gl, h, h2r)
+        kept_volume_step(x, State.PR, Ledger.STORED_PR, q_r, gl + gfr, h, hr)
+        kept_volume_step(x, State.PL, Ledger.STORED_PL, q_l, g2l + g4l + gfl, h, hl)
         # the oil ledger
-        x[L.OIL_SUPPLY_TO_P1] += h * p[P.SUPPLY_FLOW]
-        x[L.OIL_P1_TO_P2R] += h * q2r
-        x[L.OIL_P1_TO_PL] += h * q2l
-        x[L.OIL_P2R_TO_P2] += h * q3r
-        x[L.OIL_PL_TO_TANK] += h * q4l
-        x[L.OIL_P1_TO_P2] += h * q13
-        x[L.OIL_P2_TO_TANK] += h * q10
-        x[L.OIL_RELIEF] += h * qrf
-        x[L.OIL_TANK_TO_PR] += h * qfr
-        x[L.OIL_TANK_TO_PL] += h * qfl
-        x[L.OIL_GEAR_SET] += h * qgs
+        x[Ledger.OIL_SUPPLY_TO_P1] += h * p[Param.SUPPLY_FLOW]
+        x[Ledger.OIL_P1_TO_P2R] += h * q2r
+        x[Ledger.OIL_P1_TO_PL] += h * q2l
+        x[Ledger.OIL_P2R_TO_P2] += h * q3r
+        x[Ledger.OIL_PL_TO_TANK] += h * q4l
+        x[Ledger.OIL_P1_TO_P2] += h * q13
+        x[Ledger.OIL_P2_TO_TANK] += h * q10
+        x[Ledger.OIL_RELIEF] += h * qrf
+        x[Ledger.OIL_TANK_TO_PR] += h * qfr
+        x[Ledger.OIL_TANK_TO_PL] += h * qfl
+        x[Ledger.OIL_GEAR_SET] += h * qgs
         # spring, cross-pin stop, spool/sleeve film (eq 8, 10)
         w_rel = w_sp - w_sl
-        tau_spring = p[P.SPRING_STIFFNESS] * a
+        tau_spring = p[Param.SPRING_STIFFNESS] * a
         tau_stop = 0.0
-        over = abs(a) - p[P.STOP_ANGLE]
+        over = abs(a) - p[Param.STOP_ANGLE]
         if over > 0.0:
             s = 1.0 if a > 0.0 else -1.0
-            tau_stop = s * p[P.STOP_STIFFNESS] * over + p[P.STOP_DAMPING] * w_rel
-        tau_film = p[P.B_SPOOL] * w_rel
+            tau_stop = s * p[Param.STOP_STIFFNESS] * over + p[Param.STOP_DAMPING] * w_rel
+        tau_film = p[Param.B_SPOOL] * w_rel
         coupling = tau_spring + tau_stop + tau_film       # spool -> sleeve
         # sleeve friction (eq 11-14), stick by Karnopp's rule
         tau_sum = coupling + tau_gs
-        brk = p[P.TAU_COULOMB] + p[P.TAU_STICTION]
+        brk = p[Param.TAU_COULOMB] + p[Param.TAU_STICTION]
         stuck = 0.0
-        if abs(w_sl) < p[P.STICK_VELOCITY] and abs(tau_sum) < brk:
+        if abs(w_sl) < p[Param.STICK_VELOCITY] and abs(tau_sum) < brk:
             tau_f = tau_sum                               # eq 13, |tau_sum| < tau_c + tau_s
             stuck = 1.0
         else:
-            ts = p[P.TAU_STICTION] * math.exp(-abs(w_sl) / p[P.STRIBECK_VELOCITY])   # eq 12
+            ts = p[Param.TAU_STICTION] * math.exp(-abs(w_sl) / p[Param.STRIBECK_VELOCITY])   # eq 12
             sgn = 1.0 if w_sl > 0.0 else (-1.0 if w_sl < 0.0 else (1.0 if tau_sum > 0 else -1.0))
             mag = math.tanh(abs(w_sl) * 10.0) if w_sl != 0.0 else 1.0
-            tau_f = p[P.B_SLEEVE] * w_sl + mag * sgn * (p[P.TAU_COULOMB] + ts)     # eq 11
+            tau_f = p[Param.B_SLEEVE] * w_sl + mag * sgn * (p[Param.TAU_COULOMB] + ts)     # eq 11
         # eq 8-9, semi-implicit Euler
-        w_sp = w_sp + h * (tau_ext - coupling - p[P.B_COLUMN] * w_sp) / p[P.J_SPOOL]
+        w_sp = w_sp + h * (tau_ext - coupling - p[Param.B_COLUMN] * w_sp) / p[Param.J_SPOOL]
         if stuck > 0.0:
             w_sl = 0.0
         else:
-            w_sl_new = w_sl + h * (tau_sum - tau_f) / p[P.J_SLEEVE]
+            w_sl_new = w_sl + h * (tau_sum - tau_f) / p[Param.J_SLEEVE]
             # friction never reverses the sleeve within a step (it stops it, eq 13 holds it)
             if w_sl != 0.0 and w_sl_new * w_sl < 0.0 and abs(tau_sum) < brk:
                 w_sl_new = 0.0
             w_sl = w_sl_new
-        x[S.OMEGA_SP] = w_sp
-        x[S.OMEGA_SL] = w_sl
-        x[S.THETA_SP] = th_sp + h * w_sp
-        x[S.THETA_SL] = th_sl + h * w_sl
-    y[0], y[1], y[2], y[3] = x[S.THETA_SP], x[S.OMEGA_SP], x[S.THETA_SL], x[S.OMEGA_SL]
-    y[4] = x[S.THETA_SP] - x[S.THETA_SL]
-    y[5], y[6], y[7], y[8], y[9] = x[S.P1], x[S.P2], x[S.P2R], x[S.PR], x[S.PL]
+        x[State.OMEGA_SP] = w_sp
+        x[State.OMEGA_SL] = w_sl
+        x[State.THETA_SP] = th_sp + h * w_sp
+        x[State.THETA_SL] = th_sl + h * w_sl
+    y[0], y[1], y[2], y[3] = x[State.THETA_SP], x[State.OMEGA_SP], x[State.THETA_SL], x[State.OMEGA_SL]
+    y[4] = x[State.THETA_SP] - x[State.THETA_SL]
+    y[5], y[6], y[7], y[8], y[9] = x[State.P1], x[State.P2], x[State.P2R], x[State.PR], x[State.PL]
     y[10] = a1314
     y[11], y[12], y[13], y[14] = tau_gs, tau_spring, tau_stop, tau_f
     y[15], y[16], y[17], y[18], y[19] = q13, q10, qgs, qrf, qfr
@@ -330,11 +330,11 @@ class EndStopPlant:
         """At rest in neutral, every volume at tank pressure; the supply fills P1 from t = 0."""
         p = self._p
         self.state[:] = 0.0
-        for i in (S.P1, S.P2, S.P2R, S.PR, S.PL):
-            self.state[i] = p[P.TANK_PRESSURE]
+        for i in (State.P1, State.P2, State.P2R, State.PR, State.PL):
+            self.state[i] = p[Param.TANK_PRESSURE]
         self._y[:] = 0.0
         for i in range(5, 10):
-            self._y[i] = p[P.TANK_PRESSURE]
+            self._y[i] = p[Param.TANK_PRESSURE]
 
     def step(self, tau_ext_nm, n_substeps=None):
         end_stop_advance(self.state, self._p, float(tau_ext_nm),
@@ -346,4 +346,4 @@ class EndStopPlant:
 
     def oil_ledger(self):
         """The oil ledger since the reset (L's slots by name, m^3)."""
-        return ledger_values(self.state, L)
+        return ledger_values(self.state, Ledger)

@@ -15,8 +15,8 @@ the rig computer, trims the flow between the steering supply, the cylinder ports
 
 Integration: fixed substep; mechanics by semi-implicit Euler, every volume by the linearly
 implicit step of rig_plant_models.hydraulics.volume_step, the EHi spool by its exact ZOH
-transition. Numba-compiled: parameters and state are float arrays indexed by the layouts P
-and S below (rig.kernels.Layout).
+transition. Numba-compiled: parameters and state are float arrays indexed by the layouts Param
+and State below (rig.kernels.Layout).
 """
 import math
 from enum import auto
@@ -43,7 +43,7 @@ from rig_plant_models.hydraulics import (
 # --- parameters ------------------------------------------------------------------------------
 
 
-class P(Layout):
+class Param(Layout):
     """The parameter array (SI values by name: PARAMETERS)."""
     # driver: the steering robot (position servo with a torque limit)
     ROBOT_KP = auto()
@@ -134,12 +134,12 @@ class P(Layout):
     DT = auto()
 
 
-PARAMETERS = P.names()
+PARAMETERS = Param.names()
 
 # --- state -----------------------------------------------------------------------------------
 
 
-class S(Layout):
+class State(Layout):
     """The state array."""
     THETA = auto()
     OMEGA = auto()
@@ -163,7 +163,7 @@ class S(Layout):
     ROBOT_TORQUE = auto()
 
 
-class L(Layout):
+class Ledger(Layout):
     """The oil ledger, after the state: the oil (m^3) through each port since the reset, in
     the direction its name gives (its flow at each substep's start, times the substep), and
     per volume the oil its pressure stored, sum V/beta dp, the inflow the step did not
@@ -172,7 +172,7 @@ class L(Layout):
     cavitated: the balance tests/test_oil_ledger.py checks on replays. The OSP's edges are
     named by the turn that opens them (right: CF to G1, G2 to the right port, the left
     port to tank, G1 to LS; left: mirrored)."""
-    OIL_PUMP = S.end()                # the pump into its outlet volume
+    OIL_PUMP = State.end()                # the pump into its outlet volume
     OIL_PUMP_TO_CF = auto()           # the priority valve's CF edge
     OIL_PUMP_TO_EF = auto()           # its EF edge
     OIL_CF_TO_G1 = auto()
@@ -214,7 +214,7 @@ class L(Layout):
     CAVITATED_LEFT = auto()
 
 
-STATE = S.names() + L.names()
+STATE = State.names() + Ledger.names()
 
 # --- outputs ---------------------------------------------------------------------------------
 SENSORS = ("right_cylinder_pressure_pa", "left_cylinder_pressure_pa", "pump_pressure_pa",
@@ -292,105 +292,105 @@ def tyre_hysteresis(z, dalpha, stiffness, slide_torque):
 def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     """Advance the loader by n_sub substeps holding the EHi command (spool reference in
     [-1, 1]) and the steering robot's reference (angle, speed). Outputs into y."""
-    dt = p[P.DT]
-    beta = p[P.BULK_MODULUS]
-    rho = p[P.RHO]
-    cq = p[P.CQ]
-    ptr = p[P.P_TRANSITION]
-    pt = p[P.TANK_PRESSURE]
-    disp = p[P.DISPLACEMENT]
-    area = p[P.CYL_AREA]
+    dt = p[Param.DT]
+    beta = p[Param.BULK_MODULUS]
+    rho = p[Param.RHO]
+    cq = p[Param.CQ]
+    ptr = p[Param.P_TRANSITION]
+    pt = p[Param.TANK_PRESSURE]
+    disp = p[Param.DISPLACEMENT]
+    area = p[Param.CYL_AREA]
     tyre_torque = 0.0
-    lf, lr, a0 = p[P.LEVER_FRONT], p[P.LEVER_REAR], p[P.CYL_ANGLE0]
+    lf, lr, a0 = p[Param.LEVER_FRONT], p[Param.LEVER_REAR], p[Param.CYL_ANGLE0]
     length0, _ = cylinder_kinematics(0.0, lf, lr, a0)      # straight ahead
-    length, lever = cylinder_kinematics(x[S.ALPHA], lf, lr, a0)
+    length, lever = cylinder_kinematics(x[State.ALPHA], lf, lr, a0)
     for _ in range(n_sub):
-        th, om = x[S.THETA], x[S.OMEGA]
-        th1, om1 = x[S.THETA1], x[S.OMEGA1]
-        al, ald = x[S.ALPHA], x[S.ALPHA_DOT]
-        pp, pcf, pls = x[S.P_PUMP], x[S.P_CF], x[S.P_LS]
-        pg1, pg2, pr, pl = x[S.P_G1], x[S.P_G2], x[S.P_RIGHT], x[S.P_LEFT]
+        th, om = x[State.THETA], x[State.OMEGA]
+        th1, om1 = x[State.THETA1], x[State.OMEGA1]
+        al, ald = x[State.ALPHA], x[State.ALPHA_DOT]
+        pp, pcf, pls = x[State.P_PUMP], x[State.P_CF], x[State.P_LS]
+        pg1, pg2, pr, pl = x[State.P_G1], x[State.P_G2], x[State.P_RIGHT], x[State.P_LEFT]
 
         # --- steering robot: position servo on the wheel with a torque limit ---------------
-        tau = p[P.ROBOT_KP] * (theta_ref - th) + p[P.ROBOT_KD] * (omega_ref - om)
-        lim = p[P.ROBOT_TORQUE_LIMIT]
+        tau = p[Param.ROBOT_KP] * (theta_ref - th) + p[Param.ROBOT_KD] * (omega_ref - om)
+        lim = p[Param.ROBOT_TORQUE_LIMIT]
         tau = lim if tau > lim else (-lim if tau < -lim else tau)
 
         # --- OSP spring package and its cross-pin stop (eq 6-7) ------------------------------
         phi = th - th1
-        spring = p[P.SPRING_STIFFNESS] * phi
+        spring = p[Param.SPRING_STIFFNESS] * phi
         if phi > 0.0:
-            spring += p[P.SPRING_PRELOAD]
+            spring += p[Param.SPRING_PRELOAD]
         elif phi < 0.0:
-            spring -= p[P.SPRING_PRELOAD]
-        over = abs(phi) - p[P.STOP_ANGLE]
+            spring -= p[Param.SPRING_PRELOAD]
+        over = abs(phi) - p[Param.STOP_ANGLE]
         if over > 0.0:
             sgn = 1.0 if phi > 0.0 else -1.0
-            spring += sgn * p[P.STOP_STIFFNESS] * over + p[P.STOP_DAMPING] * (om - om1)
+            spring += sgn * p[Param.STOP_STIFFNESS] * over + p[Param.STOP_DAMPING] * (om - om1)
         tau_motor = disp * (pg1 - pg2)
-        tau_mu = p[P.SLEEVE_DAMPING] * om1 + smooth_coulomb(p[P.SLEEVE_COULOMB], om1,
-                                                            p[P.COULOMB_VELOCITY])
-        om = om + dt * (tau - spring - p[P.SPOOL_DAMPING] * om) / p[P.J_SPOOL]
-        om1 = om1 + dt * (tau_motor - tau_mu + spring) / p[P.J_SLEEVE]
+        tau_mu = p[Param.SLEEVE_DAMPING] * om1 + smooth_coulomb(p[Param.SLEEVE_COULOMB], om1,
+                                                            p[Param.COULOMB_VELOCITY])
+        om = om + dt * (tau - spring - p[Param.SPOOL_DAMPING] * om) / p[Param.J_SPOOL]
+        om1 = om1 + dt * (tau_motor - tau_mu + spring) / p[Param.J_SLEEVE]
         th = th + dt * om
         th1 = th1 + dt * om1
 
         # --- OSP orifices: right turn (phi > 0) P -> G1, G2 -> R, L -> T; left mirrored ------
-        a_in = ramp_area(phi, p[P.IN_OPEN], p[P.IN_FULL], p[P.IN_AREA])
-        a_out = ramp_area(phi, p[P.OUT_OPEN], p[P.OUT_FULL], p[P.OUT_AREA])
-        a_ret = ramp_area(phi, p[P.RET_OPEN], p[P.RET_FULL], p[P.RET_AREA])
+        a_in = ramp_area(phi, p[Param.IN_OPEN], p[Param.IN_FULL], p[Param.IN_AREA])
+        a_out = ramp_area(phi, p[Param.OUT_OPEN], p[Param.OUT_FULL], p[Param.OUT_AREA])
+        a_ret = ramp_area(phi, p[Param.RET_OPEN], p[Param.RET_FULL], p[Param.RET_AREA])
         # the LS signal opens over the first degree of the inlet's travel
-        a_ls = ramp_area(phi, p[P.IN_OPEN], p[P.IN_OPEN] + 0.01745, p[P.LS_AREA])
+        a_ls = ramp_area(phi, p[Param.IN_OPEN], p[Param.IN_OPEN] + 0.01745, p[Param.LS_AREA])
         if phi >= 0.0:
             (q_cf, g_cf, q_g1, g_g1, q_g2, g_g2, q_r, g_r, q_l, g_l, q_ls, g_ls) = _osp_edges(
                 a_in, a_out, a_ret, a_ls, pcf, pg1, pg2, pr, pl, pls, pt, cq, rho, ptr)
-            x[L.OIL_CF_TO_G1] -= dt * q_cf          # each edge's flow, from one of its ends
-            x[L.OIL_G2_TO_RIGHT] += dt * q_r
-            x[L.OIL_LEFT_TO_TANK] -= dt * q_l
-            x[L.OIL_G1_TO_LS] += dt * q_ls
+            x[Ledger.OIL_CF_TO_G1] -= dt * q_cf          # each edge's flow, from one of its ends
+            x[Ledger.OIL_G2_TO_RIGHT] += dt * q_r
+            x[Ledger.OIL_LEFT_TO_TANK] -= dt * q_l
+            x[Ledger.OIL_G1_TO_LS] += dt * q_ls
         else:
             (q_cf, g_cf, q_g2, g_g2, q_g1, g_g1, q_l, g_l, q_r, g_r, q_ls, g_ls) = _osp_edges(
                 a_in, a_out, a_ret, a_ls, pcf, pg2, pg1, pl, pr, pls, pt, cq, rho, ptr)
-            x[L.OIL_CF_TO_G2] -= dt * q_cf
-            x[L.OIL_G1_TO_LEFT] += dt * q_l
-            x[L.OIL_RIGHT_TO_TANK] -= dt * q_r
-            x[L.OIL_G2_TO_LS] += dt * q_ls
-        q, g = orifice_flow(p[P.LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
+            x[Ledger.OIL_CF_TO_G2] -= dt * q_cf
+            x[Ledger.OIL_G1_TO_LEFT] += dt * q_l
+            x[Ledger.OIL_RIGHT_TO_TANK] -= dt * q_r
+            x[Ledger.OIL_G2_TO_LS] += dt * q_ls
+        q, g = orifice_flow(p[Param.LS_DRAIN_AREA], pls - pt, cq, rho, ptr)  # LS drain (neutral)
         q_ls -= q
         g_ls += g
-        x[L.OIL_LS_TO_TANK] += dt * q
+        x[Ledger.OIL_LS_TO_TANK] += dt * q
         # gerotor: meters G1 -> G2 at D*omega1, leaks laminar between its sides
         q_gear = disp * om1
-        leak = p[P.GEROTOR_LEAK]
+        leak = p[Param.GEROTOR_LEAK]
         q_g1 -= q_gear + leak * (pg1 - pg2)
         q_g2 += q_gear + leak * (pg1 - pg2)
-        x[L.OIL_GEROTOR] += dt * (q_gear + leak * (pg1 - pg2))
+        x[Ledger.OIL_GEROTOR] += dt * (q_gear + leak * (pg1 - pg2))
         g_g1 += leak
         g_g2 += leak
 
         # --- EHi 4/3 valve between the steering supply, the cylinder ports and tank ---------
-        xe = x[S.EHI_X]
-        ve = x[S.EHI_V]
+        xe = x[State.EHI_X]
+        ve = x[State.EHI_V]
         u = ehi_cmd
-        x[S.EHI_X] = p[P.EHI_PHI11] * xe + p[P.EHI_PHI12] * ve + p[P.EHI_GAM1] * u
-        x[S.EHI_V] = p[P.EHI_PHI21] * xe + p[P.EHI_PHI22] * ve + p[P.EHI_GAM2] * u
-        xe = x[S.EHI_X]
-        open_frac = abs(xe) - p[P.EHI_OVERLAP]
+        x[State.EHI_X] = p[Param.EHI_PHI11] * xe + p[Param.EHI_PHI12] * ve + p[Param.EHI_GAM1] * u
+        x[State.EHI_V] = p[Param.EHI_PHI21] * xe + p[Param.EHI_PHI22] * ve + p[Param.EHI_GAM2] * u
+        xe = x[State.EHI_X]
+        open_frac = abs(xe) - p[Param.EHI_OVERLAP]
         if open_frac > 0.0:
-            a_e = p[P.EHI_AREA] * open_frac / (1.0 - p[P.EHI_OVERLAP])
-            a_els = p[P.EHI_LS_AREA] * (1.0 if open_frac > 0.05 else open_frac / 0.05)
+            a_e = p[Param.EHI_AREA] * open_frac / (1.0 - p[Param.EHI_OVERLAP])
+            a_els = p[Param.EHI_LS_AREA] * (1.0 if open_frac > 0.05 else open_frac / 0.05)
             if xe > 0.0:       # P -> R, L -> T
                 dq_cf, dg_cf, dq_r, dg_r, dq_l, dg_l, dq_ls, dg_ls = _ehi_edges(
                     a_e, a_els, pcf, pr, pl, pls, pt, cq, rho, ptr)
-                x[L.OIL_CF_TO_RIGHT_EHI] -= dt * dq_cf
-                x[L.OIL_LEFT_TO_TANK_EHI] -= dt * dq_l
-                x[L.OIL_RIGHT_TO_LS_EHI] += dt * dq_ls
+                x[Ledger.OIL_CF_TO_RIGHT_EHI] -= dt * dq_cf
+                x[Ledger.OIL_LEFT_TO_TANK_EHI] -= dt * dq_l
+                x[Ledger.OIL_RIGHT_TO_LS_EHI] += dt * dq_ls
             else:              # P -> L, R -> T
                 dq_cf, dg_cf, dq_l, dg_l, dq_r, dg_r, dq_ls, dg_ls = _ehi_edges(
                     a_e, a_els, pcf, pl, pr, pls, pt, cq, rho, ptr)
-                x[L.OIL_CF_TO_LEFT_EHI] -= dt * dq_cf
-                x[L.OIL_RIGHT_TO_TANK_EHI] -= dt * dq_r
-                x[L.OIL_LEFT_TO_LS_EHI] += dt * dq_ls
+                x[Ledger.OIL_CF_TO_LEFT_EHI] -= dt * dq_cf
+                x[Ledger.OIL_RIGHT_TO_TANK_EHI] -= dt * dq_r
+                x[Ledger.OIL_LEFT_TO_LS_EHI] += dt * dq_ls
             q_cf += dq_cf
             g_cf += dg_cf
             q_r += dq_r
@@ -401,52 +401,52 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
             g_ls += dg_ls
 
         # --- LS pump: a pressure-compensated flow source at LS + margin --------------------
-        setpoint = pls + p[P.PUMP_MARGIN]
-        if setpoint > p[P.PUMP_MAX_PRESSURE]:
-            setpoint = p[P.PUMP_MAX_PRESSURE]
-        frac = (setpoint - pp) / p[P.PUMP_BAND]
+        setpoint = pls + p[Param.PUMP_MARGIN]
+        if setpoint > p[Param.PUMP_MAX_PRESSURE]:
+            setpoint = p[Param.PUMP_MAX_PRESSURE]
+        frac = (setpoint - pp) / p[Param.PUMP_BAND]
         frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
-        q_pump = p[P.STANDBY_FLOW] + (p[P.PUMP_FLOW_MAX] - p[P.STANDBY_FLOW]) * frac
-        g_pump = (p[P.PUMP_FLOW_MAX] - p[P.STANDBY_FLOW]) / p[P.PUMP_BAND] \
+        q_pump = p[Param.STANDBY_FLOW] + (p[Param.PUMP_FLOW_MAX] - p[Param.STANDBY_FLOW]) * frac
+        g_pump = (p[Param.PUMP_FLOW_MAX] - p[Param.STANDBY_FLOW]) / p[Param.PUMP_BAND] \
             if 0.0 < frac < 1.0 else 0.0
 
         # --- priority valve (eq 5): spool between CF pressure and LS + margin spring --------
-        xv, vv = x[S.PV_X], x[S.PV_V]
-        force = p[P.PV_AREA] * (pcf - pls) - p[P.PV_PRELOAD] - p[P.PV_STIFFNESS] * xv \
-            - p[P.PV_DAMPING] * vv
-        vv = vv + dt * force / p[P.PV_MASS]
+        xv, vv = x[State.PV_X], x[State.PV_V]
+        force = p[Param.PV_AREA] * (pcf - pls) - p[Param.PV_PRELOAD] - p[Param.PV_STIFFNESS] * xv \
+            - p[Param.PV_DAMPING] * vv
+        vv = vv + dt * force / p[Param.PV_MASS]
         xv = xv + dt * vv
-        stroke = p[P.PV_STROKE]
+        stroke = p[Param.PV_STROKE]
         if xv < 0.0:
             xv, vv = 0.0, 0.0
         elif xv > stroke:
             xv, vv = stroke, 0.0
-        x[S.PV_X], x[S.PV_V] = xv, vv
+        x[State.PV_X], x[State.PV_V] = xv, vv
         s_frac = xv / stroke
-        q, g = orifice_flow(p[P.PV_CF_AREA] * (1.0 - s_frac), pp - pcf, cq, rho, ptr)  # P -> CF
+        q, g = orifice_flow(p[Param.PV_CF_AREA] * (1.0 - s_frac), pp - pcf, cq, rho, ptr)  # P -> CF
         q_pp = q_pump - q
         g_pp = g_pump + g
         q_cf += q
         g_cf += g
-        x[L.OIL_PUMP] += dt * q_pump
-        x[L.OIL_PUMP_TO_CF] += dt * q
-        q, g = orifice_flow(p[P.PV_EF_AREA] * s_frac, pp - p[P.EF_PRESSURE], cq, rho, ptr)
+        x[Ledger.OIL_PUMP] += dt * q_pump
+        x[Ledger.OIL_PUMP_TO_CF] += dt * q
+        q, g = orifice_flow(p[Param.PV_EF_AREA] * s_frac, pp - p[Param.EF_PRESSURE], cq, rho, ptr)
         q_pp -= q
         g_pp += g
-        x[L.OIL_PUMP_TO_EF] += dt * q
+        x[Ledger.OIL_PUMP_TO_EF] += dt * q
 
         # --- cylinder, kinematics, vehicle (eq 8) -----------------------------------------
         vc = lever * ald                              # extension rate: steers right
-        force = area * (pr - pl) - smooth_coulomb(p[P.CYL_FRICTION], vc,
-                                                  p[P.CYL_FRICTION_VELOCITY])
-        x[S.TYRE_Z], tyre_torque = tyre_hysteresis(x[S.TYRE_Z], ald * dt, p[P.TYRE_STIFFNESS],
-                                                   p[P.TYRE_SLIDE_TORQUE])
+        force = area * (pr - pl) - smooth_coulomb(p[Param.CYL_FRICTION], vc,
+                                                  p[Param.CYL_FRICTION_VELOCITY])
+        x[State.TYRE_Z], tyre_torque = tyre_hysteresis(x[State.TYRE_Z], ald * dt, p[Param.TYRE_STIFFNESS],
+                                                   p[Param.TYRE_SLIDE_TORQUE])
         end = 0.0
-        if abs(al) > p[P.ALPHA_MAX]:      # the frames' end stops: stiff, critically damped
-            end = -p[P.END_STIFFNESS] * (al - math.copysign(p[P.ALPHA_MAX], al)) \
-                - 2.0 * math.sqrt(p[P.END_STIFFNESS] * p[P.J_ARTICULATION]) * ald
-        acc = (force * lever - tyre_torque - p[P.ARTICULATION_DAMPING] * ald + end) \
-            / p[P.J_ARTICULATION]
+        if abs(al) > p[Param.ALPHA_MAX]:      # the frames' end stops: stiff, critically damped
+            end = -p[Param.END_STIFFNESS] * (al - math.copysign(p[Param.ALPHA_MAX], al)) \
+                - 2.0 * math.sqrt(p[Param.END_STIFFNESS] * p[Param.J_ARTICULATION]) * ald
+        acc = (force * lever - tyre_torque - p[Param.ARTICULATION_DAMPING] * ald + end) \
+            / p[Param.J_ARTICULATION]
         ald = ald + dt * acc
         al = al + dt * ald
         # the right chamber grows as the cylinder extends: its displacement over the
@@ -456,42 +456,42 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         length_new, lever = cylinder_kinematics(al, lf, lr, a0)
         q_r -= area * (length_new - length) / dt
         q_l += area * (length_new - length) / dt
-        v_r = p[P.V_CYLINDER_CENTRE] + area * (length_new - length0)
-        v_l = p[P.V_CYLINDER_CENTRE] - area * (length_new - length0)
+        v_r = p[Param.V_CYLINDER_CENTRE] + area * (length_new - length0)
+        v_l = p[Param.V_CYLINDER_CENTRE] - area * (length_new - length0)
         length = length_new
 
         # --- volumes ----------------------------------------------------------------------
-        kept_volume_step(x, S.P_PUMP, L.STORED_PUMP, q_pp, g_pp, dt, dt * beta / p[P.V_PUMP])
-        kept_volume_step(x, S.P_CF, L.STORED_CF, q_cf, g_cf, dt, dt * beta / p[P.V_CF])
-        kept_volume_step(x, S.P_LS, L.STORED_LS, q_ls, g_ls, dt, dt * beta / p[P.V_LS])
-        kept_volume_step(x, S.P_G1, L.STORED_G1, q_g1, g_g1, dt, dt * beta / p[P.V_GEROTOR])
-        kept_volume_step(x, S.P_G2, L.STORED_G2, q_g2, g_g2, dt, dt * beta / p[P.V_GEROTOR])
-        kept_volume_step(x, S.P_RIGHT, L.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_r)
-        kept_volume_step(x, S.P_LEFT, L.STORED_LEFT, q_l, g_l, dt, dt * beta / v_l)
-        x[S.THETA], x[S.OMEGA], x[S.THETA1], x[S.OMEGA1] = th, om, th1, om1
-        x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT] = al, ald, acc
-        x[S.ROBOT_TORQUE] = tau
+        kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pp, g_pp, dt, dt * beta / p[Param.V_PUMP])
+        kept_volume_step(x, State.P_CF, Ledger.STORED_CF, q_cf, g_cf, dt, dt * beta / p[Param.V_CF])
+        kept_volume_step(x, State.P_LS, Ledger.STORED_LS, q_ls, g_ls, dt, dt * beta / p[Param.V_LS])
+        kept_volume_step(x, State.P_G1, Ledger.STORED_G1, q_g1, g_g1, dt, dt * beta / p[Param.V_GEROTOR])
+        kept_volume_step(x, State.P_G2, Ledger.STORED_G2, q_g2, g_g2, dt, dt * beta / p[Param.V_GEROTOR])
+        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_r)
+        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt, dt * beta / v_l)
+        x[State.THETA], x[State.OMEGA], x[State.THETA1], x[State.OMEGA1] = th, om, th1, om1
+        x[State.ALPHA], x[State.ALPHA_DOT], x[State.ALPHA_DDOT] = al, ald, acc
+        x[State.ROBOT_TORQUE] = tau
 
     # --- outputs ---------------------------------------------------------------------------
-    al, ald, acc = x[S.ALPHA], x[S.ALPHA_DOT], x[S.ALPHA_DDOT]
-    share = p[P.REAR_SHARE]          # the rear frame's part of the articulation (its yaw)
-    y[0] = x[S.P_RIGHT]
-    y[1] = x[S.P_LEFT]
-    y[2] = x[S.P_PUMP]
-    y[3] = x[S.P_LS]
+    al, ald, acc = x[State.ALPHA], x[State.ALPHA_DOT], x[State.ALPHA_DDOT]
+    share = p[Param.REAR_SHARE]          # the rear frame's part of the articulation (its yaw)
+    y[0] = x[State.P_RIGHT]
+    y[1] = x[State.P_LEFT]
+    y[2] = x[State.P_PUMP]
+    y[3] = x[State.P_LS]
     y[4] = al
-    y[5] = x[S.THETA]
-    y[6] = x[S.ROBOT_TORQUE]
-    y[7] = x[S.OMEGA]
-    y[8] = x[S.THETA] - x[S.THETA1]
+    y[5] = x[State.THETA]
+    y[6] = x[State.ROBOT_TORQUE]
+    y[7] = x[State.OMEGA]
+    y[8] = x[State.THETA] - x[State.THETA1]
     y[9] = ald
     y[10] = acc
     # seat at (seat_x, seat_y) from the rear frame's centre of rotation: lateral component
     # of psi'' x r - psi'^2 r, psi = share * alpha
-    y[11] = share * acc * p[P.SEAT_X] - (share * ald) ** 2 * p[P.SEAT_Y]
+    y[11] = share * acc * p[Param.SEAT_X] - (share * ald) ** 2 * p[Param.SEAT_Y]
     y[12] = tyre_torque
-    y[13] = x[S.EHI_X]
-    y[14] = x[S.PV_X]
+    y[13] = x[State.EHI_X]
+    y[14] = x[State.PV_X]
     y[15] = length - length0
 
 
@@ -515,13 +515,13 @@ class LoaderPlant:
         """At rest, straight ahead; the pump at stand-by, the cylinder at a holding pressure."""
         p = self._p
         self.state[:] = 0.0
-        self.state[S.P_PUMP] = p[P.PUMP_MARGIN]
-        self.state[S.P_CF] = p[P.PUMP_MARGIN]
-        self.state[S.P_G1] = self.state[S.P_G2] = p[P.TANK_PRESSURE]
-        self.state[S.P_RIGHT] = self.state[S.P_LEFT] = 10.0e5
+        self.state[State.P_PUMP] = p[Param.PUMP_MARGIN]
+        self.state[State.P_CF] = p[Param.PUMP_MARGIN]
+        self.state[State.P_G1] = self.state[State.P_G2] = p[Param.TANK_PRESSURE]
+        self.state[State.P_RIGHT] = self.state[State.P_LEFT] = 10.0e5
         self._y[:] = 0.0
         self._y[0] = self._y[1] = 10.0e5
-        self._y[2] = p[P.PUMP_MARGIN]
+        self._y[2] = p[Param.PUMP_MARGIN]
 
     def step(self, ehi_cmd, theta_ref_rad, omega_ref_rad_s, n_substeps=None):
         loader_advance(self.state, self._p, float(ehi_cmd), theta_ref_rad, omega_ref_rad_s,
@@ -533,4 +533,4 @@ class LoaderPlant:
 
     def oil_ledger(self):
         """The oil ledger since the reset (L's slots by name, m^3)."""
-        return ledger_values(self.state, L)
+        return ledger_values(self.state, Ledger)

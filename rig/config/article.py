@@ -54,7 +54,7 @@ class Plant(Protocol):
         bench's transport delay in replays). Returns the outputs at the period's end."""
 
     # optional: oil_ledger() -> {slot: m^3}, the oil through each port and each volume's
-    # stored, unstored and cavitated oil since the start (its kernel's layout L)
+    # stored, unstored and cavitated oil since the start (its kernel's Ledger layout)
 
 
 class ControllerModule(Protocol):

@@ -33,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from rig_plant_models.hps_variable_ratio.mechanics import Q_C, Q_P, Q_SW, M  # noqa: E402
+from rig_plant_models.hps_variable_ratio.mechanics import Q_C, Q_P, Q_SW, MechParam  # noqa: E402
 from rig_plant_models.hps_variable_ratio.modal import PAPER, mac, mechanism, modes  # noqa: E402
 
 # (kernel parameter, plant.toml key, plausible range, why): a mid-size car's steering
@@ -92,7 +92,7 @@ def broken_statements(s1, s2):
 def objective(x, base, names, travel, held):
     p = base.copy()
     for n, v in zip(names, x):
-        p[M[n.upper()]] = math.exp(v)
+        p[MechParam[n.upper()]] = math.exp(v)
     fig = figures(p, travel, held)
     if fig is None:
         return 10.0
@@ -117,7 +117,7 @@ def search(setup, held=False, relaxed=(), seed=1, maxiter=300):
     values = {n: math.exp(v) for n, v in zip(names, r.x)}
     p = base.copy()
     for n, v in values.items():
-        p[M[n.upper()]] = v
+        p[MechParam[n.upper()]] = v
     f1c, f1e, f2c, f2e, s1, s2 = figures(p, travel, held)
     # (a value on a bound comes back from exp(log(bound)) a rounding off it)
     outside = {key: values[n] for n, key, (lo, hi), _ in SEARCHED
