@@ -57,10 +57,11 @@ def naive_forces(q, qd, p, out):
     """The mesh as a linear spring re-evaluated with the current ratio: deflection
     theta_P - G(x_R) x_R. Not the gradient of any potential."""
     hm.elastic_forces(q, qd, p, out)
-    gc, ge, x1, x2 = (p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    mp = hm.MechParam
+    gc, ge, x1, x2 = (p[mp.GAIN_CENTRE], p[mp.GAIN_END], p[mp.GAIN_X1], p[mp.GAIN_X2])
     g = hm.rack_gain(q[hm.Q_R], gc, ge, x1, x2)
-    proper = p[hm.M.K_P] * (q[hm.Q_P] - hm.pinion_of_rack(q[hm.Q_R], gc, ge, x1, x2))
-    naive = p[hm.M.K_P] * (q[hm.Q_P] - g * q[hm.Q_R])
+    proper = p[hm.MechParam.K_P] * (q[hm.Q_P] - hm.pinion_of_rack(q[hm.Q_R], gc, ge, x1, x2))
+    naive = p[hm.MechParam.K_P] * (q[hm.Q_P] - g * q[hm.Q_R])
     out[hm.Q_P] += proper - naive
     out[hm.Q_R] += (naive - proper) * g
 
@@ -70,10 +71,10 @@ def test_the_mechanism_conserves_energy_and_a_re_evaluated_spring_does_not():
     rng = np.random.default_rng(3)
     q0 = np.zeros(12)
     q0[hm.Q_R] = 0.025                                      # in the ratio's transition
-    q0[hm.Q_P] = hm.pinion_of_rack(0.025, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END],
-                                   p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    q0[hm.Q_P] = hm.pinion_of_rack(0.025, p[hm.MechParam.GAIN_CENTRE], p[hm.MechParam.GAIN_END],
+                                   p[hm.MechParam.GAIN_X1], p[hm.MechParam.GAIN_X2])
     q0[hm.Q_SW] = q0[hm.Q_C] = q0[hm.Q_P]
-    q0[hm.Q_FWL] = q0[hm.Q_FWR] = q0[hm.Q_CPL] = q0[hm.Q_CPR] = 0.025 / p[hm.M.ARM]
+    q0[hm.Q_FWL] = q0[hm.Q_FWR] = q0[hm.Q_CPL] = q0[hm.Q_CPR] = 0.025 / p[hm.MechParam.ARM]
     qd0 = rng.normal(0.0, 1.0, 12) * np.array([2, 2, 2, 0.01, 0.02, 0.2, 0.2, 0.2, 0.2, 0.01,
                                                 0.01, 0.005])
     qd0[hm.Q_R] = 0.05                                      # the rack sweeps the transition
@@ -90,8 +91,8 @@ def test_the_linearised_stiffness_is_the_jacobian_of_the_forces(x_rack):
     p = mech()
     q = np.zeros(12)
     q[hm.Q_R] = x_rack
-    q[hm.Q_P] = hm.pinion_of_rack(x_rack, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END],
-                                  p[hm.M.GAIN_X1], p[hm.M.GAIN_X2])
+    q[hm.Q_P] = hm.pinion_of_rack(x_rack, p[hm.MechParam.GAIN_CENTRE], p[hm.MechParam.GAIN_END],
+                                  p[hm.MechParam.GAIN_X1], p[hm.MechParam.GAIN_X2])
     K = hm.stiffness_matrix(p, x_rack)
     jac = np.zeros((12, 12))
     zero = np.zeros(12)
@@ -197,8 +198,8 @@ def test_a_replay_steers_the_car_along_the_rack_kinematics(tmp_path):
                                                   "steering_wheel_angle_rad",
                                                   "boost_force_n", "road_wheel_angle_rad"))
     p = mech()
-    g = [hm.pinion_of_rack(xr, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1],
-                           p[hm.M.GAIN_X2]) for xr in x["rack_position_m"]]
+    g = [hm.pinion_of_rack(xr, p[hm.MechParam.GAIN_CENTRE], p[hm.MechParam.GAIN_END], p[hm.MechParam.GAIN_X1],
+                           p[hm.MechParam.GAIN_X2]) for xr in x["rack_position_m"]]
     # the pinion follows the rack through the integrated ratio (the mesh deflects < 0.5 deg)
     assert np.max(np.abs(np.array(g) - x["pinion_angle_rad"])) < 0.5 * DEG
     # 2 rad of steering wheel at 1 rad/s: the wheels turn, the boost carries the load
@@ -248,8 +249,8 @@ def test_the_energy_analysis_predicts_each_mode_s_shift_with_the_ratio(x_rack, h
     shifted = []
     for sign in (+1, -1):
         q = p.copy()
-        q[hm.M.GAIN_CENTRE] *= math.exp(sign * eps)
-        q[hm.M.GAIN_END] *= math.exp(sign * eps)
+        q[hm.MechParam.GAIN_CENTRE] *= math.exp(sign * eps)
+        q[hm.MechParam.GAIN_END] *= math.exp(sign * eps)
         shifted.append(modes(q, x_rack, held)[:2])
     flexible = [i for i in range(len(f)) if f[i] > 0.05]
     assert len(flexible) == (10 if held else 11)     # free: one rigid-body mode
@@ -326,7 +327,7 @@ def test_the_modal_search_scores_the_shipped_set_by_its_frequencies_and_shapes()
                                   a[hm.Q_P, i1] < 0.2,
                                   min(a[hm.Q_C, i2], a[hm.Q_P, i2]) < 0.3,
                                   a[hm.Q_SW, i2] > 0.1))
-    x = [math.log(p[hm.M[n.upper()]]) for n, *_ in SEARCHED]
+    x = [math.log(p[hm.MechParam[n.upper()]]) for n, *_ in SEARCHED]
     got = objective(x, p, [n for n, *_ in SEARCHED], s.plant.rack.travel_m, False)
     assert got == pytest.approx(err + broken * SHAPE_PENALTY, rel=1e-9)
     assert got > SHAPE_PENALTY            # the shipped set breaks a statement (README)
@@ -406,7 +407,8 @@ def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
     s = setup(None)
     travel = s.plant.rack.travel_m
     p, pc = mechanism(s), mechanism(s, variable_ratio=False)
-    assert p[hm.M.GAIN_END] != p[hm.M.GAIN_CENTRE] and pc[hm.M.GAIN_END] == pc[hm.M.GAIN_CENTRE]
+    mp = hm.MechParam
+    assert p[mp.GAIN_END] != p[mp.GAIN_CENTRE] and pc[mp.GAIN_END] == pc[mp.GAIN_CENTRE]
     f, shapes, energy, m = modes(p, 0.0)
     np.testing.assert_allclose(energy, m[:, None] * shapes ** 2
                                / (m[:, None] * shapes ** 2).sum(axis=0), rtol=1e-12)
@@ -414,8 +416,8 @@ def test_the_modal_analysis_s_sweep_energies_and_first_order_change():
     assert r["patches"] == "free" and analysis(s, held=True)["patches"] == "held"
     xs = r["rack_positions_m"]
     assert len(xs) == 16 and xs[0] == 0.0 and xs[-1] == pytest.approx(travel, rel=1e-15)
-    gain = [hm.rack_gain(x, p[hm.M.GAIN_CENTRE], p[hm.M.GAIN_END], p[hm.M.GAIN_X1],
-                         p[hm.M.GAIN_X2]) for x in (0.0, travel)]
+    gain = [hm.rack_gain(x, p[hm.MechParam.GAIN_CENTRE], p[hm.MechParam.GAIN_END], p[hm.MechParam.GAIN_X1],
+                         p[hm.MechParam.GAIN_X2]) for x in (0.0, travel)]
     for _name, mode in r["variable"]["named"].items():
         i = int(np.argmin(np.abs(f - mode["centre_hz"])))
         assert mode["sweep_hz"][0] == mode["centre_hz"]

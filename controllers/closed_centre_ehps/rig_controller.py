@@ -15,10 +15,11 @@ checks, state at reset) and runs each period as one compiled kernel,
 state and one parameter array: about 1.3 µs a period (benchmarks/plant_step.py).
 """
 from dataclasses import dataclass
+from enum import auto
 
 import numpy as np
 
-from rig.kernels import compiled
+from rig.kernels import Layout, compiled
 from rig_controllers.closed_centre_ehps.boost import open_centre_load_pressure
 from rig_controllers.closed_centre_ehps.load_force import (
     L_FORCE_REF,
@@ -57,6 +58,29 @@ INTERNALS = (
     "kq_hat_left_m3_s", "kc_hat_left_m3_s_pa", "rack_velocity_m_s", "load_force_reference_n",
 )
 MODES = ("closed_centre", "open_centre")
+
+
+class Out(Layout):
+    """The kernel's output array: the COMMANDS, then the INTERNALS, in their order."""
+    RIGHT_METER_IN_VALVE_FRAC = auto()
+    RIGHT_METER_OUT_VALVE_FRAC = auto()
+    LEFT_METER_IN_VALVE_FRAC = auto()
+    LEFT_METER_OUT_VALVE_FRAC = auto()
+    LOAD_VALVE_FRAC = auto()
+    BOOST_PRESSURE_PA = auto()
+    REFERENCE_LOAD_PRESSURE_PA = auto()
+    REFERENCE_RIGHT_PRESSURE_PA = auto()
+    REFERENCE_LEFT_PRESSURE_PA = auto()
+    KQ_HAT_RIGHT_M3_S = auto()
+    KC_HAT_RIGHT_M3_S_PA = auto()
+    KQ_HAT_LEFT_M3_S = auto()
+    KC_HAT_LEFT_M3_S_PA = auto()
+    RACK_VELOCITY_M_S = auto()
+    LOAD_FORCE_REFERENCE_N = auto()
+
+
+if Out.names() != COMMANDS + INTERNALS:
+    raise RuntimeError("rig_controller: layout Out out of step with COMMANDS and INTERNALS")
 
 # the kernel's state array: the rack-velocity filter's, then each component's from its offset
 S_VELOCITY_Z = 0
@@ -136,7 +160,7 @@ class RigController:
                                 + self.right.parameters())
         self._table = self.prefilter.table
         self._state = np.zeros(N_STATE)
-        self._out = np.zeros(len(COMMANDS) + len(INTERNALS))
+        self._out = np.zeros(len(Out))
         self.reset()
 
     def reset(self):
@@ -161,8 +185,8 @@ class RigController:
                             m["load_cylinder_force_n"], m["right_chamber_pressure_pa"],
                             m["left_chamber_pressure_pa"], self._out)
         out = self._out.tolist()
-        self.internals = out[5:]
-        return tuple(out[:5])
+        self.internals = out[len(COMMANDS):]
+        return tuple(out[:len(COMMANDS)])
 
 
 @compiled
@@ -195,18 +219,18 @@ def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left
     else:       # the hydromechanical valve works; the assistance servo valves stay shut
         p_ref = pr_ref = pl_ref = 0.0
         ri = ro = li = lo = 0.0
-    out[0] = ri
-    out[1] = ro
-    out[2] = li
-    out[3] = lo
-    out[4] = load_cmd
-    out[5] = p_static
-    out[6] = p_ref
-    out[7] = pr_ref
-    out[8] = pl_ref
-    out[9] = s[S_RIGHT + C_KQ]
-    out[10] = s[S_RIGHT + C_KC]
-    out[11] = s[S_LEFT + C_KQ]
-    out[12] = s[S_LEFT + C_KC]
-    out[13] = v
-    out[14] = s[S_LOAD + L_FORCE_REF]
+    out[Out.RIGHT_METER_IN_VALVE_FRAC] = ri
+    out[Out.RIGHT_METER_OUT_VALVE_FRAC] = ro
+    out[Out.LEFT_METER_IN_VALVE_FRAC] = li
+    out[Out.LEFT_METER_OUT_VALVE_FRAC] = lo
+    out[Out.LOAD_VALVE_FRAC] = load_cmd
+    out[Out.BOOST_PRESSURE_PA] = p_static
+    out[Out.REFERENCE_LOAD_PRESSURE_PA] = p_ref
+    out[Out.REFERENCE_RIGHT_PRESSURE_PA] = pr_ref
+    out[Out.REFERENCE_LEFT_PRESSURE_PA] = pl_ref
+    out[Out.KQ_HAT_RIGHT_M3_S] = s[S_RIGHT + C_KQ]
+    out[Out.KC_HAT_RIGHT_M3_S_PA] = s[S_RIGHT + C_KC]
+    out[Out.KQ_HAT_LEFT_M3_S] = s[S_LEFT + C_KQ]
+    out[Out.KC_HAT_LEFT_M3_S_PA] = s[S_LEFT + C_KC]
+    out[Out.RACK_VELOCITY_M_S] = v
+    out[Out.LOAD_FORCE_REFERENCE_N] = s[S_LOAD + L_FORCE_REF]
