@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rig.config import RigSetup
+from rig.units import DEG
 from rig_plant_models.hps_variable_ratio import mechanics as hm
 from rig_plant_models.hps_variable_ratio.plant import (
     PARAMETERS,
@@ -20,7 +21,6 @@ from rig_plant_models.hps_variable_ratio.supply_line import ladder, line_matrix
 from tests.conftest import ROOT
 
 CONFIG = ROOT / "config" / "hps_variable_ratio"
-DEG = math.pi / 180.0
 
 
 def setup(scenario="rate_1rad_s.toml", **over):

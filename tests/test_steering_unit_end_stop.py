@@ -13,6 +13,7 @@ from rig.config import RigSetup
 from rig.errors import RigInputError
 from rig.logs.reader import read_log
 from rig.sim.replay import replay
+from rig.units import DEG
 from rig_controllers.steering_unit_end_stop import torque_at
 from rig_plant_models.steering_unit_end_stop import unit as esu
 from rig_plant_models.steering_unit_end_stop.end_stop import (
@@ -25,7 +26,6 @@ from tests.conftest import ROOT
 
 CONFIG = ROOT / "config" / "steering_unit_end_stop"
 HOLD = CONFIG / "scenarios" / "hold_3nm.toml"
-DEG = math.pi / 180.0
 
 
 def setup(scenario=HOLD, **over):

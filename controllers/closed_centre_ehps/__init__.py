@@ -16,14 +16,13 @@ from pydantic import Field
 
 from rig.config.schema import Strict, span, span0
 from rig.studies.measures import Measure
+from rig.units import BAR
 from rig_controllers.closed_centre_ehps.boost import OpenCentreValve
 from rig_controllers.closed_centre_ehps.rig_controller import (
     LoadForceSettings,
     PressureLoopSettings,
     RigController,
 )
-
-BAR = 1.0e5
 
 
 class ControllerSection(Strict):

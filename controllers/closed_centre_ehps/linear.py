@@ -26,9 +26,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from rig.outputs import save_figure
+from rig.units import BAR
 from rig_controllers.closed_centre_ehps import valve as cc_valve
-
-BAR = 1e5
 
 
 @dataclass(frozen=True)

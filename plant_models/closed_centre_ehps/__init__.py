@@ -25,6 +25,7 @@ import numpy as np
 from pydantic import Field
 
 from rig.config.schema import MAX_WHEEL_DEG, Strict, span, span0
+from rig.units import DEG
 from rig_plant_models.closed_centre_ehps.steering_rig import (
     SENSOR_NAMES,
     TRUTH_NAMES,
@@ -37,9 +38,6 @@ from rig_plant_models.driver_profile import (
     rate_limited,
     reference_trajectory,
 )
-
-DEG = math.pi / 180.0
-BAR = 1.0e5
 
 
 # --- plant.toml ----------------------------------------------------------------------------

@@ -16,18 +16,16 @@ own files:
     tools/studies/hps_variable_ratio.py   the paper's CR vs VR responses
     tests/test_hps_variable_ratio.py
 """
-import math
 from typing import Literal
 
 from pydantic import Field
 
 from rig.config.schema import Strict, span, span0
 from rig.kernels import split_step
+from rig.units import DEG
 from rig_plant_models.hps_variable_ratio.mechanics import MECH_PARAMETERS
 from rig_plant_models.hps_variable_ratio.plant import HYD_PARAMETERS, SENSORS, TRUTH, HpsPlant
 from rig_plant_models.hps_variable_ratio.supply_line import LineElement
-
-DEG = math.pi / 180.0
 
 # plant.toml key -> kernel parameter (SI; the key names carry the units)
 MECHANICS = {

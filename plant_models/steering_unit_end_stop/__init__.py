@@ -25,9 +25,8 @@ from pydantic import Field
 from rig.config.schema import Strict, span, span0
 from rig.kernels import split_step
 from rig.studies.measures import Measure
+from rig.units import DEG
 from rig_plant_models.steering_unit_end_stop.unit import PARAMETERS, SENSORS, TRUTH, EndStopPlant
-
-DEG = math.pi / 180.0
 
 
 class MechanicsSection(Strict):

@@ -14,18 +14,17 @@ time: the relative angle a reaches the bleed row's opening angle, A1314 opens, P
 rise, the gear-set torque accelerates the sleeve, the sleeve's speed reverses, spool and
 sleeve hit at the stop and move as one.
 """
-import math
 
 import numpy as np
 
 from rig.logs.reader import series
 from rig.logs.signals import dominant_frequency, highpass
+from rig.units import DEG
 
 WHEEL_HIGHPASS_HZ = 2.0
 WINDOW_S = 1.0
 OSCILLATION_THRESHOLD_RAD_S = 1.0
 HELD_SPEED_RAD_S = 0.1       # a wheel slower than 1 rpm at the stop is held
-DEG = math.pi / 180.0
 
 
 def wheel_oscillation(speed, sample_rate_hz, window_s=WINDOW_S):

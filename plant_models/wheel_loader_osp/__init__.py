@@ -23,11 +23,9 @@ from pydantic import Field
 
 from rig.config.schema import Strict, span, span0
 from rig.studies.measures import Measure
+from rig.units import DEG, RPM
 from rig_plant_models.driver_profile import ProfileDrivenPlant
 from rig_plant_models.wheel_loader_osp.loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
-
-RPM = 2.0 * math.pi / 60.0
-DEG = math.pi / 180.0
 
 
 class RobotSection(Strict):

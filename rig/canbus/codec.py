@@ -15,15 +15,16 @@ from pathlib import Path
 import cantools
 
 from rig.errors import RigInputError
+from rig.units import BAR, DEG
 
 # DBC unit -> (suffix of the SI name, factor from DBC unit to SI)
 UNIT_TO_SI = {
     "Nm": ("nm", 1.0),
     "N": ("n", 1.0),
-    "deg": ("rad", math.pi / 180.0),
-    "deg/s": ("rad_s", math.pi / 180.0),
+    "deg": ("rad", DEG),
+    "deg/s": ("rad_s", DEG),
     "mm": ("m", 1.0e-3),
-    "bar": ("pa", 1.0e5),
+    "bar": ("pa", BAR),
     "%": ("frac", 0.01),
     "": ("", 1.0),
 }

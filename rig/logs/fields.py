@@ -7,24 +7,22 @@ the rig shows at its edge (bar, deg, mm, l/min, %), and is searched longest suff
 so that `_m3_s_pa` is found before `_pa` and `_s`, and `_rad_s` before `_s`. A name with
 no unit suffix (a count, a state, a cycle index) has no unit.
 """
-import math
-
-DEG = 180.0 / math.pi
+from rig.units import BAR, DEG
 
 # SI suffix: (SI label, display suffix, factor SI -> display, display label)
 UNITS = {
-    "_m3_s_pa": ("m^3/(s Pa)", "_l_min_bar", 6.0e4 * 1.0e5, "l/min/bar"),
+    "_m3_s_pa": ("m^3/(s Pa)", "_l_min_bar", 6.0e4 * BAR, "l/min/bar"),
     "_m3_s": ("m^3/s", "_l_min", 6.0e4, "l/min"),
     "_m3": ("m^3", "_cm3", 1.0e6, "cm^3"),
     "_m2": ("m^2", "_mm2", 1.0e6, "mm^2"),
-    "_rad_per_m": ("rad/m", "_deg_per_mm", DEG * 1.0e-3, "deg/mm"),
-    "_rad_s2": ("rad/s^2", "_deg_s2", DEG, "deg/s^2"),
-    "_rad_s": ("rad/s", "_deg_s", DEG, "deg/s"),
-    "_rad": ("rad", "_deg", DEG, "deg"),
+    "_rad_per_m": ("rad/m", "_deg_per_mm", 1.0e-3 / DEG, "deg/mm"),
+    "_rad_s2": ("rad/s^2", "_deg_s2", 1.0 / DEG, "deg/s^2"),
+    "_rad_s": ("rad/s", "_deg_s", 1.0 / DEG, "deg/s"),
+    "_rad": ("rad", "_deg", 1.0 / DEG, "deg"),
     "_m_s2": ("m/s^2", "_m_s2", 1.0, "m/s^2"),
     "_m_s": ("m/s", "_mm_s", 1.0e3, "mm/s"),
     "_m": ("m", "_mm", 1.0e3, "mm"),
-    "_pa": ("Pa", "_bar", 1.0e-5, "bar"),
+    "_pa": ("Pa", "_bar", 1.0 / BAR, "bar"),
     "_nm": ("N m", "_nm", 1.0, "Nm"),
     "_n": ("N", "_n", 1.0, "N"),
     "_frac": ("1", "_percent", 100.0, "%"),

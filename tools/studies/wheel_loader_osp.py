@@ -12,7 +12,6 @@ paper's ranking. Prints a table (or JSON) and writes a plot.
     python tools/studies/wheel_loader_osp.py [--out-dir docs] [--json]
 """
 import argparse
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -27,11 +26,11 @@ from rig.logs.reader import read_log  # noqa: E402
 from rig.outputs import save_figure  # noqa: E402
 from rig.sim.replay import replay  # noqa: E402
 from rig.strict_json import dumps  # noqa: E402
+from rig.units import DEG  # noqa: E402
 from rig_controllers.wheel_loader_osp import TABLE1  # noqa: E402
 from rig_plant_models.wheel_loader_osp.comfort import comfort, damped_sine_fit  # noqa: E402
 
 ARTICLE = ROOT / "config" / "wheel_loader_osp"
-DEG = 180.0 / math.pi
 
 
 def run(scenario, overrides, out):
@@ -81,7 +80,7 @@ def quarter_turn(load, preset, work, reading=READINGS[0]):
     return {"load": load, "preset": preset, "reading": reading, **m,
             "oscillation_hz": fit["frequency_hz"],
             "damping_ratio": fit["damping_ratio"],
-            "final_articulation_deg": float(c["articulation_angle_rad"][-1] * DEG),
+            "final_articulation_deg": float(c["articulation_angle_rad"][-1] / DEG),
             "ehi_saturated_percent": float(100 * np.mean(np.abs(c["ehi_spool_frac"]) > 0.98)),
             "t": t, "accel": c["seat_lateral_acceleration_m_s2"], "dp": dp}
 
@@ -95,8 +94,8 @@ def static_gain(scenario, preset, work, reading=READINGS[0]):
     first_end = prof.start_s + sum(d for d, _ in prof.segments[:2])
     i = min(int(np.searchsorted(t, first_end)) - 1, len(t) - 1)
     return {"scenario": scenario, "preset": preset, "reading": reading,
-            "articulation_after_first_segment_deg": float(c["articulation_angle_rad"][i] * DEG),
-            "final_articulation_deg": float(c["articulation_angle_rad"][-1] * DEG)}
+            "articulation_after_first_segment_deg": float(c["articulation_angle_rad"][i] / DEG),
+            "final_articulation_deg": float(c["articulation_angle_rad"][-1] / DEG)}
 
 
 MEASURES = ("rms_reduction_percent", "mtvv_reduction_percent", "damping_ratio")
