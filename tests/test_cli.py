@@ -194,11 +194,14 @@ def test_truncated_log_is_read_as_far_as_complete(default_replay, tmp_path, caps
 
 def test_log_of_a_killed_writer_is_unfinished_but_readable(tmp_path):
     """SIGKILL the writer process while a run is logging: what it flushed stays readable."""
+    from rig.config.tables import LogSection
     from rig.logs.channel import Channel
     from rig.logs.reader import read_log
     from rig.logs.writer import McapLog
     chan = Channel("/x", ("i", "v"))
-    log = McapLog(tmp_path / "k.mcap", [chan], {}, batch_records=100, flush_interval_s=0.0)
+    # the shortest flush interval a bench may set: the writer flushes its chunk at once
+    log = McapLog(tmp_path / "k.mcap", [chan], {}, LogSection(flush_interval_s=1e-6),
+                  batch_records=100)
     for i in range(5000):
         log.record(0, i * 1000, (i, 0.5 * i))
     log.flush()

@@ -98,8 +98,7 @@ def test_the_hand_off_never_blocks_and_writes_a_bounded_amount_per_call(tmp_path
         writes.append(len(data))
         return real_write(fd, data)
     chan = channel_mod.Channel("/x", ("i", "pad"), ("integer", "string"))
-    log = rl.McapLog(tmp_path / "h.mcap", [chan], {}, batch_records=250,
-                     flush_interval_s=0.5)
+    log = rl.McapLog(tmp_path / "h.mcap", [chan], {}, batch_records=250)   # a 0.5 s flush
     pad = "p" * 1000
     n = 60_000
     os.kill(log._proc.pid, signal.SIGSTOP)

@@ -237,12 +237,8 @@ class BenchDaemon:
         try:
             # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
             # a replay's 2000 records would cost a bench cycle over a millisecond
-            log = McapLog(self.log_path, ch.channels_for(setup), meta, batch_records=250,
-                          encoding=setup.bench.log.encoding,
-                          split_every_s=setup.bench.log.split_every_s,
-                          split_bytes=setup.bench.log.split_bytes,
-                          stop_free_bytes=setup.bench.log.stop_free_bytes,
-                          flush_interval_s=setup.bench.log.flush_interval_s, live=self.live)
+            log = McapLog(self.log_path, ch.channels_for(setup), meta, setup.bench.log,
+                          rotate=True, batch_records=250, live=self.live)
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)
             server = None

@@ -82,14 +82,21 @@ class McapLog:
     `poll(now)`, when the last hand-off is older than `flush_interval_s`.
     """
 
-    def __init__(self, path, channels, metadata, *, batch_records=2000, flush_interval_s=0.5,
-                 chunk_size=1 << 20, live=None, encoding="json", split_every_s=0.0,
-                 split_bytes=0, stop_free_bytes=0):
-        if encoding not in ENCODINGS:
-            raise ValueError(f"log encoding {encoding!r} is not one of {ENCODINGS}")
+    def __init__(self, path, channels, metadata, settings=None, *, rotate=False,
+                 batch_records=2000, chunk_size=1 << 20, live=None):
+        """settings: the bench's validated [log] section (rig.config.tables.LogSection;
+        None: its defaults), whose encoding and flush interval every log follows; rotate:
+        the bench daemon's log, also split and stopped at low disk space as the section
+        says (a replay writes one file, as long as the disk takes it)."""
+        if settings is None:
+            from rig.config.tables import LogSection
+            settings = LogSection()
+        if settings.encoding not in ENCODINGS:
+            raise ValueError(f"log encoding {settings.encoding!r} is not one of {ENCODINGS}")
         self.path = str(path)
-        self.encoding = encoding
-        self.split = bool(split_every_s or split_bytes)
+        self.encoding = settings.encoding
+        self.split = rotate and settings.split
+        flush_interval_s = settings.flush_interval_s
         self._segment, self._done_bytes = 0, 0      # for size_bytes()
         self.channels = tuple(channels)
         self._cycle = []            # the records since the last poll
@@ -112,12 +119,15 @@ class McapLog:
         self._pending_bytes = 0
         self.failed = None          # the writer's reason, once it has failed
         self.live_url = None
+        # the writer's part of the section, as the writer process reads it (writer_process)
+        log = {"encoding": settings.encoding, "flush_interval_s": flush_interval_s,
+               "split_every_s": settings.split_every_s if rotate else 0.0,
+               "split_bytes": settings.split_bytes if rotate else 0,
+               "stop_free_bytes": settings.stop_free_bytes if rotate else 0}
         self._send({"path": os.path.abspath(self.path),     # the writer may be older than a chdir
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
-                    "flush_interval_s": flush_interval_s, "chunk_size": chunk_size,
-                    "live": None if live is None else (live.host, live.port),
-                    "encoding": encoding, "split_every_s": float(split_every_s),
-                    "split_bytes": int(split_bytes), "stop_free_bytes": int(stop_free_bytes)})
+                    "chunk_size": chunk_size, "log": log,
+                    "live": None if live is None else (live.host, live.port)})
         if live is not None:
             self._await_live()
 

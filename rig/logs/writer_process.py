@@ -123,13 +123,13 @@ def fast_writer_class():
 def _write_log(stream, setup, status):
     path = setup["path"]
     channels = [Channel(*c) for c in setup["channels"]]
-    flush_interval_s = setup["flush_interval_s"]
+    flush_interval_s = setup["log"]["flush_interval_s"]
     publish = live = None
-    if setup.get("live") is not None:
+    if setup["live"] is not None:
         from rig.logs.live import LiveServer, LiveSpec, LiveViewError
         try:
             live = LiveServer(LiveSpec(*setup["live"]), channels,
-                              encoding=setup.get("encoding", "json"))
+                              encoding=setup["log"]["encoding"])
         except LiveViewError as exc:
             status.write(f"{exc}\n")
             status.flush()
@@ -196,7 +196,7 @@ class _Segment:
         self.writer = fast_writer_class()(self.fh, chunk_size=setup["chunk_size"],
                                           compression=CompressionType.ZSTD)
         self.writer.start(profile="", library="ehps-rig")
-        encoding = setup.get("encoding", "json")
+        encoding = setup["log"]["encoding"]
         self.ids = []
         for ch in channels:
             schema_encoding, schema, message_encoding = ch.encodings(encoding)
@@ -222,16 +222,17 @@ class _Segment:
 
 
 def _write_records(stream, path, channels, setup, flush_interval_s, publish):
-    split_ns = int(setup.get("split_every_s", 0.0) * 1e9)
-    split_bytes = setup.get("split_bytes", 0)
-    stop_free = setup.get("stop_free_bytes", 0)
+    log = setup["log"]              # the bench's [log] section, as the loop's side sent it
+    split_ns = int(log["split_every_s"] * 1e9)
+    split_bytes = log["split_bytes"]
+    stop_free = log["stop_free_bytes"]
     folder = os.path.dirname(os.path.abspath(path))
     split = bool(split_ns or split_bytes)
     index = 0
     seg = _Segment(segment_path(path, 0) if split else path, channels, setup,
                    0 if split else None)
     seq = [0] * len(channels)        # sequence numbers go on across the files of a run
-    encoders = [ch.encoder(setup.get("encoding", "json")) for ch in channels]
+    encoders = [ch.encoder(log["encoding"]) for ch in channels]
     last_flush = time.monotonic()
     try:
         while True:
