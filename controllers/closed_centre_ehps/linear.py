@@ -28,6 +28,7 @@ from scipy.optimize import brentq
 from rig.outputs import save_figure
 from rig.units import BAR
 from rig_controllers.closed_centre_ehps import valve as cc_valve
+from rig_controllers.closed_centre_ehps.pressure import pressure_loop_gain
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class SteeringLoopModel:
         self.offset = b.controller.mean_pressure_offset_bar * BAR
         self.velocity_hz = b.controller.rack_velocity_filter_hz
         pl = b.pressure_loop
-        self.kp0 = 2 * math.pi * pl.crossover_hz * self.v / self.beta
+        self.kp0 = pressure_loop_gain(pl.crossover_hz, self.v, self.beta)
         self.gamma = pl.gamma
         self.alpha = pl.alpha
         self.bias = pl.valve_bias_percent / 100

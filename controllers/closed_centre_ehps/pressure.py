@@ -33,6 +33,13 @@ N_CHAMBER_STATE = 7
  C_LEAD_B1, C_LEAD_A1, C_DT) = range(12)
 
 
+def pressure_loop_gain(crossover_hz, chamber_volume_m3, bulk_modulus_pa):
+    """K_p0 of eq 13, from the crossover frequency the loop is designed for: with the first
+    section cancelling the chamber pole, the loop gain is K_p0*beta/(V s), whose magnitude
+    is 1 at omega_c = 2*pi*f_c, so K_p0 = 2*pi*f_c*V/beta (m^3/Pa per s)."""
+    return 2.0 * math.pi * crossover_hz * chamber_volume_m3 / bulk_modulus_pa
+
+
 class ChamberPressureController:
     def __init__(self, *, dt_s, crossover_hz, gamma, alpha, valve_natural_hz, chamber_volume_m3,
                  bulk_modulus_pa, supply_pressure_pa, flow_coefficient, oil_density_kg_m3,
@@ -41,7 +48,7 @@ class ChamberPressureController:
             raise ValueError("gamma must be in [0, 1)")
         if not 0.0 < alpha <= 1.0:
             raise ValueError("alpha must be in (0, 1]")
-        self.kp0 = 2.0 * math.pi * crossover_hz * chamber_volume_m3 / bulk_modulus_pa
+        self.kp0 = pressure_loop_gain(crossover_hz, chamber_volume_m3, bulk_modulus_pa)
         self.gamma = gamma
         self.cap_m3_per_pa = chamber_volume_m3 / bulk_modulus_pa
         self.ps = supply_pressure_pa
