@@ -34,7 +34,10 @@ import json, resource, sys, time
 import numpy as np
 sys.path.insert(0, ".")
 from rig.config import RigSetup, parse_overrides
-from rig.sim.replay import replay
+try:
+    from rig.sim.replay import replay
+except ImportError:                 # a baseline from before rig/ had subpackages
+    from rig.replay import replay
 bench, scenario, out, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 setup = RigSetup(bench, scenario, parse_overrides([]))
 replay(setup, out + ".warm.mcap")
