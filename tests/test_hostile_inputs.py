@@ -361,3 +361,17 @@ def test_any_text_as_who_made_a_calibration_is_refused_or_reads_back(by):
             return
         cal = read_calibration(path, make_setup().measurements)
         assert cal.entries["torsion_bar_torque_nm"].made_by == by
+
+
+# --- 11: the shipped configuration is the package's ------------------------------------
+def test_a_tare_never_writes_into_the_shipped_configuration(tmp_path, capsys):
+    """Without --calibration a tare writes calibration.file beside the bench file: for a
+    shipped bench that is the installed package (or the repository's tracked files), so it
+    is refused before anything runs, naming the way out."""
+    from rig.config import SHIPPED_CONFIG
+    before = sorted(p.relative_to(SHIPPED_CONFIG) for p in SHIPPED_CONFIG.rglob("*"))
+    refused(capsys, ["calibrate", "tare", "torsion_bar_torque_nm", "--sim-plant",
+                     "--log-dir", tmp_path / "logs"],
+            "is the shipped configuration, not a bench's own", source="--calibration")
+    assert not (tmp_path / "logs").exists()               # nothing ran
+    assert sorted(p.relative_to(SHIPPED_CONFIG) for p in SHIPPED_CONFIG.rglob("*")) == before

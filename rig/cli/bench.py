@@ -247,7 +247,7 @@ def cmd_calibrate(args):
         write_calibration,
     )
     from rig.bench.daemon import log_file_name
-    from rig.config import RigSetup, parse_overrides
+    from rig.config import SHIPPED_CONFIG, RigSetup, parse_overrides
     check_made_by(args.by)                # before anything is measured
     scenario = None
     if args.sim_plant:
@@ -266,6 +266,12 @@ def cmd_calibrate(args):
                             f"measurements ({', '.join(setup.measurements)})")
     out = Path(args.calibration) if args.calibration else \
         setup.bench_path.parent / setup.bench.calibration.file
+    if not args.calibration and out.resolve().is_relative_to(SHIPPED_CONFIG.resolve()):
+        # the shipped configuration is the package's (site-packages, or the repository's
+        # tracked files), never a bench's own calibration
+        raise RigInputError("--calibration", f"{setup.bench_path.parent} is the shipped "
+                            f"configuration, not a bench's own: give --calibration FILE, or "
+                            f"copy that folder and run with --config on the copy")
     if not out.parent.is_dir() or not os.access(out.parent, os.W_OK | os.X_OK):
         raise RigInputError(out, "the calibration file's folder is missing or not writable")
     old = calibration_for(setup, out if out.exists() else None, allow_stale=True)
