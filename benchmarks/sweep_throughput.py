@@ -35,7 +35,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         sw = sweep_file(tmp, args.runs, args.duration_s)
-        from rig.studies.sweep import load_sweep
+        from rig.studies.sweep_file import load_sweep
         _, plan = load_sweep(sw)
         run_case(plan[0], tmp)                       # warm this process (numba cache, imports)
         t0 = time.perf_counter()

@@ -3,7 +3,7 @@ nothing), a time to live on every request (one whose client gave up is never exe
 who asked named in every reply and event (SO_PEERCRED), `[operator] group` deciding who
 may enable, and a client that refuses a socket that may not be the daemon's.
 
-Requests go through the real socket server (rig.bench.operator.ControlServer) and client
+Requests go through the real socket server (rig.bench.control_socket.ControlServer) and client
 (send_request, `rig ctl`); the loop's end is the real ControlLoop in lockstep (the bench
 helper of test_operator) or a pump thread that serves requests as the loop does."""
 import os
@@ -16,14 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from rig.bench.operator import (
-    SOCKET_NAME,
-    ControlServer,
-    OperatorRequests,
-    Peer,
-    may_command,
-    send_request,
-)
+from rig.bench.control_client import send_request
+from rig.bench.control_socket import SOCKET_NAME, ControlServer
+from rig.bench.requests import OperatorRequests, Peer, may_command
 from rig.errors import RigInputError
 from tests.test_operator import bench, states
 
@@ -470,7 +465,7 @@ def test_one_user_s_silent_connections_block_nobody_else():
     import shutil
     import tempfile
 
-    from rig.bench.operator import PER_PEER
+    from rig.bench.control_socket import PER_PEER
     folder = Path(tempfile.mkdtemp(prefix="rig-ctl-"))
     os.chmod(folder, 0o750)
     requests = OperatorRequests()

@@ -25,14 +25,10 @@ from rig.bench.calibration import (
     tare_offsets,
     write_calibration,
 )
+from rig.bench.control_client import check_socket, send_request
+from rig.bench.control_socket import SOCKET_NAME, ControlServer
 from rig.bench.daemon import BenchDaemon
-from rig.bench.operator import (
-    SOCKET_NAME,
-    ControlServer,
-    OperatorRequests,
-    check_socket,
-    send_request,
-)
+from rig.bench.requests import OperatorRequests
 from rig.canbus.canio import open_bus
 from rig.errors import RigInputError
 from rig.logs.reader import read_log

@@ -25,7 +25,7 @@ def rig(*argv, **kw):
 
 
 def table(out):
-    from rig.studies.sweep import table_rows
+    from rig.studies.sweep_results import table_rows
     rows = json.loads((Path(out) / "results.json").read_text())["rows"]
     return [{k: v for k, v in r.items() if k != "log"} for r in table_rows(rows)]
 
@@ -39,7 +39,9 @@ def local_smoke(tmp_path_factory):
 
 
 def test_local_sweep_equals_each_run_done_directly(local_smoke, tmp_path):
-    from rig.studies.sweep import load_sweep, run_case, table_rows
+    from rig.studies.sweep import run_case
+    from rig.studies.sweep_file import load_sweep
+    from rig.studies.sweep_results import table_rows
     _, plan = load_sweep(SMOKE)
     direct = [run_case(s, str(tmp_path)) for s in plan]
     ours = table(local_smoke)
@@ -221,7 +223,8 @@ def test_a_stopped_sweep_keeps_its_rows_and_leaves_no_lock(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "stopped by SIGTERM" in lines[0], err
     assert not (out / "sweep.lock").exists() and not (out / ".sweep.lock.lock").exists()
-    from rig.studies.sweep import load_sweep, read_rows
+    from rig.studies.sweep_file import load_sweep
+    from rig.studies.sweep_results import read_rows
     s, plan = load_sweep(sw)
     assert len(read_rows(out, plan, s.measures)) >= 1       # every line a complete row
 
@@ -294,7 +297,8 @@ def test_resume_takes_a_torn_last_line_as_the_run_a_kill_cut(local_smoke, tmp_pa
     again; every complete row is kept."""
     import shutil
 
-    from rig.studies.sweep import load_sweep, read_rows
+    from rig.studies.sweep_file import load_sweep
+    from rig.studies.sweep_results import read_rows
     out = tmp_path / "out"
     shutil.copytree(local_smoke, out)
     text = (out / "results.jsonl").read_text()

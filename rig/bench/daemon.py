@@ -20,7 +20,8 @@ from pathlib import Path
 
 import can
 
-from rig.bench.operator import ControlServer, OperatorRequests
+from rig.bench.control_socket import ControlServer
+from rig.bench.requests import OperatorRequests
 from rig.canbus.canio import open_bus
 from rig.logs import channels as ch
 from rig.logs.writer import LogWriteError, McapLog

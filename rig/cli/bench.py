@@ -83,13 +83,9 @@ def _say_stale(calibration, who):
 def cmd_run(args):
     args.bench = bench_path(args.bench, "--config")
     from rig.bench.calibration import calibration_for
+    from rig.bench.control_socket import SOCKET_NAME, check_control_folder, check_socket_folder
     from rig.bench.daemon import log_file_name
-    from rig.bench.operator import (
-        SOCKET_NAME,
-        StatusConsole,
-        check_control_folder,
-        check_socket_folder,
-    )
+    from rig.bench.operator import StatusConsole
     from rig.config import RigSetup, parse_overrides
     # a scenario drives its profile on any interface: the steering robot of a robot-driven
     # article follows it; on a bench where the profile is the operator's part, its
@@ -175,7 +171,7 @@ def cmd_test(args):
                                   source="--calibration") if not args.sim or args.calibration \
         else None
     if not args.sim and args.out:
-        from rig.bench.operator import check_socket_folder
+        from rig.bench.control_socket import check_socket_folder
         check_socket_folder(args.out, "--out")          # the bench's control socket is there
     _say_stale(calibration, "rig test")
     from rig.config import safety_controller_line
@@ -206,7 +202,8 @@ def cmd_test(args):
 
 
 def cmd_ctl(args):
-    from rig.bench.operator import SOCKET_NAME, send_request
+    from rig.bench.control_client import send_request
+    from rig.bench.control_socket import SOCKET_NAME
     path = Path(args.socket) if args.socket else Path(args.dir) / SOCKET_NAME
     reply = send_request(path, args.request, args.ttl, args.daemon_user)
     if args.json:

@@ -5,7 +5,7 @@ import os
 import signal
 import sys
 
-from rig.bench.operator import DaemonTimeout
+from rig.bench.control_client import DaemonTimeout
 from rig.cli import bench, logs, sim
 from rig.cli.args import RigArgumentParser
 from rig.cli.process import (

@@ -255,7 +255,8 @@ def main(argv=None):
     ap.add_argument("--out-dir", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     from rig.strict_json import dumps
-    from rig.studies.sweep import read_rows, run_sweep
+    from rig.studies.sweep import run_sweep
+    from rig.studies.sweep_results import read_rows
     from rig_plant_models.steering_unit_end_stop.end_stop import (
         hold_measures,
         in_paper_order,
