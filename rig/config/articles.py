@@ -18,7 +18,11 @@ loads by name beside the shipped ones, with nothing installed.
 import functools
 import importlib
 import importlib.resources
+from collections.abc import Callable
+from os import PathLike
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from pydantic import Field, create_model
 
@@ -26,6 +30,12 @@ from rig.config.article import ControllerModule, PlantModule, missing_parts
 from rig.config.files import read_toml
 from rig.config.tables import RigBench, ScenarioBase
 from rig.errors import RigInputError
+
+if TYPE_CHECKING:
+    from rig.config.setup import RigSetup
+    from rig.studies.measures import Measure
+
+PathArg = str | PathLike[str]
 
 PLANT_PACKAGE = "rig_plant_models"
 CONTROLLER_PACKAGE = "rig_controllers"
@@ -36,7 +46,7 @@ PROJECT_FOLDERS = {PLANT_PACKAGE: "plant_models", CONTROLLER_PACKAGE: "controlle
                    CONFIG_PACKAGE: "config"}
 
 
-def _shipped_config():
+def _shipped_config() -> Path:
     return Path(str(importlib.resources.files(CONFIG_PACKAGE)))
 
 
@@ -44,13 +54,13 @@ SHIPPED_CONFIG = _shipped_config()     # the shipped configuration folder (confi
 _projects: list[Path] = []                         # project folders added, in order
 
 
-def is_project(root):
+def is_project(root: PathArg) -> bool:
     """Whether a folder is laid out as a project of articles."""
     root = Path(root)
     return all((root / f).is_dir() for f in PROJECT_FOLDERS.values())
 
 
-def add_project(root):
+def add_project(root: PathArg | None) -> None:
     """Make the articles of a project folder loadable by name (see the module's docstring);
     a folder that is the shipped packages' own (a development checkout) adds nothing."""
     if root is None:
@@ -67,7 +77,7 @@ def add_project(root):
     _projects.append(root)
 
 
-def project_of(bench_path):
+def project_of(bench_path: PathArg) -> Path | None:
     """The project folder a bench file lies in (<root>/config/<article>/bench.toml), or
     None."""
     p = Path(bench_path).resolve()
@@ -75,13 +85,13 @@ def project_of(bench_path):
     return root if p.parent.parent.name == "config" and is_project(root) else None
 
 
-def config_folders():
+def config_folders() -> list[Path]:
     """The folders that hold articles' configuration: the projects' config/ (newest first),
     then the shipped one."""
     return [root / "config" for root in reversed(_projects)] + [SHIPPED_CONFIG]
 
 
-def known_articles():
+def known_articles() -> list[str]:
     """Names of the articles that have a package pair, shipped or in a project folder."""
     names = []
     for package in (PLANT_PACKAGE, CONTROLLER_PACKAGE):
@@ -92,7 +102,7 @@ def known_articles():
     return sorted(names[0] & names[1])
 
 
-def article_folder(name):
+def article_folder(name: str) -> Path | None:
     """The configuration folder of an article (the first of config_folders() that has its
     bench.toml), or None."""
     for folder in config_folders():
@@ -101,7 +111,7 @@ def article_folder(name):
     return None
 
 
-def default_bench(name):
+def default_bench(name: str) -> Path:
     """An article's bench file, found by its name; refused when there is none."""
     folder = article_folder(name)
     if folder is None:
@@ -110,10 +120,11 @@ def default_bench(name):
     return folder / "bench.toml"
 
 
-def default_article():
+def default_article() -> str:
     """The article a command runs when it is given none: the shipped configuration's
     choice (rig_config.DEFAULT_ARTICLE)."""
-    return importlib.import_module(CONFIG_PACKAGE).DEFAULT_ARTICLE
+    name: str = importlib.import_module(CONFIG_PACKAGE).DEFAULT_ARTICLE
+    return name
 
 
 class Article:
@@ -121,7 +132,20 @@ class Article:
     rig_controllers.<name>), checked against the article protocol (rig.config.article),
     and the schemas they add."""
 
-    def __init__(self, name, source):
+    name: str
+    plant: ModuleType                 # rig_plant_models.<name> (rig.config.article.PlantModule)
+    controller: ModuleType            # rig_controllers.<name> (ControllerModule)
+    bench_model: type[RigBench]
+    scenario_model: type[ScenarioBase]
+    plant_model: Any                  # the plant's schema with the rig's [sensor_offsets]
+    table_files: dict[str, tuple[str, Any]]
+    substep_s: "Callable[[RigSetup], float]"
+    robot_driven: bool
+    measures: "dict[str, Measure]"
+    analysis: str | None
+    plots: dict[str, str]
+
+    def __init__(self, name: str, source: str) -> None:
         self.name = name
         modules = []
         for package, protocol in ((PLANT_PACKAGE, PlantModule),
@@ -142,13 +166,15 @@ class Article:
                                             f"(rig.config.article.{protocol.__name__})")
             modules.append(module)
         self.plant, self.controller = modules
-        sections = {k: (m, m()) for k, m in self.controller.BENCH_SECTIONS.items()}
-        files = {k: (str, Field(default, min_length=1))
-                 for k, (default, _) in getattr(self.plant, "TABLE_FILES", {}).items()}
-        self.bench_model = create_model(f"{name}_bench", __base__=RigBench, **sections, **files)
-        self.scenario_model = create_model(
-            f"{name}_scenario", __base__=ScenarioBase,
-            **{k: (m, ...) for k, m in self.plant.SCENARIO_SECTIONS.items()})
+        bench_fields: dict[str, Any] = {
+            **{k: (m, m()) for k, m in self.controller.BENCH_SECTIONS.items()},
+            **{k: (str, Field(default, min_length=1))
+               for k, (default, _) in getattr(self.plant, "TABLE_FILES", {}).items()}}
+        self.bench_model = create_model(f"{name}_bench", __base__=RigBench, **bench_fields)
+        scenario_fields: dict[str, Any] = {k: (m, ...)
+                                           for k, m in self.plant.SCENARIO_SECTIONS.items()}
+        self.scenario_model = create_model(f"{name}_scenario", __base__=ScenarioBase,
+                                           **scenario_fields)
         # plant.toml: the article's tables, and the rig's own [sensor_offsets] (SI, by
         # measurement: what the simulated bench's sensors add to the truth before their
         # frames go out; the tare's test object)
@@ -173,17 +199,18 @@ class Article:
                       **getattr(self.controller, "PLOTS", {})}
 
 
-def _simulation_substep(setup):
-    return setup.plant.simulation.substep_s
+def _simulation_substep(setup: "RigSetup") -> float:
+    substep: float = setup.plant.simulation.substep_s
+    return substep
 
 
 @functools.cache
-def article(name, source):
+def article(name: str, source: str) -> Article:
     """An Article per name (its schemas are built once per process)."""
     return Article(name, source)
 
 
-def article_of_scenario(scenario_path):
+def article_of_scenario(scenario_path: PathArg) -> Path | None:
     """The bench file of the article folder a scenario lies in (config/<article>/scenarios/),
     or None."""
     p = Path(scenario_path).resolve()
@@ -191,7 +218,7 @@ def article_of_scenario(scenario_path):
     return bench if p.parent.name == "scenarios" and bench.is_file() else None
 
 
-def default_scenario(bench_path):
+def default_scenario(bench_path: PathArg) -> Path:
     """The scenario a bench file names as its article's default (article.default_scenario)."""
     doc = read_toml(bench_path)
     rel = doc.get("article", {}).get("default_scenario") if isinstance(doc.get("article"),
@@ -202,7 +229,7 @@ def default_scenario(bench_path):
     return Path(bench_path).parent / rel
 
 
-def _article_file(spec, folder, source):
+def _article_file(spec: str, folder: str, source: str) -> tuple[Path, Path]:
     """A file given as ARTICLE/NAME: <folder>/NAME.toml of the article's configuration
     folder."""
     name, _, stem = spec.partition("/")
@@ -218,14 +245,14 @@ def _article_file(spec, folder, source):
     return bench, path
 
 
-def _named(spec):
+def _named(spec: str) -> bool:
     """Whether a command-line file names an article's file rather than a path: no such
     file, no .toml suffix, at most ARTICLE/NAME."""
     path = Path(spec)
     return not path.exists() and path.suffix != ".toml" and len(path.parts) <= 2
 
 
-def resolve_scenario(spec, source="scenario"):
+def resolve_scenario(spec: str, source: str = "scenario") -> tuple[Path | None, Path]:
     """(bench file, scenario file) of a scenario given as a path (its bench: the one of the
     article folder it lies in, or None), as an article's name (its default scenario) or as
     ARTICLE/NAME (scenarios/NAME.toml of the article's folder)."""
@@ -240,7 +267,7 @@ def resolve_scenario(spec, source="scenario"):
     return _article_file(spec, "scenarios", source)
 
 
-def resolve_plan(spec, source="plan"):
+def resolve_plan(spec: str, source: str = "plan") -> Path:
     """A test plan given as a path or as ARTICLE/NAME (plans/NAME.toml of the article's
     folder)."""
     if not _named(spec) or "/" not in spec:

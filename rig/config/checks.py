@@ -3,10 +3,14 @@ bench (periods, limits, real time, logs), the article's declaration against its 
 DBC's periods and start values, the bench's safety frame, the bus load and the transport
 delay. Each refuses with setup.refuse, which names the --set option or the file."""
 import hashlib
+from typing import TYPE_CHECKING
 
 from rig.canbus.codec import DBC_ENCODING, FD_LENGTHS, STATUS_FIELDS, STATUS_FRAME, RigCodec
 from rig.config.tables import MAX_BUS_LOAD
 from rig.errors import RigInputError
+
+if TYPE_CHECKING:
+    from rig.config.setup import RigSetup
 
 SIMULATED_INTERFACES = ("virtual", "lockstep")
 
@@ -26,7 +30,7 @@ def safety_controller_line(setup, simulated):
     return f"no bench safety controller (no E-stop the rig reads): {waiver}"
 
 
-def check_setup(setup):
+def check_setup(setup: "RigSetup") -> None:
     b = setup.bench
     period = 1.0 / b.loop.rate_hz
     if 0.0 < b.log.split_every_s < 1.0:

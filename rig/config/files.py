@@ -5,7 +5,9 @@ import csv
 import hashlib
 import math
 import tomllib
+from os import PathLike
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
@@ -13,8 +15,15 @@ from rig.config.schema import MAX_WHEEL_DEG
 from rig.errors import RigInputError, toml_problem
 from rig.units import DEG
 
+if TYPE_CHECKING:
+    from pydantic import BaseModel
 
-def parse_overrides(items):
+    from rig.config.setup import RigSetup
+
+Overrides = dict[tuple[str, ...], Any]     # {('controller', 'prefilter'): 'lowpass'}
+
+
+def parse_overrides(items: list[str] | tuple[str, ...] | None) -> Overrides:
     """['a.b=1', ...] -> {('a', 'b'): 1}; values are TOML literals, bare words are strings."""
     out = {}
     for item in items or ():
@@ -34,7 +43,8 @@ def parse_overrides(items):
     return out
 
 
-def read_toml(path, source=None, digests=None):
+def read_toml(path: str | PathLike[str], source: str | None = None,
+              digests: dict[str, str] | None = None) -> dict[str, Any]:
     """A TOML file as a dict; source names who asked for it (a --set option) in errors;
     digests (a dict), where given, gets the SHA-256 of the very bytes parsed, by path."""
     path = Path(path)
@@ -61,7 +71,8 @@ def read_toml(path, source=None, digests=None):
         raise RigInputError(where, f"cannot read: {exc.strerror}") from None
 
 
-def apply_overrides(doc, overrides, prefix):
+def apply_overrides(doc: dict[str, Any], overrides: Overrides,
+                    prefix: tuple[str, ...]) -> dict[tuple[str, ...], str]:
     """Apply the overrides whose key starts with prefix; returns the keys applied."""
     applied = {}
     for key, value in overrides.items():
@@ -81,7 +92,8 @@ def apply_overrides(doc, overrides, prefix):
     return applied
 
 
-def validate(model, doc, path, applied, prefix=()):
+def validate(model: "type[BaseModel]", doc: dict[str, Any], path: str | PathLike[str],
+             applied: dict[tuple[str, ...], str], prefix: tuple[str, ...] = ()) -> Any:
     """Validate doc; applied: {key within doc: --set name} of the overrides in it; prefix:
     where doc sits in its file (for the message)."""
     try:
@@ -106,13 +118,16 @@ def validate(model, doc, path, applied, prefix=()):
         raise RigInputError(source, problem + (f" (and {more} more)" if more else "")) from None
 
 
-
-
-def read_profile_table(setup):
+def read_profile_table(setup: "RigSetup") -> tuple[list[float], list[float]]:
+    """The (time_s, angle_rad) rows of a scenario's table profile, with their file's SHA-256
+    recorded in setup.file_sha256."""
     prof = setup.scenario.profile
+    scenario_path = setup.scenario_path
+    if scenario_path is None:
+        raise ValueError("a table profile needs its scenario's path")
     if not prof.file:
-        raise RigInputError(setup.scenario_path, "profile.file: a table profile needs a CSV file")
-    path = (setup.scenario_path.parent / prof.file).resolve()
+        raise RigInputError(scenario_path, "profile.file: a table profile needs a CSV file")
+    path = (scenario_path.parent / prof.file).resolve()
     if not path.is_file():
         raise RigInputError(path, "scenario table file not found (or not a regular file)")
     ts, angles = [], []

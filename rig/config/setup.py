@@ -1,11 +1,17 @@
 """RigSetup: everything a run needs, validated."""
 import re
+from os import PathLike
 from pathlib import Path
+from typing import Any
 
+from pydantic import BaseModel
+
+from rig.canbus.codec import RigCodec
 from rig.config.article import Controller, Plant, missing_parts
 from rig.config.articles import (
     CONTROLLER_PACKAGE,
     PLANT_PACKAGE,
+    Article,
     add_project,
     article,
     known_articles,
@@ -13,7 +19,7 @@ from rig.config.articles import (
 )
 from rig.config.checks import check_setup
 from rig.config.files import apply_overrides, read_profile_table, read_toml, validate
-from rig.config.tables import IDENTIFIER
+from rig.config.tables import IDENTIFIER, RigBench
 from rig.errors import RigInputError
 
 
@@ -27,13 +33,37 @@ class RigSetup:
     directory. An error caused by an override names the `--set` option, otherwise the file.
     """
 
-    def __init__(self, bench_path, scenario_path=None, overrides=None):
+    # what a run reads of the setup, set as its files are read and checked
+    bench_path: Path
+    file_sha256: dict[str, str]       # SHA-256 of every file read, by resolved path
+    article: Article
+    bench: RigBench                   # the article's bench model: a RigBench with its tables
+    dbc_path: Path
+    plant_path: Path
+    plant: Any                        # the article's plant model
+    tables: dict[str, dict[str, Any]]  # the article's table files, by bench key
+    table_paths: dict[str, Path]
+    scenario: Any                     # the article's scenario model, or None
+    scenario_path: Path | None
+    scenario_table: tuple[list[float], list[float]] | None
+    overrides: dict[str, Any]         # the --set overrides, as given
+    codec: RigCodec
+    sensor_signals: dict[str, tuple[Any, ...]]    # signal_info of every sensor signal
+    bus_load: float
+    bus_load_rows: list[Any]
+    transport_delay_s: float
+    bench_io_frame: Any               # the bench's safety frame (rig.canbus.codec), or None
+    bench_io_timeout_s: float | None
+
+    def __init__(self, bench_path: str | PathLike[str],
+                 scenario_path: str | PathLike[str] | None = None,
+                 overrides: dict[tuple[str, ...], Any] | None = None) -> None:
         overrides = dict(overrides or {})
         self._overridden = {k: ".".join(k) for k in overrides}
         self.bench_path = Path(bench_path)
         # SHA-256 of every configuration file this setup was read from, by resolved path
         # (traceability: a test record and every log name the exact files)
-        self.file_sha256 = {}
+        self.file_sha256: dict[str, str] = {}
         bench_doc = read_toml(self.bench_path, digests=self.file_sha256)
         name = bench_doc.get("article", {}).get("name") if isinstance(
             bench_doc.get("article"), dict) else None
@@ -68,7 +98,7 @@ class RigSetup:
                 self.scenario = validate(self.article.scenario_model, doc, self.scenario_path,
                                           applied)
             except RigInputError:
-                self._check_scenario_article(doc)      # another article's: say so
+                self._check_scenario_article(doc, self.scenario_path)      # another article's: say so
                 raise
             prof = getattr(self.scenario, "profile", None)
             if getattr(prof, "kind", None) == "table":
@@ -79,7 +109,8 @@ class RigSetup:
         self.overrides = {".".join(k): v for k, v in overrides.items()}
         check_setup(self)
 
-    def _read_tables(self, key, model, base, overrides):
+    def _read_tables(self, key: str, model: type[BaseModel], base: Path,
+                     overrides: dict[tuple[str, ...], Any]) -> tuple[dict[str, Any], Path]:
         """A table file of the article: every top-level table validated by `model`."""
         path = self._file_ref(key, base)
         doc = read_toml(path, self._set_name((key,)), self.file_sha256)
@@ -95,26 +126,26 @@ class RigSetup:
         return out, path
 
     # -- where a value came from -----------------------------------------------------
-    def _set_name(self, key):
+    def _set_name(self, key: tuple[str, ...]) -> str | None:
         name = self._overridden.get(key)
         return f"--set {name}" if name else None
 
-    def _file_ref(self, key, base):
+    def _file_ref(self, key: str, base: Path) -> Path:
         """The path a bench file key names: relative to the bench file, or to the working
         directory when it comes from --set."""
         value = getattr(self.bench, key)
         path = Path(value) if self._set_name((key,)) else base / value
         return path.resolve()
 
-    def _check_scenario_article(self, doc):
-        """A scenario that this article's schema refuses and that was written for another
-        article (it lies in that article's folder, or its tables are that article's) is
-        refused as such, not by the schema's error."""
+    def _check_scenario_article(self, doc: dict[str, Any], path: Path) -> None:
+        """A scenario (at path) that this article's schema refuses and that was written for
+        another article (it lies in that article's folder, or its tables are that
+        article's) is refused as such, not by the schema's error."""
         own = set(self.article.scenario_model.model_fields)
-        folder = self.scenario_path.resolve().parent
+        folder = path.resolve().parent
         home = folder.parent.name if folder.name == "scenarios" else None
         if home in known_articles() and home != self.article.name:
-            raise RigInputError(self.scenario_path, f"this scenario is for article {home}, "
+            raise RigInputError(path, f"this scenario is for article {home}, "
                                 f"and the bench is for {self.article.name}")
         if not set(doc) <= own:
             for other in known_articles():
@@ -125,10 +156,10 @@ class RigSetup:
                 except RigInputError:
                     continue
                 if set(doc) <= fields:
-                    raise RigInputError(self.scenario_path, f"this scenario is for article "
+                    raise RigInputError(path, f"this scenario is for article "
                                         f"{other}, and the bench is for {self.article.name}")
 
-    def refuse(self, keys, problem, path=None):
+    def refuse(self, keys: Any, problem: str, path: str | PathLike[str] | None = None) -> None:
         """Raise for a problem involving these keys (tuples as --set spells them; bench keys
         without prefix): the --set option if one of them was overridden, else the file."""
         if keys and isinstance(keys[0], str):
@@ -142,7 +173,7 @@ class RigSetup:
         raise RigInputError(path or self.bench_path, problem)
 
     # -- checks every article gets -----------------------------------------------------
-    def require_below_nyquist(self, keys):
+    def require_below_nyquist(self, keys: list[tuple[str, str]] | tuple[tuple[str, str], ...]) -> None:
         """Each (section, key) of the bench, a frequency in Hz, below the loop's Nyquist."""
         nyquist = 0.5 * self.bench.loop.rate_hz
         for section, key in keys:
@@ -152,12 +183,13 @@ class RigSetup:
                             f"{section}.{key} = {value:g} Hz is not below the loop's Nyquist "
                             f"frequency {nyquist:g} Hz (loop.rate_hz = {self.bench.loop.rate_hz:g})")
 
-    def signal_info(self, name):
+    def signal_info(self, name: str) -> tuple[Any, ...] | None:
         """(SI key, DBC signal name, DBC unit, SI per DBC unit, min SI, max SI) of a signal,
         or None."""
         return self.sensor_signals.get(name)
 
-    def require_in_signal_range(self, name, value, cfg_key, what):
+    def require_in_signal_range(self, name: str, value: float, cfg_key: tuple[str, ...],
+                                what: str) -> None:
         """value (SI) of signal `name` must lie within its DBC range: a limit outside it
         never trips (the value saturates first); a plant value outside it is clipped."""
         info = self.signal_info(name)
@@ -172,34 +204,34 @@ class RigSetup:
 
     # -- construction ------------------------------------------------------------------
     @property
-    def period_s(self):
+    def period_s(self) -> float:
         return 1.0 / self.bench.loop.rate_hz
 
     @property
-    def article_name(self):
+    def article_name(self) -> str:
         return self.article.name
 
     @property
-    def measurements(self):
+    def measurements(self) -> tuple[str, ...]:
         return tuple(self.bench.article.measurements)
 
     @property
-    def command_names(self):
+    def command_names(self) -> tuple[str, ...]:
         return tuple(c.name for c in self.bench.article.commands)
 
     @property
-    def rig_rx_frames(self):
+    def rig_rx_frames(self) -> list[Any]:
         """The frames the rig computer receives: the plant's (sensors) and the bench safety
         controller's, if the bench has one."""
-        frames = self.codec.sent_by("PLANT")
+        frames: list[Any] = self.codec.sent_by("PLANT")
         return frames + [self.bench_io_frame] if self.bench_io_frame is not None else frames
 
     @property
-    def safe_commands(self):
+    def safe_commands(self) -> tuple[float, ...]:
         return tuple(float(c.safe) for c in self.bench.article.commands)
 
-    def make_controller(self):
-        ctrl = self.article.controller.make_controller(self)
+    def make_controller(self) -> Controller:
+        ctrl: Controller = self.article.controller.make_controller(self)
         missing = missing_parts(ctrl, Controller)
         if missing:
             self.refuse(("article", "name"), f"article.name: {CONTROLLER_PACKAGE}.{self.article.name}"
@@ -212,8 +244,8 @@ class RigSetup:
                         f"{', '.join(ctrl.INTERNALS)}")
         return ctrl
 
-    def make_plant(self):
-        plant = self.article.plant.make_plant(self)
+    def make_plant(self) -> Plant:
+        plant: Plant = self.article.plant.make_plant(self)
         missing = missing_parts(plant, Plant)
         if missing:
             self.refuse(("article", "name"), f"article.name: {PLANT_PACKAGE}.{self.article.name}"
@@ -229,7 +261,7 @@ class RigSetup:
                         f"{unknown[0]} (it takes {', '.join(plant.COMMANDS)})")
         return plant
 
-    def documents(self):
+    def documents(self) -> dict[str, str]:
         """The run's full configuration as text, for the log's metadata."""
         docs = {"bench.toml": self.bench.model_dump_json(),
                 "plant.toml": self.plant.model_dump_json()}
