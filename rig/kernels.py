@@ -24,10 +24,11 @@ either way:
 
 The library lives in the user's cache, `$XDG_CACHE_HOME/ehps-rig/kernels/` (by default
 `~/.cache/ehps-rig/kernels/`; `RIG_KERNEL_DIR` elsewhere), never beside the installed
-sources: an installed package's folder is not the user's to write, and one cache serves
-every checkout and venv of the same sources (the name's hash tells them apart). Which
-modules hold kernels is found in the article packages (rig.config.articles.KERNEL_PACKAGES),
-as the rig finds the articles themselves.
+sources: an installed package's folder is not the user's to write. One cache serves every
+checkout, venv and install of the user's: the name's hash tells their libraries apart, and a
+build keeps the KEPT_LIBRARIES newest, so that two checkouts do not rebuild each other's
+away. Which modules hold kernels is found in the article packages
+(rig.config.articles.KERNEL_PACKAGES), as the rig finds the articles themselves.
 """
 import enum
 import fcntl
@@ -220,10 +221,21 @@ def build(directory):
             cc.export(export, signature)(jitted.py_func)
         cc.compile()
         os.replace(Path(tmp) / path.name, path)        # complete, then in place
-    for old in directory.glob(LIBRARY_PREFIX + "*"):
-        if old != path:
-            old.unlink(missing_ok=True)
+    prune_libraries(directory, keep=path)
     return path
+
+
+KEPT_LIBRARIES = 8    # the cache serves several checkouts and venvs: each keeps its own
+
+
+def prune_libraries(directory, keep=None):
+    """Remove all but the KEPT_LIBRARIES most recently built libraries in directory (never
+    `keep`): one user's checkouts, venvs and installs share the cache, each with the
+    library of its own sources, and none may remove another's that is still in use."""
+    libraries = sorted(Path(directory).glob(LIBRARY_PREFIX + "*"),
+                       key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in [p for p in libraries if p != keep][KEPT_LIBRARIES - 1:]:
+        old.unlink(missing_ok=True)
 
 
 def substeps_per_period(period_s, substep_s):

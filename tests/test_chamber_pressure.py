@@ -14,26 +14,10 @@ import pytest
 from scipy import signal
 
 from rig_controllers.closed_centre_ehps.pressure import (
-    C_BIAS,
-    C_CAPACITANCE,
-    C_DT,
-    C_GAMMA,
-    C_K_FLOW,
-    C_KC,
-    C_KP0,
-    C_KQ,
-    C_LEAD_A1,
-    C_LEAD_B0,
-    C_LEAD_B1,
-    C_P_FLOOR,
-    C_SECTION_U,
-    C_SECTION_Y,
-    C_SUPPLY,
-    C_X_IN,
-    C_X_LIMIT,
-    C_X_OUT,
     N_CHAMBER_STATE,
+    ChamberParam,
     ChamberPressureController,
+    ChamberState,
     chamber_estimates,
     chamber_pressure_step,
 )
@@ -74,12 +58,13 @@ WV = 2.0 * math.pi * WV_HZ
 def test_the_constants_are_eq_13_s_definitions():
     c = controller(gamma=0.25).parameters()
     b, a = tustin([1.0 / WV, 1.0], [ALPHA / WV, 1.0])           # (s/w_v + 1)/(a s/w_v + 1)
-    expected = {C_KP0: 2.0 * math.pi * FC * V / BETA, C_GAMMA: 0.25, C_CAPACITANCE: V / BETA,
-                C_SUPPLY: PS, C_K_FLOW: K_FLOW, C_BIAS: BIAS, C_X_LIMIT: 1.0 - BIAS,
-                C_LEAD_B0: b[0], C_LEAD_B1: b[1], C_LEAD_A1: a[1], C_DT: DT}
+    cp = ChamberParam
+    expected = {cp.KP0: 2.0 * math.pi * FC * V / BETA, cp.GAMMA: 0.25, cp.CAPACITANCE: V / BETA,
+                cp.SUPPLY: PS, cp.K_FLOW: K_FLOW, cp.BIAS: BIAS, cp.X_LIMIT: 1.0 - BIAS,
+                cp.LEAD_B0: b[0], cp.LEAD_B1: b[1], cp.LEAD_A1: a[1], cp.DT: DT}
     for index, value in expected.items():
         assert c[index] == pytest.approx(value, rel=1e-12, abs=0), index
-    assert 0.0 < c[C_P_FLOOR] < 0.01 * PS          # a floor under the estimates' roots
+    assert 0.0 < c[ChamberParam.P_FLOOR] < 0.01 * PS          # a floor under the estimates' roots
     assert len(c) == 12
 
 
@@ -114,10 +99,10 @@ def test_the_per_sample_law_is_the_bilinear_eq_13_where_the_estimates_hold(gamma
     for ek in e:
         x_in, x_out = chamber_pressure_step(s, S_AT, c, P_AT, p + ek, p)
         assert x_in + x_out == pytest.approx(2.0 * BIAS, rel=1e-12)
-        assert (s[S_AT + C_X_IN], s[S_AT + C_X_OUT]) == (x_in, x_out)
+        assert (s[S_AT + ChamberState.X_IN], s[S_AT + ChamberState.X_OUT]) == (x_in, x_out)
         u.append(0.5 * (x_in - x_out))
-        kqs.append(s[S_AT + C_KQ])
-        kcs.append(s[S_AT + C_KC])
+        kqs.append(s[S_AT + ChamberState.KQ])
+        kcs.append(s[S_AT + ChamberState.KC])
     # the same rational arithmetic in double precision, in different orders and forms
     # (measured: 3.4e-13 of the largest opening over the 300 samples)
     assert np.max(np.abs(np.array(u) - u_ref)) <= 1e-11 * np.max(np.abs(u_ref))
@@ -157,7 +142,7 @@ def test_saturated_the_opening_is_full_and_the_integral_is_held(sign):
     for _ in range(20):
         out = chamber_pressure_step(s, S_AT, c, P_AT, p + sign * 100e5, p)
         assert out == ((1.0, 0.0) if sign > 0 else (0.0, 1.0))
-        held.append(s[S_AT + C_SECTION_Y])
+        held.append(s[S_AT + ChamberState.SECTION_Y])
     assert held == [0.0] * 20
     # the error reversed: the opening leaves the saturation on the next sample
     out = chamber_pressure_step(s, S_AT, c, P_AT, p - sign * 100e5, p)
@@ -200,11 +185,11 @@ def test_an_empty_chamber_s_estimates_are_taken_at_the_floor():
     """At 0 Pa the square root of eq 31 and 35 would vanish: the step evaluates eq 30-35 at
     its floor parameter instead (K^_q = k (sqrt(p_s - f) + sqrt(f)))."""
     s, c = arrays(controller())
-    floor = c[P_AT + C_P_FLOOR]
+    floor = c[P_AT + ChamberParam.P_FLOOR]
     chamber_pressure_step(s, S_AT, c, P_AT, 0.0, 0.0)
-    assert s[S_AT + C_KQ] == pytest.approx(
+    assert s[S_AT + ChamberState.KQ] == pytest.approx(
         K_FLOW * (math.sqrt(PS - floor) + math.sqrt(floor)), rel=1e-12)
-    assert s[S_AT + C_KC] == pytest.approx(
+    assert s[S_AT + ChamberState.KC] == pytest.approx(
         K_FLOW * BIAS * (0.5 / math.sqrt(PS - floor) + 0.5 / math.sqrt(floor)), rel=1e-12)
 
 
@@ -215,14 +200,14 @@ def test_with_both_valves_closed_the_first_section_is_an_integrator_of_a_long_ti
     sections at that tau_c."""
     p = 0.5 * PS
     s, c = arrays(controller())
-    s[S_AT + C_X_IN] = s[S_AT + C_X_OUT] = 0.0
+    s[S_AT + ChamberState.X_IN] = s[S_AT + ChamberState.X_OUT] = 0.0
     e = 1e3
     x_in, x_out = chamber_pressure_step(s, S_AT, c, P_AT, p + e, p)
-    assert s[S_AT + C_KC] == 0.0
+    assert s[S_AT + ChamberState.KC] == 0.0
     kq = K_FLOW * 2.0 * math.sqrt(p)
     tau_c = (V / BETA) / 1e-16
     b0 = tustin([tau_c, 1.0], [tau_c, 0.0])[0][0] * tustin([1.0 / WV, 1.0],
                                                           [ALPHA / WV, 1.0])[0][0]
     u = 2.0 * math.pi * FC * V / BETA / kq * b0 * e
     assert (x_in, x_out) == pytest.approx((BIAS + u, BIAS - u), rel=1e-12, abs=0)
-    assert s[S_AT + C_SECTION_U] == e
+    assert s[S_AT + ChamberState.SECTION_U] == e

@@ -112,3 +112,22 @@ def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     assert ctrl.right.parameters() == ctrl.left.parameters()      # one set for both
     assert len(ctrl._params) == steering.K_CHAMBER + len(ctrl.right.parameters())
     assert len(ctrl._state) == steering.N_STATE
+
+
+def test_a_build_keeps_the_other_checkouts_libraries(tmp_path):
+    """The cache is one user's, shared by their checkouts and venvs: a build keeps the
+    newest KEPT_LIBRARIES (the one it made among them) and removes only older ones, so that
+    two checkouts of different sources do not rebuild each other's library away."""
+    paths = []
+    for i in range(12):
+        p = tmp_path / f"{kernel.LIBRARY_PREFIX}{i:02d}.so"
+        p.write_bytes(b"")
+        os.utime(p, (1_000_000 + i, 1_000_000 + i))      # 11 is the newest
+        paths.append(p)
+    (tmp_path / "other.so").write_bytes(b"")            # not a library of the rig's
+    made = paths[0]                                      # the oldest, just made (kept)
+    kernel.prune_libraries(tmp_path, keep=made)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    expected = sorted([made.name, "other.so"]
+                      + [p.name for p in paths[-(kernel.KEPT_LIBRARIES - 1):]])
+    assert left == expected and len(left) == kernel.KEPT_LIBRARIES + 1

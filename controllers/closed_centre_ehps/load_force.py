@@ -9,7 +9,9 @@ rack motion. Output: load-valve spool reference, a fraction of rated stroke in [
 The class is the controller's design (constants, state at reset); `load_force_step` is its
 per-sample law, compiled into the rig controller's kernel (controllers/closed_centre_ehps/rig_controller.py).
 """
-from rig.kernels import compiled
+from enum import auto
+
+from rig.kernels import Layout, compiled
 from rig_controllers.discrete import (
     clamp_holding_integral,
     first_order_df2t,
@@ -17,11 +19,31 @@ from rig_controllers.discrete import (
     lead_lag,
 )
 
-# its state and parameters, from their offsets in the controller's arrays
-L_LEAD_Z, L_INTEGRAL_U, L_INTEGRAL_Y, L_FORCE_REF = range(4)
-N_LOAD_STATE = 4
-L_STIFFNESS, L_GAIN, L_INTEGRAL_TIME, L_LEAD_B0, L_LEAD_B1, L_LEAD_A1, L_DT = range(7)
-N_LOAD_PARAMETERS = 7
+
+class LoadState(Layout):
+    """The load-force loop's state, from its offset in the controller's state array."""
+    LEAD_Z = auto()
+    INTEGRAL_U = auto()
+    INTEGRAL_Y = auto()
+    FORCE_REF = auto()
+
+
+N_LOAD_STATE = len(LoadState)
+
+
+class LoadParam(Layout):
+    """The load-force loop's parameters, from their offset in the controller's parameter
+    array."""
+    STIFFNESS = auto()
+    GAIN = auto()
+    INTEGRAL_TIME = auto()
+    LEAD_B0 = auto()
+    LEAD_B1 = auto()
+    LEAD_A1 = auto()
+    DT = auto()
+
+
+N_LOAD_PARAMETERS = len(LoadParam)
 
 
 class LoadForceController:
@@ -49,16 +71,16 @@ class LoadForceController:
 @compiled
 def load_force_step(s, o, c, q, rack_position_m, load_force_n):
     """One sample with state s[o:] and parameters c[q:]: the load valve's spool reference."""
-    f_ref = -c[q + L_STIFFNESS] * rack_position_m
-    s[o + L_FORCE_REF] = f_ref
+    f_ref = -c[q + LoadParam.STIFFNESS] * rack_position_m
+    s[o + LoadState.FORCE_REF] = f_ref
     e = f_ref - load_force_n
     # the integral 1/(T_i s)
-    i_new = first_order_section(e, s[o + L_INTEGRAL_U], s[o + L_INTEGRAL_Y], 0.0, 1.0,
-                                c[q + L_INTEGRAL_TIME], 0.0, c[q + L_DT])
-    lead, z = first_order_df2t(c[q + L_LEAD_B0], c[q + L_LEAD_B1], c[q + L_LEAD_A1],
-                               s[o + L_LEAD_Z], e + i_new)
-    s[o + L_LEAD_Z] = z
-    u, i_new = clamp_holding_integral(c[q + L_GAIN] * lead, 1.0, i_new, s[o + L_INTEGRAL_Y])
-    s[o + L_INTEGRAL_U] = e
-    s[o + L_INTEGRAL_Y] = i_new
+    i_new = first_order_section(e, s[o + LoadState.INTEGRAL_U], s[o + LoadState.INTEGRAL_Y], 0.0, 1.0,
+                                c[q + LoadParam.INTEGRAL_TIME], 0.0, c[q + LoadParam.DT])
+    lead, z = first_order_df2t(c[q + LoadParam.LEAD_B0], c[q + LoadParam.LEAD_B1], c[q + LoadParam.LEAD_A1],
+                               s[o + LoadState.LEAD_Z], e + i_new)
+    s[o + LoadState.LEAD_Z] = z
+    u, i_new = clamp_holding_integral(c[q + LoadParam.GAIN] * lead, 1.0, i_new, s[o + LoadState.INTEGRAL_Y])
+    s[o + LoadState.INTEGRAL_U] = e
+    s[o + LoadState.INTEGRAL_Y] = i_new
     return u

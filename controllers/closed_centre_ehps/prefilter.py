@@ -6,18 +6,39 @@ the filtered load-pressure reference, one sample at a time. Each class is a filt
 (its kind, constants and state at reset); `prefilter_step` is the per-sample law of all
 three, compiled into the rig controller's kernel (controllers/closed_centre_ehps/rig_controller.py).
 """
+from enum import auto
+
 import numpy as np
 
-from rig.kernels import compiled
+from rig.kernels import Layout, compiled
 from rig_controllers.discrete import first_order_df2t, first_order_lowpass, first_order_section
 
 KIND_NONE, KIND_LOWPASS, KIND_OPEN_CENTRE = 0.0, 1.0, 2.0
-# parameters, from their offset in the controller's parameter array
-F_KIND, F_B0, F_B1, F_A1, F_TORQUE0, F_TORQUE_STEP, F_DT = range(7)
-N_PREFILTER_PARAMETERS = 7
-# state: the low-pass filter's, or the open-centre section's last input and output
-F_Z, F_U, F_Y = range(3)
-N_PREFILTER_STATE = 3
+
+
+class PrefilterParam(Layout):
+    """The pre-filter's parameters, from their offset in the controller's parameter array."""
+    KIND = auto()
+    B0 = auto()
+    B1 = auto()
+    A1 = auto()
+    TORQUE0 = auto()
+    TORQUE_STEP = auto()
+    DT = auto()
+
+
+N_PREFILTER_PARAMETERS = len(PrefilterParam)
+
+
+class PrefilterState(Layout):
+    """The pre-filter's state, from its offset in the controller's state array: the
+    low-pass filter's, or the open-centre section's last input and output."""
+    Z = auto()
+    U = auto()
+    Y = auto()
+
+
+N_PREFILTER_STATE = len(PrefilterState)
 
 
 class NoPrefilter:
@@ -101,18 +122,19 @@ def table_lookup(table, x0, dx, x):
 def prefilter_step(s, o, c, q, table, p_static_pa, torque_nm):
     """One sample of the pre-filter with state s[o:], parameters c[q:] and (open-centre)
     the time-constant table: the filtered load-pressure reference."""
-    kind = c[q + F_KIND]
+    kind = c[q + PrefilterParam.KIND]
     if kind == KIND_NONE:
         return p_static_pa
     if kind == KIND_LOWPASS:
-        y, z = first_order_df2t(c[q + F_B0], c[q + F_B1], c[q + F_A1], s[o + F_Z], p_static_pa)
-        s[o + F_Z] = z
+        y, z = first_order_df2t(c[q + PrefilterParam.B0], c[q + PrefilterParam.B1],
+                                c[q + PrefilterParam.A1], s[o + PrefilterState.Z], p_static_pa)
+        s[o + PrefilterState.Z] = z
         return y
-    tau = table_lookup(table, c[q + F_TORQUE0], c[q + F_TORQUE_STEP], torque_nm)
-    y = first_order_section(p_static_pa, s[o + F_U], s[o + F_Y], 0.0, 1.0, tau, 1.0,
-                            c[q + F_DT])
-    s[o + F_U] = p_static_pa
-    s[o + F_Y] = y
+    tau = table_lookup(table, c[q + PrefilterParam.TORQUE0], c[q + PrefilterParam.TORQUE_STEP], torque_nm)
+    y = first_order_section(p_static_pa, s[o + PrefilterState.U], s[o + PrefilterState.Y], 0.0, 1.0, tau, 1.0,
+                            c[q + PrefilterParam.DT])
+    s[o + PrefilterState.U] = p_static_pa
+    s[o + PrefilterState.Y] = y
     return y
 
 

@@ -16,8 +16,9 @@ The class is the loop's design (its constants, checked, and its state at reset);
 (controllers/closed_centre_ehps/rig_controller.py) and working on that kernel's state and parameter arrays.
 """
 import math
+from enum import auto
 
-from rig.kernels import compiled
+from rig.kernels import Layout, compiled
 from rig_controllers.discrete import (
     clamp_holding_integral,
     first_order_df2t,
@@ -25,12 +26,36 @@ from rig_controllers.discrete import (
     lead_lag,
 )
 
-# one chamber loop's state, from its offset in the controller's state array
-C_LEAD_Z, C_SECTION_U, C_SECTION_Y, C_X_IN, C_X_OUT, C_KQ, C_KC = range(7)
-N_CHAMBER_STATE = 7
-# its parameters, from their offset in the controller's parameter array
-(C_KP0, C_GAMMA, C_CAPACITANCE, C_SUPPLY, C_K_FLOW, C_BIAS, C_X_LIMIT, C_P_FLOOR, C_LEAD_B0,
- C_LEAD_B1, C_LEAD_A1, C_DT) = range(12)
+
+class ChamberState(Layout):
+    """One chamber loop's state, from its offset in the controller's state array."""
+    LEAD_Z = auto()
+    SECTION_U = auto()
+    SECTION_Y = auto()
+    X_IN = auto()
+    X_OUT = auto()
+    KQ = auto()
+    KC = auto()
+
+
+N_CHAMBER_STATE = len(ChamberState)
+
+
+class ChamberParam(Layout):
+    """One chamber loop's parameters, from their offset in the controller's parameter
+    array (one set for both chambers)."""
+    KP0 = auto()
+    GAMMA = auto()
+    CAPACITANCE = auto()
+    SUPPLY = auto()
+    K_FLOW = auto()
+    BIAS = auto()
+    X_LIMIT = auto()
+    P_FLOOR = auto()
+    LEAD_B0 = auto()
+    LEAD_B1 = auto()
+    LEAD_A1 = auto()
+    DT = auto()
 
 
 def pressure_loop_gain(crossover_hz, chamber_volume_m3, bulk_modulus_pa):
@@ -92,27 +117,28 @@ def chamber_estimates(p_pa, x_in, x_out, ps, k_flow, p_floor):
 def chamber_pressure_step(s, o, c, q, p_ref_pa, p_meas_pa):
     """One sample of the chamber loop with state s[o:] and parameters c[q:]: returns the
     (meter-in, meter-out) openings as fractions of rated stroke."""
-    kq, kc = chamber_estimates(p_meas_pa, s[o + C_X_IN], s[o + C_X_OUT], c[q + C_SUPPLY],
-                               c[q + C_K_FLOW], c[q + C_P_FLOOR])
-    s[o + C_KQ] = kq
-    s[o + C_KC] = kc
+    kq, kc = chamber_estimates(p_meas_pa, s[o + ChamberState.X_IN], s[o + ChamberState.X_OUT],
+                               c[q + ChamberParam.SUPPLY], c[q + ChamberParam.K_FLOW],
+                               c[q + ChamberParam.P_FLOOR])
+    s[o + ChamberState.KQ] = kq
+    s[o + ChamberState.KC] = kc
     e = p_ref_pa - p_meas_pa
-    g = c[q + C_GAMMA]
-    tau_c = c[q + C_CAPACITANCE] / (1e-16 if 1e-16 > kc else kc)
+    g = c[q + ChamberParam.GAMMA]
+    tau_c = c[q + ChamberParam.CAPACITANCE] / (1e-16 if 1e-16 > kc else kc)
     # (tau_c s + 1)/(tau_c s + gamma) = 1 + (1 - gamma)/(tau_c s + gamma)
-    i_new = first_order_section(e, s[o + C_SECTION_U], s[o + C_SECTION_Y], 0.0, 1.0 - g,
-                                tau_c, g, c[q + C_DT])
-    lead, z = first_order_df2t(c[q + C_LEAD_B0], c[q + C_LEAD_B1], c[q + C_LEAD_A1],
-                               s[o + C_LEAD_Z], e + i_new)
-    s[o + C_LEAD_Z] = z
-    u, i_new = clamp_holding_integral(c[q + C_KP0] / kq * lead, c[q + C_X_LIMIT], i_new,
-                                      s[o + C_SECTION_Y])
-    s[o + C_SECTION_U] = e
-    s[o + C_SECTION_Y] = i_new
-    x_in = c[q + C_BIAS] + u
-    x_out = c[q + C_BIAS] - u
+    i_new = first_order_section(e, s[o + ChamberState.SECTION_U], s[o + ChamberState.SECTION_Y], 0.0, 1.0 - g,
+                                tau_c, g, c[q + ChamberParam.DT])
+    lead, z = first_order_df2t(c[q + ChamberParam.LEAD_B0], c[q + ChamberParam.LEAD_B1], c[q + ChamberParam.LEAD_A1],
+                               s[o + ChamberState.LEAD_Z], e + i_new)
+    s[o + ChamberState.LEAD_Z] = z
+    u, i_new = clamp_holding_integral(c[q + ChamberParam.KP0] / kq * lead, c[q + ChamberParam.X_LIMIT], i_new,
+                                      s[o + ChamberState.SECTION_Y])
+    s[o + ChamberState.SECTION_U] = e
+    s[o + ChamberState.SECTION_Y] = i_new
+    x_in = c[q + ChamberParam.BIAS] + u
+    x_out = c[q + ChamberParam.BIAS] - u
     x_in = 0.0 if 0.0 > x_in else x_in
     x_out = 0.0 if 0.0 > x_out else x_out
-    s[o + C_X_IN] = x_in
-    s[o + C_X_OUT] = x_out
+    s[o + ChamberState.X_IN] = x_in
+    s[o + ChamberState.X_OUT] = x_out
     return x_in, x_out

@@ -22,10 +22,10 @@ import numpy as np
 from rig.kernels import Layout, compiled
 from rig_controllers.closed_centre_ehps.boost import open_centre_load_pressure
 from rig_controllers.closed_centre_ehps.load_force import (
-    L_FORCE_REF,
     N_LOAD_PARAMETERS,
     N_LOAD_STATE,
     LoadForceController,
+    LoadState,
     load_force_step,
 )
 from rig_controllers.closed_centre_ehps.prefilter import (
@@ -35,10 +35,9 @@ from rig_controllers.closed_centre_ehps.prefilter import (
     prefilter_step,
 )
 from rig_controllers.closed_centre_ehps.pressure import (
-    C_KC,
-    C_KQ,
     N_CHAMBER_STATE,
     ChamberPressureController,
+    ChamberState,
     chamber_pressure_step,
 )
 from rig_controllers.discrete import filtered_derivative, first_order_df2t
@@ -89,12 +88,23 @@ S_PREFILTER = S_LOAD + N_LOAD_STATE
 S_RIGHT = S_PREFILTER + N_PREFILTER_STATE
 S_LEFT = S_RIGHT + N_CHAMBER_STATE
 N_STATE = S_LEFT + N_CHAMBER_STATE
-# its parameter array: the controller's own, then the load loop's, the pre-filter's and the
-# chamber loops' (one set for both)
-(K_CLOSED_CENTRE, K_FLOW_PER_VELOCITY, K_MAX_LOAD_PRESSURE, K_OFFSET, K_VELOCITY_B0,
- K_VELOCITY_B1, K_VELOCITY_A1, K_VALVE) = range(8)
+
+
+class Param(Layout):
+    """The controller's own parameters, at the start of its parameter array (the load
+    loop's, the pre-filter's and the chamber loops' follow: K_LOAD, K_PREFILTER, K_CHAMBER)."""
+    CLOSED_CENTRE = auto()
+    FLOW_PER_VELOCITY = auto()
+    MAX_LOAD_PRESSURE = auto()
+    OFFSET = auto()
+    VELOCITY_B0 = auto()
+    VELOCITY_B1 = auto()
+    VELOCITY_A1 = auto()
+    VALVE = auto()
+
+
 N_VALVE_CONSTANTS = 6                   # OpenCentreValve.load_pressure_constants()
-K_LOAD = K_VALVE + N_VALVE_CONSTANTS
+K_LOAD = Param.VALVE + N_VALVE_CONSTANTS
 K_PREFILTER = K_LOAD + N_LOAD_PARAMETERS
 K_CHAMBER = K_PREFILTER + N_PREFILTER_PARAMETERS
 
@@ -193,11 +203,11 @@ class RigController:
 def boost_reference(torque_nm, rack_velocity_m_s, c):
     """Static reference p_L(T, q) of eq 5 with the load-flow term of eq 14, limited to the
     configured maximum (parameters c, K_*)."""
-    q = c[K_FLOW_PER_VELOCITY] * rack_velocity_m_s
+    q = c[Param.FLOW_PER_VELOCITY] * rack_velocity_m_s
     q = 0.8 if q > 0.8 else (-0.8 if q < -0.8 else q)
-    p = open_centre_load_pressure(torque_nm, q, c[K_VALVE], c[K_VALVE + 1], c[K_VALVE + 2],
-                                  c[K_VALVE + 3], c[K_VALVE + 4], c[K_VALVE + 5])
-    m = c[K_MAX_LOAD_PRESSURE]
+    p = open_centre_load_pressure(torque_nm, q, c[Param.VALVE], c[Param.VALVE + 1], c[Param.VALVE + 2],
+                                  c[Param.VALVE + 3], c[Param.VALVE + 4], c[Param.VALVE + 5])
+    m = c[Param.MAX_LOAD_PRESSURE]
     return m if p > m else (-m if p < -m else p)
 
 
@@ -205,15 +215,15 @@ def boost_reference(torque_nm, rack_velocity_m_s, c):
 def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left, out):
     """One control period of the rig controller with state s and parameters c: writes the
     COMMANDS, then the INTERNALS, into out."""
-    v, z = first_order_df2t(c[K_VELOCITY_B0], c[K_VELOCITY_B1], c[K_VELOCITY_A1],
+    v, z = first_order_df2t(c[Param.VELOCITY_B0], c[Param.VELOCITY_B1], c[Param.VELOCITY_A1],
                             s[S_VELOCITY_Z], x_rack)
     s[S_VELOCITY_Z] = z
     p_static = boost_reference(torque, v, c)
     load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, x_rack, load_force)
-    if c[K_CLOSED_CENTRE] > 0.5:
+    if c[Param.CLOSED_CENTRE] > 0.5:
         p_ref = prefilter_step(s, S_PREFILTER, c, K_PREFILTER, table, p_static, torque)
-        pr_ref = c[K_OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
-        pl_ref = c[K_OFFSET] + (-p_ref if p_ref < 0.0 else 0.0)
+        pr_ref = c[Param.OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
+        pl_ref = c[Param.OFFSET] + (-p_ref if p_ref < 0.0 else 0.0)
         ri, ro = chamber_pressure_step(s, S_RIGHT, c, K_CHAMBER, pr_ref, p_right)
         li, lo = chamber_pressure_step(s, S_LEFT, c, K_CHAMBER, pl_ref, p_left)
     else:       # the hydromechanical valve works; the assistance servo valves stay shut
@@ -228,9 +238,9 @@ def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left
     out[Out.REFERENCE_LOAD_PRESSURE_PA] = p_ref
     out[Out.REFERENCE_RIGHT_PRESSURE_PA] = pr_ref
     out[Out.REFERENCE_LEFT_PRESSURE_PA] = pl_ref
-    out[Out.KQ_HAT_RIGHT_M3_S] = s[S_RIGHT + C_KQ]
-    out[Out.KC_HAT_RIGHT_M3_S_PA] = s[S_RIGHT + C_KC]
-    out[Out.KQ_HAT_LEFT_M3_S] = s[S_LEFT + C_KQ]
-    out[Out.KC_HAT_LEFT_M3_S_PA] = s[S_LEFT + C_KC]
+    out[Out.KQ_HAT_RIGHT_M3_S] = s[S_RIGHT + ChamberState.KQ]
+    out[Out.KC_HAT_RIGHT_M3_S_PA] = s[S_RIGHT + ChamberState.KC]
+    out[Out.KQ_HAT_LEFT_M3_S] = s[S_LEFT + ChamberState.KQ]
+    out[Out.KC_HAT_LEFT_M3_S_PA] = s[S_LEFT + ChamberState.KC]
     out[Out.RACK_VELOCITY_M_S] = v
-    out[Out.LOAD_FORCE_REFERENCE_N] = s[S_LOAD + L_FORCE_REF]
+    out[Out.LOAD_FORCE_REFERENCE_N] = s[S_LOAD + LoadState.FORCE_REF]
