@@ -101,13 +101,25 @@ def library_key(sources):
     return h.hexdigest()[:20]
 
 
+def user_cache():
+    """The rig's folder of the user's cache: $XDG_CACHE_HOME/ehps-rig (~/.cache/ehps-rig)."""
+    cache = os.environ.get("XDG_CACHE_HOME") or ""
+    base = Path(cache) if Path(cache).is_absolute() else Path.home() / ".cache"
+    return base / "ehps-rig"
+
+
 def kernel_dir():
     """Where the library is kept: RIG_KERNEL_DIR, else the user's cache (XDG)."""
     if os.environ.get(DIR_ENV):
         return Path(os.environ[DIR_ENV])
-    cache = os.environ.get("XDG_CACHE_HOME") or ""
-    base = Path(cache) if Path(cache).is_absolute() else Path.home() / ".cache"
-    return base / "ehps-rig" / "kernels"
+    return user_cache() / "kernels"
+
+
+def numba_cache_dir():
+    """Where numba's JIT keeps what it compiled (NUMBA_CACHE_DIR, unless set): the user's
+    cache, never __pycache__ beside the sources, which an installed package's are not the
+    user's to write (and which would outlive an uninstall)."""
+    return user_cache() / "numba"
 
 
 def library_path(directory=None, sources=None):
@@ -188,6 +200,7 @@ def compiled(signature=None):
         export = f"{func.__module__.replace('.', '_')}__{func.__name__}"
         if library is not None:
             return getattr(library, export) if signature else func
+        os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
         from numba import njit
         jitted = njit(cache=True)(func)
         if signature:

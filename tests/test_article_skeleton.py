@@ -92,3 +92,20 @@ def test_a_missing_article_names_the_known_ones(project, tmp_path):
     assert "no test article 'no_such_article'" in out.stderr
     assert f"known: closed_centre_ehps, hps_variable_ratio, steering_unit_end_stop, {NAME}, " \
            f"wheel_loader_osp" in out.stderr
+
+
+def test_the_project_folders_article_goes_by_its_name_there(project, tmp_path):
+    """In its project folder the article is one of the known ones: listed, and replayed by
+    its name (its default scenario) and by ARTICLE/NAME, as a shipped one is."""
+    listed = json.loads(_rig(project, "articles", "--json").stdout)
+    assert [r["article"] for r in listed] == sorted(
+        ["closed_centre_ehps", "hps_variable_ratio", "steering_unit_end_stop",
+         "wheel_loader_osp", NAME])
+    for spec in (NAME, f"{NAME}/step"):
+        out = tmp_path / (spec.replace("/", "-") + ".mcap")
+        r = _rig(project, "replay", spec, "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        assert read_log(out).metadata["rig.run"]["article"] == NAME
+    # elsewhere it is not known: the folder is the project's, not the installation's
+    r = _rig(tmp_path, "replay", NAME, "--out", str(tmp_path / "elsewhere.mcap"))
+    assert r.returncode == 2 and f"no article {NAME!r}" in r.stderr

@@ -460,7 +460,8 @@ def test_every_log_carries_its_provenance_and_inspect_prints_it(tmp_path):
         assert prov["commit"] == head.stdout.strip()
     assert prov["dut"] is None and prov["operator"] is None
     text = rig("inspect", str(out)).stdout
-    assert f"software {prov['commit']}" in text
+    from importlib.metadata import version
+    assert f"software ehps-rig {version('ehps-rig')} {prov['commit']}" in text
     assert f"config {next(iter(prov['config_sha256']))} sha256" in text
 
 

@@ -375,3 +375,18 @@ def test_a_tare_never_writes_into_the_shipped_configuration(tmp_path, capsys):
             "is the shipped configuration, not a bench's own", source="--calibration")
     assert not (tmp_path / "logs").exists()               # nothing ran
     assert sorted(p.relative_to(SHIPPED_CONFIG) for p in SHIPPED_CONFIG.rglob("*")) == before
+
+
+def test_names_that_are_no_article_or_sweep_are_refused_naming_the_known_ones(capsys, tmp_path):
+    """A bench, scenario or sweep given by a name that is neither a file nor a known one is
+    one line naming what there is."""
+    from rig.config import SHIPPED_CONFIG
+    from rig.config.articles import resolve_sweep
+    refused(capsys, ["analyze", "--bench", "nosuch"], "no article 'nosuch'",
+            "known: closed_centre_ehps", source="--bench")
+    refused(capsys, ["replay", "nosuch", "--out", tmp_path / "x.mcap"], "no article 'nosuch'",
+            source="scenario")
+    refused(capsys, ["sweep", "nosuch", "--out", tmp_path / "sw"], "no shipped sweep",
+            "smoke", source="sweep")
+    assert resolve_sweep("smoke") == SHIPPED_CONFIG / "sweeps" / "smoke.toml"
+    assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "sw").exists()

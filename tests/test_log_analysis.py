@@ -85,9 +85,39 @@ def test_boost_curve_plot_and_compare(default_replay, lowpass_log, tmp_path, cap
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert main(["inspect", default_replay[0].path, "--compare", str(lowpass_log)]) == 0
     out = capsys.readouterr().out
-    line = [ln for ln in out.splitlines() if "oscillation episodes" in ln][0]
+    line = [ln for ln in out.splitlines()
+            if ln.startswith("load_pressure [bar] oscillation episodes")][0]
     assert line.split()[-2:] == ["0", "12"]
     png2 = tmp_path / "cmp.png"
     assert main(["inspect", default_replay[0].path, "--compare", str(lowpass_log), "--plot",
                  "sensors.load_pressure_bar", "-o", str(png2)]) == 0
     assert png2.stat().st_size > 1000
+
+
+def test_compare_takes_any_articles_signals(tmp_path, capsys):
+    """Two runs of an article other than the closed-centre rig side by side: a row for every
+    measurement both logs have, the oscillation rows for each pressure among them, and
+    the figures the logs' own values give."""
+    from rig.config import default_bench, default_scenario
+    from rig.logs.inspect import compare_table
+    from rig.logs.reader import read_log
+    bench = default_bench("steering_unit_end_stop")
+    logs = []
+    for i, duration in enumerate((0.5, 0.8)):
+        out = tmp_path / f"es{i}.mcap"
+        assert main(["replay", str(default_scenario(bench)), "--out", str(out),
+                     "--set", f"scenario.duration_s={duration}", "--no-progress"]) == 0
+        logs.append(read_log(out))
+    capsys.readouterr()
+    assert main(["inspect", str(logs[0].path), "--compare", str(logs[1].path)]) == 0
+    rows = {r["measure"]: (r["a"], r["b"]) for r in compare_table(*logs)["rows"]}
+    from rig.logs.fields import quantity
+    fields = [f for f in logs[0].channels["/rig/sensors"].fields if f != "cycle"]
+    assert fields and all(any(m.startswith(quantity(f) + " [") and m.endswith("max |x|")
+                              for m in rows) for f in fields)
+    wheel = logs[1].channels["/rig/sensors"]
+    speeds = [p["steering_wheel_speed_rad_s"] for p in wheel.payloads]
+    assert rows["steering_wheel_speed [deg/s] max |x|"][1] == pytest.approx(
+        max(abs(v) for v in speeds) * 180.0 / math.pi)
+    pressures = [f for f in fields if f.endswith("_pa")]
+    assert pressures and all(f"{f[:-3]} [bar] oscillation episodes" in rows for f in pressures)

@@ -3,13 +3,14 @@ then run from an empty temporary folder, so that nothing of the checkout is foun
 accident. Checks what a newcomer does first: `rig --version`, `rig articles` (the four
 shipped articles), a replay of each article's default scenario by name and its summary,
 `rig analyze` of the closed-centre rig, and `rig test` of a shipped plan against the
-simulated plant; and that no generic top-level package and no compiled library lands in
-site-packages.
+simulated plant; and that no generic top-level package lands in site-packages, nor
+anything the rig compiles (its kernel library, numba's JIT cache).
 
     python tools/wheel_smoke.py dist/ehps_rig-0.2.0-py3-none-any.whl
 
 Exit 0 when every step does what it should; otherwise the step and its output."""
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -19,10 +20,13 @@ from pathlib import Path
 INSTALLED_TOPS = {"rig", "rig_controllers", "rig_plant_models", "rig_config"}
 
 
+ENV = dict(os.environ)      # with a cache of the smoke's own (main): a lab PC's first run
+
+
 def step(what, argv, cwd, ok=(0,)):
     print(f"wheel smoke: {what}: {' '.join(map(str, argv))}", flush=True)
     r = subprocess.run(list(map(str, argv)), cwd=cwd, capture_output=True, text=True,
-                       timeout=900)
+                       timeout=900, env=ENV)
     if r.returncode not in ok:
         sys.stdout.write(r.stdout[-4000:])
         sys.stderr.write(r.stderr[-4000:])
@@ -39,6 +43,11 @@ def main(argv=None):
         tmp = Path(tmp)
         env_dir, work = tmp / "venv", tmp / "work"
         work.mkdir()
+        # nothing built before: the kernels are compiled by the first replay, into this
+        # cache, as on a lab PC that has never run the rig
+        ENV.update(XDG_CACHE_HOME=str(tmp / "cache"))
+        for var in ("RIG_KERNEL_DIR", "NUMBA_CACHE_DIR", "PYTHONPATH"):
+            ENV.pop(var, None)
         venv.create(env_dir, with_pip=True)
         py, rig = env_dir / "bin" / "python", env_dir / "bin" / "rig"
         step("install", [py, "-m", "pip", "install", "-q", f"{wheel}[all]"], work)
@@ -74,9 +83,13 @@ def main(argv=None):
                       "SMOKE-1", "--out", out, "--no-progress"], work, ok=(0, 1))
         if not (out / "record.json").is_file():
             raise SystemExit(f"wheel smoke: rig test wrote no record.json in {out}")
-        built = [p for p in site.rglob("_rig_kernels_*")]
+        if not list((tmp / "cache" / "ehps-rig" / "kernels").glob("_rig_kernels_*")):
+            raise SystemExit("wheel smoke: no kernel library in the user's cache")
+        ours_dirs = [site / t for t in INSTALLED_TOPS]
+        built = [p for d in ours_dirs for pattern in ("_rig_kernels_*", "*.nbi", "*.nbc")
+                 for p in d.rglob(pattern)]
         if built:
-            raise SystemExit(f"wheel smoke: a compiled library in site-packages: {built[0]}")
+            raise SystemExit(f"wheel smoke: the rig wrote into site-packages: {built[0]}")
     print("wheel smoke: passed")
     return 0
 

@@ -129,15 +129,26 @@ def print_live_url(url):
     print(f"live view: {url} (Foxglove: open connection, Foxglove WebSocket)", flush=True)
 
 
+def with_project():
+    """The working directory's own articles, where it is a project folder (plant_models/,
+    controllers/, config/): loadable by name beside the shipped ones."""
+    from rig.config.articles import add_project
+    add_project(Path.cwd())
+
+
 def bench_path(spec, source="--bench"):
     """A bench file given as a path or as an article's name (its folder's bench.toml);
     None: the default article's (rig_config.DEFAULT_ARTICLE)."""
     from rig.config import default_article, default_bench, known_articles
+    with_project()
     if spec is None:
         return default_bench(default_article())
     path = Path(spec)
     if not path.exists() and spec in known_articles():
         return default_bench(spec)
+    if not path.exists() and path.suffix != ".toml" and len(path.parts) == 1:
+        raise RigInputError(source, f"{spec!r}: no such file, and no article {spec!r}; "
+                                    f"known: {', '.join(known_articles())}")
     return path
 
 
@@ -145,6 +156,7 @@ def bench_for(args):
     """--bench if given, else the bench of the scenario's article folder, else the default
     article's."""
     from rig.config import resolve_scenario
+    with_project()
     if args.bench:
         return bench_path(args.bench)
     bench = resolve_scenario(args.scenario)[0] if getattr(args, "scenario", None) else None
@@ -155,6 +167,7 @@ def scenario_for(args, setup_bench):
     """The scenario given (a path, an article's name or ARTICLE/NAME), else the article's
     default scenario (article.default_scenario)."""
     from rig.config import default_scenario, resolve_scenario
+    with_project()
     if args.scenario:
         return resolve_scenario(args.scenario, "--scenario")[1]
     return default_scenario(setup_bench)

@@ -164,7 +164,9 @@ def cmd_test(args):
     if args.sim and (args.interface or args.channel):
         raise RigInputError("--sim", "the simulated plant runs on a virtual bus of its own: "
                             "no --interface or --channel")
+    from rig.cli.args import with_project
     from rig.config.articles import resolve_plan
+    with_project()
     plan = load_plan(resolve_plan(args.plan), args.sim, _bench_overrides(args), args.deviation)
     first = plan.steps[0].setup
     calibration = calibration_for(first, args.calibration, args.allow_stale_calibration,

@@ -35,7 +35,7 @@ def cmd_articles(args):
         for folder in written:
             print(f"wrote {_shown(folder)}/")
         print(f"replay it: rig replay {_shown(project / 'config' / args.new)}/scenarios/"
-              f"step.toml --out runs/{args.new}.mcap")
+              f"step.toml --out {args.new}.mcap")
         return 0
     rows = []
     for name in known_articles():
@@ -148,6 +148,8 @@ def cmd_sweep(args):
     from rig.studies.sweep import run_sweep
     if args.workers is not None and args.scheduler:
         raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
+    from rig.config.articles import resolve_sweep
+    args.sweep = resolve_sweep(args.sweep, "sweep")
     out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))
     sw, plan, rows = run_sweep(args.sweep, out, scheduler=args.scheduler, workers=args.workers,
                                resume=args.resume,
@@ -218,7 +220,8 @@ def add_parsers(sub):
 
     p = sub.add_parser("sweep", help="many replays on a Dask cluster (local by default): a grid "
                                      "or list of overrides, measures and limits per run")
-    p.add_argument("sweep", help="sweep TOML, e.g. config/sweeps/smoke.toml")
+    p.add_argument("sweep", help="sweep TOML, or the name of a shipped sweep (its sweeps/NAME.toml, "
+                   "e.g. smoke)")
     p.add_argument("--out", help="results folder (default: runs/sweep-NAME)")
     p.add_argument("--scheduler", type=SCHEDULER,
                    help="address of an existing Dask scheduler, tcp://HOST:PORT")

@@ -267,6 +267,19 @@ def resolve_scenario(spec: str, source: str = "scenario") -> tuple[Path | None, 
     return _article_file(spec, "scenarios", source)
 
 
+def resolve_sweep(spec: str, source: str = "sweep") -> Path:
+    """A sweep file given as a path or as the name of a shipped sweep (sweeps/NAME.toml of
+    the shipped configuration)."""
+    if not _named(spec) or "/" in spec:
+        return Path(spec)
+    path = SHIPPED_CONFIG / "sweeps" / f"{spec}.toml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (SHIPPED_CONFIG / "sweeps").glob("*.toml"))
+        raise RigInputError(source, f"{spec!r}: no such file, and no shipped sweep {spec!r}; "
+                                    f"known: {', '.join(known)}")
+    return path
+
+
 def resolve_plan(spec: str, source: str = "plan") -> Path:
     """A test plan given as a path or as ARTICLE/NAME (plans/NAME.toml of the article's
     folder)."""

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import RigInputError
-from rig.logs.fields import axis_label, resolve_field
+from rig.logs.fields import axis_label, resolve_field, unit_suffix
 from rig.logs.reader import read_log
 from rig.outputs import save_figure
 
@@ -164,8 +164,13 @@ def print_summary(s, out=None):
             prov.get("dirty"), "")
         unit = ", ".join(f"{k} {prov[k]}" for k in ("dut", "operator", "station")
                          if prov.get(k))
-        w(f"  software {prov.get('commit', 'unknown')}{dirty}" + (f"; {unit}" if unit else "")
-          + "\n")
+        version = (s.get("versions") or {}).get("ehps-rig")
+        commit = prov.get("commit")
+        # an installed rig has no git tree: its version says which software it was
+        software = " ".join(x for x in (f"ehps-rig {version}" if version else None,
+                                        None if commit in (None, "unknown") else commit) if x)
+        w(f"  software {software or 'unknown'}{'' if commit in (None, 'unknown') else dirty}"
+          + (f"; {unit}" if unit else "") + "\n")
         files = prov.get("config_sha256")
         if isinstance(files, dict):
             for name, digest in files.items():
@@ -352,14 +357,24 @@ def compare_table(a, b):
     for key in ("p50", "p99"):
         rows.append((f"compute {key} [us]", sa["loop_timing"].get("compute_us", {}).get(key),
                      sb["loop_timing"].get("compute_us", {}).get(key)))
-    for spec in ("sensors.load_pressure_bar", "sensors.torsion_bar_torque_nm",
-                 "sensors.rack_position_mm"):
-        va, vb = signal(a, spec)[1], signal(b, spec)[1]
-        rows.append((f"{spec} max |x|", float(np.abs(va).max()), float(np.abs(vb).max())))
-    for spec, thr in (("sensors.load_pressure_bar", 1.0),):
-        oa, ob = oscillation_report(a, spec, thr), oscillation_report(b, spec, thr)
-        rows.append((f"{spec} oscillation episodes", len(oa["events"]), len(ob["events"])))
-        rows.append((f"{spec} peak envelope", max([e["envelope_rms"] for e in oa["events"]] or [0]),
+    # every measurement both runs have (of any article), and the oscillation of each
+    # pressure among them: episodes above 1 bar of envelope, the measure of the
+    # closed-centre paper's four cases (rig.logs.signals)
+    fields_b = set(b.topic("sensors").fields)
+    shared = [f for f in a.topic("sensors").fields if f in fields_b and f != "cycle"]
+    for field in shared:
+        va, vb = signal(a, f"sensors.{field}")[1], signal(b, f"sensors.{field}")[1]
+        rows.append((f"{axis_label(field)} max |x|", float(np.nanmax(np.abs(va))),
+                     float(np.nanmax(np.abs(vb)))))
+    for field in (f for f in shared if unit_suffix(f) == "_pa"):
+        spec, label = f"sensors.{field}", axis_label(field)
+        try:
+            oa, ob = oscillation_report(a, spec, 1.0), oscillation_report(b, spec, 1.0)
+        except RigInputError:           # too short, or undefined samples: no such figure
+            continue
+        rows.append((f"{label} oscillation episodes", len(oa["events"]), len(ob["events"])))
+        rows.append((f"{label} peak envelope",
+                     max([e["envelope_rms"] for e in oa["events"]] or [0]),
                      max([e["envelope_rms"] for e in ob["events"]] or [0])))
     return {"a": {"file": str(a.path), "case": case_title(a)},
             "b": {"file": str(b.path), "case": case_title(b)},

@@ -88,7 +88,8 @@ def start_client(scheduler=None, workers=None):
 
     from dask.distributed import Client, LocalCluster
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    os.environ.setdefault("NUMBA_CACHE_DIR", str(Path.home() / ".cache" / "ehps-rig" / "numba"))
+    from rig.kernels import numba_cache_dir
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
