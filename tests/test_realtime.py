@@ -28,7 +28,8 @@ from rig.logs import writer as rl
 from rig.logs import handoff as handoff_mod
 from rig.logs import channel as channel_mod
 from rig.config import RealtimeSection
-from rig.bench.operator import ControlServer, OperatorRequests
+from rig.bench.control_socket import ControlServer
+from rig.bench.requests import OperatorRequests
 from rig.loop.realtime import apply_realtime
 rl.start_writer()                                   # a writer started before the set-up
 before = os.sched_getaffinity(0)
