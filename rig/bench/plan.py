@@ -15,6 +15,13 @@ from rig.config.schema import Strict
 from rig.errors import RigInputError, check_text
 
 UTC = datetime.UTC
+
+
+def now_utc():
+    """The wall clock's UTC time, to the millisecond, as a record states it."""
+    return datetime.datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
 NAME = r"^[a-z][a-z0-9_]*$"
 DUT = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
 

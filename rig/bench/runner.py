@@ -44,16 +44,14 @@ id. From that record the run's folder is written: a log per step, `record.json`,
 Everything is validated before a step runs (every step's configuration, scenario,
 measures, limits): a bad plan is one line, exit 2, nothing run.
 """
-import datetime
 import select
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rig.bench.plan import UTC
-from rig.bench.record import StepResult, build_record, loop_health
+from rig.bench.plan import now_utc
+from rig.bench.record import StepResult, loop_health
 from rig.errors import RigInputError, one_line
 
 
@@ -117,10 +115,6 @@ class StepRun:
     error: str = ""
     read: object = field(default=None, repr=False)     # the log as read for the measures
     loop: dict | None = None                        # loop_health() of its run
-
-
-def _now_utc():
-    return datetime.datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 class PlanRunner:
@@ -211,7 +205,7 @@ class PlanRunner:
         log_path = self.out / f"{st.slug}.mcap"
         sampler = RestSampler(s.signals, s.settle_s) if s.kind == "tare" else None
         daemon, close = self._daemon(st, log_path, sampler, enable=s.kind != "tare")
-        run.start_utc = _now_utc()
+        run.start_utc = now_utc()
         t0 = time.monotonic()
         self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: {s.kind}, "
                       f"{st.duration_s:g} s")
@@ -219,7 +213,7 @@ class PlanRunner:
             summary = daemon.run()
         finally:
             close()
-        run.end_utc = _now_utc()
+        run.end_utc = now_utc()
         run.log = log_path
         run.final_state, run.fault_count = summary.state_at_end, summary.fault_count
         run.loop = loop_health(summary)
@@ -257,65 +251,11 @@ class PlanRunner:
         return run
 
     # -- OpenHTF ------------------------------------------------------------------------
-    def _phase(self, htf, st):
-        s = st.spec
-        measurements = []
-        for m in s.measures:
-            meas = htf.Measurement(m.key).doc(m.measure)
-            if m.equals is not None:
-                meas = meas.equals(m.equals)
-            else:
-                lo, hi = m.bounds()
-                meas = meas.in_range(minimum=lo, maximum=hi)
-            measurements.append(meas)
-
-        def phase(test):
-            run = self.run_step(st)
-            if run.aborted or self.stop.is_set():
-                self.aborted = True
-                return htf.PhaseResult.STOP
-            if run.error:
-                raise StepError(run.error)
-            for key, value in run.values.items():
-                if value is not None:
-                    test.measurements[key] = value
-            return htf.PhaseResult.CONTINUE
-
-        phase.__name__ = f"step_{st.index + 1:02d}"
-        phase = htf.measures(*measurements)(phase) if measurements else phase
-        return htf.PhaseOptions(name=s.name, stop_on_measurement_fail=s.on_fail == "stop")(
-            phase)
 
     def run(self):
-        """Every step in order; returns the record (a strict-JSON dict)."""
-        htf = openhtf()
-        records = []
-        test = htf.Test(*[self._phase(htf, st) for st in self.plan.steps],
-                        test_name=self.plan.file.name,
-                        test_description=self.plan.file.description)
-        test.add_output_callbacks(records.append)
-        from openhtf.util import configuration
-        configuration.CONF.load(station_id=self.station)
-        self.start_utc = _now_utc()
-        test.execute(test_start=lambda: self.dut)
-        self.end_utc = _now_utc()
-        return build_record(self, records[0])
+        """Every step in order, as an OpenHTF test; returns the record (a strict-JSON
+        dict)."""
+        from rig.bench.openhtf_adapter import run_plan
+        return run_plan(self)
 
 
-class StepError(Exception):
-    """A step that could not give its measures (the log, the tare, the rig): the phase's
-    error, its text the record's reason."""
-
-
-def openhtf():
-    """OpenHTF, imported quietly: no banner on stdout, and the SIGINT handler it installs
-    when imported replaced by whatever was there (the rig's own stop)."""
-    previous = signal.getsignal(signal.SIGINT)
-    import logging
-
-    import openhtf as htf
-    from openhtf.util import console_output
-    signal.signal(signal.SIGINT, previous)
-    console_output.CLI_QUIET = True
-    logging.getLogger("openhtf").setLevel(logging.ERROR)
-    return htf
