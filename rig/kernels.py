@@ -154,6 +154,9 @@ def _library():
         try:
             if not path.is_file():
                 _build_locked(path)
+            if not path.is_file():
+                raise OSError(f"the build made no {path.name}: its kernel sources were not "
+                              f"this process's")
             library = _load(path, name)
         except (OSError, ImportError, subprocess.CalledProcessError) as exc:
             why = getattr(exc, "stderr", None) or str(exc)
@@ -183,7 +186,10 @@ def _build_locked(path):
             return             # built by another process while this one waited
         print(_one_line(f"rig: compiled kernels: building their library in {path.parent} "
                         f"(once per change of a kernel, about ten seconds)"), file=sys.stderr)
-        env = dict(os.environ, **{MODE_ENV: "jit"})
+        from rig.config.articles import PROJECTS_ENV, added_projects
+        # the build sees the same kernel sources as this process: its project folders too
+        env = dict(os.environ, **{MODE_ENV: "jit",
+                                  PROJECTS_ENV: os.pathsep.join(map(str, added_projects()))})
         subprocess.run([sys.executable, "-m", "rig.kernels", "build", "--dir",
                         str(path.parent)], env=env, check=True, capture_output=True,
                        text=True)
@@ -350,6 +356,10 @@ def main(argv=None):
         return subprocess.run([sys.executable, "-m", "rig.kernels", "build", "--dir",
                                str(directory)], env=env).returncode
     from rig import kernels  # the module the kernels registered with (not __main__)
+    from rig.config.articles import PROJECTS_ENV, add_project
+    for root in os.environ.get(PROJECTS_ENV, "").split(os.pathsep):
+        if root:
+            add_project(root)
     print(kernels.build(directory))
     return 0
 

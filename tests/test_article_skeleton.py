@@ -4,6 +4,8 @@ the first-order law evaluated independently (scipy's zero-order-hold discretisat
 p_max / (tau s + 1)), its PI loop settles on the reference; an entry point that lacks a
 part of the protocol is refused with one line naming it."""
 import json
+import os
+import shutil
 import subprocess
 import sys
 
@@ -12,6 +14,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from rig.logs.reader import read_log
+from tests.conftest import ROOT
 
 NAME = "test_valve"
 
@@ -109,3 +112,58 @@ def test_the_project_folders_article_goes_by_its_name_there(project, tmp_path):
     # elsewhere it is not known: the folder is the project's, not the installation's
     r = _rig(tmp_path, "replay", NAME, "--out", str(tmp_path / "elsewhere.mcap"))
     assert r.returncode == 2 and f"no article {NAME!r}" in r.stderr
+
+
+def _in_child(code, cwd):
+    """Run code in a child interpreter (add_project changes the packages' search path of
+    the process it runs in), its one-line result."""
+    r = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_a_project_adds_only_articles_the_installation_lacks(project, tmp_path):
+    """A folder laid out as a project whose articles are all installed ones (a checkout
+    beside an installed rig) adds nothing; one that also has an article of an installed
+    name is refused, naming it (the installed package would run, not the project's)."""
+    probe = ("import json, rig_plant_models\nfrom rig.config.articles import add_project, "
+             "known_articles\nfrom rig.errors import RigInputError\ntry:\n"
+             "    add_project('.')\n    print(json.dumps([len(rig_plant_models.__path__), "
+             "known_articles()]))\nexcept RigInputError as exc:\n    print(json.dumps(str(exc)))")
+    n, names = json.loads(_in_child(probe, project))
+    assert n == 2 and NAME in names                  # the project's own: added
+    copy = tmp_path / "checkout"
+    for folder in ("plant_models", "controllers", "config"):
+        shutil.copytree(ROOT / folder, copy / folder,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    n, names = json.loads(_in_child(probe, copy))
+    assert n == 1 and NAME not in names              # nothing the installation lacks
+    for folder in ("plant_models", "controllers"):
+        shutil.copytree(project / folder / NAME, copy / folder / NAME)
+    refusal = json.loads(_in_child(probe, copy))
+    assert "closed_centre_ehps" in refusal and "the installed package would run" in refusal
+
+
+def test_a_project_articles_kernel_is_built_with_the_installed_ones(project, tmp_path):
+    """A kernel in a project's article joins the compiled library: a replay in the project
+    folder (of an installed article, whose kernels it loads) starts a build that sees the
+    project too, so the library it makes is the one the replay loads (no fall-back to the
+    JIT), and the next replay builds nothing."""
+    kernel = project / "plant_models" / NAME / "doubling.py"
+    kernel.write_text('from rig.kernels import compiled\n\n\n@compiled("f8(f8)")\n'
+                      'def doubled(x):\n    return 2.0 * x\n')
+    try:
+        env = dict(os.environ, RIG_KERNEL_DIR=str(tmp_path / "kernels"))
+        runs = [subprocess.run([sys.executable, "-m", "rig.cli", "replay",
+                                "closed_centre_ehps/step_10deg", "--set",
+                                "scenario.duration_s=0.05", "--out",
+                                str(tmp_path / f"k{i}.mcap")], cwd=project, env=env,
+                               capture_output=True, text=True, timeout=300) for i in (1, 2)]
+    finally:
+        kernel.unlink()
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr + runs[1].stderr
+    assert "building their library" in runs[0].stderr
+    assert "cannot build" not in runs[0].stderr + runs[1].stderr
+    assert "compiled kernels" not in runs[1].stderr
+    assert len(list((tmp_path / "kernels").glob("_rig_kernels_*"))) == 1

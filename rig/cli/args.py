@@ -144,9 +144,9 @@ def bench_path(spec, source="--bench"):
     if spec is None:
         return default_bench(default_article())
     path = Path(spec)
-    if not path.exists() and spec in known_articles():
+    if not path.is_file() and spec in known_articles():
         return default_bench(spec)
-    if not path.exists() and path.suffix != ".toml" and len(path.parts) == 1:
+    if not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1:
         raise RigInputError(source, f"{spec!r}: no such file, and no article {spec!r}; "
                                     f"known: {', '.join(known_articles())}")
     return path

@@ -8,7 +8,9 @@ from rig.errors import RigInputError
 
 
 def cmd_inspect(args):
+    from rig.cli.args import with_project
     from rig.logs import inspect as ins
+    with_project()                  # a log of the working directory's own article
     from rig.outputs import check_output_path, write_text_output
     detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
         or args.compare

@@ -148,7 +148,9 @@ def cmd_sweep(args):
     from rig.studies.sweep import run_sweep
     if args.workers is not None and args.scheduler:
         raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
+    from rig.cli.args import with_project
     from rig.config.articles import resolve_sweep
+    with_project()                  # the working directory's own articles and measures
     args.sweep = resolve_sweep(args.sweep, "sweep")
     out = Path(args.out or Path("runs") / ("sweep-" + Path(args.sweep).stem))
     sw, plan, rows = run_sweep(args.sweep, out, scheduler=args.scheduler, workers=args.workers,

@@ -60,21 +60,50 @@ def is_project(root: PathArg) -> bool:
     return all((root / f).is_dir() for f in PROJECT_FOLDERS.values())
 
 
+PROJECTS_ENV = "RIG_PROJECTS"   # the project folders added, for a process the rig starts
+
+
+def _project_articles(root: Path) -> set[str]:
+    """The articles a project folder has a package pair of."""
+    found = [{p.parent.name for p in (root / PROJECT_FOLDERS[package]).glob("*/__init__.py")}
+             for package in (PLANT_PACKAGE, CONTROLLER_PACKAGE)]
+    return found[0] & found[1]
+
+
 def add_project(root: PathArg | None) -> None:
-    """Make the articles of a project folder loadable by name (see the module's docstring);
-    a folder that is the shipped packages' own (a development checkout) adds nothing."""
+    """Make the articles of a project folder loadable by name (see the module's docstring).
+    A folder that is the installation's own (a development checkout), or one that has no
+    article the installation lacks (a checkout beside an installed rig), adds nothing; one
+    that has an article of an installed article's name as well as its own is refused: the
+    installed package would be imported under that name, not the project's."""
     if root is None:
         return
     root = Path(root).resolve()
     if root in _projects or not is_project(root):
         return
+    plant_path = importlib.import_module(PLANT_PACKAGE).__path__
+    if str(root / PROJECT_FOLDERS[PLANT_PACKAGE]) in [str(Path(p).resolve())
+                                                      for p in plant_path]:
+        return
+    own, installed = _project_articles(root), set(known_articles())
+    if not own - installed:
+        return
+    shadowing = sorted(own & installed)
+    if shadowing:
+        raise RigInputError(root / PROJECT_FOLDERS[PLANT_PACKAGE] / shadowing[0],
+                            f"a project's article of the installed article's name "
+                            f"{shadowing[0]!r}: the installed package would run, not this "
+                            f"one; rename it")
     for package, folder in PROJECT_FOLDERS.items():
         if package == CONFIG_PACKAGE:
             continue
-        path = importlib.import_module(package).__path__
-        if str(root / folder) not in [str(Path(p).resolve()) for p in path]:
-            path.append(str(root / folder))
+        importlib.import_module(package).__path__.append(str(root / folder))
     _projects.append(root)
+
+
+def added_projects() -> list[Path]:
+    """The project folders added in this process, in order."""
+    return list(_projects)
 
 
 def project_of(bench_path: PathArg) -> Path | None:
@@ -249,7 +278,7 @@ def _named(spec: str) -> bool:
     """Whether a command-line file names an article's file rather than a path: no such
     file, no .toml suffix, at most ARTICLE/NAME."""
     path = Path(spec)
-    return not path.exists() and path.suffix != ".toml" and len(path.parts) <= 2
+    return not path.is_file() and path.suffix != ".toml" and len(path.parts) <= 2
 
 
 def resolve_scenario(spec: str, source: str = "scenario") -> tuple[Path | None, Path]:

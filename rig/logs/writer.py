@@ -45,7 +45,7 @@ _SPARE: list[Any] = []             # a writer started ahead by start_writer(), f
 
 
 def _spawn_writer():
-    """A writer process (`python -m rig.logs.writer`) waiting for its set-up on stdin. It starts
+    """A writer process (`python -m rig.logs.writer_process`) waiting for its set-up on stdin. It starts
     with the stop signals blocked and ignores them before unblocking: no window in which a
     process-group SIGINT/SIGTERM could kill it."""
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -76,7 +76,7 @@ def _end_spare():
 class McapLog:
     """Hand-off side of the log. `record(idx, t_ns, values)` is the whole hot-path cost.
 
-    The writer is a child process (`python -m rig.logs.writer`, started here or ahead by
+    The writer is a child process (`python -m rig.logs.writer_process`, started here or ahead by
     `start_writer`) fed the set-up and then batches of records on its standard input; a
     batch goes at a `poll()` when `batch_records` records are waiting or, with
     `poll(now)`, when the last hand-off is older than `flush_interval_s`.

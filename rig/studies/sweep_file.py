@@ -54,6 +54,9 @@ def load_sweep(path):
     path = Path(path)
     doc = read_toml(path)
     sw = validate(SweepFile, doc, path, {})
+    # the bench's project folder first (a lab's own article and its measures)
+    from rig.config.articles import add_project, project_of
+    add_project(project_of(path.parent / sw.bench))
     measures = every_measure()
     unknown = [m for m in sw.measures if m not in measures]
     if unknown:
