@@ -75,11 +75,11 @@ def kernel_sources(*folders):
             if "__pycache__" not in p.parts and _DECORATOR in p.read_text(encoding="utf-8")]
 
 
-def module_name(path):
-    """The dotted module name of a kernel source (plant_models/wheel_loader_osp/loader.py:
-    rig_plant_models.wheel_loader_osp.loader); ValueError outside the kernel packages."""
+def module_name(path, roots=None):
+    """The dotted module name of a kernel source (plant_models/ARTICLE/MODULE.py:
+    rig_plant_models.ARTICLE.MODULE); ValueError outside the kernel packages."""
     path = Path(path).resolve()
-    for folder, package in _package_roots().items():
+    for folder, package in (roots or _package_roots()).items():
         if path.is_relative_to(folder):
             rel = path.relative_to(folder).with_suffix("")
             parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
@@ -91,9 +91,10 @@ def library_key(sources):
     """Hash of what the compiled library depends on: the kernel sources, NumPy (its C API),
     the interpreter and the machine."""
     h = hashlib.sha256()
+    roots = _package_roots()            # once: each source is placed among the same roots
     for p in sources:
         try:
-            name = module_name(p)
+            name = module_name(p, roots)
         except ValueError:             # a source outside the project (a test's own)
             name = Path(p).name
         h.update(name.encode() + b"\0" + Path(p).read_bytes() + b"\0")
@@ -225,8 +226,9 @@ def build(directory):
         raise RuntimeError(f"build with {MODE_ENV}=jit")
     directory = Path(directory)
     sources = kernel_sources()
+    roots = _package_roots()
     for p in sources:
-        importlib.import_module(module_name(p))
+        importlib.import_module(module_name(p, roots))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")      # pycc's pending deprecation
         from numba.pycc import CC

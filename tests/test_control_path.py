@@ -533,8 +533,7 @@ def test_a_stopped_daemon_resumed_never_acts_on_a_request_its_client_gave_up(tmp
             r = subprocess.run([RIG, "ctl", "status", "--dir", str(logs)], capture_output=True,
                                text=True, timeout=30)
             if "state armed" in r.stdout:
-                break
-            time.sleep(0.05)
+                break           # each status request is a process of its own: no sleep
         else:
             pytest.fail("the daemon never armed")
         daemon.send_signal(_signal.SIGSTOP)

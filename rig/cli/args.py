@@ -139,16 +139,14 @@ def with_project():
 def bench_path(spec, source="--bench"):
     """A bench file given as a path or as an article's name (its folder's bench.toml);
     None: the default article's (rig_config.DEFAULT_ARTICLE)."""
-    from rig.config import default_article, default_bench, known_articles
+    from rig.config import default_article, default_bench
+    from rig.config.articles import bench_of_name
     with_project()
     if spec is None:
         return default_bench(default_article())
     path = Path(spec)
-    if not path.is_file() and spec in known_articles():
-        return default_bench(spec)
     if not path.is_file() and path.suffix != ".toml" and len(path.parts) == 1:
-        raise RigInputError(source, f"{spec!r}: no such file, and no article {spec!r}; "
-                                    f"known: {', '.join(known_articles())}")
+        return bench_of_name(spec, spec, source)
     return path
 
 

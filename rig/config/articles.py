@@ -258,14 +258,21 @@ def default_scenario(bench_path: PathArg) -> Path:
     return Path(bench_path).parent / rel
 
 
+def bench_of_name(spec: str, name: str, source: str) -> Path:
+    """The bench file of the article `name` that a command-line `spec` names, or one line
+    saying that spec is neither a file nor an article, naming the known ones."""
+    known = known_articles()
+    if name not in known:
+        raise RigInputError(source, f"{spec!r}: no such file, and no article {name!r}; "
+                                    f"known: {', '.join(known)}")
+    return default_bench(name)
+
+
 def _article_file(spec: str, folder: str, source: str) -> tuple[Path, Path]:
     """A file given as ARTICLE/NAME: <folder>/NAME.toml of the article's configuration
     folder."""
     name, _, stem = spec.partition("/")
-    if name not in known_articles():
-        raise RigInputError(source, f"{spec!r}: no such file, and no article {name!r}; "
-                                    f"known: {', '.join(known_articles())}")
-    bench = default_bench(name)
+    bench = bench_of_name(spec, name, source)
     path = bench.parent / folder / f"{stem}.toml"
     if not path.is_file():
         known = sorted(p.stem for p in (bench.parent / folder).glob("*.toml"))
@@ -288,10 +295,7 @@ def resolve_scenario(spec: str, source: str = "scenario") -> tuple[Path | None, 
     if not _named(spec):
         return article_of_scenario(spec), Path(spec)
     if "/" not in spec:
-        if spec not in known_articles():
-            raise RigInputError(source, f"{spec!r}: no such file, and no article {spec!r}; "
-                                        f"known: {', '.join(known_articles())}")
-        bench = default_bench(spec)
+        bench = bench_of_name(spec, spec, source)
         return bench, default_scenario(bench)
     return _article_file(spec, "scenarios", source)
 

@@ -9,8 +9,8 @@ store (the scheme's error, first order in the substep) and the oil the cavitatio
 created (where the pressure hit zero); each beside the oil through all the plant's ports,
 the scale of the run. The volume's balance itself, ports against storage and growth, is
 checked by tests/test_oil_ledger.py; this prints its figures. A plant whose ledger has
-ports alone (hps_variable_ratio: its line's nodes and its cylinder are balanced from their
-pressures) gets its ports' oil.
+ports alone (a plant whose line nodes and cylinder are balanced from their pressures, as
+the power steering's are) gets its ports' oil.
 """
 import argparse
 import sys

@@ -5,8 +5,8 @@ combination) and/or a list of cases, the measures to compute on each run and the
 each must meet:
 
     name = "smoke"
-    bench = "../closed_centre_ehps/bench.toml"          # relative to the sweep file
-    scenarios = ["../closed_centre_ehps/scenarios/step_10deg.toml"]
+    bench = "../ARTICLE/bench.toml"                     # relative to the sweep file
+    scenarios = ["../ARTICLE/scenarios/step_10deg.toml"]
     keep_logs = "failed"                               # all | failed | none
     set = ["scenario.duration_s=0.5"]                  # for every run
     measures = ["oscillation_envelope_bar", "fault_events", "final_state"]
