@@ -11,6 +11,13 @@ SINE = CONFIG / "scenarios" / "sine_25deg.toml"
 STEP = CONFIG / "scenarios" / "step_10deg.toml"
 
 
+def pytest_configure(config):
+    """Every `rig test` a test runs writes to the default results store, the user's own
+    ($XDG_DATA_HOME): in the tests, a folder of this process's own, never the home's."""
+    import tempfile
+    os.environ["XDG_DATA_HOME"] = tempfile.mkdtemp(prefix="rig-test-data-")
+
+
 def make_setup(scenario=SINE, bench=BENCH, **overrides):
     from rig.config import RigSetup
     return RigSetup(bench, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from rig.bench.plan import UTC, _slug, effective_sha256, plot_specs
 from rig.errors import RigInputError
+from rig.results.record_in import folder_artifacts, measure_unit
 
 # faults that mean a frame the step needed did not arrive: a step with any of them tested
 # the unit on data it did not have
@@ -123,7 +124,8 @@ def build_record(runner, tr):
                 row["tare_offsets"] = run.offsets
             row["loop"] = run.loop
         for m in s.measures:
-            item = {"name": m.key, "measure": m.measure, "args": m.args, "limit": m.limit(),
+            item = {"name": m.key, "measure": m.measure, "args": m.args,
+                    "unit": measure_unit(m.measure), "limit": m.limit(),
                     "limit_text": m.limit_text(), "value": None, "reason": None,
                     "outcome": "not run"}
             if run is not None and m.key in run.values:
@@ -169,7 +171,7 @@ def build_record(runner, tr):
         verdict = {"PASS": "pass", "FAIL": "fail"}.get(tr.outcome.name, "error")
     prov = provenance(runner.plan.steps[0].setup, **runner.unit)
     from importlib.metadata import version
-    rec = {"record": "ehps-rig bench test", "plan": {"name": runner.plan.file.name,
+    rec = {"record": "ehps-rig bench test", "run_id": runner.run_id, "plan": {"name": runner.plan.file.name,
                                                    "description": runner.plan.file.description,
                                                    "file": str(runner.plan.path),
                                                    "sha256": runner.plan.sha256},
@@ -193,6 +195,10 @@ def build_record(runner, tr):
                        "station_id": tr.station_id,
                        "start_time_millis": tr.start_time_millis,
                        "end_time_millis": tr.end_time_millis},
+           "rework": runner.rework,
+           # every file of the run's folder as the run left it (its logs, the tare's
+           # calibration): what an import into the results store checks them against
+           "artifacts": folder_artifacts(runner.out),
            "steps": steps, "verdict": verdict}
     return clean(rec)
 

@@ -47,6 +47,9 @@ def junit(record):
     props = ET.SubElement(suite, "properties")
     for k in ("dut", "operator", "station", "mode", "verdict"):
         ET.SubElement(props, "property", name=k, value=str(record[k]))
+    for k in ("run_id", "rework"):
+        if record.get(k):
+            ET.SubElement(props, "property", name=k, value=record[k])
     for o in record.get("overrides", []):
         ET.SubElement(props, "property", name="set", value=o)
     for s in record["steps"]:
@@ -123,6 +126,10 @@ def report_html(record, plots):
             ("software", f"{sw['commit']}{dirty}, ehps-rig {sw['ehps_rig']}, "
                          f"OpenHTF {sw['openhtf']}"),
             ("plan", f"{record['plan']['file']} (sha256 {record['plan']['sha256']})")]
+    if record.get("run_id"):
+        rows.insert(0, ("run", record["run_id"]))
+    if record.get("rework"):
+        rows.insert(1, ("rework (why the unit came back)", record["rework"]))
     hashes = [f"{i}. {s['config_effective_sha256']}" for i, s in
               enumerate(record["steps"], 1) if s.get("config_effective_sha256")]
     if hashes:

@@ -123,8 +123,13 @@ class PlanRunner:
 
     def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
                  calibration=None, realtime=False, progress=None, control_dir=None,
-                 sim_clock=None):
+                 sim_clock=None, rework=None):
+        import uuid
         self.plan = plan
+        # the run's identity in every results store it reaches (rig.results), and why the
+        # unit came back, for a retest after rework (rig test --rework)
+        self.run_id = str(uuid.uuid4())
+        self.rework = rework
         # --sim: the clock the daemon and the simulated plant share, made per step as
         # sim_clock(plant runner, period s) (rig.sim.plant_runner.LockstepClock by default)
         self.sim_clock = sim_clock

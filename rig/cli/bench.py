@@ -158,9 +158,18 @@ def cmd_test(args):
     from rig.bench.plan import check_identity, default_station, load_plan
     from rig.bench.record import exit_status, out_folder, verdict_text, write_outputs
     from rig.bench.runner import ConsoleOperator, PlanRunner, SimulatedOperator
+    from rig.config.station import read_station, results_url
+    from rig.results.store import check_url
     operator = args.operator or os.environ.get("USER") or "operator"
-    station = args.station or default_station()
+    station_file = read_station(args.station_file)
+    station = args.station or station_file.name or default_station()
     check_identity(args.dut, operator, station)
+    if args.rework is not None:
+        from rig.errors import check_text
+        check_text(args.rework, "--rework", 500, "why the unit came back: 1 to 500 printable "
+                                                 "characters")
+    store_url, store_source = results_url(station_file, args.results)
+    check_url(store_url, store_source)              # a bad URL before anything runs
     if args.sim and (args.interface or args.channel):
         raise RigInputError("--sim", "the simulated plant runs on a virtual bus of its own: "
                             "no --interface or --channel")
@@ -191,9 +200,10 @@ def cmd_test(args):
                         progress=(lambda line: print(one_line(f"rig test: {line}"),
                                                      flush=True))
                         if not args.no_progress else None,
-                        control_dir=out)
+                        control_dir=out, rework=args.rework)
     record = runner.run()
     write_outputs(plan, record, out, runner.runs)
+    _store_run(out, store_url, store_source)
     # (names and reasons are the plan's text: no control character reaches the terminal)
     for i, st in enumerate(record["steps"], 1):
         print(one_line(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} "
@@ -201,6 +211,19 @@ def cmd_test(args):
     print(one_line(f"rig test: {verdict_text(record)}: unit {args.dut}, plan "
                    f"{plan.file.name}; {out / 'report.html'}"))
     return exit_status(record["verdict"])
+
+
+def _store_run(out, url, source):
+    """The run into the results store, once its folder is complete. A store that is down,
+    full or refuses it loses nothing: the folder is the record, and one line says how to
+    add it later."""
+    from rig.results.store import ResultsStore, StoreUnavailable
+    try:
+        with ResultsStore.open(url, source) as store:
+            store.add(out)
+    except (StoreUnavailable, RigInputError) as exc:
+        print(one_line(f"rig test: not in the results store ({exc}); the folder is the "
+                       f"record: rig results import {out}"), file=sys.stderr)
 
 
 def cmd_ctl(args):
@@ -366,6 +389,11 @@ def add_parsers(sub):
     p.add_argument("--allow-stale-calibration", action="store_true",
                    help="run with an expired calibration (recorded)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.add_argument("--rework", metavar="NOTE",
+                   help="why the unit is tested again (a retest after rework): in the "
+                        "record and the results store")
+    from rig.cli.results import add_store_args
+    add_store_args(p)
     p.add_argument("--deviation", metavar="REASON",
                    help="the run loosens a safety setting of the bench (a plan step's set, "
                         "a --set): why; recorded, on the report's first screen, and the "

@@ -6,7 +6,7 @@ import signal
 import sys
 
 from rig.bench.control_client import DaemonTimeout
-from rig.cli import bench, logs, sim
+from rig.cli import bench, logs, results, sim
 from rig.cli.args import RigArgumentParser
 from rig.cli.process import (
     _check_environment,
@@ -18,6 +18,7 @@ from rig.cli.process import (
 )
 from rig.errors import RigInputError, one_line
 from rig.loop.stop import Stopped
+from rig.results.store import StoreUnavailable
 
 
 def _version():
@@ -35,6 +36,7 @@ def build_parser():
     sim.add_parsers(sub)
     logs.add_parsers(sub)
     bench.add_parsers(sub)
+    results.add_parsers(sub)
     return ap
 
 
@@ -53,6 +55,9 @@ def main(argv=None):
     except RigInputError as exc:
         print(f"rig: {exc}", file=sys.stderr)
         return 2
+    except StoreUnavailable as exc:
+        print(one_line(f"rig: cannot reach the results store {exc}"), file=sys.stderr)
+        return exc.exit_status
     except DaemonTimeout as exc:
         print(one_line(f"rig: {exc}"), file=sys.stderr)
         return exc.exit_status

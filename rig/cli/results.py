@@ -1,0 +1,318 @@
+"""`rig results`: the lab's results store (rig.results): list, show, yield, trend, export,
+import.
+"""
+import argparse
+import datetime
+import re
+import sys
+
+from rig.cli.args import print_json, whole_number
+from rig.errors import RigInputError, one_line
+
+VERDICTS = ("pass", "fail", "error", "aborted")
+
+
+def utc_time(text):
+    """An argparse type: a UTC time or day (2026-12-01, 2026-12-01T08:00, with a zone or
+    taken as UTC), or a time back from now (7d, 12h, 30m), as a naive UTC datetime."""
+    m = re.fullmatch(r"(\d{1,5})([dhm])", text or "")
+    if m:
+        n, what = int(m.group(1)), m.group(2)
+        delta = {"d": datetime.timedelta(days=n), "h": datetime.timedelta(hours=n),
+                 "m": datetime.timedelta(minutes=n)}[what]
+        return datetime.datetime.now(datetime.UTC).replace(tzinfo=None) - delta
+    try:
+        t = datetime.datetime.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a UTC time (2026-12-01, "
+                                         f"2026-12-01T08:00Z) or a time back (7d, 12h)") \
+            from None
+    if t.tzinfo is not None:
+        t = t.astimezone(datetime.UTC).replace(tzinfo=None)
+    return t
+
+
+utc_time.__name__ = "time"
+
+
+def iso(t):
+    """A stored (naive UTC) time as the rig writes times: ISO 8601, milliseconds, Z."""
+    return None if t is None else t.isoformat(timespec="milliseconds") + "Z"
+
+
+def _jsonable(row):
+    return {k: iso(v) if isinstance(v, datetime.datetime) else
+            [_jsonable(x) for x in v] if isinstance(v, list) else v for k, v in row.items()}
+
+
+def open_store(args, create=True):
+    from rig.config.station import read_station, results_url
+    from rig.results.store import ResultsStore
+    url, source = results_url(read_station(args.station_file), args.results)
+    return ResultsStore.open(url, source, create=create)
+
+
+def _filters(args):
+    from rig.results.store import Filters
+    if args.since and args.until and args.until <= args.since:
+        raise RigInputError("--until", "is not after --since")
+    return Filters(dut=getattr(args, "dut", None), plan=args.plan, station=args.station,
+                   verdict=getattr(args, "verdict", None), since=args.since,
+                   until=args.until)
+
+
+def cmd_list(args):
+    with open_store(args, create=False) as store:
+        rows = store.runs(_filters(args), limit=args.limit)
+    if args.json:
+        print_json([_jsonable(r) for r in rows])
+        return 0
+    if not rows:
+        print("no runs match")
+        return 0
+    print(f"{'start (UTC)':<20} {'run':<8}  {'unit':<16} {'plan':<30} {'station':<12} "
+          f"{'verdict':<8} attempt")
+    for r in rows:
+        note = (" deviation" if r["deviation"] else "") + \
+            (f" rework: {r['rework']}" if r["rework"] else "")
+        print(one_line(f"{r['start_utc']:%Y-%m-%d %H:%M:%S}  {r['run_id'][:8]}  "
+                       f"{r['dut']:<16} {r['plan_name'][:30]:<30} {r['station'][:12]:<12} "
+                       f"{r['verdict'].upper():<8} {r['attempt']}{note}"))
+    if len(rows) == args.limit:
+        print(f"(the newest {args.limit}; --limit N for more)")
+    return 0
+
+
+def cmd_show(args):
+    with open_store(args, create=False) as store:
+        run = store.run(store.find(args.run))
+    if args.json:
+        print_json(_jsonable(run))
+        return 0
+    print(one_line(f"run {run['run_id']}: unit {run['dut']}, plan {run['plan_name']} "
+                   f"({run['plan_sha256'][:12]}), {run['mode']}"))
+    print(one_line(f"  {iso(run['start_utc'])} to {iso(run['end_utc'])} on station "
+                   f"{run['station']}, operator {run['operator']}, "
+                   f"ehps-rig {run['software_version']}"
+                   + (f" ({run['software_commit'][:10]}{', dirty' if run['software_dirty'] else ''})"
+                      if run['software_commit'] else "")))
+    print(f"  verdict {run['verdict'].upper()}"
+          + (one_line(f" with deviation: {run['deviation']}") if run["deviation"] else ""))
+    if run["rework"]:
+        print(one_line(f"  rework: {run['rework']}"))
+    for s in run["steps"]:
+        said = [s["reason"]] if s["reason"] else []
+        if s["cycles"] is not None:
+            said.append(f"loop: {s['cycles']} cycles, {s['skipped']} deadlines skipped, "
+                        f"{s['lost_frames']} frames lost")
+        print(one_line(f"  {s['step'] + 1:2d}. {s['name']:<40} {s['outcome'].upper():<8} "
+                       + "; ".join(said)))
+        for m in s["measures"]:
+            v = m["value"] if m["value"] is not None else m["value_text"]
+            shown = f"{v:.6g}" if isinstance(v, float) else str(v)
+            print(one_line(f"        {m['name']:<44} {shown:>12} {m['unit'] or '':<4} "
+                           f"{m['limit_text']:<16} {m['outcome'].upper()}"))
+    print(f"  folder {run['folder']}")
+    if len(run["history"]) > 1:
+        print(f"  unit {run['dut']}'s runs:")
+        for h in run["history"]:
+            here = "  <- this run" if h["run_id"] == run["run_id"] else ""
+            print(one_line(f"    {h['start_utc']:%Y-%m-%d %H:%M}  {h['run_id'][:8]}  "
+                           f"{h['plan_name'][:30]:<30} {h['station'][:12]:<12} "
+                           f"{h['verdict'].upper():<8}"
+                           + (f" rework: {h['rework']}" if h["rework"] else "") + here))
+    return 0
+
+
+def _percent(x):
+    return "   n/a" if x is None else f"{100.0 * x:5.1f}%"
+
+
+def cmd_yield(args):
+    from rig.results.stats import yields
+    from rig.results.store import Filters
+    if args.since and args.until and args.until <= args.since:
+        raise RigInputError("--until", "is not after --since")
+    with open_store(args, create=False) as store:
+        rows = store.yield_rows(Filters(plan=args.plan, dut=None))
+    groups = yields(rows, station=args.station, since=args.since, until=args.until)
+    if args.json:
+        print_json(groups)
+        return 0
+    if not groups:
+        print("no units match")
+        return 0
+    print(f"{'day (UTC)':<10}  {'plan':<30} {'station':<12} {'units':>6} {'first pass':>11} "
+          f"{'final':>7} {'retested':>8}")
+    for g in groups:
+        print(one_line(f"{g['day']:<10}  {g['plan'][:30]:<30} {g['station'][:12]:<12} "
+                       f"{g['units']:6d} {_percent(g['first_pass_yield']):>11} "
+                       f"{_percent(g['final_yield']):>7} {g['retested']:8d}"
+                       + (f"  ({g['not_judged']} not judged: error or aborted)"
+                          if g["not_judged"] else "")
+                       + (f"  ({g['with_deviation']} with deviation)"
+                          if g["with_deviation"] else "")))
+    return 0
+
+
+def _fmt(v, spec=".4g"):
+    return "n/a" if v is None else format(v, spec)
+
+
+def cmd_trend(args):
+    from rig.results.stats import trend
+    with open_store(args, create=False) as store:
+        rows = store.trend_rows(args.measure, _filters(args), step=args.step)
+    if not rows:
+        raise RigInputError(args.measure, "no run in the store has this measurement (names "
+                                          "as in `rig results show`)")
+    if all(r["value"] is None for r in rows) and any(r["value_text"] for r in rows):
+        raise RigInputError(args.measure, "a text measurement: it has no trend")
+    tr = trend(rows)
+    unit = next((r["unit"] for r in rows if r["unit"]), None)
+    if args.png:
+        from rig.outputs import save_figure
+        from rig.results.plots import trend_figure
+        save_figure(trend_figure(tr, args.measure, unit), args.png, "--png", dpi=110)
+    if args.json:
+        print_json(_jsonable(dict(tr, measure=args.measure, unit=unit)))
+        return 0
+    print(one_line(f"{args.measure} ({unit or 'no unit'}): {tr['n']} values, mean "
+                   f"{_fmt(tr['mean'])}, sigma {_fmt(tr['sigma'])}"
+                   + (f"; {tr['missing']} runs without a value" if tr["missing"] else "")))
+    for s in tr["segments"]:
+        lo, hi = s["lo"], s["hi"]
+        print(f"  runs {s['first'] + 1}-{s['last'] + 1}: limits [{_fmt(lo)}, {_fmt(hi)}], "
+              f"n {s['n']}, mean {_fmt(s['mean'])}, sigma {_fmt(s['sigma'])}, "
+              f"Cpk {_fmt(s['cpk'], '.3f')}, Ppk {_fmt(s['ppk'], '.3f')}")
+    if args.png:
+        print(f"wrote {args.png}")
+    return 0
+
+
+EXPORT_COLUMNS = ("run_id", "start_utc", "end_utc", "dut", "plan_name", "plan_sha256",
+                  "station", "operator", "mode", "verdict", "deviation", "rework", "step",
+                  "step_outcome", "measurement", "value", "value_text", "unit", "limit_lo",
+                  "limit_hi", "limit_equals", "measurement_outcome")
+
+
+def cmd_export(args):
+    import csv
+
+    from rig.outputs import check_output_path, write_text_output
+    from rig.strict_json import dumps
+    fmt = args.format or ("json" if str(args.out).lower().endswith(".json") else "csv")
+    check_output_path(args.out, "--out")
+    with open_store(args, create=False) as store:
+        rows = [_jsonable(r) for r in store.export_rows(_filters(args))]
+
+    def write(fh):
+        if fmt == "json":
+            fh.write(dumps(rows, indent=1) + "\n")
+        else:
+            w = csv.DictWriter(fh, EXPORT_COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+    write_text_output(args.out, "--out", write)
+    print(f"wrote {args.out}: {len(rows)} rows ({fmt})")
+    return 0
+
+
+def cmd_import(args):
+    from pathlib import Path
+
+    from rig.results.record_in import read_run_folder
+    # every folder is read and checked before anything is written: one bad folder is
+    # refused with nothing imported
+    checked, bad = [], []
+    for d in args.folders:
+        try:
+            checked.append((Path(d).absolute(), read_run_folder(d)))
+        except RigInputError as exc:
+            bad.append(exc)
+    for refused in bad:
+        print(f"rig: {refused}", file=sys.stderr)
+    if bad:
+        print(one_line(f"rig results import: {len(bad)} of {len(args.folders)} folders "
+                       f"refused: nothing imported"), file=sys.stderr)
+        return 2
+    added = 0
+    with open_store(args) as store:
+        for folder, (rec, sha, arts) in checked:
+            new = store.add_record(rec, sha, arts, folder, str(folder / "record.json"))
+            added += new
+            if not args.quiet:
+                print(one_line(f"{'added' if new else 'in the store already'}: {rec.run_id[:8]} "
+                               f"unit {rec.dut}, {rec.plan.name}, {rec.verdict.upper()} "
+                               f"({folder})"))
+        print(f"rig results import: {added} added, {len(checked) - added} in the store "
+              f"already; {store.where}")
+    return 0
+
+
+def add_store_args(p):
+    p.add_argument("--results", metavar="URL",
+                   help="the results store: sqlite:///PATH, a file path, or "
+                        "postgresql://USER@HOST/DATABASE (default: the station file's "
+                        "[results] url, else the user's own SQLite store)")
+    p.add_argument("--station-file", metavar="FILE",
+                   help="the station's file ([station] name, [results] url; default "
+                        "$RIG_STATION_FILE)")
+
+
+def _filter_args(p, verdict=True, dut=True):
+    if dut:
+        p.add_argument("--dut", help="one unit's serial")
+    p.add_argument("--plan", help="a plan's name (as in its file's `name`)")
+    p.add_argument("--station", help="one station")
+    p.add_argument("--since", type=utc_time, help="runs that started at or after this UTC "
+                                                  "time or day, or this long ago (7d, 12h)")
+    p.add_argument("--until", type=utc_time, help="runs that started before this")
+    if verdict:
+        p.add_argument("--verdict", choices=VERDICTS)
+
+
+def add_parsers(sub):
+    from rig.cli.args import RigArgumentParser
+    top = sub.add_parser("results", help="the results store: every test run's record as "
+                                         "rows (list, show, yield, trend, export, import)")
+    rs = top.add_subparsers(dest="results_command", required=True,
+                            parser_class=RigArgumentParser)
+    p = rs.add_parser("list", help="runs, newest first")
+    _filter_args(p)
+    p.add_argument("--limit", type=whole_number("whole number", 1, 10_000_000), default=50)
+    p.add_argument("--json", action="store_true")
+    add_store_args(p)
+    p.set_defaults(func=cmd_list)
+    p = rs.add_parser("show", help="one run: steps, measurements, files, its unit's runs")
+    p.add_argument("run", metavar="RUN", help="the run's UUID or its first 8+ characters")
+    p.add_argument("--json", action="store_true")
+    add_store_args(p)
+    p.set_defaults(func=cmd_show)
+    p = rs.add_parser("yield", help="first-pass and final yield per plan, station and day")
+    _filter_args(p, verdict=False, dut=False)
+    p.add_argument("--json", action="store_true")
+    add_store_args(p)
+    p.set_defaults(func=cmd_yield)
+    p = rs.add_parser("trend", help="a measurement over the runs, against its limits: "
+                                    "mean, sigma, Cpk, Ppk")
+    p.add_argument("measure", metavar="MEASURE", help="the measurement's name in the record")
+    _filter_args(p, verdict=False)
+    p.add_argument("--step", help="only the measurement of this step (by name)")
+    p.add_argument("--png", metavar="FILE", help="the trend's figure")
+    p.add_argument("--json", action="store_true")
+    add_store_args(p)
+    p.set_defaults(func=cmd_trend)
+    p = rs.add_parser("export", help="one row per measurement, as CSV or JSON")
+    _filter_args(p)
+    p.add_argument("--out", "-o", required=True, metavar="FILE")
+    p.add_argument("--format", choices=("csv", "json"),
+                   help="default: from the file's suffix, else csv")
+    add_store_args(p)
+    p.set_defaults(func=cmd_export)
+    p = rs.add_parser("import", help="add test runs' folders (a run the store has is "
+                                     "left as it is)")
+    p.add_argument("folders", nargs="+", metavar="DIR")
+    p.add_argument("--quiet", "-q", action="store_true", help="only the summary line")
+    add_store_args(p)
+    p.set_defaults(func=cmd_import)

@@ -1,0 +1,411 @@
+"""The results store: one interface over SQLite (a file, one station's default) and
+PostgreSQL (a lab's server, several stations writing at once), through SQLAlchemy Core.
+
+    store = ResultsStore.open(url, "--results")    # checks the URL, the schema (upgrades it)
+    store.add(folder)                              # one run, one transaction; True if new
+    store.runs(Filters(dut="SN-0042"))             # the queries of `rig results`
+
+A run is keyed by its record's UUID: a second import of the same run changes nothing, and
+a different record under a stored UUID is refused. A store that cannot be reached or
+written raises StoreUnavailable (one line, the URL without its password); the transaction
+is rolled back, so a run is in the store whole or not at all.
+"""
+import datetime
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from rig.errors import RigInputError, one_line
+
+# the store of a station with no station file and no --results: a file in the user's data
+# folder ($XDG_DATA_HOME, ~/.local/share), beside no run folder in particular
+DEFAULT_NAME = "results.sqlite"
+# the key of PostgreSQL's advisory lock that makes schema upgrades one at a time ("rig")
+SCHEMA_LOCK = 0x726967
+# SQLite waits this long for another writer (another `rig test` on the station) to finish
+SQLITE_BUSY_S = 60.0
+
+
+class StoreUnavailable(Exception):
+    """The results store could not be reached or written: the run is not in it (its folder
+    is the record; `rig results import` adds it later)."""
+
+    exit_status = 4
+
+    def __init__(self, where, problem):
+        super().__init__(one_line(f"{where}: {problem}"))
+        self.where, self.problem = where, problem
+
+
+def default_url():
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return f"sqlite:///{Path(base) / 'ehps-rig' / DEFAULT_NAME}"
+
+
+def parse_url(text, source):
+    """A results store's URL (sqlite:///PATH, postgresql://USER@HOST/DB, or a plain file
+    path for SQLite) as a SQLAlchemy URL with its driver, or RigInputError(source)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+    if not isinstance(text, str) or not text.strip() or not text.isprintable():
+        raise RigInputError(source, f"{text!r} is not a results store's URL")
+    if "://" not in text:
+        text = f"sqlite:///{Path(text).expanduser().absolute()}"
+    try:
+        url = make_url(text)
+    except (ArgumentError, ValueError) as exc:
+        raise RigInputError(source, f"not a database URL ({exc})") from None
+    name = url.drivername
+    if name in ("sqlite", "sqlite+pysqlite"):
+        db = url.database
+        if not db or db == ":memory:" or db.startswith("file:"):
+            raise RigInputError(source, "an SQLite store is a file: sqlite:///PATH")
+        if url.host or url.username or url.query:
+            raise RigInputError(source, "an SQLite URL names a file and nothing else")
+        return url.set(drivername="sqlite+pysqlite")
+    if name in ("postgresql", "postgres", "postgresql+psycopg"):
+        if not url.database:
+            raise RigInputError(source, "a PostgreSQL URL names its database: "
+                                        "postgresql://USER@HOST/DATABASE")
+        if url.port is not None and not 0 < url.port < 65536:
+            raise RigInputError(source, f"port {url.port} out of range")
+        return url.set(drivername="postgresql+psycopg")
+    raise RigInputError(source, f"{name!r}: the store is sqlite:///PATH or "
+                                f"postgresql://USER@HOST/DATABASE")
+
+
+def check_url(text, source, create=True):
+    """parse_url, and for SQLite its file: a file or none yet (create) or a store that is
+    there, in a folder that is there (the default store's is made)."""
+    url = parse_url(text, source)
+    if url.drivername.startswith("sqlite"):
+        path = Path(url.database)
+        if not create and not path.exists():
+            raise RigInputError(source, f"{path}: no such store")
+        if not path.parent.is_dir():
+            if url != parse_url(default_url(), "the default store"):
+                raise RigInputError(source, f"{path}: folder {path.parent} does not exist")
+            try:
+                path.parent.mkdir(parents=True)
+            except OSError as exc:
+                raise RigInputError(source, f"{path.parent}: cannot create: "
+                                            f"{exc.strerror}") from None
+        if path.exists() and not path.is_file():
+            raise RigInputError(source, f"{path} is not a file")
+    return url
+
+
+def shown(url):
+    """A URL as it may be printed: no password."""
+    return url.render_as_string(hide_password=True)
+
+
+def _reason(exc):
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip().splitlines()
+    return text[0] if text else type(orig).__name__
+
+
+@dataclass(frozen=True)
+class Filters:
+    """Which runs a query is about; None: any. since/until: naive UTC datetimes."""
+    dut: str | None = None
+    plan: str | None = None
+    station: str | None = None
+    verdict: str | None = None
+    since: datetime.datetime | None = None
+    until: datetime.datetime | None = None
+
+
+class ResultsStore:
+    def __init__(self, url, engine):
+        self.url, self.engine = url, engine
+        self.where = shown(url)
+
+    # -- opening -------------------------------------------------------------------------
+    @classmethod
+    def open(cls, text, source="--results", create=True):
+        """The store at a URL, its schema checked (and made or upgraded: create=True)."""
+        from sqlalchemy import create_engine, event
+        url = check_url(text, source, create)
+        if url.drivername.startswith("sqlite"):
+            engine = create_engine(url, connect_args={"timeout": SQLITE_BUSY_S})
+
+            @event.listens_for(engine, "connect")
+            def _connect(dbapi, record):
+                # the driver's own transactions off: SQLAlchemy's BEGIN below is the one
+                dbapi.isolation_level = None
+                dbapi.execute("PRAGMA foreign_keys = ON")
+                # WAL: readers (rig results) never wait for a writer (rig test)
+                dbapi.execute("PRAGMA journal_mode = WAL")
+
+            @event.listens_for(engine, "begin")
+            def _begin(conn):
+                # a writer takes the file's write lock at once, not half-way through its
+                # transaction (where SQLite would fail it rather than wait)
+                conn.exec_driver_sql("BEGIN IMMEDIATE")
+        else:
+            engine = create_engine(url, connect_args={"connect_timeout": 10})
+        store = cls(url, engine)
+        store._check_schema(source)
+        return store
+
+    def close(self):
+        self.engine.dispose()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _guard(self):
+        return _Guard(self.where)
+
+    def _check_schema(self, source):
+        """Make, upgrade or accept the schema, in one transaction (one process at a time);
+        a schema of a newer version, or tables that are not the rig's, are refused."""
+        from sqlalchemy import insert, inspect, select, text
+
+        from rig.results.tables import SCHEMA_VERSION, UPGRADES, schema_version
+        with self._guard(), self.engine.begin() as conn:
+            if conn.dialect.name == "postgresql":
+                conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": SCHEMA_LOCK})
+            names = set(inspect(conn).get_table_names())
+            if "rig_schema" not in names:
+                if names & {"runs", "steps", "measurements", "artifacts"}:
+                    raise RigInputError(source, f"{self.where}: has tables of its own but no "
+                                                f"rig_schema: not a results store")
+                version = 0
+            else:
+                rows = conn.execute(select(schema_version.c.version)).all()
+                if len(rows) != 1 or not isinstance(rows[0][0], int):
+                    raise RigInputError(source, f"{self.where}: its rig_schema table is not "
+                                                f"one version number")
+                version = rows[0][0]
+            if version > SCHEMA_VERSION:
+                raise RigInputError(source, f"{self.where}: the store's schema is version "
+                                            f"{version}, newer than this rig's "
+                                            f"{SCHEMA_VERSION}: use a newer ehps-rig (a store "
+                                            f"is never migrated down)")
+            if version == SCHEMA_VERSION:
+                return
+            for v in range(version + 1, SCHEMA_VERSION + 1):
+                UPGRADES[v](conn)
+            conn.execute(schema_version.delete())
+            conn.execute(insert(schema_version).values(
+                version=SCHEMA_VERSION, software=_software(),
+                changed_utc=_now()))
+
+    # -- writing -------------------------------------------------------------------------
+    def add(self, folder, source=None):
+        """Import one run's folder (validated: rig.results.record_in). True if it was
+        added, False if the store had it already."""
+        from rig.results.record_in import read_run_folder
+        folder = Path(folder).absolute()
+        rec, sha, arts = read_run_folder(folder)
+        return self.add_record(rec, sha, arts, folder, source or str(folder / "record.json"))
+
+    def add_record(self, rec, sha, artifact_rows, folder, source):
+        """Add a validated record (rig.results.record_in.RecordIn) in one transaction."""
+        from sqlalchemy import insert, select
+
+        from rig.results.record_in import run_rows
+        from rig.results.tables import artifacts, measurements, runs, steps
+        run, step_rows, meas = run_rows(rec, sha, folder, _now())
+        with self._guard(), self.engine.begin() as conn:
+            got = conn.execute(_insert_new(conn, runs, run)).first()
+            if got is None:
+                old = conn.execute(select(runs.c.record_sha256)
+                                   .where(runs.c.run_id == rec.run_id)).scalar_one()
+                if old != sha:
+                    raise RigInputError(source, f"run {rec.run_id} is in the store with a "
+                                                f"different record: this one was changed")
+                return False
+            if step_rows:
+                conn.execute(insert(steps), step_rows)
+            if meas:
+                conn.execute(insert(measurements), meas)
+            if artifact_rows:
+                conn.execute(insert(artifacts), [dict(a, run_id=rec.run_id)
+                                                 for a in artifact_rows])
+        return True
+
+    # -- reading -------------------------------------------------------------------------
+    def _where(self, f):
+        from rig.results.tables import runs
+        c = runs.c
+        out = []
+        for col, v in ((c.dut, f.dut), (c.plan_name, f.plan), (c.station, f.station),
+                       (c.verdict, f.verdict)):
+            if v is not None:
+                out.append(col == v)
+        if f.since is not None:
+            out.append(c.start_utc >= f.since)
+        if f.until is not None:
+            out.append(c.start_utc < f.until)
+        return out
+
+    def runs(self, f=Filters(), limit=50):
+        """The runs that match, newest first, each with its attempt at its plan (1: the
+        unit's first run of that plan)."""
+        from sqlalchemy import and_, func, or_, select
+
+        from rig.results.tables import runs
+        r2 = runs.alias("earlier")
+        attempt = (select(func.count()).select_from(r2)
+                   .where(r2.c.dut == runs.c.dut, r2.c.plan_name == runs.c.plan_name,
+                          or_(r2.c.start_utc < runs.c.start_utc,
+                              and_(r2.c.start_utc == runs.c.start_utc,
+                                   r2.c.run_id <= runs.c.run_id)))
+                   .scalar_subquery().label("attempt"))
+        q = (select(runs.c.run_id, runs.c.start_utc, runs.c.end_utc, runs.c.dut,
+                    runs.c.plan_name, runs.c.station, runs.c.operator, runs.c.mode,
+                    runs.c.verdict, runs.c.deviation, runs.c.rework, attempt)
+             .where(*self._where(f)).order_by(runs.c.start_utc.desc(), runs.c.run_id.desc()))
+        if limit:
+            q = q.limit(limit)
+        with self._guard(), self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(q)]
+
+    def find(self, prefix, source="RUN"):
+        """The one run whose UUID starts with prefix (8 characters or more)."""
+        from sqlalchemy import select
+
+        from rig.results.tables import runs
+        if not isinstance(prefix, str) or not re.fullmatch(r"[0-9a-f-]{8,36}", prefix):
+            raise RigInputError(source, f"{prefix!r}: a run's UUID, or its first 8 or more "
+                                        f"characters")
+        with self._guard(), self.engine.connect() as conn:
+            ids = conn.execute(select(runs.c.run_id).where(runs.c.run_id.startswith(prefix))
+                               .limit(3)).scalars().all()
+        if not ids:
+            raise RigInputError(source, f"{prefix}: no such run in {self.where}")
+        if len(ids) > 1:
+            raise RigInputError(source, f"{prefix}: more than one run starts so; give more of "
+                                        f"its UUID")
+        return ids[0]
+
+    def run(self, run_id):
+        """One run whole: its row, steps, measurements, files, and every run of its unit
+        (its history: earlier tests, retests after rework)."""
+        from sqlalchemy import select
+
+        from rig.results.tables import artifacts, measurements, runs, steps
+        with self._guard(), self.engine.connect() as conn:
+            row = dict(conn.execute(select(runs).where(runs.c.run_id == run_id)).one()._mapping)
+            row["steps"] = [dict(s._mapping) for s in conn.execute(
+                select(steps).where(steps.c.run_id == run_id).order_by(steps.c.step))]
+            ms = [dict(m._mapping) for m in conn.execute(
+                select(measurements).where(measurements.c.run_id == run_id)
+                .order_by(measurements.c.step, measurements.c.item))]
+            for s in row["steps"]:
+                s["measures"] = [m for m in ms if m["step"] == s["step"]]
+            row["artifacts"] = [dict(a._mapping) for a in conn.execute(
+                select(artifacts).where(artifacts.c.run_id == run_id)
+                .order_by(artifacts.c.path))]
+            row["history"] = [dict(h._mapping) for h in conn.execute(
+                select(runs.c.run_id, runs.c.start_utc, runs.c.plan_name, runs.c.station,
+                       runs.c.verdict, runs.c.rework)
+                .where(runs.c.dut == row["dut"])
+                .order_by(runs.c.start_utc, runs.c.run_id))]
+        return row
+
+    def yield_rows(self, f=Filters()):
+        """Every run of the units and plans in question (dut, plan), oldest first: a yield
+        needs each unit's whole history, whatever window its first run is in."""
+        from sqlalchemy import select
+
+        from rig.results.tables import runs
+        c = runs.c
+        q = select(c.run_id, c.dut, c.plan_name, c.station, c.start_utc, c.verdict,
+                   c.deviation).where(*self._where(Filters(dut=f.dut, plan=f.plan)))
+        with self._guard(), self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(q.order_by(c.start_utc, c.run_id))]
+
+    def trend_rows(self, measure, f=Filters(), step=None):
+        """Every measurement of that name in runs that match, oldest first, with its run's
+        unit, time and limits."""
+        from sqlalchemy import select
+
+        from rig.results.tables import measurements, runs, steps
+        m = measurements.c
+        q = (select(runs.c.run_id, runs.c.start_utc, runs.c.dut, runs.c.plan_name,
+                    runs.c.plan_sha256, runs.c.station, steps.c.name.label("step_name"),
+                    m.value, m.value_text, m.unit, m.limit_lo, m.limit_hi, m.limit_equals,
+                    m.limit_text, m.outcome)
+             .select_from(measurements.join(runs, runs.c.run_id == m.run_id)
+                          .join(steps, (steps.c.run_id == m.run_id) & (steps.c.step == m.step)))
+             .where(m.name == measure, *self._where(f)))
+        if step is not None:
+            q = q.where(steps.c.name == step)
+        with self._guard(), self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(
+                q.order_by(runs.c.start_utc, runs.c.run_id, m.step, m.item))]
+
+    def export_rows(self, f=Filters()):
+        """One row per measurement of the runs that match (and one per run without any),
+        oldest first: what a spreadsheet or a notebook reads."""
+        from sqlalchemy import select
+
+        from rig.results.tables import measurements, runs, steps
+        m = measurements.c
+        j = runs.outerjoin(measurements, runs.c.run_id == m.run_id).outerjoin(
+            steps, (steps.c.run_id == m.run_id) & (steps.c.step == m.step))
+        q = (select(runs.c.run_id, runs.c.start_utc, runs.c.end_utc, runs.c.dut,
+                    runs.c.plan_name, runs.c.plan_sha256, runs.c.station, runs.c.operator,
+                    runs.c.mode, runs.c.verdict, runs.c.deviation, runs.c.rework,
+                    steps.c.name.label("step"), steps.c.outcome.label("step_outcome"),
+                    m.name.label("measurement"), m.value, m.value_text, m.unit, m.limit_lo,
+                    m.limit_hi, m.limit_equals, m.outcome.label("measurement_outcome"))
+             .select_from(j).where(*self._where(f))
+             .order_by(runs.c.start_utc, runs.c.run_id, m.step, m.item))
+        with self._guard(), self.engine.connect() as conn:
+            return [dict(r._mapping) for r in conn.execute(q)]
+
+    def count(self):
+        from sqlalchemy import func, select
+
+        from rig.results.tables import runs
+        with self._guard(), self.engine.connect() as conn:
+            return conn.execute(select(func.count()).select_from(runs)).scalar_one()
+
+
+def _insert_new(conn, table, row):
+    """INSERT of a row that is skipped if its key is there (returning the key if not)."""
+    if conn.dialect.name == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert
+    else:
+        from sqlalchemy.dialects.sqlite import insert
+    key = [c.name for c in table.primary_key.columns]
+    return (insert(table).values(row).on_conflict_do_nothing(index_elements=key)
+            .returning(*table.primary_key.columns))
+
+
+class _Guard:
+    """A database error as StoreUnavailable (the transaction is rolled back already)."""
+
+    def __init__(self, where):
+        self.where = where
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        from sqlalchemy.exc import SQLAlchemyError
+        if exc is not None and isinstance(exc, SQLAlchemyError | OSError):
+            raise StoreUnavailable(self.where, _reason(exc)) from exc
+        return False
+
+
+def _now():
+    return datetime.datetime.now(datetime.UTC).replace(tzinfo=None)
+
+
+def _software():
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return f"ehps-rig {version('ehps-rig')}"
+    except PackageNotFoundError:
+        return "ehps-rig (not installed)"

@@ -1,0 +1,128 @@
+"""The results store's tables (SQLAlchemy Core), their schema version and the upgrades
+from each earlier version.
+
+One row per test run (keyed by the run's UUID, the record's `run_id`), one per step, one per
+measurement and one per file of the run's folder. Times are UTC, stored without a zone (the
+two engines store zones differently; the store never holds any other time). The plan's
+limits are stored with each measurement, so a limit changed between runs of one plan is in
+the data (`rig results trend` draws it as a step of the band).
+"""
+from sqlalchemy import (
+    BigInteger,
+    Boolean,
+    Column,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Table,
+    Text,
+)
+
+# the version of the schema this software writes; a store of a newer one is refused (it is
+# never migrated down), an older one is upgraded by UPGRADES in one transaction
+SCHEMA_VERSION = 1
+
+metadata = MetaData()
+
+schema_version = Table(
+    "rig_schema", metadata,
+    Column("version", Integer, nullable=False),
+    Column("software", String(64), nullable=False),   # the ehps-rig that made or upgraded it
+    Column("changed_utc", DateTime, nullable=False),
+)
+
+runs = Table(
+    "runs", metadata,
+    Column("run_id", String(36), primary_key=True),
+    Column("record_sha256", String(64), nullable=False),   # record.json as imported
+    Column("dut", String(64), nullable=False),
+    Column("plan_name", String(80), nullable=False),
+    Column("plan_sha256", String(64), nullable=False),
+    Column("article", String(80), nullable=False),
+    Column("mode", String(8), nullable=False),              # bench | sim
+    Column("station", String(64), nullable=False),
+    Column("operator", String(64), nullable=False),
+    Column("software_version", String(32), nullable=False),
+    Column("software_commit", String(40)),
+    Column("software_dirty", Boolean),
+    Column("start_utc", DateTime, nullable=False),
+    Column("end_utc", DateTime, nullable=False),
+    Column("verdict", String(8), nullable=False),
+    Column("deviation", Text),               # the run's reason for loosened safety settings
+    Column("loosened", Text),                # what it loosened (JSON list), or null
+    Column("overrides", Text, nullable=False),              # the run's --set (JSON list)
+    Column("rework", Text),                  # why the unit came back (rig test --rework)
+    Column("folder", Text, nullable=False),  # where the run's folder was when imported
+    Column("imported_utc", DateTime, nullable=False),
+)
+Index("runs_dut_start", runs.c.dut, runs.c.start_utc)
+Index("runs_plan_start", runs.c.plan_name, runs.c.start_utc)
+Index("runs_station_start", runs.c.station, runs.c.start_utc)
+Index("runs_start", runs.c.start_utc)
+Index("runs_verdict_start", runs.c.verdict, runs.c.start_utc)
+
+steps = Table(
+    "steps", metadata,
+    Column("run_id", String(36), ForeignKey("runs.run_id", ondelete="CASCADE"),
+           primary_key=True),
+    Column("step", Integer, primary_key=True),             # 0-based, the plan's order
+    Column("name", String(80), nullable=False),
+    Column("kind", String(16), nullable=False),
+    Column("outcome", String(8), nullable=False),
+    Column("reason", Text, nullable=False),
+    Column("start_utc", DateTime),
+    Column("end_utc", DateTime),
+    Column("final_state", String(16)),
+    Column("log", Text),
+    # the step's loop health (rig.bench.record.loop_health), null for a step that did not run
+    Column("cycles", Integer),
+    Column("skipped", Integer),
+    Column("skipped_percent", Float),
+    Column("lateness_p99_s", Float),
+    Column("compute_p99_s", Float),
+    Column("lost_frames", Integer),
+    Column("faults_by_kind", Text),          # JSON object
+)
+
+measurements = Table(
+    "measurements", metadata,
+    Column("run_id", String(36), ForeignKey("runs.run_id", ondelete="CASCADE"),
+           primary_key=True),
+    Column("step", Integer, primary_key=True),
+    Column("item", Integer, primary_key=True),             # 0-based within its step
+    Column("name", String(80), nullable=False),
+    Column("measure", String(80), nullable=False),
+    Column("value", Float),                  # a numeric measure's value (null: not had)
+    Column("value_text", String(80)),        # a text measure's value (final_state, ...)
+    Column("unit", String(16)),
+    Column("limit_lo", Float),
+    Column("limit_hi", Float),
+    Column("limit_equals", String(80)),
+    Column("limit_text", String(120), nullable=False),
+    Column("outcome", String(8), nullable=False),
+    Column("reason", Text),
+)
+Index("measurements_name", measurements.c.name, measurements.c.run_id)
+
+artifacts = Table(
+    "artifacts", metadata,
+    Column("run_id", String(36), ForeignKey("runs.run_id", ondelete="CASCADE"),
+           primary_key=True),
+    Column("path", String(255), primary_key=True),         # relative to the run's folder
+    Column("sha256", String(64), nullable=False),
+    Column("bytes", BigInteger, nullable=False),
+)
+
+
+def create_v1(conn):
+    metadata.create_all(conn)
+
+
+# UPGRADES[n](conn) takes a store of version n - 1 to version n (0: an empty database); each
+# runs in the transaction that writes the new version
+UPGRADES = {1: create_v1}
+assert sorted(UPGRADES) == list(range(1, SCHEMA_VERSION + 1))
