@@ -15,6 +15,7 @@ nav:
   - Config files: config.md
   - The bench: bench.md
   - Bench tests: bench-tests.md
+  - The results store: results.md
   - Logs and exports: logs.md
   - Sweeps: sweeps.md
   - Test articles:
