@@ -57,7 +57,7 @@ def template():
             "overrides": [], "deviation": None, "rework": None,
             "artifacts": {s["log"]: {"sha256": "c" * 64, "bytes": 1_000_000} for s in steps}
             | {"calibration.toml": {"sha256": "d" * 64, "bytes": 900}},
-            "steps": steps, "verdict": "pass"}
+            "aborted": False, "openhtf": {"outcome": "PASS"}, "steps": steps, "verdict": "pass"}
 
 
 def records(n, seed=39):
@@ -103,7 +103,7 @@ def bench(url, recs, repeats):
             for p, a in recs[0]["artifacts"].items()]
     t = time.perf_counter()
     for i, rec in enumerate(checked):
-        store.add_record(rec, f"{i:064x}", arts, Path("/runs") / rec.run_id, "benchmark")
+        store.add_records([(rec, f"{i:064x}", arts, Path("/runs") / rec.run_id, "benchmark")])
         if (i + 1) % 2000 == 0:
             print(f"  ... {i + 1} runs added", file=sys.stderr, flush=True)
     add_s = time.perf_counter() - t

@@ -7,6 +7,7 @@ Requests go through the real socket server (rig.bench.control_socket.ControlServ
 (send_request, `rig ctl`); the loop's end is the real ControlLoop in lockstep (the bench
 helper of test_operator) or a pump thread that serves requests as the loop does."""
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -128,7 +129,10 @@ def test_a_request_the_loop_does_not_serve_in_time_is_answered_and_never_execute
     try:
         reply = send_request(srv.path, "enable", ttl_s=0.2)
         assert reply["ok"] is False and reply["not_executed"] is True
-        assert "time to live (0.2 s)" in reply["error"] and reply["id"]
+        # the ttl the daemon keeps is what is left of the client's when it reads the request
+        # (less the time in transit: 0.199 s on a loaded machine)
+        left = re.search(r"time to live \(([0-9.]+) s\)", reply["error"])
+        assert left and 0.1 < float(left.group(1)) <= 0.2 and reply["id"], reply["error"]
         pump.serving.set()                       # the loop comes back
         assert pump.logged.wait(5.0)
         assert pump.asked == []                  # never executed

@@ -91,9 +91,15 @@ def make_run(real, dest, dut, station, start, values=None, limits=None, rework=N
     rec = copy.deepcopy(rec)
     rec["run_id"] = str(uuid.uuid4())
     rec["dut"], rec["station"], rec["rework"] = dut, station, rework
+    shift = start - datetime.datetime.fromisoformat(rec["start_utc"]).replace(tzinfo=None)
+    for st in rec["steps"]:                   # the steps' times move with the run's
+        for k in ("start_utc", "end_utc"):
+            if st[k]:
+                t = datetime.datetime.fromisoformat(st[k]).replace(tzinfo=None) + shift
+                st[k] = t.isoformat(timespec="milliseconds") + "+00:00"
     rec["start_utc"] = start.isoformat(timespec="milliseconds") + "+00:00"
-    rec["end_utc"] = (start + datetime.timedelta(seconds=30)).isoformat(
-        timespec="milliseconds") + "+00:00"
+    rec["end_utc"] = (datetime.datetime.fromisoformat(rec["end_utc"]).replace(tzinfo=None)
+                      + shift).isoformat(timespec="milliseconds") + "+00:00"
     for st in rec["steps"]:
         for m in st["measures"]:
             if limits and m["name"] in limits:
@@ -108,9 +114,12 @@ def make_run(real, dest, dut, station, start, values=None, limits=None, rework=N
     if verdict == "error":
         rec["steps"][0]["outcome"] = "error"
         rec["steps"][0]["reason"] = "invalid test: the loop skipped 9 of 2500 deadlines"
+    rec["aborted"] = verdict == "aborted"         # stopped in its last step
+    if rec["aborted"]:
+        rec["steps"][-1]["outcome"] = "aborted"
     outcomes = [s["outcome"] for s in rec["steps"]]
-    rec["verdict"] = "error" if "error" in outcomes else "fail" if "fail" in outcomes \
-        else "pass"
+    rec["verdict"] = "aborted" if rec["aborted"] else "error" if "error" in outcomes \
+        else "fail" if "fail" in outcomes else "pass"
     dest.mkdir(parents=True)
     for name in rec["artifacts"]:
         os.link(real / name, dest / name)
@@ -212,6 +221,29 @@ def _forge(rec, folder, how):
     if how == "a step of a kind the rig has not":
         step["kind"] = "prayer"
         return "steps.2.kind"
+    if how == "a failure called aborted":
+        step["measures"][0]["value"] = 99.0
+        step["measures"][0]["outcome"] = step["outcome"] = "fail"
+        rec["verdict"] = "aborted"
+        return "verdict 'aborted' is not what its steps give (fail)"
+    if how == "a reason that is no text":
+        step["reason"] = "fine\ud800"
+        return "steps.2.reason: Input should be a valid string, unable to parse raw data"
+    if how == "a time before the calendar":
+        rec["start_utc"] = "0001-01-01T00:00:00+01:00"
+        return "is not an ISO 8601 time within the calendar"
+    if how == "a value past a double":
+        step["measures"][0]["value"] = 10 ** 400
+        return "steps.2.measures.0.value"
+    if how == "a count past 64 bits":
+        step["loop"]["cycles"] = 10 ** 30
+        return "steps.2.loop.cycles"
+    if how == "a file name past 255 characters":
+        rec["artifacts"]["x" * 300] = {"sha256": "0" * 64, "bytes": 1}
+        return "artifacts"
+    if how == "a step outside the run's times":
+        step["start_utc"] = "2020-01-01T00:00:00+00:00"
+        return "its times are not within the run's"
     raise AssertionError(how)
 
 
@@ -219,7 +251,10 @@ FORGERIES = ["a pass with a failed step", "a measure passed outside its limit",
              "a log that is not the run's", "a file outside the folder",
              "a run id that is no UUID", "a value that is not a number",
              "a time without its zone", "an end before its start",
-             "an operator with a control character", "a step of a kind the rig has not"]
+             "an operator with a control character", "a step of a kind the rig has not",
+             "a failure called aborted", "a reason that is no text", "a time before the calendar",
+             "a value past a double", "a count past 64 bits",
+             "a file name past 255 characters", "a step outside the run's times"]
 
 
 @pytest.mark.parametrize("how", FORGERIES, ids=lambda how: how.replace(" ", "_"))
@@ -320,7 +355,8 @@ def test_a_station_file_names_the_station_and_its_store(real_run, tmp_path):
 def _yield_fleet(real, base):
     """Ten units on day 1 at hil-1: 1-7 pass, 8-10 fail; 8 and 9 pass a retest after rework
     on day 2 at hil-2, 10 fails it again. Unit 11's only run is an invalid test (error). Unit
-    12 is first tested at hil-2 on day 2 and passes."""
+    12 is first tested at hil-2 on day 2 and passes. Unit 13 (day 1, hil-1): an aborted run
+    with a measure out of its limits, then a pass."""
     ref = {P2: 13.0}
     n = 0
 
@@ -337,6 +373,10 @@ def _yield_fleet(real, base):
     run("SN-10", "hil-2", DAY2 + datetime.timedelta(minutes=10), 21.0, rework="tried again")
     run("SN-11", "hil-1", DAY1 + datetime.timedelta(minutes=30), 13.0, verdict="error")
     run("SN-12", "hil-2", DAY2 + datetime.timedelta(minutes=40), 13.0)
+    # unit 13's failing run was aborted before its end, then passed a retest: a failure
+    # for the first-pass yield all the same
+    run("SN-13", "hil-1", DAY1 + datetime.timedelta(minutes=50), 20.0, verdict="aborted")
+    run("SN-13", "hil-1", DAY1 + datetime.timedelta(minutes=55), 13.0)
     return sorted(base.iterdir())
 
 
@@ -349,9 +389,10 @@ def test_yield_counts_units_first_pass_and_after_retest(real_run, tmp_path, url)
     got = {(g["station"], g["day"]): g for g in json.loads(r.stdout)}
     d1, d2 = (hil1 := got[("hil-1", "2026-12-01")]), got[("hil-2", "2026-12-02")]
     assert (hil1["units"], hil1["first_pass"], hil1["final_pass"], hil1["retested"],
-            hil1["not_judged"]) == (10, 7, 9, 3, 1)
-    assert hil1["first_pass_yield"] == pytest.approx(0.7)
-    assert hil1["final_yield"] == pytest.approx(0.9)
+            hil1["not_judged"], hil1["first_run_pass"]) == (11, 7, 10, 4, 1, 7)
+    assert hil1["first_pass_yield"] == pytest.approx(7 / 11)
+    assert hil1["final_yield"] == pytest.approx(10 / 11)
+    assert hil1["first_run_yield"] == pytest.approx(7 / 12)
     assert (d2["units"], d2["first_pass"], d2["final_pass"]) == (1, 1, 1)
     assert d1 is hil1 and len(got) == 2
     r = rig("results", "yield", "--json", "--station", "hil-2", "--results", url)
@@ -471,16 +512,19 @@ def _folder_complete(out):
     return rec
 
 
-def _lost_nothing(out, err, url):
+def _lost_nothing(out, err, url, named):
     """After a store failed under `rig test`: one line says so, the folder is complete, the
     store has nothing of the run, and an import adds it once."""
+    import shlex
     lines = [x for x in err.splitlines() if "results store" in x]
-    assert len(lines) == 1 and lines[0].startswith("rig test: not in the results store") \
-        and lines[0].endswith(f"rig results import {out}"), err
+    assert len(lines) == 1 and lines[0].startswith("rig test: not in the results store"), err
     rec = _folder_complete(out)
     with store_of(url) as store:
         assert store.count() == 0                    # the transaction rolled back whole
-    r = rig("results", "import", out, "--results", url)
+    # the command the line gives, as it gives it
+    said = shlex.split(lines[0].split("the folder is the record: ", 1)[1])
+    assert said == ["rig", "results", "import", str(out), "--results", named], said
+    r = rig(*said[1:5], url)                      # (the store where it now is)
     assert r.returncode == 0 and "1 added" in r.stdout, r.stderr
     r = rig("results", "import", out, "--results", url)
     assert "0 added, 1 in the store already" in r.stdout
@@ -500,7 +544,8 @@ def test_a_server_stopped_mid_write_loses_no_run(tmp_path, capsys, pg):
         undo()
         pg.ensure_running()
     assert code == 0                                  # the unit's verdict: it passed
-    line = _lost_nothing(out, cap.err, url)
+    assert "psycopg" not in cap.err and "Traceback" not in cap.err, cap.err
+    line = _lost_nothing(out, cap.err, url, url)
     assert "terminat" in line or "connection" in line, line
 
 
@@ -538,7 +583,7 @@ exit $rc"""
                        env={**os.environ, "MNT": str(mnt), "SEED": str(seed), "OUT": str(out),
                             "KEEP": str(keep), "PY": sys.executable, "PLAN": str(PLAN)})
     assert r.returncode == 0, r.stderr                 # the unit passed
-    line = _lost_nothing(out, r.stderr, f"sqlite:///{keep / 's.sqlite'}")
+    line = _lost_nothing(out, r.stderr, f"sqlite:///{keep / 's.sqlite'}", str(mnt / "s.sqlite"))
     assert "database or disk is full" in line
 
 
@@ -551,28 +596,34 @@ def test_a_store_that_is_down_says_so_in_one_line_and_exit_4(tmp_path, pg):
         pg.ensure_running()
     assert r.returncode == 4
     assert r.stderr.count("\n") == 1 and r.stderr.startswith(
-        "rig: cannot reach the results store postgresql+psycopg://rig@/down"), r.stderr
+        "rig: cannot reach the results store postgresql://rig@/down?host=/tmp/"), r.stderr
 
 
 # -- the figures alone ---------------------------------------------------------------------
 
 def _brute_yields(rows, station=None, since=None, until=None):
     """Yield worked out unit by unit from the definitions (rig.results.stats' docstring)."""
+    def judge(r):
+        if r["verdict"] in ("pass", "fail"):
+            return r["verdict"]
+        return "fail" if r["verdict"] == "aborted" and r["failed_measures"] > 0 else None
     out = {}
     for dut, plan in {(r["dut"], r["plan_name"]) for r in rows}:
         mine = sorted((r for r in rows if (r["dut"], r["plan_name"]) == (dut, plan)),
                       key=lambda r: r["start_utc"])
-        judged = [r for r in mine if r["verdict"] in ("pass", "fail")]
+        judged = [r for r in mine if judge(r)]
         head = (judged or mine)[0]
         if (station and head["station"] != station or since and head["start_utc"] < since
                 or until and not head["start_utc"] < until):
             continue
-        g = out.setdefault((plan, head["station"], head["start_utc"].date().isoformat()),
-                           [0, 0, 0, 0, 0, 0])
+        g = out.setdefault((plan, head["mode"], head["station"],
+                            head["start_utc"].date().isoformat()), [0] * 8)
+        g[6] += mine[0]["verdict"] == "pass"
+        g[7] += len(mine) - len(judged)
         if judged:
             g[0] += 1
-            g[1] += judged[0]["verdict"] == "pass"
-            g[2] += judged[-1]["verdict"] == "pass"
+            g[1] += judge(judged[0]) == "pass"
+            g[2] += judge(judged[-1]) == "pass"
             g[4] += len(judged) >= 2
             g[5] += any(r["deviation"] is not None for r in judged)
         else:
@@ -589,26 +640,30 @@ def test_yields_match_a_unit_by_unit_count():
         rows.append({"run_id": f"{k:04d}", "dut": f"SN-{rng.integers(0, 150)}",
                      "plan_name": ["a", "b"][rng.integers(0, 2)],
                      "station": f"hil-{rng.integers(1, 4)}", "start_utc": t,
+                     "mode": ["bench", "sim"][int(rng.random() < 0.1)],
                      "deviation": "a waiver" if rng.random() < 0.05 else None,
                      "verdict": rng.choice(["pass", "pass", "pass", "fail", "error",
-                                            "aborted"])})
+                                            "aborted"]),
+                     "failed_measures": int(rng.integers(0, 2))})
     # the bounds at units' first judged runs: a window's edges are where a unit is in or out
     firsts = sorted({min(r["start_utc"] for r in rows if (r["dut"], r["plan_name"]) == u
                          and r["verdict"] in ("pass", "fail"))
                      for u in {(r["dut"], r["plan_name"]) for r in rows
-                               if r["verdict"] in ("pass", "fail")}})
+                               if r["verdict"] in ("pass", "fail")}})[::2]
     since, until = firsts[len(firsts) // 3], firsts[2 * len(firsts) // 3]
     for kw in ({}, {"station": "hil-2"}, {"since": since}, {"until": until},
                {"since": since, "until": until, "station": "hil-1"}):
-        got = {(g["plan"], g["station"], g["day"]):
+        got = {(g["plan"], g["mode"], g["station"], g["day"]):
                [g["units"], g["first_pass"], g["final_pass"], g["not_judged"], g["retested"],
-                g["with_deviation"]] for g in yields(rows, **kw)}
+                g["with_deviation"], g["first_run_pass"], g["runs_not_judged"]]
+               for g in yields(rows, **kw)}
         assert got == _brute_yields(rows, **kw), kw
         if not kw:                     # the data has retests and deviations to count
             assert sum(v[4] for v in got.values()) > 0 < sum(v[5] for v in got.values())
     for g in yields(rows):
         assert g["first_pass_yield"] == (g["first_pass"] / g["units"] if g["units"] else None)
         assert g["final_yield"] == (g["final_pass"] / g["units"] if g["units"] else None)
+        assert g["first_run_yield"] == g["first_run_pass"] / (g["units"] + g["not_judged"])
 
 
 def test_capability_one_sided_and_degenerate():
@@ -648,3 +703,110 @@ def test_trend_segments_follow_the_limits():
         side = min(hi - m, m - lo) if lo is not None else hi - m
         assert s["mean"] == pytest.approx(m) and s["ppk"] == pytest.approx(side / (3 * sd))
     assert tr["sigma"] == pytest.approx(x.std(ddof=1))
+
+
+
+def test_a_blank_operator_is_taken_as_rig_test_takes_it(real_run, tmp_path):
+    rec = make_run(real_run[0], tmp_path / "a", "SN-5", "hil-1", DAY1)
+    rec["operator"] = " "
+    (tmp_path / "a" / "record.json").write_text(json.dumps(rec))
+    url = f"sqlite:///{tmp_path / 's.sqlite'}"
+    with store_of(url) as store:
+        assert store.add(tmp_path / "a")
+        assert store.run(store.find(rec["run_id"][:8].upper()))["operator"] == " "
+
+
+def test_an_import_is_all_folders_or_none(real_run, tmp_path, url):
+    a = make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    make_run(real_run[0], tmp_path / "b", "SN-2", "hil-1", DAY1)
+    assert rig("results", "import", tmp_path / "a", "--results", url).returncode == 0
+    a["operator"] = "changed afterwards"
+    (tmp_path / "a" / "record.json").write_text(json.dumps(a))
+    r = rig("results", "import", tmp_path / "b", tmp_path / "a", "--results", url)
+    assert r.returncode == 2 and "different record" in r.stderr and \
+        "nothing imported" in r.stderr, r.stderr
+    with store_of(url) as store:
+        assert [x["dut"] for x in store.runs()] == ["SN-1"]
+
+
+def test_an_sqlite_reader_does_not_wait_for_a_writer(real_run, tmp_path, monkeypatch):
+    import sqlite3
+
+    import rig.results.store as store_mod
+    monkeypatch.setattr(store_mod, "SQLITE_BUSY_S", 0.5)   # a wait is a failure, not a hang
+    path = tmp_path / "s.sqlite"
+    make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    with store_of(path) as store:
+        store.add(tmp_path / "a")
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("BEGIN IMMEDIATE")                       # rig test, mid-transaction
+    writer.execute("UPDATE runs SET operator = 'x'")
+    try:
+        with store_of(path) as store:
+            assert [x["dut"] for x in store.runs()] == ["SN-1"]
+            assert store.run(store.runs()[0]["run_id"])["operator"] == "operator"
+    finally:
+        writer.execute("ROLLBACK")
+        writer.close()
+
+
+def test_a_reading_command_makes_no_store(tmp_path):
+    empty = tmp_path / "empty.sqlite"
+    empty.write_bytes(b"")
+    r = rig("results", "list", "--results", empty)
+    assert r.returncode == 2 and "not a results store yet" in r.stderr, r.stderr
+    assert empty.read_bytes() == b""
+    not_db = tmp_path / "report.html"
+    not_db.write_text("<html>" * 1000)
+    r = rig("results", "list", "--results", not_db)
+    assert r.returncode == 2 and "not an SQLite database" in r.stderr, r.stderr
+
+
+def test_a_path_is_a_path_whatever_its_characters(real_run, tmp_path):
+    odd = tmp_path / "a?b 100%41.sqlite"
+    make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    r = rig("results", "import", tmp_path / "a", "--results", odd)
+    assert r.returncode == 0, r.stderr
+    assert odd.is_file() and sorted(p.name for p in tmp_path.glob("*.sqlite")) == [odd.name]
+
+
+def test_no_password_is_printed(tmp_path, pg):
+    url = pg.url("pw").replace("?host=", "?password=s3cret&host=")
+    pg.stop()
+    try:
+        r = rig("results", "list", "--results", url.replace("rig@", "rig:hunter2@"))
+    finally:
+        pg.ensure_running()
+    assert r.returncode == 4 and "s3cret" not in r.stderr and "hunter2" not in r.stderr, \
+        r.stderr
+    station = tmp_path / "s.toml"
+    station.write_text('[station]\nname = "x"\n[results]\n'
+                       'url = "postgresql://rig:hunter2@db/ehps\\n"\n')
+    r = rig("results", "list", "--station-file", station)
+    assert r.returncode == 2 and "hunter2" not in r.stderr, r.stderr
+
+
+def test_the_mode_keeps_simulated_runs_apart(real_run, tmp_path):
+    url = f"sqlite:///{tmp_path / 's.sqlite'}"
+    make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)       # a --sim run
+    assert rig("results", "import", tmp_path / "a", "--results", url).returncode == 0
+    r = rig("results", "list", "--mode", "bench", "--json", "--results", url)
+    assert json.loads(r.stdout) == []
+    r = rig("results", "yield", "--mode", "sim", "--json", "--results", url)
+    assert [(g["mode"], g["units"]) for g in json.loads(r.stdout)] == [("sim", 1)]
+
+
+def test_any_text_the_rig_takes_the_store_takes(real_run, tmp_path, url):
+    """A plan's and a step's names may hold any character (rig test escapes them on the
+    console): the store keeps them, a NUL as U+FFFD on both engines."""
+    rec = make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    rec["plan"]["name"] = "plan \x02 \ufffe\x00"
+    rec["steps"][2]["name"] = "step\n\x1f\x1b[2J"
+    (tmp_path / "a" / "record.json").write_text(json.dumps(rec))
+    with store_of(url) as store:
+        assert store.add(tmp_path / "a")
+        run = store.run(rec["run_id"])
+    assert run["plan_name"] == "plan \x02 \ufffe\ufffd"
+    assert run["steps"][2]["name"] == "step\n\x1f\x1b[2J"
+    r = rig("results", "show", rec["run_id"], "--results", url)
+    assert r.returncode == 0 and "\x1b" not in r.stdout and "\\x1b[2J" in r.stdout

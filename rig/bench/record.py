@@ -8,7 +8,7 @@ from pathlib import Path
 
 from rig.bench.plan import UTC, _slug, effective_sha256, plot_specs
 from rig.errors import RigInputError
-from rig.results.record_in import folder_artifacts, measure_unit
+from rig.results.record_in import expected_verdict, folder_artifacts, measure_unit
 
 # faults that mean a frame the step needed did not arrive: a step with any of them tested
 # the unit on data it did not have
@@ -161,14 +161,8 @@ def build_record(runner, tr):
                 row["outcome"] = "fail" if failed else "pass"
                 row["reason"] = "; ".join(failed)
         steps.append(row)
-    if runner.aborted:
-        verdict = "aborted"
-    elif any(r["outcome"] == "error" for r in steps):
-        verdict = "error"
-    elif any(r["outcome"] == "fail" for r in steps):
-        verdict = "fail"
-    else:
-        verdict = {"PASS": "pass", "FAIL": "fail"}.get(tr.outcome.name, "error")
+    verdict = expected_verdict([r["outcome"] for r in steps], runner.aborted,
+                               tr.outcome.name)
     prov = provenance(runner.plan.steps[0].setup, **runner.unit)
     from importlib.metadata import version
     rec = {"record": "ehps-rig bench test", "run_id": runner.run_id, "plan": {"name": runner.plan.file.name,
@@ -196,6 +190,7 @@ def build_record(runner, tr):
                        "start_time_millis": tr.start_time_millis,
                        "end_time_millis": tr.end_time_millis},
            "rework": runner.rework,
+           "aborted": runner.aborted,
            # every file of the run's folder as the run left it (its logs, the tare's
            # calibration): what an import into the results store checks them against
            "artifacts": folder_artifacts(runner.out),

@@ -203,27 +203,36 @@ def cmd_test(args):
                         control_dir=out, rework=args.rework)
     record = runner.run()
     write_outputs(plan, record, out, runner.runs)
-    _store_run(out, store_url, store_source)
     # (names and reasons are the plan's text: no control character reaches the terminal)
     for i, st in enumerate(record["steps"], 1):
         print(one_line(f"  {i:2d}. {st['name']:<40} {st['outcome'].upper():<8} "
                        f"{st['reason']}"))
     print(one_line(f"rig test: {verdict_text(record)}: unit {args.dut}, plan "
                    f"{plan.file.name}; {out / 'report.html'}"))
+    _store_run(out, store_url, store_source, args.results)
     return exit_status(record["verdict"])
 
 
-def _store_run(out, url, source):
+def _store_run(out, url, source, given):
     """The run into the results store, once its folder is complete. A store that is down,
     full or refuses it loses nothing: the folder is the record, and one line says how to
     add it later."""
-    from rig.results.store import ResultsStore, StoreUnavailable
+    import shlex
+
+    from rig.results.store import ResultsStore, StoreUnavailable, parse_url, shown
+    again = f"rig results import {shlex.quote(str(out))}" + (
+        f" --results {shlex.quote(shown(parse_url(given, '--results')))}" if given else "")
     try:
         with ResultsStore.open(url, source) as store:
-            store.add(out)
+            new = store.add(out)
+            print(one_line(f"rig test: {'in' if new else 'already in'} the results store "
+                           f"{store.where}"))
     except (StoreUnavailable, RigInputError) as exc:
         print(one_line(f"rig test: not in the results store ({exc}); the folder is the "
-                       f"record: rig results import {out}"), file=sys.stderr)
+                       f"record: {again}"), file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 (the verdict stands whatever the store did)
+        print(one_line(f"rig test: not in the results store ({type(exc).__name__}: {exc}); "
+                       f"the folder is the record: {again}"), file=sys.stderr)
 
 
 def cmd_ctl(args):

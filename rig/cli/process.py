@@ -79,7 +79,8 @@ def _closed_stdio():
 
 
 class _ThirdPartyLines:
-    """A logging handler for the libraries the rig uses (python-can, cantools, asammdf):
+    """A logging handler for the libraries the rig uses (python-can, cantools, asammdf,
+    the results store's psycopg and SQLAlchemy):
     what they would print raw ("Kvaser canlib is unavailable.", "TRCReader: Failed to parse
     message") becomes one line of the rig's, `rig: warning: LIBRARY: ...`."""
     import logging as _logging
@@ -97,8 +98,10 @@ class _ThirdPartyLines:
         import logging
         # cantools warns of what the rig's own DBC checks refuse with a better line (a
         # frame id defined twice): only its errors are passed on
+        # psycopg warns as it drops a connection the store has already reported lost
         for name, level in (("can", logging.WARNING), ("cantools", logging.ERROR),
-                            ("asammdf", logging.WARNING)):
+                            ("asammdf", logging.WARNING), ("psycopg", logging.ERROR),
+                            ("sqlalchemy", logging.ERROR)):
             lg = logging.getLogger(name)
             if not any(isinstance(h, cls.Handler) for h in lg.handlers):
                 lg.addHandler(cls.Handler(level))

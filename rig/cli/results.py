@@ -56,29 +56,32 @@ def _filters(args):
     from rig.results.store import Filters
     if args.since and args.until and args.until <= args.since:
         raise RigInputError("--until", "is not after --since")
-    return Filters(dut=getattr(args, "dut", None), plan=args.plan, station=args.station,
+    return Filters(mode=None if args.mode == "all" else args.mode,
+                   dut=getattr(args, "dut", None), plan=args.plan, station=args.station,
                    verdict=getattr(args, "verdict", None), since=args.since,
                    until=args.until)
 
 
 def cmd_list(args):
     with open_store(args, create=False) as store:
-        rows = store.runs(_filters(args), limit=args.limit)
+        rows = store.runs(_filters(args), limit=args.limit + 1)
+    more = len(rows) > args.limit
+    rows = rows[:args.limit]
     if args.json:
         print_json([_jsonable(r) for r in rows])
         return 0
     if not rows:
         print("no runs match")
         return 0
-    print(f"{'start (UTC)':<20} {'run':<8}  {'unit':<16} {'plan':<30} {'station':<12} "
-          f"{'verdict':<8} attempt")
+    print(f"{'start (UTC)':<20} {'run':<8}  {'unit':<16} {'plan':<40} {'station':<12} "
+          f"{'mode':<5} {'verdict':<8} attempt")
     for r in rows:
         note = (" deviation" if r["deviation"] else "") + \
             (f" rework: {r['rework']}" if r["rework"] else "")
         print(one_line(f"{r['start_utc']:%Y-%m-%d %H:%M:%S}  {r['run_id'][:8]}  "
-                       f"{r['dut']:<16} {r['plan_name'][:30]:<30} {r['station'][:12]:<12} "
-                       f"{r['verdict'].upper():<8} {r['attempt']}{note}"))
-    if len(rows) == args.limit:
+                       f"{r['dut']:<16} {r['plan_name'][:40]:<40} {r['station'][:12]:<12} "
+                       f"{r['mode']:<5} {r['verdict'].upper():<8} {r['attempt']}{note}"))
+    if more:
         print(f"(the newest {args.limit}; --limit N for more)")
     return 0
 
@@ -134,7 +137,8 @@ def cmd_yield(args):
     if args.since and args.until and args.until <= args.since:
         raise RigInputError("--until", "is not after --since")
     with open_store(args, create=False) as store:
-        rows = store.yield_rows(Filters(plan=args.plan, dut=None))
+        rows = store.yield_rows(Filters(plan=args.plan,
+                                        mode=None if args.mode == "all" else args.mode))
     groups = yields(rows, station=args.station, since=args.since, until=args.until)
     if args.json:
         print_json(groups)
@@ -142,14 +146,17 @@ def cmd_yield(args):
     if not groups:
         print("no units match")
         return 0
-    print(f"{'day (UTC)':<10}  {'plan':<30} {'station':<12} {'units':>6} {'first pass':>11} "
-          f"{'final':>7} {'retested':>8}")
+    print(f"{'day (UTC)':<10}  {'plan':<40} {'station':<12} {'mode':<5} {'units':>6} "
+          f"{'first pass':>11} {'final':>7} {'first run':>10} {'retested':>8}")
     for g in groups:
-        print(one_line(f"{g['day']:<10}  {g['plan'][:30]:<30} {g['station'][:12]:<12} "
-                       f"{g['units']:6d} {_percent(g['first_pass_yield']):>11} "
-                       f"{_percent(g['final_yield']):>7} {g['retested']:8d}"
-                       + (f"  ({g['not_judged']} not judged: error or aborted)"
+        print(one_line(f"{g['day']:<10}  {g['plan'][:40]:<40} {g['station'][:12]:<12} "
+                       f"{g['mode']:<5} {g['units']:6d} {_percent(g['first_pass_yield']):>11} "
+                       f"{_percent(g['final_yield']):>7} {_percent(g['first_run_yield']):>10} "
+                       f"{g['retested']:8d}"
+                       + (f"  ({g['not_judged']} units not judged: error or aborted only)"
                           if g["not_judged"] else "")
+                       + (f"  ({g['runs_not_judged']} runs not judged)"
+                          if g["runs_not_judged"] else "")
                        + (f"  ({g['with_deviation']} with deviation)"
                           if g["with_deviation"] else "")))
     return 0
@@ -184,10 +191,19 @@ def cmd_trend(args):
         lo, hi = s["lo"], s["hi"]
         print(f"  runs {s['first'] + 1}-{s['last'] + 1}: limits [{_fmt(lo)}, {_fmt(hi)}], "
               f"n {s['n']}, mean {_fmt(s['mean'])}, sigma {_fmt(s['sigma'])}, "
-              f"Cpk {_fmt(s['cpk'], '.3f')}, Ppk {_fmt(s['ppk'], '.3f')}")
+              f"Cpk {_fmt(s['cpk'], '.3f')}, Ppk {_fmt(s['ppk'], '.3f')}"
+              + (" (under 25 values: a rough estimate)" if s["few"] else ""))
     if args.png:
         print(f"wrote {args.png}")
     return 0
+
+
+def _cell(v):
+    """A CSV cell a spreadsheet shows as text: free text that starts as a formula would
+    (=, +, -, @) gets a leading apostrophe (an operator's name is no formula to run)."""
+    if isinstance(v, str) and v[:1] in ("=", "+", "-", "@", "\t", "\r"):
+        return "'" + v
+    return v
 
 
 EXPORT_COLUMNS = ("run_id", "start_utc", "end_utc", "dut", "plan_name", "plan_sha256",
@@ -212,7 +228,7 @@ def cmd_export(args):
         else:
             w = csv.DictWriter(fh, EXPORT_COLUMNS, lineterminator="\n")
             w.writeheader()
-            w.writerows(rows)
+            w.writerows({k: _cell(v) for k, v in r.items()} for r in rows)
     write_text_output(args.out, "--out", write)
     print(f"wrote {args.out}: {len(rows)} rows ({fmt})")
     return 0
@@ -231,22 +247,22 @@ def cmd_import(args):
         except RigInputError as exc:
             bad.append(exc)
     for refused in bad:
-        print(f"rig: {refused}", file=sys.stderr)
+        print(one_line(f"rig: {refused}"), file=sys.stderr)
     if bad:
         print(one_line(f"rig results import: {len(bad)} of {len(args.folders)} folders "
                        f"refused: nothing imported"), file=sys.stderr)
         return 2
-    added = 0
     with open_store(args) as store:
-        for folder, (rec, sha, arts) in checked:
-            new = store.add_record(rec, sha, arts, folder, str(folder / "record.json"))
-            added += new
-            if not args.quiet:
-                print(one_line(f"{'added' if new else 'in the store already'}: {rec.run_id[:8]} "
-                               f"unit {rec.dut}, {rec.plan.name}, {rec.verdict.upper()} "
-                               f"({folder})"))
-        print(f"rig results import: {added} added, {len(checked) - added} in the store "
-              f"already; {store.where}")
+        # one transaction: every folder or none (a changed record refuses them all)
+        news = store.add_records([(rec, sha, arts, folder, str(folder / "record.json"))
+                                  for folder, (rec, sha, arts) in checked])
+        if not args.quiet:
+            for (folder, (rec, _, _)), new in zip(checked, news):
+                print(one_line(f"{'added' if new else 'in the store already'}: "
+                               f"{rec.run_id[:8]} unit {rec.dut}, {rec.plan.name}, "
+                               f"{rec.verdict.upper()} ({folder})"))
+        print(one_line(f"rig results import: {sum(news)} added, {len(news) - sum(news)} in "
+                       f"the store already; {store.where}"))
     return 0
 
 
@@ -270,6 +286,9 @@ def _filter_args(p, verdict=True, dut=True):
     p.add_argument("--until", type=utc_time, help="runs that started before this")
     if verdict:
         p.add_argument("--verdict", choices=VERDICTS)
+    p.add_argument("--mode", choices=("bench", "sim", "all"), default="all",
+                   help="runs on the bench or on the simulated plant (default: all; yield "
+                        "counts them apart)")
 
 
 def add_parsers(sub):

@@ -27,7 +27,8 @@ class StationSection(Strict):
 
 
 class ResultsSection(Strict):
-    url: str = Field(min_length=1, max_length=1000)
+    # checked by rig.results.store.parse_url, which never echoes it (it may hold a password)
+    url: str
 
 
 class StationFile(Strict):
@@ -58,6 +59,8 @@ def read_station(path=None, source="--station-file"):
     url = None
     if f.results is not None:
         url = f.results.url
+        if url.startswith("sqlite:///") and not url.startswith("sqlite:////"):
+            url = url[len("sqlite:///"):]          # a relative SQLite file: a path
         if "://" not in url:                       # a path: relative to the station file
             url = str((path.parent / Path(url).expanduser()).absolute())
     return Station(path, f.station.name, url, f"{path}: results.url")

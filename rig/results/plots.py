@@ -15,7 +15,7 @@ def trend_figure(tr, measure, unit):
     import numpy as np
     pts = tr["points"]
     fig, ax = plt.subplots(figsize=(10, 5.2))
-    i = np.arange(len(pts))
+    i = np.arange(1, len(pts) + 1)             # run numbers, as `rig results trend` says
     v = np.array([p["value"] for p in pts], dtype=float)
     lo = np.array([np.nan if p["lo"] is None else p["lo"] for p in pts], dtype=float)
     hi = np.array([np.nan if p["hi"] is None else p["hi"] for p in pts], dtype=float)
@@ -36,12 +36,17 @@ def trend_figure(tr, measure, unit):
         ax.plot(i[~bad], v[~bad], "o", ms=3.5, color="tab:blue", label="pass")
         if bad.any():
             ax.plot(i[bad], v[bad], "x", ms=6, color="tab:red", label="fail")
-        ax.axhline(tr["mean"], color="0.3", lw=0.8, ls="--", label=f"mean {tr['mean']:.4g}")
-        for s in tr["segments"]:
-            ax.axvline(s["first"] - 0.5, color="0.6", lw=0.6, ls=":") if s["first"] else None
-            ax.text(s["first"], 1.01, f"n {s['n']}, Cpk {_fmt(s['cpk'])}, "
-                                      f"Ppk {_fmt(s['ppk'])}",
+        for k, s in enumerate(tr["segments"]):
+            a, b = s["first"] + 0.5, s["last"] + 1.5          # its runs' band, 1-based
+            ax.hlines(s["mean"], a, b, color="0.3", lw=0.9, ls="--",
+                      label="mean of each limit segment" if k == 0 else None)
+            if s["first"]:
+                ax.axvline(a, color="0.6", lw=0.6, ls=":")
+            ax.text(a, 1.01, f"n {s['n']}, Cpk {_fmt(s['cpk'])}, Ppk {_fmt(s['ppk'])}"
+                    + (" (few)" if s["few"] else ""),
                     transform=ax.get_xaxis_transform(), fontsize=8, va="bottom")
+        from matplotlib.ticker import MaxNLocator
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         first, last = pts[0]["start_utc"], pts[-1]["start_utc"]
         ax.set_xlabel(f"run, in the order the units were tested ({first:%Y-%m-%d} to "
                       f"{last:%Y-%m-%d} UTC)")

@@ -11,7 +11,7 @@ import hashlib
 import json
 import uuid
 from pathlib import Path, PurePosixPath
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -25,13 +25,38 @@ HEX64 = r"^[0-9a-f]{64}$"
 AFTER_RECORD = ("junit.xml", "report.html")
 
 
+# the record's texts, of at most so many characters. They hold what the rig takes (a
+# plan's names may hold any character; the console and junit.xml escape them); pydantic
+# refuses what is no Unicode text (a lone surrogate), and a NUL, which PostgreSQL cannot
+# hold, is stored as U+FFFD (run_rows)
+Word16 = Annotated[str, Field(max_length=16)]
+Word16_1 = Annotated[str, Field(min_length=1, max_length=16)]
+Version32 = Annotated[str, Field(min_length=1, max_length=32)]
+Kind64 = Annotated[str, Field(min_length=1, max_length=64)]
+Text80 = Annotated[str, Field(max_length=80)]
+Name80 = Annotated[str, Field(min_length=1, max_length=80)]
+Text120 = Annotated[str, Field(max_length=120)]
+Text200 = Annotated[str, Field(max_length=200)]
+Path255 = Annotated[str, Field(min_length=1, max_length=255)]
+Reason500 = Annotated[str, Field(min_length=1, max_length=500)]
+Text1000 = Annotated[str, Field(max_length=1000)]
+Para2000 = Annotated[str, Field(max_length=2000)]
+Para4000 = Annotated[str, Field(max_length=4000)]
+
+
+# counts as a loop gives them, within SQL's 64-bit integers
+Count = Annotated[int, Field(ge=0, le=2**62)]
+# a number as a measure gives it: finite (allow_inf_nan), and an integer a double holds
+Number = Annotated[float, Field(ge=-1e300, le=1e300)]
+
+
 class _In(BaseModel):
     # the fields the store keeps, strictly typed; the record's other fields are its own
     model_config = ConfigDict(extra="ignore", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class PlanIn(_In):
-    name: str = Field(min_length=1, max_length=80)
+    name: Name80
     sha256: str = Field(pattern=HEX64)
 
 
@@ -39,69 +64,73 @@ class SoftwareIn(_In):
     # the git commit, or "unknown" where the software is not a checkout (a wheel)
     commit: str | None = Field(None, pattern=r"^([0-9a-f]{40}|unknown)$")
     dirty: bool | None = None
-    ehps_rig: str = Field(min_length=1, max_length=32)
+    ehps_rig: Version32
 
 
-Scalar = str | bool | int | float | None
+Scalar = Text200 | bool | Annotated[int, Field(ge=-2**53, le=2**53)] | Number | None
 
 
 class LoosenedIn(_In):
-    step: str = Field(max_length=80)
-    key: str = Field(max_length=120)
+    step: Text80
+    key: Text120
     shipped: Scalar
     effective: Scalar
 
 
 class DeviationIn(_In):
-    reason: str = Field(min_length=1, max_length=500)
+    reason: Reason500
     loosened: list[LoosenedIn] = Field(max_length=1000)
 
 
 class ArtifactIn(_In):
     sha256: str = Field(pattern=HEX64)
-    bytes: int = Field(ge=0)
+    bytes: Count
 
 
 class LoopIn(_In):
-    cycles: int = Field(ge=0)
-    skipped: int = Field(ge=0)
+    cycles: Count
+    skipped: Count
     skipped_percent: float = Field(ge=0.0, le=100.0)
-    lateness_p99_s: float | None = None
-    compute_p99_s: float | None = None
-    faults_by_kind: dict[str, int]
-    lost_frames: int = Field(ge=0)
+    lateness_p99_s: Number | None = None
+    compute_p99_s: Number | None = None
+    faults_by_kind: dict[Kind64, Count] = Field(max_length=1000)
+    lost_frames: Count
 
 
 class LimitIn(_In):
-    min: float | None = None
-    max: float | None = None
-    equals: str | None = Field(None, max_length=80)
-    ref: float | None = None
-    tol: float | None = Field(None, ge=0.0)
+    min: Number | None = None
+    max: Number | None = None
+    equals: Text80 | None = None
+    ref: Number | None = None
+    tol: Number | None = Field(None, ge=0.0)
 
 
 class MeasureIn(_In):
-    name: str = Field(min_length=1, max_length=80)
-    measure: str = Field(min_length=1, max_length=80)
-    value: bool | int | float | str | None
-    unit: str | None = Field(None, max_length=16)
-    reason: str | None = Field(None, max_length=2000)
+    name: Name80
+    measure: Name80
+    value: bool | Annotated[int, Field(ge=-2**53, le=2**53)] | Number | Text80 | None
+    unit: Word16 | None = None
+    reason: Para2000 | None = None
     limit: LimitIn
-    limit_text: str = Field(max_length=120)
+    limit_text: Text120
     outcome: Outcome
 
 
 class StepIn(_In):
-    name: str = Field(min_length=1, max_length=80)
+    name: Name80
     kind: Literal["scenario", "manual", "tare"]
     outcome: Outcome
-    reason: str = Field(max_length=4000)
+    reason: Para4000
     start_utc: str | None = None
     end_utc: str | None = None
-    final_state: str | None = Field(None, max_length=16)
-    log: str | None = Field(None, max_length=255)
+    final_state: Word16 | None = None
+    log: Path255 | None = None
     loop: LoopIn | None = None
     measures: list[MeasureIn] = Field(max_length=1000)
+
+
+class EngineIn(_In):
+    outcome: Word16_1                 # OpenHTF's own outcome of the run
 
 
 class RecordIn(_In):
@@ -113,13 +142,15 @@ class RecordIn(_In):
     dut: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
     operator: str
     station: str
-    start_utc: str
-    end_utc: str
+    start_utc: str = Field(max_length=40)
+    end_utc: str = Field(max_length=40)
     software: SoftwareIn
-    overrides: list[str] = Field(max_length=1000)
+    overrides: list[Text1000] = Field(max_length=1000)
     deviation: DeviationIn | None
     rework: str | None = Field(None, max_length=500)
-    artifacts: dict[str, ArtifactIn] = Field(max_length=10000)
+    aborted: bool
+    openhtf: EngineIn
+    artifacts: dict[Path255, ArtifactIn] = Field(max_length=10000)
     steps: list[StepIn] = Field(min_length=1, max_length=200)
     verdict: Outcome
 
@@ -141,11 +172,12 @@ def utc(text, source, what):
     """An ISO 8601 time with its zone, as a naive UTC datetime (the store's times)."""
     try:
         t = datetime.datetime.fromisoformat(text)
-    except (TypeError, ValueError):
-        raise RigInputError(source, f"{what}: {text!r} is not an ISO 8601 time") from None
-    if t.tzinfo is None:
-        raise RigInputError(source, f"{what}: {text!r} has no time zone")
-    return t.astimezone(datetime.UTC).replace(tzinfo=None)
+        if t.tzinfo is None:
+            raise RigInputError(source, f"{what}: {text!r} has no time zone")
+        return t.astimezone(datetime.UTC).replace(tzinfo=None)
+    except (TypeError, ValueError, OverflowError):
+        raise RigInputError(source, f"{what}: {text!r} is not an ISO 8601 time within the "
+                                    f"calendar") from None
 
 
 def measure_outcome(m):
@@ -169,17 +201,20 @@ def _bounds(lim):
     return lim.min, lim.max
 
 
-def expected_verdict(outcomes):
-    """The verdict a run's step outcomes give: error if any, else fail if any, else pass if
-    every step passed; None where they give none (steps not run with no fail: only an
-    aborted run ends so)."""
-    if "aborted" in outcomes:
+def expected_verdict(outcomes, aborted, engine_outcome):
+    """A run's verdict (rig.bench.record.build_record's, and what an import checks):
+    aborted if the run was stopped; else error if a step erred, fail if one failed; else
+    pass where every step passed and OpenHTF's own outcome (engine_outcome) is PASS, fail
+    where that is FAIL, and error otherwise (the engine's error, or steps not run)."""
+    if aborted:
         return "aborted"
     if "error" in outcomes:
         return "error"
     if "fail" in outcomes:
         return "fail"
-    return "pass" if all(o == "pass" for o in outcomes) else None
+    if engine_outcome == "PASS":
+        return "pass" if all(o == "pass" for o in outcomes) else "error"
+    return "fail" if engine_outcome == "FAIL" else "error"
 
 
 def check_record(doc, source):
@@ -198,17 +233,24 @@ def check_record(doc, source):
             raise ValueError
     except ValueError:
         raise RigInputError(source, f"run_id: {rec.run_id!r} is not a UUID") from None
-    check_text(rec.operator, f"{source}: operator", 64, "1 to 64 printable characters")
-    check_text(rec.station, f"{source}: station", 64, "1 to 64 printable characters")
+    # as rig test takes them (rig.bench.plan.check_identity): printable, a blank allowed
+    check_text(rec.operator, f"{source}: operator", 64, "1 to 64 printable characters",
+               blank_ok=True)
+    check_text(rec.station, f"{source}: station", 64, "1 to 64 printable characters",
+               blank_ok=True)
     if rec.rework is not None:
         check_text(rec.rework, f"{source}: rework", 500, "1 to 500 printable characters")
     start, end = utc(rec.start_utc, source, "start_utc"), utc(rec.end_utc, source, "end_utc")
     if end < start:
         raise RigInputError(source, "end_utc is before start_utc")
+    slack = datetime.timedelta(seconds=1)        # the times are the wall clock's, to 1 ms
     for st in rec.steps:
-        for t in (st.start_utc, st.end_utc):
-            if t is not None:
-                utc(t, source, f"step {st.name!r}")
+        times = [utc(t, source, f"step {st.name!r}") for t in (st.start_utc, st.end_utc)
+                 if t is not None]
+        if any(not start - slack <= t <= end + slack for t in times) or \
+                len(times) == 2 and times[1] < times[0]:
+            raise RigInputError(source, f"step {st.name!r}: its times are not within the "
+                                        f"run's, in order")
         outcomes = []
         for m in st.measures:
             got = measure_outcome(m)
@@ -223,17 +265,20 @@ def check_record(doc, source):
         if "fail" in outcomes and st.outcome not in ("fail", "error", "aborted"):
             raise RigInputError(source, f"step {st.name!r}: outcome {st.outcome!r} with a "
                                         f"failed measure")
+        if st.outcome == "fail" and "fail" not in outcomes:
+            raise RigInputError(source, f"step {st.name!r}: failed with no failed measure")
         if st.log is not None and st.log not in rec.artifacts:
             raise RigInputError(source, f"step {st.name!r}: its log {st.log!r} is not among "
                                         f"the record's files")
-    expected = expected_verdict([st.outcome for st in rec.steps])
-    if rec.verdict != expected and rec.verdict != "aborted":
+    expected = expected_verdict([st.outcome for st in rec.steps], rec.aborted,
+                                rec.openhtf.outcome)
+    if rec.verdict != expected:
         raise RigInputError(source, f"verdict {rec.verdict!r} is not what its steps give "
-                                    f"({expected or 'none'})")
+                                    f"({expected})")
     for name in rec.artifacts:
         p = PurePosixPath(name)
-        if not name or p.is_absolute() or ".." in p.parts or "\\" in name \
-                or not name.isprintable() or name in ("record.json",) + AFTER_RECORD:
+        if p.is_absolute() or ".." in p.parts or "\\" in name \
+                or name in ("record.json",) + AFTER_RECORD:
             raise RigInputError(source, f"artifacts: {name!r} is not a file of the run's folder")
     return rec
 
@@ -283,8 +328,11 @@ def read_run_folder(folder):
         raise RigInputError(source, f"not strict JSON: {exc}") from None
     rec = check_record(doc, source)
     rows = []
+    inside = folder.resolve()
     for name, art in sorted(rec.artifacts.items()):
         p = folder / name
+        if not p.resolve().is_relative_to(inside):
+            raise RigInputError(source, f"{name}: outside the run's folder (a link)")
         if not p.is_file() or p.is_symlink():
             raise RigInputError(source, f"{name}: named in the record, missing from its folder")
         sha, n = file_sha256(p)
@@ -313,7 +361,9 @@ def run_rows(rec, record_sha256, folder, now):
            "operator": rec.operator, "software_version": rec.software.ehps_rig,
            "software_commit": rec.software.commit, "software_dirty": rec.software.dirty,
            "start_utc": utc(rec.start_utc, "", ""), "end_utc": utc(rec.end_utc, "", ""),
-           "verdict": rec.verdict, "deviation": dev.reason if dev else None,
+           "verdict": rec.verdict,
+           "failed_measures": sum(m.outcome == "fail" for st in rec.steps for m in st.measures),
+           "deviation": dev.reason if dev else None,
            "loosened": json.dumps([x.model_dump() for x in dev.loosened]) if dev else None,
            "overrides": json.dumps(list(rec.overrides)), "rework": rec.rework,
            "folder": str(folder), "imported_utc": now}
@@ -344,5 +394,12 @@ def run_rows(rec, record_sha256, folder, now):
                          "limit_lo": lo, "limit_hi": hi, "limit_equals": m.limit.equals,
                          "limit_text": m.limit_text, "outcome": m.outcome,
                          "reason": m.reason})
-    return run, steps, meas
+    return _storable(run), [_storable(r) for r in steps], [_storable(r) for r in meas]
+
+
+def _storable(row):
+    """A row's texts with NUL as U+FFFD: the one character a PostgreSQL text cannot hold
+    (junit.xml does the same for what XML cannot)."""
+    return {k: v.replace("\0", "\ufffd") if isinstance(v, str) else v
+            for k, v in row.items()}
 

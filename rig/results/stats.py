@@ -2,11 +2,17 @@
 against its limits (mean, sigma, Cpk, Ppk). Pure: rows in, figures out.
 
 Yield, as a production line counts it, over units (serials), not runs:
-- a unit's runs of a plan are its attempts; only judged runs (pass or fail) count: an
-  error or abort tested nothing of the unit (the rig was not fit, or the run was stopped);
-- a unit belongs to the plan, station and UTC day of its first judged run;
+- a unit's runs of a plan are its attempts; a judged run is one that passed or failed, or
+  was aborted after a measure out of its limits (a failure an abort does not undo); an
+  error (an invalid test, a rig fault) or an abort with nothing out of limits tested
+  nothing of the unit;
+- a unit belongs to the plan, mode (bench or sim), station and UTC day of its first
+  judged run;
 - first-pass yield: the share of those units whose first judged run passed;
-- final yield: the share whose last judged run passed (a retest after rework).
+- final yield: the share whose last judged run passed (a retest after rework);
+- first-run yield, the strict first-time-through figure: the share of all the group's units
+  (those with no judged run too) whose very first run, whatever it was, passed; a unit whose
+  failing run was aborted or erred and then passed a retest counts against it.
 
 Capability, for individual values (AIAG SPC):
 - Ppk = min(USL - mean, mean - LSL) / (3 s), s the sample standard deviation (overall);
@@ -21,6 +27,9 @@ import numpy as np
 
 JUDGED = ("pass", "fail")
 D2 = 1.128          # d2 of a moving range of 2 (the control-chart constant)
+# fewer values than this give a capability index too rough to act on (the usual guidance
+# asks 25-30 for a preliminary study, 100 for a capability study)
+FEW = 25
 
 
 def unit_histories(rows):
@@ -32,48 +41,64 @@ def unit_histories(rows):
     return out
 
 
+def yield_outcome(run):
+    """pass, fail, or None (not judged) of one run for the yield."""
+    if run["verdict"] in JUDGED:
+        return run["verdict"]
+    if run["verdict"] == "aborted" and run["failed_measures"]:
+        return "fail"
+    return None
+
+
 def yields(rows, station=None, since=None, until=None):
-    """[{plan, station, day, units, first_pass, final_pass, first_pass_yield, final_yield,
-    retested, with_deviation, not_judged}] per plan, station and day of the units' first
-    judged runs, those filtered by station and time (since <= t < until)."""
+    """[{plan, mode, station, day, units, first_pass, final_pass, first_run_pass,
+    first_pass_yield, final_yield, first_run_yield, retested, with_deviation, not_judged,
+    runs_not_judged}] per plan, mode, station and day of the units' first judged runs,
+    those filtered by station and time (since <= t < until)."""
     groups = {}
     for (_dut, plan), history in unit_histories(rows).items():
-        judged = [r for r in history if r["verdict"] in JUDGED]
-        first = judged[0] if judged else history[0]
+        judged = [(r, o) for r in history if (o := yield_outcome(r)) is not None]
+        first = judged[0][0] if judged else history[0]
         if station is not None and first["station"] != station or \
                 since is not None and first["start_utc"] < since or \
                 until is not None and first["start_utc"] >= until:
             continue
-        key = (plan, first["station"], first["start_utc"].date().isoformat())
-        g = groups.setdefault(key, {"plan": key[0], "station": key[1], "day": key[2],
-                                    "units": 0, "first_pass": 0, "final_pass": 0,
-                                    "retested": 0, "with_deviation": 0, "not_judged": 0})
+        key = (plan, first["mode"], first["station"], first["start_utc"].date().isoformat())
+        g = groups.setdefault(key, {"plan": key[0], "mode": key[1], "station": key[2],
+                                    "day": key[3], "units": 0, "first_pass": 0,
+                                    "final_pass": 0, "first_run_pass": 0, "retested": 0,
+                                    "with_deviation": 0, "not_judged": 0,
+                                    "runs_not_judged": 0})
+        g["runs_not_judged"] += len(history) - len(judged)
+        g["first_run_pass"] += history[0]["verdict"] == "pass"
         if not judged:
             g["not_judged"] += 1
             continue
         g["units"] += 1
-        g["first_pass"] += first["verdict"] == "pass"
-        g["final_pass"] += judged[-1]["verdict"] == "pass"
+        g["first_pass"] += judged[0][1] == "pass"
+        g["final_pass"] += judged[-1][1] == "pass"
         g["retested"] += len(judged) > 1
-        g["with_deviation"] += any(r["deviation"] for r in judged)
+        g["with_deviation"] += any(r["deviation"] for r, _ in judged)
     out = []
     for key in sorted(groups):
         g = groups[key]
         n = g["units"]
         g["first_pass_yield"] = g["first_pass"] / n if n else None
         g["final_yield"] = g["final_pass"] / n if n else None
+        every = n + g["not_judged"]
+        g["first_run_yield"] = g["first_run_pass"] / every
         out.append(g)
     return out
 
 
 def capability(x, lo, hi):
-    """{n, mean, sigma, sigma_within, cpk, ppk} of values x against limits lo, hi (either
-    None: one-sided); a figure that cannot be had (too few values, no spread, no limit) is
-    None."""
+    """{n, mean, sigma, sigma_within, cpk, ppk, few} of values x against limits lo, hi
+    (either None: one-sided); a figure that cannot be had (too few values, no spread, no
+    limit) is None; few: under FEW values, where an index is a rough estimate."""
     x = np.asarray(x, dtype=float)
     n = len(x)
     out = {"n": n, "lo": lo, "hi": hi, "mean": float(x.mean()) if n else None,
-           "sigma": None, "sigma_within": None, "cpk": None, "ppk": None}
+           "sigma": None, "sigma_within": None, "cpk": None, "ppk": None, "few": n < FEW}
     if n < 2:
         return out
     s = float(x.std(ddof=1))
@@ -82,7 +107,8 @@ def capability(x, lo, hi):
     mean = out["mean"]
 
     def index(sigma):
-        if sigma <= 0.0 or (lo is None and hi is None):
+        # a spread at the floating point's resolution is none (every value the same)
+        if sigma <= 1e-12 * max(1.0, abs(mean)) or (lo is None and hi is None):
             return None
         sides = [(hi - mean) if hi is not None else math.inf,
                  (mean - lo) if lo is not None else math.inf]

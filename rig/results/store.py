@@ -39,23 +39,27 @@ class StoreUnavailable(Exception):
 
 
 def default_url():
+    """The default store: a file path (a path, not a URL: any character may be in it)."""
     base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
-    return f"sqlite:///{Path(base) / 'ehps-rig' / DEFAULT_NAME}"
+    return str(Path(base) / "ehps-rig" / DEFAULT_NAME)
 
 
 def parse_url(text, source):
     """A results store's URL (sqlite:///PATH, postgresql://USER@HOST/DB, or a plain file
-    path for SQLite) as a SQLAlchemy URL with its driver, or RigInputError(source)."""
-    from sqlalchemy.engine import make_url
+    path for SQLite) as a SQLAlchemy URL with its driver, or RigInputError(source). The
+    text itself is never echoed: it may hold a password."""
+    from sqlalchemy.engine import URL, make_url
     from sqlalchemy.exc import ArgumentError
-    if not isinstance(text, str) or not text.strip() or not text.isprintable():
-        raise RigInputError(source, f"{text!r} is not a results store's URL")
+    if not isinstance(text, str) or not text.strip() or not text.isprintable() \
+            or len(text) > 2000:
+        raise RigInputError(source, "not a results store's URL (blank, or a control "
+                                    "character in it)")
     if "://" not in text:
-        text = f"sqlite:///{Path(text).expanduser().absolute()}"
+        return URL.create("sqlite+pysqlite", database=str(Path(text).expanduser().absolute()))
     try:
         url = make_url(text)
     except (ArgumentError, ValueError) as exc:
-        raise RigInputError(source, f"not a database URL ({exc})") from None
+        raise RigInputError(source, f"not a database URL ({type(exc).__name__})") from None
     name = url.drivername
     if name in ("sqlite", "sqlite+pysqlite"):
         db = url.database
@@ -63,13 +67,18 @@ def parse_url(text, source):
             raise RigInputError(source, "an SQLite store is a file: sqlite:///PATH")
         if url.host or url.username or url.query:
             raise RigInputError(source, "an SQLite URL names a file and nothing else")
-        return url.set(drivername="sqlite+pysqlite")
+        return url.set(drivername="sqlite+pysqlite",
+                       database=str(Path(db).expanduser().absolute()))
     if name in ("postgresql", "postgres", "postgresql+psycopg"):
         if not url.database:
             raise RigInputError(source, "a PostgreSQL URL names its database: "
                                         "postgresql://USER@HOST/DATABASE")
         if url.port is not None and not 0 < url.port < 65536:
             raise RigInputError(source, f"port {url.port} out of range")
+        import importlib.util
+        if importlib.util.find_spec("psycopg") is None:
+            raise RigInputError(source, "a PostgreSQL store needs its driver: "
+                                        "pip install 'ehps-rig[postgresql]'")
         return url.set(drivername="postgresql+psycopg")
     raise RigInputError(source, f"{name!r}: the store is sqlite:///PATH or "
                                 f"postgresql://USER@HOST/DATABASE")
@@ -83,6 +92,9 @@ def check_url(text, source, create=True):
         path = Path(url.database)
         if not create and not path.exists():
             raise RigInputError(source, f"{path}: no such store")
+        if not create and path.is_file() and path.stat().st_size == 0:
+            raise RigInputError(source, f"{path}: an empty file, not a results store yet "
+                                        f"(`rig test` or `rig results import` makes one)")
         if not path.parent.is_dir():
             if url != parse_url(default_url(), "the default store"):
                 raise RigInputError(source, f"{path}: folder {path.parent} does not exist")
@@ -97,8 +109,15 @@ def check_url(text, source, create=True):
 
 
 def shown(url):
-    """A URL as it may be printed: no password."""
-    return url.render_as_string(hide_password=True)
+    """A store as it may be printed: an SQLite store by its file, a server's URL with no
+    password (neither the URL's own nor a `password` in its query)."""
+    if url.drivername.startswith("sqlite"):
+        return url.database
+    from sqlalchemy.engine import URL
+    bare = URL.create("postgresql", username=url.username, host=url.host, port=url.port,
+                      database=url.database,
+                      query={k: v for k, v in url.query.items() if k.lower() != "password"})
+    return bare.render_as_string(hide_password=False).replace("%2F", "/")
 
 
 def _reason(exc):
@@ -109,7 +128,9 @@ def _reason(exc):
 
 @dataclass(frozen=True)
 class Filters:
-    """Which runs a query is about; None: any. since/until: naive UTC datetimes."""
+    """Which runs a query is about; None: any. since/until: naive UTC datetimes; mode:
+    bench or sim (a simulated plant's runs are no unit's)."""
+    mode: str | None = None
     dut: str | None = None
     plan: str | None = None
     station: str | None = None
@@ -121,6 +142,7 @@ class Filters:
 class ResultsStore:
     def __init__(self, url, engine):
         self.url, self.engine = url, engine
+        self.writer = engine.execution_options(rig_write=True)
         self.where = shown(url)
 
     # -- opening -------------------------------------------------------------------------
@@ -143,12 +165,18 @@ class ResultsStore:
             @event.listens_for(engine, "begin")
             def _begin(conn):
                 # a writer takes the file's write lock at once, not half-way through its
-                # transaction (where SQLite would fail it rather than wait)
-                conn.exec_driver_sql("BEGIN IMMEDIATE")
+                # transaction (where SQLite would fail it rather than wait); a reader
+                # takes none
+                write = conn.get_execution_options().get("rig_write")
+                conn.exec_driver_sql("BEGIN IMMEDIATE" if write else "BEGIN")
         else:
-            engine = create_engine(url, connect_args={"connect_timeout": 10})
+            # a lock or a statement held longer than this by another station is a store
+            # that is away, not a rig test that hangs after its run
+            engine = create_engine(url, connect_args={
+                "connect_timeout": 10,
+                "options": "-c lock_timeout=30000 -c statement_timeout=120000"})
         store = cls(url, engine)
-        store._check_schema(source)
+        store._check_schema(source, create)
         return store
 
     def close(self):
@@ -163,40 +191,57 @@ class ResultsStore:
     def _guard(self):
         return _Guard(self.where)
 
-    def _check_schema(self, source):
-        """Make, upgrade or accept the schema, in one transaction (one process at a time);
-        a schema of a newer version, or tables that are not the rig's, are refused."""
-        from sqlalchemy import insert, inspect, select, text
+    def _version(self, conn, source):
+        """The schema version of the database on conn: 0 if it has none."""
+        from sqlalchemy import inspect, select
+
+        from rig.results.tables import schema_version
+        names = set(inspect(conn).get_table_names())
+        if "rig_schema" not in names:
+            if names & {"runs", "steps", "measurements", "artifacts"}:
+                raise RigInputError(source, f"{self.where}: has tables of the store's names "
+                                            f"but no rig_schema: not a results store")
+            return 0
+        rows = conn.execute(select(schema_version.c.version)).all()
+        if len(rows) != 1 or not isinstance(rows[0][0], int):
+            raise RigInputError(source, f"{self.where}: its rig_schema table is not one "
+                                        f"version number")
+        return rows[0][0]
+
+    def _check_schema(self, source, create=True):
+        """Accept the schema, or make or upgrade it (create) in one transaction, one
+        process at a time; a schema of a newer version is refused."""
+        from sqlalchemy import insert, text
 
         from rig.results.tables import SCHEMA_VERSION, UPGRADES, schema_version
-        with self._guard(), self.engine.begin() as conn:
-            if conn.dialect.name == "postgresql":
-                conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": SCHEMA_LOCK})
-            names = set(inspect(conn).get_table_names())
-            if "rig_schema" not in names:
-                if names & {"runs", "steps", "measurements", "artifacts"}:
-                    raise RigInputError(source, f"{self.where}: has tables of its own but no "
-                                                f"rig_schema: not a results store")
-                version = 0
-            else:
-                rows = conn.execute(select(schema_version.c.version)).all()
-                if len(rows) != 1 or not isinstance(rows[0][0], int):
-                    raise RigInputError(source, f"{self.where}: its rig_schema table is not "
-                                                f"one version number")
-                version = rows[0][0]
+
+        def refuse_newer(version):
             if version > SCHEMA_VERSION:
                 raise RigInputError(source, f"{self.where}: the store's schema is version "
                                             f"{version}, newer than this rig's "
                                             f"{SCHEMA_VERSION}: use a newer ehps-rig (a store "
                                             f"is never migrated down)")
+        with self._guard(), self.engine.connect() as conn:
+            version = self._version(conn, source)
+        refuse_newer(version)
+        if version == SCHEMA_VERSION:
+            return
+        if not create:
+            raise RigInputError(source, f"{self.where}: not a results store yet (no "
+                                        f"rig_schema): `rig test` or `rig results import` "
+                                        f"makes one")
+        with self._guard(), self.writer.begin() as conn:
+            if conn.dialect.name == "postgresql":
+                conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": SCHEMA_LOCK})
+            version = self._version(conn, source)         # again, under the lock
+            refuse_newer(version)
             if version == SCHEMA_VERSION:
-                return
+                return                                    # another process made it
             for v in range(version + 1, SCHEMA_VERSION + 1):
                 UPGRADES[v](conn)
             conn.execute(schema_version.delete())
             conn.execute(insert(schema_version).values(
-                version=SCHEMA_VERSION, software=_software(),
-                changed_utc=_now()))
+                version=SCHEMA_VERSION, software=_software(), changed_utc=_now()))
 
     # -- writing -------------------------------------------------------------------------
     def add(self, folder, source=None):
@@ -205,32 +250,40 @@ class ResultsStore:
         from rig.results.record_in import read_run_folder
         folder = Path(folder).absolute()
         rec, sha, arts = read_run_folder(folder)
-        return self.add_record(rec, sha, arts, folder, source or str(folder / "record.json"))
+        return self.add_records([(rec, sha, arts, folder,
+                                  source or str(folder / "record.json"))])[0]
 
-    def add_record(self, rec, sha, artifact_rows, folder, source):
-        """Add a validated record (rig.results.record_in.RecordIn) in one transaction."""
+    def add_records(self, items):
+        """Add validated records ([(rig.results.record_in.RecordIn, record.json's SHA-256,
+        artifact rows, folder, source)]) in one transaction: all or none. [True if added,
+        False if the store had it] per item; a different record under a stored UUID
+        refuses them all."""
         from sqlalchemy import insert, select
 
         from rig.results.record_in import run_rows
         from rig.results.tables import artifacts, measurements, runs, steps
-        run, step_rows, meas = run_rows(rec, sha, folder, _now())
-        with self._guard(), self.engine.begin() as conn:
-            got = conn.execute(_insert_new(conn, runs, run)).first()
-            if got is None:
-                old = conn.execute(select(runs.c.record_sha256)
-                                   .where(runs.c.run_id == rec.run_id)).scalar_one()
-                if old != sha:
-                    raise RigInputError(source, f"run {rec.run_id} is in the store with a "
-                                                f"different record: this one was changed")
-                return False
-            if step_rows:
-                conn.execute(insert(steps), step_rows)
-            if meas:
-                conn.execute(insert(measurements), meas)
-            if artifact_rows:
-                conn.execute(insert(artifacts), [dict(a, run_id=rec.run_id)
-                                                 for a in artifact_rows])
-        return True
+        added = []
+        with self._guard(), self.writer.begin() as conn:
+            for rec, sha, artifact_rows, folder, source in items:
+                run, step_rows, meas = run_rows(rec, sha, folder, _now())
+                if conn.execute(_insert_new(conn, runs, run)).first() is None:
+                    old = conn.execute(select(runs.c.record_sha256)
+                                       .where(runs.c.run_id == rec.run_id)).scalar_one()
+                    if old != sha:
+                        raise RigInputError(source, f"run {rec.run_id} is in the store with "
+                                                    f"a different record: this one was "
+                                                    f"changed (nothing imported)")
+                    added.append(False)
+                    continue
+                if step_rows:
+                    conn.execute(insert(steps), step_rows)
+                if meas:
+                    conn.execute(insert(measurements), meas)
+                if artifact_rows:
+                    conn.execute(insert(artifacts), [dict(a, run_id=rec.run_id)
+                                                     for a in artifact_rows])
+                added.append(True)
+        return added
 
     # -- reading -------------------------------------------------------------------------
     def _where(self, f):
@@ -238,7 +291,7 @@ class ResultsStore:
         c = runs.c
         out = []
         for col, v in ((c.dut, f.dut), (c.plan_name, f.plan), (c.station, f.station),
-                       (c.verdict, f.verdict)):
+                       (c.verdict, f.verdict), (c.mode, f.mode)):
             if v is not None:
                 out.append(col == v)
         if f.since is not None:
@@ -274,6 +327,7 @@ class ResultsStore:
         from sqlalchemy import select
 
         from rig.results.tables import runs
+        prefix = prefix.lower() if isinstance(prefix, str) else prefix
         if not isinstance(prefix, str) or not re.fullmatch(r"[0-9a-f-]{8,36}", prefix):
             raise RigInputError(source, f"{prefix!r}: a run's UUID, or its first 8 or more "
                                         f"characters")
@@ -319,8 +373,9 @@ class ResultsStore:
 
         from rig.results.tables import runs
         c = runs.c
-        q = select(c.run_id, c.dut, c.plan_name, c.station, c.start_utc, c.verdict,
-                   c.deviation).where(*self._where(Filters(dut=f.dut, plan=f.plan)))
+        q = select(c.run_id, c.dut, c.plan_name, c.station, c.mode, c.start_utc, c.verdict,
+                   c.failed_measures, c.deviation).where(
+            *self._where(Filters(dut=f.dut, plan=f.plan, mode=f.mode)))
         with self._guard(), self.engine.connect() as conn:
             return [dict(r._mapping) for r in conn.execute(q.order_by(c.start_utc, c.run_id))]
 
@@ -337,7 +392,10 @@ class ResultsStore:
                     m.limit_text, m.outcome)
              .select_from(measurements.join(runs, runs.c.run_id == m.run_id)
                           .join(steps, (steps.c.run_id == m.run_id) & (steps.c.step == m.step)))
-             .where(m.name == measure, *self._where(f)))
+             # judged values of valid steps: a step that erred (an invalid test) or was
+             # cut short vouches for none of its values
+             .where(m.name == measure, m.outcome.in_(("pass", "fail")),
+                    steps.c.outcome.in_(("pass", "fail")), *self._where(f)))
         if step is not None:
             q = q.where(steps.c.name == step)
         with self._guard(), self.engine.connect() as conn:
@@ -395,7 +453,11 @@ class _Guard:
     def __exit__(self, typ, exc, tb):
         from sqlalchemy.exc import SQLAlchemyError
         if exc is not None and isinstance(exc, SQLAlchemyError | OSError):
-            raise StoreUnavailable(self.where, _reason(exc)) from exc
+            reason = _reason(exc)
+            if "file is not a database" in reason:
+                raise RigInputError(self.where, "not an SQLite database (not a results "
+                                                "store)") from None
+            raise StoreUnavailable(self.where, reason) from exc
         return False
 
 

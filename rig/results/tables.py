@@ -52,6 +52,8 @@ runs = Table(
     Column("start_utc", DateTime, nullable=False),
     Column("end_utc", DateTime, nullable=False),
     Column("verdict", String(8), nullable=False),
+    # measures out of their limits: an aborted run's failures still count against the unit
+    Column("failed_measures", Integer, nullable=False),
     Column("deviation", Text),               # the run's reason for loosened safety settings
     Column("loosened", Text),                # what it loosened (JSON list), or null
     Column("overrides", Text, nullable=False),              # the run's --set (JSON list)

@@ -39,9 +39,9 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{tmp}/figure.sqlite"
         with ResultsStore.open(url, "figure") as store:
-            for i, rec in enumerate(recs):
-                store.add_record(check_record(rec, "figure"), f"{i:064x}", [],
-                                 Path("/runs") / rec["run_id"], "figure")
+            store.add_records([(check_record(rec, "figure"), f"{i:064x}", [],
+                                Path("/runs") / rec["run_id"], "figure")
+                               for i, rec in enumerate(recs)])
         r = subprocess.run([sys.executable, "-m", "rig.cli", "results", "trend", MEASURE,
                             "--png", a.out, "--results", url], cwd=ROOT)
     return r.returncode
