@@ -810,3 +810,15 @@ def test_any_text_the_rig_takes_the_store_takes(real_run, tmp_path, url):
     assert run["steps"][2]["name"] == "step\n\x1f\x1b[2J"
     r = rig("results", "show", rec["run_id"], "--results", url)
     assert r.returncode == 0 and "\x1b" not in r.stdout and "\\x1b[2J" in r.stdout
+
+
+def test_one_value_per_unit_counts_a_retested_unit_once():
+    from rig.results.stats import trend
+    rows = [{"run_id": str(i), "start_utc": DAY1, "dut": dut, "value": v, "limit_lo": 0.0,
+             "limit_hi": 10.0, "outcome": "pass"}
+            for i, (dut, v) in enumerate([("A", 1.0), ("B", 2.0), ("A", 3.0), ("C", 4.0),
+                                          ("B", 5.0)])]
+    assert [p["value"] for p in trend(rows)["points"]] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert [p["value"] for p in trend(rows, "first")["points"]] == [1.0, 2.0, 4.0]
+    assert [p["value"] for p in trend(rows, "last")["points"]] == [3.0, 4.0, 5.0]
+    assert trend(rows, "last")["mean"] == pytest.approx(4.0)

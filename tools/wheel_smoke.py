@@ -3,8 +3,9 @@ then run from an empty temporary folder, so that nothing of the checkout is foun
 accident. Checks what a newcomer does first: `rig --version`, `rig articles` (the four
 shipped articles), a replay of each article's default scenario by name and its summary,
 `rig analyze` of the closed-centre rig, and `rig test` of a shipped plan against the
-simulated plant; and that no generic top-level package lands in site-packages, nor
-anything the rig compiles (its kernel library, numba's JIT cache).
+simulated plant, its run in the user's results store; and that no generic top-level
+package lands in site-packages, nor anything the rig compiles (its kernel library, numba's
+JIT cache).
 
     python tools/wheel_smoke.py dist/ehps_rig-0.2.0-py3-none-any.whl
 
@@ -46,6 +47,8 @@ def main(argv=None):
         # nothing built before: the kernels are compiled by the first replay, into this
         # cache, as on a lab PC that has never run the rig
         ENV.update(XDG_CACHE_HOME=str(tmp / "cache"))
+        # and the user's results store, where `rig test` writes its run, in this folder too
+        ENV.update(XDG_DATA_HOME=str(tmp / "data"))
         for var in ("RIG_KERNEL_DIR", "NUMBA_CACHE_DIR", "PYTHONPATH"):
             ENV.pop(var, None)
         venv.create(env_dir, with_pip=True)
@@ -83,6 +86,12 @@ def main(argv=None):
                       "SMOKE-1", "--out", out, "--no-progress"], work, ok=(0, 1))
         if not (out / "record.json").is_file():
             raise SystemExit(f"wheel smoke: rig test wrote no record.json in {out}")
+        stored = json.loads(step("results", [rig, "results", "list", "--json"], work))
+        run_id = json.loads((out / "record.json").read_text())["run_id"]
+        if [r["run_id"] for r in stored] != [run_id] or \
+                not (tmp / "data" / "ehps-rig" / "results.sqlite").is_file():
+            raise SystemExit(f"wheel smoke: the run is not in the user's results store: "
+                             f"{stored}")
         if not list((tmp / "cache" / "ehps-rig" / "kernels").glob("_rig_kernels_*")):
             raise SystemExit("wheel smoke: no kernel library in the user's cache")
         ours_dirs = [site / t for t in INSTALLED_TOPS]

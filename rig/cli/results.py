@@ -175,7 +175,7 @@ def cmd_trend(args):
                                           "as in `rig results show`)")
     if all(r["value"] is None for r in rows) and any(r["value_text"] for r in rows):
         raise RigInputError(args.measure, "a text measurement: it has no trend")
-    tr = trend(rows)
+    tr = trend(rows, args.per_unit)
     unit = next((r["unit"] for r in rows if r["unit"]), None)
     if args.png:
         from rig.outputs import save_figure
@@ -318,6 +318,9 @@ def add_parsers(sub):
     p.add_argument("measure", metavar="MEASURE", help="the measurement's name in the record")
     _filter_args(p, verdict=False)
     p.add_argument("--step", help="only the measurement of this step (by name)")
+    p.add_argument("--per-unit", choices=("first", "last"),
+                   help="one value per unit: its first test, or its last (after any retest); "
+                        "default: every run's")
     p.add_argument("--png", metavar="FILE", help="the trend's figure")
     p.add_argument("--json", action="store_true")
     add_store_args(p)

@@ -117,10 +117,23 @@ def capability(x, lo, hi):
     return out
 
 
-def trend(rows):
+def one_per_unit(rows, which):
+    """Of each unit's rows (in order), its first or last: a retested unit counts once."""
+    seen = {}
+    for r in rows:
+        if which == "last" or r["dut"] not in seen:
+            seen[r["dut"]] = r
+    keep = {id(r) for r in seen.values()}
+    return [r for r in rows if id(r) in keep]
+
+
+def trend(rows, per_unit=None):
     """A measure's trend from its rows in order (rig.results.store trend_rows): the values
     with their limits, the figures overall and per segment of equal limits, and how many
-    runs had no value."""
+    runs had no value. per_unit "first" or "last": one value per unit (its first test, or
+    its last after any retest); None: every run's."""
+    if per_unit is not None:
+        rows = one_per_unit([r for r in rows if r["value"] is not None], per_unit)
     points = [r for r in rows if r["value"] is not None]
     values = [r["value"] for r in points]
     segments = []
