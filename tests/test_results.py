@@ -293,7 +293,7 @@ def test_a_record_that_is_not_one_is_refused(tmp_path, doc, needle):
 
 
 @pytest.mark.parametrize("url, needle", [
-    ("mysql://rig@db/ehps", "the store is sqlite:///PATH or postgresql://"),
+    ("mysql://rig@db/ehps", "the store is a file path, sqlite:///PATH or postgresql://"),
     ("sqlite://", "an SQLite store is a file"),
     ("sqlite:///:memory:", "an SQLite store is a file"),
     ("postgresql://rig@db", "names its database"),
@@ -822,3 +822,31 @@ def test_one_value_per_unit_counts_a_retested_unit_once():
     assert [p["value"] for p in trend(rows, "first")["points"]] == [1.0, 2.0, 4.0]
     assert [p["value"] for p in trend(rows, "last")["points"]] == [3.0, 4.0, 5.0]
     assert trend(rows, "last")["mean"] == pytest.approx(4.0)
+
+
+def test_a_new_user_s_slips_are_told_what_to_do(real_run, tmp_path):
+    url = f"sqlite:///{tmp_path / 's.sqlite'}"
+    make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    assert rig("results", "import", tmp_path / "a", "--results", url).returncode == 0
+    # --plan as rig test takes it, or by its name
+    for plan in ("closed_centre_ehps/conformity", str(PLAN),
+                 "closed-centre boost-curve conformity"):
+        r = rig("results", "list", "--plan", plan, "--json", "--results", url)
+        assert [x["dut"] for x in json.loads(r.stdout)] == ["SN-1"], (plan, r.stderr)
+    r = rig("results", "export", "--out", tmp_path / "x.xlsx", "--results", url)
+    assert r.returncode == 2 and ".csv or .json" in r.stderr and not \
+        (tmp_path / "x.xlsx").exists()
+    r = rig("results", "trend", "load_pressure_at_torque_bar_2nm", "--results", url)
+    assert r.returncode == 2 and "did you mean load_pressure_at_torque_bar_2nm_rising" in \
+        r.stderr, r.stderr
+    r = rig("results", "list", "--results", tmp_path / "none.sqlite")
+    assert r.returncode == 2 and "no results store there yet" in r.stderr
+    junk = tmp_path / "junk.sqlite"
+    junk.write_text("not a database")
+    r = rig("test", PLAN, "--dut", "SN-1", "--sim", "--out", tmp_path / "o", "--results", junk)
+    assert r.returncode == 2 and "not an SQLite database" in r.stderr
+    assert not (tmp_path / "o").exists()                  # refused before the run
+    station = tmp_path / "st.toml"
+    station.write_text('[results]\nurl = "s.sqlite"\n')  # no [station]: the host's name
+    r = rig("results", "list", "--json", "--station-file", station)
+    assert r.returncode == 0 and len(json.loads(r.stdout)) == 1, r.stderr

@@ -52,12 +52,32 @@ def open_store(args, create=True):
     return ResultsStore.open(url, source, create=create)
 
 
+def plan_name(spec):
+    """--plan as a plan's name: its file's `name` where it names a plan file (ARTICLE/NAME
+    as `rig test` takes it, or a path to one), else the name itself."""
+    if spec is None:
+        return None
+    from rig.config.articles import resolve_plan
+    from rig.config.files import read_toml
+    try:
+        path = resolve_plan(spec, "--plan")
+    except RigInputError:
+        return spec
+    if not (path.suffix == ".toml" and path.is_file()):
+        return spec
+    name = read_toml(path, "--plan").get("name")
+    if not isinstance(name, str):
+        raise RigInputError("--plan", f"{path}: has no name")
+    return name
+
+
 def _filters(args):
     from rig.results.store import Filters
     if args.since and args.until and args.until <= args.since:
         raise RigInputError("--until", "is not after --since")
     return Filters(mode=None if args.mode == "all" else args.mode,
-                   dut=getattr(args, "dut", None), plan=args.plan, station=args.station,
+                   dut=getattr(args, "dut", None), plan=plan_name(args.plan),
+                   station=args.station,
                    verdict=getattr(args, "verdict", None), since=args.since,
                    until=args.until)
 
@@ -71,16 +91,16 @@ def cmd_list(args):
         print_json([_jsonable(r) for r in rows])
         return 0
     if not rows:
-        print("no runs match")
+        print(f"no runs match in {store.where}")
         return 0
     print(f"{'start (UTC)':<20} {'run':<8}  {'unit':<16} {'plan':<40} {'station':<12} "
-          f"{'mode':<5} {'verdict':<8} attempt")
+          f"{'mode':<5} {'verdict':<8} attempt  notes")
     for r in rows:
-        note = (" deviation" if r["deviation"] else "") + \
-            (f" rework: {r['rework']}" if r["rework"] else "")
+        note = ("deviation " if r["deviation"] else "") + \
+            (f"rework: {r['rework']}" if r["rework"] else "")
         print(one_line(f"{r['start_utc']:%Y-%m-%d %H:%M:%S}  {r['run_id'][:8]}  "
                        f"{r['dut']:<16} {r['plan_name'][:40]:<40} {r['station'][:12]:<12} "
-                       f"{r['mode']:<5} {r['verdict'].upper():<8} {r['attempt']}{note}"))
+                       f"{r['mode']:<5} {r['verdict'].upper():<8} {r['attempt']:<7} {note}"))
     if more:
         print(f"(the newest {args.limit}; --limit N for more)")
     return 0
@@ -121,7 +141,7 @@ def cmd_show(args):
         for h in run["history"]:
             here = "  <- this run" if h["run_id"] == run["run_id"] else ""
             print(one_line(f"    {h['start_utc']:%Y-%m-%d %H:%M}  {h['run_id'][:8]}  "
-                           f"{h['plan_name'][:30]:<30} {h['station'][:12]:<12} "
+                           f"{h['plan_name'][:40]:<40} {h['station'][:12]:<12} "
                            f"{h['verdict'].upper():<8}"
                            + (f" rework: {h['rework']}" if h["rework"] else "") + here))
     return 0
@@ -137,14 +157,14 @@ def cmd_yield(args):
     if args.since and args.until and args.until <= args.since:
         raise RigInputError("--until", "is not after --since")
     with open_store(args, create=False) as store:
-        rows = store.yield_rows(Filters(plan=args.plan,
+        rows = store.yield_rows(Filters(plan=plan_name(args.plan),
                                         mode=None if args.mode == "all" else args.mode))
     groups = yields(rows, station=args.station, since=args.since, until=args.until)
     if args.json:
         print_json(groups)
         return 0
     if not groups:
-        print("no units match")
+        print(f"no units match in {store.where}")
         return 0
     print(f"{'day (UTC)':<10}  {'plan':<40} {'station':<12} {'mode':<5} {'units':>6} "
           f"{'first pass':>11} {'final':>7} {'first run':>10} {'retested':>8}")
@@ -170,9 +190,13 @@ def cmd_trend(args):
     from rig.results.stats import trend
     with open_store(args, create=False) as store:
         rows = store.trend_rows(args.measure, _filters(args), step=args.step)
+        names = store.measurement_names() if not rows else []
     if not rows:
-        raise RigInputError(args.measure, "no run in the store has this measurement (names "
-                                          "as in `rig results show`)")
+        import difflib
+        near = difflib.get_close_matches(args.measure, names, n=3, cutoff=0.4) or names[:3]
+        raise RigInputError(args.measure, "no judged value of this measurement in the runs "
+                                          "asked for" + (f" (did you mean "
+                                          f"{', '.join(near)}?)" if near else ""))
     if all(r["value"] is None for r in rows) and any(r["value_text"] for r in rows):
         raise RigInputError(args.measure, "a text measurement: it has no trend")
     tr = trend(rows, args.per_unit)
@@ -192,7 +216,9 @@ def cmd_trend(args):
         print(f"  runs {s['first'] + 1}-{s['last'] + 1}: limits [{_fmt(lo)}, {_fmt(hi)}], "
               f"n {s['n']}, mean {_fmt(s['mean'])}, sigma {_fmt(s['sigma'])}, "
               f"Cpk {_fmt(s['cpk'], '.3f')}, Ppk {_fmt(s['ppk'], '.3f')}"
-              + (" (under 25 values: a rough estimate)" if s["few"] else ""))
+              + (" (no spread: every value the same)" if s["sigma"] == 0.0 else
+                 " (under 25 values: a rough estimate)" if s["few"] and s["ppk"] is not None
+                 else ""))
     if args.png:
         print(f"wrote {args.png}")
     return 0
@@ -217,7 +243,10 @@ def cmd_export(args):
 
     from rig.outputs import check_output_path, write_text_output
     from rig.strict_json import dumps
-    fmt = args.format or ("json" if str(args.out).lower().endswith(".json") else "csv")
+    suffix = str(args.out).lower().rsplit(".", 1)[-1] if "." in str(args.out) else ""
+    if args.format is None and suffix not in ("csv", "json"):
+        raise RigInputError("--out", f"{args.out}: .csv or .json, or --format csv|json")
+    fmt = args.format or suffix
     check_output_path(args.out, "--out")
     with open_store(args, create=False) as store:
         rows = [_jsonable(r) for r in store.export_rows(_filters(args))]
@@ -279,7 +308,8 @@ def add_store_args(p):
 def _filter_args(p, verdict=True, dut=True):
     if dut:
         p.add_argument("--dut", help="one unit's serial")
-    p.add_argument("--plan", help="a plan's name (as in its file's `name`)")
+    p.add_argument("--plan", help="a plan: ARTICLE/NAME or its file, as rig test takes it, "
+                                  "or its name (its file's `name`)")
     p.add_argument("--station", help="one station")
     p.add_argument("--since", type=utc_time, help="runs that started at or after this UTC "
                                                   "time or day, or this long ago (7d, 12h)")

@@ -23,7 +23,7 @@ STATION_ENV = "RIG_STATION_FILE"
 
 
 class StationSection(Strict):
-    name: str = Field(min_length=1, max_length=64)
+    name: str | None = Field(None, min_length=1, max_length=64)    # None: the host's
 
 
 class ResultsSection(Strict):
@@ -32,7 +32,7 @@ class ResultsSection(Strict):
 
 
 class StationFile(Strict):
-    station: StationSection
+    station: StationSection = StationSection()
     results: ResultsSection | None = None
 
 
@@ -55,7 +55,9 @@ def read_station(path=None, source="--station-file"):
     path = Path(path)
     doc = read_toml(path, source if source != "--station-file" else None)
     f = validate(StationFile, doc, path, {})
-    check_text(f.station.name, f"{path}: station.name", 64, "1 to 64 printable characters")
+    if f.station.name is not None:
+        check_text(f.station.name, f"{path}: station.name", 64,
+                   "1 to 64 printable characters")
     url = None
     if f.results is not None:
         url = f.results.url

@@ -66,7 +66,8 @@ def parse_url(text, source):
         if not db or db == ":memory:" or db.startswith("file:"):
             raise RigInputError(source, "an SQLite store is a file: sqlite:///PATH")
         if url.host or url.username or url.query:
-            raise RigInputError(source, "an SQLite URL names a file and nothing else")
+            raise RigInputError(source, "an SQLite URL names a file and nothing else: "
+                                        "sqlite:///RELATIVE/PATH or sqlite:////ABSOLUTE/PATH")
         return url.set(drivername="sqlite+pysqlite",
                        database=str(Path(db).expanduser().absolute()))
     if name in ("postgresql", "postgres", "postgresql+psycopg"):
@@ -80,7 +81,7 @@ def parse_url(text, source):
             raise RigInputError(source, "a PostgreSQL store needs its driver: "
                                         "pip install 'ehps-rig[postgresql]'")
         return url.set(drivername="postgresql+psycopg")
-    raise RigInputError(source, f"{name!r}: the store is sqlite:///PATH or "
+    raise RigInputError(source, f"{name!r}: the store is a file path, sqlite:///PATH or "
                                 f"postgresql://USER@HOST/DATABASE")
 
 
@@ -91,7 +92,8 @@ def check_url(text, source, create=True):
     if url.drivername.startswith("sqlite"):
         path = Path(url.database)
         if not create and not path.exists():
-            raise RigInputError(source, f"{path}: no such store")
+            raise RigInputError(source, f"{path}: no results store there yet (`rig test` or "
+                                        f"`rig results import` makes one)")
         if not create and path.is_file() and path.stat().st_size == 0:
             raise RigInputError(source, f"{path}: an empty file, not a results store yet "
                                         f"(`rig test` or `rig results import` makes one)")
@@ -105,6 +107,15 @@ def check_url(text, source, create=True):
                                             f"{exc.strerror}") from None
         if path.exists() and not path.is_file():
             raise RigInputError(source, f"{path} is not a file")
+        if path.is_file() and path.stat().st_size:
+            try:
+                with open(path, "rb") as fh:
+                    head = fh.read(16)
+            except OSError as exc:
+                raise RigInputError(source, f"{path}: {exc.strerror}") from None
+            if head != b"SQLite format 3\0":
+                raise RigInputError(source, f"{path}: not an SQLite database (not a results "
+                                            f"store)")
     return url
 
 
@@ -329,8 +340,8 @@ class ResultsStore:
         from rig.results.tables import runs
         prefix = prefix.lower() if isinstance(prefix, str) else prefix
         if not isinstance(prefix, str) or not re.fullmatch(r"[0-9a-f-]{8,36}", prefix):
-            raise RigInputError(source, f"{prefix!r}: a run's UUID, or its first 8 or more "
-                                        f"characters")
+            raise RigInputError(source, f"{prefix!r}: a run's UUID (hex digits and -), or "
+                                        f"its first 8 or more characters")
         with self._guard(), self.engine.connect() as conn:
             ids = conn.execute(select(runs.c.run_id).where(runs.c.run_id.startswith(prefix))
                                .limit(3)).scalars().all()
@@ -421,6 +432,15 @@ class ResultsStore:
              .order_by(runs.c.start_utc, runs.c.run_id, m.step, m.item))
         with self._guard(), self.engine.connect() as conn:
             return [dict(r._mapping) for r in conn.execute(q)]
+
+    def measurement_names(self):
+        """Every measurement name in the store, sorted."""
+        from sqlalchemy import select
+
+        from rig.results.tables import measurements
+        with self._guard(), self.engine.connect() as conn:
+            return list(conn.execute(select(measurements.c.name).distinct()
+                                     .order_by(measurements.c.name)).scalars())
 
     def count(self):
         from sqlalchemy import func, select
