@@ -316,7 +316,7 @@ def test_a_store_of_a_newer_schema_is_refused_not_migrated_down(url):
     engine = create_engine(parse_url(url, "test"))
     with engine.begin() as conn:
         conn.execute(text("UPDATE rig_schema SET version = 99"))
-    with pytest.raises(RigInputError, match="schema is version 99, newer than this rig's 1"):
+    with pytest.raises(RigInputError, match="schema is version 99, newer than this rig's 2"):
         store_of(url)
     with engine.connect() as conn:
         assert conn.execute(text("SELECT version FROM rig_schema")).scalar_one() == 99
@@ -850,3 +850,82 @@ def test_a_new_user_s_slips_are_told_what_to_do(real_run, tmp_path):
     station.write_text('[results]\nurl = "s.sqlite"\n')  # no [station]: the host's name
     r = rig("results", "list", "--json", "--station-file", station)
     assert r.returncode == 0 and len(json.loads(r.stdout)) == 1, r.stderr
+
+
+
+# -- sweeps, and the schema's upgrade --------------------------------------------------------
+
+SMOKE = ROOT / "config" / "sweeps" / "smoke.toml"
+
+
+@pytest.fixture(scope="module")
+def smoke_sweep(tmp_path_factory):
+    """The shipped smoke sweep (4 short replays) into an SQLite store of its own."""
+    base = tmp_path_factory.mktemp("sweep")
+    r = rig("sweep", SMOKE, "--out", base / "s", "--workers", "1", "--no-progress",
+            "--results", base / "st.sqlite")
+    assert r.returncode == 0 and "sweep: 4 runs into the results store" in r.stdout, r.stderr
+    return base / "s", base / "st.sqlite"
+
+
+def test_a_sweep_s_rows_are_stored_as_it_wrote_them(smoke_sweep, url):
+    folder, first = smoke_sweep
+    if url.startswith("postgresql"):           # the same folder imported into a server
+        r = rig("results", "import", folder, "--results", url)
+        assert r.returncode == 0 and "4 of 4 runs added" in r.stdout, r.stderr
+    else:
+        url = f"sqlite:///{first}"
+    written = {row["index"]: row for row in json.loads((folder / "results.json")
+                                                         .read_text())["rows"]}
+    with store_of(url) as store:
+        (sweep,) = store.sweeps()
+        rows = store.sweep_rows(sweep["sweep_id"])
+    ident = json.loads((folder / "sweep.json").read_text())
+    assert sweep["sweep_id"] == ident["sweep_id"] and sweep["runs"]["passed"] == 4
+    assert [r["run_index"] for r in rows] == sorted(written)
+    for r in rows:
+        w = written[r["run_index"]]
+        assert (r["case_id"], r["status"], json.loads(r["grid"])) == \
+            (w["id"], w["status"], w["grid"])
+        assert {k: v["value"] for k, v in r["measures"].items()} == w["measures"]
+        assert {k: v["verdict"] for k, v in r["measures"].items()
+                if v["verdict"] is not None} == w["verdicts"]
+    r = rig("results", "import", folder, "--results", url)
+    assert r.returncode == 0 and "0 of 4 runs added" in r.stdout, r.stderr
+
+
+def test_a_sweep_whose_file_changed_is_not_imported(smoke_sweep, tmp_path):
+    import shutil
+    folder = tmp_path / "s"
+    shutil.copytree(smoke_sweep[0], folder)
+    sweep_file = tmp_path / "smoke.toml"
+    sweep_file.write_text(SMOKE.read_text().replace("../", str(SMOKE.parent.parent) + "/"))
+    ident = json.loads((folder / "sweep.json").read_text())
+    ident["file"] = str(sweep_file)                  # its file, then changed
+    (folder / "sweep.json").write_text(json.dumps(ident))
+    r = rig("results", "import", folder, "--results", tmp_path / "x.sqlite")
+    assert r.returncode == 2 and "changed since the sweep ran" in r.stderr, r.stderr
+    assert not (tmp_path / "x.sqlite").exists()
+
+
+def test_a_store_of_version_1_is_upgraded_with_its_runs_kept(real_run, tmp_path, url):
+    from sqlalchemy import create_engine, inspect, text
+
+    from rig.results.store import parse_url
+    from rig.results.tables import SCHEMA_VERSION, V2_TABLES
+    make_run(real_run[0], tmp_path / "a", "SN-1", "hil-1", DAY1)
+    with store_of(url) as store:
+        store.add(tmp_path / "a")
+    engine = create_engine(parse_url(url, "test"))
+    with engine.begin() as conn:                     # the store as version 1 made it
+        for t in reversed(V2_TABLES):
+            t.drop(conn)
+        conn.execute(text("UPDATE rig_schema SET version = 1"))
+    with store_of(url) as store:
+        assert [r["dut"] for r in store.runs()] == ["SN-1"]
+        assert store.sweeps() == []
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT version FROM rig_schema")).scalar_one() == \
+            SCHEMA_VERSION == 2
+        assert {t.name for t in V2_TABLES} <= set(inspect(conn).get_table_names())
+    engine.dispose()

@@ -266,13 +266,23 @@ def cmd_export(args):
 def cmd_import(args):
     from pathlib import Path
 
+    from rig.config.station import read_station
     from rig.results.record_in import read_run_folder
+    from rig.results.store import read_sweep_folder
+    from rig.studies.sweep_results import IDENTITY
     # every folder is read and checked before anything is written: one bad folder is
     # refused with nothing imported
-    checked, bad = [], []
+    station = args.station or read_station(args.station_file).name
+    if station is None:
+        from rig.bench.plan import default_station
+        station = default_station()
+    checked, sweeps, bad = [], [], []
     for d in args.folders:
         try:
-            checked.append((Path(d).absolute(), read_run_folder(d)))
+            if (Path(d) / IDENTITY).is_file():        # a sweep's folder (rig sweep)
+                sweeps.append((Path(d).absolute(), read_sweep_folder(d, station)))
+            else:
+                checked.append((Path(d).absolute(), read_run_folder(d)))
         except RigInputError as exc:
             bad.append(exc)
     for refused in bad:
@@ -283,15 +293,50 @@ def cmd_import(args):
         return 2
     with open_store(args) as store:
         # one transaction: every folder or none (a changed record refuses them all)
-        news = store.add_records([(rec, sha, arts, folder, str(folder / "record.json"))
-                                  for folder, (rec, sha, arts) in checked])
+        news, sweep_rows = store.add_records(
+            [(rec, sha, arts, folder, str(folder / "record.json"))
+             for folder, (rec, sha, arts) in checked], [s for _, s in sweeps])
         if not args.quiet:
             for (folder, (rec, _, _)), new in zip(checked, news):
                 print(one_line(f"{'added' if new else 'in the store already'}: "
                                f"{rec.run_id[:8]} unit {rec.dut}, {rec.plan.name}, "
                                f"{rec.verdict.upper()} ({folder})"))
+        for (folder, s), n in zip(sweeps, sweep_rows):
+            print(one_line(f"sweep {s[0]['name']} ({s[0]['sweep_id'][:8]}): {n} of "
+                           f"{len(s[1])} runs added ({folder})"))
         print(one_line(f"rig results import: {sum(news)} added, {len(news) - sum(news)} in "
                        f"the store already; {store.where}"))
+    return 0
+
+
+def cmd_sweeps(args):
+    with open_store(args, create=False) as store:
+        if args.sweep is None:
+            rows = store.sweeps()
+        else:
+            sweep_id = next((x["sweep_id"] for x in store.sweeps()
+                             if x["sweep_id"].startswith(args.sweep.lower())), None)
+            if sweep_id is None:
+                raise RigInputError(args.sweep, f"no such sweep in {store.where}")
+            rows = store.sweep_rows(sweep_id)
+    if args.json:
+        print_json([_jsonable(r) for r in rows])
+        return 0
+    if not rows:
+        print(f"no sweeps in {store.where}")
+        return 0
+    if args.sweep is None:
+        for r in rows:
+            n = r["runs"]
+            print(one_line(f"{r['start_utc']:%Y-%m-%d %H:%M}  {r['sweep_id'][:8]}  "
+                           f"{r['name']:<24} {r['station'][:12]:<12} {n['passed']} passed, "
+                           f"{n['failed']} failed, {n['error']} errors  {r['folder']}"))
+        return 0
+    for r in rows:
+        ms = ", ".join(f"{k} {v['value']:.4g}" if isinstance(v["value"], float)
+                       else f"{k} {v['value']}" for k, v in r["measures"].items())
+        what = r["case"] if r["case"] not in ("", "-") else r["grid"]
+        print(one_line(f"{r['run_index']:4d} {r['status']:<7} {what}  {ms}"))
     return 0
 
 
@@ -362,9 +407,16 @@ def add_parsers(sub):
                    help="default: from the file's suffix, else csv")
     add_store_args(p)
     p.set_defaults(func=cmd_export)
-    p = rs.add_parser("import", help="add test runs' folders (a run the store has is "
-                                     "left as it is)")
+    p = rs.add_parser("sweeps", help="the sweeps in the store, or one sweep's runs")
+    p.add_argument("sweep", nargs="?", metavar="SWEEP", help="a sweep's UUID or its start")
+    p.add_argument("--json", action="store_true")
+    add_store_args(p)
+    p.set_defaults(func=cmd_sweeps)
+    p = rs.add_parser("import", help="add test runs' and sweeps' folders (what the store "
+                                     "has is left as it is)")
     p.add_argument("folders", nargs="+", metavar="DIR")
+    p.add_argument("--station", help="the station of a sweep's rows (default: the station "
+                                     "file's, else the host name)")
     p.add_argument("--quiet", "-q", action="store_true", help="only the summary line")
     add_store_args(p)
     p.set_defaults(func=cmd_import)

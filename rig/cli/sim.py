@@ -2,6 +2,7 @@
 `rig analyze`.
 """
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from rig.cli.args import (
     progress_wanted,
     scenario_for,
 )
-from rig.errors import RigInputError
+from rig.errors import RigInputError, one_line
 
 
 def cmd_articles(args):
@@ -148,6 +149,15 @@ def cmd_sweep(args):
     from rig.studies.sweep import run_sweep
     if args.workers is not None and args.scheduler:
         raise RigInputError("--workers", "goes with the local cluster, not --scheduler")
+    # a sweep's rows go to a results store only where one is named (--results, or a station
+    # file's): a study is no unit's test, and the user's own store is for those
+    from rig.config.station import read_station, results_url
+    station = read_station(args.station_file)
+    store_url = None
+    if args.results is not None or station.results_url is not None:
+        from rig.results.store import check_url
+        store_url, store_source = results_url(station, args.results)
+        check_url(store_url, store_source)          # a bad URL before anything runs
     from rig.cli.args import with_project
     from rig.config.articles import resolve_sweep
     with_project()                  # the working directory's own articles and measures
@@ -163,7 +173,23 @@ def cmd_sweep(args):
     for r in rows:
         if r["status"] != "passed":
             print(f"  {r['index']:4d} {r['status']}: {r['reason'][:160]}")
+    if store_url is not None:
+        from rig.bench.plan import default_station
+        _store_sweep(out, store_url, store_source, station.name or default_station())
     return 0
+
+
+def _store_sweep(out, url, source, station):
+    """The sweep's rows into the results store; a store that is away loses nothing (the
+    folder is the record: rig results import adds it later)."""
+    from rig.results.store import ResultsStore, StoreUnavailable
+    try:
+        with ResultsStore.open(url, source) as store:
+            n = store.add_sweep(out, station)
+            print(one_line(f"sweep: {n} runs into the results store {store.where}"))
+    except (StoreUnavailable, RigInputError) as exc:
+        print(one_line(f"sweep: not in the results store ({exc}); rig results import "
+                       f"{out} adds it later"), file=sys.stderr)
 
 
 def cmd_analyze(args):
@@ -232,6 +258,8 @@ def add_parsers(sub):
     p.add_argument("--resume", action="store_true", help="finish a sweep in --out: run only "
                                                          "what has no row yet")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from rig.cli.results import add_store_args
+    add_store_args(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("analyze", help="linear analysis: steering-loop margins against torque "

@@ -264,17 +264,20 @@ class ResultsStore:
         return self.add_records([(rec, sha, arts, folder,
                                   source or str(folder / "record.json"))])[0]
 
-    def add_records(self, items):
+    def add_records(self, items, sweeps=None):
         """Add validated records ([(rig.results.record_in.RecordIn, record.json's SHA-256,
-        artifact rows, folder, source)]) in one transaction: all or none. [True if added,
-        False if the store had it] per item; a different record under a stored UUID
-        refuses them all."""
+        artifact rows, folder, source)]) and sweeps (read_sweep_folder's) in one
+        transaction: all or none. [True if added, False if the store had it] per item; a
+        different record under a stored UUID refuses them all. With sweeps: (that list,
+        [rows added per sweep])."""
         from sqlalchemy import insert, select
 
         from rig.results.record_in import run_rows
         from rig.results.tables import artifacts, measurements, runs, steps
-        added = []
+        added, rows_added = [], []
         with self._guard(), self.writer.begin() as conn:
+            for sweep in sweeps or ():
+                rows_added.append(_add_sweep_rows(conn, *sweep))
             for rec, sha, artifact_rows, folder, source in items:
                 run, step_rows, meas = run_rows(rec, sha, folder, _now())
                 if conn.execute(_insert_new(conn, runs, run)).first() is None:
@@ -294,7 +297,13 @@ class ResultsStore:
                     conn.execute(insert(artifacts), [dict(a, run_id=rec.run_id)
                                                      for a in artifact_rows])
                 added.append(True)
-        return added
+        return added if sweeps is None else (added, rows_added)
+
+    def add_sweep(self, folder, station, source=None):
+        """Import a sweep's folder (rig sweep): its rows, checked against its sweep file
+        as a resume checks them. The number of rows added (0: the store had them all; a
+        resumed sweep imported again adds its new rows)."""
+        return self.add_records([], [read_sweep_folder(folder, station)])[1][0]
 
     # -- reading -------------------------------------------------------------------------
     def _where(self, f):
@@ -442,12 +451,115 @@ class ResultsStore:
             return list(conn.execute(select(measurements.c.name).distinct()
                                      .order_by(measurements.c.name)).scalars())
 
+    def sweeps(self):
+        """Every sweep in the store, newest first, with its runs counted by status."""
+        from sqlalchemy import func, select
+
+        from rig.results.tables import sweep_runs, sweeps
+        q = (select(sweeps.c.sweep_id, sweeps.c.name, sweeps.c.start_utc, sweeps.c.station,
+                    sweeps.c.folder, sweep_runs.c.status, func.count().label("n"))
+             .select_from(sweeps.outerjoin(sweep_runs,
+                                           sweep_runs.c.sweep_id == sweeps.c.sweep_id))
+             .group_by(sweeps.c.sweep_id, sweeps.c.name, sweeps.c.start_utc,
+                       sweeps.c.station, sweeps.c.folder, sweep_runs.c.status))
+        out = {}
+        with self._guard(), self.engine.connect() as conn:
+            for r in conn.execute(q):
+                row = out.setdefault(r.sweep_id, {
+                    "sweep_id": r.sweep_id, "name": r.name, "start_utc": r.start_utc,
+                    "station": r.station, "folder": r.folder,
+                    "runs": {"passed": 0, "failed": 0, "error": 0}})
+                if r.status is not None:
+                    row["runs"][r.status] = r.n
+        return sorted(out.values(), key=lambda x: x["start_utc"], reverse=True)
+
+    def sweep_rows(self, sweep_id):
+        """A sweep's runs in plan order, each with its measures {name: (value, verdict)}."""
+        from sqlalchemy import select
+
+        from rig.results.tables import sweep_measures, sweep_runs
+        with self._guard(), self.engine.connect() as conn:
+            rows = [dict(r._mapping) for r in conn.execute(
+                select(sweep_runs).where(sweep_runs.c.sweep_id == sweep_id)
+                .order_by(sweep_runs.c.run_index))]
+            by = {r["run_index"]: r for r in rows}
+            for r in rows:
+                r["measures"] = {}
+            for m in conn.execute(select(sweep_measures)
+                                  .where(sweep_measures.c.sweep_id == sweep_id)):
+                by[m.run_index]["measures"][m.name] = {
+                    "value": m.value if m.value is not None else m.value_text,
+                    "verdict": m.verdict}
+        return rows
+
     def count(self):
         from sqlalchemy import func, select
 
         from rig.results.tables import runs
         with self._guard(), self.engine.connect() as conn:
             return conn.execute(select(func.count()).select_from(runs)).scalar_one()
+
+
+def read_sweep_folder(folder, station):
+    """(sweep row, [run rows], [measure rows]) of a sweep's folder: its identity
+    (sweep.json), its file (the same as when it ran: its SHA-256) and every row of its
+    results.jsonl read as `rig sweep --resume` reads them."""
+    import hashlib
+    import json
+
+    from rig.results.record_in import utc
+    from rig.studies.sweep_file import load_sweep
+    from rig.studies.sweep_results import IDENTITY, read_identity, read_rows
+    folder = Path(folder).absolute()
+    ident = read_identity(folder)
+    file = Path(ident["file"])
+    where = folder / IDENTITY
+    try:
+        sha = hashlib.sha256(file.read_bytes()).hexdigest()
+    except OSError:
+        raise RigInputError(where, f"its sweep file {file} is gone: its rows cannot be "
+                                   f"checked") from None
+    if sha != ident["file_sha256"]:
+        raise RigInputError(where, f"{file} changed since the sweep ran: its rows cannot be "
+                                   f"checked against it")
+    sw, plan = load_sweep(file)
+    got = read_rows(folder, plan, sw.measures)
+    sweep = {"sweep_id": ident["sweep_id"], "name": sw.name, "file": str(file),
+             "file_sha256": sha, "start_utc": utc(ident["start_utc"], where, "start_utc"),
+             "limits": json.dumps({k: v.model_dump(exclude_none=True)
+                                   for k, v in sw.limits.items()}),
+             "station": station, "software_version": _software().split(" ", 1)[1][:32],
+             "folder": str(folder)}
+    runs_, meas = [], []
+    for spec in plan:
+        r = got.get(spec["id"])
+        if r is None:
+            continue                                 # not run yet (a sweep to resume)
+        runs_.append({"sweep_id": ident["sweep_id"], "run_index": r["index"],
+                      "case_id": r["id"], "case": str(r["case"]), "scenario": r["scenario"],
+                      "grid": json.dumps(r["grid"]), "overrides": json.dumps(r["overrides"]),
+                      "status": r["status"], "reason": r["reason"],
+                      "wall_s": r.get("wall_s"), "log": r["log"]})
+        for name in sw.measures:
+            v = r["measures"].get(name)
+            numeric = isinstance(v, (int, float)) and not isinstance(v, bool)
+            meas.append({"sweep_id": ident["sweep_id"], "run_index": r["index"], "name": name,
+                         "value": float(v) if numeric else None,
+                         "value_text": None if numeric or v is None else str(v)[:80],
+                         "verdict": r["verdicts"].get(name)})
+    return sweep, runs_, meas
+
+
+def _add_sweep_rows(conn, sweep, run_rows, measure_rows):
+    """A sweep's rows, each skipped if the store has it: the number of runs added."""
+    from rig.results.tables import sweep_measures, sweep_runs, sweeps
+    conn.execute(_insert_new(conn, sweeps, sweep))
+    n = 0
+    for r in run_rows:
+        n += conn.execute(_insert_new(conn, sweep_runs, r)).first() is not None
+    for m in measure_rows:
+        conn.execute(_insert_new(conn, sweep_measures, m))
+    return n
 
 
 def _insert_new(conn, table, row):

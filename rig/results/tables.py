@@ -24,7 +24,7 @@ from sqlalchemy import (
 
 # the version of the schema this software writes; a store of a newer one is refused (it is
 # never migrated down), an older one is upgraded by UPGRADES in one transaction
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 metadata = MetaData()
 
@@ -120,11 +120,61 @@ artifacts = Table(
 )
 
 
+# version 2: a sweep's runs (rig sweep --results): one row per sweep, keyed by the UUID in
+# its folder's sweep.json, one per run of its plan and one per measure of each
+sweeps = Table(
+    "sweeps", metadata,
+    Column("sweep_id", String(36), primary_key=True),
+    Column("name", Text, nullable=False),
+    Column("file", Text, nullable=False),
+    Column("file_sha256", String(64), nullable=False),
+    Column("limits", Text, nullable=False),          # the sweep's [limits] (JSON)
+    Column("start_utc", DateTime, nullable=False),
+    Column("station", String(64), nullable=False),
+    Column("software_version", String(32), nullable=False),
+    Column("folder", Text, nullable=False),
+)
+
+sweep_runs = Table(
+    "sweep_runs", metadata,
+    Column("sweep_id", String(36), ForeignKey("sweeps.sweep_id", ondelete="CASCADE"),
+           primary_key=True),
+    Column("run_index", Integer, primary_key=True),  # the run's place in its plan
+    Column("case_id", String(64), nullable=False),   # the run's id (its overrides' hash)
+    Column("case", Text, nullable=False),
+    Column("scenario", Text, nullable=False),
+    Column("grid", Text, nullable=False),            # JSON
+    Column("overrides", Text, nullable=False),       # JSON
+    Column("status", String(8), nullable=False),     # passed | failed | error
+    Column("reason", Text, nullable=False),
+    Column("wall_s", Float),
+    Column("log", Text),
+)
+
+sweep_measures = Table(
+    "sweep_measures", metadata,
+    Column("sweep_id", String(36), primary_key=True),
+    Column("run_index", Integer, primary_key=True),
+    Column("name", String(80), primary_key=True),
+    Column("value", Float),
+    Column("value_text", String(80)),
+    Column("verdict", Boolean),                      # against the sweep's limit; null: none
+)
+Index("sweep_measures_name", sweep_measures.c.name)
+
+V1_TABLES = (schema_version, runs, steps, measurements, artifacts)
+V2_TABLES = (sweeps, sweep_runs, sweep_measures)
+
+
 def create_v1(conn):
-    metadata.create_all(conn)
+    metadata.create_all(conn, tables=list(V1_TABLES))
+
+
+def add_sweeps(conn):
+    metadata.create_all(conn, tables=list(V2_TABLES))
 
 
 # UPGRADES[n](conn) takes a store of version n - 1 to version n (0: an empty database); each
 # runs in the transaction that writes the new version
-UPGRADES = {1: create_v1}
+UPGRADES = {1: create_v1, 2: add_sweeps}
 assert sorted(UPGRADES) == list(range(1, SCHEMA_VERSION + 1))

@@ -36,7 +36,14 @@ from rig.outputs import OutputFile
 from rig.strict_json import clean, dumps
 from rig.studies.measures import compute
 from rig.studies.sweep_file import load_sweep
-from rig.studies.sweep_results import RESULTS, _limit_text, read_rows, verdict, write_outputs
+from rig.studies.sweep_results import (
+    RESULTS,
+    _limit_text,
+    read_rows,
+    sweep_identity,
+    verdict,
+    write_outputs,
+)
 
 
 def run_case(spec, log_dir):
@@ -124,6 +131,7 @@ def run_sweep(sweep_path, out_dir, *, scheduler=None, workers=None, resume=False
     todo = [s for s in plan if s["id"] not in done]
     lock = OutputFile(out_dir / "sweep.lock", "--out").acquire()   # one sweep per folder
     try:
+        sweep_identity(out_dir, sweep_path, resume)
         if todo:
             client, cluster = start_client(scheduler, workers)
             try:

@@ -14,6 +14,55 @@ from rig.strict_json import dumps
 from rig.studies.measures import every_measure
 
 RESULTS = "results.jsonl"
+# the sweep's identity in its folder: its UUID (its key in a results store), its file and
+# the file's SHA-256 when it started; a resumed sweep keeps it
+IDENTITY = "sweep.json"
+
+
+def sweep_identity(out_dir, sweep_path, resume):
+    """The sweep's identity (a dict), written into its folder when it starts; read back on
+    --resume (a sweep of another file, or of this file changed since, is refused)."""
+    import datetime
+    import hashlib
+    import uuid
+    path = Path(out_dir) / IDENTITY
+    sha = hashlib.sha256(Path(sweep_path).read_bytes()).hexdigest()
+    if resume and path.exists():
+        ident = read_identity(out_dir)
+        if ident["file_sha256"] != sha:
+            raise RigInputError(path, f"the sweep in this folder ran another file, or "
+                                      f"{Path(sweep_path).name} changed since: --resume "
+                                      f"finishes the same sweep")
+        return ident
+    ident = {"sweep_id": str(uuid.uuid4()), "file": str(Path(sweep_path).absolute()),
+             "file_sha256": sha,
+             "start_utc": datetime.datetime.now(datetime.UTC).isoformat(
+                 timespec="milliseconds")}
+    write_text_output(path, "--out", lambda fh: fh.write(dumps(ident, indent=1) + "\n"))
+    return ident
+
+
+def read_identity(out_dir):
+    """A sweep folder's identity, checked: {sweep_id, file, file_sha256, start_utc}."""
+    import uuid
+    path = Path(out_dir) / IDENTITY
+    try:
+        ident = json.loads(path.read_bytes())
+    except FileNotFoundError:
+        raise RigInputError(out_dir, f"no {IDENTITY}: not a sweep's folder (or one from "
+                                     f"before sweeps had an identity)") from None
+    except (OSError, ValueError) as exc:
+        raise RigInputError(path, f"not the sweep's identity: {exc}") from None
+    ok = isinstance(ident, dict) and all(isinstance(ident.get(k), str) for k in
+                                         ("sweep_id", "file", "file_sha256", "start_utc"))
+    try:
+        ok = ok and str(uuid.UUID(ident["sweep_id"])) == ident["sweep_id"]
+    except ValueError:
+        ok = False
+    if not ok:
+        raise RigInputError(path, "not the sweep's identity (sweep_id, file, file_sha256, "
+                                  "start_utc)")
+    return ident
 
 
 def verdict(value, lim):
