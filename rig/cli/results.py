@@ -45,6 +45,17 @@ def _jsonable(row):
             [_jsonable(x) for x in v] if isinstance(v, list) else v for k, v in row.items()}
 
 
+def _printed_plainly(args, rows, none, store):
+    """--json, or the line of no rows: True when that was all there is to print."""
+    if args.json:
+        print_json([_jsonable(r) for r in rows])
+        return True
+    if not rows:
+        print(f"{none} in {store.where}")
+        return True
+    return False
+
+
 def open_store(args, create=True):
     from rig.config.station import read_station, results_url
     from rig.results.store import ResultsStore
@@ -87,11 +98,7 @@ def cmd_list(args):
         rows = store.runs(_filters(args), limit=args.limit + 1)
     more = len(rows) > args.limit
     rows = rows[:args.limit]
-    if args.json:
-        print_json([_jsonable(r) for r in rows])
-        return 0
-    if not rows:
-        print(f"no runs match in {store.where}")
+    if _printed_plainly(args, rows, "no runs match", store):
         return 0
     print(f"{'start (UTC)':<20} {'run':<8}  {'unit':<16} {'plan':<40} {'station':<12} "
           f"{'mode':<5} {'verdict':<8} attempt  notes")
@@ -319,11 +326,7 @@ def cmd_sweeps(args):
             if sweep_id is None:
                 raise RigInputError(args.sweep, f"no such sweep in {store.where}")
             rows = store.sweep_rows(sweep_id)
-    if args.json:
-        print_json([_jsonable(r) for r in rows])
-        return 0
-    if not rows:
-        print(f"no sweeps in {store.where}")
+    if _printed_plainly(args, rows, "no sweeps", store):
         return 0
     if args.sweep is None:
         for r in rows:
@@ -404,7 +407,7 @@ def add_parsers(sub):
     _filter_args(p)
     p.add_argument("--out", "-o", required=True, metavar="FILE")
     p.add_argument("--format", choices=("csv", "json"),
-                   help="default: from the file's suffix, else csv")
+                   help="default: from the file's suffix (.csv, .json)")
     add_store_args(p)
     p.set_defaults(func=cmd_export)
     p = rs.add_parser("sweeps", help="the sweeps in the store, or one sweep's runs")
