@@ -499,6 +499,10 @@ def _fail_at_measurements(action):
 
 
 def _run_test_in_process(capsys, out, url):
+    # python-can first: main() hides asammdf from a process that has not imported it yet
+    # (rig.cli.process._keep_out_mdf), which would outlive this test in its worker
+    import can  # noqa: F401
+
     from rig.cli.main import main
     code = main(["test", str(PLAN), "--dut", "SN-0500", "--sim", "--no-progress",
                  "--out", str(out), "--results", url])
