@@ -15,6 +15,16 @@ ROOT = Path(__file__).resolve().parent.parent      # the project's checkout (or 
 GIT_TIMEOUT_S = 5.0
 
 
+def installed_version(dist="ehps-rig"):
+    """The installed version of a distribution (the rig's, by default), or None where it
+    is not installed (a checkout run without `pip install`)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
+
+
 @functools.lru_cache(maxsize=1)
 def software():
     """{"commit", "dirty"} of the rig's own checkout: the commit's hash and whether tracked

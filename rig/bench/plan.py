@@ -56,9 +56,8 @@ class MeasureSpec(Strict):
 
     def bounds(self):
         """(lo, hi) of a numeric limit: min/max, or ref -/+ tol."""
-        if self.ref is not None:
-            return self.ref - self.tol, self.ref + self.tol
-        return self.min, self.max
+        from rig.studies.measures import limit_bounds
+        return limit_bounds(self.limit())
 
     def limit(self):
         out = {k: getattr(self, k) for k in ("min", "max", "equals", "ref", "tol")

@@ -87,11 +87,8 @@ def _cal(cal):
 
 
 def _version(dist):
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version(dist)
-    except PackageNotFoundError:
-        return "not installed"
+    from rig.provenance import installed_version
+    return installed_version(dist) or "not installed"
 
 
 def build_record(runner, tr):
@@ -164,7 +161,6 @@ def build_record(runner, tr):
     verdict = expected_verdict([r["outcome"] for r in steps], runner.aborted,
                                tr.outcome.name)
     prov = provenance(runner.plan.steps[0].setup, **runner.unit)
-    from importlib.metadata import version
     rec = {"record": "ehps-rig bench test", "run_id": runner.run_id, "plan": {"name": runner.plan.file.name,
                                                    "description": runner.plan.file.description,
                                                    "file": str(runner.plan.path),
@@ -174,7 +170,7 @@ def build_record(runner, tr):
            "dut": runner.dut, "operator": runner.operator_name, "station": runner.station,
            "start_utc": runner.start_utc, "end_utc": runner.end_utc,
            "software": {"commit": prov["commit"], "dirty": prov["dirty"],
-                        "ehps_rig": _version("ehps-rig"), "openhtf": version("openhtf")},
+                        "ehps_rig": _version("ehps-rig"), "openhtf": _version("openhtf")},
            "config_sha256": dict(sorted(configs.items())),
            "overrides": list(runner.plan.overrides),
            "bench_io_waiver": runner.plan.steps[0].setup.bench.safety_io_waiver,

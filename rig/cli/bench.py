@@ -209,14 +209,15 @@ def cmd_test(args):
                        f"{st['reason']}"))
     print(one_line(f"rig test: {verdict_text(record)}: unit {args.dut}, plan "
                    f"{plan.file.name}; {out / 'report.html'}"))
-    _store_run(out, store_url, store_source, args.results)
+    _store_run(out, store_url, store_source, args.results, record["artifacts"])
     return exit_status(record["verdict"])
 
 
-def _store_run(out, url, source, given):
-    """The run into the results store, once its folder is complete. A store that is down,
-    full or refuses it loses nothing: the folder is the record, and one line says how to
-    add it later."""
+def _store_run(out, url, source, given, hashed):
+    """The run into the results store, once its folder is complete (hashed: its files'
+    hashes as the record has them, made by this process a moment ago: not made again). A
+    store that is down, full or refuses it loses nothing: the folder is the record, and
+    one line says how to add it later."""
     import shlex
 
     from rig.results.store import ResultsStore, StoreUnavailable, parse_url, shown
@@ -224,7 +225,7 @@ def _store_run(out, url, source, given):
         f" --results {shlex.quote(shown(parse_url(given, '--results')))}" if given else "")
     try:
         with ResultsStore.open(url, source) as store:
-            new = store.add(out)
+            new = store.add(out, hashed=hashed)
             print(one_line(f"rig test: {'in' if new else 'already in'} the results store "
                            f"{store.where}"))
     except (StoreUnavailable, RigInputError) as exc:

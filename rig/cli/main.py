@@ -22,11 +22,8 @@ from rig.results.store import StoreUnavailable
 
 
 def _version():
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("ehps-rig")
-    except PackageNotFoundError:
-        return "unknown (not installed)"
+    from rig.provenance import installed_version
+    return installed_version() or "unknown (not installed)"
 
 
 def build_parser():

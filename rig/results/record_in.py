@@ -183,22 +183,10 @@ def utc(text, source, what):
 def measure_outcome(m):
     """The outcome a measure's value and limit give (pass / fail), None where the value is
     missing (then the record's own error or not run stands)."""
-    v, lim = m.value, m.limit
-    if v is None:
+    from rig.studies.measures import meets_limit
+    if m.value is None:
         return None
-    if lim.equals is not None:
-        return "pass" if str(v) == lim.equals else "fail"
-    if isinstance(v, str) or isinstance(v, bool):
-        return "fail"                     # a text value against a numeric limit
-    lo, hi = (lim.ref - lim.tol, lim.ref + lim.tol) if lim.ref is not None and \
-        lim.tol is not None else (lim.min, lim.max)
-    return "pass" if (lo is None or v >= lo) and (hi is None or v <= hi) else "fail"
-
-
-def _bounds(lim):
-    if lim.ref is not None and lim.tol is not None:
-        return lim.ref - lim.tol, lim.ref + lim.tol
-    return lim.min, lim.max
+    return "pass" if meets_limit(m.value, m.limit.model_dump()) else "fail"
 
 
 def expected_verdict(outcomes, aborted, engine_outcome):
@@ -308,9 +296,11 @@ def folder_artifacts(folder, skip=("record.json",) + AFTER_RECORD):
     return out
 
 
-def read_run_folder(folder):
+def read_run_folder(folder, hashed=None):
     """(RecordIn, record.json's SHA-256, [artifact rows]) of a run's folder: its record
-    validated and every file it names there as it was when the run ended."""
+    validated and every file it names there as it was when the run ended. hashed: the
+    artifacts this process hashed as it wrote the record (rig test storing its own run),
+    whose files are then not read again where their sizes agree (a day's log is GB)."""
     folder = Path(folder)
     path = folder / "record.json"
     source = str(path)
@@ -335,7 +325,12 @@ def read_run_folder(folder):
             raise RigInputError(source, f"{name}: outside the run's folder (a link)")
         if not p.is_file() or p.is_symlink():
             raise RigInputError(source, f"{name}: named in the record, missing from its folder")
-        sha, n = file_sha256(p)
+        mine = (hashed or {}).get(name)
+        if mine == {"sha256": art.sha256, "bytes": art.bytes} and \
+                p.stat().st_size == art.bytes:
+            sha, n = art.sha256, art.bytes
+        else:
+            sha, n = file_sha256(p)
         if (sha, n) != (art.sha256, art.bytes):
             raise RigInputError(source, f"{name}: not the file the run wrote (its SHA-256 or "
                                         f"size differs from the record's)")
@@ -354,6 +349,7 @@ def _no_constant(name):
 
 def run_rows(rec, record_sha256, folder, now):
     """The store's rows of one validated record: (run, [step], [measurement])."""
+    from rig.studies.measures import limit_bounds
     dev = rec.deviation
     run = {"run_id": rec.run_id, "record_sha256": record_sha256, "dut": rec.dut,
            "plan_name": rec.plan.name, "plan_sha256": rec.plan.sha256,
@@ -384,7 +380,7 @@ def run_rows(rec, record_sha256, folder, now):
                       "faults_by_kind": json.dumps(lp.faults_by_kind) if lp else None})
         for j, m in enumerate(st.measures):
             numeric = isinstance(m.value, (int, float)) and not isinstance(m.value, bool)
-            lo, hi = _bounds(m.limit)
+            lo, hi = limit_bounds(m.limit.model_dump())
             meas.append({"run_id": rec.run_id, "step": i, "item": j, "name": m.name,
                          "measure": m.measure,
                          "value": float(m.value) if numeric else None,

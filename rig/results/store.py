@@ -255,12 +255,13 @@ class ResultsStore:
                 version=SCHEMA_VERSION, software=_software(), changed_utc=_now()))
 
     # -- writing -------------------------------------------------------------------------
-    def add(self, folder, source=None):
-        """Import one run's folder (validated: rig.results.record_in). True if it was
-        added, False if the store had it already."""
+    def add(self, folder, source=None, hashed=None):
+        """Import one run's folder (validated: rig.results.record_in; hashed: as
+        read_run_folder takes it). True if it was added, False if the store had it
+        already."""
         from rig.results.record_in import read_run_folder
         folder = Path(folder).absolute()
-        rec, sha, arts = read_run_folder(folder)
+        rec, sha, arts = read_run_folder(folder, hashed)
         return self.add_records([(rec, sha, arts, folder,
                                   source or str(folder / "record.json"))])[0]
 
@@ -504,10 +505,10 @@ def read_sweep_folder(folder, station):
     """(sweep row, [run rows], [measure rows]) of a sweep's folder: its identity
     (sweep.json), its file (the same as when it ran: its SHA-256) and every row of its
     results.jsonl read as `rig sweep --resume` reads them."""
-    import hashlib
     import json
 
-    from rig.results.record_in import utc
+    from rig.provenance import installed_version
+    from rig.results.record_in import file_sha256, utc
     from rig.studies.sweep_file import load_sweep
     from rig.studies.sweep_results import IDENTITY, read_identity, read_rows
     folder = Path(folder).absolute()
@@ -515,7 +516,7 @@ def read_sweep_folder(folder, station):
     file = Path(ident["file"])
     where = folder / IDENTITY
     try:
-        sha = hashlib.sha256(file.read_bytes()).hexdigest()
+        sha = file_sha256(file)[0]
     except OSError:
         raise RigInputError(where, f"its sweep file {file} is gone: its rows cannot be "
                                    f"checked") from None
@@ -528,7 +529,8 @@ def read_sweep_folder(folder, station):
              "file_sha256": sha, "start_utc": utc(ident["start_utc"], where, "start_utc"),
              "limits": json.dumps({k: v.model_dump(exclude_none=True)
                                    for k, v in sw.limits.items()}),
-             "station": station, "software_version": _software().split(" ", 1)[1][:32],
+             "station": station,
+             "software_version": (installed_version() or "not installed")[:32],
              "folder": str(folder)}
     runs_, meas = [], []
     for spec in plan:
@@ -598,8 +600,5 @@ def _now():
 
 
 def _software():
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return f"ehps-rig {version('ehps-rig')}"
-    except PackageNotFoundError:
-        return "ehps-rig (not installed)"
+    from rig.provenance import installed_version
+    return f"ehps-rig {installed_version() or '(not installed)'}"

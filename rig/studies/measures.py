@@ -33,6 +33,26 @@ class Measure:
         return getattr(importlib.import_module(module), name)
 
 
+def limit_bounds(lim):
+    """(lo, hi) of a numeric limit, {min, max} or {ref, tol} (a side not given: None)."""
+    if lim.get("ref") is not None and lim.get("tol") is not None:
+        return lim["ref"] - lim["tol"], lim["ref"] + lim["tol"]
+    return lim.get("min"), lim.get("max")
+
+
+def meets_limit(value, lim):
+    """Whether a measure's value meets its limit: {equals} by equality, {min, max} or
+    {ref, tol} inclusive at its bounds (OpenHTF's in_range, which judges a plan's
+    measures); a value that is none or no number never meets a numeric limit. What a
+    sweep's verdict, and an import's check of a record's outcomes, both apply."""
+    if lim.get("equals") is not None:
+        return value == lim["equals"]
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    lo, hi = limit_bounds(lim)
+    return (lo is None or value >= lo) and (hi is None or value <= hi)
+
+
 def series_of(log, topic, field):
     """(t_s, SI values) of one field of a topic, or LookupError naming what is missing."""
     from rig.logs.reader import series

@@ -34,14 +34,13 @@ from pathlib import Path
 from rig.errors import RigInputError
 from rig.outputs import OutputFile
 from rig.strict_json import clean, dumps
-from rig.studies.measures import compute
+from rig.studies.measures import compute, meets_limit
 from rig.studies.sweep_file import load_sweep
 from rig.studies.sweep_results import (
     RESULTS,
     _limit_text,
     read_rows,
     sweep_identity,
-    verdict,
     write_outputs,
 )
 
@@ -67,7 +66,7 @@ def run_case(spec, log_dir):
             log = read_log(out)
             row["measures"] = compute(spec["measures"], log, result, setup)
             for name, lim in spec["limits"].items():
-                row["verdicts"][name] = verdict(row["measures"].get(name), lim)
+                row["verdicts"][name] = meets_limit(row["measures"].get(name), lim)
             if not all(row["verdicts"].values()):
                 row["status"] = "failed"
                 row["reason"] = "; ".join(f"{n} = {row['measures'].get(n)!r} outside "

@@ -23,10 +23,11 @@ def sweep_identity(out_dir, sweep_path, resume):
     """The sweep's identity (a dict), written into its folder when it starts; read back on
     --resume (a sweep of another file, or of this file changed since, is refused)."""
     import datetime
-    import hashlib
     import uuid
+
+    from rig.results.record_in import file_sha256
     path = Path(out_dir) / IDENTITY
-    sha = hashlib.sha256(Path(sweep_path).read_bytes()).hexdigest()
+    sha = file_sha256(sweep_path)[0]
     if resume and path.exists():
         ident = read_identity(out_dir)
         if ident["file_sha256"] != sha:
@@ -63,18 +64,6 @@ def read_identity(out_dir):
         raise RigInputError(path, "not the sweep's identity (sweep_id, file, file_sha256, "
                                   "start_utc)")
     return ident
-
-
-def verdict(value, lim):
-    if lim.get("equals") is not None:
-        return value == lim["equals"]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or value is None:
-        return False
-    if lim.get("min") is not None and value < lim["min"]:
-        return False
-    if lim.get("max") is not None and value > lim["max"]:
-        return False
-    return True
 
 
 def _limit_text(lim):
