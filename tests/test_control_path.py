@@ -557,3 +557,18 @@ def test_a_stopped_daemon_resumed_never_acts_on_a_request_its_client_gave_up(tmp
     assert not [d for k, d in details if k == "state" and d.startswith("running")], details
     assert any(k == "operator" and d.startswith("enable by ") and "not executed" in d
                for k, d in details), details
+
+
+def test_a_request_names_whom_its_client_acts_for_beside_the_peer(server):
+    """A station sends for its web user: the loop hears the peer (who may command) and the
+    user; a `for` that is not printable or too long is refused before it is queued."""
+    srv, pump = server
+    reply = send_request(srv.path, "enable", ttl_s=1.0, for_="web user ana at station hil-3")
+    me = f"root (uid 0, pid {os.getpid()})"
+    assert reply["ok"] and reply["by"] == f"{me} for web user ana at station hil-3"
+    assert pump.asked == [("enable", f"{me} for web user ana at station hil-3")]
+    for bad in ("ana\x1b[2J", "", "x" * 121):
+        with pytest.raises(RigInputError, match="params.for"):
+            reply = send_request(srv.path, "enable", ttl_s=1.0, for_=bad)
+            raise RigInputError("socket", reply.get("error", repr(reply)))
+    assert len(pump.asked) == 1

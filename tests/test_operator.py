@@ -117,6 +117,19 @@ def test_enable_disable_enable(tmp_path):
     assert replies[0.005]["ok"] is False and "clean cycles" in replies[0.005]["refused"]
     assert replies[0.1]["ok"] and replies[0.1]["state"] == "running"
     assert replies[0.3]["ok"] and replies[0.3]["state"] == "armed"
+    # a status says what the loop measured last (a station's live view): the sensors logged
+    # by the cycle it was served after, every declared measurement; and the run's log
+    status = replies[0.45]
+    values = status.pop("values")
+    sensors = log.topic("/rig/sensors")
+    k = max(i for i, t in enumerate(sensors.times_ns) if t <= round(status["t_s"] * 1e9))
+    logged = sensors.payloads[k]
+    assert set(values) == set(logged) - {"cycle"}
+    assert values == {name: pytest.approx(logged[name], rel=1e-9) for name in values}
+    assert status.pop("log") == str(tmp_path / "operator-1.mcap").replace(
+        "operator-1", sorted(p.stem for p in tmp_path.glob("operator-*.mcap"))[0])
+    assert status.pop("calibration") == {"file": None, "valid_until_utc": None,
+                                         "stale": None}
     assert replies[0.45] == {"ok": True, "request": "status", "state": "running",
                              "t_s": pytest.approx(0.45, abs=PERIOD), "faults": 0,
                              "overruns": 0, "id": None, "by": "operator",

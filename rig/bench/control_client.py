@@ -62,9 +62,10 @@ class DaemonTimeout(Exception):
     exit_status = 4
 
 
-def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
+def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None, for_=None):
     """Send one request to the daemon at the socket path, as a JSON-RPC 2.0 call with an id
-    and its time to live; returns its reply (a dict). The client waits the ttl and
+    and its time to live; returns its reply (a dict). for_: whom the client acts for (a
+    station's web user), named in the daemon's event beside the socket's peer. The client waits the ttl and
     CLIENT_MARGIN_S more: past the ttl the daemon answers "not executed" itself, so a
     client that gives up has heard that its request was not (and will not be) done."""
     if word not in WORDS:
@@ -79,6 +80,8 @@ def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None):
     # stopped, or swapped out) refuses it rather than act after this client gave up
     call = {"jsonrpc": "2.0", "id": request_id, "method": word,
             "params": {"ttl_s": ttl_s, "until_monotonic_s": now + ttl_s}}
+    if for_ is not None:
+        call["params"]["for"] = for_
     wait_s = ttl_s + CLIENT_MARGIN_S
     deadline = now + wait_s                     # for the whole answer, however it trickles
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -130,7 +133,8 @@ MAX_REPLY_BYTES = 65536
 REPLY_FIELDS = {"ok": bool, "request": str, "state": str, "t_s": (int, float),
                 "faults": int, "overruns": int, "refused": str, "safe_reason": str,
                 "error": str, "by": str, "id": (int, str), "not_executed": bool,
-                "cycles": int, "faults_by_kind": dict, "bench_io": dict, "utc": str}
+                "cycles": int, "faults_by_kind": dict, "bench_io": dict, "utc": str,
+                "values": dict, "log": str, "calibration": dict}
 
 
 def parse_reply(data, path):
@@ -155,10 +159,11 @@ def parse_reply(data, path):
         if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
             raise RigInputError(path, f"the daemon's answer: {key} is not "
                                       f"{getattr(kind, '__name__', 'a number')}")
-    for key, kind in (("faults_by_kind", int), ("bench_io", str)):
+    for key, kind in (("faults_by_kind", int), ("bench_io", str), ("values", (int, float)),
+                      ("calibration", (str, type(None)))):
         inner = reply.get(key, {})
         if not all(isinstance(k, str) and isinstance(v, kind) and not isinstance(v, bool)
                    for k, v in inner.items()):
             raise RigInputError(path, f"the daemon's answer: {key} is not a table of "
-                                      f"{kind.__name__}s")
+                                      f"{getattr(kind, '__name__', 'number')}s")
     return reply

@@ -168,18 +168,21 @@ class ControlServer:
     def _handle(self, conn, peer):
         try:
             line = _read_line(conn, time.monotonic() + READ_TIMEOUT_S)
-            word, request_id, ttl_s, until_s = parse_request(line)
+            word, request_id, ttl_s, until_s, for_ = parse_request(line)
         except (OSError, ValueError) as exc:
             return {"ok": False, "by": str(peer), "error": str(exc) or type(exc).__name__}
+        # a station's request names its web user beside the station's own process: the
+        # peer is who may command (its credentials), `for` whom it did (the event says both)
+        by = str(peer) if for_ is None else f"{peer} for {for_}"
         if until_s is not None:
             # the client's own deadline, on the machine's monotonic clock (a Unix socket's
             # two ends share it): a request read after its client gave up (a daemon that
             # was stopped, swapped out, starved) is never served
             left = until_s - time.monotonic()
             if left <= 0:
-                self.requests.notice(f"{word} by {peer}: not executed (read {-left:.3g} s "
+                self.requests.notice(f"{word} by {by}: not executed (read {-left:.3g} s "
                                      f"after its client's time to live ran out)")
-                return {"ok": False, "request": word, "id": request_id, "by": str(peer),
+                return {"ok": False, "request": word, "id": request_id, "by": by,
                         "not_executed": True,
                         "error": "not executed: its time to live had run out before the "
                                  "daemon read it"}
@@ -187,10 +190,10 @@ class ControlServer:
         if word in COMMANDING and not may_command(peer, self.group):
             why = (f"{peer.user} may not {word} the rig (not root, the daemon's user or in "
                    f"group {self.group})")
-            self.requests.notice(f"{word} by {peer}: refused: {why}")
-            return {"ok": False, "request": word, "id": request_id, "by": str(peer),
+            self.requests.notice(f"{word} by {by}: refused: {why}")
+            return {"ok": False, "request": word, "id": request_id, "by": by,
                     "refused": why}
-        request = self.requests.submit(word, str(peer), request_id, ttl_s)
+        request = self.requests.submit(word, by, request_id, ttl_s)
         if request.wait(ttl_s):
             return {**request.reply, "utc": _utc_now()}
         if request.expire():

@@ -34,6 +34,17 @@ from rig.loop.stop import StopRequest
 from rig.strict_json import dumps as strict_dumps
 
 
+def calibration_status(calibration):
+    """What a status reply says of the calibration in force: its file, the earliest
+    validity of its entries (ISO UTC) and what is stale, each None where there is none."""
+    if calibration is None:
+        return {"file": None, "valid_until_utc": None, "stale": None}
+    until = min((e.expires() for e in calibration.entries.values()), default=None)
+    return {"file": str(calibration.path) if calibration.path else None,
+            "valid_until_utc": until.isoformat() if until is not None else None,
+            "stale": calibration.stale_text or None}
+
+
 def log_file_name(now=None):
     now = now or datetime.datetime.now()
     return f"rig-{now:%Y%m%d-%H%M%S}.mcap"
@@ -251,6 +262,11 @@ class BenchDaemon:
                     server = ControlServer(self.control_dir, self.requests,
                                            setup.bench.operator.group)
                 requests = self.requests
+                # what a status reply says beside the loop's state: fixed for the run, made
+                # once (a station shows them on its bench page)
+                extra = {"log": str(self.log_path), "calibration": calibration_status(
+                    self.calibration)}
+                requests.status_extra = lambda: extra
                 console = self.console
                 window = Histogram()
                 if self.on_start is not None:

@@ -83,9 +83,12 @@ class OperatorRequests:
     the loop's thread, which serves it between cycles. clock: seconds of a monotonic clock
     (the requests' times to live run on it; a test injects its own)."""
 
-    def __init__(self, clock=time.monotonic):
+    def __init__(self, clock=time.monotonic, status_extra=None):
         self._queue = collections.deque()
         self.clock = clock
+        # what a status reply says beside the loop's own (the daemon's log file and its
+        # calibration in force): status_extra() -> dict, called in the loop's thread
+        self.status_extra = status_extra
 
     def submit(self, word, by="operator", request_id=None, ttl_s=None):
         """Queue a request (one of WORDS); returns it, to wait for its reply. ttl_s: how
@@ -134,6 +137,8 @@ class OperatorRequests:
                     request.answer(not_executed_reply(request))
                 continue
             reply = loop.operator_request(request.word, now_s, by=request.by)
+            if request.word == "status" and self.status_extra is not None:
+                reply.update(self.status_extra())
             request.answer({**reply, "id": request.id, "by": request.by})
 
 
@@ -176,10 +181,16 @@ def may_command(peer, group, daemon_uid=None):
     return peer.gid == g.gr_gid or peer.user in g.gr_mem
 
 
+# who a client acts for (params.for: the station's web user at its station), named in the
+# request's event beside the socket's peer; printable, short
+FOR_MAX_CHARS = 120
+
+
 def parse_request(line):
-    """(word, id, ttl_s) of a request line: a JSON-RPC 2.0 call {"jsonrpc": "2.0",
-    "method": WORD, "id": ID, "params": {"ttl_s": S}} or one plain word (no id, the
-    default ttl). ValueError says what is wrong."""
+    """(word, id, ttl_s, until_s, for_) of a request line: a JSON-RPC 2.0 call {"jsonrpc":
+    "2.0", "method": WORD, "id": ID, "params": {"ttl_s": S, "until_monotonic_s": T,
+    "for": WHO}} or one plain word (no id, the default ttl, for nobody else). ValueError
+    says what is wrong."""
     try:
         text = line.decode("ascii").strip()
     except UnicodeDecodeError:
@@ -189,7 +200,7 @@ def parse_request(line):
         if not text or not text.isprintable() or " " in text:
             raise ValueError(f"a request is one word or one JSON-RPC call, one line of "
                              f"ASCII, at most {MAX_REQUEST_BYTES} bytes")
-        return text, None, DEFAULT_TTL_S, None
+        return text, None, DEFAULT_TTL_S, None, None
     try:
         call = json.loads(text, parse_constant=lambda c: float("nan"))
     except (ValueError, RecursionError):
@@ -214,4 +225,9 @@ def parse_request(line):
                                 or not math.isfinite(until_s)):
         raise ValueError("params.until_monotonic_s is the client's deadline, a number of "
                          "seconds of the machine's monotonic clock")
-    return call["method"], request_id, float(ttl_s), until_s
+    for_ = params.get("for")
+    if for_ is not None and (not isinstance(for_, str) or not 1 <= len(for_) <= FOR_MAX_CHARS
+                             or not for_.isprintable()):
+        raise ValueError(f"params.for is who the client acts for: 1 to {FOR_MAX_CHARS} "
+                         f"printable characters")
+    return call["method"], request_id, float(ttl_s), until_s, for_

@@ -85,6 +85,85 @@ class ConsoleOperator:
         return False
 
 
+class ChannelOperator:
+    """The operator at a station (rig station), over a machine channel: each instruction goes
+    out as a `prompt` event (rig.bench.runner.Events) with its id, and the step waits for
+    one JSON line on the input, {"prompt": ID, "answer": "done" | "abort"}. The end of the
+    input or a stop signal while it waits aborts the plan, as at the console; a line that is
+    not an answer to the open prompt is told so (an `answer_refused` event) and changes
+    nothing."""
+
+    def __init__(self, stop, events, stdin=None):
+        self.stop = stop
+        self.events = events
+        self.stdin = stdin or sys.stdin
+        self._ids = iter(range(1, 1 << 30))
+
+    def confirm(self, step, instruction):
+        import json
+        prompt = next(self._ids)
+        self.events.emit("prompt", prompt=prompt, step=step, instruction=instruction)
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self.stdin], [], [], 0.2)
+            except (OSError, ValueError):
+                return False
+            if not ready:
+                continue
+            line = self.stdin.readline()
+            if line == "":
+                self.events.emit("answer", prompt=prompt, answer="abort",
+                                 why="the station's channel closed")
+                return False
+            try:
+                answer = json.loads(line, parse_constant=lambda c: None)
+            except (ValueError, RecursionError):
+                answer = None
+            if not isinstance(answer, dict) or answer.get("prompt") != prompt \
+                    or answer.get("answer") not in ("done", "abort"):
+                self.events.emit("answer_refused", prompt=prompt,
+                                 why=f'expected {{"prompt": {prompt}, "answer": "done" | '
+                                     f'"abort"}}')
+                continue
+            self.events.emit("answer", prompt=prompt, answer=answer["answer"])
+            return answer["answer"] == "done"
+        return False
+
+
+class Events:
+    """The run told as it goes, one strict-JSON object a line (`rig test --json-lines`): what
+    a station shows of a plan while it runs. Every event has `event` (its kind) and `t_utc`;
+    the kinds: plan (the steps and their measures' limits), step (running, measured,
+    aborted), prompt and answer (ChannelOperator), measure (a value, its unit, limit and
+    outcome by its limit), progress (a console line), verdict, stored. stream: where they go
+    (None: nowhere)."""
+
+    def __init__(self, stream=None):
+        self.stream = stream
+
+    def emit(self, kind, **fields):
+        if self.stream is None:
+            return
+        from rig.strict_json import dumps
+        try:
+            self.stream.write(dumps({"event": kind, "t_utc": now_utc(), **fields}) + "\n")
+            self.stream.flush()
+        except (OSError, ValueError):
+            pass                        # a station that went away stops no plan
+
+
+def measure_event(step_index, m, value, reason):
+    """A `measure` event's fields: the value as the record has it, its unit, its limit and
+    its outcome by the limit (the step's outcome, which also weighs the loop's health, is
+    the verdict's)."""
+    from rig.results.record_in import measure_unit
+    from rig.studies.measures import meets_limit
+    outcome = None if value is None else ("pass" if meets_limit(value, m.limit()) else "fail")
+    return {"index": step_index, "key": m.key, "measure": m.measure, "value": value,
+            "unit": measure_unit(m.measure), "limit": m.limit(), "limit_text": m.limit_text(),
+            "outcome": outcome, "reason": reason}
+
+
 class SimulatedOperator:
     """--sim: the simulated plant's driver does the operator's part; nothing waits."""
 
@@ -123,7 +202,7 @@ class PlanRunner:
 
     def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
                  calibration=None, realtime=False, progress=None, control_dir=None,
-                 sim_clock=None, rework=None):
+                 sim_clock=None, rework=None, events=None):
         import uuid
         self.plan = plan
         # the run's identity in every results store it reaches (rig.results), and why the
@@ -141,6 +220,7 @@ class PlanRunner:
         self.calibration_start = calibration
         self.realtime = realtime
         self.progress = progress or (lambda line: None)
+        self.events = events or Events()          # the machine channel's (--json-lines)
         self.control_dir = control_dir
         self.runs = {}
         self.aborted = False
@@ -189,6 +269,13 @@ class PlanRunner:
     def run_step(self, st):
         """One step: the operator's confirmation where one is needed, the run, the measures.
         Returns a StepRun (never raises for what the rig reports: an error is its reason)."""
+        run = self._run_step(st)
+        self.events.emit("step", index=st.index, state="ended", aborted=run.aborted,
+                         error=run.error, final_state=run.final_state, faults=run.fault_count,
+                         loop=run.loop)
+        return run
+
+    def _run_step(self, st):
         from rig.bench.calibration import (
             RestSampler,
             read_calibration,
@@ -207,6 +294,7 @@ class PlanRunner:
         if self.stop.is_set():
             run.aborted = True
             return run
+        self.events.emit("step", index=st.index, state="running", duration_s=st.duration_s)
         log_path = self.out / f"{st.slug}.mcap"
         sampler = RestSampler(s.signals, s.settle_s) if s.kind == "tare" else None
         daemon, close = self._daemon(st, log_path, sampler, enable=s.kind != "tare")
@@ -251,6 +339,8 @@ class PlanRunner:
             run.values[m.key], reason = measure(m.measure, log, result, st.setup, **m.args)
             if reason is not None:
                 run.reasons[m.key] = reason
+            self.events.emit("measure", **measure_event(st.index, m, run.values[m.key],
+                                                        reason))
         self.progress(f"step {st.index + 1}/{len(self.plan.steps)} {s.name}: done in "
                       f"{time.monotonic() - t0:.1f} s")
         return run

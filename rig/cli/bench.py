@@ -64,6 +64,8 @@ def _bench_daemon(args, setup, log_path, **kwargs):
         from rig.sim.plant_runner import PacedPlantClock, PlantRunner
         runner = PlantRunner(setup, open_bus(setup.bench.can, source=setup.bench_path))
         clock = PacedPlantClock(runner, setup.period_s)
+        if getattr(args, "sim_panel", False):
+            _panel_from_stdin(runner.node)
     # with the simulated plant in the loop's thread there is no bench to hold a deadline
     # for: no real-time set-up, which would put the plant's integration at the loop's
     # priority on its CPU (and starve everything else there)
@@ -71,6 +73,30 @@ def _bench_daemon(args, setup, log_path, **kwargs):
                          reset=RESET, bus_source=_bus_source(args, setup),
                          realtime=not args.sim_plant, **kwargs)
     return daemon, (runner.node.bus.shutdown if runner is not None else (lambda: None))
+
+
+def _panel_from_stdin(node):
+    """--sim-panel: the simulated bench's safety inputs worked from standard input, a line
+    each: `estop|enable|door open|close` (a test's or a demonstrator's hand on the panel).
+    A line of anything else is answered on stderr and changes nothing."""
+    import threading
+
+    def read():
+        for line in sys.stdin:
+            words = line.split()
+            if len(words) == 2 and words[0] in node.PANEL_INPUTS \
+                    and words[1] in ("open", "close"):
+                node.work_panel(words[0], words[1] == "close")
+                print(f"rig run: simulated panel: {words[0]} {words[1]}", file=sys.stderr,
+                      flush=True)
+            else:
+                print(one_line(f"rig run: --sim-panel: {line.strip()!r}: expected "
+                               f"{'|'.join(node.PANEL_INPUTS)} open|close"), file=sys.stderr,
+                      flush=True)
+    if node.bench_frame is None:
+        raise RigInputError("--sim-panel", "this bench has no safety controller's frame to "
+                                           "work")
+    threading.Thread(target=read, name="rig-sim-panel", daemon=True).start()
 
 
 def _say_stale(calibration, who):
@@ -82,6 +108,9 @@ def _say_stale(calibration, who):
 
 def cmd_run(args):
     args.bench = bench_path(args.bench, "--config")
+    if args.sim_panel and not args.sim_plant:
+        raise RigInputError("--sim-panel", "works the simulated plant's panel: needs "
+                                           "--sim-plant")
     from rig.bench.calibration import calibration_for
     from rig.bench.control_socket import SOCKET_NAME, check_control_folder, check_socket_folder
     from rig.bench.daemon import log_file_name
@@ -154,6 +183,19 @@ def cmd_run(args):
 
 
 def cmd_test(args):
+    if not args.json_lines:
+        return _test(args, None)
+    # the machine channel has stdout to itself: every line for a person goes to stderr
+    from rig.bench.runner import Events
+    events = Events(sys.stdout)
+    sys.stdout = sys.stderr
+    try:
+        return _test(args, events)
+    finally:
+        sys.stdout = events.stream
+
+
+def _test(args, events):
     from rig.bench.calibration import calibration_for
     from rig.bench.plan import check_identity, default_station, load_plan
     from rig.bench.record import exit_status, out_folder, verdict_text, write_outputs
@@ -194,13 +236,30 @@ def cmd_test(args):
     print(one_line(f"rig test: {plan.file.name}: {n} step{'s' if n != 1 else ''} on "
           f"{'the simulated plant' if args.sim else first.bench.can.interface + ' ' + str(first.bench.can.channel)}"
           f", unit {args.dut}; results in {out}"), flush=True)
-    runner = PlanRunner(plan, out, args.dut, operator, station, STOP,
-                        SimulatedOperator() if args.sim else ConsoleOperator(STOP),
+    if events is not None:
+        from rig.bench.runner import ChannelOperator
+        who = ChannelOperator(STOP, events)
+    else:
+        who = SimulatedOperator() if args.sim else ConsoleOperator(STOP)
+
+    def progress(line):
+        print(one_line(f"rig test: {line}"), flush=True)
+        if events is not None:
+            events.emit("progress", text=line)
+    runner = PlanRunner(plan, out, args.dut, operator, station, STOP, who,
                         calibration=calibration, realtime=not args.sim,
-                        progress=(lambda line: print(one_line(f"rig test: {line}"),
-                                                     flush=True))
-                        if not args.no_progress else None,
-                        control_dir=out, rework=args.rework)
+                        progress=progress if not args.no_progress else None,
+                        control_dir=out, rework=args.rework, events=events)
+    if events is not None:
+        events.emit("plan", run_id=runner.run_id, plan=plan.file.name, file=str(plan.path),
+                    sha256=plan.sha256, dut=args.dut,
+                    operator=operator, station=station, sim=args.sim, out=str(out),
+                    steps=[{"index": st.index, "name": st.spec.name, "kind": st.spec.kind,
+                            "instruction": st.instruction, "duration_s": st.duration_s,
+                            "measures": [{"key": m.key, "measure": m.measure,
+                                          "limit_text": m.limit_text()}
+                                         for m in st.spec.measures]}
+                           for st in plan.steps])
     record = runner.run()
     write_outputs(plan, record, out, runner.runs)
     # (names and reasons are the plan's text: no control character reaches the terminal)
@@ -209,7 +268,15 @@ def cmd_test(args):
                        f"{st['reason']}"))
     print(one_line(f"rig test: {verdict_text(record)}: unit {args.dut}, plan "
                    f"{plan.file.name}; {out / 'report.html'}"))
-    _store_run(out, store_url, store_source, args.results, record["artifacts"])
+    if events is not None:
+        events.emit("verdict", verdict=record["verdict"], text=verdict_text(record),
+                    aborted=record["aborted"], report=str(out / "report.html"),
+                    record=str(out / "record.json"),
+                    steps=[{"name": st["name"], "outcome": st["outcome"],
+                            "reason": st["reason"]} for st in record["steps"]])
+    stored = _store_run(out, store_url, store_source, args.results, record["artifacts"])
+    if events is not None:
+        events.emit("stored", **stored)
     return exit_status(record["verdict"])
 
 
@@ -228,12 +295,14 @@ def _store_run(out, url, source, given, hashed):
             new = store.add(out, hashed=hashed)
             print(one_line(f"rig test: {'in' if new else 'already in'} the results store "
                            f"{store.where}"))
+            return {"stored": True, "where": store.where}
     except (StoreUnavailable, RigInputError) as exc:
-        print(one_line(f"rig test: not in the results store ({exc}); the folder is the "
-                       f"record: {again}"), file=sys.stderr)
+        why = str(exc)
     except Exception as exc:  # noqa: BLE001 (the verdict stands whatever the store did)
-        print(one_line(f"rig test: not in the results store ({type(exc).__name__}: {exc}); "
-                       f"the folder is the record: {again}"), file=sys.stderr)
+        why = f"{type(exc).__name__}: {exc}"
+    print(one_line(f"rig test: not in the results store ({why}); the folder is the "
+                   f"record: {again}"), file=sys.stderr)
+    return {"stored": False, "why": one_line(why), "again": again}
 
 
 def cmd_ctl(args):
@@ -360,6 +429,9 @@ def add_parsers(sub):
     p.add_argument("--channel", help="override can.channel")
     p.add_argument("--sim-plant", action="store_true",
                    help="run the simulated plant in this process on the virtual bus (no rig)")
+    p.add_argument("--sim-panel", action="store_true",
+                   help="with --sim-plant: work the simulated bench's safety inputs from "
+                        "standard input, a line each: estop|enable|door open|close")
     p.add_argument("--scenario", help="the scenario to drive: its profile, for the steering "
                    "robot or (shown as an instruction) the operator; the run ends with it "
                    "(with --sim-plant: the simulated driver's; default there: the article's "
@@ -399,6 +471,10 @@ def add_parsers(sub):
     p.add_argument("--allow-stale-calibration", action="store_true",
                    help="run with an expired calibration (recorded)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.add_argument("--json-lines", action="store_true",
+                   help="a station's machine channel: the run's events on stdout, one strict "
+                        "JSON object a line, the operator's answers to its prompts on stdin "
+                        "(also with --sim); the console's lines go to stderr")
     p.add_argument("--rework", metavar="NOTE",
                    help="why the unit is tested again (a retest after rework): in the "
                         "record and the results store")

@@ -84,6 +84,7 @@ class ControlLoop:
         self.command_limits = CommandLimits(setup.bench.article.commands)
         self.safe_commands = self.command_limits.safe
         self.derived = tuple((d.plus, d.minus) for d in setup.bench.article.derived)
+        self.derived_names = tuple(d.name for d in setup.bench.article.derived)
         self.mode_code = getattr(controller, "mode_code", 0)
         self.cycle_index = 0
         self.fault_count = 0
@@ -209,6 +210,12 @@ class ControlLoop:
             reply["refused"] = why
         if sup.state == SAFE:
             reply["safe_reason"] = self.safe_reason
+        if word == "status":
+            # the measurements of the last cycle (SI) and what the article derives of them,
+            # as logged, for a station's live view: a few floats, made only when asked
+            latest = self.latest
+            reply["values"] = {**latest, **{name: latest[a] - latest[b] for name, (a, b)
+                                            in zip(self.derived_names, self.derived)}}
         return reply
 
     def cycle(self, now_s, lateness_s=0.0, period_s=None):

@@ -85,9 +85,23 @@ class PlantNode:
         # the bench's safety controller, where the bench has one: its frame with every
         # input closed, but for what the scenario's [bench] does
         self._t0 = None                  # the node's first publish: the bench events' zero
+        # the simulated bench's panel, worked by hand (`rig run --sim-plant --sim-panel`):
+        # {signal: 0 or 1} over what the scenario's events say; replaced whole, never changed
+        self.panel = {}
         if io is not None:
             self.bench_events = setup.scenario.bench if setup.scenario is not None else None
             self._bench_keys = (io.estop, io.enable, tuple(io.interlocks))
+
+    PANEL_INPUTS = ("estop", "enable", "door")
+
+    def work_panel(self, what, closed):
+        """Open (closed=False) or close an input of the simulated bench's safety controller:
+        the E-stop chain, the enable switch or the door interlocks (PANEL_INPUTS)."""
+        if self.bench_frame is None:
+            raise ValueError("this bench has no safety controller's frame")
+        estop, enable, interlocks = self._bench_keys
+        names = {"estop": (estop,), "enable": (enable,), "door": interlocks}[what]
+        self.panel = {**self.panel, **{n: int(closed) for n in names}}
 
     def bench_inputs(self, t_s):
         """{signal: 0 or 1} of the bench's safety inputs t_s after the node's start, or None
@@ -108,6 +122,8 @@ class PlantNode:
             if after(ev.door_open_at_s):
                 for name in interlocks:
                     values[name] = 0
+        if self.panel:
+            values.update(self.panel)
         return values
 
     def publish(self, now_s):
