@@ -6,7 +6,7 @@ import signal
 import sys
 
 from rig.bench.control_client import DaemonTimeout
-from rig.cli import bench, logs, results, sim
+from rig.cli import bench, logs, results, sim, station
 from rig.cli.args import RigArgumentParser
 from rig.cli.process import (
     _check_environment,
@@ -34,6 +34,7 @@ def build_parser():
     logs.add_parsers(sub)
     bench.add_parsers(sub)
     results.add_parsers(sub)
+    station.add_parsers(sub)
     return ap
 
 

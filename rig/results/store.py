@@ -336,7 +336,7 @@ class ResultsStore:
                    .scalar_subquery().label("attempt"))
         q = (select(runs.c.run_id, runs.c.start_utc, runs.c.end_utc, runs.c.dut,
                     runs.c.plan_name, runs.c.station, runs.c.operator, runs.c.mode,
-                    runs.c.verdict, runs.c.deviation, runs.c.rework, attempt)
+                    runs.c.verdict, runs.c.deviation, runs.c.rework, runs.c.folder, attempt)
              .where(*self._where(f)).order_by(runs.c.start_utc.desc(), runs.c.run_id.desc()))
         if limit:
             q = q.limit(limit)
