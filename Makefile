@@ -2,7 +2,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 RIG := $(VENV)/bin/rig
 
-.PHONY: demo test lint docs wheel venv bench paper-cases mutate clean
+.PHONY: demo test lint docs wheel venv bench paper-cases mutate clean station-screenshots
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -39,6 +39,11 @@ wheel: venv
 	rm -rf dist
 	$(PY) -m build --wheel --outdir dist . >/dev/null
 	$(PY) tools/wheel_smoke.py dist/*.whl
+
+# the station's pages in a real browser, their screenshots into docs/ (Debian's chromium and
+# chromium-driver)
+station-screenshots: venv
+	RIG_STATION_SCREENSHOTS=docs $(PY) -m pytest tests/test_station_browser.py -m real_clock -n 0
 
 bench: venv
 	$(PY) benchmarks/replay_speed.py

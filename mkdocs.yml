@@ -16,6 +16,7 @@ nav:
   - The bench: bench.md
   - Bench tests: bench-tests.md
   - The results store: results.md
+  - The operator's station: station.md
   - Logs and exports: logs.md
   - Sweeps: sweeps.md
   - Test articles:

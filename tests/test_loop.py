@@ -405,7 +405,12 @@ def test_the_operator_s_words_each_do_their_own_thing(manual):
     loop = armed(manual).loop
     manual.t = t = 5.123                # late enough that a scale off by 1e-9 shows
     closed = {"estop": "closed", "enable": "closed", "door_closed": "closed"}
-    assert loop.operator_request("status", t) == {
+    status = loop.operator_request("status", t)
+    # the last cycle's measurements and the derived load pressure (right - left), as sent
+    values = status.pop("values")
+    assert values == {**loop.latest, "load_pressure_pa": loop.latest[
+        "right_chamber_pressure_pa"] - loop.latest["left_chamber_pressure_pa"]}
+    assert status == {
         "ok": True, "request": "status", "state": "armed", "t_s": t, "faults": 0,
         "overruns": 0, "cycles": loop.cycle_index, "faults_by_kind": {}, "bench_io": closed}
     assert loop.operator_request("disable", t)["refused"] == "not running (state armed)"

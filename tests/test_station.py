@@ -606,3 +606,18 @@ def test_rig_test_s_machine_channel_closed_aborts_the_plan(tmp_path):
     assert [e for e in events if e["event"] == "answer"][0]["why"] == \
         "the station's channel closed"
     assert [e["verdict"] for e in events if e["event"] == "verdict"] == ["aborted"]
+
+
+def test_a_user_removed_from_the_file_is_nobody_from_their_next_request(station):
+    server, client, pump = station
+    login(client, "vic")
+    assert client.get("/api/me").status_code == 200
+    users = server.config.users_path
+    text = users.read_text()
+    start = text.index("[users.vic]")
+    users.write_text(text[:start])                    # vic's entry gone
+    assert client.get("/api/me").status_code == 401
+    users.write_text("this is [not toml")             # a file that no longer reads
+    login_again = client.post("/api/login", json={"user": "ana",
+                                                  "password": PASSWORDS["ana"]})
+    assert login_again.status_code == 401

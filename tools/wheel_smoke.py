@@ -35,6 +35,47 @@ def step(what, argv, cwd, ok=(0,)):
     return r.stdout
 
 
+def station_smoke(py, rig, work):
+    """The shipped station file copied out, a user added, `rig station` serving its pages
+    and its vendored chart from the installed package, and a login."""
+    import urllib.request
+    folder = work / "station"
+    folder.mkdir()
+    example = step("station example", [py, "-c", "import rig_config, pathlib; print(pathlib."
+                                       "Path(rig_config.__file__).parent / 'stations' / "
+                                       "'example.toml')"], work).strip()
+    (folder / "station.toml").write_text(Path(example).read_text())
+    (folder / "daemon").mkdir(mode=0o700)
+    add = subprocess.run([rig, "station", "user", "add", "users.toml", "smoke", "--role",
+                          "viewer"], input="smoke-password\n", capture_output=True, text=True,
+                         cwd=folder, env=ENV, timeout=120)
+    if add.returncode != 0:
+        raise SystemExit(f"wheel smoke: rig station user add: {add.stderr.strip()}")
+    proc = subprocess.Popen([rig, "station", "--station-file", "station.toml", "--port", "0"],
+                            cwd=folder, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        if "http://127.0.0.1:" not in line:
+            raise SystemExit(f"wheel smoke: rig station: {line!r} {proc.stderr.read()[-500:]}")
+        url = line.split()[3]
+        for path, least in (("login", 500), ("static/station.js", 5000),
+                            ("static/vendor/uPlot.iife.min.js", 40000)):
+            with urllib.request.urlopen(url + path, timeout=30) as r:
+                if r.status != 200 or len(r.read()) < least:
+                    raise SystemExit(f"wheel smoke: rig station: {path} not served whole")
+        req = urllib.request.Request(url + "api/login", method="POST",
+                                     data=b'{"user": "smoke", "password": "smoke-password"}',
+                                     headers={"Content-Type": "application/json"})
+        with urllib.request.urlopen(req, timeout=30) as r:
+            if json.loads(r.read()).get("role") != "viewer":
+                raise SystemExit("wheel smoke: rig station: the login failed")
+        print("wheel smoke: rig station served its pages from the package")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1 or not Path(argv[0]).is_file():
@@ -92,6 +133,7 @@ def main(argv=None):
                 not (tmp / "data" / "ehps-rig" / "results.sqlite").is_file():
             raise SystemExit(f"wheel smoke: the run is not in the user's results store: "
                              f"{stored}")
+        station_smoke(py, rig, work)
         if not list((tmp / "cache" / "ehps-rig" / "kernels").glob("_rig_kernels_*")):
             raise SystemExit("wheel smoke: no kernel library in the user's cache")
         ours_dirs = [site / t for t in INSTALLED_TOPS]

@@ -375,7 +375,7 @@ def make_app(st):
             return
         await ws.accept()
         st.pages += 1
-        seen = {}
+        seen: dict = {}
         try:
             while True:
                 snap = state(seen)

@@ -162,7 +162,13 @@ class Users:
             self._stamp = stamp
 
     def role(self, name):
-        """The role of a user the station knows, or None."""
+        """The role of a user the station knows, or None; the file is read again when it
+        has changed (a removed user is nobody from their next request), and a file that
+        no longer reads knows nobody until it is mended."""
+        try:
+            self.reload()
+        except RigInputError:
+            return None
         u = self._users.get(name)
         return u.role if u is not None else None
 
