@@ -143,7 +143,7 @@ def test_no_page_and_no_action_without_a_session(station):
     checked = 0
     for route in server.app.routes:
         path = getattr(route, "path", "")
-        if path in ("/login", "/api/login") or path.startswith("/static"):
+        if path in ("/login", "/api/login", "/favicon.ico") or path.startswith("/static"):
             continue
         concrete = path.replace("{bench}", "cc-1").replace("{word}", "enable").replace(
             "{folder}", "x").replace("{file}", "report.html")
@@ -355,6 +355,9 @@ def test_a_station_file_is_checked_before_anything_serves(tmp_path, users_file):
         "[[benches]]\nname = \"a b\"\ncontrol_dir = \".\"\nplans = [\"x\"]\n": "name",
         "[[benches]]\nname = \"a\"\ncontrol_dir = \".\"\nplans = [\"nope.toml\"]\n":
             "no such plan file",
+        # a misspelt key is also a missing one: the misspelling is what is named
+        "[[benches]]\nname = \"a\"\ncontrl_dir = \".\"\nplans = [\"x\"]\n":
+            r"unknown key 'benches.0.contrl_dir' \(and 1 more\)",
     }
     for text, needle in cases.items():
         path = tmp_path / "s.toml"
@@ -621,3 +624,82 @@ def test_a_user_removed_from_the_file_is_nobody_from_their_next_request(station)
     login_again = client.post("/api/login", json={"user": "ana",
                                                   "password": PASSWORDS["ana"]})
     assert login_again.status_code == 401
+
+
+def test_abort_during_a_step_stops_it_and_leaves_the_rig_safe(tmp_path, users_file):
+    """Abort while a step runs (no prompt open): the child is stopped as Ctrl+C stops it;
+    the step's daemon sends the safe commands and finishes its log, the record is aborted."""
+    path = station_file(tmp_path)
+    plan_file(tmp_path, seconds=600.0)          # far longer than the test waits
+    (tmp_path / "users.toml").write_bytes(users_file.read_bytes())
+    server = StationServer(read_station(path))
+    run = server.start_run("cc-1", "station_check.toml", "SN-0006", "ana", False, None)
+    try:
+        prompt = wait_for(run, "prompt")
+        assert run.answer(prompt["prompt"], "done", "ana") is None
+        wait_for(run, "step")                    # running
+        assert run.open_prompt() is None and run.abort("ana pressed Abort") is None
+        verdict = wait_for(run, "verdict")
+        assert run.wait(120) == 3 and verdict["verdict"] == "aborted"
+        ended = [e for e in run.snapshot()["events"] if e["event"] == "step"][-1]
+        assert ended["state"] == "ended" and ended["aborted"] is True
+        from rig.logs.reader import read_log
+        log = read_log(next(run.folder.glob("*.mcap")))
+        assert log.finished
+        states = [e["detail"] for e in log.topic("/rig/events").payloads
+                  if e["kind"] == "state"]
+        assert states[-1] == "safe: shutdown"
+        from tests.conftest import make_setup
+        assert list(log.topic("/rig/commands").payloads[-1].values())[1:-1] == \
+            list(make_setup().safe_commands)
+    finally:
+        if run.active:
+            run.abort("the test ended")
+        run.wait(120)
+
+
+def test_one_operator_s_typos_lock_their_name_not_the_bench_pc(station):
+    """Every login at a bench PC comes from 127.0.0.1: ana's wrong passwords lock ana, and
+    vic logs in from the same address; an address is locked only after many more."""
+    server, client, pump = station
+    for _ in range(LoginLimiter.FREE + 1):
+        client.post("/api/login", json={"user": "ana", "password": "wrong-wrong"})
+    assert client.post("/api/login", json={"user": "ana", "password": PASSWORDS["ana"]}) \
+        .status_code == 429
+    assert client.post("/api/login", json={"user": "vic", "password": PASSWORDS["vic"]}) \
+        .status_code == 200
+    for i in range(LoginLimiter.ADDRESS_FREE):
+        client.post("/api/login", json={"user": f"guess{i}", "password": "wrong-wrong"})
+    assert client.post("/api/login", json={"user": "eve", "password": PASSWORDS["eve"]}) \
+        .status_code == 429
+
+
+def test_rig_station_user_list_and_remove(tmp_path):
+    users = tmp_path / "users.toml"
+    run = [sys.executable, "-m", "rig.cli", "station", "user"]
+    for name in ("ana", "bob"):
+        out = subprocess.run(run + ["add", str(users), name, "--role", "viewer"],
+                             input="long-enough-pw\n", capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+    empty = subprocess.run(run + ["add", str(users), "cat", "--role", "viewer"], input="",
+                           capture_output=True, text=True, timeout=60)
+    assert empty.returncode == 2 and "no password on standard input" in empty.stderr
+    out = subprocess.run(run + ["remove", str(users), "ana"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0
+    listed = subprocess.run(run + ["list", str(users)], capture_output=True, text=True,
+                            timeout=60)
+    assert listed.stdout.split() == ["bob", "viewer", "password"]
+    assert "argon2" not in listed.stdout
+    gone = subprocess.run(run + ["remove", str(users), "ana"], capture_output=True, text=True,
+                          timeout=60)
+    assert gone.returncode == 2 and "no user 'ana'" in gone.stderr
+
+
+def test_a_port_out_of_range_is_one_line(tmp_path):
+    for port in ("70000", "-1", "http"):
+        out = subprocess.run([sys.executable, "-m", "rig.cli", "station", "--port", port],
+                             capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        assert "a port number 0 to 65535" in out.stderr

@@ -145,7 +145,7 @@ def test_the_bench_page_enable_e_stop_and_reset_seen_by_two_sessions(bench):
         until(a, lambda d: len(d.find_elements(By.CSS_SELECTOR, ".plot canvas")) >= 4)
         a.find_element(By.CSS_SELECTOR, "button[data-word=enable]").click()
         until(a, lambda d: state_of(d) == "RUNNING")
-        assert "enable: done (running)" in a.find_element(By.CSS_SELECTOR, ".reply").text
+        assert a.find_element(By.CSS_SELECTOR, ".reply").text == "enable: done"
         shot(a, "bench")
         # a second session, a viewer: the same state, and no Enable for it
         log_in(b, bench.url, "vic")

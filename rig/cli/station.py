@@ -13,7 +13,8 @@ def cmd_station(args):
     log_to_stderr()
     host = args.host or config.web.host
     port = config.web.port if args.port is None else args.port
-    server.serve(host, port, "--host" if args.host else f"{config.path}: web.host")
+    server.serve(host, port, "--host" if args.host else f"{config.path}: web.host",
+                 "--port" if args.port is not None else f"{config.path}: web.port")
     return 0
 
 
@@ -27,9 +28,43 @@ def cmd_user_add(args):
             raise RigInputError("password", "the two did not match: nothing written")
     else:
         password = sys.stdin.readline().rstrip("\n")
+        if not password:
+            raise RigInputError("password", "no password on standard input (one line, 8 to "
+                                            "1024 characters): nothing written")
     add_user(args.users, args.name, args.role, password)
     print(f"rig station: {args.name} ({args.role}) in {args.users}")
     return 0
+
+
+def cmd_user_remove(args):
+    _need_extra()
+    from rig.station.users import remove_user
+    remove_user(args.users, args.name)
+    print(f"rig station: {args.name} removed from {args.users} (their sessions end at their "
+          f"next request)")
+    return 0
+
+
+def cmd_user_list(args):
+    _need_extra()
+    from rig.station.users import read_users
+    users = read_users(args.users)
+    for name, u in sorted(users.items()):
+        print(f"{name:<32} {u.role:<9} {'password' if u.password else 'proxy only'}")
+    if not users:
+        print(f"no users in {args.users}")
+    return 0
+
+
+def _port(text):
+    import argparse
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port number 0 to 65535") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port}: a port number 0 to 65535")
+    return port
 
 
 def _need_extra():
@@ -52,7 +87,7 @@ def add_parsers(sub):
                         "(default $RIG_STATION_FILE)")
     p.add_argument("--host", help="the address to serve on (default: the file's web.host, "
                                   "127.0.0.1; another needs web.allow_remote = true)")
-    p.add_argument("--port", type=int, help="the port (default: the file's web.port, 8410; "
+    p.add_argument("--port", type=_port, help="the port (default: the file's web.port, 8410; "
                                             "0: any free one, printed)")
     p.set_defaults(func=cmd_station)
     users = p.add_subparsers(dest="station_command", parser_class=type(p))
@@ -64,3 +99,11 @@ def add_parsers(sub):
     a.add_argument("name", metavar="NAME")
     a.add_argument("--role", required=True, choices=ROLES)
     a.set_defaults(func=cmd_user_add)
+    r = uu.add_parser("remove", help="remove a user (their sessions end at their next "
+                                     "request)")
+    r.add_argument("users", metavar="USERS_FILE")
+    r.add_argument("name", metavar="NAME")
+    r.set_defaults(func=cmd_user_remove)
+    ls = uu.add_parser("list", help="the users and their roles (never their hashes)")
+    ls.add_argument("users", metavar="USERS_FILE")
+    ls.set_defaults(func=cmd_user_list)

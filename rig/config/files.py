@@ -99,7 +99,10 @@ def validate(model: "type[BaseModel]", doc: dict[str, Any], path: str | PathLike
     try:
         return model.model_validate(doc)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        # an unknown key first: a misspelt key is also a missing one, and the misspelling is
+        # the cause to name
+        errs = exc.errors()
+        err = next((e for e in errs if e["type"] == "extra_forbidden"), errs[0])
         loc = tuple(str(p) for p in err["loc"])
         key = ".".join(prefix + loc) or "(top level)"
         if err["type"] == "extra_forbidden":

@@ -139,7 +139,7 @@ class ControlLoop:
         if self.supervisor.trip("shutdown"):
             self.event(int(round(now_s * 1e9)), "state", "safe: shutdown")
 
-    def reset(self, now_s):
+    def reset(self, now_s, by="operator"):
         """Operator reset of a latched safe state, once its cause has cleared: back to init;
         every sensor must be seen again before the rig arms. Returns "" when done, else
         why not."""
@@ -155,7 +155,7 @@ class ControlLoop:
         self.controller.reset()
         self.bench_values = {}
         self.safe_reason = ""
-        self.event(int(round(now_s * 1e9)), "state", "init: reset by operator")
+        self.event(int(round(now_s * 1e9)), "state", f"init: reset by {by}")
         return ""
 
     def reset_blocker(self, now_s):
@@ -196,7 +196,7 @@ class ControlLoop:
             if not why:
                 self.event(t_ns, "state", f"armed: disabled by {by}")
         elif word == "reset":
-            why = self.reset(now_s)
+            why = self.reset(now_s, by)
         elif word != "status":
             why = "unknown request"
         if word != "status":

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
-from starlette.responses import FileResponse, JSONResponse, RedirectResponse
+from starlette.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
@@ -394,12 +394,16 @@ def make_app(st):
         finally:
             st.pages -= 1
 
+    async def favicon(request):
+        return Response(status_code=204, headers=_headers())
+
     async def root(request):
         return RedirectResponse("/bench" if session_of(request) else "/login", status_code=303,
                                 headers=_headers())
 
     routes = [
         Route("/", root),
+        Route("/favicon.ico", favicon),
         Route("/login", login_page),
         Route("/bench", page("bench")),
         Route("/test", page("test")),

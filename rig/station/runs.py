@@ -29,8 +29,9 @@ class TestRun:
     """One plan running (or run) on a bench. argv: the child's command line; folder: its
     run folder (which it makes). clock: monotonic seconds (the browser-lost rule's)."""
 
-    def __init__(self, bench, argv, folder, user, dry_run, clock=time.monotonic):
+    def __init__(self, bench, argv, folder, user, dry_run, clock=time.monotonic, dut=""):
         self.bench = bench
+        self.dut = dut
         self.folder = Path(folder)
         self.id = self.folder.name
         self.user = user

@@ -4,6 +4,7 @@ plans run as children, and the rule for a plan that no browser watches.
 It talks to each daemon through its control socket, as `rig ctl` does; it never runs in the
 loop's process, and a plan it starts is `rig test` in a process (and session) of its own.
 """
+import errno
 import logging
 import socket
 import sys
@@ -73,7 +74,8 @@ class StationServer:
         with self._lock:
             old = self.st.runs.get(bench)
             if old is not None and old.active:
-                raise RigInputError("bench", f"a plan is running on {bench} (run {old.id})")
+                raise RigInputError("bench", f"a plan is running on {bench}: unit {old.dut}, "
+                                             f"started by {old.user}")
             if not sim and watch.daemon_answers():
                 raise RigInputError("bench", f"the bench's daemon (rig run) answers on "
                                              f"{watch.socket}: a plan runs the bench itself; "
@@ -84,7 +86,7 @@ class StationServer:
             folder = run_folder(runs_dir, dut)
             argv = test_argv(paths[plan], dut, user, self.st.name, folder, sim,
                              self.config.path, rework)
-            run = TestRun(b, argv, folder, user, dry_run, self.st.clock)
+            run = TestRun(b, argv, folder, user, dry_run, self.st.clock, dut=dut)
             self.st.runs[bench] = run
             if not sim:
                 watch.socket_dir = folder          # the step's daemon answers there
@@ -131,7 +133,7 @@ class StationServer:
             t.join(timeout=2.0)
 
     # -- serving -----------------------------------------------------------------------
-    def serve(self, host, port, source="--host"):
+    def serve(self, host, port, source="--host", port_source="--port"):
         """Serve until SIGINT/SIGTERM; prints the address it listens on."""
         import uvicorn
         check_bind(self.config, host, source)
@@ -141,8 +143,8 @@ class StationServer:
         try:
             sock.bind((host, port))
         except OSError as exc:
-            raise RigInputError(source, f"{host}:{port}: cannot listen ({exc.strerror})") \
-                from None
+            raise RigInputError(port_source if exc.errno == errno.EADDRINUSE else source,
+                                f"{host}:{port}: cannot listen ({exc.strerror})") from None
         sock.listen(64)
         bound = sock.getsockname()[1]
         shown = f"[{host}]" if ":" in host else host

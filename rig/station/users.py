@@ -19,6 +19,7 @@ import os
 import re
 import time
 from dataclasses import dataclass
+from typing import Literal
 
 from pydantic import Field
 
@@ -40,7 +41,7 @@ def may(role, right):
 
 
 class UserEntry(Strict):
-    role: str = Field(pattern="^(viewer|operator|engineer)$")
+    role: Literal["viewer", "operator", "engineer"]
     password: str | None = Field(None, pattern=r"^\$argon2id\$", max_length=256)
 
 
@@ -69,9 +70,6 @@ def read_users(path):
 def add_user(path, name, role, password):
     """Add or replace a user's entry; the file is written whole under a temporary name,
     mode 0600, and renamed over the old one."""
-    import tomli_w
-
-    from rig.outputs import OutputFile
     if not re.fullmatch(NAME, name):
         raise RigInputError("NAME", f"{name!r}: a login name is 1 to 32 characters: a-z 0-9 "
                                     f"_ . -, starting with a letter or _")
@@ -80,6 +78,23 @@ def add_user(path, name, role, password):
     check_password(password)
     users = read_users(path) if os.path.exists(path) else {}
     users[name] = UserEntry(role=role, password=_hasher().hash(password))
+    _write_users(path, users)
+
+
+def remove_user(path, name):
+    """Remove a user's entry (their sessions end at their next request); the file written
+    whole, as add_user writes it."""
+    users = read_users(path)
+    if name not in users:
+        raise RigInputError(path, f"no user {name!r}")
+    del users[name]
+    _write_users(path, users)
+
+
+def _write_users(path, users):
+    import tomli_w
+
+    from rig.outputs import OutputFile
     doc = {"users": {n: {k: v for k, v in u.model_dump().items() if v is not None}
                      for n, u in sorted(users.items())}}
     with OutputFile(path, "USERS") as out:
@@ -104,18 +119,24 @@ class _Failures:
 
 
 class LoginLimiter:
-    """Wrong passwords slow the next try: after FREE failures in a row for one name (or
-    from one address) each further failure locks that name (address) for a time that
-    doubles, from FIRST_LOCK_S up to MAX_LOCK_S; a good login clears its name. While locked
-    a login is refused without its password being checked. clock: seconds of a monotonic
-    clock (a test injects its own)."""
+    """Wrong passwords slow the next try: after FREE failures in a row for one name each
+    further failure locks that name for a time that doubles, from FIRST_LOCK_S up to
+    MAX_LOCK_S; a good login clears its name. One address is locked so only after
+    ADDRESS_FREE failures in a row (a bench PC's every login comes from 127.0.0.1: one
+    operator's typos must not lock out the next). While locked a login is refused without
+    its password being checked. clock: seconds of a monotonic clock (a test injects its
+    own)."""
     FREE = 5
+    ADDRESS_FREE = 20
     FIRST_LOCK_S = 30.0
     MAX_LOCK_S = 900.0
 
     def __init__(self, clock=time.monotonic):
         self.clock = clock
         self._by = {}
+
+    def _free(self, key):
+        return self.ADDRESS_FREE if key.startswith("address:") else self.FREE
 
     def locked_for(self, *keys):
         """Seconds until every key may try again (0: now)."""
@@ -127,8 +148,9 @@ class LoginLimiter:
         for k in keys:
             f = self._by.setdefault(k, _Failures())
             f.count += 1
-            if f.count >= self.FREE:
-                lock = min(self.MAX_LOCK_S, self.FIRST_LOCK_S * 2 ** (f.count - self.FREE))
+            free = self._free(k)
+            if f.count >= free:
+                lock = min(self.MAX_LOCK_S, self.FIRST_LOCK_S * 2 ** (f.count - free))
                 f.locked_until = now + lock
         if len(self._by) > 100_000:          # a flood of names: forget the unlocked ones
             self._by = {k: f for k, f in self._by.items() if f.locked_until > now}
@@ -205,4 +227,5 @@ class Users:
             self.limiter.failed(*keys)
             return None, "wrong", 0.0
         self.limiter.succeeded(f"user:{name}")
+        self.limiter.succeeded(f"address:{address}")
         return u.role, None, 0.0

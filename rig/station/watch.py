@@ -67,6 +67,9 @@ class BenchWatch:
             reply = self._request(self.socket, "status", STATUS_TTL_S, self.bench.daemon_user)
         except (RigInputError, DaemonTimeout, OSError) as exc:
             self.status = {"ok": False, "daemon": "absent", "error": one_line(str(exc))}
+            # no values shown that no daemon vouches for now
+            self.series = []
+            self.points.clear()
             return
         values = reply.pop("values", {})
         names = list(values)

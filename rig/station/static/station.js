@@ -28,7 +28,7 @@ async function api(path, body) {
 
 function fmt(v, digits) {
   if (v === null || v === undefined) return "—";
-  if (typeof v !== "number") return String(v);
+  if (typeof v !== "number" || Number.isInteger(v)) return String(v);
   const a = Math.abs(v);
   return a !== 0 && (a < 1e-3 || a >= 1e6) ? v.toExponential(3) : v.toFixed(digits ?? 3);
 }
@@ -98,8 +98,12 @@ function benchPage() {
         f("reply").textContent = `${word}…`;
         const r = await api(`/api/benches/${encodeURIComponent(b.name)}/${word}`, {});
         f("reply").className = "reply" + (r.ok ? "" : " refused");
-        f("reply").textContent = r.ok ? `${word}: done (${r.state})`
-          : `${word}: ${r.refused ? "refused: " + r.refused : r.error}`;
+        let hint = "";
+        if (!r.ok && word === "enable" && r.state === "safe") hint = " — press Reset once the cause is cleared";
+        f("reply").textContent = r.ok ? `${word}: done` : `${word}: ${r.refused ? "refused: " + r.refused : r.error}${hint}`;
+        // the answer stands until the rig's state moves on from the one it left
+        cards[b.name].replyState = r.state;
+        cards[b.name].replySeen = false;
       };
     }
     document.getElementById("benches").append(node);
@@ -141,6 +145,14 @@ function benchPage() {
     for (const b of Object.values(s.benches)) {
       const c = card(b), st = b.status, f = c.f;
       const state = st.daemon === "answers" ? st.state : "absent";
+      // an answer stands until the rig has been in the state it left and moved on (a page
+      // a poll behind the answer does not clear it)
+      if (c.replyState !== undefined) {
+        if (state === c.replyState) c.replySeen = true;
+        else if (c.replySeen) { f("reply").textContent = ""; c.replyState = undefined; }
+      }
+      for (const btn of c.node.querySelectorAll("button[data-word]"))
+        btn.disabled = state === "absent" || !ME.rights.includes(btn.dataset.word);
       f("state").className = `state ${state}`;
       f("state").textContent = state === "absent" ? "no daemon" : state.toUpperCase();
       f("why").textContent = state === "absent" ? (st.error || "")
@@ -152,10 +164,10 @@ function benchPage() {
           f("lamps").replaceChildren(el("li", {text: "none on this bench (waived)"}));
       }
       const kinds = Object.entries(st.faults_by_kind || {});
-      if (!unchanged(f("faults"), kinds))
+      if (!unchanged(f("faults"), [state, kinds]))
         f("faults").replaceChildren(...(kinds.length ? kinds.map(([k, n]) =>
           el("tr", {}, el("td", {text: k}), el("td", {class: "num", text: n})))
-          : [el("tr", {}, el("td", {text: "none"}))]));
+          : [el("tr", {}, el("td", {text: state === "absent" ? "—" : "none"}))]));
       f("log").textContent = st.log || "—";
       const cal = st.calibration || {};
       f("calibration").textContent = cal.file ? `${cal.file}, valid until ${cal.valid_until_utc}`
@@ -163,7 +175,8 @@ function benchPage() {
       f("calibration").className = cal.stale ? "stale" : "";
       if (cal.stale) f("calibration").textContent += ` (STALE: ${cal.stale})`;
       f("loop").textContent = st.daemon === "answers"
-        ? `${st.cycles} cycles, ${st.overruns} skipped deadlines, ${st.faults} faults` : "—";
+        ? `${st.cycles} cycles, ${st.overruns} skipped deadline${st.overruns === 1 ? "" : "s"}, ` +
+          `${st.faults} fault${st.faults === 1 ? "" : "s"}` : "—";
       plots(c, b);
     }
   });
@@ -217,7 +230,11 @@ function testPage() {
     document.getElementById("run-card").hidden = false;
     // the next unit's serial once this run has ended; none while it runs
     const start = document.getElementById("start-card");
-    if (start.hidden === run.active) { start.hidden = run.active; if (!run.active) dut.value = ""; }
+    if (start.hidden === run.active) {
+      start.hidden = run.active;
+      if (!run.active) dut.value = "";
+      document.getElementById("start-error").textContent = "";
+    }
     if (!run.active) dut.focus();
     const plan = evs.find((e) => e.event === "plan");
     document.getElementById("run-title").textContent = plan
@@ -281,7 +298,10 @@ function historyPage() {
     if (document.getElementById("h-station").checked) q.set("station", ME.station);
     const r = await api(`/api/history?${q}`);
     document.getElementById("history-error").textContent = r.error || "";
-    document.getElementById("runs").replaceChildren(...r.runs.map((x) => el("tr", {"data-run": x.run_id},
+    if (!r.runs.length) {
+      document.getElementById("runs").replaceChildren(el("tr", {}, el("td", {colspan: "10",
+        text: dut ? `no runs of unit ${dut}` : "no runs yet"})));
+    } else document.getElementById("runs").replaceChildren(...r.runs.map((x) => el("tr", {"data-run": x.run_id},
       el("td", {text: x.start_utc.replace("T", " ").slice(0, 19)}), el("td", {text: x.dut}),
       el("td", {text: x.plan_name}), el("td", {class: "num", text: x.attempt}), el("td", {text: x.station}),
       el("td", {text: x.operator}), el("td", {text: x.mode}),
@@ -301,7 +321,11 @@ function historyPage() {
     if (!m) return;
     const r = await api(`/api/trend?measure=${encodeURIComponent(m)}`);
     const facts = document.getElementById("trend-facts");
-    if (r.error) { facts.textContent = r.error; return; }
+    if (r.error) {
+      facts.textContent = r.error;
+      if (trendPlot) { trendPlot.destroy(); trendPlot = null; }
+      return;
+    }
     const seg = r.segments[r.segments.length - 1];
     facts.textContent = `${r.measure} [${r.unit || "1"}]: ${r.n} values, mean ${fmt(r.mean)}, sigma ${fmt(r.sigma)}` +
       (seg ? ` · last limits [${fmt(seg.lo)}, ${fmt(seg.hi)}]: Cpk ${fmt(seg.cpk)}, Ppk ${fmt(seg.ppk)}` +
@@ -310,9 +334,15 @@ function historyPage() {
     const data = [x, r.points.map((p) => p.value), r.points.map((p) => p.lo), r.points.map((p) => p.hi)];
     const box = document.getElementById("trend-plot");
     if (trendPlot) trendPlot.destroy();
+    // the y range holds every value and every limit, with a margin (one value, or every
+    // value the same, still gets a band to be seen in)
+    const ys = data.slice(1).flat().filter((v) => v !== null && v !== undefined);
+    let lo = Math.min(...ys), hi = Math.max(...ys);
+    const pad = hi > lo ? 0.1 * (hi - lo) : Math.max(1, Math.abs(hi) * 0.1);
     trendPlot = new uPlot({width: Math.min(1100, box.clientWidth || 900), height: 300,
-      scales: {x: {time: false}},
-      axes: [{label: "run"}, {label: r.unit || ""}],
+      scales: {x: {time: false}, y: {range: () => [lo - pad, hi + pad]}},
+      axes: [{label: "run", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000]},
+             {label: r.unit || ""}],
       series: [{label: "run"},
                {label: r.measure, stroke: "#1d5fa8", width: 0, points: {show: true, size: 7, fill: "#1d5fa8"}},
                {label: "lower limit", stroke: "#c62828", dash: [6, 4]},
