@@ -105,8 +105,10 @@ def test_the_wheel_lists_every_folder_under_its_installed_name():
         for d in [root] + sorted(p for p in root.rglob("*") if p.is_dir()):
             if "__pycache__" in d.parts:
                 continue
+            # a folder of data (the article template, the station's pages) is a package of
+            # the wheel's too: setuptools installs every folder as one
             if folder != "config" and not (d / "__init__.py").is_file() \
-                    and not any(d.glob("*.tmpl")):
+                    and not any(p.is_file() for p in d.iterdir()):
                 continue
             rel = d.relative_to(root)
             expected.add(".".join((name,) + rel.parts))

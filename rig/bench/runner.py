@@ -56,6 +56,24 @@ from rig.errors import RigInputError, one_line
 
 
 # -- the operator ---------------------------------------------------------------------------
+def operator_lines(stdin, stop):
+    """The lines an operator's input gives while no stop is asked (polled every 0.2 s, so
+    that a stop signal ends the wait), then "" at its end; None when the input fails or a
+    stop ends the wait."""
+    while not stop.is_set():
+        try:
+            ready, _, _ = select.select([stdin], [], [], 0.2)
+        except (OSError, ValueError):
+            yield None
+            return
+        if ready:
+            line = stdin.readline()
+            yield line
+            if line == "":
+                return
+    yield None
+
+
 class ConsoleOperator:
     """The operator at the bench's terminal: an instruction is shown, Enter confirms (the
     step's clock starts then), `a` aborts the plan, as does the end of the input or a stop
@@ -70,18 +88,10 @@ class ConsoleOperator:
         self.out.write(f"  operator: {one_line(instruction)}\n  press Enter to start the step "
                        f"(its clock starts then), or a + Enter to abort the plan\n")
         self.out.flush()
-        while not self.stop.is_set():
-            try:
-                ready, _, _ = select.select([self.stdin], [], [], 0.2)
-            except (OSError, ValueError):
-                return False
-            if not ready:
-                continue
-            line = self.stdin.readline()
+        for line in operator_lines(self.stdin, self.stop):
             if line == "":
                 self.out.write("  no operator at the console (end of input): aborted\n")
-                return False
-            return line.strip().lower() not in ("a", "abort")
+            return bool(line) and line.strip().lower() not in ("a", "abort")
         return False
 
 
@@ -103,14 +113,9 @@ class ChannelOperator:
         import json
         prompt = next(self._ids)
         self.events.emit("prompt", prompt=prompt, step=step, instruction=instruction)
-        while not self.stop.is_set():
-            try:
-                ready, _, _ = select.select([self.stdin], [], [], 0.2)
-            except (OSError, ValueError):
+        for line in operator_lines(self.stdin, self.stop):
+            if line is None:
                 return False
-            if not ready:
-                continue
-            line = self.stdin.readline()
             if line == "":
                 self.events.emit("answer", prompt=prompt, answer="abort",
                                  why="the station's channel closed")

@@ -45,7 +45,15 @@ function unchanged(node, value) {
 function percent(x) { return x === null || x === undefined ? "—" : `${(100 * x).toFixed(1)} %`; }
 
 // -- the frame of every page -------------------------------------------------------------
+const PAGES = [["bench", "Bench"], ["test", "Test"], ["history", "History"]];
+
 async function frame() {
+  // the bar at the top of every page: the station, the pages, who is logged in, the link
+  document.querySelector("header.top").replaceChildren(
+    el("span", {class: "brand"}, "ehps-rig station ", el("b", {id: "station-name"})),
+    el("nav", {}, ...PAGES.map(([p, label]) => el("a", {href: `/${p}`, "data-nav": p, text: label}))),
+    el("span", {class: "who"}, el("span", {id: "who"}), " ", el("button", {id: "logout", class: "small", text: "Log out"})),
+    el("span", {id: "link", class: "link", title: "the live connection to the station", hidden: ""}));
   ME = await api("/api/me");
   document.getElementById("station-name").textContent = ME.station;
   document.getElementById("who").textContent = `${ME.user} (${ME.role})`;
