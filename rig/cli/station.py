@@ -79,7 +79,7 @@ def _need_extra():
 
 
 def add_parsers(sub):
-    from rig.station.users import ROLES
+    from rig.station import ROLES
     p = sub.add_parser("station", help="the operator's station in a browser: the benches, "
                                        "plans and results of a station file")
     p.add_argument("--station-file", metavar="FILE",

@@ -25,8 +25,8 @@ from pydantic import Field
 
 from rig.config.schema import Strict
 from rig.errors import RigInputError
+from rig.station import ROLES
 
-ROLES = ("viewer", "operator", "engineer")
 NAME = r"^[a-z_][a-z0-9_.-]{0,31}$"      # a login name, as useradd takes one
 PASSWORD_MIN = 8
 PASSWORD_MAX = 1024
