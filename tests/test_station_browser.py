@@ -137,6 +137,7 @@ def test_the_bench_page_enable_e_stop_and_reset_seen_by_two_sessions(bench):
     try:
         a.get(bench.url + "/bench")
         assert a.current_url.endswith("/login")          # no page without a session
+        shot(a, "login")
         log_in(a, bench.url, "ana")
         until(a, lambda d: state_of(d) == "ARMED")
         lamps = {li.get_attribute("data-input"): li.get_attribute("class")
@@ -210,8 +211,15 @@ def test_a_plan_from_the_test_page_survives_its_browser_and_shows_its_verdict(be
         # the new page shows where the plan is, then its end
         until(b, lambda d: d.find_element(By.ID, "run-card").is_displayed())
         assert "SN-7001" in b.find_element(By.ID, "run-title").text
+        # while it runs: no form for the next unit, and Abort at hand
+        assert not b.find_element(By.ID, "start-card").is_displayed()
+        assert b.find_element(By.ID, "abort").is_displayed()
         until(b, lambda d: d.find_element(By.ID, "verdict").is_displayed(), timeout_s=180)
         assert b.find_element(By.ID, "verdict").text.startswith("PASS")
+        assert not b.find_element(By.ID, "abort").is_displayed()
+        # the run over: the form again, its serial field ready for the scanner
+        until(b, lambda d: d.find_element(By.ID, "start-card").is_displayed())
+        assert b.switch_to.active_element.get_attribute("id") == "dut"
         until(b, lambda d: [r.find_elements(By.TAG_NAME, "td")[-1].text for r in
                             d.find_elements(By.CSS_SELECTOR, "#measures tr")] == ["PASS", "PASS"])
         shot(b, "test-verdict")

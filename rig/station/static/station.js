@@ -238,7 +238,7 @@ function testPage() {
     document.getElementById("run-card").hidden = false;
     // the next unit's serial once this run has ended; none while it runs
     const start = document.getElementById("start-card");
-    if (start.hidden === run.active) {
+    if (start.hidden !== run.active) {
       start.hidden = run.active;
       if (!run.active) dut.value = "";
       document.getElementById("start-error").textContent = "";
@@ -250,8 +250,10 @@ function testPage() {
     document.getElementById("run-facts").textContent = plan
       ? `operator ${plan.operator} · station ${plan.station} · run ${plan.run_id}` +
         (plan.sim ? " · on the simulated plant" : "") : "";
+    const verdict = evs.find((e) => e.event === "verdict");
+    // nothing to abort once the verdict is in (the child is storing the run and exiting)
     const abort = document.getElementById("abort");
-    abort.hidden = !run.active; abort.disabled = !ME.rights.includes("run");
+    abort.hidden = !run.active || !!verdict; abort.disabled = !ME.rights.includes("run");
     const state = {};
     for (const e of evs) {
       if (e.event === "step") state[e.index] = e.state === "running" ? "running"
@@ -261,7 +263,6 @@ function testPage() {
         if (i >= 0) state[i] = "waiting for operator";
       }
     }
-    const verdict = evs.find((e) => e.event === "verdict");
     if (plan) document.getElementById("steps").replaceChildren(...plan.steps.map((st, i) => {
       let s = state[i] || "waiting";
       if (verdict) s = verdict.steps[i] ? verdict.steps[i].outcome : s;
