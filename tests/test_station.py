@@ -12,7 +12,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -394,21 +393,17 @@ def test_roles_each_have_the_rights_of_those_before():
 
 # -- a plan from the station ----------------------------------------------------------
 def wait_for(run, kind, n=1, timeout_s=120):
-    """The run's n-th event of a kind, once the child has sent it (bounded: the child's
-    end ends the wait too)."""
-    done = threading.Event()
-    import time
-    deadline = time.monotonic() + timeout_s
-    while not done.is_set():
-        got = [e for e in run.snapshot()["events"] if e["event"] == kind]
-        if len(got) >= n:
-            return got[n - 1]
-        if not run.active and not [e for e in run.snapshot()["events"] if e["event"] == kind]:
-            raise AssertionError(f"the run ended without a {kind} event: {run.console}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"no {kind} event in {timeout_s} s: {run.console}")
-        done.wait(0.05)
-
+    """The run's n-th event of a kind, awaited as the child sends it (each event wakes the
+    wait; the child's end does too: its exit is an event); the timeout only bounds a hang."""
+    def have(events):
+        return sum(e["event"] == kind for e in events) >= n or \
+            any(e["event"] == "exit" for e in events)
+    if not run.wait_until(have, timeout_s):
+        raise AssertionError(f"no {kind} event in {timeout_s} s: {run.console}")
+    got = [e for e in run.snapshot()["events"] if e["event"] == kind]
+    if len(got) < n:
+        raise AssertionError(f"the run ended without a {kind} event: {run.console}")
+    return got[n - 1]
 
 def test_a_plan_from_the_station_waits_for_the_operator_and_ends_with_its_verdict(station):
     server, client, pump = station

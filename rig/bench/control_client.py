@@ -65,9 +65,10 @@ class DaemonTimeout(Exception):
 def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None, for_=None):
     """Send one request to the daemon at the socket path, as a JSON-RPC 2.0 call with an id
     and its time to live; returns its reply (a dict). for_: whom the client acts for (a
-    station's web user), named in the daemon's event beside the socket's peer. The client waits the ttl and
-    CLIENT_MARGIN_S more: past the ttl the daemon answers "not executed" itself, so a
-    client that gives up has heard that its request was not (and will not be) done."""
+    station's web user), named in the daemon's event beside the socket's peer. The client
+    waits the ttl and CLIENT_MARGIN_S more: past the ttl the daemon answers "not executed"
+    itself, so a client that gives up has heard that its request was not (and will not
+    be) done."""
     if word not in WORDS:
         raise RigInputError("rig ctl", f"{word!r}: not a request; one of {', '.join(WORDS)}")
     lo, hi = TTL_RANGE_S

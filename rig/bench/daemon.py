@@ -264,9 +264,8 @@ class BenchDaemon:
                 requests = self.requests
                 # what a status reply says beside the loop's state: fixed for the run, made
                 # once (a station shows them on its bench page)
-                extra = {"log": str(self.log_path), "calibration": calibration_status(
-                    self.calibration)}
-                requests.status_extra = lambda: extra
+                requests.status_extra = {"log": str(self.log_path),
+                                         "calibration": calibration_status(self.calibration)}
                 console = self.console
                 window = Histogram()
                 if self.on_start is not None:

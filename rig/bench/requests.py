@@ -83,12 +83,12 @@ class OperatorRequests:
     the loop's thread, which serves it between cycles. clock: seconds of a monotonic clock
     (the requests' times to live run on it; a test injects its own)."""
 
-    def __init__(self, clock=time.monotonic, status_extra=None):
+    def __init__(self, clock=time.monotonic):
         self._queue = collections.deque()
         self.clock = clock
         # what a status reply says beside the loop's own (the daemon's log file and its
-        # calibration in force): status_extra() -> dict, called in the loop's thread
-        self.status_extra = status_extra
+        # calibration in force): a dict the daemon sets once it has them
+        self.status_extra = None
 
     def submit(self, word, by="operator", request_id=None, ttl_s=None):
         """Queue a request (one of WORDS); returns it, to wait for its reply. ttl_s: how
@@ -138,7 +138,7 @@ class OperatorRequests:
                 continue
             reply = loop.operator_request(request.word, now_s, by=request.by)
             if request.word == "status" and self.status_extra is not None:
-                reply.update(self.status_extra())
+                reply.update(self.status_extra)
             request.answer({**reply, "id": request.id, "by": request.by})
 
 

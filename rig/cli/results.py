@@ -8,6 +8,8 @@ import sys
 
 from rig.cli.args import print_json, whole_number
 from rig.errors import RigInputError, one_line
+from rig.results.store import iso
+from rig.results.store import jsonable as _jsonable
 
 VERDICTS = ("pass", "fail", "error", "aborted")
 
@@ -35,14 +37,6 @@ def utc_time(text):
 utc_time.__name__ = "time"
 
 
-def iso(t):
-    """A stored (naive UTC) time as the rig writes times: ISO 8601, milliseconds, Z."""
-    return None if t is None else t.isoformat(timespec="milliseconds") + "Z"
-
-
-def _jsonable(row):
-    return {k: iso(v) if isinstance(v, datetime.datetime) else
-            [_jsonable(x) for x in v] if isinstance(v, list) else v for k, v in row.items()}
 
 
 def _printed_plainly(args, rows, none, store):

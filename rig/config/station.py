@@ -22,7 +22,7 @@
     [[benches]]
     name = "cc-1"
     control_dir = "/var/log/rig"        # the daemon's log folder: its rig.sock
-    plans = ["closed_centre_ehps/conformity"]   # ARTICLE/NAME or paths (to this file)
+    plans = ["ARTICLE/PLAN", "plans/incoming.toml"]   # or paths (relative to this file)
     sim = false                         # true: plans run on the simulated plant
 
 Found as --station-file FILE, else $RIG_STATION_FILE; without either the station is the host
@@ -126,6 +126,7 @@ def read_station(path=None, source="--station-file"):
             url = url[len("sqlite:///"):]          # a relative SQLite file: a path
         if "://" not in url:                       # a path: relative to the station file
             url = str((path.parent / Path(url).expanduser()).absolute())
+    from rig.config.articles import resolve_plan
     here = path.parent
     benches = []
     for i, b in enumerate(f.benches):
@@ -134,7 +135,6 @@ def read_station(path=None, source="--station-file"):
         plans = []
         for spec in b.plans:
             check_text(spec, f"{path}: benches[{i}].plans", 4096, "a plan: ARTICLE/NAME or a path")
-            from rig.config.articles import resolve_plan
             plan = resolve_plan(spec, f"{path}: benches[{i}].plans")
             if not plan.is_absolute() and not plan.is_file() and (here / plan).is_file():
                 plan = here / plan

@@ -137,6 +137,23 @@ def _reason(exc):
     return text[0] if text else type(orig).__name__
 
 
+def iso(t):
+    """A stored (naive UTC) time as the rig writes times: ISO 8601, milliseconds, Z."""
+    return None if t is None else t.isoformat(timespec="milliseconds") + "Z"
+
+
+def jsonable(x):
+    """Rows as JSON takes them: the stored times as ISO text (iso), in dicts and lists at
+    any depth (strict JSON's rule for numbers is rig.strict_json's)."""
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, datetime.datetime):
+        return iso(x)
+    return x
+
+
 @dataclass(frozen=True)
 class Filters:
     """Which runs a query is about; None: any. since/until: naive UTC datetimes; mode:

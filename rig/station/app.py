@@ -10,7 +10,6 @@ too. Pages carry a Content-Security-Policy of their own origin only: the bench P
 offline, and nothing is fetched from elsewhere.
 """
 import asyncio
-import datetime
 import hmac
 import json
 import logging
@@ -27,14 +26,18 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from rig.bench.plan import now_utc
 from rig.errors import RigInputError, one_line
+from rig.results.store import jsonable
 from rig.station.users import may
+from rig.strict_json import clean, dumps
 
 STATIC = Path(__file__).with_name("static")       # scripts, styles, the vendored chart
 PAGES = Path(__file__).with_name("pages")         # the pages: served only with a session
 COOKIE = "rig_station"
 PUSH_PERIOD_S = 0.25             # a page's refresh: 4 Hz, above the daemon's 5 Hz poll's half
 MAX_BODY = 16 * 1024             # a JSON action is a few hundred bytes
+MAX_SESSIONS = 1000              # past these, the expired sessions are forgotten
 LOG = logging.getLogger("rig.station")
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
        "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
@@ -53,7 +56,7 @@ class Session:
 
 
 @dataclass
-class Station:
+class StationState:
     """What the application serves: the station's file (rig.config.station.Station), its
     users (rig.station.users.Users), a BenchWatch per bench, and the runs."""
     config: object
@@ -82,7 +85,7 @@ def _refuse(status, why):
 
 
 def make_app(st):
-    """The Starlette application of a Station."""
+    """The Starlette application of a StationState."""
     web = st.config.web
 
     def session_of(conn):
@@ -107,9 +110,12 @@ def make_app(st):
         return s
 
     def _open_session(user, via):
+        now = st.clock()
+        if len(st.sessions) >= MAX_SESSIONS:        # the expired ones go before a new one
+            for t in [t for t, x in st.sessions.items() if x.expires_s < now]:
+                del st.sessions[t]
         token = secrets.token_urlsafe(32)
-        s = Session(user, secrets.token_urlsafe(32), st.clock() + 3600.0 * web.session_hours,
-                    via)
+        s = Session(user, secrets.token_urlsafe(32), now + 3600.0 * web.session_hours, via)
         st.sessions[token] = s
         return token, s
 
@@ -208,12 +214,9 @@ def make_app(st):
             LOG.info("rig station: login of %r from %s refused: wrong user or password",
                         one_line(name), address)
             return _refuse(401, "wrong user or password")
-        token, s = _open_session(name, "password")
+        request.state.new_token, _ = _open_session(name, "password")
         LOG.info("rig station: %s (%s) logged in from %s", name, role, address)
-        resp = _json({"ok": True, "user": name, "role": role})
-        resp.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/",
-                        max_age=int(3600 * web.session_hours))
-        return resp
+        return _with_cookie(_json({"ok": True, "user": name, "role": role}), request)
 
     @action()
     async def logout(request, s, role, body):
@@ -319,7 +322,7 @@ def make_app(st):
                 folder = Path(r.pop("folder"))
                 r["folder_name"] = folder.name if folder.parent == here else None
             return {"runs": rows, "yield": ys[-30:], "measures": names}
-        return _json(_jsonable(await run_in_threadpool(read)))
+        return _json(clean(jsonable(await run_in_threadpool(read))))
 
     @action()
     async def trend(request, s, role, body):
@@ -339,7 +342,7 @@ def make_app(st):
             tr = trend_of(rows)
             return dict(tr, measure=measure, unit=next((r["unit"] for r in rows if r["unit"]),
                                                        None))
-        return _json(_jsonable(await run_in_threadpool(read)))
+        return _json(clean(jsonable(await run_in_threadpool(read))))
 
     async def report(request):
         if session_of(request) is None:
@@ -362,11 +365,11 @@ def make_app(st):
             rid, n = seen.get(("run", name), (None, 0))
             runs[name] = run.snapshot(n if rid == run.id else 0)
         return {"benches": {n: w.snapshot(seen.get(n)) for n, w in st.watches.items()},
-                "runs": runs, "utc": _utc_now()}
+                "runs": runs, "utc": now_utc()}
 
     @action()
     async def state_now(request, s, role, body):
-        return _json(_jsonable(state({})))
+        return _json(clean(jsonable(state({}))))
 
     async def live(ws: WebSocket):
         s = session_of(ws)
@@ -384,7 +387,7 @@ def make_app(st):
                         seen[n] = b["points"][-1][0]
                 for n, r in snap["runs"].items():
                     seen[("run", n)] = (r["id"], r["next"])
-                await ws.send_text(json.dumps(_jsonable(snap), allow_nan=False))
+                await ws.send_text(dumps(jsonable(snap)))
                 await asyncio.sleep(PUSH_PERIOD_S)
                 if session_of(ws) is None:             # logged out, or the user removed
                     await ws.close(code=1008)
@@ -429,21 +432,3 @@ class _Refused(Exception):
     def __init__(self, status, why):
         super().__init__(why)
         self.status, self.why = status, why
-
-
-def _utc_now():
-    return datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
-
-
-def _jsonable(x):
-    """Rows and snapshots as strict JSON: times as ISO text, a number that is no number
-    (NaN, an infinite bound) as null."""
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, datetime.datetime):
-        return x.isoformat()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x

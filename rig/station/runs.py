@@ -18,7 +18,8 @@ import threading
 import time
 from pathlib import Path
 
-from rig.errors import RigInputError, one_line
+from rig.bench.plan import now_utc
+from rig.errors import one_line
 
 CONSOLE_LINES = 200          # the child's console lines kept for the page
 MAX_EVENT_BYTES = 1 << 20    # a line of the channel longer than this is not an event
@@ -42,7 +43,7 @@ class TestRun:
         self.exit_status = None
         self.started = clock()
         self.unwatched_since = None
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()        # the events', notified as each comes
         self._stdin_lock = threading.Lock()
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, bufsize=1,
@@ -58,6 +59,13 @@ class TestRun:
     def _add(self, event):
         with self._lock:
             self.events.append(event)
+            self._lock.notify_all()
+
+    def wait_until(self, predicate, timeout_s):
+        """predicate(events) once it is true of the events so far (each new event wakes the
+        wait), or False after timeout_s."""
+        with self._lock:
+            return self._lock.wait_for(lambda: predicate(self.events), timeout_s)
 
     def _read_events(self):
         for line in self.proc.stdout:
@@ -73,7 +81,7 @@ class TestRun:
             else:
                 self.console.append(one_line(line.rstrip("\n")))
         self.exit_status = self.proc.wait()
-        self._add({"event": "exit", "status": self.exit_status, "t_utc": _utc()})
+        self._add({"event": "exit", "status": self.exit_status, "t_utc": now_utc()})
 
     def _read_console(self):
         for line in self.proc.stderr:
@@ -110,7 +118,7 @@ class TestRun:
         open_ = self.open_prompt()
         if open_ is None or open_.get("prompt") != prompt:
             return "the plan is not waiting on that prompt (it was answered, or the run moved on)"
-        self._add({"event": "station", "t_utc": _utc(),
+        self._add({"event": "station", "t_utc": now_utc(),
                    "text": f"{user} answered {answer} to {open_.get('step', '')!r}"})
         return self._write({"prompt": prompt, "answer": answer})
 
@@ -120,7 +128,7 @@ class TestRun:
         it could not be, or None."""
         if not self.active:
             return "the run has ended"
-        self._add({"event": "station", "t_utc": _utc(), "text": f"abort: {why}"})
+        self._add({"event": "station", "t_utc": now_utc(), "text": f"abort: {why}"})
         open_ = self.open_prompt()
         if open_ is not None:
             return self._write({"prompt": open_["prompt"], "answer": "abort"})
@@ -158,10 +166,6 @@ class TestRun:
         return self.exit_status
 
 
-def _utc():
-    return datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
-
-
 def run_folder(runs_dir, dut):
     """A new run's folder name under runs_dir: UTC stamp and serial."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S%fZ")
@@ -182,10 +186,3 @@ def test_argv(plan, dut, user, station, folder, sim, station_file=None, rework=N
         argv += ["--rework", rework]
     return argv
 
-
-def check_serial(dut):
-    """A serial as a scanner types it: printable, no spaces at its ends, 1 to 64 characters
-    (rig.bench.plan.check_identity checks it again in the child)."""
-    if not isinstance(dut, str) or not 1 <= len(dut.strip()) <= 64 or not dut.isprintable():
-        raise RigInputError("serial", "1 to 64 printable characters")
-    return dut.strip()

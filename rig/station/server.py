@@ -13,8 +13,8 @@ import time
 
 from rig.config.station import LOOPBACK_HOSTS
 from rig.errors import RigInputError, one_line
-from rig.station.app import LOG, Station, make_app
-from rig.station.runs import TestRun, check_serial, run_folder, test_argv
+from rig.station.app import LOG, StationState, make_app
+from rig.station.runs import TestRun, run_folder, test_argv
 from rig.station.users import Users
 from rig.station.watch import BenchWatch
 
@@ -48,7 +48,7 @@ class StationServer:
         kw = {} if request is None else {"request": request}
         watches = {b.name: BenchWatch(b, name, **kw) for b in config.benches}
         users = Users(config.users_path, clock)
-        self.st = Station(config, users, watches, name, clock, start_run=self.start_run)
+        self.st = StationState(config, users, watches, name, clock, start_run=self.start_run)
         self.app = make_app(self.st)
         self.stop = threading.Event()
         self._lock = threading.Lock()
@@ -65,7 +65,12 @@ class StationServer:
         if not isinstance(plan, str) or plan not in paths:
             raise RigInputError("plan", "not a plan of this bench (the station file's "
                                         "benches.plans)")
-        dut = check_serial(dut)
+        # the serial as rig test takes it (a folder's name), refused here before anything runs
+        from rig.bench.plan import check_identity
+        try:
+            check_identity(dut, user, self.st.name)
+        except RigInputError as exc:
+            raise RigInputError("serial", exc.problem) from None
         if rework is not None:
             from rig.errors import check_text
             check_text(rework, "rework", 500, "why the unit came back: 1 to 500 printable "

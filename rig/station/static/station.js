@@ -206,7 +206,7 @@ function testPage() {
   document.getElementById("start-form").onsubmit = async (ev) => {
     ev.preventDefault();           // a scanner types the serial and Enter: this
     const r = await api("/api/test/start", {bench: benchSel.value, plan: planSel.value,
-      dut: dut.value, rework: document.getElementById("rework").value || null,
+      dut: dut.value.trim(), rework: document.getElementById("rework").value || null,
       dry_run: document.getElementById("dry-run").checked});
     document.getElementById("start-error").textContent = r.ok ? "" : r.error;
   };
