@@ -194,14 +194,6 @@ def test_too_little_disk_is_refused_and_a_filling_disk_stops_the_run_cleanly(tmp
     assert "final state safe" in full, full
 
 
-def test_a_split_log_with_a_file_missing_is_refused_naming_it(tmp_path):
-    from rig.errors import RigInputError
-    for i in (0, 1, 3):
-        (tmp_path / f"rig-x-{i:04d}.mcap").write_bytes(b"not read: refused before")
-    with pytest.raises(RigInputError, match="file 0002 of the run is missing"):
-        read_log(tmp_path / "rig-x.mcap")
-
-
 def test_a_split_log_s_file_names_are_made_and_read_by_one_pair_of_functions(tmp_path):
     """segment_path names the files (the writer), segment_of reads a name back (the reader,
     rig inspect of a folder): inverse of each other, in a folder whose name has a dot, and
@@ -238,6 +230,42 @@ def _assembled(tmp_path, files):
     for i, f in enumerate(files):
         shutil.copyfile(f, tmp_path / f"{run.stem}-{i:04d}.mcap")
     return run
+
+
+def test_a_split_run_with_a_file_missing_is_read_with_the_gap_reported(two_runs, tmp_path,
+                                                                         capsys):
+    """A run whose middle file is gone (deleted, a disk that lost it) is read: both
+    readers give the other files' messages, in order, and say which file is missing and
+    the log times it leaves empty; the log is not finished. rig inspect warns of it."""
+    import numpy as np
+
+    from rig.cli import main
+    from rig.logs.columns import open_log
+    (a, files), _ = two_runs
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for f in (files[0], files[2]):
+        shutil.copyfile(f, folder / f.name)
+    run = folder / a.name
+    whole = open_log(a).read("/rig/sensors")
+    kept = [open_log(f).read("/rig/sensors") for f in (files[0], files[2])]
+    for log in (read_log(run), open_log(run)):
+        assert not log.finished
+        gap = [d for d in log.damage if "missing" in d]
+        assert len(gap) == 1 and gap[0]["missing"] == "0001", log.damage
+        assert gap[0]["file"] == files[2].name
+        assert (gap[0]["from_ns"], gap[0]["to_ns"]) == (
+            max(t.last_ns for t in open_log(files[0]).topics.values() if t.last_ns),
+            min(t.first_ns for t in open_log(files[2]).topics.values()
+                if t.first_ns is not None))
+    t = open_log(run).read("/rig/sensors").t_ns
+    assert np.array_equal(t, np.concatenate([k.t_ns for k in kept]))
+    assert read_log(run).channels["/rig/sensors"].times_ns == list(t)
+    assert 0 < len(t) < len(whole.t_ns)
+    assert main(["inspect", str(run), "--json"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["finished"] is False
+    assert "files 0001" not in out.err and "file 0001 of the run missing" in out.err
 
 
 def test_a_split_run_is_the_files_that_say_they_are_it(two_runs, tmp_path):

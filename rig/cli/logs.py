@@ -11,7 +11,7 @@ def cmd_inspect(args):
     from rig.cli.args import with_project
     from rig.logs import inspect as ins
     with_project()                  # a log of the working directory's own article
-    from rig.outputs import check_output_path, write_text_output
+    from rig.outputs import check_output_path
     detailed = args.csv or args.plot or args.oscillation or args.step or args.boost_curve \
         or args.compare
     if args.output and not (args.csv or args.plot):
@@ -44,10 +44,26 @@ def cmd_inspect(args):
                       f"{r.get('faults', 0):6d}  {r.get('final', r.get('problem', ''))}")
         return 0
     log = ins.load_for(args.log, bool(detailed))
-    _warn_damage(log)
+    try:
+        return _inspect_one(args, log, plot_out, detailed)
+    finally:          # what a read found damaged (a chunk is checked when it is read)
+        _warn_damage(log)
+
+
+def _inspect_one(args, log, plot_out, detailed):
+    from rig.logs import inspect as ins
+    from rig.outputs import write_text_output
+    lo = ins.time_arg(log, args.time_from, "--from")
+    hi = ins.time_arg(log, args.time_to, "--to")
+    if lo is not None and hi is not None and hi < lo:
+        raise RigInputError("--to", f"{args.time_to} is before --from {args.time_from}")
+    if args.topics and detailed:
+        raise RigInputError("--topics", "chooses the summary's topics; --csv and --plot "
+                                        "name their own")
+    if args.compare and (lo is not None or hi is not None):
+        raise RigInputError("--compare", "compares whole runs; --from / --to go without it")
     if args.compare:
         other = ins.load_for(args.compare, everything=True)
-        _warn_damage(other)
         if args.plot:
             ins.plot_compare(log, other, args.plot, plot_out)
             print(f"plot written to {plot_out}")
@@ -55,9 +71,10 @@ def cmd_inspect(args):
             print_json(ins.compare_table(log, other))
         else:
             ins.compare(log, other)
+        _warn_damage(other)
         return 0
     if args.oscillation:
-        rep = ins.oscillation_report(log, args.oscillation, args.threshold)
+        rep = ins.oscillation_report(log, args.oscillation, args.threshold, lo, hi)
         if args.json:
             print_json(rep)
             return 0
@@ -69,7 +86,7 @@ def cmd_inspect(args):
                   f"[{rep['label']}]")
         return 0
     if args.step:
-        rep = ins.step_report(log, args.step, args.step_start)
+        rep = ins.step_report(log, args.step, args.step_start, lo, hi)
         if args.json:
             print_json(rep)
             return 0
@@ -85,15 +102,16 @@ def cmd_inspect(args):
     if args.csv:
         topic = log.topic(args.csv)          # refused here, before any output is opened
         if args.output:
-            write_text_output(args.output, "-o", lambda fh: ins.write_csv(log, topic.topic, fh))
+            write_text_output(args.output, "-o",
+                              lambda fh: ins.write_csv(log, topic.topic, fh, lo, hi))
         else:
-            ins.write_csv(log, topic.topic, sys.stdout)
+            ins.write_csv(log, topic.topic, sys.stdout, lo, hi)
         return 0
     if args.plot:
-        ins.plot(log, args.plot, plot_out)
+        ins.plot(log, args.plot, plot_out, start_ns=lo, end_ns=hi)
         print(f"plot written to {plot_out}")
         return 0
-    summary = ins.summarize(log)
+    summary = ins.summarize(log, lo, hi, args.topics)
     if args.json:
         print_json(summary)
     else:
@@ -103,6 +121,9 @@ def cmd_inspect(args):
 
 def _warn_damage(log):
     for d in log.damage:
+        if "missing" in d:
+            print(f"rig: {log.path}: warning: {d['problem']}", file=sys.stderr)
+            continue
         print(f"rig: {log.path}: warning: {d['problem']} at byte {d['offset']}; {d['bytes']} "
               f"bytes skipped", file=sys.stderr)
 
@@ -113,6 +134,10 @@ def cmd_export(args):
                      progress=progress_wanted(args))
     if args.json:
         print_json(summary)
+    elif summary["format"] == "parquet":
+        print(f"exported {len(summary['files'])} topics ("
+              + ", ".join(f"{f['file']} {f['rows']} rows" for f in summary["files"])
+              + f") to {summary['path']}, {summary['bytes'] / 1e6:.1f} MB")
     elif "frames" in summary:
         print(f"exported {summary['frames']} CAN frames ({summary['received']} received, "
               f"{summary['sent']} sent) to {summary['path']}")
@@ -146,6 +171,12 @@ def add_parsers(sub):
     p.add_argument("--step-start", type=number("time", lo=0.0, hi=1.0e7), help="time of the step for --step (default: "
                                                     "detected)")
     p.add_argument("-o", "--output", help="output file for --csv / --plot")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC",
+                   help="the summary of these topics only (short names: sensors, can/rx)")
+    p.add_argument("--from", dest="time_from", metavar="T",
+                   help="from this time: seconds from the log's start, or a UTC time "
+                        "(2026-12-24T10:15:00Z); summary, --csv, --plot and the analyses")
+    p.add_argument("--to", dest="time_to", metavar="T", help="up to this time (as --from)")
     p.add_argument("--scheduler", type=SCHEDULER,
                    help="for a folder of logs: an existing Dask cluster, tcp://HOST:PORT")
     p.add_argument("--workers", type=WORKERS, help="for a folder of logs: local worker processes")
@@ -155,7 +186,7 @@ def add_parsers(sub):
                                       "signals and raw frames as MF4; topics as CSV")
     p.add_argument("log", help="rig MCAP log")
     p.add_argument("out", help="output file; its suffix picks the format: .blf .asc .log .trc "
-                               ".mf4 .csv")
+                               ".mf4 .csv, or .parquet (a folder: one Parquet file a topic)")
     p.add_argument("--topic", dest="topics", action="append", metavar="TOPIC",
                    help="for .csv: a topic to include (repeatable; default sensors and commands)")
     p.add_argument("--json", action="store_true", help="summary as JSON")

@@ -17,6 +17,8 @@ suffix.
   version, then the export), and the full record (rig.run, rig.versions, rig.provenance)
   and configuration as attachments.
 - `.csv`: chosen topics (--topic, repeatable), joined on log time.
+- `.parquet`: every topic, lossless, as a Parquet dataset (a folder of one file a topic;
+  rig.logs.parquet), for analysts' tools: pandas, polars, DuckDB.
 
 Times: a log that records its wall-clock start (`rig.run` start_utc beside the log time
 at that moment) is exported with real dates: each frame at start_utc + (t -
@@ -30,7 +32,7 @@ count in the file, or the export is refused and OUT left as it was (rig.outputs)
 import json
 import math
 import xml.etree.ElementTree as ET
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from hashlib import md5
 from pathlib import Path
 
@@ -42,7 +44,7 @@ from rig.logs.reader import read_log
 from rig.outputs import OutputFile, check_output_path, progress_bar, xml_text
 
 FRAME_SUFFIXES = (".blf", ".asc", ".log", ".trc")
-SUFFIXES = FRAME_SUFFIXES + (".mf4", ".csv")
+SUFFIXES = FRAME_SUFFIXES + (".mf4", ".csv", ".parquet")
 FRAME_TOPICS = ("/can/rx", "/can/tx")
 UNIX_TIME_FROM_S = 631152000.0     # 1990-01-01: earlier times are not dates (BLF's own rule)
 
@@ -98,6 +100,13 @@ def named_values(payload, fields, tables):
 def date_offset_s(log):
     """Seconds to add to a log time for its Unix time, from the log's `rig.run` start_utc
     and log_time_at_start_s; None for a log that does not record them."""
+    ns = date_offset_ns(log)
+    return None if ns is None else ns * 1e-9
+
+
+def date_offset_ns(log):
+    """date_offset_s in integer nanoseconds, exact: start_utc (to its microsecond) less
+    log_time_at_start_s rounded to the nanosecond."""
     run = log.metadata.get("rig.run", {})
     start, base = run.get("start_utc"), run.get("log_time_at_start_s")
     if start is None and base is None:
@@ -111,7 +120,8 @@ def date_offset_s(log):
     if when.tzinfo is None or not math.isfinite(base) or abs(base) > 1.0e10:
         raise RigInputError(log.path, "rig.run: start_utc needs its time zone and "
                                       "log_time_at_start_s a finite time")
-    return when.timestamp() - base
+    epoch = datetime(1970, 1, 1, tzinfo=UTC)
+    return (when - epoch) // timedelta(microseconds=1) * 1000 - round(base * 1e9)
 
 
 def _frame_item(item, by_id):
@@ -375,6 +385,9 @@ def export(log_path, out_path, topics=(), progress=False):
                                       f"one of {', '.join(SUFFIXES)}")
     if topics and suffix != ".csv":
         raise RigInputError("--topic", "only for a .csv export")
+    if suffix == ".parquet":
+        from rig.logs.parquet import write_parquet
+        return write_parquet(log_path, out_path, progress)
     check_output_path(out_path, "OUT")
     if suffix == ".csv":
         log = read_log(log_path, decode=None)

@@ -11,7 +11,6 @@ import numpy as np
 
 from rig.errors import RigInputError
 from rig.logs.fields import axis_label, resolve_field, unit_suffix
-from rig.logs.reader import read_log
 from rig.outputs import save_figure
 
 SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
@@ -25,79 +24,126 @@ def _dicts(payloads):
     return [p for p in payloads if isinstance(p, dict)]
 
 
-def summarize(log):
-    duration_s = (log.end_ns - log.start_ns) * 1e-9
-    topics = []
-    for topic, ch in log.channels.items():
-        span = ((ch.last_ns or 0) - (ch.first_ns or 0)) * 1e-9
-        rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
-        row = {"topic": topic, "count": ch.count, "rate_hz": round(rate, 3),
+def as_columns(log):
+    """A LogFile for a log given either way: as opened by rig.logs.columns, or as read by
+    rig.logs.reader (opened again by its path)."""
+    from rig.logs.columns import LogFile, open_log
+    return log if isinstance(log, LogFile) else open_log(log.path)
+
+
+def summarize(log, start_ns=None, end_ns=None, topics=None):
+    """What the log holds (see print_summary), streamed: in [start_ns, end_ns] (log times,
+    either end open) and of `topics` (names; None: all). Counts come from the message
+    indexes, the events, loop timing and received frames are read a chunk at a time, and
+    the loop timing's percentiles from a histogram (rig.logs.stream_stats.Quantiles, within
+    0.05 %)."""
+    from rig.logs.stream_stats import Quantiles
+    log = as_columns(log)
+    ranged = start_ns is not None or end_ns is not None
+    chosen = list(log.topics) if topics is None else [log.topic(t).topic for t in topics]
+    lo = log.start_ns if start_ns is None else max(log.start_ns, start_ns)
+    hi = log.end_ns if end_ns is None else min(log.end_ns, end_ns)
+    duration_s = max(hi - lo, 0) * 1e-9
+
+    def wanted(topic):
+        ch = log.topics.get(topic)
+        return topic in chosen and ch is not None and ch.decodable
+
+    events_rows = []
+    if wanted("/rig/events"):
+        for b in log.blocks("/rig/events", ("kind", "detail"), start_ns, end_ns):
+            events_rows += zip(b.t_ns.tolist(), b.columns["kind"].tolist(),
+                               b.columns["detail"].tolist())
+    faults = Counter()
+    transitions = []
+    trips = []
+    for t, kind, detail in events_rows:
+        if not isinstance(detail, str):
+            continue
+        if kind == "rx_fault":
+            faults[detail.split(" ")[0]] += 1
+        elif kind == "state":
+            t_s = round((t - log.start_ns) * 1e-9, 6)
+            transitions.append({"t_s": t_s, "detail": detail})
+            if detail.startswith("safe: ") and detail != "safe: shutdown":
+                # what put the rig safe: a receive fault's trip, the E-stop, a limit
+                trips.append({"t_s": t_s, "reason": detail[len("safe: "):]})
+    frames = Counter()
+    rejected = Counter()
+    malformed_items = 0
+    if wanted("/can/rx"):
+        for b in log.blocks("/can/rx", ("items",), start_ns, end_ns):
+            for items in b.columns["items"].tolist():
+                for it in items if isinstance(items, list) else ():
+                    if not (isinstance(it, dict) and type(it.get("id")) is int
+                            and type(it.get("accepted")) is bool):
+                        malformed_items += 1
+                        continue
+                    frames[it["id"]] += 1
+                    if not it["accepted"]:
+                        rejected[str(it.get("fault"))] += 1
+    timing = {}
+    if wanted("/rig/loop_timing") and {"compute_s", "lateness_s", "overruns"} <= set(
+            log.topic("/rig/loop_timing").fields):
+        comp, late = Quantiles(), Quantiles()
+        overruns = None
+        for b in log.blocks("/rig/loop_timing", ("compute_s", "lateness_s", "overruns"),
+                            start_ns, end_ns):
+            c, la = _floats(b.columns["compute_s"]), _floats(b.columns["lateness_s"])
+            ok = np.isfinite(c) & np.isfinite(la)
+            comp.add(c[ok] * 1e6)
+            late.add(la[ok] * 1e6)
+            if ok.any():
+                last = b.columns["overruns"][ok][-1]
+                overruns = int(last) if b.columns["overruns"].dtype.kind == "i" or (
+                    isinstance(last, int) and not isinstance(last, bool)) else None
+        if comp.n:
+            timing = {"cycles": comp.n,
+                      "compute_us": {"p50": comp.percentile(50), "p99": comp.percentile(99),
+                                     "max": comp.max},
+                      "lateness_us": {"p50": late.percentile(50), "p99": late.percentile(99),
+                                      "max": late.max},
+                      "overruns": overruns}
+    rows = []
+    for topic in chosen:
+        ch = log.topics[topic]
+        count = log.count(topic, start_ns, end_ns) if ch.decodable else ch.count
+        first = ch.first_ns if start_ns is None else max(ch.first_ns or 0, start_ns)
+        last = ch.last_ns if end_ns is None else min(ch.last_ns or 0, end_ns)
+        span = ((last or 0) - (first or 0)) * 1e-9
+        rate = (count - 1) / span if count > 1 and span > 0 else 0.0
+        row = {"topic": topic, "count": count, "rate_hz": round(rate, 3),
                "encoding": ch.encoding}
         if not ch.decodable:
             row["not_decoded"] = f"{ch.encoding!r} encoding is not one the rig decodes"
         if ch.malformed:
             row["malformed"] = ch.malformed
-        topics.append(row)
-    events = log.channels.get("/rig/events")
-    faults = Counter()
-    transitions = []
-    trips = []
-    if events and events.decodable:
-        for t, e in zip(events.times_ns, events.payloads):
-            kind, detail = e.get("kind"), e.get("detail")
-            if not isinstance(detail, str):
-                continue
-            if kind == "rx_fault":
-                faults[detail.split(" ")[0]] += 1
-            elif kind == "state":
-                t_s = round((t - log.start_ns) * 1e-9, 6)
-                transitions.append({"t_s": t_s, "detail": detail})
-                if detail.startswith("safe: ") and detail != "safe: shutdown":
-                    # what put the rig safe: a receive fault's trip, the E-stop, a limit
-                    trips.append({"t_s": t_s, "reason": detail[len("safe: "):]})
-    rx = log.channels.get("/can/rx")
-    frames = Counter()
-    rejected = Counter()
-    malformed_items = 0
-    if rx and rx.decodable:
-        for p in rx.payloads:
-            items = p.get("items", ())
-            for it in items if isinstance(items, list) else ():
-                if not (isinstance(it, dict) and isinstance(it.get("id"), int)
-                        and isinstance(it.get("accepted"), bool)):
-                    malformed_items += 1
-                    continue
-                frames[it["id"]] += 1
-                if not it["accepted"]:
-                    rejected[str(it.get("fault"))] += 1
-    timing = {}
-    tch = log.channels.get("/rig/loop_timing")
-    rows = [p for p in _dicts(tch.payloads) if _numbers(p, ("compute_s", "lateness_s"))] \
-        if tch and tch.decodable else []
-    if rows:
-        comp = np.array([p["compute_s"] for p in rows]) * 1e6
-        late = np.array([p["lateness_s"] for p in rows]) * 1e6
-        overruns = rows[-1].get("overruns")
-        timing = {"cycles": len(comp),
-                  "compute_us": {"p50": _pct(comp, 50), "p99": _pct(comp, 99),
-                                 "max": float(comp.max())},
-                  "lateness_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
-                                  "max": float(late.max())},
-                  "overruns": overruns if isinstance(overruns, int) else None}
+        rows.append(row)
     run = typed_run_metadata(log.metadata.get("rig.run", {}))
     out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
            "damage": log.damage,
-           "duration_s": round(duration_s, 6), "messages": log.message_count,
-           "run": run, "topics": topics,
+           "duration_s": round(duration_s, 6), "messages": sum(r["count"] for r in rows),
+           "run": run, "topics": rows,
            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
            "rx_rejected_by_fault": dict(rejected), "fault_events": dict(faults),
            "trips": trips,
            "state_transitions": transitions, "loop_timing": timing,
            "versions": log.metadata.get("rig.versions", {}),
            "provenance": typed_provenance(log.metadata.get("rig.provenance", {}))}
+    if ranged:
+        out["range_s"] = [round((lo - log.start_ns) * 1e-9, 9),
+                          round((hi - log.start_ns) * 1e-9, 9)]
     if malformed_items:
         out["rx_malformed_items"] = malformed_items
     return out
+
+
+def _floats(column):
+    """A column as floats: an object column's values that are not numbers as NaN."""
+    if column.dtype != object:
+        return column.astype(float)
+    return np.array([v if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+                     for v in column.tolist()], dtype=float)
 
 
 RUN_NUMBERS = ("rate_hz", "bus_load_percent", "transport_delay_s", "log_time_at_start_s")
@@ -154,7 +200,10 @@ def print_summary(s, out=None):
     if not s["finished"]:
         w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
     for d in s["damage"]:
-        w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
+        if "missing" in d:
+            w(f"  GAP: {d['problem']}\n")
+        else:
+            w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
     run = s["run"]
     if run:
         w("  run: " + ", ".join(f"{k}={v}" for k, v in run.items()) + "\n")
@@ -175,6 +224,8 @@ def print_summary(s, out=None):
         if isinstance(files, dict):
             for name, digest in files.items():
                 w(f"  config {name} sha256 {digest}\n")
+    if "range_s" in s:
+        w(f"  from {s['range_s'][0]:.3f} s to {s['range_s'][1]:.3f} s of the log:\n")
     w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")
     w(f"  {'topic':<20} {'count':>9} {'rate/Hz':>10}\n")
     for t in s["topics"]:
@@ -203,20 +254,53 @@ def print_summary(s, out=None):
           f"max {late['max']:.0f} us; overruns {lt['overruns']}\n")
 
 
-def write_csv(log, topic, out):
-    """One topic as CSV: log_time_s, its fields, and beside a state its name (the DBC's
-    value table: rig_state, rig_state_name)."""
-    from rig.logs.export import named_values, value_tables, with_value_names
+def write_csv(log, topic, out, start_ns=None, end_ns=None, progress=None):
+    """One topic as CSV, streamed a chunk at a time: log_time_s, its fields, and beside a
+    state its name (the DBC's value table: rig_state, rig_state_name). A number logged as
+    null (non-finite) is an empty cell. progress(messages): called after each block."""
+    from rig.logs.export import value_tables, with_value_names
+    log = as_columns(log)
     ch = log.topic(topic)
     tables = value_tables(log)
     writer = csv.writer(out)
     writer.writerow(["log_time_s"] + with_value_names(ch.fields, tables))
-    for t, p in zip(ch.times_ns, ch.payloads):
-        writer.writerow([f"{t * 1e-9:.9f}"] + named_values(p, ch.fields, tables))
+    for b in log.blocks(ch.topic, None, start_ns, end_ns):
+        cols = []
+        for f in ch.fields:
+            c = b.columns[f]
+            values = c.tolist()
+            if c.dtype.kind == "f":
+                values = ["" if x != x else x for x in values]
+            elif c.dtype == object:
+                values = ["" if x is None else json.dumps(x) if isinstance(x, (list, dict))
+                          else x for x in values]
+            cols.append(values)
+            if f in tables:
+                table = tables[f]
+                cols.append([table.get(x, "") if type(x) is int else "" for x in c.tolist()])
+        times = [f"{t * 1e-9:.9f}" for t in b.t_ns.tolist()]
+        writer.writerows(zip(times, *cols))
+        if progress is not None:
+            progress(len(b))
 
 
-def signal(log, spec):
-    """'topic.field' -> (t_s array, values in display units, label)."""
+def signal(log, spec, start_ns=None, end_ns=None):
+    """'topic.field' -> (t_s array from the log's start, values in display units, label),
+    of [start_ns, end_ns] where given."""
+    t_ns, v, field, factor = _signal_column(log, spec, start_ns, end_ns)
+    if not len(v):
+        raise RigInputError(log.path, f"{spec}: topic {spec.rsplit('.', 1)[0]} has no "
+                                      f"messages" + (" in the time range" if start_ns is not None
+                                                     or end_ns is not None else ""))
+    t = (t_ns - as_columns(log).start_ns) * 1e-9
+    return t, v.astype(float) * factor, axis_label(field)
+
+
+def _signal_column(log, spec, start_ns=None, end_ns=None, blocks=False):
+    """(t_ns, raw values, field, display factor) of 'topic.field' (or with blocks, an
+    iterator of (t_ns, values) blocks in their place), refusing a field that holds no
+    numbers."""
+    log = as_columns(log)
     if "." not in spec:
         raise RigInputError(log.path, f"signal {spec!r} is not TOPIC.FIELD "
                                       f"(e.g. sensors.load_pressure_bar)")
@@ -227,21 +311,49 @@ def signal(log, spec):
         raise RigInputError(log.path, f"topic {ch.topic} has no field {name!r}; fields: "
                                       f"{', '.join(ch.fields)}")
     field, factor, unit = found
-    values = []
-    for p in ch.payloads:
-        v = p.get(field)
-        if v is None:
-            values.append(math.nan)          # a non-finite value logged as null
-        elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            values.append(v)
-        else:
-            raise RigInputError(log.path, f"{spec}: field {field} holds {type(v).__name__} "
-                                          f"values, not numbers")
-    if not values:
-        raise RigInputError(log.path, f"{spec}: topic {ch.topic} has no messages")
-    t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    v = np.array(values, dtype=float) * factor
-    return t, v, axis_label(field)
+
+    def numbers(b):
+        c = b.columns[field]
+        if c.dtype == object:
+            bad = next((x for x in c if x is not None), None)
+            if bad is not None:
+                raise RigInputError(log.path, f"{spec}: field {field} holds "
+                                              f"{type(bad).__name__} values, not numbers")
+            c = np.full(len(c), math.nan)
+        return b.t_ns, c
+    it = (numbers(b) for b in log.blocks(ch.topic, (field,), start_ns, end_ns))
+    if blocks:
+        return it, field, factor
+    parts = list(it)
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros(0), field, factor
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            field, factor)
+
+
+PLOT_COLUMNS = 2000     # a 10-inch figure at 110 dpi is 1100 pixels wide: room to spare
+
+
+def decimated(log, spec, start_ns=None, end_ns=None, columns=PLOT_COLUMNS):
+    """(t_s, values in display units, label, samples) of a signal over [start_ns, end_ns]
+    (default: the whole log) decimated to `columns` pixel columns (M4: each column's
+    first, lowest, highest and last sample; rig.logs.stream_stats), streamed: a day's
+    plot reads like a minute's and holds as much."""
+    from rig.logs.stream_stats import MinMaxColumns
+    log = as_columns(log)
+    it, field, factor = _signal_column(log, spec, start_ns, end_ns, blocks=True)
+    lo = log.start_ns if start_ns is None else max(start_ns, log.start_ns)
+    hi = log.end_ns if end_ns is None else min(end_ns, log.end_ns)
+    acc = MinMaxColumns((lo - log.start_ns) * 1e-9, max(hi - log.start_ns, lo - log.start_ns)
+                        * 1e-9, columns)
+    for t_ns, v in it:
+        acc.add((t_ns - log.start_ns) * 1e-9, v.astype(float))
+    t, v = acc.points()
+    if not acc.samples:
+        raise RigInputError(log.path, f"{spec}: no samples to plot" +
+                            (" in the time range" if start_ns is not None or end_ns is not None
+                             else ""))
+    return t, v * factor, axis_label(field), acc.samples
 
 
 def case_title(log):
@@ -267,14 +379,17 @@ def case_title(log):
     return " — ".join(p for p in parts if p)
 
 
-def plot(log, specs, out_png, title=None):
+def plot(log, specs, out_png, title=None, start_ns=None, end_ns=None):
+    """The signals one above another over [start_ns, end_ns] (default: the whole log),
+    each decimated to the figure's pixel columns (`decimated`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    series = [signal(log, s) for s in specs]
+    log = as_columns(log)
+    series = [decimated(log, s, start_ns, end_ns) for s in specs]
     fig, axes = plt.subplots(len(series), 1, sharex=True, figsize=(10, 2.4 * len(series) + 0.8),
                              squeeze=False)
-    for ax, spec, (t, v, label) in zip(axes[:, 0], specs, series):
+    for ax, spec, (t, v, label, _) in zip(axes[:, 0], specs, series):
         ax.plot(t, v, lw=0.8, label=spec)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
@@ -288,9 +403,45 @@ def plot(log, specs, out_png, title=None):
 
 
 def load_for(path, everything=False):
-    """Read a log, decoding only what the summary needs unless `everything` (export, plots,
-    analyses resolve their topic names after reading)."""
-    return read_log(path, decode=None if everything else set(SUMMARY_TOPICS))
+    """Open a log for columnar, streamed reads (rig.logs.columns): nothing is decoded until
+    a summary, export, plot or analysis asks for its topics. (`everything` is kept for
+    callers of the dict reader's time; the columns read what is asked either way.)"""
+    from rig.logs.columns import open_log
+    return open_log(path)
+
+
+def time_arg(log, text, what):
+    """A --from / --to time as a log time (ns): seconds from the log's start (`12.5`), or a
+    UTC date and time (`2026-12-24T10:15:00Z`, through the run's start_utc); None for
+    None."""
+    if text is None:
+        return None
+    log = as_columns(log)
+    try:
+        x = float(text)
+    except ValueError:
+        x = None
+    if x is not None:
+        if not math.isfinite(x) or abs(x) > 1e9:
+            raise RigInputError(what, f"{text!r} is not a time in the log (seconds from its "
+                                      f"start, or a UTC time)")
+        return log.start_ns + int(round(x * 1e9))
+    import datetime
+
+    from rig.logs.export import date_offset_ns
+    try:
+        when = datetime.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        raise RigInputError(what, f"{text!r} is neither seconds from the log's start nor a "
+                                  f"UTC time (2026-12-24T10:15:00Z)") from None
+    if when.tzinfo is None:
+        raise RigInputError(what, f"{text!r}: a UTC time needs its zone (Z or +00:00)")
+    offset = date_offset_ns(log)
+    if offset is None:
+        raise RigInputError(what, "the log does not record its wall-clock start "
+                                  "(rig.run start_utc): give seconds from its start")
+    epoch = datetime.datetime(1970, 1, 1, tzinfo=datetime.UTC)
+    return (when - epoch) // datetime.timedelta(microseconds=1) * 1000 - offset
 
 
 def article_plot(log, name, out_png):
@@ -313,8 +464,8 @@ def article_plot(log, name, out_png):
     getattr(importlib.import_module(module), function)(log, out_png)
 
 
-def oscillation_report(log, spec, threshold=None):
-    t, v, label = signal(log, spec)
+def oscillation_report(log, spec, threshold=None, start_ns=None, end_ns=None):
+    t, v, label = signal(log, spec, start_ns, end_ns)
     if len(t) < 32:
         raise RigInputError(log.path, f"{spec}: too few samples for an oscillation analysis")
     if not t[-1] > t[0] or np.any(np.diff(t) < 0):
@@ -334,9 +485,9 @@ def oscillation_report(log, spec, threshold=None):
             "events": oscillation_events(t, v, rate, threshold)}
 
 
-def step_report(log, spec, t_step=None):
+def step_report(log, spec, t_step=None, start_ns=None, end_ns=None):
     from rig.logs.signals import step_response
-    t, v, label = signal(log, spec)
+    t, v, label = signal(log, spec, start_ns, end_ns)
     try:
         r = step_response(t, v, t_step)
     except ValueError as exc:

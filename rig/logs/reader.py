@@ -155,24 +155,30 @@ class RigLog:
 
     def topic(self, name):
         """Find a topic by full name ('/rig/sensors') or short name ('sensors')."""
-        ch = None
-        if name in self.channels:
-            ch = self.channels[name]
-        for cand in (f"/{name}", f"/rig/{name}", f"/can/{name}", f"/plant/{name}"):
-            if ch is None and cand in self.channels:
-                ch = self.channels[cand]
-        if ch is None:
-            raise RigInputError(self.path, f"no topic {name!r}; topics: "
-                                           f"{', '.join(self.channels) or 'none'}")
-        if not ch.decodable:
-            raise RigInputError(self.path, f"topic {ch.topic} is in {ch.encoding!r} encoding, "
-                                           f"which the rig does not decode")
-        return ch
+        return find_topic(self.path, self.channels, name)
 
     def rows(self, topic):
         """Decoded payloads of a topic (only if it was loaded with decode)."""
         ch = self.topic(topic)
         return ch.times_ns, ch.payloads
+
+
+def find_topic(path, channels, name):
+    """A decodable channel of `channels` (topic -> channel) by full name ('/rig/sensors')
+    or short name ('sensors'), or RigInputError naming the log's topics."""
+    ch = None
+    if name in channels:
+        ch = channels[name]
+    for cand in (f"/{name}", f"/rig/{name}", f"/can/{name}", f"/plant/{name}"):
+        if ch is None and cand in channels:
+            ch = channels[cand]
+    if ch is None:
+        raise RigInputError(path, f"no topic {name!r}; topics: "
+                                  f"{', '.join(channels) or 'none'}")
+    if not ch.decodable:
+        raise RigInputError(path, f"topic {ch.topic} is in {ch.encoding!r} encoding, "
+                                  f"which the rig does not decode")
+    return ch
 
 
 class _Reader:
@@ -187,6 +193,8 @@ class _Reader:
         self.metadata = {}
         self.finished = False
         self.damage = []
+        self.stop_reason = ""
+        self.raw = {}             # topic -> (its Channel record, its Schema record or None)
 
     def record(self, opcode, body):
         """One record's body (any level). Raises _Damaged for a body that does not parse."""
@@ -244,6 +252,7 @@ class _Reader:
         if rec.topic in self.channels:      # two channels, one topic: keep both apart
             cl.topic = f"{rec.topic}#{rec.id}"
         self.channels[cl.topic] = cl
+        self.raw[cl.topic] = (rec, self.schemas.get(rec.schema_id))
 
     def message(self, rec):
         cl = self.by_id.get(rec.channel_id)
@@ -347,13 +356,13 @@ def read_log(path, decode=None):
 
 def _read_run(path, parts, decode):
     """One RigLog of a split log's files: each read as any log (its damage its own, named
-    by file), the channels joined in order. Finished when every file is."""
-    missing = [i for i, p in enumerate(parts) if not p.name.endswith(f"-{i:04d}{path.suffix}")]
-    if missing:
-        raise RigInputError(path, f"split log: file {missing[0]:04d} of the run is missing "
-                                  f"(found {', '.join(p.name for p in parts[:3])}...)")
+    by file), the channels joined in order. A file missing from the numbering is a gap,
+    reported in the damage with the time it leaves empty (rig.logs.columns.gaps), and the
+    log is then not finished. Finished when every file is and none is missing."""
+    from rig.logs.writer_process import segment_of
     logs = [_read_file(p, decode) for p in parts]
-    _check_segments(path, logs)
+    indices = [segment_of(p)[1] for p in parts]
+    check_segments(path, logs, indices)
     channels = {}
     for log in logs:
         for topic, c in log.channels.items():
@@ -368,18 +377,44 @@ def _read_run(path, parts, decode):
                 m.last_ns = c.last_ns
             m.times_ns.extend(c.times_ns)
             m.payloads.extend(c.payloads)
-    damage = [{**d, "file": log.path.name} for log in logs for d in log.damage]
+    damage = gaps(logs, indices)
+    damage += [{**d, "file": log.path.name} for log in logs for d in log.damage]
     unfinished = [log for log in logs if not log.finished]
     stop = "" if not unfinished else \
         f"{unfinished[-1].path.name}: {unfinished[-1].stop_reason or 'damaged'}"
     meta = dict(logs[0].metadata)
     meta["rig.segments"] = {"files": str(len(logs)), "first": parts[0].name,
                             "last": parts[-1].name}
-    return RigLog(path=path, finished=not unfinished, channels=channels, metadata=meta,
-                  stop_reason=stop, damage=damage)
+    return RigLog(path=path, finished=not unfinished and not damage, channels=channels,
+                  metadata=meta, stop_reason=stop, damage=damage)
 
 
-def _check_segments(path, logs):
+def gaps(logs, indices):
+    """The damage entries of the files missing from a split log's numbering: for each run
+    of missing files, the file after it, the missing numbers and the log times between
+    the last message before and the first after (from_ns, to_ns) where both are known.
+    logs: what each file present says of itself (.path, .channels with first/last_ns)."""
+    out = []
+    expected, previous = 0, None
+    for log, idx in zip(logs, indices):
+        if idx != expected:
+            names = ", ".join(f"{i:04d}" for i in range(expected, idx))
+            many = "s" if idx - expected > 1 else ""
+            gap = {"file": log.path.name, "offset": 0, "bytes": 0, "missing": names,
+                   "problem": f"file{many} {names} of the run missing: no messages between "
+                              f"{'the end of ' + previous.path.name if previous else 'the run start'}"
+                              f" and the start of {log.path.name}"}
+            ends = [c.last_ns for c in previous.channels.values()
+                    if c.last_ns is not None] if previous else []
+            starts = [c.first_ns for c in log.channels.values() if c.first_ns is not None]
+            if ends and starts:
+                gap["from_ns"], gap["to_ns"] = max(ends), min(starts)
+            out.append(gap)
+        expected, previous = idx + 1, log
+    return out
+
+
+def check_segments(path, logs, indices):
     """A split log's files are one run's by what they say of themselves, not by their
     names: each file's rig.segment names this run and its own place in it, every file
     carries the first one's run (its kind, article and wall-clock start), and each file's
@@ -392,10 +427,10 @@ def _check_segments(path, logs):
         if not isinstance(seg, dict):
             raise RigInputError(log.path, f"split log {path.name}: {name} is not a segment "
                                           f"of a rig run (no rig.segment metadata)")
-        if seg.get("run") != path.name or seg.get("index") != str(i):
+        if seg.get("run") != path.name or seg.get("index") != str(indices[i]):
             raise RigInputError(log.path, f"split log {path.name}: {name} says it is file "
                                           f"{seg.get('index')!r} of {seg.get('run')!r}, not "
-                                          f"file {i} of {path.name}")
+                                          f"file {indices[i]} of {path.name}")
         run = log.metadata.get("rig.run")
         if not isinstance(run, dict) or first_run is None or any(
                 run.get(k) != first_run.get(k) for k in ("kind", "article", "start_utc")):
@@ -412,6 +447,15 @@ def _check_segments(path, logs):
 
 def _read_file(path, decode=None):
     path = Path(path)
+    r = _Reader(path, decode)
+    for _ in walk(path, r, file_size(path)):
+        pass
+    return finish_read(path, r)
+
+
+def file_size(path):
+    """The size of the log file at path, or RigInputError where it is none to read: missing,
+    a folder, a FIFO or device, empty."""
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -425,8 +469,26 @@ def _read_file(path, decode=None):
     size = st.st_size
     if size == 0:
         raise RigInputError(path, "empty file, not an MCAP log")
-    r = _Reader(path, decode)
-    stop_reason = ""
+    return size
+
+
+def finish_read(path, r):
+    """The RigLog of a walk's _Reader, or RigInputError where nothing could be read."""
+    if not r.channels:
+        if r.damage:
+            d = r.damage[0]
+            raise RigInputError(path, f"corrupt MCAP data at byte {d['offset']}: "
+                                      f"{d['problem']}; no channel could be read")
+        raise RigInputError(path, "no readable channels (truncated before the first chunk)")
+    return RigLog(path=path, finished=r.finished and not r.stop_reason and not r.damage,
+                  channels=r.channels, metadata=r.metadata, stop_reason=r.stop_reason,
+                  damage=r.damage)
+
+
+def walk(path, r, size):
+    """Walk the file at path record by record into the _Reader r, yielding after each
+    top-level record (so that a streaming reader can take what r has gathered so far and
+    clear it); r.stop_reason says why the walk ended early, r.damage what it skipped."""
     try:
         fh = path.open("rb")
     except OSError as exc:
@@ -441,8 +503,8 @@ def _read_file(path, decode=None):
         while not r.finished:
             head = fh.read(9)
             if len(head) < 9:
-                stop_reason = ("file ends before the writer finished it" if not head
-                               else "file ends inside a record (writer did not finish it)")
+                r.stop_reason = ("file ends before the writer finished it" if not head
+                                 else "file ends inside a record (writer did not finish it)")
                 break
             opcode, length = RECORD_HEADER.unpack(head)
             end = pos + 9 + length
@@ -458,7 +520,7 @@ def _read_file(path, decode=None):
                                      "problem": "record length runs past the end of the file; "
                                                 "the rest cannot be followed"})
                 else:
-                    stop_reason = "file ends inside a record (writer did not finish it)"
+                    r.stop_reason = "file ends inside a record (writer did not finish it)"
                 break
             fh.seek(pos + 9)
             body = fh.read(length)
@@ -467,17 +529,9 @@ def _read_file(path, decode=None):
             except _Damaged as exc:
                 r.damage.append({"offset": pos, "bytes": 9 + length, "problem": str(exc)})
             pos = end
+            yield pos
         if r.finished and fh.read(8) != MAGIC:
-            stop_reason = "end magic missing"
-    if not r.channels:
-        if r.damage:
-            d = r.damage[0]
-            raise RigInputError(path, f"corrupt MCAP data at byte {d['offset']}: "
-                                      f"{d['problem']}; no channel could be read")
-        raise RigInputError(path, "no readable channels (truncated before the first chunk)")
-    return RigLog(path=path, finished=r.finished and not stop_reason and not r.damage,
-                  channels=r.channels, metadata=r.metadata, stop_reason=stop_reason,
-                  damage=r.damage)
+            r.stop_reason = "end magic missing"
 
 
 def _ends_with_magic(fh, size):
