@@ -344,7 +344,7 @@ def test_status_shows_the_safety_inputs_faults_by_kind_and_an_estop_while_safe(t
     assert after["state"] == "safe" and after["safe_reason"] == "interlock_open door_closed"
     assert after["faults_by_kind"] == {"interlock_open": 1}
     assert after["cycles"] == pytest.approx(350, abs=1)
-    ev = [(round(t * 1e-9, 3), e["kind"], e["detail"])
+    ev = [(round((t - log.loop_offset_ns) * 1e-9, 3), e["kind"], e["detail"])
           for t, e in zip(log.topic("/rig/events").times_ns, log.topic("/rig/events").payloads)]
     assert (0.3, "bench_io", "E-stop opened while safe (interlock_open door_closed)") in ev
     # the E-stop changed no state: the last is the interlock's

@@ -85,13 +85,15 @@ def bench(tmp_path, duration=1.0, at=(), scenario=None, calibration=None, sample
 
 def states(log):
     ev = log.topic("/rig/events")
-    return [(round(t * 1e-9, 6), e["detail"]) for t, e in zip(ev.times_ns, ev.payloads)
+    off = log.loop_offset_ns          # the loop's own time: what the requests were made at
+    return [(round((t - off) * 1e-9, 6), e["detail"]) for t, e in zip(ev.times_ns, ev.payloads)
             if e["kind"] == "state"]
 
 
 def commands(log):
     c = log.topic("/rig/commands")
-    return [(t * 1e-9, tuple(p[k] for k in ("right_meter_in_valve_frac",
+    off = log.loop_offset_ns
+    return [((t - off) * 1e-9, tuple(p[k] for k in ("right_meter_in_valve_frac",
                                             "right_meter_out_valve_frac",
                                             "left_meter_in_valve_frac",
                                             "left_meter_out_valve_frac", "load_valve_frac")),
@@ -122,7 +124,8 @@ def test_enable_disable_enable(tmp_path):
     status = replies[0.45]
     values = status.pop("values")
     sensors = log.topic("/rig/sensors")
-    k = max(i for i, t in enumerate(sensors.times_ns) if t <= round(status["t_s"] * 1e9))
+    k = max(i for i, t in enumerate(sensors.times_ns)
+            if t - log.loop_offset_ns <= round(status["t_s"] * 1e9))
     logged = sensors.payloads[k]
     assert set(values) == set(logged) - {"cycle"}
     assert values == {name: pytest.approx(logged[name], rel=1e-9) for name in values}
@@ -433,3 +436,44 @@ def test_rig_calibrate_tare_on_the_simulated_plant_writes_the_file(tmp_path):
     # test, which takes it off against the plant's truth)
     assert e.offset == pytest.approx(-0.2, abs=0.03) and e.made_by == "A. Operator"
     assert f"wrote {out}" in r.stdout
+
+
+def test_a_bench_log_s_times_are_unix_time_with_the_loop_s_in_each_publish_time(tmp_path):
+    """On the bench the log's times are Unix ns (two stations' logs line up, Foxglove
+    shows the date): the loop's clock plus one offset for the run, so they never step; each
+    message's publish time keeps the loop's own (what the daemon's replies speak). The
+    exports keep the real date, and the archive's UTC column is the log time itself."""
+    import time
+
+    import can as pycan
+    from mcap.reader import make_reader
+
+    from rig.logs.export import date_offset_ns, export
+    before = time.time_ns()
+    _, log, replies = bench(tmp_path, duration=0.3, at=[(0.1, "status")])
+    after = time.time_ns()
+    off = log.loop_offset_ns
+    assert before <= log.start_ns <= after          # logged at the run's start, in Unix time
+    path = next(tmp_path.glob("operator-*.mcap"))
+    with open(path, "rb") as fh:
+        pairs = [(m.log_time, m.publish_time) for _, _, m in make_reader(fh).iter_messages()]
+    assert pairs and all(lt - pt == off for lt, pt in pairs)
+    assert min(pt for _, pt in pairs) < 1e9 * 10       # the lockstep clock's seconds
+    # the status at 0.1 s names the loop's time: a sensors message was published then
+    t_s = replies[0.1]["t_s"]
+    sensors_pub = {pt for lt, pt in pairs}
+    assert round(t_s * 1e9) in sensors_pub
+    # a log time is its own date: the offset from log time to Unix time is what start_utc's
+    # microseconds (below 1000 ns) and log_time_at_start_s as a double (its last bit at
+    # 1.8e9 s: 238 ns, so 119 ns rounded) can say of the one instant they were taken
+    assert abs(date_offset_ns(log)) <= 1000 + 119
+    out = tmp_path / "dated.asc"
+    export(path, out)
+    first = next(iter(pycan.ASCReader(str(out), relative_timestamp=False))).timestamp
+    assert abs(first - log.start_ns * 1e-9) < 0.002
+    pq = pytest.importorskip("pyarrow.parquet")
+    export(path, tmp_path / "run.parquet")
+    table = pq.read_table(tmp_path / "run.parquet" / "sensors.parquet")
+    utc = table.column("log_time_utc").cast("int64").to_pylist()
+    ns = table.column("log_time_ns").to_pylist()
+    assert all(u - n == date_offset_ns(log) for u, n in zip(utc, ns))

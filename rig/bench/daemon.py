@@ -15,6 +15,7 @@ reopened with exponential back-off.
 import datetime
 import signal
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -228,7 +229,13 @@ class BenchDaemon:
             raise
         for w in warnings:
             print(f"rig run: warning: {w}", file=sys.stderr)
-        meta = ch.run_metadata(setup, "bench", log_time_at_start_s=self.clock.now(),
+        # the log's times are Unix ns (two stations' logs line up, Foxglove shows dates):
+        # the loop's clock plus one offset taken now, so that they never step
+        loop_now_s = self.clock.now()
+        unix_ns = time.time_ns()
+        offset_ns = unix_ns - int(round(loop_now_s * 1e9))
+        meta = ch.run_metadata(setup, "bench", log_time_at_start_s=loop_now_s,
+                               log_time_offset_ns=offset_ns, start_unix_ns=unix_ns,
                                unit=self.unit,
                                interface=setup.bench.can.interface,
                                channel=setup.bench.can.channel,
@@ -250,7 +257,8 @@ class BenchDaemon:
             # small batches: pickling one costs the cycle that hands it over ~0.1 ms, where
             # a replay's 2000 records would cost a bench cycle over a millisecond
             log = McapLog(self.log_path, ch.channels_for(setup), meta, setup.bench.log,
-                          rotate=True, batch_records=250, live=self.live)
+                          rotate=True, batch_records=250, live=self.live,
+                          log_time_offset_ns=offset_ns)
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)
             server = None

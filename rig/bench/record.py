@@ -218,7 +218,7 @@ def write_outputs(plan, record, out, runs=None):
     """record.json, junit.xml and report.html in the run's folder, each complete or not
     at all. runs: the PlanRunner's {step index: StepRun}, whose logs are read already."""
     from rig.bench.report import junit, report_html, step_plot
-    from rig.logs.reader import read_log
+    from rig.logs.columns import open_log
     from rig.outputs import write_text_output
     from rig.strict_json import dumps
     write_text_output(out / "record.json", "--out",
@@ -229,7 +229,7 @@ def write_outputs(plan, record, out, runs=None):
         if row["log"]:
             log = getattr((runs or {}).get(st.index), "read", None)
             try:
-                log = log or read_log(out / row["log"])
+                log = log or open_log(out / row["log"])
             except RigInputError:
                 continue           # an unreadable log has no figure; its step says why
             plots[row["name"]] = step_plot(log, plot_specs(st), f"{st.index + 1}. "

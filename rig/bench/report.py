@@ -206,12 +206,12 @@ def step_plot(log, specs, title):
     import matplotlib.pyplot as plt
 
     from rig.errors import RigInputError
-    from rig.logs.inspect import signal
+    from rig.logs.inspect import decimated
     from rig.outputs import quiet_glyphs
     series = []
     for spec in specs:
-        try:
-            series.append((spec,) + signal(log, spec))
+        try:       # decimated to the figure's pixels: a soak's step plots like a minute's
+            series.append((spec,) + decimated(log, spec)[:3])
         except RigInputError:
             continue          # a signal this log lacks: the others are plotted
     if not series:

@@ -288,7 +288,7 @@ class PlanRunner:
             tare_offsets,
             write_calibration,
         )
-        from rig.logs.reader import read_log
+        from rig.logs.columns import open_log
         from rig.studies.measures import measure
         run = StepRun()
         self.runs[st.index] = run
@@ -337,7 +337,7 @@ class PlanRunner:
                               self.operator_name, 1.0)
             self.calibration = read_calibration(path, sensor_spans(st.setup))
             run.offsets = offsets
-        log = run.read = read_log(log_path)
+        log = run.read = open_log(log_path)
         # the measures see the state the step ended in, before the rig was put safe
         result = StepResult(run.final_state, run.fault_count)
         for m in s.measures:

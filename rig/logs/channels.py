@@ -62,12 +62,50 @@ WALL_CLOCK_FIELDS = {TIMING.topic: ("compute_s",), EVENTS.topic: ("utc",)}
 
 
 def utc_anchor(meta):
-    """(the run's start as a UTC datetime, the log time then, s) from a log's metadata
-    (run_metadata's rig.run): what turns a log time into a date."""
+    """(the run's start as a UTC datetime, the loop's own time then, s) from a log's
+    metadata (run_metadata's rig.run): what turns the loop's time into a date. On the bench
+    the log's times are the loop's (monotonic) plus rig.run's log_time_offset_ns."""
     import datetime
     run = meta["rig.run"]
+    offset_s = int(run.get("log_time_offset_ns", "0")) * 1e-9
     return (datetime.datetime.fromisoformat(run["start_utc"]),
-            float(run["log_time_at_start_s"]))
+            float(run["log_time_at_start_s"]) - offset_s)
+
+
+def loop_time_offset_ns(meta):
+    """What the writer added to the loop's clock for the log's times (a bench log's Unix
+    time less its monotonic time at the start; 0 for a replay or an older log): log time -
+    this = the loop's own time, which the daemon's replies (t_s) and each message's
+    publish time speak."""
+    run = meta.get("rig.run", {})
+    try:
+        return int(run.get("log_time_offset_ns", "0")) if isinstance(run, dict) else 0
+    except (TypeError, ValueError):
+        return 0
+
+
+def date_offset_ns(log):
+    """date_offset_s in integer nanoseconds, exact: start_utc (to its microsecond) less
+    log_time_at_start_s rounded to the nanosecond."""
+    import datetime
+    import math
+
+    from rig.errors import RigInputError
+    run = log.metadata.get("rig.run", {})
+    start, base = run.get("start_utc"), run.get("log_time_at_start_s")
+    if start is None and base is None:
+        return None
+    try:
+        when = datetime.datetime.fromisoformat(start)
+        base = float(base)
+    except (TypeError, ValueError):
+        raise RigInputError(log.path, f"rig.run: start_utc {start!r} / log_time_at_start_s "
+                                      f"{base!r} are not a UTC time and a number") from None
+    if when.tzinfo is None or not math.isfinite(base) or abs(base) > 1.0e10:
+        raise RigInputError(log.path, "rig.run: start_utc needs its time zone and "
+                                      "log_time_at_start_s a finite time")
+    epoch = datetime.datetime(1970, 1, 1, tzinfo=datetime.UTC)
+    return (when - epoch) // datetime.timedelta(microseconds=1) * 1000 - round(base * 1e9)
 
 
 def versions():
@@ -82,20 +120,29 @@ def versions():
     return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 
-def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, **run):
+def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, log_time_offset_ns=0,
+                 start_unix_ns=None, **run):
     """Metadata records of a log: the full configuration, the versions, the run and its
     provenance (rig.provenance: commit, dirty tree, configuration files' SHA-256, and
     unit = {"dut", "operator", "station"} where given).
 
     Traceability: `start_utc` is the wall-clock (UTC) time of the run's start and
-    `log_time_at_start_s` the log's own time base (a replay's virtual time, a bench's
-    monotonic clock) at that moment, taken together, so that any log time t is the date
-    start_utc + (t - log_time_at_start_s)."""
+    `log_time_at_start_s` the log's own time base at that moment, taken together, so that
+    any log time t is the date start_utc + (t - log_time_at_start_s). A replay's log time
+    is its virtual time (from 0). A bench's is Unix time in ns, as Foxglove and other
+    stations' logs read it: the loop's monotonic clock plus `log_time_offset_ns` (Unix less
+    monotonic at the start, one constant for the run, so the times never step), which the
+    writer adds; each message's publish time keeps the monotonic time itself.
+    log_time_at_start_s: the loop's own time at the start (the offset is added here);
+    start_unix_ns: the Unix time taken with it (default: now), so that the two agree to the
+    microsecond start_utc keeps."""
     import datetime
 
     from rig.provenance import provenance
     from rig.strict_json import dumps
-    start = datetime.datetime.now(datetime.UTC)
+    start = datetime.datetime.now(datetime.UTC) if start_unix_ns is None else \
+        datetime.datetime(1970, 1, 1, tzinfo=datetime.UTC) + datetime.timedelta(
+            microseconds=start_unix_ns // 1000)
     prov = provenance(setup, **(unit or {}))
     # MCAP metadata holds strings: the hashes as one JSON object, a dirty flag not known
     # as "unknown", a unit, operator or station not given as "none"
@@ -106,7 +153,12 @@ def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, **run):
             "rig.provenance": prov,
             "rig.run": {"kind": kind, "article": setup.article_name, **run,
                         "start_utc": start.isoformat(timespec="microseconds"),
-                        "log_time_at_start_s": repr(float(log_time_at_start_s)),
+                        "log_time_at_start_s": repr(
+                            float(log_time_at_start_s) if not log_time_offset_ns else
+                            (round(float(log_time_at_start_s) * 1e9) + log_time_offset_ns)
+                            / 1e9),
+                        **({"log_time_offset_ns": str(int(log_time_offset_ns))}
+                           if log_time_offset_ns else {}),
                         "rate_hz": setup.bench.loop.rate_hz,
                         "bus_load_percent": f"{100 * setup.bus_load:.1f}",
                         "transport_delay_s": f"{setup.transport_delay_s:.6g}"}}

@@ -188,6 +188,13 @@ class LogFile:
     def indexed(self):
         return all(f.summary is not None for f, _ in self._parts)
 
+    loop_offset_ns = _reader.RigLog.loop_offset_ns
+
+    @property
+    def channels(self):
+        """The topics, by the dict reader's name for them."""
+        return self.topics
+
     @property
     def message_count(self):
         return sum(t.count for t in self.topics.values())

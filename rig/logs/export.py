@@ -32,12 +32,13 @@ count in the file, or the export is refused and OUT left as it was (rig.outputs)
 import json
 import math
 import xml.etree.ElementTree as ET
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, datetime
 from hashlib import md5
 from pathlib import Path
 
 from rig.canbus.codec import FD_LENGTHS
 from rig.errors import RigInputError
+from rig.logs.channels import date_offset_ns
 from rig.logs.fields import si_unit
 from rig.logs.inspect import typed_provenance
 from rig.logs.reader import read_log
@@ -102,26 +103,6 @@ def date_offset_s(log):
     and log_time_at_start_s; None for a log that does not record them."""
     ns = date_offset_ns(log)
     return None if ns is None else ns * 1e-9
-
-
-def date_offset_ns(log):
-    """date_offset_s in integer nanoseconds, exact: start_utc (to its microsecond) less
-    log_time_at_start_s rounded to the nanosecond."""
-    run = log.metadata.get("rig.run", {})
-    start, base = run.get("start_utc"), run.get("log_time_at_start_s")
-    if start is None and base is None:
-        return None
-    try:
-        when = datetime.fromisoformat(start)
-        base = float(base)
-    except (TypeError, ValueError):
-        raise RigInputError(log.path, f"rig.run: start_utc {start!r} / log_time_at_start_s "
-                                      f"{base!r} are not a UTC time and a number") from None
-    if when.tzinfo is None or not math.isfinite(base) or abs(base) > 1.0e10:
-        raise RigInputError(log.path, "rig.run: start_utc needs its time zone and "
-                                      "log_time_at_start_s a finite time")
-    epoch = datetime(1970, 1, 1, tzinfo=UTC)
-    return (when - epoch) // timedelta(microseconds=1) * 1000 - round(base * 1e9)
 
 
 def _frame_item(item, by_id):
@@ -357,23 +338,45 @@ def write_mf4(log, msgs, db, dbc_text, path, progress=False):
 
 def write_topics_csv(log, topics, path):
     """Chosen topics in one CSV joined on log time: log_time_s, then TOPIC.FIELD columns
-    (empty where a topic has no message at that time)."""
+    (empty where a topic has no message at that time). Streamed: the topics' blocks
+    merged in time order, a row at a time (a message that shares its time with an earlier
+    one of its topic gets a row of its own)."""
     import csv
+    import heapq
+
+    from rig.logs.fields import seconds_text
+    from rig.logs.inspect import as_columns
+    log = as_columns(log)
     chans = [log.topic(t) for t in topics]
-    rows = {}
-    for i, ch in enumerate(chans):
-        for t, p in zip(ch.times_ns, ch.payloads):
-            rows.setdefault(t, [None] * len(chans))[i] = p
     tables = value_tables(log)
+
+    def rows_of(i, ch):
+        for b in log.blocks(ch.topic):
+            cols = [b.columns[f].tolist() for f in ch.fields]
+            for t, *values in zip(b.t_ns.tolist(), *cols):
+                yield t, i, values
     with open(path, "x", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["log_time_s"] + [f"{ch.topic}.{c}" for ch in chans
                                      for c in with_value_names(ch.fields, tables)])
-        for t in sorted(rows):
-            out = [f"{t * 1e-9:.9f}"]
-            for ch, p in zip(chans, rows[t]):
-                out += named_values(p, ch.fields, tables)
-            w.writerow(out)
+        row, row_t = None, None
+        for t, i, values in heapq.merge(*(rows_of(i, ch) for i, ch in enumerate(chans)),
+                                        key=lambda r: r[0]):
+            if row is not None and (t != row_t or row[i] is not None):
+                _write_joined(w, row_t, row, chans, tables, seconds_text)
+                row = None
+            if row is None:
+                row, row_t = [None] * len(chans), t
+            row[i] = dict(zip(chans[i].fields, (None if v != v else v for v in values)))
+        if row is not None:
+            _write_joined(w, row_t, row, chans, tables, seconds_text)
+
+
+def _write_joined(w, t, row, chans, tables, seconds_text):
+    out = [seconds_text(t)]
+    for ch, p in zip(chans, row):
+        out += named_values(p, ch.fields, tables)
+    w.writerow(out)
 
 
 def export(log_path, out_path, topics=(), progress=False):
@@ -390,7 +393,8 @@ def export(log_path, out_path, topics=(), progress=False):
         return write_parquet(log_path, out_path, progress)
     check_output_path(out_path, "OUT")
     if suffix == ".csv":
-        log = read_log(log_path, decode=None)
+        from rig.logs.columns import open_log
+        log = open_log(log_path)
         topics = list(topics) or ["/rig/sensors", "/rig/commands"]
         for t in topics:
             log.topic(t)             # an unknown topic is refused before anything is written

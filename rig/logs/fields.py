@@ -76,3 +76,12 @@ def axis_label(field):
     """A plot's axis label: the quantity and its display unit."""
     factor, label = display_unit(field)
     return f"{quantity(field)} [{label}]" if label else field
+
+
+def seconds_text(t_ns):
+    """A log time (integer ns) as seconds with nine decimals, exactly: a bench log's Unix
+    times (1.8e18 ns) lose their microseconds to a float."""
+    t_ns = int(t_ns)
+    sign = "-" if t_ns < 0 else ""
+    whole, frac = divmod(abs(t_ns), 1_000_000_000)
+    return f"{sign}{whole}.{frac:09d}"

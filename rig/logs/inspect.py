@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import RigInputError
-from rig.logs.fields import axis_label, resolve_field, unit_suffix
+from rig.logs.fields import axis_label, resolve_field, seconds_text, unit_suffix
 from rig.outputs import save_figure
 
 SUMMARY_TOPICS = ("/rig/events", "/rig/loop_timing", "/can/rx")
@@ -278,7 +278,7 @@ def write_csv(log, topic, out, start_ns=None, end_ns=None, progress=None):
             if f in tables:
                 table = tables[f]
                 cols.append([table.get(x, "") if type(x) is int else "" for x in c.tolist()])
-        times = [f"{t * 1e-9:.9f}" for t in b.t_ns.tolist()]
+        times = [seconds_text(t) for t in b.t_ns.tolist()]
         writer.writerows(zip(times, *cols))
         if progress is not None:
             progress(len(b))
@@ -428,7 +428,7 @@ def time_arg(log, text, what):
         return log.start_ns + int(round(x * 1e9))
     import datetime
 
-    from rig.logs.export import date_offset_ns
+    from rig.logs.channels import date_offset_ns
     try:
         when = datetime.datetime.fromisoformat(text.replace("Z", "+00:00"))
     except ValueError:

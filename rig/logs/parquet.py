@@ -71,8 +71,8 @@ def write_parquet(log_path, out_path, progress=False):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from rig.logs.channels import date_offset_ns
     from rig.logs.columns import open_log
-    from rig.logs.export import date_offset_ns
     out_path = _check_out(out_path)
     log = open_log(log_path)
     offset_ns = date_offset_ns(log)

@@ -125,6 +125,12 @@ class RigLog:
     def message_count(self):
         return sum(c.count for c in self.channels.values())
 
+    @property
+    def loop_offset_ns(self):
+        """Log time less the loop's own time (rig.logs.channels.loop_time_offset_ns)."""
+        from rig.logs.channels import loop_time_offset_ns
+        return loop_time_offset_ns(self.metadata)
+
     def config(self, name):
         """The configuration document `name` (bench.toml, plant.toml, ...) of the run, from
         the log's rig.config metadata, as a dict; None where the log has none. Anything
@@ -323,6 +329,10 @@ def series(log, topic, fields):
     missing = [f for f in fields if ch is None or f not in ch.fields]
     if missing:
         raise LookupError(f"the log has no {topic} {missing[0]}")
+    if hasattr(log, "blocks"):          # a rig.logs.columns.LogFile: the columns read
+        b = log.read(topic, tuple(fields))
+        return (b.t_ns - log.start_ns) * 1e-9, {f: b.columns[f].astype(float)
+                                                 for f in fields}
     t = (np.array(ch.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
     return t, {f: np.array([p[f] for p in ch.payloads], dtype=float) for f in fields}
 

@@ -83,7 +83,7 @@ class McapLog:
     """
 
     def __init__(self, path, channels, metadata, settings=None, *, rotate=False,
-                 batch_records=2000, chunk_size=1 << 20, live=None):
+                 batch_records=2000, chunk_size=1 << 20, live=None, log_time_offset_ns=0):
         """settings: the bench's validated [log] section (rig.config.tables.LogSection;
         None: its defaults), whose encoding and flush interval every log follows; rotate:
         the bench daemon's log, also split and stopped at low disk space as the section
@@ -127,6 +127,7 @@ class McapLog:
         self._send({"path": os.path.abspath(self.path),     # the writer may be older than a chdir
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "chunk_size": chunk_size, "log": log,
+                    "log_time_offset_ns": int(log_time_offset_ns),
                     "live": None if live is None else (live.host, live.port)})
         if live is not None:
             self._await_live()

@@ -70,11 +70,14 @@ def fast_writer_class():
             stream.finish_record()
 
     class FastWriter(Writer):
-        def add_batch(self, batch, channel_ids, encoders, sequences, publish=None):
-            """batch: (channel index, log time in ns, values) records; channel_ids[i] and
+        def add_batch(self, batch, channel_ids, encoders, sequences, publish=None,
+                      offset_ns=0):
+            """batch: (channel index, loop time in ns, values) records; channel_ids[i] and
             encoders[i] (values -> bytes) of channel index i; sequences[i]: the last
-            sequence number used on it (advanced here). publish(i, data, t_ns), if given,
-            gets every message as it is written (the live view)."""
+            sequence number used on it (advanced here). Each message's log time is its
+            loop time plus offset_ns (a bench's Unix time), its publish time the loop
+            time itself. publish(i, data, log time), if given, gets every message as it
+            is written (the live view)."""
             cb = self._Writer__chunk_builder
             limit = self._Writer__chunk_size
             indices = cb.message_indices
@@ -88,11 +91,12 @@ def fast_writer_class():
                 index = indices.get(cid)
                 if index is None:
                     index = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
-                index.records.append((t_ns, tell()))
-                write(head(0x05, 22 + len(data), cid, seq, t_ns, t_ns))
+                log_ns = t_ns + offset_ns
+                index.records.append((log_ns, tell()))
+                write(head(0x05, 22 + len(data), cid, seq, log_ns, t_ns))
                 write(data)
                 if publish is not None:
-                    publish(idx, data, t_ns)
+                    publish(idx, data, log_ns)
                 if tell() > limit:
                     self._Writer__finalize_chunk()
                     buf = cb.record_writer._buffer       # a new buffer per chunk
@@ -255,7 +259,8 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
                 seg = _Segment(segment_path(path, index), channels, setup, index)
             if seg.first_ns is None:
                 seg.first_ns = batch[0][1]
-            seg.writer.add_batch(batch, seg.ids, encoders, seq, publish)   # the same bytes live
+            seg.writer.add_batch(batch, seg.ids, encoders, seq, publish,   # the same bytes live
+                                 setup.get("log_time_offset_ns", 0))
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 seg.writer.flush()

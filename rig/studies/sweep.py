@@ -50,7 +50,7 @@ def run_case(spec, log_dir):
     import tempfile
 
     from rig.config import RigSetup, parse_overrides
-    from rig.logs.reader import read_log
+    from rig.logs.columns import open_log
     from rig.sim.replay import replay
     t0 = time.perf_counter()
     row = {"index": spec["index"], "id": spec["id"], "case": spec["case"],
@@ -63,7 +63,7 @@ def run_case(spec, log_dir):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run.mcap"
             result = replay(setup, out)
-            log = read_log(out)
+            log = open_log(out)
             row["measures"] = compute(spec["measures"], log, result, setup)
             for name, lim in spec["limits"].items():
                 row["verdicts"][name] = meets_limit(row["measures"].get(name), lim)
