@@ -268,6 +268,21 @@ def test_a_split_run_with_a_file_missing_is_read_with_the_gap_reported(two_runs,
     assert "files 0001" not in out.err and "file 0001 of the run missing" in out.err
 
 
+def test_a_split_run_exports_as_one_parquet_dataset(two_runs, tmp_path):
+    """The Parquet archive of a split run: a file a topic holding every file's messages in
+    order, the same as the run read whole."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    from rig.logs.export import export
+    (a, files), _ = two_runs
+    export(a, tmp_path / "run.parquet")
+    whole = read_log(a)
+    table = pq.read_table(tmp_path / "run.parquet" / "sensors.parquet")
+    assert table.column("log_time_ns").to_pylist() == whole.channels["/rig/sensors"].times_ns
+    assert sum(_read_file(f).channels["/rig/sensors"].count for f in files) == table.num_rows
+    assert table.column("load_pressure_pa").to_pylist() == [
+        p["load_pressure_pa"] for p in whole.channels["/rig/sensors"].payloads]
+
+
 def test_a_split_run_is_the_files_that_say_they_are_it(two_runs, tmp_path):
     """A run's files are read by what they say of themselves (rig.segment: the run's name
     and their place in it; rig.run: the same run), not by their names: copies of its own

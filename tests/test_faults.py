@@ -46,7 +46,9 @@ def bench_run(tmp_path, duration=1.0, tamper=None, tamper_rx=None, hooks=(), bus
 
 def events(log):
     ev = log.topic("/rig/events")
-    return [(t * 1e-9, e["kind"], e["detail"]) for t, e in zip(ev.times_ns, ev.payloads)]
+    off = log.loop_offset_ns              # the loop's own time: what the faults are set at
+    return [((t - off) * 1e-9, e["kind"], e["detail"]) for t, e in zip(ev.times_ns,
+                                                                       ev.payloads)]
 
 
 def trips(log):
@@ -55,7 +57,7 @@ def trips(log):
 
 def commands_after(log, t0):
     c = log.topic("/rig/commands")
-    return [p for t, p in zip(c.times_ns, c.payloads) if t * 1e-9 > t0]
+    return [p for t, p in zip(c.times_ns, c.payloads) if (t - log.loop_offset_ns) * 1e-9 > t0]
 
 
 def assert_safe_commands(log, t0):
@@ -152,7 +154,8 @@ def test_rack_beyond_end_stop(tmp_path):
     (t_trip, detail), = trips(log)[:1]
     assert detail == "safe: rack_end_stop"
     sens = log.topic("/rig/sensors")
-    first_beyond = next(t * 1e-9 for t, p in zip(sens.times_ns, sens.payloads)
+    first_beyond = next((t - log.loop_offset_ns) * 1e-9 for t, p in zip(sens.times_ns,
+                                                                         sens.payloads)
                         if abs(p["rack_position_m"]) > 1.5e-3)
     assert t_trip == pytest.approx(first_beyond, abs=1e-9)
 
@@ -284,7 +287,8 @@ def test_chamber_pressure_above_limit(tmp_path):
     (t_trip, detail), = trips(log)[:1]
     assert detail == "safe: pressure_limit"
     sens = log.topic("/rig/sensors")
-    first_over = next(t * 1e-9 for t, p in zip(sens.times_ns, sens.payloads)
+    first_over = next((t - log.loop_offset_ns) * 1e-9 for t, p in zip(sens.times_ns,
+                                                                       sens.payloads)
                       if max(p["right_chamber_pressure_pa"], p["left_chamber_pressure_pa"]) > 80e5)
     assert t_trip == pytest.approx(first_over, abs=1e-9)
     assert_safe_commands(log, t_trip)

@@ -145,24 +145,75 @@ def test_a_port_in_use_is_one_line_and_no_log(tmp_path):
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_the_shipped_foxglove_layout_plots_signals_the_rig_logs():
-    """Every message path of the layout names a topic and field of the article's log."""
-    from pathlib import Path
+@pytest.mark.parametrize("article", ["closed_centre_ehps", "hps_variable_ratio",
+                                     "steering_unit_end_stop", "wheel_loader_osp"])
+def test_each_article_s_foxglove_layout_is_current_and_plots_what_its_log_holds(article):
+    """config/<article>/foxglove.json is what tools/foxglove_layouts.py makes of the
+    article now (its DBC's channels, its plans' plots), and every series it plots or
+    renders is a topic and field of the article's bench log, read off the log's own
+    channels here; each plan step that names a plot has a panel."""
+    import tomllib
 
+    pytest.importorskip("foxglove.layouts")
+    from rig.config import RigSetup
+    from rig.config.articles import default_bench, default_scenario
     from rig.logs import channels as ch
-    root = Path(__file__).resolve().parents[1]
-    layout = json.loads((root / "config/foxglove/closed_centre_ehps_layout.json").read_text())
-    fields = {c.topic: set(c.fields) for c in ch.channels_for(make_setup(STEP))}
-    paths = []
-    for _panel, cfg in layout["configById"].items():
-        paths += [p["value"] for p in cfg.get("paths", ())]
-        if "topicPath" in cfg:
-            assert cfg["topicPath"] in fields
-    assert len(paths) >= 15
-
-    def panels(node):
-        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
-    assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
+    from rig.logs.layout import layout_paths
+    from tests.conftest import ROOT
+    from tools.foxglove_layouts import layout_json
+    path, text = layout_json(article)
+    assert path == ROOT / "config" / article / "foxglove.json"
+    assert path.read_text() == text, "stale: run tools/foxglove_layouts.py"
+    doc = json.loads(text)
+    assert doc["version"] == 1
+    bench = default_bench(article)
+    fields = {c.topic: set(c.fields) for c in ch.channels_for(RigSetup(bench,
+                                                                       default_scenario(bench)))}
+    paths, panels = layout_paths(doc)
+    assert {"Plot", "StateTransitions", "Log"} <= set(panels)
     for p in paths:
+        if p == ch.FOXGLOVE_LOG_TOPIC:
+            continue
         topic, field = p.rsplit(".", 1)
         assert field in fields[topic], p
+    measured = {p.rsplit(".", 1)[1] for p in paths if p.startswith("/rig/sensors.")}
+    assert measured == fields["/rig/sensors"] - {"cycle"}
+    titles = json.dumps(doc)
+    for plan in (bench.parent / "plans").glob("*.toml"):
+        for step in tomllib.loads(plan.read_text())["steps"]:
+            if step.get("plot"):
+                assert f': {step["name"]}"' in titles, (plan.name, step["name"])
+
+
+def test_the_events_are_foxglove_log_messages_too(tmp_path):
+    """/rig/log holds every event again as foxglove.Log: at the event's log time, its
+    timestamp that time, a trip an error and the rest information; its schema has the
+    fields of Foxglove's own (foxglove-sdk's protobuf descriptor of foxglove.Log, read
+    here)."""
+    from foxglove.messages import Log
+    from google.protobuf import descriptor_pb2
+    from mcap.reader import make_reader
+
+    from rig.logs import channels as ch
+    out = tmp_path / "estop.mcap"
+    replay(make_setup(STEP, **{"scenario.duration_s": 0.6, "scenario.bench.estop_at_s": 0.3}),
+           out)
+    log = read_log(out)
+    ev, fx = log.topic("/rig/events"), log.topic(ch.FOXGLOVE_LOG_TOPIC)
+    assert fx.times_ns == ev.times_ns and len(ev.payloads) >= 3
+    for t, e, m in zip(ev.times_ns, ev.payloads, fx.payloads):
+        assert m["timestamp"] == {"sec": t // 10**9, "nsec": t % 10**9}
+        assert m["message"] == f"{e['detail']} [{e['state']}]"
+        assert m["name"] == f"rig.{e['kind']}"
+        trip = e["kind"] == "state" and e["detail"].startswith("safe: ") and \
+            e["detail"] != "safe: shutdown"
+        assert m["level"] == (4 if trip else 2 if e["kind"] in ("state", "operator") else 3)
+    assert any(m["level"] == 4 for m in fx.payloads)          # the E-stop's trip
+    with open(out, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    (schema,) = [summary.schemas[c.schema_id] for c in summary.channels.values()
+                 if c.topic == ch.FOXGLOVE_LOG_TOPIC]
+    assert schema.name == "foxglove.Log" and schema.encoding == "jsonschema"
+    fds = descriptor_pb2.FileDescriptorSet.FromString(Log.get_schema().data)
+    (theirs,) = [m for f in fds.file for m in f.message_type if m.name == "Log"]
+    assert set(json.loads(schema.data)["properties"]) == {f.name for f in theirs.field}

@@ -46,7 +46,8 @@ def test_the_same_run_reads_back_the_same_in_both_encodings(pair):
         cc = c.channels[topic]
         assert cc.encoding == ("cdr" if topic in binary else "json"), topic
         assert cj.times_ns == cc.times_ns
-        assert len(cj.payloads) == (500 if topic != "/rig/events" else len(cc.payloads))
+        assert len(cj.payloads) == (500 if topic not in ("/rig/events", "/rig/log")
+                                    else len(cc.payloads))
         assert _strip(cj.payloads, topic) == _strip(cc.payloads, topic), topic
         assert cc.fields == cj.fields and cc.malformed == 0
         # the integers stay integers (cycle, state), the rest doubles bit for bit

@@ -144,7 +144,8 @@ def test_nothing_lost_every_plant_frame_is_in_the_log(default_replay):
 
 def test_every_channel_has_a_schema_and_the_run_is_described(default_replay):
     _, log = default_replay
-    assert set(log.channels) == {c.topic for c in ch.channels_for(make_setup(), ())}
+    assert set(log.channels) == {c.topic for c in ch.channels_for(make_setup(), ())} | {
+        ch.FOXGLOVE_LOG_TOPIC}
     for c in log.channels.values():
         assert c.fields, c.topic
     assert log.finished

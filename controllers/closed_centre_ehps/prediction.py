@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.config import RigSetup, parse_overrides
-from rig.logs.reader import read_log
+from rig.logs.columns import open_log
 from rig.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 from rig.sim.replay import replay
 from rig_controllers.closed_centre_ehps.linear import PAPER_CASES, SteeringLoopModel
@@ -40,7 +40,7 @@ def predict_and_replay(bench, scenario, out_dir, extra=(), cases=PAPER_CASES, pr
         model = SteeringLoopModel(setup)
         path = Path(out_dir) / f"predict_{i}.mcap"
         replay(setup, path)
-        level, env = replay_envelope_by_torque(read_log(path, decode={"/rig/sensors"}))
+        level, env = replay_envelope_by_torque(open_log(path))
         for t in model.torque_levels(case):
             lin = model.margins(case, t)
             sel = np.abs(level - t) <= TORQUE_BAND_NM

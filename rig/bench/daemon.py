@@ -258,7 +258,7 @@ class BenchDaemon:
             # a replay's 2000 records would cost a bench cycle over a millisecond
             log = McapLog(self.log_path, ch.channels_for(setup), meta, setup.bench.log,
                           rotate=True, batch_records=250, live=self.live,
-                          log_time_offset_ns=offset_ns)
+                          log_time_offset_ns=offset_ns, attachments=ch.attachments(setup))
             if self.on_live is not None and log.live_url is not None:
                 self.on_live(log.live_url)
             server = None

@@ -46,6 +46,76 @@ CAN_TX = Channel("/can/tx", ("items",), ("array",), item_fields=("id", "data"),
                  description="Every frame sent in the cycle: id, hex data")
 
 
+# Foxglove's log message (its Log panel), in Foxglove's JSON schema for it (foxglove.Log of
+# the foxglove-sdk schemas): every /rig/events record again, written by the log writer with
+# the log time as its timestamp
+FOXGLOVE_LOG_TOPIC = "/rig/log"
+FOXGLOVE_LOG_SCHEMA = {
+    "title": "foxglove.Log", "description": "A log message", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time", "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
+            "description": "Timestamp of log message"},
+        "level": {"title": "foxglove.LogLevel", "description": "Log level", "oneOf": [
+            {"title": t, "const": i} for i, t in enumerate(
+                ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"))]},
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}},
+    "required": ["timestamp", "level", "message", "name", "file", "line"]}
+INFO, WARNING, ERROR = 2, 3, 4
+
+
+def log_level(kind, detail):
+    """The Foxglove log level of an event: a trip to safe (the E-stop, a receive fault, a
+    limit) an error, a receive fault or a bench input's change a warning, the rest (the
+    states on the way, the operator's requests, a shutdown) information."""
+    if kind == "state" and isinstance(detail, str) and detail.startswith("safe: ") \
+            and detail != "safe: shutdown":
+        return ERROR
+    if kind in ("rx_fault", "bench_io", "fault"):
+        return WARNING
+    return INFO
+
+
+def foxglove_log(log_ns, values):
+    """The foxglove.Log message (bytes) of an /rig/events record at log time log_ns."""
+    import orjson
+    kind, detail, state = values[0], values[1], values[2]
+    return orjson.dumps({"timestamp": {"sec": log_ns // 1_000_000_000,
+                                       "nsec": log_ns % 1_000_000_000},
+                         "level": log_level(kind, detail),
+                         "message": f"{detail} [{state}]", "name": f"rig.{kind}",
+                         "file": "", "line": 0})
+
+
+MEDIA_TYPES = {".toml": "application/toml", ".dbc": "text/plain", ".csv": "text/csv"}
+
+
+def attachments(setup):
+    """The run's configuration files as the log's attachments: [(name, media type, text)],
+    each file as it was read (its bytes checked against the SHA-256 taken when the setup
+    read it; a file changed since is left out, and its digest in rig.provenance says what
+    was read). Names as rig.provenance's config_sha256 gives them."""
+    import hashlib
+    from pathlib import Path
+
+    from rig.provenance import config_files
+    out = []
+    for (path, digest), name in zip(sorted(setup.file_sha256.items()), config_files(setup)):
+        try:
+            raw = Path(path).read_bytes()
+        except OSError:
+            continue
+        if hashlib.sha256(raw).hexdigest() != digest:
+            continue
+        out.append((name, MEDIA_TYPES.get(Path(path).suffix.lower(), "text/plain"),
+                    raw.decode("utf-8", errors="replace")))
+    return out
+
+
 def channels_for(setup, plant_truth=None):
     """The log's channels for this setup, in the order of the I_* indices; /plant/truth
     (the simulated plant's own state, replays only) where plant_truth names are given."""

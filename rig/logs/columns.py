@@ -22,9 +22,12 @@ write as null, is NaN in either encoding), a boolean bool, a string or anything 
 object array (None where a message lacks it). A payload that is not an object, or a CDR
 message of the wrong length or header, is malformed: counted in the topic, never a row.
 """
+import collections
 import math
+import os
 import struct
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +42,10 @@ ROS2_DTYPES = {"float64": "<f8", "float32": "<f4", "int64": "<i8", "uint64": "<u
 JSON_KINDS = {"integer": "int", "number": "float", "boolean": "bool", "string": "str"}
 MESSAGE_HEAD = 31      # opcode u8, length u64, channel u16, sequence u32, log and publish u64
 SCAN_BLOCK_ROWS = 8192
+# chunks read, decompressed and CRC-checked ahead of the decode, by this many threads: the
+# decompression is most of a read and zstd and zlib release the GIL; 4 chunks of ~1 MiB
+READERS = min(4, os.cpu_count() or 1)
+AHEAD = 4
 
 
 @dataclass
@@ -189,6 +196,18 @@ class LogFile:
         return all(f.summary is not None for f, _ in self._parts)
 
     loop_offset_ns = _reader.RigLog.loop_offset_ns
+
+    @property
+    def attachments(self):
+        """[{name, media_type, bytes}] of the attachments the summaries index (the run's
+        configuration files); a file without a summary lists none."""
+        out = []
+        for part, _ in self._parts:
+            for a in (part.summary.attachment_indexes if part.summary is not None else ()):
+                entry = {"name": a.name, "media_type": a.media_type, "bytes": a.data_size}
+                if entry not in out:
+                    out.append(entry)
+        return out
 
     @property
     def channels(self):
@@ -405,18 +424,34 @@ class _File:
         lo, hi = _range(start_ns, end_ns)
         names = tuple(fields) if fields is not None else t.fields
         tally = [0]
-        with self.path.open("rb") as fh:
-            for c in self.chunks:
-                if t.channel_id not in c.message_index_offsets or c.message_end_time < lo \
-                        or c.message_start_time > hi:
-                    continue
-                try:
+        chosen = [c for c in self.chunks if t.channel_id in c.message_index_offsets
+                  and c.message_end_time >= lo and c.message_start_time <= hi]
+
+        def load(c):
+            """(offsets of the topic's messages in the range, the chunk's records) or
+            (None, why) for a damaged chunk; (None, None) for none in the range. Runs in
+            a reader thread: reading, decompressing and the CRC release the GIL."""
+            try:
+                with self.path.open("rb") as fh:
                     index = self._index(fh, c, t.channel_id)
                     keep = (index[:, 0] >= lo) & (index[:, 0] <= hi)
                     if not keep.any():
-                        continue
-                    data = self._records(fh, c)
-                    block = self._decode(t, names, data, np.sort(index[keep, 1]), tally)
+                        return None, None
+                    return np.sort(index[keep, 1]), self._records(fh, c)
+            except _Bad as exc:
+                return None, str(exc)
+        with ThreadPoolExecutor(max_workers=READERS) as pool:
+            ahead = collections.deque(pool.submit(load, c) for c in chosen[:AHEAD])
+            for i, c in enumerate(chosen):
+                offsets, data = ahead.popleft().result()
+                if i + AHEAD < len(chosen):
+                    ahead.append(pool.submit(load, chosen[i + AHEAD]))
+                if offsets is None:
+                    if data is not None:
+                        self._damaged(c, data)
+                    continue
+                try:
+                    block = self._decode(t, names, data, offsets, tally)
                 except _Bad as exc:
                     self._damaged(c, str(exc))
                     continue

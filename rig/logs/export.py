@@ -129,38 +129,52 @@ def _frame_item(item, by_id):
 
 
 def frames(log, db):
+    """The log's CAN frames as a list (iter_frames), and how many items were malformed."""
+    tally = [0]
+    msgs = list(iter_frames(log, db, tally))
+    return msgs, tally[0]
+
+
+def iter_frames(log, db, tally):
     """The log's CAN frames as python-can Messages in time order (a cycle's received
-    frames before its sent ones), and how many items were malformed. Times are Unix times
-    where the log records its start (date_offset_s), else the log's own."""
+    frames before its sent ones), streamed a chunk of the log at a time; tally[0] counts
+    the malformed items. Times are Unix times where the log records its start
+    (date_offset_ns), else the log's own."""
+    import heapq
+
     import can
-    offset = date_offset_s(log)
-    offset_ns = round(offset * 1e9) if offset is not None else 0
+
+    from rig.logs.inspect import as_columns
+    log = as_columns(log)
+    offset_ns = date_offset_ns(log) or 0
     by_id = {m.frame_id: m for m in db.messages}
-    out, malformed = [], 0
-    for topic, is_rx in (("/can/rx", True), ("/can/tx", False)):
-        if topic not in log.channels:
-            continue
-        ch = log.channels[topic]
-        for t_ns, payload in zip(ch.times_ns, ch.payloads):
-            items = payload.get("items", ())
-            if not isinstance(items, list):
-                malformed += 1
-                continue
-            for item in items:
-                frame = _frame_item(item, by_id)
-                if frame is None:
-                    malformed += 1
+
+    def one(topic, is_rx):
+        order = 0 if is_rx else 1
+        for b in log.blocks(topic, ("items",)):
+            for t_ns, items in zip(b.t_ns.tolist(), b.columns["items"].tolist()):
+                if items is None:
                     continue
-                fid, data = frame
-                m = by_id.get(fid)
-                ext = m.is_extended_frame if m is not None else fid > 0x7FF
-                fd = (m.is_fd if m is not None else False) or len(data) > 8
-                out.append((t_ns, 0 if is_rx else 1, can.Message(
-                    timestamp=(t_ns + offset_ns) * 1e-9, arbitration_id=fid, data=data,
-                    is_extended_id=ext,
-                    is_fd=fd, bitrate_switch=fd, is_rx=is_rx, channel=0)))
-    out.sort(key=lambda x: (x[0], x[1]))
-    return [m for _, _, m in out], malformed
+                if not isinstance(items, list):
+                    tally[0] += 1
+                    continue
+                for item in items:
+                    frame = _frame_item(item, by_id)
+                    if frame is None:
+                        tally[0] += 1
+                        continue
+                    fid, data = frame
+                    m = by_id.get(fid)
+                    ext = m.is_extended_frame if m is not None else fid > 0x7FF
+                    fd = (m.is_fd if m is not None else False) or len(data) > 8
+                    yield t_ns, order, can.Message(
+                        timestamp=(t_ns + offset_ns) * 1e-9, arbitration_id=fid, data=data,
+                        is_extended_id=ext, is_fd=fd, bitrate_switch=fd, is_rx=is_rx,
+                        channel=0)
+    streams = [one(topic, rx) for topic, rx in (("/can/rx", True), ("/can/tx", False))
+               if topic in log.topics]
+    for _, _, m in heapq.merge(*streams, key=lambda x: (x[0], x[1])):
+        yield m
 
 
 def _progress(iterable, total, desc, progress):
@@ -179,13 +193,20 @@ def _asc_writer(path):
 
 
 def write_frames(msgs, path, progress=False):
+    """Write the frames (any iterable: a stream is written as it comes) to path in its
+    suffix's format; returns (frames written, of them received)."""
     import can
     writer = _asc_writer(path) if Path(path).suffix.lower() == ".asc" else can.Logger(str(path))
+    n = rx = 0
+    total = len(msgs) if hasattr(msgs, "__len__") else None
     try:
-        for m in _progress(msgs, len(msgs), f"export {Path(path).suffix}", progress):
+        for m in _progress(msgs, total, f"export {Path(path).suffix}", progress):
             writer.on_message_received(m)
+            n += 1
+            rx += m.is_rx
     finally:
         writer.stop()
+    return n, rx
 
 
 def read_back_count(path, suffix):
@@ -402,26 +423,32 @@ def export(log_path, out_path, topics=(), progress=False):
             write_topics_csv(log, topics, out.temp)
             out.commit()
         return {"format": "csv", "topics": topics, "rows": None, "path": str(out_path)}
-    log = read_log(log_path, decode=None if suffix == ".mf4" else set(FRAME_TOPICS))
+    if suffix == ".mf4":          # asammdf appends whole channels: the log is read whole
+        log = read_log(log_path, decode=None)
+    else:                         # the traces stream, a chunk of the log at a time
+        from rig.logs.columns import open_log
+        log = open_log(log_path)
     if not any(t in log.channels for t in FRAME_TOPICS):
         raise RigInputError(log.path, "the log has no CAN frames (/can/rx, /can/tx)")
     dbc_text, db = _dbc(log)
-    msgs, malformed = frames(log, db)
     if suffix == ".trc":
-        fd = sum(1 for m in msgs if m.is_fd)
+        fd = sum(1 for m in iter_frames(log, db, [0]) if m.is_fd)
         if fd:
             raise RigInputError(out_path, f"TRC cannot carry CAN FD and the log has {fd} FD "
                                           f"frames: export to .blf, .asc, .log or .mf4")
+    tally = [0]
     with OutputFile(out_path, "OUT") as out:
         if suffix == ".mf4":
+            msgs, tally[0] = frames(log, db)
             write_mf4(log, msgs, db, dbc_text, out.temp, progress)
+            count, rx = len(msgs), sum(1 for m in msgs if m.is_rx)
         else:
-            write_frames(msgs, out.temp, progress)
+            count, rx = write_frames(iter_frames(log, db, tally), out.temp, progress)
         back = read_back_count(out.temp, suffix)
-        if back != len(msgs):
+        if back != count:
             raise RigInputError(out_path, f"the {suffix[1:].upper()} file holds {back} of the "
-                                          f"log's {len(msgs)} frames: not exported")
+                                          f"log's {count} frames: not exported")
         out.commit()
-    rx = sum(1 for m in msgs if m.is_rx)
-    return {"format": suffix[1:], "frames": len(msgs), "received": rx, "sent": len(msgs) - rx,
+    malformed = tally[0]
+    return {"format": suffix[1:], "frames": count, "received": rx, "sent": count - rx,
             "malformed_items": malformed, "damage": len(log.damage), "path": str(out_path)}

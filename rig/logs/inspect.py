@@ -129,7 +129,8 @@ def summarize(log, start_ns=None, end_ns=None, topics=None):
            "trips": trips,
            "state_transitions": transitions, "loop_timing": timing,
            "versions": log.metadata.get("rig.versions", {}),
-           "provenance": typed_provenance(log.metadata.get("rig.provenance", {}))}
+           "provenance": typed_provenance(log.metadata.get("rig.provenance", {})),
+           "attachments": log.attachments}
     if ranged:
         out["range_s"] = [round((lo - log.start_ns) * 1e-9, 9),
                           round((hi - log.start_ns) * 1e-9, 9)]
@@ -224,6 +225,9 @@ def print_summary(s, out=None):
         if isinstance(files, dict):
             for name, digest in files.items():
                 w(f"  config {name} sha256 {digest}\n")
+    if s.get("attachments"):
+        w("  attached: " + ", ".join(f"{a['name']} ({a['bytes']} B)" for a in s["attachments"])
+          + "\n")
     if "range_s" in s:
         w(f"  from {s['range_s'][0]:.3f} s to {s['range_s'][1]:.3f} s of the log:\n")
     w(f"  duration {s['duration_s']:.3f} s, {s['messages']} messages\n")

@@ -60,10 +60,11 @@ def dominant_frequency(x, sample_rate_hz, highpass_hz=OSCILLATION_HIGHPASS_HZ):
 def load_pressure_oscillation(log, level_field="load_pressure_pa", level_factor=1e-5):
     """Oscillation envelope of the logged load pressure: (t_s of each window, envelope in
     bar, mean |level_field| * level_factor over each window: by default |p_L| in bar)."""
-    sensors = log.topic("/rig/sensors")
-    t = (np.array(sensors.times_ns, dtype=np.int64) - log.start_ns) * 1e-9
-    p = np.array([row["load_pressure_pa"] for row in sensors.payloads]) * 1e-5
-    lv = np.abs([row[level_field] for row in sensors.payloads]) * level_factor
+    from rig.logs.reader import series
+    t, cols = series(log, "/rig/sensors", tuple(dict.fromkeys(("load_pressure_pa",
+                                                               level_field))))
+    p = cols["load_pressure_pa"] * 1e-5
+    lv = np.abs(cols[level_field]) * level_factor
     rate = (len(t) - 1) / (t[-1] - t[0])
     starts, env = oscillation_envelope(p, rate)
     _, n = window_starts(len(p), rate)

@@ -83,7 +83,8 @@ class McapLog:
     """
 
     def __init__(self, path, channels, metadata, settings=None, *, rotate=False,
-                 batch_records=2000, chunk_size=1 << 20, live=None, log_time_offset_ns=0):
+                 batch_records=2000, chunk_size=1 << 20, live=None, log_time_offset_ns=0,
+                 attachments=()):
         """settings: the bench's validated [log] section (rig.config.tables.LogSection;
         None: its defaults), whose encoding and flush interval every log follows; rotate:
         the bench daemon's log, also split and stopped at low disk space as the section
@@ -128,7 +129,12 @@ class McapLog:
                     "channels": [astuple(c) for c in self.channels], "metadata": metadata,
                     "chunk_size": chunk_size, "log": log,
                     "log_time_offset_ns": int(log_time_offset_ns),
+                    "attachments": [list(a) for a in attachments],
                     "live": None if live is None else (live.host, live.port)})
+        # the set-up (metadata, attachments: tens of kB) whole in the pipe before the loop
+        # starts, and before waiting for the live view's line: the writer reads it all first
+        self._drain_all()
+        os.set_blocking(self._fd, False)
         if live is not None:
             self._await_live()
 

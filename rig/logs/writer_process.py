@@ -2,6 +2,7 @@
 flushes and summary, the disk-space stop and the live view beside it. Started as
 `python -m rig.logs.writer_process` by the loop's side (rig.logs.writer), fed on stdin.
 """
+import json
 import os
 import signal
 import struct
@@ -71,13 +72,16 @@ def fast_writer_class():
 
     class FastWriter(Writer):
         def add_batch(self, batch, channel_ids, encoders, sequences, publish=None,
-                      offset_ns=0):
+                      offset_ns=0, also=None):
             """batch: (channel index, loop time in ns, values) records; channel_ids[i] and
             encoders[i] (values -> bytes) of channel index i; sequences[i]: the last
             sequence number used on it (advanced here). Each message's log time is its
             loop time plus offset_ns (a bench's Unix time), its publish time the loop
             time itself. publish(i, data, log time), if given, gets every message as it
-            is written (the live view)."""
+            is written (the live view). also = (channel index, its sequence slot,
+            channel id, encode(log time, values)): each record of that channel written a
+            second time on another channel (the events as foxglove.Log)."""
+            also_idx, also_slot, also_cid, also_encode = also or (-1, 0, 0, None)
             cb = self._Writer__chunk_builder
             limit = self._Writer__chunk_size
             indices = cb.message_indices
@@ -97,6 +101,17 @@ def fast_writer_class():
                 write(data)
                 if publish is not None:
                     publish(idx, data, log_ns)
+                if idx == also_idx:
+                    extra = also_encode(log_ns, values)
+                    sequences[also_slot] += 1
+                    index = indices.get(also_cid)
+                    if index is None:
+                        index = indices[also_cid] = PackedMessageIndex(channel_id=also_cid,
+                                                                        records=[])
+                    index.records.append((log_ns, tell()))
+                    write(head(0x05, 22 + len(extra), also_cid, sequences[also_slot], log_ns,
+                               t_ns))
+                    write(extra)
                 if tell() > limit:
                     self._Writer__finalize_chunk()
                     buf = cb.record_writer._buffer       # a new buffer per chunk
@@ -208,8 +223,18 @@ class _Segment:
                                               encoding=schema_encoding, data=schema)
             self.ids.append(self.writer.register_channel(
                 topic=ch.topic, message_encoding=message_encoding, schema_id=sid))
+        # the events again as Foxglove's log messages, for its Log panel
+        from rig.logs.channels import FOXGLOVE_LOG_SCHEMA, FOXGLOVE_LOG_TOPIC
+        sid = self.writer.register_schema(name="foxglove.Log", encoding="jsonschema",
+                                          data=json.dumps(FOXGLOVE_LOG_SCHEMA).encode())
+        self.log_id = self.writer.register_channel(topic=FOXGLOVE_LOG_TOPIC,
+                                                   message_encoding="json", schema_id=sid)
         for name, data in setup["metadata"].items():
             self.writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+        # the configuration files and the DBC as they were read, for any MCAP tool
+        for name, media_type, text in setup.get("attachments", ()):
+            self.writer.add_attachment(create_time=time.time_ns(), log_time=0, name=name,
+                                       media_type=media_type, data=text.encode())
         if index is not None:
             # a split log: every file says which run it belongs to and where it lies in it
             self.writer.add_metadata("rig.segment", {"run": os.path.basename(setup["path"]),
@@ -235,7 +260,9 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
     index = 0
     seg = _Segment(segment_path(path, 0) if split else path, channels, setup,
                    0 if split else None)
-    seq = [0] * len(channels)        # sequence numbers go on across the files of a run
+    seq = [0] * (len(channels) + 1)  # sequence numbers go on across the files of a run
+    from rig.logs.channels import EVENTS, foxglove_log
+    events = next((i for i, c in enumerate(channels) if c.topic == EVENTS.topic), -1)
     encoders = [ch.encoder(log["encoding"]) for ch in channels]
     last_flush = time.monotonic()
     try:
@@ -260,7 +287,8 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
             if seg.first_ns is None:
                 seg.first_ns = batch[0][1]
             seg.writer.add_batch(batch, seg.ids, encoders, seq, publish,   # the same bytes live
-                                 setup.get("log_time_offset_ns", 0))
+                                 setup.get("log_time_offset_ns", 0),
+                                 (events, len(channels), seg.log_id, foxglove_log))
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 seg.writer.flush()

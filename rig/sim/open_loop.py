@@ -123,7 +123,8 @@ def _run(setup, trace_path, log_path, feed, then, n, progress):
         bar = progress_bar(f"open loop {Path(trace_path).name}", n)
     channels = ch.channels_for(setup) + (TRACE_TX,)
     try:
-        with McapLog(log_path, channels, meta, setup.bench.log) as log:
+        with McapLog(log_path, channels, meta, setup.bench.log,
+                     attachments=ch.attachments(setup)) as log:
             loop = ControlLoop(setup, loop_bus, setup.make_controller(), log, auto_enable=True,
                                utc_anchor=ch.utc_anchor(meta))
             for k in range(n):

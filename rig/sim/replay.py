@@ -102,7 +102,8 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             bar = progress_bar(f"replay {setup.scenario.name}", n)
         batch = {} if live is None else {"batch_records": LIVE_BATCH_RECORDS}
         with McapLog(log_path, ch.channels_for(setup, node.truth_names), meta,
-                     setup.bench.log, live=live, **batch) as log:
+                     setup.bench.log, live=live, attachments=ch.attachments(setup),
+                     **batch) as log:
             if on_live is not None and log.live_url is not None:
                 on_live(log.live_url)
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
