@@ -84,19 +84,15 @@ def cdr_dtype(definition):
     """(fields, kinds, structured dtype with the 4-byte header as field '_cdr') of a flat
     ros2msg definition, or None where it is not one (rig.logs.reader.cdr_decoder's rule,
     with CDR's alignment of each primitive to its size from the end of the header)."""
+    lines = _reader.ros2msg_lines(definition)
+    if lines is None:
+        return None
     names, formats, offsets, kinds = [], [], [], []
     pos = 0
-    for line in definition.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) != 2 or parts[0] not in ROS2_DTYPES \
-                or not _reader.FIELD_NAME.fullmatch(parts[1]) or parts[1] in names:
-            return None
-        fmt = np.dtype(ROS2_DTYPES[parts[0]])
+    for type_, name in lines:
+        fmt = np.dtype(ROS2_DTYPES[type_])
         pos += -pos % fmt.itemsize
-        names.append(parts[1])
+        names.append(name)
         formats.append(fmt)
         offsets.append(4 + pos)
         kinds.append("float" if fmt.kind == "f" else "bool" if fmt.kind == "b" else "int")
@@ -214,22 +210,11 @@ class LogFile:
         """The topics, by the dict reader's name for them."""
         return self.topics
 
-    @property
-    def message_count(self):
-        return sum(t.count for t in self.topics.values())
-
-    @property
-    def start_ns(self):
-        starts = [t.first_ns for t in self.topics.values() if t.first_ns is not None]
-        return min(starts) if starts else 0
-
-    @property
-    def end_ns(self):
-        ends = [t.last_ns for t in self.topics.values() if t.last_ns is not None]
-        return max(ends) if ends else 0
-
-    def config(self, name):
-        return _reader.RigLog.config(self, name)
+    # what the dict reader's log says of itself, of the same channels
+    message_count = _reader.RigLog.message_count
+    start_ns = _reader.RigLog.start_ns
+    end_ns = _reader.RigLog.end_ns
+    config = _reader.RigLog.config
 
     def topic(self, name):
         """A topic by full name ('/rig/sensors') or short name ('sensors'), decodable, or

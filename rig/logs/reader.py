@@ -39,30 +39,41 @@ ROS2_PRIMITIVES = {"float64": "d", "float32": "f", "int64": "q", "uint64": "Q", 
 FIELD_NAME = __import__("re").compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
-def cdr_decoder(definition):
-    """(fields, decode) of a flat ros2msg definition (text), decode(bytes) -> {field: value}
-    or None for a message of another length or header; None where the definition is not a
-    flat list of primitives (comments and blank lines allowed). CDR aligns each primitive
-    to its size from the end of the 4-byte header."""
-    import math
-    fields, codes, pos = [], "<", 0
+def ros2msg_lines(definition):
+    """[(type, name)] of a flat ros2msg definition (text): one `TYPE NAME` line a field of
+    the fixed-size primitives, comments and blank lines allowed; None where it is not one
+    (a nested type, an array, a constant, a name twice)."""
+    out, names = [], set()
     for line in definition.splitlines():
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
         parts = line.split()
         if len(parts) != 2 or parts[0] not in ROS2_PRIMITIVES \
-                or not FIELD_NAME.fullmatch(parts[1]) \
-                or parts[1] in fields:
+                or not FIELD_NAME.fullmatch(parts[1]) or parts[1] in names:
             return None
-        code = ROS2_PRIMITIVES[parts[0]]
+        names.add(parts[1])
+        out.append((parts[0], parts[1]))
+    return out or None
+
+
+def cdr_decoder(definition):
+    """(fields, decode) of a flat ros2msg definition (text), decode(bytes) -> {field: value}
+    or None for a message of another length or header; None where the definition is not a
+    flat list of primitives (comments and blank lines allowed). CDR aligns each primitive
+    to its size from the end of the 4-byte header."""
+    import math
+    lines = ros2msg_lines(definition)
+    if lines is None:
+        return None
+    fields, codes, pos = [], "<", 0
+    for type_, name in lines:
+        code = ROS2_PRIMITIVES[type_]
         size = struct.calcsize("<" + code)
         pad = -pos % size
         codes += "x" * pad + code
         pos += pad + size
-        fields.append(parts[1])
-    if not fields:
-        return None
+        fields.append(name)
     body = struct.Struct(codes)
     n, unpack, floats = 4 + body.size, body.unpack_from, "d" in codes or "f" in codes
     names = tuple(fields)
