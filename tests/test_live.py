@@ -102,9 +102,14 @@ def test_a_websocket_client_receives_the_logs_payloads(tmp_path, encoding):
     log = read_log(out)
     # the advertised channels are the log's: same topics, its encodings and schemas
     decoders = {}
+    # every channel of the log is served, the events as foxglove.Log among them
+    assert {c["topic"] for c in channels.values()} == set(log.channels)
+    assert {c["schemaName"] for c in channels.values() if c["topic"] == "/rig/log"} == {
+        "foxglove.Log"}
     for c in channels.values():
         assert c["topic"] in log.channels
-        if encoding == "cdr" and c["topic"] not in ("/rig/events", "/can/rx", "/can/tx"):
+        if encoding == "cdr" and c["topic"] not in ("/rig/events", "/can/rx", "/can/tx",
+                                                    "/rig/log"):
             assert c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg"
             fields = [line.split()[1] for line in c["schema"].splitlines()]
         else:

@@ -223,18 +223,22 @@ def _cdr_message(dtype, row):
 def test_percentiles_from_the_histogram_are_within_its_resolution():
     from rig.logs.stream_stats import Quantiles
     rng = np.random.default_rng(7)
-    x = np.concatenate([rng.lognormal(math.log(20e-6), 0.5, 100_000), np.zeros(1000),
-                        [-3e-6, 0.25]])
+    # a loop's times in us: compute around 20 us, overruns of milliseconds, a lateness of
+    # either sign, exact zeros
+    x = np.concatenate([rng.lognormal(math.log(20.0), 0.5, 100_000), np.zeros(1000),
+                        rng.uniform(1000.0, 5000.0, 20_000), rng.normal(-5.0, 20.0, 30_000),
+                        [-3e-6, 2.5e13]])
     q = Quantiles()
     for block in np.array_split(rng.permutation(x), 17):
         q.add(block)
     assert q.n == len(x) and q.min == x.min() and q.max == x.max()
     xs = np.sort(x)
-    for p in (1, 50, 90, 99, 99.9):
+    for p in (0.5, 1, 10, 25, 50, 75, 90, 99, 99.9, 99.999):
         rank = p / 100 * (len(x) - 1)       # numpy's: between the samples either side
         below, above = xs[int(math.floor(rank))], xs[int(math.ceil(rank))]
-        assert below * (1 - 1e-3) <= q.percentile(p) <= above * (1 + 1e-3), p
-        assert q.percentile(p) == pytest.approx(np.percentile(x, p), rel=2e-3), p
+        lo, hi = min(below * (1 - 1e-3), below * (1 + 1e-3)), max(above * (1 - 1e-3),
+                                                                   above * (1 + 1e-3))
+        assert lo - 1e-6 <= q.percentile(p) <= hi + 1e-6, p
     assert q.percentile(0) == x.min() and q.percentile(100) == x.max()
     assert math.isnan(Quantiles().percentile(50))
 
@@ -362,3 +366,106 @@ def test_a_parquet_export_replaces_an_earlier_one_only_when_complete(logs, tmp_p
     export(logs["json"], out)
     assert sorted(p.name for p in out.iterdir()) == before
     assert not list(tmp_path.glob("*.partial*"))
+
+
+def _patched_summary(path, out, field_offset, value, pack="<Q", which=0):
+    """The log with its `which`-th chunk index record's field at `field_offset` of its body
+    set to value, and the footer's summary CRC zeroed (so that only the rig's own checks
+    stand between the reader and the forged index)."""
+    data = bytearray(Path(path).read_bytes())
+    footer = len(data) - 8 - 29
+    _, _, summary_start, _, _ = struct.unpack_from("<BQQQI", data, footer)
+    struct.pack_into("<I", data, footer + 25, 0)
+    pos, n = summary_start, 0
+    while pos < footer:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x08:
+            if n == which:
+                struct.pack_into(pack, data, pos + 9 + field_offset, value)
+                break
+            n += 1
+        pos += 9 + length
+    else:
+        raise AssertionError("no chunk index")
+    out.write_bytes(bytes(data))
+    return out
+
+
+# a chunk index's body: message_start_time, message_end_time, chunk_start_offset,
+# chunk_length (u64 each), then the message index offsets (u32 length, u16 channel + u64)
+@pytest.mark.parametrize("field, value", [
+    (24, 1 << 40), (24, (1 << 63) - 1), (24, 0), (24, 20),          # chunk_length
+    (16, (1 << 64) - 1), (16, 1 << 62),                               # chunk_start_offset
+    (36 + 2, 100), (36 + 2, (1 << 63) - 1),                           # a message index offset
+])
+def test_a_forged_summary_is_walked_or_refused_never_a_traceback(logs, tmp_path, capsys,
+                                                                  field, value):
+    from rig.cli import main
+    bad = _patched_summary(logs["cdr"], tmp_path / "forged.mcap", field, value)
+    whole = open_log(logs["cdr"]).read("/rig/sensors")
+    for args in (["--json"], ["--csv", "sensors", "-o", str(tmp_path / "s.csv")],
+                 ["--plot", "sensors.load_pressure_bar", "-o", str(tmp_path / "p.png")]):
+        code = main(["inspect", str(bad)] + args)
+        err = capsys.readouterr().err
+        assert code in (0, 2) and "Traceback" not in err, (args, err)
+        assert all(line.startswith("rig: ") for line in err.strip().splitlines()), err
+    log = open_log(bad)
+    got = log.read("/rig/sensors")
+    # the forged chunk's messages may be lost (reported), the others are read as they are
+    assert set(got.t_ns.tolist()) <= set(whole.t_ns.tolist())
+    assert len(got) == len(whole) or log.damage
+
+
+def test_the_summary_checks_every_chunk_even_of_topics_it_does_not_read(logs, tmp_path):
+    """A damaged chunk is reported by `rig inspect` whichever topics it is asked for: its
+    CRC is checked though only the sensors' counts are wanted."""
+    from rig.logs.inspect import summarize
+    path = logs["cdr"]
+    chunks = open_log(path)._parts[0][0].chunks
+    bad = chunks[2]
+    data = bytearray(Path(path).read_bytes())
+    mid = bad.chunk_start_offset + bad.chunk_length // 2
+    data[mid] ^= 0xFF
+    p = tmp_path / "flipped.mcap"
+    p.write_bytes(bytes(data))
+    s = summarize(open_log(p), topics=["sensors"])
+    assert [d["offset"] for d in s["damage"]] == [bad.chunk_start_offset]
+    assert s["finished"] is False
+    with open(path, "rb") as fh:
+        from mcap.reader import make_reader
+        cid = next(c.id for c in make_reader(fh).get_summary().channels.values()
+                   if c.topic == "/rig/sensors")
+        lost = sum(1 for m in _chunk_messages(fh, bad) if m.channel_id == cid)
+    assert lost and s["topics"][0]["count"] == open_log(path).topics["/rig/sensors"].count - lost
+
+
+def test_the_log_carries_its_configuration_files_as_they_were_read(logs):
+    """The attachments are the files' bytes: each one's SHA-256 is the one rig.provenance
+    recorded when the setup read it."""
+    import hashlib
+
+    from mcap.reader import make_reader
+    path = logs["cdr"]
+    with open(path, "rb") as fh:
+        attached = {a.name: a for a in make_reader(fh).iter_attachments()}
+    digests = json.loads(read_log(path).metadata["rig.provenance"]["config_sha256"])
+    assert set(attached) == set(digests) and any(n.endswith(".dbc") for n in attached)
+    for name, a in attached.items():
+        assert hashlib.sha256(a.data).hexdigest() == digests[name], name
+        assert a.data == (ROOT / name).read_bytes()
+    assert {a["name"] for a in open_log(path).attachments} == set(attached)
+
+
+def test_the_archive_s_types_come_from_the_log_s_schemas(logs, tmp_path):
+    """The frames' struct comes from /can/rx's JSON schema, not from its first values (a
+    fault field empty so far), and a field of no declared type is JSON text."""
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    from rig.logs.export import export
+    export(logs["json"], tmp_path / "run.parquet")
+    items = pq.read_schema(tmp_path / "run.parquet" / "can_rx.parquet").field("items").type
+    assert items == pa.list_(pa.struct([("id", pa.int64()), ("data", pa.string()),
+                                        ("accepted", pa.bool_()), ("fault", pa.string())]))
+    stamp = pq.read_schema(tmp_path / "run.parquet" / "log.parquet").field("timestamp").type
+    assert stamp == pa.struct([("sec", pa.int64()), ("nsec", pa.int64())])

@@ -68,6 +68,13 @@ FOXGLOVE_LOG_SCHEMA = {
 INFO, WARNING, ERROR = 2, 3, 4
 
 
+def foxglove_log_channel():
+    """(topic, schema name, schema encoding, schema bytes, message encoding) of /rig/log."""
+    import json
+    return (FOXGLOVE_LOG_TOPIC, "foxglove.Log", "jsonschema",
+            json.dumps(FOXGLOVE_LOG_SCHEMA).encode(), "json")
+
+
 def log_level(kind, detail):
     """The Foxglove log level of an event: a trip to safe (the E-stop, a receive fault, a
     limit) an error, a receive fault or a bench input's change a warning, the rest (the
@@ -95,7 +102,7 @@ MEDIA_TYPES = {".toml": "application/toml", ".dbc": "text/plain", ".csv": "text/
 
 
 def attachments(setup):
-    """The run's configuration files as the log's attachments: [(name, media type, text)],
+    """The run's configuration files as the log's attachments: [(name, media type, bytes)],
     each file as it was read (its bytes checked against the SHA-256 taken when the setup
     read it; a file changed since is left out, and its digest in rig.provenance says what
     was read). Names as rig.provenance's config_sha256 gives them."""
@@ -111,8 +118,7 @@ def attachments(setup):
             continue
         if hashlib.sha256(raw).hexdigest() != digest:
             continue
-        out.append((name, MEDIA_TYPES.get(Path(path).suffix.lower(), "text/plain"),
-                    raw.decode("utf-8", errors="replace")))
+        out.append((name, MEDIA_TYPES.get(Path(path).suffix.lower(), "text/plain"), raw))
     return out
 
 

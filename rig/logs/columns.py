@@ -46,6 +46,8 @@ SCAN_BLOCK_ROWS = 8192
 # decompression is most of a read and zstd and zlib release the GIL; 4 chunks of ~1 MiB
 READERS = min(4, os.cpu_count() or 1)
 AHEAD = 4
+CHUNK_HEAD = 9 + 32 + 8       # opcode, length; times, sizes, CRC, compression's length; ...
+MAX_CHUNK_BYTES = 1 << 31     # as the walking reader's MAX_RECORD_BYTES
 
 
 @dataclass
@@ -74,6 +76,7 @@ class Topic:
     schemaless: bool = False
     dtype: object = field(default=None, repr=False)   # a CDR channel's structured dtype
     discovered: bool = False      # a schemaless topic's fields found by reading it
+    props: dict = field(default_factory=dict, repr=False)   # a JSON schema's properties
 
     @property
     def decodable(self):
@@ -225,7 +228,27 @@ class LogFile:
             t.discovered = True
             for _ in self._blocks(t, (), None, None):
                 pass
+            for _, topics in self._parts:         # a split run's files: what each found
+                mine = topics.get(t.topic)
+                if mine is not None and mine is not t:
+                    new = [f for f in mine.fields if f not in t.fields]
+                    t.fields += tuple(new)
+                    t.kinds += ("any",) * len(new)
         return t
+
+    def verify(self):
+        """Check every chunk of the log's indexed files that no read has checked yet (their
+        CRC), so that `damage` and the counts speak of the whole file; a walked file was
+        checked as it was walked."""
+        for part, _ in self._parts:
+            if part.summary is not None:
+                part.verify()
+        if len(self._parts) > 1:          # a split run's damage names each file
+            known = {(d.get("file"), d.get("offset")) for d in self.damage}
+            for part, _ in self._parts:
+                for d in part.damage:
+                    if (part.path.name, d["offset"]) not in known:
+                        self.damage.append({**d, "file": part.path.name})
 
     def blocks(self, topic, fields=None, start_ns=None, end_ns=None):
         """The topic's messages (see the module) as Blocks, in file order; fields: those
@@ -253,7 +276,10 @@ class LogFile:
         t = self.topic(topic)
         names = fields or t.fields
         if not blocks:
-            return Block(np.zeros(0, np.int64), {f: np.zeros(0) for f in names})
+            dtypes = {"int": np.int64, "float": np.float64, "bool": bool}
+            kinds = dict(zip(t.fields, t.kinds))
+            return Block(np.zeros(0, np.int64), {f: np.zeros(0, dtypes.get(kinds.get(f), object))
+                                                 for f in names})
         return Block(np.concatenate([b.t_ns for b in blocks]),
                      {f: np.concatenate([b.columns[f] for b in blocks]) for f in names})
 
@@ -277,6 +303,7 @@ class _File:
         self.size = size
         self.summary = None
         self.chunks = []
+        self.checked = set()          # offsets of the chunks read (and CRC-checked) so far
 
     # -- the indexed path ---------------------------------------------------------------
     def open_indexed(self):
@@ -299,22 +326,30 @@ class _File:
                 metadata = {}
                 for m in rd.iter_metadata():
                     metadata.setdefault(m.name, dict(m.metadata))
+            self.chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+            if any(not self._inside(c.chunk_start_offset, c.chunk_length)
+                   or c.chunk_length < CHUNK_HEAD for c in self.chunks):
+                return None       # an index that points outside the file: walk it instead
+            topics = {}
+            for cid in sorted(summary.channels):
+                ch = summary.channels[cid]
+                sch = summary.schemas.get(ch.schema_id)
+                t = _topic_of(ch, sch)
+                t.count = stats.channel_message_counts.get(cid, 0)
+                if t.topic in topics:
+                    t.topic = f"{t.topic}#{cid}"
+                topics[t.topic] = t
+            self._spans(topics)
         except (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError,
-                IndexError, OverflowError, MemoryError, EOFError, OSError):
+                IndexError, OverflowError, MemoryError, EOFError, OSError, _Bad):
+            self.chunks = []
             return None
         self.summary = summary
-        self.chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-        topics = {}
-        for cid in sorted(summary.channels):
-            ch = summary.channels[cid]
-            sch = summary.schemas.get(ch.schema_id)
-            t = _topic_of(ch, sch)
-            t.count = stats.channel_message_counts.get(cid, 0)
-            if t.topic in topics:
-                t.topic = f"{t.topic}#{cid}"
-            topics[t.topic] = t
-        self._spans(topics)
         return metadata, topics
+
+    def _inside(self, offset, length):
+        """Whether [offset, offset + length) lies inside the file."""
+        return 0 <= offset and 0 <= length and offset + length <= self.size
 
     def _spans(self, topics):
         """Each topic's first and last log time: from the message indexes of the first and
@@ -324,20 +359,27 @@ class _File:
                 having = [c for c in self.chunks if t.channel_id in c.message_index_offsets]
                 if not having or not t.count:
                     continue
-                first = self._index(fh, having[0], t.channel_id)
-                last = first if len(having) == 1 else self._index(fh, having[-1], t.channel_id)
+                # the chunks that begin first and end last (file order need not be time's)
+                a = min(having, key=lambda c: c.message_start_time)
+                z = max(having, key=lambda c: c.message_end_time)
+                first = self._index(fh, a, t.channel_id)
+                last = first if z is a else self._index(fh, z, t.channel_id)
                 if len(first) and len(last):
                     t.first_ns, t.last_ns = int(first[:, 0].min()), int(last[:, 0].max())
 
     def _index(self, fh, chunk, cid):
         """A chunk's message index of a channel as an (n, 2) uint64 array of (log time,
         offset in the chunk's records), in the order written."""
-        fh.seek(chunk.message_index_offsets[cid])
+        offset = chunk.message_index_offsets[cid]
+        if not self._inside(offset, 15):
+            raise _Bad("message index offset points outside the file")
+        fh.seek(offset)
         head = fh.read(15)
         if len(head) < 15:
             raise _Bad("message index runs past the end of the file")
         opcode, _length, channel, nbytes = struct.unpack("<BQHI", head)
-        if opcode != 0x07 or channel != cid or nbytes % 16:
+        if opcode != 0x07 or channel != cid or nbytes % 16 \
+                or not self._inside(offset + 15, nbytes):
             raise _Bad("message index record does not parse")
         data = fh.read(nbytes)
         if len(data) != nbytes:
@@ -346,11 +388,16 @@ class _File:
 
     def _records(self, fh, chunk):
         """A chunk's decompressed records, CRC checked."""
+        if not self._inside(chunk.chunk_start_offset, chunk.chunk_length) \
+                or chunk.chunk_length < CHUNK_HEAD:
+            raise _Bad("chunk index points outside the file")
         fh.seek(chunk.chunk_start_offset)
         raw = fh.read(chunk.chunk_length)
         if len(raw) != chunk.chunk_length or raw[0] != 0x06:
             raise _Bad("chunk index points at no chunk")
         (start, end, usize, crc, clen) = struct.unpack_from("<QQQII", raw, 9)
+        if usize > MAX_CHUNK_BYTES:
+            raise _Bad(f"chunk says it decompresses to {usize} bytes")
         pos = 9 + 32 + clen
         if pos + 8 > len(raw):
             raise _Bad("chunk record does not parse")
@@ -422,9 +469,14 @@ class _File:
                     keep = (index[:, 0] >= lo) & (index[:, 0] <= hi)
                     if not keep.any():
                         return None, None
-                    return np.sort(index[keep, 1]), self._records(fh, c)
+                    data = self._records(fh, c)
+                    self.checked.add(c.chunk_start_offset)
+                    return np.sort(index[keep, 1]), data
             except _Bad as exc:
                 return None, str(exc)
+            except (struct.error, ValueError, OverflowError, IndexError, MemoryError,
+                    OSError) as exc:
+                return None, f"chunk does not read ({type(exc).__name__})"
         with ThreadPoolExecutor(max_workers=READERS) as pool:
             ahead = collections.deque(pool.submit(load, c) for c in chosen[:AHEAD])
             for i, c in enumerate(chosen):
@@ -443,6 +495,26 @@ class _File:
                 yield block
         if start_ns is None and end_ns is None:      # a whole pass: the topic's count
             t.malformed = tally[0]
+
+    def verify(self):
+        """Read and CRC-check every chunk no read has checked yet (in reader threads),
+        reporting the damaged ones; nothing is decoded."""
+        def check(c):
+            try:
+                with self.path.open("rb") as fh:
+                    self._records(fh, c)
+                return c, None
+            except _Bad as exc:
+                return c, str(exc)
+            except (struct.error, ValueError, OverflowError, IndexError, MemoryError,
+                    OSError) as exc:
+                return c, f"chunk does not read ({type(exc).__name__})"
+        todo = [c for c in self.chunks if c.chunk_start_offset not in self.checked]
+        with ThreadPoolExecutor(max_workers=READERS) as pool:
+            for c, problem in pool.map(check, todo):
+                self.checked.add(c.chunk_start_offset)
+                if problem is not None:
+                    self._damaged(c, problem)
 
     def _damaged(self, chunk, problem):
         entry = {"offset": chunk.chunk_start_offset, "bytes": chunk.chunk_length,
@@ -581,7 +653,7 @@ def _topic_of(ch, sch):
             schemaless = True
     kinds = _json_kinds(sch.data, fields) if not schemaless else ()
     return Topic(ch.topic, ch.id, ch.message_encoding, fields, kinds=kinds,
-                 schemaless=schemaless)
+                 schemaless=schemaless, props=props if not schemaless else {})
 
 
 def open_log(path):
@@ -637,6 +709,10 @@ def _open_run(path, parts):
     unfinished = [(f, log) for _, f, log in files if not log["finished"]]
     stop = "" if not unfinished else \
         f"{unfinished[-1][0].path.name}: {unfinished[-1][1]['stop_reason'] or 'damaged'}"
+    missing = [d["missing"] for d in damage if "missing" in d]
+    if missing and not stop:
+        stop = f"file{'s' if len(missing) > 1 or ',' in missing[0] else ''} " \
+               f"{', '.join(missing)} of the run missing"
     meta = dict(files[0][2]["metadata"])
     meta["rig.segments"] = {"files": str(len(files)), "first": parts[0].name,
                             "last": parts[-1].name}

@@ -104,6 +104,7 @@ def summarize(log, start_ns=None, end_ns=None, topics=None):
                       "lateness_us": {"p50": late.percentile(50), "p99": late.percentile(99),
                                       "max": late.max},
                       "overruns": overruns}
+    log.verify()          # every chunk's CRC, so that damage and counts are the whole file's
     rows = []
     for topic in chosen:
         ch = log.topics[topic]
@@ -120,8 +121,11 @@ def summarize(log, start_ns=None, end_ns=None, topics=None):
             row["malformed"] = ch.malformed
         rows.append(row)
     run = typed_run_metadata(log.metadata.get("rig.run", {}))
+    damage = [dict(d, from_s=round((d["from_ns"] - log.start_ns) * 1e-9, 6),
+                   to_s=round((d["to_ns"] - log.start_ns) * 1e-9, 6))
+              if "from_ns" in d else d for d in log.damage]
     out = {"file": str(log.path), "finished": log.finished, "stop_reason": log.stop_reason,
-           "damage": log.damage,
+           "damage": damage,
            "duration_s": round(duration_s, 6), "messages": sum(r["count"] for r in rows),
            "run": run, "topics": rows,
            "rx_frames_by_id": {f"0x{k:03x}": v for k, v in sorted(frames.items())},
@@ -202,7 +206,9 @@ def print_summary(s, out=None):
         w(f"  UNFINISHED log: {s['stop_reason'] or 'no footer'}; read as far as complete\n")
     for d in s["damage"]:
         if "missing" in d:
-            w(f"  GAP: {d['problem']}\n")
+            span = f" (from {d['from_s']:.3f} s to {d['to_s']:.3f} s of the log)" \
+                if "from_s" in d else ""
+            w(f"  GAP: {d['problem']}{span}\n")
         else:
             w(f"  DAMAGED at byte {d['offset']}: {d['problem']}; {d['bytes']} bytes skipped\n")
     run = s["run"]

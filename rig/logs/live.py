@@ -31,7 +31,9 @@ class LiveViewError(Exception):
 class LiveServer:
     """The Foxglove server and one channel per log channel (same index)."""
 
-    def __init__(self, spec, channels, name="ehps-rig", encoding="json"):
+    def __init__(self, spec, channels, name="ehps-rig", encoding="json", extra=()):
+        """extra: (topic, schema name, schema encoding, schema bytes, message encoding)
+        of channels the writer adds (the events as foxglove.Log), after the log's."""
         import foxglove
         self._context = foxglove.Context()
         try:
@@ -51,6 +53,11 @@ class LiveServer:
             schema = foxglove.Schema(name=c.schema_name(encoding), encoding=schema_encoding,
                                      data=data)
             self.channels.append(foxglove.Channel(c.topic, schema=schema,
+                                                  message_encoding=message_encoding,
+                                                  context=self._context))
+        for topic, name_, schema_encoding, data, message_encoding in extra:
+            schema = foxglove.Schema(name=name_, encoding=schema_encoding, data=data)
+            self.channels.append(foxglove.Channel(topic, schema=schema,
                                                   message_encoding=message_encoding,
                                                   context=self._context))
         self._bases = [c.base for c in self.channels]

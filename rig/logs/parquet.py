@@ -61,7 +61,19 @@ def _check_out(out_path):
 
 
 def _is_dataset(folder):
-    return all(p.suffix == ".parquet" and p.is_file() for p in folder.iterdir())
+    """Whether folder holds an export of this module's and nothing else: Parquet files,
+    each naming its topic in its metadata (an empty folder loses nothing either)."""
+    import pyarrow.parquet as pq
+    for p in folder.iterdir():
+        if p.suffix != ".parquet" or not p.is_file() or p.is_symlink():
+            return False
+        try:
+            meta = pq.read_schema(p).metadata or {}
+        except Exception:          # pyarrow's ArrowInvalid, OSError: not a Parquet file
+            return False
+        if b"rig.topic" not in meta:
+            return False
+    return True
 
 
 def write_parquet(log_path, out_path, progress=False):
@@ -160,20 +172,56 @@ def _write_topic(pa, pq, log, name, path, offset_ns, bar):
     return rows
 
 
+JSON_ARROW = {"integer": "int64", "number": "float64", "string": "string",
+              "boolean": "bool_"}
+
+
+def arrow_type(pa, prop):
+    """The Arrow type of a JSON schema property: its primitive, or a list of them, or a
+    list of structs of them (a cycle's CAN frames); None where the schema does not say."""
+    if not isinstance(prop, dict):
+        return None
+    t = prop.get("type")
+    if t in JSON_ARROW:
+        return getattr(pa, JSON_ARROW[t])()
+    if t == "object" and isinstance(prop.get("properties"), dict) and prop["properties"]:
+        fields = [(k, arrow_type(pa, v)) for k, v in prop["properties"].items()]
+        return pa.struct(fields) if all(ft is not None for _, ft in fields) else None
+    if t == "array":
+        item = prop.get("items")
+        if isinstance(item, dict) and item.get("type") == "object" \
+                and isinstance(item.get("properties"), dict) and item["properties"]:
+            fields = [(k, arrow_type(pa, v)) for k, v in item["properties"].items()]
+            if all(ft is not None for _, ft in fields):
+                return pa.list_(pa.struct(fields))
+            return None
+        inner = arrow_type(pa, item)
+        return pa.list_(inner) if inner is not None else None
+    return None
+
+
 def _column(pa, log, topic, field, kind, values, types):
     """One block's column as an Arrow array: a NumPy column as it is (int64, float64,
-    bool); an object column (strings, the frames' lists) of the type Arrow infers from the
-    field's first values, kept for the blocks after."""
+    bool); an object column of the type its JSON schema gives it (strings, a cycle's
+    frames as a list of structs), else each value as JSON text (a foreign log's field of
+    no declared type: lossless, and one type whatever the values)."""
     if values.dtype != object:
         return pa.array(values)
+    want = types.get(field)
+    if want is None:
+        want = types[field] = arrow_type(pa, log.topic(topic).props.get(field)) or \
+            pa.string()
+        if want == pa.string() and kind != "str":
+            types[field] = want = "json"
+    if want == "json":
+        import orjson
+        return pa.array([None if v is None else orjson.dumps(v).decode()
+                         for v in values.tolist()], type=pa.string())
     try:
-        arr = pa.array(values.tolist(), type=types.get(field))
+        return pa.array(values.tolist(), type=want)
     except (pa.ArrowInvalid, pa.ArrowTypeError, OverflowError) as exc:
-        raise RigInputError(log.path, f"{topic} {field}: values of more than one type "
-                                      f"cannot be one Parquet column ({exc})") from None
-    if field not in types and arr.type != pa.null():
-        types[field] = arr.type
-    return arr
+        raise RigInputError(log.path, f"{topic} {field}: a value that is not what its "
+                                      f"schema says ({exc})") from None
 
 
 def _commit(temp, out_path):

@@ -403,6 +403,10 @@ def _read_run(path, parts, decode):
     unfinished = [log for log in logs if not log.finished]
     stop = "" if not unfinished else \
         f"{unfinished[-1].path.name}: {unfinished[-1].stop_reason or 'damaged'}"
+    missing = [d["missing"] for d in damage if "missing" in d]
+    if missing and not stop:
+        stop = f"file{'s' if len(missing) > 1 or ',' in missing[0] else ''} " \
+               f"{', '.join(missing)} of the run missing"
     meta = dict(logs[0].metadata)
     meta["rig.segments"] = {"files": str(len(logs)), "first": parts[0].name,
                             "last": parts[-1].name}

@@ -1,10 +1,10 @@
 """Figures of a signal taken a block at a time, in memory that does not grow with the log.
 
-- `Quantiles`: percentiles from a histogram of logarithmic bins, each 0.1 % wide, from 1e-9
-  to 1e3 (of whatever unit): a percentile is the geometric centre of the bin of the sample
-  of its rank, so within 0.05 % of a sample next to the exact (interpolated) percentile;
-  the exact minimum and maximum are kept as they are. A loop's
-  compute time and lateness over a day's 86 million cycles take 28 k counters.
+- `Quantiles`: percentiles from a histogram of logarithmic bins, each 0.1 % wide, of
+  either sign, |v| from 1e-6 to 1e12 (a loop's times in µs): a percentile is the geometric
+  centre of the bin of the sample of its rank, so within 0.05 % of a sample next to the
+  exact (interpolated) percentile; the exact minimum and maximum are kept. A loop's
+  compute time and lateness over a day's 86 million cycles take 83 k counters each.
 - `MinMaxColumns`: a signal over a time span decimated for a plot of `columns` pixel
   columns: in each column its first, lowest, highest and last sample, in time order (the
   M4 aggregation of Jugel et al., VLDB 2014, that line charts of long series use: a line
@@ -15,18 +15,21 @@ import math
 
 import numpy as np
 
-LOW = 1e-9
+LOW = 1e-6
+HIGH = 1e12
 STEP = 1e-3
-BINS = int(math.ceil(math.log(1e3 / LOW) / math.log1p(STEP))) + 1
+BINS = int(math.ceil(math.log(HIGH / LOW) / math.log1p(STEP))) + 1
 
 
 class Quantiles:
-    """Percentiles of non-negative values added in blocks (see the module); a value below
-    1e-9 (zero, a negative lateness) counts in a bin of its own, read as the exact
-    minimum; one above 1e3 in the top bin, read as the exact maximum. NaN is left out."""
+    """Percentiles of values added in blocks (see the module). Each sign has its own bins
+    of |v| from 1e-6 to 1e12 (a loop's times in µs: a picosecond to eleven days); a value
+    nearer zero than 1e-6 counts in a bin of its own, read as 0; one beyond 1e12 in the
+    last bin of its sign, read as the exact extreme. NaN is left out."""
 
     def __init__(self):
-        self.counts = np.zeros(BINS + 1, dtype=np.int64)     # [0]: below LOW
+        # [negative bins, most negative first] [near zero] [positive bins]
+        self.counts = np.zeros(2 * BINS + 1, dtype=np.int64)
         self.n = 0
         self.min = math.inf
         self.max = -math.inf
@@ -39,11 +42,14 @@ class Quantiles:
         self.n += len(v)
         self.min = min(self.min, float(v.min()))
         self.max = max(self.max, float(v.max()))
+        mag = np.abs(v)
+        big = mag >= LOW
         k = np.zeros(len(v), dtype=np.int64)
-        high = v >= LOW
-        k[high] = 1 + np.minimum(
-            (np.log(v[high] / LOW) / math.log1p(STEP)).astype(np.int64), BINS - 1)
-        self.counts += np.bincount(k, minlength=BINS + 1)
+        bins = np.minimum((np.log(mag[big] / LOW) / math.log1p(STEP)).astype(np.int64),
+                          BINS - 1)
+        k[big] = np.where(v[big] > 0, BINS + 1 + bins, BINS - 1 - bins)
+        k[~big] = BINS
+        self.counts += np.bincount(k, minlength=2 * BINS + 1)
 
     def percentile(self, q):
         """The q-th percentile (0-100), NaN where nothing was added."""
@@ -55,9 +61,14 @@ class Quantiles:
             return self.max
         rank = q / 100.0 * (self.n - 1)
         k = int(np.searchsorted(np.cumsum(self.counts), rank, side="right"))
-        if k == 0:
-            return self.min
-        value = LOW * math.exp((k - 0.5) * math.log1p(STEP))
+        if k == BINS:
+            value = 0.0
+        elif k in (0, 2 * BINS):          # beyond the last bin: its extreme
+            return self.min if k == 0 else self.max
+        else:
+            i = k - BINS - 1 if k > BINS else BINS - 1 - k
+            value = LOW * math.exp((i + 0.5) * math.log1p(STEP))
+            value = value if k > BINS else -value
         return min(max(value, self.min), self.max)
 
 

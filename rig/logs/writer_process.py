@@ -2,7 +2,6 @@
 flushes and summary, the disk-space stop and the live view beside it. Started as
 `python -m rig.logs.writer_process` by the loop's side (rig.logs.writer), fed on stdin.
 """
-import json
 import os
 import signal
 import struct
@@ -112,6 +111,8 @@ def fast_writer_class():
                     write(head(0x05, 22 + len(extra), also_cid, sequences[also_slot], log_ns,
                                t_ns))
                     write(extra)
+                    if publish is not None:
+                        publish(also_slot, extra, log_ns)
                 if tell() > limit:
                     self._Writer__finalize_chunk()
                     buf = cb.record_writer._buffer       # a new buffer per chunk
@@ -147,8 +148,10 @@ def _write_log(stream, setup, status):
     if setup["live"] is not None:
         from rig.logs.live import LiveServer, LiveSpec, LiveViewError
         try:
+            from rig.logs.channels import foxglove_log_channel
             live = LiveServer(LiveSpec(*setup["live"]), channels,
-                              encoding=setup["log"]["encoding"])
+                              encoding=setup["log"]["encoding"],
+                              extra=[foxglove_log_channel()])
         except LiveViewError as exc:
             status.write(f"{exc}\n")
             status.flush()
@@ -224,17 +227,18 @@ class _Segment:
             self.ids.append(self.writer.register_channel(
                 topic=ch.topic, message_encoding=message_encoding, schema_id=sid))
         # the events again as Foxglove's log messages, for its Log panel
-        from rig.logs.channels import FOXGLOVE_LOG_SCHEMA, FOXGLOVE_LOG_TOPIC
-        sid = self.writer.register_schema(name="foxglove.Log", encoding="jsonschema",
-                                          data=json.dumps(FOXGLOVE_LOG_SCHEMA).encode())
-        self.log_id = self.writer.register_channel(topic=FOXGLOVE_LOG_TOPIC,
-                                                   message_encoding="json", schema_id=sid)
+        from rig.logs.channels import foxglove_log_channel
+        topic, name, schema_encoding, data, message_encoding = foxglove_log_channel()
+        sid = self.writer.register_schema(name=name, encoding=schema_encoding, data=data)
+        self.log_id = self.writer.register_channel(topic=topic,
+                                                   message_encoding=message_encoding,
+                                                   schema_id=sid)
         for name, data in setup["metadata"].items():
             self.writer.add_metadata(name, {k: str(v) for k, v in data.items()})
         # the configuration files and the DBC as they were read, for any MCAP tool
-        for name, media_type, text in setup.get("attachments", ()):
+        for name, media_type, raw in setup.get("attachments", ()):
             self.writer.add_attachment(create_time=time.time_ns(), log_time=0, name=name,
-                                       media_type=media_type, data=text.encode())
+                                       media_type=media_type, data=raw)
         if index is not None:
             # a split log: every file says which run it belongs to and where it lies in it
             self.writer.add_metadata("rig.segment", {"run": os.path.basename(setup["path"]),
