@@ -222,3 +222,35 @@ def test_the_events_are_foxglove_log_messages_too(tmp_path):
     fds = descriptor_pb2.FileDescriptorSet.FromString(Log.get_schema().data)
     (theirs,) = [m for f in fds.file for m in f.message_type if m.name == "Log"]
     assert set(json.loads(schema.data)["properties"]) == {f.name for f in theirs.field}
+
+
+def test_on_the_bench_the_live_view_gets_the_log_s_unix_times(tmp_path):
+    """The writer hands the live view each message with its log time: on the bench the
+    loop's time plus the run's offset (Unix ns), the time the MCAP file records, so that
+    Foxglove shows the same dates live and from the file; the events' foxglove.Log too."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType
+
+    from rig.logs import channels as ch
+    from rig.logs.writer_process import fast_writer_class
+    offset = 1_798_000_000_000_000_000
+    published = []
+    with open(tmp_path / "w.mcap", "wb") as fh:
+        w = fast_writer_class()(fh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        sid = w.register_schema(name="t", encoding="jsonschema", data=b"{}")
+        ids = [w.register_channel(topic=t, message_encoding="json", schema_id=sid)
+               for t in ("/rig/events", ch.FOXGLOVE_LOG_TOPIC)]
+        batch = [(0, 5_000_000, ("state", "running", "running", "")),
+                 (0, 7_000_000, ("rx_fault", "crc id=0x111", "running", ""))]
+        w.add_batch(batch, [ids[0]], [lambda v: b"{}"], [0, 0],
+                    lambda i, data, t: published.append((i, t)), offset,
+                    (0, 1, ids[1], ch.foxglove_log))
+        w.finish()
+    assert published == [(0, offset + 5_000_000), (1, offset + 5_000_000),
+                         (0, offset + 7_000_000), (1, offset + 7_000_000)]
+    with open(tmp_path / "w.mcap", "rb") as fh:
+        logged = [(c.topic, m.log_time, m.publish_time)
+                  for _, c, m in make_reader(fh).iter_messages()]
+    assert sorted(t for _, t, _ in logged) == sorted(t for _, t in published)
+    assert {p for _, _, p in logged} == {5_000_000, 7_000_000}      # the loop's own time
