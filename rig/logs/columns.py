@@ -175,14 +175,23 @@ class LogFile:
     path, finished, stop_reason, damage, metadata, topics {topic: Topic}, indexed (read
     through its summary rather than walked)."""
 
-    def __init__(self, path, finished, stop_reason, damage, metadata, topics, parts):
+    def __init__(self, path, finished, stop_reason, metadata, topics, parts, gaps=None):
         self.path = Path(path)
         self._finished = finished
         self.stop_reason = stop_reason
-        self.damage = damage
         self.metadata = metadata
         self.topics = topics
         self._parts = parts          # [(_File, {topic: Topic of that file})]
+        self._gaps = gaps            # a split run's missing files (None: one file)
+
+    @property
+    def damage(self):
+        """What could not be read: each file's damage as its reads find it (a split run's
+        naming its file) after the run's gaps."""
+        if self._gaps is None:
+            return self._parts[0][0].damage
+        return self._gaps + [{**d, "file": f.path.name} for f, _ in self._parts
+                             for d in f.damage]
 
     @property
     def finished(self):
@@ -243,12 +252,6 @@ class LogFile:
         for part, _ in self._parts:
             if part.summary is not None:
                 part.verify()
-        if len(self._parts) > 1:          # a split run's damage names each file
-            known = {(d.get("file"), d.get("offset")) for d in self.damage}
-            for part, _ in self._parts:
-                for d in part.damage:
-                    if (part.path.name, d["offset"]) not in known:
-                        self.damage.append({**d, "file": part.path.name})
 
     def blocks(self, topic, fields=None, start_ns=None, end_ns=None):
         """The topic's messages (see the module) as Blocks, in file order; fields: those
@@ -265,10 +268,11 @@ class LogFile:
             if mine is None:
                 continue
             for block in part.blocks(mine, fields, start_ns, end_ns):
-                t.malformed = sum(tt.malformed for _, tts in self._parts
-                                  if (tt := tts.get(t.topic)) is not None)
                 if len(block):
                     yield block
+            if mine is not t:              # a split run's topic: its files' counts
+                t.malformed = sum(tt.malformed for _, tts in self._parts
+                                  if (tt := tts.get(t.topic)) is not None)
 
     def read(self, topic, fields=None, start_ns=None, end_ns=None):
         """All the blocks of a range as one Block (for what fits in memory)."""
@@ -304,6 +308,7 @@ class _File:
         self.summary = None
         self.chunks = []
         self.checked = set()          # offsets of the chunks read (and CRC-checked) so far
+        self.damage = []              # {"offset", "bytes", "problem"}, as reads find it
 
     # -- the indexed path ---------------------------------------------------------------
     def open_indexed(self):
@@ -656,6 +661,12 @@ def _topic_of(ch, sch):
                  schemaless=schemaless, props=props if not schemaless else {})
 
 
+def as_columns(log):
+    """A LogFile for a log given either way: as opened here, or as read by
+    rig.logs.reader (opened again by its path)."""
+    return log if isinstance(log, LogFile) else open_log(log.path)
+
+
 def open_log(path):
     """The LogFile of a log file, or of a split log by its run's path (see the module);
     RigInputError where there is nothing to read."""
@@ -665,13 +676,12 @@ def open_log(path):
         if parts:
             return _open_run(path, parts)
     f, log = _open_file(path)
-    return LogFile(path, log["finished"], log["stop_reason"], f.damage, log["metadata"],
+    return LogFile(path, log["finished"], log["stop_reason"], log["metadata"],
                    log["topics"], [(f, log["topics"])])
 
 
 def _open_file(path):
     f = _File(Path(path), _reader.file_size(Path(path)))
-    f.damage = []
     found = f.open_indexed()
     if found is not None:
         metadata, topics = found
@@ -688,12 +698,11 @@ def _open_run(path, parts):
     from the numbering is a gap in `damage` (the files either side and the time between
     them), the rest is read."""
     from rig.logs.writer_process import segment_of
-    opened = [(segment_of(p)[1], *_open_file(p)) for p in parts]
-    files = [(idx, f, log) for idx, f, log in opened]
-    as_logs = [_AsLog(f.path, log) for _, f, log in files]
-    _reader.check_segments(path, as_logs, [idx for idx, _, _ in files])
-    damage = _reader.gaps(as_logs, [idx for idx, _, _ in files])
-    damage += [{**d, "file": f.path.name} for _, f, _ in files for d in f.damage]
+    files = [(segment_of(p)[1], *_open_file(p)) for p in parts]
+    as_logs = [_AsLog(f, log) for _, f, log in files]
+    indices = [idx for idx, _, _ in files]
+    _reader.check_segments(path, as_logs, indices)
+    gaps = _reader.gaps(as_logs, indices)
     topics = {}
     for _, _f, log in files:
         for name, t in log["topics"].items():
@@ -706,25 +715,29 @@ def _open_run(path, parts):
             if t.first_ns is not None:
                 m.first_ns = t.first_ns if m.first_ns is None else m.first_ns
                 m.last_ns = t.last_ns
-    unfinished = [(f, log) for _, f, log in files if not log["finished"]]
-    stop = "" if not unfinished else \
-        f"{unfinished[-1][0].path.name}: {unfinished[-1][1]['stop_reason'] or 'damaged'}"
-    missing = [d["missing"] for d in damage if "missing" in d]
-    if missing and not stop:
-        stop = f"file{'s' if len(missing) > 1 or ',' in missing[0] else ''} " \
-               f"{', '.join(missing)} of the run missing"
-    meta = dict(files[0][2]["metadata"])
-    meta["rig.segments"] = {"files": str(len(files)), "first": parts[0].name,
-                            "last": parts[-1].name}
-    return LogFile(path, not unfinished, stop, damage, meta, topics,
-                   [(f, log["topics"]) for _, f, log in files])
+    stop, meta = _reader.run_outcome(parts, as_logs, gaps)
+    return LogFile(path, all(a.finished for a in as_logs), stop, meta, topics,
+                   [(f, log["topics"]) for _, f, log in files], gaps)
 
 
 @dataclass
 class _AsLog:
-    """What check_segments reads of a file: its path, metadata and channels' spans."""
-    path: Path
+    """What the dict reader's run functions read of a file (rig.logs.reader.RigLog's
+    names): its path, whether it was finished and why not, metadata, channels' spans."""
+    file: _File
     log: dict
+
+    @property
+    def path(self):
+        return self.file.path
+
+    @property
+    def finished(self):
+        return self.log["finished"]
+
+    @property
+    def stop_reason(self):
+        return self.log["stop_reason"]
 
     @property
     def metadata(self):

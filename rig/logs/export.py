@@ -144,7 +144,7 @@ def iter_frames(log, db, tally):
 
     import can
 
-    from rig.logs.inspect import as_columns
+    from rig.logs.columns import as_columns
     log = as_columns(log)
     offset_ns = date_offset_ns(log) or 0
     by_id = {m.frame_id: m for m in db.messages}
@@ -365,8 +365,8 @@ def write_topics_csv(log, topics, path):
     import csv
     import heapq
 
+    from rig.logs.columns import as_columns
     from rig.logs.fields import seconds_text
-    from rig.logs.inspect import as_columns
     log = as_columns(log)
     chans = [log.topic(t) for t in topics]
     tables = value_tables(log)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import RigInputError
+from rig.logs.columns import as_columns
 from rig.logs.fields import axis_label, resolve_field, seconds_text, unit_suffix
 from rig.outputs import save_figure
 
@@ -22,13 +23,6 @@ def _pct(values, q):
 
 def _dicts(payloads):
     return [p for p in payloads if isinstance(p, dict)]
-
-
-def as_columns(log):
-    """A LogFile for a log given either way: as opened by rig.logs.columns, or as read by
-    rig.logs.reader (opened again by its path)."""
-    from rig.logs.columns import LogFile, open_log
-    return log if isinstance(log, LogFile) else open_log(log.path)
 
 
 def summarize(log, start_ns=None, end_ns=None, topics=None):
@@ -278,16 +272,17 @@ def write_csv(log, topic, out, start_ns=None, end_ns=None, progress=None):
         cols = []
         for f in ch.fields:
             c = b.columns[f]
-            values = c.tolist()
+            raw = c.tolist()
             if c.dtype.kind == "f":
-                values = ["" if x != x else x for x in values]
+                cols.append(["" if x != x else x for x in raw])
             elif c.dtype == object:
-                values = ["" if x is None else json.dumps(x) if isinstance(x, (list, dict))
-                          else x for x in values]
-            cols.append(values)
+                cols.append(["" if x is None else json.dumps(x) if isinstance(x, (list, dict))
+                             else x for x in raw])
+            else:
+                cols.append(raw)
             if f in tables:
                 table = tables[f]
-                cols.append([table.get(x, "") if type(x) is int else "" for x in c.tolist()])
+                cols.append([table.get(x, "") if type(x) is int else "" for x in raw])
         times = [seconds_text(t) for t in b.t_ns.tolist()]
         writer.writerows(zip(times, *cols))
         if progress is not None:
@@ -297,12 +292,13 @@ def write_csv(log, topic, out, start_ns=None, end_ns=None, progress=None):
 def signal(log, spec, start_ns=None, end_ns=None):
     """'topic.field' -> (t_s array from the log's start, values in display units, label),
     of [start_ns, end_ns] where given."""
+    log = as_columns(log)
     t_ns, v, field, factor = _signal_column(log, spec, start_ns, end_ns)
     if not len(v):
         raise RigInputError(log.path, f"{spec}: topic {spec.rsplit('.', 1)[0]} has no "
                                       f"messages" + (" in the time range" if start_ns is not None
                                                      or end_ns is not None else ""))
-    t = (t_ns - as_columns(log).start_ns) * 1e-9
+    t = (t_ns - log.start_ns) * 1e-9
     return t, v.astype(float) * factor, axis_label(field)
 
 
@@ -331,14 +327,10 @@ def _signal_column(log, spec, start_ns=None, end_ns=None, blocks=False):
                                               f"{type(bad).__name__} values, not numbers")
             c = np.full(len(c), math.nan)
         return b.t_ns, c
-    it = (numbers(b) for b in log.blocks(ch.topic, (field,), start_ns, end_ns))
     if blocks:
-        return it, field, factor
-    parts = list(it)
-    if not parts:
-        return np.zeros(0, np.int64), np.zeros(0), field, factor
-    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-            field, factor)
+        return (numbers(b) for b in log.blocks(ch.topic, (field,), start_ns, end_ns)), \
+            field, factor
+    return (*numbers(log.read(ch.topic, (field,), start_ns, end_ns)), field, factor)
 
 
 PLOT_COLUMNS = 2000     # a 10-inch figure at 110 dpi is 1100 pixels wide: room to spare

@@ -378,7 +378,7 @@ def read_log(path, decode=None):
 def _read_run(path, parts, decode):
     """One RigLog of a split log's files: each read as any log (its damage its own, named
     by file), the channels joined in order. A file missing from the numbering is a gap,
-    reported in the damage with the time it leaves empty (rig.logs.columns.gaps), and the
+    reported in the damage with the time it leaves empty (`gaps`), and the
     log is then not finished. Finished when every file is and none is missing."""
     from rig.logs.writer_process import segment_of
     logs = [_read_file(p, decode) for p in parts]
@@ -398,20 +398,29 @@ def _read_run(path, parts, decode):
                 m.last_ns = c.last_ns
             m.times_ns.extend(c.times_ns)
             m.payloads.extend(c.payloads)
-    damage = gaps(logs, indices)
-    damage += [{**d, "file": log.path.name} for log in logs for d in log.damage]
+    missing = gaps(logs, indices)
+    damage = missing + [{**d, "file": log.path.name} for log in logs for d in log.damage]
+    stop, meta = run_outcome(parts, logs, missing)
+    return RigLog(path=path, finished=all(log.finished for log in logs) and not damage,
+                  channels=channels, metadata=meta, stop_reason=stop, damage=damage)
+
+
+def run_outcome(parts, logs, missing):
+    """(stop reason, metadata) of a split run's files `parts`: why the last unfinished file
+    stopped, or else which files are missing (`gaps`' entries); the first file's metadata
+    with rig.segments (how many files, the first and last). logs: what each file says of
+    itself (.path, .finished, .stop_reason, .metadata)."""
     unfinished = [log for log in logs if not log.finished]
     stop = "" if not unfinished else \
         f"{unfinished[-1].path.name}: {unfinished[-1].stop_reason or 'damaged'}"
-    missing = [d["missing"] for d in damage if "missing" in d]
-    if missing and not stop:
-        stop = f"file{'s' if len(missing) > 1 or ',' in missing[0] else ''} " \
-               f"{', '.join(missing)} of the run missing"
+    names = [d["missing"] for d in missing]
+    if names and not stop:
+        stop = f"file{'s' if len(names) > 1 or ',' in names[0] else ''} " \
+               f"{', '.join(names)} of the run missing"
     meta = dict(logs[0].metadata)
     meta["rig.segments"] = {"files": str(len(logs)), "first": parts[0].name,
                             "last": parts[-1].name}
-    return RigLog(path=path, finished=not unfinished and not damage, channels=channels,
-                  metadata=meta, stop_reason=stop, damage=damage)
+    return stop, meta
 
 
 def gaps(logs, indices):
