@@ -10,7 +10,11 @@ For this tree and (with --baseline COMMIT) a checkout of that commit, it prints:
 - the controller side's compute per cycle (receive, decode, checks, control, encode, send,
   log hand-off): p50 and p99.
 
-    .venv/bin/python benchmarks/replay_speed.py [--repeats 5] [--baseline COMMIT]
+    .venv/bin/python benchmarks/replay_speed.py [--repeats 5] [--baseline COMMIT ...]
+
+The trees' whole-process runs are taken in turn (each baseline, then this tree, and again),
+so that a slow phase of the machine weighs on every tree alike; the last columns give this
+tree's figure over each baseline's.
 
 The processes it starts write and use Python's bytecode cache, as a user's do, even where
 PYTHONDONTWRITEBYTECODE is set (compiling every module from source each time costs about
@@ -65,41 +69,55 @@ def child_env(tree):
     return env
 
 
-def whole_process(tree, scenario, out, sets, repeats):
-    """Median wall time (s) of the CLI replay of `scenario` in `tree`."""
+def whole_process_once(tree, scenario, out, sets):
+    """Wall time (s) of one CLI replay of `scenario` in `tree`."""
     argv = [sys.executable, "-m", "rig.cli", "replay", scenario, "--out", str(out),
             "--no-progress"]
     for s in sets:
         argv += ["--set", s]
-    env = child_env(tree)
-    walls = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        subprocess.run(argv, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls)
+    t0 = time.perf_counter()
+    subprocess.run(argv, cwd=tree, env=child_env(tree), check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
 
 
-def measure(tree, tmp, repeats, label):
+def tree_files(tree):
     tree = Path(tree)
     bench = "config/closed_centre_ehps/bench.toml" if (tree / "config/closed_centre_ehps").is_dir() \
         else "config/bench.toml"
     scen = SCENARIO if (tree / SCENARIO).is_file() else "config/scenarios/sine_25deg.toml"
-    print(f"[{label}] warming up (numba cache, imports)", file=sys.stderr)
-    whole_process(tree, scen, tmp / f"{label}-warm.mcap", ["scenario.duration_s=1"], 1)
-    print(f"[{label}] whole-process replays", file=sys.stderr)
-    w6 = whole_process(tree, scen, tmp / f"{label}-6.mcap", [], repeats)
-    w30 = whole_process(tree, scen, tmp / f"{label}-30.mcap", ["scenario.duration_s=30"], repeats)
-    fixed = whole_process(tree, scen, tmp / f"{label}-tiny.mcap", ["scenario.duration_s=0.01"],
-                          repeats)
-    print(f"[{label}] in-process replays", file=sys.stderr)
-    r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
-                        str(tmp / f"{label}-in"), str(repeats)], cwd=tree,
-                       env=child_env(tree), check=True,
-                       capture_output=True, text=True)
-    figures = json.loads(r.stdout.strip().splitlines()[-1])
-    return {"whole_6s_x": 6.0 / w6, "whole_30s_x": 30.0 / w30, "startup_finish_s": fixed,
-            **figures}
+    return bench, scen
+
+
+WHOLE = (("whole_6s_x", [], 6.0), ("whole_30s_x", ["scenario.duration_s=30"], 30.0),
+         ("startup_finish_s", ["scenario.duration_s=0.01"], None))
+
+
+def measure(trees, tmp, repeats):
+    """{label: figures} of every tree, their runs taken in turn (tree A, tree B, A, B, ...)
+    so that a slow phase of the machine weighs on each alike."""
+    for label, tree in trees.items():
+        print(f"[{label}] warming up (numba cache, imports)", file=sys.stderr)
+        whole_process_once(tree, tree_files(tree)[1], tmp / "warm.mcap", ["scenario.duration_s=1"])
+    walls = {label: {key: [] for key, _, _ in WHOLE} for label in trees}
+    for i in range(repeats):
+        print(f"whole-process replays, round {i + 1} of {repeats}", file=sys.stderr)
+        for key, sets, _ in WHOLE:
+            for label, tree in trees.items():
+                walls[label][key].append(whole_process_once(tree, tree_files(tree)[1],
+                                                            tmp / f"{key}.mcap", sets))
+    results = {}
+    for label, tree in trees.items():
+        print(f"[{label}] in-process replays", file=sys.stderr)
+        bench, scen = tree_files(tree)
+        r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
+                            str(tmp / "in"), str(repeats)], cwd=tree,
+                           env=child_env(tree), check=True, capture_output=True, text=True)
+        figures = json.loads(r.stdout.strip().splitlines()[-1])
+        whole = {key: (seconds / statistics.median(walls[label][key]) if seconds
+                       else statistics.median(walls[label][key]))
+                 for key, _, seconds in WHOLE}
+        results[label] = {**whole, **figures}
+    return results
 
 
 ROWS = [("whole process, 6 s replay", "whole_6s_x", "{:.1f}x", "10x"),
@@ -114,28 +132,38 @@ ROWS = [("whole process, 6 s replay", "whole_6s_x", "{:.1f}x", "10x"),
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--baseline", help="a commit to measure beside this tree (git worktree)")
+    ap.add_argument("--baseline", action="append", default=[],
+                    help="a commit to measure beside this tree (a git worktree); may be "
+                         "given more than once")
     args = ap.parse_args(argv)
-    results = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        if args.baseline:
-            base = tmp / "baseline"
-            subprocess.run(["git", "worktree", "add", "--detach", str(base), args.baseline],
-                           cwd=ROOT, check=True, capture_output=True)
-            try:
-                results["baseline " + args.baseline[:8]] = measure(base, tmp, args.repeats,
-                                                                   "baseline")
-            finally:
-                subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT,
-                               capture_output=True)
-        results["this tree"] = measure(ROOT, tmp, args.repeats, "this tree")
+        trees = {}
+        try:
+            for i, commit in enumerate(args.baseline):
+                base = tmp / f"baseline-{i}"
+                subprocess.run(["git", "worktree", "add", "--detach", str(base), commit],
+                               cwd=ROOT, check=True, capture_output=True)
+                trees["baseline " + commit[:8]] = base
+            trees["this tree"] = ROOT
+            results = measure(trees, tmp, args.repeats)
+        finally:
+            for tree in trees.values():
+                if tree != ROOT:
+                    subprocess.run(["git", "worktree", "remove", "--force", str(tree)],
+                                   cwd=ROOT, capture_output=True)
     names = list(results)
+    ratio = len(names) > 1
     print(f"{'figure (median of ' + str(args.repeats) + ')':<36}" +
-          "".join(f"{n:>20}" for n in names) + f"{'target':>10}")
+          "".join(f"{n:>20}" for n in names) + f"{'target':>10}" +
+          "".join(f"{'vs ' + n.split()[-1]:>14}" for n in names[:-1]))
     for label, key, fmt, target in ROWS:
-        print(f"{label:<36}" + "".join(f"{fmt.format(results[n][key]):>20}" for n in names)
-              + f"{target:>10}")
+        row = f"{label:<36}" + "".join(f"{fmt.format(results[n][key]):>20}" for n in names) \
+            + f"{target:>10}"
+        if ratio:
+            row += "".join(f"{results[names[-1]][key] / results[n][key]:>13.2f}x"
+                           for n in names[:-1])
+        print(row)
 
 
 if __name__ == "__main__":
