@@ -26,7 +26,14 @@ def test_crc8_sae_j1850_check_value():
     assert crc8_sae_j1850(b"") == 0x00
 
 
-def test_fast_path_matches_cantools_both_ways(codec, db):
+ALL_DBCS = sorted(CONFIG.parent.glob("*/*.dbc"))
+
+
+@pytest.mark.parametrize("path", ALL_DBCS, ids=lambda p: p.name)
+def test_fast_path_matches_cantools_both_ways(path):
+    """Every frame of every article's DBC (whole-byte signals packed by struct, the others
+    by shifts): what we encode cantools decodes, what cantools encodes we decode."""
+    codec, db = RigCodec(path), cantools.database.load_file(str(path))
     rng = random.Random(7)
     for f in codec.frames:
         msg = db.get_message_by_frame_id(f.frame_id)
@@ -55,6 +62,42 @@ def test_fast_path_matches_cantools_both_ways(codec, db):
             assert crc_ok and ctr == counter and bad == ()
             for key, name, _unit, factor, _lo, _hi in f.signal_info():
                 assert values[key] == pytest.approx(phys[name] * factor, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("path", ALL_DBCS, ids=lambda p: p.name)
+def test_any_bytes_decode_as_cantools_reads_them(path):
+    """Random bytes, the bits no signal uses set too: each signal's raw value, the counter
+    and the CRC verdict as cantools and the CRC's definition give them."""
+    codec, db = RigCodec(path), cantools.database.load_file(str(path))
+    rng = random.Random(11)
+    for f in codec.frames:
+        for _ in range(300):
+            data = bytes(rng.randrange(256) for _ in range(f.length))
+            if rng.random() < 0.5:      # half of them with their right CRC
+                data = data[:-1] + bytes((crc8_sae_j1850(f.frame_id.to_bytes(2, "little")
+                                                        + data[:-1]),))
+            ref = db.decode_message(f.frame_id, data, decode_choices=False, scaling=False)
+            values, ctr, crc_ok, _bad = f.decode(data)
+            assert ctr == ref["alive_counter"]
+            assert crc_ok == (ref["crc8"] == crc8_sae_j1850(f.frame_id.to_bytes(2, "little")
+                                                            + data[:-1]))
+            for key, name, _unit, factor, _lo, _hi in f.signal_info():
+                sig = db.get_message_by_frame_id(f.frame_id).get_signal_by_name(name)
+                # the same float operations as the codec's, on cantools' raw integer
+                expected = ref[name] * (sig.scale * factor)
+                if sig.offset:
+                    expected += sig.offset * factor
+                assert values[key] == expected, (f.name, name)
+
+
+def test_whole_byte_frames_pack_in_one_struct_call_and_the_rest_by_shifts(codec):
+    """Both generated paths are in use on the closed-centre bus (so the tests above check
+    both): the sensor frames' signals fill whole bytes, the assist command's are 12 bits."""
+    by_name = codec.by_name
+    for name in ("SENSOR_STEERING", "SENSOR_PRESSURE", "SENSOR_LOAD"):
+        assert "unpack_from(b)" in by_name[name].source and "pack(" in by_name[name].source
+    for name in ("COMMAND_ASSIST", "BENCH_SAFETY", "RIG_STATUS"):
+        assert "int.from_bytes" in by_name[name].source and "unpack" not in by_name[name].source
 
 
 def test_si_units_at_the_edge(codec):
@@ -566,3 +609,25 @@ def test_the_bus_load_is_classic_can_unless_fd_is_asked_for():
     classic = fd_codec.bus_load(1000.0, 1e6)
     assert classic == fd_codec.bus_load(1000.0, 1e6, fd=False)
     assert classic[0] > fd_codec.bus_load(1000.0, 1e6, fd=True, data_bitrate_bps=2e6)[0]
+
+
+def test_a_counter_in_the_high_nibble_of_its_byte_packs_beside_whole_byte_signals(tmp_path):
+    """The struct path with the counter in bits 4-7 of its byte (the low ones unused):
+    encoded and decoded as cantools does, in both directions."""
+    c = load_edited(tmp_path, ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG\n'
+                              ' SG_ alive_counter : 16|4@1+ (1,0) [0|15] "" RIG',
+                    ' SG_ load_cylinder_force : 0|16@1- (1,0) [-30000|30000] "N" RIG\n'
+                    ' SG_ alive_counter : 20|4@1+ (1,0) [0|15] "" RIG')
+    f = c.frame("SENSOR_LOAD")
+    assert "unpack_from(b)" in f.source and f.counter_shift == 20
+    db = cantools.database.load_string(c.text, database_format="dbc")
+    for counter in range(16):
+        data = f.encode_values([-1234.0], counter)
+        assert data[2] == counter << 4
+        ref = db.decode_message(f.frame_id, data)
+        assert (ref["load_cylinder_force"], ref["alive_counter"]) == (-1234, counter)
+        assert f.decode(data) == ({"load_cylinder_force_n": -1234.0}, counter, True, ())
+        # the unused low bits of the counter's byte are not the counter's
+        noisy = data[:2] + bytes((data[2] | 0x0F,))
+        noisy += bytes((crc8_sae_j1850(f.frame_id.to_bytes(2, "little") + noisy),))
+        assert f.decode(noisy)[1:3] == (counter, True)

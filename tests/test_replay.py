@@ -12,7 +12,7 @@ from rig.logs.reader import read_log
 from rig.logs.signals import OSCILLATION_THRESHOLD_BAR, load_pressure_oscillation
 from rig.sim.replay import replay
 from rig_controllers.closed_centre_ehps import valve as cc_valve
-from tests.conftest import STEP, make_setup
+from tests.conftest import CONFIG, STEP, make_setup
 
 PAPER_CASES = {
     "open_centre_prefilter": {"controller.prefilter": "open_centre"},
@@ -237,6 +237,74 @@ def test_lockstep_bus_is_chosen_by_its_interface_string_and_keeps_frames_apart()
             bus.shutdown()
     with pytest.raises(can.CanOperationError):
         a.send(sent[0])
+
+
+def test_a_frame_its_sender_drops_goes_to_one_receiver_uncopied_and_to_others_copied():
+    """FrameSender's frames (SentFrame: made for one send, kept by nobody) are handed to the
+    first receiver as they are; a second receiver still gets its own copy, and a frame the
+    sender may keep (a plain RigFrame) is copied for every receiver."""
+    import can
+
+    from rig.canbus.canio import FrameSender, SentFrame, data_frame
+    from rig.canbus.codec import RigCodec
+    a = can.Bus(interface="lockstep", channel="lockstep-sent")
+    b = can.Bus(interface="lockstep", channel="lockstep-sent")
+    try:
+        codec = RigCodec(CONFIG / "closed_centre_ehps.dbc")
+        frame = codec.frame("SENSOR_LOAD")
+        sender = FrameSender([frame])
+        spy = []
+        real_send = a.send
+        a.send = lambda m, timeout=None: (spy.append(m), real_send(m))
+        data = sender.send(a, frame, (1234.0,), 0.25)
+        got = b.recv(0.0)
+        assert type(spy[0]) is SentFrame and got is spy[0] and bytes(got.data) == data
+        kept = data_frame(0x112, data, 0.5)
+        real_send(kept)
+        assert b.recv(0.0) is not kept
+        c = can.Bus(interface="lockstep", channel="lockstep-sent")
+        try:
+            sender.send(a, frame, (-5.0,), 0.75)
+            first, second = b.recv(0.0), c.recv(0.0)
+            assert first is spy[-1] and second is not first and second.data is not first.data
+            assert bytes(second.data) == bytes(first.data) and second.timestamp == 0.75
+        finally:
+            c.shutdown()
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_a_plant_that_reuses_its_output_list_is_logged_period_by_period(tmp_path,
+                                                                        monkeypatch):
+    """The replay seals its records every few periods: a plant that hands back one list
+    changed in place each period still logs each period's own truth, as a plant that
+    gives a new list does."""
+    setup = make_setup(**{"scenario.duration_s": 0.05})
+    make_plant = type(setup).make_plant
+
+    class OneList:
+        def __init__(self, plant):
+            self._plant, self._out = plant, list(plant.outputs())
+
+        def __getattr__(self, name):
+            return getattr(self._plant, name)
+
+        def outputs(self):
+            return self._out
+
+        def step(self, *args):
+            self._out[:] = self._plant.step(*args)
+            return self._out
+
+    fresh = replay(setup, tmp_path / "fresh.mcap")
+    monkeypatch.setattr(type(setup), "make_plant", lambda self: OneList(make_plant(self)))
+    reused = replay(setup, tmp_path / "reused.mcap")
+    assert fresh.cycles == reused.cycles == 50
+    a = read_log(tmp_path / "fresh.mcap").channels["/plant/truth"]
+    b = read_log(tmp_path / "reused.mcap").channels["/plant/truth"]
+    assert len({json.dumps(p, sort_keys=True) for p in a.payloads}) == 50    # they move
+    assert b.payloads == a.payloads and b.times_ns == a.times_ns
 
 
 def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):

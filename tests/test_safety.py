@@ -15,6 +15,7 @@ from rig.loop.safety import (
     FAULT_COUNTER_JUMP,
     FAULT_COUNTER_REPEAT,
     FAULT_CRC,
+    FAULT_DUPLICATE,
     FAULT_LENGTH,
     FAULT_RANGE,
     FAULT_UNKNOWN_ID,
@@ -84,6 +85,27 @@ def test_crc_length_repeat_and_range_reject_and_a_jump_is_reported(frames, db):
     over = frame_bytes(db, 0x110, 1, torsion_bar_torque=31.0)
     assert rc.check(0x110, over, 0.007) == (None, FAULT_RANGE)
     assert rc.check(0x7FF, good, 0.008) == (None, FAULT_UNKNOWN_ID) and rc.unknown == 1
+
+
+def test_one_sender_s_late_frames_far_apart_are_jumps_never_a_second_sender(frames, db):
+    """A lost frame and a late one (5 7 6 7) is one sender's jump; the same again after
+    clean frames is another jump, not the second half of an interleaving: a frame in
+    sequence clears what the first one suggested."""
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    counters = [0, 1, 2, 3, 4, 5, 7, 6, 7, 8, 9, 10, 12, 11, 12, 13]
+    faults = []
+    for i, c in enumerate(counters):
+        values, fault = rc.check(0x110, frame_bytes(db, 0x110, c), i * PERIOD)
+        if fault != FAULT_COUNTER_REPEAT:
+            assert values is not None, (i, c, fault)
+        faults.append(fault)
+    assert FAULT_DUPLICATE not in faults
+    assert faults.count(FAULT_COUNTER_JUMP) == 4 and faults.count(FAULT_COUNTER_REPEAT) == 0
+    # while two streams interleaved (A5 B12 A6 B13 ...) are a second sender
+    rc = ReceiveChecker(frames.values(), 5 * PERIOD)
+    out = [rc.check(0x110, frame_bytes(db, 0x110, c), i * PERIOD)[1]
+           for i, c in enumerate([5, 12, 6, 13, 7, 14])]
+    assert FAULT_DUPLICATE in out
 
 
 def test_a_timeout_trips_at_its_cycle_not_one_before(frames, db):

@@ -34,13 +34,14 @@ class RigFrame(can.Message):
         return new
 
 
-def data_frame(frame_id, data, timestamp_s):
+def data_frame(frame_id, data, timestamp_s, cls=None):
     """An 11-bit data frame: classic up to 8 bytes, CAN FD with the bit-rate switch above
     (the rig's FD frames; config refuses them unless can.fd). Built slot by slot, as
     can.Message's constructor would build it from these arguments (its checks are the
     codec's business here: the frame came from a DBC frame's encoder), at a fraction of the
-    cost; tests/test_codec.py compares the two."""
-    m = _new_frame(RigFrame)
+    cost; tests/test_codec.py compares the two. cls: RigFrame, or SentFrame for a frame its
+    sender hands over and never touches again."""
+    m = _new_frame(cls or RigFrame)
     m.timestamp = timestamp_s
     m.arbitration_id = frame_id
     m.is_extended_id = False
@@ -48,13 +49,22 @@ def data_frame(frame_id, data, timestamp_s):
     m.is_error_frame = False
     m.channel = None
     m.data = bytearray(data)
-    m.dlc = len(m.data)
-    fd = m.dlc > 8
+    m.dlc = n = len(data)
+    fd = n > 8
     m.is_fd = fd
     m.is_rx = True
     m.bitrate_switch = fd
     m.error_state_indicator = False
     return m
+
+
+class SentFrame(RigFrame):
+    """A RigFrame made for one send and dropped by its sender (FrameSender's): nothing
+    holds it but the bus it was given to, so a bus that hands frames over within the
+    process (the lockstep bus) may give it, uncopied, to its one receiver: what a copy
+    guards against, a sender changing a frame after sending it, cannot happen."""
+
+    __slots__ = ()
 
 
 _new_frame = object.__new__
@@ -84,7 +94,7 @@ class FrameSender:
             if data is None:
                 self.dropped[fid] += 1
                 return None
-        bus.send(data_frame(fid, data, now_s))
+        bus.send(data_frame(fid, data, now_s, SentFrame))
         self.sent[fid] += 1
         return data
 

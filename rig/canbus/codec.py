@@ -9,6 +9,7 @@ unit (`supply_pressure_pa`). Every rig frame ends with a 4-bit alive counter and
 endian) and the data bytes before it, as in AUTOSAR E2E profile 1 with the id as data id.
 """
 import math
+import struct
 from operator import itemgetter
 from pathlib import Path
 
@@ -226,11 +227,44 @@ class FrameCodec:
 
         self._compile()
 
+    def _struct_layout(self):
+        """The body as one little-endian struct format where every signal fills whole
+        bytes (8, 16, 32 or 64 bits on a byte boundary) and the alive counter sits alone in
+        its byte: (format, the counter's field index), else None. Such a frame packs and
+        unpacks in one C call instead of a shift and a mask per signal."""
+        n_body = self.length - 1
+        shift = self.counter_shift
+        if shift // 8 != (shift + 3) // 8:
+            return None
+        chars = {8: "b", 16: "h", 32: "i", 64: "q"}
+        at = {}
+        for _key, start, length, _mask, signed, *_ in self.signals:
+            if start % 8 or length not in chars:
+                return None
+            at[start // 8] = (chars[length] if signed else chars[length].upper(), length // 8)
+        fmt, fields, counter_field, i = "<", 0, None, 0
+        while i < n_body:
+            if i in at:
+                char, size = at[i]
+                fmt += char
+                fields += 1
+                i += size
+            elif i == shift // 8:
+                fmt += "B"
+                counter_field = fields
+                fields += 1
+                i += 1
+            else:
+                fmt += "x"
+                i += 1
+        return fmt, counter_field
+
     def _compile(self):
         """Generate straight-line encode/decode functions for this frame's layout.
 
-        Byte-unrolled CRC with the register seeded by the frame id, one shift-and-mask per
-        signal, range checks only evaluated in full when a value is out of range. About
+        Byte-unrolled CRC with the register seeded by the frame id; the signals in one
+        struct call where they fill whole bytes (`_struct_layout`), else one shift-and-mask
+        per signal; range checks only evaluated in full when a value is out of range. About
         twice as fast as a loop over the signal table; tests compare it with cantools.
         """
         n_body = self.length - 1
@@ -242,31 +276,49 @@ class FrameCodec:
             crc_expr = f"T[{crc_expr} ^ b[{i}]]"
         names = [f"v{i}" for i in range(len(self.signals))]
         env = {"T": _CRC_TABLE}
+        layout = self._struct_layout()
         dec = ["def decode(data):",
                f"    if len(data) != {self.length}:",
                "        return None, 0, False, ('length',)",
                "    b = data",
-               f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]",
-               f"    raw = int.from_bytes(b[:{n_body}], 'little')"]
-        # (a frame of its counter and CRC alone, a heartbeat, unpacks nothing)
+               f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]"]
         enc = ["def encode_values(values, counter):"]
         if names:
             enc.append(f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values")
-        enc.append(f"    raw = (counter & 15) << {self.counter_shift}")
+        raws = [f"r{i}" for i in range(len(self.signals))]
+        if layout is not None:
+            fmt, counter_field = layout
+            fields = list(raws)
+            fields.insert(counter_field, "c")
+            env["unpack_from"] = struct.Struct(fmt).unpack_from
+            env["pack"] = struct.Struct(fmt).pack
+            dec.append(f"    {', '.join(fields)}{',' if len(fields) == 1 else ''} = "
+                       f"unpack_from(b)")
+            counter_expr = f"(c >> {self.counter_shift % 8}) & 15"
+        else:
+            # (a frame of its counter and CRC alone, a heartbeat, unpacks nothing)
+            dec.append(f"    raw = int.from_bytes(b[:{n_body}], 'little')")
+            enc.append(f"    raw = (counter & 15) << {self.counter_shift}")
+            counter_expr = f"(raw >> {self.counter_shift}) & 15"
         checks = []
         for i, (key, start, length, mask, signed, scale, offset, vmin, vmax, rmin, rmax,
                 *_rest) in enumerate(self.signals):
-            v = names[i]
-            dec.append(f"    r = (raw >> {start}) & {mask}")
-            if signed:
-                dec.append(f"    if r & {1 << (length - 1)}: r -= {1 << length}")
-            dec.append(f"    {v} = r * {scale!r} + {offset!r}")
+            v, r = names[i], raws[i]
+            if layout is None:
+                dec.append(f"    {r} = (raw >> {start}) & {mask}")
+                if signed:
+                    dec.append(f"    if {r} & {1 << (length - 1)}: {r} -= {1 << length}")
+            # an offset of 0 is left out: r * scale + 0.0 and (v - 0.0) are r * scale and v
+            # to the bit (r * scale is never -0.0: r is an int, scale > 0)
+            dec.append(f"    {v} = {r} * {scale!r}" + (f" + {offset!r}" if offset else ""))
             lo = vmin - 1e-9 * abs(vmin)
             hi = vmax + 1e-9 * abs(vmax)
             checks.append((v, key, lo, hi))
-            enc.append(f"    r = round(({v} - {offset!r}) / {scale!r})")
-            enc.append(f"    r = {rmin} if r < {rmin} else ({rmax} if r > {rmax} else r)")
-            enc.append(f"    raw |= (r & {mask}) << {start}")
+            enc.append(f"    {r} = round(({v} - {offset!r}) / {scale!r})" if offset else
+                       f"    {r} = round({v} / {scale!r})")
+            enc.append(f"    {r} = {rmin} if {r} < {rmin} else ({rmax} if {r} > {rmax} else {r})")
+            if layout is None:
+                enc.append(f"    raw |= ({r} & {mask}) << {start}")
         cond = " or ".join(f"{v} < {lo!r} or {v} > {hi!r}" for v, _, lo, hi in checks) or "False"
         dec.append("    bad = ()")
         dec.append(f"    if {cond}:")
@@ -274,8 +326,13 @@ class FrameCodec:
                    "".join(f"({v}, {key!r}, {lo!r}, {hi!r}), " for v, key, lo, hi in checks) +
                    ") if v < lo or v > hi)")
         dec.append("    return {" + ", ".join(f"{key!r}: {v}" for v, key, _, _ in checks) +
-                   f"}}, (raw >> {self.counter_shift}) & 15, crc_ok, bad")
-        enc.append(f"    b = raw.to_bytes({n_body}, 'little')")
+                   f"}}, {counter_expr}, crc_ok, bad")
+        if layout is not None:
+            fields = list(raws)
+            fields.insert(layout[1], f"(counter & 15) << {self.counter_shift % 8}")
+            enc.append(f"    b = pack({', '.join(fields)})")
+        else:
+            enc.append(f"    b = raw.to_bytes({n_body}, 'little')")
         enc.append(f"    return b + bytes((({crc_expr}) ^ 0xFF,))")
         code = "\n".join(dec) + "\n\n" + "\n".join(enc) + "\n"
         exec(compile(code, f"<codec {self.name}>", "exec"), env)

@@ -5,7 +5,8 @@ receiver into a thread-safe queue, and every receive goes through `logging`. A l
 replay runs the loop and the plant node in one thread, taking turns, so none of that is
 needed: here a send appends one copy per receiver to a deque, a receive pops it. Frames,
 their order, their timestamps (always preserved, as `virtual` with preserve_timestamps) and
-the copy semantics (no object shared between sender and receiver) are the same, so the
+the copy semantics (no object shared between sender and receiver; a frame whose sender
+keeps nothing of it, a SentFrame, goes to the first receiver uncopied) are the same, so the
 loop's code path and the log are too. It registers under python-can's `can.interface` entry
 point (pyproject.toml): `can.Bus(interface="lockstep", channel=...)`, and the loop sees a
 BusABC like any other. Not thread-safe, and in-process only: for replays, not benches.
@@ -14,6 +15,8 @@ import collections
 from typing import Any
 
 import can
+
+from rig.canbus.canio import SentFrame
 
 _CHANNELS: dict[str, list[Any]] = {}
 
@@ -33,8 +36,14 @@ class LockstepBus(can.BusABC):
     def send(self, msg, timeout=None):
         if self._is_shutdown:
             raise can.CanOperationError("the lockstep bus is shut down")
+        receivers = self._receivers
+        if type(msg) is SentFrame and receivers:
+            # its sender keeps nothing of it (rig.canbus.canio.SentFrame): the first
+            # receiver takes the frame itself, any other a copy
+            receivers[0].append(msg)
+            receivers = receivers[1:]
         dup = msg.__deepcopy__      # can.Message's own copy (RigFrame's is cheaper still)
-        for queue in self._receivers:
+        for queue in receivers:
             queue.append(dup({}))
 
     def _recv_internal(self, timeout):

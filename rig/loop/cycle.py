@@ -8,6 +8,7 @@ with virtual time, the bench daemon on a real clock. The loop never reads a cloc
 except perf_counter for its own compute-time figure.
 """
 import datetime
+from operator import itemgetter
 from time import perf_counter_ns
 
 from rig.canbus.canio import FrameSender
@@ -94,6 +95,12 @@ class ControlLoop:
         # frames with our own ids coming back (udp_multicast loops them back): not a fault
         self.own_ids = set(self.sent)
         self.measurement_names = tuple(measurements)
+        names = self.measurement_names
+        # the logged measurements out of `latest`, in their order, as a tuple (itemgetter
+        # gives a bare value for one name)
+        self._pick_measurements = itemgetter(*names) if len(names) > 1 else \
+            (lambda d, n=names[0]: (d[n],))
+        self.period_s = setup.period_s
         self.frozen = FrozenSensorCheck(lim.plausibility)
         self._estop_was_open = False
         # a second sender's rate is judged over about a second of the loop's own cycles
@@ -218,13 +225,36 @@ class ControlLoop:
                                             in zip(self.derived_names, self.derived)}}
         return reply
 
+    def _rx_fault(self, t_ns, fid, fault, accepted):
+        """A received frame's fault: counted, reported (an unknown id once), and the trips
+        it makes: a second sender at once, a rejected frame once its id has been rejected
+        max_consecutive_rejects times in a row."""
+        self._count(fault)
+        if fault != FAULT_UNKNOWN_ID or fid not in self._unknown_reported:
+            if fault == FAULT_UNKNOWN_ID:
+                self._unknown_reported.add(fid)
+            self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
+        if fault == FAULT_DUPLICATE:
+            self._trip(t_ns, f"{FAULT_DUPLICATE} id=0x{fid:03x}")
+        elif not accepted and fault != FAULT_UNKNOWN_ID and \
+                self.checker.consecutive_rejects[fid] >= self.max_rejects:
+            self._trip(t_ns, f"{FAULT_REJECTS} ({fault}) id=0x{fid:03x}")
+
+    def _error_frame(self, t_ns, msg, rx_log):
+        fid = msg.arbitration_id
+        self._count(FAULT_ERROR_FRAME)
+        rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
+        self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
+        self._trip(t_ns, FAULT_ERROR_FRAME)
+
     def cycle(self, now_s, lateness_s=0.0, period_s=None):
         t_start = perf_counter_ns()
         t_ns = int(round(now_s * 1e9))
         record = self.log.record
-        bus = self.bus
+        recv = self.bus.recv
         check = self.checker.check
         latest = self.latest
+        own_ids, bench_io_id, calibration = self.own_ids, self.bench_io_id, self.calibration
         k = self.cycle_index
         rx_log = []
         sup = self.supervisor
@@ -232,39 +262,30 @@ class ControlLoop:
             self._count(FAULT_STALL)       # each stall is a fault, tripped or not
             self._trip(t_ns, f"{FAULT_STALL} {1e3 * lateness_s:.1f} ms")
         while True:
-            msg = bus.recv(0.0)
+            msg = recv(0.0)
             if msg is None:
                 break
-            fid = msg.arbitration_id
             if msg.is_error_frame:
-                self._count(FAULT_ERROR_FRAME)
-                rx_log.append((fid, bytes(msg.data).hex(), False, FAULT_ERROR_FRAME))
-                self.event(t_ns, "rx_fault", f"{FAULT_ERROR_FRAME} 0x{fid:08x}")
-                self._trip(t_ns, FAULT_ERROR_FRAME)
+                self._error_frame(t_ns, msg, rx_log)
                 continue
-            if fid in self.own_ids:
+            fid = msg.arbitration_id
+            if fid in own_ids:
                 continue
             data = bytes(msg.data)
             values, fault = check(fid, data, now_s)
-            rx_log.append((fid, data.hex(), values is not None, fault))
             if values is not None:
-                if fid == self.bench_io_id:
+                rx_log.append((fid, data.hex(), True, fault))
+                if fid == bench_io_id:
                     self.bench_values = values
                 else:
-                    if self.calibration is not None:
-                        values = self.calibration.apply(values)
+                    if calibration is not None:
+                        values = calibration.apply(values)
                     latest.update(values)
-            if fault:
-                self._count(fault)
-                if fault != FAULT_UNKNOWN_ID or fid not in self._unknown_reported:
-                    if fault == FAULT_UNKNOWN_ID:
-                        self._unknown_reported.add(fid)
-                    self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
-                if fault == FAULT_DUPLICATE:
-                    self._trip(t_ns, f"{FAULT_DUPLICATE} id=0x{fid:03x}")
-                elif values is None and fault != FAULT_UNKNOWN_ID and \
-                        self.checker.consecutive_rejects[fid] >= self.max_rejects:
-                    self._trip(t_ns, f"{FAULT_REJECTS} ({fault}) id=0x{fid:03x}")
+                if fault:
+                    self._rx_fault(t_ns, fid, fault, True)
+            else:
+                rx_log.append((fid, data.hex(), False, fault))
+                self._rx_fault(t_ns, fid, fault, False)
         if rx_log:
             record(ch.I_RX, t_ns, (rx_log,))
         if k % self.rate_every == 0:
@@ -275,7 +296,7 @@ class ControlLoop:
                 self._trip(t_ns, f"{FAULT_DUPLICATE} id=0x{fid:03x}")
             self._overruns_at_rate = self.overruns
         for fid in self.checker.newly_timed_out(now_s):
-            fault = FAULT_BENCH_IO_LOST if fid == self.bench_io_id else FAULT_TIMEOUT
+            fault = FAULT_BENCH_IO_LOST if fid == bench_io_id else FAULT_TIMEOUT
             self._count(fault)
             self.event(t_ns, "rx_fault", f"{fault} id=0x{fid:03x}")
             self._trip(t_ns, f"{fault} id=0x{fid:03x}")
@@ -285,24 +306,16 @@ class ControlLoop:
             if v < lo or v > hi:
                 self._trip_on(t_ns, fault)
         all_seen = self.checker.all_seen()
+        bench_safety = self.bench_safety
         if all_seen:
             frozen = self.frozen.check(latest, now_s)
             if frozen:
                 self._trip_on(t_ns, f"{FAULT_FROZEN} {frozen}")
-            if self.bench_safety is not None and self.bench_values:
-                fault = self.bench_safety.check(self.bench_values, sup.state)
-                if fault:
-                    self._trip_on(t_ns, fault)
-                estop_open = self.bench_values.get(self.bench_safety.estop, 0.0) < 0.5
-                if estop_open and not self._estop_was_open and sup.state == SAFE \
-                        and not fault:
-                    # a press while already safe changes no state, but a lab's log shows it
-                    self.event(t_ns, "bench_io", f"E-stop opened while safe "
-                                                 f"({self.safe_reason or 'shutdown'})")
-                self._estop_was_open = estop_open
+            if bench_safety is not None and self.bench_values:
+                self._bench_inputs(t_ns, sup.state)
         # the automatic enable waits for the bench's safety inputs as an operator would
-        may_run = self.bench_safety is None or not sup.auto_enable or sup.state != ARMED \
-            or not self.bench_safety.blocker(self.bench_values)
+        may_run = bench_safety is None or not sup.auto_enable or sup.state != ARMED \
+            or not bench_safety.blocker(self.bench_values)
         became = sup.step(all_seen, may_run)
         if became:
             if became == "armed":
@@ -312,32 +325,51 @@ class ControlLoop:
             else:
                 self.controller.reset()
                 self.event(t_ns, "state", "running")
-        if sup.state == RUNNING:
+        state = sup.state
+        if state == RUNNING:
             cmd, fault = self.command_limits.apply(self.controller.step(latest))
             if fault:
                 self._count(fault)
                 self._trip(t_ns, fault)
+                state = sup.state
         else:
             cmd = self.safe_commands
         send = self.sender.send
-        tx_log = []
-        for frame, pick in self.command_frames:
-            tx_log.append((frame.frame_id, send(bus, frame, pick(cmd), now_s).hex()))
+        bus = self.bus
+        tx_log = [(frame.frame_id, send(bus, frame, pick(cmd), now_s).hex())
+                  for frame, pick in self.command_frames]
         if k % self.status_every == 0:
             f = self.status_frame
             # the counts saturate in the encoder at their 16 bits (never wrap)
-            status = {"rig_state": sup.state, "mode": self.mode_code,
+            status = {"rig_state": state, "mode": self.mode_code,
                       "fault_count": self.fault_count, "overrun_count": self.overruns}
             tx_log.append((f.frame_id, send(bus, f, [status[key] for key in f.keys],
                                             now_s).hex()))
         record(ch.I_TX, t_ns, (tx_log,))
-        record(ch.I_SENSORS, t_ns, (k,) + tuple([latest[n] for n in self.measurement_names])
-               + tuple([latest[a] - latest[b] for a, b in self.derived]))
-        record(ch.I_COMMAND, t_ns, (k,) + tuple(cmd) + (sup.state,))
-        record(ch.I_CONTROLLER, t_ns, (k,) + tuple(self.controller.internals))
+        derived = self.derived
+        record(ch.I_SENSORS, t_ns, (k, *self._pick_measurements(latest),
+                                    *[latest[a] - latest[b] for a, b in derived])
+               if derived else (k, *self._pick_measurements(latest)))
+        record(ch.I_COMMAND, t_ns, (k, *cmd, state))
+        record(ch.I_CONTROLLER, t_ns, (k, *self.controller.internals))
         compute_s = (perf_counter_ns() - t_start) * 1e-9
         record(ch.I_TIMING, t_ns, (k, compute_s, lateness_s,
-                                   period_s if period_s is not None else self.setup.period_s,
+                                   self.period_s if period_s is None else period_s,
                                    self.overruns))
         self.cycle_index = k + 1
         return compute_s
+
+    def _bench_inputs(self, t_ns, state):
+        """The bench's safety inputs, every cycle once every frame has come: the fault they
+        make in this state (tripped once), and an E-stop pressed while already safe (no
+        state changes, but a lab's log shows it)."""
+        bench_safety, values = self.bench_safety, self.bench_values
+        fault = bench_safety.check(values, state)
+        if fault:
+            self._trip_on(t_ns, fault)
+        estop_open = values.get(bench_safety.estop, 0.0) < 0.5
+        if estop_open and not self._estop_was_open and self.supervisor.state == SAFE \
+                and not fault:
+            self.event(t_ns, "bench_io", f"E-stop opened while safe "
+                                         f"({self.safe_reason or 'shutdown'})")
+        self._estop_was_open = estop_open

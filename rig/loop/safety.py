@@ -87,25 +87,15 @@ class ReceiveChecker:
         values, counter, crc_ok, out_of_range = f.decode(data)
         if not crc_ok:
             return self._reject(frame_id, FAULT_CRC)
-        last = self.last_counter[frame_id]
+        last_counter = self.last_counter
+        last = last_counter[frame_id]
         fault = OK
-        if last is not None:
+        if last is not None and counter != (last + 1) & 0xF:
             if counter == last:
                 return self._reject(frame_id, FAULT_COUNTER_REPEAT)
-            if counter != (last + 1) & 0xF:
-                # the frame before last's successor: two streams interleaved (A5 B12 A6
-                # B13) when it comes twice in a row; once, it is one sender's lost frame
-                # and a late one (5 7 6 7), a jump
-                prev = self.prev_counter[frame_id]
-                interleaved = prev is not None and counter == (prev + 1) & 0xF
-                self.interleaved[frame_id] = self.interleaved[frame_id] + 1 \
-                    if interleaved else 0
-                fault = FAULT_DUPLICATE if self.interleaved[frame_id] >= 2 \
-                    else FAULT_COUNTER_JUMP
-            else:
-                self.interleaved[frame_id] = 0
+            fault = self._out_of_sequence(frame_id, counter)
         self.prev_counter[frame_id] = last
-        self.last_counter[frame_id] = counter
+        last_counter[frame_id] = counter
         if fault == FAULT_DUPLICATE:
             self.duplicate_s[frame_id] = now_s
             return self._reject(frame_id, FAULT_DUPLICATE)
@@ -114,8 +104,21 @@ class ReceiveChecker:
         self.consecutive_rejects[frame_id] = 0
         self.accepted[frame_id] += 1
         self.last_ok_s[frame_id] = now_s
-        self.timed_out.discard(frame_id)
+        if self.timed_out:
+            self.timed_out.discard(frame_id)
         return values, fault
+
+    def _out_of_sequence(self, frame_id, counter):
+        """A counter neither the last one's successor nor the last one again: the frame
+        before last's successor, twice in a row, is two streams interleaved (A5 B12 A6 B13);
+        once, it is one sender's lost frame and a late one (5 7 6 7), a jump. (A frame in
+        sequence ends a row without a word: the next one out of sequence cannot be the
+        frame before last's successor, that is the last frame's counter again, so the row
+        starts afresh there.)"""
+        prev = self.prev_counter[frame_id]
+        interleaved = prev is not None and counter == (prev + 1) & 0xF
+        self.interleaved[frame_id] = self.interleaved[frame_id] + 1 if interleaved else 0
+        return FAULT_DUPLICATE if self.interleaved[frame_id] >= 2 else FAULT_COUNTER_JUMP
 
     def _reject(self, frame_id, fault):
         self.rejected[frame_id] += 1
