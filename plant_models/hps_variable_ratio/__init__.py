@@ -92,7 +92,9 @@ class RackSection(Strict):
 
 
 class LineElementSection(Strict):
-    length_m: float = span(0, 20.0)
+    # under 1 mm, shorter than its own bore, no line: its capacitance A*L/beta vanishes
+    # and the ladder's node pressures divide by it
+    length_m: float = span(1.0e-3, 20.0, lo_open=False)
     # a steering line's bore is 6-13 mm; under 1 mm no line (its area and impedance divide)
     diameter_m: float = span(1.0e-3, 0.1, lo_open=False)
     bulk_modulus_pa: float = span(1.0e7, 3.0e9)
