@@ -1,5 +1,6 @@
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,16 @@ def pytest_configure(config):
 def make_setup(scenario=SINE, bench=BENCH, **overrides):
     from rig.config import RigSetup
     return RigSetup(bench, scenario, {tuple(k.split(".")): v for k, v in overrides.items()})
+
+
+@pytest.fixture(autouse=True)
+def asammdf_hidden_only_for_the_command_that_hid_it():
+    """`rig` hides asammdf from python-can for a command that needs no MF4 (rig.cli.process):
+    a command run in the test process must not hide it from the tests after it."""
+    hidden_before = sys.modules.get("asammdf", 0) is None
+    yield
+    if not hidden_before and sys.modules.get("asammdf", 0) is None:
+        del sys.modules["asammdf"]
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -53,7 +53,7 @@ def shipped(tmp_path_factory):
     base = tmp_path_factory.mktemp("plans")
     runs = {}
     for plan in PLANS:
-        out = base / plan.parent.parent.name
+        out = base / f"{plan.parent.parent.name}-{plan.stem}"
         r = rig("test", str(plan), "--dut", "SN-4711", "--operator", "ci", "--station",
                 "hil-3", "--sim", "--out", str(out), timeout=600)
         runs[plan] = (out, r.returncode, r.stdout, r.stderr)
@@ -65,7 +65,7 @@ def test_there_is_a_plan_per_article():
         "closed_centre_ehps", "wheel_loader_osp", "steering_unit_end_stop", "hps_variable_ratio"}
 
 
-@pytest.mark.parametrize("plan", PLANS, ids=lambda p: p.parent.parent.name)
+@pytest.mark.parametrize("plan", PLANS, ids=lambda p: f"{p.parent.parent.name}/{p.stem}")
 def test_a_shipped_plan_gives_its_verdict_record_junit_and_report(plan, shipped):
     out, code, stdout, stderr = shipped[plan]
     assert code in (0, 1), stderr
