@@ -27,12 +27,20 @@ def rate_limited(theta, dt_s, max_rate_rad_s):
 
 
 def profile(kind, t_s, *, amplitude_rad=0.0, frequency_hz=0.0, rate_rad_s=0.0, final_rad=0.0,
-            start_s=0.0, table_t_s=None, table_rad=None):
-    """Shape of the profile before any rate limit."""
+            start_s=0.0, table_t_s=None, table_rad=None, frequency_end_hz=0.0, sweep_s=0.0):
+    """Shape of the profile before any rate limit. A sweep is a linear chirp from
+    frequency_hz to frequency_end_hz over sweep_s after start_s (its phase the integral of
+    the frequency), then held at zero."""
     t = np.asarray(t_s, dtype=float)
     tau = np.maximum(t - start_s, 0.0)
     if kind == "sine":
         return amplitude_rad * np.sin(2.0 * math.pi * frequency_hz * tau)
+    if kind == "sweep":
+        if not sweep_s > 0.0:
+            raise ValueError("a sweep needs its length, sweep_s > 0")
+        phase = 2.0 * math.pi * (frequency_hz * tau
+                                 + 0.5 * (frequency_end_hz - frequency_hz) / sweep_s * tau ** 2)
+        return np.where(tau <= sweep_s, amplitude_rad * np.sin(phase), 0.0)
     if kind == "step":
         return np.where(t >= start_s, amplitude_rad, 0.0)
     if kind == "ramp":

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from rig import kernels as kernel
@@ -99,10 +100,10 @@ def test_an_unknown_kernel_mode_is_refused(tmp_path):
 def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     """The rig controller's kernel reads each component's parameters and state at fixed
     offsets: every component gives exactly the lengths its module declares."""
-    from rig_controllers.closed_centre_ehps import load_force, pressure
+    from rig_controllers.closed_centre_ehps import load_force, pressure, vehicle_tyre
     from rig_controllers.closed_centre_ehps import prefilter as pf
     from rig_controllers.closed_centre_ehps import rig_controller as steering
-    from tests.conftest import make_setup
+    from tests.conftest import CONFIG, make_setup
     ctrl = make_setup(**{"controller.prefilter": prefilter}).make_controller()
     assert len(ctrl.load.parameters()) == load_force.N_LOAD_PARAMETERS
     assert len(ctrl.load.initial_state()) == load_force.N_LOAD_STATE
@@ -110,8 +111,15 @@ def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     assert len(ctrl.prefilter.initial_state(0.0)) == pf.N_PREFILTER_STATE
     assert len(ctrl.right.initial_state()) == pressure.N_CHAMBER_STATE
     assert ctrl.right.parameters() == ctrl.left.parameters()      # one set for both
-    assert len(ctrl._params) == steering.K_CHAMBER + len(ctrl.right.parameters())
+    assert steering.K_VEHICLE == steering.K_CHAMBER + len(ctrl.right.parameters())
+    assert len(ctrl._params) == steering.K_VEHICLE + vehicle_tyre.N_VEHICLE_PARAMETERS
     assert len(ctrl._state) == steering.N_STATE
+    assert steering.N_STATE == steering.S_VEHICLE + vehicle_tyre.N_VEHICLE_STATE
+    truck = make_setup(CONFIG / "scenarios/parking.toml").make_controller()
+    assert len(truck.vehicle.parameters()) == vehicle_tyre.N_VEHICLE_PARAMETERS
+    assert len(truck.vehicle.initial_state()) == vehicle_tyre.N_VEHICLE_STATE
+    assert np.array_equal(truck._params[:steering.K_VEHICLE], ctrl._params[:steering.K_VEHICLE]) \
+        == (prefilter == "open_centre")        # the rest the same set-up's
 
 
 def test_a_build_keeps_the_other_checkouts_libraries(tmp_path):

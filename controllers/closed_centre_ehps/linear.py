@@ -52,6 +52,33 @@ PAPER_CASES = (
 s = control.tf("s")
 
 
+def vehicle_load_impedance(model):
+    """Z_t(s) of the vehicle-tyre model (a VehicleTyreModel) about the straight-ahead run,
+    F_rack = -Z_t x: at standstill the tread's elastic range, 2 k_psi / r_arm^2; rolling,
+    the front axle's force per road-wheel angle of the linear single-track model with
+    relaxing tyres (states v, r, F_yf, F_yr; cornering stiffness B C D, the Magic Formula's
+    slope at zero slip) on the trails, (t_p + t_c) F_yf / delta / r_arm^2; the two weighted
+    as the model blends them."""
+    arm = model.steering_arm
+    bore = model.bore_stiffness / arm ** 2
+    u = model.speed
+    w = (1.0 - u / model.blend_speed) ** 2 if u < model.blend_speed else 0.0
+    if u < model.min_speed:
+        return control.tf([w * bore], [1.0])
+    m, iz, a, b, sigma = model.mass, model.yaw_inertia, model.a, model.b, model.sigma
+    cf = model.front_b * model.c * model.front_d
+    cr = model.rear_b * model.c * model.rear_d
+    A = np.array([[0.0, -u, 1 / m, 1 / m],
+                  [0.0, 0.0, a / iz, -b / iz],
+                  [-cf / sigma, -cf * a / sigma, -u / sigma, 0.0],
+                  [-cr / sigma, cr * b / sigma, 0.0, -u / sigma]])
+    B = np.array([[0.0], [0.0], [cf * u / sigma], [0.0]])
+    C = np.array([[0.0, 0.0, 1.0, 0.0]])
+    front = control.ss2tf(control.ss(A, B, C, np.zeros((1, 1))))
+    trails = model.pneumatic_trail + model.caster_trail
+    return w * bore + (1.0 - w) * trails / arm ** 2 * front
+
+
 class SteeringLoopModel:
     """Linear models of the rig for one RigSetup."""
 
@@ -67,6 +94,9 @@ class SteeringLoopModel:
         self.m = p.mechanics.rack_mass_kg
         self.b_rw = p.mechanics.rack_damping_ns_per_m
         self.c_rw = p.tyre.stiffness_n_per_m
+        # the scenario's vehicle, where it drives one: its rack force is the load term
+        from rig_controllers.closed_centre_ehps import vehicle_model
+        self.vehicle = vehicle_model(setup)
         self.ap = p.hydraulics.piston_area_m2
         self.v = p.hydraulics.chamber_volume_m3
         self.beta = p.hydraulics.bulk_modulus_pa
@@ -161,18 +191,27 @@ class SteeringLoopModel:
         h_t = gc_a * gf * (lin["kq"] / lin["kc"])
         return h_t, (gc_a * gf * gv / lin["kc"], gq_a, gq_p)
 
+    def tyre_impedance(self):
+        """The force reference's law, F_ref = -Z_t(s) x: the spring's C_rw (eq 2), or the
+        vehicle-tyre model linearised at the straight-ahead run (vehicle_load_impedance)."""
+        if self.vehicle is None:
+            return control.tf([self.c_rw], [1.0])
+        return vehicle_load_impedance(self.vehicle)
+
     def load_impedance(self):
         """Force of the load on the rack per rack displacement, F = -Z(s) x.
 
-        spring: Z = C_rw (the paper's analysis). cylinder: the rig's load cylinder under its
-        force controller K(s) (PI and lead-lag, valve dynamics, half-period hold), tracking
-        F_ref = -C_rw x with the cylinder's hydraulic capacitance C_L = V_L/beta per chamber:
-            Z = (2 A_L K_qL K(s) C_rw + 2 A_L^2 s) / (C_L s + K_cL + 2 A_L K_qL K(s))
-        which is C_rw at low frequency and the hydraulic stiffness 2 A_L^2 beta/V_L above
+        spring: Z = Z_t, the force reference's law (the paper's analysis: C_rw). cylinder:
+        the rig's load cylinder under its force controller K(s) (PI and lead-lag, valve
+        dynamics, half-period hold), tracking F_ref = -Z_t x with the cylinder's hydraulic
+        capacitance C_L = V_L/beta per chamber:
+            Z = (2 A_L K_qL K(s) Z_t + 2 A_L^2 s) / (C_L s + K_cL + 2 A_L K_qL K(s))
+        which is Z_t at low frequency and the hydraulic stiffness 2 A_L^2 beta/V_L above
         the force loop's bandwidth.
         """
+        zt = self.tyre_impedance()
         if self.load == "spring":
-            return control.tf([self.c_rw], [1.0])
+            return zt
         lc = self.setup.plant.load_cylinder
         lf = self.setup.bench.load_force
         al, cl = lc.piston_area_m2, lc.chamber_volume_m3 / self.beta
@@ -183,7 +222,7 @@ class SteeringLoopModel:
         tp = 1 / (2 * math.pi * lf.lead_pole_hz)
         k = lf.gain_per_n * (1 + 1 / (lf.integral_time_s * s)) * (tz * s + 1) / (tp * s + 1) * \
             self.valve() * self.delay()
-        return (2 * al * kq * k * self.c_rw + 2 * al ** 2 * s) / (cl * s + kc + 2 * al * kq * k)
+        return (2 * al * kq * k * zt + 2 * al ** 2 * s) / (cl * s + kc + 2 * al * kq * k)
 
     def valve_of(self, case):
         return cc_valve(self.setup, case.boost_curve if case.mode == "closed_centre" else "original")

@@ -1,6 +1,7 @@
 """Load-cylinder force controller: spring tyre model and a lead-lag on the force error.
 
-F_ref = -C_rw * x_rw (the spring of eq 2, here produced by the load cylinder); the force
+F_ref = -C_rw * x_rw (the spring of eq 2, here produced by the load cylinder), or the
+vehicle-tyre model's rack force (vehicle_tyre.py) where the scenario drives a vehicle; the force
 error drives the load servo valve through K_f*(1 + 1/(T_i s))*(T_z s + 1)/(T_p s + 1).
 The valve-to-force path is an integrator (flow into the cylinder's hydraulic capacitance),
 so the proportional part sets the crossover; the integral removes the force error caused by
@@ -69,9 +70,15 @@ class LoadForceController:
 
 
 @compiled
-def load_force_step(s, o, c, q, rack_position_m, load_force_n):
-    """One sample with state s[o:] and parameters c[q:]: the load valve's spool reference."""
-    f_ref = -c[q + LoadParam.STIFFNESS] * rack_position_m
+def spring_force(c, q, rack_position_m):
+    """The spring tyre's force reference -C_rw x_rw (eq 2)."""
+    return -c[q + LoadParam.STIFFNESS] * rack_position_m
+
+
+@compiled
+def load_force_step(s, o, c, q, f_ref, load_force_n):
+    """One sample with state s[o:] and parameters c[q:]: the load valve's spool reference
+    for the force reference f_ref (the spring's, or the vehicle-tyre model's)."""
     s[o + LoadState.FORCE_REF] = f_ref
     e = f_ref - load_force_n
     # the integral 1/(T_i s)
@@ -84,3 +91,28 @@ def load_force_step(s, o, c, q, rack_position_m, load_force_n):
     s[o + LoadState.INTEGRAL_U] = e
     s[o + LoadState.INTEGRAL_Y] = i_new
     return u
+
+
+def _tracking_error(log):
+    """The load cylinder's force less the controller's reference, cycle by cycle (N)."""
+    import numpy as np
+
+    from rig.studies.measures import series_of
+    t_ref, ref = series_of(log, "/rig/controller", "load_force_reference_n")
+    t_f, force = series_of(log, "/rig/sensors", "load_cylinder_force_n")
+    if len(t_ref) != len(t_f) or not np.array_equal(t_ref, t_f):
+        raise LookupError("the controller's and the sensors' records are not of the same cycles")
+    return force - ref
+
+
+def load_force_tracking_rms_n(log, result):
+    """RMS of the load cylinder's force against its reference over the run."""
+    import numpy as np
+    err = _tracking_error(log)
+    return float(np.sqrt(np.mean(err * err)))
+
+
+def load_force_tracking_max_n(log, result):
+    """Largest |force - reference| of the load cylinder over the run."""
+    import numpy as np
+    return float(np.max(np.abs(_tracking_error(log))))

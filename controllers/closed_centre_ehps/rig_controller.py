@@ -27,6 +27,7 @@ from rig_controllers.closed_centre_ehps.load_force import (
     LoadForceController,
     LoadState,
     load_force_step,
+    spring_force,
 )
 from rig_controllers.closed_centre_ehps.prefilter import (
     N_PREFILTER_PARAMETERS,
@@ -36,9 +37,18 @@ from rig_controllers.closed_centre_ehps.prefilter import (
 )
 from rig_controllers.closed_centre_ehps.pressure import (
     N_CHAMBER_STATE,
+    ChamberParam,
     ChamberPressureController,
     ChamberState,
     chamber_pressure_step,
+)
+from rig_controllers.closed_centre_ehps.vehicle_tyre import (
+    N_VEHICLE_PARAMETERS,
+    N_VEHICLE_STATE,
+    VehicleParam,
+    VehicleState,
+    VehicleTyreModel,
+    vehicle_tyre_step,
 )
 from rig_controllers.discrete import filtered_derivative, first_order_df2t
 
@@ -55,6 +65,8 @@ INTERNALS = (
     "boost_pressure_pa", "reference_load_pressure_pa", "reference_right_pressure_pa",
     "reference_left_pressure_pa", "kq_hat_right_m3_s", "kc_hat_right_m3_s_pa",
     "kq_hat_left_m3_s", "kc_hat_left_m3_s_pa", "rack_velocity_m_s", "load_force_reference_n",
+    "vehicle_yaw_rate_rad_s", "vehicle_lateral_acceleration_m_s2", "front_slip_angle_rad",
+    "front_lateral_force_n", "bore_torque_nm", "aligning_moment_nm",
 )
 MODES = ("closed_centre", "open_centre")
 
@@ -76,6 +88,12 @@ class Out(Layout):
     KC_HAT_LEFT_M3_S_PA = auto()
     RACK_VELOCITY_M_S = auto()
     LOAD_FORCE_REFERENCE_N = auto()
+    VEHICLE_YAW_RATE_RAD_S = auto()
+    VEHICLE_LATERAL_ACCELERATION_M_S2 = auto()
+    FRONT_SLIP_ANGLE_RAD = auto()
+    FRONT_LATERAL_FORCE_N = auto()
+    BORE_TORQUE_NM = auto()
+    ALIGNING_MOMENT_NM = auto()
 
 
 if Out.names() != COMMANDS + INTERNALS:
@@ -87,12 +105,14 @@ S_LOAD = 1
 S_PREFILTER = S_LOAD + N_LOAD_STATE
 S_RIGHT = S_PREFILTER + N_PREFILTER_STATE
 S_LEFT = S_RIGHT + N_CHAMBER_STATE
-N_STATE = S_LEFT + N_CHAMBER_STATE
+S_VEHICLE = S_LEFT + N_CHAMBER_STATE
+N_STATE = S_VEHICLE + N_VEHICLE_STATE
 
 
 class Param(Layout):
     """The controller's own parameters, at the start of its parameter array (the load
-    loop's, the pre-filter's and the chamber loops' follow: K_LOAD, K_PREFILTER, K_CHAMBER)."""
+    loop's, the pre-filter's, the chamber loops' and the vehicle-tyre model's follow: K_LOAD,
+    K_PREFILTER, K_CHAMBER, K_VEHICLE)."""
     CLOSED_CENTRE = auto()
     FLOW_PER_VELOCITY = auto()
     MAX_LOAD_PRESSURE = auto()
@@ -107,6 +127,8 @@ N_VALVE_CONSTANTS = 6                   # OpenCentreValve.load_pressure_constant
 K_LOAD = Param.VALVE + N_VALVE_CONSTANTS
 K_PREFILTER = K_LOAD + N_LOAD_PARAMETERS
 K_CHAMBER = K_PREFILTER + N_PREFILTER_PARAMETERS
+# the chamber loops' parameters are one set for both sides (ChamberPressureController)
+K_VEHICLE = K_CHAMBER + len(ChamberParam)
 
 
 @dataclass(frozen=True)
@@ -132,7 +154,10 @@ class RigController:
                  max_load_pressure_pa, rack_velocity_cutoff_hz, dt_s, pressure_loop,
                  load_force, piston_area_m2, chamber_volume_m3, pump_volume_m3,
                  bulk_modulus_pa, supply_pressure_pa, flow_coefficient, oil_density_kg_m3,
-                 servo_valve_area_m2, valve_natural_hz, tyre_stiffness_n_per_m):
+                 servo_valve_area_m2, valve_natural_hz, tyre_stiffness_n_per_m,
+                 vehicle=None):
+        """vehicle: a VehicleTyreModel, whose rack force the load cylinder applies; None:
+        the spring tyre of tyre_stiffness_n_per_m."""
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}; expected one of {MODES}")
         self.mode = mode
@@ -166,8 +191,14 @@ class RigController:
         own = [1.0 if self.closed_centre else 0.0, self.flow_per_velocity,
                self.max_load_pressure, self.offset, v.b[0], v.b[1], v.a[1],
                *valve.load_pressure_constants()]
+        self.vehicle = vehicle
+        # without a vehicle its block is there, switched off (the kernel reads its ON)
+        vehicle_parameters = vehicle.parameters() if vehicle is not None \
+            else [0.0] * N_VEHICLE_PARAMETERS
         self._params = np.array(own + self.load.parameters() + self.prefilter.parameters()
-                                + self.right.parameters())
+                                + self.right.parameters() + vehicle_parameters)
+        if len(self._params) != K_VEHICLE + N_VEHICLE_PARAMETERS:
+            raise RuntimeError("rig_controller: parameter blocks out of step with K_*")
         self._table = self.prefilter.table
         self._state = np.zeros(N_STATE)
         self._out = np.zeros(len(Out))
@@ -181,6 +212,7 @@ class RigController:
         s[S_PREFILTER:S_PREFILTER + N_PREFILTER_STATE] = self.prefilter.initial_state(0.0)
         s[S_RIGHT:S_RIGHT + N_CHAMBER_STATE] = self.right.initial_state()
         s[S_LEFT:S_LEFT + N_CHAMBER_STATE] = self.left.initial_state()
+        s[S_VEHICLE:S_VEHICLE + N_VEHICLE_STATE] = VehicleTyreModel.initial_state()
         self._first = True
 
     def step(self, m):
@@ -219,7 +251,11 @@ def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left
                             s[S_VELOCITY_Z], x_rack)
     s[S_VELOCITY_Z] = z
     p_static = boost_reference(torque, v, c)
-    load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, x_rack, load_force)
+    if c[K_VEHICLE + VehicleParam.ON] > 0.5:
+        f_ref = vehicle_tyre_step(s, S_VEHICLE, c, K_VEHICLE, x_rack)
+    else:
+        f_ref = spring_force(c, K_LOAD, x_rack)
+    load_cmd = load_force_step(s, S_LOAD, c, K_LOAD, f_ref, load_force)
     if c[Param.CLOSED_CENTRE] > 0.5:
         p_ref = prefilter_step(s, S_PREFILTER, c, K_PREFILTER, table, p_static, torque)
         pr_ref = c[Param.OFFSET] + (p_ref if p_ref > 0.0 else 0.0)
@@ -244,3 +280,9 @@ def rig_controller_step(s, c, table, torque, x_rack, load_force, p_right, p_left
     out[Out.KC_HAT_LEFT_M3_S_PA] = s[S_LEFT + ChamberState.KC]
     out[Out.RACK_VELOCITY_M_S] = v
     out[Out.LOAD_FORCE_REFERENCE_N] = s[S_LOAD + LoadState.FORCE_REF]
+    out[Out.VEHICLE_YAW_RATE_RAD_S] = s[S_VEHICLE + VehicleState.YAW_RATE]
+    out[Out.VEHICLE_LATERAL_ACCELERATION_M_S2] = s[S_VEHICLE + VehicleState.LATERAL_ACCELERATION]
+    out[Out.FRONT_SLIP_ANGLE_RAD] = s[S_VEHICLE + VehicleState.FRONT_SLIP]
+    out[Out.FRONT_LATERAL_FORCE_N] = s[S_VEHICLE + VehicleState.FRONT_FORCE]
+    out[Out.BORE_TORQUE_NM] = s[S_VEHICLE + VehicleState.BORE_TORQUE]
+    out[Out.ALIGNING_MOMENT_NM] = s[S_VEHICLE + VehicleState.ALIGNING_MOMENT]

@@ -59,6 +59,30 @@ class TyreSection(Strict):
     stiffness_n_per_m: float = span0(1.0e9)
 
 
+class VehicleSection(Strict):
+    """The vehicle the rig's vehicle-tyre load model drives (plant.toml [vehicle]): the
+    bench computer's model, kept beside the rig's other data so that no number is written
+    twice (rig_controllers.closed_centre_ehps.vehicle_tyre)."""
+    name: str = Field(min_length=1)
+    mass_kg: float = span(100.0, 1.0e5, lo_open=False)
+    yaw_inertia_kgm2: float = span(10.0, 1.0e7, lo_open=False)
+    wheelbase_m: float = span(0.5, 20.0, lo_open=False)
+    cg_to_front_axle_m: float = span(0, 20.0)                   # inside the wheelbase: checked
+    friction_coefficient: float = span(0.05, 1.5, lo_open=False)
+    front_cornering_per_rad: float = span(1.0, 50.0, lo_open=False)   # C_alpha / F_z
+    rear_cornering_per_rad: float = span(1.0, 50.0, lo_open=False)
+    shape_factor: float = span(1.0, 2.0, lo_open=False)           # Magic Formula C (lateral)
+    curvature_factor: float = Field(ge=-10.0, le=1.0)             # E <= 1
+    relaxation_length_m: float = span(0.05, 5.0, lo_open=False)
+    pneumatic_trail_m: float = span0(0.5)
+    caster_trail_m: float = Field(ge=-0.2, le=0.5)
+    steering_arm_m: float = span(0.02, 1.0, lo_open=False)
+    bore_stiffness_nm_per_rad: float = span(100.0, 1.0e7, lo_open=False)   # one tyre
+    tyre_inflation_pa: float = span(5.0e4, 2.0e6, lo_open=False)
+    blend_speed_m_s: float = span(0.1, 20.0, lo_open=False)
+    min_speed_m_s: float = span(0.05, 20.0, lo_open=False)     # below blend_speed: checked
+
+
 class HydraulicsSection(Strict):
     piston_area_m2: float = span(0, 0.1)
     chamber_volume_m3: float = span(0, 0.1)
@@ -101,6 +125,7 @@ class SimulationSection(Strict):
 class PlantConfig(Strict):
     mechanics: MechanicsSection
     tyre: TyreSection
+    vehicle: VehicleSection
     hydraulics: HydraulicsSection
     servo_valve: ServoValveSection
     open_centre: OpenCentreSection
@@ -127,9 +152,10 @@ TABLE_FILES = {"boost_curves": ("boost_curves.toml", BoostCurveConfig)}
 
 # --- scenario tables --------------------------------------------------------------------------
 class ProfileSection(Strict):
-    kind: Literal["sine", "ramp", "step", "table"]
+    kind: Literal["sine", "sweep", "ramp", "step", "table"]
     amplitude_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
     frequency_hz: float = span0(100.0, 0.0)
+    frequency_end_hz: float = span0(100.0, 0.0)     # a sweep's last frequency
     rate_limit_deg_s: float | None = span(0, 1.0e5, None)
     rate_deg_s: float = span0(1.0e5, 0.0)
     final_deg: float = Field(0.0, ge=-MAX_WHEEL_DEG, le=MAX_WHEEL_DEG)
@@ -145,7 +171,16 @@ class DriverSection(Strict):
     kd_nms_per_rad: float = span0(100.0)
 
 
-SCENARIO_SECTIONS = {"profile": ProfileSection, "driver": DriverSection}
+class VehicleRunSection(Strict):
+    """The scenario's vehicle: a run with one drives plant.toml's [vehicle] at this speed,
+    and the load cylinder applies its rack force; a run without one, the spring tyre."""
+    speed_kmh: float = span0(200.0)
+
+
+SCENARIO_SECTIONS = {"profile": ProfileSection, "driver": DriverSection,
+                     "vehicle": VehicleRunSection}
+# the scenario's tables that may be left out (None in the scenario then)
+OPTIONAL_SCENARIO_SECTIONS = ("vehicle",)
 
 
 # --- checks and construction ------------------------------------------------------------------
@@ -159,6 +194,27 @@ def check(setup):
                      f"servo_valve.natural_frequency_hz = {sv.natural_frequency_hz:g} Hz is too "
                      f"fast for simulation.substep_s = {p.simulation.substep_s:g} s (needs "
                      f"2*pi*f*substep <= 0.5)", setup.plant_path)
+    pr = setup.scenario.profile if setup.scenario is not None else None
+    if pr is not None and pr.kind == "sweep" and not (
+            0.0 < pr.frequency_hz < pr.frequency_end_hz
+            and setup.scenario.duration_s > pr.start_s):
+        setup.refuse((("scenario", "profile", "frequency_hz"),
+                      ("scenario", "profile", "frequency_end_hz")),
+                     f"profile: a sweep goes up from frequency_hz > 0 to frequency_end_hz "
+                     f"(got {pr.frequency_hz:g} to {pr.frequency_end_hz:g} Hz), and starts "
+                     f"before the scenario's end", setup.scenario_path)
+    v = p.vehicle
+    if not v.cg_to_front_axle_m < v.wheelbase_m:
+        setup.refuse((("plant", "vehicle", "cg_to_front_axle_m"), ("plant", "vehicle",
+                                                                  "wheelbase_m")),
+                     f"vehicle.cg_to_front_axle_m = {v.cg_to_front_axle_m:g} m must lie inside "
+                     f"the wheelbase ({v.wheelbase_m:g} m)", setup.plant_path)
+    if not v.min_speed_m_s < v.blend_speed_m_s:
+        setup.refuse((("plant", "vehicle", "min_speed_m_s"), ("plant", "vehicle",
+                                                             "blend_speed_m_s")),
+                     f"vehicle.min_speed_m_s = {v.min_speed_m_s:g} m/s must be under "
+                     f"blend_speed_m_s = {v.blend_speed_m_s:g} m/s (the rolling model takes "
+                     f"over inside the blend)", setup.plant_path)
     curves = setup.tables["boost_curves"]
     if "original" not in curves:
         setup.refuse(("boost_curves",), "needs the rig valve's own curve 'original'",
@@ -236,7 +292,8 @@ def driver_reference(setup):
     shape = profile(pr.kind, t, amplitude_rad=pr.amplitude_deg * DEG,
                     frequency_hz=pr.frequency_hz, rate_rad_s=pr.rate_deg_s * DEG,
                     final_rad=pr.final_deg * DEG, start_s=pr.start_s,
-                    table_t_s=table_t, table_rad=table_a)
+                    table_t_s=table_t, table_rad=table_a,
+                    frequency_end_hz=pr.frequency_end_hz, sweep_s=sc.duration_s - pr.start_s)
     limit = pr.rate_limit_deg_s * DEG if pr.rate_limit_deg_s else None
     return reference_trajectory(rate_limited(shape, dt, limit), dt)
 

@@ -24,6 +24,7 @@ class PlantModule(Protocol):
 
     PLANT_CONFIG: type["BaseModel"]   # pydantic schema of plant.toml
     SCENARIO_SECTIONS: dict[str, type["BaseModel"]]   # {table: schema} of the scenario's own
+    # (and, optionally, OPTIONAL_SCENARIO_SECTIONS: the tables a scenario may leave out)
 
     def check(self, setup: "RigSetup") -> None:
         """Cross-field sense of the plant's configuration (setup.refuse on a problem)."""

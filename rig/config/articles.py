@@ -200,7 +200,8 @@ class Article:
             **{k: (str, Field(default, min_length=1))
                for k, (default, _) in getattr(self.plant, "TABLE_FILES", {}).items()}}
         self.bench_model = create_model(f"{name}_bench", __base__=RigBench, **bench_fields)
-        scenario_fields: dict[str, Any] = {k: (m, ...)
+        optional = getattr(self.plant, "OPTIONAL_SCENARIO_SECTIONS", ())
+        scenario_fields: dict[str, Any] = {k: (m | None, None) if k in optional else (m, ...)
                                            for k, m in self.plant.SCENARIO_SECTIONS.items()}
         self.scenario_model = create_model(f"{name}_scenario", __base__=ScenarioBase,
                                            **scenario_fields)
