@@ -21,8 +21,10 @@ PYTHONDONTWRITEBYTECODE is set (compiling every module from source each time cos
 0.07 s of start-up); the warm-up run fills it.
 """
 import argparse
+import atexit
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -63,8 +65,30 @@ print(json.dumps({"in_process_x": float(np.median(rates)),
 """
 
 
+# the package names the repository's folders install under (pyproject.toml's package-dir)
+INSTALLED_AS = {"rig_controllers": "controllers", "rig_plant_models": "plant_models",
+                "rig_config": "config"}
+
+
+def package_shim(tree):
+    """A folder of links that makes the tree's own article packages importable under their
+    installed names, ahead of the editable install of the checkout running this script
+    (whose finder would give a baseline this tree's plants and controllers)."""
+    shim = Path(tempfile.mkdtemp(prefix="rig-packages-"))
+    atexit.register(shutil.rmtree, shim, True)
+    for name, folder in INSTALLED_AS.items():
+        if (Path(tree) / folder).is_dir():
+            (shim / name).symlink_to(Path(tree).resolve() / folder)
+    return shim
+
+
+_SHIMS: dict = {}
+
+
 def child_env(tree):
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    tree = Path(tree)
+    shim = _SHIMS.setdefault(tree, package_shim(tree))
+    env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{shim}")
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
