@@ -349,3 +349,46 @@ def test_two_plants_on_one_bus_keep_the_daemon_from_enabling(tmp_path):
     safe = [s for s in states if s.startswith("safe: ")]
     assert safe and safe[0].startswith("safe: duplicate_sender id=0x"), states
     assert not any(s.startswith("running") for s in states), states
+
+
+def test_the_vehicle_s_rack_force_on_the_two_process_bench(tmp_path):
+    """The 80 km/h step steer with `rig run` against `rig plant` over udp_multicast in a
+    namespace of its own: the daemon's controller applies the vehicle-tyre model to the
+    rack positions the plant process sends (its force reference is the model's aligning
+    moment over the steering arm, cycle by cycle), the vehicle reaches the scenario's
+    steady turn, and the load cylinder in the other process carries the force."""
+    why = _netns_available()
+    if why:
+        pytest.skip(why)
+    scenario = "closed_centre_ehps/step_steer_80kmh"
+    common = ["--interface", "udp_multicast", "--channel", "239.74.163.5", *RELAXED,
+              "--scenario", scenario]
+    script = (
+        "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; "
+        f"{RIG} plant {' '.join(common)} --duration 12 > {tmp_path}/plant.txt 2>&1 & "
+        # the scenario's instruction confirmed at once (Enter), as the operator would
+        f"echo | {RIG} run {' '.join(common)} --set operator.auto_enable=true --enable "
+        f"--log-dir {tmp_path} > {tmp_path}/run.txt 2>&1; wait")
+    r = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True,
+                       text=True, timeout=180)
+    run_out = (tmp_path / "run.txt").read_text()
+    assert r.returncode == 0, run_out + (tmp_path / "plant.txt").read_text() + r.stderr
+    from rig.logs.reader import read_log
+    log = read_log(next(tmp_path.glob("rig-*.mcap")))
+    ctrl = log.channels["/rig/controller"].payloads
+    sens = log.channels["/rig/sensors"].payloads
+    from tests.conftest import CONFIG, make_setup
+    arm = make_setup(CONFIG / "scenarios/step_steer_80kmh.toml").plant.vehicle.steering_arm_m
+    f_ref = [p["load_force_reference_n"] for p in ctrl]
+    aligning = [p["aligning_moment_nm"] for p in ctrl]
+    assert all(f == pytest.approx(-m / arm, rel=1e-12, abs=1e-9) for f, m in zip(f_ref, aligning))
+    running = [i for i, p in enumerate(log.channels["/rig/commands"].payloads)
+               if p["rig_state"] == 2]
+    assert running, run_out
+    ay = [ctrl[i]["vehicle_lateral_acceleration_m_s2"] for i in running]
+    assert max(ay) > 3.0                             # the step's steady turn, about 3.9
+    peak = min(f_ref)
+    assert peak < -1000.0
+    # the load cylinder, in the plant process, pushes back as the model says
+    force = [sens[i]["load_cylinder_force_n"] for i in running]
+    assert min(force) < 0.5 * peak
