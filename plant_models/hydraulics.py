@@ -11,6 +11,22 @@ from rig.kernels import compiled
 
 
 @compiled
+def effective_bulk_modulus(p_abs, beta0, air_fraction, exponent, p0):
+    """Eq 7 of the end-stop paper (asymmetric-steering-unit-end-stop): the effective bulk
+    modulus of oil (beta0) carrying a volume fraction `air_fraction` of free air at p0
+    (absolute, the pressure the fraction is counted at), the air compressed polytropically
+    with `exponent`; p_abs absolute, held at 1 kPa or more (the air's volume diverges at
+    zero)."""
+    p = p_abs if p_abs > 1.0e3 else 1.0e3
+    a, n = air_fraction, exponent
+    e = math.exp((p0 - p) / beta0)
+    r = (p0 / p) ** (1.0 / n)
+    num = (1.0 - a) * e + a * r
+    den = (1.0 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1.0) / n)
+    return num / den
+
+
+@compiled
 def volume_step(p, q_sum, g_sum, h):
     """Linearly implicit Euler for one hydraulic volume; h = dt*beta/V, q_sum the net inflow,
     g_sum = -d(q_sum)/dp >= 0. Unconditionally stable for the volume's own flow-pressure

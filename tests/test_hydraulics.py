@@ -13,6 +13,7 @@ from scipy.linalg import expm
 
 from rig_plant_models.hydraulics import (
     check_valve_flow,
+    effective_bulk_modulus,
     kept_volume_step,
     open_centre_area,
     open_centre_area_gradient,
@@ -290,3 +291,29 @@ def test_no_pressure_below_zero_absolute_in_any_article(article_replays, article
     for f in fields:
         lowest = min(p[f] for p in truth.payloads)
         assert lowest >= LOWEST_PA[article] - 1e-6, f"{f}: {lowest / 1e5:.2f} bar"
+
+
+def eq7(p, beta0, a, n, p0):
+    """The end-stop paper's eq 7 as printed, in NumPy."""
+    e = np.exp((p0 - p) / beta0)
+    return ((1 - a) * e + a * (p0 / p) ** (1 / n)) / \
+        ((1 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1) / n))
+
+
+def test_the_effective_bulk_modulus_is_eq_7():
+    """Against eq 7 evaluated here over 1-300 bar (absolute), at 0.1 and 1 % of air; its
+    limits: the oil's own modulus without air, oil and air compliances in series at p0,
+    and the air compressed into stiffness as the pressure rises (within a tenth of the
+    oil's by 300 bar)."""
+    b0, n, p0 = 1.6e9, 1.4, 1.0e5
+    p = np.geomspace(1.0e5, 3.0e7, 60)
+    for a in (0.001, 0.01):
+        got = np.array([effective_bulk_modulus(x, b0, a, n, p0) for x in p])
+        assert np.allclose(got, eq7(p, b0, a, n, p0), rtol=1e-12)
+        assert np.all(np.diff(got) > 0) and got[-1] > 0.9 * b0
+        # at p0 oil and air compliances in series, 1/beta = (1-a)/b0 + a/(n p0)
+        assert got[0] == pytest.approx(1.0 / ((1 - a) / b0 + a / (n * p0)), rel=1e-12)
+    assert effective_bulk_modulus(50e5, b0, 0.0, n, p0) == pytest.approx(b0, rel=1e-12)
+    # under 1 kPa the air's volume would diverge: held there
+    assert effective_bulk_modulus(0.0, b0, 0.005, n, p0) == \
+        effective_bulk_modulus(1.0e3, b0, 0.005, n, p0)

@@ -39,19 +39,6 @@ def hold(tmp_path, torque, **over):
     return read_log(out)
 
 
-def test_bulk_modulus_of_eq7():
-    b0, a, n, p0 = 1.6e9, 0.005, 1.4, 1.0e5
-    # without air: the oil's own modulus at every pressure
-    assert esu.beta_eff(50e5, b0, 0.0, n, p0) == pytest.approx(b0, rel=1e-12)
-    # at p0: oil and air compliances in series, 1/beta = (1-a)/b0 + a/(n p0)
-    assert esu.beta_eff(p0, b0, a, n, p0) == pytest.approx(1.0 / ((1 - a) / b0 + a / (n * p0)),
-                                                           rel=1e-12)
-    # the air dissolves into stiffness as the pressure rises: monotone, towards b0
-    p = np.linspace(1e5, 100e5, 50)
-    beta = np.array([esu.beta_eff(x, b0, a, n, p0) for x in p])
-    assert np.all(np.diff(beta) > 0) and beta[-1] > 0.5 * b0 and beta[0] < 0.02 * b0
-
-
 def test_orifice_areas_at_their_breakpoints():
     au, af, ua, fa = 0.5e-6, 8e-6, 2 * DEG, 15 * DEG
     def edge(a, s):

@@ -47,7 +47,12 @@ from rig.kernels import (
     parameter_array,
     substeps_per_period,
 )
-from rig_plant_models.hydraulics import kept_volume_step, orifice_flow, ramp_area
+from rig_plant_models.hydraulics import (
+    effective_bulk_modulus,
+    kept_volume_step,
+    orifice_flow,
+    ramp_area,
+)
 
 
 class Param(Layout):
@@ -168,19 +173,6 @@ N_OUT = len(TRUTH)
 @compiled
 
 
-def beta_eff(p_abs, beta0, a, n, p0):
-    """Eq 7: effective bulk modulus of oil with a volume fraction a of air at p0."""
-    p = p_abs if p_abs > 1.0e3 else 1.0e3
-    e = math.exp((p0 - p) / beta0)
-    r = (p0 / p) ** (1.0 / n)
-    num = (1.0 - a) * e + a * r
-    den = (1.0 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1.0) / n)
-    return num / den
-
-
-@compiled
-
-
 def edge_area(a, sign, a_under, a_full, under_angle, full_angle):
     """An underlapped metering edge: open by a_under at a = 0, closed at a = -sign*under_angle,
     a_full at a = sign*full_angle (linear between, constant beyond)."""
@@ -248,11 +240,11 @@ def end_stop_advance(x, p, tau_ext, n_sub, y):
         q_2r = q2r - q3r - qgs
         q_r = qgs + qfr
         q_l = q2l - q4l + qfl
-        h1 = h * beta_eff(p1, b0, air, nx, p0) / p[Param.V1]
-        h2 = h * beta_eff(p2, b0, air, nx, p0) / p[Param.V2]
-        h2r = h * beta_eff(p2r, b0, air, nx, p0) / p[Param.V2R]
-        hr = h * beta_eff(pr, b0, air, nx, p0) / p[Param.VR]
-        hl = h * beta_eff(pl, b0, air, nx, p0) / p[Param.VL]
+        h1 = h * effective_bulk_modulus(p1, b0, air, nx, p0) / p[Param.V1]
+        h2 = h * effective_bulk_modulus(p2, b0, air, nx, p0) / p[Param.V2]
+        h2r = h * effective_bulk_modulus(p2r, b0, air, nx, p0) / p[Param.V2R]
+        hr = h * effective_bulk_modulus(pr, b0, air, nx, p0) / p[Param.VR]
+        hl = h * effective_bulk_modulus(pl, b0, air, nx, p0) / p[Param.VL]
         kept_volume_step(x, State.P1, Ledger.STORED_P1, q_1, g2r + g2l + g13 + grf, h, h1)
         kept_volume_step(x, State.P2, Ledger.STORED_P2, q_2, g3r + g13 + g10, h, h2)
         kept_volume_step(x, State.P2R, Ledger.STORED_P2R, q_2r, g2r + g3r + gl, h, h2r)
