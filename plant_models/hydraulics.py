@@ -1,4 +1,5 @@
-"""Hydraulic component laws shared by the plant and by controllers that model the plant.
+"""Hydraulic (and the few mechanical) component laws shared by the plants and by
+controllers that model the plant.
 
 Every function is pure and compiled with numba so that the plant's fixed-step kernel can
 call it; they are ordinary callables from Python too. SI units throughout: Pa, m^2, m^3/s.
@@ -108,6 +109,20 @@ def ramp_area(angle, opening, full, area):
     if a >= full:
         return area
     return area * (a - opening) / (full - opening)
+
+
+@compiled
+def elastic_then_sliding(z, increment, stiffness, limit):
+    """An element that is elastic until its force (torque) stiffness*z reaches `limit`,
+    then slides, z held there, so that a reversal first unloads it elastically: a tyre's
+    tread, a seal's pre-sliding. Returns the deflection z after the given increment."""
+    z = z + increment
+    z_max = limit / stiffness
+    if z > z_max:
+        return z_max
+    if z < -z_max:
+        return -z_max
+    return z
 
 
 @compiled

@@ -36,6 +36,7 @@ import math
 from enum import auto
 
 from rig.kernels import Layout, compiled
+from rig_plant_models.hydraulics import elastic_then_sliding
 
 G = 9.80665                  # m/s^2, standard gravity
 
@@ -164,26 +165,14 @@ def relaxed(force, steady, speed, sigma, dt):
 
 
 @compiled
-def bore_twist(twist, increment, stiffness, torque_max):
-    """The bore torque's twist after the wheel turns by `increment`: elastic until the
-    torque reaches torque_max, then held there (the tread slides)."""
-    z = twist + increment
-    z_max = torque_max / stiffness
-    if z > z_max:
-        return z_max
-    if z < -z_max:
-        return -z_max
-    return z
-
-
-@compiled
 def vehicle_tyre_step(s, o, c, q, rack_position_m):
     """One sample with state s[o:] and parameters c[q:]: the rack force (N) the road puts
     on the rack at this rack position."""
     delta = rack_position_m / c[q + VehicleParam.STEERING_ARM]
     k = c[q + VehicleParam.BORE_STIFFNESS]
-    twist = bore_twist(s[o + VehicleState.TWIST], delta - s[o + VehicleState.WHEEL_ANGLE], k,
-                       c[q + VehicleParam.BORE_MAX])
+    # the tread: elastic, then sliding at the bore torque's limit
+    twist = elastic_then_sliding(s[o + VehicleState.TWIST], delta - s[o + VehicleState.WHEEL_ANGLE],
+                                 k, c[q + VehicleParam.BORE_MAX])
     s[o + VehicleState.TWIST] = twist
     s[o + VehicleState.WHEEL_ANGLE] = delta
     bore = k * twist

@@ -28,6 +28,7 @@ import numpy as np
 
 from rig.kernels import Layout, compiled, ledger_values, load_kernel, substeps_per_period
 from rig_plant_models.hydraulics import (
+    elastic_then_sliding,
     kept_volume_step,
     open_centre_area,
     orifice_flow,
@@ -294,12 +295,8 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
                   - col_fric) / p[Param.STEERING_WHEEL_INERTIA_KGM2]
         # rack friction: spring/hysteresis element, break-out force rising with pressure
         f_break = p[Param.RACK_FRICTION_BASE_N] + p[Param.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
-        z = x[State.Z_FRICTION] + vr * dt
-        zmax = f_break / p[Param.RACK_FRICTION_STIFFNESS_N_PER_M]
-        if z > zmax:
-            z = zmax
-        elif z < -zmax:
-            z = -zmax
+        z = elastic_then_sliding(x[State.Z_FRICTION], vr * dt,
+                                 p[Param.RACK_FRICTION_STIFFNESS_N_PER_M], f_break)
         x[State.Z_FRICTION] = z
         friction = p[Param.RACK_FRICTION_STIFFNESS_N_PER_M] * z
         load_force = p[Param.LOAD_PISTON_AREA_M2] * (x[State.P_LOAD_A] - x[State.P_LOAD_B])

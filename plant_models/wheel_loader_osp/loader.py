@@ -33,6 +33,7 @@ from rig.kernels import (
 )
 from rig_plant_models.hydraulics import (
     check_valve_flow,
+    elastic_then_sliding,
     kept_volume_step,
     orifice_flow,
     ramp_area,
@@ -277,12 +278,7 @@ def cylinder_kinematics(alpha, lever_front, lever_rear, angle0):
 def tyre_hysteresis(z, dalpha, stiffness, slide_torque):
     """Elastic tyre deflection z (rad of articulation) after a change dalpha: elastic while
     |k z| < slide torque, then sliding (z held at the limit). Returns (z, torque)."""
-    z = z + dalpha
-    z_max = slide_torque / stiffness
-    if z > z_max:
-        z = z_max
-    elif z < -z_max:
-        z = -z_max
+    z = elastic_then_sliding(z, dalpha, stiffness, slide_torque)
     return z, stiffness * z
 
 
