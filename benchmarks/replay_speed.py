@@ -87,7 +87,9 @@ _SHIMS: dict = {}
 
 def child_env(tree):
     tree = Path(tree)
-    shim = _SHIMS.setdefault(tree, package_shim(tree))
+    if tree not in _SHIMS:
+        _SHIMS[tree] = package_shim(tree)
+    shim = _SHIMS[tree]
     env = dict(os.environ, PYTHONPATH=f"{tree}{os.pathsep}{shim}")
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
@@ -99,8 +101,9 @@ def whole_process_once(tree, scenario, out, sets):
             "--no-progress"]
     for s in sets:
         argv += ["--set", s]
+    env = child_env(tree)
     t0 = time.perf_counter()
-    subprocess.run(argv, cwd=tree, env=child_env(tree), check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(argv, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 
 

@@ -276,6 +276,7 @@ class FrameCodec:
             crc_expr = f"T[{crc_expr} ^ b[{i}]]"
         names = [f"v{i}" for i in range(len(self.signals))]
         env = {"T": _CRC_TABLE}
+        # (a frame of its counter and CRC alone, a heartbeat, is one struct byte: "<B")
         layout = self._struct_layout()
         dec = ["def decode(data):",
                f"    if len(data) != {self.length}:",
@@ -296,7 +297,6 @@ class FrameCodec:
                        f"unpack_from(b)")
             counter_expr = f"(c >> {self.counter_shift % 8}) & 15"
         else:
-            # (a frame of its counter and CRC alone, a heartbeat, unpacks nothing)
             dec.append(f"    raw = int.from_bytes(b[:{n_body}], 'little')")
             enc.append(f"    raw = (counter & 15) << {self.counter_shift}")
             counter_expr = f"(raw >> {self.counter_shift}) & 15"

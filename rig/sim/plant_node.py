@@ -67,7 +67,6 @@ class PlantNode:
         self._valve_keys = {f.frame_id: tuple((k, order.index(k)) for k in f.keys
                                               if k in order) for f in commands}
         self.outputs = list(self.plant.outputs())
-        self._stepped = None             # the list the plant's last step gave
         self.substep_s = setup.article.substep_s(setup)
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
         self.tamper_rx = tamper_rx
@@ -173,7 +172,7 @@ class PlantNode:
     def advance(self, k):
         """Integrate control period k with the commands in effect (the present ones, or
         with a transport delay those taken `delay` earlier); returns the plant's outputs
-        (its TRUTH, sensors first) at its end as a list, a new one each period."""
+        (its TRUTH, sensors first) at its end as a list."""
         if self.transport_delay_s == 0.0:
             y = self.plant.step(self.valves, k)
         else:
@@ -181,12 +180,6 @@ class PlantNode:
             h.append(list(self.valves))
             now, earlier = h[-1 - self.delay_periods], h[-2 - self.delay_periods]
             y = self.plant.step(now, k, (earlier, self.delay_substeps))
-        if y is self._stepped:
-            # a plant that hands back its one list, changed in place: the log keeps each
-            # period's record as it was recorded (a replay seals them a few periods later)
-            y = list(y)
-        else:
-            self._stepped = y
         if not math.isfinite(sum(y)):
             bad = [n for n, v in zip(self.truth_names, y) if not math.isfinite(v)]
             raise PlantDiverged(f"the simulated plant diverged (non-finite {', '.join(bad)}): "

@@ -79,10 +79,6 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
 # with a live view, records go to the writer in small batches (about 30 cycles, 30 ms at
 # real time) so that the viewer's plots move smoothly
 LIVE_BATCH_RECORDS = 250
-# the log's records are sealed (made JSON) every few periods, in one call for them all: a
-# replay's records are never changed once recorded (every plant gives a new list a period),
-# and the calls' own cost is then paid once for several periods
-POLL_EVERY_CYCLES = 8
 PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with the clock
 
 
@@ -129,8 +125,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                         times.append(c)
                     node.receive(t)
                     record(ch.I_PLANT, int(round((t + dt) * 1e9)), node.advance(k))
-                    if k % POLL_EVERY_CYCLES == 0:
-                        poll()              # a full batch goes between periods
+                    poll()                  # a full batch goes between periods
                     if bar is not None and k % 250 == 0:
                         bar.update(250 if k else 1)
                     if every_1000_cycles is not None and k % 1000 == 999:
