@@ -169,34 +169,51 @@ def test_the_parking_torque_loop_is_its_sliding_torque_high_and_its_twist_wide()
 
 
 def test_the_aligning_moment_is_the_front_force_on_the_pneumatic_and_caster_trails():
-    """M = F_yf (t_p (1 - |alpha_f| / alpha_sl) + t_c), alpha_sl the brush model's
-    atan(3 mu F_z / C_alpha), at small and at large slip (where the pneumatic trail is
-    gone and the moment is the caster's alone)."""
+    """In a steady turn of small slip, from the linear model alone: the front axle carries
+    m a_y b / L at a slip of that over C_f, the pneumatic trail falls from t_p by that slip
+    over the brush model's sliding slip atan(3 mu F_z / C_alpha), and the moment is the
+    force on both trails; at a slip past the sliding one the caster trail alone is left."""
     _, v, _ = truck(50.0)
-    L, a, b, cf, _ = axle_data(v)
+    L, a, b, cf, cr = axle_data(v)
+    K = v.mass_kg / L * (b / cf - a / cr)
     alpha_sl = math.atan(3 * v.friction_coefficient * v.mass_kg * G * b / L / cf)
-    for delta in (0.01, 0.4):
-        model, _, _ = truck(50.0)
-        _, states = run(model, np.full(2000, delta * v.steering_arm_m))
-        s = states[-1]
-        alpha, f = s[VehicleState.FRONT_SLIP], s[VehicleState.FRONT_FORCE]
-        trail = v.pneumatic_trail_m * max(0.0, 1 - abs(alpha) / alpha_sl)
-        assert s[VehicleState.ALIGNING_MOMENT] == pytest.approx(
-            f * (trail + v.caster_trail_m), rel=1e-12)
-    assert abs(alpha) > alpha_sl and trail == 0.0        # the second: sliding
+    # 0.6 deg at the wheels: the trail 1.8 % shorter than at zero slip, the tyres within
+    # 1e-4 of linear
+    u, delta = 50.0 / 3.6, 0.01
+    model, _, _ = truck(50.0)
+    _, states = run(model, np.full(20000, delta * v.steering_arm_m))
+    ay = u * u * delta / (L + K * u * u)
+    f_front = v.mass_kg * ay * b / L
+    trail = v.pneumatic_trail_m * (1 - (f_front / cf) / alpha_sl)
+    assert states[-1, VehicleState.ALIGNING_MOMENT] == pytest.approx(
+        f_front * (trail + v.caster_trail_m), rel=1e-3)
+    model, _, _ = truck(50.0)
+    _, states = run(model, np.full(2000, 0.4 * v.steering_arm_m))
+    s = states[-1]
+    assert abs(s[VehicleState.FRONT_SLIP]) > alpha_sl
+    assert s[VehicleState.ALIGNING_MOMENT] == pytest.approx(
+        s[VehicleState.FRONT_FORCE] * v.caster_trail_m, rel=1e-12)
 
 
 def test_the_blend_hands_the_parking_torque_over_to_the_rolling_tyres():
-    """At half the blend speed the parking torque has a quarter of its weight; above the
-    blend speed the rack force is the aligning moment alone."""
-    for kmh, weight in ((3.6, 0.25), (10.0, 0.0)):
-        model, v, _ = truck(kmh)
+    """The parking torque's weight (1 - u/u_blend)^2: 1 at standstill, 0.5625 at a quarter
+    of the blend speed, a quarter at half of it, none above it; the rest the rolling
+    tyres' aligning moment. At a quarter (not a half, where (u/u_b)^2 is a quarter too)
+    a blend the wrong way round would show."""
+    _, v, _ = truck(0.0)
+    ub, arm = v.blend_speed_m_s, v.steering_arm_m
+    for u, weight in ((0.25 * ub, 0.5625), (0.5 * ub, 0.25), (1.4 * ub, 0.0)):
+        model, _, _ = truck(u * 3.6)
         force, states = run(model, np.full(5, 0.5e-3))
         s = states[-1]
-        expected = -(weight * s[VehicleState.BORE_TORQUE]
-                     + (1 - weight) * s[VehicleState.ALIGNING_MOMENT]) / v.steering_arm_m
-        assert force[-1] == pytest.approx(expected, rel=1e-12)
-        assert s[VehicleState.BORE_TORQUE] > 0
+        bore = v.bore_stiffness_nm_per_rad * 2 * 0.5e-3 / arm    # elastic: 2 k_psi delta
+        assert s[VehicleState.BORE_TORQUE] == pytest.approx(bore, rel=1e-9)
+        expected = -(weight * bore + (1 - weight) * s[VehicleState.ALIGNING_MOMENT]) / arm
+        assert force[-1] == pytest.approx(expected, rel=1e-9)
+    model, _, _ = truck(0.0)
+    force, _ = run(model, np.full(5, 0.5e-3))
+    assert force[-1] == pytest.approx(-2 * v.bore_stiffness_nm_per_rad * 0.5e-3 / arm ** 2,
+                                      rel=1e-9)
 
 
 def test_a_vehicle_outside_its_wheelbase_or_a_blend_below_the_rolling_model_is_refused():
@@ -224,7 +241,13 @@ def test_the_rig_applies_the_vehicle_s_force_in_a_step_steer(tmp_path):
     late = slice(len(force) // 2, None)             # 2 s after the start, held
     assert np.max(np.abs(force[late] - f_ref[late])) < 0.1 * abs(f_ref.min())
     ay = np.array([p["vehicle_lateral_acceleration_m_s2"] for p in ctrl])
-    assert 3.0 < ay[-1] < 5.0                       # ISO 7401's 4 m/s^2 of the scenario
+    # held 3.5 s: the steady turn of the linear model at the wheel angle the rack holds
+    v = setup.plant.vehicle
+    L, a, b, cf, cr = axle_data(v)
+    K = v.mass_kg / L * (b / cf - a / cr)
+    u = 80.0 / 3.6
+    delta = np.array([p["rack_position_m"] for p in sens])[-1] / v.steering_arm_m
+    assert ay[-1] == pytest.approx(u * u * delta / (L + K * u * u), rel=0.03)
 
 
 @pytest.mark.parametrize("speed_kmh", [0.0, 20.0, 80.0])
@@ -273,3 +296,36 @@ def test_a_sweep_profile_crosses_zero_where_its_chirp_s_phase_says():
     assert np.all(y[t > start + T] == 0.0) and np.max(np.abs(y)) == pytest.approx(1.0, abs=1e-6)
     with pytest.raises(RigInputError, match="a sweep goes up from frequency_hz"):
         make_setup(SCENARIOS / "sine_sweep_80kmh.toml", **{"scenario.profile.frequency_end_hz": 0.1})
+
+
+def test_a_reset_with_the_rack_off_centre_starts_the_tread_untwisted_there():
+    """Enabled with the wheels turned, the model starts untwisted at that angle: the first
+    force is zero, and only the turn from there twists the tread (no jump to sliding)."""
+    setup = make_setup(SCENARIOS / "parking.toml")
+    ctrl = setup.make_controller()
+    m = {name: 0.0 for name in setup.measurements}
+    m["rack_position_m"] = 0.010
+    ctrl.step(m)
+    f0 = ctrl.internals[ctrl.INTERNALS.index("load_force_reference_n")]
+    m["rack_position_m"] = 0.0101
+    ctrl.step(m)
+    f1 = ctrl.internals[ctrl.INTERNALS.index("load_force_reference_n")]
+    assert f0 == 0.0
+    assert f1 == pytest.approx(-setup.plant.tyre.stiffness_n_per_m * 0.0001, rel=1e-3)
+
+
+def test_a_plant_without_a_vehicle_runs_the_spring_and_refuses_a_vehicle_scenario(config_copy):
+    """A plant.toml of before the vehicle (no [vehicle]) still runs the spring; a scenario
+    that drives a vehicle on it is refused in one line naming the scenario."""
+    plant = config_copy / "plant.toml"
+    text = plant.read_text()
+    start = text.index("[vehicle]")
+    end = text.index("[hydraulics]")
+    plant.write_text(text[:start] + text[end:])
+    bench = config_copy / "bench.toml"
+    spring = make_setup(config_copy / "scenarios" / "sine_25deg.toml",
+                        bench=bench)
+    assert spring.plant.vehicle is None and spring.make_controller().vehicle is None
+    with pytest.raises(RigInputError, match=r"step_steer_80kmh.toml.*has no \[vehicle\] to drive"):
+        make_setup(config_copy / "scenarios" / "step_steer_80kmh.toml",
+                   bench=bench)

@@ -221,6 +221,10 @@ class RigController:
         if self._first:
             self._velocity.reset(x_rack)     # start from rest wherever the rack is
             self._state[S_VELOCITY_Z] = self._velocity.z[0]
+            if self.vehicle is not None:
+                # the tyres untwisted at the wheels' angle now (the vehicle running straight)
+                self._state[S_VEHICLE + VehicleState.WHEEL_ANGLE] = \
+                    x_rack / self.vehicle.steering_arm
             self._first = False
         rig_controller_step(self._state, self._params, self._table,
                             m["torsion_bar_torque_nm"], x_rack,

@@ -125,7 +125,8 @@ class SimulationSection(Strict):
 class PlantConfig(Strict):
     mechanics: MechanicsSection
     tyre: TyreSection
-    vehicle: VehicleSection
+    # the vehicle a scenario's [vehicle] drives; a plant.toml without one runs the spring
+    vehicle: VehicleSection | None = None
     hydraulics: HydraulicsSection
     servo_valve: ServoValveSection
     open_centre: OpenCentreSection
@@ -203,18 +204,7 @@ def check(setup):
                      f"profile: a sweep goes up from frequency_hz > 0 to frequency_end_hz "
                      f"(got {pr.frequency_hz:g} to {pr.frequency_end_hz:g} Hz), and starts "
                      f"before the scenario's end", setup.scenario_path)
-    v = p.vehicle
-    if not v.cg_to_front_axle_m < v.wheelbase_m:
-        setup.refuse((("plant", "vehicle", "cg_to_front_axle_m"), ("plant", "vehicle",
-                                                                  "wheelbase_m")),
-                     f"vehicle.cg_to_front_axle_m = {v.cg_to_front_axle_m:g} m must lie inside "
-                     f"the wheelbase ({v.wheelbase_m:g} m)", setup.plant_path)
-    if not v.min_speed_m_s < v.blend_speed_m_s:
-        setup.refuse((("plant", "vehicle", "min_speed_m_s"), ("plant", "vehicle",
-                                                             "blend_speed_m_s")),
-                     f"vehicle.min_speed_m_s = {v.min_speed_m_s:g} m/s must be under "
-                     f"blend_speed_m_s = {v.blend_speed_m_s:g} m/s (the rolling model takes "
-                     f"over inside the blend)", setup.plant_path)
+    _check_vehicle(setup)
     curves = setup.tables["boost_curves"]
     if "original" not in curves:
         setup.refuse(("boost_curves",), "needs the rig valve's own curve 'original'",
@@ -238,6 +228,28 @@ def check(setup):
     for name in ("supply_pressure_pa", "right_chamber_pressure_pa", "left_chamber_pressure_pa"):
         setup.require_in_signal_range(name, supply, ("plant", "hydraulics", "supply_pressure_pa"),
                                       "the plant's supply pressure")
+
+
+def _check_vehicle(setup):
+    """plant.toml's [vehicle], and a scenario that drives one only where there is one."""
+    v = setup.plant.vehicle
+    if v is None:
+        if setup.scenario is not None and setup.scenario.vehicle is not None:
+            setup.refuse((("scenario", "vehicle"),),
+                         f"the scenario drives a vehicle ([vehicle] speed_kmh), and "
+                         f"{setup.plant_path.name} has no [vehicle] to drive", setup.scenario_path)
+        return
+    if not v.cg_to_front_axle_m < v.wheelbase_m:
+        setup.refuse((("plant", "vehicle", "cg_to_front_axle_m"), ("plant", "vehicle",
+                                                                  "wheelbase_m")),
+                     f"vehicle.cg_to_front_axle_m = {v.cg_to_front_axle_m:g} m must lie inside "
+                     f"the wheelbase ({v.wheelbase_m:g} m)", setup.plant_path)
+    if not v.min_speed_m_s < v.blend_speed_m_s:
+        setup.refuse((("plant", "vehicle", "min_speed_m_s"), ("plant", "vehicle",
+                                                             "blend_speed_m_s")),
+                     f"vehicle.min_speed_m_s = {v.min_speed_m_s:g} m/s must be under "
+                     f"blend_speed_m_s = {v.blend_speed_m_s:g} m/s (the rolling model takes "
+                     f"over inside the blend)", setup.plant_path)
 
 
 def parameters(setup):
