@@ -424,3 +424,48 @@ def test_the_damping_controller_s_settings_are_keyword_only():
     from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
     with pytest.raises(TypeError):
         ActiveDampingController(True, "eq9", 5e-11, 3.0, 3.3e-4, 0.002)
+
+
+def test_the_static_gain_is_the_slow_turn_s_slope_under_the_cut_off_and_within_the_osp_s(tmp_path):
+    """The `static_gain` measure on the loaded slow turn: the least-squares slope of the
+    articulation against the wheel angle while the wheel turns and before the pump first
+    reaches 90 % of its cut-off (evaluated here from the log's sensor records), below the
+    OSP's displacement over the cylinders' lever D / (A dL/dalpha), which no leakage or
+    compression can exceed; `articulation_retained_percent` of the quarter turn is its
+    last articulation over its largest."""
+    from rig.logs.reader import read_log
+    from rig.sim.replay import replay
+    from rig.studies.measures import compute
+    from tests.conftest import make_setup
+    article = ROOT / "config" / "wheel_loader_osp"
+    setup = make_setup(article / "scenarios" / "slow_turn.toml", bench=article / "bench.toml",
+                       **{"plant.vehicle.load_case": "loaded"})
+    result = replay(setup, tmp_path / "slow.mcap")
+    log = read_log(tmp_path / "slow.mcap")
+    got = compute(["static_gain"], log, result, setup)["static_gain"]
+    sens = log.channels["/rig/sensors"]
+    t = (np.array(sens.times_ns) - sens.times_ns[0]) * 1e-9
+    wheel = np.array([p["steering_wheel_angle_rad"] for p in sens.payloads])
+    art = np.array([p["articulation_angle_rad"] for p in sens.payloads])
+    pump = np.array([p["pump_pressure_pa"] for p in sens.payloads])
+    crossed = np.nonzero(pump >= 0.9 * setup.plant.pump.max_pressure_pa)[0]
+    end = crossed[0] if len(crossed) else len(t)
+    use = (np.abs(np.gradient(wheel, t)) > 1e-3) & (np.arange(len(t)) < end)
+    assert use.sum() > 500 and pump[use].max() < 0.9 * setup.plant.pump.max_pressure_pa
+    slope = np.polyfit(wheel[use], art[use], 1)[0]
+    assert got == pytest.approx(slope, rel=1e-9)
+    c = setup.plant.cylinder
+    g = c.angle_at_centre_deg * math.pi / 180
+    length = math.sqrt(c.lever_front_m ** 2 + c.lever_rear_m ** 2
+                       - 2 * c.lever_front_m * c.lever_rear_m * math.cos(g))
+    lever = c.lever_front_m * c.lever_rear_m * math.sin(g) / length
+    ideal = setup.plant.osp.displacement_m3_per_rev / (2 * math.pi) / (c.area_m2 * lever)
+    assert 0.3 * ideal < got < ideal
+    setup = make_setup(article / "scenarios" / "quarter_turn_stop.toml",
+                       bench=article / "bench.toml", **{"plant.vehicle.load_case": "loaded"})
+    result = replay(setup, tmp_path / "qt.mcap")
+    log = read_log(tmp_path / "qt.mcap")
+    art = np.array([p["articulation_angle_rad"] for p in log.channels["/rig/sensors"].payloads])
+    kept = compute(["articulation_retained_percent"], log, result,
+                   setup)["articulation_retained_percent"]
+    assert kept == pytest.approx(100 * art[-1] / art.max(), rel=1e-12) and 0 < kept < 100

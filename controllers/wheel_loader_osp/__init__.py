@@ -10,6 +10,7 @@ import math
 from typing import Literal
 
 from rig.config.schema import Strict, span
+from rig.studies.measures import Measure
 from rig_controllers.wheel_loader_osp.active_damping import ActiveDampingController
 
 # Table 1 of the paper: field-test settings (K in m^3/Pa, omega as a break frequency in Hz)
@@ -84,3 +85,58 @@ def make_controller(setup):
     return ActiveDampingController(enabled=d.enabled, form=d.form, gain_m3_per_pa=k,
                                    break_hz=f, rated_flow_m3_s=d.rated_flow_m3_s,
                                    dt_s=setup.period_s)
+
+
+# --- the article's measures of a run (rig.studies.measures), from the bench's own sensors ----
+
+# the pump's pressure below which a turn measures the steering's gain: 90 % of its cut-off,
+# where the LS pump still delivers what the OSP asks (its regulation band lies above)
+GAIN_PRESSURE_FRACTION = 0.9
+
+
+def static_gain(log, result, setup):
+    """The steering's static gain, articulation per steering-wheel angle (deg/deg): the
+    slope of a least-squares line through the samples where the wheel turns and the pump
+    stays under GAIN_PRESSURE_FRACTION of its cut-off. Runs that differ in how far the
+    wheel got (a stalled robot) compare alike: the same input turns the same output."""
+    import numpy as np
+
+    from rig.studies.measures import sensor_series
+    t, wheel = sensor_series(log, "steering_wheel_angle_rad")
+    _, articulation = sensor_series(log, "articulation_angle_rad")
+    _, pump = sensor_series(log, "pump_pressure_pa")
+    limit = GAIN_PRESSURE_FRACTION * setup.plant.pump.max_pressure_pa
+    turning = np.abs(np.gradient(wheel, t)) > 1e-3
+    below = pump < limit
+    # the turn until the pump first reaches the limit (after it, the pressure decides)
+    first = int(np.argmax(~below)) if not below.all() else len(pump)
+    use = turning.copy()
+    use[first:] = False
+    if use.sum() < 10 or np.ptp(wheel[use]) < 1e-3:
+        raise LookupError("no turn of the wheel below the pump's cut-off to measure it on")
+    slope = np.polyfit(wheel[use], articulation[use], 1)[0]
+    return float(slope)
+
+
+def articulation_retained_percent(log, result):
+    """The articulation left at the run's end in percent of its largest: what a stop keeps
+    of the turn (damping that bleeds the steering flow gives it back)."""
+    import numpy as np
+
+    from rig.studies.measures import sensor_series
+    _, articulation = sensor_series(log, "articulation_angle_rad")
+    peak = float(np.max(np.abs(articulation)))
+    if peak <= 0.0:
+        raise LookupError("the machine never articulated")
+    return float(100.0 * articulation[-1] * np.sign(articulation[np.argmax(np.abs(articulation))])
+                 / peak)
+
+
+MEASURES = {
+    "static_gain": Measure("rig_controllers.wheel_loader_osp:static_gain",
+                           doc="articulation per steering-wheel angle on a turn with the pump "
+                               "under 90 % of its cut-off (deg/deg)"),
+    "articulation_retained_percent": Measure(
+        "rig_controllers.wheel_loader_osp:articulation_retained_percent",
+        doc="the articulation at the end in percent of its largest"),
+}

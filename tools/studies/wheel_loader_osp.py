@@ -5,7 +5,10 @@ with and without damping; the oscillation after the stop (frequency, damping rat
 and loaded; the static gain (final articulation of the slip test and the velocity steps)
 with and without damping. Table 1's K is read both ways (`damping.gain_reading`: the gain
 above the break, the default, and the derivative gain), and for each setting and reading
-the slip test's articulation is measured beside the comfort figures; the Spearman rank
+the slip test's articulation is measured beside the comfort figures, with the two measures
+that compare alike: the static gain on the slow turn (articulation per wheel angle while the
+pump is under 90 % of its cut-off) and the articulation the quarter turn keeps at its end in
+percent of its largest; the Spearman rank
 correlation of each measure with the paper's average damping says which one tracks the
 paper's ranking. Prints a table (or JSON) and writes a plot.
 
@@ -33,15 +36,20 @@ from rig_plant_models.wheel_loader_osp.comfort import comfort, damped_sine_fit  
 ARTICLE = ROOT / "config" / "wheel_loader_osp"
 
 
-def run(scenario, overrides, out):
+def run(scenario, overrides, out, measures=()):
+    """(setup, t, the plant's truth by column), and with `measures` (names of the article's
+    measures, rig.studies.measures) their values of the run as a fourth item."""
     setup = RigSetup(ARTICLE / "bench.toml", ARTICLE / "scenarios" / f"{scenario}.toml",
                      parse_overrides(overrides))
-    replay(setup, out)
-    log = read_log(out, decode={"/plant/truth"})
+    result = replay(setup, out)
+    log = read_log(out, decode={"/plant/truth"} if not measures else None)
     tr = log.topic("/plant/truth")
     t = (np.array(tr.times_ns) - log.start_ns) * 1e-9
     cols = {f: np.array([p[f] for p in tr.payloads]) for f in tr.fields}
-    return setup, t, cols
+    if not measures:
+        return setup, t, cols
+    from rig.studies.measures import compute
+    return setup, t, cols, compute(measures, log, result, setup)
 
 
 def stop_time(setup):
@@ -68,8 +76,9 @@ def damping_overrides(preset, reading=READINGS[0]):
 
 def quarter_turn(load, preset, work, reading=READINGS[0]):
     over = [f"plant.vehicle.load_case={load}"] + damping_overrides(preset, reading)
-    setup, t, c = run("quarter_turn_stop", over,
-                      work / f"qt_{load}_{preset or 'off'}_{reading}.mcap")
+    setup, t, c, measured = run("quarter_turn_stop", over,
+                                work / f"qt_{load}_{preset or 'off'}_{reading}.mcap",
+                                ("articulation_retained_percent",))
     rate = setup.bench.loop.rate_hz
     m = comfort(c["seat_lateral_acceleration_m_s2"], rate)
     dp = c["right_cylinder_pressure_pa"] - c["left_cylinder_pressure_pa"]
@@ -81,6 +90,7 @@ def quarter_turn(load, preset, work, reading=READINGS[0]):
             "oscillation_hz": fit["frequency_hz"],
             "damping_ratio": fit["damping_ratio"],
             "final_articulation_deg": float(c["articulation_angle_rad"][-1] / DEG),
+            "articulation_retained_percent": measured["articulation_retained_percent"],
             "ehi_saturated_percent": float(100 * np.mean(np.abs(c["ehi_spool_frac"]) > 0.98)),
             "t": t, "accel": c["seat_lateral_acceleration_m_s2"], "dp": dp}
 
@@ -96,6 +106,15 @@ def static_gain(scenario, preset, work, reading=READINGS[0]):
     return {"scenario": scenario, "preset": preset, "reading": reading,
             "articulation_after_first_segment_deg": float(c["articulation_angle_rad"][i] / DEG),
             "final_articulation_deg": float(c["articulation_angle_rad"][-1] / DEG)}
+
+
+def slow_turn_gain(preset, work, reading=READINGS[0]):
+    """The static gain (the article's `static_gain` measure, deg of articulation per deg
+    of wheel under 90 % of the pump's cut-off) of the loaded machine's slow turn."""
+    over = ["plant.vehicle.load_case=loaded"] + damping_overrides(preset, reading)
+    *_, measured = run("slow_turn", over, work / f"st_{preset or 'off'}_{reading}.mcap",
+                       ("static_gain",))
+    return measured["static_gain"]
 
 
 MEASURES = ("rms_reduction_percent", "mtvv_reduction_percent", "damping_ratio")
@@ -116,6 +135,7 @@ def study(work, progress=print):
         progress(f"quarter turn, {load}, no damping")
         base[load] = quarter_turn(load, None, work)
     slip_off = static_gain_once("slip_test", None)["articulation_after_first_segment_deg"]
+    base["loaded"]["static_gain"] = slow_turn_gain(None, work)
     for reading in READINGS:
         for preset in TABLE1:
             progress(f"quarter turn and slip test, loaded, {preset}, K read {reading}")
@@ -128,6 +148,8 @@ def study(work, progress=print):
             r["paper_average_damping_percent"] = TABLE1[preset][2]
             r["slip_test_articulation_deg"] = static_gain_once(
                 "slip_test", preset, reading)["articulation_after_first_segment_deg"]
+            r["static_gain"] = slow_turn_gain(preset, work, reading)
+            r["static_gain_kept_percent"] = 100 * r["static_gain"] / base["loaded"]["static_gain"]
             rows.append(r)
     ranking = {reading: rank_correlation([r for r in rows if r["reading"] == reading])
                for reading in READINGS}
@@ -222,10 +244,12 @@ def main(argv=None):
                   f"{r['damping_ratio']:.3f}, weighted RMS {r['weighted_rms_m_s2']:.3f} m/s², "
                   f"MTVV {r['max_running_rms_m_s2']:.3f} m/s²")
         print(f"{'setting':<8} {'K':>9} {'f Hz':>5} {'paper %':>8} {'RMS -%':>7} "
-              f"{'MTVV -%':>8} {'zeta':>6} {'slip deg':>8} {'EHi sat %':>9}")
+              f"{'MTVV -%':>8} {'zeta':>6} {'slip deg':>8} {'EHi sat %':>9} "
+              f"{'gain':>7} {'gain %':>6} {'kept %':>6}")
+        b = base["loaded"]
         print(f"{'off':<8} {'':>9} {'':>5} {'':>8} {'':>7} {'':>8} "
-              f"{base['loaded']['damping_ratio']:6.3f} "
-              f"{base['loaded']['slip_test_articulation_deg']:8.2f}")
+              f"{b['damping_ratio']:6.3f} {b['slip_test_articulation_deg']:8.2f} {'':>9} "
+              f"{b['static_gain']:7.4f} {100.0:6.1f} {b['articulation_retained_percent']:6.1f}")
         for reading in READINGS:
             unit = "m^3/(s Pa)" if reading == "above_break" else "m^3/Pa"
             print(f"K read as {reading} ({unit}):")
@@ -237,7 +261,9 @@ def main(argv=None):
                 print(f"{r['preset']:<8} {k:9.2g} {f:5.1f} {paper:8.2f} "
                       f"{r['rms_reduction_percent']:7.1f} {r['mtvv_reduction_percent']:8.1f} "
                       f"{zeta:>6} {r['slip_test_articulation_deg']:8.2f} "
-                      f"{r['ehi_saturated_percent']:9.1f}")
+                      f"{r['ehi_saturated_percent']:9.1f} {r['static_gain']:7.4f} "
+                      f"{r['static_gain_kept_percent']:6.1f} "
+                      f"{r['articulation_retained_percent']:6.1f}")
             rc = ranking[reading]
             print("  Spearman rank correlation with the paper's average damping: " + ", ".join(
                 f"{m} {'-' if v is None else f'{v:+.2f}'}" for m, v in rc.items()))
