@@ -28,6 +28,27 @@ def effective_bulk_modulus(p_abs, beta0, air_fraction, exponent, p0):
 
 
 @compiled
+def in_series(beta_oil, beta_wall):
+    """The bulk modulus of oil in a compliant volume (hose, cylinder tube): the oil's and
+    the wall's compliances added, 1/beta = 1/beta_oil + 1/beta_wall."""
+    return 1.0 / (1.0 / beta_oil + 1.0 / beta_wall)
+
+
+def walther_viscosity_m2_s(temperature_c, nu40_m2_s, nu100_m2_s):
+    """Kinematic viscosity at temperature_c from the oil's grade points at 40 and 100 deg C
+    by Walther's equation (ASTM D341): log10(log10(nu_cSt + 0.7)) = A - B log10(T_K), A and
+    B through the two points (ISO VG 46: 46 and 6.8 cSt). Valid from the pour point to
+    about 150 deg C."""
+    def w(nu):
+        return math.log10(math.log10(nu * 1e6 + 0.7))
+    t40, t100 = math.log10(313.15), math.log10(373.15)
+    b = (w(nu40_m2_s) - w(nu100_m2_s)) / (t100 - t40)
+    a = w(nu40_m2_s) + b * t40
+    z = a - b * math.log10(temperature_c + 273.15)
+    return (10.0 ** (10.0 ** z) - 0.7) * 1e-6
+
+
+@compiled
 def volume_step(p, q_sum, g_sum, h):
     """Linearly implicit Euler for one hydraulic volume; h = dt*beta/V, q_sum the net inflow,
     g_sum = -d(q_sum)/dp >= 0. Unconditionally stable for the volume's own flow-pressure
@@ -97,6 +118,18 @@ def check_valve_flow(area_m2, dp_pa, cq, rho, p_transition_pa):
     if dp_pa <= 0.0:
         return 0.0, 0.0
     return orifice_flow(area_m2, dp_pa, cq, rho, p_transition_pa)
+
+
+@compiled
+def suction_valve_flow(area_m2, p_tank, p_port, cracking_pa, cq, rho, p_transition_pa):
+    """An anti-cavitation (suction) check valve from tank into a port: shut until the port
+    is cracking_pa below the tank, then the orifice law on the pressure beyond it (the
+    spring's). Returns (q into the port, dq/dp_port <= 0 as the port's own flow-pressure
+    coefficient g >= 0 for volume_step)."""
+    dp = p_tank - p_port - cracking_pa
+    if dp <= 0.0:
+        return 0.0, 0.0
+    return orifice_flow(area_m2, dp, cq, rho, p_transition_pa)
 
 
 @compiled

@@ -14,6 +14,7 @@ from scipy.linalg import expm
 from rig_plant_models.hydraulics import (
     check_valve_flow,
     effective_bulk_modulus,
+    in_series,
     kept_volume_step,
     open_centre_area,
     open_centre_area_gradient,
@@ -21,7 +22,9 @@ from rig_plant_models.hydraulics import (
     ramp_area,
     smooth_coulomb,
     spool_transition,
+    suction_valve_flow,
     volume_step,
+    walther_viscosity_m2_s,
 )
 
 CQ, RHO, PTR = 0.67, 870.0, 2.0e5
@@ -317,3 +320,36 @@ def test_the_effective_bulk_modulus_is_eq_7():
     # under 1 kPa the air's volume would diverge: held there
     assert effective_bulk_modulus(0.0, b0, 0.005, n, p0) == \
         effective_bulk_modulus(1.0e3, b0, 0.005, n, p0)
+    assert in_series(2.0e9, 2.0e9) == pytest.approx(1.0e9, rel=1e-15)
+
+
+def test_walther_viscosity_of_iso_vg_46():
+    """ASTM D341's chart line through the grade's two points: 46 cSt at 40 deg C and
+    6.8 at 100 exactly, and between and beyond them on log log (nu + 0.7) linear in
+    log T, evaluated here; 20 deg C near the 130-140 cSt of the grade's data sheets."""
+    nu = lambda t: walther_viscosity_m2_s(t, 46e-6, 6.8e-6) * 1e6  # noqa: E731
+    assert nu(40.0) == pytest.approx(46.0, rel=1e-12)
+    assert nu(100.0) == pytest.approx(6.8, rel=1e-12)
+    z = lambda v: math.log10(math.log10(v + 0.7))  # noqa: E731
+    slope = (z(6.8) - z(46.0)) / (math.log10(373.15) - math.log10(313.15))
+    for t in (0.0, 20.0, 60.0, 80.0, 120.0):
+        expected = 10 ** 10 ** (z(46.0) + slope * (math.log10(t + 273.15)
+                                                   - math.log10(313.15))) - 0.7
+        assert nu(t) == pytest.approx(expected, rel=1e-10)
+    assert 125.0 < nu(20.0) < 145.0
+
+
+def test_a_suction_valve_opens_at_its_cracking_pressure():
+    """Shut while the port is less than the cracking pressure below the tank; from there
+    the orifice law on the excess, continuous at the crack and growing with it."""
+    area, crack, cq, rho, ptr = 2e-5, 0.3e5, 0.7, 870.0, 1e4
+    tank = 2.0e5
+    assert suction_valve_flow(area, tank, tank, crack, cq, rho, ptr) == (0.0, 0.0)
+    assert suction_valve_flow(area, tank, tank - crack, crack, cq, rho, ptr) == (0.0, 0.0)
+    q_just, _ = suction_valve_flow(area, tank, tank - crack - 1.0, crack, cq, rho, ptr)
+    assert 0.0 < q_just < 1e-6
+    q, g = suction_valve_flow(area, tank, 0.2e5, crack, cq, rho, ptr)
+    dp = tank - 0.2e5 - crack
+    assert q == pytest.approx(cq * area * math.sqrt(2 * dp / rho), rel=1e-12)
+    assert g == pytest.approx(0.5 * q / dp, rel=1e-12)
+    assert suction_valve_flow(area, tank, 5e5, crack, cq, rho, ptr) == (0.0, 0.0)   # no back flow

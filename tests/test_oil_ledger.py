@@ -32,7 +32,7 @@ import math
 import numpy as np
 import pytest
 
-from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario
+from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario, parse_overrides
 from rig.sim.replay import replay
 
 ROUNDING = 1e-9          # of the oil through a volume: sums of ~1e5 terms in float64
@@ -264,9 +264,11 @@ def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
         State.P_G2: {Ledger.OIL_CF_TO_G2: 1, Ledger.OIL_GEROTOR: 1, Ledger.OIL_G2_TO_RIGHT: -1,
                  Ledger.OIL_G2_TO_LS: -1},
         State.P_RIGHT: {Ledger.OIL_G2_TO_RIGHT: 1, Ledger.OIL_RIGHT_TO_TANK: -1, Ledger.OIL_CF_TO_RIGHT_EHI: 1,
-                    Ledger.OIL_RIGHT_TO_TANK_EHI: -1, Ledger.OIL_RIGHT_TO_LS_EHI: -1},
+                    Ledger.OIL_RIGHT_TO_TANK_EHI: -1, Ledger.OIL_RIGHT_TO_LS_EHI: -1,
+                    Ledger.OIL_TANK_TO_RIGHT: 1},
         State.P_LEFT: {Ledger.OIL_G1_TO_LEFT: 1, Ledger.OIL_LEFT_TO_TANK: -1, Ledger.OIL_CF_TO_LEFT_EHI: 1,
-                   Ledger.OIL_LEFT_TO_TANK_EHI: -1, Ledger.OIL_LEFT_TO_LS_EHI: -1},
+                   Ledger.OIL_LEFT_TO_TANK_EHI: -1, Ledger.OIL_LEFT_TO_LS_EHI: -1,
+                   Ledger.OIL_TANK_TO_LEFT: 1},
     }
     ledger = {State.P_PUMP: "PUMP", State.P_CF: "CF", State.P_LS: "LS", State.P_G1: "G1", State.P_G2: "G2",
               State.P_RIGHT: "RIGHT", State.P_LEFT: "LEFT"}
@@ -295,15 +297,28 @@ def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
         State.P_G1: g(q[Param.IN_AREA]) + g(q[Param.OUT_AREA]) + g(q[Param.LS_AREA]) + q[Param.GEROTOR_LEAK],
         State.P_G2: g(q[Param.IN_AREA]) + g(q[Param.OUT_AREA]) + g(q[Param.LS_AREA]) + q[Param.GEROTOR_LEAK],
         State.P_RIGHT: g(q[Param.OUT_AREA]) + g(q[Param.RET_AREA]) + 2 * g(q[Param.EHI_AREA])
-        + g(q[Param.EHI_LS_AREA]),
+        + g(q[Param.EHI_LS_AREA]) + g(q[Param.SUCTION_AREA]),
     }
     g_max[State.P_LEFT] = g_max[State.P_RIGHT]
+    created = 0.0
     for pressure, ports in volumes.items():
         name = ledger[pressure]
-        check_volume(name, x, pressure, ports, getattr(Ledger, f"STORED_{name}"),
-                     growth.get(pressure, 0.0),
-                     stored_by_substep(x, pressure, size[pressure], q[Param.BULK_MODULUS]),
-                     q[Param.DT], g_max[pressure])
+        p = x[:, pressure]
+        # eq 7's oil at each substep's start pressure (absolute), in series with the wall
+        oil = beta_eff_eq7(np.maximum(p[:-1], 1.0e3), q[Param.OIL_BULK_MODULUS],
+                           q[Param.AIR_FRACTION], q[Param.AIR_EXPONENT], q[Param.P_ATM])
+        beta = 1.0 / (1.0 / oil + 1.0 / q[Param.WALL_BULK_MODULUS])
+        *_, cavitated = check_volume(name, x, pressure, ports, getattr(Ledger, f"STORED_{name}"),
+                                     growth.get(pressure, 0.0),
+                                     stored_by_substep(x, pressure, size[pressure], beta),
+                                     q[Param.DT], g_max[pressure])
+        created += cavitated
+    # the oil is real: air, absolute pressures and the suction valves keep every volume
+    # above vacuum, and the clamp at zero creates nothing
+    assert created == 0.0
+    assert min(x[:, v].min() for v in volumes) > 0.0
+    d = x.last - x.first
+    assert d[Ledger.OIL_TANK_TO_LEFT] > 0.0           # the stop draws the left port from tank
 
 
 def test_the_loader_s_valve_edges_lose_no_oil_between_their_ports():
@@ -417,19 +432,25 @@ def test_the_oil_balance_tool_reads_each_volume_from_the_replay_s_ledger(capsys,
 
 
 def test_rig_replay_says_when_the_plant_cavitated(tmp_path, capsys):
-    """The wheel loader's quarter-turn stop pulls its left chamber to zero pressure: the
-    replay's summary names the oil the clamp created there, as the ledger has it; the
-    closed-centre rig's default replay does not cavitate and says nothing of it."""
+    """The wheel loader's quarter-turn stop without its suction valves and with air-free
+    oil pulls its left chamber to zero pressure: the replay's summary names the oil the
+    clamp created there, as the ledger has it; with its oil and valves as shipped, and the
+    closed-centre rig's default replay, nothing cavitates and nothing is said of it."""
     from rig.cli import main
     bench = SHIPPED_CONFIG / "wheel_loader_osp" / "bench.toml"
     scenario = default_scenario(bench)
+    ideal = ["plant.suction_valve.area_m2=0", "plant.oil.air_fraction=0"]
     assert main(["replay", str(scenario), "--out", str(tmp_path / "wl.mcap"),
-                 "--no-progress"]) == 0
+                 "--no-progress", *[a for kv in ideal for a in ("--set", kv)]]) == 0
     out = capsys.readouterr().out.splitlines()
     [line] = [ln for ln in out if ln.startswith("the plant cavitated:")]
-    ledger = replay(RigSetup(bench, scenario), tmp_path / "again.mcap").oil_ledger
+    ledger = replay(RigSetup(bench, scenario, parse_overrides(ideal)),
+                    tmp_path / "again.mcap").oil_ledger
     assert f"{ledger['cavitated_left'] * 1e6:.2f} cm3 of oil in left" in line
     assert ledger["cavitated_left"] > 0.0
+    assert main(["replay", str(scenario), "--out", str(tmp_path / "wl2.mcap"),
+                 "--no-progress"]) == 0
+    assert "cavitated" not in capsys.readouterr().out
     bench = SHIPPED_CONFIG / "closed_centre_ehps" / "bench.toml"
     assert main(["replay", str(default_scenario(bench)), "--out", str(tmp_path / "cc.mcap"),
                  "--no-progress"]) == 0

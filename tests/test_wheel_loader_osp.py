@@ -469,3 +469,38 @@ def test_the_static_gain_is_the_slow_turn_s_slope_under_the_cut_off_and_within_t
     kept = compute(["articulation_retained_percent"], log, result,
                    setup)["articulation_retained_percent"]
     assert kept == pytest.approx(100 * art[-1] / art.max(), rel=1e-12) and 0 < kept < 100
+
+
+def test_the_loader_s_oil_wall_and_viscosity_come_from_its_oil_section():
+    """The wall modulus in series with eq 7's oil at 100 bar gives back [fluid]'s effective
+    modulus; the gear set's leakage, given at 40 deg C, divides by the viscosity ratio of
+    Walther's line (twice as thin, twice the leakage); a grade that thickens as it warms,
+    and a stated modulus stiffer than the oil itself, are refused in one line."""
+    from rig.errors import RigInputError
+    from rig_plant_models.hydraulics import effective_bulk_modulus, walther_viscosity_m2_s
+    from rig_plant_models.wheel_loader_osp import WORKING_PRESSURE_PA, parameters
+    from tests.conftest import make_setup
+    article = ROOT / "config" / "wheel_loader_osp"
+
+    def loader(**over):
+        return make_setup(article / "scenarios" / "quarter_turn_stop.toml",
+                          bench=article / "bench.toml", **over)
+    setup = loader()
+    oil, values = setup.plant.oil, parameters(setup)
+    atm = oil.atmospheric_pressure_pa
+    at_100 = effective_bulk_modulus(WORKING_PRESSURE_PA + atm, oil.bulk_modulus_pa,
+                                    oil.air_fraction, oil.air_exponent, atm)
+    assert 1.0 / (1.0 / at_100 + 1.0 / values["wall_bulk_modulus"]) == pytest.approx(
+        setup.plant.fluid.bulk_modulus_pa, rel=1e-12)
+    assert values["tank_pressure"] == atm + setup.plant.fluid.tank_pressure_pa
+    assert values["pump_max_pressure"] == atm + setup.plant.pump.max_pressure_pa
+    assert values["gerotor_leak"] == pytest.approx(setup.plant.osp.gerotor_leak_m3_s_pa,
+                                                   rel=1e-12)        # at 40 deg C
+    warm = parameters(loader(**{"plant.oil.temperature_c": 80.0}))
+    ratio = walther_viscosity_m2_s(40.0, 46e-6, 6.8e-6) / walther_viscosity_m2_s(80.0, 46e-6, 6.8e-6)
+    assert warm["gerotor_leak"] == pytest.approx(setup.plant.osp.gerotor_leak_m3_s_pa * ratio,
+                                                 rel=1e-12)
+    with pytest.raises(RigInputError, match="an oil thins as it warms"):
+        loader(**{"plant.oil.viscosity_100c_cst": 60.0})
+    with pytest.raises(RigInputError, match="no wall can make it stiffer"):
+        loader(**{"plant.fluid.bulk_modulus_pa": 1.7e9})

@@ -35,7 +35,7 @@ class DampingSection(Strict):
     # - "derivative": K is the derivative gain in m^3/Pa, as eq 9 is written. The circuit's
     #   own capacitance is V/2beta, about 1.8e-12 m^3/Pa, so 5e-11 is 28 times it: the
     #   feedback swamps the circuit and bleeds the steering flow whenever the load pressure
-    #   ramps (the slip test turns 0.17 deg of 11.3).
+    #   ramps (the slip test turns 0.23 deg of 10.5).
     # The default is the reading under which the paper's gains give a working machine
     # (README, wheel_loader_osp); it applies to the presets only: a gain of one's own is
     # given in the key of its reading, below.

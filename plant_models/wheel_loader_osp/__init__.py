@@ -25,6 +25,7 @@ from rig.config.schema import Strict, span, span0
 from rig.studies.measures import Measure
 from rig.units import DEG, RPM
 from rig_plant_models.driver_profile import ProfileDrivenPlant
+from rig_plant_models.oil import OilSection, check_oil, viscosity_ratio, wall_bulk_modulus
 from rig_plant_models.wheel_loader_osp.loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
 
 
@@ -83,6 +84,8 @@ class PriorityValveSection(Strict):
 
 
 class FluidSection(Strict):
+    # the volumes' effective bulk modulus, oil with its lines and hoses, at WORKING_PRESSURE_PA:
+    # the wall's compliance in series with eq 7's oil is what makes it (rig_plant_models.oil)
     bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
     # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
@@ -135,12 +138,20 @@ class SimulationSection(Strict):
     substep_s: float = span(1.0e-7, 0.01, lo_open=False)
 
 
+class SuctionValveSection(Strict):
+    """The OSP's anti-cavitation check valves, tank to each cylinder port (area 0: none)."""
+    area_m2: float = span0(1.0e-3)
+    cracking_pa: float = span0(5.0e5)
+
+
 class PlantConfig(Strict):
     robot: RobotSection
     osp: OspSection
     pump: PumpSection
     priority_valve: PriorityValveSection
+    oil: OilSection
     fluid: FluidSection
+    suction_valve: SuctionValveSection
     cylinder: CylinderSection
     vehicle: VehicleSection
     ehi: EhiSection
@@ -173,6 +184,12 @@ MEASURES = {
 
 def check(setup):
     p = setup.plant
+    check_oil(setup, p.oil)
+    try:
+        wall_bulk_modulus(p.oil, p.fluid.bulk_modulus_pa, WORKING_PRESSURE_PA)
+    except ValueError as exc:
+        setup.refuse((("plant", "fluid", "bulk_modulus_pa"), ("plant", "oil", "bulk_modulus_pa")),
+                     f"fluid.bulk_modulus_pa: {exc}", setup.plant_path)
     o = p.osp
     for edge in ("inlet", "outlet", "return"):
         lo, hi = getattr(o, f"{edge}_open_deg"), getattr(o, f"{edge}_full_deg")
@@ -207,11 +224,18 @@ def cylinder_extension(setup, sign):
     return l1 - l0
 
 
+# where plant.toml's [fluid] bulk_modulus_pa holds (gauge): the steering's working pressure,
+# half its pump's cut-off
+WORKING_PRESSURE_PA = 100.0e5
+
+
 def parameters(setup):
     """{PARAMETERS name: SI value} of the setup's plant (the selected load case)."""
     p = setup.plant
     r, o, pu, pv, f, c, v = (p.robot, p.osp, p.pump, p.priority_valve, p.fluid, p.cylinder,
                              p.vehicle)
+    oil = p.oil
+    atm = oil.atmospheric_pressure_pa
     case = getattr(v, v.load_case)
     values = dict(
         robot_kp=r.kp_nm_per_rad, robot_kd=r.kd_nms_per_rad, robot_torque_limit=r.torque_limit_nm,
@@ -227,18 +251,23 @@ def parameters(setup):
         ret_full=o.return_full_deg * DEG, ret_area=o.return_area_m2, ls_area=o.ls_area_m2,
         ls_drain_area=o.ls_drain_area_m2,
         displacement=o.displacement_m3_per_rev / (2.0 * math.pi),
-        gerotor_leak=o.gerotor_leak_m3_s_pa,
+        # the gear set's leakage is laminar: given at 40 deg C, it scales with 1/viscosity
+        gerotor_leak=o.gerotor_leak_m3_s_pa / viscosity_ratio(oil),
         pump_flow_max=pu.max_flow_m3_s, pump_margin=pu.margin_pa, pump_band=pu.regulation_band_pa,
-        pump_max_pressure=pu.max_pressure_pa, standby_flow=pu.standby_flow_m3_s,
+        pump_max_pressure=atm + pu.max_pressure_pa, standby_flow=pu.standby_flow_m3_s,
         pv_mass=pv.spool_mass_kg, pv_area=pv.spool_area_m2,
         pv_stiffness=pv.spring_stiffness_n_per_m,
         pv_preload=pv.spring_margin_pa * pv.spool_area_m2, pv_damping=pv.damping_ns_per_m,
         pv_stroke=pv.stroke_m, pv_cf_area=pv.cf_area_m2, pv_ef_area=pv.ef_area_m2,
-        ef_pressure=pv.ef_pressure_pa,
+        ef_pressure=atm + pv.ef_pressure_pa,
         v_pump=f.pump_line_volume_m3, v_cf=f.steering_supply_volume_m3, v_ls=f.ls_line_volume_m3,
         v_gerotor=f.gerotor_side_volume_m3, v_cylinder_centre=c.chamber_volume_at_centre_m3,
-        bulk_modulus=f.bulk_modulus_pa, rho=f.oil_density_kg_m3, cq=f.flow_coefficient,
-        p_transition=f.laminar_transition_pa, tank_pressure=f.tank_pressure_pa,
+        oil_bulk_modulus=oil.bulk_modulus_pa, air_fraction=oil.air_fraction,
+        air_exponent=oil.air_exponent, p_atm=atm,
+        wall_bulk_modulus=wall_bulk_modulus(oil, f.bulk_modulus_pa, WORKING_PRESSURE_PA),
+        rho=f.oil_density_kg_m3, cq=f.flow_coefficient,
+        p_transition=f.laminar_transition_pa, tank_pressure=atm + f.tank_pressure_pa,
+        suction_area=p.suction_valve.area_m2, suction_cracking=p.suction_valve.cracking_pa,
         cyl_area=c.area_m2, cyl_friction=c.friction_n,
         cyl_friction_velocity=c.friction_velocity_m_s, lever_front=c.lever_front_m,
         lever_rear=c.lever_rear_m, cyl_angle0=c.angle_at_centre_deg * DEG,

@@ -33,12 +33,15 @@ from rig.kernels import (
 )
 from rig_plant_models.hydraulics import (
     check_valve_flow,
+    effective_bulk_modulus,
     elastic_then_sliding,
+    in_series,
     kept_volume_step,
     orifice_flow,
     ramp_area,
     smooth_coulomb,
     spool_transition,
+    suction_valve_flow,
 )
 
 # --- parameters ------------------------------------------------------------------------------
@@ -98,11 +101,21 @@ class Param(Layout):
     V_LS = auto()
     V_GEROTOR = auto()
     V_CYLINDER_CENTRE = auto()
-    BULK_MODULUS = auto()
+    # the oil (absolute pressures): eq 7's air-free modulus, air fraction and exponent, the
+    # atmosphere, and the lines' and hoses' wall in series; every pressure level below
+    # absolute (plant.toml's gauge ones with the atmosphere added)
+    OIL_BULK_MODULUS = auto()
+    AIR_FRACTION = auto()
+    AIR_EXPONENT = auto()
+    P_ATM = auto()
+    WALL_BULK_MODULUS = auto()
     RHO = auto()
     CQ = auto()
     P_TRANSITION = auto()
     TANK_PRESSURE = auto()
+    # the OSP's anti-cavitation valves, tank to each cylinder port
+    SUCTION_AREA = auto()
+    SUCTION_CRACKING = auto()
     # cylinder and kinematics
     CYL_AREA = auto()
     CYL_FRICTION = auto()
@@ -192,6 +205,8 @@ class Ledger(Layout):
     OIL_RIGHT_TO_TANK_EHI = auto()
     OIL_RIGHT_TO_LS_EHI = auto()
     OIL_LEFT_TO_LS_EHI = auto()
+    OIL_TANK_TO_RIGHT = auto()        # the anti-cavitation valves
+    OIL_TANK_TO_LEFT = auto()
     STORED_PUMP = auto()             # per volume: rig_plant_models.hydraulics.kept_volume_step
     UNSTORED_PUMP = auto()
     CAVITATED_PUMP = auto()
@@ -289,7 +304,9 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     """Advance the loader by n_sub substeps holding the EHi command (spool reference in
     [-1, 1]) and the steering robot's reference (angle, speed). Outputs into y."""
     dt = p[Param.DT]
-    beta = p[Param.BULK_MODULUS]
+    b0, air, nx, p0 = p[Param.OIL_BULK_MODULUS], p[Param.AIR_FRACTION], p[Param.AIR_EXPONENT], \
+        p[Param.P_ATM]
+    wall = p[Param.WALL_BULK_MODULUS]
     rho = p[Param.RHO]
     cq = p[Param.CQ]
     ptr = p[Param.P_TRANSITION]
@@ -456,14 +473,38 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         v_l = p[Param.V_CYLINDER_CENTRE] - area * (length_new - length0)
         length = length_new
 
-        # --- volumes ----------------------------------------------------------------------
-        kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pp, g_pp, dt, dt * beta / p[Param.V_PUMP])
-        kept_volume_step(x, State.P_CF, Ledger.STORED_CF, q_cf, g_cf, dt, dt * beta / p[Param.V_CF])
-        kept_volume_step(x, State.P_LS, Ledger.STORED_LS, q_ls, g_ls, dt, dt * beta / p[Param.V_LS])
-        kept_volume_step(x, State.P_G1, Ledger.STORED_G1, q_g1, g_g1, dt, dt * beta / p[Param.V_GEROTOR])
-        kept_volume_step(x, State.P_G2, Ledger.STORED_G2, q_g2, g_g2, dt, dt * beta / p[Param.V_GEROTOR])
-        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_r)
-        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt, dt * beta / v_l)
+        # --- the OSP's anti-cavitation valves: tank into a cylinder port drawn below it ----
+        q, g = suction_valve_flow(p[Param.SUCTION_AREA], pt, pr, p[Param.SUCTION_CRACKING],
+                                  cq, rho, ptr)
+        q_r += q
+        g_r += g
+        x[Ledger.OIL_TANK_TO_RIGHT] += dt * q
+        q, g = suction_valve_flow(p[Param.SUCTION_AREA], pt, pl, p[Param.SUCTION_CRACKING],
+                                  cq, rho, ptr)
+        q_l += q
+        g_l += g
+        x[Ledger.OIL_TANK_TO_LEFT] += dt * q
+
+        # --- volumes: each at its own pressure's bulk modulus (eq 7 with the wall) ----------
+        kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pp, g_pp, dt,
+                         dt * in_series(effective_bulk_modulus(pp, b0, air, nx, p0), wall)
+                         / p[Param.V_PUMP])
+        kept_volume_step(x, State.P_CF, Ledger.STORED_CF, q_cf, g_cf, dt,
+                         dt * in_series(effective_bulk_modulus(pcf, b0, air, nx, p0), wall)
+                         / p[Param.V_CF])
+        kept_volume_step(x, State.P_LS, Ledger.STORED_LS, q_ls, g_ls, dt,
+                         dt * in_series(effective_bulk_modulus(pls, b0, air, nx, p0), wall)
+                         / p[Param.V_LS])
+        kept_volume_step(x, State.P_G1, Ledger.STORED_G1, q_g1, g_g1, dt,
+                         dt * in_series(effective_bulk_modulus(pg1, b0, air, nx, p0), wall)
+                         / p[Param.V_GEROTOR])
+        kept_volume_step(x, State.P_G2, Ledger.STORED_G2, q_g2, g_g2, dt,
+                         dt * in_series(effective_bulk_modulus(pg2, b0, air, nx, p0), wall)
+                         / p[Param.V_GEROTOR])
+        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt,
+                         dt * in_series(effective_bulk_modulus(pr, b0, air, nx, p0), wall) / v_r)
+        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt,
+                         dt * in_series(effective_bulk_modulus(pl, b0, air, nx, p0), wall) / v_l)
         x[State.THETA], x[State.OMEGA], x[State.THETA1], x[State.OMEGA1] = th, om, th1, om1
         x[State.ALPHA], x[State.ALPHA_DOT], x[State.ALPHA_DDOT] = al, ald, acc
         x[State.ROBOT_TORQUE] = tau
@@ -471,10 +512,11 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
     # --- outputs ---------------------------------------------------------------------------
     al, ald, acc = x[State.ALPHA], x[State.ALPHA_DOT], x[State.ALPHA_DDOT]
     share = p[Param.REAR_SHARE]          # the rear frame's part of the articulation (its yaw)
-    y[0] = x[State.P_RIGHT]
-    y[1] = x[State.P_LEFT]
-    y[2] = x[State.P_PUMP]
-    y[3] = x[State.P_LS]
+    # the pressure sensors read gauge
+    y[0] = x[State.P_RIGHT] - p[Param.P_ATM]
+    y[1] = x[State.P_LEFT] - p[Param.P_ATM]
+    y[2] = x[State.P_PUMP] - p[Param.P_ATM]
+    y[3] = x[State.P_LS] - p[Param.P_ATM]
     y[4] = al
     y[5] = x[State.THETA]
     y[6] = x[State.ROBOT_TORQUE]
@@ -511,10 +553,12 @@ class LoaderPlant:
         """At rest, straight ahead; the pump at stand-by, the cylinder at a holding pressure."""
         p = self._p
         self.state[:] = 0.0
-        self.state[State.P_PUMP] = p[Param.PUMP_MARGIN]
-        self.state[State.P_CF] = p[Param.PUMP_MARGIN]
+        atm = p[Param.P_ATM]
+        self.state[State.P_PUMP] = atm + p[Param.PUMP_MARGIN]
+        self.state[State.P_CF] = atm + p[Param.PUMP_MARGIN]
+        self.state[State.P_LS] = atm
         self.state[State.P_G1] = self.state[State.P_G2] = p[Param.TANK_PRESSURE]
-        self.state[State.P_RIGHT] = self.state[State.P_LEFT] = 10.0e5
+        self.state[State.P_RIGHT] = self.state[State.P_LEFT] = atm + 10.0e5
         self._y[:] = 0.0
         self._y[0] = self._y[1] = 10.0e5
         self._y[2] = p[Param.PUMP_MARGIN]
