@@ -33,8 +33,12 @@ GENERATED = settings(max_examples=40, derandomize=True, deadline=None, database=
 
 def numeric_keys(model, prefix=()):
     """Every int/float key of a config model, as the --set key that addresses it."""
+    import types
     for name, f in model.model_fields.items():
         ann = f.annotation
+        if isinstance(ann, types.UnionType) and len(ann.__args__) == 2 \
+                and type(None) in ann.__args__:     # an optional table: its model's keys
+            ann = next(a for a in ann.__args__ if a is not type(None))
         if isinstance(ann, type) and issubclass(ann, BaseModel):
             yield from numeric_keys(ann, prefix + (name,))
         elif ann in (int, float) or ann == float | None:

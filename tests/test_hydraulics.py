@@ -261,11 +261,12 @@ def test_smooth_coulomb_is_odd_bounded_and_tanh_shaped(v_over_scale):
 
 
 # --- invariants on every article's replay -----------------------------------------------------
-# the lowest pressure a fluid can hold is zero absolute (it cavitates): the plants log
-# absolute pressures but for the end-stop unit, which logs gauge pressures (its plant.toml's
-# atmosphere, 1 bar, below zero)
-LOWEST_PA = {"closed_centre_ehps": 0.0, "wheel_loader_osp": 0.0, "hps_variable_ratio": 0.0,
-             "steering_unit_end_stop": -1.0e5}
+# the lowest pressure a fluid can hold is zero absolute (it cavitates): the closed-centre rig
+# and the HPS log pressures that are their absolute ones still (tank at zero); the end-stop
+# unit and the wheel loader, on real oil, log gauge pressures (their plant.toml's
+# atmosphere, 1 bar and 1.013 bar, below zero)
+LOWEST_PA = {"closed_centre_ehps": 0.0, "wheel_loader_osp": -1.01325e5,
+             "hps_variable_ratio": 0.0, "steering_unit_end_stop": -1.0e5}
 
 
 @pytest.fixture(scope="module")
