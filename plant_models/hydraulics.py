@@ -34,6 +34,14 @@ def in_series(beta_oil, beta_wall):
     return 1.0 / (1.0 / beta_oil + 1.0 / beta_wall)
 
 
+@compiled
+def oil_volume_gain(p_abs, volume_m3, dt, beta0, air_fraction, exponent, p0, beta_wall):
+    """volume_step's h = dt beta / V of a volume of oil at p_abs (eq 7, air at p0) behind a
+    wall of modulus beta_wall."""
+    return dt * in_series(effective_bulk_modulus(p_abs, beta0, air_fraction, exponent, p0),
+                          beta_wall) / volume_m3
+
+
 def walther_viscosity_m2_s(temperature_c, nu40_m2_s, nu100_m2_s):
     """Kinematic viscosity at temperature_c from the oil's grade points at 40 and 100 deg C
     by Walther's equation (ASTM D341): log10(log10(nu_cSt + 0.7)) = A - B log10(T_K), A and

@@ -33,10 +33,9 @@ from rig.kernels import (
 )
 from rig_plant_models.hydraulics import (
     check_valve_flow,
-    effective_bulk_modulus,
     elastic_then_sliding,
-    in_series,
     kept_volume_step,
+    oil_volume_gain,
     orifice_flow,
     ramp_area,
     smooth_coulomb,
@@ -487,24 +486,19 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
 
         # --- volumes: each at its own pressure's bulk modulus (eq 7 with the wall) ----------
         kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pp, g_pp, dt,
-                         dt * in_series(effective_bulk_modulus(pp, b0, air, nx, p0), wall)
-                         / p[Param.V_PUMP])
+                         oil_volume_gain(pp, p[Param.V_PUMP], dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_CF, Ledger.STORED_CF, q_cf, g_cf, dt,
-                         dt * in_series(effective_bulk_modulus(pcf, b0, air, nx, p0), wall)
-                         / p[Param.V_CF])
+                         oil_volume_gain(pcf, p[Param.V_CF], dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_LS, Ledger.STORED_LS, q_ls, g_ls, dt,
-                         dt * in_series(effective_bulk_modulus(pls, b0, air, nx, p0), wall)
-                         / p[Param.V_LS])
+                         oil_volume_gain(pls, p[Param.V_LS], dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_G1, Ledger.STORED_G1, q_g1, g_g1, dt,
-                         dt * in_series(effective_bulk_modulus(pg1, b0, air, nx, p0), wall)
-                         / p[Param.V_GEROTOR])
+                         oil_volume_gain(pg1, p[Param.V_GEROTOR], dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_G2, Ledger.STORED_G2, q_g2, g_g2, dt,
-                         dt * in_series(effective_bulk_modulus(pg2, b0, air, nx, p0), wall)
-                         / p[Param.V_GEROTOR])
+                         oil_volume_gain(pg2, p[Param.V_GEROTOR], dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt,
-                         dt * in_series(effective_bulk_modulus(pr, b0, air, nx, p0), wall) / v_r)
+                         oil_volume_gain(pr, v_r, dt, b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt,
-                         dt * in_series(effective_bulk_modulus(pl, b0, air, nx, p0), wall) / v_l)
+                         oil_volume_gain(pl, v_l, dt, b0, air, nx, p0, wall))
         x[State.THETA], x[State.OMEGA], x[State.THETA1], x[State.OMEGA1] = th, om, th1, om1
         x[State.ALPHA], x[State.ALPHA_DOT], x[State.ALPHA_DDOT] = al, ald, acc
         x[State.ROBOT_TORQUE] = tau
