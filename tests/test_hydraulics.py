@@ -287,8 +287,8 @@ def article_replays(tmp_path_factory):
 @pytest.mark.parametrize("article", sorted(LOWEST_PA))
 def test_no_pressure_below_zero_absolute_in_any_article(article_replays, article):
     setup, log = article_replays[article]
-    if article == "steering_unit_end_stop":
-        assert setup.plant.fluid.atmospheric_pressure_pa == pytest.approx(-LOWEST_PA[article])
+    if article in ("steering_unit_end_stop", "wheel_loader_osp"):
+        assert setup.plant.oil.atmospheric_pressure_pa == pytest.approx(-LOWEST_PA[article])
     truth = log.channels["/plant/truth"]
     fields = [f for f in truth.fields if f.endswith("_pa")]
     assert fields

@@ -220,3 +220,23 @@ def test_ramp_band_finds_a_synthetic_burst_where_it_was_put():
     quiet = ramp_band(t, slow, -mag)
     assert quiet["onset_nm"] is None and quiet["down_onset_nm"] is None
     assert quiet["amplitude_rad_s"] < 0.05
+
+
+def test_the_star_s_leakage_follows_the_oil_s_temperature():
+    """The end-stop unit on the shared [oil]: its gear set's laminar leakage, given at
+    40 deg C, divides by Walther's viscosity ratio at the oil's temperature (the shipped
+    40 deg C keeps it as given), and eq 7 reads the section's air and atmosphere."""
+    from rig_plant_models.hydraulics import walther_viscosity_m2_s
+    from rig_plant_models.steering_unit_end_stop import parameters
+    base = setup()
+    given = base.plant.gear_set.leakage_m3_s_pa
+    assert parameters(base)["leakage"] == pytest.approx(given, rel=1e-12)
+    warm = setup(**{"plant.oil.temperature_c": 70.0})
+    ratio = walther_viscosity_m2_s(40.0, 46e-6, 6.8e-6) / walther_viscosity_m2_s(70.0, 46e-6,
+                                                                                 6.8e-6)
+    assert parameters(warm)["leakage"] == pytest.approx(given * ratio, rel=1e-12)
+    assert ratio > 2.0                       # twice as thin at 70 deg C: twice the leakage
+    q = parameters(base)
+    oil = base.plant.oil
+    assert (q["air_fraction"], q["air_exponent"], q["p_atm"]) == \
+        (oil.air_fraction, oil.air_exponent, oil.atmospheric_pressure_pa)

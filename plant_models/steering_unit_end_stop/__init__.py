@@ -26,6 +26,7 @@ from rig.config.schema import Strict, span, span0
 from rig.kernels import split_step
 from rig.studies.measures import Measure
 from rig.units import DEG
+from rig_plant_models.oil import OilSection, check_oil, viscosity_ratio
 from rig_plant_models.steering_unit_end_stop.unit import PARAMETERS, SENSORS, TRUTH, EndStopPlant
 
 
@@ -79,10 +80,6 @@ class VolumeSection(Strict):
 
 
 class FluidSection(Strict):
-    bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)
-    air_fraction: float = Field(ge=0.0, lt=0.5)
-    air_exponent: float = Field(ge=1.0, le=1.4)
-    atmospheric_pressure_pa: float = span(5.0e4, 1.2e5, lo_open=False)
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
     # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
     flow_coefficient: float = Field(ge=0.1, le=1)
@@ -104,6 +101,7 @@ class PlantConfig(Strict):
     orifices: OrificeSection
     supply: SupplySection
     volumes: VolumeSection
+    oil: OilSection
     fluid: FluidSection
     cylinder: CylinderSection
     simulation: SimulationSection
@@ -149,6 +147,7 @@ MEASURES = {
 
 def check(setup):
     p = setup.plant
+    check_oil(setup, p.oil)
     o, m = p.orifices, p.mechanics
     if not 0.0 < o.full_open_deg <= m.stop_angle_deg:
         setup.refuse(("plant", "orifices", "full_open_deg"),
@@ -178,6 +177,7 @@ def parameters(setup):
     """{PARAMETERS name: SI value} (absolute pressures) of the setup's plant, dt aside."""
     p = setup.plant
     m, g, o, s, v, f = (p.mechanics, p.gear_set, p.orifices, p.supply, p.volumes, p.fluid)
+    oil = p.oil
     left = p.cylinder.end_stop == "left"
     values = dict(
         j_spool=m.spool_inertia_kgm2, j_sleeve=m.sleeve_inertia_kgm2,
@@ -187,7 +187,9 @@ def parameters(setup):
         b_sleeve=m.sleeve_damping_nms_per_rad, tau_coulomb=m.coulomb_friction_nm,
         tau_stiction=m.stiction_nm, stribeck_velocity=m.stribeck_velocity_rad_s,
         stick_velocity=m.stick_velocity_rad_s,
-        displacement=g.displacement_m3_per_rev / (2.0 * math.pi), leakage=g.leakage_m3_s_pa,
+        # the star's leakage is laminar: given at 40 deg C, it scales with 1/viscosity
+        displacement=g.displacement_m3_per_rev / (2.0 * math.pi),
+        leakage=g.leakage_m3_s_pa / viscosity_ratio(oil),
         a_under=o.underlap_area_m2, a_full=o.full_area_m2, under_angle=o.underlap_deg * DEG,
         full_angle=o.full_open_deg * DEG, a10=o.a10_area_m2, a1314=o.a1314_area_m2,
         a1314_open=o.a1314_open_deg * DEG, a1314_full_angle=o.a1314_full_deg * DEG,
@@ -197,10 +199,10 @@ def parameters(setup):
         v1=v.v1_m3, v2=v.v2_m3, v2r=v.v2r_m3,
         vr=v.emptied_port_m3 if left else v.full_chamber_m3,
         vl=v.full_chamber_m3 if left else v.emptied_port_m3,
-        beta0=f.bulk_modulus_pa, air_fraction=f.air_fraction, air_exponent=f.air_exponent,
-        p_atm=f.atmospheric_pressure_pa, rho=f.oil_density_kg_m3, cd=f.flow_coefficient,
+        beta0=oil.bulk_modulus_pa, air_fraction=oil.air_fraction, air_exponent=oil.air_exponent,
+        p_atm=oil.atmospheric_pressure_pa, rho=f.oil_density_kg_m3, cd=f.flow_coefficient,
         p_transition=f.laminar_transition_pa,
-        tank_pressure=f.atmospheric_pressure_pa + f.tank_pressure_pa)
+        tank_pressure=oil.atmospheric_pressure_pa + f.tank_pressure_pa)
     if set(values) | {"dt"} != set(PARAMETERS):
         raise RuntimeError("end-stop parameters out of step with rig_plant_models.steering_unit_end_stop.unit")
     return values
@@ -220,7 +222,7 @@ class EndStopArticlePlant:
     def __init__(self, setup):
         self.plant = EndStopPlant(parameters(setup), setup.period_s,
                                   setup.plant.simulation.substep_s)
-        self.p_atm = setup.plant.fluid.atmospheric_pressure_pa
+        self.p_atm = setup.plant.oil.atmospheric_pressure_pa
         self.cycles = int(round(setup.scenario.duration_s / setup.period_s)) \
             if setup.scenario else 1
         self._out = self._outputs(0.0, self.plant.outputs())
