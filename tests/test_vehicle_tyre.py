@@ -13,12 +13,7 @@ from rig.errors import RigInputError
 from rig.logs.reader import read_log
 from rig.sim.replay import replay
 from rig_controllers.closed_centre_ehps import vehicle_model
-from rig_controllers.closed_centre_ehps.vehicle_tyre import (
-    N_VEHICLE_STATE,
-    VehicleState,
-    relaxed,
-    vehicle_tyre_step,
-)
+from rig_controllers.closed_centre_ehps.vehicle_tyre import VehicleState, relaxed
 from tests.conftest import CONFIG, make_setup
 
 G = 9.80665
@@ -34,13 +29,7 @@ def truck(speed_kmh, **overrides):
 
 def run(model, rack_positions):
     """The model stepped through rack_positions: (rack force, state after each step)."""
-    s = np.zeros(N_VEHICLE_STATE)
-    c = np.array(model.parameters())
-    force, states = [], []
-    for x in rack_positions:
-        force.append(vehicle_tyre_step(s, 0, c, 0, x))
-        states.append(s.copy())
-    return np.array(force), np.array(states)
+    return model.response(rack_positions)
 
 
 def axle_data(v):

@@ -130,15 +130,9 @@ class VehicleTyreModel:
         self.blend_speed, self.min_speed = blend_speed_m_s, min_speed_m_s
         self.dt_s = dt_s
 
-    @property
-    def understeer_gradient(self):
-        """K of the linear single-track model (rad per m/s^2): m/L (b/C_f - a/C_r)."""
-        return self.mass / self.wheelbase * (self.b / self.front_cornering
-                                             - self.a / self.rear_cornering)
-
-    def parameters(self, on=True):
-        """The constants in the order of VehicleParam."""
-        return [1.0 if on else 0.0, self.speed, self.mass, self.yaw_inertia, self.a, self.b,
+    def parameters(self):
+        """The constants in the order of VehicleParam (ON set: this model gives the force)."""
+        return [1.0, self.speed, self.mass, self.yaw_inertia, self.a, self.b,
                 self.front_b, self.c, self.front_d, self.e,
                 self.rear_b, self.c, self.rear_d, self.e,
                 self.sigma, self.pneumatic_trail, self.sliding_slip, self.caster_trail,
@@ -149,6 +143,18 @@ class VehicleTyreModel:
     def initial_state():
         """At rest, wheels straight, the tyres untwisted."""
         return [0.0] * N_VEHICLE_STATE
+
+    def response(self, rack_positions):
+        """The model alone, from rest, through a sequence of rack positions (one a
+        period): (rack force, the state after each period) as arrays, for studies and
+        tests of the model outside a replay."""
+        import numpy as np
+        s, c = np.zeros(N_VEHICLE_STATE), np.array(self.parameters())
+        force, states = [], []
+        for x in rack_positions:
+            force.append(vehicle_tyre_step(s, 0, c, 0, x))
+            states.append(s.copy())
+        return np.array(force), np.array(states)
 
 
 @compiled

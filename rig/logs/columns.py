@@ -464,24 +464,21 @@ class _File:
         chosen = [c for c in self.chunks if t.channel_id in c.message_index_offsets
                   and c.message_end_time >= lo and c.message_start_time <= hi]
 
+        def read(c):
+            with self.path.open("rb") as fh:
+                index = self._index(fh, c, t.channel_id)
+                keep = (index[:, 0] >= lo) & (index[:, 0] <= hi)
+                if not keep.any():
+                    return None, None
+                data = self._records(fh, c)
+                self.checked.add(c.chunk_start_offset)
+                return np.sort(index[keep, 1]), data
+
         def load(c):
             """(offsets of the topic's messages in the range, the chunk's records) or
             (None, why) for a damaged chunk; (None, None) for none in the range. Runs in
             a reader thread: reading, decompressing and the CRC release the GIL."""
-            try:
-                with self.path.open("rb") as fh:
-                    index = self._index(fh, c, t.channel_id)
-                    keep = (index[:, 0] >= lo) & (index[:, 0] <= hi)
-                    if not keep.any():
-                        return None, None
-                    data = self._records(fh, c)
-                    self.checked.add(c.chunk_start_offset)
-                    return np.sort(index[keep, 1]), data
-            except _Bad as exc:
-                return None, str(exc)
-            except (struct.error, ValueError, OverflowError, IndexError, MemoryError,
-                    OSError) as exc:
-                return None, f"chunk does not read ({type(exc).__name__})"
+            return _guarded(read, c)
         with ThreadPoolExecutor(max_workers=READERS) as pool:
             ahead = collections.deque(pool.submit(load, c) for c in chosen[:AHEAD])
             for i, c in enumerate(chosen):
@@ -504,16 +501,13 @@ class _File:
     def verify(self):
         """Read and CRC-check every chunk no read has checked yet (in reader threads),
         reporting the damaged ones; nothing is decoded."""
+        def read(c):
+            with self.path.open("rb") as fh:
+                self._records(fh, c)
+            return None, None
+
         def check(c):
-            try:
-                with self.path.open("rb") as fh:
-                    self._records(fh, c)
-                return c, None
-            except _Bad as exc:
-                return c, str(exc)
-            except (struct.error, ValueError, OverflowError, IndexError, MemoryError,
-                    OSError) as exc:
-                return c, f"chunk does not read ({type(exc).__name__})"
+            return c, _guarded(read, c)[1]
         todo = [c for c in self.chunks if c.chunk_start_offset not in self.checked]
         with ThreadPoolExecutor(max_workers=READERS) as pool:
             for c, problem in pool.map(check, todo):
@@ -659,6 +653,17 @@ def _topic_of(ch, sch):
     kinds = _json_kinds(sch.data, fields) if not schemaless else ()
     return Topic(ch.topic, ch.id, ch.message_encoding, fields, kinds=kinds,
                  schemaless=schemaless, props=props if not schemaless else {})
+
+
+def _guarded(read, chunk):
+    """read(chunk), or (None, why) where the chunk is damaged: what a reader thread hands
+    back instead of raising."""
+    try:
+        return read(chunk)
+    except _Bad as exc:
+        return None, str(exc)
+    except (struct.error, ValueError, OverflowError, IndexError, MemoryError, OSError) as exc:
+        return None, f"chunk does not read ({type(exc).__name__})"
 
 
 def as_columns(log):

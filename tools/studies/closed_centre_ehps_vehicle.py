@@ -25,11 +25,7 @@ from rig.sim.replay import replay  # noqa: E402
 from rig.strict_json import dumps  # noqa: E402
 from rig.units import DEG  # noqa: E402
 from rig_controllers.closed_centre_ehps import vehicle_model  # noqa: E402
-from rig_controllers.closed_centre_ehps.vehicle_tyre import (  # noqa: E402
-    N_VEHICLE_STATE,
-    VehicleState,
-    vehicle_tyre_step,
-)
+from rig_controllers.closed_centre_ehps.vehicle_tyre import VehicleState  # noqa: E402
 
 CONFIG = ROOT / "config/closed_centre_ehps"
 SCENARIOS = ("parking", "slalom_20kmh", "step_steer_80kmh", "sine_sweep_80kmh")
@@ -70,13 +66,7 @@ def model_alone(setup, speed_kmh, rack_positions):
     """The model stepped through rack_positions at a speed: (rack force, states)."""
     over = {("scenario", "vehicle", "speed_kmh"): speed_kmh}
     s_setup = RigSetup(CONFIG / "bench.toml", CONFIG / "scenarios/step_steer_80kmh.toml", over)
-    model = vehicle_model(s_setup)
-    s, c = np.zeros(N_VEHICLE_STATE), np.array(model.parameters())
-    force, states = [], []
-    for x in rack_positions:
-        force.append(vehicle_tyre_step(s, 0, c, 0, x))
-        states.append(s.copy())
-    return np.array(force), np.array(states)
+    return vehicle_model(s_setup).response(rack_positions)
 
 
 def main(argv=None):
