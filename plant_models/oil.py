@@ -6,7 +6,7 @@ their plant.toml's pressure levels are gauge, as a transducer and a data sheet g
 """
 from pydantic import Field
 
-from rig.config.schema import Strict, span
+from rig.config.schema import Strict, span, span0
 from rig_plant_models.hydraulics import effective_bulk_modulus, walther_viscosity_m2_s
 
 
@@ -20,6 +20,13 @@ class OilSection(Strict):
     air_fraction: float = Field(ge=0.0, le=0.1)                    # free air at p0: 0.1-1 %
     air_exponent: float = Field(ge=1.0, le=1.4)                    # isothermal .. adiabatic
     atmospheric_pressure_pa: float = span(5.0e4, 1.2e5, lo_open=False)
+
+
+class SuctionValveSection(Strict):
+    """Anti-cavitation (suction) check valves, tank to a cylinder's ports, where the
+    circuit has them (plant.toml [suction_valve]; area 0: none)."""
+    area_m2: float = span0(1.0e-3)
+    cracking_pa: float = span0(5.0e5)
 
 
 def check_oil(setup, oil, key=("plant", "oil")):

@@ -12,6 +12,7 @@ from rig_controllers.closed_centre_ehps import valve as cc_valve
 from rig_plant_models.closed_centre_ehps import parameters as cc_parameters
 from rig_plant_models.closed_centre_ehps.steering_rig import (
     VALVE_RIGHT_IN,
+    Ledger,
     Out,
     State,
     SteeringRigPlant,
@@ -26,25 +27,29 @@ def _params(**changes):
 
 
 def test_chamber_fills_through_meter_in_as_the_orifice_equation_says():
-    """Rack held (negligible piston area), meter-out shut, meter-in at a fixed opening:
-    dp/dt = beta/V * Cq*A*sqrt(2(ps-p)/rho) has the closed-form solution
-    sqrt(ps - p) = sqrt(ps) - k t/2, k = beta/V * Cq*A*sqrt(2/rho)."""
+    """Rack held (negligible piston area), meter-out shut, meter-in at a fixed opening, oil
+    without air (so a constant modulus, the oil's and the wall's in series):
+    dp/dt = beta/V * Cq*A*sqrt(2(ps-p)/rho) from tank pressure has the closed-form solution
+    sqrt(ps - p) = sqrt(ps - pt) - k t/2, k = beta/V * Cq*A*sqrt(2/rho); the sensor reads
+    it gauge."""
     p = _params(piston_area_m2=1e-12, spool_null_bias=0.0, spool_loop_integral_gain=0.0,
-                valve_natural_frequency_hz=5000.0, laminar_transition_pa=1.0)
+                valve_natural_frequency_hz=5000.0, laminar_transition_pa=1.0, air_fraction=0.0)
     plant = SteeringRigPlant(p, DT)
     plant.state[State.VALVE0 + 3 * VALVE_RIGHT_IN] = 0.05       # spool already there
     area = p.servo_area_gradient_m2 * p.servo_rated_stroke * 0.05
-    k = p.bulk_modulus_pa / p.chamber_volume_m3 * p.flow_coefficient * area * math.sqrt(
+    beta = 1.0 / (1.0 / p.oil_bulk_modulus_pa + 1.0 / p.wall_bulk_modulus_pa)
+    k = beta / p.chamber_volume_m3 * p.flow_coefficient * area * math.sqrt(
         2 / p.oil_density_kg_m3)
-    ps = p.supply_pressure_pa
-    t_fill = 2 * math.sqrt(ps) / k
+    ps, pt, atm = p.supply_pressure_pa, p.tank_pressure_pa, p.atmospheric_pressure_pa
+    assert ps > pt > atm                                        # absolute inside
+    t_fill = 2 * math.sqrt(ps - pt) / k
     times, sim = [], []
     for i in range(1, int(0.8 * t_fill / DT)):
         y = plant.step([0.05, 0.0, 0.0, 0.0, 0.0], 0.0, 0.0)
         times.append(i * DT)
-        sim.append(y[Out.RIGHT_PRESSURE])
+        sim.append(y[Out.RIGHT_PRESSURE] + atm)
     times = np.array(times)
-    exact = ps - (math.sqrt(ps) - k * times / 2) ** 2
+    exact = ps - (math.sqrt(ps - pt) - k * times / 2) ** 2
     assert np.max(np.abs(np.array(sim) - exact)) < 0.01 * ps
 
 
@@ -94,3 +99,30 @@ def test_open_centre_statics_follow_eq5_and_eq1_2():
     assert y[Out.DRIVER_TORQUE] == pytest.approx(torque, abs=1e-3)
     rack_force = p_load * p.piston_area_m2 + torque * p.gear_ratio_rad_per_m + y[Out.LOAD_FORCE]
     assert abs(rack_force) < 1e-3 * abs(y[Out.LOAD_FORCE])
+
+
+def test_a_chamber_drawn_below_tank_fills_through_its_suction_valve_at_its_cracking():
+    """All of the right chamber's valves shut, the left chamber open to tank, the load
+    cylinder pushing the rack so that the right chamber grows: its pressure falls until the
+    suction valve cracks (tank less its cracking pressure), then by no more than the
+    valve's orifice drop at the chamber's largest growth rate, A_p v_max; the valve carries
+    the oil. Without the valve the air in the oil expands towards vacuum instead."""
+    lowest, drawn = {}, {}
+    for area in (12.0e-6, 0.0):
+        p = _params(suction_area_m2=area, spool_null_bias=0.0)
+        plant = SteeringRigPlant(p, DT)
+        pressure, v_max = [], 0.0
+        for _ in range(300):
+            plant.step([0.0, 0.0, 0.0, 1.0, 0.15], 0.0, 0.0)
+            pressure.append(plant.state[State.P_RIGHT])
+            v_max = max(v_max, plant.state[State.V_RW])
+        assert plant.state[State.X_RW] > 5e-3                 # the chamber grew
+        assert plant.state[Ledger.CAVITATED_RIGHT] == 0.0
+        lowest[area], drawn[area] = min(pressure), plant.state[Ledger.OIL_TANK_TO_RIGHT]
+        if area:
+            crack = p.tank_pressure_pa - p.suction_cracking_pa
+            q = p.piston_area_m2 * v_max
+            drop = 0.5 * p.oil_density_kg_m3 * (q / (p.flow_coefficient * area)) ** 2
+            assert crack - drop <= lowest[area] < crack
+            assert drawn[area] > 0.0
+    assert drawn[0.0] == 0.0 and lowest[0.0] < 0.1e5

@@ -155,8 +155,15 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
     plant, x = replay_by_substep(monkeypatch, tmp_path, "closed_centre_ehps", SteeringRigPlant,
                                  3, **{"controller.mode": mode})
     q = plant.params
-    dt, beta = q.substep_s, q.bulk_modulus_pa
+    dt = q.substep_s
     rack = x[:, State.X_RW]
+
+    def beta(pressure):
+        """eq 7's oil at each substep's start pressure (absolute), in series with the wall"""
+        oil = beta_eff_eq7(np.maximum(x[:, pressure][:-1], 1.0e3), q.oil_bulk_modulus_pa,
+                           q.air_fraction, q.air_exponent, q.atmospheric_pressure_pa)
+        return 1.0 / (1.0 / oil + 1.0 / q.wall_bulk_modulus_pa)
+
     ap, al = q.piston_area_m2, q.load_piston_area_m2
     g = lambda area: laminar_g(q.flow_coefficient, area, q.oil_density_kg_m3,  # noqa: E731
                                q.laminar_transition_pa)
@@ -170,9 +177,11 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
         chamber_area = q.oc_area_max_m2
     load_area = q.load_valve_leak_area_m2 + q.load_valve_area_m2 * np.abs(spool[:, 4]).max()
     sides = {
-        "right": (State.P_RIGHT, {Ledger.OIL_SOURCE_TO_RIGHT: 1, Ledger.OIL_RIGHT_TO_TANK: -1},
+        "right": (State.P_RIGHT, {Ledger.OIL_SOURCE_TO_RIGHT: 1, Ledger.OIL_RIGHT_TO_TANK: -1,
+                                  Ledger.OIL_TANK_TO_RIGHT: 1},
                   Ledger.STORED_RIGHT, q.chamber_volume_m3 + ap * rack, ap),
-        "left": (State.P_LEFT, {Ledger.OIL_SOURCE_TO_LEFT: 1, Ledger.OIL_LEFT_TO_TANK: -1},
+        "left": (State.P_LEFT, {Ledger.OIL_SOURCE_TO_LEFT: 1, Ledger.OIL_LEFT_TO_TANK: -1,
+                                Ledger.OIL_TANK_TO_LEFT: 1},
                  Ledger.STORED_LEFT, q.chamber_volume_m3 - ap * rack, -ap),
         "load A": (State.P_LOAD_A, {Ledger.OIL_SUPPLY_TO_LOAD_A: 1, Ledger.OIL_LOAD_A_TO_TANK: -1},
                    Ledger.STORED_LOAD_A, q.load_chamber_volume_m3 + al * rack, al),
@@ -180,12 +189,19 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
                    Ledger.STORED_LOAD_B, q.load_chamber_volume_m3 - al * rack, -al),
     }
     for name, (pressure, ports, ledger, volume, area) in sides.items():
-        a = load_area if name.startswith("load") else chamber_area
-        check_volume(name, x, pressure, ports, ledger, area * (rack[-1] - rack[0]),
-                     stored_by_substep(x, pressure, volume, beta), dt, 2 * g(a))
+        if name.startswith("load"):
+            g_max = 2 * g(load_area)
+        else:   # the valves' two edges and the suction valve
+            g_max = 2 * g(chamber_area) + g(q.suction_area_m2)
+        *_, cavitated = check_volume(name, x, pressure, ports, ledger, area * (rack[-1] - rack[0]),
+                                     stored_by_substep(x, pressure, volume, beta(pressure)), dt,
+                                     g_max)
+        assert cavitated == 0.0 and x[:, pressure].min() > 0.0, name
     # closed centre: no pump volume; open centre: the pump never reaches the relief's
-    # cracking pressure in this scenario
-    assert_idle(x, Ledger, {"OIL_PUMP", "OIL_RELIEF"} if mode == "closed_centre" else {"OIL_RELIEF"})
+    # cracking pressure in this scenario; the chambers stay above tank pressure, so their
+    # suction valves stay shut (tests/test_closed_centre_ehps.py opens them)
+    idle = {"OIL_RELIEF", "OIL_TANK_TO_RIGHT", "OIL_TANK_TO_LEFT"}
+    assert_idle(x, Ledger, idle | {"OIL_PUMP"} if mode == "closed_centre" else idle)
     if mode == "open_centre":
         # the pump volume: the pump in, the relief and the two opening edges out; the
         # relief's coefficient is its laminar gain (pump flow per bar)
@@ -193,7 +209,8 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
         v = np.full(len(x), q.pump_volume_m3)
         check_volume("pump", x, State.P_PUMP, {Ledger.OIL_PUMP: 1, Ledger.OIL_RELIEF: -1,
                                            Ledger.OIL_SOURCE_TO_RIGHT: -1, Ledger.OIL_SOURCE_TO_LEFT: -1},
-                     Ledger.STORED_PUMP, 0.0, stored_by_substep(x, State.P_PUMP, v, beta), dt, g_pump)
+                     Ledger.STORED_PUMP, 0.0, stored_by_substep(x, State.P_PUMP, v, beta(State.P_PUMP)),
+                     dt, g_pump)
 
 
 # --- the asymmetric steering unit at its end stop ------------------------------------------

@@ -81,7 +81,12 @@ def test_constant_torque_settles_on_boost_curve_and_statics_match_eq1_2(tmp_path
     path = tmp_path / "hold.mcap"
     replay(setup, path)
     log = read_log(path, decode={"/rig/sensors", "/plant/truth"})
-    last = log.topic("sensors").payloads[-1]
+    # the settled rig: the last half second's mean (the sensors' noise moves one sample's
+    # torque by 0.05 Nm, the boost curve's pressure at it by 0.3 bar)
+    tail = log.topic("sensors").payloads[-500:]
+    last = {k: float(np.mean([s[k] for s in tail]))
+            for k in ("torsion_bar_torque_nm", "load_pressure_pa", "rack_position_m",
+                      "load_cylinder_force_n")}
     valve = cc_valve(setup, "original")
     torque = last["torsion_bar_torque_nm"]
     assert last["load_pressure_pa"] == pytest.approx(valve.load_pressure(torque), abs=0.3e5)

@@ -309,7 +309,7 @@ def test_a_plant_without_a_vehicle_runs_the_spring_and_refuses_a_vehicle_scenari
     plant = config_copy / "plant.toml"
     text = plant.read_text()
     start = text.index("[vehicle]")
-    end = text.index("[hydraulics]")
+    end = text.index("[oil]")
     plant.write_text(text[:start] + text[end:])
     bench = config_copy / "bench.toml"
     spring = make_setup(config_copy / "scenarios" / "sine_25deg.toml",

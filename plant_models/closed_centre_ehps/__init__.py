@@ -38,6 +38,13 @@ from rig_plant_models.driver_profile import (
     rate_limited,
     reference_trajectory,
 )
+from rig_plant_models.oil import (
+    OilSection,
+    SuctionValveSection,
+    check_oil,
+    viscosity_ratio,
+    wall_bulk_modulus,
+)
 
 
 # --- plant.toml ----------------------------------------------------------------------------
@@ -84,9 +91,12 @@ class VehicleSection(Strict):
 
 
 class HydraulicsSection(Strict):
+    """The cylinder and its valves; pressure levels gauge."""
     piston_area_m2: float = span(0, 0.1)
     chamber_volume_m3: float = span(0, 0.1)
-    bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)  # aerated oil .. stiffest oil
+    # the volumes' effective modulus, oil with hoses, at WORKING_PRESSURE_PA: eq 7's oil in
+    # series with the wall makes it (rig_plant_models.oil.wall_bulk_modulus; checked)
+    bulk_modulus_pa: float = span(1.0e7, 3.0e9, lo_open=False)
     oil_density_kg_m3: float = span(500.0, 1500.0, lo_open=False)
     # a discharge coefficient: 0.6-0.8 for sharp-edged and spool orifices; under 0.1 no orifice
     flow_coefficient: float = Field(ge=0.1, le=1)
@@ -127,7 +137,9 @@ class PlantConfig(Strict):
     tyre: TyreSection
     # the vehicle a scenario's [vehicle] drives; a plant.toml without one runs the spring
     vehicle: VehicleSection | None = None
+    oil: OilSection
     hydraulics: HydraulicsSection
+    suction_valve: SuctionValveSection
     servo_valve: ServoValveSection
     open_centre: OpenCentreSection
     load_cylinder: LoadCylinderSection
@@ -188,6 +200,13 @@ OPTIONAL_SCENARIO_SECTIONS = ("vehicle",)
 def check(setup):
     """Cross-field sense of this article's plant against the rest of the setup."""
     p = setup.plant
+    check_oil(setup, p.oil)
+    try:
+        wall_bulk_modulus(p.oil, p.hydraulics.bulk_modulus_pa, WORKING_PRESSURE_PA)
+    except ValueError as exc:
+        setup.refuse((("plant", "hydraulics", "bulk_modulus_pa"),
+                      ("plant", "oil", "bulk_modulus_pa")),
+                     f"hydraulics.bulk_modulus_pa: {exc}", setup.plant_path)
     sv = p.servo_valve
     if 2 * math.pi * sv.natural_frequency_hz * p.simulation.substep_s > 0.5:
         setup.refuse((("plant", "servo_valve", "natural_frequency_hz"),
@@ -252,10 +271,18 @@ def _check_vehicle(setup):
                      f"over inside the blend)", setup.plant_path)
 
 
+# where Table I's beta holds (gauge): the rig's +50 bar mean-pressure offset
+# (bench.toml's controller), the operating point the paper linearises about (eq 20)
+WORKING_PRESSURE_PA = 50.0e5
+
+
 def parameters(setup):
-    """RigParameters from the setup's plant, boost curves, mode and scenario driver."""
+    """RigParameters from the setup's plant, boost curves, mode and scenario driver;
+    plant.toml's gauge pressure levels made absolute."""
     p = setup.plant
     m, h, sv, oc, lc = p.mechanics, p.hydraulics, p.servo_valve, p.open_centre, p.load_cylinder
+    oil = p.oil
+    atm = oil.atmospheric_pressure_pa
     rig_valve = setup.tables["boost_curves"]["original"]
     drv = setup.scenario.driver if setup.scenario else DriverSection(
         kp_nm_per_rad=0.0, ki_nm_per_rad_s=0.0, kd_nms_per_rad=0.0)
@@ -266,20 +293,27 @@ def parameters(setup):
         gear_ratio_rad_per_m=m.gear_ratio_rad_per_m,
         column_friction_nm=m.column_friction_nm,
         column_friction_velocity_rad_s=m.column_friction_velocity_rad_s,
-        rack_mass_kg=m.rack_mass_kg, rack_damping_ns_per_m=m.rack_damping_ns_per_m,
+        rack_mass_kg=m.rack_mass_kg,
+        # b_rw is the seals' and the gear's oil film, given at 40 deg C: it follows the
+        # viscosity
+        rack_damping_ns_per_m=m.rack_damping_ns_per_m * viscosity_ratio(oil),
         rack_friction_base_n=m.rack_friction_base_n,
         rack_friction_per_pa=m.rack_friction_per_pa,
         rack_friction_stiffness_n_per_m=m.rack_friction_stiffness_n_per_m,
         piston_area_m2=h.piston_area_m2, chamber_volume_m3=h.chamber_volume_m3,
-        bulk_modulus_pa=h.bulk_modulus_pa, oil_density_kg_m3=h.oil_density_kg_m3,
+        oil_bulk_modulus_pa=oil.bulk_modulus_pa, air_fraction=oil.air_fraction,
+        air_exponent=oil.air_exponent, atmospheric_pressure_pa=atm,
+        wall_bulk_modulus_pa=wall_bulk_modulus(oil, h.bulk_modulus_pa, WORKING_PRESSURE_PA),
+        oil_density_kg_m3=h.oil_density_kg_m3,
         flow_coefficient=h.flow_coefficient, laminar_transition_pa=h.laminar_transition_pa,
-        supply_pressure_pa=h.supply_pressure_pa, tank_pressure_pa=h.tank_pressure_pa,
+        supply_pressure_pa=atm + h.supply_pressure_pa, tank_pressure_pa=atm + h.tank_pressure_pa,
+        suction_area_m2=p.suction_valve.area_m2, suction_cracking_pa=p.suction_valve.cracking_pa,
         servo_area_gradient_m2=sv.area_gradient_m2, servo_rated_stroke=sv.rated_stroke,
         valve_natural_frequency_hz=sv.natural_frequency_hz, valve_damping=sv.damping,
         spool_loop_integral_gain=sv.spool_loop_integral_gain_per_s,
         spool_null_bias=sv.spool_null_bias,
         pump_flow_m3_s=oc.pump_flow_m3_s, pump_volume_m3=oc.pump_volume_m3,
-        relief_pressure_pa=oc.relief_pressure_pa,
+        relief_pressure_pa=atm + oc.relief_pressure_pa,
         oc_area_centre_m2=rig_valve.area_centre_m2, oc_area_min_m2=rig_valve.area_min_m2,
         oc_area_max_m2=rig_valve.area_max_m2,
         oc_closing_torque_nm=rig_valve.closing_torque_nm,

@@ -4,8 +4,11 @@ Mechanics (eq 1-2): steering wheel/column inertia J_sw on the torsion bar K_t, r
 M_rw through the gear ratio R_t, static column friction F_f and a pressure-dependent rack
 friction (spring/hysteresis element). Hydraulics: two assistance chambers fed either by the
 open-centre valve bridge from a 9 l/min pump (eq 3-7) or by four closed-centre servo valves
-(meter-in and meter-out per chamber, eq 9-11) from a constant supply; the load cylinder with
-its own four-way servo valve pushes on the rack. Every servo valve has second-order spool
+(meter-in and meter-out per chamber, eq 9-11) from a constant supply, each chamber with an
+anti-cavitation valve from tank; the load cylinder with its own four-way servo valve pushes
+on the rack. Pressures are absolute inside (the tank at its own pressure; the sensors read
+gauge), and every volume's bulk modulus is the end-stop paper's eq 7 (oil with its free
+air) in series with its wall's (rig_plant_models.hydraulics.oil_volume_gain). Every servo valve has second-order spool
 dynamics (eq 12, 150 Hz, 0.7) inside a spool-position loop with integral trim. The driver
 is a PID on steering-wheel angle.
 
@@ -14,7 +17,8 @@ volume by a linearly implicit Euler step,
     p+ = p + h*sum(q) / (1 + h*G),  h = dt*beta/V,  G = -d(sum q)/dp,
 which is unconditionally stable for the volume's own flow-pressure coefficient; for two
 volumes joined by an orifice the pressure difference decays by (1-hG)/(1+hG) per step, so
-the coupled network stays bounded at any step. Cavitation clamps p at 0.
+the coupled network stays bounded at any step. A clamp holds p at or above 0 absolute; with
+the air and the suction valves it has nothing to do (tests/test_oil_ledger.py).
 
 The kernel is numba-compiled: state and parameters are float arrays indexed by the named
 constants below. `SteeringRigPlant` wraps them as a pure object: parameters in,
@@ -30,9 +34,11 @@ from rig.kernels import Layout, compiled, ledger_values, load_kernel, substeps_p
 from rig_plant_models.hydraulics import (
     elastic_then_sliding,
     kept_volume_step,
+    oil_volume_gain,
     open_centre_area,
     orifice_flow,
     spool_transition,
+    suction_valve_flow,
 )
 
 # --- state and output layouts -----------------------------------------------------------------
@@ -79,6 +85,8 @@ class Ledger(Layout):
     OIL_LOAD_A_TO_TANK = auto()
     OIL_SUPPLY_TO_LOAD_B = auto()
     OIL_LOAD_B_TO_TANK = auto()
+    OIL_TANK_TO_RIGHT = auto()        # the chambers' suction valves
+    OIL_TANK_TO_LEFT = auto()
     STORED_PUMP = auto()              # per volume: rig_plant_models.hydraulics.kept_volume_step
     UNSTORED_PUMP = auto()
     CAVITATED_PUMP = auto()
@@ -127,7 +135,9 @@ TRUTH_NAMES = SENSOR_NAMES + ("driver_torque_nm", "rack_velocity_m_s", "rack_fri
 
 
 class RigParameters:
-    """Physical parameters of the rig, SI units. Values and reasons live in config/plant.toml."""
+    """Physical parameters of the rig, SI units, pressures absolute. Values and reasons live
+    in config/plant.toml (whose pressure levels are gauge: parameters() adds the
+    atmosphere)."""
     steering_wheel_inertia_kgm2: float
     steering_wheel_damping_nms: float
     torsion_bar_stiffness_nm_per_rad: float
@@ -141,12 +151,20 @@ class RigParameters:
     rack_friction_stiffness_n_per_m: float
     piston_area_m2: float
     chamber_volume_m3: float
-    bulk_modulus_pa: float
+    # the oil: eq 7's air-free modulus, free air (fraction at the atmosphere) and its
+    # exponent, the atmosphere, and the wall (hoses, tubes) in series
+    oil_bulk_modulus_pa: float
+    air_fraction: float
+    air_exponent: float
+    atmospheric_pressure_pa: float
+    wall_bulk_modulus_pa: float
     oil_density_kg_m3: float
     flow_coefficient: float
     laminar_transition_pa: float
     supply_pressure_pa: float
     tank_pressure_pa: float
+    suction_area_m2: float
+    suction_cracking_pa: float
     servo_area_gradient_m2: float
     servo_rated_stroke: float
     valve_natural_frequency_hz: float
@@ -191,12 +209,18 @@ class Param(Layout):
     RACK_FRICTION_STIFFNESS_N_PER_M = auto()
     PISTON_AREA_M2 = auto()
     CHAMBER_VOLUME_M3 = auto()
-    BULK_MODULUS_PA = auto()
+    OIL_BULK_MODULUS_PA = auto()
+    AIR_FRACTION = auto()
+    AIR_EXPONENT = auto()
+    ATMOSPHERIC_PRESSURE_PA = auto()
+    WALL_BULK_MODULUS_PA = auto()
     OIL_DENSITY_KG_M3 = auto()
     FLOW_COEFFICIENT = auto()
     LAMINAR_TRANSITION_PA = auto()
     SUPPLY_PRESSURE_PA = auto()
     TANK_PRESSURE_PA = auto()
+    SUCTION_AREA_M2 = auto()
+    SUCTION_CRACKING_PA = auto()
     SERVO_AREA_GRADIENT_M2 = auto()
     SERVO_RATED_STROKE = auto()
     VALVE_NATURAL_FREQUENCY_HZ = auto()
@@ -265,7 +289,11 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
     kt = p[Param.TORSION_BAR_STIFFNESS_NM_PER_RAD]
     rt = p[Param.GEAR_RATIO_RAD_PER_M]
     ap = p[Param.PISTON_AREA_M2]
-    beta = p[Param.BULK_MODULUS_PA]
+    b0 = p[Param.OIL_BULK_MODULUS_PA]
+    air = p[Param.AIR_FRACTION]
+    nx = p[Param.AIR_EXPONENT]
+    p0 = p[Param.ATMOSPHERIC_PRESSURE_PA]
+    wall = p[Param.WALL_BULK_MODULUS_PA]
     rho = p[Param.OIL_DENSITY_KG_M3]
     cq = p[Param.FLOW_COEFFICIENT]
     ptr = p[Param.LAMINAR_TRANSITION_PA]
@@ -293,8 +321,10 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         col_fric = p[Param.COLUMN_FRICTION_NM] * math.tanh(omega / p[Param.COLUMN_FRICTION_VELOCITY_RAD_S])
         acc_sw = (driver_torque - twist_torque - p[Param.STEERING_WHEEL_DAMPING_NMS] * omega
                   - col_fric) / p[Param.STEERING_WHEEL_INERTIA_KGM2]
-        # rack friction: spring/hysteresis element, break-out force rising with pressure
-        f_break = p[Param.RACK_FRICTION_BASE_N] + p[Param.RACK_FRICTION_PER_PA] * 0.5 * (pr + pl)
+        # rack friction: spring/hysteresis element, break-out force rising with the chambers'
+        # mean gauge pressure
+        f_break = p[Param.RACK_FRICTION_BASE_N] + p[Param.RACK_FRICTION_PER_PA] * max(
+            0.5 * (pr + pl) - p0, 0.0)
         z = elastic_then_sliding(x[State.Z_FRICTION], vr * dt,
                                  p[Param.RACK_FRICTION_STIFFNESS_N_PER_M], f_break)
         x[State.Z_FRICTION] = z
@@ -348,7 +378,8 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
                 q_pump -= q_rel
                 g_pump += g_rel
             kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pump, g_pump, dt,
-                             dt * beta / p[Param.PUMP_VOLUME_M3])
+                             oil_volume_gain(pp, p[Param.PUMP_VOLUME_M3], dt, b0, air, nx, p0,
+                                             wall))
             x[Ledger.OIL_PUMP] += dt * p[Param.PUMP_FLOW_M3_S]
             x[Ledger.OIL_RELIEF] += dt * q_rel
         else:
@@ -370,9 +401,22 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         x[Ledger.OIL_RIGHT_TO_TANK] += dt * q2
         x[Ledger.OIL_SOURCE_TO_LEFT] += dt * q3
         x[Ledger.OIL_LEFT_TO_TANK] += dt * q4
-        # eq 11 / eq 7 per chamber
-        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt, dt * beta / v_right)
-        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt, dt * beta / v_left)
+        # the chambers' anti-cavitation valves, from tank
+        qs, gs = suction_valve_flow(p[Param.SUCTION_AREA_M2], pt, pr, p[Param.SUCTION_CRACKING_PA],
+                                    cq, rho, ptr)
+        q_r += qs
+        g_r += gs
+        x[Ledger.OIL_TANK_TO_RIGHT] += dt * qs
+        qs, gs = suction_valve_flow(p[Param.SUCTION_AREA_M2], pt, pl, p[Param.SUCTION_CRACKING_PA],
+                                    cq, rho, ptr)
+        q_l += qs
+        g_l += gs
+        x[Ledger.OIL_TANK_TO_LEFT] += dt * qs
+        # eq 11 per chamber, its modulus eq 7's at its pressure
+        kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt,
+                         oil_volume_gain(pr, v_right, dt, b0, air, nx, p0, wall))
+        kept_volume_step(x, State.P_LEFT, Ledger.STORED_LEFT, q_l, g_l, dt,
+                         oil_volume_gain(pl, v_left, dt, b0, air, nx, p0, wall))
         # load cylinder: chamber A grows with +x_rw; four-way valve with leakage at null
         pa = x[State.P_LOAD_A]
         pb = x[State.P_LOAD_B]
@@ -385,9 +429,11 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         qb2, gb2 = orifice_flow(a_pos, pb - pt, cq, rho, ptr)   # B -> tank
         al = p[Param.LOAD_PISTON_AREA_M2]
         kept_volume_step(x, State.P_LOAD_A, Ledger.STORED_LOAD_A, qa1 - qa2 - al * vr, ga1 + ga2, dt,
-                         dt * beta / (p[Param.LOAD_CHAMBER_VOLUME_M3] + al * xr_new))
+                         oil_volume_gain(pa, p[Param.LOAD_CHAMBER_VOLUME_M3] + al * xr_new, dt,
+                                         b0, air, nx, p0, wall))
         kept_volume_step(x, State.P_LOAD_B, Ledger.STORED_LOAD_B, qb1 - qb2 + al * vr, gb1 + gb2, dt,
-                         dt * beta / (p[Param.LOAD_CHAMBER_VOLUME_M3] - al * xr_new))
+                         oil_volume_gain(pb, p[Param.LOAD_CHAMBER_VOLUME_M3] - al * xr_new, dt,
+                                         b0, air, nx, p0, wall))
         x[Ledger.OIL_SUPPLY_TO_LOAD_A] += dt * qa1
         x[Ledger.OIL_LOAD_A_TO_TANK] += dt * qa2
         x[Ledger.OIL_SUPPLY_TO_LOAD_B] += dt * qb1
@@ -395,13 +441,21 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
     y[Out.TORSION_BAR_TORQUE] = kt * (x[State.THETA_SW] - rt * x[State.X_RW])
     y[Out.STEERING_WHEEL_ANGLE] = x[State.THETA_SW]
     y[Out.RACK_POSITION] = x[State.X_RW]
-    y[Out.SUPPLY_PRESSURE] = x[State.P_PUMP]
-    y[Out.RIGHT_PRESSURE] = x[State.P_RIGHT]
-    y[Out.LEFT_PRESSURE] = x[State.P_LEFT]
+    _gauge_outputs(x, p0, y)
     y[Out.LOAD_FORCE] = p[Param.LOAD_PISTON_AREA_M2] * (x[State.P_LOAD_A] - x[State.P_LOAD_B])
     y[Out.DRIVER_TORQUE] = driver_torque
     y[Out.RACK_VELOCITY] = x[State.V_RW]
     y[Out.RACK_FRICTION] = friction
+
+
+@compiled
+
+
+def _gauge_outputs(x, p0, y):
+    """The pressure transducers read gauge."""
+    y[Out.SUPPLY_PRESSURE] = x[State.P_PUMP] - p0
+    y[Out.RIGHT_PRESSURE] = x[State.P_RIGHT] - p0
+    y[Out.LEFT_PRESSURE] = x[State.P_LEFT] - p0
 
 
 class SteeringRigPlant:
@@ -420,15 +474,19 @@ class SteeringRigPlant:
         load_kernel(rig_advance, self.state, self._p, self._cmd, 0.0, 0.0, 1, self._y)
 
     def reset(self):
-        """Rig at rest, centred, chambers and load cylinder at half supply / tank."""
+        """Rig at rest, centred: the chambers at tank pressure, the supply at its own (the
+        pump volume at tank in open centre), the load cylinder's chambers half-way between
+        supply and tank (where its valve's equal null leakages hold them)."""
         p = self.params
         self.state[:] = 0.0
-        self.state[State.P_PUMP] = p.supply_pressure_pa if not p.open_centre_mode else 0.0
-        self.state[State.P_LOAD_A] = 0.5 * p.supply_pressure_pa
-        self.state[State.P_LOAD_B] = 0.5 * p.supply_pressure_pa
+        self.state[State.P_PUMP] = p.supply_pressure_pa if not p.open_centre_mode \
+            else p.tank_pressure_pa
+        self.state[State.P_RIGHT] = p.tank_pressure_pa
+        self.state[State.P_LEFT] = p.tank_pressure_pa
+        self.state[State.P_LOAD_A] = 0.5 * (p.supply_pressure_pa + p.tank_pressure_pa)
+        self.state[State.P_LOAD_B] = self.state[State.P_LOAD_A]
         self._y[:] = 0.0
-        self._y[Out.SUPPLY_PRESSURE] = self.state[State.P_PUMP]
-        self._y[Out.LOAD_FORCE] = 0.0
+        _gauge_outputs(self.state, p.atmospheric_pressure_pa, self._y)
 
     def step(self, valve_cmd, theta_ref_rad: float, omega_ref_rad_s: float,
              n_substeps=None) -> np.ndarray:

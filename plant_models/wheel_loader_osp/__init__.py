@@ -25,7 +25,13 @@ from rig.config.schema import Strict, span, span0
 from rig.studies.measures import Measure
 from rig.units import DEG, RPM
 from rig_plant_models.driver_profile import ProfileDrivenPlant
-from rig_plant_models.oil import OilSection, check_oil, viscosity_ratio, wall_bulk_modulus
+from rig_plant_models.oil import (
+    OilSection,
+    SuctionValveSection,
+    check_oil,
+    viscosity_ratio,
+    wall_bulk_modulus,
+)
 from rig_plant_models.wheel_loader_osp.loader import PARAMETERS, SENSORS, TRUTH, LoaderPlant
 
 
@@ -136,12 +142,6 @@ class EhiSection(Strict):
 
 class SimulationSection(Strict):
     substep_s: float = span(1.0e-7, 0.01, lo_open=False)
-
-
-class SuctionValveSection(Strict):
-    """The OSP's anti-cavitation check valves, tank to each cylinder port (area 0: none)."""
-    area_m2: float = span0(1.0e-3)
-    cracking_pa: float = span0(5.0e5)
 
 
 class PlantConfig(Strict):
