@@ -10,12 +10,20 @@ from rig.config.schema import Strict, span, span0
 from rig_plant_models.hydraulics import effective_bulk_modulus, walther_viscosity_m2_s
 
 
-class OilSection(Strict):
+class OilGrade(Strict):
+    """The oil's grade and temperature: what its viscosity follows from. A plant whose
+    volumes are stated as their own effective moduli (the power steering's line elements,
+    eq 3-5 of its paper) takes only this part of [oil]."""
     # the oil's temperature in the circuit: its viscosity follows (Walther, ASTM D341)
     temperature_c: float = Field(ge=-40.0, le=150.0)
     # the grade's points (ISO VG 46: 46 and 6.8 cSt); the 40 deg C one the larger
     viscosity_40c_cst: float = span(1.0, 2000.0, lo_open=False)
     viscosity_100c_cst: float = span(0.5, 200.0, lo_open=False)
+
+
+class OilSection(OilGrade):
+    """The grade, and the oil's compressibility: eq 7's air-free modulus, its free air and
+    the atmosphere its absolute pressures are counted from."""
     bulk_modulus_pa: float = span(5.0e8, 3.0e9, lo_open=False)     # air-free: 1.5-1.8 GPa
     air_fraction: float = Field(ge=0.0, le=0.1)                    # free air at p0: 0.1-1 %
     air_exponent: float = Field(ge=1.0, le=1.4)                    # isothermal .. adiabatic

@@ -11,6 +11,7 @@ import pytest
 from rig.config import RigSetup
 from rig.units import DEG
 from rig_plant_models.hps_variable_ratio import mechanics as hm
+from rig_plant_models.hps_variable_ratio import oil_viscosity_pa_s
 from rig_plant_models.hps_variable_ratio.plant import (
     PARAMETERS,
     HydParam,
@@ -147,7 +148,7 @@ def test_the_supply_lines_time_domain_model_matches_eq_6_to_9():
     h = s.plant.hydraulics
     from rig_plant_models.hps_variable_ratio import line_elements
     elements = line_elements(s)
-    mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
+    mu, rho = oil_viscosity_pa_s(s), h.oil_density_kg_m3
     caps, rs, ls = ladder(elements, mu, rho)
     r_valve = 3.0e9                                  # the open-centre valve, linearised
     dt = 2e-6
@@ -278,7 +279,7 @@ def test_the_supply_line_s_resistance_is_hagen_poiseuille():
     wrong resistance; at 10-200 Hz the inductance dominates it anyway."""
     s = setup(None)
     h, sl = s.plant.hydraulics, s.plant.supply_line
-    mu, rho = h.oil_viscosity_pa_s, h.oil_density_kg_m3
+    mu, rho = oil_viscosity_pa_s(s), h.oil_density_kg_m3
     r_expected = sum(128.0 * mu * e.length_m / (math.pi * e.diameter_m ** 4)
                      for e in (sl.tube_pump, sl.hose, sl.tube_valve))
     from rig_plant_models.hps_variable_ratio import line_elements
@@ -538,3 +539,21 @@ def test_the_modal_tool_s_command_line(tmp_path, capsys):
     assert modal.main(["--plot-dir", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("rig: --plot-dir:")
+
+
+def test_the_supply_line_s_resistance_follows_the_oil_s_temperature():
+    """At 40 deg C the fluid is its data sheet's 40 deg C viscosity (a point Walther's line
+    goes through), so the lines' resistance is Hagen-Poiseuille's with that viscosity times
+    the density; warmer it falls, colder it rises, as the viscosity does."""
+    s = setup(None, **{"plant.oil.temperature_c": 40.0})
+    sl, h, oil = s.plant.supply_line, s.plant.hydraulics, s.plant.oil
+    mu = oil.viscosity_40c_cst * 1e-6 * h.oil_density_kg_m3
+    r_40 = sum(128.0 * mu * e.length_m / (math.pi * e.diameter_m ** 4)
+               for e in (sl.tube_pump, sl.hose, sl.tube_valve))
+    from rig_plant_models.hps_variable_ratio import line_elements
+
+    def resistance(temperature_c):
+        t = setup(None, **{"plant.oil.temperature_c": temperature_c})
+        return ladder(line_elements(t), oil_viscosity_pa_s(t), h.oil_density_kg_m3)[1].sum()
+    assert resistance(40.0) == pytest.approx(r_40, rel=1e-9)
+    assert resistance(0.0) > 2 * r_40 > 4 * resistance(100.0)

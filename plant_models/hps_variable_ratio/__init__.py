@@ -26,6 +26,7 @@ from rig.units import DEG
 from rig_plant_models.hps_variable_ratio.mechanics import MECH_PARAMETERS
 from rig_plant_models.hps_variable_ratio.plant import HYD_PARAMETERS, SENSORS, TRUTH, HpsPlant
 from rig_plant_models.hps_variable_ratio.supply_line import LineElement
+from rig_plant_models.oil import OilGrade, check_oil, kinematic_viscosity_m2_s
 
 # plant.toml key -> kernel parameter (SI; the key names carry the units)
 MECHANICS = {
@@ -78,7 +79,6 @@ def _section(name, keys, extra=None):
 MechanicsSection = _section("MechanicsSection", MECHANICS)
 ValveSection = _section("ValveSection", VALVE)
 HydraulicsSection = _section("HydraulicsSection", HYDRAULICS, {
-    "oil_viscosity_pa_s": (float, span(0, 1.0)),
     "valve_inlet_volume_m3": (float, span0(1.0e-3))})
 
 
@@ -115,6 +115,7 @@ class PlantConfig(Strict):
     mechanics: MechanicsSection
     rack: RackSection
     valve: ValveSection
+    oil: OilGrade
     hydraulics: HydraulicsSection
     supply_line: SupplyLineSection
     simulation: SimulationSection
@@ -139,6 +140,7 @@ SCENARIO_SECTIONS = {"profile": DriverProfile}
 
 
 def check(setup):
+    check_oil(setup, setup.plant.oil)
     r = setup.plant.rack
     if not r.centre_half_width_m < r.transition_end_m <= r.travel_m:
         setup.refuse((("plant", "rack", "centre_half_width_m"), ("plant", "rack", "transition_end_m")),
@@ -162,6 +164,11 @@ def parameters(setup):
     return values
 
 
+def oil_viscosity_pa_s(setup):
+    """The oil's dynamic viscosity at its temperature (the lines' laminar resistance)."""
+    return kinematic_viscosity_m2_s(setup.plant.oil) * setup.plant.hydraulics.oil_density_kg_m3
+
+
 def line_elements(setup):
     s = setup.plant.supply_line
     return [LineElement(e.length_m, e.diameter_m, e.bulk_modulus_pa, e.sections)
@@ -180,7 +187,7 @@ class HpsArticlePlant:
         h = setup.plant.hydraulics
         self.plant = HpsPlant(parameters(setup), setup.period_s,
                               setup.plant.simulation.substep_s, line_elements(setup),
-                              h.oil_viscosity_pa_s, h.valve_inlet_volume_m3)
+                              oil_viscosity_pa_s(setup), h.valve_inlet_volume_m3)
         self.cycles = int(round(setup.scenario.duration_s / setup.period_s)) \
             if setup.scenario else 1
 
