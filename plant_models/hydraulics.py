@@ -21,9 +21,12 @@ def effective_bulk_modulus(p_abs, beta0, air_fraction, exponent, p0):
     p = p_abs if p_abs > 1.0e3 else 1.0e3
     a, n = air_fraction, exponent
     e = math.exp((p0 - p) / beta0)
-    r = (p0 / p) ** (1.0 / n)
+    q = p0 / p
+    r = q ** (1.0 / n)
     num = (1.0 - a) * e + a * r
-    den = (1.0 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1.0) / n)
+    # (p0/p)^((n+1)/n) = r (p0/p): one power a call, not two (the plants call it per
+    # volume and substep)
+    den = (1.0 - a) / beta0 * e + a / (n * p0) * (r * q)
     return num / den
 
 
