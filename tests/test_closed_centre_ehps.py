@@ -126,3 +126,32 @@ def test_a_chamber_drawn_below_tank_fills_through_its_suction_valve_at_its_crack
             assert crack - drop <= lowest[area] < crack
             assert drawn[area] > 0.0
     assert drawn[0.0] == 0.0 and lowest[0.0] < 0.1e5
+
+
+def test_the_rig_s_oil_sets_its_moduli_its_damping_and_its_pressures():
+    """plant.toml's gauge levels become absolute; eq 7's oil (evaluated here as the paper
+    prints it) in series with the derived wall is Table I's beta at the +50 bar offset;
+    the rack's film damping b_rw is Table I's at 40 deg C and follows the viscosity
+    (Walther's line through the grade's points, here) at another temperature."""
+    setup = make_setup()
+    p = cc_parameters(setup)
+    oil, h = setup.plant.oil, setup.plant.hydraulics
+    atm = oil.atmospheric_pressure_pa
+    assert (p.supply_pressure_pa, p.tank_pressure_pa) == (atm + h.supply_pressure_pa,
+                                                          atm + h.tank_pressure_pa)
+    pa, b0, a, n = atm + 50.0e5, oil.bulk_modulus_pa, oil.air_fraction, oil.air_exponent
+    e = math.exp((atm - pa) / b0)
+    eq7 = ((1 - a) * e + a * (atm / pa) ** (1 / n)) / (
+        (1 - a) / b0 * e + a / (n * atm) * (atm / pa) ** ((n + 1) / n))
+    assert 1.0 / (1.0 / eq7 + 1.0 / p.wall_bulk_modulus_pa) == pytest.approx(
+        h.bulk_modulus_pa, rel=1e-9)
+    assert p.rack_damping_ns_per_m == setup.plant.mechanics.rack_damping_ns_per_m
+
+    def walther(t_c, nu40=46.0, nu100=6.8):
+        w = lambda nu: math.log10(math.log10(nu + 0.7))              # noqa: E731
+        b = (w(nu40) - w(nu100)) / (math.log10(373.15) - math.log10(313.15))
+        z = w(nu40) + b * math.log10(313.15) - b * math.log10(t_c + 273.15)
+        return 10 ** 10 ** z - 0.7
+    hot = cc_parameters(make_setup(**{"plant.oil.temperature_c": 80.0}))
+    assert hot.rack_damping_ns_per_m == pytest.approx(
+        setup.plant.mechanics.rack_damping_ns_per_m * walther(80.0) / 46.0, rel=1e-9)

@@ -236,6 +236,15 @@ def test_the_star_s_leakage_follows_the_oil_s_temperature():
                                                                                  6.8e-6)
     assert parameters(warm)["leakage"] == pytest.approx(given * ratio, rel=1e-12)
     assert ratio > 2.0                       # twice as thin at 70 deg C: twice the leakage
+    # the oil films' damping follows the viscosity itself
+    m = base.plant.mechanics
+    assert (parameters(base)["b_spool"], parameters(base)["b_sleeve"]) == \
+        (m.spool_sleeve_damping_nms_per_rad, m.sleeve_damping_nms_per_rad)
+    assert parameters(warm)["b_spool"] == pytest.approx(m.spool_sleeve_damping_nms_per_rad / ratio,
+                                                        rel=1e-12)
+    assert parameters(warm)["b_sleeve"] == pytest.approx(m.sleeve_damping_nms_per_rad / ratio,
+                                                         rel=1e-12)
+    assert parameters(warm)["b_column"] == m.column_damping_nms_per_rad     # bearings: no film
     q = parameters(base)
     oil = base.plant.oil
     assert (q["air_fraction"], q["air_exponent"], q["p_atm"]) == \

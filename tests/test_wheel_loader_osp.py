@@ -500,6 +500,12 @@ def test_the_loader_s_oil_wall_and_viscosity_come_from_its_oil_section():
     ratio = walther_viscosity_m2_s(40.0, 46e-6, 6.8e-6) / walther_viscosity_m2_s(80.0, 46e-6, 6.8e-6)
     assert warm["gerotor_leak"] == pytest.approx(setup.plant.osp.gerotor_leak_m3_s_pa * ratio,
                                                  rel=1e-12)
+    # the sleeve's film damping follows the viscosity itself; the spool's (the wheel and
+    # column's bearings) does not
+    assert values["sleeve_damping"] == setup.plant.osp.sleeve_damping_nms_per_rad
+    assert warm["sleeve_damping"] == pytest.approx(setup.plant.osp.sleeve_damping_nms_per_rad
+                                                   / ratio, rel=1e-12)
+    assert warm["spool_damping"] == setup.plant.osp.spool_damping_nms_per_rad
     with pytest.raises(RigInputError, match="an oil thins as it warms"):
         loader(**{"plant.oil.viscosity_100c_cst": 60.0})
     with pytest.raises(RigInputError, match="no wall can make it stiffer"):

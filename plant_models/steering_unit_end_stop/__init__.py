@@ -183,8 +183,11 @@ def parameters(setup):
         j_spool=m.spool_inertia_kgm2, j_sleeve=m.sleeve_inertia_kgm2,
         spring_stiffness=m.spring_stiffness_nm_per_rad, stop_angle=m.stop_angle_deg * DEG,
         stop_stiffness=m.stop_stiffness_nm_per_rad, stop_damping=m.stop_damping_nms_per_rad,
-        b_spool=m.spool_sleeve_damping_nms_per_rad, b_column=m.column_damping_nms_per_rad,
-        b_sleeve=m.sleeve_damping_nms_per_rad, tau_coulomb=m.coulomb_friction_nm,
+        # the oil films (spool in sleeve, sleeve in housing), given at 40 deg C: they
+        # follow the viscosity, as the star's leakage follows its inverse
+        b_spool=m.spool_sleeve_damping_nms_per_rad * viscosity_ratio(oil),
+        b_column=m.column_damping_nms_per_rad,
+        b_sleeve=m.sleeve_damping_nms_per_rad * viscosity_ratio(oil), tau_coulomb=m.coulomb_friction_nm,
         tau_stiction=m.stiction_nm, stribeck_velocity=m.stribeck_velocity_rad_s,
         stick_velocity=m.stick_velocity_rad_s,
         # the star's leakage is laminar: given at 40 deg C, it scales with 1/viscosity

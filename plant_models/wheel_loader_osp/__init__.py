@@ -243,7 +243,9 @@ def parameters(setup):
         spring_stiffness=o.spring_stiffness_nm_per_rad, spring_preload=o.spring_preload_nm,
         stop_angle=o.stop_angle_deg * DEG, stop_stiffness=o.stop_stiffness_nm_per_rad,
         stop_damping=o.stop_damping_nms_per_rad, spool_damping=o.spool_damping_nms_per_rad,
-        sleeve_damping=o.sleeve_damping_nms_per_rad, sleeve_coulomb=o.sleeve_coulomb_nm,
+        # the sleeve's in its housing's oil film, given at 40 deg C: it follows the viscosity
+        sleeve_damping=o.sleeve_damping_nms_per_rad * viscosity_ratio(oil),
+        sleeve_coulomb=o.sleeve_coulomb_nm,
         coulomb_velocity=o.coulomb_velocity_rad_s,
         in_open=o.inlet_open_deg * DEG, in_full=o.inlet_full_deg * DEG, in_area=o.inlet_area_m2,
         out_open=o.outlet_open_deg * DEG, out_full=o.outlet_full_deg * DEG,
