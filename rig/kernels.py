@@ -116,11 +116,19 @@ def kernel_dir():
     return user_cache() / "kernels"
 
 
-def numba_cache_dir():
+def numba_cache_dir(sources=None):
     """Where numba's JIT keeps what it compiled (NUMBA_CACHE_DIR, unless set): the user's
     cache, never __pycache__ beside the sources, which an installed package's are not the
-    user's to write (and which would outlive an uninstall)."""
-    return user_cache() / "numba"
+    user's to write (and which would outlive an uninstall); a folder per library_key of
+    the kernel sources. numba checks a cached kernel against its own file only, so a
+    kernel that inlines a helper from another module (every plant's, the shared laws of
+    rig_plant_models.hydraulics) would otherwise keep running the helper's old code after
+    the helper changed."""
+    if sources is not None:
+        return user_cache() / "numba" / library_key(sources)
+    if _state.get("numba_cache") is None:
+        _state["numba_cache"] = user_cache() / "numba" / library_key(kernel_sources())
+    return _state["numba_cache"]
 
 
 def library_path(directory=None, sources=None):

@@ -77,6 +77,23 @@ def test_the_library_key_follows_every_kernel_source(tmp_path):
     assert path.is_file() and name.endswith(kernel.library_key(kernel.kernel_sources()))
 
 
+def test_the_jit_cache_is_kept_apart_for_every_change_of_a_kernel_source(tmp_path):
+    """numba checks a cached kernel against its own file only: a kernel that inlines a
+    helper of another module would run the helper's old code from its cache. The JIT's
+    cache folder is therefore one per set of kernel sources: a change in the helper's
+    module alone gives a new folder (this bit a replay: the plants inline
+    rig_plant_models.hydraulics)."""
+    (tmp_path / "helper.py").write_text("@compiled\ndef h(x):\n    return x\n")
+    (tmp_path / "plant.py").write_text('@compiled("f8(f8)")\ndef k(x):\n    return h(x)\n')
+    before = kernel.numba_cache_dir(kernel.kernel_sources(tmp_path))
+    assert before.parent == kernel.user_cache() / "numba"
+    assert kernel.numba_cache_dir(kernel.kernel_sources(tmp_path)) == before
+    (tmp_path / "helper.py").write_text("@compiled\ndef h(x):\n    return 2 * x\n")
+    assert kernel.numba_cache_dir(kernel.kernel_sources(tmp_path)) != before
+    # a process's own folder is the one of today's sources
+    assert kernel.numba_cache_dir() == kernel.numba_cache_dir(kernel.kernel_sources())
+
+
 def test_a_library_that_cannot_be_built_falls_back_to_the_jit(tmp_path):
     blocker = tmp_path / "not_a_dir"
     blocker.write_text("")
@@ -100,7 +117,8 @@ def test_an_unknown_kernel_mode_is_refused(tmp_path):
 def test_the_controller_kernel_layout_holds_each_components_arrays(prefilter):
     """The rig controller's kernel reads each component's parameters and state at fixed
     offsets: every component gives exactly the lengths its module declares."""
-    from rig_controllers.closed_centre_ehps import load_force, pressure, vehicle_tyre
+    from rig_controllers import vehicle_tyre
+    from rig_controllers.closed_centre_ehps import load_force, pressure
     from rig_controllers.closed_centre_ehps import prefilter as pf
     from rig_controllers.closed_centre_ehps import rig_controller as steering
     from tests.conftest import CONFIG, make_setup

@@ -13,7 +13,7 @@ from rig.errors import RigInputError
 from rig.logs.reader import read_log
 from rig.sim.replay import replay
 from rig_controllers.closed_centre_ehps import vehicle_model
-from rig_controllers.closed_centre_ehps.vehicle_tyre import VehicleState, relaxed
+from rig_controllers.vehicle_tyre import VehicleState, relaxed
 from tests.conftest import CONFIG, make_setup
 
 G = 9.80665

@@ -23,7 +23,7 @@ from rig_controllers.closed_centre_ehps.rig_controller import (
     PressureLoopSettings,
     RigController,
 )
-from rig_controllers.closed_centre_ehps.vehicle_tyre import VehicleTyreModel
+from rig_controllers.vehicle_tyre import vehicle_model
 
 
 class ControllerSection(Strict):
@@ -136,22 +136,3 @@ def make_controller(setup):
         valve_natural_hz=p.servo_valve.natural_frequency_hz,
         tyre_stiffness_n_per_m=p.tyre.stiffness_n_per_m,
         vehicle=vehicle_model(setup))
-
-
-def vehicle_model(setup):
-    """The vehicle-tyre load model of a scenario that drives a vehicle (its [vehicle]
-    speed, plant.toml's [vehicle]); None for the spring tyre."""
-    run = setup.scenario.vehicle if setup.scenario is not None else None
-    if run is None:
-        return None
-    v = setup.plant.vehicle
-    return VehicleTyreModel(
-        speed_m_s=run.speed_kmh / 3.6, mass_kg=v.mass_kg, yaw_inertia_kgm2=v.yaw_inertia_kgm2,
-        wheelbase_m=v.wheelbase_m, cg_to_front_m=v.cg_to_front_axle_m,
-        mu=v.friction_coefficient, front_cornering_per_rad=v.front_cornering_per_rad,
-        rear_cornering_per_rad=v.rear_cornering_per_rad, shape_c=v.shape_factor,
-        curvature_e=v.curvature_factor, relaxation_length_m=v.relaxation_length_m,
-        pneumatic_trail_m=v.pneumatic_trail_m, caster_trail_m=v.caster_trail_m,
-        steering_arm_m=v.steering_arm_m, bore_stiffness_nm_per_rad=v.bore_stiffness_nm_per_rad,
-        inflation_pa=v.tyre_inflation_pa, blend_speed_m_s=v.blend_speed_m_s,
-        min_speed_m_s=v.min_speed_m_s, dt_s=setup.period_s)

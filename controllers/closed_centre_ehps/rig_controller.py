@@ -42,7 +42,8 @@ from rig_controllers.closed_centre_ehps.pressure import (
     ChamberState,
     chamber_pressure_step,
 )
-from rig_controllers.closed_centre_ehps.vehicle_tyre import (
+from rig_controllers.discrete import filtered_derivative, first_order_df2t
+from rig_controllers.vehicle_tyre import (
     N_VEHICLE_PARAMETERS,
     N_VEHICLE_STATE,
     VehicleParam,
@@ -50,7 +51,6 @@ from rig_controllers.closed_centre_ehps.vehicle_tyre import (
     VehicleTyreModel,
     vehicle_tyre_step,
 )
-from rig_controllers.discrete import filtered_derivative, first_order_df2t
 
 MEASUREMENTS = (
     "torsion_bar_torque_nm", "steering_wheel_angle_rad", "rack_position_m",

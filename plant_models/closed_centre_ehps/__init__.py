@@ -45,6 +45,7 @@ from rig_plant_models.oil import (
     viscosity_ratio,
     wall_bulk_modulus,
 )
+from rig_plant_models.vehicle import VehicleRunSection, VehicleSection, check_vehicle
 
 
 # --- plant.toml ----------------------------------------------------------------------------
@@ -64,30 +65,6 @@ class MechanicsSection(Strict):
 
 class TyreSection(Strict):
     stiffness_n_per_m: float = span0(1.0e9)
-
-
-class VehicleSection(Strict):
-    """The vehicle the rig's vehicle-tyre load model drives (plant.toml [vehicle]): the
-    bench computer's model, kept beside the rig's other data so that no number is written
-    twice (rig_controllers.closed_centre_ehps.vehicle_tyre)."""
-    name: str = Field(min_length=1)
-    mass_kg: float = span(100.0, 1.0e5, lo_open=False)
-    yaw_inertia_kgm2: float = span(10.0, 1.0e7, lo_open=False)
-    wheelbase_m: float = span(0.5, 20.0, lo_open=False)
-    cg_to_front_axle_m: float = span(0, 20.0)                   # inside the wheelbase: checked
-    friction_coefficient: float = span(0.05, 1.5, lo_open=False)
-    front_cornering_per_rad: float = span(1.0, 50.0, lo_open=False)   # C_alpha / F_z
-    rear_cornering_per_rad: float = span(1.0, 50.0, lo_open=False)
-    shape_factor: float = span(1.0, 2.0, lo_open=False)           # Magic Formula C (lateral)
-    curvature_factor: float = Field(ge=-10.0, le=1.0)             # E <= 1
-    relaxation_length_m: float = span(0.05, 5.0, lo_open=False)
-    pneumatic_trail_m: float = span0(0.5)
-    caster_trail_m: float = Field(ge=-0.2, le=0.5)
-    steering_arm_m: float = span(0.02, 1.0, lo_open=False)
-    bore_stiffness_nm_per_rad: float = span(100.0, 1.0e7, lo_open=False)   # one tyre
-    tyre_inflation_pa: float = span(5.0e4, 2.0e6, lo_open=False)
-    blend_speed_m_s: float = span(0.1, 20.0, lo_open=False)
-    min_speed_m_s: float = span(0.05, 20.0, lo_open=False)     # below blend_speed: checked
 
 
 class HydraulicsSection(Strict):
@@ -184,12 +161,6 @@ class DriverSection(Strict):
     kd_nms_per_rad: float = span0(100.0)
 
 
-class VehicleRunSection(Strict):
-    """The scenario's vehicle: a run with one drives plant.toml's [vehicle] at this speed,
-    and the load cylinder applies its rack force; a run without one, the spring tyre."""
-    speed_kmh: float = span0(200.0)
-
-
 SCENARIO_SECTIONS = {"profile": ProfileSection, "driver": DriverSection,
                      "vehicle": VehicleRunSection}
 # the scenario's tables that may be left out (None in the scenario then)
@@ -223,7 +194,7 @@ def check(setup):
                      f"profile: a sweep goes up from frequency_hz > 0 to frequency_end_hz "
                      f"(got {pr.frequency_hz:g} to {pr.frequency_end_hz:g} Hz), and starts "
                      f"before the scenario's end", setup.scenario_path)
-    _check_vehicle(setup)
+    check_vehicle(setup)
     curves = setup.tables["boost_curves"]
     if "original" not in curves:
         setup.refuse(("boost_curves",), "needs the rig valve's own curve 'original'",
@@ -247,28 +218,6 @@ def check(setup):
     for name in ("supply_pressure_pa", "right_chamber_pressure_pa", "left_chamber_pressure_pa"):
         setup.require_in_signal_range(name, supply, ("plant", "hydraulics", "supply_pressure_pa"),
                                       "the plant's supply pressure")
-
-
-def _check_vehicle(setup):
-    """plant.toml's [vehicle], and a scenario that drives one only where there is one."""
-    v = setup.plant.vehicle
-    if v is None:
-        if setup.scenario is not None and setup.scenario.vehicle is not None:
-            setup.refuse((("scenario", "vehicle"),),
-                         f"the scenario drives a vehicle ([vehicle] speed_kmh), and "
-                         f"{setup.plant_path.name} has no [vehicle] to drive", setup.scenario_path)
-        return
-    if not v.cg_to_front_axle_m < v.wheelbase_m:
-        setup.refuse((("plant", "vehicle", "cg_to_front_axle_m"), ("plant", "vehicle",
-                                                                  "wheelbase_m")),
-                     f"vehicle.cg_to_front_axle_m = {v.cg_to_front_axle_m:g} m must lie inside "
-                     f"the wheelbase ({v.wheelbase_m:g} m)", setup.plant_path)
-    if not v.min_speed_m_s < v.blend_speed_m_s:
-        setup.refuse((("plant", "vehicle", "min_speed_m_s"), ("plant", "vehicle",
-                                                             "blend_speed_m_s")),
-                     f"vehicle.min_speed_m_s = {v.min_speed_m_s:g} m/s must be under "
-                     f"blend_speed_m_s = {v.blend_speed_m_s:g} m/s (the rolling model takes "
-                     f"over inside the blend)", setup.plant_path)
 
 
 # where Table I's beta holds (gauge): the rig's +50 bar mean-pressure offset

@@ -25,7 +25,7 @@ from rig.sim.replay import replay  # noqa: E402
 from rig.strict_json import dumps  # noqa: E402
 from rig.units import DEG  # noqa: E402
 from rig_controllers.closed_centre_ehps import vehicle_model  # noqa: E402
-from rig_controllers.closed_centre_ehps.vehicle_tyre import VehicleState  # noqa: E402
+from rig_controllers.vehicle_tyre import VehicleState  # noqa: E402
 
 CONFIG = ROOT / "config/closed_centre_ehps"
 SCENARIOS = ("parking", "slalom_20kmh", "step_steer_80kmh", "sine_sweep_80kmh")

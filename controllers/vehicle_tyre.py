@@ -29,8 +29,11 @@ run (the scenario's [vehicle] speed_kmh). Integration at the controller's period
 relaxation as the exact first-order hold, the vehicle's two states by semi-implicit Euler
 (forces first): at 80 km/h the fastest time constant, sigma/u, is 30 periods of 1 ms.
 
-`VehicleTyreModel` holds the design (its parameter array and state at reset);
-`vehicle_tyre_step` is the per-sample law in the rig controller's kernel.
+`VehicleTyreModel` holds the design (its parameter array and state at reset),
+`vehicle_model(setup)` builds it from a setup; `vehicle_tyre_step` is the per-sample law,
+compiled into a controller's kernel (the closed-centre rig's: its load cylinder applies
+the force). The model knows no article: an article whose rack a load actuator drives
+uses it as it is.
 """
 import math
 from enum import auto
@@ -155,6 +158,27 @@ class VehicleTyreModel:
             force.append(vehicle_tyre_step(s, 0, c, 0, x))
             states.append(s.copy())
         return np.array(force), np.array(states)
+
+
+def vehicle_model(setup):
+    """The vehicle-tyre load model of a scenario that drives a vehicle (its [vehicle]
+    speed_kmh, plant.toml's [vehicle]: rig_plant_models.vehicle); None for a run without
+    one. Any article whose plant.toml has [vehicle] and whose scenarios may have it can
+    build its load from here."""
+    run = setup.scenario.vehicle if setup.scenario is not None else None
+    if run is None:
+        return None
+    v = setup.plant.vehicle
+    return VehicleTyreModel(
+        speed_m_s=run.speed_kmh / 3.6, mass_kg=v.mass_kg, yaw_inertia_kgm2=v.yaw_inertia_kgm2,
+        wheelbase_m=v.wheelbase_m, cg_to_front_m=v.cg_to_front_axle_m,
+        mu=v.friction_coefficient, front_cornering_per_rad=v.front_cornering_per_rad,
+        rear_cornering_per_rad=v.rear_cornering_per_rad, shape_c=v.shape_factor,
+        curvature_e=v.curvature_factor, relaxation_length_m=v.relaxation_length_m,
+        pneumatic_trail_m=v.pneumatic_trail_m, caster_trail_m=v.caster_trail_m,
+        steering_arm_m=v.steering_arm_m, bore_stiffness_nm_per_rad=v.bore_stiffness_nm_per_rad,
+        inflation_pa=v.tyre_inflation_pa, blend_speed_m_s=v.blend_speed_m_s,
+        min_speed_m_s=v.min_speed_m_s, dt_s=setup.period_s)
 
 
 @compiled
