@@ -19,6 +19,8 @@ after round alternating, and prints, as medians over the rounds:
   CDR payloads alone (each topic's messages back to back, zstd at the writer's level, no
   record header, index or CAN frame): what a message per cycle of float64 fields costs
   in any container;
+- chunk compression: the replay logs' chunks recompressed at zstd levels 1 (the writer's)
+  and 3 (mcap's default): size over raw and time;
 - a lossless floor, which no MCAP reader decodes: the same samples in a columnar layout
   (each field's successive values XORed and their bytes shuffled into planes, the CAN
   frames per id and slot likewise, times as second differences), compressed with the best
@@ -65,10 +67,13 @@ def bench_size(path, out, narrow=None):
     (zstd chunks of 1 MiB, the same schemas and encodings); narrow(schema, channel, data)
     -> data re-encodes each message on the way (its schema then not written)."""
     from mcap.reader import make_reader
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
+
+    from rig.logs.writer_process import fast_writer_class
     with open(path, "rb") as fh, open(out, "wb") as oh:
         r = make_reader(fh)
-        w = Writer(oh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        # the rig's writer class: its chunks at its zstd level
+        w = fast_writer_class()(oh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
         w.start()
         ids = {}
         for schema, channel, msg in r.iter_messages(topics=list(BENCH_TOPICS)):
@@ -155,9 +160,35 @@ def bench_messages(path):
 def numeric_payloads(payloads):
     """Bytes of the numeric (CDR) payloads, each topic's compressed alone."""
     import zstandard
-    z = zstandard.ZstdCompressor()           # level 3, mcap's writer's
+
+    from rig.logs.writer_process import ZSTD_LEVEL
+    z = zstandard.ZstdCompressor(level=ZSTD_LEVEL)      # the writer's
     return sum(len(z.compress(b"".join(d))) for (_, enc), d in payloads.items()
                if enc == "cdr")
+
+
+def chunk_compression(path, levels=(1, 3), repeats=5):
+    """{level: (compressed / raw bytes, median ms)} of a log's chunks recompressed at each
+    zstd level (the writer's ZSTD_LEVEL, mcap's own default 3)."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    chunks = []
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(rec, Chunk):
+                chunks.append(zstandard.decompress(rec.data,
+                                                   max_output_size=rec.uncompressed_size))
+    raw = sum(map(len, chunks))
+    out = {}
+    for level in levels:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            size = sum(len(zstandard.compress(c, level=level)) for c in chunks)
+            times.append(time.perf_counter() - t0)
+        out[level] = (size / raw, statistics.median(times) * 1e3)
+    return out
 
 
 def columnar_floor(payloads, times):
@@ -215,6 +246,7 @@ def main():
         payloads, times = bench_messages(Path(tmp) / "cdr-bench.mcap")
         floor = columnar_floor(payloads, times)
         numeric = numeric_payloads(payloads)
+        levels = {enc: chunk_compression(Path(tmp) / f"{enc}.mcap") for enc in ("json", "cdr")}
     med = {e: [statistics.median(r[i] for r in rows[e]) for i in range(3)] for e in rows}
     per_hour = 3600.0 / args.seconds
     print(f"closed-centre sine, {args.seconds:g} s at 1 kHz, {args.rounds} rounds (medians)")
@@ -236,6 +268,9 @@ def main():
           f"({chunks / json_bench:.2f})")
     print(f"the CDR numeric payloads alone, per topic: {numeric / 1e3:.0f} kB "
           f"({numeric / json_bench:.2f} of JSON's bench log)")
+    for enc, by_level in levels.items():
+        print(f"chunk compression, {enc} replay log: " + "; ".join(
+            f"zstd {lvl}: {ratio:.3f} of raw, {ms:.1f} ms" for lvl, (ratio, ms) in by_level.items()))
     print(f"lossless floor, columnar (no MCAP reader decodes it): {floor / 1e3:.0f} kB, "
           f"{floor * per_hour / 1e6:.2f} MB/hour, {floor / json_bench:.2f} of JSON's")
 

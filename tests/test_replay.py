@@ -312,6 +312,43 @@ def test_a_plant_that_reuses_its_output_list_is_logged_period_by_period(tmp_path
     assert b.payloads == a.payloads and b.times_ns == a.times_ns
 
 
+def test_the_writer_compresses_its_chunks_at_its_own_level(tmp_path):
+    """mcap's writer compresses a chunk at zstd's default level; the rig's writer swaps in
+    its ZSTD_LEVEL for each of its chunks (and for no other writer): a replay log's chunks
+    are that level's output, byte for byte, and mcap's own writer afterwards still
+    writes the default's."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    from rig.logs.writer_process import ZSTD_LEVEL
+
+    def chunks(path):
+        with open(path, "rb") as fh:
+            return [r for r in StreamReader(fh, emit_chunks=True).records
+                    if isinstance(r, Chunk)]
+    path = tmp_path / "run.mcap"
+    replay(make_setup(**{"scenario.duration_s": 0.5}), path)
+    found = chunks(path)
+    assert found and ZSTD_LEVEL != 3
+    for c in found:
+        raw = zstandard.decompress(c.data, max_output_size=c.uncompressed_size)
+        assert c.data == zstandard.compress(raw, level=ZSTD_LEVEL)
+    plain = tmp_path / "plain.mcap"
+    with open(plain, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
+        cid = w.register_channel(topic="/t", message_encoding="json", schema_id=sid)
+        for k in range(200):
+            w.add_message(channel_id=cid, log_time=k, publish_time=k, data=b'{"x": %d}' % k)
+        w.finish()
+    (c,) = chunks(plain)
+    raw = zstandard.decompress(c.data, max_output_size=c.uncompressed_size)
+    assert c.data == zstandard.compress(raw, level=3)
+
+
 def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
     """The log writer's add_batch reaches into mcap's Writer: the same messages written
     with mcap's add_message and with it give byte-identical files."""

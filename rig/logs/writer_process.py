@@ -13,6 +13,12 @@ from rig.logs.channel import Channel
 from rig.logs.handoff import read_frame
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+# the chunks' zstd level. mcap's writer uses zstd's default, 3; on the rig's chunks level 1
+# takes 40 % less time and gives smaller files in JSON (15 % smaller on the closed-centre
+# replay, 14 % on the wheel loader's) and the same size in CDR (+0.3 %): the records repeat
+# whole field names and frame layouts, which level 1's matcher finds as well
+# (benchmarks/log_encoding.py, "chunk compression")
+ZSTD_LEVEL = 1
 WRITE_FAILED = 3          # the writer's exit status when the file could not be written
 LIVE_FAILED = 4           # ... when the live view could not be served (nothing written)
 
@@ -54,9 +60,17 @@ def fast_writer_class():
     compares the files byte for byte."""
     from itertools import chain
 
+    import mcap.writer as mcap_writer
+    import zstandard
     from mcap.opcode import Opcode
     from mcap.records import MessageIndex
     from mcap.writer import Writer
+
+    class ChunkZstd:
+        """What mcap's writer calls to compress a chunk, at ZSTD_LEVEL."""
+        @staticmethod
+        def compress(data):
+            return zstandard.compress(data, level=ZSTD_LEVEL)
 
     head = struct.Struct("<BQHIQQ").pack
 
@@ -135,7 +149,13 @@ def fast_writer_class():
                 st.message_count += n
                 cb.num_messages = n
                 cb.message_start_time, cb.message_end_time = lo, hi
-            Writer._Writer__finalize_chunk(self)
+            # mcap's chunk at our level: its writer names the module-level zstandard
+            # (one thread writes here: the swap is seen by this call alone)
+            real, mcap_writer.zstandard = mcap_writer.zstandard, ChunkZstd
+            try:
+                Writer._Writer__finalize_chunk(self)
+            finally:
+                mcap_writer.zstandard = real
 
     return FastWriter
 
@@ -175,7 +195,7 @@ def free_bytes(folder):
 # the log's size per cycle, estimated from its layout for the start-up check: 6 B a numeric
 # value, 20 B a CAN frame, 40 B of MCAP record and index a message. For the closed-centre
 # bench log (35 values, 7 frames, 7 messages a cycle) that is 630 B, where
-# benchmarks/log_encoding.py measures 361 B in JSON and 308 B in CDR after zstd: the
+# benchmarks/log_encoding.py measures 329 B in JSON and 312 B in CDR after zstd: the
 # estimate errs on the safe side, by less than the check's margin of an hour
 BYTES_PER_VALUE, BYTES_PER_FRAME, BYTES_PER_MESSAGE = 6, 20, 40
 
