@@ -46,6 +46,18 @@ def check_oil(setup, oil, key=("plant", "oil")):
                      f"warms)", setup.plant_path)
 
 
+def check_suction_valve(setup, oil, valve, tank_gauge_pa, tank_key):
+    """A suction valve opens when its port is cracking_pa below the tank: a cracking
+    pressure at or above the tank's absolute pressure would need a port below vacuum, and
+    the valve could never open."""
+    tank_abs = oil.atmospheric_pressure_pa + tank_gauge_pa
+    if valve.area_m2 > 0.0 and not valve.cracking_pa < tank_abs:
+        setup.refuse((("plant", "suction_valve", "cracking_pa"), ("plant",) + tank_key),
+                     f"suction_valve.cracking_pa = {valve.cracking_pa:g} Pa must be below the "
+                     f"tank's absolute pressure ({tank_abs:g} Pa): the valve could never open",
+                     setup.plant_path)
+
+
 def kinematic_viscosity_m2_s(oil):
     """The oil's kinematic viscosity at its temperature."""
     return walther_viscosity_m2_s(oil.temperature_c, oil.viscosity_40c_cst * 1e-6,

@@ -126,9 +126,30 @@ def numba_cache_dir(sources=None):
     the helper changed."""
     if sources is not None:
         return user_cache() / "numba" / library_key(sources)
-    if _state.get("numba_cache") is None:
-        _state["numba_cache"] = user_cache() / "numba" / library_key(kernel_sources())
-    return _state["numba_cache"]
+    if _state.get("numba_key") is None:          # the sources' hash, once a process
+        _state["numba_key"] = library_key(kernel_sources())
+        _prune_jit_caches(user_cache() / "numba", _state["numba_key"])
+    return user_cache() / "numba" / _state["numba_key"]
+
+
+def _prune_jit_caches(root, key):
+    """Where the JIT's cache of `key` is new: remove all but the KEPT_LIBRARIES most
+    recently used caches beside it (as prune_libraries does for the libraries), and what the
+    flat cache of before the per-key folders left there. A process still using a removed
+    cache only compiles again."""
+    import shutil
+    root = Path(root)
+    if (root / key).is_dir() or not root.is_dir():
+        return
+    keyed = sorted((p for p in root.iterdir() if p.is_dir() and len(p.name) == 20
+                    and all(c in "0123456789abcdef" for c in p.name)),
+                   key=lambda p: p.stat().st_mtime, reverse=True)
+    old = keyed[KEPT_LIBRARIES - 1:] + [p for p in root.iterdir() if p not in keyed]
+    for p in old:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def library_path(directory=None, sources=None):

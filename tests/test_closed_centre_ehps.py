@@ -101,30 +101,59 @@ def test_open_centre_statics_follow_eq5_and_eq1_2():
     assert abs(rack_force) < 1e-3 * abs(y[Out.LOAD_FORCE])
 
 
-def test_a_chamber_drawn_below_tank_fills_through_its_suction_valve_at_its_cracking():
-    """All of the right chamber's valves shut, the left chamber open to tank, the load
-    cylinder pushing the rack so that the right chamber grows: its pressure falls until the
-    suction valve cracks (tank less its cracking pressure), then by no more than the
-    valve's orifice drop at the chamber's largest growth rate, A_p v_max; the valve carries
-    the oil. Without the valve the air in the oil expands towards vacuum instead."""
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_a_chamber_drawn_below_tank_fills_through_its_suction_valve_at_its_cracking(side):
+    """All of one chamber's valves shut, the other chamber open to tank, the load cylinder
+    pushing the rack so that the shut chamber grows: its pressure falls until the suction
+    valve cracks (tank less its cracking pressure), then by no more than the valve's
+    orifice drop at the chamber's largest growth rate, A_p |v|_max; the valve carries the
+    oil, and the chamber's oil balances: the valve's oil is its growth plus what its
+    pressure stored, V/beta dp with eq 7's modulus (written here) summed substep by
+    substep. Without the valve the air in the oil expands towards vacuum instead."""
+    right = side == "right"
+    pressure = State.P_RIGHT if right else State.P_LEFT
+    suction = Ledger.OIL_TANK_TO_RIGHT if right else Ledger.OIL_TANK_TO_LEFT
+    other = Ledger.OIL_TANK_TO_LEFT if right else Ledger.OIL_TANK_TO_RIGHT
+    # the other chamber's meter-out open; the load valve pushes the rack towards the shut
+    # chamber's growth (+x grows the right one)
+    cmd = [0.0, 0.0, 0.0, 1.0, 0.15] if right else [0.0, 1.0, 0.0, 0.0, -0.15]
+    sign = 1.0 if right else -1.0
     lowest, drawn = {}, {}
     for area in (12.0e-6, 0.0):
         p = _params(suction_area_m2=area, spool_null_bias=0.0)
         plant = SteeringRigPlant(p, DT)
-        pressure, v_max = [], 0.0
+        x0, p0, stored, v_max = plant.state[State.X_RW], plant.state[pressure], 0.0, 0.0
+        trace = []
         for _ in range(300):
-            plant.step([0.0, 0.0, 0.0, 1.0, 0.15], 0.0, 0.0)
-            pressure.append(plant.state[State.P_RIGHT])
-            v_max = max(v_max, plant.state[State.V_RW])
-        assert plant.state[State.X_RW] > 5e-3                 # the chamber grew
-        assert plant.state[Ledger.CAVITATED_RIGHT] == 0.0
-        lowest[area], drawn[area] = min(pressure), plant.state[Ledger.OIL_TANK_TO_RIGHT]
+            for _ in range(plant.n_substeps):
+                before = plant.state[pressure]
+                plant.step(cmd, 0.0, 0.0, 1)
+                after, xr = plant.state[pressure], plant.state[State.X_RW]
+                b0, a, n, atm = (p.oil_bulk_modulus_pa, p.air_fraction, p.air_exponent,
+                                 p.atmospheric_pressure_pa)
+                e = math.exp((atm - before) / b0)
+                eq7 = ((1 - a) * e + a * (atm / before) ** (1 / n)) / (
+                    (1 - a) / b0 * e + a / (n * atm) * (atm / before) ** ((n + 1) / n))
+                beta = 1.0 / (1.0 / eq7 + 1.0 / p.wall_bulk_modulus_pa)
+                stored += (p.chamber_volume_m3 + sign * p.piston_area_m2 * xr) / beta \
+                    * (after - before)
+            trace.append(plant.state[pressure])
+            v_max = max(v_max, sign * plant.state[State.V_RW])
+        growth = sign * p.piston_area_m2 * (plant.state[State.X_RW] - x0)
+        assert growth > 5e-3 * p.piston_area_m2                # the chamber grew
+        cavitated = plant.state[(Ledger.STORED_RIGHT if right else Ledger.STORED_LEFT) + 2]
+        assert cavitated == 0.0
+        assert plant.state[other] == 0.0
+        lowest[area], drawn[area] = min(trace), plant.state[suction]
         if area:
             crack = p.tank_pressure_pa - p.suction_cracking_pa
             q = p.piston_area_m2 * v_max
             drop = 0.5 * p.oil_density_kg_m3 * (q / (p.flow_coefficient * area)) ** 2
             assert crack - drop <= lowest[area] < crack
-            assert drawn[area] > 0.0
+            # the valve's oil (all of the chamber's inflow: its other edges are shut) is
+            # its growth and its pressure's stored oil, to the scheme's unstored share
+            assert drawn[area] == pytest.approx(growth + stored, rel=2e-3)
+            assert p0 == p.tank_pressure_pa
     assert drawn[0.0] == 0.0 and lowest[0.0] < 0.1e5
 
 
@@ -155,3 +184,26 @@ def test_the_rig_s_oil_sets_its_moduli_its_damping_and_its_pressures():
     hot = cc_parameters(make_setup(**{"plant.oil.temperature_c": 80.0}))
     assert hot.rack_damping_ns_per_m == pytest.approx(
         setup.plant.mechanics.rack_damping_ns_per_m * walther(80.0) / 46.0, rel=1e-9)
+
+
+def test_the_linear_analysis_takes_the_rack_damping_at_the_oil_s_temperature():
+    """The linear model's b_rw is the plant's, at any oil temperature: hot oil's thinner
+    film must reach `rig analyze` as it reaches the replay."""
+    from rig_controllers.closed_centre_ehps.linear import SteeringLoopModel
+    for t in (20.0, 40.0, 80.0):
+        setup = make_setup(**{"plant.oil.temperature_c": t})
+        assert SteeringLoopModel(setup).b_rw == cc_parameters(setup).rack_damping_ns_per_m
+
+
+def test_the_rig_refuses_oil_no_wall_can_make_and_a_suction_valve_that_cannot_open():
+    """Table I's beta above the oil's own modulus at the offset needs a wall stiffer than
+    infinitely stiff; a cracking pressure at or above the tank's absolute pressure needs a
+    port below vacuum. Each is refused in one line naming the --set key."""
+    from rig.errors import RigInputError
+    with pytest.raises(RigInputError, match="no wall can make it stiffer"):
+        make_setup(**{"plant.hydraulics.bulk_modulus_pa": 1.55e9})
+    make_setup(**{"plant.hydraulics.bulk_modulus_pa": 1.45e9})      # below the oil's 1.50 GPa
+    with pytest.raises(RigInputError, match="could never open"):
+        make_setup(**{"plant.suction_valve.cracking_pa": 2.1e5})   # tank: 2.01 bar absolute
+    make_setup(**{"plant.suction_valve.cracking_pa": 2.0e5})
+    make_setup(**{"plant.suction_valve.cracking_pa": 2.1e5, "plant.suction_valve.area_m2": 0.0})

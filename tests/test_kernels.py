@@ -94,6 +94,24 @@ def test_the_jit_cache_is_kept_apart_for_every_change_of_a_kernel_source(tmp_pat
     assert kernel.numba_cache_dir() == kernel.numba_cache_dir(kernel.kernel_sources())
 
 
+def test_a_new_jit_cache_prunes_the_old_ones_as_the_libraries_are(tmp_path):
+    """A new per-key JIT cache keeps the KEPT_LIBRARIES - 1 most recently used others
+    beside it and removes the flat cache of before the per-key folders; where its own
+    folder already exists nothing is touched."""
+    import os
+    keys = [f"{i:020x}" for i in range(12)]
+    for i, key in enumerate(keys):
+        (tmp_path / key).mkdir()
+        (tmp_path / key / "k.nbi").write_text("")
+        os.utime(tmp_path / key, (1e9 + i, 1e9 + i))            # key 11 the newest
+    (tmp_path / "closed_centre_ehps_0a42").mkdir()                 # the old flat layout
+    kernel._prune_jit_caches(tmp_path, keys[3])                    # exists: no change
+    assert len(list(tmp_path.iterdir())) == 13
+    kernel._prune_jit_caches(tmp_path, "f" * 20)                   # new
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == keys[12 - (kernel.KEPT_LIBRARIES - 1):]
+
+
 def test_a_library_that_cannot_be_built_falls_back_to_the_jit(tmp_path):
     blocker = tmp_path / "not_a_dir"
     blocker.write_text("")

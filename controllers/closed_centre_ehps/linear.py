@@ -29,6 +29,7 @@ from rig.outputs import save_figure
 from rig.units import BAR
 from rig_controllers.closed_centre_ehps import valve as cc_valve
 from rig_controllers.closed_centre_ehps.pressure import pressure_loop_gain
+from rig_plant_models.oil import viscosity_ratio
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,8 @@ class SteeringLoopModel:
         self.kt = p.mechanics.torsion_bar_stiffness_nm_per_rad
         self.rt = p.mechanics.gear_ratio_rad_per_m
         self.m = p.mechanics.rack_mass_kg
-        self.b_rw = p.mechanics.rack_damping_ns_per_m
+        # the rack's film damping at the oil's temperature, as the plant has it
+        self.b_rw = p.mechanics.rack_damping_ns_per_m * viscosity_ratio(p.oil)
         self.c_rw = p.tyre.stiffness_n_per_m
         # the scenario's vehicle, where it drives one: its rack force is the load term
         from rig_controllers.closed_centre_ehps import vehicle_model

@@ -42,6 +42,7 @@ from rig_plant_models.oil import (
     OilSection,
     SuctionValveSection,
     check_oil,
+    check_suction_valve,
     viscosity_ratio,
     wall_bulk_modulus,
 )
@@ -172,6 +173,8 @@ def check(setup):
     """Cross-field sense of this article's plant against the rest of the setup."""
     p = setup.plant
     check_oil(setup, p.oil)
+    check_suction_valve(setup, p.oil, p.suction_valve, p.hydraulics.tank_pressure_pa,
+                        ("hydraulics", "tank_pressure_pa"))
     try:
         wall_bulk_modulus(p.oil, p.hydraulics.bulk_modulus_pa, WORKING_PRESSURE_PA)
     except ValueError as exc:

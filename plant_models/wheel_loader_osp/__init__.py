@@ -29,6 +29,7 @@ from rig_plant_models.oil import (
     OilSection,
     SuctionValveSection,
     check_oil,
+    check_suction_valve,
     viscosity_ratio,
     wall_bulk_modulus,
 )
@@ -185,6 +186,8 @@ MEASURES = {
 def check(setup):
     p = setup.plant
     check_oil(setup, p.oil)
+    check_suction_valve(setup, p.oil, p.suction_valve, p.fluid.tank_pressure_pa,
+                        ("fluid", "tank_pressure_pa"))
     try:
         wall_bulk_modulus(p.oil, p.fluid.bulk_modulus_pa, WORKING_PRESSURE_PA)
     except ValueError as exc:
