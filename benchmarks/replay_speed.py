@@ -12,9 +12,11 @@ For this tree and (with --baseline COMMIT) a checkout of that commit, it prints:
 
     .venv/bin/python benchmarks/replay_speed.py [--repeats 5] [--baseline COMMIT ...]
 
-The trees' whole-process runs are taken in turn (each baseline, then this tree, and again),
-so that a slow phase of the machine weighs on every tree alike; the last columns give this
-tree's figure over each baseline's.
+The trees' runs are taken in turn (each baseline, then this tree, and again), so that a
+slow phase of the machine weighs on every tree alike: the whole-process ones, and the
+in-process ones a process a round and tree (one warm replay each; their figures the median
+over the rounds of each round's p50 and p99); the last columns give this tree's figure over
+each baseline's.
 
 The processes it starts write and use Python's bytecode cache, as a user's do, even where
 PYTHONDONTWRITEBYTECODE is set (compiling every module from source each time costs about
@@ -132,14 +134,22 @@ def measure(trees, tmp, repeats):
             for label, tree in trees.items():
                 walls[label][key].append(whole_process_once(tree, tree_files(tree)[1],
                                                             tmp / f"{key}.mcap", sets))
+    # the in-process replays in turn too, a process of one warm replay a round and tree:
+    # run tree after tree, a slow phase of the machine fell on one of them (a tree's figure
+    # moved by a third from one run of this script to the next)
+    rounds = {label: [] for label in trees}
+    for i in range(repeats):
+        print(f"in-process replays, round {i + 1} of {repeats}", file=sys.stderr)
+        for label, tree in trees.items():
+            bench, scen = tree_files(tree)
+            r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
+                                str(tmp / "in"), "1"], cwd=tree,
+                               env=child_env(tree), check=True, capture_output=True, text=True)
+            rounds[label].append(json.loads(r.stdout.strip().splitlines()[-1]))
     results = {}
-    for label, tree in trees.items():
-        print(f"[{label}] in-process replays", file=sys.stderr)
-        bench, scen = tree_files(tree)
-        r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
-                            str(tmp / "in"), str(repeats)], cwd=tree,
-                           env=child_env(tree), check=True, capture_output=True, text=True)
-        figures = json.loads(r.stdout.strip().splitlines()[-1])
+    for label in trees:
+        figures = {key: statistics.median(f[key] for f in rounds[label])
+                   for key in rounds[label][0]}
         whole = {key: (seconds / statistics.median(walls[label][key]) if seconds
                        else statistics.median(walls[label][key]))
                  for key, _, seconds in WHOLE}
