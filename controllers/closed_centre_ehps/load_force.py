@@ -1,11 +1,12 @@
 """Load-cylinder force controller: spring tyre model and a lead-lag on the force error.
 
 F_ref = -C_rw * x_rw (the spring of eq 2, here produced by the load cylinder), or the
-vehicle-tyre model's rack force (vehicle_tyre.py) where the scenario drives a vehicle; the force
-error drives the load servo valve through K_f*(1 + 1/(T_i s))*(T_z s + 1)/(T_p s + 1).
-The valve-to-force path is an integrator (flow into the cylinder's hydraulic capacitance),
-so the proportional part sets the crossover; the integral removes the force error caused by
-rack motion. Output: load-valve spool reference, a fraction of rated stroke in [-1, 1].
+vehicle-tyre model's rack force (rig_controllers.vehicle_tyre) where the scenario drives a
+vehicle; the force error drives the load servo valve through
+K_f*(1 + 1/(T_i s))*(T_z s + 1)/(T_p s + 1). The valve-to-force path is an integrator
+(flow into the cylinder's hydraulic capacitance), so the proportional part sets the
+crossover; the integral removes the force error caused by rack motion. Output: load-valve
+spool reference, a fraction of rated stroke in [-1, 1].
 
 The class is the controller's design (constants, state at reset); `load_force_step` is its
 per-sample law, compiled into the rig controller's kernel (controllers/closed_centre_ehps/rig_controller.py).
