@@ -144,6 +144,17 @@ def suction_valve_flow(area_m2, p_tank, p_port, cracking_pa, cq, rho, p_transiti
 
 
 @compiled
+def with_suction_valve(x, ledger, q_port, g_port, area_m2, p_tank, p_port, cracking_pa, cq, rho,
+                       p_transition_pa, dt):
+    """A port's net inflow and flow-pressure coefficient (q_port, g_port) with its
+    anti-cavitation valve's (suction_valve_flow) added, and the valve's oil booked in the
+    kernel's ledger slot x[ledger]: a cylinder's port as the plants wire it."""
+    q, g = suction_valve_flow(area_m2, p_tank, p_port, cracking_pa, cq, rho, p_transition_pa)
+    x[ledger] += dt * q
+    return q_port + q, g_port + g
+
+
+@compiled
 def ramp_area(angle, opening, full, area):
     """A metering edge against |angle| (both directions alike): closed up to `opening`,
     linear to `area` at `full`, constant beyond."""

@@ -65,7 +65,8 @@ def kinematic_viscosity_m2_s(oil):
 
 
 def viscosity_ratio(oil, reference_c=40.0):
-    """nu(T) / nu(reference_c): what a laminar leakage given at reference_c divides by."""
+    """nu(T) / nu(reference_c): what a laminar leakage given at reference_c divides by, and
+    an oil film's damping given there multiplies by."""
     return kinematic_viscosity_m2_s(oil) / walther_viscosity_m2_s(
         reference_c, oil.viscosity_40c_cst * 1e-6, oil.viscosity_100c_cst * 1e-6)
 

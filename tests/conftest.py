@@ -99,3 +99,12 @@ def pytest_terminal_summary(terminalreporter):
             f"adversarial inputs: {TRIED['cases']} tried, {TRIED['refused_cleanly']} refused "
             f"cleanly, {TRIED['accepted']} generated ones harmless and run, {broke} broke the "
             f"promise")
+
+
+def eq7_as_printed(p, beta0, a, n, p0):
+    """The end-stop paper's eq 7 as it prints it, in NumPy (p absolute): the tests' own
+    evaluation, beside rig_plant_models.hydraulics.effective_bulk_modulus."""
+    import numpy as np
+    e = np.exp((p0 - p) / beta0)
+    return ((1 - a) * e + a * (p0 / p) ** (1 / n)) \
+        / ((1 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1) / n))

@@ -17,7 +17,7 @@ from rig_plant_models.closed_centre_ehps.steering_rig import (
     State,
     SteeringRigPlant,
 )
-from tests.conftest import make_setup
+from tests.conftest import eq7_as_printed, make_setup
 
 DT = 1e-3
 
@@ -129,11 +129,8 @@ def test_a_chamber_drawn_below_tank_fills_through_its_suction_valve_at_its_crack
                 before = plant.state[pressure]
                 plant.step(cmd, 0.0, 0.0, 1)
                 after, xr = plant.state[pressure], plant.state[State.X_RW]
-                b0, a, n, atm = (p.oil_bulk_modulus_pa, p.air_fraction, p.air_exponent,
-                                 p.atmospheric_pressure_pa)
-                e = math.exp((atm - before) / b0)
-                eq7 = ((1 - a) * e + a * (atm / before) ** (1 / n)) / (
-                    (1 - a) / b0 * e + a / (n * atm) * (atm / before) ** ((n + 1) / n))
+                eq7 = eq7_as_printed(before, p.oil_bulk_modulus_pa, p.air_fraction,
+                                     p.air_exponent, p.atmospheric_pressure_pa)
                 beta = 1.0 / (1.0 / eq7 + 1.0 / p.wall_bulk_modulus_pa)
                 stored += (p.chamber_volume_m3 + sign * p.piston_area_m2 * xr) / beta \
                     * (after - before)
@@ -168,10 +165,8 @@ def test_the_rig_s_oil_sets_its_moduli_its_damping_and_its_pressures():
     atm = oil.atmospheric_pressure_pa
     assert (p.supply_pressure_pa, p.tank_pressure_pa) == (atm + h.supply_pressure_pa,
                                                           atm + h.tank_pressure_pa)
-    pa, b0, a, n = atm + 50.0e5, oil.bulk_modulus_pa, oil.air_fraction, oil.air_exponent
-    e = math.exp((atm - pa) / b0)
-    eq7 = ((1 - a) * e + a * (atm / pa) ** (1 / n)) / (
-        (1 - a) / b0 * e + a / (n * atm) * (atm / pa) ** ((n + 1) / n))
+    eq7 = eq7_as_printed(atm + 50.0e5, oil.bulk_modulus_pa, oil.air_fraction,
+                         oil.air_exponent, atm)
     assert 1.0 / (1.0 / eq7 + 1.0 / p.wall_bulk_modulus_pa) == pytest.approx(
         h.bulk_modulus_pa, rel=1e-9)
     assert p.rack_damping_ns_per_m == setup.plant.mechanics.rack_damping_ns_per_m

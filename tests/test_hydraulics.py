@@ -26,6 +26,7 @@ from rig_plant_models.hydraulics import (
     volume_step,
     walther_viscosity_m2_s,
 )
+from tests.conftest import eq7_as_printed
 
 CQ, RHO, PTR = 0.67, 870.0, 2.0e5
 AREA = 1.0e-6
@@ -297,13 +298,6 @@ def test_no_pressure_below_zero_absolute_in_any_article(article_replays, article
         assert lowest >= LOWEST_PA[article] - 1e-6, f"{f}: {lowest / 1e5:.2f} bar"
 
 
-def eq7(p, beta0, a, n, p0):
-    """The end-stop paper's eq 7 as printed, in NumPy."""
-    e = np.exp((p0 - p) / beta0)
-    return ((1 - a) * e + a * (p0 / p) ** (1 / n)) / \
-        ((1 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1) / n))
-
-
 def test_the_effective_bulk_modulus_is_eq_7():
     """Against eq 7 evaluated here over 1-300 bar (absolute), at 0.1 and 1 % of air; its
     limits: the oil's own modulus without air, oil and air compliances in series at p0,
@@ -313,7 +307,7 @@ def test_the_effective_bulk_modulus_is_eq_7():
     p = np.geomspace(1.0e5, 3.0e7, 60)
     for a in (0.001, 0.01):
         got = np.array([effective_bulk_modulus(x, b0, a, n, p0) for x in p])
-        assert np.allclose(got, eq7(p, b0, a, n, p0), rtol=1e-12)
+        assert np.allclose(got, eq7_as_printed(p, b0, a, n, p0), rtol=1e-12)
         assert np.all(np.diff(got) > 0) and got[-1] > 0.9 * b0
         # at p0 oil and air compliances in series, 1/beta = (1-a)/b0 + a/(n p0)
         assert got[0] == pytest.approx(1.0 / ((1 - a) / b0 + a / (n * p0)), rel=1e-12)

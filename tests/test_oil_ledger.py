@@ -34,6 +34,7 @@ import pytest
 
 from rig.config import SHIPPED_CONFIG, RigSetup, default_scenario, parse_overrides
 from rig.sim.replay import replay
+from tests.conftest import eq7_as_printed
 
 ROUNDING = 1e-9          # of the oil through a volume: sums of ~1e5 terms in float64
 
@@ -160,7 +161,7 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
 
     def beta(pressure):
         """eq 7's oil at each substep's start pressure (absolute), in series with the wall"""
-        oil = beta_eff_eq7(np.maximum(x[:, pressure][:-1], 1.0e3), q.oil_bulk_modulus_pa,
+        oil = eq7_as_printed(np.maximum(x[:, pressure][:-1], 1.0e3), q.oil_bulk_modulus_pa,
                            q.air_fraction, q.air_exponent, q.atmospheric_pressure_pa)
         return 1.0 / (1.0 / oil + 1.0 / q.wall_bulk_modulus_pa)
 
@@ -216,13 +217,6 @@ def test_the_closed_centre_rig_keeps_its_oil(monkeypatch, tmp_path, mode):
 # --- the asymmetric steering unit at its end stop ------------------------------------------
 
 
-def beta_eff_eq7(p, beta0, a, n, p0):
-    """The paper's eq 7, as it prints it."""
-    e = np.exp((p0 - p) / beta0)
-    return ((1 - a) * e + a * (p0 / p) ** (1 / n)) \
-        / ((1 - a) / beta0 * e + a / (n * p0) * (p0 / p) ** ((n + 1) / n))
-
-
 def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
     """The fill from tank pressure, the step onto the end stop and 0.3 s of the hold (its
     2 us substep makes the whole 3.5 s a few million substeps)."""
@@ -255,7 +249,7 @@ def test_the_end_stop_unit_keeps_its_oil(monkeypatch, tmp_path):
     for pressure, (ports, volume, ledger) in volumes.items():
         p = x[:, pressure]
         assert p.min() > 1.0e3            # above the kernel's floor of eq 7 (p = 0 divides)
-        beta = beta_eff_eq7(p[:-1], q[Param.BETA0], q[Param.AIR_FRACTION], q[Param.AIR_EXPONENT],
+        beta = eq7_as_printed(p[:-1], q[Param.BETA0], q[Param.AIR_FRACTION], q[Param.AIR_EXPONENT],
                             q[Param.P_ATM])
         storage = stored_by_substep(x, pressure, np.full(len(p), q[volume]), beta)
         check_volume(State(pressure).name, x, pressure, ports, ledger, 0.0, storage, q[Param.DT],
@@ -322,7 +316,7 @@ def test_the_wheel_loader_keeps_its_oil(monkeypatch, tmp_path):
         name = ledger[pressure]
         p = x[:, pressure]
         # eq 7's oil at each substep's start pressure (absolute), in series with the wall
-        oil = beta_eff_eq7(np.maximum(p[:-1], 1.0e3), q[Param.OIL_BULK_MODULUS],
+        oil = eq7_as_printed(np.maximum(p[:-1], 1.0e3), q[Param.OIL_BULK_MODULUS],
                            q[Param.AIR_FRACTION], q[Param.AIR_EXPONENT], q[Param.P_ATM])
         beta = 1.0 / (1.0 / oil + 1.0 / q[Param.WALL_BULK_MODULUS])
         *_, cavitated = check_volume(name, x, pressure, ports, getattr(Ledger, f"STORED_{name}"),

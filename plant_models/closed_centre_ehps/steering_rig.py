@@ -38,7 +38,7 @@ from rig_plant_models.hydraulics import (
     open_centre_area,
     orifice_flow,
     spool_transition,
-    suction_valve_flow,
+    with_suction_valve,
 )
 
 # --- state and output layouts -----------------------------------------------------------------
@@ -402,16 +402,11 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
         x[Ledger.OIL_SOURCE_TO_LEFT] += dt * q3
         x[Ledger.OIL_LEFT_TO_TANK] += dt * q4
         # the chambers' anti-cavitation valves, from tank
-        qs, gs = suction_valve_flow(p[Param.SUCTION_AREA_M2], pt, pr, p[Param.SUCTION_CRACKING_PA],
-                                    cq, rho, ptr)
-        q_r += qs
-        g_r += gs
-        x[Ledger.OIL_TANK_TO_RIGHT] += dt * qs
-        qs, gs = suction_valve_flow(p[Param.SUCTION_AREA_M2], pt, pl, p[Param.SUCTION_CRACKING_PA],
-                                    cq, rho, ptr)
-        q_l += qs
-        g_l += gs
-        x[Ledger.OIL_TANK_TO_LEFT] += dt * qs
+        sa, sc = p[Param.SUCTION_AREA_M2], p[Param.SUCTION_CRACKING_PA]
+        q_r, g_r = with_suction_valve(x, Ledger.OIL_TANK_TO_RIGHT, q_r, g_r, sa, pt, pr, sc, cq,
+                                      rho, ptr, dt)
+        q_l, g_l = with_suction_valve(x, Ledger.OIL_TANK_TO_LEFT, q_l, g_l, sa, pt, pl, sc, cq,
+                                      rho, ptr, dt)
         # eq 11 per chamber, its modulus eq 7's at its pressure
         kept_volume_step(x, State.P_RIGHT, Ledger.STORED_RIGHT, q_r, g_r, dt,
                          oil_volume_gain(pr, v_right, dt, b0, air, nx, p0, wall))

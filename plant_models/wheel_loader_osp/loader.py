@@ -40,7 +40,7 @@ from rig_plant_models.hydraulics import (
     ramp_area,
     smooth_coulomb,
     spool_transition,
-    suction_valve_flow,
+    with_suction_valve,
 )
 
 # --- parameters ------------------------------------------------------------------------------
@@ -473,16 +473,11 @@ def loader_advance(x, p, ehi_cmd, theta_ref, omega_ref, n_sub, y):
         length = length_new
 
         # --- the OSP's anti-cavitation valves: tank into a cylinder port drawn below it ----
-        q, g = suction_valve_flow(p[Param.SUCTION_AREA], pt, pr, p[Param.SUCTION_CRACKING],
-                                  cq, rho, ptr)
-        q_r += q
-        g_r += g
-        x[Ledger.OIL_TANK_TO_RIGHT] += dt * q
-        q, g = suction_valve_flow(p[Param.SUCTION_AREA], pt, pl, p[Param.SUCTION_CRACKING],
-                                  cq, rho, ptr)
-        q_l += q
-        g_l += g
-        x[Ledger.OIL_TANK_TO_LEFT] += dt * q
+        sa, sc = p[Param.SUCTION_AREA], p[Param.SUCTION_CRACKING]
+        q_r, g_r = with_suction_valve(x, Ledger.OIL_TANK_TO_RIGHT, q_r, g_r, sa, pt, pr, sc, cq,
+                                      rho, ptr, dt)
+        q_l, g_l = with_suction_valve(x, Ledger.OIL_TANK_TO_LEFT, q_l, g_l, sa, pt, pl, sc, cq,
+                                      rho, ptr, dt)
 
         # --- volumes: each at its own pressure's bulk modulus (eq 7 with the wall) ----------
         kept_volume_step(x, State.P_PUMP, Ledger.STORED_PUMP, q_pp, g_pp, dt,
