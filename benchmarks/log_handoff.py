@@ -6,7 +6,7 @@ record() + poll() timed.
     .venv/bin/python benchmarks/log_handoff.py [--cycles 20000] [--rounds 3]
 
 Prints the per-cycle cost's p50, p99, p99.9 and max (medians over the rounds) and the
-cycles over 50 us, beside the hand-off as it was (a whole batch made JSON in the cycle that
+cycles over 50 us, beside the hand-off as it was (a whole batch packed in the cycle that
 fills it), in alternating rounds. The worst cycle is the figure that matters: it is what the hand-off adds
 to the loop's worst compute. No pass/fail: the machine stalls at random.
 """
@@ -61,7 +61,7 @@ def captured_cycles(seconds=2.0):
 
 
 def whole_batch_log():
-    """The hand-off as it was: records appended as they come, and a full batch made JSON in
+    """The hand-off as it was: records appended as they come, and a full batch packed in
     the one cycle that fills it (the reference this benchmark compares with)."""
     from rig.logs.handoff import frame
     from rig.logs.writer import McapLog

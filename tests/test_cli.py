@@ -253,32 +253,40 @@ def test_batches_keep_their_values_and_a_cut_one_is_the_end():
 
     import numpy as np
 
-    from rig.logs.handoff import frame, read_frame
+    from rig.logs.handoff import batch_frame, frame, pack_records, read_frame
     rng = np.random.default_rng(3)
     floats = [float(v) for v in rng.standard_normal(200) * 10.0 ** rng.integers(-12, 12, 200)]
     plain = [(0, 5, tuple(floats) + (1, -0.0, 1e-300, "x", True, None)),
              (1, 6, ([(0x101, "ab", True, "")],))]
-    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25), float("nan")))]
-    unjsonable = [(0, 8, (b"\x01", {1, 2}))]
-    heads = [frame(x)[0][:1] for x in (plain, odd, unjsonable, None)]
-    assert heads == [b"J", b"J", b"P", b"P"]
-    stream = io.BytesIO(b"".join(frame(plain) + frame(odd) + frame(unjsonable) + frame(None)))
+    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25), float("nan"), np.bool_(1)))]
+    unpackable = [(0, 8, (2 ** 70, "x"))]
+    heads = [frame(x)[0][:1] for x in (plain, odd, unpackable, None)]
+    assert heads == [b"M", b"M", b"P", b"P"]
+    stream = io.BytesIO(b"".join(frame(plain) + frame(odd) + frame(unpackable) + frame(None)))
     got = read_frame(stream)
-    # JSON gives tuples back as lists; every double comes back bit for bit, -0.0 included
+    # tuples come back as lists; every double bit for bit, -0.0 included
     assert [(i, t, list(v)) for i, t, v in got[:1]] == [(0, 5, list(plain[0][2]))]
     assert struct.pack(f"<{len(floats)}d", *got[0][2][:len(floats)]) == \
         struct.pack(f"<{len(floats)}d", *floats)
     assert math.copysign(1.0, got[0][2][len(floats) + 1]) == -1.0
     assert got[1] == [1, 6, [[[0x101, "ab", True, ""]]]]
     got = read_frame(stream)
-    assert got[0][2][:3] == [3, 0.5, 0.25] and got[0][2][3] is None    # NaN: null, as logged
-    assert read_frame(stream) == unjsonable
+    # NumPy scalars as the Python numbers they hold; NaN as itself (CDR writes it so)
+    assert got[0][2][:3] == [3, 0.5, 0.25] and math.isnan(got[0][2][3])
+    assert got[0][2][4] is True
+    assert read_frame(stream) == unpackable
     assert read_frame(stream) is None
     with pytest.raises(EOFError):
         read_frame(stream)
     cut = b"".join(frame(plain))[:-3]                  # a parent killed mid-write
     with pytest.raises(EOFError):
         read_frame(io.BytesIO(cut))
+    # a batch of cycles of every array-head size (1, 3 and 5 bytes in MessagePack)
+    cycles = [[(k, j, (float(j),)) for j in range(n)] for k, n in
+              enumerate((1, 15, 16, 300, 65535, 65536))]
+    head, body = batch_frame([pack_records(c) for c in cycles], sum(map(len, cycles)))
+    assert read_frame(io.BytesIO(head + body)) == \
+        [[i, t, list(v)] for c in cycles for i, t, v in c]
 
 
 def test_console_script_prints_one_line_no_traceback(tmp_path):

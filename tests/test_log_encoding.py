@@ -2,7 +2,8 @@
 logged in JSON and in CDR reads back to the same payloads, an independent CDR decoder
 (mcap-ros2-support, ROS 2's message definitions) reads the rig's messages to the same
 values, inspect and the CSV export give the same tables, and hostile CDR (a short message,
-a nested definition) is counted or listed, never a crash."""
+a nested definition) is counted or listed, never a crash. The JSON encoding's messages are
+the objects their fields say, every double read back bit for bit by Python's own json."""
 import math
 import struct
 import subprocess
@@ -133,3 +134,72 @@ def test_hostile_cdr_in_a_log_is_counted_or_listed(tmp_path):
     assert not log.channels["/nested"].decodable and log.channels["/nested"].count == 1
     r = subprocess.run([RIG, "inspect", str(path)], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0 and "/nested" in r.stdout and "not decoded" in r.stdout, r.stderr
+
+
+@pytest.mark.parametrize("encoding", ["json", "cdr"])
+def test_a_non_finite_value_is_logged_not_the_end_of_the_log(tmp_path, encoding):
+    """A NaN or an infinity in a record (a sensor's decode gone wrong, a diverged state):
+    the log keeps it and every record after it. CDR carries the double as it is; JSON, which
+    has no such number, writes null. (The hand-off once turned a NaN into null on the way,
+    and CDR's packing of the null ended the writer, the log lost to its first chunk.)"""
+    from mcap.reader import make_reader
+
+    from rig.config.tables import LogSection
+    from rig.logs.channel import Channel
+    from rig.logs.writer import McapLog
+    path = tmp_path / f"{encoding}.mcap"
+    odd = [float("nan"), float("inf"), -float("inf")]
+    with McapLog(path, [Channel("/x", ("i", "v"), ("integer", "number"))], {},
+                 LogSection(encoding=encoding), batch_records=4) as log:
+        for i in range(10):
+            log.record(0, i, (i, odd[i - 3] if 3 <= i < 6 else i / 2))
+            log.poll()
+    with open(path, "rb") as fh:
+        data = [m.data for _, _, m in make_reader(fh).iter_messages()]
+    assert len(data) == 10
+    if encoding == "cdr":
+        values = [struct.unpack("<qd", d[4:])[1] for d in data]
+        assert math.isnan(values[3]) and values[4:6] == [math.inf, -math.inf]
+    else:
+        assert data[3] == b'{"i":3,"v":null}' and data[5] == b'{"i":5,"v":null}'
+    rows = read_log(path).channels["/x"].payloads
+    assert [r["i"] for r in rows] == list(range(10))
+    assert [rows[i]["v"] for i in (0, 6, 9)] == [0.0, 3.0, 4.5]
+
+
+def test_json_messages_are_their_fields_in_order_and_every_double_exact():
+    """Each message is the JSON object of its channel's fields in their order (any field
+    name, not only identifiers), read back by Python's own json module: every double bit for
+    bit, in the digits of Python's repr (the shortest that read back); ints as ints, NaN and infinities as
+    null, NumPy scalars as the numbers they hold; a channel of items as a list of objects."""
+    import json
+    import re
+
+    import numpy as np
+
+    from rig.logs.channel import Channel
+    rng = np.random.default_rng(11)
+    doubles = [float(v) for v in rng.standard_normal(3000) * 10.0 ** rng.integers(-30, 30, 3000)]
+    doubles += [0.0, -0.0, 5e-324, 1.7976931348623157e308, 1e16, 1e22, 1.5e-5, 9e-6, 1e-4]
+    fields = ("a b", "class", "1x", "v")
+
+    def digits(text):           # the significant digits, without sign, point or exponent
+        return text.lstrip("-").lower().split("e")[0].replace(".", "").strip("0")
+    enc = Channel("/t", fields).encoder("json")
+    for v in doubles:
+        data = enc((7, np.float64(v), np.int32(-3), v))
+        pairs = json.loads(data, object_pairs_hook=lambda p: p)
+        assert [k for k, _ in pairs] == list(fields)
+        assert pairs[0][1] == 7 and type(pairs[0][1]) is int and pairs[2][1] == -3
+        assert struct.pack("<dd", pairs[1][1], pairs[3][1]) == struct.pack("<dd", v, v)
+        text = re.fullmatch(rb'\{"a b":7,"class":(\S+),"1x":-3,"v":(\S+)\}', data)
+        assert text and text[1] == text[2] and digits(text[2].decode()) == digits(repr(v)), data
+    assert enc((None, math.nan, math.inf, True)) == \
+        b'{"a b":null,"class":null,"1x":null,"v":true}'
+    with pytest.raises(TypeError):
+        enc((1.0, 2.0, 3.0))                    # a value short: no message without a field
+    items = Channel("/c", ("items",), item_fields=("id", "data", "ok"),
+                    item_types=("integer", "string", "boolean")).encoder("json")
+    assert json.loads(items(([(0x101, "ab\"\n", True), (7, "", False)],))) == \
+        {"items": [{"id": 257, "data": 'ab"\n', "ok": True},
+                   {"id": 7, "data": "", "ok": False}]}

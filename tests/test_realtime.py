@@ -120,18 +120,21 @@ def test_the_hand_off_never_blocks_and_writes_a_bounded_amount_per_call(tmp_path
     assert [r["i"] for r in rows] == list(range(n))
 
 
-def test_a_record_json_cannot_hold_goes_pickled_in_its_place(tmp_path):
-    """A value the hand-off's JSON refuses (a Decimal, which the payload's encoder writes
-    as a float) goes pickled and does not reorder the records."""
+def test_a_record_the_hand_off_cannot_pack_goes_pickled_in_its_place(tmp_path):
+    """A value MessagePack refuses (an int of 70 bits, which the payload's JSON writes as
+    it is) goes pickled and does not reorder the records; a Decimal and a Fraction are
+    written as floats, as the payload's encoder always wrote them."""
     from decimal import Decimal
+    from fractions import Fraction
     chan = channel_mod.Channel("/x", ("i", "v"))
+    odd = {3: Decimal("0.5"), 5: 2 ** 70, 7: Fraction(1, 4)}
     with rl.McapLog(tmp_path / "p.mcap", [chan], {}, batch_records=4) as log:
         for i in range(10):
-            log.record(0, i, (i, Decimal("0.5") if i == 5 else i))
+            log.record(0, i, (i, odd.get(i, i)))
             log.poll()
     rows = read_log(tmp_path / "p.mcap").channels["/x"].payloads
     assert [r["i"] for r in rows] == list(range(10))
-    assert rows[5]["v"] == 0.5 and rows[6]["v"] == 6
+    assert [r["v"] for r in rows] == [0, 1, 2, 0.5, 4, 2 ** 70, 6, 0.25, 8, 9]
 
 
 class FakeTime:

@@ -351,7 +351,8 @@ def test_the_writer_compresses_its_chunks_at_its_own_level(tmp_path):
 
 def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
     """The log writer's add_batch reaches into mcap's Writer: the same messages written
-    with mcap's add_message and with it give byte-identical files."""
+    with mcap's add_message and with it give byte-identical files, channel 0's written a
+    second time on another channel as the events are (as foxglove.Log)."""
     from mcap.writer import CompressionType
 
     from rig.logs.writer_process import fast_writer_class
@@ -360,6 +361,9 @@ def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
     msgs = [(int(rng.integers(0, 3)), 1_000_000 * k + int(rng.integers(0, 999)),
              bytes(rng.integers(0, 256, int(rng.integers(0, 300))).astype(np.uint8)))
             for k in range(20000)]
+
+    def again(log_ns, data):
+        return b"again %d " % log_ns + data[:7]
     paths = []
     for fast in (False, True):
         path = tmp_path / f"{fast}.mcap"
@@ -368,21 +372,27 @@ def test_fast_message_path_writes_the_same_bytes_as_mcaps_own(tmp_path):
             w.start(profile="", library="test")
             sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
             ids = [w.register_channel(topic=f"/t{i}", message_encoding="json", schema_id=sid)
-                   for i in range(3)]
+                   for i in range(4)]
             if fast:
-                seq = [0, 0, 0]
+                seq = [0, 0, 0, 0]
+                also = (0, 3, ids[3], again)
                 for start in range(0, len(msgs), 777):      # batches across chunk ends
                     w.add_batch([(c, t, data) for c, t, data in msgs[start:start + 777]],
-                                ids, [bytes] * 3, seq)
+                                ids[:3], [bytes] * 3, seq, also=also)
                 w.flush()                                   # a chunk ended by flush too
-                w.add_batch([(1, 5, b"late")], ids, [bytes] * 3, seq)
-                assert seq == [sum(c == i for c, _, _ in msgs) + (i == 1) for i in range(3)]
+                w.add_batch([(1, 5, b"late")], ids[:3], [bytes] * 3, seq, also=also)
+                assert seq[:3] == [sum(c == i for c, _, _ in msgs) + (i == 1) for i in range(3)]
+                assert seq[3] == seq[0]
             else:
-                seq = [0, 0, 0]
+                seq = [0, 0, 0, 0]
                 for c, t, data in msgs:
                     seq[c] += 1
                     w.add_message(channel_id=ids[c], log_time=t, publish_time=t, data=data,
                                   sequence=seq[c])
+                    if c == 0:
+                        seq[3] += 1
+                        w.add_message(channel_id=ids[3], log_time=t, publish_time=t,
+                                      data=again(t, data), sequence=seq[3])
                 w.flush()
                 w.add_message(channel_id=ids[1], log_time=5, publish_time=5, data=b"late",
                               sequence=seq[1] + 1)

@@ -6,12 +6,34 @@ import re
 import struct
 from dataclasses import dataclass
 
-import orjson
+import msgspec
 
 ROS2_TYPES = {"number": ("float64", "d"), "integer": ("int64", "q")}
 
 
-_json_dumps, _JSON_OPTION = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
+def plain(obj):
+    """What msgspec's encoders write for an object they do not know: a NumPy scalar or array
+    as the Python number, bool or list it holds (as orjson's OPT_SERIALIZE_NUMPY did), any
+    other object as float(obj) (a Fraction); TypeError or ValueError where it has none."""
+    if type(obj).__module__ == "numpy":     # NumPy unimported: the writer's process has none
+        return obj.tolist()
+    return float(obj)
+
+
+# a message's JSON: a msgspec Struct a record, written in one call. Against a dict built
+# per record and orjson it takes 0.55-0.6 of the time (benchmarks/log_writer.py, "message
+# JSON"); the bytes are the same but for a positive exponent's sign (Channel.encoder)
+_MESSAGE_JSON = msgspec.json.Encoder(enc_hook=plain, decimal_format="number")
+
+
+def _record_struct(name, fields):
+    """A msgspec Struct type whose instances write as the JSON object of `fields`, in their
+    order. Its attributes are f0, f1, ... (a field name need not be an identifier)."""
+    return msgspec.defstruct(re.sub(r"\W", "_", name) or "record",
+                             [f"f{i}" for i in range(len(fields))],
+                             rename={f"f{i}": f for i, f in enumerate(fields)})
+
+
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 ENCODINGS = ("json", "cdr")
@@ -82,11 +104,13 @@ class Channel:
         """A function values -> message bytes for this channel in a log of `encoding`: CDR
         (see the module docstring; an integer field takes the value as the int it is, a
         NumPy scalar or a float; a non-finite float is packed as it is) where the channel is
-        binary, else JSON: orjson, compact, strict JSON
-        (a non-finite number is written as null; NumPy scalars as numbers). Its floats are
-        the shortest that read back to the same double, as Python's repr, but a small
-        exponent is not padded (9e-6, not 9e-06) and numbers from 1e-5 up to 1e-4 are
-        written in full (0.000036027, not 3.6027e-05): the same values to any JSON reader."""
+        binary, else JSON: compact, strict JSON (a non-finite number is written as null;
+        NumPy scalars as numbers), the fields in their order. Its floats are the shortest
+        that read back to the same double, as Python's repr, but an exponent is neither
+        padded nor signed when positive (9e-6, not 9e-06; 1e20, not 1e+20) and numbers from
+        1e-5 up to 1e-4 are written in full (0.000036027, not 3.6027e-05): the same values to
+        any JSON reader. Values as many as the fields: one more or fewer is a TypeError, not
+        a record with a field missing."""
         if encoding == "cdr" and self.binary:
             types = self.field_types
             pack = struct.Struct("<4s" + "".join(ROS2_TYPES[t][1] for t in types)).pack
@@ -100,13 +124,10 @@ class Channel:
                     values[i] = int(values[i])
                 return pack(CDR_LE, *values)
             return encode_cdr
-        dumps, option = _json_dumps, _JSON_OPTION
+        encode = _MESSAGE_JSON.encode
         if self.item_fields:
-            item_fields = self.item_fields
-
-            def encode_items(values):
-                return dumps({"items": [dict(zip(item_fields, it)) for it in values[0]]},
-                             option=option)
-            return encode_items
-        fields = self.fields
-        return lambda values: dumps(dict(zip(fields, values)), option=option, default=float)
+            item = _record_struct(self.topic + " item", self.item_fields)
+            items = _record_struct(self.topic, ("items",))
+            return lambda values: encode(items([item(*it) for it in values[0]]))
+        record = _record_struct(self.topic, self.fields)
+        return lambda values: encode(record(*values))

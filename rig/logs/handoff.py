@@ -1,31 +1,53 @@
 """The hand-off between the loop's process and the log writer's: a frame on the pipe is a
-tag and a length before the body (a batch of records as JSON, or the pickled set-up).
+tag and a length before the body (a batch of records as MessagePack, or the pickled set-up).
 """
 import pickle
 import struct
 
-import orjson
+import msgspec
 
-from rig.logs.channel import _JSON_OPTION, _json_dumps
+from rig.logs.channel import plain
 
 _FRAME_HEAD = struct.Struct("<cI")
+_ARRAY32 = struct.Struct(">BI")          # MessagePack's array head, its 32-bit form
+# MessagePack (msgspec): a double goes as its 8 bytes, never formatted nor parsed, so the
+# loop's side packs a cycle in half the time orjson took to write it as JSON, and the writer
+# reads it back without the float parsing; NumPy scalars as the numbers they hold, a
+# Decimal or Fraction as a float, a non-finite number as itself (the log's JSON writes it
+# null, CDR as it is)
+_PACK = msgspec.msgpack.Encoder(enc_hook=plain, decimal_format="number")
+_UNPACK = msgspec.msgpack.Decoder()
+UNPACKABLE = (TypeError, OverflowError, ValueError)   # what _PACK raises for a value it cannot hold
+
+
+def pack_records(records):
+    """A list of records as MessagePack, without its array head: parts of a batch that
+    `batch_frame` joins. Raises one of UNPACKABLE for a value MessagePack cannot hold (an
+    int of over 64 bits, an object with no float value)."""
+    body = _PACK.encode(records)
+    n = len(records)
+    return body[1 if n < 16 else 3 if n < 1 << 16 else 5:]
+
+
+def batch_frame(parts, n):
+    """(head, body) of the batch of the n records in `parts` (pack_records' outputs)."""
+    body = _ARRAY32.pack(0xDD, n) + b"".join(parts)
+    return _FRAME_HEAD.pack(b"M", len(body)), body
 
 
 def frame(obj):
     """obj as the writer reads it: (head, body), the head a tag and the body's length.
-    A batch of records goes as JSON (orjson: half pickle's cost here; its floats read back
-    to the same doubles, tuples as lists, a non-finite number as null, which is how the log
-    writes it anyway); anything else, or a batch with a value JSON cannot hold, pickled.
+    A batch of records (a list) goes as MessagePack: tuples come back as lists, every double
+    bit for bit; anything else, or a batch with a value MessagePack cannot hold, pickled.
     (marshal would cost a third of pickle's time, but it writes any object with a buffer,
     a NumPy scalar among them, as bytes, silently.)"""
     if type(obj) is list:
         try:
-            body, tag = _json_dumps(obj, option=_JSON_OPTION), b"J"
-        except TypeError:          # orjson.JSONEncodeError is one
-            body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
-    else:
-        body, tag = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), b"P"
-    return _FRAME_HEAD.pack(tag, len(body)), body
+            return batch_frame([pack_records(obj)], len(obj))
+        except UNPACKABLE:
+            pass
+    body = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    return _FRAME_HEAD.pack(b"P", len(body)), body
 
 
 def read_frame(stream):
@@ -35,9 +57,9 @@ def read_frame(stream):
         raise EOFError
     tag, n = _FRAME_HEAD.unpack(head)
     body = stream.read(n)
-    if len(body) < n or tag not in (b"J", b"P"):
+    if len(body) < n or tag not in (b"M", b"P"):
         raise EOFError
-    return orjson.loads(body) if tag == b"J" else pickle.loads(body)
+    return _UNPACK.decode(body) if tag == b"M" else pickle.loads(body)
 
 
 # what one record() or poll() writes to the pipe at most: a pipe write copies, 64 KiB about

@@ -1,9 +1,9 @@
 """MCAP log writer, kept off the loop's hot path in a process of its own.
 
 The loop hands each record over as (channel index, log time in ns, values); between cycles
-(`poll`) the cycle's records are made JSON in one call (a few microseconds), and a full
-batch (those cycles' JSON joined, behind a tag and its length: `frame`) goes through a pipe to
-the writer process, at most
+(`poll`) the cycle's records are packed (MessagePack) in one call (a microsecond or two), and
+a full batch (those cycles' parts joined, behind a tag and its length: `batch_frame`) goes
+through a pipe to the writer process, at most
 WRITE_PER_CALL bytes a call, so that no cycle pays for a whole batch. The writer writes MCAP
 chunks (zstd) and flushes the open chunk at least every `flush_interval_s` of wall time, so
 that a killed run loses little (what was in the pipe and the open chunk). It runs at normal
@@ -29,8 +29,8 @@ import sys
 from dataclasses import astuple
 from typing import Any
 
-from rig.logs.channel import _JSON_OPTION, ENCODINGS, _json_dumps
-from rig.logs.handoff import _FRAME_HEAD, WRITE_PER_CALL, frame
+from rig.logs.channel import ENCODINGS
+from rig.logs.handoff import UNPACKABLE, WRITE_PER_CALL, batch_frame, frame, pack_records
 from rig.logs.writer_process import STOP_SIGNALS, segment_path
 from rig.loop.realtime import place_helper
 
@@ -101,7 +101,7 @@ class McapLog:
         self._segment, self._done_bytes = 0, 0      # for size_bytes()
         self.channels = tuple(channels)
         self._cycle = []            # the records since the last poll
-        self._parts = []            # sealed records waiting for a batch: JSON, a cycle each
+        self._parts = []            # sealed records for a batch: packed, a cycle each
         self._waiting = 0           # how many records _parts holds
         self._batch_records = batch_records
         self._batch_limit = 4 * batch_records
@@ -242,31 +242,30 @@ class McapLog:
             self.flush()
 
     def _seal(self):
-        """Make the records since the last poll JSON, in one call (a cycle's records cost a
-        few microseconds), and keep them for the next batch. Records JSON cannot hold go
-        pickled, alone, after those before them."""
+        """Pack the records since the last poll, in one call (a cycle's records cost a
+        microsecond or two), and keep them for the next batch. Records MessagePack cannot
+        hold go pickled, alone, after those before them."""
         cycle, self._cycle = self._cycle, []
         try:
-            body = _json_dumps(cycle, option=_JSON_OPTION)
-        except TypeError:          # orjson.JSONEncodeError is one
+            part = pack_records(cycle)
+        except UNPACKABLE:
             self._queue_parts()
             self._send(cycle)
             return
-        self._parts.append(body[1:-1])
+        self._parts.append(part)
         self._waiting += len(cycle)
 
     def _queue_parts(self):
-        """Hand the sealed records over as one batch frame (their JSON joined)."""
+        """Hand the sealed records over as one batch frame (their parts joined)."""
         if self._parts:
-            parts, self._parts, self._waiting = self._parts, [], 0
-            body = b"[" + b",".join(parts) + b"]"
-            self._queue(_FRAME_HEAD.pack(b"J", len(body)), body)
+            parts, n, self._parts, self._waiting = self._parts, self._waiting, [], 0
+            self._queue(*batch_frame(parts, n))
 
     def poll(self, now_s=None):
         """Between cycles: seal the cycle's records; hand the waiting ones over if they fill
         a batch or (given the time now_s) the last hand-off is older than the flush
         interval; push at most WRITE_PER_CALL bytes of what waits for the pipe. Its cost is
-        bounded: one JSON call over one cycle's records, a join, one bounded write."""
+        bounded: one packing call over one cycle's records, a join, one bounded write."""
         if self._cycle:
             self._seal()
         if self._waiting >= self._batch_records:

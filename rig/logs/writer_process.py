@@ -73,6 +73,7 @@ def fast_writer_class():
             return zstandard.compress(data, level=ZSTD_LEVEL)
 
     head = struct.Struct("<BQHIQQ").pack
+    RECORD_HEAD = struct.calcsize("<BQHIQQ")           # opcode, length, channel, seq, 2 times
 
     class PackedMessageIndex(MessageIndex):
         def write(self, stream):
@@ -99,7 +100,9 @@ def fast_writer_class():
             limit = self._Writer__chunk_size
             indices = cb.message_indices
             buf = cb.record_writer._buffer
-            tell, write = buf.tell, buf.write
+            # the records go to the chunk's buffer in one write per batch (or per chunk),
+            # their offsets counted here: a record is its 31-byte head and its data
+            pos, parts = buf.tell(), []
             for idx, t_ns, values in batch:
                 data = encoders[idx](values)
                 seq = sequences[idx] + 1
@@ -109,11 +112,17 @@ def fast_writer_class():
                 if index is None:
                     index = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
                 log_ns = t_ns + offset_ns
-                index.records.append((log_ns, tell()))
-                write(head(0x05, 22 + len(data), cid, seq, log_ns, t_ns))
-                write(data)
+                index.records.append((log_ns, pos))
+                parts.append(head(0x05, 22 + len(data), cid, seq, log_ns, t_ns))
+                parts.append(data)
+                pos += RECORD_HEAD + len(data)
                 if publish is not None:
                     publish(idx, data, log_ns)
+                if pos > limit:             # a chunk ends where mcap's add_message ends it
+                    buf.write(b"".join(parts))
+                    self._Writer__finalize_chunk()
+                    buf = cb.record_writer._buffer       # a new buffer per chunk
+                    pos, parts = buf.tell(), []
                 if idx == also_idx:
                     extra = also_encode(log_ns, values)
                     sequences[also_slot] += 1
@@ -121,16 +130,19 @@ def fast_writer_class():
                     if index is None:
                         index = indices[also_cid] = PackedMessageIndex(channel_id=also_cid,
                                                                         records=[])
-                    index.records.append((log_ns, tell()))
-                    write(head(0x05, 22 + len(extra), also_cid, sequences[also_slot], log_ns,
-                               t_ns))
-                    write(extra)
+                    index.records.append((log_ns, pos))
+                    parts.append(head(0x05, 22 + len(extra), also_cid, sequences[also_slot],
+                                      log_ns, t_ns))
+                    parts.append(extra)
+                    pos += RECORD_HEAD + len(extra)
                     if publish is not None:
                         publish(also_slot, extra, log_ns)
-                if tell() > limit:
-                    self._Writer__finalize_chunk()
-                    buf = cb.record_writer._buffer       # a new buffer per chunk
-                    tell, write = buf.tell, buf.write
+                    if pos > limit:
+                        buf.write(b"".join(parts))
+                        self._Writer__finalize_chunk()
+                        buf = cb.record_writer._buffer
+                        pos, parts = buf.tell(), []
+            buf.write(b"".join(parts))
 
         def _Writer__finalize_chunk(self):
             cb = self._Writer__chunk_builder
