@@ -2,7 +2,7 @@
 it (a cycle's records as JSON through the pipe, each message's JSON a dict through orjson),
 in alternating rounds of one run.
 
-    .venv/bin/python benchmarks/log_writer.py [--seconds 2] [--rounds 7]
+    .venv/bin/python benchmarks/log_writer.py [--seconds 10] [--rounds 5]
 
 Replays the closed-centre default scenario once, keeps every record the loop handed to the
 log, and times, per cycle, as medians over the rounds:
@@ -10,18 +10,20 @@ log, and times, per cycle, as medians over the rounds:
 - seal: the loop's side packing a cycle's records for the pipe (McapLog.poll's work);
 - read: the writer taking a batch back from the pipe's bytes;
 - message JSON: every record through its channel's JSON encoder;
-- writer: the writer process's whole work, read and `add_batch` into an MCAP file in memory
-  (records, indexes, zstd chunks; this tree's add_batch in both), with this process's own
-  heap hidden from the garbage collector (frozen), as the writer process has none of it; and
-  the same with the collector off, its share of the writer's time.
+- and this tree's writer process on the byte stream a McapLog sends it for those cycles
+  (`python -m rig.logs.writer_process < stream`: set-up, batches, records, indexes, zstd
+  chunks, the file), its user and system CPU less that of a one-cycle stream (its start).
+  For the writer of another commit, `benchmarks/replay_speed.py --baseline` (its "log
+  writer CPU per cycle", start-up included).
 
 No pass/fail: the times are as noisy as the machine; the ratios within a round hold better.
 """
 import argparse
 import gc
-import io
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,50 +59,58 @@ def this_design(channels):
             [ch.encoder("json") for ch in channels])
 
 
-def write_all(batches, read, encoders, channels, gc_off=False):
-    """The writer's work on every batch: read it, add it to an MCAP file in memory."""
-    from mcap.writer import CompressionType
+def captured_stream(channels, cycles, path, stream):
+    """The bytes a McapLog sends its writer process for these cycles (set-up, batches at
+    the daemon's batch size, the end), written to `stream`; the log itself goes to path."""
+    import subprocess
 
-    from rig.logs.channels import EVENTS, foxglove_log
-    from rig.logs.writer_process import fast_writer_class
-    fh = io.BytesIO()
-    w = fast_writer_class()(fh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-    w.start(profile="", library="benchmark")
-    ids = [w.register_channel(topic=c.topic, message_encoding="json", schema_id=0)
-           for c in channels]
-    log_id = w.register_channel(topic="/rig/log", message_encoding="json", schema_id=0)
-    seq = [0] * (len(channels) + 1)
-    events = next((i for i, c in enumerate(channels) if c.topic == EVENTS.topic), -1)
-    # this process's own heap (the captured records) out of the collector's sight, as a
-    # writer process has none of it; the design's own objects stay in sight unless gc_off
-    gc.collect()
-    gc.freeze()
-    if gc_off:
-        gc.disable()
+    import rig.logs.writer as writer
+    real = writer._spawn_writer
+    writer._spawn_writer = lambda: subprocess.Popen(["sh", "-c", f"cat > '{stream}'"],
+                                                    stdin=subprocess.PIPE,
+                                                    stdout=subprocess.PIPE)
     try:
-        t0 = time.perf_counter()
-        for body in batches:
-            w.add_batch(read(body), ids, encoders, seq, None, 0,
-                        (events, len(channels), log_id, foxglove_log))
-        w.finish()
-        return time.perf_counter() - t0
+        with writer.McapLog(path, channels, {}) as log:
+            for cycle in cycles:
+                for idx, t_ns, values in cycle:
+                    log.record(idx, t_ns, values)
+                log.poll()
     finally:
-        gc.enable()
-        gc.unfreeze()
+        writer._spawn_writer = real
+
+
+def writer_process_cpu(stream, path):
+    """User + system CPU seconds of `python -m rig.logs.writer_process` on a stream."""
+    import os
+    import resource
+    import subprocess
+    Path(path).unlink(missing_ok=True)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    with open(stream, "rb") as fh:
+        subprocess.run([sys.executable, "-m", "rig.logs.writer_process"], stdin=fh,
+                       stdout=subprocess.DEVNULL, check=True, cwd=ROOT,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=2.0)
-    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args(argv)
     from benchmarks.log_handoff import captured_cycles
     print(f"replaying {args.seconds:g} s of the default scenario ...", file=sys.stderr)
     _, channels, cycles = captured_cycles(args.seconds)
     n = len(cycles)
+    gc.collect()
+    gc.freeze()          # the captured records out of the collector's sight, in both designs
     designs = {"before": previous_design(channels), "now": this_design(channels)}
-    figures = {d: {k: [] for k in ("seal", "read", "message JSON", "writer")} for d in designs}
-    gc_off = []
+    figures = {d: {k: [] for k in ("seal", "read", "message JSON")} for d in designs}
+    tmp = Path(tempfile.mkdtemp())
+    captured_stream(channels, cycles, tmp / "log.mcap", tmp / "stream")
+    captured_stream(channels, cycles[:1], tmp / "log.mcap", tmp / "start")
+    process = []
     batch_cycles = 2000 // max(1, len(cycles[0]))       # the daemon's batch_records
     for r in range(args.rounds):
         print(f"round {r + 1} of {args.rounds}", file=sys.stderr)
@@ -115,23 +125,22 @@ def main(argv=None):
             for b in batches:
                 read(b)
             figures[name]["read"].append((time.perf_counter() - t0) / n)
-            records = [r for c in cycles for r in c]
+            records = [rec for c in cycles for rec in c]
             t0 = time.perf_counter()
             for idx, _, values in records:
                 encoders[idx](values)
             figures[name]["message JSON"].append((time.perf_counter() - t0) / n)
-            figures[name]["writer"].append(
-                write_all(batches, read, encoders, channels) / n)
-            if name == "now":           # the garbage collector's share, apart
-                gc_off.append(write_all(batches, read, encoders, channels, True) / n)
+        process.append((writer_process_cpu(tmp / "stream", tmp / "log.mcap")
+                        - writer_process_cpu(tmp / "start", tmp / "log.mcap")) / (n - 1))
     print(f"\nper cycle ({len(cycles[0])} records), median of {args.rounds} rounds, "
           f"{n} cycles")
     print(f"{'':<16}{'before':>10}{'now':>10}{'now/before':>12}")
     for key in figures["now"]:
         b, a = (statistics.median(figures[d][key]) * 1e6 for d in ("before", "now"))
         print(f"{key:<16}{b:>8.2f}us{a:>8.2f}us{a / b:>12.2f}")
-    print(f"(the writer now with the garbage collector off: "
-          f"{statistics.median(gc_off) * 1e6:.2f} us)")
+    print(f"the writer process, this tree, its start-up taken off: "
+          f"{statistics.median(process) * 1e6:.2f} us of CPU a cycle")
+    shutil.rmtree(tmp)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 flushes and summary, the disk-space stop and the live view beside it. Started as
 `python -m rig.logs.writer_process` by the loop's side (rig.logs.writer), fed on stdin.
 """
+import gc
 import os
 import signal
 import struct
@@ -301,6 +302,14 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
     events = next((i for i, c in enumerate(channels) if c.topic == EVENTS.topic), -1)
     encoders = [ch.encoder(log["encoding"]) for ch in channels]
     last_flush = time.monotonic()
+    # Python's collector runs every few hundred new containers, and a batch read back is
+    # thousands of lists: it walked the whole process (mcap, zstandard, the live view) some
+    # ten times a batch. The set-up's objects are frozen out of its sight, and it runs at
+    # each flush instead, where it finds a flush interval's worth of objects at most
+    # (benchmarks/log_writer.py, "writer")
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     try:
         while True:
             try:
@@ -328,6 +337,7 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
             now = time.monotonic()
             if now - last_flush >= flush_interval_s:
                 seg.writer.flush()
+                gc.collect()
                 last_flush = now
                 if stop_free and free_bytes(folder) <= stop_free:
                     break          # finished below, complete; the parent is told why
