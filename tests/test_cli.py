@@ -258,7 +258,8 @@ def test_batches_keep_their_values_and_a_cut_one_is_the_end():
     floats = [float(v) for v in rng.standard_normal(200) * 10.0 ** rng.integers(-12, 12, 200)]
     plain = [(0, 5, tuple(floats) + (1, -0.0, 1e-300, "x", True, None)),
              (1, 6, ([(0x101, "ab", True, "")],))]
-    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25), float("nan"), np.bool_(1)))]
+    odd = [(0, 7, (np.int64(3), np.float32(0.5), np.float64(0.25), float("nan"), np.bool_(1),
+                   np.float32(0.1), np.array([np.float32(0.1), 2], dtype=np.float32)))]
     unpackable = [(0, 8, (2 ** 70, "x"))]
     heads = [frame(x)[0][:1] for x in (plain, odd, unpackable, None)]
     assert heads == [b"M", b"M", b"P", b"P"]
@@ -274,6 +275,8 @@ def test_batches_keep_their_values_and_a_cut_one_is_the_end():
     # NumPy scalars as the Python numbers they hold; NaN as itself (CDR writes it so)
     assert got[0][2][:3] == [3, 0.5, 0.25] and math.isnan(got[0][2][3])
     assert got[0][2][4] is True
+    # a float32 in its own shortest digits (as orjson wrote it), not the double it widens to
+    assert got[0][2][5:] == [0.1, [0.1, 2.0]]
     assert read_frame(stream) == unpackable
     assert read_frame(stream) is None
     with pytest.raises(EOFError):

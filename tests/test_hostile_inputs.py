@@ -150,6 +150,21 @@ def test_an_article_name_with_a_trailing_newline_is_refused(tmp_path, capsys):
             source="--set article.name")
 
 
+@pytest.mark.parametrize("key, value, needle", [
+    ("article.derived", '[{name="cycle", plus="right_chamber_pressure_pa", '
+                        'minus="left_chamber_pressure_pa"}]', "cycle is a name the log"),
+    ("article.internals", '["rig_state"]', "rig_state is a name the log"),
+    ("article.internals", '["boost_pressure_pa", "boost_pressure_pa"]',
+     "boost_pressure_pa is declared twice")])
+def test_a_name_the_log_would_hold_twice_is_refused(key, value, needle, tmp_path, capsys):
+    """A log record is the JSON object of its channel's fields: a declared name that is
+    already one of them (the cycle, the rig's state) or declared twice would be a field
+    written twice, which the log's encoder refuses mid-run."""
+    refused(capsys, ["replay", REST, "--out", tmp_path / "x.mcap", "--set",
+                     f"{key}={value}"], needle, source=f"--set {key}")
+    assert not (tmp_path / "x.mcap").exists()
+
+
 # --- 5: rig calibrate tare --by --------------------------------------------------------
 @pytest.mark.parametrize("by", ["A\nOperator", "A\rB", "A\x7fB", "\x1b[2J", "", "   ", "a\tb",
                                 "x" * 201])

@@ -135,6 +135,38 @@ def test_a_record_the_hand_off_cannot_pack_goes_pickled_in_its_place(tmp_path):
     rows = read_log(tmp_path / "p.mcap").channels["/x"].payloads
     assert [r["i"] for r in rows] == list(range(10))
     assert [r["v"] for r in rows] == [0, 1, 2, 0.5, 4, 2 ** 70, 6, 0.25, 8, 9]
+    assert b'{"i":5,"v":1180591620717411303424}' in raw_payloads(tmp_path / "p.mcap")
+
+
+def raw_payloads(path):
+    """Every message's bytes of a log, joined."""
+    from mcap.reader import make_reader
+    with open(path, "rb") as fh:
+        return b"".join(m.data for _, _, m in make_reader(fh).iter_messages())
+
+
+@pytest.mark.parametrize("values", [(1,), (1, 2.0, 3.0)])
+def test_a_record_of_the_wrong_length_ends_the_log_complete_and_says_where(tmp_path, values):
+    """Values fewer or more than the channel's fields (a defect of the loop's side): the
+    writer writes no message short of a field nor one with an extra value; it finishes
+    the file, complete up to the record before, and the loop's side is told which
+    channel."""
+    from mcap.reader import make_reader
+    chan = channel_mod.Channel("/x", ("i", "v"))
+    log = rl.McapLog(tmp_path / "p.mcap", [chan], {}, batch_records=4)
+    for i in range(10):
+        log.record(0, i, (i, i / 2))
+        log.poll()
+    log.record(0, 10, values)
+    log.record(0, 11, (11, 5.5))
+    with pytest.raises(rl.LogWriteError) as err:
+        log.close()
+    assert f"a record of /x it cannot write ({len(values)} values for 2 fields)" \
+        in str(err.value)
+    with open(tmp_path / "p.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary() is not None          # finished, not cut
+    rows = read_log(tmp_path / "p.mcap").channels["/x"].payloads
+    assert rows == [{"i": i, "v": i / 2} for i in range(10)]
 
 
 class FakeTime:

@@ -119,6 +119,10 @@ def transport_delay(setup):
                                         b.can.data_bitrate)
 
 
+# the fields the log's channels add beside the article's names (rig.logs.channels)
+LOG_OWN_FIELDS = ("cycle", "rig_state")
+
+
 def check_declaration(setup):
     """The article's interface in bench.toml against its modules: what the plant
     produces and takes, what the controller logs."""
@@ -131,6 +135,13 @@ def check_declaration(setup):
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         setup.refuse(("article",), f"article: {dup[0]} is declared twice")
+    dup = sorted({n for n in a.internals if a.internals.count(n) > 1})
+    if dup:
+        setup.refuse(("article", "internals"), f"article.internals: {dup[0]} is declared twice")
+    for n in names + list(a.internals):
+        if n in LOG_OWN_FIELDS:
+            setup.refuse(("article",), f"article: {n} is a name the log's records keep for "
+                                       f"themselves ({', '.join(LOG_OWN_FIELDS)})")
     for d in a.derived:
         for n in (d.plus, d.minus):
             if n not in a.measurements:

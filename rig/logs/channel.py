@@ -13,10 +13,12 @@ ROS2_TYPES = {"number": ("float64", "d"), "integer": ("int64", "q")}
 
 def plain(obj):
     """What msgspec's encoders write for an object they do not know: a NumPy scalar or array
-    as the Python number, bool or list it holds (as orjson's OPT_SERIALIZE_NUMPY did), any
-    other object as float(obj) (a Fraction); TypeError or ValueError where it has none."""
+    as orjson's OPT_SERIALIZE_NUMPY writes it (a float32 in its own shortest digits, 0.1
+    and not the double 0.10000000149011612), any other object as float(obj) (a Fraction);
+    TypeError or ValueError where it has none."""
     if type(obj).__module__ == "numpy":     # NumPy unimported: the writer's process has none
-        return obj.tolist()
+        import orjson
+        return orjson.loads(orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY))
     return float(obj)
 
 
@@ -53,6 +55,12 @@ class Channel:
     description: str = ""
     item_fields: tuple = ()
     item_types: tuple = ()
+
+    def __post_init__(self):
+        for names in (self.fields, self.item_fields):
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise ValueError(f"log channel {self.topic}: field {twice[0]!r} twice")
 
     def schema(self):
         if self.item_fields:

@@ -51,6 +51,24 @@ def _writer_main(stream, status):
         sys.exit(WRITE_FAILED)
 
 
+class RecordRefused(Exception):
+    """A record its channel's encoder cannot write (values more or fewer than its fields, a
+    value of no number where CDR packs one): a defect of the loop's side, which ends the
+    log complete up to the record before it, with one line that names the channel."""
+
+    def __init__(self, idx, values, exc):
+        super().__init__(idx, values, exc)
+        self.idx, self.values, self.exc = idx, values, exc
+
+    def describe(self, channels):
+        ch = channels[self.idx]
+        what = str(self.exc)
+        if not ch.item_fields and len(self.values) != len(ch.fields):
+            what = f"{len(self.values)} values for {len(ch.fields)} fields"
+        return (f"a record of {ch.topic} it cannot write ({what}); the log is complete up "
+                f"to the record before it")
+
+
 def fast_writer_class():
     """mcap's Writer with `add_batch`: a batch of records written as `add_message` writes
     them one by one (message record, message index entry, chunk and file statistics), at a
@@ -105,7 +123,11 @@ def fast_writer_class():
             # their offsets counted here: a record is its 31-byte head and its data
             pos, parts = buf.tell(), []
             for idx, t_ns, values in batch:
-                data = encoders[idx](values)
+                try:
+                    data = encoders[idx](values)
+                except (TypeError, ValueError) as exc:
+                    buf.write(b"".join(parts))      # the records before it, as indexed
+                    raise RecordRefused(idx, values, exc) from None
                 seq = sequences[idx] + 1
                 sequences[idx] = seq
                 cid = channel_ids[idx]
@@ -341,6 +363,9 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
                 last_flush = now
                 if stop_free and free_bytes(folder) <= stop_free:
                     break          # finished below, complete; the parent is told why
+    except RecordRefused as exc:
+        seg.finish()
+        raise OSError(exc.describe(channels)) from None
     except BaseException:
         seg.fh.close()             # what was written stays readable to its last chunk
         raise
