@@ -76,7 +76,7 @@ class LogSection(Strict):
     directory: str = Field("runs", min_length=1)
     flush_interval_s: float = span(0, 1.0, 0.5)
     # json: every channel a JSON object (any tool reads it); cdr: the numeric channels as
-    # flat ROS 2 messages (a fraction of the size and of the writer's cost: long runs),
+    # flat ROS 2 messages (natively typed for ROS 2 tools, 0.95 of JSON's size: docs/logs.md),
     # events and CAN frames still JSON. rig inspect, export, sweeps, the live view read both
     encoding: Literal["json", "cdr"] = "json"
     # rotation of the bench daemon's log (rig run, rig test): a new file once the open one
