@@ -6,7 +6,9 @@ For this tree and (with --baseline COMMIT) a checkout of that commit, it prints:
   --repeats runs, the process's start and exit included;
 - the fixed start-up and finish cost: the whole process for a 0.01 s replay;
 - in-process: `replay()` alone, the interpreter warm (imports, numba cache loaded);
-- the log writer process's CPU per cycle (its user + system time over the cycles);
+- the log writer process's CPU per cycle (its user + system time over the cycles), and the
+  replay's own process's (plant, loop, log hand-off): of the two processes, on two cores,
+  the one with the more is the replay's wall;
 - the controller side's compute per cycle (receive, decode, checks, control, encode, send,
   log hand-off): p50 and p99.
 
@@ -49,19 +51,23 @@ except ImportError:                 # a baseline from before rig/ had subpackage
 bench, scenario, out, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 setup = RigSetup(bench, scenario, parse_overrides([]))
 replay(setup, out + ".warm.mcap")
-rates, writer, compute = [], [], []
+rates, writer, loop, compute = [], [], [], []
 for i in range(repeats):
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
     r = replay(setup, out + f".{i}.mcap", keep_compute_times=True)
     wall = time.perf_counter() - t0
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s1 = resource.getrusage(resource.RUSAGE_SELF)
     rates.append(r.cycles * setup.period_s / wall)
     writer.append((c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime) / r.cycles)
+    loop.append((s1.ru_utime + s1.ru_stime - s0.ru_utime - s0.ru_stime) / r.cycles)
     compute.extend(r.compute_s)
 c = np.array(compute) * 1e6
 print(json.dumps({"in_process_x": float(np.median(rates)),
                   "writer_cpu_us_per_cycle": float(np.median(writer)) * 1e6,
+                  "loop_cpu_us_per_cycle": float(np.median(loop)) * 1e6,
                   "compute_p50_us": float(np.percentile(c, 50)),
                   "compute_p99_us": float(np.percentile(c, 99))}))
 """
@@ -162,6 +168,7 @@ ROWS = [("whole process, 6 s replay", "whole_6s_x", "{:.1f}x", "10x"),
         ("start-up + finish (0.01 s replay)", "startup_finish_s", "{:.2f} s", "0.5 s"),
         ("in-process (warm)", "in_process_x", "{:.1f}x", ""),
         ("log writer CPU per cycle", "writer_cpu_us_per_cycle", "{:.0f} us", ""),
+        ("loop process CPU per cycle", "loop_cpu_us_per_cycle", "{:.0f} us", ""),
         ("controller compute p50", "compute_p50_us", "{:.1f} us", "25 us"),
         ("controller compute p99", "compute_p99_us", "{:.1f} us", "100 us")]
 
