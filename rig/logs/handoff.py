@@ -10,9 +10,9 @@ from rig.logs.channel import plain
 
 _FRAME_HEAD = struct.Struct("<cI")
 _ARRAY32 = struct.Struct(">BI")          # MessagePack's array head, its 32-bit form
-# MessagePack (msgspec): a double goes as its 8 bytes, never formatted nor parsed, so the
-# loop's side packs a cycle in half the time orjson took to write it as JSON, and the writer
-# reads it back without the float parsing; NumPy scalars as the numbers they hold, a
+# MessagePack (msgspec): a double goes as its 8 bytes, never formatted nor parsed (the loop's
+# side packs a cycle in 0.87 of the time orjson took to write it as JSON, the writer reads a
+# batch back in 0.89: benchmarks/log_writer.py); NumPy scalars as the numbers they hold, a
 # Decimal or Fraction as a float, a non-finite number as itself (the log's JSON writes it
 # null, CDR as it is)
 _PACK = msgspec.msgpack.Encoder(enc_hook=plain, decimal_format="number")

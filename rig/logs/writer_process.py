@@ -128,43 +128,28 @@ def fast_writer_class():
                 except (TypeError, ValueError) as exc:
                     buf.write(b"".join(parts))      # the records before it, as indexed
                     raise RecordRefused(idx, values, exc) from None
-                seq = sequences[idx] + 1
-                sequences[idx] = seq
-                cid = channel_ids[idx]
-                index = indices.get(cid)
-                if index is None:
-                    index = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
                 log_ns = t_ns + offset_ns
-                index.records.append((log_ns, pos))
-                parts.append(head(0x05, 22 + len(data), cid, seq, log_ns, t_ns))
-                parts.append(data)
-                pos += RECORD_HEAD + len(data)
-                if publish is not None:
-                    publish(idx, data, log_ns)
-                if pos > limit:             # a chunk ends where mcap's add_message ends it
-                    buf.write(b"".join(parts))
-                    self._Writer__finalize_chunk()
-                    buf = cb.record_writer._buffer       # a new buffer per chunk
-                    pos, parts = buf.tell(), []
-                if idx == also_idx:
-                    extra = also_encode(log_ns, values)
-                    sequences[also_slot] += 1
-                    index = indices.get(also_cid)
+                slot, cid = idx, channel_ids[idx]
+                while True:                 # once, or twice for the `also` channel's
+                    seq = sequences[slot] + 1
+                    sequences[slot] = seq
+                    index = indices.get(cid)
                     if index is None:
-                        index = indices[also_cid] = PackedMessageIndex(channel_id=also_cid,
-                                                                        records=[])
+                        index = indices[cid] = PackedMessageIndex(channel_id=cid, records=[])
                     index.records.append((log_ns, pos))
-                    parts.append(head(0x05, 22 + len(extra), also_cid, sequences[also_slot],
-                                      log_ns, t_ns))
-                    parts.append(extra)
-                    pos += RECORD_HEAD + len(extra)
+                    parts.append(head(0x05, 22 + len(data), cid, seq, log_ns, t_ns))
+                    parts.append(data)
+                    pos += RECORD_HEAD + len(data)
                     if publish is not None:
-                        publish(also_slot, extra, log_ns)
-                    if pos > limit:
+                        publish(slot, data, log_ns)
+                    if pos > limit:         # a chunk ends where mcap's add_message ends it
                         buf.write(b"".join(parts))
                         self._Writer__finalize_chunk()
-                        buf = cb.record_writer._buffer
+                        buf = cb.record_writer._buffer       # a new buffer per chunk
                         pos, parts = buf.tell(), []
+                    if slot != also_idx:
+                        break
+                    slot, cid, data = also_slot, also_cid, also_encode(log_ns, values)
             buf.write(b"".join(parts))
 
         def _Writer__finalize_chunk(self):
@@ -328,7 +313,7 @@ def _write_records(stream, path, channels, setup, flush_interval_s, publish):
     # thousands of lists: it walked the whole process (mcap, zstandard, the live view) some
     # ten times a batch. The set-up's objects are frozen out of its sight, and it runs at
     # each flush instead, where it finds a flush interval's worth of objects at most
-    # (benchmarks/log_writer.py, "writer")
+    # (benchmarks/log_writer.py, the writer process)
     gc.collect()
     gc.freeze()
     gc.disable()
