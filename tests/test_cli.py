@@ -27,6 +27,31 @@ def assert_refused(code, err, *needles):
         assert n in lines[0], lines[0]
 
 
+def test_replay_in_the_sweep_mode_and_what_it_refuses(tmp_path, capsys):
+    import gc
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    assert gc.isenabled()
+    for out, extra in ((a, ()), (b, ("--sweep-mode",))):
+        code, text, _ = run_cli(capsys, "replay", SINE, "--out", out, "--set",
+                                "scenario.duration_s=0.3", *extra)
+        assert code == 0 and "300 cycles" in text and "lockstep instead" not in text
+        assert gc.isenabled()            # the replay's start paused the collector, no more
+    from rig.logs.compare import compare
+    assert all(diff == 0 for _, diff, _ in compare(a, b).values())
+    code, text, _ = run_cli(capsys, "replay", SINE, "--out", tmp_path / "c.mcap",
+                            "--sweep-mode", "--set", "scenario.duration_s=0.05", "--set",
+                            "plant.sensor_offsets.supply_pressure_pa=2e7")
+    assert code == 0 and "the sweep mode ran in lockstep instead: at t = 0.0000 s " \
+        "SENSOR_PRESSURE" in text
+    for extra, needle in ((("--pace", "1"), "--pace"), (("--live",), "--live"),
+                          (("--can-log", tmp_path / "t.blf"), "--can-log")):
+        code, _, err = run_cli(capsys, "replay", *([] if "--can-log" in extra else [SINE]),
+                               "--out", tmp_path / "d.mcap", "--sweep-mode", *extra)
+        assert_refused(code, err, "--sweep-mode", needle)
+        assert gc.isenabled()
+    assert not (tmp_path / "d.mcap").exists()
+
+
 def test_replay_then_inspect(tmp_path, capsys):
     out = tmp_path / "r.mcap"
     code, text, _ = run_cli(capsys, "replay", SINE, "--out", out, "--set", "scenario.duration_s=0.5",

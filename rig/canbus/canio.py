@@ -98,6 +98,18 @@ class FrameSender:
         self.sent[fid] += 1
         return data
 
+    def encode_decoded(self, frame, values, encode=None):
+        """The sweep mode's send (rig.sim.sweep_mode): no bus, no fault injection. Encodes
+        values with the id's next alive counter and counts the frame sent, as send does;
+        returns (the alive counter, data, the values its receiver decodes, their
+        out-of-range keys). encode: what stands for frame.encode_decoded (a memo of it)."""
+        fid = frame.frame_id
+        counter = self.counters[fid]
+        self.counters[fid] = (counter + 1) & 0xF
+        self.sent[fid] += 1
+        data, decoded, bad = (encode or frame.encode_decoded)(values, counter)
+        return counter, data, decoded, bad
+
 
 def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
     """Open the python-can bus the config names. receive_ids: frame ids to let through

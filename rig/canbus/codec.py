@@ -49,6 +49,7 @@ def _crc8_table():
 
 
 _CRC_TABLE = _crc8_table()
+_CRC_BYTES = tuple(bytes((crc ^ 0xFF,)) for crc in range(256))   # the CRC byte of a register
 
 
 def crc8_sae_j1850(data, crc=0xFF):
@@ -275,7 +276,7 @@ class FrameCodec:
         for i in range(n_body):
             crc_expr = f"T[{crc_expr} ^ b[{i}]]"
         names = [f"v{i}" for i in range(len(self.signals))]
-        env = {"T": _CRC_TABLE}
+        env = {"T": _CRC_TABLE, "CRC_BYTE": _CRC_BYTES}
         # (a frame of its counter and CRC alone, a heartbeat, is one struct byte: "<B")
         layout = self._struct_layout()
         dec = ["def decode(data):",
@@ -333,11 +334,34 @@ class FrameCodec:
             enc.append(f"    b = pack({', '.join(fields)})")
         else:
             enc.append(f"    b = raw.to_bytes({n_body}, 'little')")
-        enc.append(f"    return b + bytes((({crc_expr}) ^ 0xFF,))")
-        code = "\n".join(dec) + "\n\n" + "\n".join(enc) + "\n"
+        # the CRC's byte, its final xor done, from a table of the 256 (a third of the time of
+        # bytes((crc ^ 0xFF,)))
+        enc.append(f"    return b + CRC_BYTE[{crc_expr}]")
+        # encode_decoded: encode_values, and what decode would give back from those bytes,
+        # without unpacking them: the raw values r are whole numbers inside their signal's
+        # raw range (clamped above), which the frame holds exactly, so decode's r * scale +
+        # offset of them is the same float to the bit; its range check alike
+        both = ["def encode_decoded(values, counter):"] + enc[1:-1]
+        decoded = [f"d{i}" for i in range(len(self.signals))]
+        for i, (_key, _start, _length, _mask, _signed, scale, offset, *_rest) in \
+                enumerate(self.signals):
+            both.append(f"    d{i} = r{i} * {scale!r}" + (f" + {offset!r}" if offset else ""))
+        cond_d = " or ".join(f"d{i} < {lo!r} or d{i} > {hi!r}"
+                             for i, (_, _, lo, hi) in enumerate(checks)) or "False"
+        both.append("    bad = ()")
+        both.append(f"    if {cond_d}:")
+        both.append("        bad = tuple(k for v, k, lo, hi in (" +
+                    "".join(f"(d{i}, {key!r}, {lo!r}, {hi!r}), "
+                            for i, (_, key, lo, hi) in enumerate(checks)) +
+                    ") if v < lo or v > hi)")
+        both.append(f"    return b + CRC_BYTE[{crc_expr}], {{" +
+                    ", ".join(f"{key!r}: {d}" for d, (_, key, _, _) in zip(decoded, checks)) +
+                    "}, bad")
+        code = "\n".join(dec) + "\n\n" + "\n".join(enc) + "\n\n" + "\n".join(both) + "\n"
         exec(compile(code, f"<codec {self.name}>", "exec"), env)
         self.decode = env["decode"]
         self.encode_values = env["encode_values"]
+        self.encode_decoded = env["encode_decoded"]
         self.source = code
 
     def picker(self, names):

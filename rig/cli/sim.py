@@ -86,6 +86,11 @@ def cmd_replay(args):
     if args.json:
         raise RigInputError("--json", "only with --can-log (the comparison with the trace)")
     live = live_spec(args)
+    if args.sweep_mode:
+        for given, opt in ((args.pace, "--pace"), (live, "--live")):
+            if given is not None:
+                raise RigInputError("--sweep-mode", f"not with {opt}, which needs the frames "
+                                                    f"on a bus")
     setup = RigSetup(bench_for(args), scenario_for(args, None), parse_overrides(args.overrides))
     calibration = None
     if args.calibration is not None:
@@ -94,7 +99,8 @@ def cmd_replay(args):
                                       source="--calibration")
     t0 = time.perf_counter()
     r = replay(setup, out, progress=progress_wanted(args),
-               live=live, on_live=print_live_url, pace=args.pace, calibration=calibration)
+               live=live, on_live=print_live_url, pace=args.pace, calibration=calibration,
+               sweep_mode=args.sweep_mode)
     wall = time.perf_counter() - t0
     sim = r.cycles * setup.period_s
     lost = sum(r.plant_sent.values()) - sum(r.loop_accepted.values()) - sum(r.loop_rejected.values())
@@ -103,6 +109,8 @@ def cmd_replay(args):
           f"{100 * setup.bus_load:.1f} %, {sum(r.plant_sent.values())} frames to the rig "
           f"({sum(r.loop_rejected.values())} rejected, {lost} unaccounted), "
           f"final state {r.final_state}; log {out}")
+    if r.fallback:
+        print(f"the sweep mode ran in lockstep instead: {r.fallback}")
     from rig.kernels import ledger_volumes
     cavitated = {k: v["cavitated"] for k, v in ledger_volumes(r.oil_ledger)[1].items()
                  if v["cavitated"] > 0.0}
@@ -121,6 +129,9 @@ def _open_loop(args, out):
     for opt in ("live", "pace"):
         if getattr(args, opt):
             raise RigInputError("--" + opt, "not with --can-log (the trace has its own timing)")
+    if args.sweep_mode:
+        raise RigInputError("--sweep-mode", "not with --can-log (the trace's frames are the "
+                                            "replay)")
     setup = RigSetup(bench_path(args.bench), None, parse_overrides(args.overrides))
     t0 = time.perf_counter()
     r = open_loop_replay(setup, args.can_log, out,
@@ -239,6 +250,10 @@ def add_parsers(sub):
     p.add_argument("--calibration", help="apply a bench calibration file in the loop, as the "
                                          "daemon does (the study of a calibration's effect)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--sweep-mode", action="store_true", help="hand each frame from plant "
+                   "node to loop and back without the bus, as its receiver would take it "
+                   "(a sweep's replays): the same log, in about two thirds of the time; "
+                   "where a frame would be rejected, the replay runs again in lockstep")
     p.add_argument("--pace", type=number("pace", lo=0.0, hi=1000.0, lo_open=True),
                    help="simulated seconds per wall second (1: real time, to watch it live); "
                         "default: as fast as it runs")

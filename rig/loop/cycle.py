@@ -24,6 +24,7 @@ from rig.loop.safety import (
     FAULT_STALL,
     FAULT_TIMEOUT,
     FAULT_UNKNOWN_ID,
+    OK,
     RUNNING,
     SAFE,
     STATE_NAMES,
@@ -42,7 +43,9 @@ class ControlLoop:
     Otherwise the rig stays armed until `operator_request("enable", t)`."""
 
     def __init__(self, setup, bus, controller, log, auto_enable=False, calibration=None,
-                 utc_anchor=None):
+                 utc_anchor=None, sender_class=FrameSender):
+        """sender_class: the FrameSender (sub)class that encodes and sends the loop's own
+        frames (the sweep mode's, rig.sim.sweep_mode, hands them over without a bus)."""
         self.setup = setup
         # (UTC datetime, log time s) of the run's start: each event's date is that plus its
         # log time since (rig.logs.channels.utc_anchor); None: events without a date ("")
@@ -74,7 +77,7 @@ class ControlLoop:
         self.command_frames = codec.pickers("RIG", setup.command_names, every_cycle_only=True)
         self.status_frame = codec.frame(STATUS_FRAME)      # its signals: checked at set-up
         self.status_every = max(1, round(self.status_frame.cycle_time_s * setup.bench.loop.rate_hz))
-        self.sender = FrameSender(own)
+        self.sender = sender_class(own)
         self.sent = self.sender.sent
         self.latest = {name: 0.0 for name in measurements}
         # per-signal limits in the article's bench.toml: (name, min, max, fault)
@@ -250,14 +253,11 @@ class ControlLoop:
     def cycle(self, now_s, lateness_s=0.0, period_s=None):
         t_start = perf_counter_ns()
         t_ns = int(round(now_s * 1e9))
-        record = self.log.record
         recv = self.bus.recv
         check = self.checker.check
         latest = self.latest
         own_ids, bench_io_id, calibration = self.own_ids, self.bench_io_id, self.calibration
-        k = self.cycle_index
         rx_log = []
-        sup = self.supervisor
         if lateness_s > self.watchdog_s:
             self._count(FAULT_STALL)       # each stall is a fault, tripped or not
             self._trip(t_ns, f"{FAULT_STALL} {1e3 * lateness_s:.1f} ms")
@@ -286,6 +286,37 @@ class ControlLoop:
             else:
                 rx_log.append((fid, data.hex(), False, fault))
                 self._rx_fault(t_ns, fid, fault, False)
+        return self._control(t_start, t_ns, now_s, rx_log, lateness_s, period_s)
+
+    def cycle_checked(self, now_s, frames):
+        """One period of the sweep mode (rig.sim.sweep_mode), on a virtual clock: the same
+        period as `cycle`, but for its frames, which come as [(frame id, alive counter,
+        data, values)] straight from their sender in this process, each known to pass every
+        receive check (in sequence, its CRC right by construction, its values inside their
+        ranges: the sender checked them as it encoded them)."""
+        t_start = perf_counter_ns()
+        t_ns = int(round(now_s * 1e9))
+        latest, bench_io_id, calibration = self.latest, self.bench_io_id, self.calibration
+        self.checker.accept_checked(frames, now_s)
+        rx_log = []
+        for fid, _counter, data, values in frames:
+            rx_log.append((fid, data.hex(), True, OK))
+            if fid == bench_io_id:
+                self.bench_values = values
+            else:
+                if calibration is not None:
+                    values = calibration.apply(values)
+                latest.update(values)
+        return self._control(t_start, t_ns, now_s, rx_log, 0.0, None)
+
+    def _control(self, t_start, t_ns, now_s, rx_log, lateness_s, period_s):
+        """The period after its frames were taken: the checks over time and values, the
+        supervisor, the controller, the commands sent, the period's records."""
+        record = self.log.record
+        latest = self.latest
+        bench_io_id = self.bench_io_id
+        k = self.cycle_index
+        sup = self.supervisor
         if rx_log:
             record(ch.I_RX, t_ns, (rx_log,))
         if k % self.rate_every == 0:

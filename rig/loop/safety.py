@@ -108,6 +108,21 @@ class ReceiveChecker:
             self.timed_out.discard(frame_id)
         return values, fault
 
+    def accept_checked(self, frames, now_s):
+        """What `check` keeps of each frame accepted in sequence, for frames known to pass
+        every check without being checked here (ControlLoop.cycle_checked, the sweep
+        mode's): frames [(frame id, alive counter, data, values)]."""
+        prev, last, rejects = self.prev_counter, self.last_counter, self.consecutive_rejects
+        accepted, last_ok, timed_out = self.accepted, self.last_ok_s, self.timed_out
+        for frame_id, counter, _data, _values in frames:
+            prev[frame_id] = last[frame_id]
+            last[frame_id] = counter
+            rejects[frame_id] = 0
+            accepted[frame_id] += 1
+            last_ok[frame_id] = now_s
+            if timed_out:
+                timed_out.discard(frame_id)
+
     def _out_of_sequence(self, frame_id, counter):
         """A counter neither the last one's successor nor the last one again: the frame
         before last's successor, twice in a row, is two streams interleaved (A5 B12 A6 B13);

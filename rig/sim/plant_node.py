@@ -13,6 +13,8 @@ from rig.canbus.codec import RigCodec
 from rig.errors import RigInputError
 from rig.loop.safety import ReceiveChecker
 
+BENCH_EVENT_EPS_S = 1e-12    # a bench event at t counts from a period stamped t, rounding aside
+
 
 class PlantDiverged(Exception):
     """The plant's state became non-finite: what it was given cannot be simulated."""
@@ -91,6 +93,12 @@ class PlantNode:
         if io is not None:
             self.bench_events = setup.scenario.bench if setup.scenario is not None else None
             self._bench_keys = (io.estop, io.enable, tuple(io.interlocks))
+            # where bench_inputs can change: each event's time as it compares it (every
+            # BenchEvents field is a time, *_at_s); the values kept between (_bench_values)
+            ev = self.bench_events
+            self._bench_edges = () if ev is None else tuple(
+                t - BENCH_EVENT_EPS_S for name, t in ev if t is not None)
+            self._bench_kept = None
 
     PANEL_INPUTS = ("estop", "enable", "door")
 
@@ -111,7 +119,7 @@ class PlantNode:
         values = {k: 1 for k in self.bench_frame.keys}
 
         def after(t):
-            return t is not None and t_s >= t - 1e-12
+            return t is not None and t_s >= t - BENCH_EVENT_EPS_S
         if ev is not None:
             if after(ev.frame_lost_at_s):
                 return None
@@ -126,8 +134,26 @@ class PlantNode:
             values.update(self.panel)
         return values
 
-    def publish(self, now_s):
-        """Send the sensor frames of the plant's present outputs, stamped now_s."""
+    def _bench_values(self, t_s):
+        """bench_inputs(t_s) as its frame's values (None: not sent), one list kept for as
+        long as they cannot change: until the next of the scenario's bench events (their
+        times, as bench_inputs compares them) or a new panel. Never changed by its users
+        (the encoders only read it)."""
+        kept = self._bench_kept
+        if kept is not None and kept[0] <= t_s < kept[1] and kept[2] is self.panel:
+            return kept[3]
+        inputs = self.bench_inputs(t_s)
+        values = None if inputs is None else [inputs[k] for k in self.bench_frame.keys]
+        edges = self._bench_edges
+        self._bench_kept = (max((e for e in edges if e <= t_s), default=-math.inf),
+                            min((e for e in edges if e > t_s), default=math.inf),
+                            self.panel, values)
+        return values
+
+    def payloads(self, now_s):
+        """What the node sends at now_s, in its order: [(frame, values in the order of
+        frame.keys)]: the bench's safety controller's frame (where the bench has one, at
+        its period, unless lost), then the sensor frames of the plant's present outputs."""
         y = self.outputs
         if self.sensor_offsets:
             y = list(y)
@@ -137,13 +163,19 @@ class PlantNode:
             self._t0 = now_s
         k = self._publishes
         self._publishes += 1
+        out = []
         if self.bench_frame is not None and k % self.bench_every == 0:
-            inputs = self.bench_inputs(now_s - self._t0)
-            if inputs is not None:
-                self.sender.send(self.bus, self.bench_frame,
-                                       [inputs[k] for k in self.bench_frame.keys], now_s)
-        for frame, pick in self.sensor_frames:
-            self.sender.send(self.bus, frame, pick(y), now_s)
+            values = self._bench_values(now_s - self._t0)
+            if values is not None:
+                out.append((self.bench_frame, values))
+        out.extend([(frame, pick(y)) for frame, pick in self.sensor_frames])
+        return out
+
+    def publish(self, now_s):
+        """Send the sensor frames of the plant's present outputs, stamped now_s."""
+        send, bus = self.sender.send, self.bus
+        for frame, values in self.payloads(now_s):
+            send(bus, frame, values, now_s)
 
     def receive(self, now_s):
         """Take every pending command frame; go safe if commands are stale."""
@@ -159,10 +191,19 @@ class PlantNode:
             values, _ = self.checker.check(msg.arbitration_id, data, now_s)
             if values is None or msg.arbitration_id not in self.command_ids:
                 continue
-            for k, i in self._valve_keys[msg.arbitration_id]:
-                self.valves[i] = values[k]
-            self._last_cmd_s = now_s
-            self.commands_safe = False
+            self.take(msg.arbitration_id, values, now_s)
+        self.time_out(now_s)
+
+    def take(self, frame_id, values, now_s):
+        """A command frame that passed the node's checks: the valves its values set."""
+        for k, i in self._valve_keys[frame_id]:
+            self.valves[i] = values[k]
+        self._last_cmd_s = now_s
+        self.commands_safe = False
+
+    def time_out(self, now_s):
+        """After the period's command frames: every valve to its safe value once commands
+        have been missing for longer than command_timeout_s."""
         if self._last_cmd_s is None or now_s - self._last_cmd_s > self.command_timeout_s:
             if not self.commands_safe:
                 self.valves[:] = self.safe_commands

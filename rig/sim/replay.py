@@ -10,9 +10,11 @@ Deterministic: the same inputs give the same payloads.
 import gc
 import itertools
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import can
 
+from rig.canbus.canio import FrameSender
 from rig.errors import RigInputError
 from rig.logs import channels as ch
 from rig.logs.writer import LogWriteError, McapLog
@@ -21,6 +23,7 @@ from rig.loop.cycle import ControlLoop
 from rig.loop.safety import STATE_NAMES
 from rig.outputs import OutputFile, progress_bar
 from rig.sim.plant_node import PlantDiverged, PlantNode, diverged_refusal
+from rig.sim.sweep_mode import NodeFrames, NotNominal, SweepSender, take_commands
 from rig.strict_json import dumps as strict_dumps
 
 _replay_ids = itertools.count()
@@ -40,11 +43,15 @@ class ReplayResult:
     fault_count: int
     compute_s: list = field(repr=False, default_factory=list)
     oil_ledger: dict = field(repr=False, default_factory=dict)   # the plant's, if it keeps one
+    # how the periods ran: "lockstep", or "sweep" (rig.sim.sweep_mode); fallback: why a
+    # replay asked for the sweep mode ran in lockstep ("" if it did not)
+    mode: str = "lockstep"
+    fallback: str = ""
 
 
 def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=None,
            every_1000_cycles=None, source="--out", live=None, on_live=None, pace=None,
-           clock=None, calibration=None):
+           clock=None, calibration=None, sweep_mode=False):
     """Run the scenario of `setup` in lockstep and log it to out_path. tamper: optional
     fault injection on the plant's outgoing frames (see PlantNode).
 
@@ -54,16 +61,33 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
     default); None runs as fast as it can. calibration: a rig.bench.calibration.Calibration the
     loop applies as the bench's daemon does (None: the sensors as they come).
 
+    sweep_mode: run the periods without the bus between plant node and loop
+    (rig.sim.sweep_mode), the log payload-identical; where a frame would be rejected there,
+    the replay runs again in lockstep (result.fallback says why). Not with tamper, live or
+    pace, which need the frames.
+
     The log is written under a temporary name and takes out_path only when complete: an
     existing file there is never replaced by a failed run's log. A run that fails (a plant
     that diverges, a disk that fills) raises RigInputError naming where the partial log is.
     """
     if setup.scenario is None:
         raise ValueError("a replay needs a scenario")
+    if sweep_mode and (tamper is not None or live is not None or pace is not None):
+        raise ValueError("the sweep mode hands no frames over a bus: no tamper, live or pace")
     with OutputFile(out_path, source) as out:
         try:
-            result = _run(setup, out.temp, progress, keep_compute_times, tamper,
-                          every_1000_cycles, live, on_live, pace, clock, calibration)
+            args = (progress, keep_compute_times, tamper, every_1000_cycles, live, on_live,
+                    pace, clock, calibration)
+            fallback = ""
+            if sweep_mode:
+                try:
+                    result = _run(setup, out.temp, *args, sweep=True)
+                except NotNominal as exc:
+                    fallback = str(exc)
+                    Path(out.temp).unlink(missing_ok=True)
+            if not sweep_mode or fallback:
+                result = _run(setup, out.temp, *args)
+                result.fallback = fallback
         except (PlantDiverged, LogWriteError) as exc:
             kept = out.abort(keep=True)
             where = f"; what was logged is in {kept}" if kept else ""
@@ -83,7 +107,7 @@ PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with
 
 
 def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles,
-         live=None, on_live=None, pace=None, clock=None, calibration=None):
+         live=None, on_live=None, pace=None, clock=None, calibration=None, sweep=False):
     channel = f"replay-{next(_replay_ids)}"
     ctrl_bus = can.Bus(interface="lockstep", channel=channel)
     plant_bus = can.Bus(interface="lockstep", channel=channel)
@@ -107,7 +131,10 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             if on_live is not None and log.live_url is not None:
                 on_live(log.live_url)
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
-                               calibration=calibration, utc_anchor=ch.utc_anchor(meta))
+                               calibration=calibration, utc_anchor=ch.utc_anchor(meta),
+                               sender_class=SweepSender if sweep else FrameSender)
+            sender = loop.sender
+            node_frames = NodeFrames(node) if sweep else None
             if pace is not None:
                 clock = clock or MonotonicClock()
                 wall0, per_cycle = clock.now(), dt / pace
@@ -119,11 +146,15 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
             try:
                 for k in range(n):
                     t = k * dt
-                    node.publish(t)
-                    c = loop.cycle(t)
+                    if sweep:
+                        c = loop.cycle_checked(t, node_frames(t))
+                        take_commands(node, sender, t)
+                    else:
+                        node.publish(t)
+                        c = loop.cycle(t)
+                        node.receive(t)
                     if times is not None:
                         times.append(c)
-                    node.receive(t)
                     record(ch.I_PLANT, int(round((t + dt) * 1e9)), node.advance(k))
                     poll()                  # a full batch goes between periods
                     if bar is not None and k % 250 == 0:
@@ -151,4 +182,5 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
         loop_unknown=loop.checker.unknown, loop_sent=dict(loop.sent),
         final_state=STATE_NAMES[loop.supervisor.state], fault_count=loop.fault_count,
         compute_s=times or [],
-        oil_ledger=node.plant.oil_ledger() if hasattr(node.plant, "oil_ledger") else {})
+        oil_ledger=node.plant.oil_ledger() if hasattr(node.plant, "oil_ledger") else {},
+        mode="sweep" if sweep else "lockstep")

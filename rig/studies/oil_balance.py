@@ -28,7 +28,7 @@ def balance_of(setup):
     """{article, scenario, through_m3 (the oil through all ports), volumes, ports_m3} of
     one replay; volumes and ports empty without a ledger."""
     with tempfile.TemporaryDirectory(prefix="rig-oil-") as d:
-        result = replay(setup, Path(d) / "run.mcap")
+        result = replay(setup, Path(d) / "run.mcap", sweep_mode=True)
     ports, vols = ledger_volumes(result.oil_ledger)
     return {"article": setup.article.name, "scenario": setup.scenario.name,
             "through_m3": sum(abs(v) for v in ports.values()), "volumes": vols,

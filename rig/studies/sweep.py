@@ -62,7 +62,7 @@ def run_case(spec, log_dir):
         setup = RigSetup(spec["bench"], spec["scenario"], parse_overrides(spec["overrides"]))
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run.mcap"
-            result = replay(setup, out)
+            result = replay(setup, out, sweep_mode=True)
             log = open_log(out)
             row["measures"] = compute(spec["measures"], log, result, setup)
             for name, lim in spec["limits"].items():
