@@ -160,6 +160,20 @@ def test_every_channel_has_a_schema_and_the_run_is_described(default_replay):
     assert {"python-can", "cantools", "mcap", "ehps-rig"} <= set(log.metadata["rig.versions"])
 
 
+def test_the_logged_versions_are_what_the_metadata_s_parser_reads():
+    """rig.logs.channels reads a distribution's version from its metadata's header line
+    (without parsing the whole file): for every installed distribution, what
+    importlib.metadata's own mail-header parser gives."""
+    from importlib.metadata import distributions
+    checked = 0
+    for dist in distributions():
+        assert ch._version(dist) == dist.version, dist.metadata["Name"]
+        checked += 1
+    assert checked > 20
+    v = ch.versions()
+    assert v["numpy"] == np.__version__ and v["ehps-rig"] != "not installed"
+
+
 def test_corrupted_and_dropped_frames_are_rejected_counted_and_logged(tmp_path):
     def tamper(fid, data, now):
         k = int(round(now * 1000))

@@ -1,6 +1,7 @@
 """`rig`: the parser of every command, and the entry point that turns what a command
 raises into its one line and exit status.
 """
+import gc
 import os
 import signal
 import sys
@@ -12,6 +13,7 @@ from rig.cli.process import (
     _check_environment,
     _closed_stdio,
     _keep_out_mdf,
+    _pause_collector,
     _quiet_stdout,
     _stop_on_signals,
     _ThirdPartyLines,
@@ -44,6 +46,7 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     _keep_out_mdf(argv)
     _stop_on_signals(argv)
+    collector = _pause_collector(argv)
     try:
         _check_environment()
         args = build_parser().parse_args(argv)
@@ -74,6 +77,9 @@ def main(argv=None):
             _quiet_stdout()
         print(f"rig: {where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        if collector:
+            gc.enable()
 
 
 def entry():

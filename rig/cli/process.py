@@ -1,6 +1,7 @@
 """The process around a command: its signals, its standard streams, the environment it
 reads and the third-party libraries' log lines.
 """
+import gc
 import os
 import signal
 import sys
@@ -58,6 +59,18 @@ def _keep_out_mdf(argv):
                                                             for a in argv):
         return
     sys.modules["asammdf"] = None
+
+
+def _pause_collector(argv):
+    """A replay's start (imports, configuration, set-up) makes some 10^5 objects and no
+    garbage, and the collector's full passes over them cost it about 60 ms of 360
+    (`benchmarks/replay_speed.py`'s start-up figure); its periods run without the collector
+    anyway (rig.sim.replay). So `rig replay` starts with the collector off; the replay turns
+    it back on when its periods end. Returns whether it was on (main puts it back)."""
+    if argv[:1] != ["replay"] or not gc.isenabled():
+        return False
+    gc.disable()
+    return True
 
 
 def _check_environment():

@@ -186,14 +186,30 @@ def date_offset_ns(log):
 
 def versions():
     """The versions a run used, from the installed packages' metadata (no imports)."""
-    from importlib.metadata import PackageNotFoundError, version
+    from importlib.metadata import PackageNotFoundError, distribution
     out = {"python": platform.python_version()}
     for dist in ("ehps-rig", "numpy", "scipy", "python-can", "cantools", "mcap", "numba"):
         try:
-            out[dist] = version(dist)
+            out[dist] = _version(distribution(dist))
         except PackageNotFoundError:
             out[dist] = "not installed"
     return {"ehps-rig": out.pop("ehps-rig"), **out}
+
+
+def _version(dist):
+    """A distribution's version from the Version line of its metadata's header: what
+    `dist.version` gives, without parsing the whole file as a mail message (numpy's holds
+    its licences: a replay's start waited 30-40 ms for the seven)."""
+    for name in ("METADATA", "PKG-INFO"):
+        text = dist.read_text(name)
+        if text is None:
+            continue
+        for line in text.splitlines():
+            if not line:               # the header's end
+                break
+            if line.startswith("Version:"):
+                return line[len("Version:"):].strip()
+    return dist.version
 
 
 def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, log_time_offset_ns=0,
