@@ -11,6 +11,9 @@ Per period, in-process on the default scenario with the real log writer: the pla
 publishing its sensor frames, the loop's cycle (receive, checks, controller, commands, log
 records), the plant node taking the command frames, the plant's period, and the log's
 record and hand-off; medians and means over the run, and the writer's CPU per period.
+With --sweep-mode, the periods of the sweep mode (rig.sim.sweep_mode): the plant node's
+frames handed over, the loop's cycle on them, the node taking the loop's commands, the
+plant, the log.
 """
 import argparse
 import json
@@ -73,7 +76,7 @@ def startup(rounds, tmp):
     return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
 
 
-def periods(seconds, tmp, rnd):
+def periods(seconds, tmp, rnd, sweep=False):
     import can
 
     from rig.config import RigSetup, parse_overrides
@@ -81,6 +84,7 @@ def periods(seconds, tmp, rnd):
     from rig.logs.writer import McapLog
     from rig.loop.cycle import ControlLoop
     from rig.sim.plant_node import PlantNode
+    from rig.sim.sweep_mode import NodeFrames, SweepSender, take_commands
     setup = RigSetup(ROOT / BENCH, ROOT / SCENARIO,
                      parse_overrides([f"scenario.duration_s={seconds}"]))
     ctrl_bus = can.Bus(interface="lockstep", channel=f"breakdown-{rnd}")
@@ -88,7 +92,9 @@ def periods(seconds, tmp, rnd):
     node = PlantNode(setup, plant_bus, transport_delay_s=setup.transport_delay_s)
     log = McapLog(Path(tmp) / f"p{rnd}.mcap", ch.channels_for(setup, node.truth_names),
                   ch.run_metadata(setup, "replay", scenario=setup.scenario.name))
-    loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True)
+    loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
+                       **({"sender_class": SweepSender} if sweep else {}))
+    node_frames = NodeFrames(node)
     dt, n = setup.period_s, node.plant.cycles
     pc = time.perf_counter_ns
     parts = [[], [], [], [], []]
@@ -100,11 +106,18 @@ def periods(seconds, tmp, rnd):
         for k in range(n):
             t = k * dt
             a = pc()
-            node.publish(t)
-            b = pc()
-            loop.cycle(t)
-            c = pc()
-            node.receive(t)
+            if sweep:
+                frames = node_frames(t)
+                b = pc()
+                loop.cycle_checked(t, frames)
+                c = pc()
+                take_commands(node, loop.sender, t)
+            else:
+                node.publish(t)
+                b = pc()
+                loop.cycle(t)
+                c = pc()
+                node.receive(t)
             d = pc()
             y = node.advance(k)
             e = pc()
@@ -126,12 +139,15 @@ def periods(seconds, tmp, rnd):
 
 NAMES = ("plant node: publish sensor frames", "loop cycle", "plant node: take commands",
          "plant period (kernel calls)", "log record + hand-off")
+SWEEP_NAMES = ("plant node: its frames handed over", "loop cycle on them",
+               "plant node: take the commands") + NAMES[3:]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--sweep-mode", action="store_true", help="the sweep mode's periods")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     with tempfile.TemporaryDirectory() as tmp:
@@ -144,14 +160,15 @@ def main(argv=None):
         mean = [[] for _ in NAMES]
         writers = []
         for rnd in range(args.rounds):
-            parts, writer = periods(args.seconds, tmp, rnd)
+            parts, writer = periods(args.seconds, tmp, rnd, args.sweep_mode)
             writers.append(writer)
             for i, p in enumerate(parts):
                 med[i].append(statistics.median(p) / 1e3)
                 mean[i].append(statistics.fmean(p) / 1e3)
-        print(f"per period, {args.seconds:g} s default replay (median over {args.rounds} "
+        print(f"per period, {args.seconds:g} s default replay"
+              f"{', sweep mode' if args.sweep_mode else ''} (median over {args.rounds} "
               f"rounds of each round's median / mean):")
-        for name, m, a in zip(NAMES, med, mean):
+        for name, m, a in zip(SWEEP_NAMES if args.sweep_mode else NAMES, med, mean):
             print(f"  {name:<36} {statistics.median(m):6.1f} / {statistics.median(a):6.1f} us")
         print(f"  {'sum':<36} {sum(statistics.median(m) for m in med):6.1f} / "
               f"{sum(statistics.median(a) for a in mean):6.1f} us")

@@ -10,7 +10,12 @@ For this tree and (with --baseline COMMIT) a checkout of that commit, it prints:
   replay's own process's (plant, loop, log hand-off): of the two processes, on two cores,
   the one with the more is the replay's wall;
 - the controller side's compute per cycle (receive, decode, checks, control, encode, send,
-  log hand-off): p50 and p99.
+  log hand-off): p50 and p99;
+- the same replays in the sweep mode (`rig replay --sweep-mode`, rig.sim.sweep_mode: the
+  frames handed over without the bus, the log payload-identical), for a tree that has it
+  ("-" for one without); their last columns give this tree's sweep mode over each
+  baseline's lockstep replay, the comparison a sweep's user makes. (The sweep mode's
+  compute is its cycle's: the frames handed over, not received and checked.)
 
     .venv/bin/python benchmarks/replay_speed.py [--repeats 5] [--baseline COMMIT ...]
 
@@ -49,14 +54,15 @@ try:
 except ImportError:                 # a baseline from before rig/ had subpackages
     from rig.replay import replay
 bench, scenario, out, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+mode = {"sweep_mode": True} if sys.argv[5:] == ["sweep"] else {}
 setup = RigSetup(bench, scenario, parse_overrides([]))
-replay(setup, out + ".warm.mcap")
+replay(setup, out + ".warm.mcap", **mode)
 rates, writer, loop, compute = [], [], [], []
 for i in range(repeats):
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     s0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
-    r = replay(setup, out + f".{i}.mcap", keep_compute_times=True)
+    r = replay(setup, out + f".{i}.mcap", keep_compute_times=True, **mode)
     wall = time.perf_counter() - t0
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     s1 = resource.getrusage(resource.RUSAGE_SELF)
@@ -103,10 +109,10 @@ def child_env(tree):
     return env
 
 
-def whole_process_once(tree, scenario, out, sets):
+def whole_process_once(tree, scenario, out, sets, options=()):
     """Wall time (s) of one CLI replay of `scenario` in `tree`."""
     argv = [sys.executable, "-m", "rig.cli", "replay", scenario, "--out", str(out),
-            "--no-progress"]
+            "--no-progress", *options]
     for s in sets:
         argv += ["--set", s]
     env = child_env(tree)
@@ -125,6 +131,17 @@ def tree_files(tree):
 
 WHOLE = (("whole_6s_x", [], 6.0), ("whole_30s_x", ["scenario.duration_s=30"], 30.0),
          ("startup_finish_s", ["scenario.duration_s=0.01"], None))
+SWEEP = "--sweep-mode"
+# (key, its lockstep key): the sweep mode's figures, and what they are compared with
+SWEEP_KEYS = {"sweep_6s_x": "whole_6s_x", "sweep_30s_x": "whole_30s_x",
+              "sweep_in_process_x": "in_process_x",
+              "sweep_loop_cpu_us_per_cycle": "loop_cpu_us_per_cycle",
+              "sweep_compute_p50_us": "compute_p50_us"}
+
+
+def has_sweep_mode(tree):
+    cli = Path(tree) / "rig" / "cli" / "sim.py"
+    return cli.is_file() and SWEEP in cli.read_text(encoding="utf-8")
 
 
 def measure(trees, tmp, repeats):
@@ -133,33 +150,48 @@ def measure(trees, tmp, repeats):
     for label, tree in trees.items():
         print(f"[{label}] warming up (numba cache, imports)", file=sys.stderr)
         whole_process_once(tree, tree_files(tree)[1], tmp / "warm.mcap", ["scenario.duration_s=1"])
-    walls = {label: {key: [] for key, _, _ in WHOLE} for label in trees}
+    whole = WHOLE + tuple((f"sweep_{key[len('whole_'):]}", sets, seconds)
+                          for key, sets, seconds in WHOLE if seconds)
+    walls = {label: {key: [] for key, _, _ in whole} for label in trees}
     for i in range(repeats):
         print(f"whole-process replays, round {i + 1} of {repeats}", file=sys.stderr)
-        for key, sets, _ in WHOLE:
+        for key, sets, _ in whole:
             for label, tree in trees.items():
-                walls[label][key].append(whole_process_once(tree, tree_files(tree)[1],
-                                                            tmp / f"{key}.mcap", sets))
+                sweep = key.startswith("sweep_")
+                if sweep and not has_sweep_mode(tree):
+                    continue
+                walls[label][key].append(whole_process_once(
+                    tree, tree_files(tree)[1], tmp / f"{key}.mcap", sets,
+                    (SWEEP,) if sweep else ()))
     # the in-process replays in turn too, a process of one warm replay a round and tree:
     # run tree after tree, a slow phase of the machine fell on one of them (a tree's figure
     # moved by a third from one run of this script to the next)
     rounds = {label: [] for label in trees}
+    sweep_rounds = {label: [] for label in trees}
     for i in range(repeats):
         print(f"in-process replays, round {i + 1} of {repeats}", file=sys.stderr)
         for label, tree in trees.items():
             bench, scen = tree_files(tree)
-            r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
-                                str(tmp / "in"), "1"], cwd=tree,
-                               env=child_env(tree), check=True, capture_output=True, text=True)
-            rounds[label].append(json.loads(r.stdout.strip().splitlines()[-1]))
+            modes = [(rounds, [])] + ([(sweep_rounds, ["sweep"])] if has_sweep_mode(tree)
+                                      else [])
+            for into, extra in modes:
+                r = subprocess.run([sys.executable, "-c", IN_PROCESS, bench, scen,
+                                    str(tmp / "in"), "1", *extra], cwd=tree,
+                                   env=child_env(tree), check=True, capture_output=True,
+                                   text=True)
+                into[label].append(json.loads(r.stdout.strip().splitlines()[-1]))
     results = {}
     for label in trees:
         figures = {key: statistics.median(f[key] for f in rounds[label])
                    for key in rounds[label][0]}
-        whole = {key: (seconds / statistics.median(walls[label][key]) if seconds
-                       else statistics.median(walls[label][key]))
-                 for key, _, seconds in WHOLE}
-        results[label] = {**whole, **figures}
+        if sweep_rounds[label]:
+            for key in ("in_process_x", "loop_cpu_us_per_cycle", "compute_p50_us"):
+                figures["sweep_" + key] = statistics.median(f[key] for f in
+                                                            sweep_rounds[label])
+        figures.update({key: (seconds / statistics.median(walls[label][key]) if seconds
+                              else statistics.median(walls[label][key]))
+                        for key, _, seconds in whole if walls[label][key]})
+        results[label] = figures
     return results
 
 
@@ -170,7 +202,12 @@ ROWS = [("whole process, 6 s replay", "whole_6s_x", "{:.1f}x", "10x"),
         ("log writer CPU per cycle", "writer_cpu_us_per_cycle", "{:.0f} us", ""),
         ("loop process CPU per cycle", "loop_cpu_us_per_cycle", "{:.0f} us", ""),
         ("controller compute p50", "compute_p50_us", "{:.1f} us", "25 us"),
-        ("controller compute p99", "compute_p99_us", "{:.1f} us", "100 us")]
+        ("controller compute p99", "compute_p99_us", "{:.1f} us", "100 us"),
+        ("sweep mode: whole process, 6 s", "sweep_6s_x", "{:.1f}x", "10x"),
+        ("sweep mode: whole process, 30 s", "sweep_30s_x", "{:.1f}x", "20x"),
+        ("sweep mode: in-process (warm)", "sweep_in_process_x", "{:.1f}x", ""),
+        ("sweep mode: loop process CPU", "sweep_loop_cpu_us_per_cycle", "{:.0f} us", ""),
+        ("sweep mode: controller compute p50", "sweep_compute_p50_us", "{:.1f} us", "")]
 
 
 def main(argv=None):
@@ -202,10 +239,12 @@ def main(argv=None):
           "".join(f"{n:>20}" for n in names) + f"{'target':>10}" +
           "".join(f"{'vs ' + n.split()[-1]:>14}" for n in names[:-1]))
     for label, key, fmt, target in ROWS:
-        row = f"{label:<36}" + "".join(f"{fmt.format(results[n][key]):>20}" for n in names) \
-            + f"{target:>10}"
-        if ratio:
-            row += "".join(f"{results[names[-1]][key] / results[n][key]:>13.2f}x"
+        row = f"{label:<36}" + "".join(f"{fmt.format(results[n][key]) if key in results[n] else '-':>20}"
+                                       for n in names) + f"{target:>10}"
+        if ratio and key in results[names[-1]]:
+            # the sweep mode's rows: this tree's sweep mode over each baseline's lockstep
+            base_key = SWEEP_KEYS.get(key, key)
+            row += "".join(f"{results[names[-1]][key] / results[n][base_key]:>13.2f}x"
                            for n in names[:-1])
         print(row)
 
