@@ -66,8 +66,10 @@ def _pause_collector(argv):
     garbage, and the collector's full passes over them cost it about 60 ms of 360
     (`benchmarks/replay_speed.py`'s start-up figure); its periods run without the collector
     anyway (rig.sim.replay). So `rig replay` starts with the collector off; the replay turns
-    it back on when its periods end. Returns whether it was on (main puts it back)."""
-    if argv[:1] != ["replay"] or not gc.isenabled():
+    it back on when its periods end. Not an open-loop replay of a trace (--can-log), whose
+    run keeps the collector. Returns whether it was on (main puts it back)."""
+    if argv[:1] != ["replay"] or not gc.isenabled() or \
+            any(a == "--can-log" or a.startswith("--can-log=") for a in argv):
         return False
     gc.disable()
     return True
