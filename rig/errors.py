@@ -11,6 +11,26 @@ class RigInputError(Exception):
         self.problem = problem
 
 
+class DaemonTimeout(Exception):
+    """The daemon did not answer within the client's time: its own exit status (4), not a
+    bad input's. The request's time to live was shorter, so the daemon did not act on it
+    after this. (rig.bench.control_client raises it; it lives here so that the CLI's entry
+    point catches it without importing the client and its sockets.)"""
+    exit_status = 4
+
+
+class StoreUnavailable(Exception):
+    """The results store could not be reached or written: the run is not in it (its folder
+    is the record; `rig results import` adds it later). (rig.results.store raises it; it
+    lives here for the CLI's entry point, as DaemonTimeout does.)"""
+
+    exit_status = 4
+
+    def __init__(self, where: str, problem: str) -> None:
+        super().__init__(one_line(f"{where}: {problem}"))
+        self.where, self.problem = where, problem
+
+
 def one_line(text: str) -> str:
     """text with its control characters escaped (a newline as \\n): a message about a file
     or key whose name holds a newline stays one line."""

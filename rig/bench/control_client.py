@@ -12,7 +12,7 @@ from pathlib import Path
 
 from rig.bench.control_socket import SOCKET_MODE
 from rig.bench.requests import CLIENT_MARGIN_S, DEFAULT_TTL_S, TTL_RANGE_S, WORDS
-from rig.errors import RigInputError
+from rig.errors import DaemonTimeout, RigInputError
 
 _request_ids = iter(range(1, 1 << 62))
 
@@ -53,13 +53,6 @@ def check_socket(path, daemon_user=None):
         raise RigInputError(path, "its folder is writable by everyone: refused (anyone "
                                   "could have put a socket there)")
     return path
-
-
-class DaemonTimeout(Exception):
-    """The daemon did not answer within the client's time: its own exit status (4), not a
-    bad input's. The request's time to live was shorter, so the daemon did not act on it
-    after this."""
-    exit_status = 4
 
 
 def send_request(path, word, ttl_s=DEFAULT_TTL_S, daemon_user=None, for_=None):

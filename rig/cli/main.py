@@ -6,7 +6,6 @@ import os
 import signal
 import sys
 
-from rig.bench.control_client import DaemonTimeout
 from rig.cli import bench, logs, results, sim, station
 from rig.cli.args import RigArgumentParser
 from rig.cli.process import (
@@ -18,9 +17,8 @@ from rig.cli.process import (
     _stop_on_signals,
     _ThirdPartyLines,
 )
-from rig.errors import RigInputError, one_line
+from rig.errors import DaemonTimeout, RigInputError, StoreUnavailable, one_line
 from rig.loop.stop import Stopped
-from rig.results.store import StoreUnavailable
 
 
 def _version():

@@ -8,10 +8,20 @@ import sys
 
 from rig.cli.args import print_json, whole_number
 from rig.errors import RigInputError, one_line
-from rig.results.store import iso
-from rig.results.store import jsonable as _jsonable
 
 VERDICTS = ("pass", "fail", "error", "aborted")
+
+
+# rig.results.store (and its database drivers) is imported by the commands that use it,
+# not by every `rig` command's start (a replay's among them)
+def _jsonable(obj):
+    from rig.results.store import jsonable
+    return jsonable(obj)
+
+
+def iso(when):
+    from rig.results.store import iso as store_iso
+    return store_iso(when)
 
 
 def utc_time(text):

@@ -16,7 +16,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from rig.errors import RigInputError, one_line
+from rig.errors import RigInputError, StoreUnavailable
 
 # the store of a station with no station file and no --results: a file in the user's data
 # folder ($XDG_DATA_HOME, ~/.local/share), beside no run folder in particular
@@ -25,17 +25,6 @@ DEFAULT_NAME = "results.sqlite"
 SCHEMA_LOCK = 0x726967
 # SQLite waits this long for another writer (another `rig test` on the station) to finish
 SQLITE_BUSY_S = 60.0
-
-
-class StoreUnavailable(Exception):
-    """The results store could not be reached or written: the run is not in it (its folder
-    is the record; `rig results import` adds it later)."""
-
-    exit_status = 4
-
-    def __init__(self, where, problem):
-        super().__init__(one_line(f"{where}: {problem}"))
-        self.where, self.problem = where, problem
 
 
 def default_url():
