@@ -67,11 +67,15 @@ class ProfileDrivenPlant:
 
     advance(commands, angle_ref, speed_ref, n_substeps=None) -> outputs array: the plant
     kernel's own step (a whole period of n_substeps_per_period, or n_substeps of it).
+    advance_delayed(earlier commands, commands, n, angle_ref, speed_ref) -> outputs array,
+    where the plant has it: a period whose first n substeps hold the earlier commands, in
+    one call (else two calls of advance).
     """
 
     def __init__(self, advance, initial_outputs, angle_ref, speed_ref, logged_ref,
-                 n_substeps_per_period):
+                 n_substeps_per_period, advance_delayed=None):
         self._advance = advance
+        self._advance_delayed = advance_delayed
         self.n_substeps = n_substeps_per_period
         self.theta, self.omega = list(angle_ref), list(speed_ref)
         self._logged = list(logged_ref)
@@ -85,12 +89,14 @@ class ProfileDrivenPlant:
         """Period k; split = (earlier commands, n): its first n substeps still under the
         earlier commands (the bench's transport delay), the driver's reference held."""
         i = k % self.cycles
-        if split is not None and split[1] > 0:
-            self._advance(split[0], self.theta[i], self.omega[i], split[1])
-            out = self._advance(commands, self.theta[i], self.omega[i],
-                                self.n_substeps - split[1]).tolist()
+        theta, omega = self.theta[i], self.omega[i]
+        if split is None or split[1] <= 0:
+            out = self._advance(commands, theta, omega).tolist()
+        elif self._advance_delayed is not None:
+            out = self._advance_delayed(split[0], commands, split[1], theta, omega).tolist()
         else:
-            out = self._advance(commands, self.theta[i], self.omega[i]).tolist()
+            self._advance(split[0], theta, omega, split[1])
+            out = self._advance(commands, theta, omega, self.n_substeps - split[1]).tolist()
         out.append(self._logged[i])
         self._out = out
         return out

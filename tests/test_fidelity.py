@@ -107,6 +107,27 @@ def test_the_delay_holds_the_earlier_commands_for_the_delay():
     bus.shutdown()
 
 
+def test_a_delayed_period_in_one_kernel_call_is_the_two_calls_to_the_bit():
+    """SteeringRigPlant.step_delayed (one kernel call for a period split by the transport
+    delay) against step over the earlier substeps then step over the rest: the same state
+    and outputs bit for bit, so that a replay's log is the same either way."""
+    from rig_plant_models.closed_centre_ehps import ClosedCentreRigPlant
+    setup = make_setup(STEP)
+    one, two = ClosedCentreRigPlant(setup).plant, ClosedCentreRigPlant(setup).plant
+    rng = np.random.default_rng(11)
+    earlier = [0.2, 0.1, 0.3, 0.1, 0.0]
+    for k in range(40):
+        now = [float(rng.uniform(0.0, 1.0)) for _ in range(4)] + [float(rng.uniform(-1, 1))]
+        n = int(rng.integers(1, one.n_substeps))
+        theta, omega = 0.3 * math.sin(0.1 * k), 0.03 * math.cos(0.1 * k)
+        y1 = one.step_delayed(earlier, now, n, theta, omega).copy()
+        two.step(earlier, theta, omega, n)
+        y2 = two.step(now, theta, omega, one.n_substeps - n).copy()
+        assert y1.tobytes() == y2.tobytes(), k
+        assert one.state.tobytes() == two.state.tobytes(), k
+        earlier = now
+
+
 def test_the_linear_model_carries_the_delay():
     from rig_controllers.closed_centre_ehps.linear import SteeringLoopModel
     s = make_setup()

@@ -311,7 +311,8 @@ class ClosedCentreRigPlant(ProfileDrivenPlant):
         self.plant = SteeringRigPlant(parameters(setup), setup.period_s)
         theta, omega = driver_reference(setup)
         super().__init__(self.plant.step, self.plant.outputs().tolist(), theta.tolist(),
-                         omega.tolist(), theta.tolist(), self.plant.n_substeps)
+                         omega.tolist(), theta.tolist(), self.plant.n_substeps,
+                         self.plant.step_delayed)
 
 
 def make_plant(setup):

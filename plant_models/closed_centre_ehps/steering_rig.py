@@ -443,6 +443,18 @@ def rig_advance(x, p, valve_cmd, theta_ref, omega_ref, n_sub, y):
     y[Out.RACK_FRICTION] = friction
 
 
+@compiled("void(f8[:], f8[:], f8[:], i8, f8, f8, i8, f8[:])")
+
+
+def rig_advance_delayed(x, p, cmds, n_earlier, theta_ref, omega_ref, n_sub, y):
+    """rig_advance over n_sub substeps of which the first n_earlier still hold the earlier
+    commands (the bench's transport delay), the rest the present ones: cmds is the earlier
+    5 spool references, then the present 5. One call from Python for a delayed period, not
+    two; the same substeps, so the same state to the bit."""
+    rig_advance(x, p, cmds[:N_VALVES], theta_ref, omega_ref, n_earlier, y)
+    rig_advance(x, p, cmds[N_VALVES:], theta_ref, omega_ref, n_sub - n_earlier, y)
+
+
 @compiled
 
 
@@ -465,8 +477,11 @@ class SteeringRigPlant:
         self.state = np.zeros(N_STATE)
         self._y = np.zeros(N_OUT)
         self._cmd = np.zeros(N_VALVES)
+        self._cmds = np.zeros(2 * N_VALVES)     # a delayed period's earlier and present
         self.reset()
         load_kernel(rig_advance, self.state, self._p, self._cmd, 0.0, 0.0, 1, self._y)
+        load_kernel(rig_advance_delayed, self.state, self._p, self._cmds, 0, 0.0, 0.0, 1,
+                    self._y)
 
     def reset(self):
         """Rig at rest, centred: the chambers at tank pressure, the supply at its own (the
@@ -491,6 +506,16 @@ class SteeringRigPlant:
         self._cmd[:] = valve_cmd
         rig_advance(self.state, self._p, self._cmd, theta_ref_rad, omega_ref_rad_s,
                     self.n_substeps if n_substeps is None else n_substeps, self._y)
+        return self._y
+
+    def step_delayed(self, earlier_cmd, valve_cmd, n_earlier, theta_ref_rad: float,
+                     omega_ref_rad_s: float) -> np.ndarray:
+        """One period whose first n_earlier substeps still hold earlier_cmd (the bench's
+        transport delay, rig.sim.plant_node) and the rest valve_cmd: as step(earlier_cmd,
+        ..., n_earlier) then step(valve_cmd, ..., the rest), in one kernel call."""
+        self._cmds[:] = [*earlier_cmd, *valve_cmd]
+        rig_advance_delayed(self.state, self._p, self._cmds, n_earlier, theta_ref_rad,
+                            omega_ref_rad_s, self.n_substeps, self._y)
         return self._y
 
     def outputs(self) -> np.ndarray:
