@@ -110,6 +110,25 @@ class FrameSender:
         data, decoded, bad = (encode or frame.encode_decoded)(values, counter)
         return counter, data, decoded, bad
 
+    def encode_decoded_period(self, payloads, encoders):
+        """encode_decoded over the frames of a period in one call (the sweep mode's plant
+        node sends four or five a period: a call each costs more than its bookkeeping).
+        payloads: [(frame, values)]; encoders: {frame id: what stands for that frame's
+        encode_decoded} (a memo). Returns ([(frame id, alive counter, data, the values its
+        receiver decodes)], [(frame, out-of-range keys)] of the frames that have some)."""
+        counters, sent, out, bad = self.counters, self.sent, [], []
+        for frame, values in payloads:
+            fid = frame.frame_id
+            counter = counters[fid]
+            counters[fid] = (counter + 1) & 0xF
+            sent[fid] += 1
+            data, decoded, out_of_range = (encoders.get(fid) or frame.encode_decoded)(
+                values, counter)
+            out.append((fid, counter, data, decoded))
+            if out_of_range:
+                bad.append((frame, out_of_range))
+        return out, bad
+
 
 def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
     """Open the python-can bus the config names. receive_ids: frame ids to let through

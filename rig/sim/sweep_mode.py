@@ -52,23 +52,17 @@ class NodeFrames:
     is encoded once for each set of values and alive counter (`memo`)."""
 
     def __init__(self, node):
-        self.node = node
-        self.encode = node.sender.encode_decoded
-        self.bench_frame = node.bench_frame
-        self.bench_encode = None if node.bench_frame is None else \
-            memo(node.bench_frame.encode_decoded)
+        self.payloads = node.payloads
+        self.encode = node.sender.encode_decoded_period
+        self.encoders = {} if node.bench_frame is None else \
+            {node.bench_frame.frame_id: memo(node.bench_frame.encode_decoded)}
 
     def __call__(self, now_s):
-        encode, bench_frame, bench_encode = self.encode, self.bench_frame, self.bench_encode
-        out = []
-        for frame, values in self.node.payloads(now_s):
-            counter, data, decoded, bad = encode(
-                frame, values, bench_encode if frame is bench_frame else None)
-            if bad:
-                raise NotNominal(f"at t = {now_s:.4f} s {frame.name} carries "
-                                 f"{', '.join(bad)} outside its DBC range, which the loop "
-                                 f"rejects")
-            out.append((frame.frame_id, counter, data, decoded))
+        out, bad = self.encode(self.payloads(now_s), self.encoders)
+        if bad:
+            frame, keys = bad[0]
+            raise NotNominal(f"at t = {now_s:.4f} s {frame.name} carries {', '.join(keys)} "
+                             f"outside its DBC range, which the loop rejects")
         return out
 
 
