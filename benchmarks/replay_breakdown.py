@@ -84,7 +84,6 @@ def periods(seconds, tmp, rnd, sweep=False):
     from rig.logs.writer import McapLog
     from rig.loop.cycle import ControlLoop
     from rig.sim.plant_node import PlantNode
-    from rig.sim.replay import POLL_EVERY_CYCLES
     from rig.sim.sweep_mode import NodeFrames, SweepSender, take_commands
     setup = RigSetup(ROOT / BENCH, ROOT / SCENARIO,
                      parse_overrides([f"scenario.duration_s={seconds}"]))
@@ -123,8 +122,7 @@ def periods(seconds, tmp, rnd, sweep=False):
             y = node.advance(k)
             e = pc()
             log.record(ch.I_PLANT, int(round((t + dt) * 1e9)), y)
-            if k % POLL_EVERY_CYCLES == POLL_EVERY_CYCLES - 1:
-                log.poll()          # as the replay does (its median period does not poll)
+            log.poll()
             f = pc()
             for part, v in zip(parts, (b - a, c - b, d - c, e - d, f - e)):
                 part.append(v)

@@ -104,10 +104,6 @@ def replay(setup, out_path, progress=False, keep_compute_times=False, tamper=Non
 # real time) so that the viewer's plots move smoothly
 LIVE_BATCH_RECORDS = 250
 PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with the clock
-# an unpaced replay with no live view seals its records for the writer every so many
-# periods, not every period: one packing call over 32 periods' records costs 0.6 of 32 calls
-# over one period's each (benchmarks/replay_breakdown.py's "log record + hand-off")
-POLL_EVERY_CYCLES = 32
 
 
 def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles,
@@ -143,7 +139,6 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                 clock = clock or MonotonicClock()
                 wall0, per_cycle = clock.now(), dt / pace
             record, poll = log.record, log.poll
-            poll_every = 1 if live is not None or pace is not None else POLL_EVERY_CYCLES
             # the replay's objects are few and free of cycles: the collector only costs time
             # (a collection at start-up, scans in the loop); it is back on when it ends
             gc.freeze()
@@ -161,8 +156,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                     if times is not None:
                         times.append(c)
                     record(ch.I_PLANT, int(round((t + dt) * 1e9)), node.advance(k))
-                    if k % poll_every == poll_every - 1:
-                        poll()              # a full batch goes between periods
+                    poll()                  # a full batch goes between periods
                     if bar is not None and k % 250 == 0:
                         bar.update(250 if k else 1)
                     if every_1000_cycles is not None and k % 1000 == 999:
