@@ -631,3 +631,102 @@ def test_a_counter_in_the_high_nibble_of_its_byte_packs_beside_whole_byte_signal
         noisy = data[:2] + bytes((data[2] | 0x0F,))
         noisy += bytes((crc8_sae_j1850(f.frame_id.to_bytes(2, "little") + noisy),))
         assert f.decode(noisy)[1:3] == (counter, True)
+
+
+# --- the cache of DBC descriptions (codec.describe, kept by the DBC's hash) ---
+
+def frame_facts(codec):
+    """Everything a codec's frames carry that the rig reads, and their generated code."""
+    return codec.bus_type, [
+        (f.name, f.frame_id, f.length, f.senders, f.every_cycle, f.cycle_time_s, f.send_type,
+         f.is_fd, f.bitrate_switch, f.counter_shift, f.signals, f.start_values, f.source)
+        for f in codec.frames]
+
+
+@pytest.fixture
+def own_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    return tmp_path / "cache" / "ehps-rig" / "dbc"
+
+
+def refuse_parsing(monkeypatch):
+    from rig.canbus import codec as codec_module
+
+    def parse(path, text):
+        raise AssertionError("parsed the DBC again")
+    monkeypatch.setattr(codec_module, "parse", parse)
+
+
+@pytest.mark.parametrize("path", ALL_DBCS, ids=lambda p: p.name)
+def test_a_codec_from_the_cache_is_the_codec_from_the_dbc(path, own_cache, monkeypatch):
+    parsed = RigCodec(path)
+    assert len(list(own_cache.glob("*.json"))) == 1
+    refuse_parsing(monkeypatch)
+    kept = RigCodec(path)
+    assert frame_facts(kept) == frame_facts(parsed)
+
+
+def test_an_edited_dbc_is_read_again_not_taken_from_the_cache(own_cache, tmp_path):
+    text = (CONFIG / "closed_centre_ehps.dbc").read_text(encoding="cp1252")
+    dbc = tmp_path / "rig.dbc"
+    dbc.write_text(text, encoding="cp1252")
+    before = RigCodec(dbc).frame("RIG_STATUS").cycle_time_s
+    dbc.write_text(text.replace('BA_ "GenMsgCycleTime" BO_ 1280 100;',
+                                'BA_ "GenMsgCycleTime" BO_ 1280 200;'), encoding="cp1252")
+    assert (before, RigCodec(dbc).frame("RIG_STATUS").cycle_time_s) == (0.1, 0.2)
+    assert len(list(own_cache.glob("*.json"))) == 2
+
+
+@pytest.mark.parametrize("garbage", ["{not json", '{"bus_type": "CAN", "frames": [{}]}',
+                                     '{"frames": 3}', "[]", ""])
+def test_a_damaged_cache_file_is_read_past_and_written_again(garbage, own_cache):
+    path = CONFIG / "closed_centre_ehps.dbc"
+    good = frame_facts(RigCodec(path))
+    (kept,) = own_cache.glob("*.json")
+    kept.write_text(garbage, encoding="utf-8")
+    assert frame_facts(RigCodec(path)) == good
+    assert kept.read_text(encoding="utf-8") != garbage
+
+
+def test_a_cache_that_cannot_be_written_leaves_the_codec_as_it_is(tmp_path, monkeypatch):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    assert RigCodec(CONFIG / "closed_centre_ehps.dbc").frame("RIG_STATUS").length == 8
+
+
+def test_a_bad_dbc_is_never_kept(own_cache, tmp_path):
+    dbc = tmp_path / "rig.dbc"
+    dbc.write_text((CONFIG / "closed_centre_ehps.dbc").read_text(encoding="cp1252")
+                   .replace('BA_ "BusType" "CAN";', ""), encoding="cp1252")
+    for _ in range(2):
+        with pytest.raises(RigInputError, match="BusType"):
+            RigCodec(dbc)
+    assert not list(own_cache.glob("*.json"))
+
+
+def test_the_cache_keeps_the_newest_descriptions_only(own_cache, tmp_path, monkeypatch):
+    from rig.canbus import codec as codec_module
+    monkeypatch.setattr(codec_module, "KEPT_DESCRIPTIONS", 3)
+    text = (CONFIG / "closed_centre_ehps.dbc").read_text(encoding="cp1252")
+    for i in range(5):
+        dbc = tmp_path / f"rig{i}.dbc"
+        dbc.write_text(text.replace('VERSION "ehps-rig 1"', f'VERSION "variant {i}"'),
+                       encoding="cp1252")
+        RigCodec(dbc)
+    assert len(list(own_cache.glob("*.json"))) == 3
+
+
+def test_a_setup_read_with_the_cache_warm_imports_no_cantools(own_cache, tmp_path):
+    """What the cache is for: a replay's process starts without cantools (a third of the
+    DBC's cost is its parse, the rest cantools' import)."""
+    import os
+    import subprocess
+    import sys
+    code = ("import sys; from rig.config import default_bench, RigSetup, default_scenario;"
+            "b = default_bench('closed_centre_ehps'); RigSetup(b, default_scenario(b), {});"
+            "print('cantools' in sys.modules)")
+    env = dict(os.environ, XDG_CACHE_HOME=str(own_cache.parents[1]))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, check=True).stdout.split() for _ in range(2)]
+    assert runs == [["True"], ["False"]]

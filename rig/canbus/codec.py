@@ -1,19 +1,24 @@
 """DBC codec with a precomputed fast path, alive counters, CRC-8 and the bus-load budget.
 
 `config/<article>/<article>.dbc` is the single source of every frame. cantools parses it once; from its
-signal definitions each frame gets a `FrameCodec` that packs and unpacks the frame with
+signal definitions (`describe`: what the rig reads of each message, as plain data, kept in
+the user's cache by the DBC's hash so that a later process need not import cantools nor
+parse again) each frame gets a `FrameCodec` that packs and unpacks the frame with
 integer shifts and masks (about 1 us per frame instead of cantools' 2-7 us), converting to
 and from SI units: DBC units (bar, deg, mm, %) stay at the edge, names inside carry the SI
 unit (`supply_pressure_pa`). Every rig frame ends with a 4-bit alive counter and a CRC-8
 (SAE J1850: poly 0x1D, init 0xFF, final xor 0xFF) over the 11-bit frame id (2 bytes, little
 endian) and the data bytes before it, as in AUTOSAR E2E profile 1 with the id as data id.
 """
+import contextlib
+import hashlib
+import json
 import math
+import os
 import struct
 from operator import itemgetter
 from pathlib import Path
-
-import cantools
+from types import SimpleNamespace
 
 from rig.errors import RigInputError
 from rig.units import BAR, DEG
@@ -115,16 +120,36 @@ def enum_attribute(db, message, name):
     return str(value)
 
 
-class FrameCodec:
-    """Fast encoder/decoder of one rig frame, built from its cantools definition."""
+SIGNAL_FIELDS = ("name", "start", "length", "byte_order", "is_float", "is_multiplexer",
+                 "multiplexer_ids", "unit", "minimum", "maximum", "scale", "offset",
+                 "is_signed", "raw_initial")
 
-    def __init__(self, message, brs="1"):
+
+def describe(db, message):
+    """What the rig reads of one cantools message, as plain data (JSON's types): the
+    FrameCodec's input, and what the codec's cache keeps."""
+    attrs = message.dbc.attributes if message.dbc else {}
+    return {"name": message.name, "frame_id": message.frame_id, "length": message.length,
+            "senders": list(message.senders),
+            "every_cycle": attrs["RigEveryCycle"].value if "RigEveryCycle" in attrs else None,
+            "cycle_time": message.cycle_time, "send_type": message.send_type,
+            "is_fd": bool(message.is_fd), "brs": enum_attribute(db, message, "CANFD_BRS"),
+            "is_extended_frame": bool(message.is_extended_frame),
+            "signals": [{k: getattr(s, k) for k in SIGNAL_FIELDS} for s in message.signals]}
+
+
+class FrameCodec:
+    """Fast encoder/decoder of one rig frame, built from its description (`describe`)."""
+
+    def __init__(self, description):
+        message = SimpleNamespace(**description)
+        message.signals = [SimpleNamespace(**s) for s in message.signals]
+        brs = message.brs
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
         self.senders = tuple(message.senders)
-        attrs = message.dbc.attributes if message.dbc else {}
-        self.every_cycle = bool(attrs["RigEveryCycle"].value) if "RigEveryCycle" in attrs else False
+        self.every_cycle = bool(message.every_cycle)
         # the standard attributes bus tools read: the period (GenMsgCycleTime, ms), how the
         # frame is sent (GenMsgSendType), its format (VFrameFormat, CANFD_BRS)
         cycle_ms = message.cycle_time
@@ -393,6 +418,69 @@ class FrameCodec:
         return self.encode_values([values[k] for k in self.keys], counter)
 
 
+def parse(path, text):
+    """cantools' reading of a DBC's text: (its BusType, [describe of each message])."""
+    import cantools
+    try:
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    except Exception as exc:  # cantools raises several parser error types
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RigInputError(path, f"cannot parse DBC: {msg}") from None
+    attrs = db.dbc.attributes if db.dbc else {}
+    bus_type = attrs["BusType"].value if "BusType" in attrs else None
+    return bus_type, [describe(db, m) for m in db.messages]
+
+
+def codec_cache():
+    """Where the descriptions of DBCs already read are kept: the user's cache (XDG)."""
+    from rig.kernels import user_cache
+    return user_cache() / "dbc"
+
+
+def cache_key(text):
+    """The DBC text's key in the cache: its hash with this module's own source and the
+    version of cantools, so that a changed DBC, reader or parser is read again."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        parser = version("cantools")
+    except PackageNotFoundError:
+        parser = "none"
+    h = hashlib.sha256(text.encode("utf-8"))
+    h.update(b"\0" + Path(__file__).read_bytes() + b"\0" + parser.encode())
+    return h.hexdigest()[:32]
+
+
+def kept_description(key):
+    """(BusType, messages) kept for key, or None (not kept, unreadable, not JSON)."""
+    try:
+        kept = json.loads((codec_cache() / f"{key}.json").read_text(encoding="utf-8"))
+        return kept["bus_type"], kept["frames"]
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+
+
+KEPT_DESCRIPTIONS = 64     # a lab's articles and their variants; each a few kB
+
+
+def keep_description(key, bus_type, messages):
+    """Keep a DBC's checked description for the next process (a temporary name, then the
+    rename: a reader never sees half a file), and only the KEPT_DESCRIPTIONS newest. A
+    cache that cannot be written is left as it is: the next process parses again."""
+    folder = codec_cache()
+    temp = folder / f".{key}.{os.getpid()}.tmp"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        temp.write_text(json.dumps({"bus_type": bus_type, "frames": messages},
+                                   allow_nan=False), encoding="utf-8")
+        os.replace(temp, folder / f"{key}.json")
+        kept = sorted(folder.glob("*.json"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for old in kept[KEPT_DESCRIPTIONS:]:
+            old.unlink(missing_ok=True)
+    except (OSError, ValueError):
+        with contextlib.suppress(OSError):
+            temp.unlink(missing_ok=True)
+
+
 class RigCodec:
     """All rig frames of a DBC file, by id and by name."""
 
@@ -407,17 +495,23 @@ class RigCodec:
                                            f"{DBC_ENCODING} text") from None
         except OSError as exc:
             raise RigInputError(self.path, f"cannot read: {exc.strerror}") from None
-        try:
-            db = cantools.database.load_string(self.text, database_format="dbc", strict=True)
-        except Exception as exc:  # cantools raises several parser error types
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise RigInputError(self.path, f"cannot parse DBC: {msg}") from None
-        attrs = db.dbc.attributes if db.dbc else {}
-        bus_type = attrs["BusType"].value if "BusType" in attrs else None
+        key = cache_key(self.text)
+        kept = kept_description(key)
+        if kept is not None:
+            try:
+                self._build(*kept)
+                return
+            except Exception:        # a cache file not as this code wrote it: parse again
+                pass
+        bus_type, messages = parse(self.path, self.text)
+        self._build(bus_type, messages)
+        keep_description(key, bus_type, messages)
+
+    def _build(self, bus_type, messages):
+        """The frames from the DBC's description, checked (RigInputError naming the file)."""
         self.bus_type = bus_type
         try:
-            self.frames = [FrameCodec(m, enum_attribute(db, m, "CANFD_BRS"))
-                           for m in db.messages]
+            self.frames = [FrameCodec(m) for m in messages]
         except ValueError as exc:
             raise RigInputError(self.path, str(exc)) from None
         if not self.frames:
