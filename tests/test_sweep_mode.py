@@ -234,3 +234,24 @@ def test_a_memo_forgets_past_its_limit(monkeypatch):
         assert encode([1], c) == (c,)
     assert encode([1], 5) == (5,) and len(calls) == 6      # kept since the last clear
     assert encode([1], 0) == (0,) and len(calls) == 7      # forgotten at the clear
+
+
+def test_a_sweep_replay_s_process_imports_neither_python_can_nor_cantools(tmp_path):
+    """What the sweep mode's start saves (python-can's import is a tenth of a replay's
+    start-up): no bus, so no python-can; the DBC's description from the cache, so no
+    cantools. A replay that falls back to lockstep imports python-can then, as it must."""
+    import os
+    import subprocess
+    import sys
+    code = ("import sys; from rig.config import default_bench, RigSetup, default_scenario,"
+            " parse_overrides; from rig.sim.replay import replay;"
+            "b = default_bench('closed_centre_ehps');"
+            "s = RigSetup(b, default_scenario(b), parse_overrides(['scenario.duration_s=0.05']));"
+            "r = replay(s, sys.argv[1], sweep_mode=True);"
+            "print(r.mode, 'can' in sys.modules, 'cantools' in sys.modules)")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    runs = [subprocess.run([sys.executable, "-c", code, str(tmp_path / f"{i}.mcap")],
+                           env=env, capture_output=True, text=True, check=True).stdout.split()
+            for i in range(2)]
+    # the first process parses the DBC (cantools, and python-can under it), the second not
+    assert runs == [["sweep", "True", "True"], ["sweep", "False", "False"]]

@@ -1,6 +1,7 @@
 """CAN I/O helpers shared by the rig loop and the plant node."""
 import can
 
+from rig.canbus.sender import FrameSource
 from rig.errors import RigInputError
 
 
@@ -70,18 +71,14 @@ class SentFrame(RigFrame):
 _new_frame = object.__new__
 
 
-class FrameSender:
-    """Encodes rig frames with each id's alive counter and sends them; counts what went.
+class FrameSender(FrameSource):
+    """Encodes rig frames with each id's alive counter and sends them on a python-can bus;
+    counts what went (FrameSource: the counters and counts, and the sweep mode's encoding
+    without a bus).
 
     tamper(frame_id, data, now_s) -> data, or None to drop the frame (fault injection): a
     dropped frame still uses up its counter value, as a frame lost on the wire does.
     """
-
-    def __init__(self, frames, tamper=None):
-        self.counters = {f.frame_id: 0 for f in frames}
-        self.sent = dict.fromkeys(self.counters, 0)
-        self.dropped = dict.fromkeys(self.counters, 0)
-        self.tamper = tamper
 
     def send(self, bus, frame, values, now_s):
         """values in the order of frame.keys. Returns the data sent, or None if dropped."""
@@ -97,37 +94,6 @@ class FrameSender:
         bus.send(data_frame(fid, data, now_s, SentFrame))
         self.sent[fid] += 1
         return data
-
-    def encode_decoded(self, frame, values, encode=None):
-        """The sweep mode's send (rig.sim.sweep_mode): no bus, no fault injection. Encodes
-        values with the id's next alive counter and counts the frame sent, as send does;
-        returns (the alive counter, data, the values its receiver decodes, their
-        out-of-range keys). encode: what stands for frame.encode_decoded (a memo of it)."""
-        fid = frame.frame_id
-        counter = self.counters[fid]
-        self.counters[fid] = (counter + 1) & 0xF
-        self.sent[fid] += 1
-        data, decoded, bad = (encode or frame.encode_decoded)(values, counter)
-        return counter, data, decoded, bad
-
-    def encode_decoded_period(self, payloads, encoders):
-        """encode_decoded over the frames of a period in one call (the sweep mode's plant
-        node sends four or five a period: a call each costs more than its bookkeeping).
-        payloads: [(frame, values)]; encoders: {frame id: what stands for that frame's
-        encode_decoded} (a memo). Returns ([(frame id, alive counter, data, the values its
-        receiver decodes)], [(frame, out-of-range keys)] of the frames that have some)."""
-        counters, sent, out, bad = self.counters, self.sent, [], []
-        for frame, values in payloads:
-            fid = frame.frame_id
-            counter = counters[fid]
-            counters[fid] = (counter + 1) & 0xF
-            sent[fid] += 1
-            data, decoded, out_of_range = (encoders.get(fid) or frame.encode_decoded)(
-                values, counter)
-            out.append((fid, counter, data, decoded))
-            if out_of_range:
-                bad.append((frame, out_of_range))
-        return out, bad
 
 
 def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):

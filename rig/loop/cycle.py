@@ -11,7 +11,6 @@ import datetime
 from operator import itemgetter
 from time import perf_counter_ns
 
-from rig.canbus.canio import FrameSender
 from rig.canbus.codec import STATUS_FRAME
 from rig.logs import channels as ch
 from rig.loop.safety import (
@@ -43,9 +42,12 @@ class ControlLoop:
     Otherwise the rig stays armed until `operator_request("enable", t)`."""
 
     def __init__(self, setup, bus, controller, log, auto_enable=False, calibration=None,
-                 utc_anchor=None, sender_class=FrameSender):
-        """sender_class: the FrameSender (sub)class that encodes and sends the loop's own
-        frames (the sweep mode's, rig.sim.sweep_mode, hands them over without a bus)."""
+                 utc_anchor=None, sender_class=None):
+        """sender_class: what encodes and sends the loop's own frames: a FrameSender on the
+        bus (None, the default), or the sweep mode's (rig.sim.sweep_mode), which hands them
+        over without one (bus None: nor python-can imported)."""
+        if sender_class is None:
+            from rig.canbus.canio import FrameSender as sender_class
         self.setup = setup
         # (UTC datetime, log time s) of the run's start: each event's date is that plus its
         # log time since (rig.logs.channels.utc_anchor); None: events without a date ("")

@@ -8,8 +8,8 @@ their checks for longer than `command_timeout_s`.
 import collections
 import math
 
-from rig.canbus.canio import FrameSender
 from rig.canbus.codec import RigCodec
+from rig.canbus.sender import FrameSource
 from rig.errors import RigInputError
 from rig.loop.safety import ReceiveChecker
 
@@ -58,9 +58,14 @@ class PlantNode:
         self.bench_every = 1 if self.bench_frame is None or self.bench_frame.every_cycle \
             else max(1, round(self.bench_frame.cycle_time_s / setup.period_s))
         self._publishes = 0
-        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop
-        self.sender = FrameSender([f for f, _ in self.sensor_frames]
-                                  + ([self.bench_frame] if self.bench_frame else []), tamper)
+        # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop.
+        # bus None: the sweep mode's node, whose frames are handed over (no python-can)
+        if bus is None:
+            sender_class = FrameSource
+        else:
+            from rig.canbus.canio import FrameSender as sender_class
+        self.sender = sender_class([f for f, _ in self.sensor_frames]
+                                   + ([self.bench_frame] if self.bench_frame else []), tamper)
         self.sent = self.sender.sent
         self.dropped = self.sender.dropped
         self.commands_safe = True

@@ -12,9 +12,6 @@ import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import can
-
-from rig.canbus.canio import FrameSender
 from rig.errors import RigInputError
 from rig.logs import channels as ch
 from rig.logs.writer import LogWriteError, McapLog
@@ -109,8 +106,12 @@ PACE_EVERY_CYCLES = 10         # how often a paced replay compares its time with
 def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycles,
          live=None, on_live=None, pace=None, clock=None, calibration=None, sweep=False):
     channel = f"replay-{next(_replay_ids)}"
-    ctrl_bus = can.Bus(interface="lockstep", channel=channel)
-    plant_bus = can.Bus(interface="lockstep", channel=channel)
+    if sweep:               # the frames handed over: no bus, and python-can not imported
+        ctrl_bus = plant_bus = None
+    else:
+        import can
+        ctrl_bus = can.Bus(interface="lockstep", channel=channel)
+        plant_bus = can.Bus(interface="lockstep", channel=channel)
     meta = ch.run_metadata(setup, "replay", scenario=setup.scenario.name,
                            calibration=strict_dumps(calibration.record())
                            if calibration is not None else "none")
@@ -132,7 +133,7 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
                 on_live(log.live_url)
             loop = ControlLoop(setup, ctrl_bus, setup.make_controller(), log, auto_enable=True,
                                calibration=calibration, utc_anchor=ch.utc_anchor(meta),
-                               sender_class=SweepSender if sweep else FrameSender)
+                               sender_class=SweepSender if sweep else None)
             sender = loop.sender
             node_frames = NodeFrames(node) if sweep else None
             if pace is not None:
@@ -173,8 +174,9 @@ def _run(setup, log_path, progress, keep_compute_times, tamper, every_1000_cycle
         gc.unfreeze()
         if bar is not None:
             bar.close()
-        ctrl_bus.shutdown()
-        plant_bus.shutdown()
+        if not sweep:
+            ctrl_bus.shutdown()
+            plant_bus.shutdown()
     return ReplayResult(
         path=str(log_path), cycles=n, plant_sent=dict(node.sent),
         plant_dropped=dict(node.dropped),

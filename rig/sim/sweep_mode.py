@@ -22,15 +22,15 @@ start, so that the log is the lockstep replay's in every case; the result says s
 injection, a live view and a paced replay need the frames themselves: the sweep mode
 refuses them.
 """
-from rig.canbus.canio import FrameSender
+from rig.canbus.sender import FrameSource
 
 
 class NotNominal(Exception):
     """A frame the sweep mode cannot hand over as accepted: the replay runs in lockstep."""
 
 
-class SweepSender(FrameSender):
-    """The loop's FrameSender in the sweep mode: `send` encodes as FrameSender.send does
+class SweepSender(FrameSource):
+    """The loop's sender in the sweep mode: `send` encodes as FrameSender.send does
     (the same alive counters, the same counts) and keeps, for the plant node, each frame's
     id, the values the node decodes and their out-of-range keys; no bus, no Message."""
 

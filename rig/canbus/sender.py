@@ -1,0 +1,45 @@
+"""The frames one node sends, as it numbers and counts them: each id's alive counter and how
+many went and were dropped. FrameSender (rig.canbus.canio) sends them on a python-can bus;
+the sweep mode (rig.sim.sweep_mode) hands them over without one, and so a sweep's replay
+never imports python-can."""
+
+
+class FrameSource:
+    """Each frame id's alive counter and counts; tamper: a FrameSender's fault injection."""
+
+    def __init__(self, frames, tamper=None):
+        self.counters = {f.frame_id: 0 for f in frames}
+        self.sent = dict.fromkeys(self.counters, 0)
+        self.dropped = dict.fromkeys(self.counters, 0)
+        self.tamper = tamper
+
+    def encode_decoded(self, frame, values, encode=None):
+        """The sweep mode's send (rig.sim.sweep_mode): no bus, no fault injection. Encodes
+        values with the id's next alive counter and counts the frame sent, as FrameSender.send does;
+        returns (the alive counter, data, the values its receiver decodes, their
+        out-of-range keys). encode: what stands for frame.encode_decoded (a memo of it)."""
+        fid = frame.frame_id
+        counter = self.counters[fid]
+        self.counters[fid] = (counter + 1) & 0xF
+        self.sent[fid] += 1
+        data, decoded, bad = (encode or frame.encode_decoded)(values, counter)
+        return counter, data, decoded, bad
+
+    def encode_decoded_period(self, payloads, encoders):
+        """encode_decoded over the frames of a period in one call (the sweep mode's plant
+        node sends four or five a period: a call each costs more than its bookkeeping).
+        payloads: [(frame, values)]; encoders: {frame id: what stands for that frame's
+        encode_decoded} (a memo). Returns ([(frame id, alive counter, data, the values its
+        receiver decodes)], [(frame, out-of-range keys)] of the frames that have some)."""
+        counters, sent, out, bad = self.counters, self.sent, [], []
+        for frame, values in payloads:
+            fid = frame.frame_id
+            counter = counters[fid]
+            counters[fid] = (counter + 1) & 0xF
+            sent[fid] += 1
+            data, decoded, out_of_range = (encoders.get(fid) or frame.encode_decoded)(
+                values, counter)
+            out.append((fid, counter, data, decoded))
+            if out_of_range:
+                bad.append((frame, out_of_range))
+        return out, bad
