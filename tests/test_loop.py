@@ -41,6 +41,9 @@ class Records:
     def record(self, idx, t_ns, values):
         self.items.append((idx, t_ns, values))
 
+    def record_all(self, records):
+        self.items.extend(records)
+
     def of(self, idx):
         return [(t, v) for i, t, v in self.items if i == idx]
 

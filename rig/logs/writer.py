@@ -241,6 +241,14 @@ class McapLog:
         if len(c) >= self._batch_limit:
             self.flush()
 
+    def record_all(self, records):
+        """Append several records [(idx, t_ns, values)] in one call, as `record` each in
+        turn (the loop's cycle hands its five over at its end)."""
+        c = self._cycle
+        c.extend(records)
+        if len(c) >= self._batch_limit:
+            self.flush()
+
     def _seal(self):
         """Pack the records since the last poll, in one call (a cycle's records cost a
         microsecond or two), and keep them for the next batch. Records MessagePack cannot

@@ -378,17 +378,19 @@ class ControlLoop:
                       "fault_count": self.fault_count, "overrun_count": self.overruns}
             tx_log.append((f.frame_id, send(bus, f, [status[key] for key in f.keys],
                                             now_s).hex()))
-        record(ch.I_TX, t_ns, (tx_log,))
         derived = self.derived
-        record(ch.I_SENSORS, t_ns, (k, *self._pick_measurements(latest),
-                                    *[latest[a] - latest[b] for a, b in derived])
-               if derived else (k, *self._pick_measurements(latest)))
-        record(ch.I_COMMAND, t_ns, (k, *cmd, state))
-        record(ch.I_CONTROLLER, t_ns, (k, *self.controller.internals))
+        sensors = (k, *self._pick_measurements(latest),
+                   *[latest[a] - latest[b] for a, b in derived]) if derived else \
+            (k, *self._pick_measurements(latest))
+        command, internals = (k, *cmd, state), (k, *self.controller.internals)
         compute_s = (perf_counter_ns() - t_start) * 1e-9
-        record(ch.I_TIMING, t_ns, (k, compute_s, lateness_s,
-                                   self.period_s if period_s is None else period_s,
-                                   self.overruns))
+        # the period's records in one hand-off (a list's extend, after the compute time)
+        self.log.record_all((
+            (ch.I_TX, t_ns, (tx_log,)), (ch.I_SENSORS, t_ns, sensors),
+            (ch.I_COMMAND, t_ns, command), (ch.I_CONTROLLER, t_ns, internals),
+            (ch.I_TIMING, t_ns, (k, compute_s, lateness_s,
+                                 self.period_s if period_s is None else period_s,
+                                 self.overruns))))
         self.cycle_index = k + 1
         return compute_s
 
