@@ -13,23 +13,12 @@ class FrameSource:
         self.dropped = dict.fromkeys(self.counters, 0)
         self.tamper = tamper
 
-    def encode_decoded(self, frame, values, encode=None):
-        """The sweep mode's send (rig.sim.sweep_mode): no bus, no fault injection. Encodes
-        values with the id's next alive counter and counts the frame sent, as FrameSender.send does;
-        returns (the alive counter, data, the values its receiver decodes, their
-        out-of-range keys). encode: what stands for frame.encode_decoded (a memo of it)."""
-        fid = frame.frame_id
-        counter = self.counters[fid]
-        self.counters[fid] = (counter + 1) & 0xF
-        self.sent[fid] += 1
-        data, decoded, bad = (encode or frame.encode_decoded)(values, counter)
-        return counter, data, decoded, bad
-
     def encode_decoded_period(self, payloads, encoders):
-        """encode_decoded over the frames of a period in one call (the sweep mode's plant
-        node sends four or five a period: a call each costs more than its bookkeeping).
-        payloads: [(frame, values)]; encoders: {frame id: what stands for that frame's
-        encode_decoded} (a memo). Returns ([(frame id, alive counter, data, the values its
+        """The sweep mode's send of a period's frames (its plant node's, four or five, in one
+        call: a call each costs more than its bookkeeping): each encoded with its id's next
+        alive counter by its encode_decoded, and counted sent, as FrameSender.send does; no
+        bus, no fault injection. payloads: [(frame, values)]; encoders: {frame id: what
+        stands for that frame's encode_decoded} (a memo). Returns ([(frame id, alive counter, data, the values its
         receiver decodes)], [(frame, out-of-range keys)] of the frames that have some)."""
         counters, sent, out, bad = self.counters, self.sent, [], []
         for frame, values in payloads:

@@ -39,8 +39,12 @@ class SweepSender(FrameSource):
         self.handed = []        # [(frame id, values, out-of-range keys)] of the period
 
     def send(self, bus, frame, values, now_s):
-        _counter, data, decoded, bad = self.encode_decoded(frame, values)
-        self.handed.append((frame.frame_id, decoded, bad))
+        fid = frame.frame_id
+        counter = self.counters[fid]
+        self.counters[fid] = (counter + 1) & 0xF
+        self.sent[fid] += 1
+        data, decoded, bad = frame.encode_decoded(values, counter)
+        self.handed.append((fid, decoded, bad))
         return data
 
 
