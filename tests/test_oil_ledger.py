@@ -89,6 +89,12 @@ def replay_by_substep(monkeypatch, tmp_path, article, plant_cls, n_args, keep=No
         return y
 
     monkeypatch.setattr(plant_cls, "step", step)
+    if hasattr(plant_cls, "step_delayed"):
+        # a period split by the transport delay in one call: its two parts, each by substep
+        def step_delayed(self, earlier, now, n_earlier, *refs):
+            step(self, earlier, *refs, n_earlier)
+            return step(self, now, *refs, self.n_substeps - n_earlier)
+        monkeypatch.setattr(plant_cls, "step_delayed", step_delayed)
     replay(setup, tmp_path / f"{article}.mcap")
     assert len(plants) == 1
     plant, first = plants[0]
