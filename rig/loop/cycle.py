@@ -301,6 +301,8 @@ class ControlLoop:
         latest, bench_io_id, calibration = self.latest, self.bench_io_id, self.calibration
         self.checker.accept_checked(frames, now_s)
         rx_log = []
+        # the accepted frame's values taken in as `cycle` takes them, inline as there (a call
+        # a frame would cost either path a few per cent of its period)
         for fid, _counter, data, values in frames:
             rx_log.append((fid, data.hex(), True, OK))
             if fid == bench_io_id:
