@@ -678,7 +678,7 @@ def test_an_edited_dbc_is_read_again_not_taken_from_the_cache(own_cache, tmp_pat
 
 
 @pytest.mark.parametrize("garbage", ["{not json", '{"bus_type": "CAN", "frames": [{}]}',
-                                     '{"frames": 3}', "[]", ""])
+                                     '{"frames": 3}', "[]", "", "[" * 100000])
 def test_a_damaged_cache_file_is_read_past_and_written_again(garbage, own_cache):
     path = CONFIG / "closed_centre_ehps.dbc"
     good = frame_facts(RigCodec(path))
@@ -686,6 +686,58 @@ def test_a_damaged_cache_file_is_read_past_and_written_again(garbage, own_cache)
     kept.write_text(garbage, encoding="utf-8")
     assert frame_facts(RigCodec(path)) == good
     assert kept.read_text(encoding="utf-8") != garbage
+
+
+def kept_file(own_cache):
+    import json
+    (kept,) = own_cache.glob("*.json")
+    return kept, json.loads(kept.read_text(encoding="utf-8"))
+
+
+def test_a_cache_file_changed_in_one_digit_is_not_taken(own_cache):
+    """A flipped digit keeps the file JSON and every check's ranges: its digest tells."""
+    import json
+    path = CONFIG / "closed_centre_ehps.dbc"
+    good = frame_facts(RigCodec(path))
+    kept, content = kept_file(own_cache)
+    signal = content["frames"][1]["signals"][0]
+    signal["scale"] *= 4
+    kept.write_text(json.dumps(content), encoding="utf-8")
+    from rig.canbus.codec import kept_description
+    assert kept_description(content["key"]) is None
+    assert frame_facts(RigCodec(path)) == good
+
+
+@pytest.mark.parametrize("field, value", [("start", "__import__('os').getpid() and 0"),
+                                          ("start", 8.0), ("is_signed", 1),
+                                          ("length", True), ("name", None)])
+def test_a_cache_file_with_a_field_of_another_type_is_not_taken(field, value, own_cache):
+    """A file whose digest was taken again after an edit (not damage: a hand) is still read
+    only where every field has cantools' own type: nothing but whole numbers reaches the
+    generated code's shifts, nothing but real flags its branches."""
+    import json
+
+    from rig.canbus.codec import _digest, kept_description
+    path = CONFIG / "closed_centre_ehps.dbc"
+    good = frame_facts(RigCodec(path))
+    kept, content = kept_file(own_cache)
+    assert kept_description(content["key"]) is not None
+    content["frames"][1]["signals"][0][field] = value
+    content["digest"] = _digest(content["bus_type"], content["frames"])
+    kept.write_text(json.dumps(content), encoding="utf-8")
+    assert kept_description(content["key"]) is None
+    assert frame_facts(RigCodec(path)) == good
+
+
+def test_no_home_to_keep_a_cache_in_costs_only_the_parse(monkeypatch):
+    """Neither XDG_CACHE_HOME nor HOME, and no passwd entry: Path.home() raises."""
+    import pathlib
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setattr(pathlib.Path, "home", staticmethod(no_home))
+    assert RigCodec(CONFIG / "closed_centre_ehps.dbc").frame("RIG_STATUS").length == 8
 
 
 def test_a_cache_that_cannot_be_written_leaves_the_codec_as_it_is(tmp_path, monkeypatch):

@@ -450,12 +450,55 @@ def cache_key(text):
     return h.hexdigest()[:32]
 
 
+_NONE = type(None)
+# every field of a description and the exact types cantools gives it (bool is not an int
+# here): a kept description is used only where each field has one of them
+MESSAGE_TYPES = {"name": (str,), "frame_id": (int,), "length": (int,), "senders": (list,),
+                 "every_cycle": (int, float, str, _NONE), "cycle_time": (int, float, _NONE),
+                 "send_type": (str, _NONE), "is_fd": (bool,), "brs": (str, _NONE),
+                 "is_extended_frame": (bool,), "signals": (list,)}
+SIGNAL_TYPES = {"name": (str,), "start": (int,), "length": (int,), "byte_order": (str,),
+                "is_float": (bool,), "is_multiplexer": (bool,),
+                "multiplexer_ids": (list, _NONE), "unit": (str, _NONE),
+                "minimum": (int, float, _NONE), "maximum": (int, float, _NONE),
+                "scale": (int, float), "offset": (int, float), "is_signed": (bool,),
+                "raw_initial": (int, float, _NONE)}
+
+
+def _typed(fields, types):
+    return type(fields) is dict and fields.keys() == types.keys() and \
+        all(type(fields[k]) in t for k, t in types.items())
+
+
+def well_formed(bus_type, messages):
+    """Whether a description has every field of its exact type (a message's senders names,
+    a multiplexer's ids whole numbers): what the codec's checks and its generated code
+    assume of cantools' values."""
+    return type(bus_type) in (str, _NONE) and type(messages) is list and all(
+        _typed(m, MESSAGE_TYPES) and all(type(n) is str for n in m["senders"])
+        and all(_typed(sig, SIGNAL_TYPES) and all(type(i) is int for i in
+                                                    sig["multiplexer_ids"] or ())
+                for sig in m["signals"])
+        for m in messages)
+
+
+def _digest(bus_type, messages):
+    text = json.dumps({"bus_type": bus_type, "frames": messages}, sort_keys=True,
+                      allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def kept_description(key):
-    """(BusType, messages) kept for key, or None (not kept, unreadable, not JSON)."""
+    """(BusType, messages) kept for key, or None: not kept, unreadable, not JSON, not the
+    description its digest was taken of (a file damaged since), or not well formed."""
     try:
         kept = json.loads((codec_cache() / f"{key}.json").read_text(encoding="utf-8"))
-        return kept["bus_type"], kept["frames"]
-    except (OSError, ValueError, TypeError, KeyError):
+        bus_type, messages = kept["bus_type"], kept["frames"]
+        if kept["key"] != key or kept["digest"] != _digest(bus_type, messages) \
+                or not well_formed(bus_type, messages):
+            return None
+        return bus_type, messages
+    except Exception:           # anything a damaged file raises (RecursionError among them)
         return None
 
 
@@ -466,19 +509,24 @@ def keep_description(key, bus_type, messages):
     """Keep a DBC's checked description for the next process (a temporary name, then the
     rename: a reader never sees half a file), and only the KEPT_DESCRIPTIONS newest. A
     cache that cannot be written is left as it is: the next process parses again."""
-    folder = codec_cache()
-    temp = folder / f".{key}.{os.getpid()}.tmp"
+    if not well_formed(bus_type, messages):     # no use keeping what would not be read
+        return
+    temp = None
     try:
+        folder = codec_cache()
+        temp = folder / f".{key}.{os.getpid()}.tmp"
         folder.mkdir(parents=True, exist_ok=True)
-        temp.write_text(json.dumps({"bus_type": bus_type, "frames": messages},
+        temp.write_text(json.dumps({"key": key, "digest": _digest(bus_type, messages),
+                                    "bus_type": bus_type, "frames": messages},
                                    allow_nan=False), encoding="utf-8")
         os.replace(temp, folder / f"{key}.json")
         kept = sorted(folder.glob("*.json"), key=lambda p: p.stat().st_mtime, reverse=True)
         for old in kept[KEPT_DESCRIPTIONS:]:
             old.unlink(missing_ok=True)
-    except (OSError, ValueError):
-        with contextlib.suppress(OSError):
-            temp.unlink(missing_ok=True)
+    except Exception:           # the cache is an aid: a failure to keep one costs a parse
+        if temp is not None:
+            with contextlib.suppress(OSError):
+                temp.unlink(missing_ok=True)
 
 
 class RigCodec:
@@ -495,8 +543,11 @@ class RigCodec:
                                            f"{DBC_ENCODING} text") from None
         except OSError as exc:
             raise RigInputError(self.path, f"cannot read: {exc.strerror}") from None
-        key = cache_key(self.text)
-        kept = kept_description(key)
+        try:
+            key = cache_key(self.text)
+        except Exception:        # no cache to be had (no home, an unreadable source): parse
+            key = None
+        kept = None if key is None else kept_description(key)
         if kept is not None:
             try:
                 self._build(*kept)
@@ -505,7 +556,8 @@ class RigCodec:
                 pass
         bus_type, messages = parse(self.path, self.text)
         self._build(bus_type, messages)
-        keep_description(key, bus_type, messages)
+        if key is not None:
+            keep_description(key, bus_type, messages)
 
     def _build(self, bus_type, messages):
         """The frames from the DBC's description, checked (RigInputError naming the file)."""
