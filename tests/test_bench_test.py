@@ -260,7 +260,11 @@ def test_an_existing_results_folder_is_never_written_into(tmp_path, capsys):
             "not empty", keep=[tmp_path / "o" / "record.json"], source="--out")
 
 
+@pytest.mark.real_clock
 def test_a_stop_signal_ends_the_plan_aborted_and_keeps_what_was_measured(tmp_path):
+    # real_clock: the signal must land while the second step runs, a few tenths of a second
+    # of wall time on the simulated plant; beside the rest of the suite on two cores, this
+    # test's own process could be kept from reading the step's line until the step was over
     proc = subprocess.Popen([RIG, "test", str(WHEEL_LOADER), "--dut", "SN1", "--sim", "--out",
                              str(tmp_path / "o")], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
