@@ -11,6 +11,7 @@ unit (`supply_pressure_pa`). Every rig frame ends with a 4-bit alive counter and
 endian) and the data bytes before it, as in AUTOSAR E2E profile 1 with the id as data id.
 """
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -437,16 +438,23 @@ def codec_cache():
     return user_cache() / "dbc"
 
 
-def cache_key(text):
-    """The DBC text's key in the cache: its hash with this module's own source and the
-    version of cantools, so that a changed DBC, reader or parser is read again."""
+@functools.lru_cache(maxsize=1)
+def _reader_and_parser():
+    """This module's own source and cantools' version, read once a process (a replay builds
+    two codecs, a sweep's worker two a run)."""
     from importlib.metadata import PackageNotFoundError, version
     try:
         parser = version("cantools")
     except PackageNotFoundError:
         parser = "none"
+    return Path(__file__).read_bytes() + b"\0" + parser.encode()
+
+
+def cache_key(text):
+    """The DBC text's key in the cache: its hash with this module's own source and the
+    version of cantools, so that a changed DBC, reader or parser is read again."""
     h = hashlib.sha256(text.encode("utf-8"))
-    h.update(b"\0" + Path(__file__).read_bytes() + b"\0" + parser.encode())
+    h.update(b"\0" + _reader_and_parser())
     return h.hexdigest()[:32]
 
 
