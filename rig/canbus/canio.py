@@ -80,6 +80,10 @@ class FrameSender(FrameSource):
     dropped frame still uses up its counter value, as a frame lost on the wire does.
     """
 
+    def __init__(self, frames, tamper=None):
+        super().__init__(frames)
+        self.tamper = tamper
+
     def send(self, bus, frame, values, now_s):
         """values in the order of frame.keys. Returns the data sent, or None if dropped."""
         fid = frame.frame_id

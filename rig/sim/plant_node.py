@@ -59,13 +59,15 @@ class PlantNode:
             else max(1, round(self.bench_frame.cycle_time_s / setup.period_s))
         self._publishes = 0
         # fault injection: tamper(frame_id, data, now_s) -> data to send, or None to drop.
-        # bus None: the sweep mode's node, whose frames are handed over (no python-can)
+        # bus None: the sweep mode's node, whose frames are handed over (no python-can, and
+        # no fault injection: the sweep mode refuses it)
+        own = [f for f, _ in self.sensor_frames] + ([self.bench_frame] if self.bench_frame
+                                                    else [])
         if bus is None:
-            sender_class = FrameSource
+            self.sender = FrameSource(own)
         else:
-            from rig.canbus.canio import FrameSender as sender_class
-        self.sender = sender_class([f for f, _ in self.sensor_frames]
-                                   + ([self.bench_frame] if self.bench_frame else []), tamper)
+            from rig.canbus.canio import FrameSender
+            self.sender = FrameSender(own, tamper)
         self.sent = self.sender.sent
         self.dropped = self.sender.dropped
         self.commands_safe = True
