@@ -782,3 +782,45 @@ def test_a_setup_read_with_the_cache_warm_imports_no_cantools(own_cache, tmp_pat
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split() for _ in range(2)]
     assert runs == [["True"], ["False"]]
+
+
+@pytest.mark.parametrize("path", ALL_DBCS, ids=lambda p: p.name)
+def test_the_encoders_fast_path_ends_where_the_dbc_range_ends(path):
+    """The encoders take their fast path for a frame whose raws all decode inside the DBC
+    range, and the general path (saturation, the out-of-range flags) for any other: at the
+    raws on either side of each signal's range ends and of its raw range's ends, and half
+    a step either way of each, the bytes are the saturated raw's as cantools encodes them,
+    the values and flags what decode gives back and a value past the DBC range as cantools
+    decodes it."""
+    codec, db = RigCodec(path), cantools.database.load_file(str(path))
+    for f in codec.frames:
+        msg = db.get_message_by_frame_id(f.frame_id)
+        sigs = [msg.get_signal_by_name(name) for _k, name, *_ in f.signal_info()]
+        mid = {s.name: round(((s.minimum + s.maximum) / 2 - s.offset) / s.scale)
+               for s in sigs}
+        for i, (key, name, *_rest) in enumerate(f.signal_info()):
+            s = sigs[i]
+            rmin = -(1 << (s.length - 1)) if s.is_signed else 0
+            rmax = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+            ends = {round((s.minimum - s.offset) / s.scale),
+                    round((s.maximum - s.offset) / s.scale), rmin, rmax}
+            for raw in sorted({e + d for e in ends for d in (-1, 0, 1)}):
+                for half in (-0.4, 0.0, 0.4):
+                    raws = {**mid, name: raw}
+                    values = [((raws[t.name] + (half if t is s else 0.0)) * t.scale
+                               + t.offset) * fac for t, (_k, _n, _u, fac, *_r)
+                              in zip(sigs, f.signal_info())]
+                    held = {**raws, name: min(max(raw, rmin), rmax)}     # saturated
+                    ref = db.encode_message(f.frame_id, {**held, "alive_counter": 5,
+                                                         "crc8": 0}, scaling=False,
+                                            strict=False)
+                    ref = ref[:-1] + bytes((crc8_sae_j1850(f.id_bytes + ref[:-1]),))
+                    data = f.encode_values(values, 5)
+                    assert data == ref, (f.name, name, raw, half)
+                    got, decoded, bad = f.encode_decoded(values, 5)
+                    dec, _ctr, crc_ok, dec_bad = f.decode(data)
+                    assert got == data and crc_ok and decoded == dec and bad == dec_bad
+                    phys = db.decode_message(f.frame_id, data, decode_choices=False)[name]
+                    past = phys < s.minimum - 1e-9 * abs(s.minimum) or \
+                        phys > s.maximum + 1e-9 * abs(s.maximum)
+                    assert (key in bad) == past, (f.name, name, raw, half, phys)

@@ -21,6 +21,8 @@ from operator import itemgetter
 from pathlib import Path
 from types import SimpleNamespace
 
+from fastcrc.crc8 import sae_j1850
+
 from rig.errors import RigInputError
 from rig.units import BAR, DEG
 
@@ -55,11 +57,43 @@ def _crc8_table():
 
 
 _CRC_TABLE = _crc8_table()
-_CRC_BYTES = tuple(bytes((crc ^ 0xFF,)) for crc in range(256))   # the CRC byte of a register
+_BYTES = tuple(bytes((b,)) for b in range(256))      # the CRC's byte, of its value
+# the CRC-8/SAE-J1850 of a frame's data with its own CRC byte appended, whatever the data:
+# the catalogue's residue 0xC4 after the final xor (a receiver checks the whole frame in
+# one call, without slicing the CRC byte off)
+CRC_RESIDUE = 0xC4 ^ 0xFF
+
+
+def _range_bounds(vmin, vmax):
+    """A signal's range as decode checks it (SI): its DBC [min|max] widened by 1e-9 of
+    each, so that a value the DBC's own decimals give is inside."""
+    return vmin - 1e-9 * abs(vmin), vmax + 1e-9 * abs(vmax)
+
+
+def _first_raw(rmin, rmax, above):
+    """The lowest raw in [rmin, rmax] for which above(raw) holds (above: False, then True
+    as the raw grows), or rmax + 1 where it holds for none."""
+    lo, hi = rmin, rmax + 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if above(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@functools.lru_cache(maxsize=256)
+def _compiled(code, name):
+    """A frame's generated source compiled, once a process for each text: a replay's loop
+    and plant node build their codecs of one DBC apart, and the same frames compile alike
+    (each codec still runs the code object into functions of its own)."""
+    return compile(code, f"<codec {name}>", "exec")
 
 
 def crc8_sae_j1850(data, crc=0xFF):
-    """CRC-8/SAE-J1850 of a bytes-like object (check value of b'123456789' is 0x4B)."""
+    """CRC-8/SAE-J1850 of a bytes-like object (check value of b'123456789' is 0x4B), from
+    its definition: the reference the generated codecs' (fastcrc's) is tested against."""
     t = _CRC_TABLE
     for b in data:
         crc = t[crc ^ b]
@@ -286,33 +320,53 @@ class FrameCodec:
                 i += 1
         return fmt, counter_field
 
+    def _accepted_raws(self):
+        """Each signal's raws that decode inside its DBC range: (lowest, highest), or None
+        where none does. decode's value r * scale (+ offset) is monotonic in the raw r, so
+        they are one interval of the raw range, found here with decode's own float
+        arithmetic (a raw inside it passes decode's range check to the bit, one outside
+        fails it)."""
+        out = []
+        for _key, _start, _length, _mask, _signed, scale, offset, vmin, vmax, rmin, rmax, \
+                *_rest in self.signals:
+            lo, hi = _range_bounds(vmin, vmax)
+
+            def value(r, scale=scale, offset=offset):
+                return r * scale + offset if offset else r * scale
+            first = _first_raw(rmin, rmax, lambda r, lo=lo: value(r) >= lo)
+            last = _first_raw(rmin, rmax, lambda r, hi=hi: value(r) > hi) - 1
+            out.append((first, last) if first <= last else None)
+        return out
+
     def _compile(self):
         """Generate straight-line encode/decode functions for this frame's layout.
 
-        Byte-unrolled CRC with the register seeded by the frame id; the signals in one
+        The CRC in one call of fastcrc's, going on from the frame id's; the signals in one
         struct call where they fill whole bytes (`_struct_layout`), else one shift-and-mask
         per signal; range checks only evaluated in full when a value is out of range. About
         twice as fast as a loop over the signal table; tests compare it with cantools.
+
+        The encoders first take the fast path of a frame whose every raw is one that
+        decodes inside its DBC range (`_accepted_raws`, two integer comparisons a signal):
+        such a raw needs no saturation and flags nothing. Any other frame is encoded by the
+        general path that follows, saturating at the raw range and flagging its values.
         """
         n_body = self.length - 1
-        seed = 0xFF
-        for b in self.id_bytes:
-            seed = _CRC_TABLE[seed ^ b]
-        crc_expr = f"{seed}"
-        for i in range(n_body):
-            crc_expr = f"T[{crc_expr} ^ b[{i}]]"
+        # the CRC runs over the frame id's two bytes, then the data: fastcrc's CRC of the
+        # data goes on from the id's (its `initial`), in one call of compiled code
+        id_crc = crc8_sae_j1850(self.id_bytes)
         names = [f"v{i}" for i in range(len(self.signals))]
-        env = {"T": _CRC_TABLE, "CRC_BYTE": _CRC_BYTES}
+        env = {"crc": sae_j1850, "BYTE": _BYTES}
         # (a frame of its counter and CRC alone, a heartbeat, is one struct byte: "<B")
         layout = self._struct_layout()
         dec = ["def decode(data):",
                f"    if len(data) != {self.length}:",
                "        return None, 0, False, ('length',)",
                "    b = data",
-               f"    crc_ok = ({crc_expr} ^ 0xFF) == b[{n_body}]"]
-        enc = ["def encode_values(values, counter):"]
+               f"    crc_ok = crc(b, {id_crc}) == {CRC_RESIDUE}"]
+        head = []                   # the values unpacked, each one's raw (unsaturated)
         if names:
-            enc.append(f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values")
+            head.append(f"    {', '.join(names)}{',' if len(names) == 1 else ''} = values")
         raws = [f"r{i}" for i in range(len(self.signals))]
         if layout is not None:
             fmt, counter_field = layout
@@ -325,9 +379,8 @@ class FrameCodec:
             counter_expr = f"(c >> {self.counter_shift % 8}) & 15"
         else:
             dec.append(f"    raw = int.from_bytes(b[:{n_body}], 'little')")
-            enc.append(f"    raw = (counter & 15) << {self.counter_shift}")
             counter_expr = f"(raw >> {self.counter_shift}) & 15"
-        checks = []
+        checks, saturate, decoded_expr = [], [], []
         for i, (key, start, length, mask, signed, scale, offset, vmin, vmax, rmin, rmax,
                 *_rest) in enumerate(self.signals):
             v, r = names[i], raws[i]
@@ -337,15 +390,15 @@ class FrameCodec:
                     dec.append(f"    if {r} & {1 << (length - 1)}: {r} -= {1 << length}")
             # an offset of 0 is left out: r * scale + 0.0 and (v - 0.0) are r * scale and v
             # to the bit (r * scale is never -0.0: r is an int, scale > 0)
-            dec.append(f"    {v} = {r} * {scale!r}" + (f" + {offset!r}" if offset else ""))
-            lo = vmin - 1e-9 * abs(vmin)
-            hi = vmax + 1e-9 * abs(vmax)
+            value = f"{r} * {scale!r}" + (f" + {offset!r}" if offset else "")
+            dec.append(f"    {v} = {value}")
+            decoded_expr.append(value)
+            lo, hi = _range_bounds(vmin, vmax)
             checks.append((v, key, lo, hi))
-            enc.append(f"    {r} = round(({v} - {offset!r}) / {scale!r})" if offset else
-                       f"    {r} = round({v} / {scale!r})")
-            enc.append(f"    {r} = {rmin} if {r} < {rmin} else ({rmax} if {r} > {rmax} else {r})")
-            if layout is None:
-                enc.append(f"    raw |= ({r} & {mask}) << {start}")
+            head.append(f"    {r} = round(({v} - {offset!r}) / {scale!r})" if offset else
+                        f"    {r} = round({v} / {scale!r})")
+            saturate.append(f"    {r} = {rmin} if {r} < {rmin} else "
+                            f"({rmax} if {r} > {rmax} else {r})")
         cond = " or ".join(f"{v} < {lo!r} or {v} > {hi!r}" for v, _, lo, hi in checks) or "False"
         dec.append("    bad = ()")
         dec.append(f"    if {cond}:")
@@ -354,24 +407,38 @@ class FrameCodec:
                    ") if v < lo or v > hi)")
         dec.append("    return {" + ", ".join(f"{key!r}: {v}" for v, key, _, _ in checks) +
                    f"}}, {counter_expr}, crc_ok, bad")
+        # the body's bytes of raws r inside their raw range
         if layout is not None:
             fields = list(raws)
             fields.insert(layout[1], f"(counter & 15) << {self.counter_shift % 8}")
-            enc.append(f"    b = pack({', '.join(fields)})")
+            body = [f"b = pack({', '.join(fields)})"]
         else:
-            enc.append(f"    b = raw.to_bytes({n_body}, 'little')")
-        # the CRC's byte, its final xor done, from a table of the 256 (a third of the time of
-        # bytes((crc ^ 0xFF,)))
-        enc.append(f"    return b + CRC_BYTE[{crc_expr}]")
-        # encode_decoded: encode_values, and what decode would give back from those bytes,
-        # without unpacking them: the raw values r are whole numbers inside their signal's
-        # raw range (clamped above), which the frame holds exactly, so decode's r * scale +
-        # offset of them is the same float to the bit; its range check alike
-        both = ["def encode_decoded(values, counter):"] + enc[1:-1]
-        decoded = [f"d{i}" for i in range(len(self.signals))]
-        for i, (_key, _start, _length, _mask, _signed, scale, offset, *_rest) in \
-                enumerate(self.signals):
-            both.append(f"    d{i} = r{i} * {scale!r}" + (f" + {offset!r}" if offset else ""))
+            parts = [f"(counter & 15) << {self.counter_shift}"] + [
+                (f"({r} & {mask})" if signed else r) + (f" << {start}" if start else "")
+                for r, (_key, start, _length, mask, signed, *_rest) in zip(raws, self.signals)]
+            body = [f"b = ({' | '.join(parts)}).to_bytes({n_body}, 'little')"]
+        accepted = self._accepted_raws()
+        fast = None if not names or None in accepted else \
+            " and ".join(f"{a} <= {r} <= {z}" for r, (a, z) in zip(raws, accepted))
+        decoded = "{" + ", ".join(f"{key!r}: {d}" for d, (_, key, _, _)
+                                  in zip(decoded_expr, checks)) + "}"
+        # the CRC's byte from a table of the 256 (a third of the time of bytes((crc,)))
+        data = f"b + BYTE[crc(b, {id_crc})]"
+        enc = ["def encode_values(values, counter):"] + head
+        both = ["def encode_decoded(values, counter):"] + head
+        if fast is not None:
+            enc += [f"    if {fast}:"] + [f"        {line}" for line in body] + \
+                [f"        return {data}"]
+            # what decode gives back of these bytes: their raws r are whole numbers the
+            # frame holds exactly, so its r * scale + offset is the same float to the bit,
+            # and each is inside its range (`_accepted_raws`)
+            both += [f"    if {fast}:"] + [f"        {line}" for line in body] + \
+                [f"        return {data}, {decoded}, ()"]
+        enc += saturate + [f"    {line}" for line in body] + [f"    return {data}"]
+        # the general path: decode's values and range check of the saturated raws
+        both += saturate + [f"    {line}" for line in body]
+        for i, value in enumerate(decoded_expr):
+            both.append(f"    d{i} = {value}")
         cond_d = " or ".join(f"d{i} < {lo!r} or d{i} > {hi!r}"
                              for i, (_, _, lo, hi) in enumerate(checks)) or "False"
         both.append("    bad = ()")
@@ -380,11 +447,11 @@ class FrameCodec:
                     "".join(f"(d{i}, {key!r}, {lo!r}, {hi!r}), "
                             for i, (_, key, lo, hi) in enumerate(checks)) +
                     ") if v < lo or v > hi)")
-        both.append(f"    return b + CRC_BYTE[{crc_expr}], {{" +
-                    ", ".join(f"{key!r}: {d}" for d, (_, key, _, _) in zip(decoded, checks)) +
+        both.append(f"    return {data}, {{" +
+                    ", ".join(f"{key!r}: d{i}" for i, (_, key, _, _) in enumerate(checks)) +
                     "}, bad")
         code = "\n".join(dec) + "\n\n" + "\n".join(enc) + "\n\n" + "\n".join(both) + "\n"
-        exec(compile(code, f"<codec {self.name}>", "exec"), env)
+        exec(_compiled(code, self.name), env)
         self.decode = env["decode"]
         self.encode_values = env["encode_values"]
         self.encode_decoded = env["encode_decoded"]
@@ -438,16 +505,31 @@ def codec_cache():
     return user_cache() / "dbc"
 
 
+def _parser_version():
+    """cantools' version as the name of its installed dist-info folder beside its package
+    (cantools-VERSION.dist-info), found without importing cantools or the package metadata
+    reader: the cache spares a sweep's replay both (tens of ms of its start-up). Where
+    there is no such folder (another kind of install), the metadata's version."""
+    import importlib.util
+    spec = importlib.util.find_spec("cantools")
+    if spec is None:
+        return "none"
+    for folder in spec.submodule_search_locations or ():
+        found = list(Path(folder).parent.glob("cantools-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("cantools")
+    except PackageNotFoundError:
+        return "none"
+
+
 @functools.lru_cache(maxsize=1)
 def _reader_and_parser():
     """This module's own source and cantools' version, read once a process (a replay builds
     two codecs, a sweep's worker two a run)."""
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        parser = version("cantools")
-    except PackageNotFoundError:
-        parser = "none"
-    return Path(__file__).read_bytes() + b"\0" + parser.encode()
+    return Path(__file__).read_bytes() + b"\0" + _parser_version().encode()
 
 
 def cache_key(text):
