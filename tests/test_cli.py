@@ -372,3 +372,31 @@ def test_a_stop_signal_ends_a_replay_cleanly(tmp_path, sig):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and f"stopped by {signal.Signals(sig).name}" in lines[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.toml"]
+
+
+def test_version_is_the_installed_distribution_s(capsys):
+    """Looked up only when asked for (the parser no longer reads the package metadata for
+    every command), and what the metadata says."""
+    from importlib.metadata import version
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    out, _ = capsys.readouterr()
+    assert stop.value.code == 0 and out == f"rig (ehps-rig) {version('ehps-rig')}\n"
+
+
+def test_the_command_line_keeps_numpy_to_one_thread_and_pydantic_to_no_plugins():
+    """OpenBLAS would start a thread for each further core that spins beside the log writer,
+    and pydantic would look through every distribution's entry points: the command line's
+    process asks for neither, before NumPy is imported, and a user's own setting stands."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "PYDANTIC_DISABLE_PLUGINS")}
+    code = ("import os, rig.cli, numpy; print(len(os.listdir('/proc/self/task')),"
+            " os.environ.get('OPENBLAS_NUM_THREADS', '-'),"
+            " os.environ.get('PYDANTIC_DISABLE_PLUGINS', '-'))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
+                         capture_output=True, text=True).stdout.split()
+    assert out == ["1", "1", "__all__"]
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
+                         env={**env, "OPENBLAS_NUM_THREADS": "2", "PYDANTIC_DISABLE_PLUGINS": ""},
+                         capture_output=True, text=True).stdout.split()
+    assert out[1:] == ["2"]           # "" split away: the user's empty setting kept

@@ -239,10 +239,15 @@ def test_a_memo_forgets_past_its_limit(monkeypatch):
 def test_a_sweep_replay_s_process_imports_neither_python_can_nor_cantools(tmp_path):
     """What the sweep mode's start saves (python-can's import is a tenth of a replay's
     start-up): no bus, so no python-can; the DBC's description from the cache, so no
-    cantools. A replay that falls back to lockstep imports python-can then, as it must."""
+    cantools. The versions are looked up by the log's writer process, and they are what this
+    process looks up. A replay that falls back to lockstep imports python-can then, as it
+    must."""
     import os
     import subprocess
     import sys
+
+    from rig.logs.channels import versions
+    from rig.logs.reader import read_log
     code = ("import sys; from rig.config import default_bench, RigSetup, default_scenario,"
             " parse_overrides; from rig.sim.replay import replay;"
             "b = default_bench('closed_centre_ehps');"
@@ -255,3 +260,6 @@ def test_a_sweep_replay_s_process_imports_neither_python_can_nor_cantools(tmp_pa
             for i in range(2)]
     # the first process parses the DBC (cantools, and python-can under it), the second not
     assert runs == [["sweep", "True", "True"], ["sweep", "False", "False"]]
+    found = versions()
+    for i in range(2):
+        assert read_log(tmp_path / f"{i}.mcap").metadata["rig.versions"] == found

@@ -1,6 +1,7 @@
 """`rig`: the parser of every command, and the entry point that turns what a command
 raises into its one line and exit status.
 """
+import argparse
 import gc
 import os
 import signal
@@ -21,14 +22,23 @@ from rig.errors import DaemonTimeout, RigInputError, StoreUnavailable, one_line
 from rig.loop.stop import Stopped
 
 
-def _version():
-    from rig.provenance import installed_version
-    return installed_version() or "unknown (not installed)"
+class _VersionAction(argparse.Action):
+    """`--version`: the installed version, looked up only when asked for (the package
+    metadata's reader costs every other command's start-up some tens of ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show the program's version number and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from rig.provenance import installed_version
+        print(f"rig (ehps-rig) {installed_version() or 'unknown (not installed)'}")
+        parser.exit()
 
 
 def build_parser():
     ap = RigArgumentParser(prog="rig", description="Hydraulic power-steering test rig software")
-    ap.add_argument("--version", action="version", version=f"rig (ehps-rig) {_version()}")
+    ap.add_argument("--version", action=_VersionAction)
     sub = ap.add_subparsers(dest="command", required=True, parser_class=RigArgumentParser)
     sim.add_parsers(sub)
     logs.add_parsers(sub)

@@ -214,9 +214,10 @@ def _version(dist):
 
 def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, log_time_offset_ns=0,
                  start_unix_ns=None, **run):
-    """Metadata records of a log: the full configuration, the versions, the run and its
-    provenance (rig.provenance: commit, dirty tree, configuration files' SHA-256, and
-    unit = {"dut", "operator", "station"} where given).
+    """Metadata records of a log: the full configuration, the versions (None: the writer
+    process's `versions()`, rig.logs.writer_process), the run and its provenance
+    (rig.provenance: commit, dirty tree, configuration files' SHA-256, and unit = {"dut",
+    "operator", "station"} where given).
 
     Traceability: `start_utc` is the wall-clock (UTC) time of the run's start and
     `log_time_at_start_s` the log's own time base at that moment, taken together, so that
@@ -241,7 +242,10 @@ def run_metadata(setup, kind, log_time_at_start_s=0.0, unit=None, log_time_offse
     prov = {k: (dumps(v) if isinstance(v, dict) else str(v).lower() if isinstance(v, bool)
                 else ("unknown" if k == "dirty" else "none") if v is None else str(v))
             for k, v in prov.items()}
-    return {"rig.config": setup.documents(), "rig.versions": versions(),
+    # the versions (None here) are looked up by the log's writer process: the same
+    # interpreter and packages, where the package metadata's reader is loaded already (mcap
+    # imports it) and the lookup waits for nothing (here it cost the start-up tens of ms)
+    return {"rig.config": setup.documents(), "rig.versions": None,
             "rig.provenance": prov,
             "rig.run": {"kind": kind, "article": setup.article_name, **run,
                         "start_utc": start.isoformat(timespec="microseconds"),

@@ -39,10 +39,16 @@ def _writer_main(stream, status):
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     import mcap.writer  # noqa: F401  (imported while the parent is still setting up)
+
+    from rig.logs.channels import versions
+    found = versions()     # the run's versions (run_metadata), as the parent sets up
     try:
         setup = read_frame(stream)
     except EOFError:
         return
+    meta = setup["metadata"]
+    if "rig.versions" in meta and meta["rig.versions"] is None:
+        meta["rig.versions"] = found
     try:
         _write_log(stream, setup, status)
     except OSError as exc:
