@@ -157,24 +157,34 @@ class PlantNode:
                             self.panel, values)
         return values
 
-    def payloads(self, now_s):
-        """What the node sends at now_s, in its order: [(frame, values in the order of
-        frame.keys)]: the bench's safety controller's frame (where the bench has one, at
-        its period, unless lost), then the sensor frames of the plant's present outputs."""
+    def sensor_values(self):
+        """The plant's present outputs as its sensors give them: with their offsets."""
         y = self.outputs
         if self.sensor_offsets:
             y = list(y)
             for i, v in self.sensor_offsets:
                 y[i] += v
+        return y
+
+    def bench_payload(self, now_s):
+        """A publish at now_s, counted: the values of the bench's safety controller's
+        frame where the bench has one and it is sent now (at its period, unless lost), else
+        None."""
         if self._t0 is None:
             self._t0 = now_s
         k = self._publishes
         self._publishes += 1
-        out = []
         if self.bench_frame is not None and k % self.bench_every == 0:
-            values = self._bench_values(now_s - self._t0)
-            if values is not None:
-                out.append((self.bench_frame, values))
+            return self._bench_values(now_s - self._t0)
+        return None
+
+    def payloads(self, now_s):
+        """What the node sends at now_s, in its order: [(frame, values in the order of
+        frame.keys)]: the bench's safety controller's frame (where the bench has one, at
+        its period, unless lost), then the sensor frames of the plant's present outputs."""
+        y = self.sensor_values()
+        values = self.bench_payload(now_s)
+        out = [] if values is None else [(self.bench_frame, values)]
         out.extend([(frame, pick(y)) for frame, pick in self.sensor_frames])
         return out
 

@@ -50,24 +50,49 @@ class SweepSender(FrameSource):
 
 class NodeFrames:
     """The plant node's frames of a period, handed over: `node_frames(now_s)` gives
-    [(frame id, alive counter, data, values)] in the order the node sends them, or raises
-    NotNominal where a value is outside its signal's range (the loop would reject the
-    frame). The bench's safety frame, whose few inputs are each 0 or 1 and seldom change,
-    is encoded once for each set of values and alive counter (`memo`)."""
+    [(frame id, alive counter, data, values)] in the order the node sends them (its
+    payloads), each encoded by its encode_decoded with its id's next alive counter and
+    counted sent, as FrameSender.send numbers and counts them; or raises NotNominal where a
+    value is outside its signal's range (the loop would reject the frame). The bench's
+    safety frame, whose few inputs are each 0 or 1 and seldom change, is encoded once for
+    each set of values and alive counter (`memo`)."""
 
     def __init__(self, node):
-        self.payloads = node.payloads
-        self.encode = node.sender.encode_decoded_period
-        self.encoders = {} if node.bench_frame is None else \
-            {node.bench_frame.frame_id: memo(node.bench_frame.encode_decoded)}
+        self.node = node
+        self.counters, self.sent = node.sender.counters, node.sender.sent
+        self.sensors = tuple((f.frame_id, pick, f.encode_decoded, f)
+                             for f, pick in node.sensor_frames)
+        f = node.bench_frame
+        self.bench = None if f is None else (f.frame_id, memo(f.encode_decoded), f)
 
     def __call__(self, now_s):
-        out, bad = self.encode(self.payloads(now_s), self.encoders)
-        if bad:
-            frame, keys = bad[0]
-            raise NotNominal(f"at t = {now_s:.4f} s {frame.name} carries {', '.join(keys)} "
-                             f"outside its DBC range, which the loop rejects")
+        node, counters, sent = self.node, self.counters, self.sent
+        out = []
+        values = node.bench_payload(now_s)
+        if values is not None:
+            fid, encode, frame = self.bench
+            counter = counters[fid]
+            counters[fid] = (counter + 1) & 0xF
+            sent[fid] += 1
+            data, decoded, bad = encode(values, counter)
+            if bad:
+                raise self._rejected(now_s, frame, bad)
+            out.append((fid, counter, data, decoded))
+        y = node.sensor_values()
+        for fid, pick, encode, frame in self.sensors:
+            counter = counters[fid]
+            counters[fid] = (counter + 1) & 0xF
+            sent[fid] += 1
+            data, decoded, bad = encode(pick(y), counter)
+            if bad:
+                raise self._rejected(now_s, frame, bad)
+            out.append((fid, counter, data, decoded))
         return out
+
+    @staticmethod
+    def _rejected(now_s, frame, keys):
+        return NotNominal(f"at t = {now_s:.4f} s {frame.name} carries {', '.join(keys)} "
+                          f"outside its DBC range, which the loop rejects")
 
 
 MEMO_LIMIT = 4096      # encodings a memo keeps (a frame of 3 inputs needs 2^3 x 16 = 128)
