@@ -12,18 +12,20 @@ def rate_limited(theta, dt_s, max_rate_rad_s):
     """Sequential rate limiter: each sample moves at most max_rate*dt towards the shape."""
     if max_rate_rad_s is None or max_rate_rad_s <= 0.0:
         return np.asarray(theta, dtype=float)
-    out = np.empty(len(theta))
+    # over Python floats (a NumPy scalar's arithmetic costs several times theirs): the same
+    # IEEE operations, the same values
+    out = []
     step = max_rate_rad_s * dt_s
     prev = float(theta[0])
-    for i, target in enumerate(theta):
+    for target in np.asarray(theta, dtype=float).tolist():
         d = target - prev
         if d > step:
             d = step
         elif d < -step:
             d = -step
         prev += d
-        out[i] = prev
-    return out
+        out.append(prev)
+    return np.array(out)
 
 
 def profile(kind, t_s, *, amplitude_rad=0.0, frequency_hz=0.0, rate_rad_s=0.0, final_rad=0.0,
@@ -77,7 +79,10 @@ class ProfileDrivenPlant:
         self._advance = advance
         self._advance_delayed = advance_delayed
         self.n_substeps = n_substeps_per_period
-        self.theta, self.omega = list(angle_ref), list(speed_ref)
+        # Python floats, as the kernels take them (a list of NumPy scalars, as list() of an
+        # array gives, is slower to make and to pass)
+        self.theta = np.asarray(angle_ref, dtype=float).tolist()
+        self.omega = np.asarray(speed_ref, dtype=float).tolist()
         self._logged = list(logged_ref)
         self.cycles = len(self.theta)
         self._out = list(initial_outputs) + [0.0]
