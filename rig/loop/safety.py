@@ -333,13 +333,12 @@ class CommandLimits:
         self.lo = tuple(float(c.min) for c in decls)
         self.hi = tuple(float(c.max) for c in decls)
         self.safe = tuple(float(c.safe) for c in decls)
+        self._bounds = tuple(zip(self.lo, self.hi))
 
     def apply(self, cmd):
         """Returns (commands, fault): fault is FAULT_COMMAND with the safe commands if any
         value is not finite, else OK with the clamped values."""
         if len(cmd) != len(self.lo) or not math.isfinite(sum(cmd)):
             return self.safe, FAULT_COMMAND
-        # each value raised to its min, then lowered to its max (min <= max, checked at
-        # set-up): a value inside its range is itself, min() and max() keep their first
-        # argument where two are equal
-        return tuple(map(min, map(max, cmd, self.lo), self.hi)), OK
+        return tuple([lo if v < lo else (hi if v > hi else v)
+                      for v, (lo, hi) in zip(cmd, self._bounds)]), OK
