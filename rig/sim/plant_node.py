@@ -7,7 +7,6 @@ their checks for longer than `command_timeout_s`.
 """
 import collections
 import math
-from operator import itemgetter
 
 from rig.canbus.codec import RigCodec
 from rig.canbus.sender import FrameSource
@@ -27,21 +26,6 @@ def diverged_refusal(setup, exc, after=""):
     sets = [k for k in setup.overrides if k.split(".")[0] in ("plant", "scenario")]
     given = f" (with --set {', '.join(sets)})" if sets else ""
     return RigInputError(setup.plant_path, f"{exc}{given}{after}")
-
-
-def _runs(keys):
-    """[(key, valve index)] as runs of consecutive indices: [(start, stop, values ->
-    [the run's values])]."""
-    runs = []
-    for key, i in keys:
-        if runs and runs[-1][1] == i:
-            runs[-1][1] = i + 1
-            runs[-1][2].append(key)
-        else:
-            runs.append([i, i + 1, [key]])
-    return tuple((start, stop, itemgetter(*names) if len(names) > 1 else
-                  (lambda values, name=names[0]: (values[name],)))
-                 for start, stop, names in runs)
 
 
 class PlantNode:
@@ -91,8 +75,6 @@ class PlantNode:
         self._last_cmd_s = None
         self._valve_keys = {f.frame_id: tuple((k, order.index(k)) for k in f.keys
                                               if k in order) for f in commands}
-        # each command frame's valves as runs of neighbouring ones, a run set in one slice
-        self._valve_runs = {fid: _runs(keys) for fid, keys in self._valve_keys.items()}
         self.outputs = list(self.plant.outputs())
         self.substep_s = setup.article.substep_s(setup)
         # command loss: tamper_rx(frame_id, data, now_s) -> data, or None to lose the frame
@@ -231,9 +213,8 @@ class PlantNode:
 
     def take(self, frame_id, values, now_s):
         """A command frame that passed the node's checks: the valves its values set."""
-        valves = self.valves
-        for start, stop, pick in self._valve_runs[frame_id]:
-            valves[start:stop] = pick(values)
+        for k, i in self._valve_keys[frame_id]:
+            self.valves[i] = values[k]
         self._last_cmd_s = now_s
         self.commands_safe = False
 
