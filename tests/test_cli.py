@@ -388,8 +388,8 @@ def test_the_command_line_keeps_numpy_to_one_thread_and_pydantic_to_no_plugins()
     """OpenBLAS would start a thread for each further core that spins beside the log writer,
     and pydantic would look through every distribution's entry points: the command line's
     process asks for neither, before NumPy is imported, and a user's own setting stands."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("OPENBLAS_NUM_THREADS", "PYDANTIC_DISABLE_PLUGINS")}
+    env = {k: v for k, v in os.environ.items() if k not in (
+        "OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS", "PYDANTIC_DISABLE_PLUGINS")}
     code = ("import os, rig.cli, numpy; print(len(os.listdir('/proc/self/task')),"
             " os.environ.get('OPENBLAS_NUM_THREADS', '-'),"
             " os.environ.get('PYDANTIC_DISABLE_PLUGINS', '-'))")
@@ -400,3 +400,7 @@ def test_the_command_line_keeps_numpy_to_one_thread_and_pydantic_to_no_plugins()
                          env={**env, "OPENBLAS_NUM_THREADS": "2", "PYDANTIC_DISABLE_PLUGINS": ""},
                          capture_output=True, text=True).stdout.split()
     assert out[1:] == ["2"]           # "" split away: the user's empty setting kept
+    for name in ("OMP_NUM_THREADS", "GOTO_NUM_THREADS"):     # OpenBLAS reads these too
+        out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
+                             env={**env, name: "2"}, capture_output=True, text=True).stdout.split()
+        assert out[:2] == ["2", "-"], name
