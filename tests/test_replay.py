@@ -174,6 +174,20 @@ def test_the_logged_versions_are_what_the_metadata_s_parser_reads():
     assert v["numpy"] == np.__version__ and v["ehps-rig"] != "not installed"
 
 
+def test_the_log_s_versions_are_those_the_loop_s_process_found(tmp_path, monkeypatch):
+    """The log's writer process (`python -m`, the working directory first on its path) looks
+    the versions up where the loop's process found its packages: a stale package record in
+    the working directory (a source tree's egg-info) is not what the run used."""
+    stale = tmp_path / "ehps_rig-0.0.1.dist-info"
+    stale.mkdir()
+    (stale / "METADATA").write_text("Metadata-Version: 2.1\nName: ehps-rig\nVersion: 0.0.1\n\n")
+    monkeypatch.chdir(tmp_path)
+    setup = make_setup(**{"scenario.duration_s": 0.01})
+    replay(setup, tmp_path / "r.mcap")
+    found = read_log(tmp_path / "r.mcap").metadata["rig.versions"]
+    assert found == ch.versions() and found["ehps-rig"] not in ("0.0.1", "not installed")
+
+
 def test_corrupted_and_dropped_frames_are_rejected_counted_and_logged(tmp_path):
     def tamper(fid, data, now):
         k = int(round(now * 1000))

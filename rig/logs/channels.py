@@ -1,6 +1,7 @@
 """The rig's MCAP log layout: channels (topic, fields with SI units in the names, JSON
 types) and the run's metadata."""
 import platform
+import sys
 
 from rig.logs.channel import Channel
 
@@ -184,15 +185,16 @@ def date_offset_ns(log):
     return (when - epoch) // datetime.timedelta(microseconds=1) * 1000 - round(base * 1e9)
 
 
-def versions():
-    """The versions a run used, from the installed packages' metadata (no imports)."""
-    from importlib.metadata import PackageNotFoundError, distribution
+def versions(path=None):
+    """The versions a run used, from the installed packages' metadata (no imports).
+    path: where to look for the packages (default sys.path): the log's writer process looks
+    where the loop's process does, not in its own working directory first (`python -m`)."""
+    from importlib.metadata import distributions
+    search = sys.path if path is None else list(path)
     out = {"python": platform.python_version()}
     for dist in ("ehps-rig", "numpy", "scipy", "python-can", "cantools", "mcap", "numba"):
-        try:
-            out[dist] = _version(distribution(dist))
-        except PackageNotFoundError:
-            out[dist] = "not installed"
+        found = next(iter(distributions(name=dist, path=search)), None)
+        out[dist] = "not installed" if found is None else _version(found)
     return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 

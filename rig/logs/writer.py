@@ -22,6 +22,7 @@ and CAN frames (text and lists) stay JSON.
 import atexit
 import collections
 import fcntl
+import json
 import os
 import signal
 import subprocess
@@ -50,7 +51,10 @@ def _spawn_writer():
     process-group SIGINT/SIGTERM could kill it."""
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
-        return subprocess.Popen([sys.executable, "-m", "rig.logs.writer_process"], stdin=subprocess.PIPE,
+        # this process's module path goes with it: the versions a log records are looked
+        # up where this process found its packages (`-m` puts the working directory first)
+        return subprocess.Popen([sys.executable, "-m", "rig.logs.writer_process",
+                                 json.dumps(sys.path)], stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)

@@ -3,6 +3,7 @@ flushes and summary, the disk-space stop and the live view beside it. Started as
 `python -m rig.logs.writer_process` by the loop's side (rig.logs.writer), fed on stdin.
 """
 import gc
+import json
 import os
 import signal
 import struct
@@ -41,7 +42,12 @@ def _writer_main(stream, status):
     import mcap.writer  # noqa: F401  (imported while the parent is still setting up)
 
     from rig.logs.channels import versions
-    found = versions()     # the run's versions (run_metadata), as the parent sets up
+    # the run's versions (run_metadata), looked up as the parent sets up, where the parent
+    # found its packages; metadata it cannot read is recorded as such, the log still written
+    try:
+        found = versions(json.loads(sys.argv[1]) if len(sys.argv) > 1 else None)
+    except Exception as exc:    # noqa: BLE001 (a broken distribution's metadata, any error)
+        found = {"error": f"the versions could not be read: {exc!r}"}
     try:
         setup = read_frame(stream)
     except EOFError:
