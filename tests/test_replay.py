@@ -174,16 +174,34 @@ def test_the_logged_versions_are_what_the_metadata_s_parser_reads():
     assert v["numpy"] == np.__version__ and v["ehps-rig"] != "not installed"
 
 
-def test_the_log_s_versions_are_those_the_loop_s_process_found(tmp_path, monkeypatch):
-    """The log's writer process (`python -m`, the working directory first on its path) looks
-    the versions up where the loop's process found its packages: a stale package record in
-    the working directory (a source tree's egg-info) is not what the run used."""
+def test_a_package_whose_metadata_cannot_be_read_leaves_the_other_versions(tmp_path,
+                                                                             monkeypatch):
+    broken = tmp_path / "numba-9.9.dist-info"
+    broken.mkdir()
+    (broken / "METADATA").write_bytes(b"Metadata-Version: 2.1\nName: numba\nVersion: \xff\n\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    v = ch.versions()
+    assert v["numba"].startswith("unreadable: UnicodeDecodeError")
+    assert v["numpy"] == np.__version__ and v["ehps-rig"] != "not installed"
+
+
+def test_the_log_s_writer_runs_on_the_loop_s_module_path(tmp_path, monkeypatch):
+    """The log's writer process imports its code and looks the versions up where the loop's
+    process found its packages, not in the working directory first (as `python -m` would):
+    there, another checkout's rig/ or a stale package record (a source tree's egg-info) is
+    not what the run used. A sys.path entry that is not text is skipped, as imports do."""
+    from pathlib import Path
+
+    from rig.logs import writer
     stale = tmp_path / "ehps_rig-0.0.1.dist-info"
     stale.mkdir()
     (stale / "METADATA").write_text("Metadata-Version: 2.1\nName: ehps-rig\nVersion: 0.0.1\n\n")
+    (tmp_path / "rig").mkdir()
+    (tmp_path / "rig" / "__init__.py").write_text("raise ImportError('another checkout')\n")
     monkeypatch.chdir(tmp_path)
-    setup = make_setup(**{"scenario.duration_s": 0.01})
-    replay(setup, tmp_path / "r.mcap")
+    monkeypatch.setattr(writer, "_SPARE", [])          # no writer started before the chdir
+    monkeypatch.setattr("sys.path", [*__import__("sys").path, Path(tmp_path)])
+    replay(make_setup(**{"scenario.duration_s": 0.01}), tmp_path / "r.mcap")
     found = read_log(tmp_path / "r.mcap").metadata["rig.versions"]
     assert found == ch.versions() and found["ehps-rig"] not in ("0.0.1", "not installed")
 

@@ -1,7 +1,6 @@
 """The rig's MCAP log layout: channels (topic, fields with SI units in the names, JSON
 types) and the run's metadata."""
 import platform
-import sys
 
 from rig.logs.channel import Channel
 
@@ -185,16 +184,18 @@ def date_offset_ns(log):
     return (when - epoch) // datetime.timedelta(microseconds=1) * 1000 - round(base * 1e9)
 
 
-def versions(path=None):
-    """The versions a run used, from the installed packages' metadata (no imports).
-    path: where to look for the packages (default sys.path): the log's writer process looks
-    where the loop's process does, not in its own working directory first (`python -m`)."""
-    from importlib.metadata import distributions
-    search = sys.path if path is None else list(path)
+def versions():
+    """The versions a run used, from the installed packages' metadata (no imports). A
+    package whose metadata cannot be read is recorded as such, the others still are."""
+    from importlib.metadata import PackageNotFoundError, distribution
     out = {"python": platform.python_version()}
     for dist in ("ehps-rig", "numpy", "scipy", "python-can", "cantools", "mcap", "numba"):
-        found = next(iter(distributions(name=dist, path=search)), None)
-        out[dist] = "not installed" if found is None else _version(found)
+        try:
+            out[dist] = _version(distribution(dist))
+        except PackageNotFoundError:
+            out[dist] = "not installed"
+        except Exception as exc:   # noqa: BLE001 (its metadata unreadable: no version, no stop)
+            out[dist] = f"unreadable: {exc!r}"
     return {"ehps-rig": out.pop("ehps-rig"), **out}
 
 

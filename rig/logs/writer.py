@@ -45,17 +45,25 @@ MAX_PENDING_BYTES = 256 << 20   # a writer this far behind is not coming back
 _SPARE: list[Any] = []             # a writer started ahead by start_writer(), for the next McapLog
 
 
+# the writer's start: this process's module path, exactly, before anything is imported.
+# `python -m` would put the working directory first, so that a folder there holding another
+# checkout's rig/ or a stale ehps_rig.egg-info would give the writer other code, or the log
+# other versions, than the run's; -P leaves it out and the path is set as this one's
+_WRITER_START = ("import sys, json, runpy; sys.path[:] = json.loads(sys.argv[1]);"
+                 " runpy.run_module('rig.logs.writer_process', run_name='__main__',"
+                 " alter_sys=True)")
+
+
 def _spawn_writer():
-    """A writer process (`python -m rig.logs.writer_process`) waiting for its set-up on stdin. It starts
-    with the stop signals blocked and ignores them before unblocking: no window in which a
-    process-group SIGINT/SIGTERM could kill it."""
+    """A writer process (rig.logs.writer_process, on this process's module path) waiting for
+    its set-up on stdin. It starts with the stop signals blocked and ignores them before
+    unblocking: no window in which a process-group SIGINT/SIGTERM could kill it."""
+    # entries that are not text (a Path appended by a notebook) the import system skips
+    path = [os.fsdecode(p) for p in sys.path if isinstance(p, (str, bytes))]
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
-        # this process's module path goes with it: the versions a log records are looked
-        # up where this process found its packages (`-m` puts the working directory first)
-        return subprocess.Popen([sys.executable, "-m", "rig.logs.writer_process",
-                                 json.dumps(sys.path)], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE)
+        return subprocess.Popen([sys.executable, "-P", "-c", _WRITER_START, json.dumps(path)],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
@@ -80,7 +88,7 @@ def _end_spare():
 class McapLog:
     """Hand-off side of the log. `record(idx, t_ns, values)` is the whole hot-path cost.
 
-    The writer is a child process (`python -m rig.logs.writer_process`, started here or ahead by
+    The writer is a child process (rig.logs.writer_process, started here or ahead by
     `start_writer`) fed the set-up and then batches of records on its standard input; a
     batch goes at a `poll()` when `batch_records` records are waiting or, with
     `poll(now)`, when the last hand-off is older than `flush_interval_s`.

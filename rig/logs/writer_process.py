@@ -1,9 +1,8 @@
 """The log writer's process: the MCAP file (or the files of a split log), its chunks,
-flushes and summary, the disk-space stop and the live view beside it. Started as
-`python -m rig.logs.writer_process` by the loop's side (rig.logs.writer), fed on stdin.
+flushes and summary, the disk-space stop and the live view beside it. Started by the loop's
+side (rig.logs.writer) on its own module path, fed on stdin.
 """
 import gc
-import json
 import os
 import signal
 import struct
@@ -42,12 +41,9 @@ def _writer_main(stream, status):
     import mcap.writer  # noqa: F401  (imported while the parent is still setting up)
 
     from rig.logs.channels import versions
-    # the run's versions (run_metadata), looked up as the parent sets up, where the parent
-    # found its packages; metadata it cannot read is recorded as such, the log still written
-    try:
-        found = versions(json.loads(sys.argv[1]) if len(sys.argv) > 1 else None)
-    except Exception as exc:    # noqa: BLE001 (a broken distribution's metadata, any error)
-        found = {"error": f"the versions could not be read: {exc!r}"}
+    # the run's versions (run_metadata), looked up as the parent sets up, on the parent's
+    # module path (rig.logs.writer._spawn_writer)
+    found = versions()
     try:
         setup = read_frame(stream)
     except EOFError:
