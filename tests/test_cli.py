@@ -400,7 +400,12 @@ def test_the_command_line_keeps_numpy_to_one_thread_and_pydantic_to_no_plugins()
                          env={**env, "OPENBLAS_NUM_THREADS": "2", "PYDANTIC_DISABLE_PLUGINS": ""},
                          capture_output=True, text=True).stdout.split()
     assert out[1:] == ["2"]           # "" split away: the user's empty setting kept
+    cores = len(os.sched_getaffinity(0))      # OpenBLAS starts no more threads than these
     for name in ("OMP_NUM_THREADS", "GOTO_NUM_THREADS"):     # OpenBLAS reads these too
         out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
                              env={**env, name: "2"}, capture_output=True, text=True).stdout.split()
-        assert out[:2] == ["2", "-"], name
+        assert out[:2] == [str(min(2, cores)), "-"], name
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,   # "" is unset
+                         env={**env, "OMP_NUM_THREADS": ""}, capture_output=True,
+                         text=True).stdout.split()
+    assert out[:2] == ["1", "1"]

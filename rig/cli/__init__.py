@@ -16,9 +16,9 @@ os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 # cores the log writer (and on a bench, everything beside the loop) runs on; the rig's
 # matrices are a few rows (the linear analyses, the controller's design), far below where
 # threads pay. Set before NumPy is imported; a user's own setting stands, in any of the
-# three variables OpenBLAS reads.
-if not any(k in os.environ for k in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
-                                     "OMP_NUM_THREADS")):
+# three variables OpenBLAS reads (an empty one it reads as unset: a thread a core).
+if not any(os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
+                                       "OMP_NUM_THREADS")):
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 from rig.cli.main import build_parser, entry, main  # noqa: E402
