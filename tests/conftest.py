@@ -12,6 +12,26 @@ SINE = CONFIG / "scenarios" / "sine_25deg.toml"
 STEP = CONFIG / "scenarios" / "step_10deg.toml"
 
 
+def built_once():
+    """Environment that points a test's subprocess with a cache of its own (XDG_CACHE_HOME)
+    at the compiled kernels and numba's JIT cache of the user's cache, as they were when the
+    tests were collected, before any test changed the environment: what such a test is
+    about is its own cache's other contents (the DBC's description), not compiling the
+    kernels and numba's JIT again (tens of seconds a process)."""
+    if not _BUILT:
+        raise AssertionError("built_once() is for a test's body, after collection")
+    return dict(_BUILT)
+
+
+def _built():
+    from rig.kernels import kernel_dir, numba_cache_dir
+    return {"RIG_KERNEL_DIR": str(kernel_dir()),
+            "NUMBA_CACHE_DIR": os.environ.get("NUMBA_CACHE_DIR") or str(numba_cache_dir())}
+
+
+_BUILT: dict = _built()      # at import, in collection: the user's cache, not a test's
+
+
 def pytest_configure(config):
     """Every `rig test` a test runs writes to the default results store, the user's own
     ($XDG_DATA_HOME): in the tests, a folder of this process's own, never the home's."""

@@ -7,7 +7,7 @@ import pytest
 
 from rig.canbus.codec import UNIT_TO_SI, RigCodec, crc8_sae_j1850, frame_bits_worst_case
 from rig.errors import RigInputError
-from tests.conftest import CONFIG
+from tests.conftest import CONFIG, built_once
 
 
 @pytest.fixture(scope="module")
@@ -778,7 +778,7 @@ def test_a_setup_read_with_the_cache_warm_imports_no_cantools(own_cache, tmp_pat
     code = ("import sys; from rig.config import default_bench, RigSetup, default_scenario;"
             "b = default_bench('closed_centre_ehps'); RigSetup(b, default_scenario(b), {});"
             "print('cantools' in sys.modules)")
-    env = dict(os.environ, XDG_CACHE_HOME=str(own_cache.parents[1]))
+    env = dict(os.environ, XDG_CACHE_HOME=str(own_cache.parents[1]), **built_once())
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split() for _ in range(2)]
     assert runs == [["True"], ["False"]]

@@ -17,7 +17,7 @@ from rig.loop.safety import ReceiveChecker
 from rig.sim.plant_node import PlantNode
 from rig.sim.replay import replay
 from rig.sim.sweep_mode import NotNominal, SweepSender, take_commands
-from tests.conftest import CONFIG, ROOT, make_setup
+from tests.conftest import CONFIG, ROOT, built_once, make_setup
 
 DBCS = sorted(ROOT.glob("config/*/*.dbc"))
 
@@ -254,7 +254,7 @@ def test_a_sweep_replay_s_process_imports_neither_python_can_nor_cantools(tmp_pa
             "s = RigSetup(b, default_scenario(b), parse_overrides(['scenario.duration_s=0.05']));"
             "r = replay(s, sys.argv[1], sweep_mode=True);"
             "print(r.mode, 'can' in sys.modules, 'cantools' in sys.modules)")
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), **built_once())
     runs = [subprocess.run([sys.executable, "-c", code, str(tmp_path / f"{i}.mcap")],
                            env=env, capture_output=True, text=True, check=True).stdout.split()
             for i in range(2)]
