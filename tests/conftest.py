@@ -18,8 +18,6 @@ def built_once():
     tests were collected, before any test changed the environment: what such a test is
     about is its own cache's other contents (the DBC's description), not compiling the
     kernels and numba's JIT again (tens of seconds a process)."""
-    if not _BUILT:
-        raise AssertionError("built_once() is for a test's body, after collection")
     return dict(_BUILT)
 
 

@@ -427,13 +427,12 @@ class FrameCodec:
         enc = ["def encode_values(values, counter):"] + head
         both = ["def encode_decoded(values, counter):"] + head
         if fast is not None:
-            enc += [f"    if {fast}:"] + [f"        {line}" for line in body] + \
-                [f"        return {data}"]
+            fast_body = [f"    if {fast}:"] + [f"        {line}" for line in body]
+            enc += fast_body + [f"        return {data}"]
             # what decode gives back of these bytes: their raws r are whole numbers the
             # frame holds exactly, so its r * scale + offset is the same float to the bit,
             # and each is inside its range (`_accepted_raws`)
-            both += [f"    if {fast}:"] + [f"        {line}" for line in body] + \
-                [f"        return {data}, {decoded}, ()"]
+            both += fast_body + [f"        return {data}, {decoded}, ()"]
         enc += saturate + [f"    {line}" for line in body] + [f"    return {data}"]
         # the general path: decode's values and range check of the saturated raws
         both += saturate + [f"    {line}" for line in body]

@@ -63,27 +63,20 @@ class NodeFrames:
         self.sensors = tuple((f.frame_id, pick, f.encode_decoded, f)
                              for f, pick in node.sensor_frames)
         f = node.bench_frame
-        self.bench = None if f is None else (f.frame_id, memo(f.encode_decoded), f)
+        # the bench's frame takes its values from the node's bench_payload, not the outputs
+        self.bench = None if f is None else (f.frame_id, None, memo(f.encode_decoded), f)
 
     def __call__(self, now_s):
         node, counters, sent = self.node, self.counters, self.sent
         out = []
-        values = node.bench_payload(now_s)
-        if values is not None:
-            fid, encode, frame = self.bench
-            counter = counters[fid]
-            counters[fid] = (counter + 1) & 0xF
-            sent[fid] += 1
-            data, decoded, bad = encode(values, counter)
-            if bad:
-                raise self._rejected(now_s, frame, bad)
-            out.append((fid, counter, data, decoded))
+        bench_values = node.bench_payload(now_s)
+        frames = self.sensors if bench_values is None else (self.bench,) + self.sensors
         y = node.sensor_values()
-        for fid, pick, encode, frame in self.sensors:
+        for fid, pick, encode, frame in frames:
             counter = counters[fid]
             counters[fid] = (counter + 1) & 0xF
             sent[fid] += 1
-            data, decoded, bad = encode(pick(y), counter)
+            data, decoded, bad = encode(bench_values if pick is None else pick(y), counter)
             if bad:
                 raise self._rejected(now_s, frame, bad)
             out.append((fid, counter, data, decoded))
