@@ -13,9 +13,11 @@ report. On the history page: the run from the results store.
 With RIG_STATION_SCREENSHOTS=FOLDER set, each page's screenshot is written there
 (docs/ has them: `make station-screenshots`)."""
 import os
+import queue
 import shutil
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -30,6 +32,8 @@ pytest.importorskip("starlette")
 from selenium.common.exceptions import (  # noqa: E402
     NoSuchElementException,
     StaleElementReferenceException,
+    TimeoutException,
+    WebDriverException,
 )
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
@@ -45,6 +49,7 @@ if not (CHROMIUM and DRIVER):
                 "chromium-driver)", allow_module_level=True)
 WAIT_S = 60                               # a loaded machine: the page's 4 Hz, far inside it
 SHOTS = os.environ.get("RIG_STATION_SCREENSHOTS")
+ACCOUNTS = []                             # the running bench's account, for a failure
 
 
 def browser():
@@ -55,6 +60,7 @@ def browser():
               "--window-size=1400,1000"):
         o.add_argument(a)
     o.binary_location = CHROMIUM
+    o.set_capability("goog:loggingPrefs", {"browser": "ALL"})   # for a failure's account
     return webdriver.Chrome(options=o, service=Service(DRIVER))
 
 
@@ -70,6 +76,7 @@ class Bench:
     def __init__(self, folder):
         from rig.station.users import add_user
         self.folder = folder
+        self._threads = {}
         self.file = station_file(folder)
         # the test's plan: one manual step, long enough to be mid-plan when the browser goes
         plan = folder / "station_check.toml"
@@ -81,30 +88,74 @@ class Bench:
                    "--scenario", "closed_centre_ehps/at_rest", "--set",
                    "scenario.duration_s=3600", *RELAXED], cwd=ROOT, stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        self.daemon.stdout.readline()                    # its log and socket: it is up
+        # every pipe read to its end by a thread of its own: a full pipe would stop its
+        # writer mid-run, and what each wrote is a failure's account
+        self.lines = {}
+        daemon_out = self._drain("daemon stdout", self.daemon.stdout)
+        self._drain("daemon stderr", self.daemon.stderr)
+        daemon_out.get(timeout=WAIT_S)                   # its log and socket: it is up
         self.station = subprocess.Popen(
             RIG + ["station", "--station-file", str(self.file), "--port", "0"], cwd=folder,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        line = self.station.stdout.readline()
-        assert "http://127.0.0.1:" in line, self.station.stderr.read()
+        station_out = self._drain("station stdout", self.station.stdout)
+        self._drain("station stderr", self.station.stderr)
+        line = station_out.get(timeout=WAIT_S)
+        assert "http://127.0.0.1:" in line, self.account()
         self.url = line.split()[3].rstrip("/")
+        ACCOUNTS.append(self.account)
+
+    def _drain(self, name, stream):
+        """A thread that reads the stream's lines into self.lines[name]; a queue of them as
+        they come."""
+        got, kept = queue.Queue(), self.lines.setdefault(name, [])
+
+        def read():
+            for line in stream:
+                kept.append(line)
+                got.put(line)
+            got.put("")                                  # the end: no first line waits on
+        thread = threading.Thread(target=read, name=name, daemon=True)
+        thread.start()
+        self._threads[name] = thread
+        return got
+
+    def account(self):
+        """Whether each process lives, and the last lines each wrote."""
+        out = []
+        for name in ("daemon", "station"):
+            proc = getattr(self, name, None)
+            if proc is not None:
+                code = proc.poll()
+                out.append(f"{name}: {'running' if code is None else f'exited {code}'}")
+        for name, kept in self.lines.items():
+            out += [f"{name}: {line.rstrip()}" for line in kept[-15:]]
+        return "\n".join(out)
+
+    def output(self, name):
+        return "".join(self.lines[name])
 
     def panel(self, line):
         self.daemon.stdin.write(line + "\n")
         self.daemon.stdin.flush()
 
+    def _ended(self, proc, name):
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(timeout=60)
+        for stream in ("stdout", "stderr"):     # the pipes of an ended process end too
+            self._threads[f"{name} {stream}"].join(timeout=60)
+
     def stop_daemon(self):
-        if self.daemon.poll() is None:
-            self.daemon.terminate()
-        out, err = self.daemon.communicate(timeout=60)
-        return out, err
+        self._ended(self.daemon, "daemon")
+        return self.output("daemon stdout"), self.output("daemon stderr")
 
     def close(self):
-        for p in (self.station, self.daemon):
-            if p.poll() is None:
-                p.terminate()
-        self.station_out = self.station.communicate(timeout=60)
-        self.daemon.communicate(timeout=60)
+        self.daemon.stdin.close()
+        self._ended(self.station, "station")
+        self._ended(self.daemon, "daemon")
+        self.station_out = self.output("station stdout"), self.output("station stderr")
+        if self.account in ACCOUNTS:            # the last test closes it before the fixture
+            ACCOUNTS.remove(self.account)
 
 
 @pytest.fixture(scope="module")
@@ -125,11 +176,31 @@ def state_of(driver):
     return driver.find_element(By.CSS_SELECTOR, ".bench .state").text
 
 
+def seen(driver):
+    """What the page shows and its console said: a timed-out wait's account."""
+    out = [f"url {driver.current_url}"]
+    for css in (".bench .state", ".bench .why", ".reply", "#link"):
+        try:
+            e = driver.find_element(By.CSS_SELECTOR, css)
+            out.append(f"{css}: {e.text!r} class={e.get_attribute('class')!r}")
+        except WebDriverException as exc:
+            out.append(f"{css}: {type(exc).__name__}")
+    try:
+        out += [f"console: {m['level']} {m['message']}" for m in driver.get_log("browser")]
+    except WebDriverException as exc:
+        out.append(f"console: {type(exc).__name__}")
+    return "\n".join(out + [account() for account in ACCOUNTS])
+
+
 def until(driver, what, timeout_s=WAIT_S):
-    """what(driver) once it is true: an element the page re-drew meanwhile is read again."""
-    return WebDriverWait(driver, timeout_s, poll_frequency=0.1,
-                         ignored_exceptions=(StaleElementReferenceException,
-                                             NoSuchElementException)).until(what)
+    """what(driver) once it is true: an element the page re-drew meanwhile is read again.
+    On a time-out the page's state, reply, link and console are in the failure."""
+    try:
+        return WebDriverWait(driver, timeout_s, poll_frequency=0.1,
+                             ignored_exceptions=(StaleElementReferenceException,
+                                                 NoSuchElementException)).until(what)
+    except TimeoutException:
+        raise AssertionError(f"not within {timeout_s} s; the page:\n{seen(driver)}") from None
 
 
 def test_the_bench_page_enable_e_stop_and_reset_seen_by_two_sessions(bench):
