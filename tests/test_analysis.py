@@ -25,6 +25,20 @@ def model():
     return SteeringLoopModel(make_setup())
 
 
+def test_a_margin_does_not_depend_on_what_the_model_was_asked_before():
+    """The model builds its setup-only blocks once; a margin at a torque level is the same,
+    to the bit, from a model asked every level and case before it and from a fresh one."""
+    setup = make_setup()
+    asked = SteeringLoopModel(setup)
+    for case in PAPER_CASES:
+        for t in asked.torque_levels(case, n=4):
+            before = asked.margins(case, t)
+            fresh = SteeringLoopModel(setup).margins(case, t)
+            assert before.keys() == fresh.keys()
+            for k, v in before.items():
+                assert v == fresh[k] or (math.isnan(v) and math.isnan(fresh[k])), (case, t, k)
+
+
 def test_open_centre_pressure_response_is_eq8(model):
     """H_T, H_Q from the state-space form of eq 21-24 against eq 8 written out with the
     appendix coefficients (omega_0 with beta squared) as plain polynomials in scipy."""
@@ -147,8 +161,8 @@ def test_designed_prefilter_keeps_the_margin_and_its_replay_is_stable(model, tmp
     f, worst_db, _ = design_prefilter(model, min_margin_db=3.0)
     assert f is not None and worst_db >= 3.0 - 1e-6
     faster = LoopCase("faster", prefilter="lowpass", break_hz=1.5 * f)
-    assert min(model.margins(faster, t)["amplitude_margin_db"] if model.margins(faster, t)["stable"]
-               else -math.inf for t in model.torque_levels(faster, n=12)) < 3.0
+    rows = [model.margins(faster, t) for t in model.torque_levels(faster, n=12)]
+    assert min(r["amplitude_margin_db"] if r["stable"] else -math.inf for r in rows) < 3.0
     setup = make_setup(**{"controller.prefilter": "lowpass", "controller.prefilter_break_hz": f})
     replay(setup, tmp_path / "designed.mcap")
     t, env, level = load_pressure_oscillation(read_log(tmp_path / "designed.mcap",

@@ -118,18 +118,34 @@ class SteeringLoopModel:
         self.gamma = pl.gamma
         self.alpha = pl.alpha
         self.bias = pl.valve_bias_percent / 100
+        # the blocks that depend on the setup alone (the valve, the hold and delay, the
+        # load, the passive chamber's pressure loop), built once: a margin table asks for
+        # them at every torque level and case, and python-control's polynomial algebra is
+        # most of its time (the setup is not changed after construction)
+        self._built = {}
+
+    def _once(self, key, build):
+        """The block `key` of this model, built on its first use."""
+        try:
+            return self._built[key]
+        except KeyError:
+            self._built[key] = made = build()
+            return made
 
     # -- building blocks ----------------------------------------------------------------
     def delay(self):
         """Half a control period (zero-order hold) plus the bench's transport delay
         (sensor frames, compute, command frames: setup.transport_delay_s), second-order
         Pade (accurate in phase to about 1/(2 delay) rad/s, 700 Hz at 1 kHz classic)."""
-        num, den = control.pade(0.5 * self.period + self.transport_delay, 2)
-        return control.tf(num, den)
+        def build():
+            num, den = control.pade(0.5 * self.period + self.transport_delay, 2)
+            return control.tf(num, den)
+        return self._once("delay", build)
 
     def valve(self):
         """Eq 12: spool position per spool reference."""
-        return 1 / (s ** 2 / self.wv ** 2 + 2 * self.dv / self.wv * s + 1)
+        return self._once("valve", lambda: 1 / (s ** 2 / self.wv ** 2
+                                                + 2 * self.dv / self.wv * s + 1))
 
     def chamber_kc(self, p_pa):
         """K_c of one chamber at rest at pressure p with meter-in/out about the bias (eq 32-35):
@@ -155,9 +171,11 @@ class SteeringLoopModel:
     def pressure_closed_loop(self, kc):
         """Eq 16: G_c = G_o/(1 + G_o) (reference to chamber pressure) and
         G_q = 1/((K_c + C_s s)(1 + G_o)) (chamber pressure per load flow out of it)."""
-        chamber = 1 / (kc + self.v / self.beta * s)
-        path = self.pressure_controller_path(kc)
-        return control.feedback(path * chamber, 1), control.feedback(chamber, path)
+        def build():
+            chamber = 1 / (kc + self.v / self.beta * s)
+            path = self.pressure_controller_path(kc)
+            return control.feedback(path * chamber, 1), control.feedback(chamber, path)
+        return self._once(("pressure_closed_loop", kc), build)
 
     def open_centre_pressure(self, valve, torque):
         """Eq 21-24 as state space: (H_T, H_Q), P_L = H_T T - H_Q Q_load."""
@@ -211,6 +229,9 @@ class SteeringLoopModel:
         which is Z_t at low frequency and the hydraulic stiffness 2 A_L^2 beta/V_L above
         the force loop's bandwidth.
         """
+        return self._once("load_impedance", self._load_impedance)
+
+    def _load_impedance(self):
         zt = self.tyre_impedance()
         if self.load == "spring":
             return zt
@@ -229,11 +250,12 @@ class SteeringLoopModel:
     def valve_of(self, case):
         return cc_valve(self.setup, case.boost_curve if case.mode == "closed_centre" else "original")
 
-    def steering_loop_terms(self, case, torque, w):
+    def steering_loop_terms(self, case, torque, w, responses=None):
         """(N(jw), D(jw)) with L = N/D: N = K_t R_t (R_t + A_p H_T), D the rack's dynamic
-        stiffness M s^2 + b_rw s + Z(s) + A_p^2 s H_Q(s)."""
+        stiffness M s^2 + b_rw s + Z(s) + A_p^2 s H_Q(s). responses: the case's
+        pressure_responses at the torque, where the caller has them."""
         jw = 1j * np.asarray(w, dtype=float)
-        h_t, h_q = self.pressure_responses(case, torque)
+        h_t, h_q = responses or self.pressure_responses(case, torque)
         fr = lambda g: np.ravel(control.frequency_response(g, w).complex)  # noqa: E731
         ht = fr(h_t)
         hq = sum(fr(g) for g in h_q) if isinstance(h_q, tuple) else fr(h_q)
@@ -264,12 +286,13 @@ class SteeringLoopModel:
     def margins(self, case, torque, w=None):
         """Amplitude margin (dB), phase margin (deg) and their frequencies (Hz)."""
         w = default_frequencies() if w is None else w
-        num, den = self.steering_loop_terms(case, torque, w)
+        responses = self.pressure_responses(case, torque)
+        num, den = self.steering_loop_terms(case, torque, w, responses)
         out = margins_from_response(w, num / den)
         # Argument principle on F = X(s)/(M (s + a)^2), whose poles are the blocks' (stable,
         # checked) and a double pole at -a, and which tends to 1 at infinity: its zeros in the
         # right half-plane are the clockwise encirclements of 0 by F(jw) over the whole axis.
-        blocks = self.open_loop_rhp_poles(case, torque)
+        blocks = self.open_loop_rhp_poles(case, torque, responses)
         ref = self.m * (1j * np.asarray(w) + 2 * math.pi * 100.0) ** 2
         out["open_loop_rhp_poles"] = rhp_zeros(den / ref) + blocks
         out["closed_loop_rhp_poles"] = rhp_zeros((den + num) / ref) + blocks
@@ -277,10 +300,10 @@ class SteeringLoopModel:
         out["torque_nm"] = torque
         return out
 
-    def open_loop_rhp_poles(self, case, torque):
+    def open_loop_rhp_poles(self, case, torque, responses=None):
         """Right-half-plane poles of the blocks L is made of (each of low order, so its
         poles are computed reliably); L's denominator M s^2 + ... is covered by Nyquist."""
-        h_t, h_q = self.pressure_responses(case, torque)
+        h_t, h_q = responses or self.pressure_responses(case, torque)
         blocks = [h_t] + (list(h_q) if isinstance(h_q, tuple) else [h_q]) + [self.load_impedance()]
         return sum(int(np.sum(np.real(control.poles(b)) > 1e-9)) for b in blocks)
 
