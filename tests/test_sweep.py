@@ -245,9 +245,13 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     assert r.returncode == 2 and "--resume" in r.stderr       # never silently redone
     r = rig("sweep", sw, "--out", out, "--workers", "2", "--no-progress", "--resume")
     assert r.returncode == 0, r.stderr
-    r2 = rig("sweep", sw, "--out", tmp_path / "fresh", "--workers", "2", "--no-progress")
-    assert r2.returncode == 0, r2.stderr
-    assert table(out) == table(tmp_path / "fresh")
+    # the uninterrupted table: each run done directly, in this process (no cluster)
+    from rig.studies.sweep import run_case
+    from rig.studies.sweep_file import load_sweep
+    from rig.studies.sweep_results import table_rows
+    _, plan = load_sweep(sw)
+    direct = [run_case(case, str(tmp_path / "direct")) for case in plan]
+    assert table(out) == [{k: v for k, v in r.items() if k != "log"} for r in table_rows(direct)]
     # the resumed sweep ran only what was missing
     assert len((out / "results.jsonl").read_text().splitlines()) == 8
 
