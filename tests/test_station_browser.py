@@ -93,7 +93,8 @@ class Bench:
         self.lines = {}
         daemon_out = self._drain("daemon stdout", self.daemon.stdout)
         self._drain("daemon stderr", self.daemon.stderr)
-        daemon_out.get(timeout=WAIT_S)                   # its log and socket: it is up
+        up = daemon_out.get(timeout=WAIT_S)              # its log and socket: it is up
+        assert up.startswith("rig run: log "), self.account()
         self.station = subprocess.Popen(
             RIG + ["station", "--station-file", str(self.file), "--port", "0"], cwd=folder,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
