@@ -543,3 +543,53 @@ def test_a_manual_scenario_on_the_bench_waits_for_the_operator(tmp_path):
     assert "operator: drive scenario sine_25deg by hand for 6 s" in r.stdout
     assert "not confirmed: nothing run" in r.stdout
     assert not list(tmp_path.glob("*.mcap"))
+
+
+# what a step's log holds of the wall clock (times of day, compute and lateness measured):
+# the topics left out of a payload comparison of two runs of one plan
+WALL_TOPICS = {"/rig/events", "/rig/log", "/rig/loop_timing"}
+
+
+def _payloads(path):
+    from mcap.reader import make_reader
+    out = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if channel.topic not in WALL_TOPICS:
+                out.setdefault(channel.topic, []).append(message.data)
+    return out
+
+
+@pytest.mark.parametrize("bench", ["bench.toml", "bench_fd.toml"])
+def test_the_simulated_plant_on_the_lockstep_bus_logs_what_the_virtual_bus_does(bench,
+                                                                               tmp_path):
+    """`rig test --sim` hands frames between the simulated plant and the daemon on the
+    lockstep bus; on python-can's virtual bus the same steps log the same payloads, count
+    the same cycles and measure the same values."""
+    import threading
+
+    from rig.bench.plan import load_plan
+    from rig.bench.runner import PlanRunner, SimulatedOperator
+    cc = ROOT / "config" / "closed_centre_ehps"
+    plan_path = tmp_path / "plan.toml"
+    plan_path.write_text(
+        f'name = "bus check"\nbench = "{cc / bench}"\n\n[[steps]]\nname = "step"\n'
+        f'scenario = "{cc / "scenarios/step_10deg.toml"}"\nset = ["scenario.duration_s=1.0"]\n'
+        '[[steps.measures]]\nmeasure = "fault_events"\nmax = 0\n'
+        '[[steps.measures]]\nmeasure = "oscillation_envelope_bar"\nmax = 1.0\n')
+    runs = {}
+    for bus in ("virtual", "lockstep"):
+        out = tmp_path / bus
+        out.mkdir()
+        runner = PlanRunner(load_plan(plan_path, sim=True), out, "SN-1", "ci", "hil-3",
+                            threading.Event(), SimulatedOperator(), sim_bus=bus)
+        record = runner.run()
+        step = record["steps"][0]
+        runs[bus] = (_payloads(next(out.glob("*.mcap"))), step["measures"],
+                     step["loop"]["cycles"], step["outcome"])
+    (pa, ma, ca, oa), (pb, mb, cb, ob) = runs["virtual"], runs["lockstep"]
+    assert oa == ob == "pass" and ca == cb > 900
+    assert pa.keys() == pb.keys() and {"/can/rx", "/can/tx", "/rig/sensors"} <= pa.keys()
+    for topic in pa:
+        assert pa[topic] == pb[topic], topic
+    assert ma == mb

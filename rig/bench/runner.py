@@ -207,7 +207,7 @@ class PlanRunner:
 
     def __init__(self, plan, out_dir, dut, operator_name, station, stop, operator,
                  calibration=None, realtime=False, progress=None, control_dir=None,
-                 sim_clock=None, rework=None, events=None):
+                 sim_clock=None, rework=None, events=None, sim_bus="lockstep"):
         import uuid
         self.plan = plan
         # the run's identity in every results store it reaches (rig.results), and why the
@@ -217,6 +217,11 @@ class PlanRunner:
         # --sim: the clock the daemon and the simulated plant share, made per step as
         # sim_clock(plant runner, period s) (rig.sim.plant_runner.LockstepClock by default)
         self.sim_clock = sim_clock
+        # --sim: the bus between them, "lockstep" (rig.canbus.lockstep) or python-can's
+        # "virtual" (the same frames, order, timestamps and payloads: the tests compare them)
+        if sim_bus not in ("lockstep", "virtual"):
+            raise ValueError(f"sim_bus {sim_bus!r}: 'lockstep' or 'virtual'")
+        self.sim_bus = sim_bus
         self.out = Path(out_dir)
         self.dut, self.operator_name, self.station = dut, operator_name, station
         self.stop = stop
@@ -260,12 +265,15 @@ class PlanRunner:
 
         from rig.sim.plant_runner import LockstepClock, PlantRunner
         channel = f"rig-test-{next(_channels)}"
-        plant_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        # the plant and the daemon's loop take turns in one thread (the clock steps the
+        # plant before each wake-up; the control socket's threads never touch the bus): the
+        # lockstep bus, python-can's virtual bus without its locks, queues and logging
+        plant_bus = can.Bus(interface=self.sim_bus, channel=channel, preserve_timestamps=True)
         runner = PlantRunner(setup, plant_bus)
         clock = (self.sim_clock or LockstepClock)(runner, setup.period_s)
         runner.node.publish(0.0)
         sensor_ids = {f.frame_id for f in setup.rig_rx_frames}
-        can_cfg = setup.bench.can.model_copy(update={"interface": "virtual",
+        can_cfg = setup.bench.can.model_copy(update={"interface": self.sim_bus,
                                                      "channel": channel})
         daemon = BenchDaemon(setup, log_path, clock=clock, realtime=False,
                              bus_factory=lambda: open_bus(can_cfg, sensor_ids), **kw)

@@ -105,11 +105,11 @@ def open_bus(can_cfg, receive_ids=None, source="bench.toml", **extra):
     (kernel filters, SocketCAN only); None: everything.
     Bad interface names and missing channels become a RigInputError naming `source`."""
     kwargs = dict(interface=can_cfg.interface, channel=can_cfg.channel, **extra)
-    if can_cfg.interface not in ("virtual", "udp_multicast"):
+    if can_cfg.interface not in ("virtual", "lockstep", "udp_multicast"):
         kwargs["bitrate"] = can_cfg.bitrate
     if can_cfg.fd:
         kwargs["fd"] = True
-        if can_cfg.interface not in ("virtual", "udp_multicast", "socketcan"):
+        if can_cfg.interface not in ("virtual", "lockstep", "udp_multicast", "socketcan"):
             kwargs["data_bitrate"] = can_cfg.data_bitrate
     if can_cfg.interface == "virtual":
         kwargs["preserve_timestamps"] = True

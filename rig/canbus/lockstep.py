@@ -9,7 +9,9 @@ the copy semantics (no object shared between sender and receiver; a frame whose 
 keeps nothing of it, a SentFrame, goes to the first receiver uncopied) are the same, so the
 loop's code path and the log are too. It registers under python-can's `can.interface` entry
 point (pyproject.toml): `can.Bus(interface="lockstep", channel=...)`, and the loop sees a
-BusABC like any other. Not thread-safe, and in-process only: for replays, not benches.
+BusABC like any other. Not thread-safe, and in-process only: for replays and a bench
+test's simulated plant (`rig test --sim`, the plant stepped in the daemon's thread), not
+benches.
 """
 import collections
 from typing import Any
