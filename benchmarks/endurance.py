@@ -4,7 +4,9 @@
                                              [--only lockstep|two-process]
 
 1. **lockstep**: the daemon against the simulated plant in lockstep (rig test --sim's path:
-   LockstepClock, the plant repeating the paper's sine) for H hours of simulated time, as
+   LockstepClock, the plant repeating the paper's sine; on python-can's virtual bus, as
+   when the figures in docs/bench-tests.md were measured, where `rig test --sim` now uses
+   the lockstep bus) for H hours of simulated time, as
    fast as it goes;
 2. **two processes**: `rig run` against `rig plant` over udp_multicast, in a network
    namespace of its own, for H hours of real time (skipped where no namespace can be made).
