@@ -6,6 +6,8 @@ For each shipped plan named (default: the closed-centre rig's two), in this tree
 whole `rig test --sim` processes (start, every step's daemon and simulated plant, the
 measures, the report), the trees taking turns so that a slow phase weighs on each alike,
 the ratio, and whether the two trees' records give the same verdict and measured values.
+(A baseline whose kernels differ from this tree's builds its compiled library on its first
+run, into the user's kernel cache, and that run's time counts: give it --repeats 3 or more.)
 
     .venv/bin/python benchmarks/bench_test_sim.py [--repeats 3] [--baseline COMMIT]
         [--plan config/closed_centre_ehps/plans/vehicle.toml ...]

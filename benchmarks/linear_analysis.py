@@ -1,8 +1,8 @@
 """The closed-centre rig's linear analysis (eq 15-35), timed beside a baseline commit.
 
 For this tree and (with --baseline COMMIT) a checkout of that commit, in a process of each
-tree's own, the interpreter warm (python-control imported, the setup read), it prints the
-median of --repeats of:
+tree's own a round (--rounds), the interpreter warm (python-control imported, the setup
+read), it prints the median over the rounds' --repeats each of:
 - the plan's check: the run's configuration at every torque level (the `linear_verdict`
   and `linear_min_margin_db` measures of a bench-test plan, `_run_analysis`);
 - the paper's table: `margin_table` of the four paper cases (`rig analyze`'s table);

@@ -83,6 +83,15 @@ class Bench:
         plan.write_text(plan.read_text().replace("duration_s = 0.4", "duration_s = 30.0"))
         for name, pw in PASSWORDS.items():
             add_user(folder / "users.toml", name, ROLES[name], pw)
+        self.lines = {}
+        try:
+            self._start(folder)
+        except BaseException:
+            self.close()                      # no daemon of an hour left behind a failure
+            raise
+        ACCOUNTS.append(self.account)
+
+    def _start(self, folder):
         self.daemon = subprocess.Popen(
             RIG + ["run", "--sim-plant", "--sim-panel", "--log-dir", str(folder / "daemon"),
                    "--scenario", "closed_centre_ehps/at_rest", "--set",
@@ -90,20 +99,28 @@ class Bench:
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         # every pipe read to its end by a thread of its own: a full pipe would stop its
         # writer mid-run, and what each wrote is a failure's account
-        self.lines = {}
-        daemon_out = self._drain("daemon stdout", self.daemon.stdout)
-        self._drain("daemon stderr", self.daemon.stderr)
-        up = daemon_out.get(timeout=WAIT_S)              # its log and socket: it is up
+        up = self._first_line("daemon")                  # its log and socket: it is up
         assert up.startswith("rig run: log "), self.account()
         self.station = subprocess.Popen(
             RIG + ["station", "--station-file", str(self.file), "--port", "0"], cwd=folder,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        station_out = self._drain("station stdout", self.station.stdout)
-        self._drain("station stderr", self.station.stderr)
-        line = station_out.get(timeout=WAIT_S)
+        line = self._first_line("station")
         assert "http://127.0.0.1:" in line, self.account()
         self.url = line.split()[3].rstrip("/")
-        ACCOUNTS.append(self.account)
+
+    def _first_line(self, name):
+        """The process's first line on stdout (its pipes drained from now on); "" if it
+        ended or wrote none within WAIT_S, its stderr then read to the end where it ended."""
+        proc = getattr(self, name)
+        out = self._drain(f"{name} stdout", proc.stdout)
+        self._drain(f"{name} stderr", proc.stderr)
+        try:
+            line = out.get(timeout=WAIT_S)
+        except queue.Empty:
+            return ""
+        if not line:                                     # its stdout ended: so did it
+            self._threads[f"{name} stderr"].join(timeout=WAIT_S)
+        return line
 
     def _drain(self, name, stream):
         """A thread that reads the stream's lines into self.lines[name]; a queue of them as
@@ -133,27 +150,39 @@ class Bench:
         return "\n".join(out)
 
     def output(self, name):
-        return "".join(self.lines[name])
+        return "".join(self.lines.get(name, []))
 
     def panel(self, line):
         self.daemon.stdin.write(line + "\n")
         self.daemon.stdin.flush()
 
-    def _ended(self, proc, name):
+    def _ended(self, name):
+        proc = getattr(self, name, None)
+        if proc is None:
+            return
         if proc.poll() is None:
             proc.terminate()
-        proc.wait(timeout=60)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()                         # one that ignores SIGTERM is not left behind
+            proc.wait(timeout=60)
         for stream in ("stdout", "stderr"):     # the pipes of an ended process end too
-            self._threads[f"{name} {stream}"].join(timeout=60)
+            thread = self._threads.get(f"{name} {stream}")
+            if thread is not None:
+                thread.join(timeout=60)
 
     def stop_daemon(self):
-        self._ended(self.daemon, "daemon")
+        self._ended("daemon")
         return self.output("daemon stdout"), self.output("daemon stderr")
 
     def close(self):
-        self.daemon.stdin.close()
-        self._ended(self.station, "station")
-        self._ended(self.daemon, "daemon")
+        if getattr(self, "daemon", None) is not None:
+            self.daemon.stdin.close()
+        try:
+            self._ended("station")
+        finally:
+            self._ended("daemon")
         self.station_out = self.output("station stdout"), self.output("station stderr")
         if self.account in ACCOUNTS:            # the last test closes it before the fixture
             ACCOUNTS.remove(self.account)
@@ -170,7 +199,7 @@ def log_in(driver, url, name):
     driver.get(url + "/login")
     driver.find_element(By.ID, "user").send_keys(name)
     driver.find_element(By.ID, "password").send_keys(PASSWORDS[name], Keys.ENTER)
-    WebDriverWait(driver, WAIT_S).until(lambda d: d.current_url.endswith("/bench"))
+    until(driver, lambda d: d.current_url.endswith("/bench"))
 
 
 def state_of(driver):

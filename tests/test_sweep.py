@@ -251,6 +251,7 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     from rig.studies.sweep_results import table_rows
     _, plan = load_sweep(sw)
     direct = [run_case(case, str(tmp_path / "direct")) for case in plan]
+    assert [r["status"] for r in direct] == ["passed"] * 8      # rows worth comparing
     assert table(out) == [{k: v for k, v in r.items() if k != "log"} for r in table_rows(direct)]
     # the resumed sweep ran only what was missing
     assert len((out / "results.jsonl").read_text().splitlines()) == 8

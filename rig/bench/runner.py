@@ -242,7 +242,7 @@ class PlanRunner:
 
     def _daemon(self, st, log_path, sampler=None, enable=True):
         """The step's BenchDaemon: on the bench's bus and clock, or (--sim) against the
-        simulated plant on a virtual bus in lockstep."""
+        simulated plant in lockstep, on the lockstep bus (sim_bus)."""
         from rig.bench.daemon import BenchDaemon
         from rig.canbus.canio import open_bus
         setup = st.setup
