@@ -585,8 +585,10 @@ def test_the_simulated_plant_on_the_lockstep_bus_logs_what_the_virtual_bus_does(
                             threading.Event(), SimulatedOperator(), sim_bus=bus)
         record = runner.run()
         step = record["steps"][0]
-        runs[bus] = (_payloads(next(out.glob("*.mcap"))), step["measures"],
-                     step["loop"]["cycles"], step["outcome"])
+        log = next(out.glob("*.mcap"))
+        assert read_log(log).metadata["rig.run"]["sim_bus"] == bus    # the log says which
+        runs[bus] = (_payloads(log), step["measures"], step["loop"]["cycles"],
+                     step["outcome"])
     (pa, ma, ca, oa), (pb, mb, cb, ob) = runs["virtual"], runs["lockstep"]
     assert oa == ob == "pass" and ca == cb > 900
     assert pa.keys() == pb.keys() and {"/can/rx", "/can/tx", "/rig/sensors"} <= pa.keys()

@@ -251,6 +251,8 @@ class PlanRunner:
         notes = {"plan": self.plan.file.name, "step": st.spec.name,
                  "set": " ".join(list(self.plan.overrides) + list(st.spec.set)) or "none",
                  "deviation": self.plan.deviation or "none"}
+        if self.plan.sim:
+            notes["sim_bus"] = self.sim_bus          # the bus the metadata's interface became
         kw = dict(duration_s=st.duration_s, install_signals=False, stop=self.stop,
                   auto_enable=enable, calibration=self.calibration, sampler=sampler,
                   unit=self.unit, notes=notes)
