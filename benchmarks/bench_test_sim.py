@@ -13,6 +13,7 @@ run, into the user's kernel cache, and that run's time counts: give it --repeats
         [--plan config/closed_centre_ehps/plans/vehicle.toml ...]
 """
 import argparse
+import contextlib
 import json
 import statistics
 import subprocess
@@ -22,7 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_speed import ROOT, child_env  # noqa: E402
+from replay_speed import ROOT, child_env, worktree  # noqa: E402
 
 PLANS = ["config/closed_centre_ehps/plans/conformity.toml",
          "config/closed_centre_ehps/plans/vehicle.toml"]
@@ -50,31 +51,25 @@ def main():
     ap.add_argument("--plan", action="append", help="a plan, relative to the tree")
     args = ap.parse_args()
     plans = args.plan or PLANS
-    with tempfile.TemporaryDirectory(prefix="rig-bench-test-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="rig-bench-test-") as tmp, \
+            contextlib.ExitStack() as trees_made:
         trees = {}
         if args.baseline:
-            base = Path(tmp) / "baseline"
-            subprocess.run(["git", "worktree", "add", "--detach", str(base), args.baseline],
-                           cwd=ROOT, check=True, capture_output=True)
-            trees["baseline " + args.baseline[:8]] = base
+            trees["baseline " + args.baseline[:8]] = trees_made.enter_context(
+                worktree(args.baseline, Path(tmp) / "baseline"))
         trees["this tree"] = ROOT
         walls = {(t, p): [] for t in trees for p in plans}
         records = {(t, p): set() for t in trees for p in plans}
-        try:
-            n = 0
-            for i in range(args.repeats):
-                for plan in plans:
-                    for name, tree in trees.items():
-                        print(f"round {i + 1}/{args.repeats}: {name}: {plan}", file=sys.stderr,
-                              flush=True)
-                        n += 1
-                        wall, rec = run_once(tree, plan, Path(tmp) / f"out-{n}")
-                        walls[name, plan].append(wall)
-                        records[name, plan].add(rec)
-        finally:
-            if args.baseline:
-                subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT,
-                               capture_output=True)
+        n = 0
+        for i in range(args.repeats):
+            for plan in plans:
+                for name, tree in trees.items():
+                    print(f"round {i + 1}/{args.repeats}: {name}: {plan}", file=sys.stderr,
+                          flush=True)
+                    n += 1
+                    wall, rec = run_once(tree, plan, Path(tmp) / f"out-{n}")
+                    walls[name, plan].append(wall)
+                    records[name, plan].add(rec)
     names = list(trees)
     print(f"{'plan':<48} " + " ".join(f"{n:>20}" for n in names)
           + ("   ratio  same verdict and values" if args.baseline else ""))

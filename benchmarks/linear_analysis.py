@@ -12,6 +12,7 @@ The trees' rounds are taken in turn, so that a slow phase weighs on each alike.
     .venv/bin/python benchmarks/linear_analysis.py [--repeats 5] [--baseline COMMIT]
 """
 import argparse
+import contextlib
 import json
 import statistics
 import subprocess
@@ -20,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_speed import ROOT, child_env  # noqa: E402
+from replay_speed import ROOT, child_env, worktree  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
@@ -56,27 +57,21 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--baseline", help="a commit to measure beside this tree (a git worktree)")
     args = ap.parse_args()
-    trees = {}
-    with tempfile.TemporaryDirectory(prefix="rig-linear-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="rig-linear-") as tmp, \
+            contextlib.ExitStack() as trees_made:
+        trees = {}
         if args.baseline:
-            base = Path(tmp) / "baseline"
-            subprocess.run(["git", "worktree", "add", "--detach", str(base), args.baseline],
-                           cwd=ROOT, check=True, capture_output=True)
-            trees["baseline " + args.baseline[:8]] = base
+            trees["baseline " + args.baseline[:8]] = trees_made.enter_context(
+                worktree(args.baseline, Path(tmp) / "baseline"))
         trees["this tree"] = ROOT
-        try:
-            got = {name: {"plan_s": [], "table_s": [], "numbers": set()} for name in trees}
-            for i in range(args.rounds):
-                for name, tree in trees.items():
-                    print(f"round {i + 1}/{args.rounds}: {name}", file=sys.stderr, flush=True)
-                    r = run_tree(tree, args.repeats)
-                    got[name]["plan_s"] += r["plan_s"]
-                    got[name]["table_s"] += r["table_s"]
-                    got[name]["numbers"].add(r["numbers"])
-        finally:
-            if args.baseline:
-                subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT,
-                               capture_output=True)
+        got = {name: {"plan_s": [], "table_s": [], "numbers": set()} for name in trees}
+        for i in range(args.rounds):
+            for name, tree in trees.items():
+                print(f"round {i + 1}/{args.rounds}: {name}", file=sys.stderr, flush=True)
+                r = run_tree(tree, args.repeats)
+                got[name]["plan_s"] += r["plan_s"]
+                got[name]["table_s"] += r["table_s"]
+                got[name]["numbers"].add(r["numbers"])
     print(f"{'tree':<22} {'plan check (s)':>15} {'paper table (s)':>16}")
     for name, g in got.items():
         print(f"{name:<22} {statistics.median(g['plan_s']):15.3f} "

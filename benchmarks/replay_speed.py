@@ -31,6 +31,7 @@ PYTHONDONTWRITEBYTECODE is set (compiling every module from source each time cos
 """
 import argparse
 import atexit
+import contextlib
 import json
 import os
 import shutil
@@ -94,6 +95,18 @@ def package_shim(tree):
         if (Path(tree) / folder).is_dir():
             (shim / name).symlink_to(Path(tree).resolve() / folder)
     return shim
+
+
+@contextlib.contextmanager
+def worktree(commit, folder):
+    """A detached git worktree of `commit` at `folder` (a baseline's tree), removed after."""
+    subprocess.run(["git", "worktree", "add", "--detach", str(folder), commit], cwd=ROOT,
+                   check=True, capture_output=True)
+    try:
+        yield Path(folder)
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(folder)], cwd=ROOT,
+                       capture_output=True)
 
 
 _SHIMS: dict = {}
