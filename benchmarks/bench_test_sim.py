@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_speed import ROOT, child_env, worktree  # noqa: E402
+from replay_speed import baseline_and_this, child_env  # noqa: E402
 
 PLANS = ["config/closed_centre_ehps/plans/conformity.toml",
          "config/closed_centre_ehps/plans/vehicle.toml"]
@@ -52,12 +52,8 @@ def main():
     args = ap.parse_args()
     plans = args.plan or PLANS
     with tempfile.TemporaryDirectory(prefix="rig-bench-test-") as tmp, \
-            contextlib.ExitStack() as trees_made:
-        trees = {}
-        if args.baseline:
-            trees["baseline " + args.baseline[:8]] = trees_made.enter_context(
-                worktree(args.baseline, Path(tmp) / "baseline"))
-        trees["this tree"] = ROOT
+            contextlib.ExitStack() as stack:
+        trees = baseline_and_this(stack, args.baseline, Path(tmp) / "baseline")
         walls = {(t, p): [] for t in trees for p in plans}
         records = {(t, p): set() for t in trees for p in plans}
         n = 0

@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay_speed import ROOT, child_env, worktree  # noqa: E402
+from replay_speed import baseline_and_this, child_env  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
@@ -58,12 +58,8 @@ def main():
     ap.add_argument("--baseline", help="a commit to measure beside this tree (a git worktree)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="rig-linear-") as tmp, \
-            contextlib.ExitStack() as trees_made:
-        trees = {}
-        if args.baseline:
-            trees["baseline " + args.baseline[:8]] = trees_made.enter_context(
-                worktree(args.baseline, Path(tmp) / "baseline"))
-        trees["this tree"] = ROOT
+            contextlib.ExitStack() as stack:
+        trees = baseline_and_this(stack, args.baseline, Path(tmp) / "baseline")
         got = {name: {"plan_s": [], "table_s": [], "numbers": set()} for name in trees}
         for i in range(args.rounds):
             for name, tree in trees.items():

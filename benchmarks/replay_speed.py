@@ -109,6 +109,16 @@ def worktree(commit, folder):
                        capture_output=True)
 
 
+def baseline_and_this(stack, commit, folder):
+    """{"baseline COMMIT": its worktree (entered on the ExitStack), "this tree": ROOT}; this
+    tree alone without a commit."""
+    trees = {}
+    if commit:
+        trees["baseline " + commit[:8]] = stack.enter_context(worktree(commit, folder))
+    trees["this tree"] = ROOT
+    return trees
+
+
 _SHIMS: dict = {}
 
 
