@@ -545,21 +545,6 @@ def test_a_manual_scenario_on_the_bench_waits_for_the_operator(tmp_path):
     assert not list(tmp_path.glob("*.mcap"))
 
 
-# what a step's log holds of the wall clock (times of day, compute and lateness measured):
-# the topics left out of a payload comparison of two runs of one plan
-WALL_TOPICS = {"/rig/events", "/rig/log", "/rig/loop_timing"}
-
-
-def _payloads(path):
-    from mcap.reader import make_reader
-    out = {}
-    with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-            if channel.topic not in WALL_TOPICS:
-                out.setdefault(channel.topic, []).append(message.data)
-    return out
-
-
 @pytest.mark.parametrize("bench", ["bench.toml", "bench_fd.toml"])
 def test_the_simulated_plant_on_the_lockstep_bus_logs_what_the_virtual_bus_does(bench,
                                                                                tmp_path):
@@ -570,6 +555,7 @@ def test_the_simulated_plant_on_the_lockstep_bus_logs_what_the_virtual_bus_does(
 
     from rig.bench.plan import load_plan
     from rig.bench.runner import PlanRunner, SimulatedOperator
+    from rig.logs.compare import compare
     cc = ROOT / "config" / "closed_centre_ehps"
     plan_path = tmp_path / "plan.toml"
     plan_path.write_text(
@@ -587,11 +573,13 @@ def test_the_simulated_plant_on_the_lockstep_bus_logs_what_the_virtual_bus_does(
         step = record["steps"][0]
         log = next(out.glob("*.mcap"))
         assert read_log(log).metadata["rig.run"]["sim_bus"] == bus    # the log says which
-        runs[bus] = (_payloads(log), step["measures"], step["loop"]["cycles"],
-                     step["outcome"])
-    (pa, ma, ca, oa), (pb, mb, cb, ob) = runs["virtual"], runs["lockstep"]
+        runs[bus] = (log, step["measures"], step["loop"]["cycles"], step["outcome"])
+    (la, ma, ca, oa), (lb, mb, cb, ob) = runs["virtual"], runs["lockstep"]
     assert oa == ob == "pass" and ca == cb > 900
-    assert pa.keys() == pb.keys() and {"/can/rx", "/can/tx", "/rig/sensors"} <= pa.keys()
-    for topic in pa:
-        assert pa[topic] == pb[topic], topic
+    rows = compare(la, lb)
+    assert {"/can/rx", "/can/tx", "/rig/sensors"} <= rows.keys()
+    # every topic the same, on the loop's clock, but the events' (and their Foxglove log's)
+    # summary line, which holds the run's compute figures and its log's path
+    assert all(diff == 0 for topic, (_, diff, _) in rows.items()
+               if topic not in ("/rig/events", "/rig/log")), rows
     assert ma == mb
